@@ -1,0 +1,26 @@
+"""The ``rosa`` command tree. Each stage's commands live in their own module and attach here."""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="rosa",
+    help="ROSA: collect robot-state and expert data, train LLaVA-style VLAs, evaluate closed-loop, deploy.",
+    no_args_is_help=True,
+    pretty_exceptions_show_locals=False,
+)
+sim_app = typer.Typer(help="Render scenes and run scripted experts.", no_args_is_help=True)
+collect_app = typer.Typer(help="Collect expert demos and robot-state data.", no_args_is_help=True)
+data_app = typer.Typer(help="Inspect, mix, import and export datasets.", no_args_is_help=True)
+experiment_app = typer.Typer(help="Reproduce the paper's tables on our benchmark.", no_args_is_help=True)
+app.add_typer(sim_app, name="sim")
+app.add_typer(collect_app, name="collect")
+app.add_typer(data_app, name="data")
+app.add_typer(experiment_app, name="experiment")
+
+
+def fail(message: str) -> None:
+    """Print a clear error (no traceback) and exit with status 2."""
+    typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
+    raise typer.Exit(code=2)

@@ -1,0 +1,5 @@
+"""CLI commands (sim)."""
+
+from __future__ import annotations
+
+from rosa.cli.app import app  # noqa: F401

@@ -1,0 +1,1 @@
+"""Coordinate-keeping vision tower registered with transformers Auto classes (model stage)."""
