@@ -284,6 +284,37 @@ def _smallest_arc_start(angles: np.ndarray) -> float:
     return float(a[(k + 1) % len(a)])
 
 
+# --------------------------------------------------------------------------- Seeds
+EVAL_SEED_START = 1 << 30
+"""Seeds at or above this value are reserved for closed-loop evaluation episodes.
+
+Every data-collection seed (demos, states, pretraining scenes) must lie below it, so training and
+evaluation layouts are disjoint by construction (:func:`check_train_seed`).
+"""
+
+
+def check_train_seed(seed: int, what: str = "seed") -> int:
+    """Return ``seed`` if it is a valid training-side seed, else raise a clear error."""
+    if not isinstance(seed, (int, np.integer)) or seed < 0 or seed >= EVAL_SEED_START:
+        raise ValueError(
+            f"{what}={seed!r}: training-side seeds must be integers in [0, {EVAL_SEED_START}); "
+            "seeds above that are reserved for evaluation episodes"
+        )
+    return int(seed)
+
+
+def eval_seed(task: str, repeat: int, episode: int) -> int:
+    """The fixed, pre-generated seed of evaluation episode ``episode`` of ``repeat`` for ``task``.
+
+    Stable across runs and machines (CRC32 of the task name, not Python's salted ``hash``).
+    """
+    import zlib
+
+    if repeat < 0 or episode < 0 or episode >= 10_000 or repeat >= 100:
+        raise ValueError(f"eval_seed: need 0 <= repeat < 100 and 0 <= episode < 10000, got {repeat}, {episode}")
+    return EVAL_SEED_START + (zlib.crc32(task.encode()) % 100_000) * 1_000_000 + repeat * 10_000 + episode
+
+
 # --------------------------------------------------------------------------- Policy protocol
 @runtime_checkable
 class Policy(Protocol):

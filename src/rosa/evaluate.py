@@ -1,0 +1,425 @@
+"""Closed-loop evaluation, following the protocol the paper borrows from PerAct (Sec. 4.1).
+
+* Every test episode comes from a fixed, pre-generated seed (:func:`rosa.core.eval_seed`), disjoint
+  by construction from every training-side seed (those are all below ``EVAL_SEED_START``).
+* An episode runs for at most ``max_steps`` (25) keyframe moves. An invalid action (unreachable,
+  IK failure, collision) ends it as a failure with the reason recorded. Success is the task's
+  predicate.
+* ``episodes`` per task, repeated ``repeats`` times on different seeds; we report the per-task
+  success rate as mean +- std over repeats and the average over tasks.
+
+Episodes run in worker processes. Each finished episode is appended to ``OUT/episodes.jsonl``; a
+killed evaluation restarted with the same command skips finished episodes, so no episode appears
+twice in the record. Policies are deterministic (greedy decoding) and envs are seeded, so the same
+policy and seeds give the same result.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+from collections import Counter
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rosa.core import eval_seed
+from rosa.io import atomic_write_json, atomic_write_text, provenance
+
+ORACLE = "oracle"
+"""Policy spec for the scripted expert (privileged state): the protocol's upper reference."""
+RANDOM = "random"
+"""Policy spec for uniformly random actions inside the task's workspace: the lower reference."""
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    policy: str  # a checkpoint / run directory, or "oracle" / "random"
+    tasks: tuple[str, ...]
+    out: str
+    episodes: int = 25  # per task and repeat (paper: 25)
+    repeats: int = 3  # paper: 3
+    max_steps: int = 25  # keyframe moves per episode (PerAct protocol)
+    split: str = "train"  # "train" = the training distribution of variants; "unseen" = held-out variants (Tab. 4)
+    variant: str | None = None  # one held-out variant for split="unseen"; None = cycle through all
+    image_size: int | None = None  # None: taken from the checkpoint
+    workers: int = 1
+    videos: int = 1  # record the first N episodes of each task (repeat 0)
+    video_size: int = 224
+    seed: int = 0  # seeds the random policy only; episode seeds come from eval_seed()
+
+    def __post_init__(self) -> None:
+        if not self.tasks:
+            raise ValueError("EvalConfig.tasks: give at least one task")
+        for name, v in (("episodes", self.episodes), ("repeats", self.repeats), ("max_steps", self.max_steps)):
+            if v < 1:
+                raise ValueError(f"EvalConfig.{name}: expected >= 1, got {v}")
+        if self.workers < 1:
+            raise ValueError(f"EvalConfig.workers: expected >= 1, got {self.workers}")
+        if self.split not in ("train", "unseen"):
+            raise ValueError(f"EvalConfig.split: expected 'train' or 'unseen', got {self.split!r}")
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    task: str
+    repeat: int
+    index: int
+    seed: int
+    variant: str | None
+    record_video: bool
+
+    @property
+    def key(self) -> str:
+        return f"{self.task}/{self.variant or '-'}/{self.repeat}/{self.index}"
+
+
+@dataclass
+class EpisodeResult:
+    task: str
+    repeat: int
+    index: int
+    seed: int
+    variant: str | None
+    success: bool
+    steps: int
+    reason: str  # "success", "max_steps", "policy_done", or the env's invalid reason
+    instruction: str
+    video: str | None = None
+
+    @property
+    def key(self) -> str:
+        return f"{self.task}/{self.variant or '-'}/{self.repeat}/{self.index}"
+
+
+# --------------------------------------------------------------------------- agents
+class _PolicyAgent:
+    """Acts with a learned Policy: only the front image and the instruction, never privileged state."""
+
+    def __init__(self, policy: Any) -> None:
+        self.policy = policy
+
+    def reset(self, env: Any) -> None:
+        pass
+
+    def act(self, env: Any, obs: dict) -> np.ndarray | None:
+        return np.asarray(self.policy.predict(obs["image"], obs["instruction"]), dtype=np.float32)
+
+
+class _OracleAgent:
+    """The task's scripted expert. Uses privileged state, so it bounds what the protocol can score."""
+
+    def reset(self, env: Any) -> None:
+        self.expert = env.unwrapped.expert()
+
+    def act(self, env: Any, obs: dict) -> np.ndarray | None:
+        return self.expert.next_action(env.unwrapped)
+
+
+class _RandomAgent:
+    """Uniform random keyframes in a box around the table: the floor of the protocol."""
+
+    LOW = np.array([0.3, -0.3, 0.0, -0.5, -0.5, -np.pi, 0.0])
+    HIGH = np.array([0.75, 0.3, 0.4, 0.5, 0.5, np.pi, 1.0])
+
+    def __init__(self, seed: int) -> None:
+        self.seed = seed
+
+    def reset(self, env: Any) -> None:
+        self.rng = np.random.default_rng([self.seed, int(env.unwrapped.episode_seed or 0)])
+
+    def act(self, env: Any, obs: dict) -> np.ndarray:
+        a = self.rng.uniform(self.LOW, self.HIGH)
+        a[6] = float(a[6] > 0.5)
+        return a.astype(np.float32)
+
+
+def _make_agent(cfg: EvalConfig) -> Any:
+    if cfg.policy == ORACLE:
+        return _OracleAgent()
+    if cfg.policy == RANDOM:
+        return _RandomAgent(cfg.seed)
+    from rosa.policy import load_policy
+
+    return _PolicyAgent(load_policy(cfg.policy))
+
+
+def policy_image_size(policy_spec: str, default: int = 128) -> int:
+    if policy_spec in (ORACLE, RANDOM):
+        return default
+    from rosa.policy import load_policy
+
+    return int(load_policy(policy_spec).image_size)
+
+
+# --------------------------------------------------------------------------- episodes
+def episode_specs(cfg: EvalConfig, variants_by_task: dict[str, list[str | None]]) -> list[EpisodeSpec]:
+    specs = []
+    for task in cfg.tasks:
+        variants = variants_by_task[task]
+        for r in range(cfg.repeats):
+            for i in range(cfg.episodes):
+                variant = variants[i % len(variants)]
+                specs.append(
+                    EpisodeSpec(task, r, i, eval_seed(task, r, i), variant, record_video=(r == 0 and i < cfg.videos))
+                )
+    return specs
+
+
+def _heldout_variants(cfg: EvalConfig) -> dict[str, list[str | None]]:
+    from rosa.sim import heldout_variants
+
+    out: dict[str, list[str | None]] = {}
+    for task in cfg.tasks:
+        if cfg.split == "train":
+            out[task] = [None]
+            continue
+        available = list(heldout_variants(task))
+        if not available:
+            raise ValueError(f"task {task!r} defines no held-out variants; use --split train")
+        if cfg.variant is not None:
+            if cfg.variant not in available:
+                raise ValueError(f"task {task!r} has no held-out variant {cfg.variant!r}; valid: {available}")
+            available = [cfg.variant]
+        out[task] = available
+    return out
+
+
+def run_episode(spec: EpisodeSpec, cfg: EvalConfig, agent: Any, image_size: int, out_dir: Path) -> EpisodeResult:
+    from rosa.sim import make_env
+
+    env = make_env(spec.task, image_size=image_size, split=cfg.split, variant=spec.variant)
+    try:
+        obs, _ = env.reset(seed=spec.seed)
+        agent.reset(env)
+        frames: list[np.ndarray] = []
+        if spec.record_video:
+            frames.append(_annotate(env, obs["instruction"], 0, cfg.video_size, ""))
+        success, reason, steps = False, "max_steps", 0
+        for step in range(1, cfg.max_steps + 1):
+            action = agent.act(env, obs)
+            if action is None:  # only the scripted expert says it is done
+                reason = "policy_done"
+                break
+            obs, _, terminated, truncated, info = env.step(action)
+            steps = step
+            if spec.record_video:
+                label = info.get("invalid") or ""
+                frames.append(_annotate(env, obs["instruction"], step, cfg.video_size, label))
+            if info.get("invalid"):
+                reason = str(info["invalid"])
+                break
+            if info.get("success"):
+                success, reason = True, "success"
+                break
+            if terminated or truncated:
+                reason = "terminated"
+                break
+        if not success and reason == "policy_done":
+            success = bool(env.unwrapped.task_success())
+            reason = "success" if success else reason
+        video = None
+        if spec.record_video and frames:
+            video = _write_video(frames, out_dir / "videos" / f"{spec.task}_{spec.variant or 'train'}_{spec.index}.gif")
+        return EpisodeResult(
+            spec.task, spec.repeat, spec.index, spec.seed, spec.variant, success, steps, reason,
+            obs["instruction"], video,
+        )
+    finally:
+        env.close()
+
+
+def _annotate(env: Any, instruction: str, step: int, size: int, label: str) -> np.ndarray:
+    """Front view at video size with the instruction and step number drawn on it (like the paper's Fig. 6)."""
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(env.unwrapped.render_front(size) if hasattr(env.unwrapped, "render_front") else env.render())
+    img = img.resize((size, size)) if img.size != (size, size) else img
+    draw = ImageDraw.Draw(img)
+    draw.rectangle([0, 0, size, 14], fill=(0, 0, 0))
+    draw.text((3, 2), instruction[: size // 6], fill=(255, 255, 255))
+    draw.text((4, 18), str(step), fill=(255, 255, 255))
+    if label:
+        draw.text((4, size - 14), label, fill=(255, 64, 64))
+    return np.asarray(img)
+
+
+def _write_video(frames: list[np.ndarray], path: Path) -> str:
+    import io
+
+    import imageio.v3 as iio
+
+    # Hold each keyframe for ~0.6 s so a person can read it; the last frame a bit longer.
+    buf = io.BytesIO()
+    durations = [600] * (len(frames) - 1) + [1500]
+    iio.imwrite(buf, np.stack(frames), extension=".gif", duration=durations, loop=0)
+    from rosa.io import atomic_write_bytes
+
+    atomic_write_bytes(path, buf.getvalue())
+    return str(path)
+
+
+# --------------------------------------------------------------------------- record (resumable)
+def _read_record(path: Path) -> dict[str, EpisodeResult]:
+    done: dict[str, EpisodeResult] = {}
+    if not path.exists():
+        return done
+    with open(path) as f:
+        for line in f:
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                r = EpisodeResult(**json.loads(line))
+            except (json.JSONDecodeError, TypeError):
+                continue  # a line torn by a kill mid-write: that episode is simply run again
+            done[r.key] = r
+    return done
+
+
+def _append_record(path: Path, result: EpisodeResult) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(asdict(result)) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(cfg: EvalConfig, image_size: int, out_dir: str) -> None:
+    import torch
+
+    torch.set_num_threads(1)  # one core per worker: workers are the parallelism
+    _WORKER.update(cfg=cfg, agent=_make_agent(cfg), image_size=image_size, out_dir=Path(out_dir))
+
+
+def _worker_run(spec: EpisodeSpec) -> EpisodeResult:
+    w = _WORKER
+    return run_episode(spec, w["cfg"], w["agent"], w["image_size"], w["out_dir"])
+
+
+def _run_pending(cfg: EvalConfig, pending: list[EpisodeSpec], image_size: int, out: Path) -> Iterator[EpisodeResult]:
+    if cfg.workers == 1:
+        _worker_init(cfg, image_size, str(out))
+        for spec in pending:
+            yield _worker_run(spec)
+        return
+    ctx = mp.get_context("spawn")  # never fork a process that holds GL contexts or torch threads
+    with ctx.Pool(cfg.workers, initializer=_worker_init, initargs=(cfg, image_size, str(out))) as pool:
+        yield from pool.imap_unordered(_worker_run, pending)
+
+
+def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
+    """Run (or resume) the evaluation and write ``eval.json`` and ``eval.md`` under ``cfg.out``."""
+    from rosa.sim import list_tasks
+
+    known = list_tasks()
+    for t in cfg.tasks:
+        if t not in known:
+            raise ValueError(f"unknown task {t!r}; valid tasks: {sorted(known)}")
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    record_path = out / "episodes.jsonl"
+    config_path = out / "eval_config.json"
+    if config_path.exists():
+        old = json.loads(config_path.read_text())
+        mine = json.loads(json.dumps(asdict(cfg), default=list))
+        differs = {k for k in ("policy", "split", "variant", "max_steps") if old.get(k) != mine.get(k)}
+        if differs:
+            raise ValueError(
+                f"{out} holds an evaluation with a different {sorted(differs)}; use a new --out directory"
+            )
+    atomic_write_json(config_path, cfg)
+
+    image_size = cfg.image_size or policy_image_size(cfg.policy)
+    specs = episode_specs(cfg, _heldout_variants(cfg))
+    done = _read_record(record_path)
+    pending = [s for s in specs if s.key not in done]
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(specs), initial=len(specs) - len(pending), desc="eval episodes", disable=not progress)
+    for result in _run_pending(cfg, pending, image_size, out):
+        _append_record(record_path, result)
+        done[result.key] = result
+        n_ok = sum(r.success for r in done.values())
+        bar.set_postfix(success=f"{n_ok}/{len(done)}")
+        bar.update(1)
+    bar.close()
+
+    results = [done[s.key] for s in specs]
+    summary = summarize(results, cfg)
+    atomic_write_json(out / "eval.json", summary)
+    atomic_write_text(out / "eval.md", to_markdown(summary))
+    return summary
+
+
+def summarize(results: Sequence[EpisodeResult], cfg: EvalConfig) -> dict:
+    per_task: dict[str, Any] = {}
+    for task in cfg.tasks:
+        rs = [r for r in results if r.task == task]
+        rates = [100.0 * np.mean([r.success for r in rs if r.repeat == k]) for k in range(cfg.repeats)]
+        per_task[task] = {
+            "success_rate_mean": float(np.mean(rates)),
+            "success_rate_std": float(np.std(rates)),
+            "per_repeat": [float(x) for x in rates],
+            "episodes": len(rs),
+            "failure_reasons": dict(Counter(r.reason for r in rs if not r.success)),
+            "mean_steps_success": float(np.mean([r.steps for r in rs if r.success])) if any(r.success for r in rs) else None,
+            "videos": [r.video for r in rs if r.video],
+        }
+    per_repeat_avg = [float(np.mean([per_task[t]["per_repeat"][k] for t in cfg.tasks])) for k in range(cfg.repeats)]
+    return {
+        "policy": cfg.policy,
+        "split": cfg.split,
+        "variant": cfg.variant,
+        "episodes_per_task": cfg.episodes,
+        "repeats": cfg.repeats,
+        "max_steps": cfg.max_steps,
+        "average": {"success_rate_mean": float(np.mean(per_repeat_avg)), "success_rate_std": float(np.std(per_repeat_avg))},
+        "tasks": per_task,
+        "failure_reasons": dict(Counter(r.reason for r in results if not r.success)),
+        "provenance": provenance(),
+    }
+
+
+def to_markdown(summary: dict) -> str:
+    lines = [
+        f"# Evaluation of `{summary['policy']}` (split: {summary['split']})",
+        "",
+        f"{summary['episodes_per_task']} episodes per task x {summary['repeats']} repeats, "
+        f"at most {summary['max_steps']} keyframe steps each. Success rate in %, mean +- std over repeats.",
+        "",
+        "| task | success rate | failure reasons |",
+        "|---|---|---|",
+    ]
+    for task, t in summary["tasks"].items():
+        reasons = ", ".join(f"{k}: {v}" for k, v in sorted(t["failure_reasons"].items())) or "-"
+        lines.append(f"| {task} | {t['success_rate_mean']:.1f} +- {t['success_rate_std']:.1f} | {reasons} |")
+    a = summary["average"]
+    lines.append(f"| **average** | **{a['success_rate_mean']:.1f} +- {a['success_rate_std']:.1f}** | |")
+    return "\n".join(lines) + "\n"
+
+
+def print_summary(summary: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"closed-loop success (%) — {summary['policy']} [{summary['split']}]")
+    table.add_column("task")
+    table.add_column("SR mean ± std", justify="right")
+    table.add_column("failures")
+    for task, t in summary["tasks"].items():
+        reasons = ", ".join(f"{k}:{v}" for k, v in sorted(t["failure_reasons"].items())) or "-"
+        table.add_row(task, f"{t['success_rate_mean']:.1f} ± {t['success_rate_std']:.1f}", reasons)
+    a = summary["average"]
+    table.add_row("average", f"{a['success_rate_mean']:.1f} ± {a['success_rate_std']:.1f}", "", style="bold")
+    Console().print(table)
+
+
+__all__ = ["ORACLE", "RANDOM", "EpisodeResult", "EvalConfig", "evaluate", "print_summary", "summarize", "to_markdown"]
