@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from rosa.cli.app import app
+from rosa.cli import data as _data  # noqa: F401,E402
+from rosa.cli import deploy as _deploy  # noqa: F401,E402
+from rosa.cli import evaluation as _evaluation  # noqa: F401,E402
+from rosa.cli import learn as _learn  # noqa: F401,E402
 
 # Importing each module attaches its commands to `app`.
 from rosa.cli import sim as _sim  # noqa: F401,E402
-from rosa.cli import data as _data  # noqa: F401,E402
-from rosa.cli import learn as _learn  # noqa: F401,E402
-from rosa.cli import evaluation as _evaluation  # noqa: F401,E402
-from rosa.cli import deploy as _deploy  # noqa: F401,E402
+from rosa.cli.app import app
 
 
 def main() -> None:

@@ -1,5 +1,150 @@
-"""CLI commands (data)."""
+"""CLI commands: ``rosa collect demos|states`` and ``rosa data mix|export-llava|show``."""
 
 from __future__ import annotations
 
-from rosa.cli.app import app  # noqa: F401
+from pathlib import Path
+
+import typer
+
+from rosa.cli.app import collect_app, data_app, fail
+
+
+@data_app.command("mix")
+def mix_cmd(
+    actions: Path = typer.Option(..., "--actions", help="Dataset of expert action samples."),
+    states: Path = typer.Option(..., "--states", help="Dataset of robot-state samples."),
+    out: Path = typer.Option(..., "--out", help="Where to write the mixed dataset."),
+    ratio: float = typer.Option(0.25, help="State samples per action sample (paper: 1:4 = 0.25)."),
+    seed: int = typer.Option(0, help="Seed of the state selection."),
+) -> None:
+    """Mix action and state data: round(ratio * #actions) states drawn without replacement."""
+    from rosa.data.mix import mix_dirs
+    from rosa.data.store import read_meta
+
+    try:
+        path = mix_dirs(actions, states, out, ratio=ratio, seed=seed)
+    except (ValueError, KeyError) as e:
+        fail(str(e))
+    m = read_meta(path)["mix"]
+    typer.echo(f"wrote {path}: {m['n_actions']} action + {m['n_states']} state samples (ratio {ratio}, seed {seed})")
+
+
+@data_app.command("export-llava")
+def export_llava_cmd(
+    dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
+    out: Path = typer.Option(..., "--out", help="Export directory (llava.json + images/)."),
+    bins: int = typer.Option(256, help="Number of bins per dimension."),
+    quantile: bool = typer.Option(False, "--quantile/--minmax", help="Use the q01/q99 bounds instead of min/max."),
+) -> None:
+    """Export as LLaVA conversation JSON with action tokens from the dataset's Bounds."""
+    from rosa.data.export import export_llava
+
+    try:
+        path = export_llava(dataset, out, bins=bins, quantile=quantile)
+    except (ValueError, KeyError) as e:
+        fail(str(e))
+    typer.echo(f"wrote {path / 'llava.json'}")
+
+
+@data_app.command("show")
+def show_cmd(
+    dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
+    out: Path = typer.Option(None, "--out", help="Contact sheet PNG (default: DATASET/contact_sheet.png)."),
+    n: int = typer.Option(16, "-n", help="Number of random samples on the contact sheet."),
+    seed: int = typer.Option(0, help="Seed of the sample choice."),
+) -> None:
+    """Print counts and Bounds; write a contact sheet of random samples with their targets drawn."""
+    from rosa.data.show import contact_sheet, print_summary
+
+    try:
+        meta = print_summary(dataset)
+        if meta.get("counts", {}).get("num_samples", 0) > 0:
+            png = contact_sheet(dataset, out or Path(dataset) / "contact_sheet.png", n=n, seed=seed)
+            typer.echo(f"contact sheet: {png}")
+    except (ValueError, KeyError) as e:
+        fail(str(e))
+
+
+def _tasks(tasks: str | None) -> tuple[str, ...] | None:
+    if tasks is None:
+        return None
+    names = tuple(t.strip() for t in tasks.split(",") if t.strip())
+    if not names:
+        fail("--tasks: expected a comma-separated list of task names")
+    return names
+
+
+@collect_app.command("demos")
+def collect_demos_cmd(
+    tasks: str = typer.Option(..., "--tasks", help="Comma-separated task names."),
+    episodes_per_task: int = typer.Option(10, "--episodes-per-task", help="Successful episodes kept per task."),
+    seed: int = typer.Option(0, help="Base seed; every episode's seed derives from it."),
+    out: Path = typer.Option(..., "--out", help="Dataset directory (resumable: rerun the same command)."),
+    image_size: int = typer.Option(128, "--image-size"),
+    dense_images: bool = typer.Option(
+        False, "--dense-images/--keyframe-images", help="Render every control step, or keyframes only."
+    ),
+    augment_every: int = typer.Option(0, "--augment-every", help="Also use every k-th frame between keyframes (0 = off)."),
+    workers: int = typer.Option(1, "--workers", help="Parallel worker processes (output does not depend on it)."),
+) -> None:
+    """Run the scripted experts, extract keyframes (paper Alg. 1) and store action samples."""
+    from rosa.data.episodes import DemoCollectionConfig, collect_demos
+    from rosa.data.store import read_meta
+
+    try:
+        cfg = DemoCollectionConfig(
+            tasks=_tasks(tasks),
+            episodes_per_task=episodes_per_task,
+            seed=seed,
+            out=str(out),
+            image_size=image_size,
+            dense_images=dense_images,
+            augment_every=augment_every,
+            workers=workers,
+        )
+        path = collect_demos(cfg)
+    except (ValueError, KeyError) as e:
+        fail(str(e))
+    meta = read_meta(path)
+    c = meta["collection"]
+    typer.echo(
+        f"wrote {path}: {meta['counts']['num_samples']} action samples from {c['episodes_kept']} episodes "
+        f"({c['episodes_dropped']} failed expert episodes dropped)"
+    )
+
+
+@collect_app.command("states")
+def collect_states_cmd(
+    scenes: str = typer.Option("relevant", "--scenes", help="relevant (task scenes) or irrelevant (no task objects)."),
+    num_scenes: int = typer.Option(10, "--num-scenes"),
+    samples_per_scene: int = typer.Option(20, "--samples-per-scene"),
+    seed: int = typer.Option(0, help="Base seed; every scene's seed derives from it."),
+    out: Path = typer.Option(..., "--out", help="Dataset directory (resumable: rerun the same command)."),
+    tasks: str = typer.Option(None, "--tasks", help="Comma-separated tasks whose scenes to use (relevant only)."),
+    image_size: int = typer.Option(128, "--image-size"),
+    on_push: str = typer.Option("reset", "--on-push", help="When a motion moves an object: reset or keep."),
+    workers: int = typer.Option(1, "--workers", help="Parallel worker processes (output does not depend on it)."),
+) -> None:
+    """Random safe motions in task (or irrelevant) scenes; store image + current state samples."""
+    from rosa.data.states import StateCollectionConfig, collect_states
+    from rosa.data.store import read_meta
+
+    try:
+        kwargs = {"tasks": _tasks(tasks)} if tasks else {}
+        cfg = StateCollectionConfig(
+            scenes=scenes,
+            num_scenes=num_scenes,
+            samples_per_scene=samples_per_scene,
+            seed=seed,
+            out=str(out),
+            image_size=image_size,
+            on_push=on_push,
+            workers=workers,
+            **kwargs,
+        )
+        path = collect_states(cfg)
+    except (ValueError, KeyError) as e:
+        fail(str(e))
+    meta = read_meta(path)
+    c = meta["collection"]
+    typer.echo(f"wrote {path}: {meta['counts']['num_samples']} state samples from {num_scenes} scenes; {c}")

@@ -1,5 +1,120 @@
-"""CLI commands (learn)."""
+"""CLI commands of the learning stage: ``rosa train``, ``rosa pretrain``, ``rosa plot``."""
 
 from __future__ import annotations
 
-from rosa.cli.app import app  # noqa: F401
+from pathlib import Path
+
+import typer
+
+from rosa.cli.app import app, fail
+
+
+@app.command("train")
+def train_cmd(
+    data: list[Path] = typer.Option(..., "--data", help="Dataset dir(s): expert actions, or a mixed dataset."),
+    out: Path = typer.Option(..., "--out", help="Run directory (rerun the same command to resume a killed run)."),
+    states: list[Path] = typer.Option(None, "--states", help="Robot-state dataset(s) mixed in on the fly."),
+    ratio: float = typer.Option(0.25, help="States per action when mixing on the fly (0.25 = the paper's 1:4)."),
+    fixed_states: bool = typer.Option(False, help="Draw the on-the-fly states once instead of every epoch."),
+    preset: str = typer.Option("xs", help="Model preset (rosa.model.presets); 'imagebc' = the Image-BC baseline."),
+    model: str = typer.Option("", help="'rosa' or 'imagebc' (default: from the preset)."),
+    init: Path = typer.Option(None, help="Start from this checkpoint (e.g. a `rosa pretrain` output)."),
+    lora: bool = typer.Option(False, help="Train LoRA adapters on the LM instead of all its weights."),
+    epochs: int = typer.Option(6, help="Epochs (paper: 6 in simulation)."),
+    steps: int = typer.Option(0, "--steps", help="Stop after this many optimizer steps (0: epochs decide)."),
+    lr: float = typer.Option(None, help="Peak learning rate (default: 2e-5 for pretrained hub models, else 1e-3)."),
+    warmup_ratio: float = typer.Option(0.03, help="Fraction of steps with linear warmup, then cosine decay."),
+    weight_decay: float = typer.Option(0.0, help="AdamW weight decay (not on biases and norms)."),
+    batch_size: int = typer.Option(16, help="Per-process batch size."),
+    grad_accum: int = typer.Option(1, help="Gradient accumulation steps."),
+    seed: int = typer.Option(0, help="The one seed of the run (split, order, init, state draws)."),
+    val_fraction: float = typer.Option(0.1, help="Fraction of episodes held out for validation."),
+    mixed_precision: str = typer.Option("auto", help="auto (bf16 on a GPU that has it), no, bf16, fp16."),
+    save_every: int = typer.Option(50, help="Save resumable state every N optimizer steps."),
+    overwrite: bool = typer.Option(False, help="Delete an existing run at --out first."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """Fine-tune a VLA (or Image-BC) on expert actions, with robot states mixed at an exact ratio."""
+    from rosa.train import TrainConfig, train
+
+    try:
+        cfg = TrainConfig(
+            data=tuple(str(d) for d in data),
+            out=str(out),
+            states=tuple(str(s) for s in states or ()),
+            ratio=ratio,
+            redraw_states=not fixed_states,
+            preset=preset,
+            model=model or ("imagebc" if preset == "imagebc" else "rosa"),
+            init=None if init is None else str(init),
+            lora=lora,
+            epochs=epochs,
+            max_steps=steps,
+            lr=lr,
+            warmup_ratio=warmup_ratio,
+            weight_decay=weight_decay,
+            batch_size=batch_size,
+            grad_accum=grad_accum,
+            seed=seed,
+            val_fraction=val_fraction,
+            mixed_precision=mixed_precision,
+            save_every_steps=save_every,
+            progress=progress,
+        )
+        run = train(cfg, overwrite=overwrite)
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        fail(str(e))
+        return
+    typer.echo(str(run))
+
+
+@app.command("pretrain")
+def pretrain_cmd(
+    out: Path = typer.Option(..., "--out", help="Output directory: data/ (the VQA set) and the checkpoint."),
+    preset: str = typer.Option("xs", help="Tiny model preset to pretrain."),
+    scenes: int = typer.Option(600, help="Simulated scenes to caption (each gives several questions)."),
+    epochs: int = typer.Option(4, help="Pretraining epochs."),
+    steps: int = typer.Option(0, "--steps", help="Stop after this many optimizer steps (0: epochs decide)."),
+    lr: float = typer.Option(1e-3, help="Peak learning rate."),
+    batch_size: int = typer.Option(32, help="Per-process batch size."),
+    seed: int = typer.Option(0, help="Seed of the scene generation and of training."),
+    workers: int = typer.Option(1, help="Processes rendering scenes."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """Vision-language pretraining on simulator VQA (no robot state, no actions): a start for `rosa train --init`."""
+    from rosa.model.pretrain import PretrainConfig, pretrain
+
+    try:
+        cfg = PretrainConfig(
+            out=str(out),
+            preset=preset,
+            scenes=scenes,
+            epochs=epochs,
+            max_steps=steps,
+            lr=lr,
+            batch_size=batch_size,
+            seed=seed,
+            workers=workers,
+            progress=progress,
+        )
+        ckpt = pretrain(cfg)
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        fail(str(e))
+        return
+    typer.echo(str(ckpt))
+
+
+@app.command("plot")
+def plot_cmd(
+    run: Path = typer.Argument(..., help="A training run directory (holds metrics.jsonl)."),
+    out: Path = typer.Option(None, help="PNG to write (default: RUN/curves.png)."),
+) -> None:
+    """Draw loss, learning-rate and validation curves of a run to RUN/curves.png."""
+    from rosa.plot import plot_run
+
+    try:
+        path = plot_run(run, out)
+    except (ValueError, FileNotFoundError) as e:
+        fail(str(e))
+        return
+    typer.echo(str(path))

@@ -1,1 +1,187 @@
-"""Coordinate-keeping vision tower registered with transformers Auto classes (model stage)."""
+"""A coordinate-keeping vision tower for the tiny presets: a CoordConv CNN whose output tokens are
+spatial-softmax keypoints.
+
+Why not a tiny ViT or global pooling: on a MuJoCo pick-and-place set-up (100 demos, 96 px) a tiny CLIP-ViT
+LLaVA and a globally pooled CNN both memorised the scenes and never localised the small cube/plate (13-16 cm
+error against a 15.4 cm predict-the-mean prior), while a small CNN with spatial-softmax keypoints reached
+1.9 cm. A keypoint *is* a coordinate: each of the ``K`` output tokens carries the expected image position
+``(x, y)`` of one learned feature detector (plus Fourier features of it, for resolution) and the features
+pooled under its attention map, so where things are survives into the language model.
+
+``pixel_values (B, 3, H, W)`` -> ``last_hidden_state (B, K, hidden_size)``. ``hidden_states`` holds the
+embedded keypoint tokens and the final tokens, so LLaVA's ``vision_feature_layer=-1`` (with strategy
+``"full"``: there is no CLS token) selects the output. The classes are registered with ``AutoConfig`` /
+``AutoModel`` on import (``import rosa`` does it), so a saved LLaVA checkpoint that contains this tower reloads
+with ``LlavaForConditionalGeneration.from_pretrained``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+from transformers import AutoConfig, AutoModel, PretrainedConfig, PreTrainedModel
+from transformers import initialization as init
+from transformers.modeling_outputs import BaseModelOutputWithPooling
+
+MODEL_TYPE = "rosa_keypoint_vision"
+
+
+class KeypointVisionConfig(PretrainedConfig):
+    """Configuration of :class:`KeypointVisionModel` (fields are the tower's hyper-parameters)."""
+
+    model_type = MODEL_TYPE
+
+    image_size: int = 96
+    num_channels: int = 3
+    channels: list[int] | tuple[int, ...] = (32, 64, 64, 128)
+    strides: list[int] | tuple[int, ...] = (2, 2, 1, 2)
+    num_keypoints: int = 32
+    hidden_size: int = 128
+    fourier_bands: int = 4
+    num_groups: int = 8
+    initializer_range: float = 0.02
+
+    @property
+    def num_image_tokens(self) -> int:
+        return int(self.num_keypoints)
+
+    @property
+    def feature_map_size(self) -> int:
+        s = int(self.image_size)
+        for st in self.strides:
+            s = (s + 2 - 3) // int(st) + 1  # 3x3 conv, padding 1
+        return s
+
+
+def coordinate_grid(h: int, w: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """``(2, h, w)`` pixel-centre coordinates in ``[-1, 1]``: channel 0 is x (columns), 1 is y (rows)."""
+    ys = (torch.arange(h, device=device, dtype=dtype) + 0.5) / h * 2 - 1
+    xs = (torch.arange(w, device=device, dtype=dtype) + 0.5) / w * 2 - 1
+    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
+    return torch.stack([gx, gy])
+
+
+class _ConvBlock(nn.Module):
+    def __init__(self, c_in: int, c_out: int, stride: int, groups: int) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(c_in, c_out, 3, stride=stride, padding=1)
+        self.norm = nn.GroupNorm(math.gcd(groups, c_out), c_out)
+        self.act = nn.GELU()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.act(self.norm(self.conv(x)))
+
+
+class KeypointVisionModel(PreTrainedModel):
+    """CoordConv CNN -> spatial-softmax keypoints -> one token per keypoint."""
+
+    config_class = KeypointVisionConfig
+    config: KeypointVisionConfig
+    base_model_prefix = "keypoint_vision"
+    main_input_name = "pixel_values"
+    input_modalities = ("image",)
+    _no_split_modules = ["KeypointVisionModel"]
+
+    def __init__(self, config: KeypointVisionConfig) -> None:
+        super().__init__(config)
+        chans = [int(c) for c in config.channels]
+        blocks: list[nn.Module] = []
+        c_in = config.num_channels + 2  # + CoordConv x/y channels
+        for i, (c, s) in enumerate(zip(chans, config.strides, strict=True)):
+            # Coordinates again before the last block, so the keypoint detectors can be position-aware.
+            extra = 2 if i == len(chans) - 1 and i > 0 else 0
+            blocks.append(_ConvBlock(c_in + extra, c, int(s), config.num_groups))
+            c_in = c
+        self.blocks = nn.ModuleList(blocks)
+        k, d, c_last = config.num_keypoints, config.hidden_size, chans[-1]
+        self.keypoint_logits = nn.Conv2d(c_last, k, 1)
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+        n_coord = 2 + 4 * config.fourier_bands
+        self.token_embed = nn.Linear(n_coord + c_last, d)
+        self.keypoint_id = nn.Parameter(torch.zeros(k, d))
+        self.mlp_norm = nn.LayerNorm(d)
+        self.mlp = nn.Sequential(nn.Linear(d, 2 * d), nn.GELU(), nn.Linear(2 * d, d))
+        self.out_norm = nn.LayerNorm(d)
+        self.register_buffer(
+            "fourier_freqs", (2.0 ** torch.arange(config.fourier_bands)) * math.pi, persistent=False
+        )
+        self.post_init()
+
+    def _init_weights(self, module: nn.Module) -> None:
+        super()._init_weights(module)
+        if isinstance(module, nn.Conv2d):
+            init.kaiming_normal_(module.weight, nonlinearity="relu")
+        elif isinstance(module, KeypointVisionModel):
+            init.zeros_(module.log_temperature)
+            init.normal_(module.keypoint_id, std=self.config.initializer_range)
+            init.copy_(
+                module.fourier_freqs,
+                (2.0 ** torch.arange(self.config.fourier_bands, dtype=torch.float32)) * math.pi,
+            )
+
+    def get_input_embeddings(self) -> nn.Module:
+        return self.blocks[0].conv
+
+    def keypoints(self, pixel_values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(xy (B, K, 2) in [-1, 1], pooled features (B, K, C))``."""
+        x = pixel_values.to(self.keypoint_logits.weight.dtype)
+        last = len(self.blocks) - 1
+        for i, block in enumerate(self.blocks):
+            if i == 0 or (i == last and i > 0):
+                grid = coordinate_grid(x.shape[-2], x.shape[-1], x.device, x.dtype)
+                x = torch.cat([x, grid.expand(x.shape[0], -1, -1, -1)], dim=1)
+            x = block(x)
+        b, c, h, w = x.shape
+        logits = self.keypoint_logits(x).flatten(2) * torch.exp(self.log_temperature)  # (B, K, h*w)
+        attn = torch.softmax(logits.float(), dim=-1).to(x.dtype)
+        grid = coordinate_grid(h, w, x.device, x.dtype).flatten(1)  # (2, h*w)
+        xy = attn @ grid.T  # (B, K, 2): expected coordinates
+        pooled = attn @ x.flatten(2).transpose(1, 2)  # (B, K, C)
+        return xy, pooled
+
+    def forward(
+        self,
+        pixel_values: torch.Tensor,
+        output_hidden_states: bool | int | list[int] | None = None,
+        return_dict: bool | None = None,
+        **kwargs,
+    ) -> BaseModelOutputWithPooling | tuple:
+        # LLaVA passes output_hidden_states=<vision_feature_layer> (an index or list); hidden_states is cheap
+        # here, so it is always returned in full and indexing by any of those works.
+        if pixel_values.ndim != 4 or pixel_values.shape[1] != self.config.num_channels:
+            raise ValueError(
+                f"KeypointVisionModel: expected pixel_values (B, {self.config.num_channels}, H, W), "
+                f"got {tuple(pixel_values.shape)}"
+            )
+        xy, pooled = self.keypoints(pixel_values)
+        ang = xy.unsqueeze(-1) * self.fourier_freqs.to(xy.dtype)  # (B, K, 2, bands)
+        coord = torch.cat([xy, torch.sin(ang).flatten(2), torch.cos(ang).flatten(2)], dim=-1)
+        h0 = self.token_embed(torch.cat([coord, pooled], dim=-1)) + self.keypoint_id
+        h1 = self.out_norm(h0 + self.mlp(self.mlp_norm(h0)))
+        out = BaseModelOutputWithPooling(last_hidden_state=h1, pooler_output=h1.mean(1), hidden_states=(h0, h1))
+        if return_dict is False:
+            return out.to_tuple()
+        return out
+
+
+def num_image_tokens(vision_config: PretrainedConfig, strategy: str) -> int:
+    """How many visual tokens per image a tower gives LLaVA (the number of ``<image>`` placeholders)."""
+    if isinstance(vision_config, KeypointVisionConfig):
+        return vision_config.num_image_tokens
+    patch = int(vision_config.patch_size)
+    n = (int(vision_config.image_size) // patch) ** 2
+    has_cls = vision_config.model_type.startswith("clip")
+    return n + (1 if has_cls and strategy == "full" else 0)
+
+
+def _register() -> None:
+    try:
+        AutoConfig.register(MODEL_TYPE, KeypointVisionConfig)
+        AutoModel.register(KeypointVisionConfig, KeypointVisionModel)
+    except ValueError:  # already registered (module re-imported)
+        pass
+
+
+_register()

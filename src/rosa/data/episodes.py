@@ -1,0 +1,307 @@
+"""Expert demonstrations -> action samples: run the scripted experts, record dense trajectories, cut keyframes.
+
+An :class:`Episode` is one expert run recorded per control step (TCP pose + commanded gripper, joint
+velocities; images at every step or only where needed). Its keyframes (paper Alg. 1, :mod:`rosa.data.keyframes`)
+turn it into samples: the image at keyframe ``k_j``, the task instruction, and as target the 7-DoF pose of the
+next keyframe ``k_{j+1}`` (``kind="action"``). With ``augment_every = m > 0`` every m-th frame between two
+keyframes is an extra sample with the same target (PerAct's "demo augmentation").
+
+``merge_duplicates`` (default on): at a gripper change Algorithm 1 marks the arrival frame and both frames
+around the change, all at the same pose; a transition between two keyframes with the same pose and gripper
+would teach "stay where you are". Such repeated keyframes are merged into the first, so every sample's
+target differs from its current pose (in position, orientation or gripper).
+
+Collection (:func:`collect_demos`) is one unit per (task, episode slot). A slot tries seeds derived from
+(base seed, task, slot, attempt) until the expert succeeds (at most ``max_attempts``); failed attempts are
+dropped and counted. The result does not depend on the number of worker processes, and a killed collection
+resumes where it stopped (:mod:`rosa.data.store`).
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rosa.core import GRIPPER_DIM, Sample, euler_to_mat, rotation_angle_between
+from rosa.data.keyframes import DEFAULT_EPS, PERACT_DELTA, extract_keyframes, extract_keyframes_peract
+
+KEYFRAME_METHODS = ("alg1", "peract")
+DUPLICATE_POS_TOL = 2e-3  # m
+DUPLICATE_ROT_TOL = np.deg2rad(2.0)
+
+
+@dataclass
+class Episode:
+    """One recorded expert episode: ``T`` frames, frame 0 = the state right after reset."""
+
+    task: str
+    variation: str
+    instruction: str
+    index: int
+    seed: int
+    poses: np.ndarray  # float32 (T, 7): TCP pose read back + commanded gripper, per control step
+    joint_velocities: np.ndarray  # float32 (T, 7)
+    images: dict[int, np.ndarray] = field(default_factory=dict)  # frame -> uint8 (H, W, 3)
+    success: bool = False
+
+    def __post_init__(self) -> None:
+        self.poses = np.asarray(self.poses, dtype=np.float32).reshape(-1, 7)
+        self.joint_velocities = np.asarray(self.joint_velocities, dtype=np.float32)
+        if len(self.joint_velocities) != len(self.poses):
+            raise ValueError(
+                f"Episode: {len(self.poses)} poses but {len(self.joint_velocities)} joint velocity rows"
+            )
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+
+def episode_keyframes(ep: Episode, method: str = "alg1", eps: float = DEFAULT_EPS, delta: float = PERACT_DELTA) -> list[int]:
+    """Keyframes of an episode by Algorithm 1 (positions + gripper) or PerAct (joint velocities + gripper)."""
+    if method == "alg1":
+        return extract_keyframes(ep.poses[:, :3], ep.poses[:, GRIPPER_DIM], eps=eps)
+    if method == "peract":
+        return extract_keyframes_peract(ep.joint_velocities, ep.poses[:, GRIPPER_DIM], delta=delta)
+    raise ValueError(f"keyframe method: expected one of {KEYFRAME_METHODS}, got {method!r}")
+
+
+def _same_pose(a: np.ndarray, b: np.ndarray) -> bool:
+    return (
+        float(np.linalg.norm(a[:3] - b[:3])) < DUPLICATE_POS_TOL
+        and rotation_angle_between(euler_to_mat(a[3:6]), euler_to_mat(b[3:6])) < DUPLICATE_ROT_TOL
+        and (a[GRIPPER_DIM] >= 0.5) == (b[GRIPPER_DIM] >= 0.5)
+    )
+
+
+def merge_duplicate_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[int]:
+    """Drop each keyframe whose pose and gripper equal those of the keyframe kept before it."""
+    out = [keyframes[0]]
+    for k in keyframes[1:]:
+        if not _same_pose(poses[out[-1]], poses[k]):
+            out.append(k)
+    if len(out) == 1 and len(keyframes) > 1:  # the arm never moved: keep start and end
+        out.append(keyframes[-1])
+    return out
+
+
+def sample_frames(keyframes: list[int], augment_every: int = 0) -> list[tuple[int, int]]:
+    """(observation frame, target keyframe) pairs: each keyframe but the last, plus augmentation frames."""
+    if augment_every < 0:
+        raise ValueError(f"augment_every must be >= 0, got {augment_every}")
+    pairs = []
+    for a, b in zip(keyframes[:-1], keyframes[1:], strict=True):
+        pairs.append((a, b))
+        if augment_every:
+            pairs.extend((i, b) for i in range(a + augment_every, b, augment_every))
+    return pairs
+
+
+def samples_from_episode(ep: Episode, keyframes: list[int], augment_every: int = 0) -> list[Sample]:
+    """Action samples of an episode (see the module docstring); needs ``ep.images`` at every observation frame."""
+    out = []
+    for obs, tgt in sample_frames(keyframes, augment_every):
+        if obs not in ep.images:
+            raise KeyError(f"episode {ep.index} of {ep.task!r}: no image recorded at frame {obs}")
+        out.append(
+            Sample(
+                image=ep.images[obs],
+                instruction=ep.instruction,
+                target=ep.poses[tgt],
+                kind="action",
+                task=ep.task,
+                variation=ep.variation,
+                episode=ep.index,
+                step=obs,
+                scene=f"{ep.task}/seed{ep.seed}",
+            )
+        )
+    return out
+
+
+# --------------------------------------------------------------------------- collection
+@dataclass(frozen=True)
+class DemoCollectionConfig:
+    """Everything that determines a demo dataset (``workers`` and ``out`` do not change its content)."""
+
+    tasks: tuple[str, ...]
+    episodes_per_task: int = 10
+    seed: int = 0
+    out: str = ""
+    image_size: int = 128
+    dense_images: bool = False  # render every control step (slow) instead of only the sample frames
+    augment_every: int = 0
+    keyframe_method: str = "alg1"
+    eps: float = DEFAULT_EPS
+    merge_duplicates: bool = True
+    max_attempts: int = 5  # seeds tried per episode slot before giving up on it
+    max_keyframe_steps: int = 40  # expert actions per episode before it counts as failed
+    variation: str | None = None  # None: the task's variations at random per episode
+    split: str = "train"
+    workers: int = 1
+
+    def plan(self) -> dict[str, Any]:
+        from rosa.io import to_jsonable
+
+        d = to_jsonable(self)
+        for k in ("out", "workers"):
+            d.pop(k)
+        d["kind"] = "demos"
+        return d
+
+
+@dataclass(frozen=True)
+class DemoUnit:
+    index: int
+    task: str
+    slot: int
+
+
+def _check_demo_config(cfg: DemoCollectionConfig) -> None:
+    from rosa.sim import TASKS  # the registry of benchmark tasks
+
+    if not cfg.tasks:
+        raise ValueError("collect demos: no tasks given")
+    unknown = [t for t in cfg.tasks if t not in TASKS]
+    if unknown:
+        raise KeyError(f"collect demos: unknown task(s) {unknown}; known tasks: {sorted(TASKS)}")
+    if len(set(cfg.tasks)) != len(cfg.tasks):
+        raise ValueError(f"collect demos: tasks repeated in {list(cfg.tasks)}")
+    if cfg.episodes_per_task < 1:
+        raise ValueError(f"collect demos: episodes_per_task must be >= 1, got {cfg.episodes_per_task}")
+    if cfg.keyframe_method not in KEYFRAME_METHODS:
+        raise ValueError(f"collect demos: keyframe_method must be one of {KEYFRAME_METHODS}, got {cfg.keyframe_method!r}")
+    if cfg.max_attempts < 1 or cfg.augment_every < 0 or cfg.eps <= 0:
+        raise ValueError("collect demos: max_attempts >= 1, augment_every >= 0 and eps > 0 required")
+    if cfg.workers < 1:
+        raise ValueError(f"collect demos: workers must be >= 1, got {cfg.workers}")
+    if not cfg.out:
+        raise ValueError("collect demos: no output directory (out) given")
+
+
+def derive_seed(*parts: int | str) -> int:
+    """A 31-bit seed from a base seed and names/indices (names hashed stably with crc32)."""
+    ints = [zlib.crc32(p.encode()) if isinstance(p, str) else int(p) for p in parts]
+    return int(np.random.SeedSequence(ints).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+_ENVS: dict[tuple, Any] = {}
+
+
+def cached_env(task: str, image_size: int, split: str, record_dense: bool = True, variation: str | None = None):
+    """One env per (task, size, split, ...) per process: building a MuJoCo world costs far more than a reset."""
+    key = (task, image_size, split, record_dense, variation)
+    env = _ENVS.get(key)
+    if env is None:
+        from rosa.sim import make_env
+
+        env = make_env(task, variation=variation, image_size=image_size, split=split, record_dense=record_dense)
+        _ENVS[key] = env
+    return env
+
+
+def run_expert_episode(cfg: DemoCollectionConfig, task: str, index: int, seed: int) -> Episode:
+    """Run the task's scripted expert once with ``seed`` and record it densely (images added later)."""
+    env = cached_env(task, cfg.image_size, cfg.split, True, cfg.variation)
+    obs, info = env.reset(seed=seed)
+    poses = [np.asarray(obs["state"], dtype=np.float32)]
+    qd = [np.zeros(7, dtype=np.float32)]
+    images: dict[int, np.ndarray] = {0: obs["image"]}
+    sim_states = [env.get_sim_state()] if not cfg.dense_images else []
+    expert = env.expert()
+    success = False
+    for _ in range(cfg.max_keyframe_steps):
+        action = expert.next_action(env)
+        if action is None:
+            break
+        obs, _, terminated, truncated, info = env.step(action)
+        for fr in info["trajectory"]:
+            poses.append(np.asarray(fr["pose"], dtype=np.float32))
+            qd.append(np.asarray(fr["qvel"], dtype=np.float32))
+            if cfg.dense_images:
+                images[len(poses) - 1] = fr["image"]
+            else:
+                sim_states.append(fr["sim_state"])
+        if info.get("success"):
+            success = True
+        if terminated or truncated or success:
+            break
+    ep = Episode(
+        task=task,
+        variation=str(info.get("variation", "")),
+        instruction=str(obs["instruction"]),
+        index=index,
+        seed=seed,
+        poses=np.stack(poses),
+        joint_velocities=np.stack(qd),
+        images=images,
+        success=success,
+    )
+    ep._sim_states = sim_states  # type: ignore[attr-defined]  # for rendering at chosen frames
+    return ep
+
+
+def demo_unit_work(cfg: DemoCollectionConfig, unit: DemoUnit) -> tuple[list[Sample], dict]:
+    """One episode slot: try derived seeds until the expert succeeds; return its samples and a record."""
+    failed: list[int] = []
+    for attempt in range(cfg.max_attempts):
+        seed = derive_seed(cfg.seed, unit.task, unit.slot, attempt)
+        ep = run_expert_episode(cfg, unit.task, unit.slot, seed)
+        if not ep.success:
+            failed.append(seed)
+            continue
+        keys = episode_keyframes(ep, cfg.keyframe_method, cfg.eps)
+        raw_keys = len(keys)
+        if cfg.merge_duplicates:
+            keys = merge_duplicate_keyframes(ep.poses, keys)
+        if not cfg.dense_images:
+            env = cached_env(unit.task, cfg.image_size, cfg.split, True, cfg.variation)
+            for obs_frame, _ in sample_frames(keys, cfg.augment_every):
+                if obs_frame not in ep.images:
+                    ep.images[obs_frame] = env.render_sim_state(ep._sim_states[obs_frame])  # type: ignore[attr-defined]
+        samples = samples_from_episode(ep, keys, cfg.augment_every)
+        return samples, {
+            "task": unit.task,
+            "slot": unit.slot,
+            "seed": seed,
+            "variation": ep.variation,
+            "frames": len(ep),
+            "keyframes": keys,
+            "keyframes_before_merge": raw_keys,
+            "failed_seeds": failed,
+        }
+    return [], {"task": unit.task, "slot": unit.slot, "seed": None, "failed_seeds": failed}
+
+
+def collect_demos(config: DemoCollectionConfig, progress: bool = True) -> Path:
+    """Collect (or resume collecting) expert demos into ``config.out``; returns the dataset directory."""
+    from rosa.data.store import ShardedWriter, run_units
+
+    _check_demo_config(config)
+    n = config.episodes_per_task
+    units = [DemoUnit(j * n + k, task, k) for j, task in enumerate(config.tasks) for k in range(n)]
+    writer = ShardedWriter(config.out, config.plan(), len(units))
+    if not writer.complete:
+        run_units(writer, units, partial(demo_unit_work, config), config.workers, desc="demos", progress=progress)
+        infos = writer.unit_infos()
+        dropped = sum(len(r["failed_seeds"]) for r in infos)
+        kept = sum(1 for r in infos if r["seed"] is not None)
+        env = cached_env(config.tasks[0], config.image_size, config.split, True, config.variation)
+        writer.finalize(
+            {
+                "collection": {
+                    "kind": "demos",
+                    "episodes_kept": kept,
+                    "episodes_dropped": dropped,
+                    "slots_without_success": sum(1 for r in infos if r["seed"] is None),
+                    "episodes": infos,
+                },
+                "seeds": {"base": config.seed, "episodes": [r["seed"] for r in infos]},
+                "camera": {"matrix": np.asarray(env.camera_matrix()).tolist(), "image_size": config.image_size},
+            }
+        )
+    return Path(config.out)

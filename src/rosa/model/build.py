@@ -1,0 +1,335 @@
+"""Build, save and load ROSA models: ``build_vla`` / ``build_imagebc`` -> ``(model, processor)``.
+
+A VLA is a ``transformers.LlavaForConditionalGeneration``: vision tower -> 2-layer GELU MLP projector ->
+Qwen2 causal LM (paper Sec. 3.2-3.3). Its three parts are made separately and assembled in one way:
+
+* vision tower: ``ModelConfig.vision_id`` (hub id or local dir, loaded with ``from_pretrained``; a full
+  CLIP/SigLIP checkpoint contributes its vision half) or, without one, from config -- the keypoint CNN
+  (:mod:`rosa.model.tower`) or a tiny CLIP/SigLIP ViT;
+* language model: ``ModelConfig.lm_id`` (its tokenizer comes along, ROSA tokens are appended and the
+  embeddings resized) or a from-config Qwen2 with a BPE tokenizer trained on the instruction corpus;
+* projector: always new.
+
+``ModelConfig.llava_id`` loads a whole LLaVA checkpoint (and its tokenizer) instead. A checkpoint written by
+:func:`save_vla` is self-contained (weights, tokenizer, bounds.json, rosa_processor.json with the prompt
+template and image preprocessing) and reloads with :func:`load_vla` -- or, for the model alone, with
+``LlavaForConditionalGeneration.from_pretrained`` after ``import rosa``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+from transformers import (
+    AutoConfig,
+    AutoModel,
+    AutoModelForCausalLM,
+    AutoTokenizer,
+    CLIPVisionConfig,
+    LlavaConfig,
+    LlavaForConditionalGeneration,
+    PretrainedConfig,
+    PreTrainedModel,
+    PreTrainedTokenizerBase,
+    Qwen2Config,
+    Qwen2ForCausalLM,
+    SiglipVisionConfig,
+)
+from transformers.models.llava.modeling_llava import LlavaMultiModalProjector
+
+from rosa.core import Bounds
+from rosa.io import atomic_dir, atomic_write_json
+from rosa.model.config import ModelConfig
+from rosa.model.processor import CLIP_MEAN, CLIP_STD, HALF, ImageBCProcessor, ImageConfig, RosaProcessor
+from rosa.model.text import SpecialIds, add_rosa_tokens, build_tiny_tokenizer, instruction_corpus
+from rosa.model.tower import KeypointVisionConfig, num_image_tokens
+
+_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
+
+
+# --------------------------------------------------------------------------- parts
+def _vision_from_config(cfg: ModelConfig) -> PreTrainedModel:
+    if cfg.tower == "keypoint":
+        k = cfg.keypoint
+        vc: PretrainedConfig = KeypointVisionConfig(
+            image_size=cfg.image_size, channels=list(k.channels), strides=list(k.strides),
+            num_keypoints=k.num_keypoints, hidden_size=k.hidden_size, fourier_bands=k.fourier_bands,
+        )
+    else:
+        v = cfg.vit
+        klass = CLIPVisionConfig if cfg.tower == "clip" else SiglipVisionConfig
+        vc = klass(
+            image_size=cfg.image_size, patch_size=v.patch_size, hidden_size=v.hidden_size,
+            num_hidden_layers=v.num_layers, num_attention_heads=v.num_heads, intermediate_size=v.intermediate_size,
+        )
+    return AutoModel.from_config(vc)
+
+
+def load_vision_tower(name_or_path: str, dtype: torch.dtype = torch.float32) -> PreTrainedModel:
+    """A vision tower from a hub id or local dir; for a dual-encoder (CLIP/SigLIP) checkpoint, its vision half."""
+    full = AutoConfig.from_pretrained(name_or_path)
+    vc = getattr(full, "vision_config", None) or full
+    klass = AutoModel._model_mapping[type(vc)]
+    return klass.from_pretrained(name_or_path, dtype=dtype)
+
+
+def _image_config(vision: PreTrainedModel, cfg: ModelConfig) -> ImageConfig:
+    """Image size from the tower's own config; normalisation from the checkpoint's preprocessor if it has one."""
+    size = int(vision.config.image_size)
+    if isinstance(vision.config, KeypointVisionConfig):
+        return ImageConfig(size, HALF, HALF)
+    source = cfg.llava_id or cfg.vision_id
+    if source is not None:
+        pre = _preprocessor_json(source)
+        if pre and "image_mean" in pre and "image_std" in pre:
+            return ImageConfig(size, tuple(pre["image_mean"]), tuple(pre["image_std"]))
+    return ImageConfig(size, CLIP_MEAN, CLIP_STD) if "clip" in vision.config.model_type else ImageConfig(size)
+
+
+def _preprocessor_json(name_or_path: str) -> dict | None:
+    path = Path(name_or_path) / "preprocessor_config.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    if Path(name_or_path).exists():
+        return None
+    try:  # a hub id: use the cache only, never the network
+        from huggingface_hub import hf_hub_download
+
+        return json.loads(Path(hf_hub_download(name_or_path, "preprocessor_config.json", local_files_only=True)).read_text())
+    except Exception:  # noqa: BLE001 - no cached preprocessor config: fall back to the tower family's defaults
+        return None
+
+
+def _tiny_lm(cfg: ModelConfig, tokenizer: PreTrainedTokenizerBase) -> Qwen2ForCausalLM:
+    m = cfg.lm
+    qc = Qwen2Config(
+        vocab_size=len(tokenizer), hidden_size=m.hidden_size, intermediate_size=m.intermediate_size,
+        num_hidden_layers=m.num_layers, num_attention_heads=m.num_heads, num_key_value_heads=m.num_kv_heads,
+        max_position_embeddings=m.max_position_embeddings, tie_word_embeddings=m.tie_word_embeddings,
+        pad_token_id=tokenizer.pad_token_id, bos_token_id=tokenizer.bos_token_id, eos_token_id=tokenizer.eos_token_id,
+    )
+    return Qwen2ForCausalLM(qc)
+
+
+def _init_new_token_rows(model: LlavaForConditionalGeneration, old_len: int, new_ids: Sequence[int]) -> None:
+    """Give appended tokens the mean embedding of the existing vocabulary (a neutral start)."""
+    if not new_ids:
+        return
+    idx = torch.tensor(sorted(new_ids))
+    with torch.no_grad():
+        for emb in {model.get_input_embeddings().weight, model.get_output_embeddings().weight}:
+            emb[idx] = emb[:old_len].mean(0, keepdim=True).to(emb.dtype)
+
+
+def _extend_vocab(
+    model: LlavaForConditionalGeneration, tokenizer: PreTrainedTokenizerBase, bins: int
+) -> None:
+    """Append ROSA's tokens to a pretrained vocabulary and resize the embeddings; old ids are untouched."""
+    old_len = len(tokenizer)
+    add_rosa_tokens(tokenizer, bins)
+    new_ids = list(range(old_len, len(tokenizer)))
+    rows = model.get_input_embeddings().weight.shape[0]
+    # Checkpoints often pad the embedding matrix beyond the tokenizer (Qwen2.5: 152064 rows, 151665 tokens);
+    # never shrink it, only grow it when the new ids do not fit.
+    if len(tokenizer) > rows:
+        model.resize_token_embeddings(len(tokenizer), mean_resizing=False)
+    _init_new_token_rows(model, old_len, new_ids)
+
+
+def _assemble(
+    cfg: ModelConfig, vision: PreTrainedModel, lm: PreTrainedModel, image_token_id: int
+) -> LlavaForConditionalGeneration:
+    lc = LlavaConfig(
+        vision_config=vision.config.to_dict(),
+        text_config=lm.config.to_dict(),
+        image_token_index=image_token_id,
+        image_seq_length=num_image_tokens(vision.config, cfg.vision_feature_select_strategy),
+        projector_hidden_act=cfg.projector_act,
+        vision_feature_layer=cfg.vision_feature_layer,
+        vision_feature_select_strategy=cfg.vision_feature_select_strategy,
+        tie_word_embeddings=bool(lm.config.tie_word_embeddings),
+    )
+    # Build the shell without allocating or initialising weights, then plug in the (loaded or fresh) parts.
+    with torch.device("meta"):
+        model = LlavaForConditionalGeneration(lc)
+    model.model.vision_tower = vision
+    model.model.language_model = lm.model
+    model.lm_head = lm.lm_head
+    projector = LlavaMultiModalProjector(lc)
+    model.model.multi_modal_projector = projector.to(next(lm.parameters()).dtype)
+    if lm.config.tie_word_embeddings:
+        model.lm_head.weight = model.model.language_model.embed_tokens.weight
+    meta = [n for n, p in [*model.named_parameters(), *model.named_buffers()] if p.is_meta]
+    if meta:
+        raise RuntimeError(f"build_vla: parameters left uninitialised: {meta[:5]}")
+    return model
+
+
+def _apply_training_options(model: nn.Module, cfg: ModelConfig) -> nn.Module:
+    if cfg.freeze_vision:
+        for p in model.model.vision_tower.parameters():
+            p.requires_grad_(False)
+    if cfg.lora is None:
+        return model
+    from peft import LoraConfig, get_peft_model
+
+    names = "|".join(cfg.lora.target_modules)
+    lora = LoraConfig(
+        r=cfg.lora.r, lora_alpha=cfg.lora.alpha, lora_dropout=cfg.lora.dropout,
+        # Only the language model's projections (not the vision tower's q/k/v).
+        target_modules=rf".*language_model.*\.({names})",
+    )
+    peft_model = get_peft_model(model, lora)
+    for p in peft_model.base_model.model.model.multi_modal_projector.parameters():
+        p.requires_grad_(True)
+    return peft_model
+
+
+# --------------------------------------------------------------------------- public API
+def build_vla(
+    cfg: ModelConfig, bounds: Bounds, instructions: Sequence[str] = ()
+) -> tuple[nn.Module, RosaProcessor]:
+    """A LLaVA VLA and its processor; ``instructions`` feed the tiny tokenizer's corpus (unused when pretrained).
+
+    With ``cfg.lora`` the model is a peft ``PeftModel`` (LoRA on the LM, projector trainable);
+    :func:`save_vla` merges it into a plain LLaVA checkpoint.
+    """
+    if cfg.arch != "llava":
+        raise ValueError(f"build_vla: expected a config with arch='llava', got {cfg.arch!r} (use build_imagebc)")
+    if not isinstance(bounds, Bounds):
+        raise TypeError(f"build_vla: expected rosa.core.Bounds, got {type(bounds).__name__}")
+    dtype = _DTYPES[cfg.dtype]
+    if cfg.llava_id is not None:
+        model = LlavaForConditionalGeneration.from_pretrained(cfg.llava_id, dtype=dtype)
+        tokenizer = AutoTokenizer.from_pretrained(cfg.llava_id)
+        _extend_vocab(model, tokenizer, cfg.bins)
+        ids = SpecialIds.of(tokenizer, cfg.bins)
+        model.config.image_token_id = ids.image
+        model.config.vision_feature_layer = cfg.vision_feature_layer
+        model.config.vision_feature_select_strategy = cfg.vision_feature_select_strategy
+        vision = model.model.vision_tower
+        model.config.image_seq_length = num_image_tokens(vision.config, cfg.vision_feature_select_strategy)
+    else:
+        vision = load_vision_tower(cfg.vision_id, dtype) if cfg.vision_id else _vision_from_config(cfg).to(dtype)
+        if cfg.lm_id:
+            lm = AutoModelForCausalLM.from_pretrained(cfg.lm_id, dtype=dtype)
+            tokenizer = AutoTokenizer.from_pretrained(cfg.lm_id)
+        else:
+            tokenizer = build_tiny_tokenizer(instruction_corpus(instructions), bins=cfg.bins)
+            lm = _tiny_lm(cfg, tokenizer).to(dtype)
+        ids_before = len(tokenizer)
+        model = _assemble(cfg, vision, lm, image_token_id=0)
+        if cfg.lm_id:
+            _extend_vocab(model, tokenizer, cfg.bins)
+        elif len(tokenizer) != ids_before:
+            raise RuntimeError("build_vla: tiny tokenizer changed size during assembly")
+        model.config.image_token_id = SpecialIds.of(tokenizer, cfg.bins).image
+    if model.get_input_embeddings().weight.shape[0] < len(tokenizer):
+        raise RuntimeError("build_vla: embedding matrix smaller than the tokenizer")
+    model.config.get_text_config().vocab_size = model.get_input_embeddings().weight.shape[0]
+    processor = RosaProcessor(
+        tokenizer=tokenizer,
+        bounds=bounds,
+        image=_image_config(vision, cfg),
+        num_image_tokens=int(model.config.image_seq_length),
+        bins=cfg.bins,
+        model_config=cfg.to_dict(),
+    )
+    return _apply_training_options(model, cfg), processor
+
+
+def build_imagebc(
+    cfg: ModelConfig, bounds: Bounds, instructions: Sequence[str] = ()
+) -> tuple[nn.Module, ImageBCProcessor]:
+    """The Image-BC reference model and its processor (same data and policy API as the VLA)."""
+    from rosa.model.imagebc import ImageBCConfig, ImageBCModel
+
+    if cfg.arch != "imagebc":
+        raise ValueError(f"build_imagebc: expected a config with arch='imagebc', got {cfg.arch!r}")
+    tokenizer = build_tiny_tokenizer(instruction_corpus(instructions), bins=cfg.bins)
+    vision = _vision_from_config(cfg)
+    bc = ImageBCConfig(
+        vision_config=vision.config.to_dict(), vocab_size=len(tokenizer), pad_token_id=tokenizer.pad_token_id,
+        text_hidden_size=cfg.lm.hidden_size, head_hidden=cfg.head_hidden, gripper_loss_weight=cfg.gripper_loss_weight,
+    )
+    model = ImageBCModel(bc)
+    processor = ImageBCProcessor(
+        tokenizer=tokenizer, bounds=bounds, image=_image_config(vision, cfg),
+        num_image_tokens=0, bins=cfg.bins, model_config=cfg.to_dict(),
+    )
+    return model, processor
+
+
+def build_model(cfg: ModelConfig, bounds: Bounds, instructions: Sequence[str] = ()) -> tuple[nn.Module, RosaProcessor]:
+    """``build_vla`` or ``build_imagebc`` according to ``cfg.arch``."""
+    return (build_vla if cfg.arch == "llava" else build_imagebc)(cfg, bounds, instructions)
+
+
+def _plain_model(model: nn.Module) -> PreTrainedModel:
+    """A LoRA model merged into a plain copy (the live one keeps training); others as they are."""
+    from peft import PeftModel
+
+    if isinstance(model, PeftModel):
+        return copy.deepcopy(model).merge_and_unload()
+    if not isinstance(model, PreTrainedModel):
+        raise TypeError(f"save: expected a transformers PreTrainedModel or peft model, got {type(model).__name__}")
+    return model
+
+
+def save_model(
+    model: nn.Module, processor: RosaProcessor, directory: str | os.PathLike, extra: Mapping[str, Any] | None = None
+) -> Path:
+    """Write a self-contained checkpoint atomically: safetensors weights + config, tokenizer, bounds.json,
+    rosa_processor.json; ``extra`` maps more JSON file names to content (e.g. the training config)."""
+    directory = Path(directory)
+    with atomic_dir(directory) as tmp:
+        _plain_model(model).save_pretrained(tmp)
+        processor.save_pretrained(tmp)
+        for name, obj in (extra or {}).items():
+            atomic_write_json(tmp / name, obj)
+    return directory
+
+
+save_vla = save_model
+
+
+def checkpoint_arch(directory: str | os.PathLike) -> str:
+    """``"llava"`` or ``"imagebc"`` for a checkpoint directory (a clear error otherwise)."""
+    path = Path(directory) / "config.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{directory}: not a model checkpoint (missing config.json)")
+    model_type = json.loads(path.read_text()).get("model_type")
+    from rosa.model.imagebc import MODEL_TYPE as IMAGEBC_TYPE
+
+    if model_type == "llava":
+        return "llava"
+    if model_type == IMAGEBC_TYPE:
+        return "imagebc"
+    raise ValueError(f"{path}: model_type {model_type!r} is neither 'llava' nor {IMAGEBC_TYPE!r}")
+
+
+def load_model(
+    directory: str | os.PathLike, device: str | torch.device = "cpu", dtype: torch.dtype | None = None
+) -> tuple[PreTrainedModel, RosaProcessor]:
+    """Reload a checkpoint written by :func:`save_model` (VLA or Image-BC), in eval mode."""
+    from rosa.model.imagebc import ImageBCModel
+
+    arch = checkpoint_arch(directory)
+    klass = LlavaForConditionalGeneration if arch == "llava" else ImageBCModel
+    kwargs = {} if dtype is None else {"dtype": dtype}
+    model = klass.from_pretrained(directory, **kwargs).to(device).eval()
+    return model, RosaProcessor.from_pretrained(directory)
+
+
+def load_vla(directory: str | os.PathLike, device: str | torch.device = "cpu", dtype: torch.dtype | None = None):
+    """Reload a VLA checkpoint -> ``(LlavaForConditionalGeneration, RosaProcessor)``."""
+    if checkpoint_arch(directory) != "llava":
+        raise ValueError(f"{directory}: an Image-BC checkpoint, not a VLA (use load_model)")
+    return load_model(directory, device, dtype)

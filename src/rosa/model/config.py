@@ -1,0 +1,136 @@
+"""Model configuration: one frozen dataclass describes every architecture rosa builds.
+
+``arch="llava"`` is the ROSA VLA (paper Sec. 3.2): vision tower -> 2-layer GELU MLP projector -> causal LM
+that emits 7 action-bin tokens. ``arch="imagebc"`` is the non-VLA Image-BC reference (paper Tab. 3).
+
+Each part is either built from config (random init, the tiny CPU presets) or loaded from a checkpoint given
+by a hub id *or* a local path (``vision_id``, ``lm_id``, or ``llava_id`` for a whole LLaVA checkpoint); both
+go through the same ``from_pretrained`` calls, so a test can save a tiny model to disk and load it exactly as
+the ``paper`` preset would load CLIP ViT-L/14-336 and Qwen2.5-7B.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+Arch = Literal["llava", "imagebc"]
+TowerKind = Literal["keypoint", "clip", "siglip"]
+
+LM_PROJECTIONS: tuple[str, ...] = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
+
+
+@dataclass(frozen=True)
+class LoraSettings:
+    """LoRA on the language model's attention and MLP projections (via peft); the projector trains fully."""
+
+    r: int = 16
+    alpha: int = 32
+    dropout: float = 0.05
+    target_modules: tuple[str, ...] = LM_PROJECTIONS
+
+
+@dataclass(frozen=True)
+class KeypointTowerSettings:
+    """The coordinate-keeping CNN tower (see :mod:`rosa.model.tower`)."""
+
+    channels: tuple[int, ...] = (32, 64, 64, 128)
+    strides: tuple[int, ...] = (2, 2, 1, 2)
+    num_keypoints: int = 32
+    hidden_size: int = 128
+    fourier_bands: int = 4
+
+
+@dataclass(frozen=True)
+class ViTTowerSettings:
+    """A from-scratch CLIP/SigLIP ViT (only used when no ``vision_id`` is given)."""
+
+    patch_size: int = 16
+    hidden_size: int = 128
+    num_layers: int = 4
+    num_heads: int = 4
+    intermediate_size: int = 512
+
+
+@dataclass(frozen=True)
+class LMSettings:
+    """A from-scratch Qwen2 causal LM (only used when no ``lm_id`` is given)."""
+
+    hidden_size: int = 256
+    num_layers: int = 4
+    num_heads: int = 4
+    num_kv_heads: int = 2
+    intermediate_size: int = 768
+    max_position_embeddings: int = 512
+    tie_word_embeddings: bool = True
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything needed to build a model and its processor (together with the dataset's Bounds)."""
+
+    name: str = "xs"
+    arch: Arch = "llava"
+    image_size: int = 96
+    tower: TowerKind = "keypoint"
+    keypoint: KeypointTowerSettings = field(default_factory=KeypointTowerSettings)
+    vit: ViTTowerSettings = field(default_factory=ViTTowerSettings)
+    lm: LMSettings = field(default_factory=LMSettings)
+    # Pretrained parts: a hub id or a local directory; None = build from config.
+    vision_id: str | None = None
+    lm_id: str | None = None
+    llava_id: str | None = None
+    # LLaVA composition. Our keypoint tower has no CLS token and its last layer is the one with coordinates:
+    # "full" + layer -1. LLaVA-1.5 with CLIP uses "default" (drop CLS) + layer -2.
+    vision_feature_layer: int = -1
+    vision_feature_select_strategy: Literal["default", "full"] = "full"
+    projector_act: str = "gelu"
+    bins: int = 256
+    freeze_vision: bool = False
+    lora: LoraSettings | None = None
+    dtype: Literal["float32", "bfloat16", "float16"] = "float32"
+    # Image-BC head.
+    head_hidden: int = 256
+    gripper_loss_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.arch not in ("llava", "imagebc"):
+            raise ValueError(f"ModelConfig.arch: expected 'llava' or 'imagebc', got {self.arch!r}")
+        if self.tower not in ("keypoint", "clip", "siglip"):
+            raise ValueError(f"ModelConfig.tower: expected 'keypoint', 'clip' or 'siglip', got {self.tower!r}")
+        if self.arch == "imagebc" and self.tower != "keypoint":
+            raise ValueError("ModelConfig: Image-BC uses the keypoint CNN tower; set tower='keypoint'")
+        if self.image_size < 16:
+            raise ValueError(f"ModelConfig.image_size: expected >= 16 pixels, got {self.image_size}")
+        if self.bins < 2:
+            raise ValueError(f"ModelConfig.bins: expected >= 2, got {self.bins}")
+        if len(self.keypoint.channels) != len(self.keypoint.strides):
+            raise ValueError("ModelConfig.keypoint: channels and strides must have the same length")
+
+    @property
+    def pretrained(self) -> bool:
+        return any((self.vision_id, self.lm_id, self.llava_id))
+
+    def replace(self, **changes: Any) -> ModelConfig:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        d = dict(d)
+        try:
+            nested = {
+                "keypoint": KeypointTowerSettings,
+                "vit": ViTTowerSettings,
+                "lm": LMSettings,
+                "lora": LoraSettings,
+            }
+            for key, sub in nested.items():
+                if isinstance(d.get(key), dict):
+                    d[key] = sub(**{k: tuple(v) if isinstance(v, list) else v for k, v in d[key].items()})
+            return cls(**d)
+        except TypeError as e:
+            raise ValueError(f"ModelConfig: malformed config dict ({e})") from e

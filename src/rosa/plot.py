@@ -1,0 +1,82 @@
+"""Training curves of a run: ``rosa plot RUN`` draws RUN/metrics.jsonl into RUN/curves.png."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+from rosa.io import atomic_write_bytes
+
+CURVES_FILE = "curves.png"
+
+
+def read_metrics(run: str | Path) -> list[dict[str, Any]]:
+    """The records of ``run/metrics.jsonl`` (a run directory or the file itself)."""
+    p = Path(run)
+    path = p / "metrics.jsonl" if p.is_dir() else p
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no metrics.jsonl; expected a training run directory (rosa train --out)")
+    out = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}:{n}: not a JSON line ({e})") from e
+    return out
+
+
+def plot_run(run: str | Path, out: str | Path | None = None) -> Path:
+    """Train loss, learning rate and validation curves (loss, position error, gripper accuracy) -> PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    recs = read_metrics(run)
+    train = [r for r in recs if "loss" in r and "event" not in r]
+    val = [r for r in recs if r.get("event") == "val"]
+    if not train and not val:
+        raise ValueError(f"{run}: metrics.jsonl holds no training or validation records yet")
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    ax = axes[0, 0]
+    if train:
+        ax.plot([r["step"] for r in train], [r["loss"] for r in train], label="train")
+    for kind in ("action", "state"):
+        pts = [(r["step"], r[f"{kind}/loss"]) for r in val if f"{kind}/loss" in r]
+        if pts:
+            ax.plot(*zip(*pts, strict=True), "o-", label=f"val {kind}")
+    ax.set(title="loss (next-token cross-entropy)", xlabel="step", yscale="log")
+    ax.legend()
+    ax = axes[0, 1]
+    if train:
+        ax.plot([r["step"] for r in train], [r["lr"] for r in train])
+    ax.set(title="learning rate", xlabel="step")
+    ax = axes[1, 0]
+    for kind in ("action", "state"):
+        pts = [(r["step"], 100 * r[f"{kind}/pos_err_m"]) for r in val if f"{kind}/pos_err_m" in r]
+        if pts:
+            ax.plot(*zip(*pts, strict=True), "o-", label=kind)
+    ax.set(title="held-out position error (cm)", xlabel="step")
+    if ax.lines:
+        ax.legend()
+    ax = axes[1, 1]
+    for kind in ("action", "state"):
+        for name, style in (("gripper_acc", "o-"), ("bin_acc", "s--")):
+            pts = [(r["step"], r[f"{kind}/{name}"]) for r in val if f"{kind}/{name}" in r]
+            if pts:
+                ax.plot(*zip(*pts, strict=True), style, label=f"{kind} {name}")
+    ax.set(title="held-out accuracy", xlabel="step", ylim=(0, 1.02))
+    if ax.lines:
+        ax.legend()
+    fig.suptitle(str(Path(run)))
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    target = Path(out) if out is not None else (Path(run) if Path(run).is_dir() else Path(run).parent) / CURVES_FILE
+    atomic_write_bytes(target, buf.getvalue())
+    return target

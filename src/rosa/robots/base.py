@@ -1,0 +1,331 @@
+"""What every robot offers (the :class:`Robot` protocol), the workspace :class:`SafetyBox`, a :class:`Camera`
+protocol, and the two loops that need nothing but the protocol: closed-loop policy control
+(:func:`run_policy`) and automated robot-state collection (:func:`collect_states`, paper Sec. 3.1).
+
+Poses follow :mod:`rosa.core`: ``[x, y, z, roll, pitch, yaw, gripper]`` in the robot base frame, angles
+relative to the pointing-down home orientation, gripper 1 = open. An implementation translates to its own
+hardware convention internally; nothing above this layer sees it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from rosa.core import ANGLE_DIMS, DIM_NAMES, STATE_INSTRUCTION, Policy, Sample, check_pose, wrap_angle
+
+_TOL = 1e-6  # m / rad: float32 targets (e.g. clipped to a limit) may sit one rounding error past it
+
+
+# --------------------------------------------------------------------------- safety box
+@dataclass(frozen=True)
+class SafetyCheck:
+    ok: bool
+    reason: str = ""
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+
+@dataclass(frozen=True)
+class SafetyBox:
+    """Where a target may go: an axis-aligned position box (metres, base frame) and optional orientation limits.
+
+    ``angle_low``/``angle_high`` bound roll, pitch, yaw (radians, relative to the home orientation, so a
+    top-down workspace is a small range around 0 and never crosses the +-pi seam). ``None`` = unlimited.
+    """
+
+    low: tuple[float, float, float]
+    high: tuple[float, float, float]
+    angle_low: tuple[float, float, float] | None = None
+    angle_high: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if len(self.low) != 3 or len(self.high) != 3:
+            raise ValueError(f"SafetyBox: low/high must be 3 values (x, y, z), got {self.low} and {self.high}")
+        for i in range(3):
+            if not self.low[i] < self.high[i]:
+                raise ValueError(f"SafetyBox: {DIM_NAMES[i]} range [{self.low[i]}, {self.high[i]}] is empty")
+        if (self.angle_low is None) != (self.angle_high is None):
+            raise ValueError("SafetyBox: give both angle_low and angle_high, or neither")
+        if self.angle_low is not None:
+            if len(self.angle_low) != 3 or len(self.angle_high) != 3:
+                raise ValueError("SafetyBox: angle limits must be 3 values (roll, pitch, yaw)")
+            for i, d in enumerate(ANGLE_DIMS):
+                lo, hi = self.angle_low[i], self.angle_high[i]
+                if not (-np.pi <= lo <= hi <= np.pi):
+                    raise ValueError(
+                        f"SafetyBox: {DIM_NAMES[d]} limits [{lo}, {hi}] must satisfy -pi <= low <= high <= pi"
+                    )
+
+    @property
+    def low_array(self) -> np.ndarray:
+        return np.asarray(self.low, dtype=np.float64)
+
+    @property
+    def high_array(self) -> np.ndarray:
+        return np.asarray(self.high, dtype=np.float64)
+
+    def check(self, target: np.ndarray) -> SafetyCheck:
+        """Is this 7-DoF target allowed? The reason names the first offending dimension and the limit."""
+        try:
+            t = check_pose(target, "target").astype(np.float64)
+        except ValueError as e:
+            return SafetyCheck(False, str(e))
+        if t.ndim != 1:
+            return SafetyCheck(False, f"target: expected one 7-DoF vector, got shape {t.shape}")
+        for i in range(3):
+            if not self.low[i] - _TOL <= t[i] <= self.high[i] + _TOL:
+                return SafetyCheck(
+                    False,
+                    f"{DIM_NAMES[i]}={t[i]:.4f} m is outside the safety box [{self.low[i]:.4f}, {self.high[i]:.4f}]",
+                )
+        if self.angle_low is not None:
+            for i, d in enumerate(ANGLE_DIMS):
+                a = float(wrap_angle(t[d]))
+                if not self.angle_low[i] - _TOL <= a <= self.angle_high[i] + _TOL:
+                    return SafetyCheck(
+                        False,
+                        f"{DIM_NAMES[d]}={a:.4f} rad is outside the allowed range "
+                        f"[{self.angle_low[i]:.4f}, {self.angle_high[i]:.4f}]",
+                    )
+        return SafetyCheck(True)
+
+    def contains(self, target: np.ndarray) -> bool:
+        return self.check(target).ok
+
+    def clip(self, target: np.ndarray) -> np.ndarray:
+        """The nearest allowed target (float32 ``(7,)``): positions clamped, angles clamped on the circle."""
+        t = check_pose(target, "target").astype(np.float64).reshape(7)
+        t[:3] = np.clip(t[:3], self.low_array, self.high_array)
+        if self.angle_low is not None:
+            for i, d in enumerate(ANGLE_DIMS):
+                t[d] = _clip_angle(float(t[d]), self.angle_low[i], self.angle_high[i])
+        return t.astype(np.float32)
+
+    def sample(self, rng: np.random.Generator, n: int, gripper: str = "random") -> np.ndarray:
+        """``n`` uniform targets inside the box (angles within their limits, 0 when unlimited).
+
+        ``gripper``: "random" (fair coin), "open" or "closed".
+        """
+        out = np.zeros((n, 7))
+        out[:, :3] = rng.uniform(self.low_array, self.high_array, size=(n, 3))
+        if self.angle_low is not None:
+            out[:, 3:6] = rng.uniform(self.angle_low, self.angle_high, size=(n, 3))
+        if gripper == "random":
+            out[:, 6] = rng.integers(0, 2, size=n)
+        elif gripper in ("open", "closed"):
+            out[:, 6] = 1.0 if gripper == "open" else 0.0
+        else:
+            raise ValueError(f"SafetyBox.sample: gripper must be 'random', 'open' or 'closed', got {gripper!r}")
+        return out.astype(np.float32)
+
+    def to_dict(self) -> dict:
+        return {"low": list(self.low), "high": list(self.high), "angle_low": self.angle_low, "angle_high": self.angle_high}
+
+
+def _clip_angle(a: float, lo: float, hi: float) -> float:
+    a = float(wrap_angle(a))
+    if lo <= a <= hi:
+        return a
+    # Outside the allowed arc: go to the circularly nearer end.
+    d_lo = abs(float(wrap_angle(a - lo)))
+    d_hi = abs(float(wrap_angle(a - hi)))
+    return lo if d_lo <= d_hi else hi
+
+
+# --------------------------------------------------------------------------- robot protocol
+@dataclass
+class MoveResult:
+    """What one ``move_to`` did. ``ok`` False means the robot refused or failed; ``reason`` says why.
+
+    ``moved`` tells whether the arm may have moved at all (a target refused by the safety box never moves it).
+    ``success`` is the task outcome when the robot can know it (simulation), else ``None``.
+    """
+
+    ok: bool
+    reason: str = ""
+    state: np.ndarray | None = None
+    moved: bool = True
+    success: bool | None = None
+    info: dict = field(default_factory=dict)
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """A robot arm driven by absolute 7-DoF keyframe targets.
+
+    * ``observe()`` -> ``(image uint8 (H, W, 3), state float32 (7,))``: the camera view and the current pose;
+    * ``move_to(action)`` -> :class:`MoveResult`: go to the target (after checking ``safety_box``; a target
+      outside it is refused *before* anything moves);
+    * ``home()`` -> :class:`MoveResult`: back to the home pose, gripper open;
+    * ``close()``: release hardware.
+    """
+
+    safety_box: SafetyBox
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def move_to(self, action: np.ndarray) -> MoveResult: ...
+
+    def home(self) -> MoveResult: ...
+
+    def close(self) -> None: ...
+
+
+# --------------------------------------------------------------------------- camera
+@runtime_checkable
+class Camera(Protocol):
+    """Anything that returns the latest RGB frame as uint8 ``(H, W, 3)``."""
+
+    def read(self) -> np.ndarray: ...
+
+    def close(self) -> None: ...
+
+
+class FakeCamera:
+    """A camera for tests and dry runs: returns a fixed image, or calls ``frame_fn()`` for each read."""
+
+    def __init__(self, image: np.ndarray | None = None, frame_fn: Callable[[], np.ndarray] | None = None) -> None:
+        if image is None and frame_fn is None:
+            image = np.zeros((224, 224, 3), np.uint8)
+        self._image = None if image is None else _check_image(image, "FakeCamera image")
+        self._frame_fn = frame_fn
+        self.reads = 0
+
+    def read(self) -> np.ndarray:
+        self.reads += 1
+        if self._frame_fn is not None:
+            return _check_image(self._frame_fn(), "FakeCamera frame")
+        return self._image.copy()
+
+    def close(self) -> None:
+        pass
+
+
+def _check_image(image: np.ndarray, what: str) -> np.ndarray:
+    a = np.asarray(image)
+    if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] != 3:
+        raise ValueError(f"{what}: expected uint8 RGB (H, W, 3), got {a.dtype} {a.shape}")
+    return a
+
+
+# --------------------------------------------------------------------------- closed-loop control
+@dataclass
+class StepRecord:
+    step: int
+    state: np.ndarray
+    action: np.ndarray
+    ok: bool
+    reason: str = ""
+
+
+@dataclass
+class RunResult:
+    """A closed-loop run. ``stop`` is why it ended: "success", "max_steps", "safety_stop" or "move_failed"."""
+
+    steps: list[StepRecord]
+    stop: str
+    message: str = ""
+    success: bool | None = None
+
+
+def run_policy(
+    robot: Robot,
+    policy: Policy,
+    instruction: str,
+    max_steps: int = 25,
+    on_step: Callable[[StepRecord], None] | None = None,
+) -> RunResult:
+    """Keyframe control: observe -> predict the next keyframe -> check it against the safety box -> move.
+
+    An out-of-box prediction is a *safety stop*: the run ends with a message and the arm stays where it is.
+    """
+    if max_steps < 1:
+        raise ValueError(f"max_steps: expected >= 1, got {max_steps}")
+    if not isinstance(instruction, str) or not instruction.strip():
+        raise ValueError("instruction: expected a non-empty string")
+    steps: list[StepRecord] = []
+    for i in range(max_steps):
+        image, state = robot.observe()
+        action = np.asarray(policy.predict(image, instruction), dtype=np.float32).reshape(-1)
+        check = robot.safety_box.check(action)
+        if not check.ok:
+            rec = StepRecord(i, state, action, False, check.reason)
+            steps.append(rec)
+            if on_step:
+                on_step(rec)
+            return RunResult(steps, "safety_stop", f"safety stop at step {i}: {check.reason}; the arm was not moved")
+        res = robot.move_to(action)
+        rec = StepRecord(i, state, action, res.ok, res.reason)
+        steps.append(rec)
+        if on_step:
+            on_step(rec)
+        if not res.ok:
+            return RunResult(steps, "move_failed", f"move failed at step {i}: {res.reason}", res.success)
+        if res.success:
+            return RunResult(steps, "success", f"task succeeded after {i + 1} steps", True)
+    return RunResult(steps, "max_steps", f"stopped after the step limit of {max_steps}", False)
+
+
+# --------------------------------------------------------------------------- robot-state collection
+@dataclass(frozen=True)
+class StateCollectionConfig:
+    """Automated robot-state collection on a robot (paper Sec. 3.1: random moves in a safe space)."""
+
+    num_samples: int = 100
+    seed: int = 0
+    gripper: str = "random"  # gripper state of the targets: "random", "open" or "closed"
+    home_every: int = 0  # go home after this many moves (0 = never); re-centres a drifting real arm
+    max_failures: int = 50  # give up after this many refused/failed moves in a row
+
+
+def plan_state_targets(box: SafetyBox, config: StateCollectionConfig) -> np.ndarray:
+    """The random safe targets a collection run will visit, in order (``--dry-run`` prints these)."""
+    if config.num_samples < 1:
+        raise ValueError(f"num_samples: expected >= 1, got {config.num_samples}")
+    rng = np.random.default_rng(config.seed)
+    return box.sample(rng, config.num_samples, gripper=config.gripper)
+
+
+def collect_states(
+    robot: Robot,
+    targets: np.ndarray,
+    scene: str = "",
+    task: str = "",
+    config: StateCollectionConfig = StateCollectionConfig(),
+) -> Iterator[Sample]:
+    """Visit each target and yield a state Sample of what the robot *reads back* once it has settled.
+
+    The label is the measured state, not the commanded target, so tracking error never leaks into the labels.
+    Targets outside the robot's safety box are skipped (never sent); failed moves are skipped and counted.
+    """
+    fails = 0
+    for i, target in enumerate(np.asarray(targets, dtype=np.float32).reshape(-1, 7)):
+        if config.home_every and i and i % config.home_every == 0:
+            robot.home()
+        if not robot.safety_box.check(target).ok:
+            continue
+        res = robot.move_to(target)
+        if not res.ok:
+            fails += 1
+            if fails >= config.max_failures:
+                raise RuntimeError(
+                    f"state collection: {fails} moves in a row failed (last: {res.reason}); check the safety box"
+                )
+            continue
+        fails = 0
+        image, state = robot.observe()
+        yield Sample(
+            image=image,
+            instruction=STATE_INSTRUCTION,
+            target=state,
+            kind="state",
+            task=task,
+            episode=0,
+            step=i,
+            scene=scene,
+        )

@@ -1,0 +1,165 @@
+"""The policy server's wire format: the ONE definition used by both :mod:`rosa.serve.server` and
+:class:`rosa.serve.client.PolicyClient`.
+
+``POST /act`` accepts either
+
+* ``multipart/form-data`` with a file field ``image`` (PNG or JPEG bytes) and a text field ``instruction``; or
+* ``application/json`` matching :class:`ActRequest` (``image`` is base64 PNG/JPEG, a ``data:`` URL prefix is allowed),
+
+and answers :class:`ActResponse`. ``GET /health`` answers :class:`HealthResponse`. Every error is
+:class:`ErrorResponse` (``{"detail": "..."}``) with a 4xx status for bad input and 5xx for a server fault.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import io
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from rosa.core import DIM_NAMES
+
+ACT_PATH = "/act"
+HEALTH_PATH = "/health"
+IMAGE_FIELD = "image"
+INSTRUCTION_FIELD = "instruction"
+IMAGE_FORMATS: tuple[str, ...] = ("PNG", "JPEG")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What the server accepts. The defaults admit a full-resolution D435i frame (1280x720, paper App. A.2)."""
+
+    max_request_bytes: int = 16 * 1024 * 1024  # whole body, checked from Content-Length and while streaming
+    max_image_bytes: int = 12 * 1024 * 1024  # the encoded PNG/JPEG
+    max_image_side: int = 4096  # pixels, checked from the header before decoding (no decompression bombs)
+    min_image_side: int = 8
+    max_instruction_chars: int = 2000
+
+
+DEFAULT_LIMITS = Limits()
+
+
+class InputError(ValueError):
+    """A request the server understood but refuses; ``status`` is the HTTP code to answer with."""
+
+    def __init__(self, message: str, status: int = 422) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+# --------------------------------------------------------------------------- pydantic models
+class ActRequest(BaseModel):
+    """JSON body of ``POST /act``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    image: str = Field(description="PNG or JPEG bytes, base64-encoded (a 'data:image/...;base64,' prefix is allowed)")
+    instruction: str = Field(description="Language instruction, e.g. 'put the banana in the plate'")
+
+
+class ActResponse(BaseModel):
+    """The predicted 7-DoF action in physical units (see rosa.core), plus its bin tokens when the policy has them."""
+
+    action: list[float] = Field(min_length=7, max_length=7, description="[x, y, z, roll, pitch, yaw, gripper]")
+    names: list[str] = Field(default_factory=lambda: list(DIM_NAMES))
+    tokens: list[int] | None = Field(default=None, description="the 7 bin indices the policy decoded, if it exposes them")
+    latency_ms: float = Field(description="server-side time spent in the policy for this request (batching included)")
+
+
+class BoundsModel(BaseModel):
+    low: list[float]
+    high: list[float]
+    method: str = "minmax"
+    quantiles: list[float] = Field(default_factory=lambda: [0.0, 1.0])
+    source: str = ""
+    dims: list[str] = Field(default_factory=lambda: list(DIM_NAMES))
+
+
+class HealthResponse(BaseModel):
+    status: str = "ok"
+    model: dict = Field(default_factory=dict, description="what the loaded policy says about itself")
+    bounds: BoundsModel | None = None
+    limits: dict = Field(default_factory=dict)
+    max_batch: int = 1
+
+
+class ErrorResponse(BaseModel):
+    detail: str
+
+
+# --------------------------------------------------------------------------- image codec (both sides)
+def encode_image(image: np.ndarray, fmt: str = "PNG", quality: int = 95) -> bytes:
+    """uint8 ``(H, W, 3)`` RGB -> PNG (lossless, default) or JPEG bytes."""
+    from PIL import Image
+
+    a = np.asarray(image)
+    if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] != 3:
+        raise ValueError(f"image: expected uint8 RGB array of shape (H, W, 3), got {a.dtype} {a.shape}")
+    fmt = fmt.upper()
+    if fmt not in IMAGE_FORMATS:
+        raise ValueError(f"image format: expected one of {IMAGE_FORMATS}, got {fmt!r}")
+    buf = io.BytesIO()
+    # compress_level=1: PNG size barely matters on loopback, encode time does.
+    kwargs = {"quality": quality} if fmt == "JPEG" else {"compress_level": 1}
+    Image.fromarray(a).save(buf, format=fmt, **kwargs)
+    return buf.getvalue()
+
+
+def decode_image(data: bytes, limits: Limits = DEFAULT_LIMITS) -> np.ndarray:
+    """PNG/JPEG bytes -> uint8 ``(H, W, 3)`` RGB, or :class:`InputError` saying what is wrong."""
+    from PIL import Image, UnidentifiedImageError
+
+    if not data:
+        raise InputError("image: empty upload; expected PNG or JPEG bytes")
+    if len(data) > limits.max_image_bytes:
+        raise InputError(f"image: {len(data)} bytes exceeds the limit of {limits.max_image_bytes}", status=413)
+    try:
+        img = Image.open(io.BytesIO(data))  # lazy: reads the header only
+    except UnidentifiedImageError:
+        raise InputError(f"image: not a recognised image; expected one of {IMAGE_FORMATS}", status=415) from None
+    if img.format not in IMAGE_FORMATS:
+        raise InputError(f"image: format {img.format} is not accepted; expected one of {IMAGE_FORMATS}", status=415)
+    w, h = img.size
+    if max(w, h) > limits.max_image_side or min(w, h) < limits.min_image_side:
+        raise InputError(
+            f"image: size {w}x{h} is outside the accepted range "
+            f"[{limits.min_image_side}, {limits.max_image_side}] pixels per side"
+        )
+    try:
+        rgb = img.convert("RGB")  # drops alpha, expands greyscale/palette
+        return np.asarray(rgb, dtype=np.uint8).copy()
+    except (OSError, ValueError, SyntaxError) as e:  # truncated or corrupt payloads
+        raise InputError(f"image: could not decode the {img.format} data ({e})") from None
+
+
+def decode_base64_image(text: str, limits: Limits = DEFAULT_LIMITS) -> np.ndarray:
+    """A base64 string (optionally a ``data:image/...;base64,`` URL) -> uint8 ``(H, W, 3)``."""
+    if text.startswith("data:"):
+        head, sep, text = text.partition(",")
+        if not sep or ";base64" not in head:
+            raise InputError("image: a data URL must look like 'data:image/png;base64,<data>'")
+    if len(text) > (limits.max_image_bytes * 4) // 3 + 4:
+        raise InputError(f"image: base64 payload exceeds the limit of {limits.max_image_bytes} bytes", status=413)
+    try:
+        data = base64.b64decode(text, validate=True)
+    except (binascii.Error, ValueError):
+        raise InputError("image: not valid base64") from None
+    return decode_image(data, limits)
+
+
+def check_instruction(text: object, limits: Limits = DEFAULT_LIMITS) -> str:
+    """Return the stripped instruction or raise :class:`InputError`."""
+    if not isinstance(text, str):
+        raise InputError(f"instruction: expected a string, got {type(text).__name__}")
+    s = text.strip()
+    if not s:
+        raise InputError("instruction: empty; expected a non-empty language instruction")
+    if len(s) > limits.max_instruction_chars:
+        raise InputError(
+            f"instruction: {len(s)} characters exceeds the limit of {limits.max_instruction_chars}", status=413
+        )
+    return s

@@ -1,0 +1,123 @@
+"""TrainConfig: every knob of a training run, with the paper's defaults (Sec. 3.3)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+PAPER_LR = 2e-5
+"""Full fine-tuning of a *pretrained* VLM (paper Sec. 3.3)."""
+
+TINY_RANDOM_INIT_LR = 1e-3
+"""Default for the tiny presets trained from random init (or from our own small pretrain stage).
+
+2e-5 is tuned for a 7B model that already knows vision and language; a few-million-parameter model
+starting from scratch barely moves at that rate within a CPU budget. Chosen by a sweep on pick-and-place
+(see the report of ``benchmarks/learn.py --lr-sweep``): 1e-3 gave the lowest held-out error of
+{2e-5, 1e-4, 3e-4, 1e-3, 3e-3} for the xs preset.
+"""
+
+DEFAULT_STATE_RATIO = 0.25
+"""state : action = 1 : 4 (paper Sec. 3.3)."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run. ``train(TrainConfig(...))`` returns the run directory.
+
+    Data: ``data`` are dataset directories (rosa.data.store) holding action samples, or a dataset
+    already mixed with states (``rosa data mix``): that one is used as it is. ``states`` names a pool of
+    robot-state samples mixed in *on the fly* at exactly ``ratio`` states per action (the data stage's
+    :func:`rosa.data.mix.select_state_indices`), re-drawn each epoch when ``redraw_states`` (so the
+    whole pool is seen over the epochs) or drawn once.
+    """
+
+    data: tuple[str, ...]
+    out: str
+    states: tuple[str, ...] = ()
+    ratio: float = DEFAULT_STATE_RATIO
+    redraw_states: bool = True
+    # model
+    preset: str = "xs"
+    model: str = "rosa"  # "rosa" (the VLA) or "imagebc" (the Image-BC baseline)
+    init: str | None = None  # a pretrain stage output or any checkpoint to start from
+    lora: bool = False
+    # optimisation (paper Sec. 3.3: 6 epochs in sim, lr 2e-5, warmup + cosine decay)
+    epochs: int = 6
+    max_steps: int = 0  # > 0: stop after this many optimizer steps (the schedule spans them)
+    lr: float | None = None  # None: PAPER_LR for a pretrained hub model, TINY_RANDOM_INIT_LR for tiny presets
+    warmup_ratio: float = 0.03  # LLaVA's fine-tuning recipe
+    weight_decay: float = 0.0  # LLaVA's fine-tuning recipe
+    adam_betas: tuple[float, float] = (0.9, 0.999)
+    max_grad_norm: float = 1.0
+    batch_size: int = 16  # per process
+    grad_accum: int = 1
+    mixed_precision: str = "auto"  # "auto": bf16 on a GPU that has it, never on CPU; or "no", "bf16", "fp16"
+    seed: int = 0
+    # data split and bookkeeping
+    val_fraction: float = 0.1  # of episodes, held out by episode
+    val_max_samples: int = 512  # per kind, to keep validation cheap
+    save_every_steps: int = 50  # resumable state (optimizer, scheduler, RNG, position)
+    save_epoch_checkpoints: bool = True
+    log_every_steps: int = 10
+    tensorboard: bool = False
+    progress: bool = True
+    extra: dict[str, Any] = field(default_factory=dict)  # model-builder options passed through
+
+    def __post_init__(self) -> None:
+        if isinstance(self.data, (str, Path)):
+            object.__setattr__(self, "data", (str(self.data),))
+        if isinstance(self.states, (str, Path)):
+            object.__setattr__(self, "states", (str(self.states),))
+        object.__setattr__(self, "data", tuple(str(d) for d in self.data))
+        object.__setattr__(self, "states", tuple(str(d) for d in self.states))
+        object.__setattr__(self, "out", str(self.out))
+        if self.init is not None:
+            object.__setattr__(self, "init", str(self.init))
+        if not self.data:
+            raise ValueError("TrainConfig.data: expected at least one dataset directory")
+        checks = [
+            ("epochs", self.epochs >= 1, "an integer >= 1"),
+            ("max_steps", self.max_steps >= 0, "an integer >= 0"),
+            ("batch_size", self.batch_size >= 1, "an integer >= 1"),
+            ("grad_accum", self.grad_accum >= 1, "an integer >= 1"),
+            ("ratio", 0.0 <= self.ratio <= 1.0, "a number in [0, 1] (states per action, 0.25 = 1:4)"),
+            ("warmup_ratio", 0.0 <= self.warmup_ratio < 1.0, "a number in [0, 1)"),
+            ("val_fraction", 0.0 <= self.val_fraction < 1.0, "a number in [0, 1)"),
+            ("max_grad_norm", self.max_grad_norm >= 0, "a number >= 0 (0 disables clipping)"),
+            ("save_every_steps", self.save_every_steps >= 1, "an integer >= 1"),
+            ("log_every_steps", self.log_every_steps >= 1, "an integer >= 1"),
+            ("model", self.model in ("rosa", "imagebc"), "'rosa' or 'imagebc'"),
+            ("mixed_precision", self.mixed_precision in ("auto", "no", "bf16", "fp16"), "auto, no, bf16 or fp16"),
+        ]
+        if self.lr is not None:
+            checks.append(("lr", self.lr > 0, "a number > 0"))
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(f"TrainConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["adam_betas"] = list(self.adam_betas)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"TrainConfig: unknown keys {unknown}; expected a subset of {sorted(names)}")
+        d = dict(d)
+        for k in ("data", "states", "adam_betas"):
+            if k in d:
+                d[k] = tuple(d[k])
+        return cls(**d)
+
+    @classmethod
+    def load(cls, path: str | Path) -> TrainConfig:
+        with open(path) as f:
+            d = json.load(f)
+        return cls.from_dict(d.get("config", d))

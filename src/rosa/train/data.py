@@ -1,0 +1,273 @@
+"""Training data in memory: decoded once, split by episode, mixed at an exact state:action ratio.
+
+* **Cache.** Every image is decoded once into one uint8 tensor ``(N, H, W, 3)``; a batch is a gather from it
+  followed by the processor, so an epoch on CPU costs no PNG decoding.
+* **Validation split by episode.** Action samples are grouped by ``(dataset, task, variation, episode)``;
+  a seeded shuffle of those groups puts ``val_fraction`` of them into validation, so keyframes of one demo
+  never sit on both sides. State samples are split the same way over *their* episodes (random-motion runs).
+* **Ratio.** On the fly (``states`` given), each epoch takes exactly the number of states the data stage's
+  :func:`rosa.data.mix.select_state_indices` selects for ``(n_train_actions, ratio)`` from the training state
+  pool, re-drawn per epoch (``redraw_states=True``, a fresh seed per epoch) or drawn once. A dataset mixed
+  beforehand is used as it is, except that the validation split must not change its ratio: the training side
+  keeps exactly as many states as the mix selects for the training actions at the mix's ratio (the states are
+  assigned to train in a seeded episode order, so at most one state episode straddles the split) and the
+  rest of the states go to validation.
+* **Order.** Each epoch is a permutation drawn from ``(seed, epoch)`` alone, so a resumed run rebuilds the
+  very same batches and skips the ones it already trained on.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from rosa.core import STATE_INSTRUCTION, Bounds
+
+
+@dataclass
+class SampleTable:
+    """All samples of the given datasets, decoded: images as one uint8 tensor, the rest as arrays."""
+
+    images: torch.Tensor  # uint8 (N, H, W, 3)
+    instructions: list[str]
+    targets: np.ndarray  # float32 (N, 7)
+    is_state: np.ndarray  # bool (N,)
+    episode_keys: list[tuple]  # (source index, kind, task, variation, episode)
+    sources: list[str]  # dataset directory per source index
+
+    def __len__(self) -> int:
+        return len(self.instructions)
+
+    def rows(self, idx: np.ndarray | list[int]) -> list[dict[str, Any]]:
+        """The processor's input: one dict per sample (image as uint8 numpy ``(H, W, 3)``)."""
+        imgs = self.images[torch.as_tensor(np.asarray(idx, dtype=np.int64))].numpy()
+        return [
+            {
+                "image": imgs[j],
+                "instruction": self.instructions[i],
+                "target": self.targets[i],
+                "kind": "state" if self.is_state[i] else "action",
+            }
+            for j, i in enumerate(int(k) for k in idx)
+        ]
+
+
+def load_table(dirs: tuple[str, ...], progress: bool = False) -> SampleTable:
+    """Load and decode every sample of ``dirs`` (rosa.data.store datasets) into one :class:`SampleTable`."""
+    from rosa.data.store import load_dataset
+
+    images: list[np.ndarray] = []
+    instructions: list[str] = []
+    targets: list[np.ndarray] = []
+    kinds: list[bool] = []
+    keys: list[tuple] = []
+    for si, d in enumerate(dirs):
+        ds = load_dataset(d)
+        cols = ds.remove_columns(["image"])[:]
+        n = len(ds)
+        if n == 0:
+            raise ValueError(f"dataset {d}: holds no samples")
+        kinds_d = np.asarray(cols["kind"])
+        bad = sorted(set(kinds_d.tolist()) - {"action", "state"})
+        if bad:
+            raise ValueError(f"dataset {d}: unknown sample kind(s) {bad}; expected 'action' or 'state'")
+        images.extend(_decode_images(ds, f"dataset {d}", progress))
+        instructions.extend(str(s) for s in cols["instruction"])
+        targets.append(np.asarray(cols["target"], dtype=np.float32).reshape(n, 7))
+        kinds.extend(k == "state" for k in kinds_d)
+        keys.extend(
+            (si, k, t, v, int(e))
+            for k, t, v, e in zip(kinds_d, cols["task"], cols["variation"], cols["episode"], strict=True)
+        )
+    shapes = {im.shape for im in images}
+    if len(shapes) != 1:
+        raise ValueError(f"datasets {list(dirs)}: images must share one size to be batched, got {sorted(shapes)}")
+    is_state = np.asarray(kinds, dtype=bool)
+    instr = np.asarray(instructions, dtype=object)
+    wrong = np.flatnonzero(is_state & (instr != STATE_INSTRUCTION))
+    if len(wrong):
+        raise ValueError(
+            f"state sample {int(wrong[0])} has instruction {instr[wrong[0]]!r}; expected {STATE_INSTRUCTION!r}"
+        )
+    return SampleTable(
+        images=torch.from_numpy(np.stack(images)),
+        instructions=instructions,
+        targets=np.concatenate(targets),
+        is_state=is_state,
+        episode_keys=keys,
+        sources=[str(d) for d in dirs],
+    )
+
+
+def _decode_images(ds, what: str, progress: bool) -> list[np.ndarray]:
+    from tqdm.auto import tqdm
+
+    out = []
+    for row in tqdm(ds.select_columns(["image"]), desc=f"decode {what}", disable=not progress, leave=False):
+        a = np.asarray(row["image"].convert("RGB") if hasattr(row["image"], "convert") else row["image"])
+        if a.ndim == 2:
+            a = np.repeat(a[..., None], 3, axis=-1)
+        if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] < 3:
+            raise ValueError(f"{what}: expected RGB uint8 images, got {a.dtype} {a.shape}")
+        out.append(np.ascontiguousarray(a[..., :3]))
+    return out
+
+
+# --------------------------------------------------------------------------- split
+
+
+def split_episodes(keys: list[tuple], idx: np.ndarray, val_fraction: float, rng: np.random.Generator):
+    """Split sample indices ``idx`` into (train, val) by episode; returns them and the episode order used."""
+    groups: dict[tuple, list[int]] = {}
+    for i in idx:
+        groups.setdefault(keys[int(i)], []).append(int(i))
+    order = sorted(groups)  # sorted first: the shuffle must not depend on file order quirks
+    perm = rng.permutation(len(order))
+    order = [order[p] for p in perm]
+    n_val = 0
+    if val_fraction > 0 and len(order) >= 2:  # at least one episode on each side
+        n_val = min(max(int(round(val_fraction * len(order))), 1), len(order) - 1)
+    val = [i for k in order[:n_val] for i in groups[k]]
+    train = [i for k in order[n_val:] for i in groups[k]]
+    return np.asarray(sorted(train), dtype=np.int64), np.asarray(sorted(val), dtype=np.int64), order, groups
+
+
+@dataclass
+class TrainingData:
+    """The split and mixing plan of one run: which samples train in which epoch, and which validate."""
+
+    table: SampleTable
+    train_actions: np.ndarray
+    train_states_pool: np.ndarray  # on the fly: the pool; pre-mixed: exactly the training states
+    val_actions: np.ndarray
+    val_states: np.ndarray
+    on_the_fly: bool
+    ratio: float | None  # states per action (None: no states at all)
+    redraw_states: bool
+    seed: int
+    bounds: Bounds
+    provenance: dict[str, Any]
+
+    def epoch_indices(self, epoch: int) -> np.ndarray:
+        """The samples of ``epoch`` in training order (a permutation fixed by ``(seed, epoch)``)."""
+        states = self.epoch_states(epoch)
+        idx = np.concatenate([self.train_actions, states])
+        g = torch.Generator().manual_seed(_mix_seed(self.seed, 0xE90C, epoch))
+        return idx[torch.randperm(len(idx), generator=g).numpy()]
+
+    def epoch_states(self, epoch: int) -> np.ndarray:
+        if not self.on_the_fly:
+            return self.train_states_pool
+        from rosa.data.mix import select_state_indices
+
+        draw = epoch if self.redraw_states else 0
+        sel = select_state_indices(
+            len(self.train_actions), len(self.train_states_pool), self.ratio, _mix_seed(self.seed, 0x57A7, draw)
+        )
+        return self.train_states_pool[np.asarray(sel, dtype=np.int64)]
+
+    def counts(self, epoch: int = 0) -> dict[str, Any]:
+        n_a, n_s = len(self.train_actions), len(self.epoch_states(epoch))
+        return {
+            "train_actions": n_a,
+            "train_states": n_s,
+            "realised_ratio": (n_s / n_a) if n_a else None,
+            "requested_ratio": self.ratio,
+            "on_the_fly": self.on_the_fly,
+            "redraw_states": self.redraw_states if self.on_the_fly else None,
+            "state_pool": len(self.train_states_pool) if self.on_the_fly else None,
+            "val_actions": len(self.val_actions),
+            "val_states": len(self.val_states),
+        }
+
+
+def _mix_seed(*parts: int) -> int:
+    return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
+
+
+def prepare_data(
+    data: tuple[str, ...],
+    states: tuple[str, ...],
+    ratio: float,
+    redraw_states: bool,
+    val_fraction: float,
+    seed: int,
+    progress: bool = False,
+) -> TrainingData:
+    """Load ``data`` (+ the ``states`` pool), split by episode and fix the mixing plan (see module doc)."""
+    from rosa.data.mix import n_state_samples
+    from rosa.data.store import read_meta
+
+    metas = {d: read_meta(d) for d in (*data, *states)}
+    table = load_table((*data, *states), progress=progress)
+    n_data = sum(1 for k in table.episode_keys if k[0] < len(data))
+    in_data = np.arange(len(table)) < n_data
+    rng = np.random.default_rng(_mix_seed(seed, 0x5B17))
+
+    actions = np.flatnonzero(in_data & ~table.is_state)
+    if len(actions) == 0:
+        raise ValueError(f"--data {list(data)}: holds no action samples; expected expert keyframes")
+    train_a, val_a, _, _ = split_episodes(table.episode_keys, actions, val_fraction, rng)
+    data_states = np.flatnonzero(in_data & table.is_state)
+    on_the_fly = bool(states)
+    if on_the_fly:
+        if len(data_states):
+            raise ValueError(
+                f"--data {list(data)} already holds {len(data_states)} state samples (a mixed dataset) and "
+                f"--states was given too; pass an actions-only dataset or drop --states"
+            )
+        pool = np.flatnonzero(~in_data)
+        if not table.is_state[pool].all():
+            raise ValueError(f"--states {list(states)}: holds action samples; expected robot-state samples only")
+        train_pool, val_s, _, _ = split_episodes(table.episode_keys, pool, val_fraction, rng)
+        used_ratio: float | None = float(ratio)
+        train_s = train_pool
+    elif len(data_states):
+        used_ratio = _premixed_ratio(metas, data, len(actions), len(data_states))
+        k = n_state_samples(len(train_a), used_ratio)
+        _, _, order, groups = split_episodes(table.episode_keys, data_states, 0.0, rng)
+        ordered = np.asarray([i for key in order for i in groups[key]], dtype=np.int64)
+        train_s, val_s = np.sort(ordered[:k]), np.sort(ordered[k:])
+    else:
+        used_ratio = None
+        train_s = val_s = np.zeros(0, dtype=np.int64)
+
+    bounds = _bounds(metas, data, states, table)
+    prov = {
+        "data": [{"dir": str(Path(d).resolve()), "meta": metas[d]} for d in data],
+        "states": [{"dir": str(Path(d).resolve()), "meta": metas[d]} for d in states],
+    }
+    return TrainingData(
+        table=table,
+        train_actions=train_a,
+        train_states_pool=train_s,
+        val_actions=val_a,
+        val_states=val_s,
+        on_the_fly=on_the_fly,
+        ratio=used_ratio,
+        redraw_states=redraw_states,
+        seed=seed,
+        bounds=bounds,
+        provenance=prov,
+    )
+
+
+def _premixed_ratio(metas: dict, data: tuple[str, ...], n_actions: int, n_states: int) -> float:
+    """The ratio a mixed dataset was made at (``meta.json["mix"]["ratio"]``), else its realised states/actions."""
+    ratios = {float(metas[d]["mix"]["ratio"]) for d in data if isinstance(metas[d].get("mix"), dict)}
+    if len(ratios) == 1 and len(data) == 1:
+        return ratios.pop()
+    return n_states / n_actions
+
+
+def _bounds(metas: dict, data: tuple[str, ...], states: tuple[str, ...], table: SampleTable) -> Bounds:
+    """One dataset: the bounds in its meta.json. Several (or a state pool): fitted on all their targets."""
+    if len(data) == 1 and not states and metas[data[0]].get("bounds"):
+        return Bounds.from_dict(metas[data[0]]["bounds"])
+    # The tokenizer must cover actions *and* states; the data stage fits bounds the same way when it mixes.
+    return Bounds.fit(table.targets, source="fitted by rosa.train on " + json.dumps(list((*data, *states))))

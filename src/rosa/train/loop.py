@@ -1,0 +1,447 @@
+"""The training loop: one next-token cross-entropy over action and state samples (paper Sec. 3.3)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from rosa.io import atomic_dir, atomic_write_json, provenance
+from rosa.train.config import TrainConfig
+from rosa.train.data import TrainingData, prepare_data
+from rosa.train.metrics import KindAccumulator
+from rosa.train.models import ModelAdapter, adapter_for
+
+RESUME_DIR = "resume"
+FINAL_DIR = "final"
+METRICS_FILE = "metrics.jsonl"
+CONFIG_FILE = "train_config.json"
+DATA_FILE = "data.json"
+CRASH_ENV = "ROSA_TRAIN_CRASH_AFTER_STEP"
+"""Debug hook for the resume test: SIGKILL this process right after that optimizer step (and its saves)."""
+
+# Config fields that may differ between a killed run and its restart without changing the result.
+_VOLATILE = ("progress", "tensorboard")
+
+
+def epoch_dir(k: int) -> str:
+    return f"checkpoint-epoch-{k}"
+
+
+def train(cfg: TrainConfig, overwrite: bool = False) -> Path:
+    """Train one run into ``cfg.out`` and return it; a run already started there with the same config resumes.
+
+    The run directory holds ``train_config.json``, ``metrics.jsonl``, ``checkpoint-epoch-{k}/`` per epoch,
+    ``final/`` at the end (each a self-contained policy) and ``resume/`` (optimizer, scheduler, RNG state and
+    position, every ``save_every_steps`` optimizer steps).
+    """
+    from accelerate import Accelerator
+    from accelerate.utils import DistributedDataParallelKwargs, DistributedType, set_seed
+
+    run = Path(cfg.out)
+    acc = Accelerator(
+        # Without an accelerator device, say so: only then does accelerate pick gloo for torchrun on CPU.
+        cpu=not _has_accelerator_device(),
+        mixed_precision=_mixed_precision(cfg.mixed_precision),
+        # Not every parameter gets a gradient on every batch (e.g. unused vision layers): DDP must be told.
+        kwargs_handlers=[DistributedDataParallelKwargs(find_unused_parameters=True)],
+    )
+    if acc.distributed_type == DistributedType.DEEPSPEED and cfg.grad_accum != 1:
+        raise ValueError("--grad-accum: DeepSpeed steps inside backward; use 1 and set it in the DeepSpeed config")
+    if acc.is_main_process:
+        _prepare_run_dir(run, cfg, overwrite)
+    acc.wait_for_everyone()
+    if (run / FINAL_DIR).is_dir():
+        _say(acc, f"{run}: already trained ({run / FINAL_DIR} exists); nothing to do")
+        return run
+
+    data = prepare_data(
+        cfg.data, cfg.states, cfg.ratio, cfg.redraw_states, cfg.val_fraction, cfg.seed, progress=cfg.progress
+    )
+    adapter = adapter_for(cfg)
+    set_seed(cfg.seed)  # every rank builds identical weights
+    model, processor, model_info = adapter.build(cfg, data)
+    lr = _resolve_lr(cfg, model_info)
+    optimizer = _optimizer(model, lr, cfg)
+
+    world, rank = acc.num_processes, acc.process_index
+    n_micro = _micro_batches_per_epoch(data, cfg, world)
+    steps_per_epoch = math.ceil(n_micro / cfg.grad_accum)
+    total_steps = cfg.max_steps if cfg.max_steps > 0 else cfg.epochs * steps_per_epoch
+    n_epochs = math.ceil(total_steps / steps_per_epoch)
+    from transformers import get_cosine_schedule_with_warmup
+
+    scheduler = get_cosine_schedule_with_warmup(optimizer, math.ceil(cfg.warmup_ratio * total_steps), total_steps)
+    model, optimizer = acc.prepare(model, optimizer)
+    # Not prepared: accelerate would step it once per process, but our step counts are already per process.
+    acc.register_for_checkpointing(scheduler)
+
+    summary = {
+        "config": cfg.to_dict(),
+        "resolved": {
+            "lr": lr,
+            "mixed_precision": acc.mixed_precision,
+            "distributed_type": str(acc.distributed_type),
+            "num_processes": world,
+            "global_batch_size": cfg.batch_size * world * cfg.grad_accum,
+            "steps_per_epoch": steps_per_epoch,
+            "total_steps": total_steps,
+            "epochs": n_epochs,
+            "warmup_steps": math.ceil(cfg.warmup_ratio * total_steps),
+            "model": model_info,
+            "state_selection": "re-drawn each epoch" if cfg.redraw_states else "drawn once",
+        },
+        "counts": data.counts(0),
+        "provenance": provenance(),
+    }
+    if acc.is_main_process:
+        atomic_write_json(run / CONFIG_FILE, summary)
+        atomic_write_json(run / DATA_FILE, _data_record(data, n_epochs))
+    c = data.counts(0)
+    _say(
+        acc,
+        f"training on {c['train_actions']} actions + {c['train_states']} states "
+        f"(state:action = {c['realised_ratio'] if c['realised_ratio'] is not None else 0:.4f}), "
+        f"validating on {c['val_actions']} actions + {c['val_states']} states; "
+        f"{total_steps} steps, lr {lr:g}, {world} process(es), {acc.device}, mixed precision {acc.mixed_precision}",
+    )
+
+    state = {"global_step": 0, "epoch": 0, "micro_done": 0, "metrics_offset": 0, "samples": 0}
+    if (run / RESUME_DIR / "trainer_state.json").is_file():
+        acc.load_state(str(run / RESUME_DIR))
+        state = json.loads((run / RESUME_DIR / "trainer_state.json").read_text())
+        _say(acc, f"resuming from step {state['global_step']} (epoch {state['epoch']}, batch {state['micro_done']})")
+    log = _MetricsLog(run / METRICS_FILE, acc.is_main_process, state["metrics_offset"], cfg.tensorboard)
+
+    crash_at = int(os.environ.get(CRASH_ENV, "0") or 0)
+    bar = _progress(acc, cfg, total_steps, state["global_step"])
+    device = acc.device
+    step = state["global_step"]
+    window = _Window()
+    model.train()
+    for epoch in range(state["epoch"], n_epochs):
+        order = data.epoch_indices(epoch)
+        batches = _shard(order, world, rank, cfg.batch_size)
+        start = state["micro_done"] if epoch == state["epoch"] else 0
+        if start == 0:
+            log.write({"event": "epoch_data", "epoch": epoch, **data.counts(epoch)})
+        for g0 in range(start, len(batches), cfg.grad_accum):
+            if step >= total_steps:
+                break
+            group = batches[g0 : g0 + cfg.grad_accum]
+            loss_sum = torch.zeros((), device=device)
+            for j, idx in enumerate(group):
+                batch = _to_device(processor(data.table.rows(idx)), device)
+                sync = j == len(group) - 1
+                with contextlib.nullcontext() if sync else acc.no_sync(model):
+                    loss = model(**batch).loss
+                    acc.backward(loss / len(group))
+                loss_sum += loss.detach() / len(group)
+                window.samples += len(idx) * world
+            grad_norm = acc.clip_grad_norm_(model.parameters(), cfg.max_grad_norm) if cfg.max_grad_norm > 0 else None
+            optimizer.step()
+            if not getattr(optimizer, "step_was_skipped", False):
+                scheduler.step()
+            optimizer.zero_grad(set_to_none=True)
+            step += 1
+            window.add(loss_sum, grad_norm)
+            micro_done = g0 + len(group)
+            if step % cfg.log_every_steps == 0 or step == total_steps:
+                rec = window.flush(acc, step, epoch + micro_done / len(batches), scheduler.get_last_lr()[0])
+                log.write(rec)
+                if bar is not None:
+                    bar.set_postfix(loss=f"{rec['loss']:.4f}", sps=f"{rec['samples_per_s']:.1f}")
+            if bar is not None:
+                bar.update(1)
+            if step % cfg.save_every_steps == 0 and step < total_steps:
+                _save_resume(acc, run, dict(state, global_step=step, epoch=epoch, micro_done=micro_done), log)
+                window.restart()
+            if crash_at and step == crash_at:
+                os.kill(os.getpid(), signal.SIGKILL)
+        else:
+            # A complete epoch: validate, keep a policy checkpoint, and mark the next epoch's start as resumable.
+            _end_of_epoch(acc, cfg, run, adapter, model, processor, data, log, step, epoch)
+            if epoch + 1 < n_epochs:
+                _save_resume(acc, run, dict(state, global_step=step, epoch=epoch + 1, micro_done=0), log)
+            window.restart()
+            continue
+        # max_steps reached mid-epoch.
+        _validate_and_log(acc, cfg, adapter, model, processor, data, log, step, epoch)
+        break
+
+    if bar is not None:
+        bar.close()
+    _save_checkpoint(acc, run / FINAL_DIR, adapter, model, processor, run)
+    acc.wait_for_everyone()
+    if acc.is_main_process:
+        shutil.rmtree(run / RESUME_DIR, ignore_errors=True)
+    log.close()
+    acc.end_training()
+    _say(acc, f"done: {run / FINAL_DIR}")
+    return run
+
+
+# --------------------------------------------------------------------------- run directory
+
+
+def _comparable(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in d.items() if k not in _VOLATILE}
+
+
+def _prepare_run_dir(run: Path, cfg: TrainConfig, overwrite: bool) -> None:
+    if overwrite and run.exists():
+        shutil.rmtree(run)
+    if (run / CONFIG_FILE).is_file():
+        old = json.loads((run / CONFIG_FILE).read_text()).get("config", {})
+        new = json.loads(json.dumps(cfg.to_dict()))
+        diff = sorted(k for k in set(old) | set(new) if _comparable(old).get(k) != _comparable(new).get(k))
+        if diff:
+            raise ValueError(
+                f"{run}: holds a run with a different config (differs in {diff}); "
+                f"pick another --out, or pass --overwrite to replace it"
+            )
+    elif run.exists() and any(run.iterdir()):
+        raise ValueError(f"{run}: exists and is not a training run; pick another --out or pass --overwrite")
+    run.mkdir(parents=True, exist_ok=True)
+
+
+def _data_record(data: TrainingData, n_epochs: int) -> dict[str, Any]:
+    t = data.table
+    return {
+        **data.provenance,
+        "bounds": data.bounds.to_dict(),
+        "counts_per_epoch": [data.counts(e) for e in range(n_epochs)],
+        "val_episodes": sorted({str(t.episode_keys[i]) for i in np.concatenate([data.val_actions, data.val_states])}),
+    }
+
+
+# --------------------------------------------------------------------------- pieces of the loop
+
+
+def _has_accelerator_device() -> bool:
+    mps = getattr(torch.backends, "mps", None)
+    return torch.cuda.is_available() or bool(mps is not None and mps.is_available())
+
+
+def _mixed_precision(choice: str) -> str:
+    if choice != "auto":
+        return choice
+    # bf16 where the hardware has it; never on CPU (slow there, and it would change CPU results).
+    return "bf16" if torch.cuda.is_available() and torch.cuda.is_bf16_supported() else "no"
+
+
+def _resolve_lr(cfg: TrainConfig, model_info: dict[str, Any]) -> float:
+    from rosa.train.config import PAPER_LR, TINY_RANDOM_INIT_LR
+
+    if cfg.lr is not None:
+        return float(cfg.lr)
+    return PAPER_LR if model_info.get("pretrained_hub_weights") else TINY_RANDOM_INIT_LR
+
+
+def _optimizer(model: torch.nn.Module, lr: float, cfg: TrainConfig) -> torch.optim.Optimizer:
+    # As in HF Trainer (LLaVA): no weight decay on biases and norm weights.
+    decay, no_decay = [], []
+    for _, p in model.named_parameters():
+        if p.requires_grad:
+            (decay if p.ndim >= 2 else no_decay).append(p)
+    groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+    return torch.optim.AdamW([g for g in groups if g["params"]], lr=lr, betas=tuple(cfg.adam_betas))
+
+
+def _micro_batches_per_epoch(data: TrainingData, cfg: TrainConfig, world: int) -> int:
+    n = len(data.epoch_indices(0))
+    if n == 0:
+        raise ValueError("no training samples after the validation split; lower --val-fraction")
+    return math.ceil(math.ceil(n / world) / cfg.batch_size)
+
+
+def _shard(order: np.ndarray, world: int, rank: int, batch_size: int) -> list[np.ndarray]:
+    """This rank's micro-batches of one epoch. Padded by wrap-around so every rank runs the same count."""
+    per_rank = math.ceil(len(order) / world)
+    if per_rank * world > len(order):
+        order = np.concatenate([order, order[: per_rank * world - len(order)]])
+    mine = order[rank::world]
+    return [mine[i : i + batch_size] for i in range(0, len(mine), batch_size)]
+
+
+def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    return {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
+
+
+class _Window:
+    """Loss and throughput over the steps since the last log line."""
+
+    def __init__(self) -> None:
+        self.restart()
+
+    def restart(self) -> None:
+        self.t0 = time.perf_counter()
+        self.samples = 0
+        self.loss = None
+        self.grad = None
+        self.steps = 0
+
+    def add(self, loss: torch.Tensor, grad_norm) -> None:
+        self.loss = loss if self.loss is None else self.loss + loss
+        if grad_norm is not None:
+            g = torch.as_tensor(grad_norm, dtype=torch.float32).detach()
+            self.grad = g if self.grad is None else torch.maximum(self.grad, g)
+        self.steps += 1
+
+    def flush(self, acc, step: int, epoch: float, lr: float) -> dict[str, Any]:
+        loss = acc.reduce(self.loss / self.steps, reduction="mean").item()
+        dt = max(time.perf_counter() - self.t0, 1e-9)
+        rec = {
+            "step": step,
+            "epoch": round(epoch, 4),
+            "loss": loss,
+            "lr": lr,
+            "samples_per_s": self.samples / dt,
+        }
+        if self.grad is not None:
+            rec["grad_norm_max"] = float(self.grad)
+        self.restart()
+        return rec
+
+
+class _MetricsLog:
+    """RUN/metrics.jsonl, append-only. On resume it is cut back to the length it had at the saved state."""
+
+    def __init__(self, path: Path, main: bool, offset: int, tensorboard: bool) -> None:
+        self.path, self.main = path, main
+        self.f = None
+        self.tb = None
+        if not main:
+            return
+        if path.exists():
+            with open(path, "r+b") as f:
+                f.truncate(offset)
+        self.f = open(path, "a", buffering=1)  # noqa: SIM115 (kept open for the whole run)
+        if tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(str(path.parent / "tensorboard"))
+
+    def write(self, rec: dict[str, Any]) -> None:
+        if self.f is None:
+            return
+        self.f.write(json.dumps(rec) + "\n")
+        self.f.flush()
+        if self.tb is not None and "step" in rec:
+            for k, v in rec.items():
+                if isinstance(v, (int, float)) and k not in ("step",):
+                    self.tb.add_scalar(k, v, rec["step"])
+
+    def offset(self) -> int:
+        return self.f.tell() if self.f is not None else 0
+
+    def close(self) -> None:
+        if self.f is not None:
+            self.f.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+def _save_resume(acc, run: Path, state: dict[str, Any], log: _MetricsLog) -> None:
+    """Optimizer, scheduler, model, RNG states (accelerate save_state) + position, as one atomic directory."""
+    from accelerate.utils import broadcast_object_list
+
+    with contextlib.ExitStack() as stack:
+        tmp = [None]
+        if acc.is_main_process:
+            tmp = [str(stack.enter_context(atomic_dir(run / RESUME_DIR)))]
+        if acc.num_processes > 1:
+            tmp = broadcast_object_list(tmp)
+        acc.save_state(tmp[0])  # every rank writes its own RNG state into the same directory
+        if acc.is_main_process:
+            atomic_write_json(Path(tmp[0]) / "trainer_state.json", dict(state, metrics_offset=log.offset()))
+        acc.wait_for_everyone()
+    acc.wait_for_everyone()
+
+
+def _save_checkpoint(acc, path: Path, adapter: ModelAdapter, model, processor, run: Path) -> None:
+    """A self-contained policy: the model stage's save (weights, tokenizer, bounds, prompt) + config + data."""
+    from accelerate.utils import DistributedType
+
+    sharded = acc.distributed_type in (DistributedType.FSDP, DistributedType.DEEPSPEED)
+    state_dict = acc.get_state_dict(model) if sharded else None  # a collective: every rank gathers
+    if acc.is_main_process:
+        extra = {name: json.loads((run / name).read_text()) for name in (CONFIG_FILE, DATA_FILE)}
+        adapter.save(acc.unwrap_model(model), processor, path, extra, state_dict)
+    acc.wait_for_everyone()
+
+
+def _end_of_epoch(acc, cfg, run, adapter, model, processor, data, log, step, epoch) -> None:
+    _validate_and_log(acc, cfg, adapter, model, processor, data, log, step, epoch + 1)
+    if cfg.save_epoch_checkpoints:
+        _save_checkpoint(acc, run / epoch_dir(epoch + 1), adapter, model, processor, run)
+
+
+@torch.no_grad()
+def _validate_and_log(acc, cfg, adapter, model, processor, data, log, step, epoch) -> None:
+    res = validate(acc, cfg, adapter, model, processor, data)
+    if res:
+        log.write({"event": "val", "step": step, "epoch": epoch, **res})
+        a = res.get("action/pos_err_m")
+        s = res.get("state/pos_err_m")
+        parts = [f"val step {step}:"]
+        if a is not None:
+            parts.append(f"action pos err {a * 100:.2f} cm")
+        if s is not None:
+            parts.append(f"state pos err {s * 100:.2f} cm")
+        _say(acc, " ".join(parts))
+
+
+@torch.no_grad()
+def validate(acc, cfg: TrainConfig, adapter: ModelAdapter, model, processor, data: TrainingData) -> dict[str, Any]:
+    """Held-out metrics per kind, flattened as ``action/<name>`` and ``state/<name>`` (see rosa.train.metrics)."""
+    was_training = model.training
+    model.eval()
+    out: dict[str, Any] = {}
+    world, rank = acc.num_processes, acc.process_index
+    for kind, idx in (("action", data.val_actions), ("state", data.val_states)):
+        idx = idx[: cfg.val_max_samples]
+        if len(idx) == 0:
+            continue
+        accum = KindAccumulator()
+        per_rank = math.ceil(len(idx) / world)
+        mine = np.arange(per_rank * world)[rank::world]
+        for b in range(0, len(mine), cfg.batch_size):
+            pos = mine[b : b + cfg.batch_size]
+            real = pos < len(idx)  # wrap-around padding keeps every rank at the same number of forwards
+            sel = idx[pos % len(idx)]
+            batch = _to_device(processor(data.table.rows(sel)), acc.device)
+            outputs = model(**batch)
+            keep = np.flatnonzero(real)
+            if len(keep):
+                adapter.accumulate(accum, processor, outputs, batch, data.table.targets[sel], keep)
+        total = acc.reduce(torch.as_tensor(accum.as_vector(), device=acc.device), reduction="sum")
+        res = KindAccumulator.from_vector(total.cpu().numpy()).result()
+        out.update({f"{kind}/{k}": v for k, v in res.items()})
+    if was_training:
+        model.train()
+    return out
+
+
+def _progress(acc, cfg: TrainConfig, total: int, initial: int):
+    if not (cfg.progress and acc.is_main_process):
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc="train", unit="step", dynamic_ncols=True)
+
+
+def _say(acc, msg: str) -> None:
+    if acc.is_main_process:
+        from tqdm.auto import tqdm
+
+        tqdm.write(msg)

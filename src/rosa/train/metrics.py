@@ -1,0 +1,83 @@
+"""Validation metrics in physical units, separately for action and state samples.
+
+Decoding is **teacher-forced constrained argmax**: one forward pass over the labelled sequence, and at each of
+the 7 target positions the argmax over the 256 bin tokens only (the same constraint the policy's decoder
+applies). It costs one forward per batch instead of 7 decoding steps; it conditions each dimension on the
+*true* earlier bins, so it can read slightly better than free-running decoding (benchmarks/learn.py uses the
+policy itself). Image-BC has no tokens: its own prediction is used, and token accuracy is not reported.
+
+Reported per kind: ``token_acc`` (all supervised tokens, unconstrained argmax), ``bin_acc`` (the 7 bins),
+``mae_x_m``/``mae_y_m``/``mae_z_m`` (metres), ``mae_roll_deg``/``mae_pitch_deg``/``mae_yaw_deg`` (degrees,
+circular difference), ``pos_err_m`` (Euclidean position error, mean) and ``gripper_acc``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rosa.core import ANGLE_DIMS, DIM_NAMES, GRIPPER_DIM, POSITION_DIMS, wrap_angle
+
+_UNITS = {0: "m", 1: "m", 2: "m", 3: "deg", 4: "deg", 5: "deg"}
+
+
+class KindAccumulator:
+    """Sums over validation batches of one kind (action or state); :meth:`result` turns them into metrics."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.loss_sum = 0.0
+        self.loss_batches = 0
+        self.tok_correct = 0
+        self.tok_total = 0
+        self.bin_correct = 0
+        self.bin_total = 0
+        self.abs_err = np.zeros(6, dtype=np.float64)
+        self.pos_err = 0.0
+        self.grip_correct = 0
+
+    def add_predictions(self, pred: np.ndarray, true: np.ndarray) -> None:
+        """``pred`` and ``true`` are ``(B, 7)`` physical vectors."""
+        pred = np.asarray(pred, dtype=np.float64).reshape(-1, 7)
+        true = np.asarray(true, dtype=np.float64).reshape(-1, 7)
+        d = pred - true
+        for a in ANGLE_DIMS:
+            d[:, a] = wrap_angle(d[:, a])
+        self.abs_err += np.abs(d[:, :6]).sum(axis=0)
+        self.pos_err += float(np.linalg.norm(d[:, list(POSITION_DIMS)], axis=1).sum())
+        self.grip_correct += int(((pred[:, GRIPPER_DIM] >= 0.5) == (true[:, GRIPPER_DIM] >= 0.5)).sum())
+        self.n += len(pred)
+
+    def as_vector(self) -> np.ndarray:
+        return np.concatenate(
+            [
+                [self.n, self.loss_sum, self.loss_batches, self.tok_correct, self.tok_total],
+                [self.bin_correct, self.bin_total, self.pos_err, self.grip_correct],
+                self.abs_err,
+            ]
+        ).astype(np.float64)
+
+    @classmethod
+    def from_vector(cls, v: np.ndarray) -> KindAccumulator:
+        a = cls()
+        a.n, a.loss_sum, a.loss_batches, a.tok_correct, a.tok_total = (float(x) for x in v[:5])
+        a.bin_correct, a.bin_total, a.pos_err, a.grip_correct = (float(x) for x in v[5:9])
+        a.abs_err = np.asarray(v[9:15], dtype=np.float64)
+        return a
+
+    def result(self) -> dict[str, float]:
+        if self.n == 0:
+            return {}
+        out: dict[str, float] = {"n": int(self.n)}
+        if self.loss_batches:
+            out["loss"] = self.loss_sum / self.loss_batches
+        if self.tok_total:
+            out["token_acc"] = self.tok_correct / self.tok_total
+        if self.bin_total:
+            out["bin_acc"] = self.bin_correct / self.bin_total
+        mae = self.abs_err / self.n
+        for d in range(6):
+            scale = 1.0 if _UNITS[d] == "m" else 180.0 / np.pi
+            out[f"mae_{DIM_NAMES[d]}_{_UNITS[d]}"] = float(mae[d] * scale)
+        out["pos_err_m"] = self.pos_err / self.n
+        out["gripper_acc"] = self.grip_correct / self.n
+        return out

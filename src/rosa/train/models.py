@@ -1,0 +1,166 @@
+"""What the generic loop needs from a model family: build (or start from ``--init``), save, and read predictions.
+
+The loop only ever calls ``model(**processor(rows)).loss``; this module is where the VLA and Image-BC differ:
+how a checkpoint is started and how validation reads a prediction out of the model's output.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from rosa.io import atomic_dir, atomic_write_json
+from rosa.train.config import TrainConfig
+from rosa.train.data import TrainingData
+from rosa.train.metrics import KindAccumulator
+
+
+class ModelAdapter:
+    """The VLA (LLaVA emitting 7 bin tokens). Image-BC overrides the prediction read-out."""
+
+    arch = "llava"
+
+    def model_config(self, cfg: TrainConfig):
+        from rosa.model import LoraSettings, get_preset
+
+        mcfg = get_preset(cfg.preset)
+        if mcfg.arch != self.arch:
+            raise ValueError(
+                f"--preset {cfg.preset!r} builds a {mcfg.arch!r} model but --model {cfg.model!r} was asked for"
+            )
+        if cfg.lora and mcfg.lora is None:
+            mcfg = mcfg.replace(lora=LoraSettings())
+        if cfg.extra:
+            mcfg = mcfg.replace(**cfg.extra)
+        return mcfg
+
+    def build(self, cfg: TrainConfig, data: TrainingData) -> tuple[torch.nn.Module, Any, dict[str, Any]]:
+        """``(model, processor, info)``: fresh from the preset, or ``cfg.init``'s weights with the run's bounds."""
+        from rosa.model import build_model
+
+        instructions = sorted(set(data.table.instructions))
+        if cfg.init is None:
+            mcfg = self.model_config(cfg)
+            model, processor = build_model(mcfg, data.bounds, instructions)
+            info = {"preset": cfg.preset, "init": None, "pretrained_hub_weights": mcfg.pretrained}
+        else:
+            model, processor, info = self._from_init(cfg, data)
+        info["parameters"] = int(sum(p.numel() for p in model.parameters()))
+        info["trainable_parameters"] = int(sum(p.numel() for p in model.parameters() if p.requires_grad))
+        return model, processor, info
+
+    def _from_init(self, cfg: TrainConfig, data: TrainingData):
+        from rosa.model import checkpoint_arch, load_model
+        from rosa.model.processor import RosaProcessor
+
+        path = resolve_checkpoint(cfg.init)
+        if checkpoint_arch(path) != self.arch:
+            raise ValueError(f"--init {cfg.init}: a {checkpoint_arch(path)!r} checkpoint, expected {self.arch!r}")
+        model, old = load_model(path)
+        model.train()
+        # The text tokenizer, image preprocessing and prompt come with the weights; the bounds are this run's.
+        processor = type(old)(
+            tokenizer=old.tokenizer,
+            bounds=data.bounds,
+            image=old.image,
+            num_image_tokens=old.num_image_tokens,
+            template=old.template,
+            bins=old.bins,
+            model_config=old.model_config,
+        )
+        assert isinstance(processor, RosaProcessor)
+        if cfg.lora:
+            from rosa.model.build import _apply_training_options
+            from rosa.model.config import LoraSettings, ModelConfig
+
+            mc = ModelConfig.from_dict(old.model_config) if old.model_config else ModelConfig()
+            model = _apply_training_options(model, mc.replace(lora=LoraSettings()))
+        mc = old.model_config or {}
+        pretrained = any(mc.get(k) for k in ("vision_id", "lm_id", "llava_id"))
+        return model, processor, {"preset": mc.get("name"), "init": str(path), "pretrained_hub_weights": pretrained}
+
+    def save(self, model: torch.nn.Module, processor: Any, path: Path, extra: dict[str, Any], state_dict=None) -> None:
+        """A self-contained checkpoint (the model stage's save) plus ``extra`` JSON files, atomically."""
+        from rosa.model import save_model
+
+        if state_dict is None:
+            save_model(model, processor, path, extra=extra)
+            return
+        # FSDP / ZeRO-3: the parameters live in shards; save the gathered full state dict instead.
+        with atomic_dir(path) as tmp:
+            model.save_pretrained(tmp, state_dict=state_dict, safe_serialization=True)
+            processor.save_pretrained(tmp)
+            for name, obj in extra.items():
+                atomic_write_json(tmp / name, obj)
+
+    def accumulate(
+        self, acc: KindAccumulator, processor, outputs, batch: dict, targets: np.ndarray, keep: np.ndarray
+    ) -> None:
+        """Teacher-forced read-out of one validation batch (rows ``keep`` only) into ``acc``."""
+        logits = outputs.logits.float()
+        labels = batch["labels"]
+        # Position t predicts token t + 1.
+        lg, lb = logits[:, :-1], labels[:, 1:]
+        sup = lb != -100
+        ce = F.cross_entropy(lg.transpose(1, 2), lb.clamp(min=0), reduction="none") * sup
+        per_sample = (ce.sum(1) / sup.sum(1).clamp(min=1)).cpu().numpy()
+        correct = ((lg.argmax(-1) == lb) & sup).sum(1).cpu().numpy()
+        n_sup = sup.sum(1).cpu().numpy()
+        action_ids = torch.as_tensor(_action_ids(processor), device=lb.device)
+        is_bin = torch.isin(lb, action_ids) & sup
+        bins = np.zeros((len(keep), 7), dtype=np.int64)
+        true_bins = np.zeros((len(keep), 7), dtype=np.int64)
+        lg_bins = lg[..., action_ids]  # constrained: argmax over the bin tokens only
+        for j, i in enumerate(keep):
+            pos = torch.nonzero(is_bin[i]).flatten()
+            if len(pos) != 7:
+                raise ValueError(f"validation: expected 7 action tokens in a labelled sequence, found {len(pos)}")
+            bins[j] = lg_bins[i, pos].argmax(-1).cpu().numpy()
+            true_bins[j] = torch.searchsorted(action_ids, lb[i, pos]).cpu().numpy()
+        acc.loss_sum += float(per_sample[keep].sum())
+        acc.loss_batches += len(keep)
+        acc.tok_correct += int(correct[keep].sum())
+        acc.tok_total += int(n_sup[keep].sum())
+        acc.bin_correct += int((bins == true_bins).sum())
+        acc.bin_total += bins.size
+        acc.add_predictions(processor.decode_bins(bins), targets[keep])
+
+
+class ImageBCAdapter(ModelAdapter):
+    """Image-BC regresses the normalised pose and a gripper logit: no tokens, its prediction is read directly."""
+
+    arch = "imagebc"
+
+    def accumulate(
+        self, acc: KindAccumulator, processor, outputs, batch: dict, targets: np.ndarray, keep: np.ndarray
+    ) -> None:
+        pred = outputs.prediction.float()
+        t = batch["targets"].to(pred.dtype)
+        pose = ((pred[:, :6] - t[:, :6]) ** 2).mean(1)
+        grip = F.binary_cross_entropy_with_logits(pred[:, 6], t[:, 6], reduction="none")
+        per_sample = (pose + grip).cpu().numpy()
+        acc.loss_sum += float(per_sample[keep].sum())
+        acc.loss_batches += len(keep)
+        acc.add_predictions(processor.denormalise(pred[keep].cpu().numpy()), targets[keep])
+
+
+def adapter_for(cfg: TrainConfig) -> ModelAdapter:
+    return ImageBCAdapter() if cfg.model == "imagebc" else ModelAdapter()
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """A checkpoint directory, or a run / pretrain directory (its ``final/``), as the policy resolves it."""
+    from rosa.policy import resolve_checkpoint as resolve
+
+    return resolve(path)
+
+
+def _action_ids(processor) -> np.ndarray:
+    ids = np.asarray(processor.ids.actions, dtype=np.int64)
+    if np.any(np.diff(ids) <= 0):  # searchsorted needs them increasing (they are appended in bin order)
+        raise ValueError("validation: action token ids must be increasing in bin order")
+    return ids

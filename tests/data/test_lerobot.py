@@ -1,0 +1,225 @@
+"""LeRobot v3 import/export: a dense dataset written by the test itself, and a rosa -> LeRobot -> rosa round trip."""
+
+from __future__ import annotations
+
+import json
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from rosa.core import STATE_INSTRUCTION, Sample, euler_to_mat, mat_to_euler
+from rosa.data.keyframes import extract_keyframes
+from rosa.data.lerobot import (
+    ExportConfig,
+    LeRobotFormatError,
+    LeRobotMapping,
+    export_lerobot,
+    import_lerobot,
+    iter_lerobot_samples,
+)
+from rosa.data.store import load_dataset, read_meta, sample_from_row, write_dataset
+
+FPS = 10
+H, W = 32, 48
+HOME_EE = euler_to_mat([0.0, np.pi / 2, 0.0])  # WidowX ee frame pointing down
+
+
+def _frame_image(global_frame: int) -> np.ndarray:
+    """Uniform grey level that identifies the frame, robust to video compression."""
+    return np.full((H, W, 3), 20 + 7 * (global_frame % 30), np.uint8)
+
+
+def _trajectory(offset: float) -> tuple[np.ndarray, np.ndarray]:
+    """A pick: rest, move down, stop, close, lift, stop. Returns (T, 3) positions and finger distance (T,)."""
+    p0 = np.array([0.30, offset, 0.20])
+    p1 = np.array([0.30, offset, 0.05])
+    p2 = np.array([0.35, offset + 0.05, 0.20])
+    segs = [np.repeat(p0[None], 3, 0)]
+    segs.append(np.linspace(p0, p1, 8)[1:])
+    segs.append(np.repeat(p1[None], 5, 0))
+    segs.append(np.linspace(p1, p2, 8)[1:])
+    segs.append(np.repeat(p2[None], 4, 0))
+    pos = np.concatenate(segs)
+    fingers = np.full(len(pos), 0.037)  # open (m between fingers)
+    fingers[3 + 7 + 2:] = 0.016  # closes while stopped at p1
+    return pos, fingers
+
+
+def _write_dense_lerobot(root: Path) -> list[dict]:
+    """A 2-episode LeRobot v3 dataset in the WidowX's raw ee convention, written independently of rosa."""
+    yaw = [0.0, 0.4]
+    episodes, rows, truth = [], [], []
+    (root / "videos/observation.images.front/chunk-000").mkdir(parents=True)
+    container = av.open(str(root / "videos/observation.images.front/chunk-000/file-000.mp4"), "w")
+    stream = container.add_stream("libx264", rate=Fraction(FPS))
+    stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
+    stream.time_base = Fraction(1, FPS)
+    g = 0
+    for e in range(2):
+        pos, fingers = _trajectory(0.05 * e)
+        ee_rpy = mat_to_euler(euler_to_mat([0.0, 0.0, yaw[e]]) @ HOME_EE)  # raw Interbotix Euler
+        start = g
+        for f in range(len(pos)):
+            frame = av.VideoFrame.from_ndarray(_frame_image(g), format="rgb24")
+            frame.pts = g
+            for pkt in stream.encode(frame):
+                container.mux(pkt)
+            state = [*pos[f], *ee_rpy, 0.123, fingers[f]]  # an unrelated dim at 6, gripper at 7
+            rows.append(dict(index=g, episode_index=e, frame_index=f, timestamp=f / FPS, task_index=e, state=state))
+            g += 1
+        episodes.append(
+            {
+                "episode_index": e,
+                "tasks": [f"task {e}"],
+                "length": len(pos),
+                "data/chunk_index": 0,
+                "data/file_index": 0,
+                "dataset_from_index": start,
+                "dataset_to_index": g,
+                "videos/observation.images.front/chunk_index": 0,
+                "videos/observation.images.front/file_index": 0,
+                "videos/observation.images.front/from_timestamp": start / FPS,
+                "videos/observation.images.front/to_timestamp": g / FPS,
+            }
+        )
+        truth.append({"pos": pos, "fingers": fingers, "yaw": yaw[e], "start": start})
+    for pkt in stream.encode():
+        container.mux(pkt)
+    container.close()
+    (root / "data/chunk-000").mkdir(parents=True)
+    table = pa.table(
+        {
+            "observation.state": pa.array([r["state"] for r in rows], pa.list_(pa.float32())),
+            "timestamp": pa.array([r["timestamp"] for r in rows], pa.float32()),
+            "frame_index": pa.array([r["frame_index"] for r in rows], pa.int64()),
+            "episode_index": pa.array([r["episode_index"] for r in rows], pa.int64()),
+            "index": pa.array([r["index"] for r in rows], pa.int64()),
+            "task_index": pa.array([r["task_index"] for r in rows], pa.int64()),
+        }
+    )
+    pq.write_table(table, root / "data/chunk-000/file-000.parquet")
+    (root / "meta/episodes/chunk-000").mkdir(parents=True)
+    pq.write_table(pa.Table.from_pylist(episodes), root / "meta/episodes/chunk-000/file-000.parquet")
+    pd.DataFrame({"task_index": [0, 1]}, index=pd.Index(["task 0", "task 1"], name="task")).to_parquet(
+        root / "meta/tasks.parquet"
+    )
+    info = {
+        "codebase_version": "v3.0",
+        "robot_type": "wx250s",
+        "fps": FPS,
+        "total_episodes": 2,
+        "total_frames": g,
+        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
+        "features": {
+            "observation.images.front": {"dtype": "video", "shape": [H, W, 3], "info": {"video.fps": FPS}},
+            "observation.state": {"dtype": "float32", "shape": [8]},
+            "timestamp": {"dtype": "float32", "shape": [1]},
+        },
+    }
+    (root / "meta/info.json").write_text(json.dumps(info))
+    return truth
+
+
+WIDOWX_MAPPING = LeRobotMapping(
+    pose_indices=(0, 1, 2, 3, 4, 5, 7), orientation="ee", gripper_threshold=0.026, task="pick"
+)
+
+
+def test_import_dense_recording_cuts_keyframes_like_sim_demos(tmp_path):
+    truth = _write_dense_lerobot(tmp_path / "lr")
+    out = import_lerobot(tmp_path / "lr", tmp_path / "ds", WIDOWX_MAPPING, progress=False)
+    ds = load_dataset(out)
+    samples = [sample_from_row(ds[i]) for i in range(len(ds))]
+    assert read_meta(out)["source"]["format"] == "lerobot-v3.0"
+    for e, t in enumerate(truth):
+        mine = [s for s in samples if s.episode == e]
+        grip = (t["fingers"] >= 0.026).astype(float)
+        keys = extract_keyframes(t["pos"], grip)
+        # every sample: image of its observation frame, target = a later keyframe's pose in rosa's convention
+        assert len(mine) >= 3
+        for s in mine:
+            assert s.kind == "action" and s.instruction == f"task {e}" and s.task == "pick"
+            assert s.step in keys
+            later = [k for k in keys if k > s.step]
+            assert any(np.allclose(s.target[:3], t["pos"][k], atol=1e-6) for k in later)
+            # ee pointing down, turned by yaw about the vertical -> rosa rpy (0, 0, yaw)
+            np.testing.assert_allclose(s.target[3:6], [0.0, 0.0, t["yaw"]], atol=1e-5)
+            expected = _frame_image(t["start"] + s.step)
+            assert np.abs(s.image.astype(int) - expected.astype(int)).mean() < 3  # the right video frame
+        # the grasp shows up: some target closes the gripper, the first sample starts open
+        assert mine[0].image.shape == (H, W, 3)
+        assert {float(s.target[6]) for s in mine} == {0.0, 1.0}
+        np.testing.assert_allclose(mine[-1].target[:3], t["pos"][-1], atol=1e-6)
+
+
+def test_mapping_errors_are_clear(tmp_path):
+    _write_dense_lerobot(tmp_path / "lr")
+    with pytest.raises(LeRobotFormatError, match="camera 'wrist' not in the dataset"):
+        list(iter_lerobot_samples(tmp_path / "lr", LeRobotMapping(camera_key="wrist")))
+    with pytest.raises(LeRobotFormatError, match="column 'obs.ee' not in the dataset"):
+        list(iter_lerobot_samples(tmp_path / "lr", LeRobotMapping(pose_key="obs.ee")))
+    with pytest.raises(LeRobotFormatError, match="exceed the width 8"):
+        list(iter_lerobot_samples(tmp_path / "lr", LeRobotMapping(pose_indices=(0, 1, 2, 3, 4, 5, 9))))
+    with pytest.raises(ValueError, match="pose_indices"):
+        LeRobotMapping(pose_indices=(0, 1, 2))
+    info = json.loads((tmp_path / "lr/meta/info.json").read_text())
+    info["codebase_version"] = "v2.1"
+    (tmp_path / "lr/meta/info.json").write_text(json.dumps(info))
+    with pytest.raises(LeRobotFormatError, match="v2.1.*v3.0"):
+        import_lerobot(tmp_path / "lr", tmp_path / "ds", progress=False)
+    assert not (tmp_path / "ds").exists()
+    with pytest.raises(LeRobotFormatError, match="info.json is missing"):
+        import_lerobot(tmp_path / "nothing", tmp_path / "ds", progress=False)
+
+
+def _rosa_samples() -> list[Sample]:
+    rng = np.random.default_rng(0)
+    out = []
+    for e in range(2):
+        for step in (0, 7, 15):
+            img = np.zeros((H, W, 3), np.uint8)
+            img[:, : W // 2] = 40 * e + 10 * step % 200
+            img[:, W // 2 :] = 200 - step
+            out.append(Sample(img, "put the banana in the plate", rng.uniform(-1, 1, 7).astype(np.float32),
+                              "action", task="banana", variation=f"v{e}", episode=e, step=step, scene=f"s{e}"))
+    for step in range(3):
+        img = np.full((H, W, 3), 90 + 30 * step, np.uint8)
+        out.append(Sample(img, STATE_INSTRUCTION, rng.uniform(-1, 1, 7).astype(np.float32), "state",
+                          task="banana", episode=0, step=step, scene="states"))
+    return out
+
+
+def test_export_then_import_round_trip(tmp_path):
+    original = _rosa_samples()
+    write_dataset(original, tmp_path / "ours")
+    lr = export_lerobot(tmp_path / "ours", tmp_path / "lr", ExportConfig(fps=5), progress=False)
+    info = json.loads((lr / "meta/info.json").read_text())
+    assert info["codebase_version"] == "v3.0" and info["total_frames"] == len(original)
+    assert info["total_episodes"] == 3 and (lr / "videos/observation.images.front/chunk-000/file-000.mp4").is_file()
+    assert set(pd.read_parquet(lr / "meta/tasks.parquet").index) == {STATE_INSTRUCTION, "put the banana in the plate"}
+
+    back = import_lerobot(lr, tmp_path / "again", progress=False)
+    ds = load_dataset(back)
+    got = {(s.kind, s.episode, s.step, s.scene): s for s in (sample_from_row(ds[i]) for i in range(len(ds)))}
+    assert len(got) == len(original)
+    for s in original:
+        g = got[(s.kind, s.episode, s.step, s.scene)]
+        np.testing.assert_array_equal(g.target, s.target)
+        assert (g.instruction, g.task, g.variation) == (s.instruction, s.task, s.variation)
+        assert np.abs(g.image.astype(int) - s.image.astype(int)).mean() < 3  # h264 at crf 18
+
+
+def test_export_refuses_mixed_image_sizes(tmp_path):
+    s = _rosa_samples()[:2]
+    s[1] = Sample(np.zeros((16, 16, 3), np.uint8), s[1].instruction, s[1].target, "action", episode=0, step=99)
+    write_dataset(s, tmp_path / "ours")
+    with pytest.raises(ValueError, match="one image size"):
+        export_lerobot(tmp_path / "ours", tmp_path / "lr", progress=False)
+    assert not (tmp_path / "lr").exists()

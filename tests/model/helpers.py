@@ -1,0 +1,97 @@
+"""Shared test data for the model and policy tests: Bounds, rows, tiny "pretrained" checkpoints on disk."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rosa.core import STATE_INSTRUCTION, Bounds
+
+INSTRUCTIONS = ["pick up the red cube", "push the green button", "place the blue block on the plate"]
+
+
+def targets(n: int = 64, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.zeros((n, 7), dtype=np.float32)
+    t[:, 0] = rng.uniform(0.2, 0.6, n)
+    t[:, 1] = rng.uniform(-0.3, 0.3, n)
+    t[:, 2] = rng.uniform(0.0, 0.4, n)
+    t[:, 3:5] = rng.uniform(-0.3, 0.3, (n, 2))
+    t[:, 5] = rng.uniform(2.8, 3.6, n)  # yaw across the +-pi seam
+    t[:, 5] = (t[:, 5] + np.pi) % (2 * np.pi) - np.pi
+    t[:, 6] = rng.integers(0, 2, n)
+    return t
+
+
+def bounds() -> Bounds:
+    return Bounds.fit(targets())
+
+
+def rows(n: int = 4, size: int = 96, seed: int = 0) -> list[dict]:
+    rng = np.random.default_rng(seed)
+    t = targets(n, seed + 1)
+    out = []
+    for i in range(n):
+        instruction = STATE_INSTRUCTION if i % 4 == 3 else INSTRUCTIONS[i % len(INSTRUCTIONS)]
+        out.append({
+            "image": rng.integers(0, 256, (size, size, 3), dtype=np.uint8),
+            "instruction": instruction,
+            "target": t[i],
+            "kind": "state" if i % 4 == 3 else "action",
+        })
+    return out
+
+
+def perturb(model: torch.nn.Module, std: float = 0.3, seed: int = 0) -> None:
+    """Large random weights, so greedy decoding emits varied tokens (a fresh init decodes one token 7 times)."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in model.parameters():
+            if p.ndim >= 2:
+                p.copy_(torch.randn(p.shape, generator=g) * std)
+
+
+def save_tiny_qwen2(directory: Path, with_pad: bool = True) -> Path:
+    """A tiny Qwen2 causal LM with its own (non-rosa) BPE tokenizer, saved like a hub checkpoint."""
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
+    from transformers import PreTrainedTokenizerFast, Qwen2Config, Qwen2ForCausalLM
+
+    tok = Tokenizer(models.BPE())
+    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    tok.decoder = decoders.ByteLevel()
+    specials = ["<|endoftext|>", "<|im_end|>"]
+    trainer = trainers.BpeTrainer(vocab_size=400, special_tokens=specials,
+                                  initial_alphabet=pre_tokenizers.ByteLevel.alphabet(), show_progress=False)
+    tok.train_from_iterator(["the quick brown fox jumps over the lazy dog", *INSTRUCTIONS] * 3, trainer=trainer)
+    fast = PreTrainedTokenizerFast(tokenizer_object=tok, eos_token="<|im_end|>",
+                                   pad_token="<|endoftext|>" if with_pad else None)
+    torch.manual_seed(0)
+    # Like Qwen2.5, the embedding matrix is padded beyond the tokenizer (to a multiple of 64).
+    vocab = (len(fast) + 63) // 64 * 64
+    lm = Qwen2ForCausalLM(Qwen2Config(vocab_size=vocab, hidden_size=64, intermediate_size=128, num_hidden_layers=2,
+                                      num_attention_heads=4, num_key_value_heads=2, tie_word_embeddings=False))
+    lm.save_pretrained(directory)
+    fast.save_pretrained(directory)
+    return directory
+
+
+def save_tiny_clip(directory: Path, image_size: int = 64, full: bool = False) -> Path:
+    """A tiny CLIP vision tower (or a whole dual-encoder CLIPModel when ``full``) saved like a hub checkpoint."""
+    import json
+
+    from transformers import CLIPConfig, CLIPModel, CLIPVisionConfig, CLIPVisionModel
+
+    torch.manual_seed(1)
+    vc = dict(image_size=image_size, patch_size=16, hidden_size=32, intermediate_size=64, num_hidden_layers=2,
+              num_attention_heads=2)
+    if full:
+        CLIPModel(CLIPConfig(vision_config=vc, text_config=dict(hidden_size=32, intermediate_size=64,
+                                                                 num_hidden_layers=1, num_attention_heads=2))
+                  ).save_pretrained(directory)
+    else:
+        CLIPVisionModel(CLIPVisionConfig(**vc)).save_pretrained(directory)
+    (directory / "preprocessor_config.json").write_text(json.dumps(
+        {"image_mean": [0.1, 0.2, 0.3], "image_std": [0.4, 0.5, 0.6], "crop_size": image_size}))
+    return directory

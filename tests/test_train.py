@@ -1,0 +1,291 @@
+"""The trainer on the real xs VLA (and Image-BC) with small synthetic datasets: learning, exact resume after a
+kill, 2-process gloo DDP, the exact state:action ratio, checkpoints that load as policies, metrics and plots."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from rosa.core import STATE_INSTRUCTION, Sample
+from rosa.data.mix import mix_dirs, n_state_samples
+from rosa.data.store import write_dataset
+from rosa.train import FINAL_DIR, METRICS_FILE, RESUME_DIR, TrainConfig, epoch_dir, train
+from rosa.train.data import prepare_data
+from rosa.train.loop import CRASH_ENV
+
+REPO = Path(__file__).resolve().parents[1]
+SIZE = 32  # the processor resizes to the preset's 96 px; small frames keep the datasets tiny
+
+
+def _samples(n: int, kind: str, seed: int, per_episode: int = 4) -> list[Sample]:
+    """Frames with a coloured square whose position encodes the target's x and y (so there is signal)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        t = np.concatenate([rng.uniform(0.2, 0.6, 3), rng.uniform(-0.5, 0.5, 3), [float(rng.integers(0, 2))]])
+        img = np.full((SIZE, SIZE, 3), 40, np.uint8)
+        u, v = (int((t[k] - 0.2) / 0.4 * (SIZE - 6)) for k in (0, 1))
+        img[v : v + 6, u : u + 6] = (230, 30, 30) if kind == "action" else (30, 230, 30)
+        out.append(
+            Sample(
+                image=img,
+                instruction=STATE_INSTRUCTION if kind == "state" else "pick up the red cube",
+                target=t,
+                kind=kind,
+                task="pick_cube" if kind == "action" else "",
+                episode=i // per_episode,
+                step=i % per_episode,
+            )
+        )
+    return out
+
+
+@pytest.fixture(scope="module")
+def datasets_dir(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("train_data")
+    write_dataset(_samples(64, "action", 0), root / "actions")  # 16 episodes
+    write_dataset(_samples(48, "state", 1), root / "states")  # 12 state episodes
+    mix_dirs(root / "actions", root / "states", root / "mixed", ratio=0.25, seed=3)
+    return root
+
+
+def _cfg(d: Path, out: Path, **kw) -> TrainConfig:
+    base = dict(
+        data=(str(d / "actions"),),
+        states=(str(d / "states"),),
+        out=str(out),
+        epochs=2,
+        batch_size=8,
+        val_fraction=0.125,
+        save_every_steps=4,
+        log_every_steps=2,
+        progress=False,
+        seed=0,
+    )
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.fixture(scope="module")
+def trained_run(datasets_dir, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "run"
+    return train(_cfg(datasets_dir, out, epochs=3))
+
+
+def _weights(ckpt: Path) -> dict[str, torch.Tensor]:
+    return load_file(str(ckpt / "model.safetensors"))
+
+
+def _metrics(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / METRICS_FILE).read_text().splitlines()]
+
+
+# --------------------------------------------------------------------------- learning, files, policy, plot
+def test_short_training_lowers_the_loss(trained_run):
+    losses = [r["loss"] for r in _metrics(trained_run) if "loss" in r and "event" not in r]
+    assert len(losses) >= 4
+    assert np.mean(losses[-2:]) < np.mean(losses[:2]) - 0.2
+
+
+def test_metrics_jsonl_has_train_val_and_ratio_records(trained_run):
+    recs = _metrics(trained_run)
+    train_recs = [r for r in recs if "event" not in r]
+    assert {"step", "epoch", "loss", "lr", "samples_per_s"} <= set(train_recs[0])
+    val = [r for r in recs if r.get("event") == "val"]
+    assert len(val) == 3  # one per epoch
+    for kind in ("action", "state"):
+        for key in ("token_acc", "mae_x_m", "mae_yaw_deg", "pos_err_m", "gripper_acc", "loss"):
+            assert np.isfinite(val[-1][f"{kind}/{key}"])
+    epochs = [r for r in recs if r.get("event") == "epoch_data"]
+    assert [r["epoch"] for r in epochs] == [0, 1, 2]
+    assert all(r["train_states"] == n_state_samples(r["train_actions"], 0.25) for r in epochs)
+    steps = [r["step"] for r in train_recs]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+
+
+def test_checkpoints_are_complete_and_load_as_policies(trained_run):
+    from rosa.policy import load_policy
+
+    for name in (FINAL_DIR, epoch_dir(1), epoch_dir(2), epoch_dir(3)):
+        ckpt = trained_run / name
+        for f in ("model.safetensors", "config.json", "tokenizer.json", "bounds.json", "rosa_processor.json",
+                  "train_config.json", "data.json"):
+            assert (ckpt / f).is_file(), f"{ckpt} lacks {f}"
+    assert not (trained_run / RESUME_DIR).exists()
+    tc = json.loads((trained_run / FINAL_DIR / "train_config.json").read_text())
+    assert tc["config"]["lr"] is None and tc["resolved"]["lr"] > 0
+    data = json.loads((trained_run / FINAL_DIR / "data.json").read_text())
+    assert data["data"][0]["meta"]["counts"]["num_samples"] == 64
+    assert len(data["counts_per_epoch"]) == 3
+    # The epoch-3 checkpoint is the final model.
+    a, b = _weights(trained_run / FINAL_DIR), _weights(trained_run / epoch_dir(3))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    pol = load_policy(trained_run)
+    img = _samples(1, "action", 9)[0].image
+    act = pol.predict(img, "pick up the red cube")
+    assert act.shape == (7,) and np.all(np.isfinite(act))
+    assert pol.predict([img, img], ["pick up the red cube", STATE_INSTRUCTION]).shape == (2, 7)
+
+
+def test_plot_writes_a_png(trained_run):
+    from rosa.plot import plot_run
+
+    png = plot_run(trained_run)
+    assert png == trained_run / "curves.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_finished_run_is_not_retrained_and_other_config_is_refused(trained_run, datasets_dir):
+    before = (trained_run / METRICS_FILE).read_text()
+    train(_cfg(datasets_dir, trained_run, epochs=3))  # same config: nothing to do
+    assert (trained_run / METRICS_FILE).read_text() == before
+    with pytest.raises(ValueError, match="different config"):
+        train(_cfg(datasets_dir, trained_run, epochs=4))
+
+
+# --------------------------------------------------------------------------- exact resume after a kill
+def _cli(args: list[str], env_extra: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1", **(env_extra or {}))
+    return subprocess.run(
+        [sys.executable, "-m", "rosa.train", *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=300
+    )
+
+
+def test_resume_after_kill_mid_epoch_is_bit_exact(datasets_dir, tmp_path):
+    d = datasets_dir
+    args = [
+        "--data", str(d / "actions"), "--states", str(d / "states"),
+        "--epochs", "2", "--batch-size", "8", "--val-fraction", "0.125", "--save-every", "3", "--no-progress",
+        "--seed", "0",
+    ]  # fmt: skip
+    # The same command, uninterrupted (in a subprocess too: the thread count must match for bit-equality).
+    ref = tmp_path / "ref"
+    r = _cli([*args, "--out", str(ref)])
+    assert r.returncode == 0, r.stderr[-2000:]
+    args += ["--out", str(tmp_path / "killed")]
+    spe = json.loads((ref / "train_config.json").read_text())["resolved"]["steps_per_epoch"]
+    # Killed mid epoch 1 (resumable state from a periodic save), then mid epoch 2 (after an epoch checkpoint and
+    # the epoch-end save), then run to the end.
+    for crash in (spe // 2 + 1, spe + spe // 2 + 1):
+        r = _cli(args, {CRASH_ENV: str(crash)})
+        assert r.returncode == -9, r.stderr[-2000:]
+        assert (tmp_path / "killed" / RESUME_DIR / "trainer_state.json").is_file()
+        assert not (tmp_path / "killed" / FINAL_DIR).exists()
+    r = _cli(args)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "resuming from step" in r.stderr + r.stdout
+    assert (tmp_path / "killed" / epoch_dir(1)).is_dir()
+    a, b = _weights(ref / FINAL_DIR), _weights(tmp_path / "killed" / FINAL_DIR)
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    # metrics.jsonl of the resumed run is the uninterrupted one (bar wall-clock throughput).
+    strip = [{k: v for k, v in rec.items() if k != "samples_per_s"} for rec in _metrics(ref)]
+    again = [{k: v for k, v in rec.items() if k != "samples_per_s"} for rec in _metrics(tmp_path / "killed")]
+    assert strip == again
+
+
+# --------------------------------------------------------------------------- 2-process DDP (gloo, CPU)
+_DDP_SCRIPT = """
+import sys
+import torch
+from safetensors.torch import save_file
+import rosa.train.loop as loop
+from rosa.train import TrainConfig, train
+
+out = sys.argv[1]
+orig = loop._save_checkpoint
+
+def save_and_dump(acc, path, adapter, model, processor, run):
+    sd = {k: v.detach().clone().contiguous() for k, v in acc.unwrap_model(model).state_dict().items()}
+    save_file(sd, f"{out}/rank{acc.process_index}.safetensors")
+    return orig(acc, path, adapter, model, processor, run)
+
+loop._save_checkpoint = save_and_dump
+train(TrainConfig(data=(sys.argv[2],), states=(sys.argv[3],), out=out + "/run", max_steps=4, batch_size=4,
+                  save_every_steps=2, log_every_steps=1, val_fraction=0.125, progress=False))
+"""
+
+
+def test_two_process_gloo_ddp_ranks_agree(datasets_dir, tmp_path):
+    script = tmp_path / "ddp.py"
+    script.write_text(textwrap.dedent(_DDP_SCRIPT))
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
+    r = subprocess.run(
+        [*torchrun, str(script), str(tmp_path), str(datasets_dir / "actions"), str(datasets_dir / "states")],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    w0, w1 = load_file(str(tmp_path / "rank0.safetensors")), load_file(str(tmp_path / "rank1.safetensors"))
+    assert w0.keys() == w1.keys()
+    assert all(torch.equal(w0[k], w1[k]) for k in w0)
+    tc = json.loads((tmp_path / "run" / "train_config.json").read_text())
+    assert tc["resolved"]["num_processes"] == 2 and tc["resolved"]["global_batch_size"] == 8
+    from rosa.model import load_model
+
+    final = load_model(tmp_path / "run" / FINAL_DIR)[0].state_dict()
+    assert final.keys() == w0.keys()
+    assert all(torch.equal(final[k], w0[k]) for k in final)
+
+
+# --------------------------------------------------------------------------- the ratio, exactly
+def test_on_the_fly_ratio_is_exact_and_redrawn_per_epoch(datasets_dir):
+    d = datasets_dir
+    td = prepare_data((str(d / "actions"),), (str(d / "states"),), 0.25, True, 0.125, seed=0)
+    n_a = len(td.train_actions)
+    k = n_state_samples(n_a, 0.25)
+    draws = []
+    for e in range(3):
+        idx = td.epoch_indices(e)
+        s = idx[td.table.is_state[idx]]
+        assert len(s) == k and len(idx) == n_a + k
+        assert len(set(s.tolist())) == k  # no repeats
+        assert set(s.tolist()) <= set(td.train_states_pool.tolist())
+        draws.append(sorted(s.tolist()))
+    assert draws[0] != draws[1]  # re-drawn
+    fixed = prepare_data((str(d / "actions"),), (str(d / "states"),), 0.25, False, 0.125, seed=0)
+    assert sorted(fixed.epoch_states(0).tolist()) == sorted(fixed.epoch_states(2).tolist())
+    # Deterministic from the seed.
+    again = prepare_data((str(d / "actions"),), (str(d / "states"),), 0.25, True, 0.125, seed=0)
+    assert np.array_equal(again.epoch_indices(1), td.epoch_indices(1))
+
+
+def test_premixed_ratio_is_kept_exactly_and_split_by_episode(datasets_dir):
+    d = datasets_dir
+    td = prepare_data((str(d / "mixed"),), (), 0.25, True, 0.125, seed=0)
+    assert not td.on_the_fly and td.ratio == 0.25
+    n_a = len(td.train_actions)
+    assert len(td.epoch_states(0)) == n_state_samples(n_a, 0.25)
+    assert len(td.epoch_states(0)) + len(td.val_states) == n_state_samples(64, 0.25)
+    keys = td.table.episode_keys
+    train_eps = {keys[i] for i in td.train_actions}
+    val_eps = {keys[i] for i in td.val_actions}
+    assert val_eps and not (train_eps & val_eps)
+    assert len(td.val_actions) == 8  # 2 of 16 episodes of 4 keyframes
+
+
+def test_states_with_a_mixed_dataset_is_refused(datasets_dir):
+    d = datasets_dir
+    with pytest.raises(ValueError, match="already holds"):
+        prepare_data((str(d / "mixed"),), (str(d / "states"),), 0.25, True, 0.1, seed=0)
+
+
+# --------------------------------------------------------------------------- Image-BC through the same loop
+def test_imagebc_trains_through_the_same_trainer(datasets_dir, tmp_path):
+    from rosa.policy import ImageBCPolicy, load_policy
+
+    run = train(_cfg(datasets_dir, tmp_path / "bc", model="imagebc", preset="imagebc", epochs=1, states=()))
+    val = [r for r in _metrics(run) if r.get("event") == "val"]
+    assert "action/pos_err_m" in val[-1] and "action/token_acc" not in val[-1]
+    pol = load_policy(run)
+    assert isinstance(pol, ImageBCPolicy)
+    assert pol.predict(_samples(1, "action", 5)[0].image, "pick up the red cube").shape == (7,)
