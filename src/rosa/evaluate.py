@@ -103,7 +103,7 @@ class _PolicyAgent:
     def __init__(self, policy: Any) -> None:
         self.policy = policy
 
-    def reset(self, env: Any) -> None:
+    def reset(self, env: Any, seed: int) -> None:
         pass
 
     def act(self, env: Any, obs: dict) -> np.ndarray | None:
@@ -113,11 +113,11 @@ class _PolicyAgent:
 class _OracleAgent:
     """The task's scripted expert. Uses privileged state, so it bounds what the protocol can score."""
 
-    def reset(self, env: Any) -> None:
-        self.expert = env.unwrapped.expert()
+    def reset(self, env: Any, seed: int) -> None:
+        self.expert = env.expert()
 
     def act(self, env: Any, obs: dict) -> np.ndarray | None:
-        return self.expert.next_action(env.unwrapped)
+        return self.expert.next_action(env)
 
 
 class _RandomAgent:
@@ -129,8 +129,8 @@ class _RandomAgent:
     def __init__(self, seed: int) -> None:
         self.seed = seed
 
-    def reset(self, env: Any) -> None:
-        self.rng = np.random.default_rng([self.seed, int(env.unwrapped.episode_seed or 0)])
+    def reset(self, env: Any, seed: int) -> None:
+        self.rng = np.random.default_rng([self.seed, seed])
 
     def act(self, env: Any, obs: dict) -> np.ndarray:
         a = self.rng.uniform(self.LOW, self.HIGH)
@@ -171,14 +171,15 @@ def episode_specs(cfg: EvalConfig, variants_by_task: dict[str, list[str | None]]
 
 
 def _heldout_variants(cfg: EvalConfig) -> dict[str, list[str | None]]:
-    from rosa.sim import heldout_variants
+    from rosa.sim import list_variants
 
+    heldout = list_variants()
     out: dict[str, list[str | None]] = {}
     for task in cfg.tasks:
         if cfg.split == "train":
             out[task] = [None]
             continue
-        available = list(heldout_variants(task))
+        available = list(heldout.get(task, []))
         if not available:
             raise ValueError(f"task {task!r} defines no held-out variants; use --split train")
         if cfg.variant is not None:
@@ -192,10 +193,11 @@ def _heldout_variants(cfg: EvalConfig) -> dict[str, list[str | None]]:
 def run_episode(spec: EpisodeSpec, cfg: EvalConfig, agent: Any, image_size: int, out_dir: Path) -> EpisodeResult:
     from rosa.sim import make_env
 
-    env = make_env(spec.task, image_size=image_size, split=cfg.split, variant=spec.variant)
+    # The env's own truncation is the protocol's step limit, not the task's expert-sized default.
+    env = make_env(spec.task, image_size=image_size, split=cfg.split, variant=spec.variant, max_steps=cfg.max_steps)
     try:
         obs, _ = env.reset(seed=spec.seed)
-        agent.reset(env)
+        agent.reset(env, spec.seed)
         frames: list[np.ndarray] = []
         if spec.record_video:
             frames.append(_annotate(env, obs["instruction"], 0, cfg.video_size, ""))
@@ -216,11 +218,14 @@ def run_episode(spec: EpisodeSpec, cfg: EvalConfig, agent: Any, image_size: int,
             if info.get("success"):
                 success, reason = True, "success"
                 break
-            if terminated or truncated:
+            if truncated:  # the env's step limit is the protocol's
+                reason = "max_steps"
+                break
+            if terminated:
                 reason = "terminated"
                 break
         if not success and reason == "policy_done":
-            success = bool(env.unwrapped.task_success())
+            success = bool(env.task.success(env.sim))
             reason = "success" if success else reason
         video = None
         if spec.record_video and frames:
@@ -237,8 +242,7 @@ def _annotate(env: Any, instruction: str, step: int, size: int, label: str) -> n
     """Front view at video size with the instruction and step number drawn on it (like the paper's Fig. 6)."""
     from PIL import Image, ImageDraw
 
-    img = Image.fromarray(env.unwrapped.render_front(size) if hasattr(env.unwrapped, "render_front") else env.render())
-    img = img.resize((size, size)) if img.size != (size, size) else img
+    img = Image.fromarray(env.render(size=size))
     draw = ImageDraw.Draw(img)
     draw.rectangle([0, 0, size, 14], fill=(0, 0, 0))
     draw.text((3, 2), instruction[: size // 6], fill=(255, 255, 255))
@@ -339,6 +343,9 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     image_size = cfg.image_size or policy_image_size(cfg.policy)
     specs = episode_specs(cfg, _heldout_variants(cfg))
     done = _read_record(record_path)
+    if record_path.exists():
+        # Drop a line torn by a kill so that new records never get glued onto it.
+        atomic_write_text(record_path, "".join(json.dumps(asdict(r)) + "\n" for r in done.values()))
     pending = [s for s in specs if s.key not in done]
 
     from tqdm import tqdm

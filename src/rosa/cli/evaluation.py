@@ -1,5 +1,45 @@
-"""CLI commands (evaluation)."""
+"""CLI commands of the evaluation stage: ``rosa eval`` (closed-loop, PerAct protocol)."""
 
 from __future__ import annotations
 
-from rosa.cli.app import app  # noqa: F401
+from pathlib import Path
+
+import typer
+
+from rosa.cli.app import app, fail
+
+
+@app.command("eval")
+def eval_cmd(
+    policy: str = typer.Option(..., "--policy", help="Run or checkpoint dir; or 'oracle' / 'random' references."),
+    tasks: list[str] = typer.Option(..., "--tasks", help="Benchmark tasks (repeat the option or comma-separate)."),
+    out: Path = typer.Option(None, "--out", help="Results dir (default: POLICY/eval[-unseen])."),
+    episodes: int = typer.Option(25, help="Episodes per task and repeat (paper: 25)."),
+    repeats: int = typer.Option(3, help="Repeats on fresh seeds (paper: 3); SR is mean ± std over them."),
+    max_steps: int = typer.Option(25, help="Keyframe steps per episode before it counts as failed."),
+    split: str = typer.Option("train", help="'train' variants, or 'unseen' held-out variants (Tab. 4)."),
+    variant: str = typer.Option(None, help="With --split unseen: only this held-out variant."),
+    workers: int = typer.Option(1, help="Parallel episode worker processes."),
+    videos: int = typer.Option(1, help="Record a GIF of the first N episodes of each task."),
+    image_size: int = typer.Option(None, help="Env image size (default: the checkpoint's)."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """Evaluate a policy closed-loop on fixed test seeds; rerun the same command to resume."""
+    from rosa.evaluate import EvalConfig, evaluate, print_summary
+
+    names = tuple(t for arg in tasks for t in arg.split(",") if t)
+    if out is None:
+        if policy in ("oracle", "random"):
+            fail("--out is required for the 'oracle' and 'random' references")
+        out = Path(policy) / ("eval" if split == "train" else "eval-unseen")
+    try:
+        cfg = EvalConfig(
+            policy=policy, tasks=names, out=str(out), episodes=episodes, repeats=repeats, max_steps=max_steps,
+            split=split, variant=variant, workers=workers, videos=videos, image_size=image_size,
+        )
+        summary = evaluate(cfg, progress=progress)
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        fail(str(e))
+        return
+    print_summary(summary)
+    typer.echo(f"results: {out / 'eval.json'}, {out / 'eval.md'}")

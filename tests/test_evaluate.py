@@ -1,0 +1,69 @@
+"""Closed-loop evaluation protocol: references, seed split, resume, determinism."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from rosa.core import EVAL_SEED_START, check_train_seed, eval_seed
+from rosa.evaluate import EvalConfig, evaluate
+
+TASK = "pick_place"
+
+
+def _cfg(tmp_path, policy: str, name: str, **kw) -> EvalConfig:
+    base = dict(policy=policy, tasks=(TASK,), out=str(tmp_path / name), episodes=4, repeats=1, videos=0)
+    base.update(kw)
+    return EvalConfig(**base)
+
+
+def test_oracle_scores_high_and_random_scores_zero(tmp_path):
+    oracle = evaluate(_cfg(tmp_path, "oracle", "oracle", videos=1), progress=False)
+    rand = evaluate(_cfg(tmp_path, "random", "random", max_steps=5), progress=False)
+    assert oracle["tasks"][TASK]["success_rate_mean"] >= 75.0
+    assert rand["tasks"][TASK]["success_rate_mean"] == 0.0
+    # Failures of the random policy carry the env's reason, not a generic label.
+    assert set(rand["failure_reasons"]) <= {"max_steps", "unreachable", "ik_failure", "collision", "out_of_workspace"}
+    assert oracle["tasks"][TASK]["videos"] and (tmp_path / "oracle" / "eval.md").read_text().count(TASK) == 1
+
+
+def test_eval_seeds_are_disjoint_from_training_seeds():
+    seeds = {eval_seed(t, r, i) for t in ("pick_place", "open_drawer") for r in range(3) for i in range(25)}
+    assert len(seeds) == 150 and min(seeds) >= EVAL_SEED_START
+    with pytest.raises(ValueError, match="reserved for evaluation"):
+        check_train_seed(min(seeds))
+    assert check_train_seed(EVAL_SEED_START - 1) == EVAL_SEED_START - 1
+
+
+def test_resume_after_kill_runs_no_episode_twice(tmp_path):
+    cfg = _cfg(tmp_path, "oracle", "run")
+    full = evaluate(cfg, progress=False)
+    record = tmp_path / "run" / "episodes.jsonl"
+    lines = record.read_text().splitlines()
+    assert len(lines) == 4
+    # A kill after two episodes, mid-way through writing the third line.
+    record.write_text("\n".join(lines[:2]) + "\n" + lines[2][:17])
+    resumed = evaluate(cfg, progress=False)
+    keys = [json.loads(x)["index"] for x in record.read_text().splitlines() if x.startswith("{") and x.endswith("}")]
+    assert sorted(keys) == [0, 1, 2, 3]
+    assert resumed["tasks"] == full["tasks"]
+
+
+def test_same_policy_and_seeds_give_same_result(tmp_path):
+    a = evaluate(_cfg(tmp_path, "random", "a", max_steps=3), progress=False)
+    b = evaluate(_cfg(tmp_path, "random", "b", max_steps=3, workers=2), progress=False)
+    ra = [json.loads(x) for x in (tmp_path / "a" / "episodes.jsonl").read_text().splitlines()]
+    rb = [json.loads(x) for x in (tmp_path / "b" / "episodes.jsonl").read_text().splitlines()]
+    assert sorted((r["index"], r["steps"], r["reason"]) for r in ra) == sorted((r["index"], r["steps"], r["reason"]) for r in rb)
+    assert a["tasks"] == b["tasks"]
+
+
+def test_bad_config_is_a_clear_error(tmp_path):
+    with pytest.raises(ValueError, match="unknown task"):
+        evaluate(EvalConfig(policy="oracle", tasks=("nope",), out=str(tmp_path / "x")), progress=False)
+    with pytest.raises(ValueError, match="split"):
+        EvalConfig(policy="oracle", tasks=(TASK,), out=str(tmp_path / "x"), split="test")
+    evaluate(_cfg(tmp_path, "oracle", "y", episodes=1), progress=False)
+    with pytest.raises(ValueError, match="different"):
+        evaluate(_cfg(tmp_path, "random", "y", episodes=1), progress=False)
