@@ -151,9 +151,12 @@ def _make_agent(cfg: EvalConfig) -> Any:
 def policy_image_size(policy_spec: str, default: int = 128) -> int:
     if policy_spec in (ORACLE, RANDOM):
         return default
-    from rosa.policy import load_policy
+    # Read the checkpoint's image config instead of loading its weights (a 7B policy would take minutes).
+    from rosa.model.processor import PROCESSOR_FILE
+    from rosa.policy import resolve_checkpoint
 
-    return int(load_policy(policy_spec).image_size)
+    cfg = json.loads((resolve_checkpoint(policy_spec) / PROCESSOR_FILE).read_text())
+    return int(cfg["image"]["size"])
 
 
 # --------------------------------------------------------------------------- episodes

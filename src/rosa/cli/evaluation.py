@@ -43,3 +43,43 @@ def eval_cmd(
         return
     print_summary(summary)
     typer.echo(f"results: {out / 'eval.json'}, {out / 'eval.md'}")
+
+
+@app.command("demo")
+def demo_cmd(
+    out: Path = typer.Option(Path("outputs/demo"), "--out", help="Output dir (report.md/.html; work/ caches stages)."),
+    tasks: str = typer.Option(None, "--tasks", help="Comma-separated benchmark tasks (default: the demo's three)."),
+    demos_per_task: int = typer.Option(None, "--demos-per-task", help="Expert demos per task."),
+    epochs: int = typer.Option(None, "--epochs", help="Training epochs for both arms."),
+    preset: str = typer.Option("xs", "--preset", help="Model preset."),
+    init: str = typer.Option("pretrained", help="'pretrained' (the tiny VLM) or 'random'."),
+    state_scenes: int = typer.Option(None, help="Relevant scenes for robot-state data."),
+    samples_per_scene: int = typer.Option(None, help="Robot-state samples per scene."),
+    pretrain_scenes: int = typer.Option(None, help="Scenes for the VLM pretraining data."),
+    pretrain_epochs: int = typer.Option(None, help="VLM pretraining epochs."),
+    eval_episodes: int = typer.Option(None, help="Evaluation episodes per task."),
+    eval_repeats: int = typer.Option(None, help="Evaluation repeats."),
+    seed: int = typer.Option(0, help="One seed for data, init and training of both arms."),
+    workers: int = typer.Option(2, help="Worker processes for collection and evaluation."),
+    progress: bool = typer.Option(True, help="Show progress bars."),
+) -> None:
+    """Main job: collect data, train baseline and ROSA (same seed and budget), evaluate both, write a report."""
+    from dataclasses import fields
+
+    from rosa.experiments.demo import DemoConfig, run_demo
+
+    given = {
+        "tasks": tuple(t for t in tasks.split(",") if t) if tasks else None,
+        "demos_per_task": demos_per_task, "epochs": epochs, "state_scenes": state_scenes,
+        "samples_per_scene": samples_per_scene, "pretrain_scenes": pretrain_scenes,
+        "pretrain_epochs": pretrain_epochs, "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
+    }
+    defaults = {f.name: f.default for f in fields(DemoConfig)}
+    kw = {k: (v if v is not None else defaults[k]) for k, v in given.items()}
+    try:
+        cfg = DemoConfig(out=str(out), preset=preset, init=init, seed=seed, workers=workers, progress=progress, **kw)
+        report = run_demo(cfg)
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        fail(str(e))
+        return
+    typer.echo(str(report))

@@ -1,0 +1,172 @@
+"""The main job: collect data, train a baseline and ROSA with the same seed and budget, evaluate, report.
+
+``rosa demo`` (and ``make demo``) runs this on the embedded default (the ``xs`` preset, fine-tuned
+from the tiny pretrained VLM of ``rosa pretrain``). Every number in the report is measured in the
+run that writes it; a second run reuses the finished stages from ``OUT/work``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from rosa.experiments.report import Report, bar_chart, fmt_sr
+from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
+from rosa.io import atomic_write_json, provenance
+
+DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    out: str = "outputs/demo"
+    tasks: tuple[str, ...] = DEFAULT_TASKS
+    demos_per_task: int = 40
+    epochs: int = 30
+    preset: str = "xs"
+    image_size: int = 96
+    ratio: float = 0.25  # the paper's state:action = 1:4
+    state_scenes: int = 100  # relevant scenes (paper Tab. 6: 100 is enough)
+    samples_per_scene: int = 8
+    pretrain_scenes: int = 600
+    pretrain_epochs: int = 4
+    init: str = "pretrained"
+    seed: int = 0
+    eval_episodes: int = 25
+    eval_repeats: int = 1
+    workers: int = 2
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.tasks:
+            raise ValueError("DemoConfig.tasks: give at least one task")
+        if self.demos_per_task < 1 or self.epochs < 1:
+            raise ValueError("DemoConfig: demos_per_task and epochs must be >= 1")
+        if not 0.0 < self.ratio <= 1.0:
+            raise ValueError(f"DemoConfig.ratio: ROSA needs a state ratio in (0, 1], got {self.ratio}")
+
+
+def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
+    demos = DemoSpec(cfg.tasks, cfg.demos_per_task, seed=cfg.seed, image_size=cfg.image_size)
+    states = StateSpec(
+        "relevant", cfg.state_scenes, cfg.samples_per_scene, tasks=cfg.tasks, seed=cfg.seed, image_size=cfg.image_size
+    )
+    common = dict(demos=demos, preset=cfg.preset, init=cfg.init, epochs=cfg.epochs, seed=cfg.seed)
+    return ArmSpec("baseline", **common), ArmSpec("rosa", states=states, ratio=cfg.ratio, **common)
+
+
+def run_demo(cfg: DemoConfig) -> Path:
+    from rich.console import Console
+
+    console = Console()
+    out = Path(cfg.out)
+    ws = Workspace(out / "work", workers=cfg.workers, progress=cfg.progress)
+    pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, cfg.seed, cfg.image_size)
+    baseline, rosa = arms(cfg)
+    ev = EvalSpec(cfg.tasks, cfg.eval_episodes, cfg.eval_repeats, workers=cfg.workers)
+    timings: dict[str, float] = {}
+
+    def stage(name: str, fn):
+        console.rule(f"[bold]{name}")
+        t0 = time.perf_counter()
+        r = fn()
+        timings[name] = time.perf_counter() - t0
+        console.print(f"[green]done[/] {name} in {timings[name]:.0f} s")
+        return r
+
+    demos_dir = stage("collect expert demos", lambda: ws.demos(baseline.demos))
+    states_dir = stage("collect robot-state data", lambda: ws.states(rosa.states))  # type: ignore[arg-type]
+    if cfg.init == "pretrained":
+        stage("pretrain the tiny VLM (captions + VQA, no states or actions)", lambda: ws.pretrained(pre))
+    runs = {}
+    for arm in (baseline, rosa):
+        runs[arm.name] = stage(f"train {arm.name}", lambda a=arm: ws.train(a, pre))
+    results = {}
+    for arm in (baseline, rosa):
+        results[arm.name] = stage(f"evaluate {arm.name}", lambda a=arm: ws.evaluate(a, ev, pre))
+
+    record = {
+        "config": asdict(cfg),
+        "data": {"demos": str(demos_dir), "states": str(states_dir)},
+        "runs": {k: str(v) for k, v in runs.items()},
+        "results": results,
+        "timings_s": timings,
+        "provenance": provenance(),
+    }
+    atomic_write_json(out / "demo.json", record)
+    write_report(cfg, out, runs, results, timings, demos_dir, states_dir)
+    console.print(f"report: {out / 'report.md'} and {out / 'report.html'}")
+    return out / "report.md"
+
+
+def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings: dict, demos_dir: Path, states_dir: Path) -> None:
+    from rosa.data.store import read_meta
+    from rosa.plot import plot_run
+
+    tasks = list(cfg.tasks)
+    b, r = results["baseline"], results["rosa"]
+    rep = Report("ROSA demo: baseline vs ROSA on the embedded default")
+    nd = read_meta(demos_dir).get("counts", {})
+    ns = read_meta(states_dir).get("counts", {})
+    rep.text(
+        f"Preset `{cfg.preset}` ({cfg.image_size} px), {cfg.demos_per_task} expert demos per task on "
+        f"{len(tasks)} tasks, fine-tuned from {'the tiny pretrained VLM' if cfg.init == 'pretrained' else 'random init'} "
+        f"for {cfg.epochs} epochs with seed {cfg.seed}. ROSA adds robot-state samples from {cfg.state_scenes} relevant "
+        f"scenes at state:action = {cfg.ratio:g}. Closed-loop: {cfg.eval_episodes} episodes per task x "
+        f"{cfg.eval_repeats} repeat(s) on fixed evaluation seeds, at most 25 keyframe steps."
+    )
+    rep.text(f"Data: demos {json.dumps(nd)}; states {json.dumps(ns)}.")
+    rep.heading("Success rate (%)")
+    headers = ["method", *tasks, "average"]
+    rows = []
+    for name, res in (("baseline", b), ("ROSA", r)):
+        rows.append(
+            [name]
+            + [fmt_sr(res["tasks"][t]["success_rate_mean"], res["tasks"][t]["success_rate_std"]) for t in tasks]
+            + [fmt_sr(res["average"]["success_rate_mean"], res["average"]["success_rate_std"])]
+        )
+    rep.table(headers, rows)
+    delta = r["average"]["success_rate_mean"] - b["average"]["success_rate_mean"]
+    verdict = (
+        f"ROSA {'beats' if delta > 0 else 'does not beat'} the baseline in this run "
+        f"({delta:+.1f} points on average)."
+    )
+    rep.text(verdict + " Both arms share data, seed and epochs; ROSA's extra samples are robot states only.")
+    chart = bar_chart(
+        [*tasks, "average"],
+        {
+            "baseline": ([b["tasks"][t]["success_rate_mean"] for t in tasks] + [b["average"]["success_rate_mean"]],
+                         [b["tasks"][t]["success_rate_std"] for t in tasks] + [b["average"]["success_rate_std"]]),
+            "ROSA": ([r["tasks"][t]["success_rate_mean"] for t in tasks] + [r["average"]["success_rate_mean"]],
+                     [r["tasks"][t]["success_rate_std"] for t in tasks] + [r["average"]["success_rate_std"]]),
+        },
+        out / "success.png",
+        title="closed-loop success",
+    )
+    rep.image(chart, "Success rate per task, baseline vs ROSA")
+    reasons = [[name, json.dumps(res["failure_reasons"])] for name, res in (("baseline", b), ("ROSA", r))]
+    rep.table(["method", "failure reasons (episodes)"], reasons)
+    rep.heading("Learning curves")
+    for name, run in runs.items():
+        png = plot_run(run, out / f"curves_{name}.png")
+        rep.image(png, f"training and validation curves: {name}")
+    rep.heading("Rollouts")
+    for name, res in (("baseline", b), ("rosa", r)):
+        for t in tasks:
+            vids = res["tasks"][t]["videos"]
+            if vids:
+                dst = out / "rollouts" / f"{name}_{t}.gif"
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(vids[0], dst)
+                rep.image(dst, f"{name}: first evaluation episode of {t}")
+    rep.heading("Timing (seconds, this run; 0 = reused from an earlier run)")
+    rep.table(["stage", "seconds"], [[k, f"{v:.0f}"] for k, v in timings.items()])
+    rep.heading("Reproduce")
+    rep.code(
+        f"rosa demo --out {cfg.out} --tasks {','.join(tasks)} --demos-per-task {cfg.demos_per_task} "
+        f"--epochs {cfg.epochs} --preset {cfg.preset} --seed {cfg.seed}"
+    )
+    rep.write(out)

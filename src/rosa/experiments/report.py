@@ -1,0 +1,178 @@
+"""Reports a person can look at: one structure rendered to Markdown and to standalone HTML, plus plots."""
+
+from __future__ import annotations
+
+import html
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rosa.io import atomic_write_text
+
+
+@dataclass
+class Report:
+    """An ordered list of blocks; images are referenced relative to the report's directory."""
+
+    title: str
+    blocks: list[tuple[str, object]] = field(default_factory=list)
+
+    def heading(self, text: str) -> Report:
+        self.blocks.append(("h2", text))
+        return self
+
+    def text(self, text: str) -> Report:
+        self.blocks.append(("p", text))
+        return self
+
+    def table(self, headers: Sequence[str], rows: Sequence[Sequence[object]]) -> Report:
+        self.blocks.append(("table", (list(headers), [[str(c) for c in r] for r in rows])))
+        return self
+
+    def image(self, path: str | Path, caption: str = "") -> Report:
+        self.blocks.append(("img", (str(path), caption)))
+        return self
+
+    def code(self, text: str) -> Report:
+        self.blocks.append(("code", text))
+        return self
+
+    def write(self, out_dir: str | Path, stem: str = "report") -> tuple[Path, Path]:
+        out = Path(out_dir)
+        md, page = self.to_markdown(out), self.to_html(out)
+        atomic_write_text(out / f"{stem}.md", md)
+        atomic_write_text(out / f"{stem}.html", page)
+        return out / f"{stem}.md", out / f"{stem}.html"
+
+    def to_markdown(self, base: Path) -> str:
+        lines = [f"# {self.title}", ""]
+        for kind, v in self.blocks:
+            if kind == "h2":
+                lines += [f"## {v}", ""]
+            elif kind == "p":
+                lines += [str(v), ""]
+            elif kind == "code":
+                lines += ["```", str(v), "```", ""]
+            elif kind == "table":
+                headers, rows = v  # type: ignore[misc]
+                lines.append("| " + " | ".join(headers) + " |")
+                lines.append("|" + "---|" * len(headers))
+                lines += ["| " + " | ".join(r) + " |" for r in rows]
+                lines.append("")
+            elif kind == "img":
+                path, caption = v  # type: ignore[misc]
+                lines += [f"![{caption}]({_rel(path, base)})", f"*{caption}*" if caption else "", ""]
+        return "\n".join(lines)
+
+    def to_html(self, base: Path) -> str:
+        e = html.escape
+        body = [f"<h1>{e(self.title)}</h1>"]
+        for kind, v in self.blocks:
+            if kind == "h2":
+                body.append(f"<h2>{e(str(v))}</h2>")
+            elif kind == "p":
+                body.append(f"<p>{e(str(v))}</p>")
+            elif kind == "code":
+                body.append(f"<pre>{e(str(v))}</pre>")
+            elif kind == "table":
+                headers, rows = v  # type: ignore[misc]
+                head = "".join(f"<th>{e(h)}</th>" for h in headers)
+                trs = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows)
+                body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{trs}</tbody></table>")
+            elif kind == "img":
+                path, caption = v  # type: ignore[misc]
+                body.append(
+                    f'<figure><img src="{e(_rel(path, base))}" alt="{e(caption)}"><figcaption>{e(caption)}</figcaption></figure>'
+                )
+        style = (
+            "body{font-family:system-ui,sans-serif;max-width:960px;margin:2em auto;padding:0 1em;color:#222}"
+            "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 10px;text-align:right}"
+            "td:first-child,th:first-child{text-align:left}img{max-width:100%}figure{margin:1em 0}"
+            "figcaption{color:#555;font-size:90%}pre{background:#f5f5f5;padding:.6em;overflow-x:auto}"
+        )
+        return (
+            f"<!doctype html><html><head><meta charset='utf-8'><title>{e(self.title)}</title>"
+            f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n"
+        )
+
+
+def _rel(path: str, base: Path) -> str:
+    try:
+        return os.path.relpath(path, base)
+    except ValueError:
+        return path
+
+
+def fmt_sr(mean: float, std: float) -> str:
+    return f"{mean:.1f} ± {std:.1f}"
+
+
+def bar_chart(
+    groups: Sequence[str],
+    series: dict[str, tuple[Sequence[float], Sequence[float]]],
+    path: str | Path,
+    ylabel: str = "success rate (%)",
+    title: str = "",
+) -> Path:
+    """Grouped bars (one group per task, one bar per series) with std error bars, saved as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    n = len(series)
+    x = np.arange(len(groups))
+    w = 0.8 / max(n, 1)
+    fig, ax = plt.subplots(figsize=(max(5, 1.3 * len(groups) + 2), 3.6), dpi=120)
+    for k, (name, (means, stds)) in enumerate(series.items()):
+        ax.bar(x + (k - (n - 1) / 2) * w, means, w, yerr=stds, capsize=3, label=name)
+    ax.set_xticks(x, groups, rotation=15)
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(0, 105 if "%" in ylabel else None)
+    ax.legend(frameon=False)
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def line_chart(
+    xs: Sequence[float],
+    series: dict[str, tuple[Sequence[float], Sequence[float]]],
+    path: str | Path,
+    xlabel: str,
+    ylabel: str = "success rate (%)",
+    title: str = "",
+    logx: bool = False,
+) -> Path:
+    """Lines with a std band (e.g. SR against demos per task, like the paper's Fig. 5)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
+    for name, (means, stds) in series.items():
+        m, s = np.asarray(means, float), np.asarray(stds, float)
+        ax.plot(xs, m, marker="o", label=name)
+        ax.fill_between(xs, m - s, m + s, alpha=0.2)
+    if logx:
+        ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(frameon=False)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -1,0 +1,182 @@
+"""Cached, resumable experiment stages: data -> (pretrain) -> train -> evaluate.
+
+Every stage is keyed by a hash of the config that determines its content, and lives under one
+workspace directory (``outputs/`` or ``results/<experiment>/work``). Re-running an experiment reuses
+every dataset, checkpoint and evaluation that already exists for the same config and seed; a stage
+killed half-way resumes through the stage's own resume mechanism (sharded collection, trainer
+resume state, the evaluation record).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from rosa.core import check_train_seed
+
+# Seeds of the training side. Data of different kinds never shares seeds, so a state scene never
+# replays an expert demo's layout; all stay below EVAL_SEED_START (checked).
+DEMO_SEED_BASE = 0
+STATE_SEED_BASE = 100_000_000
+PROBE_SEED_BASE = 200_000_000
+PRETRAIN_SEED_BASE = 300_000_000
+
+
+def config_hash(obj: Any) -> str:
+    blob = json.dumps(obj if isinstance(obj, dict) else asdict(obj), sort_keys=True, default=str)
+    return hashlib.sha1(blob.encode()).hexdigest()[:10]
+
+
+@dataclass(frozen=True)
+class DemoSpec:
+    tasks: tuple[str, ...]
+    demos_per_task: int
+    seed: int = 0
+    image_size: int = 96
+
+
+@dataclass(frozen=True)
+class StateSpec:
+    scenes: str  # "relevant" | "irrelevant"
+    num_scenes: int
+    samples_per_scene: int
+    tasks: tuple[str, ...] = ()  # for relevant scenes: whose layouts
+    seed: int = 0
+    image_size: int = 96
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """One trained policy: its data, model and optimisation budget."""
+
+    name: str
+    demos: DemoSpec
+    states: StateSpec | None = None
+    ratio: float = 0.0
+    model: str = "rosa"  # "rosa" (VLA) | "imagebc"
+    preset: str = "xs"
+    init: str = "pretrained"  # "pretrained" (the tiny VLM of `rosa pretrain`) | "random" | a checkpoint path
+    epochs: int = 6
+    max_steps: int = 0  # > 0: compute-matched budgets
+    seed: int = 0
+    lr: float | None = None
+    batch_size: int = 16
+
+    def key(self) -> str:
+        d = asdict(self)
+        d.pop("name")
+        return config_hash(d)
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    tasks: tuple[str, ...]
+    episodes: int = 25
+    repeats: int = 3
+    max_steps: int = 25
+    split: str = "train"
+    workers: int = 2
+
+
+@dataclass(frozen=True)
+class PretrainSpec:
+    preset: str = "xs"
+    scenes: int = 600
+    epochs: int = 4
+    seed: int = 0
+    image_size: int = 96
+
+
+class Workspace:
+    """A directory of cached stage outputs, shared by the demo and every experiment."""
+
+    def __init__(self, root: str | Path, workers: int = 2, progress: bool = True) -> None:
+        self.root = Path(root)
+        self.workers = workers
+        self.progress = progress
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    # ------------------------------------------------------------------ data
+    def demos(self, spec: DemoSpec) -> Path:
+        from rosa.data.episodes import DemoCollectionConfig, collect_demos
+
+        seed = check_train_seed(DEMO_SEED_BASE + spec.seed, "demo seed")
+        out = self.root / "data" / f"demos-{config_hash(spec)}"
+        cfg = DemoCollectionConfig(
+            tasks=spec.tasks, episodes_per_task=spec.demos_per_task, seed=seed, out=str(out),
+            image_size=spec.image_size, workers=self.workers,
+        )
+        if not (out / "meta.json").exists():
+            collect_demos(cfg, progress=self.progress)
+        return out
+
+    def states(self, spec: StateSpec) -> Path:
+        from rosa.data.states import StateCollectionConfig, collect_states
+
+        seed = check_train_seed(STATE_SEED_BASE + spec.seed, "state seed")
+        out = self.root / "data" / f"states-{config_hash(spec)}"
+        cfg = StateCollectionConfig(
+            scenes=spec.scenes, num_scenes=spec.num_scenes, samples_per_scene=spec.samples_per_scene,
+            tasks=spec.tasks, seed=seed, out=str(out), image_size=spec.image_size, workers=self.workers,
+        )
+        if not (out / "meta.json").exists():
+            collect_states(cfg, progress=self.progress)
+        return out
+
+    # ------------------------------------------------------------------ pretrain
+    def pretrained(self, spec: PretrainSpec) -> Path:
+        from rosa.model.pretrain import PretrainConfig, pretrain
+
+        out = self.root / "pretrain" / f"{spec.preset}-{config_hash(spec)}"
+        if not (out / "final").exists():
+            pretrain(
+                PretrainConfig(
+                    out=str(out), preset=spec.preset, scenes=spec.scenes, epochs=spec.epochs,
+                    seed=check_train_seed(PRETRAIN_SEED_BASE + spec.seed), image_size=spec.image_size,
+                )
+            )
+        return out / "final"
+
+    # ------------------------------------------------------------------ train
+    def run_dir(self, arm: ArmSpec) -> Path:
+        return self.root / "runs" / f"{arm.name}-{arm.key()}"
+
+    def train(self, arm: ArmSpec, pretrain: PretrainSpec | None = None) -> Path:
+        from rosa.train import TrainConfig, train
+
+        run = self.run_dir(arm)
+        if (run / "final").exists():
+            return run
+        demos = self.demos(arm.demos)
+        states = (self.states(arm.states),) if arm.states is not None and arm.ratio > 0 else ()
+        init: str | None
+        if arm.init == "pretrained" and arm.model == "rosa":
+            init = str(self.pretrained(pretrain or PretrainSpec(preset=arm.preset, image_size=arm.demos.image_size)))
+        elif arm.init in ("random", "pretrained"):
+            init = None
+        else:
+            init = arm.init
+        cfg = TrainConfig(
+            data=(str(demos),), out=str(run), states=tuple(str(s) for s in states), ratio=arm.ratio,
+            preset="imagebc" if arm.model == "imagebc" else arm.preset, model=arm.model, init=init,
+            epochs=arm.epochs, max_steps=arm.max_steps, lr=arm.lr, batch_size=arm.batch_size, seed=arm.seed,
+            progress=self.progress,
+        )
+        return train(cfg)
+
+    # ------------------------------------------------------------------ evaluate
+    def evaluate(self, arm: ArmSpec, spec: EvalSpec, pretrain: PretrainSpec | None = None) -> dict:
+        from rosa.evaluate import EvalConfig, evaluate
+
+        run = self.train(arm, pretrain)
+        out = run / f"eval-{config_hash(replace(spec, workers=0))}"
+        if (out / "eval.json").exists():
+            return json.loads((out / "eval.json").read_text())
+        cfg = EvalConfig(
+            policy=str(run), tasks=spec.tasks, out=str(out), episodes=spec.episodes, repeats=spec.repeats,
+            max_steps=spec.max_steps, split=spec.split, workers=spec.workers or self.workers,
+        )
+        return evaluate(cfg, progress=self.progress)
