@@ -5,6 +5,7 @@ from __future__ import annotations
 from rosa.cli import data as _data  # noqa: F401,E402
 from rosa.cli import deploy as _deploy  # noqa: F401,E402
 from rosa.cli import evaluation as _evaluation  # noqa: F401,E402
+from rosa.cli import experiments as _experiments  # noqa: F401,E402
 from rosa.cli import learn as _learn  # noqa: F401,E402
 
 # Importing each module attaches its commands to `app`.

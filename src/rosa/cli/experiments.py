@@ -1,0 +1,60 @@
+"""CLI commands of the experiments stage: ``rosa experiment <name> --scale tiny|default``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from rosa.cli.app import experiment_app, fail
+
+_HELP = {
+    "data-scale": "Baseline vs ROSA at several demos-per-task counts (paper Tab. 1 / Fig. 5).",
+    "one-shot": "One expert demo per task, with and without state data (paper Tab. 2).",
+    "ratio": "State:action ratios 0, 1/8, 1/4, 1/2 (paper Tab. 5).",
+    "scenes": "Relevant scenes at several counts vs irrelevant scenes (paper Tab. 6).",
+    "probe": "Linear probe of 3D understanding: untrained, VLM, baseline, ROSA (paper Tab. 7).",
+}
+
+
+def _register(name: str) -> None:
+    def cmd(
+        scale: str = typer.Option("default", help="'tiny' (minutes, used by tests) or 'default' (hours on 2 cores)."),
+        results: Path = typer.Option(Path("results"), help="Results root: writes RESULTS/<experiment>[-scale]/."),
+        workers: int = typer.Option(2, help="Worker processes for collection and evaluation."),
+        progress: bool = typer.Option(True, help="Show progress bars."),
+    ) -> None:
+        from rosa.experiments.tables import run_experiment
+
+        try:
+            out = run_experiment(name, scale, results, workers, progress)
+        except (ValueError, KeyError, FileNotFoundError) as e:
+            fail(str(e))
+            return
+        typer.echo((out / "table.md").read_text())
+
+    cmd.__doc__ = _HELP[name]
+    experiment_app.command(name)(cmd)
+
+
+for _name in _HELP:
+    _register(_name)
+
+
+@experiment_app.command("all")
+def all_cmd(
+    scale: str = typer.Option("default", help="'tiny' or 'default'."),
+    results: Path = typer.Option(Path("results"), help="Results root."),
+    workers: int = typer.Option(2, help="Worker processes."),
+    progress: bool = typer.Option(True, help="Show progress bars."),
+) -> None:
+    """Run every experiment at one scale (each resumes and reuses cached stages)."""
+    from rosa.experiments.tables import EXPERIMENTS, run_experiment
+
+    for name in EXPERIMENTS:
+        try:
+            out = run_experiment(name, scale, results, workers, progress)
+        except (ValueError, KeyError, FileNotFoundError) as e:
+            fail(f"{name}: {e}")
+            return
+        typer.echo((out / "table.md").read_text())

@@ -1,0 +1,74 @@
+"""Offline keyframe error on held-out demos, and the predict-the-mean prior it must beat.
+
+Closed-loop success is what the paper reports, but at small data scales both arms can sit at 0 %
+and say nothing. The held-out keyframe position error tells whether a model localises anything at
+all: a rung where both arms are no better than the prior (the mean target of the training data at
+the same keyframe index of the same task) carries no information about ROSA.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+def _keyframe_index(ds) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Per action sample: task, its keyframe index within its episode (by step order), and the target."""
+    tasks, episodes, steps = ds["task"], ds["episode"], ds["step"]
+    kinds = ds["kind"]
+    targets = np.asarray(ds["target"], dtype=np.float64)
+    order: dict[tuple[str, int], list[tuple[int, int]]] = defaultdict(list)
+    for i, (t, e, s, k) in enumerate(zip(tasks, episodes, steps, kinds, strict=True)):
+        if k == "action":
+            order[(t, e)].append((s, i))
+    idx = np.full(len(tasks), -1)
+    for items in order.values():
+        for k, (_, i) in enumerate(sorted(items)):
+            idx[i] = k
+    keep = idx >= 0
+    return [t for t, m in zip(tasks, keep, strict=True) if m], idx[keep], targets[keep]
+
+
+def prior_error(train_dir: str | Path, heldout_dir: str | Path) -> dict[str, float]:
+    """Position error (m) of predicting the training mean target per (task, keyframe index)."""
+    from rosa.data.store import load_dataset
+
+    tr_tasks, tr_k, tr_y = _keyframe_index(load_dataset(train_dir))
+    te_tasks, te_k, te_y = _keyframe_index(load_dataset(heldout_dir))
+    by_key: dict[tuple[str, int], list[np.ndarray]] = defaultdict(list)
+    by_task: dict[str, list[np.ndarray]] = defaultdict(list)
+    for t, k, y in zip(tr_tasks, tr_k.tolist(), tr_y[:, :3], strict=True):
+        by_key[(t, k)].append(y)
+        by_task[t].append(y)
+    means = {key: np.mean(v, axis=0) for key, v in by_key.items()}
+    task_means = {t: np.mean(v, axis=0) for t, v in by_task.items()}
+    pred = np.stack([means.get((t, k), task_means.get(t, tr_y[:, :3].mean(0))) for t, k in zip(te_tasks, te_k.tolist(), strict=True)])
+    err = np.linalg.norm(pred - te_y[:, :3], axis=1)
+    return {"mean_m": float(err.mean()), "median_m": float(np.median(err)), "n": int(len(err))}
+
+
+def policy_error(run: str | Path, heldout_dir: str | Path, batch_size: int = 32) -> dict[str, float]:
+    """Position error (m) and gripper accuracy of a policy's decoded actions on held-out demo samples."""
+    from rosa.data.store import load_dataset
+    from rosa.policy import load_policy
+
+    policy = load_policy(run)
+    ds = load_dataset(heldout_dir).filter(lambda k: k == "action", input_columns="kind")
+    errs, grip = [], []
+    for start in range(0, len(ds), batch_size):
+        rows = ds[start : start + batch_size]
+        images = [np.asarray(im.convert("RGB")) for im in rows["image"]]
+        pred = np.asarray(policy.predict(images, list(rows["instruction"])), dtype=np.float64)
+        y = np.asarray(rows["target"], dtype=np.float64)
+        errs.append(np.linalg.norm(pred[:, :3] - y[:, :3], axis=1))
+        grip.append((pred[:, 6] > 0.5) == (y[:, 6] > 0.5))
+    e = np.concatenate(errs)
+    return {
+        "mean_m": float(e.mean()),
+        "median_m": float(np.median(e)),
+        "within_2cm": float((e < 0.02).mean()),
+        "gripper_acc": float(np.concatenate(grip).mean()),
+        "n": int(len(e)),
+    }

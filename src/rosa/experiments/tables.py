@@ -1,0 +1,316 @@
+"""The paper's experiments as commands: data scale (Tab. 1 / Fig. 5), one-shot (Tab. 2), state ratio
+(Tab. 5), scene type and quantity (Tab. 6) and the linear probe (Tab. 7).
+
+Method (see the README for the reasoning):
+
+* every configuration is trained with ``len(scale.seeds)`` seeds (>= 3 at the default scale) and
+  evaluated closed-loop (``scale.eval_episodes`` per task); we report mean +- std over seeds;
+* budgets follow the paper: the same number of *epochs* over each run's training set, so ROSA sees
+  the expert data as often as the baseline, plus the state samples. A compute-matched ROSA row (the
+  baseline's optimisation steps) is reported beside it, because a fixed step budget gives ROSA ~20 %
+  fewer passes over the expert data;
+* the predict-the-mean prior's held-out keyframe error is printed beside every data-scale rung: a
+  rung where both arms are no better than the prior says nothing about ROSA;
+* fine-tuning starts from the pretrained tiny VLM; random-init starts are an extra row;
+* Image-BC is the non-VLA reference where the paper's tables have non-VLA rows.
+
+Outputs: ``results/<experiment>/results.json``, ``table.md`` (paper numbers in adjacent columns) and
+PNG plots. Stage outputs are cached under ``results/<experiment>/work`` (and reused across runs).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rosa.experiments.report import Report, line_chart
+from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
+from rosa.io import atomic_write_json, provenance
+
+# Numbers reported in the paper (RLBench, 12 tasks; success rate %).
+PAPER = {
+    "data-scale": {"demos": [50, 100, 200, 400, 500], "baseline": [18.6, 52.3, 78.8, 86.1, 90.5],
+                   "rosa": [25.7, 63.7, 80.1, 88.0, 92.1]},
+    "one-shot": {"tasks": ["turn tap", "put money in safe", "push buttons"], "baseline": [0, 0, 0], "rosa": [4, 4, 32]},
+    "ratio": {"ratio": [0, 1 / 8, 1 / 4, 1 / 2], "sr": [52.3, 56.0, 63.7, 58.7]},
+    "scenes": {"rows": [("relevant", 50, 58.1), ("relevant", 100, 63.7), ("relevant", 200, 62.9), ("irrelevant", 100, 63.7)]},
+    "probe": {"rows": [("VLM", 0, 5.2), ("baseline", 61, 2.1), ("ROSA", 92, 1.4)]},
+}
+EXPERIMENTS = ("data-scale", "one-shot", "ratio", "scenes", "probe")
+
+
+@dataclass(frozen=True)
+class Scale:
+    """How big an experiment run is. ``tiny`` is for tests (minutes); ``default`` for 2-core machines."""
+
+    name: str
+    tasks: tuple[str, ...]
+    ladder: tuple[int, ...]  # demos per task for data-scale (paper: 50, 100, 200, 400, 500 over 12 tasks)
+    base_demos: int  # demos per task for the analyses (paper: 100)
+    one_shot_tasks: tuple[str, ...]
+    epochs: int
+    seeds: tuple[int, ...]
+    eval_episodes: int
+    eval_repeats: int
+    state_scenes: int  # relevant scenes of the default ROSA arm (paper: 100)
+    scene_ladder: tuple[int, ...]  # paper: 50, 100, 200
+    samples_per_scene: int
+    probe_scenes: int
+    probe_samples_per_scene: int
+    pretrain_scenes: int
+    pretrain_epochs: int
+    image_size: int = 96
+    imagebc: bool = True
+    random_init_row: bool = True
+
+
+SCALES: dict[str, Scale] = {
+    "tiny": Scale(
+        "tiny", tasks=("pick_place",), ladder=(2, 4), base_demos=3, one_shot_tasks=("pick_place",), epochs=1,
+        seeds=(0,), eval_episodes=2, eval_repeats=1, state_scenes=4, scene_ladder=(2, 4), samples_per_scene=2,
+        probe_scenes=4, probe_samples_per_scene=3, pretrain_scenes=8, pretrain_epochs=1, imagebc=True,
+        random_init_row=False,
+    ),
+    "default": Scale(
+        "default", tasks=("pick_place", "slide_block", "open_drawer"), ladder=(5, 10, 20, 40), base_demos=20,
+        one_shot_tasks=("pick_place", "slide_block", "open_drawer"), epochs=30, seeds=(0, 1, 2), eval_episodes=25,
+        eval_repeats=1, state_scenes=100, scene_ladder=(50, 100, 200), samples_per_scene=8, probe_scenes=60,
+        probe_samples_per_scene=10, pretrain_scenes=600, pretrain_epochs=4,
+    ),
+}
+
+
+def get_scale(name: str) -> Scale:
+    if name not in SCALES:
+        raise ValueError(f"unknown scale {name!r}; valid: {sorted(SCALES)}")
+    return SCALES[name]
+
+
+class Experiment:
+    """Shared plumbing: the workspace, arm construction, seed aggregation and output writing."""
+
+    def __init__(self, name: str, scale: Scale, results_root: str | Path = "results", workers: int = 2,
+                 progress: bool = True) -> None:
+        self.name, self.scale = name, scale
+        suffix = "" if scale.name == "default" else f"-{scale.name}"
+        self.out = Path(results_root) / f"{name}{suffix}"
+        self.ws = Workspace(self.out / "work", workers=workers, progress=progress)
+        self.pre = PretrainSpec("xs", scale.pretrain_scenes, scale.pretrain_epochs, 0, scale.image_size)
+        self.ev = EvalSpec(scale.tasks, scale.eval_episodes, scale.eval_repeats, workers=workers)
+
+    def demos(self, n: int, tasks: tuple[str, ...] | None = None) -> DemoSpec:
+        return DemoSpec(tasks or self.scale.tasks, n, seed=0, image_size=self.scale.image_size)
+
+    def heldout_demos(self, tasks: tuple[str, ...] | None = None) -> DemoSpec:
+        # Different seed base than any training demo set: layouts never repeat a training episode's.
+        return DemoSpec(tasks or self.scale.tasks, max(2, self.scale.ladder[0]), seed=999, image_size=self.scale.image_size)
+
+    def states(self, scenes: str = "relevant", num: int | None = None, tasks: tuple[str, ...] | None = None) -> StateSpec:
+        return StateSpec(scenes, num or self.scale.state_scenes, self.scale.samples_per_scene,
+                         tasks=tasks or self.scale.tasks, seed=0, image_size=self.scale.image_size)
+
+    def arm(self, name: str, demos: DemoSpec, seed: int, ratio: float = 0.0, states: StateSpec | None = None,
+            **kw: Any) -> ArmSpec:
+        if ratio > 0 and states is None:
+            states = self.states(tasks=demos.tasks)
+        return ArmSpec(name, demos, states if ratio > 0 else None, ratio, epochs=self.scale.epochs, seed=seed, **kw)
+
+    def evaluate(self, arm: ArmSpec, ev: EvalSpec | None = None) -> dict:
+        return self.ws.evaluate(arm, ev or self.ev, self.pre)
+
+    def over_seeds(self, make_arm, ev: EvalSpec | None = None) -> dict:
+        """Train+evaluate ``make_arm(seed)`` for every seed; SR mean +- std over seeds."""
+        avgs, per_task, runs = [], {}, []
+        for s in self.scale.seeds:
+            arm = make_arm(s)
+            res = self.evaluate(arm, ev)
+            runs.append(str(self.ws.run_dir(arm)))
+            avgs.append(res["average"]["success_rate_mean"])
+            for t, v in res["tasks"].items():
+                per_task.setdefault(t, []).append(v["success_rate_mean"])
+        return {
+            "sr_mean": float(np.mean(avgs)), "sr_std": float(np.std(avgs)), "per_seed": avgs,
+            "per_task": {t: {"mean": float(np.mean(v)), "std": float(np.std(v))} for t, v in per_task.items()},
+            "runs": runs,
+        }
+
+    def steps_of(self, arm: ArmSpec) -> int:
+        """Optimisation steps the finished run of ``arm`` took (for compute-matched arms)."""
+        run = self.ws.train(arm, self.pre)
+        rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines() if x.strip()]
+        return int(max(r.get("step", 0) for r in rows))
+
+    def write(self, results: dict, report: Report) -> Path:
+        results = {"experiment": self.name, "scale": asdict(self.scale), **results, "provenance": provenance()}
+        atomic_write_json(self.out / "results.json", results)
+        report.write(self.out, stem="table")
+        return self.out
+
+
+def _sr(r: dict) -> str:
+    return f"{r['sr_mean']:.1f} ± {r['sr_std']:.1f}"
+
+
+# --------------------------------------------------------------------------- Tab. 1 / Fig. 5
+def data_scale(exp: Experiment) -> Path:
+    from rosa.experiments.offline import policy_error, prior_error
+
+    sc = exp.scale
+    held = exp.ws.demos(exp.heldout_demos())
+    rungs = []
+    for n in sc.ladder:
+        d = exp.demos(n)
+        base = exp.over_seeds(lambda s, d=d: exp.arm("baseline", d, s))
+        rosa = exp.over_seeds(lambda s, d=d: exp.arm("rosa", d, s, ratio=0.25))
+        matched = exp.over_seeds(
+            lambda s, d=d: replace(exp.arm("rosa-matched", d, s, ratio=0.25), max_steps=exp.steps_of(exp.arm("baseline", d, s)))
+        )
+        row: dict[str, Any] = {"demos_per_task": n, "baseline": base, "rosa": rosa, "rosa_compute_matched": matched}
+        if sc.random_init_row:
+            row["baseline_random_init"] = exp.over_seeds(lambda s, d=d: exp.arm("baseline-rand", d, s, init="random"))
+            row["rosa_random_init"] = exp.over_seeds(lambda s, d=d: exp.arm("rosa-rand", d, s, ratio=0.25, init="random"))
+        if sc.imagebc:
+            row["imagebc"] = exp.over_seeds(lambda s, d=d: exp.arm("imagebc", d, s, model="imagebc"))
+        row["prior_error"] = prior_error(exp.ws.demos(d), held)
+        row["offline_error"] = {
+            name: policy_error(row[name]["runs"][0], held) for name in ("baseline", "rosa") if row[name]["runs"]
+        }
+        rungs.append(row)
+    rep = Report(f"Data scale (paper Tab. 1 / Fig. 5), scale '{sc.name}'")
+    rep.text(f"Tasks: {', '.join(sc.tasks)}; {len(sc.seeds)} training seed(s); {sc.eval_episodes} episodes per task; "
+             f"{sc.epochs} epochs for every arm. Paper: 12 RLBench tasks, 7B model.")
+    headers = ["demos/task", "baseline SR", "ROSA SR", "ROSA (compute-matched)"]
+    extra = [k for k in ("baseline_random_init", "rosa_random_init", "imagebc") if k in rungs[0]]
+    headers += [k.replace("_", " ") + " SR" for k in extra]
+    headers += ["prior err (cm)", "baseline err (cm)", "ROSA err (cm)"]
+    rows = []
+    for r in rungs:
+        oe = r["offline_error"]
+        rows.append([r["demos_per_task"], _sr(r["baseline"]), _sr(r["rosa"]), _sr(r["rosa_compute_matched"])]
+                    + [_sr(r[k]) for k in extra]
+                    + [f"{100 * r['prior_error']['mean_m']:.1f}"]
+                    + [f"{100 * oe[k]['mean_m']:.1f}" if k in oe else "-" for k in ("baseline", "rosa")])
+    rep.table(headers, rows)
+    p = PAPER["data-scale"]
+    rep.heading("Paper (RLBench, 12 tasks)")
+    rep.table(["demos/task", "baseline SR", "ROSA SR"], [[n, b, r] for n, b, r in zip(p["demos"], p["baseline"], p["rosa"], strict=True)])
+    png = line_chart(list(sc.ladder), {
+        "baseline": ([r["baseline"]["sr_mean"] for r in rungs], [r["baseline"]["sr_std"] for r in rungs]),
+        "ROSA": ([r["rosa"]["sr_mean"] for r in rungs], [r["rosa"]["sr_std"] for r in rungs]),
+    }, exp.out / "sr_vs_demos.png", xlabel="expert demos per task", title="success vs data scale", logx=True)
+    rep.image(png, "SR against demos per task (like the paper's Fig. 5)")
+    return exp.write({"rungs": rungs, "paper": p}, rep)
+
+
+# --------------------------------------------------------------------------- Tab. 2
+def one_shot(exp: Experiment) -> Path:
+    sc = exp.scale
+    d = exp.demos(1, sc.one_shot_tasks)
+    ev = replace(exp.ev, tasks=sc.one_shot_tasks)
+    base = exp.over_seeds(lambda s: exp.arm("baseline", d, s), ev)
+    rosa = exp.over_seeds(lambda s: exp.arm("rosa", d, s, ratio=0.25), ev)
+    # With one demo, 1:4 is only one or two state samples per task; the paper does not say which amount
+    # its one-shot run used, so we also report the largest ratio the mixing admits (1:1).
+    rosa_1 = exp.over_seeds(lambda s: exp.arm("rosa-r1", d, s, ratio=1.0), ev)
+    rep = Report(f"One-shot (paper Tab. 2), scale '{sc.name}'")
+    rep.text("One expert demo per task. ROSA rows: robot-state samples at the paper's 1:4, and at 1:1.")
+    tasks = list(sc.one_shot_tasks)
+    rep.table(["method", *tasks, "average"], [
+        [name, *[f"{r['per_task'][t]['mean']:.1f} ± {r['per_task'][t]['std']:.1f}" for t in tasks], _sr(r)]
+        for name, r in (("baseline", base), ("ROSA 1:4", rosa), ("ROSA 1:1", rosa_1))
+    ])
+    p = PAPER["one-shot"]
+    rep.heading("Paper (RLBench)")
+    rep.table(["method", *p["tasks"]], [["baseline", *p["baseline"]], ["ROSA", *p["rosa"]]])
+    return exp.write({"baseline": base, "rosa": rosa, "rosa_ratio_1": rosa_1, "paper": p}, rep)
+
+
+# --------------------------------------------------------------------------- Tab. 5
+def ratio(exp: Experiment) -> Path:
+    sc = exp.scale
+    d = exp.demos(sc.base_demos)
+    rows, res = [], {}
+    for r, paper_sr in zip(PAPER["ratio"]["ratio"], PAPER["ratio"]["sr"], strict=True):
+        name = "baseline" if r == 0 else f"rosa-r{r:g}"
+        out = exp.over_seeds(lambda s, r=r, name=name: exp.arm(name, d, s, ratio=r))
+        res[f"{r:g}"] = out
+        rows.append([f"{r:g}", _sr(out), paper_sr])
+    rep = Report(f"State:action ratio (paper Tab. 5), scale '{sc.name}'")
+    rep.text(f"{sc.base_demos} demos per task (paper: 100), tasks {', '.join(sc.tasks)}.")
+    rep.table(["state/action ratio", "our SR", "paper SR"], rows)
+    return exp.write({"ratios": res, "paper": PAPER["ratio"]}, rep)
+
+
+# --------------------------------------------------------------------------- Tab. 6
+def scenes(exp: Experiment) -> Path:
+    sc = exp.scale
+    d = exp.demos(sc.base_demos)
+    res, rows = {}, []
+    paper = {(t, n): v for t, n, v in PAPER["scenes"]["rows"]}
+    paper_counts = (50, 100, 200)
+    configs = [("relevant", n, paper_counts[i] if i < 3 else None) for i, n in enumerate(sc.scene_ladder)]
+    configs.append(("irrelevant", sc.state_scenes, 100))
+    for kind, n, pn in configs:
+        st = exp.states(kind, n, tasks=d.tasks)
+        out = exp.over_seeds(lambda s, st=st, kind=kind, n=n: exp.arm(f"rosa-{kind}{n}", d, s, ratio=0.25, states=st))
+        res[f"{kind}-{n}"] = out
+        rows.append([kind, n, _sr(out), f"{paper.get((kind, pn), '-')} ({pn} scenes)" if pn else "-"])
+    rep = Report(f"Scene type and quantity (paper Tab. 6), scale '{sc.name}'")
+    rep.text(f"{sc.base_demos} demos per task; {sc.samples_per_scene} state samples per scene; ratio 1:4.")
+    rep.table(["scene type", "# scenes", "our SR", "paper SR"], rows)
+    return exp.write({"configs": res, "paper": PAPER["scenes"]}, rep)
+
+
+# --------------------------------------------------------------------------- Tab. 7
+def probe(exp: Experiment) -> Path:
+    from rosa.experiments.probe import ANGLE_THRESHOLD_DEG, POS_THRESHOLD_M, run_probe
+    from rosa.model import build_model, get_preset, save_model
+
+    sc = exp.scale
+    d = exp.demos(sc.base_demos)
+    # A NEW held-out state set: its own seed and scene count, never used for training.
+    probe_set = exp.ws.states(StateSpec("relevant", sc.probe_scenes, sc.probe_samples_per_scene, tasks=sc.tasks,
+                                        seed=777, image_size=sc.image_size))
+    models: dict[str, list[str]] = {"untrained": [], "VLM (pretrained)": [], "baseline": [], "ROSA": []}
+    for s in sc.seeds:
+        untrained = exp.out / "work" / "untrained" / f"seed{s}"
+        if not (untrained / "config.json").exists():
+            import torch
+
+            from rosa.data.store import bounds_of
+
+            torch.manual_seed(s)
+            model, proc = build_model(get_preset("xs"), bounds_of(exp.ws.demos(d)), [])
+            save_model(model, proc, untrained)
+        models["untrained"].append(str(untrained))
+        models["baseline"].append(str(exp.ws.train(exp.arm("baseline", d, s), exp.pre)))
+        models["ROSA"].append(str(exp.ws.train(exp.arm("rosa", d, s, ratio=0.25), exp.pre)))
+    models["VLM (pretrained)"] = [str(exp.ws.pretrained(exp.pre))]
+    res = {}
+    for name, ckpts in models.items():
+        outs = [run_probe(c, probe_set) for c in ckpts]
+        res[name] = {k: (float(np.mean([o[k] for o in outs])), float(np.std([o[k] for o in outs]))) for k in outs[0]}
+    rep = Report(f"Linear probe of 3D understanding (paper Tab. 7), scale '{sc.name}'")
+    rep.text(f"Ridge probe on frozen last-layer LLM features; accuracy = position error < {100 * POS_THRESHOLD_M:.0f} cm "
+             f"and every angle error < {ANGLE_THRESHOLD_DEG:.0f}°. MSE over standardised pose dimensions.")
+    rep.table(["model", "acc %", "MSE", "pos err (cm)"], [
+        [n, f"{100 * r['acc'][0]:.0f} ± {100 * r['acc'][1]:.0f}", f"{r['mse'][0]:.2f}", f"{100 * r['pos_err_m'][0]:.1f}"]
+        for n, r in res.items()
+    ])
+    rep.heading("Paper")
+    rep.table(["model", "acc %", "error"], [list(r) for r in PAPER["probe"]["rows"]])
+    return exp.write({"models": models, "probe": res, "paper": PAPER["probe"]}, rep)
+
+
+RUNNERS = {"data-scale": data_scale, "one-shot": one_shot, "ratio": ratio, "scenes": scenes, "probe": probe}
+
+
+def run_experiment(name: str, scale: str = "default", results_root: str | Path = "results", workers: int = 2,
+                   progress: bool = True) -> Path:
+    if name not in RUNNERS:
+        raise ValueError(f"unknown experiment {name!r}; valid: {sorted(RUNNERS)}")
+    return RUNNERS[name](Experiment(name, get_scale(scale), results_root, workers, progress))
