@@ -10,7 +10,9 @@ that they return the same bins.
 from __future__ import annotations
 
 import argparse
+import os
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -45,15 +47,21 @@ def generate_bins(policy: VLAPolicy, images, instructions) -> np.ndarray:
     return np.array([[lookup[int(t)] for t in row] for row in new])
 
 
-def timeit(fn, reps: int) -> float:
-    """Median seconds per call (robust to other processes sharing the CPU)."""
-    fn()  # warm-up
-    times = []
+def timeit(fns: dict[str, Callable[[], object]], reps: int) -> dict[str, tuple[float, float]]:
+    """Median (wall, process-CPU) seconds per call of each function, interleaved call by call so that load
+    from other processes hits every method alike. On a shared machine the CPU time is the fairer latency figure
+    (it excludes time spent descheduled); on an idle machine with one thread the two agree."""
+    for fn in fns.values():
+        fn()  # warm-up
+    wall: dict[str, list[float]] = {k: [] for k in fns}
+    cpu: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(reps):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        for k, fn in fns.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
+    return {k: (float(np.median(wall[k])), float(np.median(cpu[k]))) for k in fns}
 
 
 def main() -> None:
@@ -74,6 +82,7 @@ def main() -> None:
     generic = VLAPolicy(model, processor, lean=False)  # same prefill, steps through forward(cache=...)
     size = processor.image.size
     n_params = sum(p.numel() for p in model.parameters())
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"preset={args.preset} params={n_params / 1e6:.2f}M image={size}px visual_tokens={processor.num_image_tokens} "
           f"threads={torch.get_num_threads()} reps={args.reps}")
     for b in args.batch:
@@ -83,15 +92,17 @@ def main() -> None:
         same = np.array_equal(policy.predict_bins(images, instructions), ref) and np.array_equal(
             generic.predict_bins(images, instructions), ref
         )
-        ours = timeit(lambda images=images, instructions=instructions: policy.predict(images, instructions), args.reps)
-        loop = timeit(lambda images=images, instructions=instructions: generic.predict(images, instructions), args.reps)
         with torch.inference_mode():
-            gen = timeit(lambda images=images, instructions=instructions: generate_bins(policy, images, instructions),
-                         max(3, args.reps // 3))
-        print(f"batch={b:3d}  ours {ours * 1e3 / b:6.2f} ms/action ({ours * 1e3:6.1f} ms/call)  "
-              f"generic loop {loop * 1e3 / b:6.2f} ms/action  "
-              f"generate() {gen * 1e3 / b:6.2f} ms/action ({gen * 1e3:6.1f} ms/call)  "
-              f"speed-up vs generate() x{gen / ours:4.2f}  same bins: {same}")
+            t = timeit({
+                "ours": lambda images=images, instructions=instructions: policy.predict(images, instructions),
+                "loop": lambda images=images, instructions=instructions: generic.predict(images, instructions),
+                "gen": lambda images=images, instructions=instructions: generate_bins(policy, images, instructions),
+            }, args.reps)
+        ours, loop, gen = t["ours"], t["loop"], t["gen"]
+        for k, what in enumerate(("wall", "cpu ")):
+            print(f"batch={b:3d} {what}  ours {ours[k] * 1e3 / b:6.2f} ms/action ({ours[k] * 1e3:6.1f} ms/call)  "
+                  f"generic loop {loop[k] * 1e3 / b:6.2f}  generate() {gen[k] * 1e3 / b:6.2f} ms/action  "
+                  f"speed-up vs generate() x{gen[k] / ours[k]:4.2f}  same bins: {same}")
 
 
 if __name__ == "__main__":

@@ -289,3 +289,30 @@ def test_imagebc_trains_through_the_same_trainer(datasets_dir, tmp_path):
     pol = load_policy(run)
     assert isinstance(pol, ImageBCPolicy)
     assert pol.predict(_samples(1, "action", 5)[0].image, "pick up the red cube").shape == (7,)
+
+
+# --------------------------------------------------------------------------- CLI and LoRA
+def test_cli_reports_bad_input_without_a_traceback(tmp_path, trained_run):
+    from typer.testing import CliRunner
+
+    from rosa.cli import app
+
+    runner = CliRunner()
+    r = runner.invoke(app, ["train", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "run")])
+    assert r.exit_code == 2 and "not a rosa dataset" in r.output and "Traceback" not in r.output
+    r = runner.invoke(app, ["train", "--data", str(tmp_path), "--out", str(tmp_path / "r"), "--ratio", "2"])
+    assert r.exit_code == 2 and "ratio" in r.output
+    r = runner.invoke(app, ["plot", str(tmp_path / "nope")])
+    assert r.exit_code == 2 and "metrics.jsonl" in r.output
+    r = runner.invoke(app, ["plot", str(trained_run), "--out", str(tmp_path / "c.png")])
+    assert r.exit_code == 0 and (tmp_path / "c.png").is_file()
+
+
+def test_lora_run_saves_a_merged_policy(datasets_dir, tmp_path):
+    from rosa.policy import load_policy
+
+    run = train(_cfg(datasets_dir, tmp_path / "lora", lora=True, max_steps=2, states=()))
+    tc = json.loads((run / "train_config.json").read_text())
+    info = tc["resolved"]["model"]
+    assert info["trainable_parameters"] < info["parameters"]
+    assert load_policy(run).predict(_samples(1, "action", 4)[0].image, "pick up the red cube").shape == (7,)

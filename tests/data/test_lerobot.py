@@ -223,3 +223,22 @@ def test_export_refuses_mixed_image_sizes(tmp_path):
     with pytest.raises(ValueError, match="one image size"):
         export_lerobot(tmp_path / "ours", tmp_path / "lr", progress=False)
     assert not (tmp_path / "lr").exists()
+
+
+def test_cli_import_and_export(tmp_path):
+    from typer.testing import CliRunner
+
+    from rosa.cli import app
+
+    runner = CliRunner()
+    _write_dense_lerobot(tmp_path / "lr")
+    r = runner.invoke(app, ["data", "import-lerobot", str(tmp_path / "lr"), "--out", str(tmp_path / "ds"),
+                            "--pose-indices", "0,1,2,3,4,5,7", "--orientation", "ee", "--gripper-threshold", "0.026"])
+    assert r.exit_code == 0, r.output
+    assert "{'action': 6}" in r.output
+    r = runner.invoke(app, ["data", "export-lerobot", str(tmp_path / "ds"), "--out", str(tmp_path / "back")])
+    assert r.exit_code == 0, r.output
+    assert "6 frames in 2 episodes" in r.output
+    r = runner.invoke(app, ["data", "import-lerobot", str(tmp_path / "lr"), "--out", str(tmp_path / "x"),
+                            "--camera", "wrist"])
+    assert r.exit_code == 2 and "camera 'wrist'" in r.output

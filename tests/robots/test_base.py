@@ -9,10 +9,10 @@ from rosa.core import STATE_INSTRUCTION
 from rosa.robots import (
     MoveResult,
     Robot,
+    RobotStatesConfig,
     SafetyBox,
-    StateCollectionConfig,
-    collect_states,
-    plan_state_targets,
+    collect_robot_states,
+    plan_robot_states,
     run_policy,
 )
 
@@ -74,6 +74,16 @@ def test_safety_box_check_and_clip():
     assert near_seam[5] == pytest.approx(3.0)
 
 
+def test_safety_box_and_workspace_agree():
+    from rosa.data.states import WorkspaceConfig
+
+    ws = WorkspaceConfig()
+    box = SafetyBox.from_workspace(ws)
+    assert box.low == ws.low and box.angle_high[0] == ws.roll[1]
+    back = box.to_workspace(ws.p_open)
+    assert (back.low, back.high, back.roll, back.pitch, back.yaw) == (ws.low, ws.high, ws.roll, ws.pitch, ws.yaw)
+
+
 def test_safety_box_validation():
     with pytest.raises(ValueError, match="empty"):
         SafetyBox(low=(0, 0, 0.5), high=(1, 1, 0.4))
@@ -83,14 +93,14 @@ def test_safety_box_validation():
         SafetyBox(low=(0, 0, 0), high=(1, 1, 1), angle_low=(-4, 0, 0), angle_high=(0, 0, 0))
 
 
-def test_sample_stays_inside_and_is_seeded():
-    rng = np.random.default_rng(3)
-    t = BOX.sample(rng, 200)
+def test_planned_targets_stay_inside_and_are_seeded():
+    t = plan_robot_states(BOX, RobotStatesConfig(num_samples=200, seed=3))
     assert all(BOX.check(x).ok for x in t)
     assert set(np.unique(t[:, 6])) == {0.0, 1.0}
-    cfg = StateCollectionConfig(num_samples=5, seed=7)
-    np.testing.assert_array_equal(plan_state_targets(BOX, cfg), plan_state_targets(BOX, cfg))
-    assert not np.array_equal(plan_state_targets(BOX, cfg), plan_state_targets(BOX, StateCollectionConfig(5, seed=8)))
+    assert set(np.unique(plan_robot_states(BOX, RobotStatesConfig(num_samples=20, p_open=1.0))[:, 6])) == {1.0}
+    cfg = RobotStatesConfig(num_samples=5, seed=7)
+    np.testing.assert_array_equal(plan_robot_states(BOX, cfg), plan_robot_states(BOX, cfg))
+    assert not np.array_equal(plan_robot_states(BOX, cfg), plan_robot_states(BOX, RobotStatesConfig(5, seed=8)))
 
 
 class ScriptedPolicy:
@@ -126,11 +136,11 @@ def test_run_policy_success_step_limit_and_safety_stop():
         run_policy(robot, unsafe, " ")
 
 
-def test_collect_states_labels_are_read_back_states():
+def test_collect_robot_states_labels_are_read_back_states():
     robot = PointRobot()
-    targets = plan_state_targets(BOX, StateCollectionConfig(num_samples=6, seed=0))
+    targets = plan_robot_states(BOX, RobotStatesConfig(num_samples=6, seed=0))
     targets[2, 2] = 5.0  # outside the box: skipped, never sent
-    samples = list(collect_states(robot, targets, scene="table", task="t", config=StateCollectionConfig(home_every=3)))
+    samples = list(collect_robot_states(robot, targets, scene="table", task="t", config=RobotStatesConfig(home_every=3)))
     assert len(samples) == 5 and len(robot.moves) == 5 + robot.homes and robot.homes == 1
     for s in samples:
         assert s.kind == "state" and s.instruction == STATE_INSTRUCTION and s.scene == "table"

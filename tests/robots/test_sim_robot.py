@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from rosa.core import STATE_INSTRUCTION
-from rosa.robots import Robot, StateCollectionConfig, collect_states, make_robot, plan_state_targets, run_policy
+from rosa.robots import (
+    Robot,
+    RobotStatesConfig,
+    collect_robot_states,
+    make_robot,
+    plan_robot_states,
+    run_policy,
+)
 from rosa.robots.base import SafetyBox
 
 
@@ -40,13 +47,14 @@ def test_sim_robot_protocol(robot):
 
 
 def test_sim_robot_refuses_out_of_box_before_stepping(robot):
-    steps = robot.env._steps
     _, state = robot.observe()
     bad = state.copy()
+    bad[0] -= 0.1
     bad[2] = -0.2
     res = robot.move_to(bad)
     assert not res.ok and not res.moved and "z=" in res.reason
-    assert robot.env._steps == steps  # the env was never stepped
+    _, after = robot.observe()
+    np.testing.assert_array_equal(after, state)  # nothing moved: the env was never stepped
 
 
 def test_run_policy_safety_stop_on_sim(robot):
@@ -58,11 +66,11 @@ def test_run_policy_safety_stop_on_sim(robot):
     assert r.stop == "safety_stop" and len(r.steps) == 1
 
 
-def test_collect_states_on_sim(robot):
+def test_collect_robot_states_on_sim(robot):
     box = SafetyBox(low=(0.35, -0.15, 0.2), high=(0.55, 0.15, 0.35), angle_low=(-0.3, -0.3, -0.5),
                     angle_high=(0.3, 0.3, 0.5))
-    targets = plan_state_targets(box, StateCollectionConfig(num_samples=3, seed=1))
-    samples = list(collect_states(robot, targets, scene="sim/seed0"))
+    targets = plan_robot_states(box, RobotStatesConfig(num_samples=3, seed=1))
+    samples = list(collect_robot_states(robot, targets, scene="sim/seed0"))
     assert len(samples) == 3
     for s in samples:
         assert s.kind == "state" and s.instruction == STATE_INSTRUCTION and s.image.shape == (96, 96, 3)

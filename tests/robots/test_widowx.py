@@ -197,3 +197,40 @@ def test_missing_realsense_names_package(monkeypatch):
     monkeypatch.setitem(sys.modules, "pyrealsense2", None)
     with pytest.raises(ImportError, match="pyrealsense2"):
         RealSenseCamera()
+
+
+def test_ros2_api_layout(monkeypatch):
+    """ROS 2: interbotix_xs_modules.xs_robot.arm, robot_startup/robot_shutdown, gripper release()/grasp()."""
+    log: list = []
+
+    class Ros2Gripper:
+        def release(self, delay=1.0):
+            log.append("release")
+
+        def grasp(self, delay=1.0):
+            log.append("grasp")
+
+    class InterbotixManipulatorXS:
+        def __init__(self, robot_model, group_name="arm", gripper_name="gripper", **kwargs):
+            self.arm = FakeArm([])
+            self.gripper = Ros2Gripper()
+
+    arm_mod = types.ModuleType("interbotix_xs_modules.xs_robot.arm")
+    arm_mod.InterbotixManipulatorXS = InterbotixManipulatorXS
+    robot_mod = types.ModuleType("interbotix_common_modules.common_robot.robot")
+    robot_mod.robot_startup = lambda *a: log.append("startup")
+    robot_mod.robot_shutdown = lambda *a: log.append("shutdown")
+    for name, mod in {
+        "interbotix_xs_modules": types.ModuleType("interbotix_xs_modules"),
+        "interbotix_xs_modules.arm": None,  # no ROS 1 API
+        "interbotix_xs_modules.xs_robot": types.ModuleType("interbotix_xs_modules.xs_robot"),
+        "interbotix_xs_modules.xs_robot.arm": arm_mod,
+        "interbotix_common_modules": types.ModuleType("interbotix_common_modules"),
+        "interbotix_common_modules.common_robot": types.ModuleType("interbotix_common_modules.common_robot"),
+        "interbotix_common_modules.common_robot.robot": robot_mod,
+    }.items():
+        monkeypatch.setitem(sys.modules, name, mod)
+    robot, _ = _robot()
+    assert robot.move_to(np.array([0.3, 0.0, 0.2, 0, 0, 0, 0], np.float32)).ok
+    robot.close()
+    assert log == ["startup", "release", "grasp", "shutdown"]

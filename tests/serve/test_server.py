@@ -170,3 +170,12 @@ def test_vla_style_policy_reports_the_bins_it_decoded(image):
         np.testing.assert_allclose(body["action"], inner._one(image, "pick"), atol=1e-6)
         h = c.get("/health").json()
         assert h["model"]["bins"] == 256 and h["bounds"]["high"] == pytest.approx(list(inner.bounds.high))
+
+
+def test_app_survives_several_lifespans(policy, image):
+    app = create_app(policy)
+    for _ in range(2):
+        with TestClient(app) as c:
+            assert c.post("/act", **_multipart(encode_image(image))).status_code == 200
+    # and without a lifespan at all (the worker starts on first use)
+    assert TestClient(app).post("/act", **_multipart(encode_image(image))).status_code == 200

@@ -7,9 +7,10 @@ next keyframe ``k_{j+1}`` (``kind="action"``). With ``augment_every = m > 0`` ev
 keyframes is an extra sample with the same target (PerAct's "demo augmentation").
 
 ``merge_duplicates`` (default on): at a gripper change Algorithm 1 marks the arrival frame and both frames
-around the change, all at the same pose; a transition between two keyframes with the same pose and gripper
-would teach "stay where you are". Such repeated keyframes are merged into the first, so every sample's
-target differs from its current pose (in position, orientation or gripper).
+around the change, all at (nearly) the same pose; a transition between two keyframes with the same pose
+(5 mm, 3 degrees) and gripper would teach "stay where you are". Each such run is merged into its last, most
+settled member, so every sample's target differs from the pose in its image (in position, orientation or
+gripper). Algorithm 1 itself (:func:`rosa.data.keyframes.extract_keyframes`) is untouched.
 
 Collection (:func:`collect_demos`) is one unit per (task, episode slot). A slot tries seeds derived from
 (base seed, task, slot, attempt) until the expert succeeds (at most ``max_attempts``); failed attempts are
@@ -31,8 +32,10 @@ from rosa.core import GRIPPER_DIM, Sample, euler_to_mat, rotation_angle_between
 from rosa.data.keyframes import DEFAULT_EPS, PERACT_DELTA, extract_keyframes, extract_keyframes_peract
 
 KEYFRAME_METHODS = ("alg1", "peract")
-DUPLICATE_POS_TOL = 2e-3  # m
-DUPLICATE_ROT_TOL = np.deg2rad(2.0)
+# Algorithm 1 fires in the servo's settling tail, ~1.5-2 mm before rest, so the "same" pose seen at the arrival
+# and at the following gripper change differs by up to ~2 mm; expert keyframe moves are centimetres.
+DUPLICATE_POS_TOL = 5e-3  # m
+DUPLICATE_ROT_TOL = np.deg2rad(3.0)
 
 
 @dataclass
@@ -79,13 +82,17 @@ def _same_pose(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def merge_duplicate_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[int]:
-    """Drop each keyframe whose pose and gripper equal those of the keyframe kept before it."""
+    """Collapse each run of keyframes with equal pose and gripper into its last (most settled) member.
+
+    A run that starts at frame 0 keeps frame 0 instead: the reset image is what a policy sees first.
+    """
     out = [keyframes[0]]
     for k in keyframes[1:]:
-        if not _same_pose(poses[out[-1]], poses[k]):
+        if _same_pose(poses[out[-1]], poses[k]):
+            if out[-1] != keyframes[0]:
+                out[-1] = k
+        else:
             out.append(k)
-    if len(out) == 1 and len(keyframes) > 1:  # the arm never moved: keep start and end
-        out.append(keyframes[-1])
     return out
 
 
@@ -139,7 +146,6 @@ class DemoCollectionConfig:
     eps: float = DEFAULT_EPS
     merge_duplicates: bool = True
     max_attempts: int = 5  # seeds tried per episode slot before giving up on it
-    max_keyframe_steps: int = 40  # expert actions per episode before it counts as failed
     variation: str | None = None  # None: the task's variations at random per episode
     split: str = "train"
     workers: int = 1
@@ -162,15 +168,20 @@ class DemoUnit:
 
 
 def _check_demo_config(cfg: DemoCollectionConfig) -> None:
-    from rosa.sim import TASKS  # the registry of benchmark tasks
+    from rosa.sim import list_tasks
 
+    known = list_tasks("benchmark")
     if not cfg.tasks:
         raise ValueError("collect demos: no tasks given")
-    unknown = [t for t in cfg.tasks if t not in TASKS]
+    unknown = [t for t in cfg.tasks if t not in known]
     if unknown:
-        raise KeyError(f"collect demos: unknown task(s) {unknown}; known tasks: {sorted(TASKS)}")
+        raise KeyError(f"collect demos: unknown task(s) {unknown}; known tasks: {sorted(known)}")
     if len(set(cfg.tasks)) != len(cfg.tasks):
         raise ValueError(f"collect demos: tasks repeated in {list(cfg.tasks)}")
+    if cfg.variation is not None:
+        bad = [t for t in cfg.tasks if cfg.variation not in known[t]]
+        if bad:
+            raise KeyError(f"collect demos: variation {cfg.variation!r} does not exist for {bad}")
     if cfg.episodes_per_task < 1:
         raise ValueError(f"collect demos: episodes_per_task must be >= 1, got {cfg.episodes_per_task}")
     if cfg.keyframe_method not in KEYFRAME_METHODS:
@@ -192,48 +203,74 @@ def derive_seed(*parts: int | str) -> int:
 _ENVS: dict[tuple, Any] = {}
 
 
-def cached_env(task: str, image_size: int, split: str, record_dense: bool = True, variation: str | None = None):
-    """One env per (task, size, split, ...) per process: building a MuJoCo world costs far more than a reset."""
-    key = (task, image_size, split, record_dense, variation)
+def _recording_env_class():
+    from rosa.sim import RosaEnv
+
+    class RecordingEnv(RosaEnv):
+        """Adds the full ``qpos`` to every dense frame, so any frame can be rendered after the episode."""
+
+        def current_frame(self, image: bool | None = None) -> dict:
+            f = super().current_frame(image)
+            f["sim_qpos"] = self.sim.data.qpos.copy()
+            return f
+
+    return RecordingEnv
+
+
+def cached_env(task: str, image_size: int, split: str, dense_images: bool, variation: str | None = None):
+    """One recording env per (task, size, split, ...) per process: building a world costs far more than a reset."""
+    key = (task, image_size, split, dense_images, variation)
     env = _ENVS.get(key)
     if env is None:
-        from rosa.sim import make_env
-
-        env = make_env(task, variation=variation, image_size=image_size, split=split, record_dense=record_dense)
+        env = _recording_env_class()(
+            task, variation=variation, image_size=image_size, split=split, record_dense=True, dense_images=dense_images
+        )
         _ENVS[key] = env
     return env
 
 
-def run_expert_episode(cfg: DemoCollectionConfig, task: str, index: int, seed: int) -> Episode:
-    """Run the task's scripted expert once with ``seed`` and record it densely (images added later)."""
-    env = cached_env(task, cfg.image_size, cfg.split, True, cfg.variation)
-    obs, info = env.reset(seed=seed)
+def render_qpos(env, qpos: np.ndarray) -> np.ndarray:
+    """Render the scene at a recorded ``qpos``. Only between an episode's end and the next reset: it moves the
+    env's own state there. (The image is one physics substep, 2 ms, ahead of the frame's recorded pose -- the
+    pose is read from kinematics computed before the substep's integration -- a sub-millimetre difference
+    at the keyframes, where the arm is at rest.)"""
+    import mujoco
+
+    env.sim.data.qpos[:] = qpos
+    mujoco.mj_forward(env.sim.model, env.sim.data)
+    return env.render()
+
+
+def run_expert_episode(cfg: DemoCollectionConfig, task: str, index: int, seed: int) -> tuple[Episode, list]:
+    """Run the task's scripted expert once with ``seed``, recorded per control step.
+
+    Returns the episode (images: frame 0, plus every frame with ``dense_images``) and the per-frame ``qpos``
+    needed to render other frames afterwards with :func:`render_qpos`.
+    """
+    env = cached_env(task, cfg.image_size, cfg.split, cfg.dense_images, cfg.variation)
+    obs, reset_info = env.reset(seed=seed)
+    first = env.current_frame(image=False)
     poses = [np.asarray(obs["state"], dtype=np.float32)]
-    qd = [np.zeros(7, dtype=np.float32)]
+    qd = [np.asarray(first["qvel"], dtype=np.float32)]
+    qpos = [first["sim_qpos"]]
     images: dict[int, np.ndarray] = {0: obs["image"]}
-    sim_states = [env.get_sim_state()] if not cfg.dense_images else []
     expert = env.expert()
     success = False
-    for _ in range(cfg.max_keyframe_steps):
-        action = expert.next_action(env)
-        if action is None:
-            break
+    while (action := expert.next_action(env)) is not None:
         obs, _, terminated, truncated, info = env.step(action)
-        for fr in info["trajectory"]:
+        for fr in info["trajectory"][1:]:  # [0] repeats the state before the move
             poses.append(np.asarray(fr["pose"], dtype=np.float32))
             qd.append(np.asarray(fr["qvel"], dtype=np.float32))
-            if cfg.dense_images:
+            qpos.append(fr["sim_qpos"])
+            if "image" in fr:
                 images[len(poses) - 1] = fr["image"]
-            else:
-                sim_states.append(fr["sim_state"])
-        if info.get("success"):
-            success = True
-        if terminated or truncated or success:
+        success = bool(info["success"])
+        if terminated or truncated:
             break
     ep = Episode(
         task=task,
-        variation=str(info.get("variation", "")),
-        instruction=str(obs["instruction"]),
+        variation=str(reset_info.get("variation") or ""),
+        instruction=str(reset_info["instruction"]),
         index=index,
         seed=seed,
         poses=np.stack(poses),
@@ -241,8 +278,7 @@ def run_expert_episode(cfg: DemoCollectionConfig, task: str, index: int, seed: i
         images=images,
         success=success,
     )
-    ep._sim_states = sim_states  # type: ignore[attr-defined]  # for rendering at chosen frames
-    return ep
+    return ep, qpos
 
 
 def demo_unit_work(cfg: DemoCollectionConfig, unit: DemoUnit) -> tuple[list[Sample], dict]:
@@ -250,7 +286,7 @@ def demo_unit_work(cfg: DemoCollectionConfig, unit: DemoUnit) -> tuple[list[Samp
     failed: list[int] = []
     for attempt in range(cfg.max_attempts):
         seed = derive_seed(cfg.seed, unit.task, unit.slot, attempt)
-        ep = run_expert_episode(cfg, unit.task, unit.slot, seed)
+        ep, qpos = run_expert_episode(cfg, unit.task, unit.slot, seed)
         if not ep.success:
             failed.append(seed)
             continue
@@ -258,23 +294,24 @@ def demo_unit_work(cfg: DemoCollectionConfig, unit: DemoUnit) -> tuple[list[Samp
         raw_keys = len(keys)
         if cfg.merge_duplicates:
             keys = merge_duplicate_keyframes(ep.poses, keys)
-        if not cfg.dense_images:
-            env = cached_env(unit.task, cfg.image_size, cfg.split, True, cfg.variation)
-            for obs_frame, _ in sample_frames(keys, cfg.augment_every):
-                if obs_frame not in ep.images:
-                    ep.images[obs_frame] = env.render_sim_state(ep._sim_states[obs_frame])  # type: ignore[attr-defined]
+        env = cached_env(unit.task, cfg.image_size, cfg.split, cfg.dense_images, cfg.variation)
+        for obs_frame, _ in sample_frames(keys, cfg.augment_every):
+            if obs_frame not in ep.images:
+                ep.images[obs_frame] = render_qpos(env, qpos[obs_frame])
         samples = samples_from_episode(ep, keys, cfg.augment_every)
         return samples, {
             "task": unit.task,
             "slot": unit.slot,
             "seed": seed,
             "variation": ep.variation,
+            "instruction": ep.instruction,
             "frames": len(ep),
             "keyframes": keys,
             "keyframes_before_merge": raw_keys,
             "failed_seeds": failed,
+            "camera": np.asarray(env.camera_matrix()).tolist(),
         }
-    return [], {"task": unit.task, "slot": unit.slot, "seed": None, "failed_seeds": failed}
+    return [], {"task": unit.task, "slot": unit.slot, "seed": None, "failed_seeds": failed, "camera": None}
 
 
 def collect_demos(config: DemoCollectionConfig, progress: bool = True) -> Path:
@@ -285,23 +322,24 @@ def collect_demos(config: DemoCollectionConfig, progress: bool = True) -> Path:
     n = config.episodes_per_task
     units = [DemoUnit(j * n + k, task, k) for j, task in enumerate(config.tasks) for k in range(n)]
     writer = ShardedWriter(config.out, config.plan(), len(units))
-    if not writer.complete:
-        run_units(writer, units, partial(demo_unit_work, config), config.workers, desc="demos", progress=progress)
-        infos = writer.unit_infos()
-        dropped = sum(len(r["failed_seeds"]) for r in infos)
-        kept = sum(1 for r in infos if r["seed"] is not None)
-        env = cached_env(config.tasks[0], config.image_size, config.split, True, config.variation)
-        writer.finalize(
-            {
-                "collection": {
-                    "kind": "demos",
-                    "episodes_kept": kept,
-                    "episodes_dropped": dropped,
-                    "slots_without_success": sum(1 for r in infos if r["seed"] is None),
-                    "episodes": infos,
-                },
-                "seeds": {"base": config.seed, "episodes": [r["seed"] for r in infos]},
-                "camera": {"matrix": np.asarray(env.camera_matrix()).tolist(), "image_size": config.image_size},
-            }
-        )
+    if writer.complete:
+        return Path(config.out)
+    run_units(writer, units, partial(demo_unit_work, config), config.workers, desc="demos", progress=progress)
+    infos = writer.unit_infos()
+    camera = next((r["camera"] for r in infos if r.get("camera") is not None), None)
+    for r in infos:
+        r.pop("camera", None)
+    writer.finalize(
+        {
+            "collection": {
+                "kind": "demos",
+                "episodes_kept": sum(1 for r in infos if r["seed"] is not None),
+                "episodes_dropped": sum(len(r["failed_seeds"]) for r in infos),
+                "slots_without_success": sum(1 for r in infos if r["seed"] is None),
+                "episodes": infos,
+            },
+            "seeds": {"base": config.seed, "episodes": [r["seed"] for r in infos]},
+            "camera": {"matrix": camera, "image_size": config.image_size} if camera is not None else None,
+        }
+    )
     return Path(config.out)

@@ -27,8 +27,9 @@ Our reading of "no static frame in recent_buffer"
     values are binarised at 0.5 first, so a continuous finger opening works too.
 
 ``eps`` (metres, summed over two control steps): our sim's controller runs at 50 Hz (``MoveConfig.control_dt``
-= 20 ms) and moves the TCP ~1 cm per control step along a keyframe path, so :data:`DEFAULT_EPS` = 2 mm over
-two steps (below ~5 cm/s) separates travelling (~20 mm per two steps) from settling (well under 1 mm).
+= 20 ms) and moves the TCP up to ~1 cm per control step along a keyframe path, then the servos settle with
+steps decaying 1.0, 0.8, 0.6, 0.5 ... mm. :data:`DEFAULT_EPS` = 1 mm over two steps (below 2.5 cm/s) fires in
+that tail about 1-2 mm before the arm comes to rest; 2 mm would fire ~3 mm early.
 Note that Algorithm 1 looks at position only: a pure rotation in place reads as static.
 
 :func:`extract_keyframes_peract` is the PerAct heuristic on joint velocities that Algorithm 1 paraphrases
@@ -41,7 +42,7 @@ from collections import deque
 
 import numpy as np
 
-DEFAULT_EPS = 2e-3
+DEFAULT_EPS = 1e-3
 """Metres: ``||p_i - p_{i-1}|| + ||p_{i+1} - p_i||`` below this marks frame i static (50 Hz control)."""
 DEFAULT_BUFFER_SIZE = 4
 PERACT_DELTA = 0.1

@@ -71,10 +71,11 @@ def print_summary(dataset_dir: str | os.PathLike) -> dict:
         for name, lo, hi in zip(DIM_NAMES, b["low"], b["high"], strict=True):
             bt.add_row(name, f"{lo:.4f}", f"{hi:.4f}", f"{hi - lo:.4f}")
         console.print(bt)
-    extra = {k: meta[k] for k in ("collection", "seeds", "mix") if k in meta}
-    extra.get("mix", {}).pop("state_indices", None)
-    if extra:
-        console.print(extra)
+    # Per-unit records (episodes, scenes) and index lists are for machines; print the totals only.
+    skip = {"episodes", "units", "state_indices"}
+    for key in ("collection", "mix"):
+        if key in meta:
+            console.print(f"{key}:", {k: v for k, v in meta[key].items() if k not in skip})
     console.print(f"camera matrix: {'yes' if meta.get('camera') else 'no'}; provenance: {meta.get('provenance')}")
     return meta
 

@@ -17,13 +17,14 @@ and writes ``meta.json`` -- kill + resume therefore gives exactly the dataset an
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing as mp
 import os
 import shutil
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -219,8 +220,20 @@ def write_shard(out_dir: str | os.PathLike, index: int, samples: Sequence[Sample
     """Write one finished unit as ``shards/unit-XXXXXX`` in one atomic step (callable from worker processes)."""
     with atomic_dir(_unit_dir(Path(out_dir), index)) as tmp:
         if samples:
-            dataset_from_samples(samples).save_to_disk(str(tmp / DATA_DIR))
+            with _quiet_datasets():  # one "Saving the dataset" bar per shard would drown the collection's bar
+                dataset_from_samples(samples).save_to_disk(str(tmp / DATA_DIR))
         atomic_write_json(tmp / UNIT_FILE, {"unit": index, "num_samples": len(samples), "info": info})
+
+
+@contextlib.contextmanager
+def _quiet_datasets() -> Iterator[None]:
+    was_disabled = datasets.are_progress_bars_disabled()
+    datasets.disable_progress_bars()
+    try:
+        yield
+    finally:
+        if not was_disabled:
+            datasets.enable_progress_bars()
 
 
 def _diff_keys(a: dict, b: dict) -> list[str]:

@@ -30,6 +30,7 @@ _EXPORTS = {
     "load_vla": "rosa.model.build",
     "load_model": "rosa.model.build",
     "checkpoint_arch": "rosa.model.build",
+    "apply_training_options": "rosa.model.build",
     "RosaProcessor": "rosa.model.processor",
     "ImageBCProcessor": "rosa.model.processor",
     "PromptTemplate": "rosa.model.prompt",

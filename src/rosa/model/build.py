@@ -172,7 +172,8 @@ def _assemble(
     return model
 
 
-def _apply_training_options(model: nn.Module, cfg: ModelConfig) -> nn.Module:
+def apply_training_options(model: nn.Module, cfg: ModelConfig) -> nn.Module:
+    """Apply ``cfg.freeze_vision`` and ``cfg.lora`` to a built or loaded LLaVA (returns the model to train)."""
     if cfg.freeze_vision:
         for p in model.model.vision_tower.parameters():
             p.requires_grad_(False)
@@ -242,7 +243,7 @@ def build_vla(
         bins=cfg.bins,
         model_config=cfg.to_dict(),
     )
-    return _apply_training_options(model, cfg), processor
+    return apply_training_options(model, cfg), processor
 
 
 def build_imagebc(
@@ -333,3 +334,6 @@ def load_vla(directory: str | os.PathLike, device: str | torch.device = "cpu", d
     if checkpoint_arch(directory) != "llava":
         raise ValueError(f"{directory}: an Image-BC checkpoint, not a VLA (use load_model)")
     return load_model(directory, device, dtype)
+
+
+_apply_training_options = apply_training_options  # the name rosa.train first imported

@@ -65,7 +65,8 @@ def _as_uint8_hwc(img: Any, index: int) -> torch.Tensor:
     else:
         if hasattr(img, "convert") and hasattr(img, "size"):  # PIL image
             img = img.convert("RGB")
-        arr = torch.from_numpy(np.ascontiguousarray(np.asarray(img)))
+        a = np.ascontiguousarray(np.asarray(img))
+        arr = torch.from_numpy(a if a.flags.writeable else a.copy())
     if arr.dtype != torch.uint8 or arr.ndim != 3 or arr.shape[2] != 3:
         raise ValueError(f"image {index}: expected uint8 (H, W, 3), got {arr.dtype} {tuple(arr.shape)}")
     return arr

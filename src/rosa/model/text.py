@@ -50,16 +50,31 @@ def instruction_corpus(instructions: Sequence[str] = ()) -> list[str]:
 
 
 def _sim_instructions() -> list[str]:
+    """Every template of every registered task, filled for each variation and held-out variant."""
     try:
         tasks = importlib.import_module("rosa.sim.tasks")
     except ModuleNotFoundError as e:
         if e.name is None or e.name.startswith("rosa"):
-            return []
+            return []  # the simulator is not part of this installation
         raise
-    fn = getattr(tasks, "all_instructions", None)
-    if callable(fn):
-        return [str(s) for s in fn()]
-    return []
+    out: list[str] = []
+    for task_cls in tasks.load_all().values():
+        for variation in task_cls.variations:
+            for variant in (None, *task_cls.unseen_variants):
+                try:
+                    task = task_cls(variation, variant)
+                    words = task.words()
+                except (KeyError, ValueError, AttributeError, NotImplementedError):
+                    continue  # a task whose words need a reset() first: its templates still go in below
+                for template in task_cls.templates.get(variation) or task_cls.templates.get("*") or ():
+                    try:
+                        out.append(template.format(**words))
+                    except (KeyError, IndexError):
+                        continue
+        # Template text itself (without fillers) keeps the task words in the corpus in any case.
+        for options in task_cls.templates.values():
+            out += [t.replace("{", "").replace("}", "") for t in options]
+    return out
 
 
 def build_tiny_tokenizer(corpus: Sequence[str], bins: int = 256, vocab_size: int = 1024) -> PreTrainedTokenizerFast:

@@ -10,12 +10,12 @@ from rosa.robots.base import (
     FakeCamera,
     MoveResult,
     Robot,
+    RobotStatesConfig,
     RunResult,
     SafetyBox,
     SafetyCheck,
-    StateCollectionConfig,
-    collect_states,
-    plan_state_targets,
+    collect_robot_states,
+    plan_robot_states,
     run_policy,
 )
 
@@ -30,10 +30,10 @@ __all__ = [
     "RunResult",
     "SafetyBox",
     "SafetyCheck",
-    "StateCollectionConfig",
-    "collect_states",
+    "RobotStatesConfig",
+    "collect_robot_states",
     "make_robot",
-    "plan_state_targets",
+    "plan_robot_states",
     "run_policy",
 ]
 

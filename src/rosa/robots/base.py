@@ -1,6 +1,6 @@
 """What every robot offers (the :class:`Robot` protocol), the workspace :class:`SafetyBox`, a :class:`Camera`
 protocol, and the two loops that need nothing but the protocol: closed-loop policy control
-(:func:`run_policy`) and automated robot-state collection (:func:`collect_states`, paper Sec. 3.1).
+(:func:`run_policy`) and automated robot-state collection (:func:`collect_robot_states`, paper Sec. 3.1).
 
 Poses follow :mod:`rosa.core`: ``[x, y, z, roll, pitch, yaw, gripper]`` in the robot base frame, angles
 relative to the pointing-down home orientation, gripper 1 = open. An implementation translates to its own
@@ -106,22 +106,26 @@ class SafetyBox:
                 t[d] = _clip_angle(float(t[d]), self.angle_low[i], self.angle_high[i])
         return t.astype(np.float32)
 
-    def sample(self, rng: np.random.Generator, n: int, gripper: str = "random") -> np.ndarray:
-        """``n`` uniform targets inside the box (angles within their limits, 0 when unlimited).
+    @classmethod
+    def from_workspace(cls, workspace) -> SafetyBox:
+        """The box of a :class:`rosa.data.states.WorkspaceConfig` (position box + roll/pitch/yaw ranges)."""
+        ranges = (workspace.roll, workspace.pitch, workspace.yaw)
+        return cls(
+            low=tuple(workspace.low),
+            high=tuple(workspace.high),
+            angle_low=tuple(float(max(r[0], -np.pi)) for r in ranges),
+            angle_high=tuple(float(min(r[1], np.pi)) for r in ranges),
+        )
 
-        ``gripper``: "random" (fair coin), "open" or "closed".
-        """
-        out = np.zeros((n, 7))
-        out[:, :3] = rng.uniform(self.low_array, self.high_array, size=(n, 3))
-        if self.angle_low is not None:
-            out[:, 3:6] = rng.uniform(self.angle_low, self.angle_high, size=(n, 3))
-        if gripper == "random":
-            out[:, 6] = rng.integers(0, 2, size=n)
-        elif gripper in ("open", "closed"):
-            out[:, 6] = 1.0 if gripper == "open" else 0.0
-        else:
-            raise ValueError(f"SafetyBox.sample: gripper must be 'random', 'open' or 'closed', got {gripper!r}")
-        return out.astype(np.float32)
+    def to_workspace(self, p_open: float = 0.5):
+        """A :class:`rosa.data.states.WorkspaceConfig` drawing targets uniformly inside this box."""
+        from rosa.data.states import WorkspaceConfig
+
+        lo = self.angle_low or (0.0, 0.0, -np.pi / 2)
+        hi = self.angle_high or (0.0, 0.0, np.pi / 2)
+        return WorkspaceConfig(
+            low=self.low, high=self.high, roll=(lo[0], hi[0]), pitch=(lo[1], hi[1]), yaw=(lo[2], hi[2]), p_open=p_open
+        )
 
     def to_dict(self) -> dict:
         return {"low": list(self.low), "high": list(self.high), "angle_low": self.angle_low, "angle_high": self.angle_high}
@@ -273,30 +277,36 @@ def run_policy(
 
 # --------------------------------------------------------------------------- robot-state collection
 @dataclass(frozen=True)
-class StateCollectionConfig:
-    """Automated robot-state collection on a robot (paper Sec. 3.1: random moves in a safe space)."""
+class RobotStatesConfig:
+    """Automated robot-state collection on a robot (paper Sec. 3.1: random moves in a safe space).
+
+    Targets are drawn by the data stage's :class:`rosa.data.states.WorkspaceConfig` sampler (the same one
+    the simulated collection uses); ``p_open`` is the probability of an open-gripper target.
+    """
 
     num_samples: int = 100
     seed: int = 0
-    gripper: str = "random"  # gripper state of the targets: "random", "open" or "closed"
+    p_open: float = 0.5
     home_every: int = 0  # go home after this many moves (0 = never); re-centres a drifting real arm
     max_failures: int = 50  # give up after this many refused/failed moves in a row
 
 
-def plan_state_targets(box: SafetyBox, config: StateCollectionConfig) -> np.ndarray:
+def plan_robot_states(box: SafetyBox, config: RobotStatesConfig) -> np.ndarray:
     """The random safe targets a collection run will visit, in order (``--dry-run`` prints these)."""
     if config.num_samples < 1:
         raise ValueError(f"num_samples: expected >= 1, got {config.num_samples}")
+    workspace = box.to_workspace(config.p_open)
+    workspace.check()
     rng = np.random.default_rng(config.seed)
-    return box.sample(rng, config.num_samples, gripper=config.gripper)
+    return np.stack([workspace.sample(rng) for _ in range(config.num_samples)]).astype(np.float32)
 
 
-def collect_states(
+def collect_robot_states(
     robot: Robot,
     targets: np.ndarray,
     scene: str = "",
     task: str = "",
-    config: StateCollectionConfig = StateCollectionConfig(),
+    config: RobotStatesConfig = RobotStatesConfig(),
 ) -> Iterator[Sample]:
     """Visit each target and yield a state Sample of what the robot *reads back* once it has settled.
 

@@ -47,7 +47,11 @@ class SimRobot:
         return self.env.instruction
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.env.render(), np.asarray(self.env.robot_state().pose, dtype=np.float32)
+        """The rendered front image and the read-back state (gripper from the measured finger opening, exactly
+        as the simulated state collection labels it, :func:`rosa.data.states.read_back_state`)."""
+        from rosa.data.states import read_back_state
+
+        return self.env.render(), read_back_state(self.env)
 
     def move_to(self, action: np.ndarray) -> MoveResult:
         check = self.safety_box.check(action)

@@ -129,7 +129,18 @@ class WidowX:
         self.bot = bot
         self.camera = camera if camera is not None else RealSenseCamera()
         self._gripper = 1.0  # the driver reports finger joints, not the open/closed command; we track it
-        self.bot.gripper.open()
+        self._set_gripper(1.0)
+
+    def _set_gripper(self, g: float) -> None:
+        # ROS 1's gripper interface has open()/close(), ROS 2's release()/grasp().
+        gripper = self.bot.gripper
+        names = ("open", "release") if g else ("close", "grasp")
+        for name in names:
+            fn = getattr(gripper, name, None)
+            if callable(fn):
+                fn()
+                return
+        raise RuntimeError(f"WidowX: the gripper interface has none of {names}")
 
     # ------------------------------------------------------------------ readout
     def state(self) -> np.ndarray:
@@ -175,10 +186,7 @@ class WidowX:
             return MoveResult(False, "no IK solution within the joint limits for this target", moved=False)
         g = 1.0 if target[6] >= 0.5 else 0.0
         if g != self._gripper:
-            if g:
-                self.bot.gripper.open()
-            else:
-                self.bot.gripper.close()
+            self._set_gripper(g)
             self._gripper = g
         self._sleep(self.config.settle_time)
         return MoveResult(True, state=self.state(), info={"moving_time": mt})

@@ -130,18 +130,29 @@ class BatchingPredictor:
         self.max_batch = int(max_batch)
         self.batch_wait_s = max(0.0, batch_wait_ms) / 1000.0
         self._queue: queue.Queue[_Job | None] = queue.Queue()
-        self._thread = threading.Thread(target=self._run, name="rosa-policy-worker", daemon=True)
-        self._thread.start()
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    def start(self) -> None:
+        """Start the worker thread if it is not running (idempotent; an app may go through several lifespans)."""
+        with self._lock:
+            if self._thread is None or not self._thread.is_alive():
+                self._thread = threading.Thread(target=self._run, name="rosa-policy-worker", daemon=True)
+                self._thread.start()
 
     def submit(self, image: np.ndarray, instruction: str) -> concurrent.futures.Future:
         """Returns a future resolving to ``(action float32 (7,), tokens int64 (7,) | None, seconds)``."""
+        self.start()
         fut: concurrent.futures.Future = concurrent.futures.Future()
         self._queue.put(_Job(image, instruction, fut))
         return fut
 
     def close(self) -> None:
-        self._queue.put(None)
-        self._thread.join(timeout=5.0)
+        with self._lock:
+            thread, self._thread = self._thread, None
+        if thread is not None and thread.is_alive():
+            self._queue.put(None)
+            thread.join(timeout=30.0)
 
     def _run(self) -> None:
         while True:
@@ -288,6 +299,7 @@ def create_app(
 
     @contextlib.asynccontextmanager
     async def lifespan(_app: FastAPI):
+        predictor.start()
         yield
         predictor.close()
 

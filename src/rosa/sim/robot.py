@@ -44,11 +44,11 @@ def rot_to_rpy(rot: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class MoveConfig:
-    """How keyframe moves are executed. Defaults: ~0.5 m/s, 1.5 rad/s, 20 ms control steps."""
+    """How keyframe moves are executed (20 ms control steps; peak ~0.3 m/s and 1 rad/s)."""
 
     control_dt: float = 0.02  # seconds of physics per control step (= per waypoint)
-    max_step: float = 0.01  # metres of path per waypoint
-    max_rot_step: float = 0.03  # radians of path per waypoint
+    max_step: float = 0.006  # metres of path per waypoint (peak ~0.3 m/s: faster cuts corners)
+    max_rot_step: float = 0.02  # radians of path per waypoint
     settle_time: float = 0.6  # max seconds to let the joints converge at the end of the path
     settle_tol: float = 2e-4  # rad: joint error counted as converged
     gripper_time: float = 1.0  # max seconds for the fingers to open/close
@@ -110,6 +110,10 @@ class Panda:
         self.arm_act = np.arange(7)
         self.finger_act = np.array([7, 8])
         self.substeps = max(1, round(self.config.control_dt / TIMESTEP))
+        self.ctrl_low = model.actuator_ctrlrange[self.arm_act, 0]
+        self.ctrl_high = model.actuator_ctrlrange[self.arm_act, 1]
+        # Joint speed the servos can sustain against the damping with half their force to spare.
+        self.v_max = 0.5 * model.actuator_forcerange[self.arm_act, 1] / model.dof_damping[self.dadr]
         robot_bodies = [
             b for b in range(model.nbody) if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b).startswith("panda0_")
         ]
@@ -181,8 +185,15 @@ class Panda:
         mujoco.mj_kinematics(self.model, d)
         return self.tcp(d)
 
-    def ik(self, pos: np.ndarray, rot: np.ndarray, q0: np.ndarray, iters: int) -> tuple[np.ndarray, float, float]:
-        """Damped least squares from ``q0``. Returns (q, position error m, rotation error rad)."""
+    def ik(
+        self, pos: np.ndarray, rot: np.ndarray, q0: np.ndarray, iters: int, posture_gain: float = 0.0
+    ) -> tuple[np.ndarray, float, float]:
+        """Damped least squares from ``q0``. Returns (q, position error m, rotation error rad).
+
+        ``posture_gain`` > 0 adds a null-space pull towards the home posture (used to find the home
+        posture and as a fallback); path tracking uses 0, the minimal joint motion, because a
+        null-space drift turns into large joint swings that the servos track with Cartesian error.
+        """
         m, d = self.model, self._ik
         d.qpos[:] = self.data.qpos
         q = np.clip(np.asarray(q0, dtype=np.float64).copy(), self.q_low, self.q_high)
@@ -204,9 +215,9 @@ class Panda:
             err = np.concatenate([e_p, e_r])
             jjt = jac @ jac.T + lam2 * np.eye(6)
             dq = jac.T @ np.linalg.solve(jjt, err)
-            # Null-space pull towards the home posture keeps the elbow up and away from limits.
-            jpinv = jac.T @ np.linalg.inv(jjt)
-            dq += (np.eye(7) - jpinv @ jac) @ (0.1 * (self.home_q - q))
+            if posture_gain > 0:
+                jpinv = jac.T @ np.linalg.inv(jjt)
+                dq += (np.eye(7) - jpinv @ jac) @ (posture_gain * (self.home_q - q))
             n = np.abs(dq).max()
             if n > 0.3:
                 dq *= 0.3 / n
@@ -214,7 +225,7 @@ class Panda:
         return q, ep, er
 
     def _solve_home(self) -> np.ndarray:
-        q, ep, er = self.ik(HOME_POSE[:3], pose_to_rot(HOME_POSE[3:6]), READY_Q, iters=500)
+        q, ep, er = self.ik(HOME_POSE[:3], pose_to_rot(HOME_POSE[3:6]), READY_Q, iters=500, posture_gain=0.1)
         if ep > 1e-3 or er > 1e-2:
             raise RuntimeError(f"home pose IK failed (error {ep:.4f} m, {er:.4f} rad)")
         return q
@@ -260,6 +271,8 @@ class Panda:
             q_now = self.data.qpos[self.qadr].copy()
             # The goal is solved first so that an infeasible target moves nothing.
             _, ep, er = self.ik(goal_p, goal_r, q_now, cfg.ik_iters)
+            if ep > cfg.ik_pos_tol or er > cfg.ik_rot_tol:  # stuck at a limit from here? try from home
+                _, ep, er = self.ik(goal_p, goal_r, self.home_q, cfg.ik_iters, posture_gain=0.05)
             if ep > cfg.ik_pos_tol or er > cfg.ik_rot_tol:
                 res.invalid = "ik_failure"
             else:
@@ -279,18 +292,27 @@ class Panda:
         p0, r0 = self.tcp()
         dist = float(np.linalg.norm(goal_p - p0))
         ang = rotation_angle_between(r0, goal_r)
-        n = max(1, int(np.ceil(max(dist / cfg.max_step, ang / cfg.max_rot_step))))
+        # Smoothstep timing (zero speed at both ends) with 1.5x the waypoints keeps the peak speed at
+        # max_step per control step while removing the velocity jumps that set the arm swinging.
+        n = max(2, int(np.ceil(1.5 * max(dist / cfg.max_step, ang / cfg.max_rot_step))))
         rel = _rotvec(goal_r @ r0.T)
         q = self.data.ctrl[self.arm_act].copy()
         for i in range(1, n + 1):
-            s = i / n
+            t = i / n
+            s = t * t * (3.0 - 2.0 * t)
             wp_p = p0 + s * (goal_p - p0)
             wp_r = _rotvec_to_mat(s * rel) @ r0
+            q_prev = q
             q, ep, er = self.ik(wp_p, wp_r, q, 30)
             if ep > cfg.ik_pos_tol * 5 or er > cfg.ik_rot_tol * 5:
                 return "ik_failure"
-            self.data.ctrl[self.arm_act] = q
-            self._step(self.substeps)
+            # Stretch this waypoint's duration when a joint would have to outrun its servo.
+            dq = q - q_prev
+            n_sub = max(self.substeps, int(np.ceil(np.max(np.abs(dq) / self.v_max) / TIMESTEP)))
+            # Ramp the command across the substeps: step changes every 20 ms make the arm jerk off the path.
+            for k in range(1, n_sub + 1):
+                self.data.ctrl[self.arm_act] = np.clip(q_prev + dq * (k / n_sub), self.ctrl_low, self.ctrl_high)
+                mujoco.mj_step(self.model, self.data)
             if record is not None:
                 res.frames.append(record())
             if self.table_collision():

@@ -133,6 +133,7 @@ TCP_SITE = "tcp"
 TCP_OFFSET = 0.2254
 FINGER_JOINTS = ("robot:panda0_finger_joint1", "robot:panda0_finger_joint2")
 ARM_JOINTS = tuple(f"robot:panda0_joint{i}" for i in range(1, 8))
+ARM_DAMPING = (40.0, 40.0, 40.0, 40.0, 4.0, 4.0, 4.0)
 
 
 def build_model(scene: SceneXML, name: str = "rosa", shadows: bool = False) -> mujoco.MjModel:
@@ -145,6 +146,11 @@ def build_model(scene: SceneXML, name: str = "rosa", shadows: bool = False) -> m
         owner = geom.parent.name if geom.parent is not None else ""
         if owner.startswith(ROBOT_BODY_PREFIX) and (geom.contype or geom.conaffinity):
             geom.contype, geom.conaffinity = ROBOT_GEOM_BIT, WORLD_GEOM_BIT
+    # The kitchen model damps the arm joints heavily (100 / 10 N m s/rad), which with the 87 / 12 N m
+    # force limits caps joint speed near 0.9 rad/s and makes the servos lag by ~0.1 s. Lighter
+    # damping (still about critically damped) lets keyframe moves track their Cartesian path.
+    for i, name in enumerate(ARM_JOINTS):
+        spec.joint(name).damping = [ARM_DAMPING[i], 0.0, 0.0]  # (damping, polycoef...) in MjSpec 3.x
     link7 = spec.body("panda0_link7")
     tool = euler_to_mat([0.0, 0.0, 3 * np.pi / 4])
     link7.add_site(name=TCP_SITE, pos=[0, 0, TCP_OFFSET], quat=mat_to_quat(tool), size=[0.005, 0, 0], group=4)

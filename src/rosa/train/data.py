@@ -171,6 +171,18 @@ class TrainingData:
         )
         return self.train_states_pool[np.asarray(sel, dtype=np.int64)]
 
+    def val_sets(self) -> list[tuple[str, np.ndarray]]:
+        """Held-out samples per kind: metrics are reported separately for each."""
+        return [("action", self.val_actions), ("state", self.val_states)]
+
+    def describe(self) -> str:
+        c = self.counts(0)
+        ratio = c["realised_ratio"] if c["realised_ratio"] is not None else 0.0
+        return (
+            f"{c['train_actions']} actions + {c['train_states']} states (state:action = {ratio:.4f}), "
+            f"validating on {c['val_actions']} actions + {c['val_states']} states"
+        )
+
     def counts(self, epoch: int = 0) -> dict[str, Any]:
         n_a, n_s = len(self.train_actions), len(self.epoch_states(epoch))
         return {

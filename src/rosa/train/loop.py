@@ -37,12 +37,22 @@ def epoch_dir(k: int) -> str:
     return f"checkpoint-epoch-{k}"
 
 
-def train(cfg: TrainConfig, overwrite: bool = False) -> Path:
+def train(
+    cfg: TrainConfig,
+    overwrite: bool = False,
+    data: TrainingData | None = None,
+    adapter: ModelAdapter | None = None,
+    foreign_ok: tuple[str, ...] = (),
+) -> Path:
     """Train one run into ``cfg.out`` and return it; a run already started there with the same config resumes.
 
     The run directory holds ``train_config.json``, ``metrics.jsonl``, ``checkpoint-epoch-{k}/`` per epoch,
     ``final/`` at the end (each a self-contained policy) and ``resume/`` (optimizer, scheduler, RNG state and
     position, every ``save_every_steps`` optimizer steps).
+
+    ``data`` and ``adapter`` replace the action/state datasets and the model family (the pretrain stage trains
+    on VQA this way); by default they come from ``cfg``. ``foreign_ok`` names entries that may already be in
+    ``cfg.out`` before the run starts (the pretrain stage keeps its data there).
     """
     from accelerate import Accelerator
     from accelerate.utils import DistributedDataParallelKwargs, DistributedType, set_seed
@@ -58,16 +68,17 @@ def train(cfg: TrainConfig, overwrite: bool = False) -> Path:
     if acc.distributed_type == DistributedType.DEEPSPEED and cfg.grad_accum != 1:
         raise ValueError("--grad-accum: DeepSpeed steps inside backward; use 1 and set it in the DeepSpeed config")
     if acc.is_main_process:
-        _prepare_run_dir(run, cfg, overwrite)
+        _prepare_run_dir(run, cfg, overwrite, foreign_ok)
     acc.wait_for_everyone()
     if (run / FINAL_DIR).is_dir():
         _say(acc, f"{run}: already trained ({run / FINAL_DIR} exists); nothing to do")
         return run
 
-    data = prepare_data(
-        cfg.data, cfg.states, cfg.ratio, cfg.redraw_states, cfg.val_fraction, cfg.seed, progress=cfg.progress
-    )
-    adapter = adapter_for(cfg)
+    if data is None:
+        data = prepare_data(
+            cfg.data, cfg.states, cfg.ratio, cfg.redraw_states, cfg.val_fraction, cfg.seed, progress=cfg.progress
+        )
+    adapter = adapter or adapter_for(cfg)
     set_seed(cfg.seed)  # every rank builds identical weights
     model, processor, model_info = adapter.build(cfg, data)
     lr = _resolve_lr(cfg, model_info)
@@ -106,13 +117,10 @@ def train(cfg: TrainConfig, overwrite: bool = False) -> Path:
     if acc.is_main_process:
         atomic_write_json(run / CONFIG_FILE, summary)
         atomic_write_json(run / DATA_FILE, _data_record(data, n_epochs))
-    c = data.counts(0)
     _say(
         acc,
-        f"training on {c['train_actions']} actions + {c['train_states']} states "
-        f"(state:action = {c['realised_ratio'] if c['realised_ratio'] is not None else 0:.4f}), "
-        f"validating on {c['val_actions']} actions + {c['val_states']} states; "
-        f"{total_steps} steps, lr {lr:g}, {world} process(es), {acc.device}, mixed precision {acc.mixed_precision}",
+        f"training on {data.describe()}; {total_steps} steps, lr {lr:g}, {world} process(es), {acc.device}, "
+        f"mixed precision {acc.mixed_precision}",
     )
 
     state = {"global_step": 0, "epoch": 0, "micro_done": 0, "metrics_offset": 0, "samples": 0}
@@ -197,7 +205,7 @@ def _comparable(d: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in d.items() if k not in _VOLATILE}
 
 
-def _prepare_run_dir(run: Path, cfg: TrainConfig, overwrite: bool) -> None:
+def _prepare_run_dir(run: Path, cfg: TrainConfig, overwrite: bool, foreign_ok: tuple[str, ...] = ()) -> None:
     if overwrite and run.exists():
         shutil.rmtree(run)
     if (run / CONFIG_FILE).is_file():
@@ -209,7 +217,7 @@ def _prepare_run_dir(run: Path, cfg: TrainConfig, overwrite: bool) -> None:
                 f"{run}: holds a run with a different config (differs in {diff}); "
                 f"pick another --out, or pass --overwrite to replace it"
             )
-    elif run.exists() and any(run.iterdir()):
+    elif run.exists() and any(p.name not in foreign_ok for p in run.iterdir()):
         raise ValueError(f"{run}: exists and is not a training run; pick another --out or pass --overwrite")
     run.mkdir(parents=True, exist_ok=True)
 
@@ -285,6 +293,7 @@ class _Window:
 
     def restart(self) -> None:
         self.t0 = time.perf_counter()
+        self.c0 = time.process_time()
         self.samples = 0
         self.loss = None
         self.grad = None
@@ -300,12 +309,15 @@ class _Window:
     def flush(self, acc, step: int, epoch: float, lr: float) -> dict[str, Any]:
         loss = acc.reduce(self.loss / self.steps, reduction="mean").item()
         dt = max(time.perf_counter() - self.t0, 1e-9)
+        cpu = max(time.process_time() - self.c0, 1e-9)
         rec = {
             "step": step,
             "epoch": round(epoch, 4),
             "loss": loss,
             "lr": lr,
             "samples_per_s": self.samples / dt,
+            # Per CPU-second of this process (all its threads): robust to other load on a shared machine.
+            "samples_per_cpu_s": self.samples / cpu,
         }
         if self.grad is not None:
             rec["grad_norm_max"] = float(self.grad)
@@ -391,13 +403,12 @@ def _validate_and_log(acc, cfg, adapter, model, processor, data, log, step, epoc
     res = validate(acc, cfg, adapter, model, processor, data)
     if res:
         log.write({"event": "val", "step": step, "epoch": epoch, **res})
-        a = res.get("action/pos_err_m")
-        s = res.get("state/pos_err_m")
         parts = [f"val step {step}:"]
-        if a is not None:
-            parts.append(f"action pos err {a * 100:.2f} cm")
-        if s is not None:
-            parts.append(f"state pos err {s * 100:.2f} cm")
+        for kind in dict.fromkeys(k.split("/")[0] for k in res):
+            if f"{kind}/pos_err_m" in res:
+                parts.append(f"{kind} pos err {100 * res[f'{kind}/pos_err_m']:.2f} cm;")
+            elif f"{kind}/token_acc" in res:
+                parts.append(f"{kind} token acc {res[f'{kind}/token_acc']:.3f};")
         _say(acc, " ".join(parts))
 
 
@@ -408,7 +419,7 @@ def validate(acc, cfg: TrainConfig, adapter: ModelAdapter, model, processor, dat
     model.eval()
     out: dict[str, Any] = {}
     world, rank = acc.num_processes, acc.process_index
-    for kind, idx in (("action", data.val_actions), ("state", data.val_states)):
+    for kind, idx in data.val_sets():
         idx = idx[: cfg.val_max_samples]
         if len(idx) == 0:
             continue

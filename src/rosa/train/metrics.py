@@ -34,6 +34,8 @@ class KindAccumulator:
         self.abs_err = np.zeros(6, dtype=np.float64)
         self.pos_err = 0.0
         self.grip_correct = 0
+        self.n_pred = 0  # samples with a decoded 7-DoF prediction (MAE is over these)
+        self.exact_correct = 0  # samples whose whole supervised answer is right (VQA)
 
     def add_predictions(self, pred: np.ndarray, true: np.ndarray) -> None:
         """``pred`` and ``true`` are ``(B, 7)`` physical vectors."""
@@ -46,12 +48,13 @@ class KindAccumulator:
         self.pos_err += float(np.linalg.norm(d[:, list(POSITION_DIMS)], axis=1).sum())
         self.grip_correct += int(((pred[:, GRIPPER_DIM] >= 0.5) == (true[:, GRIPPER_DIM] >= 0.5)).sum())
         self.n += len(pred)
+        self.n_pred += len(pred)
 
     def as_vector(self) -> np.ndarray:
         return np.concatenate(
             [
                 [self.n, self.loss_sum, self.loss_batches, self.tok_correct, self.tok_total],
-                [self.bin_correct, self.bin_total, self.pos_err, self.grip_correct],
+                [self.bin_correct, self.bin_total, self.pos_err, self.grip_correct, self.n_pred, self.exact_correct],
                 self.abs_err,
             ]
         ).astype(np.float64)
@@ -60,8 +63,8 @@ class KindAccumulator:
     def from_vector(cls, v: np.ndarray) -> KindAccumulator:
         a = cls()
         a.n, a.loss_sum, a.loss_batches, a.tok_correct, a.tok_total = (float(x) for x in v[:5])
-        a.bin_correct, a.bin_total, a.pos_err, a.grip_correct = (float(x) for x in v[5:9])
-        a.abs_err = np.asarray(v[9:15], dtype=np.float64)
+        a.bin_correct, a.bin_total, a.pos_err, a.grip_correct, a.n_pred, a.exact_correct = (float(x) for x in v[5:11])
+        a.abs_err = np.asarray(v[11:17], dtype=np.float64)
         return a
 
     def result(self) -> dict[str, float]:
@@ -74,10 +77,13 @@ class KindAccumulator:
             out["token_acc"] = self.tok_correct / self.tok_total
         if self.bin_total:
             out["bin_acc"] = self.bin_correct / self.bin_total
-        mae = self.abs_err / self.n
-        for d in range(6):
-            scale = 1.0 if _UNITS[d] == "m" else 180.0 / np.pi
-            out[f"mae_{DIM_NAMES[d]}_{_UNITS[d]}"] = float(mae[d] * scale)
-        out["pos_err_m"] = self.pos_err / self.n
-        out["gripper_acc"] = self.grip_correct / self.n
+        if self.exact_correct:
+            out["answer_acc"] = self.exact_correct / self.n
+        if self.n_pred:
+            mae = self.abs_err / self.n_pred
+            for d in range(6):
+                scale = 1.0 if _UNITS[d] == "m" else 180.0 / np.pi
+                out[f"mae_{DIM_NAMES[d]}_{_UNITS[d]}"] = float(mae[d] * scale)
+            out["pos_err_m"] = self.pos_err / self.n_pred
+            out["gripper_acc"] = self.grip_correct / self.n_pred
         return out

@@ -29,6 +29,7 @@ from rosa.sim.tasks.base import Task, register
 DRAWERS = ("top", "middle", "bottom")
 OPEN_DISTANCE = 0.10  # m the named drawer must be out (its travel is 0.17)
 PULL_DISTANCE = 0.15  # m the expert pulls
+PRE_GRASP_DISTANCE = 0.14  # m back along the tool axis from the handle
 CABINET = "cabinet"
 
 
@@ -157,14 +158,30 @@ def drawer_opening(sim, which: str) -> float:
     return sim.joint_qpos(f"{which}_slide")
 
 
-def horizontal_grasp_rpy(normal: np.ndarray) -> np.ndarray:
-    """Tool orientation (7-DoF Euler) pointing horizontally along ``-normal``, fingers closing sideways."""
-    from rosa.sim.robot import rot_to_rpy
+def pose_to_rot(rpy: np.ndarray) -> np.ndarray:
+    from rosa.sim.robot import pose_to_rot as _p
 
-    z = -np.asarray(normal, dtype=np.float64)
-    z[2] = 0.0
-    z /= np.linalg.norm(z)
-    y = np.cross([0.0, 0.0, 1.0], z)  # horizontal, along the face: the fingers close across the bar
+    return _p(rpy)
+
+
+def rot_to_rpy(rot: np.ndarray) -> np.ndarray:
+    from rosa.sim.robot import rot_to_rpy as _r
+
+    return _r(rot)
+
+
+def handle_grasp_rpy(normal: np.ndarray, down: float = np.deg2rad(50.0)) -> np.ndarray:
+    """Tool orientation (7-DoF Euler) for grasping a vertical bar on a face with outward ``normal``.
+
+    The tool points into the face and ``down`` below the horizontal, fingers closing sideways
+    across the bar. A level approach (``down`` = 0) would put pitch at +-pi/2, the Euler
+    convention's gimbal lock, and push the wrist out of reach; tilting keeps |pitch| = pi/2 - down.
+    """
+    n = np.asarray(normal, dtype=np.float64).copy()
+    n[2] = 0.0
+    n /= np.linalg.norm(n)
+    z = -np.cos(down) * n - np.sin(down) * np.array([0.0, 0.0, 1.0])
+    y = np.cross([0.0, 0.0, 1.0], n)  # horizontal, along the face: the fingers close across the bar
     x = np.cross(y, z)
     rpy = rot_to_rpy(np.column_stack([x, y, z]))
     # Of the two finger orderings (y and -y) pick the one nearer the home wrist angle.
@@ -173,21 +190,27 @@ def horizontal_grasp_rpy(normal: np.ndarray) -> np.ndarray:
 
 
 def open_drawer_keyframes(sim, which: str, pull: float = PULL_DISTANCE) -> Iterator[np.ndarray]:
-    """Keyframes: in front of the handle, onto it and close, pull out along the slide, open, back off."""
+    """Keyframes: above and back along the tool axis from the handle, onto it and close, pull out
+    along the slide, open (the episode succeeds there)."""
     origin, rot = cabinet_frame(sim)
     normal = rot[:, 0]
     handle = origin + rot @ GEOM.handle_local(which)
-    rpy = horizontal_grasp_rpy(normal)
+    rpy = handle_grasp_rpy(normal)
+    back = -pose_to_rot(rpy)[:, 2]  # from the grasp back along the approach axis: out and up
 
     def pose(p, g):
         return np.array([*p, *rpy, g], dtype=np.float32)
 
-    yield pose(handle + 0.12 * normal, 1.0)
-    yield pose(handle + 0.005 * normal, 0.0)
-    yield pose(handle + (pull + 0.005) * normal, 0.0)
-    out = handle + (pull + 0.005) * normal
+    # Turn the gripper above the cabinet's height, then go down onto the handle: the fingers,
+    # straddling the handle line, pass the upper handles without catching them.
+    pre = handle + PRE_GRASP_DISTANCE * back
+    pre[2] = max(pre[2], origin[2] + GEOM.height + 0.07)
+    yield pose(pre, 1.0)
+    grasp = handle + 0.004 * normal
+    yield pose(grasp, 0.0)
+    out = grasp + pull * normal
+    yield pose(out, 0.0)
     yield pose(out, 1.0)
-    yield pose(out + 0.08 * normal + np.array([0, 0, 0.04]), 1.0)
 
 
 def drawer_released(sim) -> bool:

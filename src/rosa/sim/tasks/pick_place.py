@@ -67,8 +67,10 @@ ITEMS: dict[str, Item] = {
     ),
     "strawberry": Item(
         "strawberry",
-        '<geom class="object" type="sphere" size="0.025" pos="0 0 0.025" rgba="0.85 0.08 0.12 1"/>'
-        '<geom class="visual" type="cylinder" size="0.014 0.003" pos="0 0 0.049" rgba="0.15 0.6 0.15 1"/>',
+        # A sphere on a short flat-bottomed cylinder: round to look at, but it does not roll away.
+        '<geom class="object" type="sphere" size="0.025" pos="0 0 0.026" rgba="0.85 0.08 0.12 1"/>'
+        '<geom class="object" type="cylinder" size="0.019 0.008" pos="0 0 0.008" rgba="0.85 0.08 0.12 1"/>'
+        '<geom class="visual" type="cylinder" size="0.014 0.003" pos="0 0 0.05" rgba="0.15 0.6 0.15 1"/>',
         radius=0.03,
         height=0.05,
     ),

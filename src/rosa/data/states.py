@@ -1,0 +1,380 @@
+"""Robot-state data (paper Sec. 3.1): random safe motions in a scene, each sample = image + the current state.
+
+Per scene (one collection unit): reset the env with the scene's seed (a benchmark task's randomised layout for
+``scenes="relevant"``, a scene without any evaluation object for ``"irrelevant"``), then repeat until
+``samples_per_scene`` samples are kept:
+
+1. draw a target uniformly from the :class:`WorkspaceConfig` (TCP position box, roll/pitch/yaw ranges, gripper
+   open with probability ``p_open``);
+2. reject it before moving if the TCP would be outside the camera's view (``visible_margin``), the robot
+   would refuse it (reach / workspace limits), IK does not converge, the solution presses against a joint
+   limit, or the arm -- at the goal or at any point of the straight path the
+   controller will follow -- would come within ``clearance`` of the table or any scene object (checked on a
+   copy of the model whose robot geoms carry that collision margin);
+3. move there with the real controller (``env.step``: path tracking, servo settling, gripper), then compare
+   the free objects' poses before and after: an object pushed by accident is counted and, with
+   ``on_push="reset"`` (default), the scene is restored from its seed and the sample discarded; with
+   ``"keep"`` the scene stays as it is now and the sample is kept;
+4. record the rendered image and the **read-back** state: TCP pose from the simulator's kinematics and the
+   gripper from the measured finger opening (open when the fingers are more than half open), not the
+   commanded target; instruction :data:`rosa.core.STATE_INSTRUCTION`, ``kind="state"``.
+
+Each scene's randomness comes from its own seed (derived from the base seed and the scene index), so output
+does not depend on the number of workers, and a killed collection resumes (see :mod:`rosa.data.store`).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rosa.core import STATE_INSTRUCTION, Sample, quat_to_mat, rotation_angle_between
+from rosa.data.episodes import derive_seed
+
+SCENE_KINDS = ("relevant", "irrelevant")
+PUSH_ACTIONS = ("reset", "keep")
+PUSH_POS_TOL = 0.005  # m an object may shift (contact settling) before it counts as pushed
+PUSH_ROT_TOL = np.deg2rad(5.0)
+FINGER_OPEN_DISTANCE = 0.04  # m between the fingers (fully open = 0.08): above it the gripper reads "open"
+
+
+@dataclass(frozen=True)
+class WorkspaceConfig:
+    """Where random states are drawn: a TCP position box (base frame, m) and orientation ranges (rad).
+
+    Defaults cover the camera-framed table region the tasks use and the heights their experts visit,
+    with moderate tilts (|roll|, |pitch| <= 0.35) and any gripper yaw (a parallel gripper is symmetric
+    under a half turn, so yaw in [-pi/2, pi/2) covers every grasp direction).
+    """
+
+    low: tuple[float, float, float] = (0.30, -0.25, 0.06)
+    high: tuple[float, float, float] = (0.68, 0.25, 0.35)
+    roll: tuple[float, float] = (-0.35, 0.35)
+    pitch: tuple[float, float] = (-0.35, 0.35)
+    yaw: tuple[float, float] = (-np.pi / 2, np.pi / 2)
+    p_open: float = 0.5
+
+    def check(self) -> None:
+        for i, axis in enumerate("xyz"):
+            if not self.low[i] < self.high[i]:
+                raise ValueError(f"workspace box is empty along {axis}: low {self.low[i]} >= high {self.high[i]}")
+        for name in ("roll", "pitch", "yaw"):
+            lo, hi = getattr(self, name)
+            if not lo <= hi:
+                raise ValueError(f"workspace {name} range is empty: {lo} > {hi}")
+            if hi - lo > 2 * np.pi:
+                raise ValueError(f"workspace {name} range spans more than a full turn: [{lo}, {hi}]")
+        if not 0.0 <= self.p_open <= 1.0:
+            raise ValueError(f"workspace p_open must be in [0, 1], got {self.p_open}")
+
+    def sample(self, rng: np.random.Generator) -> np.ndarray:
+        pos = rng.uniform(self.low, self.high)
+        rpy = [rng.uniform(*self.roll), rng.uniform(*self.pitch), rng.uniform(*self.yaw)]
+        g = 1.0 if rng.random() < self.p_open else 0.0
+        return np.array([*pos, *rpy, g], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class StateCollectionConfig:
+    """Everything that determines a state dataset (``workers`` and ``out`` do not change its content)."""
+
+    scenes: str = "relevant"
+    num_scenes: int = 10
+    samples_per_scene: int = 20
+    seed: int = 0
+    out: str = ""
+    tasks: tuple[str, ...] | None = None  # scenes to cycle through; None: every benchmark task / irrelevant scene
+    image_size: int = 128
+    workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
+    on_push: str = "reset"
+    clearance: float = 0.01  # m kept between the arm and the table / scene objects
+    path_step: float = 0.02  # m between checked points of the straight path
+    visible_margin: float = 0.06  # the TCP must project this fraction of the image inside its border
+    max_tries: int = 60  # target draws per kept sample before the scene gives up (shortfall is reported)
+    split: str = "train"
+    workers: int = 1
+
+    def plan(self) -> dict[str, Any]:
+        from rosa.io import to_jsonable
+
+        d = to_jsonable(self)
+        for k in ("out", "workers"):
+            d.pop(k)
+        d["kind"] = "states"
+        return d
+
+
+def scene_names(cfg: StateCollectionConfig) -> list[str]:
+    """The scenes a collection cycles through, validated against the simulator's registry."""
+    from rosa.sim import list_tasks
+
+    if cfg.scenes not in SCENE_KINDS:
+        raise ValueError(f"collect states: scenes must be one of {SCENE_KINDS}, got {cfg.scenes!r}")
+    available = list_tasks("benchmark" if cfg.scenes == "relevant" else "scene")
+    if not available:
+        raise ValueError(f"collect states: the simulator registers no {cfg.scenes} scenes")
+    if cfg.tasks is None:
+        return list(available)
+    unknown = [t for t in cfg.tasks if t not in available]
+    if unknown:
+        what = "task" if cfg.scenes == "relevant" else "irrelevant scene"
+        raise KeyError(f"collect states: unknown {what}(s) {unknown}; valid: {sorted(available)}")
+    if not cfg.tasks:
+        raise ValueError("collect states: empty task list")
+    return list(cfg.tasks)
+
+
+def _check_state_config(cfg: StateCollectionConfig) -> list[str]:
+    cfg.workspace.check()
+    if cfg.on_push not in PUSH_ACTIONS:
+        raise ValueError(f"collect states: on_push must be one of {PUSH_ACTIONS}, got {cfg.on_push!r}")
+    if cfg.num_scenes < 1 or cfg.samples_per_scene < 1:
+        raise ValueError(
+            f"collect states: num_scenes and samples_per_scene must be >= 1, got {cfg.num_scenes}, {cfg.samples_per_scene}"
+        )
+    if cfg.clearance < 0 or cfg.path_step <= 0 or cfg.max_tries < 1 or cfg.workers < 1:
+        raise ValueError("collect states: clearance >= 0, path_step > 0, max_tries >= 1 and workers >= 1 required")
+    if not 0.0 <= cfg.visible_margin < 0.5:
+        raise ValueError(f"collect states: visible_margin must be in [0, 0.5), got {cfg.visible_margin}")
+    if not cfg.out:
+        raise ValueError("collect states: no output directory (out) given")
+    return scene_names(cfg)
+
+
+# --------------------------------------------------------------------------- safety checks
+class SafetyChecker:
+    """Pre-move checks of a target against IK, joint limits and collisions, on a margin-inflated model copy."""
+
+    def __init__(self, env, clearance: float, path_step: float, visible_margin: float = 0.0) -> None:
+        import mujoco
+
+        self.env = env
+        self.camera = np.asarray(env.camera_matrix(), dtype=np.float64)
+        self.visible_lo = visible_margin * env.image_size
+        self.visible_hi = (1.0 - visible_margin) * env.image_size
+        self.model = env.sim.model
+        self.panda = env.sim.robot
+        self.path_step = path_step
+        # A private copy of the model: robot geoms get a collision margin so "contact" means "closer than
+        # clearance"; the simulation itself never sees it.
+        self.cmodel = _copy_model(self.model)
+        names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(self.model.nbody)]
+        self.is_robot_body = np.array([n.startswith("panda0_") for n in names])
+        robot_geoms = self.is_robot_body[self.model.geom_bodyid]
+        self.cmodel.geom_margin[robot_geoms] = clearance
+        self.cdata = mujoco.MjData(self.cmodel)
+
+    def sync(self) -> None:
+        """Copy the episode's fixture placement (written into model.body_pos by task resets)."""
+        self.cmodel.body_pos[:] = self.model.body_pos
+        self.cmodel.body_quat[:] = self.model.body_quat
+
+    def collides(self, q: np.ndarray, finger: float) -> bool:
+        import mujoco
+
+        d, p = self.cdata, self.panda
+        d.qpos[:] = self.env.sim.data.qpos
+        d.qpos[p.qadr] = q
+        d.qpos[p.finger_qadr] = finger
+        mujoco.mj_kinematics(self.cmodel, d)
+        mujoco.mj_collision(self.cmodel, d)
+        gb = self.cmodel.geom_bodyid
+        for i in range(d.ncon):
+            g1, g2 = d.contact[i].geom
+            if self.is_robot_body[gb[g1]] != self.is_robot_body[gb[g2]]:
+                return True
+        return False
+
+    def check(self, target: np.ndarray) -> str | None:
+        """None when the move to ``target`` is safe and in view, else the reason: not_visible, workspace, ik,
+        joint_limits, collision."""
+        from rosa.sim.robot import FINGER_CLOSED, FINGER_OPEN, _rotvec, _rotvec_to_mat, pose_to_rot
+
+        p = self.panda
+        h = self.camera @ np.append(target[:3], 1.0)
+        uv = h[:2] / h[2]
+        if h[2] <= 0 or np.any(uv < self.visible_lo) or np.any(uv > self.visible_hi):
+            return "not_visible"
+        if p.validate(target) is not None:
+            return "workspace"
+        goal_p, goal_r = target[:3], pose_to_rot(target[3:6])
+        q_now = self.env.sim.data.qpos[p.qadr].copy()
+        q_goal, ep, er = p.ik(goal_p, goal_r, q_now, p.config.ik_iters)
+        if ep > p.config.ik_pos_tol or er > p.config.ik_rot_tol:
+            return "ik"
+        if np.any(q_goal <= p.q_low + 1e-4) or np.any(q_goal >= p.q_high - 1e-4):
+            return "joint_limits"
+        finger_now = float(np.mean(self.env.sim.data.qpos[p.finger_qadr]))
+        finger_goal = FINGER_OPEN if target[6] >= 0.5 else FINGER_CLOSED
+        if any(self.collides(q_goal, f) for f in {finger_now, finger_goal}):  # the fingers move at the goal
+            return "collision"
+        # The straight path the controller follows (position lerp, orientation slerp), warm-started IK.
+        p0, r0 = p.tcp()
+        n = max(1, int(np.ceil(np.linalg.norm(goal_p - p0) / self.path_step)))
+        rel = _rotvec(goal_r @ r0.T)
+        q = q_now
+        for i in range(1, n):
+            s = i / n
+            q, ep, er = p.ik(p0 + s * (goal_p - p0), _rotvec_to_mat(s * rel) @ r0, q, 30)
+            if ep > 5 * p.config.ik_pos_tol or er > 5 * p.config.ik_rot_tol:
+                return "ik"
+            if self.collides(q, finger_now):
+                return "collision"
+        return None
+
+
+def _copy_model(model):
+    import copy
+
+    return copy.copy(model)  # MjModel supports copy (a deep copy of the C struct)
+
+
+def _moved(
+    before: dict[str, np.ndarray], after: dict[str, np.ndarray], pos_tol: float = PUSH_POS_TOL, rot_tol: float = PUSH_ROT_TOL
+) -> list[str]:
+    out = []
+    for name, a in before.items():
+        b = after[name]
+        if np.linalg.norm(a[:3] - b[:3]) > pos_tol or rotation_angle_between(quat_to_mat(a[3:]), quat_to_mat(b[3:])) > rot_tol:
+            out.append(name)
+    return out
+
+
+def reset_scene(env, seed: int) -> dict:
+    """``env.reset(seed)`` and then let the objects come to rest: some (a banana on its curved side) still rock
+    for ~0.4 s after the env's own short settle, which would read as "pushed" after the first motion."""
+    _, info = env.reset(seed=seed)
+    before = env.object_poses()
+    for _ in range(15):
+        env.settle(0.1)
+        now = env.object_poses()
+        if not _moved(before, now, 2e-4, np.deg2rad(0.2)):
+            break
+        before = now
+    return info
+
+
+# --------------------------------------------------------------------------- one scene
+@dataclass(frozen=True)
+class SceneUnit:
+    index: int
+    scene: str
+    seed: int
+
+
+_ENVS: dict[tuple, Any] = {}
+
+
+def scene_env(scene: str, image_size: int, split: str):
+    key = (scene, image_size, split)
+    if key not in _ENVS:
+        from rosa.sim import make_env
+
+        _ENVS[key] = make_env(scene, image_size=image_size, split=split)
+    return _ENVS[key]
+
+
+def read_back_state(env) -> np.ndarray:
+    """The robot's current 7-DoF state: TCP pose from kinematics, gripper from the measured finger opening."""
+    st = env.robot_state()
+    pose = np.asarray(st.pose, dtype=np.float32).copy()
+    pose[6] = 1.0 if st.finger_distance > FINGER_OPEN_DISTANCE else 0.0
+    return pose
+
+
+def next_state_sample(
+    env, checker: SafetyChecker, rng: np.random.Generator, cfg: StateCollectionConfig, stats: Counter, reset_seed: int
+) -> tuple[Sample | None, np.ndarray | None]:
+    """Draw targets until one is safe, move there, and return (sample, image); (None, None) after max_tries."""
+    for _ in range(cfg.max_tries):
+        target = cfg.workspace.sample(rng)
+        reason = checker.check(target)
+        if reason is not None:
+            stats[f"rejected_{reason}"] += 1
+            continue
+        before = env.object_poses()
+        obs, _, _, _, info = env.step(target.astype(np.float32))
+        if info["invalid"] is not None:
+            stats[f"aborted_{info['invalid']}"] += 1
+            continue
+        pushed = _moved(before, env.object_poses())
+        if pushed:
+            stats["pushed"] += 1
+            if cfg.on_push == "reset":
+                reset_scene(env, reset_seed)
+                checker.sync()
+                continue
+        stats["kept"] += 1
+        return (
+            Sample(image=obs["image"], instruction=STATE_INSTRUCTION, target=read_back_state(env), kind="state"),
+            obs["image"],
+        )
+    stats["gave_up"] += 1
+    return None, None
+
+
+def state_unit_work(cfg: StateCollectionConfig, unit: SceneUnit) -> tuple[list[Sample], dict]:
+    """All samples of one scene, and a record of what happened there."""
+    env = scene_env(unit.scene, cfg.image_size, cfg.split)
+    info = reset_scene(env, unit.seed)
+    checker = SafetyChecker(env, cfg.clearance, cfg.path_step, cfg.visible_margin)
+    checker.sync()
+    rng = np.random.default_rng(derive_seed(unit.seed, "motions"))
+    stats: Counter = Counter()
+    samples = []
+    variation = str(info.get("variation") or "")
+    for k in range(cfg.samples_per_scene):
+        s, _ = next_state_sample(env, checker, rng, cfg, stats, unit.seed)
+        if s is None:
+            break
+        s.variation, s.episode, s.step, s.scene = variation, unit.index, k, f"{unit.scene}/seed{unit.seed}"
+        samples.append(s)
+    return samples, {
+        "scene": unit.scene,
+        "seed": unit.seed,
+        "variation": variation,
+        "samples": len(samples),
+        "shortfall": cfg.samples_per_scene - len(samples),
+        "stats": dict(sorted(stats.items())),
+        "camera": np.asarray(env.camera_matrix()).tolist(),
+    }
+
+
+def collect_states(config: StateCollectionConfig, progress: bool = True) -> Path:
+    """Collect (or resume collecting) robot-state samples into ``config.out``; returns the dataset directory."""
+    from rosa.data.store import ShardedWriter, run_units
+
+    names = _check_state_config(config)
+    units = [
+        SceneUnit(i, names[i % len(names)], derive_seed(config.seed, "scene", i)) for i in range(config.num_scenes)
+    ]
+    writer = ShardedWriter(config.out, config.plan(), len(units))
+    if writer.complete:
+        return Path(config.out)
+    run_units(writer, units, partial(state_unit_work, config), config.workers, desc="states", progress=progress)
+    infos = writer.unit_infos()
+    camera = next((r["camera"] for r in infos if r.get("camera") is not None), None)
+    totals: Counter = Counter()
+    for r in infos:
+        r.pop("camera", None)
+        totals.update(r["stats"])
+    writer.finalize(
+        {
+            "collection": {
+                "kind": "states",
+                "scenes": config.scenes,
+                "samples": sum(r["samples"] for r in infos),
+                "shortfall": sum(r["shortfall"] for r in infos),
+                "totals": dict(sorted(totals.items())),
+                "units": infos,
+            },
+            "seeds": {"base": config.seed, "scenes": [u.seed for u in units]},
+            "camera": {"matrix": camera, "image_size": config.image_size} if camera is not None else None,
+        }
+    )
+    return Path(config.out)

@@ -1,0 +1,372 @@
+"""Vision-language pretraining of a tiny preset on simulator VQA: a stand-in for the web-scale VQA pretraining
+behind the paper's VLM (Sec. 3.3 fine-tunes an *already pretrained* LLaVA; our tiny presets start from nothing).
+
+    rosa pretrain --out P [--preset xs --scenes 600 --epochs 4 --seed 0]
+    rosa train --data DEMOS --init P --out RUN        # fine-tune from it
+
+The data holds **no robot state and no actions**: every sample is a rendered task scene (the arm at home)
+with a question about the scene and its answer, generated from privileged simulator state:
+
+* ``what objects are on the table?`` -> ``the banana and the plate`` (names in alphabetical order);
+* ``what colour is the {object}?`` -> a colour word (nearest named colour of the object's mean RGBA);
+* ``where is the {object} in the image?`` -> two bin tokens ``<act_u><act_v>``: the object's projected
+  centre (``env.project``) quantised to 256 bins over the image width and height -- the same tokens the
+  actions use, so the model starts fine-tuning with spatial meanings attached to them;
+* ``is the {a} left or right of the {b}?`` -> ``left`` / ``right`` (in the image).
+
+Scenes come from the fruit-and-container tasks (pick_place, two_in_container), each scene's seed derived from
+``(seed, index)``, so the dataset -- and, on CPU, the checkpoint -- is reproducible from the seed. The VQA
+answers are free text, which the sample schema (``rosa.data.schema``: a 7-float target) cannot hold, so the
+set is stored in the same on-disk layout as the data stage's datasets (``P/data/data`` = ``datasets``
+Arrow, ``P/data/meta.json`` with counts, config and provenance, written atomically) under its own format
+name ``rosa-vqa``. Training goes through the rosa trainer (:func:`rosa.train.train`), so the checkpoint
+``P/final`` is an ordinary, self-contained VLA checkpoint (its bounds are placeholders; fine-tuning replaces
+them with the run's).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from rosa.core import Bounds
+from rosa.io import atomic_dir, atomic_write_json, provenance, to_jsonable
+from rosa.train.data import SampleTable, TrainingData, _mix_seed, split_episodes
+
+VQA_FORMAT = "rosa-vqa"
+VQA_TASKS = ("pick_place", "two_in_container")
+DATA_DIR = "data"
+PLACEHOLDER_BOUNDS = Bounds(low=(0.0,) * 6 + (0.0,), high=(1.0,) * 6 + (1.0,), source="pretrain placeholder")
+
+_COLOURS = {
+    "red": (0.85, 0.1, 0.1),
+    "green": (0.1, 0.7, 0.2),
+    "blue": (0.15, 0.3, 0.85),
+    "yellow": (0.95, 0.85, 0.15),
+    "orange": (0.95, 0.55, 0.1),
+    "purple": (0.55, 0.2, 0.7),
+    "white": (0.92, 0.92, 0.92),
+    "grey": (0.5, 0.5, 0.5),
+    "brown": (0.5, 0.3, 0.15),
+    "black": (0.08, 0.08, 0.08),
+    "pink": (0.95, 0.55, 0.7),
+}
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    out: str
+    preset: str = "xs"
+    scenes: int = 600
+    epochs: int = 4
+    max_steps: int = 0
+    lr: float = 1e-3
+    batch_size: int = 32
+    seed: int = 0
+    workers: int = 1  # scene rendering processes (the data does not depend on it)
+    val_fraction: float = 0.05
+    progress: bool = True
+
+    def data_plan(self, image_size: int) -> dict[str, Any]:
+        """Everything the VQA set depends on (and nothing else)."""
+        return {"scenes": self.scenes, "seed": self.seed, "tasks": list(VQA_TASKS), "image_size": image_size}
+
+
+# --------------------------------------------------------------------------- data generation
+
+
+def _scene_seed(seed: int, index: int) -> int:
+    return zlib.crc32(f"rosa-pretrain/{seed}/{index}".encode()) & 0x7FFFFFFF
+
+
+def _colour_name(rgb: np.ndarray) -> str:
+    names = list(_COLOURS)
+    d = [float(np.sum((np.asarray(_COLOURS[n]) - rgb) ** 2)) for n in names]
+    return names[int(np.argmin(d))]
+
+
+def _body_colour(env, body: str) -> str:
+    m = env.sim.model
+    root = env.sim.body_id(body)
+    ids = {root}
+    for b in range(m.nbody):  # bodies are numbered parents-first
+        if m.body_parentid[b] in ids:
+            ids.add(b)
+    rgba = [m.geom_rgba[g] for g in range(m.ngeom) if m.geom_bodyid[g] in ids and m.geom_rgba[g, 3] > 0]
+    return _colour_name(np.mean(rgba, axis=0)[:3]) if rgba else "grey"
+
+
+def _bin(p: float, size: int, bins: int = 256) -> int:
+    return int(np.clip(np.floor(p / size * bins), 0, bins - 1))
+
+
+def scene_questions(task: str, seed: int, image_size: int) -> list[dict[str, Any]]:
+    """Render one scene and ask about it: a list of {image, question, answer, task, scene, kind}."""
+    from rosa.sim import make_env
+
+    env = make_env(task, image_size=image_size)
+    try:
+        obs, _ = env.reset(seed=seed)
+        image = np.asarray(obs["image"], dtype=np.uint8)
+        rng = np.random.default_rng(seed)
+        objs = []
+        for body, pose in env.object_poses().items():
+            uv = env.project(np.asarray(pose[:3])[None])[0]
+            if not (0 <= uv[0] < image_size and 0 <= uv[1] < image_size):
+                continue
+            objs.append({"name": body, "uv": uv, "colour": _body_colour(env, body)})
+    finally:
+        env.close()
+    scene = f"{task}/seed{seed}"
+    qa: list[tuple[str, str, str]] = []
+    names = sorted(o["name"] for o in objs)
+    qa.append(("objects", "what objects are on the table?", " and ".join(f"the {n}" for n in names)))
+    for o in objs:
+        qa.append(("colour", f"what colour is the {o['name']}?", o["colour"]))
+        u, v = _bin(o["uv"][0], image_size), _bin(o["uv"][1], image_size)
+        qa.append(("where", f"where is the {o['name']} in the image?", f"<act_{u}><act_{v}>"))
+    if len(objs) >= 2:
+        a, b = (objs[i] for i in rng.choice(len(objs), size=2, replace=False))
+        side = "left" if a["uv"][0] < b["uv"][0] else "right"
+        qa.append(("side", f"is the {a['name']} left or right of the {b['name']}?", side))
+    return [
+        {"image": image, "question": q, "answer": ans, "kind": k, "task": task, "scene": scene}
+        for k, q, ans in qa
+    ]
+
+
+def _unit(args: tuple[int, int, int]) -> list[dict[str, Any]]:
+    seed, index, image_size = args
+    task = VQA_TASKS[index % len(VQA_TASKS)]
+    return scene_questions(task, _scene_seed(seed, index), image_size)
+
+
+def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, progress: bool = True) -> Path:
+    """Write the VQA set of ``plan`` to ``out_dir`` (reused if it exists with the same plan)."""
+    import datasets
+    from tqdm.auto import tqdm
+
+    out = Path(out_dir)
+    meta_path = out / "meta.json"
+    if meta_path.is_file():
+        meta = json.loads(meta_path.read_text())
+        if meta.get("format") == VQA_FORMAT and meta.get("config") == to_jsonable(plan):
+            return out
+        raise ValueError(f"{out}: holds a VQA set made with another config; choose another --out")
+    jobs = [(plan["seed"], i, plan["image_size"]) for i in range(plan["scenes"])]
+    rows: list[dict[str, Any]] = []
+    bar = tqdm(total=len(jobs), desc="vqa scenes", unit="scene", disable=not progress)
+    if workers > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for r in pool.imap(_unit, jobs, chunksize=4):  # imap keeps the order: output independent of workers
+                rows.extend(r)
+                bar.update(1)
+    else:
+        for j in jobs:
+            rows.extend(_unit(j))
+            bar.update(1)
+    bar.close()
+    features = datasets.Features(
+        {
+            "image": datasets.Image(),
+            "question": datasets.Value("string"),
+            "answer": datasets.Value("string"),
+            "kind": datasets.Value("string"),
+            "task": datasets.Value("string"),
+            "scene": datasets.Value("string"),
+        }
+    )
+    ds = datasets.Dataset.from_dict({k: [r[k] for r in rows] for k in features}, features=features)
+    kinds: dict[str, int] = {}
+    for r in rows:
+        kinds[r["kind"]] = kinds.get(r["kind"], 0) + 1
+    meta = {
+        "format": VQA_FORMAT,
+        "config": to_jsonable(plan),
+        "counts": {"num_samples": len(rows), "scenes": plan["scenes"], "by_question": kinds},
+        "provenance": provenance(),
+    }
+    with atomic_dir(out) as tmp:
+        ds.save_to_disk(str(tmp / "data"))
+        atomic_write_json(tmp / "meta.json", meta)
+    return out
+
+
+# --------------------------------------------------------------------------- training on it
+
+
+class VQACollator:
+    """VQA rows -> LLaVA batches with the VLA processor's prompt and images; the answer is supervised."""
+
+    def __init__(self, processor) -> None:
+        self.processor = processor
+
+    def __call__(self, rows: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
+        p = self.processor
+        seqs, labels = [], []
+        for r in rows:
+            prompt = p.prompt_ids(r["instruction"])
+            ans = list(p.tokenizer(r["answer"], add_special_tokens=False)["input_ids"]) + [p.ids.eos]
+            seqs.append(prompt + ans)
+            labels.append([-100] * len(prompt) + ans)
+        n = max(len(s) for s in seqs)
+        ids = torch.full((len(seqs), n), p.ids.pad, dtype=torch.long)
+        mask = torch.zeros((len(seqs), n), dtype=torch.long)
+        lab = torch.full((len(seqs), n), -100, dtype=torch.long)
+        for i, (s, lb) in enumerate(zip(seqs, labels, strict=True)):  # left-padded like the VLA processor
+            ids[i, n - len(s) :] = torch.tensor(s)
+            mask[i, n - len(s) :] = 1
+            lab[i, n - len(s) :] = torch.tensor(lb)
+        return {
+            "input_ids": ids,
+            "attention_mask": mask,
+            "position_ids": (mask.cumsum(1) - 1).clamp_(min=0),
+            "labels": lab,
+            "pixel_values": p.preprocess_images([r["image"] for r in rows]),
+        }
+
+
+@dataclass
+class VQATable(SampleTable):
+    """A :class:`rosa.train.data.SampleTable` whose rows also carry the answer."""
+
+    answers: list[str] = field(default_factory=list)
+
+    def rows(self, idx) -> list[dict[str, Any]]:
+        rows = super().rows(idx)
+        for r, i in zip(rows, idx, strict=True):
+            r["answer"] = self.answers[int(i)]
+        return rows
+
+
+@dataclass
+class VQAData(TrainingData):
+    """The VQA set as the trainer's data: one validation set, of kind ``vqa``; no states, no ratio."""
+
+    def val_sets(self) -> list[tuple[str, np.ndarray]]:
+        return [("vqa", self.val_actions)]
+
+    def describe(self) -> str:
+        return f"{len(self.train_actions)} VQA samples, validating on {len(self.val_actions)}"
+
+    def counts(self, epoch: int = 0) -> dict[str, Any]:
+        return {"train_vqa": len(self.train_actions), "val_vqa": len(self.val_actions)}
+
+
+def load_vqa(data_dir: str | Path, seed: int, val_fraction: float) -> VQAData:
+    """Decode a VQA set and split it by scene (seeded), for :func:`rosa.train.train`."""
+    import datasets
+
+    data_dir = Path(data_dir)
+    meta = json.loads((data_dir / "meta.json").read_text())
+    if meta.get("format") != VQA_FORMAT:
+        raise ValueError(f"{data_dir}: not a rosa VQA set (format {meta.get('format')!r}, expected {VQA_FORMAT!r})")
+    ds = datasets.load_from_disk(str(data_dir / "data"))
+    cols = ds.remove_columns(["image"])[:]
+    images = [np.asarray(r["image"].convert("RGB")) for r in ds.select_columns(["image"])]
+    n = len(ds)
+    table = VQATable(
+        images=torch.from_numpy(np.stack(images)),
+        instructions=list(cols["question"]),
+        targets=np.zeros((n, 7), dtype=np.float32),
+        is_state=np.zeros(n, dtype=bool),
+        episode_keys=[(0, "vqa", s, "", 0) for s in cols["scene"]],
+        sources=[str(data_dir)],
+        answers=list(cols["answer"]),
+    )
+    rng = np.random.default_rng(_mix_seed(seed, 0x5B17))
+    train_idx, val_idx, _, _ = split_episodes(table.episode_keys, np.arange(n), val_fraction, rng)
+    empty = np.zeros(0, dtype=np.int64)
+    return VQAData(
+        table=table,
+        train_actions=train_idx,
+        train_states_pool=empty,
+        val_actions=val_idx,
+        val_states=empty,
+        on_the_fly=False,
+        ratio=None,
+        redraw_states=False,
+        seed=seed,
+        bounds=PLACEHOLDER_BOUNDS,
+        provenance={"data": [{"dir": str(data_dir.resolve()), "meta": meta}], "states": []},
+    )
+
+
+class _VQAAdapter:
+    """Builds the tiny VLA with a tokenizer that knows the VQA words; validates by answer-token accuracy."""
+
+    arch = "llava"
+
+    def __init__(self, questions: list[str], answers: list[str]) -> None:
+        self.corpus = sorted(set(questions) | {a for a in answers if "<act_" not in a})
+
+    def build(self, cfg, data):
+        from rosa.model import build_vla, get_preset
+
+        mcfg = get_preset(cfg.preset)
+        if mcfg.arch != "llava" or mcfg.pretrained:
+            raise ValueError(f"pretrain: expected a tiny VLA preset (xs, s, xs-clip), got {cfg.preset!r}")
+        model, processor = build_vla(mcfg, PLACEHOLDER_BOUNDS, self.corpus)
+        info = {"preset": cfg.preset, "init": None, "pretrained_hub_weights": False}
+        info["parameters"] = int(sum(p.numel() for p in model.parameters()))
+        info["trainable_parameters"] = info["parameters"]
+        return model, VQACollator(processor), info
+
+    def save(self, model, collator, path, extra, state_dict=None) -> None:
+        from rosa.model import save_model
+
+        save_model(model, collator.processor, path, extra=extra)
+
+    def accumulate(self, acc, collator, outputs, batch, targets, keep) -> None:
+        import torch.nn.functional as F
+
+        lg, lb = outputs.logits.float()[:, :-1], batch["labels"][:, 1:]
+        sup = lb != -100
+        ce = F.cross_entropy(lg.transpose(1, 2), lb.clamp(min=0), reduction="none") * sup
+        per_sample = (ce.sum(1) / sup.sum(1).clamp(min=1)).cpu().numpy()
+        correct = ((lg.argmax(-1) == lb) & sup).sum(1).cpu().numpy()
+        exact = (((lg.argmax(-1) == lb) | ~sup).all(1)).cpu().numpy()
+        acc.loss_sum += float(per_sample[keep].sum())
+        acc.loss_batches += len(keep)
+        acc.tok_correct += int(correct[keep].sum())
+        acc.tok_total += int(sup.sum(1).cpu().numpy()[keep].sum())
+        acc.exact_correct += int(exact[keep].sum())
+        acc.n += len(keep)
+
+
+def pretrain(cfg: PretrainConfig) -> Path:
+    """Generate (or reuse) the VQA set under ``cfg.out/data`` and train ``cfg.out`` on it; returns the
+    checkpoint directory ``cfg.out/final``."""
+    from rosa.model import get_preset
+    from rosa.train import TrainConfig, train
+
+    mcfg = get_preset(cfg.preset)
+    out = Path(cfg.out)
+    data_dir = generate_vqa(out / DATA_DIR, cfg.data_plan(mcfg.image_size), cfg.workers, cfg.progress)
+    data = load_vqa(data_dir, cfg.seed, cfg.val_fraction)
+    adapter = _VQAAdapter(data.table.instructions, data.table.answers)
+    tcfg = TrainConfig(
+        data=(str(data_dir),),
+        out=str(out),
+        preset=cfg.preset,
+        epochs=cfg.epochs,
+        max_steps=cfg.max_steps,
+        lr=cfg.lr,
+        batch_size=cfg.batch_size,
+        seed=cfg.seed,
+        val_fraction=cfg.val_fraction,
+        save_epoch_checkpoints=False,
+        progress=cfg.progress,
+    )
+    atomic_write_json(out / "pretrain_config.json", {"config": dataclasses.asdict(cfg), "provenance": provenance()})
+    train(tcfg, data=data, adapter=adapter, foreign_ok=(DATA_DIR, "pretrain_config.json"))
+    return out / "final"

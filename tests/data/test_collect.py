@@ -1,0 +1,173 @@
+"""Collection in the simulator: demos and states for two tasks, worker independence, kill + resume, labels."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from rosa.cli import app
+from rosa.core import STATE_INSTRUCTION
+from rosa.data.episodes import DemoCollectionConfig, collect_demos, sample_frames
+from rosa.data.states import (
+    SafetyChecker,
+    StateCollectionConfig,
+    WorkspaceConfig,
+    collect_states,
+    next_state_sample,
+)
+from rosa.data.store import load_dataset, read_meta, target_array
+
+TASKS = ("pick_place", "open_drawer")
+SIZE = 96
+
+
+def _states_cfg(out: Path, **kw) -> StateCollectionConfig:
+    base = dict(tasks=TASKS, num_scenes=4, samples_per_scene=3, seed=5, out=str(out), image_size=SIZE)
+    return StateCollectionConfig(**{**base, **kw})
+
+
+def _same_table(a: Path, b: Path) -> None:
+    da, db = load_dataset(a), load_dataset(b)
+    assert len(da) == len(db)
+    assert da.data.table.equals(db.data.table)
+
+
+def test_collect_demos_two_tasks(tmp_path) -> None:
+    cfg = DemoCollectionConfig(tasks=TASKS, episodes_per_task=1, seed=3, out=str(tmp_path / "demos"), image_size=SIZE)
+    out = collect_demos(cfg, progress=False)
+    ds, meta = load_dataset(out), read_meta(out)
+    col = meta["collection"]
+    assert col["episodes_kept"] == 2 and col["slots_without_success"] == 0
+    assert col["episodes_dropped"] == sum(len(e["failed_seeds"]) for e in col["episodes"])
+    assert meta["counts"]["by_kind"] == {"action": len(ds)}
+    assert set(meta["counts"]["by_task"]) == set(TASKS)
+    for ep in col["episodes"]:
+        keys = ep["keyframes"]
+        assert keys == sorted(keys) and keys[0] == 0 and keys[-1] == ep["frames"] - 1
+        assert meta["counts"]["by_task"][ep["task"]] == len(sample_frames(keys))
+    rows = ds.remove_columns(["image"])[:]
+    for task in TASKS:
+        instr = {i for i, t in zip(rows["instruction"], rows["task"], strict=True) if t == task}
+        assert len(instr) == 1 and instr != {STATE_INSTRUCTION}
+    t = target_array(ds)
+    assert set(np.unique(t[:, 6]).tolist()) == {0.0, 1.0}  # both tasks close and open the gripper
+    # Consecutive samples of an episode have different targets (no "stay where you are" samples).
+    assert all(np.abs(t[i] - t[i + 1]).max() > 1e-3 for i in range(len(t) - 1) if rows["episode"][i] == rows["episode"][i + 1])
+    assert meta["camera"]["image_size"] == SIZE and np.asarray(meta["camera"]["matrix"]).shape == (3, 4)
+    assert ds[0]["image"].size == (SIZE, SIZE)
+
+
+def test_collect_states_kill_resume_and_workers(tmp_path) -> None:
+    """States for two tasks; then the same collection run as a CLI subprocess with 2 workers, killed (SIGKILL, whole
+    process group) after its first finished shard and resumed with 1 worker, equals the uninterrupted run."""
+    ref = collect_states(_states_cfg(tmp_path / "ref"), progress=False)
+    ds, meta = load_dataset(ref), read_meta(ref)
+    assert len(ds) == 12 and meta["counts"]["by_kind"] == {"state": 12}
+    rows = ds.remove_columns(["image"])[:]
+    assert set(rows["instruction"]) == {STATE_INSTRUCTION}
+    assert Counter(s.split("/")[0] for s in rows["scene"]) == {"pick_place": 6, "open_drawer": 6}
+    t = target_array(ds)
+    ws = WorkspaceConfig()
+    assert np.all(t[:, :3] >= np.array(ws.low) - 0.01) and np.all(t[:, :3] <= np.array(ws.high) + 0.01)
+    assert set(np.unique(t[:, 6]).tolist()) <= {0.0, 1.0}
+    assert meta["collection"]["totals"]["kept"] == 12
+
+    out = tmp_path / "killed"
+    cmd = [
+        sys.executable, "-c", "from rosa.cli import main; main()", "collect", "states", "--tasks", ",".join(TASKS),
+        "--num-scenes", "4", "--samples-per-scene", "3", "--seed", "5", "--out", str(out), "--image-size", str(SIZE),
+    ]
+    proc = subprocess.Popen([*cmd, "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    shards = out / "shards"
+    deadline = time.time() + 180
+    while time.time() < deadline and proc.poll() is None and not list(shards.glob("unit-*/unit.json")):
+        time.sleep(0.05)
+    if proc.poll() is not None:
+        pytest.fail(f"collection exited (rc={proc.returncode}) before it could be killed: {proc.stderr.read()[-1500:]}")
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    proc.stderr.close()
+    assert not (out / "meta.json").exists()
+    assert 1 <= len(list(shards.glob("unit-*/unit.json"))) < 4
+    result = subprocess.run([*cmd, "--workers", "1"], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    _same_table(ref, out)
+
+
+def _on_gripper(u: float, v: float, left: np.ndarray, right: np.ndarray, hand: np.ndarray) -> bool:
+    """Whether pixel point (u, v) lies on the rendered gripper: between the two fingers (inside the box around
+    both finger masks) when both are visible, else within 3 px of the visible finger or the hand (link 7)."""
+    if left.sum() >= 5 and right.sum() >= 5:
+        rows, cols = np.nonzero(left | right)
+        return bool(cols.min() - 2 <= u <= cols.max() + 3 and rows.min() - 2 <= v <= rows.max() + 3)
+    rows, cols = np.nonzero(left | right | hand)
+    return bool(np.sqrt((cols + 0.5 - u) ** 2 + (rows + 0.5 - v) ** 2).min() <= 3.0)
+
+
+def test_state_labels_lie_on_the_rendered_gripper() -> None:
+    import mujoco
+
+    from rosa.sim import make_env
+
+    env = make_env("pick_place", image_size=128)
+    env.reset(seed=11)
+    cfg = StateCollectionConfig(tasks=("pick_place",), out="unused")
+    checker = SafetyChecker(env, cfg.clearance, cfg.path_step, cfg.visible_margin)
+    checker.sync()
+    model, data = env.sim.model, env.sim.data
+    bid = {n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"panda0_{n}") for n in ("leftfinger", "rightfinger", "link7")}
+    seg = mujoco.Renderer(model, 128, 128)
+    seg.enable_segmentation_rendering()
+    rng = np.random.default_rng(0)
+    stats: Counter = Counter()
+    checked = 0
+    try:
+        for _ in range(8):
+            sample, image = next_state_sample(env, checker, rng, cfg, stats, reset_seed=11)
+            assert sample is not None
+            np.testing.assert_array_equal(image, env.render())  # the stored image shows the scene as it is now
+            seg.update_scene(data, camera="front")
+            ids = seg.render()
+            is_geom = ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
+            body = np.where(is_geom, model.geom_bodyid[np.clip(ids[..., 0], 0, None)], -1)
+            left, right, hand = (body == bid[n] for n in ("leftfinger", "rightfinger", "link7"))
+            if (left | right).sum() < 10:  # fingers hidden behind the arm in this view: nothing to compare
+                continue
+            u, v = env.project(sample.target[:3])[0]
+            assert _on_gripper(u, v, left, right, hand), f"state projects to ({u:.1f}, {v:.1f}), off the rendered fingers"
+            # The same check rejects a label 15 cm to the side, so it can catch wrong labels.
+            u2, v2 = env.project(sample.target[:3] + np.array([0.0, 0.15, 0.0]))[0]
+            assert not _on_gripper(u2, v2, left, right, hand)
+            # Gripper label = measured finger opening.
+            assert sample.target[6] == (1.0 if env.robot_state().finger_distance > 0.04 else 0.0)
+            checked += 1
+    finally:
+        seg.close()
+        env.close()
+    assert checked >= 5
+
+
+def test_bad_inputs(tmp_path) -> None:
+    with pytest.raises(KeyError, match="unknown task"):
+        collect_demos(DemoCollectionConfig(tasks=("no_such_task",), out=str(tmp_path / "x")))
+    with pytest.raises(KeyError, match="unknown task"):
+        collect_states(_states_cfg(tmp_path / "x", tasks=("no_such_task",)))
+    with pytest.raises(ValueError, match="workspace box is empty along z"):
+        collect_states(_states_cfg(tmp_path / "x", workspace=WorkspaceConfig(low=(0.3, -0.2, 0.3), high=(0.6, 0.2, 0.2))))
+    with pytest.raises(ValueError, match="on_push"):
+        collect_states(_states_cfg(tmp_path / "x", on_push="ignore"))
+    with pytest.raises(ValueError, match="scenes must be one of"):
+        collect_states(_states_cfg(tmp_path / "x", scenes="kitchen"))
+    result = CliRunner().invoke(app, ["collect", "demos", "--tasks", "nope", "--out", str(tmp_path / "y")])
+    assert result.exit_code == 2 and "unknown task" in result.output
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()

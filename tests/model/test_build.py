@@ -1,0 +1,90 @@
+import pytest
+import torch
+from transformers import LlavaForConditionalGeneration
+
+import rosa  # noqa: F401  (registers the keypoint tower with transformers' Auto classes)
+from rosa.model import LoraSettings, build_vla, get_preset, load_vla, save_vla
+from tests.model.helpers import INSTRUCTIONS, bounds, rows
+
+
+@pytest.mark.parametrize("name", ["xs", "xs-clip"])
+def test_checkpoint_reloads_with_plain_transformers_and_gives_the_same_logits(name, tmp_path):
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset(name), bounds(), INSTRUCTIONS)
+    model.eval()
+    save_vla(model, processor, tmp_path / "ckpt", extra={"train_config.json": {"lr": 1e-3}})
+    for f in ("model.safetensors", "config.json", "tokenizer.json", "bounds.json", "rosa_processor.json",
+              "train_config.json"):
+        assert (tmp_path / "ckpt" / f).is_file(), f
+    batch = processor(rows(3))
+    plain = LlavaForConditionalGeneration.from_pretrained(tmp_path / "ckpt").eval()
+    again, processor2 = load_vla(tmp_path / "ckpt")
+    with torch.no_grad():
+        ref = model(**batch).logits
+        torch.testing.assert_close(plain(**batch).logits, ref, rtol=0, atol=0)
+        torch.testing.assert_close(again(**processor2(rows(3))).logits, ref, rtol=0, atol=0)
+
+
+def test_a_few_steps_lower_the_loss():
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    batch = processor(rows(4))
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(25):
+        loss = model(**batch).loss
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_loss_is_the_cross_entropy_of_the_answer_tokens_only():
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    model.eval()
+    batch = processor(rows(2))
+    with torch.no_grad():
+        out = model(**batch)
+    # Independently of the labels: the answer is the last 8 tokens (7 actions + eos), predicted from the
+    # position before each of them.
+    logits = out.logits[:, -9:-1].reshape(-1, out.logits.shape[-1])
+    target = batch["input_ids"][:, -8:].reshape(-1)
+    torch.testing.assert_close(out.loss, torch.nn.functional.cross_entropy(logits, target))
+
+
+def test_lora_trains_only_adapters_and_projector(tmp_path):
+    torch.manual_seed(0)
+    cfg = get_preset("xs").replace(lora=LoraSettings(r=4, alpha=8, dropout=0.0))
+    model, processor = build_vla(cfg, bounds(), INSTRUCTIONS)
+    trainable = [n for n, p in model.named_parameters() if p.requires_grad]
+    assert trainable and all("lora_" in n or "multi_modal_projector" in n for n in trainable)
+    assert any("multi_modal_projector" in n for n in trainable)
+    assert any("language_model" in n and "lora_" in n for n in trainable)
+    assert not any("vision_tower" in n for n in trainable)
+    batch = processor(rows(2))
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-2)
+    for _ in range(3):
+        loss = model(**batch).loss
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    model.eval()
+    save_vla(model, processor, tmp_path / "lora")
+    merged, _ = load_vla(tmp_path / "lora")
+    assert isinstance(merged, LlavaForConditionalGeneration)
+    with torch.no_grad():
+        torch.testing.assert_close(merged(**batch).logits, model(**batch).logits, rtol=1e-4, atol=1e-4)
+    assert any("lora_" in n for n, _ in model.named_parameters())  # the live model is still a LoRA model
+
+
+def test_freeze_vision():
+    model, _ = build_vla(get_preset("xs").replace(freeze_vision=True), bounds(), INSTRUCTIONS)
+    assert not any(p.requires_grad for p in model.model.vision_tower.parameters())
+    assert all(p.requires_grad for p in model.model.multi_modal_projector.parameters())
+
+
+def test_wrong_arch_is_a_clear_error():
+    with pytest.raises(ValueError, match="build_imagebc"):
+        build_vla(get_preset("imagebc"), bounds())

@@ -1,0 +1,47 @@
+"""`rosa serve` wiring: a real (random-weight) xs checkpoint behind the app, and CLI errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from typer.testing import CliRunner
+
+from rosa.cli import app
+from rosa.core import Bounds
+from rosa.serve.schema import encode_image
+from rosa.serve.server import create_app
+
+
+@pytest.fixture(scope="module")
+def xs_checkpoint(tmp_path_factory):
+    import torch
+
+    from rosa.model import build_model, get_preset, save_model
+
+    torch.manual_seed(0)
+    bounds = Bounds(low=(0.3, -0.3, 0.0, -0.5, -0.5, -1.6, 0.0), high=(0.7, 0.3, 0.4, 0.5, 0.5, 1.6, 1.0))
+    model, processor = build_model(get_preset("xs"), bounds, ["pick up the banana"])
+    return save_model(model, processor, tmp_path_factory.mktemp("ckpt") / "final")
+
+
+def test_real_vla_checkpoint_served(xs_checkpoint):
+    from rosa.cli.deploy import _checkpoint_info
+    from rosa.policy import load_policy
+
+    policy = load_policy(xs_checkpoint)
+    image = np.random.default_rng(0).integers(0, 256, (128, 128, 3), dtype=np.uint8)
+    with TestClient(create_app(policy, source=str(xs_checkpoint), info=_checkpoint_info(str(xs_checkpoint)))) as c:
+        h = c.get("/health").json()
+        assert h["model"]["class"] == "VLAPolicy" and h["model"]["checkpoint"] == str(xs_checkpoint)
+        assert h["bounds"]["low"] == pytest.approx(list(policy.processor.bounds.low))
+        body = c.post("/act", files={"image": ("x", encode_image(image), "image/png")},
+                      data={"instruction": "pick up the banana"}).json()
+    bins = policy.predict_bins([image], ["pick up the banana"])[0]
+    assert body["tokens"] == bins.tolist()
+    np.testing.assert_allclose(body["action"], policy.predict(image, "pick up the banana"), atol=1e-6)
+
+
+def test_serve_cli_errors(tmp_path):
+    r = CliRunner().invoke(app, ["serve", "--policy", str(tmp_path / "missing")])
+    assert r.exit_code == 2 and "does not exist" in r.output

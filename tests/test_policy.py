@@ -1,0 +1,144 @@
+import numpy as np
+import pytest
+import torch
+
+from rosa.core import Policy
+from rosa.model import build_imagebc, build_vla, get_preset, save_model
+from rosa.policy import ImageBCPolicy, VLAPolicy, load_policy, resolve_checkpoint
+from tests.model.helpers import INSTRUCTIONS, bounds, perturb, rows
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """The test machine is shared: one intra-op thread avoids oversubscription stalls (tiny models gain nothing)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def vla():
+    torch.manual_seed(0)
+    return build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+
+
+def _valid(actions: np.ndarray, b) -> None:
+    assert actions.dtype == np.float32 and np.isfinite(actions).all()
+    u = b.unwrap(actions.astype(np.float64))
+    eps = 1e-5
+    assert (u[..., :6] >= np.asarray(b.low[:6]) - eps).all() and (u[..., :6] <= np.asarray(b.high[:6]) + eps).all()
+    assert set(np.unique(actions[..., 6])) <= {0.0, 1.0}
+    assert (actions[..., 3:6] >= -np.pi).all() and (actions[..., 3:6] < np.pi).all()
+
+
+def _reference_bins(model, processor, images, instructions) -> np.ndarray:
+    """Masked greedy decoding without any KV cache: full forward on the growing sequence, one row at a time."""
+    aid = torch.as_tensor(processor.ids.actions)
+    out = []
+    for im, s in zip(images, instructions, strict=True):
+        b = processor.encode_prompts([im], [s])
+        ids, bins = b["input_ids"], []
+        for _ in range(7):
+            with torch.no_grad():
+                logits = model(input_ids=ids, pixel_values=b["pixel_values"]).logits[0, -1]
+            masked = torch.full_like(logits, -torch.inf)
+            masked[aid] = logits[aid]
+            tok = int(masked.argmax())
+            bins.append(int((aid == tok).nonzero()))
+            ids = torch.cat([ids, torch.tensor([[tok]])], dim=1)
+        out.append(bins)
+    return np.array(out)
+
+
+def test_random_weights_give_valid_actions_single_and_batched(vla):
+    model, processor = vla
+    policy = VLAPolicy(model, processor)
+    assert isinstance(policy, Policy)
+    rs = rows(5, size=80)
+    a = policy.predict(rs[0]["image"], rs[0]["instruction"])
+    assert a.shape == (7,)
+    _valid(a, processor.bounds)
+    batch = policy.predict([r["image"] for r in rs], [r["instruction"] for r in rs])
+    assert batch.shape == (5, 7)
+    _valid(batch, processor.bounds)
+    np.testing.assert_array_equal(batch[0], a)
+
+
+@pytest.mark.parametrize("lean", [True, False])
+def test_constrained_kv_decoding_equals_masked_greedy_reference(lean):
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    perturb(model, std=0.3)
+    model.eval()
+    policy = VLAPolicy(model, processor, lean=lean)
+    assert policy.lean is lean
+    rs = rows(4)
+    # Different instruction lengths, so the batch is left-padded.
+    images, instructions = [r["image"] for r in rs], [r["instruction"] for r in rs]
+    got = policy.predict_bins(images, instructions)
+    ref = _reference_bins(model, processor, images, instructions)
+    assert len({tuple(r) for r in ref}) > 1 and len(set(ref.ravel())) > 3  # the check is not vacuous
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_policy_sees_weights_updated_in_place(vla):
+    torch.manual_seed(1)
+    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    policy = VLAPolicy(model, processor)
+    r = rows(1)[0]
+    policy.predict_bins([r["image"]], [r["instruction"]])
+    perturb(model, std=0.3, seed=3)  # in place, as an optimiser step would
+    np.testing.assert_array_equal(
+        policy.predict_bins([r["image"]], [r["instruction"]]),
+        _reference_bins(model.eval(), processor, [r["image"]], [r["instruction"]]),
+    )
+
+
+def test_run_directory_resolution_and_load_policy(vla, tmp_path):
+    model, processor = vla
+    run = tmp_path / "run"
+    for step in (5, 20, 100):
+        save_model(model, processor, run / f"checkpoint-{step}")
+    (run / "checkpoint-7-broken").mkdir()
+    assert resolve_checkpoint(run) == run / "checkpoint-100"
+    save_model(model, processor, run / "final")
+    assert resolve_checkpoint(run) == run / "final"
+    assert resolve_checkpoint(run / "checkpoint-5") == run / "checkpoint-5"
+    policy = load_policy(run)
+    assert isinstance(policy, VLAPolicy)
+    r = rows(1)[0]
+    np.testing.assert_array_equal(
+        policy.predict(r["image"], r["instruction"]), VLAPolicy(model, processor).predict(r["image"], r["instruction"])
+    )
+    with pytest.raises(FileNotFoundError, match="checkpoint"):
+        resolve_checkpoint(tmp_path)
+    with pytest.raises(ValueError, match="is a VLA checkpoint"):
+        ImageBCPolicy.from_pretrained(run)
+
+
+def test_imagebc_policy(tmp_path):
+    torch.manual_seed(0)
+    model, processor = build_imagebc(get_preset("imagebc"), bounds(), INSTRUCTIONS)
+    perturb(model, std=0.5)
+    save_model(model, processor, tmp_path / "bc")
+    policy = load_policy(tmp_path / "bc")
+    assert isinstance(policy, ImageBCPolicy) and isinstance(policy, Policy)
+    rs = rows(6, size=64)
+    a = policy.predict(rs[0]["image"], rs[0]["instruction"])
+    assert a.shape == (7,)
+    batch = policy.predict([r["image"] for r in rs], [r["instruction"] for r in rs])
+    assert batch.shape == (6, 7)
+    _valid(batch, processor.bounds)
+    np.testing.assert_allclose(batch[0], a, atol=1e-5)
+    with pytest.raises(ValueError, match="is an Image-BC checkpoint"):
+        VLAPolicy.from_pretrained(tmp_path / "bc")
+
+
+def test_bad_policy_input(vla):
+    policy = VLAPolicy(*vla)
+    img = rows(1)[0]["image"]
+    with pytest.raises(ValueError, match="images"):
+        policy.predict([img, img], ["a"])
+    with pytest.raises(ValueError, match="image"):
+        policy.predict([img], "a")
