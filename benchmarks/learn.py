@@ -46,7 +46,9 @@ def load_eval(test_dir: str):
     return t.images[torch.as_tensor(keep)].numpy(), instructions, t.targets[keep]
 
 
-def evaluate(run: Path, images: np.ndarray, instructions: list[str], targets: np.ndarray, bs: int = 64) -> dict:
+def evaluate(
+    run: Path, images: np.ndarray, instructions: list[str], targets: np.ndarray, bs: int = 64
+) -> dict:
     from rosa.policy import load_policy
 
     pol = load_policy(run)
@@ -59,7 +61,11 @@ def evaluate(run: Path, images: np.ndarray, instructions: list[str], targets: np
 def errors(preds: np.ndarray, targets: np.ndarray) -> dict:
     pos = np.linalg.norm(preds[:, :3] - targets[:, :3], axis=1)
     grip = float(np.mean((preds[:, 6] >= 0.5) == (targets[:, 6] >= 0.5)))
-    return {"pos_mean_cm": 100 * float(pos.mean()), "pos_median_cm": 100 * float(np.median(pos)), "gripper_acc": grip}
+    return {
+        "pos_mean_cm": 100 * float(pos.mean()),
+        "pos_median_cm": 100 * float(np.median(pos)),
+        "gripper_acc": grip,
+    }
 
 
 ROWS = {
@@ -127,7 +133,9 @@ def main(argv: list[str] | None = None) -> None:
 
     train_t = load_table((args.train,))
     mean = train_t.targets[~train_t.is_state].mean(0)
-    table: dict[str, list[dict]] = {"prior (training mean)": [errors(np.tile(mean, (len(targets), 1)), targets)]}
+    table: dict[str, list[dict]] = {
+        "prior (training mean)": [errors(np.tile(mean, (len(targets), 1)), targets)]
+    }
     if args.lr_sweep:
         jobs = [("xs", float(lr)) for lr in args.lr_sweep.split(",")]
     else:
@@ -142,8 +150,10 @@ def main(argv: list[str] | None = None) -> None:
             print(f"  {label} seed {seed}: {res}", flush=True)
             table.setdefault(label, []).append(res)
     n_train = int((~train_t.is_state).sum())
-    print(f"\npick_place: {n_train} training keyframes (100 demos), {len(targets)} held-out keyframes; "
-          f"epochs {args.epochs}, steps {args.steps or 'by epochs'}, seeds {seeds}")
+    print(
+        f"\npick_place: {n_train} training keyframes (100 demos), {len(targets)} held-out keyframes; "
+        f"epochs {args.epochs}, steps {args.steps or 'by epochs'}, seeds {seeds}"
+    )
     print(f"{'config':<24} {'pos err mean (cm)':>18} {'median (cm)':>12} {'gripper acc':>12}  runs")
     for label, rs in table.items():
         m = statistics.mean(r["pos_mean_cm"] for r in rs)

@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/serve.py                       # random-weight `xs` VLA (says so)
     .venv/bin/python benchmarks/serve.py --policy runs/x       # a trained run / checkpoint
     .venv/bin/python benchmarks/serve.py --concurrency 1,4,8 --requests 64 --max-batch 1,8 --device cuda
-    .venv/bin/python benchmarks/serve.py --overhead --image-size 720   # zero-cost policy: HTTP + PNG cost only
+    .venv/bin/python benchmarks/serve.py --overhead --image-size 1280x720   # zero-cost policy: HTTP + PNG cost only
 
 The server runs as a separate process through the real CLI (``rosa serve``), so its numbers include process
 isolation, HTTP, multipart parsing, PNG encode/decode and the worker-thread hand-off. Figures are printed,
@@ -59,10 +59,10 @@ def bench_local(policy, image: np.ndarray, n: int) -> None:
     print(f"in-process predict        c=1  {_stats(lat)}  {n / wall:7.1f} req/s")
 
 
-def bench_server(url: str, image: np.ndarray, concurrency: int, n: int, label: str) -> None:
+def bench_server(url: str, image: np.ndarray, concurrency: int, n: int, label: str, fmt: str = "PNG") -> None:
     from rosa.client import PolicyClient
 
-    clients = [PolicyClient(url, timeout=120) for _ in range(concurrency)]
+    clients = [PolicyClient(url, timeout=120, image_format=fmt) for _ in range(concurrency)]
     for c in clients:
         c.predict(image, "put the banana in the plate")  # warm-up + connection set-up
 
@@ -127,11 +127,12 @@ def start_server(policy_dir: str | None, port: int, max_batch: int, device: str)
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", help="run or checkpoint directory (default: a random-weight xs VLA)")
-    ap.add_argument("--image-size", type=int, default=128, help="square input image side (sim default 128)")
+    ap.add_argument("--image-size", default="128", help="N (square, sim default 128) or WxH, e.g. 1280x720 (D435i)")
     ap.add_argument("--requests", type=int, default=48, help="requests per measurement")
     ap.add_argument("--concurrency", default="1,4,8", help="comma-separated client counts")
     ap.add_argument("--max-batch", default="1,8", help="comma-separated server --max-batch values")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--format", default="PNG", choices=["PNG", "JPEG"], help="image encoding on the wire")
     ap.add_argument("--overhead", action="store_true", help="zero-cost policy: measure the serving overhead only")
     ap.add_argument("--_serve-constant", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -151,8 +152,10 @@ def main() -> None:
     else:
         policy_dir, what = str(_random_xs_checkpoint(Path(tmp.name))), "RANDOM-WEIGHT xs VLA (no trained run given)"
     rng = np.random.default_rng(0)
-    image = rng.integers(0, 256, (args.image_size, args.image_size, 3), dtype=np.uint8)
-    print(f"policy: {what}; image {args.image_size}x{args.image_size}; device {args.device}; "
+    w, _, h = args.image_size.partition("x")
+    w, h = int(w), int(h or w)
+    image = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    print(f"policy: {what}; image {w}x{h} (random noise: worst case for PNG); device {args.device}; "
           f"torch threads {torch.get_num_threads()}; {os.cpu_count()} CPUs")
 
     policy = ConstantPolicy() if policy_dir is None else load_policy(policy_dir, device=args.device)
@@ -164,7 +167,8 @@ def main() -> None:
         proc = start_server(policy_dir, port, mb, args.device)
         try:
             for c in (int(v) for v in args.concurrency.split(",")):
-                bench_server(f"http://127.0.0.1:{port}", image, c, args.requests, f"HTTP loopback max_batch={mb}")
+                label = f"HTTP {args.format} max_batch={mb}"
+                bench_server(f"http://127.0.0.1:{port}", image, c, args.requests, label, args.format)
         finally:
             proc.terminate()
             proc.wait(timeout=30)

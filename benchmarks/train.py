@@ -127,7 +127,9 @@ def bare_loop(data_dir: str, preset: str, steps: int, batch_size: int, lr: float
     return rates
 
 
-def trainer_loop(data_dir: str, preset: str, steps: int, batch_size: int, lr: float, window: int) -> list[float]:
+def trainer_loop(
+    data_dir: str, preset: str, steps: int, batch_size: int, lr: float, window: int
+) -> list[float]:
     from rosa.train import TrainConfig, train
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -170,13 +172,19 @@ def main(argv: list[str] | None = None) -> None:
             wall = statistics.median(r[0] for r in steady)
             cpu = statistics.median(r[1] for r in steady)
             results[name] = (wall, cpu)
-            print(f"{name:>10}: {wall:7.1f} samples/s wall, {cpu:7.1f} samples/CPU-s (medians of {len(steady)} "
-                  f"windows of {args.window} steps); {mem.report()}", flush=True)
+            print(
+                f"{name:>10}: {wall:7.1f} samples/s wall, {cpu:7.1f} samples/CPU-s (medians of {len(steady)} "
+                f"windows of {args.window} steps); {mem.report()}",
+                flush=True,
+            )
     dev = "cuda" if torch.cuda.is_available() else f"cpu, {args.threads} thread(s)"
     for i, unit in enumerate(("wall-clock", "CPU-time")):
         bare = (results["bare"][i] + results["bare_again"][i]) / 2
-        print(f"device {dev}, preset {args.preset}, batch {args.batch_size}: trainer / bare ({unit}) = "
-              f"{results['trainer'][i] / bare:.3f} (goal >= 0.9)")
+        print(
+            f"device {dev}, preset {args.preset}, batch {args.batch_size}: trainer / bare ({unit}) = "
+            f"{results['trainer'][i] / bare:.3f} (goal >= 0.9)"
+        )
+
 
 if __name__ == "__main__":
     sys.exit(main())

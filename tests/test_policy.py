@@ -85,9 +85,11 @@ def test_constrained_kv_decoding_equals_masked_greedy_reference(lean):
 def test_policy_sees_weights_updated_in_place(vla):
     torch.manual_seed(1)
     model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    model.train()
     policy = VLAPolicy(model, processor)
     r = rows(1)[0]
     policy.predict_bins([r["image"]], [r["instruction"]])
+    assert model.training  # a live model being trained is left in train mode
     perturb(model, std=0.3, seed=3)  # in place, as an optimiser step would
     np.testing.assert_array_equal(
         policy.predict_bins([r["image"]], [r["instruction"]]),
@@ -142,3 +144,18 @@ def test_bad_policy_input(vla):
         policy.predict([img, img], ["a"])
     with pytest.raises(ValueError, match="image"):
         policy.predict([img], "a")
+
+
+def test_lora_model_decodes_with_its_adapters():
+    from rosa.model import LoraSettings
+
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs").replace(lora=LoraSettings(r=4, dropout=0.0)), bounds(), INSTRUCTIONS)
+    perturb(model, std=0.3)  # adapters included: the LoRA delta is far from zero
+    policy = VLAPolicy(model, processor)
+    assert not policy.lean  # wrapped projections take the generic loop
+    rs = rows(2)
+    images, instructions = [r["image"] for r in rs], [r["instruction"] for r in rs]
+    np.testing.assert_array_equal(
+        policy.predict_bins(images, instructions), _reference_bins(model.eval(), processor, images, instructions)
+    )

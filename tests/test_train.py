@@ -117,8 +117,15 @@ def test_checkpoints_are_complete_and_load_as_policies(trained_run):
 
     for name in (FINAL_DIR, epoch_dir(1), epoch_dir(2), epoch_dir(3)):
         ckpt = trained_run / name
-        for f in ("model.safetensors", "config.json", "tokenizer.json", "bounds.json", "rosa_processor.json",
-                  "train_config.json", "data.json"):
+        for f in (
+            "model.safetensors",
+            "config.json",
+            "tokenizer.json",
+            "bounds.json",
+            "rosa_processor.json",
+            "train_config.json",
+            "data.json",
+        ):
             assert (ckpt / f).is_file(), f"{ckpt} lacks {f}"
     assert not (trained_run / RESUME_DIR).exists()
     tc = json.loads((trained_run / FINAL_DIR / "train_config.json").read_text())
@@ -156,7 +163,12 @@ def test_finished_run_is_not_retrained_and_other_config_is_refused(trained_run, 
 def _cli(args: list[str], env_extra: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     env = dict(os.environ, OMP_NUM_THREADS="1", **(env_extra or {}))
     return subprocess.run(
-        [sys.executable, "-m", "rosa.train", *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "rosa.train", *args],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
 
 

@@ -17,7 +17,9 @@ def read_metrics(run: str | Path) -> list[dict[str, Any]]:
     p = Path(run)
     path = p / "metrics.jsonl" if p.is_dir() else p
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no metrics.jsonl; expected a training run directory (rosa train --out)")
+        raise FileNotFoundError(
+            f"{path}: no metrics.jsonl; expected a training run directory (rosa train --out)"
+        )
     out = []
     for n, line in enumerate(path.read_text().splitlines(), 1):
         if not line.strip():
@@ -77,6 +79,10 @@ def plot_run(run: str | Path, out: str | Path | None = None) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
-    target = Path(out) if out is not None else (Path(run) if Path(run).is_dir() else Path(run).parent) / CURVES_FILE
+    target = (
+        Path(out)
+        if out is not None
+        else (Path(run) if Path(run).is_dir() else Path(run).parent) / CURVES_FILE
+    )
     atomic_write_bytes(target, buf.getvalue())
     return target

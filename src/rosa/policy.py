@@ -18,10 +18,11 @@ if present, else the ``RUN/checkpoint-<step>`` with the largest step).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -78,6 +79,24 @@ def _as_batch(image: Any, instruction: Any) -> tuple[list[Any], list[str], bool]
     return images, list(instruction), False
 
 
+def _place(model: torch.nn.Module, device: str | torch.device | None) -> tuple[torch.nn.Module, torch.device]:
+    if device is None:
+        return model, next(model.parameters()).device
+    device = torch.device(device)
+    return model.to(device), device
+
+
+@contextlib.contextmanager
+def _evaluating(model: torch.nn.Module) -> Iterator[None]:
+    """Eval mode for one prediction, then back to whatever mode the model was in."""
+    was_training = model.training
+    model.eval()
+    try:
+        yield
+    finally:
+        model.train(was_training)
+
+
 class _LeanWeights:
     """Per-layer weights of a Qwen2/Llama-style decoder, with q/k/v and gate/up fused into one matmul each.
 
@@ -96,7 +115,14 @@ class _LeanWeights:
             and getattr(c, "_attn_implementation", "sdpa") in ("sdpa", "eager")
             and "sliding_attention" not in (getattr(c, "layer_types", None) or [])
             and callable(getattr(sys.modules[type(lm).__module__], "apply_rotary_pos_emb", None))
-            and all(hasattr(layer.mlp, "gate_proj") and hasattr(layer.self_attn, "q_proj") for layer in layers)
+            # Plain Linear projections only: a LoRA-wrapped layer's .weight is not what its forward computes.
+            and all(
+                type(getattr(mod, name, None)) is torch.nn.Linear
+                for layer in layers
+                for mod, names in ((layer.self_attn, ("q_proj", "k_proj", "v_proj", "o_proj")),
+                                   (layer.mlp, ("gate_proj", "up_proj", "down_proj")))
+                for name in names
+            )
         )
 
     def __init__(self, lm: torch.nn.Module) -> None:
@@ -194,17 +220,20 @@ class VLAPolicy:
         self,
         model: torch.nn.Module,
         processor: RosaProcessor,
-        device: str | torch.device = "cpu",
+        device: str | torch.device | None = None,
         lean: bool | None = None,
     ) -> None:
-        """``lean``: use :class:`_LeanSteps` for the incremental steps (default: whenever the LM supports it)."""
+        """Wrap a model (a loaded checkpoint, or a live one being trained: it is put in eval mode only during a
+        prediction and left on its device unless ``device`` is given). ``lean``: use :class:`_LeanSteps` for the
+        incremental steps (default: whenever the LM supports it)."""
         if isinstance(processor, ImageBCProcessor):
             raise ValueError("VLAPolicy: got an Image-BC processor (use ImageBCPolicy or load_policy)")
-        self.device = torch.device(device)
-        self.model = model.to(self.device).eval()
+        self.model, self.device = _place(model, device)
+        # A peft LoRA model decodes through its base LLaVA, whose layers carry the (unmerged) adapters.
+        self._llava = model.get_base_model() if hasattr(model, "get_base_model") else model
         self.processor = processor
         self.action_ids = torch.as_tensor(processor.ids.actions, device=self.device)
-        lm = self.model.model.language_model
+        lm = self._llava.model.language_model
         supported = _LeanWeights.supports(lm)
         if lean and not supported:
             raise ValueError("VLAPolicy: lean decoding needs a Qwen2/Llama-style LM with full attention")
@@ -213,6 +242,7 @@ class VLAPolicy:
 
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> VLAPolicy:
+        """A policy from a checkpoint or run directory (see :func:`resolve_checkpoint`)."""
         ckpt = resolve_checkpoint(path)
         if checkpoint_arch(ckpt) != "llava":
             raise ValueError(f"VLAPolicy: {ckpt} is an Image-BC checkpoint (use ImageBCPolicy or load_policy)")
@@ -220,18 +250,21 @@ class VLAPolicy:
         return cls(model, processor, device)
 
     def _action_head(self) -> tuple[torch.Tensor, torch.Tensor | None]:
-        head = self.model.get_output_embeddings()
+        head = self._llava.get_output_embeddings()
         w = head.weight.index_select(0, self.action_ids)
         b = None if head.bias is None else head.bias.index_select(0, self.action_ids)
         return w, b
 
-    @torch.inference_mode()
     def predict_bins(self, images: Sequence[Any], instructions: Sequence[str]) -> np.ndarray:
         """``(B, 7)`` int64 action bins by constrained greedy decoding with a KV cache."""
+        with _evaluating(self.model), torch.inference_mode():
+            return self._decode(images, instructions)
+
+    def _decode(self, images: Sequence[Any], instructions: Sequence[str]) -> np.ndarray:
         batch = {k: v.to(self.device) for k, v in self.processor.encode_prompts(images, instructions).items()}
         dtype = next(self.model.parameters()).dtype
         batch["pixel_values"] = batch["pixel_values"].to(dtype)
-        base = self.model.model  # LlavaModel: hidden states only, the LM head is applied to action rows below
+        base = self._llava.model  # LlavaModel: hidden states only, the LM head is applied to action rows below
         w, bias = self._action_head()
         out = base(**batch, use_cache=True)
         cache, h = out.cache, out.last_hidden_state[:, -1]
@@ -267,12 +300,11 @@ class ImageBCPolicy:
     """An Image-BC checkpoint as a :class:`rosa.core.Policy`."""
 
     def __init__(
-        self, model: torch.nn.Module, processor: ImageBCProcessor, device: str | torch.device = "cpu"
+        self, model: torch.nn.Module, processor: ImageBCProcessor, device: str | torch.device | None = None
     ) -> None:
         if not isinstance(processor, ImageBCProcessor):
             raise ValueError("ImageBCPolicy: expected an ImageBCProcessor (use VLAPolicy for a VLA checkpoint)")
-        self.device = torch.device(device)
-        self.model = model.to(self.device).eval()
+        self.model, self.device = _place(model, device)
         self.processor = processor
 
     @classmethod
@@ -283,11 +315,11 @@ class ImageBCPolicy:
         model, processor = load_model(ckpt, device=device)
         return cls(model, processor, device)
 
-    @torch.inference_mode()
     def predict(self, image: Any, instruction: str | Sequence[str]) -> np.ndarray:
         images, instructions, single = _as_batch(image, instruction)
         batch = {k: v.to(self.device) for k, v in self.processor.encode_prompts(images, instructions).items()}
-        pred = self.model(**batch).prediction.float().cpu().numpy()
+        with _evaluating(self.model), torch.inference_mode():
+            pred = self.model(**batch).prediction.float().cpu().numpy()
         actions = self.processor.denormalise(pred)
         return actions[0] if single else actions
 

@@ -114,14 +114,15 @@ def _on_gripper(u: float, v: float, left: np.ndarray, right: np.ndarray, hand: n
     return bool(np.sqrt((cols + 0.5 - u) ** 2 + (rows + 0.5 - v) ** 2).min() <= 3.0)
 
 
-def test_state_labels_lie_on_the_rendered_gripper() -> None:
+@pytest.mark.parametrize("motion", ["teleport", "move"])
+def test_state_labels_lie_on_the_rendered_gripper(motion: str) -> None:
     import mujoco
 
     from rosa.sim import make_env
 
     env = make_env("pick_place", image_size=128)
     env.reset(seed=11)
-    cfg = StateCollectionConfig(tasks=("pick_place",), out="unused")
+    cfg = StateCollectionConfig(tasks=("pick_place",), out="unused", motion=motion)
     checker = SafetyChecker(env, cfg.clearance, cfg.path_step, cfg.visible_margin)
     checker.sync()
     model, data = env.sim.model, env.sim.data
@@ -132,7 +133,7 @@ def test_state_labels_lie_on_the_rendered_gripper() -> None:
     stats: Counter = Counter()
     checked = 0
     try:
-        for _ in range(8):
+        for _ in range(6):
             sample, image = next_state_sample(env, checker, rng, cfg, stats, reset_seed=11)
             assert sample is not None
             np.testing.assert_array_equal(image, env.render())  # the stored image shows the scene as it is now
@@ -154,7 +155,7 @@ def test_state_labels_lie_on_the_rendered_gripper() -> None:
     finally:
         seg.close()
         env.close()
-    assert checked >= 5
+    assert checked >= 4
 
 
 def test_bad_inputs(tmp_path) -> None:

@@ -52,3 +52,11 @@ def test_config_round_trips_and_is_frozen():
         cfg.image_size = 1  # type: ignore[misc]
     with pytest.raises(ValueError, match="arch"):
         ModelConfig(arch="gpt")
+
+
+def test_tiny_siglip_tower_builds():
+    cfg = get_preset("xs-clip").replace(tower="siglip", vision_feature_select_strategy="full")
+    model, processor = build_model(cfg, bounds(), INSTRUCTIONS)
+    assert model.config.vision_config.model_type == "siglip_vision_model"
+    assert processor.num_image_tokens == (96 // 16) ** 2  # no CLS token
+    assert torch.isfinite(model(**processor(rows(2))).loss)

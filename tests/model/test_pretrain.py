@@ -49,8 +49,17 @@ def test_pretrain_then_fine_tune_from_it(tmp_path):
     assert "vqa/token_acc" in val[-1]
 
     write_dataset(_samples(16, "action", 0), tmp_path / "actions")
-    run = train(TrainConfig(data=(str(tmp_path / "actions"),), out=str(tmp_path / "ft"), init=str(out),
-                            max_steps=2, batch_size=4, val_fraction=0.25, progress=False))
+    run = train(
+        TrainConfig(
+            data=(str(tmp_path / "actions"),),
+            out=str(tmp_path / "ft"),
+            init=str(out),
+            max_steps=2,
+            batch_size=4,
+            val_fraction=0.25,
+            progress=False,
+        )
+    )
     tc = json.loads((run / "train_config.json").read_text())
     assert tc["resolved"]["model"]["init"] == str(ckpt)
     from rosa.policy import load_policy

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 
-def run_expert(env, seed: int, **reset_kw) -> dict:
+def _run_expert(env, seed: int, **reset_kw) -> dict:
     """Run the expert for one episode; return the last info (with "success")."""
     env.reset(seed=seed, **reset_kw)
     ex = env.expert()
@@ -33,3 +33,9 @@ def envs():
     yield get
     for e in cache.values():
         e.close()
+
+
+@pytest.fixture
+def run_expert():
+    """``run_expert(env, seed)`` -> the last step's info of one expert episode."""
+    return _run_expert

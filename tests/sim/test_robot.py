@@ -107,6 +107,7 @@ def test_arm_table_collision_aborts_move(sim: Sim) -> None:
     res = sim.robot.move(np.array([0.5, 0.0, 0.02, 1.4, 0.0, 0.0, 1.0]))
     assert res.invalid == "collision"
     assert res.pos_error > 0.01
-    # The arm stops where it hit instead of pressing on into the table.
-    sim.settle(0.2)
-    assert not sim.robot.table_collision() or sim.robot.state().pose[2] > 0.0
+    # The arm stops where it hit instead of pressing on towards the target.
+    before = sim.robot.state().pose[:3].copy()
+    sim.settle(0.3)
+    assert np.linalg.norm(sim.robot.state().pose[:3] - before) < 0.005

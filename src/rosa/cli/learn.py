@@ -11,18 +11,28 @@ from rosa.cli.app import app, fail
 
 @app.command("train")
 def train_cmd(
-    data: list[Path] = typer.Option(..., "--data", help="Dataset dir(s): expert actions, or a mixed dataset."),
-    out: Path = typer.Option(..., "--out", help="Run directory (rerun the same command to resume a killed run)."),
+    data: list[Path] = typer.Option(
+        ..., "--data", help="Dataset dir(s): expert actions, or a mixed dataset."
+    ),
+    out: Path = typer.Option(
+        ..., "--out", help="Run directory (rerun the same command to resume a killed run)."
+    ),
     states: list[Path] = typer.Option(None, "--states", help="Robot-state dataset(s) mixed in on the fly."),
-    ratio: float = typer.Option(0.25, help="States per action when mixing on the fly (0.25 = the paper's 1:4)."),
+    ratio: float = typer.Option(
+        0.25, help="States per action when mixing on the fly (0.25 = the paper's 1:4)."
+    ),
     fixed_states: bool = typer.Option(False, help="Draw the on-the-fly states once instead of every epoch."),
-    preset: str = typer.Option("xs", help="Model preset (rosa.model.presets); 'imagebc' = the Image-BC baseline."),
+    preset: str = typer.Option(
+        "xs", help="Model preset (rosa.model.presets); 'imagebc' = the Image-BC baseline."
+    ),
     model: str = typer.Option("", help="'rosa' or 'imagebc' (default: from the preset)."),
     init: Path = typer.Option(None, help="Start from this checkpoint (e.g. a `rosa pretrain` output)."),
     lora: bool = typer.Option(False, help="Train LoRA adapters on the LM instead of all its weights."),
     epochs: int = typer.Option(6, help="Epochs (paper: 6 in simulation)."),
     steps: int = typer.Option(0, "--steps", help="Stop after this many optimizer steps (0: epochs decide)."),
-    lr: float = typer.Option(None, help="Peak learning rate (default: 2e-5 for pretrained hub models, else 1e-3)."),
+    lr: float = typer.Option(
+        None, help="Peak learning rate (default: 2e-5 for pretrained hub models, else 1e-3)."
+    ),
     warmup_ratio: float = typer.Option(0.03, help="Fraction of steps with linear warmup, then cosine decay."),
     weight_decay: float = typer.Option(0.0, help="AdamW weight decay (not on biases and norms)."),
     batch_size: int = typer.Option(16, help="Per-process batch size."),

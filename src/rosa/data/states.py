@@ -11,10 +11,14 @@ Per scene (one collection unit): reset the env with the scene's seed (a benchmar
    limit, or the arm -- at the goal or at any point of the straight path the
    controller will follow -- would come within ``clearance`` of the table or any scene object (checked on a
    copy of the model whose robot geoms carry that collision margin);
-3. move there with the real controller (``env.step``: path tracking, servo settling, gripper), then compare
-   the free objects' poses before and after: an object pushed by accident is counted and, with
-   ``on_push="reset"`` (default), the scene is restored from its seed and the sample discarded; with
-   ``"keep"`` the scene stays as it is now and the sample is kept;
+3. go there: ``motion="teleport"`` (default) sets the arm to the checked IK solution and the fingers open/closed,
+   with the servos commanded to hold them, and lets physics run ``settle`` s; ``motion="move"`` drives there
+   with the env's controller instead (``env.step``: path tracking, servo settling, gripper), ~100 ms of
+   physics per sample, which takes the collection well below the render rate. Both end at rest at the
+   target; teleport only skips the path in between (step 2 has already checked the goal is collision-free,
+   with both finger states). Then the free objects' poses before and after are compared: an object pushed
+   by accident is counted and, with ``on_push="reset"`` (default), the scene is restored from its seed and
+   the sample discarded; with ``"keep"`` the scene stays as it is now and the sample is kept;
 4. record the rendered image and the **read-back** state: TCP pose from the simulator's kinematics and the
    gripper from the measured finger opening (open when the fingers are more than half open), not the
    commanded target; instruction :data:`rosa.core.STATE_INSTRUCTION`, ``kind="state"``.
@@ -38,6 +42,7 @@ from rosa.data.episodes import derive_seed
 
 SCENE_KINDS = ("relevant", "irrelevant")
 PUSH_ACTIONS = ("reset", "keep")
+MOTIONS = ("teleport", "move")
 PUSH_POS_TOL = 0.005  # m an object may shift (contact settling) before it counts as pushed
 PUSH_ROT_TOL = np.deg2rad(5.0)
 FINGER_OPEN_DISTANCE = 0.04  # m between the fingers (fully open = 0.08): above it the gripper reads "open"
@@ -92,6 +97,8 @@ class StateCollectionConfig:
     image_size: int = 128
     workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
     on_push: str = "reset"
+    motion: str = "teleport"  # or "move": drive there with the env's controller (path, settling, gripper)
+    settle: float = 0.06  # s of physics after a teleport (servos and contacts settle)
     clearance: float = 0.01  # m kept between the arm and the table / scene objects
     path_step: float = 0.02  # m between checked points of the straight path
     visible_margin: float = 0.06  # the TCP must project this fraction of the image inside its border
@@ -131,6 +138,10 @@ def scene_names(cfg: StateCollectionConfig) -> list[str]:
 
 def _check_state_config(cfg: StateCollectionConfig) -> list[str]:
     cfg.workspace.check()
+    if cfg.motion not in MOTIONS:
+        raise ValueError(f"collect states: motion must be one of {MOTIONS}, got {cfg.motion!r}")
+    if cfg.settle < 0:
+        raise ValueError(f"collect states: settle must be >= 0, got {cfg.settle}")
     if cfg.on_push not in PUSH_ACTIONS:
         raise ValueError(f"collect states: on_push must be one of {PUSH_ACTIONS}, got {cfg.on_push!r}")
     if cfg.num_scenes < 1 or cfg.samples_per_scene < 1:
@@ -168,6 +179,7 @@ class SafetyChecker:
         robot_geoms = self.is_robot_body[self.model.geom_bodyid]
         self.cmodel.geom_margin[robot_geoms] = clearance
         self.cdata = mujoco.MjData(self.cmodel)
+        self.last_solution: np.ndarray | None = None  # joint solution of the last target that passed IK
 
     def sync(self) -> None:
         """Copy the episode's fixture placement (written into model.body_pos by task resets)."""
@@ -209,6 +221,7 @@ class SafetyChecker:
             return "ik"
         if np.any(q_goal <= p.q_low + 1e-4) or np.any(q_goal >= p.q_high - 1e-4):
             return "joint_limits"
+        self.last_solution = q_goal
         finger_now = float(np.mean(self.env.sim.data.qpos[p.finger_qadr]))
         finger_goal = FINGER_OPEN if target[6] >= 0.5 else FINGER_CLOSED
         if any(self.collides(q_goal, f) for f in {finger_now, finger_goal}):  # the fingers move at the goal
@@ -287,10 +300,26 @@ def read_back_state(env) -> np.ndarray:
     return pose
 
 
+def teleport(env, q: np.ndarray, gripper_open: bool, settle: float) -> None:
+    """Put the arm at joint configuration ``q`` with the gripper open/closed, servos holding it, then let physics
+    run ``settle`` seconds. Only for targets :class:`SafetyChecker` passed (collision-free at the goal)."""
+    import mujoco
+
+    from rosa.sim.robot import FINGER_CLOSED, FINGER_OPEN
+
+    d, p = env.sim.data, env.sim.robot
+    f = FINGER_OPEN if gripper_open else FINGER_CLOSED
+    d.qpos[p.qadr], d.qvel[p.dadr], d.ctrl[p.arm_act] = q, 0.0, q
+    d.qpos[p.finger_qadr], d.qvel[p.finger_dadr], d.ctrl[p.finger_act] = f, 0.0, f
+    p.gripper_cmd = 1.0 if gripper_open else 0.0
+    mujoco.mj_forward(env.sim.model, d)
+    env.settle(settle)
+
+
 def next_state_sample(
     env, checker: SafetyChecker, rng: np.random.Generator, cfg: StateCollectionConfig, stats: Counter, reset_seed: int
 ) -> tuple[Sample | None, np.ndarray | None]:
-    """Draw targets until one is safe, move there, and return (sample, image); (None, None) after max_tries."""
+    """Draw targets until one is safe, go there, and return (sample, image); (None, None) after max_tries."""
     for _ in range(cfg.max_tries):
         target = cfg.workspace.sample(rng)
         reason = checker.check(target)
@@ -298,10 +327,13 @@ def next_state_sample(
             stats[f"rejected_{reason}"] += 1
             continue
         before = env.object_poses()
-        obs, _, _, _, info = env.step(target.astype(np.float32))
-        if info["invalid"] is not None:
-            stats[f"aborted_{info['invalid']}"] += 1
-            continue
+        if cfg.motion == "move":
+            _, _, _, _, info = env.step(target.astype(np.float32))
+            if info["invalid"] is not None:
+                stats[f"aborted_{info['invalid']}"] += 1
+                continue
+        else:
+            teleport(env, checker.last_solution, bool(target[6] >= 0.5), cfg.settle)
         pushed = _moved(before, env.object_poses())
         if pushed:
             stats["pushed"] += 1
@@ -310,10 +342,8 @@ def next_state_sample(
                 checker.sync()
                 continue
         stats["kept"] += 1
-        return (
-            Sample(image=obs["image"], instruction=STATE_INSTRUCTION, target=read_back_state(env), kind="state"),
-            obs["image"],
-        )
+        image = env.render()
+        return Sample(image=image, instruction=STATE_INSTRUCTION, target=read_back_state(env), kind="state"), image
     stats["gave_up"] += 1
     return None, None
 

@@ -361,6 +361,25 @@ def _worker_run(unit: Any) -> tuple[int, int]:
     return _run_one(_WORKER_JOB, unit)
 
 
+def _gl_in_use() -> bool:
+    """Whether this process already holds MuJoCo GL contexts (an env that has rendered)."""
+    import sys
+
+    render = sys.modules.get("rosa.sim.render")
+    live = getattr(render, "_LIVE", ()) if render is not None else ()  # the sim's registry of open renderers
+    return any(getattr(r, "_by_size", None) for r in list(live))
+
+
+def _start_method() -> str:
+    """``fork`` when safe, else ``spawn``.
+
+    Spawned workers re-import rosa (torch, transformers: ~10 s each on a loaded 2-core machine), which ate the
+    whole gain of a second worker in short collections; forked ones start at once. An EGL context must not
+    be inherited through fork, so a process that has rendered already spawns.
+    """
+    return "spawn" if _gl_in_use() or "fork" not in mp.get_all_start_methods() else "fork"
+
+
 def run_units(
     writer: ShardedWriter,
     units: Sequence[Any],
@@ -371,8 +390,9 @@ def run_units(
 ) -> int:
     """Run ``work(unit)`` for every unfinished unit (``unit.index`` = its position) and write its shard.
 
-    ``workers > 1`` uses that many spawned processes (``work`` must be picklable: a module-level function or
-    a ``functools.partial`` of one). Returns the number of units run now.
+    ``workers > 1`` uses that many worker processes (forked, or spawned when this process holds GL contexts;
+    ``work`` must then be picklable: a module-level function or a ``functools.partial`` of one). Returns the
+    number of units run now.
     """
     from tqdm.auto import tqdm
 
@@ -390,7 +410,7 @@ def run_units(
                 _run_one(job, u)
                 bar.update(1)
         else:
-            ctx = mp.get_context("spawn")  # MuJoCo/EGL state must not be inherited through fork
+            ctx = mp.get_context(_start_method())
             with ctx.Pool(min(workers, len(todo)), initializer=_init_worker, initargs=(job,)) as pool:
                 for _ in pool.imap_unordered(_worker_run, todo, chunksize=1):
                     bar.update(1)

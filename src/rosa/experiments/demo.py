@@ -64,7 +64,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     console = Console()
     out = Path(cfg.out)
     ws = Workspace(out / "work", workers=cfg.workers, progress=cfg.progress)
-    pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, cfg.seed, cfg.image_size)
+    pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, cfg.seed)
     baseline, rosa = arms(cfg)
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, cfg.eval_repeats, workers=cfg.workers)
     timings: dict[str, float] = {}

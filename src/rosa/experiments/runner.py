@@ -83,11 +83,10 @@ class EvalSpec:
 
 @dataclass(frozen=True)
 class PretrainSpec:
-    preset: str = "xs"
+    preset: str = "xs"  # the preset fixes the image size
     scenes: int = 600
     epochs: int = 4
     seed: int = 0
-    image_size: int = 96
 
 
 class Workspace:
@@ -120,7 +119,8 @@ class Workspace:
         out = self.root / "data" / f"states-{config_hash(spec)}"
         cfg = StateCollectionConfig(
             scenes=spec.scenes, num_scenes=spec.num_scenes, samples_per_scene=spec.samples_per_scene,
-            tasks=spec.tasks, seed=seed, out=str(out), image_size=spec.image_size, workers=self.workers,
+            tasks=(spec.tasks or None) if spec.scenes == "relevant" else None, seed=seed, out=str(out),
+            image_size=spec.image_size, workers=self.workers,
         )
         if not (out / "meta.json").exists():
             collect_states(cfg, progress=self.progress)
@@ -135,7 +135,8 @@ class Workspace:
             pretrain(
                 PretrainConfig(
                     out=str(out), preset=spec.preset, scenes=spec.scenes, epochs=spec.epochs,
-                    seed=check_train_seed(PRETRAIN_SEED_BASE + spec.seed), image_size=spec.image_size,
+                    seed=check_train_seed(PRETRAIN_SEED_BASE + spec.seed), workers=self.workers,
+                    progress=self.progress,
                 )
             )
         return out / "final"
@@ -154,7 +155,7 @@ class Workspace:
         states = (self.states(arm.states),) if arm.states is not None and arm.ratio > 0 else ()
         init: str | None
         if arm.init == "pretrained" and arm.model == "rosa":
-            init = str(self.pretrained(pretrain or PretrainSpec(preset=arm.preset, image_size=arm.demos.image_size)))
+            init = str(self.pretrained(pretrain or PretrainSpec(preset=arm.preset)))
         elif arm.init in ("random", "pretrained"):
             init = None
         else:

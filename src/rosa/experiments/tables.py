@@ -99,7 +99,7 @@ class Experiment:
         suffix = "" if scale.name == "default" else f"-{scale.name}"
         self.out = Path(results_root) / f"{name}{suffix}"
         self.ws = Workspace(self.out / "work", workers=workers, progress=progress)
-        self.pre = PretrainSpec("xs", scale.pretrain_scenes, scale.pretrain_epochs, 0, scale.image_size)
+        self.pre = PretrainSpec("xs", scale.pretrain_scenes, scale.pretrain_epochs, 0)
         self.ev = EvalSpec(scale.tasks, scale.eval_episodes, scale.eval_repeats, workers=workers)
 
     def demos(self, n: int, tasks: tuple[str, ...] | None = None) -> DemoSpec:
@@ -110,8 +110,10 @@ class Experiment:
         return DemoSpec(tasks or self.scale.tasks, max(2, self.scale.ladder[0]), seed=999, image_size=self.scale.image_size)
 
     def states(self, scenes: str = "relevant", num: int | None = None, tasks: tuple[str, ...] | None = None) -> StateSpec:
+        # Irrelevant scenes are the simulator's own non-benchmark scene set-ups: no task names.
+        names = (tasks or self.scale.tasks) if scenes == "relevant" else ()
         return StateSpec(scenes, num or self.scale.state_scenes, self.scale.samples_per_scene,
-                         tasks=tasks or self.scale.tasks, seed=0, image_size=self.scale.image_size)
+                         tasks=names, seed=0, image_size=self.scale.image_size)
 
     def arm(self, name: str, demos: DemoSpec, seed: int, ratio: float = 0.0, states: StateSpec | None = None,
             **kw: Any) -> ArmSpec:

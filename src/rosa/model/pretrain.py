@@ -167,7 +167,9 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
         import multiprocessing as mp
 
         with mp.get_context("spawn").Pool(workers) as pool:
-            for r in pool.imap(_unit, jobs, chunksize=4):  # imap keeps the order: output independent of workers
+            for r in pool.imap(
+                _unit, jobs, chunksize=4
+            ):  # imap keeps the order: output independent of workers
                 rows.extend(r)
                 bar.update(1)
     else:
@@ -269,7 +271,9 @@ def load_vqa(data_dir: str | Path, seed: int, val_fraction: float) -> VQAData:
     data_dir = Path(data_dir)
     meta = json.loads((data_dir / "meta.json").read_text())
     if meta.get("format") != VQA_FORMAT:
-        raise ValueError(f"{data_dir}: not a rosa VQA set (format {meta.get('format')!r}, expected {VQA_FORMAT!r})")
+        raise ValueError(
+            f"{data_dir}: not a rosa VQA set (format {meta.get('format')!r}, expected {VQA_FORMAT!r})"
+        )
     ds = datasets.load_from_disk(str(data_dir / "data"))
     cols = ds.remove_columns(["image"])[:]
     images = [np.asarray(r["image"].convert("RGB")) for r in ds.select_columns(["image"])]
@@ -367,6 +371,8 @@ def pretrain(cfg: PretrainConfig) -> Path:
         save_epoch_checkpoints=False,
         progress=cfg.progress,
     )
-    atomic_write_json(out / "pretrain_config.json", {"config": dataclasses.asdict(cfg), "provenance": provenance()})
+    atomic_write_json(
+        out / "pretrain_config.json", {"config": dataclasses.asdict(cfg), "provenance": provenance()}
+    )
     train(tcfg, data=data, adapter=adapter, foreign_ok=(DATA_DIR, "pretrain_config.json"))
     return out / "final"

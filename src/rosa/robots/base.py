@@ -128,7 +128,11 @@ class SafetyBox:
         )
 
     def to_dict(self) -> dict:
-        return {"low": list(self.low), "high": list(self.high), "angle_low": self.angle_low, "angle_high": self.angle_high}
+        def floats(v):
+            return None if v is None else [round(float(x), 6) for x in v]
+
+        return {"low": floats(self.low), "high": floats(self.high), "angle_low": floats(self.angle_low),
+                "angle_high": floats(self.angle_high)}
 
 
 def _clip_angle(a: float, lo: float, hi: float) -> float:

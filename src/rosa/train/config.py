@@ -91,7 +91,11 @@ class TrainConfig:
             ("save_every_steps", self.save_every_steps >= 1, "an integer >= 1"),
             ("log_every_steps", self.log_every_steps >= 1, "an integer >= 1"),
             ("model", self.model in ("rosa", "imagebc"), "'rosa' or 'imagebc'"),
-            ("mixed_precision", self.mixed_precision in ("auto", "no", "bf16", "fp16"), "auto, no, bf16 or fp16"),
+            (
+                "mixed_precision",
+                self.mixed_precision in ("auto", "no", "bf16", "fp16"),
+                "auto, no, bf16 or fp16",
+            ),
         ]
         if self.lr is not None:
             checks.append(("lr", self.lr > 0, "a number > 0"))

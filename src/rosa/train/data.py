@@ -86,7 +86,9 @@ def load_table(dirs: tuple[str, ...], progress: bool = False) -> SampleTable:
         )
     shapes = {im.shape for im in images}
     if len(shapes) != 1:
-        raise ValueError(f"datasets {list(dirs)}: images must share one size to be batched, got {sorted(shapes)}")
+        raise ValueError(
+            f"datasets {list(dirs)}: images must share one size to be batched, got {sorted(shapes)}"
+        )
     is_state = np.asarray(kinds, dtype=bool)
     instr = np.asarray(instructions, dtype=object)
     wrong = np.flatnonzero(is_state & (instr != STATE_INSTRUCTION))
@@ -167,7 +169,10 @@ class TrainingData:
 
         draw = epoch if self.redraw_states else 0
         sel = select_state_indices(
-            len(self.train_actions), len(self.train_states_pool), self.ratio, _mix_seed(self.seed, 0x57A7, draw)
+            len(self.train_actions),
+            len(self.train_states_pool),
+            self.ratio,
+            _mix_seed(self.seed, 0x57A7, draw),
         )
         return self.train_states_pool[np.asarray(sel, dtype=np.int64)]
 
@@ -235,7 +240,9 @@ def prepare_data(
             )
         pool = np.flatnonzero(~in_data)
         if not table.is_state[pool].all():
-            raise ValueError(f"--states {list(states)}: holds action samples; expected robot-state samples only")
+            raise ValueError(
+                f"--states {list(states)}: holds action samples; expected robot-state samples only"
+            )
         train_pool, val_s, _, _ = split_episodes(table.episode_keys, pool, val_fraction, rng)
         used_ratio: float | None = float(ratio)
         train_s = train_pool

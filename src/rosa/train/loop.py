@@ -66,7 +66,9 @@ def train(
         kwargs_handlers=[DistributedDataParallelKwargs(find_unused_parameters=True)],
     )
     if acc.distributed_type == DistributedType.DEEPSPEED and cfg.grad_accum != 1:
-        raise ValueError("--grad-accum: DeepSpeed steps inside backward; use 1 and set it in the DeepSpeed config")
+        raise ValueError(
+            "--grad-accum: DeepSpeed steps inside backward; use 1 and set it in the DeepSpeed config"
+        )
     if acc.is_main_process:
         _prepare_run_dir(run, cfg, overwrite, foreign_ok)
     acc.wait_for_everyone()
@@ -76,7 +78,13 @@ def train(
 
     if data is None:
         data = prepare_data(
-            cfg.data, cfg.states, cfg.ratio, cfg.redraw_states, cfg.val_fraction, cfg.seed, progress=cfg.progress
+            cfg.data,
+            cfg.states,
+            cfg.ratio,
+            cfg.redraw_states,
+            cfg.val_fraction,
+            cfg.seed,
+            progress=cfg.progress,
         )
     adapter = adapter or adapter_for(cfg)
     set_seed(cfg.seed)  # every rank builds identical weights
@@ -91,7 +99,9 @@ def train(
     n_epochs = math.ceil(total_steps / steps_per_epoch)
     from transformers import get_cosine_schedule_with_warmup
 
-    scheduler = get_cosine_schedule_with_warmup(optimizer, math.ceil(cfg.warmup_ratio * total_steps), total_steps)
+    scheduler = get_cosine_schedule_with_warmup(
+        optimizer, math.ceil(cfg.warmup_ratio * total_steps), total_steps
+    )
     model, optimizer = acc.prepare(model, optimizer)
     # Not prepared: accelerate would step it once per process, but our step counts are already per process.
     acc.register_for_checkpointing(scheduler)
@@ -123,16 +133,21 @@ def train(
         f"mixed precision {acc.mixed_precision}",
     )
 
-    state = {"global_step": 0, "epoch": 0, "micro_done": 0, "metrics_offset": 0, "samples": 0}
+    state = {"global_step": 0, "epoch": 0, "micro_done": 0, "metrics_offset": 0}
     if (run / RESUME_DIR / "trainer_state.json").is_file():
         acc.load_state(str(run / RESUME_DIR))
         state = json.loads((run / RESUME_DIR / "trainer_state.json").read_text())
-        _say(acc, f"resuming from step {state['global_step']} (epoch {state['epoch']}, batch {state['micro_done']})")
+        _say(
+            acc,
+            f"resuming from step {state['global_step']} (epoch {state['epoch']}, batch {state['micro_done']})",
+        )
     log = _MetricsLog(run / METRICS_FILE, acc.is_main_process, state["metrics_offset"], cfg.tensorboard)
 
     crash_at = int(os.environ.get(CRASH_ENV, "0") or 0)
     bar = _progress(acc, cfg, total_steps, state["global_step"])
     device = acc.device
+    # A bf16 model (the paper preset) takes bf16 pixels; float32 tiny models stay float32.
+    dtype = next(acc.unwrap_model(model).parameters()).dtype
     step = state["global_step"]
     window = _Window()
     model.train()
@@ -148,14 +163,16 @@ def train(
             group = batches[g0 : g0 + cfg.grad_accum]
             loss_sum = torch.zeros((), device=device)
             for j, idx in enumerate(group):
-                batch = _to_device(processor(data.table.rows(idx)), device)
+                batch = _to_device(processor(data.table.rows(idx)), device, dtype)
                 sync = j == len(group) - 1
                 with contextlib.nullcontext() if sync else acc.no_sync(model):
                     loss = model(**batch).loss
                     acc.backward(loss / len(group))
                 loss_sum += loss.detach() / len(group)
                 window.samples += len(idx) * world
-            grad_norm = acc.clip_grad_norm_(model.parameters(), cfg.max_grad_norm) if cfg.max_grad_norm > 0 else None
+            grad_norm = (
+                acc.clip_grad_norm_(model.parameters(), cfg.max_grad_norm) if cfg.max_grad_norm > 0 else None
+            )
             optimizer.step()
             if not getattr(optimizer, "step_was_skipped", False):
                 scheduler.step()
@@ -228,7 +245,9 @@ def _data_record(data: TrainingData, n_epochs: int) -> dict[str, Any]:
         **data.provenance,
         "bounds": data.bounds.to_dict(),
         "counts_per_epoch": [data.counts(e) for e in range(n_epochs)],
-        "val_episodes": sorted({str(t.episode_keys[i]) for i in np.concatenate([data.val_actions, data.val_states])}),
+        "val_episodes": sorted(
+            {str(t.episode_keys[i]) for i in np.concatenate([data.val_actions, data.val_states])}
+        ),
     }
 
 
@@ -281,8 +300,13 @@ def _shard(order: np.ndarray, world: int, rank: int, batch_size: int) -> list[np
     return [mine[i : i + batch_size] for i in range(0, len(mine), batch_size)]
 
 
-def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
-    return {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
+def _to_device(batch: dict[str, Any], device: torch.device, dtype: torch.dtype) -> dict[str, Any]:
+    out = {}
+    for k, v in batch.items():
+        if torch.is_tensor(v):
+            v = v.to(device, dtype=dtype if k == "pixel_values" else None, non_blocking=True)
+        out[k] = v
+    return out
 
 
 class _Window:
@@ -413,12 +437,15 @@ def _validate_and_log(acc, cfg, adapter, model, processor, data, log, step, epoc
 
 
 @torch.no_grad()
-def validate(acc, cfg: TrainConfig, adapter: ModelAdapter, model, processor, data: TrainingData) -> dict[str, Any]:
+def validate(
+    acc, cfg: TrainConfig, adapter: ModelAdapter, model, processor, data: TrainingData
+) -> dict[str, Any]:
     """Held-out metrics per kind, flattened as ``action/<name>`` and ``state/<name>`` (see rosa.train.metrics)."""
     was_training = model.training
     model.eval()
     out: dict[str, Any] = {}
     world, rank = acc.num_processes, acc.process_index
+    dtype = next(acc.unwrap_model(model).parameters()).dtype
     for kind, idx in data.val_sets():
         idx = idx[: cfg.val_max_samples]
         if len(idx) == 0:
@@ -430,7 +457,7 @@ def validate(acc, cfg: TrainConfig, adapter: ModelAdapter, model, processor, dat
             pos = mine[b : b + cfg.batch_size]
             real = pos < len(idx)  # wrap-around padding keeps every rank at the same number of forwards
             sel = idx[pos % len(idx)]
-            batch = _to_device(processor(data.table.rows(sel)), acc.device)
+            batch = _to_device(processor(data.table.rows(sel)), acc.device, dtype)
             outputs = model(**batch)
             keep = np.flatnonzero(real)
             if len(keep):

@@ -54,7 +54,14 @@ class KindAccumulator:
         return np.concatenate(
             [
                 [self.n, self.loss_sum, self.loss_batches, self.tok_correct, self.tok_total],
-                [self.bin_correct, self.bin_total, self.pos_err, self.grip_correct, self.n_pred, self.exact_correct],
+                [
+                    self.bin_correct,
+                    self.bin_total,
+                    self.pos_err,
+                    self.grip_correct,
+                    self.n_pred,
+                    self.exact_correct,
+                ],
                 self.abs_err,
             ]
         ).astype(np.float64)
@@ -63,7 +70,9 @@ class KindAccumulator:
     def from_vector(cls, v: np.ndarray) -> KindAccumulator:
         a = cls()
         a.n, a.loss_sum, a.loss_batches, a.tok_correct, a.tok_total = (float(x) for x in v[:5])
-        a.bin_correct, a.bin_total, a.pos_err, a.grip_correct, a.n_pred, a.exact_correct = (float(x) for x in v[5:11])
+        a.bin_correct, a.bin_total, a.pos_err, a.grip_correct, a.n_pred, a.exact_correct = (
+            float(x) for x in v[5:11]
+        )
         a.abs_err = np.asarray(v[11:17], dtype=np.float64)
         return a
 

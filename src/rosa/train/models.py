@@ -59,7 +59,9 @@ class ModelAdapter:
 
         path = resolve_checkpoint(cfg.init)
         if checkpoint_arch(path) != self.arch:
-            raise ValueError(f"--init {cfg.init}: a {checkpoint_arch(path)!r} checkpoint, expected {self.arch!r}")
+            raise ValueError(
+                f"--init {cfg.init}: a {checkpoint_arch(path)!r} checkpoint, expected {self.arch!r}"
+            )
         model, old = load_model(path)
         model.train()
         # The text tokenizer, image preprocessing and prompt come with the weights; the bounds are this run's.
@@ -81,9 +83,15 @@ class ModelAdapter:
             model = _apply_training_options(model, mc.replace(lora=LoraSettings()))
         mc = old.model_config or {}
         pretrained = any(mc.get(k) for k in ("vision_id", "lm_id", "llava_id"))
-        return model, processor, {"preset": mc.get("name"), "init": str(path), "pretrained_hub_weights": pretrained}
+        return (
+            model,
+            processor,
+            {"preset": mc.get("name"), "init": str(path), "pretrained_hub_weights": pretrained},
+        )
 
-    def save(self, model: torch.nn.Module, processor: Any, path: Path, extra: dict[str, Any], state_dict=None) -> None:
+    def save(
+        self, model: torch.nn.Module, processor: Any, path: Path, extra: dict[str, Any], state_dict=None
+    ) -> None:
         """A self-contained checkpoint (the model stage's save) plus ``extra`` JSON files, atomically."""
         from rosa.model import save_model
 
@@ -118,7 +126,9 @@ class ModelAdapter:
         for j, i in enumerate(keep):
             pos = torch.nonzero(is_bin[i]).flatten()
             if len(pos) != 7:
-                raise ValueError(f"validation: expected 7 action tokens in a labelled sequence, found {len(pos)}")
+                raise ValueError(
+                    f"validation: expected 7 action tokens in a labelled sequence, found {len(pos)}"
+                )
             bins[j] = lg_bins[i, pos].argmax(-1).cpu().numpy()
             true_bins[j] = torch.searchsorted(action_ids, lb[i, pos]).cpu().numpy()
         acc.loss_sum += float(per_sample[keep].sum())

@@ -63,7 +63,12 @@ class CabinetGeometry:
     def interior(self) -> tuple[float, float, float, float]:
         """Drawer box interior in the drawer frame: (x_min, x_max, y_half, floor_z)."""
         w = self.wall
-        return (-self.depth / 2 + 2 * w, self.depth / 2 - 2 * w, self.width / 2 - 3 * w, -self.slot / 2 + 2 * w)
+        return (
+            -self.depth / 2 + 2 * w,
+            self.depth / 2 - 2 * w,
+            self.width / 2 - 3 * w,
+            -self.slot / 2 + 2 * w,
+        )
 
 
 GEOM = CabinetGeometry()
@@ -91,7 +96,12 @@ def drawer_xml(which: str, g: CabinetGeometry = GEOM) -> str:
         _box((d / 2 - w, hw - 1.5 * w, w / 2), (0, 0, -half_h + w / 2), DRAWER_RGBA, "object"),
         _box((d / 2 - w, w / 2, wall_h / 2), (0, hw - 2 * w, -half_h + wall_h / 2), DRAWER_RGBA, "object"),
         _box((d / 2 - w, w / 2, wall_h / 2), (0, -hw + 2 * w, -half_h + wall_h / 2), DRAWER_RGBA, "object"),
-        _box((w / 2, hw - 1.5 * w, wall_h / 2), (-d / 2 + 1.5 * w, 0, -half_h + wall_h / 2), DRAWER_RGBA, "object"),
+        _box(
+            (w / 2, hw - 1.5 * w, wall_h / 2),
+            (-d / 2 + 1.5 * w, 0, -half_h + wall_h / 2),
+            DRAWER_RGBA,
+            "object",
+        ),
         # handle: a vertical bar on two stand-offs
         _box(
             (g.handle_thick, g.handle_thick, g.handle_half),
@@ -104,7 +114,12 @@ def drawer_xml(which: str, g: CabinetGeometry = GEOM) -> str:
     for sz in (-1, 1):
         zo = sz * (g.handle_half - 0.004)
         parts.append(
-            _box(((g.handle_out - g.handle_thick) / 2, 0.004, 0.004), (d / 2 + (g.handle_out - g.handle_thick) / 2, 0, zo), HANDLE_RGBA, "object")
+            _box(
+                ((g.handle_out - g.handle_thick) / 2, 0.004, 0.004),
+                (d / 2 + (g.handle_out - g.handle_thick) / 2, 0, zo),
+                HANDLE_RGBA,
+                "object",
+            )
         )
     body = "\n".join(parts)
     return (
@@ -121,9 +136,13 @@ def cabinet_xml(g: CabinetGeometry = GEOM) -> str:
     shell = [
         _box((d / 2, hw, g.plinth / 2), (0, 0, g.plinth / 2), CABINET_RGBA),  # plinth
         _box((d / 2, hw, w / 2), (0, 0, top - w / 2), CABINET_RGBA),  # top
-        _box((d / 2, w / 2, (top - g.plinth) / 2), (0, hw - w / 2, (top + g.plinth) / 2), CABINET_RGBA),  # sides
+        _box(
+            (d / 2, w / 2, (top - g.plinth) / 2), (0, hw - w / 2, (top + g.plinth) / 2), CABINET_RGBA
+        ),  # sides
         _box((d / 2, w / 2, (top - g.plinth) / 2), (0, -hw + w / 2, (top + g.plinth) / 2), CABINET_RGBA),
-        _box((w / 2, hw, (top - g.plinth) / 2), (-d / 2 + w / 2, 0, (top + g.plinth) / 2), CABINET_RGBA),  # back
+        _box(
+            (w / 2, hw, (top - g.plinth) / 2), (-d / 2 + w / 2, 0, (top + g.plinth) / 2), CABINET_RGBA
+        ),  # back
     ]
     for k in (1, 2):  # shelves between the slots
         shell.append(_box((d / 2, hw, w / 4), (0, 0, g.plinth + k * g.slot), CABINET_RGBA))

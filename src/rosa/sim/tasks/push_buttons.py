@@ -1,7 +1,7 @@
 """push_buttons: "push the red button, then the green button" (RLBench's push_buttons).
 
 Three round push buttons stand on the table, each a grey housing with a coloured cap on a vertical
-``slide`` joint. The caps *latch*: dry friction on the joint holds a pressed cap down, flush with
+``slide`` joint. The caps *latch*: a gravity-compensated cap with dry friction on its joint stays down when pressed, flush with
 its housing, so which buttons are done stays visible in the image (a policy without memory can
 see its progress). A cap counts as pressed once it is :data:`PRESSED` below its rest height.
 
@@ -53,14 +53,18 @@ def _sequences() -> tuple[str, ...]:
 
 
 def button_xml(k: int) -> str:
-    """Button ``k``: a mocap housing (placed per seed) with the cap on a latching slide joint."""
+    """Button ``k``: a mocap housing (placed per seed) with the cap on a latching slide joint.
+
+    The cap is gravity-compensated and its joint has dry friction, so it stays wherever the
+    fingers leave it (dry friction alone creeps under a light body's weight in MuJoCo's soft model).
+    """
     z_cap = CAP_TOP - CAP_HALF
     return (
         f'<body name="button{k}" mocap="true" pos="0.5 0 0">'
         f'<geom class="fixture" type="cylinder" size="{HOUSING_R} {HOUSING_H / 2}" pos="0 0 {HOUSING_H / 2}" '
         f'rgba="0.35 0.35 0.38 1"/>'
-        f'<body name="button{k}_cap" pos="0 0 {z_cap}">'
-        f'<joint name="button{k}_press" type="slide" axis="0 0 1" range="{-TRAVEL} 0" frictionloss="1.5" damping="2" '
+        f'<body name="button{k}_cap" pos="0 0 {z_cap}" gravcomp="1">'
+        f'<joint name="button{k}_press" type="slide" axis="0 0 1" range="{-TRAVEL} 0" frictionloss="0.5" damping="2" '
         f'armature="0.01"/>'
         f'<geom name="button{k}_cap" class="object" type="cylinder" size="{CAP_R} {CAP_HALF}" rgba="1 1 1 1" '
         f'density="400"/>'
@@ -80,7 +84,7 @@ class PushButtons(Task):
             "press the {seq_the_button}",
             "push {seq_plain}",
             "press the buttons in this order: {seq_list}",
-            "{seq_plain} buttons",
+            "buttons: {seq_plain}",
         )
     }
 

@@ -24,7 +24,15 @@ from collections.abc import Iterator
 import numpy as np
 
 from rosa.core import wrap_angle
-from rosa.sim.tasks.base import FINGERTIP_BELOW_TCP, PRE_GRASP_HEIGHT, Task, grasp_height, grasp_yaw, register, top_down
+from rosa.sim.tasks.base import (
+    FINGERTIP_BELOW_TCP,
+    PRE_GRASP_HEIGHT,
+    Task,
+    grasp_height,
+    grasp_yaw,
+    register,
+    top_down,
+)
 from rosa.sim.tasks.open_drawer import (
     CABINET,
     DRAWERS,
@@ -53,7 +61,9 @@ PLACE_DOWN = np.deg2rad(65.0)  # tool axis below the horizontal while placing (l
 def item_in_drawer(sim, which: str) -> bool:
     """The item's centre inside ``which`` drawer's box (checked in the drawer's frame)."""
     x_min, x_max, y_half, floor = GEOM.interior()
-    rel = sim.body_mat(f"{which}_drawer").T @ (sim.body_pos(ITEM) + [0, 0, ITEM_HALF] - sim.body_pos(f"{which}_drawer"))
+    rel = sim.body_mat(f"{which}_drawer").T @ (
+        sim.body_pos(ITEM) + [0, 0, ITEM_HALF] - sim.body_pos(f"{which}_drawer")
+    )
     return bool(x_min < rel[0] < x_max and abs(rel[1]) < y_half and floor < rel[2] < floor + 0.022 + 0.03)
 
 

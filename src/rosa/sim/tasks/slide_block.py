@@ -1,6 +1,6 @@
 """slide_block: "slide the block to the {colour} target" (RLBench's slide_block_to_color_target).
 
-A 4.5 cm cube and four flat coloured target squares (red, green, blue, yellow; 9 cm sides) lie on
+A 4.5 cm cube and four flat coloured target squares (red, green, blue, yellow; 8 cm sides) lie on
 the table. The block must be *pushed* onto the named square: the expert closes the gripper, lowers
 it behind the block (opposite the target), pushes through the block's centre towards the target's
 centre with the fingers' broad side, lifts, and repeats a corrective push (from the block's actual
@@ -35,7 +35,7 @@ COLOURS: dict[str, tuple[float, float, float]] = {
 }
 BLOCK = "block"
 BLOCK_HALF = 0.0225
-TARGET_HALF = 0.045
+TARGET_HALF = 0.04
 PUSH_Z = FINGERTIP_BELOW_TCP + 0.008  # TCP height while pushing: fingertips 8 mm above the table
 PUSHER_HALF = 0.012  # closed fingers' half thickness along the push
 ON_TARGET = 0.015  # the expert re-pushes while the block is further than this from the centre
@@ -109,7 +109,7 @@ class SlideBlock(Task):
     def reset(self, sim, rng: np.random.Generator) -> None:
         self.lifted = False
         n_extra = len(DISTRACTORS) if self.variant == "distractors" else 0
-        while True:  # distractors must stay clear of the push corridor; resampling is deterministic
+        for _ in range(200):  # distractors must stay clear of the push corridor; resampling is deterministic
             xy = sample_layout(rng, [0.045] + [TARGET_HALF * 1.42] * 4 + [0.035] * n_extra, gap=0.015)
             order = rng.permutation(len(COLOURS))
             colours = [list(COLOURS)[i] for i in order]
@@ -117,6 +117,10 @@ class SlideBlock(Task):
             d = (target_xy - xy[0]) / max(float(np.linalg.norm(target_xy - xy[0])), 1e-9)
             if all(_segment_distance(p, xy[0] - 0.07 * d, target_xy) > 0.075 for p in xy[5:]):
                 break
+        else:
+            raise ValueError(
+                "slide_block: could not keep the distractors clear of the push path in 200 layouts"
+            )
         sim.set_free_pose(BLOCK, [xy[0][0], xy[0][1], 0.0005], yaw=float(rng.uniform(-np.pi, np.pi)))
         for c, p in zip(colours, xy[1:5], strict=True):
             mid = sim.model.body_mocapid[sim.body_id(_target_name(c))]
