@@ -66,6 +66,7 @@ def test_collect_demos_two_tasks(tmp_path) -> None:
     assert ds[0]["image"].size == (SIZE, SIZE)
 
 
+@pytest.mark.slow
 def test_collect_states_kill_resume_and_workers(tmp_path) -> None:
     """States for two tasks; then the same collection run as a CLI subprocess with 2 workers, killed (SIGKILL, whole
     process group) after its first finished shard and resumed with 1 worker, equals the uninterrupted run."""

@@ -123,6 +123,7 @@ def collect_states_cmd(
     tasks: str = typer.Option(None, "--tasks", help="Comma-separated tasks whose scenes to use (relevant only)."),
     image_size: int = typer.Option(128, "--image-size"),
     on_push: str = typer.Option("reset", "--on-push", help="When a motion moves an object: reset or keep."),
+    motion: str = typer.Option("teleport", "--motion", help="teleport (set the checked IK solution) or move (controller)."),
     workers: int = typer.Option(1, "--workers", help="Parallel worker processes (output does not depend on it)."),
 ) -> None:
     """Random safe motions in task (or irrelevant) scenes; store image + current state samples."""
@@ -139,6 +140,7 @@ def collect_states_cmd(
             out=str(out),
             image_size=image_size,
             on_push=on_push,
+            motion=motion,
             workers=workers,
             **kwargs,
         )
@@ -147,4 +149,7 @@ def collect_states_cmd(
         fail(str(e))
     meta = read_meta(path)
     c = meta["collection"]
-    typer.echo(f"wrote {path}: {meta['counts']['num_samples']} state samples from {num_scenes} scenes; {c}")
+    typer.echo(
+        f"wrote {path}: {meta['counts']['num_samples']} state samples from {num_scenes} {scenes} scenes "
+        f"(shortfall {c['shortfall']}); {c['totals']}"
+    )

@@ -52,15 +52,15 @@ FINGER_OPEN_DISTANCE = 0.04  # m between the fingers (fully open = 0.08): above 
 class WorkspaceConfig:
     """Where random states are drawn: a TCP position box (base frame, m) and orientation ranges (rad).
 
-    Defaults cover the camera-framed table region the tasks use and the heights their experts visit,
-    with moderate tilts (|roll|, |pitch| <= 0.35) and any gripper yaw (a parallel gripper is symmetric
-    under a half turn, so yaw in [-pi/2, pi/2) covers every grasp direction).
+    Defaults cover the camera-framed table region the tasks use and the heights their experts visit, tilts
+    up to 0.35 rad plus the forward pitch (~0.7 rad) the drawer experts pull with, and any gripper yaw (a
+    parallel gripper is symmetric under a half turn, so yaw in [-pi/2, pi/2) covers every grasp direction).
     """
 
     low: tuple[float, float, float] = (0.30, -0.25, 0.06)
     high: tuple[float, float, float] = (0.68, 0.25, 0.35)
     roll: tuple[float, float] = (-0.35, 0.35)
-    pitch: tuple[float, float] = (-0.35, 0.35)
+    pitch: tuple[float, float] = (-0.35, 0.8)
     yaw: tuple[float, float] = (-np.pi / 2, np.pi / 2)
     p_open: float = 0.5
 

@@ -148,7 +148,7 @@ def save_dataset(ds: datasets.Dataset, out_dir: str | os.PathLike, meta: dict | 
         "provenance": provenance(),
         "created_unix": time.time(),
     }
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out) as tmp, _quiet_datasets():
         ds.save_to_disk(str(tmp / DATA_DIR))
         atomic_write_json(tmp / META_FILE, full)
     return out

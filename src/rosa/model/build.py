@@ -118,8 +118,39 @@ def _tiny_lm(cfg: ModelConfig, tokenizer: PreTrainedTokenizerBase) -> Qwen2ForCa
     return Qwen2ForCausalLM(qc)
 
 
-def _init_new_token_rows(model: LlavaForConditionalGeneration, old_len: int, new_ids: Sequence[int]) -> None:
-    """Give appended tokens the mean embedding of the existing vocabulary (a neutral start)."""
+def ordinal_code(bins: int, dim: int) -> torch.Tensor:
+    """``(bins, dim)`` unit-variance Fourier code of the bin index: row ``i`` is ``[cos(w_k i), sin(w_k i)]`` with
+    ``w_k = pi k / (bins - 1)``, k = 1..dim/2. Dot products depend only on ``|i - j|`` and peak at ``i == j``, so
+    nearby bins are similar and far ones are not."""
+    k = torch.arange(1, dim // 2 + 1, dtype=torch.float64)
+    ang = torch.arange(bins, dtype=torch.float64)[:, None] * (torch.pi * k / max(bins - 1, 1))[None]
+    code = torch.cat([torch.cos(ang), torch.sin(ang)], dim=1) * (2**0.5)
+    if code.shape[1] < dim:  # odd dim
+        code = torch.cat([code, torch.zeros(bins, dim - code.shape[1], dtype=code.dtype)], dim=1)
+    return code.float()
+
+
+def _init_action_rows(
+    model: LlavaForConditionalGeneration, action_ids: Sequence[int], how: str, reference: int | None = None
+) -> None:
+    """Initialise the ``<act_i>`` rows of the input (and, if untied, output) embeddings.
+
+    ``reference``: rows ``[0, reference)`` are an existing (pretrained) vocabulary; new rows start at its mean
+    (plus the ordinal code at its spread). Without it (a from-scratch LM) the code alone, at the init's scale.
+    """
+    idx = torch.as_tensor(list(action_ids))
+    with torch.no_grad():
+        for emb in {model.get_input_embeddings().weight, model.get_output_embeddings().weight}:
+            old = emb[:reference] if reference else emb
+            base = old.mean(0, keepdim=True) if reference else torch.zeros_like(emb[:1])
+            rows = base.expand(len(idx), -1).clone()
+            if how == "ordinal":
+                rows += ordinal_code(len(idx), emb.shape[1]).to(emb) * old.std()
+            emb[idx] = rows.to(emb.dtype)
+
+
+def _init_other_new_rows(model: LlavaForConditionalGeneration, old_len: int, new_ids: Sequence[int]) -> None:
+    """Appended non-action tokens (<image>, <pad>) start at the mean embedding of the existing vocabulary."""
     if not new_ids:
         return
     idx = torch.tensor(sorted(new_ids))
@@ -129,18 +160,21 @@ def _init_new_token_rows(model: LlavaForConditionalGeneration, old_len: int, new
 
 
 def _extend_vocab(
-    model: LlavaForConditionalGeneration, tokenizer: PreTrainedTokenizerBase, bins: int
+    model: LlavaForConditionalGeneration, tokenizer: PreTrainedTokenizerBase, bins: int, action_init: str
 ) -> None:
     """Append ROSA's tokens to a pretrained vocabulary and resize the embeddings; old ids are untouched."""
     old_len = len(tokenizer)
     add_rosa_tokens(tokenizer, bins)
-    new_ids = list(range(old_len, len(tokenizer)))
+    new_ids = set(range(old_len, len(tokenizer)))
     rows = model.get_input_embeddings().weight.shape[0]
     # Checkpoints often pad the embedding matrix beyond the tokenizer (Qwen2.5: 152064 rows, 151665 tokens);
     # never shrink it, only grow it when the new ids do not fit.
     if len(tokenizer) > rows:
         model.resize_token_embeddings(len(tokenizer), mean_resizing=False)
-    _init_new_token_rows(model, old_len, new_ids)
+    actions = [int(i) for i in SpecialIds.of(tokenizer, bins).actions]
+    _init_other_new_rows(model, old_len, sorted(new_ids - set(actions)))
+    if new_ids & set(actions):  # a checkpoint that already has the action tokens keeps their trained rows
+        _init_action_rows(model, actions, action_init, reference=old_len)
 
 
 def _assemble(
@@ -210,7 +244,7 @@ def build_vla(
     if cfg.llava_id is not None:
         model = LlavaForConditionalGeneration.from_pretrained(cfg.llava_id, dtype=dtype)
         tokenizer = AutoTokenizer.from_pretrained(cfg.llava_id)
-        _extend_vocab(model, tokenizer, cfg.bins)
+        _extend_vocab(model, tokenizer, cfg.bins, cfg.action_embedding_init)
         ids = SpecialIds.of(tokenizer, cfg.bins)
         model.config.image_token_id = ids.image
         model.config.vision_feature_layer = cfg.vision_feature_layer
@@ -228,9 +262,11 @@ def build_vla(
         ids_before = len(tokenizer)
         model = _assemble(cfg, vision, lm, image_token_id=0)
         if cfg.lm_id:
-            _extend_vocab(model, tokenizer, cfg.bins)
+            _extend_vocab(model, tokenizer, cfg.bins, cfg.action_embedding_init)
         elif len(tokenizer) != ids_before:
             raise RuntimeError("build_vla: tiny tokenizer changed size during assembly")
+        elif cfg.action_embedding_init == "ordinal":
+            _init_action_rows(model, SpecialIds.of(tokenizer, cfg.bins).actions.tolist(), "ordinal")
         model.config.image_token_id = SpecialIds.of(tokenizer, cfg.bins).image
     if model.get_input_embeddings().weight.shape[0] < len(tokenizer):
         raise RuntimeError("build_vla: embedding matrix smaller than the tokenizer")

@@ -87,6 +87,10 @@ class ModelConfig:
     vision_feature_select_strategy: Literal["default", "full"] = "full"
     projector_act: str = "gelu"
     bins: int = 256
+    # "ordinal": the <act_i> embeddings start as a Fourier code of i, so neighbouring bins start out similar and
+    # a hidden state can point at a *place* on the bin axis (the LM head is tied for tiny presets); "mean": all
+    # start at the mean embedding (for pretrained LMs, on top of it either way).
+    action_embedding_init: Literal["ordinal", "mean"] = "ordinal"
     freeze_vision: bool = False
     lora: LoraSettings | None = None
     dtype: Literal["float32", "bfloat16", "float16"] = "float32"
@@ -103,6 +107,10 @@ class ModelConfig:
             raise ValueError("ModelConfig: Image-BC uses the keypoint CNN tower; set tower='keypoint'")
         if self.image_size < 16:
             raise ValueError(f"ModelConfig.image_size: expected >= 16 pixels, got {self.image_size}")
+        if self.action_embedding_init not in ("ordinal", "mean"):
+            raise ValueError(
+                f"ModelConfig.action_embedding_init: expected 'ordinal' or 'mean', got {self.action_embedding_init!r}"
+            )
         if self.bins < 2:
             raise ValueError(f"ModelConfig.bins: expected >= 2, got {self.bins}")
         if len(self.keypoint.channels) != len(self.keypoint.strides):

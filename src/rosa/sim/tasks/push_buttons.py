@@ -1,9 +1,10 @@
 """push_buttons: "push the red button, then the green button" (RLBench's push_buttons).
 
 Three round push buttons stand on the table, each a grey housing with a coloured cap on a vertical
-``slide`` joint. The caps *latch*: a gravity-compensated cap with dry friction on its joint stays down when pressed, flush with
-its housing, so which buttons are done stays visible in the image (a policy without memory can
-see its progress). A cap counts as pressed once it is :data:`PRESSED` below its rest height.
+``slide`` joint. The caps *latch*: a gravity-compensated cap with dry friction on its joint stays
+down when pressed, 1.5 cm lower and just proud of its housing, so which buttons are done stays
+visible in the image (a policy without memory can see its progress). A cap counts as pressed
+once it is :data:`PRESSED` below its rest height.
 
 Variations: every ordered sequence of 1 to 3 distinct colours from red, green, blue, yellow,
 named by joining them with "_" (``red``, ``red_green``, ``blue_yellow_red``, ...; 40 in all). The
@@ -39,8 +40,8 @@ UNSEEN_COLOURS: dict[str, tuple[float, float, float]] = {"purple": (0.55, 0.2, 0
 N_BUTTONS = 3
 HOUSING_R, HOUSING_H = 0.032, 0.026
 CAP_R, CAP_HALF = 0.022, 0.01
-TRAVEL = 0.015  # cap travel; pressed flush with the housing top
-CAP_TOP = HOUSING_H - 0.001 + TRAVEL  # rest height of the cap top
+TRAVEL = 0.015  # cap travel
+CAP_TOP = HOUSING_H + 0.003 + TRAVEL  # rest height of the cap top; pressed, it stands 3 mm proud
 PRESSED = 0.009  # depth at which a press registers
 SEPARATOR = "_"
 
