@@ -34,6 +34,12 @@ def test_eval_seeds_are_disjoint_from_training_seeds():
     with pytest.raises(ValueError, match="reserved for evaluation"):
         check_train_seed(min(seeds))
     assert check_train_seed(EVAL_SEED_START - 1) == EVAL_SEED_START - 1
+    # Every layout seed the collectors derive stays on the training side.
+    from rosa.data.episodes import derive_seed
+
+    derived = [derive_seed(base, task, slot, attempt) for base in (0, 7, 2**40) for task in ("pick_place", "a")
+               for slot in range(50) for attempt in range(3)]
+    assert max(derived) < EVAL_SEED_START and not seeds & set(derived)
 
 
 def test_resume_after_kill_runs_no_episode_twice(tmp_path):

@@ -3,6 +3,7 @@ from safetensors.torch import load_file
 from transformers import AutoTokenizer
 
 from rosa.model import build_vla, get_preset
+from rosa.model.build import ordinal_code
 from rosa.model.text import (
     IMAGE_TOKEN,
     SpecialIds,
@@ -53,11 +54,32 @@ def test_pretrained_lm_keeps_its_vocabulary_and_gets_256_appended_ids(tmp_path):
     assert len(tok) == n_old + 256 + 2  # <image>, 256 actions, <pad>
     emb = model.get_input_embeddings().weight
     assert emb.shape[0] >= len(tok) and model.config.text_config.vocab_size == emb.shape[0]
-    # Old rows are untouched (input and untied output embeddings); new rows start at the old mean.
-    torch.testing.assert_close(emb[:n_old], old_emb["model.embed_tokens.weight"][:n_old])
+    # Old rows are untouched (input and untied output embeddings); new rows start at the old mean (+ the
+    # ordinal code of the bin index at the old rows' spread, by default).
+    old_in = old_emb["model.embed_tokens.weight"][:n_old]
+    torch.testing.assert_close(emb[:n_old], old_in)
     torch.testing.assert_close(model.lm_head.weight[:n_old], old_emb["lm_head.weight"][:n_old])
-    torch.testing.assert_close(emb[ids.actions[0]], old_emb["model.embed_tokens.weight"][:n_old].mean(0))
+    torch.testing.assert_close(emb[ids.image], old_in.mean(0))
+    code = ordinal_code(256, emb.shape[1]) * old_in.std()
+    torch.testing.assert_close(emb[ids.actions], old_in.mean(0) + code)
     assert torch.isfinite(model(**processor(rows(2))).loss)
+    plain, p2 = build_vla(get_preset("xs").replace(lm_id=str(lm_dir), action_embedding_init="mean"), bounds())
+    torch.testing.assert_close(plain.get_input_embeddings().weight[p2.ids.actions[7]], old_in.mean(0))
+
+
+def test_ordinal_action_embeddings_make_neighbouring_bins_similar():
+    code = ordinal_code(256, 64)
+    assert torch.allclose(code.pow(2).mean(), torch.tensor(1.0), atol=1e-3)
+    sim = code @ code.T
+    assert (sim.diagonal() >= sim.max(1).values - 1e-4).all()  # each bin is most similar to itself
+    assert sim[100, 101] > sim[100, 103] > 2 * sim[100, 200].abs()
+    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    rows_ = model.get_input_embeddings().weight[processor.ids.actions]
+    torch.testing.assert_close(rows_ / rows_.std(), code_of(rows_.shape[1]) / code_of(rows_.shape[1]).std())
+
+
+def code_of(dim: int) -> torch.Tensor:
+    return ordinal_code(256, dim)
 
 
 def test_pretrained_lm_with_padded_embeddings_is_not_shrunk(tmp_path):

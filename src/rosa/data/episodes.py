@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from rosa.core import GRIPPER_DIM, Sample, euler_to_mat, rotation_angle_between
+from rosa.core import EVAL_SEED_START, GRIPPER_DIM, Sample, euler_to_mat, rotation_angle_between
 from rosa.data.keyframes import DEFAULT_EPS, PERACT_DELTA, extract_keyframes, extract_keyframes_peract
 
 KEYFRAME_METHODS = ("alg1", "peract")
@@ -195,9 +195,13 @@ def _check_demo_config(cfg: DemoCollectionConfig) -> None:
 
 
 def derive_seed(*parts: int | str) -> int:
-    """A 31-bit seed from a base seed and names/indices (names hashed stably with crc32)."""
+    """A training-side seed from a base seed and names/indices (names hashed stably with crc32).
+
+    It is always below :data:`rosa.core.EVAL_SEED_START` (a 30-bit value), so no collected layout
+    can ever be an evaluation episode's.
+    """
     ints = [zlib.crc32(p.encode()) if isinstance(p, str) else int(p) for p in parts]
-    return int(np.random.SeedSequence(ints).generate_state(1)[0] & 0x7FFFFFFF)
+    return int(np.random.SeedSequence(ints).generate_state(1)[0] % EVAL_SEED_START)
 
 
 _ENVS: dict[tuple, Any] = {}
