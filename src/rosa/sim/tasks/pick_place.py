@@ -28,6 +28,7 @@ class Item:
     radius: float  # footprint radius for layout sampling (m)
     height: float  # resting height of its top (m)
     grasp_yaw: float = 0.0  # tool yaw relative to the body's yaw for a grasp across its width
+    half_width: float = 0.03  # extent across the grasp's tool x axis (what two items side by side need)
 
 
 @dataclass(frozen=True)
@@ -64,15 +65,18 @@ ITEMS: dict[str, Item] = {
         '<geom type="sphere" size="0.007" pos="0.068 0.027 0.019" rgba="0.35 0.25 0.1 1" class="visual"/>',
         radius=0.074,
         height=0.038,
+        half_width=0.03,
     ),
     "strawberry": Item(
         "strawberry",
-        # A sphere on a short flat-bottomed cylinder: round to look at, but it does not roll away.
-        '<geom class="object" type="sphere" size="0.025" pos="0 0 0.026" rgba="0.85 0.08 0.12 1"/>'
-        '<geom class="object" type="cylinder" size="0.019 0.008" pos="0 0 0.008" rgba="0.85 0.08 0.12 1"/>'
-        '<geom class="visual" type="cylinder" size="0.014 0.003" pos="0 0 0.05" rgba="0.15 0.6 0.15 1"/>',
+        # An upright ellipsoid on a short flat foot: it stands instead of rolling, and its widest
+        # section is level with the lowest grasp the fingertips allow, so it hangs straight when held.
+        '<geom class="object" type="ellipsoid" size="0.024 0.024 0.034" pos="0 0 0.037" rgba="0.85 0.08 0.12 1"/>'
+        '<geom class="object" type="cylinder" size="0.017 0.006" pos="0 0 0.006" rgba="0.85 0.08 0.12 1"/>'
+        '<geom class="visual" type="cylinder" size="0.013 0.003" pos="0 0 0.071" rgba="0.15 0.6 0.15 1"/>',
         radius=0.03,
-        height=0.05,
+        height=0.071,
+        half_width=0.024,
     ),
     # Starfruit: two square prisms turned 45 degrees, an eight-pointed star in plan view.
     "starfruit": Item(
@@ -81,12 +85,14 @@ ITEMS: dict[str, Item] = {
         '<geom class="object" type="box" size="0.023 0.023 0.02" pos="0 0 0.02" euler="0 0 0.7854" rgba="0.72 0.86 0.22 1"/>',
         radius=0.036,
         height=0.04,
+        half_width=0.033,
     ),
     "cube": Item(
         "cube",
         '<geom class="object" type="box" size="0.025 0.025 0.025" pos="0 0 0.025" rgba="0.22 0.42 0.88 1"/>',
         radius=0.038,
         height=0.05,
+        half_width=0.036,
     ),
 }
 
@@ -142,8 +148,9 @@ def inside(sim, item: str, container: Container) -> bool:
     return horiz_ok and rel[2] < container.top + 0.01
 
 
-def pick_and_place(sim, item: Item, container: Container, place_xy=None) -> Iterator[np.ndarray]:
-    """Keyframes: above the item, down and close, lift, over the container, open."""
+def pick_and_place(sim, item: Item, container: Container, place_xy=None, place_yaw=None) -> Iterator[np.ndarray]:
+    """Keyframes: above the item, down and close, lift, over the container (turned to ``place_yaw``),
+    down, open, up."""
     p = sim.body_pos(item.name)
     yaw = sim.body_yaw(item.name) + item.grasp_yaw
     z = grasp_height(item.height, item.height / 2)
@@ -153,6 +160,10 @@ def pick_and_place(sim, item: Item, container: Container, place_xy=None) -> Iter
     c = sim.body_pos(container.name) if place_xy is None else np.array([*place_xy, 0.0])
     # Lower until the item's bottom clears the rim by 2 cm (TCP sits z above the item's bottom).
     release_z = container.top + z + 0.02
+    yaw = yaw if place_yaw is None else place_yaw
+    # Over the drop point at carrying height first, then straight down: a diagonal descent would
+    # sweep the carried item through whatever already stands in the container.
+    yield top_down([c[0], c[1], z + 0.16], yaw, 0.0)
     yield top_down([c[0], c[1], release_z], yaw, 0.0)
     yield top_down([c[0], c[1], release_z], yaw, 1.0)
     yield top_down([c[0], c[1], release_z + 0.1], yaw, 1.0)

@@ -80,13 +80,24 @@ class PushButtons(Task):
     unseen_variants = ("distractor_button",)
     max_steps = 12
     templates = {
-        "*": (
-            "push the {seq_the_button}",
-            "press the {seq_the_button}",
-            "push {seq_plain}",
-            "press the buttons in this order: {seq_list}",
-            "buttons: {seq_plain}",
+        v: (
+            (
+                "push the {seq_the_button}",
+                "press the {seq_the_button}",
+                "push {seq_plain}",
+                "press the buttons in this order: {seq_list}",
+                "buttons: {seq_plain}",
+            )
+            if SEPARATOR in v
+            else (
+                "push the {seq_the_button}",
+                "press the {seq_the_button}",
+                "push the {seq_plain} one",
+                "press the button that is {seq_plain}",
+                "{seq_plain} button",
+            )
         )
+        for v in _sequences()
     }
 
     def __init__(self, variation: str, variant: str | None = None) -> None:

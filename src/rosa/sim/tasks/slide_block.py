@@ -1,6 +1,6 @@
 """slide_block: "slide the block to the {colour} target" (RLBench's slide_block_to_color_target).
 
-A 4.5 cm cube and four flat coloured target squares (red, green, blue, yellow; 8 cm sides) lie on
+A 5 cm cube and four flat coloured target squares (red, green, blue, yellow; 8 cm sides) lie on
 the table. The block must be *pushed* onto the named square: the expert closes the gripper, lowers
 it behind the block (opposite the target), pushes through the block's centre towards the target's
 centre with the fingers' broad side, lifts, and repeats a corrective push (from the block's actual
@@ -34,13 +34,13 @@ COLOURS: dict[str, tuple[float, float, float]] = {
     "yellow": (0.95, 0.85, 0.12),
 }
 BLOCK = "block"
-BLOCK_HALF = 0.0225
+BLOCK_HALF = 0.025
 TARGET_HALF = 0.04
 PUSH_Z = FINGERTIP_BELOW_TCP + 0.008  # TCP height while pushing: fingertips 8 mm above the table
 PUSHER_HALF = 0.012  # closed fingers' half thickness along the push
 ON_TARGET = 0.015  # the expert re-pushes while the block is further than this from the centre
 BLOCK_TABLE_FRICTION = 0.3
-LIFTED = 0.02  # block bottom above the table by this much counts as picked up
+LIFTED = 0.02  # block centre this much above its resting height counts as picked up
 DISTRACTORS = {
     "mug": '<geom class="object" type="cylinder" size="0.028 0.035" pos="0 0 0.035" rgba="0.9 0.9 0.92 1"/>',
     "can": '<geom class="object" type="cylinder" size="0.022 0.045" pos="0 0 0.045" rgba="0.55 0.2 0.6 1"/>',
@@ -134,7 +134,8 @@ class SlideBlock(Task):
         return (sim.body_pos(BLOCK) - sim.body_pos(_target_name(self.variation)))[:2]
 
     def success(self, sim) -> bool:
-        z = sim.body_pos(BLOCK)[2]
+        # Height of the block's centre above its resting height (the same whichever face it rests on).
+        z = float(sim.data.geom_xpos[sim.geom_id(f"{BLOCK}_geom")][2]) - BLOCK_HALF
         self.lifted = self.lifted or z > LIFTED
         on = bool(np.all(np.abs(self._offset(sim)) < TARGET_HALF))
         return on and not self.lifted and z < 0.005 and not sim.grasped(BLOCK)

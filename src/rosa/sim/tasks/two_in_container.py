@@ -1,8 +1,9 @@
 """two_in_container: long-horizon "put the {first} and the {second} in the {container}".
 
 The paper's *Banana and Strawberry in Bowl*, widened to other fruit pairs. The expert moves the
-first-named item, then the second, dropping them at opposite offsets (3 cm each side of the
-centre, across the first item's width) so they don't land on each other. Success: both inside the
+first-named item, then the second, dropping them on opposite sides of the centre along the line
+that the second release's fingers do *not* open along (so opening them cannot knock the first item),
+with the first item turned lengthwise across that line. Success: both inside the
 container and neither held. Held-out variant ``unseen_container`` swaps the container for a box.
 
 Layout per seed: container and both items at non-overlapping uniform positions in the workspace,
@@ -76,7 +77,11 @@ class TwoInContainer(Task):
     def expert(self, sim) -> Iterator[np.ndarray]:
         first, second = self.items
         c = sim.body_pos(self.container.name)[:2]
-        yaw = sim.body_yaw(first.name) + first.grasp_yaw
-        across = np.array([-np.sin(yaw), np.cos(yaw)])  # the carried first item's width direction
-        yield from pick_and_place(sim, first, self.container, place_xy=c + 0.03 * across)
-        yield from pick_and_place(sim, second, self.container, place_xy=c - 0.035 * across)
+        yaw2 = sim.body_yaw(second.name) + second.grasp_yaw
+        along = np.array([np.cos(yaw2), np.sin(yaw2)])  # tool x of the second grasp: fingers open across it
+        # The first item's long axis (tool x) goes across `along`: it then only needs its width there.
+        gap = 0.0075  # each side of the centre: 1.5 cm between the two items
+        yield from pick_and_place(
+            sim, first, self.container, place_xy=c + (first.half_width + gap) * along, place_yaw=yaw2 + np.pi / 2
+        )
+        yield from pick_and_place(sim, second, self.container, place_xy=c - (second.half_width + gap) * along)
