@@ -53,6 +53,8 @@ def demo_cmd(
     epochs: int = typer.Option(None, "--epochs", help="Training epochs for both arms."),
     preset: str = typer.Option("xs", "--preset", help="Model preset."),
     init: str = typer.Option("pretrained", help="'pretrained' (the tiny VLM) or 'random'."),
+    image_size: int = typer.Option(None, "--image-size", help="Front camera size in px (default 96)."),
+    ratio: float = typer.Option(None, "--ratio", help="ROSA's state:action ratio (default 0.25 = 1:4)."),
     state_scenes: int = typer.Option(None, help="Relevant scenes for robot-state data."),
     samples_per_scene: int = typer.Option(None, help="Robot-state samples per scene."),
     pretrain_scenes: int = typer.Option(None, help="Scenes for the VLM pretraining data."),
@@ -73,6 +75,7 @@ def demo_cmd(
         "demos_per_task": demos_per_task, "epochs": epochs, "state_scenes": state_scenes,
         "samples_per_scene": samples_per_scene, "pretrain_scenes": pretrain_scenes,
         "pretrain_epochs": pretrain_epochs, "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
+        "image_size": image_size, "ratio": ratio,
     }
     defaults = {f.name: f.default for f in fields(DemoConfig)}
     kw = {k: (v if v is not None else defaults[k]) for k, v in given.items()}

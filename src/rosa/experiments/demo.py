@@ -118,7 +118,10 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
         f"scenes at state:action = {cfg.ratio:g}. Closed-loop: {cfg.eval_episodes} episodes per task x "
         f"{cfg.eval_repeats} repeat(s) on fixed evaluation seeds, at most 25 keyframe steps."
     )
-    rep.text(f"Data: demos {json.dumps(nd)}; states {json.dumps(ns)}.")
+    rep.text(
+        f"Data: {nd.get('num_samples', '?')} action samples ({_by_task(nd)}) and a pool of "
+        f"{ns.get('num_samples', '?')} robot-state samples."
+    )
     rep.heading("Success rate (%)")
     headers = ["method", *tasks, "average"]
     rows = []
@@ -165,8 +168,23 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
     rep.heading("Timing (seconds, this run; 0 = reused from an earlier run)")
     rep.table(["stage", "seconds"], [[k, f"{v:.0f}"] for k, v in timings.items()])
     rep.heading("Reproduce")
-    rep.code(
-        f"rosa demo --out {cfg.out} --tasks {','.join(tasks)} --demos-per-task {cfg.demos_per_task} "
-        f"--epochs {cfg.epochs} --preset {cfg.preset} --seed {cfg.seed}"
-    )
+    rep.code(reproduce_command(cfg))
     rep.write(out)
+
+
+def _by_task(counts: dict) -> str:
+    return ", ".join(f"{t}: {n}" for t, n in sorted(counts.get("by_task", {}).items()))
+
+
+def reproduce_command(cfg: DemoConfig) -> str:
+    """The ``rosa demo`` command line that gives ``cfg`` (only the options that differ from the defaults)."""
+    from dataclasses import fields
+
+    parts = ["rosa demo"]
+    for f in fields(DemoConfig):
+        v = getattr(cfg, f.name)
+        if f.name in ("progress", "workers") or (v == f.default and f.name != "out"):
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        parts.append(f"{flag} {','.join(v) if isinstance(v, tuple) else v}")
+    return " ".join(parts)

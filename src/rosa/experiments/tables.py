@@ -15,7 +15,7 @@ Method (see the README for the reasoning):
 * Image-BC is the non-VLA reference where the paper's tables have non-VLA rows.
 
 Outputs: ``results/<experiment>/results.json``, ``table.md`` (paper numbers in adjacent columns) and
-PNG plots. Stage outputs are cached under ``results/<experiment>/work`` (and reused across runs).
+PNG plots. Stage outputs are cached under ``results/work[-<scale>]``, shared by all experiments and runs.
 """
 
 from __future__ import annotations
@@ -98,7 +98,9 @@ class Experiment:
         self.name, self.scale = name, scale
         suffix = "" if scale.name == "default" else f"-{scale.name}"
         self.out = Path(results_root) / f"{name}{suffix}"
-        self.ws = Workspace(self.out / "work", workers=workers, progress=progress)
+        # One workspace per scale, shared by all experiments: the ratio, scene and probe studies reuse
+        # the same baseline and ROSA runs, and every dataset is collected once.
+        self.ws = Workspace(Path(results_root) / f"work{suffix}", workers=workers, progress=progress)
         self.pre = PretrainSpec("xs", scale.pretrain_scenes, scale.pretrain_epochs, 0)
         self.ev = EvalSpec(scale.tasks, scale.eval_episodes, scale.eval_repeats, workers=workers)
 
@@ -279,7 +281,7 @@ def probe(exp: Experiment) -> Path:
                                         seed=777, image_size=sc.image_size))
     models: dict[str, list[str]] = {"untrained": [], "VLM (pretrained)": [], "baseline": [], "ROSA": []}
     for s in sc.seeds:
-        untrained = exp.out / "work" / "untrained" / f"seed{s}"
+        untrained = exp.ws.root / "untrained" / f"seed{s}"
         if not (untrained / "config.json").exists():
             import torch
 

@@ -1,0 +1,54 @@
+"""`rosa demo` with a tiny budget runs end to end and writes a complete report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from rosa.cli import app
+from rosa.experiments.demo import DemoConfig, reproduce_command
+
+TINY = [
+    "--tasks", "pick_place", "--demos-per-task", "2", "--epochs", "1", "--state-scenes", "2",
+    "--samples-per-scene", "2", "--pretrain-scenes", "4", "--pretrain-epochs", "1", "--eval-episodes", "1",
+    "--eval-repeats", "1", "--workers", "1", "--no-progress",
+]
+
+
+def test_tiny_demo_writes_complete_report_and_reuses_stages(tmp_path):
+    out = tmp_path / "demo"
+    r = CliRunner().invoke(app, ["demo", "--out", str(out), *TINY])
+    assert r.exit_code == 0, r.output
+    md = (out / "report.md").read_text()
+    for needle in ("| baseline |", "| ROSA |", "success.png", "curves_baseline.png", "rollouts/rosa_pick_place.gif"):
+        assert needle in md
+    for f in ("report.html", "success.png", "curves_rosa.png", "rollouts/baseline_pick_place.gif", "demo.json"):
+        assert (out / f).stat().st_size > 0
+    record = json.loads((out / "demo.json").read_text())
+    assert set(record["results"]) == {"baseline", "rosa"}
+    assert 0.0 <= record["results"]["rosa"]["average"]["success_rate_mean"] <= 100.0
+    # Both arms are trained from the same pretrained VLM with the same seed; only ROSA sees states.
+    cfgs = {k: json.loads((Path(v) / "train_config.json").read_text())["config"] for k, v in record["runs"].items()}
+    assert cfgs["baseline"]["init"] == cfgs["rosa"]["init"] and cfgs["baseline"]["seed"] == cfgs["rosa"]["seed"]
+    assert cfgs["baseline"]["states"] == [] and cfgs["rosa"]["states"] and cfgs["rosa"]["ratio"] == 0.25
+    # A second run reuses every finished stage: no checkpoint or evaluation record is rewritten.
+    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.name in ("model.safetensors", "episodes.jsonl")}
+    assert len(stamps) >= 5  # pretrain + 2 runs (final and epoch checkpoints) + 2 evaluations
+    r2 = CliRunner().invoke(app, ["demo", "--out", str(out), *TINY])
+    assert r2.exit_code == 0, r2.output
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    assert json.loads((out / "demo.json").read_text())["results"] == record["results"]
+
+
+def test_reproduce_command_names_every_changed_option():
+    cfg = DemoConfig(out="o", tasks=("pick_place",), epochs=3, ratio=0.5)
+    cmd = reproduce_command(cfg)
+    assert "--tasks pick_place" in cmd and "--epochs 3" in cmd and "--ratio 0.5" in cmd and "--out o" in cmd
+    assert "--preset" not in cmd
+
+
+def test_bad_demo_config_is_a_clear_error(tmp_path):
+    r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "x"), "--ratio", "0"])
+    assert r.exit_code == 2 and "ratio" in r.output
