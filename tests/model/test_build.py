@@ -88,3 +88,25 @@ def test_freeze_vision():
 def test_wrong_arch_is_a_clear_error():
     with pytest.raises(ValueError, match="build_imagebc"):
         build_vla(get_preset("imagebc"), bounds())
+
+
+def test_the_answer_depends_on_the_image():
+    """Same instruction, different images and targets: fitting them needs the image to reach the LM through the
+    LLaVA path. (xs-clip: the keypoint tower of xs pools noise images to near-identical tokens and does not
+    separate these four within this budget -- see the model report.)"""
+    from rosa.policy import VLAPolicy
+
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs-clip"), bounds(), INSTRUCTIONS)
+    rs = [dict(r, instruction=INSTRUCTIONS[0]) for r in rows(4)]
+    batch = processor(rs)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    for _ in range(120):
+        loss = model(**batch).loss
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    got = VLAPolicy(model, processor).predict_bins([r["image"] for r in rs], [r["instruction"] for r in rs])
+    want = processor.action_tokenizer.encode(torch.stack([torch.as_tensor(r["target"]) for r in rs]).numpy())
+    assert len({tuple(w) for w in want.tolist()}) == 4
+    assert (got == want).mean() > 0.9, (got, want)

@@ -14,21 +14,4 @@ from rosa.cli.app import app
 
 
 def main() -> None:
-    _quiet_library_bars()
     app()
-
-
-def _quiet_library_bars() -> None:
-    """Our stages draw their own progress bars; the libraries' per-save/per-load bars only add noise."""
-    import os
-
-    os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
-    os.environ.setdefault("TRANSFORMERS_NO_ADVISORY_WARNINGS", "1")
-    try:
-        import datasets
-        import transformers
-
-        datasets.disable_progress_bars()
-        transformers.utils.logging.disable_progress_bar()
-    except ImportError:  # optional at this point; the commands that need them import them anyway
-        pass

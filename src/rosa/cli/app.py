@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import sys
+
 import typer
 
 app = typer.Typer(
@@ -14,6 +17,20 @@ sim_app = typer.Typer(help="Render scenes and run scripted experts.", no_args_is
 collect_app = typer.Typer(help="Collect expert demos and robot-state data.", no_args_is_help=True)
 data_app = typer.Typer(help="Inspect, mix, import and export datasets.", no_args_is_help=True)
 experiment_app = typer.Typer(help="Reproduce the paper's tables on our benchmark.", no_args_is_help=True)
+
+
+@app.callback()
+def _root() -> None:
+    """ROSA: collect robot-state and expert data, train LLaVA-style VLAs, evaluate closed-loop, deploy."""
+    # Our stages draw their own progress bars; the libraries' per-save/per-load bars only add noise.
+    os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")  # read when datasets is imported
+    if "datasets" in sys.modules:
+        sys.modules["datasets"].disable_progress_bars()
+    import transformers  # already imported by `import rosa` (the vision tower registers with it)
+
+    transformers.utils.logging.disable_progress_bar()
+
+
 app.add_typer(sim_app, name="sim")
 app.add_typer(collect_app, name="collect")
 app.add_typer(data_app, name="data")

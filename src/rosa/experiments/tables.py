@@ -71,7 +71,7 @@ class Scale:
 SCALES: dict[str, Scale] = {
     "tiny": Scale(
         "tiny", tasks=("pick_place",), ladder=(2, 4), base_demos=3, one_shot_tasks=("pick_place",), epochs=1,
-        seeds=(0,), eval_episodes=2, eval_repeats=1, state_scenes=4, scene_ladder=(2, 4), samples_per_scene=2,
+        seeds=(0,), eval_episodes=2, eval_repeats=1, state_scenes=4, scene_ladder=(2, 4), samples_per_scene=4,
         probe_scenes=4, probe_samples_per_scene=3, pretrain_scenes=8, pretrain_epochs=1, imagebc=True,
         random_init_row=False,
     ),

@@ -12,12 +12,14 @@ PAPER_LR = 2e-5
 """Full fine-tuning of a *pretrained* VLM (paper Sec. 3.3)."""
 
 TINY_RANDOM_INIT_LR = 1e-3
-"""Default for the tiny presets trained from random init (or from our own small pretrain stage).
+"""Default for the tiny presets trained from random init (or from our own small ``rosa pretrain`` stage).
 
-2e-5 is tuned for a 7B model that already knows vision and language; a few-million-parameter model
-starting from scratch barely moves at that rate within a CPU budget. Chosen by a sweep on pick-and-place
-(see the report of ``benchmarks/learn.py --lr-sweep``): 1e-3 gave the lowest held-out error of
-{2e-5, 1e-4, 3e-4, 1e-3, 3e-3} for the xs preset.
+2e-5 is tuned for a 7B model that already knows vision and language; a few-million-parameter model starting
+from scratch barely moves at that rate. Measured with ``benchmarks/learn.py --lr-sweep`` (xs, pick_place, 100
+demos, batch 16, seed 0): at 2e-5 the loss was still 5.49 after 50 steps (ln 256 = 5.55: chance), at 1e-3 it
+was 3.6 after 40. After 6 epochs (252 steps) 3e-4, 1e-3 and 3e-3 ended within 0.15 nats of each other
+(2.59 / 2.63 / 2.74), so that sweep does not separate them; 1e-3 (the middle of the flat range, fastest early
+descent) is the default. Pass ``lr`` to override.
 """
 
 DEFAULT_STATE_RATIO = 0.25

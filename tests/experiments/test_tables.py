@@ -1,0 +1,66 @@
+"""Every paper experiment at --scale tiny runs end to end and writes its outputs (structure, not numbers)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from rosa.cli import app
+from rosa.experiments.tables import EXPERIMENTS, PAPER, get_scale
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    root = tmp_path_factory.mktemp("results")
+    r = CliRunner().invoke(app, ["experiment", "all", "--scale", "tiny", "--results", str(root), "--workers", "1",
+                                 "--no-progress"])
+    assert r.exit_code == 0, r.output
+    return root
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_experiment_writes_results_table_and_paper_columns(results, name):
+    out = results / f"{name}-tiny"
+    data = json.loads((out / "results.json").read_text())
+    assert data["experiment"] == name and data["scale"]["name"] == "tiny"
+    assert data["paper"] == json.loads(json.dumps(PAPER[name]))
+    md = (out / "table.md").read_text()
+    assert md.startswith("# ") and "paper" in md.lower() and md.count("|") > 10
+    assert (out / "table.html").stat().st_size > 0
+
+
+def test_data_scale_reports_every_rung_with_prior_and_plot(results):
+    data = json.loads((results / "data-scale-tiny" / "results.json").read_text())
+    ladder = get_scale("tiny").ladder
+    assert [r["demos_per_task"] for r in data["rungs"]] == list(ladder)
+    for rung in data["rungs"]:
+        assert {"baseline", "rosa", "rosa_compute_matched", "imagebc", "prior_error"} <= set(rung)
+        assert rung["prior_error"]["mean_m"] > 0
+        assert len(rung["rosa"]["per_seed"]) == len(get_scale("tiny").seeds)
+    assert (results / "data-scale-tiny" / "sr_vs_demos.png").stat().st_size > 0
+
+
+def test_compute_matched_rosa_takes_the_baselines_steps(results):
+    work = results / "work-tiny" / "runs"
+
+    def steps(run):
+        rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines() if x.strip()]
+        return max(r.get("step", 0) for r in rows)
+
+    for n in get_scale("tiny").ladder:
+        base = [r for r in work.glob("baseline-*") if json.loads((r / "train_config.json").read_text())["config"]["data"]]
+        assert base
+    matched = sorted(work.glob("rosa-matched-*"))
+    assert matched
+    for m in matched:
+        cfg = json.loads((m / "train_config.json").read_text())["config"]
+        assert cfg["max_steps"] > 0 and steps(m) == cfg["max_steps"]
+
+
+def test_probe_compares_four_models(results):
+    data = json.loads((results / "probe-tiny" / "results.json").read_text())
+    assert set(data["probe"]) == {"untrained", "VLM (pretrained)", "baseline", "ROSA"}
+    for r in data["probe"].values():
+        assert 0.0 <= r["acc"][0] <= 1.0 and r["mse"][0] >= 0.0
