@@ -3,9 +3,11 @@
 A cabinet with top, middle and bottom drawers stands on the robot's left or right (chosen per seed)
 with its front turned towards the robot's centre line and partly towards the front camera, so both
 the drawer faces and their pulled-out state are visible. Each drawer slides on a ``slide`` joint and
-carries a vertical bar handle on stand-offs; the expert grasps the bar with the gripper pointing
-horizontally into the cabinet face (fingers closing sideways across the bar), pulls straight out
-along the slide axis, lets go and backs off.
+carries a vertical bar handle on stand-offs. The expert turns the gripper above the cabinet to
+point into the cabinet face, 50 deg below the horizontal (a level approach would sit on the Euler
+convention's gimbal lock, pitch = +-pi/2, and push the wrist out of reach), comes down onto the
+bar with the fingers straddling the handle line and closing sideways across it, pulls 15 cm straight
+out along the slide axis and lets go (4 keyframes).
 
 Variations: ``top``, ``middle``, ``bottom`` (which drawer to open). No held-out variants.
 

@@ -3,9 +3,10 @@
 The cabinet of :mod:`open_drawer` (same layout ranges: left or right of the robot, turned towards
 the centre line and the camera) with every drawer closed and a 4 cm block lying on its top. As in
 RLBench the drawer starts *closed*: the expert first opens the named drawer (grasp the handle,
-pull it 15 cm out, let go, back off upwards), then picks the block top-down, carries it over the
-pulled-out part of the drawer with the fingers closing along the cabinet face (so the hand's long
-side never faces the cabinet) and lowers it in.
+pull it 15 cm out, let go, slide the open fingers up off the bar), then picks the block top-down,
+carries it over the pulled-out part of the drawer with the fingers closing along the cabinet face
+(so the hand's long side never faces the cabinet) and the tool leaning 25 deg into the cabinet (so
+the forearm stays out over the drawer front), lowers it in and lets go (13 keyframes).
 
 Variations: ``top``, ``middle``, ``bottom`` (the target drawer). Held-out variant (split="unseen"
 only): ``unseen_object``, a cylinder of another colour instead of the cube.
