@@ -151,6 +151,11 @@ def build_model(scene: SceneXML, name: str = "rosa", shadows: bool = False) -> m
     # damping (still about critically damped) lets keyframe moves track their Cartesian path.
     for i, name in enumerate(ARM_JOINTS):
         spec.joint(name).damping = [ARM_DAMPING[i], 0.0, 0.0]  # (damping, polycoef...) in MjSpec 3.x
+    # The kitchen model's `end_effector` site sits in render group 0, so it would draw a grey dot on
+    # the fingertips of every image: a marker no real robot carries, which a policy could read the
+    # state from. Sites are for computation only here; move them all to a hidden group.
+    for site in spec.sites:
+        site.group = 4
     link7 = spec.body("panda0_link7")
     tool = euler_to_mat([0.0, 0.0, 3 * np.pi / 4])
     link7.add_site(name=TCP_SITE, pos=[0, 0, TCP_OFFSET], quat=mat_to_quat(tool), size=[0.005, 0, 0], group=4)
