@@ -103,7 +103,15 @@ def test_metrics_jsonl_has_train_val_and_ratio_records(trained_run):
     val = [r for r in recs if r.get("event") == "val"]
     assert len(val) == 3  # one per epoch
     for kind in ("action", "state"):
-        for key in ("token_acc", "mae_x_m", "mae_yaw_deg", "pos_err_m", "gripper_acc", "loss"):
+        for key in (
+            "token_acc",
+            "mae_x_m",
+            "mae_yaw_deg",
+            "pos_err_m",
+            "gripper_acc",
+            "loss",
+            "tf_pos_err_m",
+        ):
             assert np.isfinite(val[-1][f"{kind}/{key}"])
     epochs = [r for r in recs if r.get("event") == "epoch_data"]
     assert [r["epoch"] for r in epochs] == [0, 1, 2]
@@ -200,8 +208,9 @@ def test_resume_after_kill_mid_epoch_is_bit_exact(datasets_dir, tmp_path):
     assert a.keys() == b.keys()
     assert all(torch.equal(a[k], b[k]) for k in a)
     # metrics.jsonl of the resumed run is the uninterrupted one (bar wall-clock throughput).
-    strip = [{k: v for k, v in rec.items() if k != "samples_per_s"} for rec in _metrics(ref)]
-    again = [{k: v for k, v in rec.items() if k != "samples_per_s"} for rec in _metrics(tmp_path / "killed")]
+    clock = ("samples_per_s", "samples_per_cpu_s")
+    strip = [{k: v for k, v in rec.items() if k not in clock} for rec in _metrics(ref)]
+    again = [{k: v for k, v in rec.items() if k not in clock} for rec in _metrics(tmp_path / "killed")]
     assert strip == again
 
 
@@ -328,3 +337,18 @@ def test_lora_run_saves_a_merged_policy(datasets_dir, tmp_path):
     info = tc["resolved"]["model"]
     assert info["trainable_parameters"] < info["parameters"]
     assert load_policy(run).predict(_samples(1, "action", 4)[0].image, "pick up the red cube").shape == (7,)
+
+
+def test_metric_sums_survive_the_cross_process_vector():
+    from rosa.train.metrics import KindAccumulator
+
+    a = KindAccumulator()
+    a.add_predictions(
+        np.array([[0.1, 0.2, 0.3, 0.0, 0.0, 3.1, 1.0]]), np.array([[0.1, 0.2, 0.4, 0.0, 0.0, -3.1, 0.0]])
+    )
+    a.tf_pos_err, a.n_tf, a.tok_correct, a.tok_total = 0.5, 1, 3, 8
+    b = KindAccumulator.from_vector(a.as_vector())
+    assert b.result() == a.result()
+    r = a.result()
+    assert r["pos_err_m"] == pytest.approx(0.1) and r["gripper_acc"] == 0.0
+    assert r["mae_yaw_deg"] == pytest.approx(np.degrees(2 * np.pi - 6.2))  # circular difference

@@ -330,7 +330,7 @@ class _VQAAdapter:
 
         save_model(model, collator.processor, path, extra=extra)
 
-    def accumulate(self, acc, collator, outputs, batch, targets, keep) -> None:
+    def accumulate(self, acc, collator, outputs, batch, targets, keep, **_) -> None:
         import torch.nn.functional as F
 
         lg, lb = outputs.logits.float()[:, :-1], batch["labels"][:, 1:]

@@ -43,9 +43,10 @@ The realised counts are logged per epoch.
 
 Validation (see :mod:`rosa.train.metrics`)
 -------------------------------------------
-Each epoch, on episodes held out by episode (``--val-fraction``, fixed by the seed): token accuracy and MAE per
-dimension in metres / degrees plus gripper accuracy, separately for action and state samples, decoded by
-teacher-forced argmax over the 256 bin tokens.
+Each epoch, on episodes held out by episode (``--val-fraction``, fixed by the seed): loss and token accuracy
+(teacher forced), and MAE per dimension in metres / degrees, position error and gripper accuracy of the
+policy's own free-running constrained decoding, separately for action and state samples; the teacher-forced
+position error is logged beside it as a diagnostic (``tf_pos_err_m``).
 
 Hardware: accelerate
 --------------------

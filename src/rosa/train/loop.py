@@ -446,6 +446,11 @@ def validate(
     out: dict[str, Any] = {}
     world, rank = acc.num_processes, acc.process_index
     dtype = next(acc.unwrap_model(model).parameters()).dtype
+    from accelerate.utils import DistributedType
+
+    # Free-running decoding runs on the unwrapped model (no collectives); sharded models keep teacher forcing.
+    sharded = acc.distributed_type in (DistributedType.FSDP, DistributedType.DEEPSPEED)
+    net = None if sharded else acc.unwrap_model(model)
     for kind, idx in data.val_sets():
         idx = idx[: cfg.val_max_samples]
         if len(idx) == 0:
@@ -457,16 +462,18 @@ def validate(
             pos = mine[b : b + cfg.batch_size]
             real = pos < len(idx)  # wrap-around padding keeps every rank at the same number of forwards
             sel = idx[pos % len(idx)]
-            batch = _to_device(processor(data.table.rows(sel)), acc.device, dtype)
+            rows = data.table.rows(sel)
+            batch = _to_device(processor(rows), acc.device, dtype)
             outputs = model(**batch)
             keep = np.flatnonzero(real)
             if len(keep):
-                adapter.accumulate(accum, processor, outputs, batch, data.table.targets[sel], keep)
+                adapter.accumulate(
+                    accum, processor, outputs, batch, data.table.targets[sel], keep, rows=rows, net=net
+                )
         total = acc.reduce(torch.as_tensor(accum.as_vector(), device=acc.device), reduction="sum")
         res = KindAccumulator.from_vector(total.cpu().numpy()).result()
         out.update({f"{kind}/{k}": v for k, v in res.items()})
-    if was_training:
-        model.train()
+    model.train(was_training)
     return out
 
 

@@ -1,14 +1,18 @@
 """Validation metrics in physical units, separately for action and state samples.
 
-Decoding is **teacher-forced constrained argmax**: one forward pass over the labelled sequence, and at each of
-the 7 target positions the argmax over the 256 bin tokens only (the same constraint the policy's decoder
-applies). It costs one forward per batch instead of 7 decoding steps; it conditions each dimension on the
-*true* earlier bins, so it can read slightly better than free-running decoding (benchmarks/learn.py uses the
-policy itself). Image-BC has no tokens: its own prediction is used, and token accuracy is not reported.
+Decoding: the VLA's 7-DoF prediction comes from the **policy's own free-running constrained decoding**
+(:meth:`rosa.policy.VLAPolicy.predict_bins`: greedy, 7 steps over the 256 bin tokens, each conditioned on the
+model's own earlier bins), i.e. exactly what ``rosa.policy.load_policy(RUN)`` would output. Teacher-forced
+constrained argmax (one forward over the labelled sequence) is kept as a diagnostic, ``tf_pos_err_m``: it
+conditions each dimension on the *true* earlier bins and can read far better than the policy (on
+pick_place, a model that memorised its training sequences showed 6 cm teacher-forced vs 14 cm free-running
+on the same samples). Under FSDP / DeepSpeed the free-running pass is skipped and the teacher-forced read-out
+is reported instead. Image-BC has no tokens: its own prediction is used, and token accuracy is not reported.
 
-Reported per kind: ``token_acc`` (all supervised tokens, unconstrained argmax), ``bin_acc`` (the 7 bins),
-``mae_x_m``/``mae_y_m``/``mae_z_m`` (metres), ``mae_roll_deg``/``mae_pitch_deg``/``mae_yaw_deg`` (degrees,
-circular difference), ``pos_err_m`` (Euclidean position error, mean) and ``gripper_acc``.
+Reported per kind: ``loss`` and ``token_acc`` (teacher forced: all supervised tokens, unconstrained argmax),
+``bin_acc`` (the 7 decoded bins), ``mae_x_m``/``mae_y_m``/``mae_z_m`` (metres),
+``mae_roll_deg``/``mae_pitch_deg``/``mae_yaw_deg`` (degrees, circular difference), ``pos_err_m`` (Euclidean
+position error, mean), ``gripper_acc`` and ``tf_pos_err_m``.
 """
 
 from __future__ import annotations
@@ -36,6 +40,8 @@ class KindAccumulator:
         self.grip_correct = 0
         self.n_pred = 0  # samples with a decoded 7-DoF prediction (MAE is over these)
         self.exact_correct = 0  # samples whose whole supervised answer is right (VQA)
+        self.tf_pos_err = 0.0  # position error of the teacher-forced read-out (a diagnostic)
+        self.n_tf = 0
 
     def add_predictions(self, pred: np.ndarray, true: np.ndarray) -> None:
         """``pred`` and ``true`` are ``(B, 7)`` physical vectors."""
@@ -62,6 +68,7 @@ class KindAccumulator:
                     self.n_pred,
                     self.exact_correct,
                 ],
+                [self.tf_pos_err, self.n_tf],
                 self.abs_err,
             ]
         ).astype(np.float64)
@@ -73,7 +80,8 @@ class KindAccumulator:
         a.bin_correct, a.bin_total, a.pos_err, a.grip_correct, a.n_pred, a.exact_correct = (
             float(x) for x in v[5:11]
         )
-        a.abs_err = np.asarray(v[11:17], dtype=np.float64)
+        a.tf_pos_err, a.n_tf = float(v[11]), float(v[12])
+        a.abs_err = np.asarray(v[13:19], dtype=np.float64)
         return a
 
     def result(self) -> dict[str, float]:
@@ -95,4 +103,6 @@ class KindAccumulator:
                 out[f"mae_{DIM_NAMES[d]}_{_UNITS[d]}"] = float(mae[d] * scale)
             out["pos_err_m"] = self.pos_err / self.n_pred
             out["gripper_acc"] = self.grip_correct / self.n_pred
+        if self.n_tf:
+            out["tf_pos_err_m"] = self.tf_pos_err / self.n_tf
         return out

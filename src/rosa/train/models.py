@@ -106,9 +106,19 @@ class ModelAdapter:
                 atomic_write_json(tmp / name, obj)
 
     def accumulate(
-        self, acc: KindAccumulator, processor, outputs, batch: dict, targets: np.ndarray, keep: np.ndarray
+        self,
+        acc: KindAccumulator,
+        processor,
+        outputs,
+        batch: dict,
+        targets: np.ndarray,
+        keep: np.ndarray,
+        rows: list[dict] | None = None,
+        net: torch.nn.Module | None = None,
     ) -> None:
-        """Teacher-forced read-out of one validation batch (rows ``keep`` only) into ``acc``."""
+        """One validation batch (rows ``keep`` only) into ``acc``: loss and token accuracy under teacher forcing;
+        the 7-DoF prediction by the policy's free-running constrained decoding when ``net`` (the unwrapped
+        model) and ``rows`` are given, else by teacher-forced constrained argmax (see rosa.train.metrics)."""
         logits = outputs.logits.float()
         labels = batch["labels"]
         # Position t predicts token t + 1.
@@ -135,6 +145,17 @@ class ModelAdapter:
         acc.loss_batches += len(keep)
         acc.tok_correct += int(correct[keep].sum())
         acc.tok_total += int(n_sup[keep].sum())
+        tf_pred = processor.decode_bins(bins)
+        acc.tf_pos_err += float(np.linalg.norm(tf_pred[:, :3] - targets[keep][:, :3], axis=1).sum())
+        acc.n_tf += len(keep)
+        if net is not None and rows is not None:
+            from rosa.policy import VLAPolicy
+
+            base = net.get_base_model() if hasattr(net, "get_base_model") else net  # LoRA: the injected model
+            device = next(base.parameters()).device
+            kept = [rows[int(i)] for i in keep]
+            policy = VLAPolicy(base, processor, device)
+            bins = policy.predict_bins([r["image"] for r in kept], [r["instruction"] for r in kept])
         acc.bin_correct += int((bins == true_bins).sum())
         acc.bin_total += bins.size
         acc.add_predictions(processor.decode_bins(bins), targets[keep])
@@ -146,7 +167,14 @@ class ImageBCAdapter(ModelAdapter):
     arch = "imagebc"
 
     def accumulate(
-        self, acc: KindAccumulator, processor, outputs, batch: dict, targets: np.ndarray, keep: np.ndarray
+        self,
+        acc: KindAccumulator,
+        processor,
+        outputs,
+        batch: dict,
+        targets: np.ndarray,
+        keep: np.ndarray,
+        **_,
     ) -> None:
         pred = outputs.prediction.float()
         t = batch["targets"].to(pred.dtype)
