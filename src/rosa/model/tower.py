@@ -40,6 +40,7 @@ class KeypointVisionConfig(PretrainedConfig):
     num_keypoints: int = 32
     hidden_size: int = 128
     fourier_bands: int = 4
+    coord_gain: float = 1.0
     num_groups: int = 8
     initializer_range: float = 0.02
 
@@ -158,6 +159,7 @@ class KeypointVisionModel(PreTrainedModel):
         xy, pooled = self.keypoints(pixel_values)
         ang = xy.unsqueeze(-1) * self.fourier_freqs.to(xy.dtype)  # (B, K, 2, bands)
         coord = torch.cat([xy, torch.sin(ang).flatten(2), torch.cos(ang).flatten(2)], dim=-1)
+        coord = coord * float(self.config.coord_gain)
         h0 = self.token_embed(torch.cat([coord, pooled], dim=-1)) + self.keypoint_id
         h1 = self.out_norm(h0 + self.mlp(self.mlp_norm(h0)))
         out = BaseModelOutputWithPooling(last_hidden_state=h1, pooler_output=h1.mean(1), hidden_states=(h0, h1))
