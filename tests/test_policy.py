@@ -104,6 +104,11 @@ def test_run_directory_resolution_and_load_policy(vla, tmp_path):
         save_model(model, processor, run / f"checkpoint-{step}")
     (run / "checkpoint-7-broken").mkdir()
     assert resolve_checkpoint(run) == run / "checkpoint-100"
+    # The trainer's epoch checkpoints of a run killed before final/ are found too (largest epoch).
+    epochs = tmp_path / "epochs"
+    for k in (2, 10):
+        save_model(model, processor, epochs / f"checkpoint-epoch-{k}")
+    assert resolve_checkpoint(epochs) == epochs / "checkpoint-epoch-10"
     save_model(model, processor, run / "final")
     assert resolve_checkpoint(run) == run / "final"
     assert resolve_checkpoint(run / "checkpoint-5") == run / "checkpoint-5"

@@ -13,7 +13,7 @@ without any cache.
 
 :class:`ImageBCPolicy` runs the Image-BC regressor behind the same interface; :func:`load_policy` picks the
 right one from the checkpoint. ``path`` may be a checkpoint directory or a run directory (then ``RUN/final``
-if present, else the ``RUN/checkpoint-<step>`` with the largest step).
+if present, else the ``RUN/checkpoint-epoch-<k>`` (or ``checkpoint-<step>``) with the largest number).
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ from rosa.core import POSE_DIM
 from rosa.model.build import checkpoint_arch, load_model
 from rosa.model.processor import PROCESSOR_FILE, ImageBCProcessor, RosaProcessor
 
-_CHECKPOINT_RE = re.compile(r"^checkpoint-(\d+)$")
+# The trainer writes checkpoint-epoch-<k>; step-numbered checkpoint-<n> (other trainers) are accepted too.
+_CHECKPOINT_RE = re.compile(r"^checkpoint-(?:epoch-)?(\d+)$")
 
 
 def resolve_checkpoint(path: str | os.PathLike) -> Path:
