@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from rosa.core import Bounds
+from rosa.core import EVAL_SEED_START, Bounds
 from rosa.io import atomic_dir, atomic_write_json, provenance, to_jsonable
 from rosa.train.data import SampleTable, TrainingData, _mix_seed, split_episodes
 
@@ -83,7 +83,8 @@ class PretrainConfig:
 
 
 def _scene_seed(seed: int, index: int) -> int:
-    return zlib.crc32(f"rosa-pretrain/{seed}/{index}".encode()) & 0x7FFFFFFF
+    # Below EVAL_SEED_START, like every training-side seed: no pretraining scene is an evaluation layout.
+    return zlib.crc32(f"rosa-pretrain/{seed}/{index}".encode()) % EVAL_SEED_START
 
 
 def _colour_name(rgb: np.ndarray) -> str:
