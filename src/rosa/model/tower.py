@@ -41,6 +41,7 @@ class KeypointVisionConfig(PretrainedConfig):
     hidden_size: int = 128
     fourier_bands: int = 4
     coord_gain: float = 1.0
+    center_features: bool = False
     num_groups: int = 8
     initializer_range: float = 0.02
 
@@ -139,7 +140,10 @@ class KeypointVisionModel(PreTrainedModel):
         attn = torch.softmax(logits.float(), dim=-1).to(x.dtype)
         grid = coordinate_grid(h, w, x.device, x.dtype).flatten(1)  # (2, h*w)
         xy = attn @ grid.T  # (B, K, 2): expected coordinates
-        pooled = attn @ x.flatten(2).transpose(1, 2)  # (B, K, C)
+        feats = x.flatten(2).transpose(1, 2)  # (B, h*w, C)
+        pooled = attn @ feats  # (B, K, C)
+        if self.config.center_features:
+            pooled = pooled - feats.mean(1, keepdim=True)
         return xy, pooled
 
     def forward(
