@@ -43,20 +43,22 @@ def test_data_scale_reports_every_rung_with_prior_and_plot(results):
 
 
 def test_compute_matched_rosa_takes_the_baselines_steps(results):
-    work = results / "work-tiny" / "runs"
+    runs = results / "work-tiny" / "runs"
 
     def steps(run):
         rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines() if x.strip()]
         return max(r.get("step", 0) for r in rows)
 
-    for n in get_scale("tiny").ladder:
-        base = [r for r in work.glob("baseline-*") if json.loads((r / "train_config.json").read_text())["config"]["data"]]
-        assert base
-    matched = sorted(work.glob("rosa-matched-*"))
-    assert matched
+    def config(run):
+        return json.loads((run / "train_config.json").read_text())["config"]
+
+    baselines = {(tuple(config(r)["data"]), config(r)["seed"]): r for r in runs.glob("baseline-*") if config(r)["init"] is not None}
+    matched = sorted(runs.glob("rosa-matched-*"))
+    assert len(matched) == len(get_scale("tiny").ladder)
     for m in matched:
-        cfg = json.loads((m / "train_config.json").read_text())["config"]
-        assert cfg["max_steps"] > 0 and steps(m) == cfg["max_steps"]
+        cfg = config(m)
+        base = baselines[(tuple(cfg["data"]), cfg["seed"])]
+        assert cfg["states"] and cfg["max_steps"] == steps(base) == steps(m)
 
 
 def test_probe_compares_four_models(results):

@@ -61,6 +61,7 @@ def _vision_from_config(cfg: ModelConfig) -> PreTrainedModel:
         vc: PretrainedConfig = KeypointVisionConfig(
             image_size=cfg.image_size, channels=list(k.channels), strides=list(k.strides),
             num_keypoints=k.num_keypoints, hidden_size=k.hidden_size, fourier_bands=k.fourier_bands,
+            coord_gain=k.coord_gain, center_features=k.center_features,
         )
     else:
         v = cfg.vit

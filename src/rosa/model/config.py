@@ -33,13 +33,20 @@ class LoraSettings:
 
 @dataclass(frozen=True)
 class KeypointTowerSettings:
-    """The coordinate-keeping CNN tower (see :mod:`rosa.model.tower`)."""
+    """The coordinate-keeping CNN tower (see :mod:`rosa.model.tower`).
+
+    ``strides`` (2, 2, 1, 1): the spatial softmax runs on a 24x24 map at 96 px (4 px cells). With the old
+    (2, 2, 1, 2) -> 12x12 map a 6 px object is under one cell; on the synthetic red-square task Image-BC then
+    sat on the predict-the-mean plateau for ~250 steps (one seed >300), at 24x24 for 100-150 (2 seeds).
+    """
 
     channels: tuple[int, ...] = (32, 64, 64, 128)
-    strides: tuple[int, ...] = (2, 2, 1, 2)
+    strides: tuple[int, ...] = (2, 2, 1, 1)
     num_keypoints: int = 32
     hidden_size: int = 128
     fourier_bands: int = 4
+    coord_gain: float = 3.0
+    center_features: bool = True
 
 
 @dataclass(frozen=True)

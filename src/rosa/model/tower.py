@@ -40,8 +40,10 @@ class KeypointVisionConfig(PretrainedConfig):
     num_keypoints: int = 32
     hidden_size: int = 128
     fourier_bands: int = 4
-    coord_gain: float = 1.0
-    center_features: bool = False
+    # Defaults here keep the behaviour of checkpoints saved before these fields existed; the presets
+    # (rosa.model.config.KeypointTowerSettings) set the measured-better values.
+    coord_gain: float = 1.0  # x the 2 + 4*bands coordinate features before token_embed
+    center_features: bool = False  # subtract the image-mean feature from each keypoint's pooled feature
     num_groups: int = 8
     initializer_range: float = 0.02
 
@@ -143,6 +145,8 @@ class KeypointVisionModel(PreTrainedModel):
         feats = x.flatten(2).transpose(1, 2)  # (B, h*w, C)
         pooled = attn @ feats  # (B, K, C)
         if self.config.center_features:
+            # At init the softmax is nearly flat, so every pooled feature is ~ the image-mean feature: a
+            # constant that swamps the image-dependent part of the tokens. Keep only what is distinctive.
             pooled = pooled - feats.mean(1, keepdim=True)
         return xy, pooled
 
@@ -163,6 +167,7 @@ class KeypointVisionModel(PreTrainedModel):
         xy, pooled = self.keypoints(pixel_values)
         ang = xy.unsqueeze(-1) * self.fourier_freqs.to(xy.dtype)  # (B, K, 2, bands)
         coord = torch.cat([xy, torch.sin(ang).flatten(2), torch.cos(ang).flatten(2)], dim=-1)
+        # 18 coordinate features next to C=128 pooled ones: without a gain, where things are is ~1/8 of a token.
         coord = coord * float(self.config.coord_gain)
         h0 = self.token_embed(torch.cat([coord, pooled], dim=-1)) + self.keypoint_id
         h1 = self.out_norm(h0 + self.mlp(self.mlp_norm(h0)))
