@@ -67,3 +67,35 @@ def test_pretrain_then_fine_tune_from_it(tmp_path):
     pol = load_policy(run)
     assert pol.processor.bounds.low == bounds_of(tmp_path / "actions").low  # the run's bounds, not pretrain's
     assert pol.predict(_samples(1, "action", 3)[0].image, "pick up the red cube").shape == (7,)
+
+
+def test_phase_one_trains_the_tower_that_the_vla_starts_from(tmp_path):
+    import torch
+
+    from rosa.model.pretrain import _VQAAdapter, load_vqa, where_rows
+    from rosa.train import TrainConfig
+
+    cfg = PretrainConfig(out=str(tmp_path), scenes=4, tower_steps=25, tower_batch_size=8, progress=False)
+    data_dir = generate_vqa(tmp_path / "data", cfg.data_plan(96), progress=False)
+    data = load_vqa(data_dir, cfg.seed, val_fraction=0.25)
+    rows, names, uv = where_rows(data, data.train_actions)
+    assert len(rows) > 0 and len(names) == len(rows) and uv.shape == (len(rows), 2)
+    assert np.all(np.abs(uv) <= 1)
+    tcfg = TrainConfig(data=(str(data_dir),), out=str(tmp_path), preset="xs", progress=False)
+
+    torch.manual_seed(0)
+    fresh, _, _ = _VQAAdapter(data.table.instructions, data.table.answers).build(tcfg, data)
+    torch.manual_seed(0)
+    adapter = _VQAAdapter(data.table.instructions, data.table.answers, cfg)
+    model, _, info = adapter.build(tcfg, data)
+    m = info["tower_pretrain"]
+    assert m["steps"] == 25 and m["last_loss"] < m["first_loss"]  # the regression learns on its data
+    assert json.loads((tmp_path / "tower_pretrain.json").read_text())["metrics"]["steps"] == 25
+    tower = model.model.vision_tower.state_dict()
+    init = fresh.model.vision_tower.state_dict()
+    # The LLaVA starts phase 2 from the phase-1 tower, which is not the random init.
+    assert all(torch.equal(tower[k], adapter.tower_state[k]) for k in tower)
+    assert any(not torch.equal(tower[k], init[k]) for k in tower if tower[k].is_floating_point())
+    # ...and only the tower was touched: the LM matches a build without phase 1.
+    lm, lm0 = model.model.language_model.state_dict(), fresh.model.language_model.state_dict()
+    assert all(torch.equal(lm[k], lm0[k]) for k in lm)

@@ -24,15 +24,16 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    demos_per_task: int = 40
-    epochs: int = 30
+    # Sized for ~20 minutes on 2 idle cores; see the README for what this budget buys.
+    demos_per_task: int = 30
+    epochs: int = 15
     preset: str = "xs"
     image_size: int = 96
     ratio: float = 0.25  # the paper's state:action = 1:4
-    state_scenes: int = 100  # relevant scenes (paper Tab. 6: 100 is enough)
+    state_scenes: int = 50  # relevant scenes (paper Tab. 6: 50-100 suffice)
     samples_per_scene: int = 8
-    pretrain_scenes: int = 600
-    pretrain_epochs: int = 4
+    pretrain_scenes: int = 300
+    pretrain_epochs: int = 3
     init: str = "pretrained"
     seed: int = 0
     eval_episodes: int = 25

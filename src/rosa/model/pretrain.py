@@ -4,6 +4,14 @@ behind the paper's VLM (Sec. 3.3 fine-tunes an *already pretrained* LLaVA; our t
     rosa pretrain --out P [--preset xs --scenes 600 --epochs 4 --seed 0]
     rosa train --data DEMOS --init P --out RUN        # fine-tune from it
 
+It runs in two phases. **Phase 1** (``tower_steps`` > 0) trains the vision tower alone by direct regression:
+tower + a small head (a learned embedding of the object's name + an MLP on the flattened keypoint tokens)
+predicts the named object's image position ``(u, v)`` from the ``where`` questions -- a stand-in for the
+paper's pretrained CLIP encoder. Why: trained end to end with next-token cross-entropy, the tiny LM memorises
+answer sequences long before the weak gradient that reaches a random-init tower teaches it to localise, so
+the VLA ignores the image; with localising image tokens (an oracle experiment) the LM learns the readout
+fast. **Phase 2** copies that tower into the LLaVA and trains the whole model on all the VQA with CE.
+
 The data holds **no robot state and no actions**: every sample is a rendered task scene (the arm at home)
 with a question about the scene and its answer, generated from privileged simulator state:
 
@@ -28,6 +36,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import re
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +45,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from rosa.core import EVAL_SEED_START, Bounds
 from rosa.io import atomic_dir, atomic_write_json, provenance, to_jsonable
@@ -73,6 +84,9 @@ class PretrainConfig:
     workers: int = 1  # scene rendering processes (the data does not depend on it)
     val_fraction: float = 0.05
     progress: bool = True
+    tower_steps: int = 400  # phase 1: optimizer steps of direct (u, v) regression of the tower (0: skip it)
+    tower_lr: float = 1e-3
+    tower_batch_size: int = 32
 
     def data_plan(self, image_size: int) -> dict[str, Any]:
         """Everything the VQA set depends on (and nothing else)."""
@@ -306,13 +320,126 @@ def load_vqa(data_dir: str | Path, seed: int, val_fraction: float) -> VQAData:
     )
 
 
+# --------------------------------------------------------------------------- phase 1: the tower alone
+
+TOWER_METRICS = "tower_pretrain.json"
+_WHERE = re.compile(r"^where is the (.+) in the image\?$")
+_BINS = re.compile(r"<act_(\d+)>")
+
+
+def where_rows(data: VQAData, idx: np.ndarray) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """The ``where`` questions among rows ``idx``: (row indices, object names, (n, 2) uv in [-1, 1])."""
+    keep, names, uv = [], [], []
+    for i in idx.tolist():
+        m = _WHERE.match(data.table.instructions[i])
+        if m is None:
+            continue
+        bins = [int(b) for b in _BINS.findall(data.table.answers[i])]
+        if len(bins) != 2:
+            raise ValueError(f"VQA row {i}: a 'where' answer must hold two bin tokens, got {data.table.answers[i]!r}")
+        keep.append(i)
+        names.append(m.group(1))
+        uv.append([(b + 0.5) / 256 * 2 - 1 for b in bins])  # bin centre, same 256 bins as the answers
+    return np.asarray(keep, dtype=np.int64), names, np.asarray(uv, dtype=np.float32).reshape(-1, 2)
+
+
+class TowerRegressor(nn.Module):
+    """Phase-1 model: the VLA's vision tower + a head reading the named object's (u, v) off its tokens."""
+
+    def __init__(self, tower: nn.Module, names: list[str], hidden: int = 256) -> None:
+        super().__init__()
+        self.tower = tower
+        self.names = {n: i for i, n in enumerate(sorted(set(names)))}
+        c = tower.config
+        self.name_embed = nn.Embedding(len(self.names), 64)
+        self.head = nn.Sequential(
+            nn.Linear(c.num_keypoints * c.hidden_size + 64, hidden), nn.GELU(),
+            nn.Linear(hidden, hidden), nn.GELU(), nn.Linear(hidden, 2),
+        )
+
+    def forward(self, pixel_values: torch.Tensor, names: list[str]) -> torch.Tensor:
+        tokens = self.tower(pixel_values).last_hidden_state  # (B, K, D)
+        ids = torch.tensor([self.names[n] for n in names], device=tokens.device)
+        return self.head(torch.cat([tokens.flatten(1), self.name_embed(ids)], dim=-1))
+
+
+def pretrain_tower(
+    tower: nn.Module, processor, data: VQAData, steps: int, lr: float, batch_size: int, seed: int,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Phase 1: train ``tower`` in place to regress the named object's image position; returns metrics
+    (held-out mean/median pixel error, on the validation scenes, before and after)."""
+    from tqdm.auto import tqdm
+
+    tr, tr_names, tr_uv = where_rows(data, data.train_actions)
+    va, va_names, va_uv = where_rows(data, data.val_actions)
+    if len(tr) == 0:
+        raise ValueError("pretrain: phase 1 needs 'where' questions in the VQA training split; found none")
+    net = TowerRegressor(tower, tr_names + va_names)
+    size = float(processor.image.size)
+    images = data.table.images
+    dev = next(tower.parameters()).device
+
+    def pixel_error() -> tuple[float, float] | None:
+        if len(va) == 0:
+            return None
+        net.eval()
+        preds = []
+        with torch.no_grad():
+            for s in range(0, len(va), 64):
+                pix = processor.preprocess_images(images[torch.from_numpy(va[s : s + 64])]).to(dev)
+                preds.append(net(pix, va_names[s : s + 64]).float().cpu().numpy())
+        # [-1, 1] -> pixels
+        e = np.linalg.norm((np.concatenate(preds) - va_uv) * size / 2, axis=1)
+        return float(e.mean()), float(np.median(e))
+
+    before = pixel_error()
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=0.0)
+    warm = max(1, steps // 20)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: min(1.0, (s + 1) / warm) * 0.5 * (1 + math.cos(math.pi * min(s, steps) / steps))
+    )
+    rng = np.random.default_rng(_mix_seed(seed, 0x70E1))
+    order: list[int] = []
+    target = torch.from_numpy(tr_uv)
+    losses = []
+    net.train()
+    for _ in tqdm(range(steps), desc="tower pretrain", unit="step", disable=not progress):
+        if len(order) < batch_size:
+            order += rng.permutation(len(tr)).tolist()
+        b, order = order[:batch_size], order[batch_size:]
+        pix = processor.preprocess_images(images[torch.from_numpy(tr[b])]).to(dev)
+        loss = torch.nn.functional.mse_loss(net(pix, [tr_names[i] for i in b]).float(), target[b].to(dev))
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+        net.train()
+    after = pixel_error()
+    return {
+        "steps": steps,
+        "train_where": len(tr),
+        "val_where": len(va),
+        "first_loss": losses[0] if losses else None,
+        "last_loss": float(np.mean(losses[-10:])) if losses else None,
+        "val_pixel_error_before": before,  # (mean, median) pixels at the tower's input size
+        "val_pixel_error_after": after,
+    }
+
+
 class _VQAAdapter:
-    """Builds the tiny VLA with a tokenizer that knows the VQA words; validates by answer-token accuracy."""
+    """Builds the tiny VLA with a tokenizer that knows the VQA words (after phase 1 has trained its tower);
+    validates by answer-token accuracy."""
 
     arch = "llava"
 
-    def __init__(self, questions: list[str], answers: list[str]) -> None:
+    def __init__(self, questions: list[str], answers: list[str], pcfg: PretrainConfig | None = None) -> None:
         self.corpus = sorted(set(questions) | {a for a in answers if "<act_" not in a})
+        self.pcfg = pcfg
+        self.tower_metrics: dict[str, Any] | None = None
+        self.tower_state: dict[str, torch.Tensor] | None = None  # phase-1 tower weights, for checks
 
     def build(self, cfg, data):
         from rosa.model import build_vla, get_preset
@@ -321,7 +448,19 @@ class _VQAAdapter:
         if mcfg.arch != "llava" or mcfg.pretrained:
             raise ValueError(f"pretrain: expected a tiny VLA preset (xs, s, xs-clip), got {cfg.preset!r}")
         model, processor = build_vla(mcfg, PLACEHOLDER_BOUNDS, self.corpus)
+        p = self.pcfg
+        if p is not None and p.tower_steps > 0:
+            tower = model.model.vision_tower  # trained in place: phase 2 starts from exactly these weights
+            self.tower_metrics = pretrain_tower(
+                tower, processor, data, p.tower_steps, p.tower_lr, p.tower_batch_size, p.seed, p.progress
+            )
+            self.tower_state = {k: v.detach().clone() for k, v in tower.state_dict().items()}
+            atomic_write_json(
+                Path(p.out) / TOWER_METRICS, {"metrics": self.tower_metrics, "provenance": provenance()}
+            )
         info = {"preset": cfg.preset, "init": None, "pretrained_hub_weights": False}
+        if self.tower_metrics is not None:
+            info["tower_pretrain"] = self.tower_metrics
         info["parameters"] = int(sum(p.numel() for p in model.parameters()))
         info["trainable_parameters"] = info["parameters"]
         return model, VQACollator(processor), info
@@ -358,7 +497,7 @@ def pretrain(cfg: PretrainConfig) -> Path:
     out = Path(cfg.out)
     data_dir = generate_vqa(out / DATA_DIR, cfg.data_plan(mcfg.image_size), cfg.workers, cfg.progress)
     data = load_vqa(data_dir, cfg.seed, cfg.val_fraction)
-    adapter = _VQAAdapter(data.table.instructions, data.table.answers)
+    adapter = _VQAAdapter(data.table.instructions, data.table.answers, cfg)
     tcfg = TrainConfig(
         data=(str(data_dir),),
         out=str(out),
@@ -375,5 +514,5 @@ def pretrain(cfg: PretrainConfig) -> Path:
     atomic_write_json(
         out / "pretrain_config.json", {"config": dataclasses.asdict(cfg), "provenance": provenance()}
     )
-    train(tcfg, data=data, adapter=adapter, foreign_ok=(DATA_DIR, "pretrain_config.json"))
+    train(tcfg, data=data, adapter=adapter, foreign_ok=(DATA_DIR, "pretrain_config.json", TOWER_METRICS))
     return out / "final"
