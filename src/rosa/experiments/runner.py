@@ -65,11 +65,6 @@ class ArmSpec:
     lr: float | None = None
     batch_size: int = 16
 
-    def key(self) -> str:
-        d = asdict(self)
-        d.pop("name")
-        return config_hash(d)
-
 
 @dataclass(frozen=True)
 class EvalSpec:
@@ -103,54 +98,50 @@ class Workspace:
         from rosa.data.episodes import DemoCollectionConfig, collect_demos
 
         seed = check_train_seed(DEMO_SEED_BASE + spec.seed, "demo seed")
-        out = self.root / "data" / f"demos-{config_hash(spec)}"
         cfg = DemoCollectionConfig(
-            tasks=spec.tasks, episodes_per_task=spec.demos_per_task, seed=seed, out=str(out),
-            image_size=spec.image_size, workers=self.workers,
+            tasks=spec.tasks, episodes_per_task=spec.demos_per_task, seed=seed, image_size=spec.image_size,
+            workers=self.workers,
         )
+        # Keyed by the collector's full plan, so a changed collection default never reuses stale data.
+        out = self.root / "data" / f"demos-{config_hash(cfg.plan())}"
         if not (out / "meta.json").exists():
-            collect_demos(cfg, progress=self.progress)
+            collect_demos(replace(cfg, out=str(out)), progress=self.progress)
         return out
 
     def states(self, spec: StateSpec) -> Path:
         from rosa.data.states import StateCollectionConfig, collect_states
 
         seed = check_train_seed(STATE_SEED_BASE + spec.seed, "state seed")
-        out = self.root / "data" / f"states-{config_hash(spec)}"
         cfg = StateCollectionConfig(
             scenes=spec.scenes, num_scenes=spec.num_scenes, samples_per_scene=spec.samples_per_scene,
-            tasks=(spec.tasks or None) if spec.scenes == "relevant" else None, seed=seed, out=str(out),
+            tasks=(spec.tasks or None) if spec.scenes == "relevant" else None, seed=seed,
             image_size=spec.image_size, workers=self.workers,
         )
+        out = self.root / "data" / f"states-{config_hash(cfg.plan())}"
         if not (out / "meta.json").exists():
-            collect_states(cfg, progress=self.progress)
+            collect_states(replace(cfg, out=str(out)), progress=self.progress)
         return out
 
     # ------------------------------------------------------------------ pretrain
     def pretrained(self, spec: PretrainSpec) -> Path:
         from rosa.model.pretrain import PretrainConfig, pretrain
 
-        out = self.root / "pretrain" / f"{spec.preset}-{config_hash(spec)}"
+        cfg = PretrainConfig(
+            out="", preset=spec.preset, scenes=spec.scenes, epochs=spec.epochs,
+            seed=check_train_seed(PRETRAIN_SEED_BASE + spec.seed), workers=self.workers, progress=self.progress,
+        )
+        # Keyed by the whole recipe (every PretrainConfig field but where/how it runs), so a changed
+        # default in the pretraining stage never reuses a stale checkpoint.
+        recipe = {k: v for k, v in asdict(cfg).items() if k not in ("out", "workers", "progress")}
+        out = self.root / "pretrain" / f"{spec.preset}-{config_hash(recipe)}"
         if not (out / "final").exists():
-            pretrain(
-                PretrainConfig(
-                    out=str(out), preset=spec.preset, scenes=spec.scenes, epochs=spec.epochs,
-                    seed=check_train_seed(PRETRAIN_SEED_BASE + spec.seed), workers=self.workers,
-                    progress=self.progress,
-                )
-            )
+            pretrain(replace(cfg, out=str(out)))
         return out / "final"
 
     # ------------------------------------------------------------------ train
-    def run_dir(self, arm: ArmSpec) -> Path:
-        return self.root / "runs" / f"{arm.name}-{arm.key()}"
+    def _train_config(self, arm: ArmSpec, pretrain: PretrainSpec | None) -> Any:
+        from rosa.train import TrainConfig
 
-    def train(self, arm: ArmSpec, pretrain: PretrainSpec | None = None) -> Path:
-        from rosa.train import TrainConfig, train
-
-        run = self.run_dir(arm)
-        if (run / "final").exists():
-            return run
         demos = self.demos(arm.demos)
         states = (self.states(arm.states),) if arm.states is not None and arm.ratio > 0 else ()
         init: str | None
@@ -160,13 +151,27 @@ class Workspace:
             init = None
         else:
             init = arm.init
-        cfg = TrainConfig(
-            data=(str(demos),), out=str(run), states=tuple(str(s) for s in states), ratio=arm.ratio,
+        return TrainConfig(
+            data=(str(demos),), out="", states=tuple(str(s) for s in states), ratio=arm.ratio,
             preset="imagebc" if arm.model == "imagebc" else arm.preset, model=arm.model, init=init,
             epochs=arm.epochs, max_steps=arm.max_steps, lr=arm.lr, batch_size=arm.batch_size, seed=arm.seed,
             progress=self.progress,
         )
-        return train(cfg)
+
+    def run_dir(self, arm: ArmSpec, pretrain: PretrainSpec | None = None) -> Path:
+        """Keyed by the full TrainConfig (data and init dirs are themselves content-keyed)."""
+        cfg = asdict(self._train_config(arm, pretrain))
+        for k in ("out", "progress"):
+            cfg.pop(k)
+        return self.root / "runs" / f"{arm.name}-{config_hash(cfg)}"
+
+    def train(self, arm: ArmSpec, pretrain: PretrainSpec | None = None) -> Path:
+        from rosa.train import train
+
+        run = self.run_dir(arm, pretrain)
+        if (run / "final").exists():
+            return run
+        return train(replace(self._train_config(arm, pretrain), out=str(run)))
 
     # ------------------------------------------------------------------ evaluate
     def evaluate(self, arm: ArmSpec, spec: EvalSpec, pretrain: PretrainSpec | None = None) -> dict:

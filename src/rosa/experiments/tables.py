@@ -132,7 +132,7 @@ class Experiment:
         for s in self.scale.seeds:
             arm = make_arm(s)
             res = self.evaluate(arm, ev)
-            runs.append(str(self.ws.run_dir(arm)))
+            runs.append(str(self.ws.run_dir(arm, self.pre)))
             avgs.append(res["average"]["success_rate_mean"])
             for t, v in res["tasks"].items():
                 per_task.setdefault(t, []).append(v["success_rate_mean"])
