@@ -151,6 +151,14 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
         title="closed-loop success",
     )
     rep.image(chart, "Success rate per task, baseline vs ROSA")
+    rep.text(
+        "Offline, on the held-out validation keyframes of each run (free-running constrained decoding): a policy "
+        "that cannot localise objects sits near the predict-the-mean error, and then 0 % says nothing about ROSA."
+    )
+    rep.table(
+        ["method", "action pos err (cm)", "action gripper acc", "state pos err (cm)"],
+        [[name, *_val_row(runs[key])] for name, key in (("baseline", "baseline"), ("ROSA", "rosa"))],
+    )
     reasons = [[name, json.dumps(res["failure_reasons"])] for name, res in (("baseline", b), ("ROSA", r))]
     rep.table(["method", "failure reasons (episodes)"], reasons)
     rep.heading("Learning curves")
@@ -171,6 +179,18 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
     rep.heading("Reproduce")
     rep.code(reproduce_command(cfg))
     rep.write(out)
+
+
+def _val_row(run: Path) -> list[str]:
+    """The last validation record of a run: action position error, gripper accuracy, state position error."""
+    rows = [json.loads(x) for x in (Path(run) / "metrics.jsonl").read_text().splitlines() if x.strip()]
+    val = next((x for x in reversed(rows) if x.get("event") == "val"), {})
+
+    def cm(key: str) -> str:
+        return f"{100 * val[key]:.1f}" if key in val else "-"
+
+    grip = f"{val['action/gripper_acc']:.2f}" if "action/gripper_acc" in val else "-"
+    return [cm("action/pos_err_m"), grip, cm("state/pos_err_m")]
 
 
 def _by_task(counts: dict) -> str:
