@@ -75,12 +75,15 @@ class ModelAdapter:
             model_config=old.model_config,
         )
         assert isinstance(processor, RosaProcessor)
-        if cfg.lora:
+        if cfg.lora or cfg.extra:
+            # Training options (LoRA, freeze_vision, ...) apply to an --init start exactly as to a fresh one.
             from rosa.model.build import _apply_training_options
             from rosa.model.config import LoraSettings, ModelConfig
 
             mc = ModelConfig.from_dict(old.model_config) if old.model_config else ModelConfig()
-            model = _apply_training_options(model, mc.replace(lora=LoraSettings()))
+            if cfg.extra:
+                mc = mc.replace(**cfg.extra)
+            model = _apply_training_options(model, mc.replace(lora=LoraSettings()) if cfg.lora else mc)
         mc = old.model_config or {}
         pretrained = any(mc.get(k) for k in ("vision_id", "lm_id", "llava_id"))
         return (
