@@ -24,7 +24,7 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    # Sized for ~20 minutes on 2 idle cores; see the README for what this budget buys.
+    # Aimed at ~20 minutes on 2 idle cores (not yet shown: 35 min when measured beside other jobs; see README).
     demos_per_task: int = 30
     epochs: int = 15
     preset: str = "xs"
