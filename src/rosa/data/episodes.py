@@ -151,13 +151,18 @@ class DemoCollectionConfig:
     workers: int = 1
 
     def plan(self) -> dict[str, Any]:
-        from rosa.io import to_jsonable
+        return collection_plan(self, "demos")
 
-        d = to_jsonable(self)
-        for k in ("out", "workers"):
-            d.pop(k)
-        d["kind"] = "demos"
-        return d
+
+def collection_plan(cfg: Any, kind: str) -> dict[str, Any]:
+    """Everything a collection config fixes about its content: all fields but ``out`` and ``workers``."""
+    from rosa.io import to_jsonable
+
+    d = to_jsonable(cfg)
+    for k in ("out", "workers"):
+        d.pop(k)
+    d["kind"] = kind
+    return d
 
 
 @dataclass(frozen=True)

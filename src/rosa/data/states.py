@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from rosa.core import STATE_INSTRUCTION, Sample, quat_to_mat, rotation_angle_between
-from rosa.data.episodes import derive_seed
+from rosa.data.episodes import collection_plan, derive_seed
 
 SCENE_KINDS = ("relevant", "irrelevant")
 PUSH_ACTIONS = ("reset", "keep")
@@ -107,13 +107,7 @@ class StateCollectionConfig:
     workers: int = 1
 
     def plan(self) -> dict[str, Any]:
-        from rosa.io import to_jsonable
-
-        d = to_jsonable(self)
-        for k in ("out", "workers"):
-            d.pop(k)
-        d["kind"] = "states"
-        return d
+        return collection_plan(self, "states")
 
 
 def scene_names(cfg: StateCollectionConfig) -> list[str]:
