@@ -15,6 +15,8 @@ Rows (``--configs``, comma-separated):
 * ``rosa``      ``xs`` + robot states mixed on the fly at 1:4 (paper Sec. 3.3);
 * ``clip``      ``xs-clip``: the same LM with a tiny from-scratch CLIP ViT tower instead of the keypoint tower;
 * ``pretrained`` ``xs`` started from ``rosa pretrain`` (``--init``);
+* ``pretrained-frozen`` the same with the pretrained vision tower frozen (``freeze_vision``);
+* ``rosa-pretrained``, ``rosa-pretrained-frozen``: those two with robot states at 1:4;
 * ``imagebc``   the Image-BC reference (CNN + MLP regression).
 
 Each row trains with the trainer (``rosa.train.train``) and is evaluated on *every* keyframe of the held-out
@@ -73,6 +75,11 @@ ROWS = {
     "rosa": dict(preset="xs", model="rosa", states=True, init=False),
     "clip": dict(preset="xs-clip", model="rosa", states=False, init=False),
     "pretrained": dict(preset="xs", model="rosa", states=False, init=True),
+    "pretrained-frozen": dict(preset="xs", model="rosa", states=False, init=True, extra={"freeze_vision": True}),
+    "rosa-pretrained": dict(preset="xs", model="rosa", states=True, init=True),
+    "rosa-pretrained-frozen": dict(
+        preset="xs", model="rosa", states=True, init=True, extra={"freeze_vision": True}
+    ),
     "imagebc": dict(preset="imagebc", model="imagebc", states=False, init=False),
 }
 
@@ -102,6 +109,7 @@ def run_row(name: str, seed: int, args, lr: float | None = None) -> Path:
         save_epoch_checkpoints=False,
         save_every_steps=200,
         progress=args.progress,
+        extra=dict(row.get("extra", {})),
     )
     t0 = time.time()
     run = train(cfg)

@@ -99,3 +99,25 @@ def test_phase_one_trains_the_tower_that_the_vla_starts_from(tmp_path):
     # ...and only the tower was touched: the LM matches a build without phase 1.
     lm, lm0 = model.model.language_model.state_dict(), fresh.model.language_model.state_dict()
     assert all(torch.equal(lm[k], lm0[k]) for k in lm)
+
+
+def test_attend_readout_answers_with_a_keypoint_of_the_tower():
+    """The default phase-1 head points at the tower's own keypoints: its answer is a convex combination of
+    them, so a keypoint must sit on the named object (what makes the tokens readable by the LM)."""
+    import torch
+
+    from rosa.model.pretrain import TowerRegressor
+    from rosa.model.tower import KeypointVisionConfig, KeypointVisionModel
+
+    torch.manual_seed(0)
+    tower = KeypointVisionModel(KeypointVisionConfig(image_size=32, channels=(8, 8), strides=(2, 1),
+                                                     num_keypoints=4, hidden_size=16))
+    net = TowerRegressor(tower, ["bowl", "plate"])
+    pix = torch.randn(3, 3, 32, 32)
+    uv = net(pix, ["bowl", "plate", "bowl"])
+    xy, _ = tower.keypoints(pix)
+    assert uv.shape == (3, 2)
+    lo, hi = xy.min(1).values, xy.max(1).values
+    assert torch.all(uv >= lo - 1e-6) and torch.all(uv <= hi + 1e-6)
+    with pytest.raises(ValueError, match="readout"):
+        TowerRegressor(tower, ["bowl"], readout="linear")

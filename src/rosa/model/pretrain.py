@@ -5,9 +5,11 @@ behind the paper's VLM (Sec. 3.3 fine-tunes an *already pretrained* LLaVA; our t
     rosa train --data DEMOS --init P --out RUN        # fine-tune from it
 
 It runs in two phases. **Phase 1** (``tower_steps`` > 0) trains the vision tower alone by direct regression:
-tower + a small head (a learned embedding of the object's name + an MLP on the flattened keypoint tokens)
-predicts the named object's image position ``(u, v)`` from the ``where`` questions -- a stand-in for the
-paper's pretrained CLIP encoder. Why: trained end to end with next-token cross-entropy, the tiny LM memorises
+tower + a small head predicts the named object's image position ``(u, v)`` from the ``where`` questions -- a
+stand-in for the paper's pretrained CLIP encoder. The head (:class:`TowerRegressor`, ``readout="attend"``)
+lets the object's name attend over the tower's tokens and answers with the attended keypoints' own ``(x, y)``,
+so keypoints must land on objects: measured on 1000 scenes, 1500 steps, held-out error 31.3 -> 0.50 px (96
+px images); the earlier MLP-on-all-tokens head reached only ~6 px after 400 steps. Why: trained end to end with next-token cross-entropy, the tiny LM memorises
 answer sequences long before the weak gradient that reaches a random-init tower teaches it to localise, so
 the VLA ignores the image; with localising image tokens (an oracle experiment) the LM learns the readout
 fast. **Phase 2** copies that tower into the LLaVA and trains the whole model on all the VQA with CE.
@@ -344,23 +346,44 @@ def where_rows(data: VQAData, idx: np.ndarray) -> tuple[np.ndarray, list[str], n
 
 
 class TowerRegressor(nn.Module):
-    """Phase-1 model: the VLA's vision tower + a head reading the named object's (u, v) off its tokens."""
+    """Phase-1 model: the VLA's vision tower + a head reading the named object's (u, v) off its tokens.
 
-    def __init__(self, tower: nn.Module, names: list[str], hidden: int = 256) -> None:
+    ``readout="attend"`` (the default): the object's name is a query that attends over the K output tokens, and
+    the answer is the attention-weighted mean of the keypoints' own ``(x, y)``. To answer, some keypoint must sit
+    on the object and its token must say which object it is -- the object-centric tokens a causal LM can read
+    with one attention head (instruction word -> token -> its coordinates). ``readout="mlp"``: an MLP on the
+    flattened tokens; it localises too, but may spread an object's position over many tokens, which the LM
+    then fails to decode (held-out pick_place: see benchmarks/learn.py).
+    """
+
+    def __init__(self, tower: nn.Module, names: list[str], hidden: int = 256, readout: str = "attend") -> None:
         super().__init__()
+        if readout not in ("attend", "mlp"):
+            raise ValueError(f"TowerRegressor.readout: expected 'attend' or 'mlp', got {readout!r}")
         self.tower = tower
+        self.readout = readout
         self.names = {n: i for i, n in enumerate(sorted(set(names)))}
         c = tower.config
-        self.name_embed = nn.Embedding(len(self.names), 64)
-        self.head = nn.Sequential(
-            nn.Linear(c.num_keypoints * c.hidden_size + 64, hidden), nn.GELU(),
-            nn.Linear(hidden, hidden), nn.GELU(), nn.Linear(hidden, 2),
-        )
+        if readout == "attend":
+            self.name_embed = nn.Embedding(len(self.names), c.hidden_size)
+            self.key = nn.Linear(c.hidden_size, c.hidden_size)
+        else:
+            self.name_embed = nn.Embedding(len(self.names), 64)
+            self.head = nn.Sequential(
+                nn.Linear(c.num_keypoints * c.hidden_size + 64, hidden), nn.GELU(),
+                nn.Linear(hidden, hidden), nn.GELU(), nn.Linear(hidden, 2),
+            )
 
     def forward(self, pixel_values: torch.Tensor, names: list[str]) -> torch.Tensor:
-        tokens = self.tower(pixel_values).last_hidden_state  # (B, K, D)
-        ids = torch.tensor([self.names[n] for n in names], device=tokens.device)
-        return self.head(torch.cat([tokens.flatten(1), self.name_embed(ids)], dim=-1))
+        ids = torch.tensor([self.names[n] for n in names], device=pixel_values.device)
+        if self.readout == "mlp":
+            tokens = self.tower(pixel_values).last_hidden_state  # (B, K, D)
+            return self.head(torch.cat([tokens.flatten(1), self.name_embed(ids)], dim=-1))
+        xy, pooled = self.tower.keypoints(pixel_values)
+        _, tokens = self.tower.embed_keypoints(xy, pooled)
+        q = self.name_embed(ids)  # (B, D)
+        att = torch.softmax((self.key(tokens) @ q.unsqueeze(-1)).squeeze(-1) / q.shape[-1] ** 0.5, dim=-1)
+        return (att.unsqueeze(-1) * xy).sum(1)  # (B, 2) in [-1, 1], like the targets
 
 
 def pretrain_tower(

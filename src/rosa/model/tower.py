@@ -150,6 +150,15 @@ class KeypointVisionModel(PreTrainedModel):
             pooled = pooled - feats.mean(1, keepdim=True)
         return xy, pooled
 
+    def embed_keypoints(self, xy: torch.Tensor, pooled: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Keypoints -> ``(embedded tokens, output tokens)``, both ``(B, K, hidden_size)``."""
+        ang = xy.unsqueeze(-1) * self.fourier_freqs.to(xy.dtype)  # (B, K, 2, bands)
+        coord = torch.cat([xy, torch.sin(ang).flatten(2), torch.cos(ang).flatten(2)], dim=-1)
+        # 18 coordinate features next to C=128 pooled ones: without a gain, where things are is ~1/8 of a token.
+        coord = coord * float(self.config.coord_gain)
+        h0 = self.token_embed(torch.cat([coord, pooled], dim=-1)) + self.keypoint_id
+        return h0, self.out_norm(h0 + self.mlp(self.mlp_norm(h0)))
+
     def forward(
         self,
         pixel_values: torch.Tensor,
@@ -164,13 +173,7 @@ class KeypointVisionModel(PreTrainedModel):
                 f"KeypointVisionModel: expected pixel_values (B, {self.config.num_channels}, H, W), "
                 f"got {tuple(pixel_values.shape)}"
             )
-        xy, pooled = self.keypoints(pixel_values)
-        ang = xy.unsqueeze(-1) * self.fourier_freqs.to(xy.dtype)  # (B, K, 2, bands)
-        coord = torch.cat([xy, torch.sin(ang).flatten(2), torch.cos(ang).flatten(2)], dim=-1)
-        # 18 coordinate features next to C=128 pooled ones: without a gain, where things are is ~1/8 of a token.
-        coord = coord * float(self.config.coord_gain)
-        h0 = self.token_embed(torch.cat([coord, pooled], dim=-1)) + self.keypoint_id
-        h1 = self.out_norm(h0 + self.mlp(self.mlp_norm(h0)))
+        h0, h1 = self.embed_keypoints(*self.keypoints(pixel_values))
         out = BaseModelOutputWithPooling(last_hidden_state=h1, pooler_output=h1.mean(1), hidden_states=(h0, h1))
         if return_dict is False:
             return out.to_tuple()
