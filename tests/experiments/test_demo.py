@@ -12,7 +12,8 @@ from rosa.experiments.demo import DemoConfig, reproduce_command
 
 TINY = [
     "--tasks", "pick_place", "--demos-per-task", "2", "--epochs", "1", "--state-scenes", "2",
-    "--samples-per-scene", "2", "--pretrain-scenes", "4", "--pretrain-epochs", "1", "--eval-episodes", "1",
+    "--samples-per-scene", "2", "--pretrain-scenes", "4", "--pretrain-epochs", "1", "--pretrain-tower-steps", "20",
+    "--eval-episodes", "1",
     "--eval-repeats", "1", "--workers", "1", "--no-progress",
 ]
 

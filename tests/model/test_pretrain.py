@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import datasets
@@ -121,3 +122,23 @@ def test_attend_readout_answers_with_a_keypoint_of_the_tower():
     assert torch.all(uv >= lo - 1e-6) and torch.all(uv <= hi + 1e-6)
     with pytest.raises(ValueError, match="readout"):
         TowerRegressor(tower, ["bowl"], readout="linear")
+
+
+def test_bundled_vlm_is_the_one_the_default_demo_asks_for():
+    """The shipped xs VLM was made by exactly the recipe the workspace computes for the default PretrainSpec,
+    so `rosa demo` reuses it instead of pretraining for ~17 CPU-minutes; it loads as a policy."""
+    from rosa.experiments.runner import PRETRAIN_SEED_BASE, PretrainSpec
+    from rosa.model.pretrain import bundled_checkpoint, recipe_of
+    from rosa.policy import load_policy
+
+    spec = PretrainSpec()
+    cfg = PretrainConfig(out="", preset=spec.preset, scenes=spec.scenes, epochs=spec.epochs,
+                         seed=PRETRAIN_SEED_BASE + spec.seed)
+    ckpt = bundled_checkpoint(recipe_of(cfg))
+    assert ckpt is not None and (ckpt / "model.safetensors").is_file()
+    pol = load_policy(ckpt)
+    a = pol.predict(np.zeros((96, 96, 3), dtype=np.uint8), "where is the plate in the image?")
+    assert a.shape == (7,) and np.all(np.isfinite(a))
+    # Any other recipe never reuses it.
+    assert bundled_checkpoint(recipe_of(dataclasses.replace(cfg, epochs=cfg.epochs + 1))) is None
+    assert bundled_checkpoint({**recipe_of(cfg), "preset": "s"}) is None

@@ -59,6 +59,7 @@ def demo_cmd(
     samples_per_scene: int = typer.Option(None, help="Robot-state samples per scene."),
     pretrain_scenes: int = typer.Option(None, help="Scenes for the VLM pretraining data."),
     pretrain_epochs: int = typer.Option(None, help="VLM pretraining epochs."),
+    pretrain_tower_steps: int = typer.Option(None, help="VLM pretraining phase-1 (tower) steps."),
     eval_episodes: int = typer.Option(None, help="Evaluation episodes per task."),
     eval_repeats: int = typer.Option(None, help="Evaluation repeats."),
     seed: int = typer.Option(0, help="One seed for data, init and training of both arms."),
@@ -74,7 +75,7 @@ def demo_cmd(
         "tasks": tuple(t for t in tasks.split(",") if t) if tasks else None,
         "demos_per_task": demos_per_task, "epochs": epochs, "state_scenes": state_scenes,
         "samples_per_scene": samples_per_scene, "pretrain_scenes": pretrain_scenes,
-        "pretrain_epochs": pretrain_epochs, "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
+        "pretrain_epochs": pretrain_epochs, "pretrain_tower_steps": pretrain_tower_steps, "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
         "image_size": image_size, "ratio": ratio,
     }
     defaults = {f.name: f.default for f in fields(DemoConfig)}

@@ -82,11 +82,13 @@ def train_cmd(
 def pretrain_cmd(
     out: Path = typer.Option(..., "--out", help="Output directory: data/ (the VQA set) and the checkpoint."),
     preset: str = typer.Option("xs", help="Tiny model preset to pretrain."),
-    scenes: int = typer.Option(600, help="Simulated scenes to caption (each gives several questions)."),
-    epochs: int = typer.Option(4, help="Pretraining epochs."),
+    # None: PretrainConfig's default (the bundled VLM's recipe), so the CLI and the library cannot drift apart.
+    scenes: int | None = typer.Option(None, help="Simulated scenes to caption [default: PretrainConfig's, 1000]."),
+    epochs: int | None = typer.Option(None, help="Phase-2 (VQA) pretraining epochs [default: 8]."),
     steps: int = typer.Option(0, "--steps", help="Stop after this many optimizer steps (0: epochs decide)."),
-    lr: float = typer.Option(1e-3, help="Peak learning rate."),
-    batch_size: int = typer.Option(32, help="Per-process batch size."),
+    lr: float | None = typer.Option(None, help="Phase-2 peak learning rate [default: 3e-4]."),
+    batch_size: int | None = typer.Option(None, help="Per-process batch size [default: 32]."),
+    tower_steps: int | None = typer.Option(None, help="Phase-1 tower localisation steps, 0 skips it [default: 1500]."),
     seed: int = typer.Option(0, help="Seed of the scene generation and of training."),
     workers: int = typer.Option(1, help="Processes rendering scenes."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
@@ -95,17 +97,10 @@ def pretrain_cmd(
     from rosa.model.pretrain import PretrainConfig, pretrain
 
     try:
+        given = dict(scenes=scenes, epochs=epochs, lr=lr, batch_size=batch_size, tower_steps=tower_steps)
         cfg = PretrainConfig(
-            out=str(out),
-            preset=preset,
-            scenes=scenes,
-            epochs=epochs,
-            max_steps=steps,
-            lr=lr,
-            batch_size=batch_size,
-            seed=seed,
-            workers=workers,
-            progress=progress,
+            out=str(out), preset=preset, max_steps=steps, seed=seed, workers=workers, progress=progress,
+            **{k: v for k, v in given.items() if v is not None},
         )
         ckpt = pretrain(cfg)
     except (ValueError, KeyError, FileNotFoundError) as e:

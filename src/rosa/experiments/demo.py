@@ -26,14 +26,15 @@ class DemoConfig:
     tasks: tuple[str, ...] = DEFAULT_TASKS
     # Aimed at ~20 minutes on 2 idle cores (not yet shown: 35 min when measured beside other jobs; see README).
     demos_per_task: int = 30
-    epochs: int = 15
+    epochs: int = 30
     preset: str = "xs"
     image_size: int = 96
     ratio: float = 0.25  # the paper's state:action = 1:4
     state_scenes: int = 50  # relevant scenes (paper Tab. 6: 50-100 suffice)
     samples_per_scene: int = 8
-    pretrain_scenes: int = 300
-    pretrain_epochs: int = 3
+    pretrain_scenes: int = 1000  # = the bundled VLM's recipe, so a fresh machine reuses it (rosa.model.bundled)
+    pretrain_epochs: int = 8
+    pretrain_tower_steps: int = 1500
     init: str = "pretrained"
     seed: int = 0
     eval_episodes: int = 25
@@ -65,7 +66,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     console = Console()
     out = Path(cfg.out)
     ws = Workspace(out / "work", workers=cfg.workers, progress=cfg.progress)
-    pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, cfg.seed)
+    pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, cfg.seed, cfg.pretrain_tower_steps)
     baseline, rosa = arms(cfg)
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, cfg.eval_repeats, workers=cfg.workers)
     timings: dict[str, float] = {}

@@ -64,6 +64,11 @@ class ArmSpec:
     seed: int = 0
     lr: float | None = None
     batch_size: int = 16
+    # A VLA started from a checkpoint keeps its (localising) vision tower frozen: fine-tuned on a few hundred
+    # keyframes it drifts (pick_place, 100 demos, tower-only VLM, lr 1e-3, 1000 steps: 16.7 cm unfrozen vs 13.8
+    # frozen).
+    # Random-init arms always train their tower.
+    freeze_vision: bool = True
 
 
 @dataclass(frozen=True)
@@ -79,9 +84,10 @@ class EvalSpec:
 @dataclass(frozen=True)
 class PretrainSpec:
     preset: str = "xs"  # the preset fixes the image size
-    scenes: int = 600
-    epochs: int = 4
+    scenes: int = 1000
+    epochs: int = 8
     seed: int = 0
+    tower_steps: int = 1500  # phase 1 (rosa.model.pretrain); the tiny test scales use a few
 
 
 class Workspace:
@@ -124,18 +130,22 @@ class Workspace:
 
     # ------------------------------------------------------------------ pretrain
     def pretrained(self, spec: PretrainSpec) -> Path:
-        from rosa.model.pretrain import PretrainConfig, pretrain
+        from rosa.model.pretrain import PretrainConfig, bundled_checkpoint, pretrain, recipe_of
 
         cfg = PretrainConfig(
-            out="", preset=spec.preset, scenes=spec.scenes, epochs=spec.epochs,
+            out="", preset=spec.preset, scenes=spec.scenes, epochs=spec.epochs, tower_steps=spec.tower_steps,
             seed=check_train_seed(PRETRAIN_SEED_BASE + spec.seed), workers=self.workers, progress=self.progress,
         )
         # Keyed by the whole recipe (every PretrainConfig field but where/how it runs), so a changed
         # default in the pretraining stage never reuses a stale checkpoint.
-        recipe = {k: v for k, v in asdict(cfg).items() if k not in ("out", "workers", "progress")}
+        recipe = recipe_of(cfg)
         out = self.root / "pretrain" / f"{spec.preset}-{config_hash(recipe)}"
-        if not (out / "final").exists():
-            pretrain(replace(cfg, out=str(out)))
+        if (out / "final").exists():
+            return out / "final"
+        bundled = bundled_checkpoint(recipe)
+        if bundled is not None:  # shipped with the package, made by this very recipe: ~17 CPU-minutes saved
+            return bundled
+        pretrain(replace(cfg, out=str(out)))
         return out / "final"
 
     # ------------------------------------------------------------------ train
@@ -156,6 +166,7 @@ class Workspace:
             preset="imagebc" if arm.model == "imagebc" else arm.preset, model=arm.model, init=init,
             epochs=arm.epochs, max_steps=arm.max_steps, lr=arm.lr, batch_size=arm.batch_size, seed=arm.seed,
             progress=self.progress,
+            extra={"freeze_vision": True} if arm.freeze_vision and init is not None and arm.model == "rosa" else {},
         )
 
     def run_dir(self, arm: ArmSpec, pretrain: PretrainSpec | None = None) -> Path:

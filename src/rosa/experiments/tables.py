@@ -63,6 +63,7 @@ class Scale:
     probe_samples_per_scene: int
     pretrain_scenes: int
     pretrain_epochs: int
+    pretrain_tower_steps: int
     image_size: int = 96
     imagebc: bool = True
     random_init_row: bool = True
@@ -72,14 +73,14 @@ SCALES: dict[str, Scale] = {
     "tiny": Scale(
         "tiny", tasks=("pick_place",), ladder=(2, 4), base_demos=3, one_shot_tasks=("pick_place",), epochs=1,
         seeds=(0,), eval_episodes=2, eval_repeats=1, state_scenes=4, scene_ladder=(2, 4), samples_per_scene=4,
-        probe_scenes=4, probe_samples_per_scene=3, pretrain_scenes=8, pretrain_epochs=1, imagebc=True,
-        random_init_row=False,
+        probe_scenes=4, probe_samples_per_scene=3, pretrain_scenes=8, pretrain_epochs=1, pretrain_tower_steps=20,
+        imagebc=True, random_init_row=False,
     ),
     "default": Scale(
         "default", tasks=("pick_place", "slide_block", "open_drawer"), ladder=(5, 10, 20, 40), base_demos=20,
         one_shot_tasks=("pick_place", "slide_block", "open_drawer"), epochs=30, seeds=(0, 1, 2), eval_episodes=25,
         eval_repeats=1, state_scenes=100, scene_ladder=(50, 100, 200), samples_per_scene=8, probe_scenes=60,
-        probe_samples_per_scene=10, pretrain_scenes=600, pretrain_epochs=4,
+        probe_samples_per_scene=10, pretrain_scenes=1000, pretrain_epochs=8, pretrain_tower_steps=1500,
     ),
 }
 
@@ -101,7 +102,7 @@ class Experiment:
         # One workspace per scale, shared by all experiments: the ratio, scene and probe studies reuse
         # the same baseline and ROSA runs, and every dataset is collected once.
         self.ws = Workspace(Path(results_root) / f"work{suffix}", workers=workers, progress=progress)
-        self.pre = PretrainSpec("xs", scale.pretrain_scenes, scale.pretrain_epochs, 0)
+        self.pre = PretrainSpec("xs", scale.pretrain_scenes, scale.pretrain_epochs, 0, scale.pretrain_tower_steps)
         self.ev = EvalSpec(scale.tasks, scale.eval_episodes, scale.eval_repeats, workers=workers)
 
     def demos(self, n: int, tasks: tuple[str, ...] | None = None) -> DemoSpec:

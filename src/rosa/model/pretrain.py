@@ -77,16 +77,18 @@ _COLOURS = {
 class PretrainConfig:
     out: str
     preset: str = "xs"
-    scenes: int = 600
-    epochs: int = 4
+    scenes: int = 1000
+    # Phase 2 at 3e-4 for 8 epochs: the LM then reads positions off the tokens (held-out "where" answers 0.91 px);
+    # at 1e-3 for 4 epochs it answered 19 px off -- chance -- from the same 0.5 px tower (benchmarks/learn.py notes).
+    epochs: int = 8
     max_steps: int = 0
-    lr: float = 1e-3
+    lr: float = 3e-4
     batch_size: int = 32
     seed: int = 0
     workers: int = 1  # scene rendering processes (the data does not depend on it)
     val_fraction: float = 0.05
     progress: bool = True
-    tower_steps: int = 400  # phase 1: optimizer steps of direct (u, v) regression of the tower (0: skip it)
+    tower_steps: int = 1500  # phase 1: optimizer steps of direct (u, v) regression of the tower (0: skip it)
     tower_lr: float = 1e-3
     tower_batch_size: int = 32
 
@@ -510,6 +512,51 @@ class _VQAAdapter:
         acc.n += len(keep)
 
 
+WHERE_METRICS = "where_error.json"
+
+
+def where_pixel_error(checkpoint: str | Path, data: VQAData, rows: np.ndarray, batch_size: int = 64) -> dict:
+    """How far the VLM's own decoded answers to ``where is the X in the image?`` are from the truth, in pixels
+    of its input image (mean, median, n): the end-to-end check that the LM reads positions off the tokens."""
+    from rosa.policy import load_policy
+
+    idx, names, uv = where_rows(data, rows)
+    if len(idx) == 0:
+        return {"n": 0, "mean_px": None, "median_px": None}
+    pol = load_policy(checkpoint)
+    questions = [f"where is the {n} in the image?" for n in names]
+    images = data.table.images[torch.from_numpy(idx)].numpy()
+    bins = np.concatenate([
+        pol.predict_bins(list(images[i : i + batch_size]), questions[i : i + batch_size])
+        for i in range(0, len(idx), batch_size)
+    ])
+    pred = (bins[:, :2] + 0.5) / 256 * 2 - 1  # the first two answer tokens are <act_u><act_v>
+    e = np.linalg.norm(pred - uv, axis=1) * pol.processor.image.size / 2
+    return {"n": int(len(e)), "mean_px": float(e.mean()), "median_px": float(np.median(e))}
+
+
+BUNDLED_DIR = Path(__file__).parent / "bundled"
+"""Pretrained tiny VLMs shipped in the package: ``bundled/<preset>/`` holds a ``rosa pretrain`` checkpoint
+(``final/``) beside ``recipe.json`` (the PretrainConfig fields that fix its content) and the run's
+``tower_pretrain.json`` and ``metrics.jsonl``. Regenerate one with the command in its ``recipe.json``."""
+
+RECIPE_EXCLUDE = ("out", "workers", "progress")  # where and how a run executes, not what it produces
+
+
+def recipe_of(cfg: PretrainConfig) -> dict[str, Any]:
+    """The fields of ``cfg`` that determine the checkpoint (the key a cached or bundled VLM must match)."""
+    return {k: v for k, v in dataclasses.asdict(cfg).items() if k not in RECIPE_EXCLUDE}
+
+
+def bundled_checkpoint(recipe: dict[str, Any]) -> Path | None:
+    """The bundled checkpoint made by exactly ``recipe``, or None (a changed recipe never reuses a stale one)."""
+    d = BUNDLED_DIR / str(recipe.get("preset", ""))
+    f = d / "recipe.json"
+    if not f.is_file() or not (d / "final" / "model.safetensors").is_file():
+        return None
+    return d / "final" if json.loads(f.read_text()).get("recipe") == recipe else None
+
+
 def pretrain(cfg: PretrainConfig) -> Path:
     """Generate (or reuse) the VQA set under ``cfg.out/data`` and train ``cfg.out`` on it; returns the
     checkpoint directory ``cfg.out/final``."""
@@ -537,5 +584,10 @@ def pretrain(cfg: PretrainConfig) -> Path:
     atomic_write_json(
         out / "pretrain_config.json", {"config": dataclasses.asdict(cfg), "provenance": provenance()}
     )
-    train(tcfg, data=data, adapter=adapter, foreign_ok=(DATA_DIR, "pretrain_config.json", TOWER_METRICS))
+    train(
+        tcfg, data=data, adapter=adapter,
+        foreign_ok=(DATA_DIR, "pretrain_config.json", TOWER_METRICS, WHERE_METRICS),
+    )
+    where = {"val": where_pixel_error(out / "final", data, data.val_actions)}
+    atomic_write_json(out / WHERE_METRICS, {"metrics": where, "provenance": provenance()})
     return out / "final"

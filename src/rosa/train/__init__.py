@@ -9,7 +9,8 @@ Usage::
 
 or ``rosa.train.train(TrainConfig(data=(...,), out=...))``. ``TrainConfig`` holds the paper's defaults:
 6 epochs, lr 2e-5 for fully fine-tuning a pretrained VLM (:data:`~rosa.train.config.PAPER_LR`) and a higher
-documented default for the tiny random-init presets (:data:`~rosa.train.config.TINY_RANDOM_INIT_LR`), 3 %
+documented default for the tiny random-init presets (:data:`~rosa.train.config.TINY_RANDOM_INIT_LR`) and for
+tiny presets fine-tuned from a checkpoint (:data:`~rosa.train.config.TINY_FINETUNE_LR`), 3 %
 linear warmup then cosine decay, gradient clipping at 1.0, bf16 autocast on a GPU that supports it (never on
 CPU unless asked).
 
@@ -66,7 +67,13 @@ The loop is accelerate's; pick the hardware with the launcher, not with code cha
 
 from __future__ import annotations
 
-from rosa.train.config import DEFAULT_STATE_RATIO, PAPER_LR, TINY_RANDOM_INIT_LR, TrainConfig
+from rosa.train.config import (
+    DEFAULT_STATE_RATIO,
+    PAPER_LR,
+    TINY_FINETUNE_LR,
+    TINY_RANDOM_INIT_LR,
+    TrainConfig,
+)
 from rosa.train.loop import FINAL_DIR, METRICS_FILE, RESUME_DIR, epoch_dir, train, validate
 
 __all__ = [
@@ -75,6 +82,7 @@ __all__ = [
     "METRICS_FILE",
     "PAPER_LR",
     "RESUME_DIR",
+    "TINY_FINETUNE_LR",
     "TINY_RANDOM_INIT_LR",
     "TrainConfig",
     "epoch_dir",

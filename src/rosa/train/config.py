@@ -22,6 +22,16 @@ was 3.6 after 40. After 6 epochs (252 steps) 3e-4, 1e-3 and 3e-3 ended within 0.
 descent) is the default. Pass ``lr`` to override.
 """
 
+TINY_FINETUNE_LR = 3e-4
+"""Default for a tiny preset fine-tuned from a checkpoint (``init``: e.g. the ``rosa pretrain`` VLM).
+
+Measured with ``benchmarks/learn.py`` (pick_place, 100 demos, frozen pretrained tower, 1500 steps, seed 0):
+from a VLM whose own ``where`` answers are 0.9 px off, 3e-4 gave 7.9 cm mean / 3.4 cm median held-out position
+error (prior 12.3). From an earlier VLM (tower only), 1e-3 for 1000 steps gave 13.8 cm and 3e-4 for 1500 gave
+11.4: the LM's readout of positions forms slowly and a high rate memorises first. On VQA alone (cached tower
+tokens) the ``where`` answers were 8.8 px off at 1e-3 and 7.0 px at 3e-4 after the same 750 steps.
+"""
+
 DEFAULT_STATE_RATIO = 0.25
 """state : action = 1 : 4 (paper Sec. 3.3)."""
 
@@ -50,7 +60,7 @@ class TrainConfig:
     # optimisation (paper Sec. 3.3: 6 epochs in sim, lr 2e-5, warmup + cosine decay)
     epochs: int = 6
     max_steps: int = 0  # > 0: stop after this many optimizer steps (the schedule spans them)
-    lr: float | None = None  # None: PAPER_LR for a pretrained hub model, TINY_RANDOM_INIT_LR for tiny presets
+    lr: float | None = None  # None: PAPER_LR (hub model), TINY_FINETUNE_LR (tiny, from init), TINY_RANDOM_INIT_LR
     warmup_ratio: float = 0.03  # LLaVA's fine-tuning recipe
     weight_decay: float = 0.0  # LLaVA's fine-tuning recipe
     adam_betas: tuple[float, float] = (0.9, 0.999)

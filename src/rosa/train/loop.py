@@ -267,11 +267,13 @@ def _mixed_precision(choice: str) -> str:
 
 
 def _resolve_lr(cfg: TrainConfig, model_info: dict[str, Any]) -> float:
-    from rosa.train.config import PAPER_LR, TINY_RANDOM_INIT_LR
+    from rosa.train.config import PAPER_LR, TINY_FINETUNE_LR, TINY_RANDOM_INIT_LR
 
     if cfg.lr is not None:
         return float(cfg.lr)
-    return PAPER_LR if model_info.get("pretrained_hub_weights") else TINY_RANDOM_INIT_LR
+    if model_info.get("pretrained_hub_weights"):
+        return PAPER_LR
+    return TINY_FINETUNE_LR if model_info.get("init") else TINY_RANDOM_INIT_LR
 
 
 def _optimizer(model: torch.nn.Module, lr: float, cfg: TrainConfig) -> torch.optim.Optimizer:
