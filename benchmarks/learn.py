@@ -5,9 +5,10 @@
     rosa collect demos --tasks pick_place --episodes-per-task 30 --seed 1000 --out B/pp_test --image-size 96
     rosa collect states --scenes relevant --tasks pick_place --num-scenes 30 --samples-per-scene 20 \\
         --out B/pp_states --image-size 96
-    rosa pretrain --out B/pretrain                        # only for the "pretrained" row
+    # the "pretrained" rows start from a `rosa pretrain` VLM: the bundled one, or B/pretrain/final of your own
     .venv/bin/python benchmarks/learn.py --train B/pp_train --test B/pp_test --states B/pp_states \\
-        --pretrained B/pretrain --out B/learn --seeds 0 --epochs 6 --configs xs,rosa,imagebc
+        --pretrained src/rosa/model/bundled/xs/final --out B/learn --seeds 0,1,2 --steps 1500 \\
+        --configs pretrained-frozen,rosa-pretrained-frozen,imagebc
 
 Rows (``--configs``, comma-separated):
 

@@ -24,8 +24,8 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    # Aimed at ~20 minutes on 2 idle cores (not yet shown: 35 min when measured beside other jobs; see README).
-    demos_per_task: int = 30
+    # ~20 minutes on 2 cores is the budget: these defaults took 12 min 53 s on 2 idle cores (README).
+    demos_per_task: int = 60
     epochs: int = 30
     preset: str = "xs"
     image_size: int = 96
@@ -139,6 +139,15 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
         f"ROSA {'beats' if delta > 0 else 'does not beat'} the baseline in this run "
         f"({delta:+.1f} points on average)."
     )
+    # One seed and a few dozen episodes: say when the gap is within sampling noise instead of declaring a winner.
+    n = cfg.eval_episodes * cfg.eval_repeats * len(tasks)
+    p = (r["average"]["success_rate_mean"] + b["average"]["success_rate_mean"]) / 200
+    se = 100 * (2 * p * (1 - p) / n) ** 0.5 if n else 0.0  # standard error of the difference of two rates
+    if abs(delta) < 2 * se or delta == 0:
+        verdict += (
+            f" That is within sampling noise: the standard error of the difference over {n} episodes per arm"
+            f" is {se:.1f} points."
+        )
     rep.text(verdict + " Both arms share data, seed and epochs; ROSA's extra samples are robot states only.")
     chart = bar_chart(
         [*tasks, "average"],
