@@ -126,7 +126,7 @@ def test_attend_readout_answers_with_a_keypoint_of_the_tower():
 
 def test_bundled_vlm_is_the_one_the_default_demo_asks_for():
     """The shipped xs VLM was made by exactly the recipe the workspace computes for the default PretrainSpec,
-    so `rosa demo` reuses it instead of pretraining for ~17 CPU-minutes; it loads as a policy."""
+    so `rosa demo` reuses it instead of pretraining for ~30 minutes; it loads as a policy."""
     from rosa.experiments.runner import PRETRAIN_SEED_BASE, PretrainSpec
     from rosa.model.pretrain import bundled_checkpoint, recipe_of
     from rosa.policy import load_policy
@@ -142,3 +142,9 @@ def test_bundled_vlm_is_the_one_the_default_demo_asks_for():
     # Any other recipe never reuses it.
     assert bundled_checkpoint(recipe_of(dataclasses.replace(cfg, epochs=cfg.epochs + 1))) is None
     assert bundled_checkpoint({**recipe_of(cfg), "preset": "s"}) is None
+
+
+@pytest.mark.parametrize("field,value", [("scenes", 0), ("epochs", 0), ("lr", 0.0), ("tower_steps", -1)])
+def test_bad_pretrain_config_is_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=f"PretrainConfig.{field}"):
+        PretrainConfig(out="x", **{field: value})

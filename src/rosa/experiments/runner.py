@@ -143,7 +143,7 @@ class Workspace:
         if (out / "final").exists():
             return out / "final"
         bundled = bundled_checkpoint(recipe)
-        if bundled is not None:  # shipped with the package, made by this very recipe: ~17 CPU-minutes saved
+        if bundled is not None:  # shipped with the package, made by this very recipe: ~30 min of pretraining saved
             return bundled
         pretrain(replace(cfg, out=str(out)))
         return out / "final"

@@ -9,10 +9,12 @@ tower + a small head predicts the named object's image position ``(u, v)`` from 
 stand-in for the paper's pretrained CLIP encoder. The head (:class:`TowerRegressor`, ``readout="attend"``)
 lets the object's name attend over the tower's tokens and answers with the attended keypoints' own ``(x, y)``,
 so keypoints must land on objects: measured on 1000 scenes, 1500 steps, held-out error 31.3 -> 0.50 px (96
-px images); the earlier MLP-on-all-tokens head reached only ~6 px after 400 steps. Why: trained end to end with next-token cross-entropy, the tiny LM memorises
-answer sequences long before the weak gradient that reaches a random-init tower teaches it to localise, so
-the VLA ignores the image; with localising image tokens (an oracle experiment) the LM learns the readout
-fast. **Phase 2** copies that tower into the LLaVA and trains the whole model on all the VQA with CE.
+px images); the earlier MLP-on-all-tokens head reached only ~6 px after 400 steps. Why a phase 1 at all:
+trained end to end with next-token cross-entropy, the tiny LM memorises answer sequences long before the weak
+gradient that reaches a random-init tower teaches it to localise, so the VLA ignores the image. **Phase 2**
+copies that tower into the LLaVA and trains the whole model on all the VQA with CE. Its learning rate decides
+whether the LM learns to read positions off the tokens at all: at 3e-4 for 8 epochs the VLM's own decoded
+``where`` answers are ~1 px off (``where_error.json``), at 1e-3 for 4 epochs they were at chance (19 px).
 
 The data holds **no robot state and no actions**: every sample is a rendered task scene (the arm at home)
 with a question about the scene and its answer, generated from privileged simulator state:
@@ -79,7 +81,7 @@ class PretrainConfig:
     preset: str = "xs"
     scenes: int = 1000
     # Phase 2 at 3e-4 for 8 epochs: the LM then reads positions off the tokens (held-out "where" answers 0.91 px);
-    # at 1e-3 for 4 epochs it answered 19 px off -- chance -- from the same 0.5 px tower (benchmarks/learn.py notes).
+    # at 1e-3 for 4 epochs it answered 19 px off -- chance -- from the same 0.5 px tower (README: the tiny VLM).
     epochs: int = 8
     max_steps: int = 0
     lr: float = 3e-4
@@ -91,6 +93,22 @@ class PretrainConfig:
     tower_steps: int = 1500  # phase 1: optimizer steps of direct (u, v) regression of the tower (0: skip it)
     tower_lr: float = 1e-3
     tower_batch_size: int = 32
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("scenes", self.scenes >= 1, "an integer >= 1"),
+            ("epochs", self.epochs >= 1, "an integer >= 1"),
+            ("max_steps", self.max_steps >= 0, "an integer >= 0"),
+            ("lr", self.lr > 0, "a number > 0"),
+            ("batch_size", self.batch_size >= 1, "an integer >= 1"),
+            ("tower_steps", self.tower_steps >= 0, "an integer >= 0 (0 skips phase 1)"),
+            ("tower_lr", self.tower_lr > 0, "a number > 0"),
+            ("tower_batch_size", self.tower_batch_size >= 1, "an integer >= 1"),
+            ("val_fraction", 0.0 <= self.val_fraction < 1.0, "a number in [0, 1)"),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(f"PretrainConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
 
     def data_plan(self, image_size: int) -> dict[str, Any]:
         """Everything the VQA set depends on (and nothing else)."""
@@ -355,7 +373,7 @@ class TowerRegressor(nn.Module):
     on the object and its token must say which object it is -- the object-centric tokens a causal LM can read
     with one attention head (instruction word -> token -> its coordinates). ``readout="mlp"``: an MLP on the
     flattened tokens; it localises too, but may spread an object's position over many tokens, which the LM
-    then fails to decode (held-out pick_place: see benchmarks/learn.py).
+    then fails to decode (README, "The tiny pretrained VLM").
     """
 
     def __init__(self, tower: nn.Module, names: list[str], hidden: int = 256, readout: str = "attend") -> None:
