@@ -26,7 +26,7 @@ class DemoConfig:
     tasks: tuple[str, ...] = DEFAULT_TASKS
     # ~20 minutes on 2 cores is the budget: these defaults took 12 min 53 s on 2 idle cores (README).
     demos_per_task: int = 60
-    epochs: int = 30
+    epochs: int = 30  # ~1700 steps at 60 demos/task: the budget at which pick_place reached 8 cm (README)
     preset: str = "xs"
     image_size: int = 96
     ratio: float = 0.25  # the paper's state:action = 1:4

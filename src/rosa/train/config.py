@@ -28,8 +28,9 @@ TINY_FINETUNE_LR = 3e-4
 Measured with ``benchmarks/learn.py`` (pick_place, 100 demos, frozen pretrained tower, 1500 steps, seed 0):
 from a VLM whose own ``where`` answers are 0.9 px off, 3e-4 gave 7.9 cm mean / 3.4 cm median held-out position
 error (prior 12.3). From an earlier VLM (tower only), 1e-3 for 1000 steps gave 13.8 cm and 3e-4 for 1500 gave
-11.4: the LM's readout of positions forms slowly and a high rate memorises first. On VQA alone (cached tower
-tokens) the ``where`` answers were 8.8 px off at 1e-3 and 7.0 px at 3e-4 after the same 750 steps.
+11.4 (the step counts differ too): the LM's readout of positions forms slowly and a high rate memorises
+first. On VQA alone (cached tower tokens) the ``where`` answers were 8.8 px off at 1e-3 and 7.0 px at 3e-4
+after the same 750 steps.
 """
 
 DEFAULT_STATE_RATIO = 0.25
