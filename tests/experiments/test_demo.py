@@ -54,3 +54,13 @@ def test_reproduce_command_names_every_changed_option():
 def test_bad_demo_config_is_a_clear_error(tmp_path):
     r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "x"), "--ratio", "0"])
     assert r.exit_code == 2 and "ratio" in r.output
+
+
+def test_noise_note_only_when_the_gap_is_inside_two_standard_errors():
+    from rosa.experiments.demo import noise_note
+
+    assert "within sampling noise" in noise_note(4.0, 5.3, 75)  # SE of the difference ~3.4 points
+    assert "3.4 points" in noise_note(4.0, 5.3, 75)
+    assert noise_note(10.0, 60.0, 75) == ""  # a real gap
+    assert noise_note(0.0, 0.0, 75) == ""  # nothing to compare
+    assert noise_note(5.0, 6.0, 0) == ""

@@ -103,7 +103,7 @@ def test_phase_one_trains_the_tower_that_the_vla_starts_from(tmp_path):
 
 
 def test_attend_readout_answers_with_a_keypoint_of_the_tower():
-    """The default phase-1 head points at the tower's own keypoints: its answer is a convex combination of
+    """The phase-1 head points at the tower's own keypoints: its answer is a convex combination of
     them, so a keypoint must sit on the named object (what makes the tokens readable by the LM)."""
     import torch
 
@@ -120,21 +120,21 @@ def test_attend_readout_answers_with_a_keypoint_of_the_tower():
     assert uv.shape == (3, 2)
     lo, hi = xy.min(1).values, xy.max(1).values
     assert torch.all(uv >= lo - 1e-6) and torch.all(uv <= hi + 1e-6)
-    with pytest.raises(ValueError, match="readout"):
-        TowerRegressor(tower, ["bowl"], readout="linear")
 
 
-def test_bundled_vlm_is_the_one_the_default_demo_asks_for():
+def test_bundled_vlm_is_the_one_the_default_demo_asks_for(tmp_path):
     """The shipped xs VLM was made by exactly the recipe the workspace computes for the default PretrainSpec,
     so `rosa demo` reuses it instead of pretraining for ~30 minutes; it loads as a policy."""
-    from rosa.experiments.runner import PRETRAIN_SEED_BASE, PretrainSpec
+    from rosa.experiments.demo import DemoConfig
+    from rosa.experiments.runner import PretrainSpec, Workspace
     from rosa.model.pretrain import bundled_checkpoint, recipe_of
     from rosa.policy import load_policy
 
-    spec = PretrainSpec()
-    cfg = PretrainConfig(out="", preset=spec.preset, scenes=spec.scenes, epochs=spec.epochs,
-                         seed=PRETRAIN_SEED_BASE + spec.seed)
+    d = DemoConfig()  # what `rosa demo` asks for, spelled as run_demo spells it
+    spec = PretrainSpec(d.preset, d.pretrain_scenes, d.pretrain_epochs, d.seed, d.pretrain_tower_steps)
+    cfg = Workspace(tmp_path, progress=False).pretrain_config(spec)
     ckpt = bundled_checkpoint(recipe_of(cfg))
+    assert Workspace(tmp_path, progress=False).pretrained(spec) == ckpt  # reused, nothing built
     assert ckpt is not None and (ckpt / "model.safetensors").is_file()
     pol = load_policy(ckpt)
     a = pol.predict(np.zeros((96, 96, 3), dtype=np.uint8), "where is the plate in the image?")

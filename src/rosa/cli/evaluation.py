@@ -75,7 +75,8 @@ def demo_cmd(
         "tasks": tuple(t for t in tasks.split(",") if t) if tasks else None,
         "demos_per_task": demos_per_task, "epochs": epochs, "state_scenes": state_scenes,
         "samples_per_scene": samples_per_scene, "pretrain_scenes": pretrain_scenes,
-        "pretrain_epochs": pretrain_epochs, "pretrain_tower_steps": pretrain_tower_steps, "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
+        "pretrain_epochs": pretrain_epochs, "pretrain_tower_steps": pretrain_tower_steps,
+        "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
         "image_size": image_size, "ratio": ratio,
     }
     defaults = {f.name: f.default for f in fields(DemoConfig)}

@@ -32,9 +32,10 @@ class DemoConfig:
     ratio: float = 0.25  # the paper's state:action = 1:4
     state_scenes: int = 50  # relevant scenes (paper Tab. 6: 50-100 suffice)
     samples_per_scene: int = 8
-    pretrain_scenes: int = 1000  # = the bundled VLM's recipe, so a fresh machine reuses it (rosa.model.bundled)
-    pretrain_epochs: int = 8
-    pretrain_tower_steps: int = 1500
+    # None: PretrainConfig's defaults, i.e. the bundled VLM's recipe, so a fresh machine reuses that checkpoint.
+    pretrain_scenes: int | None = None
+    pretrain_epochs: int | None = None
+    pretrain_tower_steps: int | None = None
     init: str = "pretrained"
     seed: int = 0
     eval_episodes: int = 25
@@ -139,15 +140,10 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
         f"ROSA {'beats' if delta > 0 else 'does not beat'} the baseline in this run "
         f"({delta:+.1f} points on average)."
     )
-    # One seed and a few dozen episodes: say when the gap is within sampling noise instead of declaring a winner.
-    n = cfg.eval_episodes * cfg.eval_repeats * len(tasks)
-    p = (r["average"]["success_rate_mean"] + b["average"]["success_rate_mean"]) / 200
-    se = 100 * (2 * p * (1 - p) / n) ** 0.5 if n else 0.0  # standard error of the difference of two rates
-    if abs(delta) < 2 * se or delta == 0:
-        verdict += (
-            f" That is within sampling noise: the standard error of the difference over {n} episodes per arm"
-            f" is {se:.1f} points."
-        )
+    verdict += noise_note(
+        b["average"]["success_rate_mean"], r["average"]["success_rate_mean"],
+        cfg.eval_episodes * cfg.eval_repeats * len(tasks),
+    )
     rep.text(verdict + " Both arms share data, seed and epochs; ROSA's extra samples are robot states only.")
     chart = bar_chart(
         [*tasks, "average"],
@@ -205,6 +201,19 @@ def _val_row(run: Path) -> list[str]:
 
 def _by_task(counts: dict) -> str:
     return ", ".join(f"{t}: {n}" for t, n in sorted(counts.get("by_task", {}).items()))
+
+
+def noise_note(sr_a: float, sr_b: float, episodes: int) -> str:
+    """A sentence when two success rates (%) over ``episodes`` each differ by less than two standard errors of
+    their difference (one seed, a few dozen episodes: a winner must not be declared on noise), else ``""``."""
+    p = (sr_a + sr_b) / 200
+    se = 100 * (2 * p * (1 - p) / episodes) ** 0.5 if episodes > 0 else 0.0
+    if se == 0 or abs(sr_b - sr_a) >= 2 * se:
+        return ""
+    return (
+        f" That is within sampling noise: the standard error of the difference over {episodes} episodes per arm"
+        f" is {se:.1f} points."
+    )
 
 
 def reproduce_command(cfg: DemoConfig) -> str:

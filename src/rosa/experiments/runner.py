@@ -84,10 +84,11 @@ class EvalSpec:
 @dataclass(frozen=True)
 class PretrainSpec:
     preset: str = "xs"  # the preset fixes the image size
-    scenes: int = 1000
-    epochs: int = 8
+    # None: PretrainConfig's default -- the bundled VLM's recipe lives there only, so the default spec reuses it.
+    scenes: int | None = None
+    epochs: int | None = None
     seed: int = 0
-    tower_steps: int = 1500  # phase 1 (rosa.model.pretrain); the tiny test scales use a few
+    tower_steps: int | None = None  # phase 1 (rosa.model.pretrain); the tiny test scales use a few
 
 
 class Workspace:
@@ -129,13 +130,20 @@ class Workspace:
         return out
 
     # ------------------------------------------------------------------ pretrain
-    def pretrained(self, spec: PretrainSpec) -> Path:
-        from rosa.model.pretrain import PretrainConfig, bundled_checkpoint, pretrain, recipe_of
+    def pretrain_config(self, spec: PretrainSpec) -> Any:
+        """The PretrainConfig a spec asks for (``out`` left empty); unset spec fields keep its defaults."""
+        from rosa.model.pretrain import PretrainConfig
 
-        cfg = PretrainConfig(
-            out="", preset=spec.preset, scenes=spec.scenes, epochs=spec.epochs, tower_steps=spec.tower_steps,
-            seed=check_train_seed(PRETRAIN_SEED_BASE + spec.seed), workers=self.workers, progress=self.progress,
+        given = {"scenes": spec.scenes, "epochs": spec.epochs, "tower_steps": spec.tower_steps}
+        return PretrainConfig(
+            out="", preset=spec.preset, seed=check_train_seed(PRETRAIN_SEED_BASE + spec.seed),
+            workers=self.workers, progress=self.progress, **{k: v for k, v in given.items() if v is not None},
         )
+
+    def pretrained(self, spec: PretrainSpec) -> Path:
+        from rosa.model.pretrain import bundled_checkpoint, pretrain, recipe_of
+
+        cfg = self.pretrain_config(spec)
         # Keyed by the whole recipe (every PretrainConfig field but where/how it runs), so a changed
         # default in the pretraining stage never reuses a stale checkpoint.
         recipe = recipe_of(cfg)

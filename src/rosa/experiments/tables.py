@@ -61,9 +61,9 @@ class Scale:
     samples_per_scene: int
     probe_scenes: int
     probe_samples_per_scene: int
-    pretrain_scenes: int
-    pretrain_epochs: int
-    pretrain_tower_steps: int
+    pretrain_scenes: int | None  # None: PretrainConfig's default (the bundled VLM's recipe)
+    pretrain_epochs: int | None
+    pretrain_tower_steps: int | None
     image_size: int = 96
     imagebc: bool = True
     random_init_row: bool = True
@@ -80,7 +80,7 @@ SCALES: dict[str, Scale] = {
         "default", tasks=("pick_place", "slide_block", "open_drawer"), ladder=(5, 10, 20, 40), base_demos=20,
         one_shot_tasks=("pick_place", "slide_block", "open_drawer"), epochs=30, seeds=(0, 1, 2), eval_episodes=25,
         eval_repeats=1, state_scenes=100, scene_ladder=(50, 100, 200), samples_per_scene=8, probe_scenes=60,
-        probe_samples_per_scene=10, pretrain_scenes=1000, pretrain_epochs=8, pretrain_tower_steps=1500,
+        probe_samples_per_scene=10, pretrain_scenes=None, pretrain_epochs=None, pretrain_tower_steps=None,
     ),
 }
 

@@ -6,7 +6,7 @@ behind the paper's VLM (Sec. 3.3 fine-tunes an *already pretrained* LLaVA; our t
 
 It runs in two phases. **Phase 1** (``tower_steps`` > 0) trains the vision tower alone by direct regression:
 tower + a small head predicts the named object's image position ``(u, v)`` from the ``where`` questions -- a
-stand-in for the paper's pretrained CLIP encoder. The head (:class:`TowerRegressor`, ``readout="attend"``)
+stand-in for the paper's pretrained CLIP encoder. The head (:class:`TowerRegressor`)
 lets the object's name attend over the tower's tokens and answers with the attended keypoints' own ``(x, y)``,
 so keypoints must land on objects: measured on 1000 scenes, 1500 steps, held-out error 31.3 -> 0.50 px (96
 px images); the earlier MLP-on-all-tokens head reached only ~6 px after 400 steps. Why a phase 1 at all:
@@ -144,6 +144,11 @@ def _bin(p: float, size: int, bins: int = 256) -> int:
     return int(np.clip(np.floor(p / size * bins), 0, bins - 1))
 
 
+def where_question(name: str) -> str:
+    """The one spelling of the localisation question (parsed back by ``_WHERE``)."""
+    return f"where is the {name} in the image?"
+
+
 def scene_questions(task: str, seed: int, image_size: int) -> list[dict[str, Any]]:
     """Render one scene and ask about it: a list of {image, question, answer, task, scene, kind}."""
     from rosa.sim import make_env
@@ -168,7 +173,7 @@ def scene_questions(task: str, seed: int, image_size: int) -> list[dict[str, Any
     for o in objs:
         qa.append(("colour", f"what colour is the {o['name']}?", o["colour"]))
         u, v = _bin(o["uv"][0], image_size), _bin(o["uv"][1], image_size)
-        qa.append(("where", f"where is the {o['name']} in the image?", f"<act_{u}><act_{v}>"))
+        qa.append(("where", where_question(o["name"]), f"<act_{u}><act_{v}>"))
     if len(objs) >= 2:
         a, b = (objs[i] for i in rng.choice(len(objs), size=2, replace=False))
         side = "left" if a["uv"][0] < b["uv"][0] else "right"
@@ -368,37 +373,23 @@ def where_rows(data: VQAData, idx: np.ndarray) -> tuple[np.ndarray, list[str], n
 class TowerRegressor(nn.Module):
     """Phase-1 model: the VLA's vision tower + a head reading the named object's (u, v) off its tokens.
 
-    ``readout="attend"`` (the default): the object's name is a query that attends over the K output tokens, and
-    the answer is the attention-weighted mean of the keypoints' own ``(x, y)``. To answer, some keypoint must sit
-    on the object and its token must say which object it is -- the object-centric tokens a causal LM can read
-    with one attention head (instruction word -> token -> its coordinates). ``readout="mlp"``: an MLP on the
-    flattened tokens; it localises too, but may spread an object's position over many tokens, which the LM
-    then fails to decode (README, "The tiny pretrained VLM").
+    The object's name is a query that attends over the K output tokens, and the answer is the attention-weighted
+    mean of the keypoints' own ``(x, y)``. To answer, some keypoint must sit on the object and its token must say
+    which object it is -- the object-centric tokens a causal LM can read with one attention head (instruction
+    word -> token -> its coordinates). The earlier head, an MLP on the flattened tokens, localised to ~6 px and
+    spread positions over many tokens, which the LM then failed to decode (README, "The tiny pretrained VLM").
     """
 
-    def __init__(self, tower: nn.Module, names: list[str], hidden: int = 256, readout: str = "attend") -> None:
+    def __init__(self, tower: nn.Module, names: list[str]) -> None:
         super().__init__()
-        if readout not in ("attend", "mlp"):
-            raise ValueError(f"TowerRegressor.readout: expected 'attend' or 'mlp', got {readout!r}")
         self.tower = tower
-        self.readout = readout
         self.names = {n: i for i, n in enumerate(sorted(set(names)))}
-        c = tower.config
-        if readout == "attend":
-            self.name_embed = nn.Embedding(len(self.names), c.hidden_size)
-            self.key = nn.Linear(c.hidden_size, c.hidden_size)
-        else:
-            self.name_embed = nn.Embedding(len(self.names), 64)
-            self.head = nn.Sequential(
-                nn.Linear(c.num_keypoints * c.hidden_size + 64, hidden), nn.GELU(),
-                nn.Linear(hidden, hidden), nn.GELU(), nn.Linear(hidden, 2),
-            )
+        d = tower.config.hidden_size
+        self.name_embed = nn.Embedding(len(self.names), d)
+        self.key = nn.Linear(d, d)
 
     def forward(self, pixel_values: torch.Tensor, names: list[str]) -> torch.Tensor:
         ids = torch.tensor([self.names[n] for n in names], device=pixel_values.device)
-        if self.readout == "mlp":
-            tokens = self.tower(pixel_values).last_hidden_state  # (B, K, D)
-            return self.head(torch.cat([tokens.flatten(1), self.name_embed(ids)], dim=-1))
         xy, pooled = self.tower.keypoints(pixel_values)
         _, tokens = self.tower.embed_keypoints(xy, pooled)
         q = self.name_embed(ids)  # (B, D)
@@ -542,7 +533,7 @@ def where_pixel_error(checkpoint: str | Path, data: VQAData, rows: np.ndarray, b
     if len(idx) == 0:
         return {"n": 0, "mean_px": None, "median_px": None}
     pol = load_policy(checkpoint)
-    questions = [f"where is the {n} in the image?" for n in names]
+    questions = [where_question(n) for n in names]
     images = data.table.images[torch.from_numpy(idx)].numpy()
     bins = np.concatenate([
         pol.predict_bins(list(images[i : i + batch_size]), questions[i : i + batch_size])
