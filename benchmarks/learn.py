@@ -18,6 +18,7 @@ Rows (``--configs``, comma-separated):
 * ``pretrained`` ``xs`` started from ``rosa pretrain`` (``--init``);
 * ``pretrained-frozen`` the same with the pretrained vision tower frozen (``freeze_vision``);
 * ``rosa-pretrained``, ``rosa-pretrained-frozen``: those two with robot states at 1:4;
+* ``pretrained-vlr``, ``rosa-pretrained-vlr``: the tower trained at a tenth of the lr (``vision_lr_scale``);
 * ``imagebc``   the Image-BC reference (CNN + MLP regression).
 
 Each row trains with the trainer (``rosa.train.train``) and is evaluated on *every* keyframe of the held-out
@@ -81,6 +82,8 @@ ROWS = {
     "rosa-pretrained-frozen": dict(
         preset="xs", model="rosa", states=True, init=True, extra={"freeze_vision": True}
     ),
+    "pretrained-vlr": dict(preset="xs", model="rosa", states=False, init=True, train={"vision_lr_scale": 0.1}),
+    "rosa-pretrained-vlr": dict(preset="xs", model="rosa", states=True, init=True, train={"vision_lr_scale": 0.1}),
     "imagebc": dict(preset="imagebc", model="imagebc", states=False, init=False),
 }
 
@@ -111,6 +114,7 @@ def run_row(name: str, seed: int, args, lr: float | None = None) -> Path:
         save_every_steps=200,
         progress=args.progress,
         extra=dict(row.get("extra", {})),
+        **row.get("train", {}),
     )
     t0 = time.time()
     run = train(cfg)

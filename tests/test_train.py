@@ -352,3 +352,20 @@ def test_metric_sums_survive_the_cross_process_vector():
     r = a.result()
     assert r["pos_err_m"] == pytest.approx(0.1) and r["gripper_acc"] == 0.0
     assert r["mae_yaw_deg"] == pytest.approx(np.degrees(2 * np.pi - 6.2))  # circular difference
+
+
+def test_vision_lr_scale_gives_the_tower_its_own_lr(tmp_path):
+    from rosa.model import build_vla, get_preset
+    from rosa.train.loop import _optimizer
+    from tests.model.helpers import bounds
+
+    model, _ = build_vla(get_preset("xs"), bounds(), ["pick up the red cube"])
+    cfg = TrainConfig(data=(str(tmp_path),), out=str(tmp_path / "r"), vision_lr_scale=0.1)
+    opt = _optimizer(model, 1e-3, cfg)
+    tower = {id(p) for p in model.model.vision_tower.parameters()}
+    lrs = {(id(p) in tower): g["lr"] for g in opt.param_groups for p in g["params"]}
+    assert lrs == {True: pytest.approx(1e-4), False: pytest.approx(1e-3)}
+    n_opt = sum(len(g["params"]) for g in opt.param_groups)
+    assert n_opt == sum(1 for p in model.parameters() if p.requires_grad)
+    with pytest.raises(ValueError, match="vision_lr_scale"):
+        TrainConfig(data=(str(tmp_path),), out=str(tmp_path / "r"), vision_lr_scale=0.0)

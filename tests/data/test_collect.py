@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from rosa.cli import app
 from rosa.core import STATE_INSTRUCTION
-from rosa.data.episodes import DemoCollectionConfig, collect_demos, sample_frames
+from rosa.data.episodes import DemoCollectionConfig, collect_demos, sample_frames, settle_gripper_keyframes
 from rosa.data.states import (
     SafetyChecker,
     StateCollectionConfig,
@@ -64,6 +64,27 @@ def test_collect_demos_two_tasks(tmp_path) -> None:
     assert all(np.abs(t[i] - t[i + 1]).max() > 1e-3 for i in range(len(t) - 1) if rows["episode"][i] == rows["episode"][i + 1])
     assert meta["camera"]["image_size"] == SIZE and np.asarray(meta["camera"]["matrix"]).shape == (3, 4)
     assert ds[0]["image"].size == (SIZE, SIZE)
+    # After a gripper change the next observation is taken once the fingers have moved, not one control step
+    # after the command (where it would look the same as the observation that asked for the change).
+    steps, episodes = rows["step"], list(zip(rows["task"], rows["episode"], strict=True))
+    changes = [  # sample i asks for the change; sample i + 1 is observed after it
+        i for i in range(1, len(t) - 1)
+        if episodes[i - 1] == episodes[i] == episodes[i + 1] and (t[i, 6] >= 0.5) != (t[i - 1, 6] >= 0.5)
+    ]
+    assert changes and all(steps[i + 1] - steps[i] > 3 for i in changes)
+    assert all(np.abs(np.asarray(ds[i]["image"], float) - np.asarray(ds[i + 1]["image"], float)).mean() > 0.1 for i in changes)
+
+
+def test_settle_gripper_keyframes_moves_to_the_end_of_the_dwell() -> None:
+    # A stop at frame 3, the gripper closes at frame 4 (command flips), the arm holds still to frame 7, then lifts.
+    z = [0.3, 0.2, 0.1, 0.1, 0.1, 0.1, 0.1001, 0.1002, 0.12, 0.15, 0.2, 0.2]
+    g = [1, 1, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0]
+    poses = np.zeros((len(z), 7))
+    poses[:, 2], poses[:, 6] = z, g
+    assert settle_gripper_keyframes(poses, [0, 3, 4, 10, 11]) == [0, 3, 7, 10, 11]
+    # The dwell never reaches the next keyframe, and keyframes not after a change stay.
+    assert settle_gripper_keyframes(poses, [0, 3, 4, 6, 11]) == [0, 3, 5, 6, 11]
+    assert settle_gripper_keyframes(poses, [0, 2, 10, 11]) == [0, 2, 10, 11]
 
 
 @pytest.mark.slow

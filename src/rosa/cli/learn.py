@@ -28,10 +28,14 @@ def train_cmd(
     model: str = typer.Option("", help="'rosa' or 'imagebc' (default: from the preset)."),
     init: Path = typer.Option(None, help="Start from this checkpoint (e.g. a `rosa pretrain` output)."),
     lora: bool = typer.Option(False, help="Train LoRA adapters on the LM instead of all its weights."),
+    freeze_vision: bool = typer.Option(False, help="Keep the vision tower's weights fixed."),
+    vision_lr_scale: float = typer.Option(1.0, help="The vision tower's lr as a fraction of --lr."),
     epochs: int = typer.Option(6, help="Epochs (paper: 6 in simulation)."),
     steps: int = typer.Option(0, "--steps", help="Stop after this many optimizer steps (0: epochs decide)."),
     lr: float = typer.Option(
-        None, help="Peak learning rate (default: 2e-5 for pretrained hub models, else 1e-3)."
+        None,
+        help="Peak learning rate (default: 2e-5 for pretrained hub models, 3e-4 for a tiny preset from --init, "
+        "else 1e-3).",
     ),
     warmup_ratio: float = typer.Option(0.03, help="Fraction of steps with linear warmup, then cosine decay."),
     weight_decay: float = typer.Option(0.0, help="AdamW weight decay (not on biases and norms)."),
@@ -58,6 +62,8 @@ def train_cmd(
             model=model or ("imagebc" if preset == "imagebc" else "rosa"),
             init=None if init is None else str(init),
             lora=lora,
+            extra={"freeze_vision": True} if freeze_vision else {},
+            vision_lr_scale=vision_lr_scale,
             epochs=epochs,
             max_steps=steps,
             lr=lr,

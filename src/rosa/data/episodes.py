@@ -12,6 +12,13 @@ around the change, all at (nearly) the same pose; a transition between two keyfr
 settled member, so every sample's target differs from the pose in its image (in position, orientation or
 gripper). Algorithm 1 itself (:func:`rosa.data.keyframes.extract_keyframes`) is untouched.
 
+``settle_gripper`` (default on): the keyframe Algorithm 1 puts right after a gripper change is one control step
+after the command, when the fingers have not moved yet, so its image is the same as the one before the change
+and that one image is paired with two targets ("close" and "lift"). It is moved to the end of the gripper's
+dwell, the last frame before the arm moves on, where the image shows the fingers as they are after the change:
+what a policy sees in closed loop once its gripper action has executed. Measured on pick_place (seed 0,
+100 demos; ``benchmarks/learn.py``): the lift keyframe's held-out error was 16 cm median without it.
+
 Collection (:func:`collect_demos`) is one unit per (task, episode slot). A slot tries seeds derived from
 (base seed, task, slot, attempt) until the expert succeeds (at most ``max_attempts``); failed attempts are
 dropped and counted. The result does not depend on the number of worker processes, and a killed collection
@@ -36,6 +43,8 @@ KEYFRAME_METHODS = ("alg1", "peract")
 # and at the following gripper change differs by up to ~2 mm; expert keyframe moves are centimetres.
 DUPLICATE_POS_TOL = 5e-3  # m
 DUPLICATE_ROT_TOL = np.deg2rad(3.0)
+# While the fingers move the arm holds still to ~0.3 mm; the next path's first waypoints move >= ~0.7 mm.
+GRIPPER_DWELL_TOL = 5e-4  # m
 
 
 @dataclass
@@ -96,6 +105,26 @@ def merge_duplicate_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[i
     return out
 
 
+def settle_gripper_keyframes(poses: np.ndarray, keyframes: list[int], tol: float = GRIPPER_DWELL_TOL) -> list[int]:
+    """Move each keyframe that directly follows a gripper change to the end of the dwell that follows it.
+
+    The dwell is the run of frames after the change that stay within ``tol`` metres of the change frame's
+    position with the same gripper command; it never reaches the next keyframe. First and last keyframes stay.
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    g = p[:, GRIPPER_DIM] >= 0.5
+    out = list(keyframes)
+    for j in range(1, len(out) - 1):
+        k = out[j]
+        if g[k] == g[k - 1]:
+            continue
+        f = k
+        while f + 1 < out[j + 1] and g[f + 1] == g[k] and np.linalg.norm(p[f + 1, :3] - p[k, :3]) < tol:
+            f += 1
+        out[j] = f
+    return out
+
+
 def sample_frames(keyframes: list[int], augment_every: int = 0) -> list[tuple[int, int]]:
     """(observation frame, target keyframe) pairs: each keyframe but the last, plus augmentation frames."""
     if augment_every < 0:
@@ -145,6 +174,7 @@ class DemoCollectionConfig:
     keyframe_method: str = "alg1"
     eps: float = DEFAULT_EPS
     merge_duplicates: bool = True
+    settle_gripper: bool = True
     max_attempts: int = 5  # seeds tried per episode slot before giving up on it
     variation: str | None = None  # None: the task's variations at random per episode
     split: str = "train"
@@ -303,6 +333,8 @@ def demo_unit_work(cfg: DemoCollectionConfig, unit: DemoUnit) -> tuple[list[Samp
         raw_keys = len(keys)
         if cfg.merge_duplicates:
             keys = merge_duplicate_keyframes(ep.poses, keys)
+        if cfg.settle_gripper:
+            keys = settle_gripper_keyframes(ep.poses, keys)
         env = cached_env(unit.task, cfg.image_size, cfg.split, cfg.dense_images, cfg.variation)
         for obs_frame, _ in sample_frames(keys, cfg.augment_every):
             if obs_frame not in ep.images:

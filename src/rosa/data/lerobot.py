@@ -83,6 +83,7 @@ class LeRobotMapping:
     task: str = ""  # our `task` name for the samples; default: the dataset directory name
     eps: float | None = None  # keyframe threshold (m); None = rosa.data.keyframes.DEFAULT_EPS
     merge_duplicates: bool = True
+    settle_gripper: bool = True  # see rosa.data.episodes: the image after a gripper change shows the new grip
 
     def __post_init__(self) -> None:
         if self.orientation not in ("rosa", "ee"):
@@ -340,7 +341,7 @@ def iter_lerobot_samples(
     path: str | os.PathLike, mapping: LeRobotMapping = LeRobotMapping()
 ) -> Iterator[Sample]:
     """Samples from a LeRobot v3 dataset (see the module docstring for the two layouts)."""
-    from rosa.data.episodes import merge_duplicate_keyframes, sample_frames
+    from rosa.data.episodes import merge_duplicate_keyframes, sample_frames, settle_gripper_keyframes
     from rosa.data.keyframes import DEFAULT_EPS, extract_keyframes
 
     reader = LeRobotReader(path)
@@ -384,6 +385,8 @@ def iter_lerobot_samples(
         keys = extract_keyframes(poses[:, :3], poses[:, GRIPPER_DIM], eps=eps)
         if mapping.merge_duplicates:
             keys = merge_duplicate_keyframes(poses, keys)
+        if mapping.settle_gripper:
+            keys = settle_gripper_keyframes(poses, keys)
         pairs = sample_frames(keys)
         imgs = reader.images(ep, camera, sorted({obs for obs, _ in pairs}))
         for obs, tgt in pairs:

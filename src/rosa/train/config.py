@@ -62,6 +62,9 @@ class TrainConfig:
     epochs: int = 6
     max_steps: int = 0  # > 0: stop after this many optimizer steps (the schedule spans them)
     lr: float | None = None  # None: PAPER_LR (hub model), TINY_FINETUNE_LR (tiny, from init), TINY_RANDOM_INIT_LR
+    # The vision tower's lr as a fraction of lr (LLaVA-OneVision style): a pretrained tower can adapt a little
+    # (e.g. to see the gripper's fingers) without being overwritten by the first steps. 1.0: one lr for all.
+    vision_lr_scale: float = 1.0
     warmup_ratio: float = 0.03  # LLaVA's fine-tuning recipe
     weight_decay: float = 0.0  # LLaVA's fine-tuning recipe
     adam_betas: tuple[float, float] = (0.9, 0.999)
@@ -99,6 +102,7 @@ class TrainConfig:
             ("grad_accum", self.grad_accum >= 1, "an integer >= 1"),
             ("ratio", 0.0 <= self.ratio <= 1.0, "a number in [0, 1] (states per action, 0.25 = 1:4)"),
             ("warmup_ratio", 0.0 <= self.warmup_ratio < 1.0, "a number in [0, 1)"),
+            ("vision_lr_scale", self.vision_lr_scale > 0, "a number > 0 (freeze the tower with freeze_vision)"),
             ("val_fraction", 0.0 <= self.val_fraction < 1.0, "a number in [0, 1)"),
             ("max_grad_norm", self.max_grad_norm >= 0, "a number >= 0 (0 disables clipping)"),
             ("save_every_steps", self.save_every_steps >= 1, "an integer >= 1"),

@@ -277,13 +277,20 @@ def _resolve_lr(cfg: TrainConfig, model_info: dict[str, Any]) -> float:
 
 
 def _optimizer(model: torch.nn.Module, lr: float, cfg: TrainConfig) -> torch.optim.Optimizer:
-    # As in HF Trainer (LLaVA): no weight decay on biases and norm weights.
-    decay, no_decay = [], []
-    for _, p in model.named_parameters():
+    # As in HF Trainer (LLaVA): no weight decay on biases and norm weights; the tower may get its own lr.
+    buckets: dict[tuple[bool, bool], list[torch.nn.Parameter]] = {}
+    for name, p in model.named_parameters():
         if p.requires_grad:
-            (decay if p.ndim >= 2 else no_decay).append(p)
-    groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
-    return torch.optim.AdamW([g for g in groups if g["params"]], lr=lr, betas=tuple(cfg.adam_betas))
+            buckets.setdefault(("vision_tower" in name, p.ndim >= 2), []).append(p)
+    groups = [
+        {
+            "params": ps,
+            "weight_decay": cfg.weight_decay if decay else 0.0,
+            "lr": lr * (cfg.vision_lr_scale if vision else 1.0),
+        }
+        for (vision, decay), ps in sorted(buckets.items())
+    ]
+    return torch.optim.AdamW(groups, lr=lr, betas=tuple(cfg.adam_betas))
 
 
 def _micro_batches_per_epoch(data: TrainingData, cfg: TrainConfig, world: int) -> int:
