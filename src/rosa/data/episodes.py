@@ -16,8 +16,9 @@ gripper). Algorithm 1 itself (:func:`rosa.data.keyframes.extract_keyframes`) is 
 after the command, when the fingers have not moved yet, so its image is the same as the one before the change
 and that one image is paired with two targets ("close" and "lift"). It is moved to the end of the gripper's
 dwell, the last frame before the arm moves on, where the image shows the fingers as they are after the change:
-what a policy sees in closed loop once its gripper action has executed. Measured on pick_place (seed 0,
-100 demos; ``benchmarks/learn.py``): the lift keyframe's held-out error was 16 cm median without it.
+what a policy sees in closed loop once its gripper action has executed. (Offline it did not help the frozen
+bundled tower, which does not see the fingers: pick_place, 100 demos, ``benchmarks/learn.py`` seed 0, the
+lift keyframe's held-out median error was 16.2 cm before and 16.1 cm after; all keyframes 7.98 and 7.67 cm.)
 
 Collection (:func:`collect_demos`) is one unit per (task, episode slot). A slot tries seeds derived from
 (base seed, task, slot, attempt) until the expert succeeds (at most ``max_attempts``); failed attempts are
