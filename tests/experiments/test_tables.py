@@ -63,6 +63,29 @@ def test_compute_matched_rosa_takes_the_baselines_steps(results):
 
 def test_probe_compares_four_models(results):
     data = json.loads((results / "probe-tiny" / "results.json").read_text())
-    assert set(data["probe"]) == {"untrained", "VLM (pretrained)", "baseline", "ROSA"}
+    assert set(data["probe"]) == {"predict-the-mean prior", "untrained", "VLM (pretrained)", "baseline", "ROSA"}
     for r in data["probe"].values():
         assert 0.0 <= r["acc"][0] <= 1.0 and r["mse"][0] >= 0.0
+
+
+def test_probe_ridge_is_cross_validated_and_the_prior_is_the_mean():
+    import numpy as np
+
+    from rosa.experiments.probe import RIDGE_GRID, fit_probe, prior_metrics
+
+    rng = np.random.default_rng(0)
+    # 200 samples, 256 features of which 3 carry the position: an unregularised fit would chase the noise.
+    y = np.zeros((260, 7))
+    y[:, :3] = rng.uniform(-0.2, 0.2, (260, 3))
+    x = rng.normal(size=(260, 256))
+    x[:, :3] = y[:, :3] * 10 + 0.05 * rng.normal(size=(260, 3))
+    groups = np.repeat(np.arange(20), 10)
+    out = fit_probe(x[:200], y[:200], x[200:], y[200:], groups=groups)
+    prior = prior_metrics(y[:200], y[200:])
+    assert out["ridge"] in RIDGE_GRID
+    assert out["pos_err_m"] < 0.5 * prior["pos_err_m"]
+    expected = np.linalg.norm(y[200:, :3] - y[:200, :3].mean(0), axis=1).mean()
+    assert prior["pos_err_m"] == pytest.approx(expected)
+    # Pure noise features: the chosen ridge keeps the probe near the prior instead of far above it.
+    noise = fit_probe(x[:200, 3:], y[:200], x[200:, 3:], y[200:], groups=groups)
+    assert noise["pos_err_m"] < 1.2 * prior["pos_err_m"]

@@ -10,6 +10,12 @@ those features to the 7-DoF end-effector state. Report on a held-out part of the
 * ``acc``: the fraction of samples whose position error is below ``POS_THRESHOLD_M`` **and** whose
   orientation errors (roll, pitch, yaw) are all below ``ANGLE_THRESHOLD_DEG``;
 * ``pos_err_m``: the mean position error in metres, for a physical reading.
+
+The ridge strength is chosen per model by 5-fold cross-validation over the probe's training scenes (from
+``RIDGE_GRID``): with a few hundred samples and a 256-wide feature, a fixed weak ridge overfits, and the
+probe then scored *worse than predicting the mean* (ROSA 20.0 cm, baseline 23.9 cm against an 18-19 cm
+prior, at the default scale), which says more about the probe than the model. :func:`prior_metrics` gives
+that predict-the-mean row for the table.
 """
 
 from __future__ import annotations
@@ -22,7 +28,8 @@ from rosa.core import STATE_INSTRUCTION, wrap_angle
 
 POS_THRESHOLD_M = 0.03
 ANGLE_THRESHOLD_DEG = 10.0
-RIDGE = 1e-2
+RIDGE_GRID = (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)  # times the number of training samples
+CV_FOLDS = 5
 
 
 def probe_features(checkpoint: str | Path, images: list[np.ndarray], batch_size: int = 32):
@@ -47,22 +54,45 @@ def probe_features(checkpoint: str | Path, images: list[np.ndarray], batch_size:
     return np.concatenate(feats)
 
 
-def fit_probe(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, y_test: np.ndarray) -> dict[str, float]:
-    """Ridge regression from features to the 6 pose dimensions; metrics as in the module doc."""
-    mu, sd = x_train.mean(0), x_train.std(0) + 1e-6
-    xt, xe = (x_train - mu) / sd, (x_test - mu) / sd
-    xt = np.hstack([xt, np.ones((len(xt), 1))])
-    xe = np.hstack([xe, np.ones((len(xe), 1))])
+def _encode(y: np.ndarray) -> np.ndarray:
     # Regress angles through their sine and cosine so the probe never has to cross the +-pi seam.
-    def encode(y: np.ndarray) -> np.ndarray:
-        return np.hstack([y[:, :3], np.sin(y[:, 3:6]), np.cos(y[:, 3:6])])
+    return np.hstack([y[:, :3], np.sin(y[:, 3:6]), np.cos(y[:, 3:6])])
 
-    yt = encode(y_train)
+
+def _ridge(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, alpha: float) -> np.ndarray:
+    """Closed-form ridge on standardised features and targets; predictions in ``_encode`` space."""
+    mu, sd = x_train.mean(0), x_train.std(0) + 1e-6
+    xt = np.hstack([(x_train - mu) / sd, np.ones((len(x_train), 1))])
+    xe = np.hstack([(x_test - mu) / sd, np.ones((len(x_test), 1))])
+    yt = _encode(y_train)
     ym, ys = yt.mean(0), yt.std(0) + 1e-6
-    w = np.linalg.solve(xt.T @ xt + RIDGE * len(xt) * np.eye(xt.shape[1]), xt.T @ ((yt - ym) / ys))
-    pred = (xe @ w) * ys + ym
-    pos = pred[:, :3]
-    ang = np.arctan2(pred[:, 3:6], pred[:, 6:9])
+    w = np.linalg.solve(xt.T @ xt + alpha * len(xt) * np.eye(xt.shape[1]), xt.T @ ((yt - ym) / ys))
+    return (xe @ w) * ys + ym
+
+
+def choose_ridge(x: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int = CV_FOLDS) -> float:
+    """The ``RIDGE_GRID`` value with the lowest cross-validated squared error, folds split by ``groups``."""
+    uniq = np.unique(groups)
+    k = min(folds, len(uniq))
+    if k < 2:
+        return RIDGE_GRID[len(RIDGE_GRID) // 2]
+    fold_of = {g: i % k for i, g in enumerate(uniq)}
+    fold = np.array([fold_of[g] for g in groups])
+    errs = []
+    for alpha in RIDGE_GRID:
+        e = 0.0
+        for f in range(k):
+            tr, va = fold != f, fold == f
+            pred = _ridge(x[tr], y[tr], x[va], alpha)
+            ref = _encode(y[va])
+            sd = _encode(y[tr]).std(0) + 1e-6
+            e += float(np.sum(((pred - ref) / sd) ** 2))
+        errs.append(e)
+    return RIDGE_GRID[int(np.argmin(errs))]
+
+
+def pose_metrics(pos: np.ndarray, ang: np.ndarray, y_train: np.ndarray, y_test: np.ndarray) -> dict[str, float]:
+    """The module doc's metrics for predicted positions ``(N, 3)`` and angles ``(N, 3)``."""
     pos_err = np.linalg.norm(pos - y_test[:, :3], axis=1)
     ang_err = np.degrees(np.abs(wrap_angle(ang - y_test[:, 3:6])))
     scale = np.concatenate([y_train[:, :3].std(0), np.ones(3)]) + 1e-9
@@ -73,13 +103,37 @@ def fit_probe(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, y_te
         "acc": float(ok.mean()),
         "pos_err_m": float(pos_err.mean()),
         "angle_err_deg": float(ang_err.mean()),
-        "n_train": int(len(x_train)),
-        "n_test": int(len(x_test)),
+        "n_train": int(len(y_train)),
+        "n_test": int(len(y_test)),
     }
 
 
-def run_probe(checkpoint: str | Path, probe_dir: str | Path, test_fraction: float = 0.3, seed: int = 0) -> dict[str, float]:
-    """Probe one checkpoint on the state samples in ``probe_dir`` (split by scene, deterministic)."""
+def fit_probe(
+    x_train: np.ndarray,
+    y_train: np.ndarray,
+    x_test: np.ndarray,
+    y_test: np.ndarray,
+    groups: np.ndarray | None = None,
+) -> dict[str, float]:
+    """Ridge regression from features to the 6 pose dimensions, its strength cross-validated over ``groups``
+    (training scenes; default: every sample its own group); metrics as in the module doc, plus ``ridge``."""
+    g = np.arange(len(x_train)) if groups is None else np.asarray(groups)
+    alpha = choose_ridge(x_train, y_train, g)
+    pred = _ridge(x_train, y_train, x_test, alpha)
+    out = pose_metrics(pred[:, :3], np.arctan2(pred[:, 3:6], pred[:, 6:9]), y_train, y_test)
+    out["ridge"] = float(alpha)
+    return out
+
+
+def prior_metrics(y_train: np.ndarray, y_test: np.ndarray) -> dict[str, float]:
+    """The predict-the-training-mean reference (angles averaged on the circle)."""
+    pos = np.broadcast_to(y_train[:, :3].mean(0), y_test[:, :3].shape)
+    ang = np.arctan2(np.sin(y_train[:, 3:6]).mean(0), np.cos(y_train[:, 3:6]).mean(0))
+    return pose_metrics(pos, np.broadcast_to(ang, y_test[:, 3:6].shape), y_train, y_test)
+
+
+def probe_split(probe_dir: str | Path, test_fraction: float = 0.3, seed: int = 0):
+    """(images, targets, scenes, test mask) of a probe set, split by scene (deterministic)."""
     from rosa.data.store import load_dataset
 
     ds = load_dataset(probe_dir)
@@ -92,5 +146,17 @@ def run_probe(checkpoint: str | Path, probe_dir: str | Path, test_fraction: floa
     test = np.array([s in test_scenes for s in scenes])
     if test.all() or not test.any():
         raise ValueError(f"probe set {probe_dir}: need at least 2 scenes to split train/test, got {len(uniq)}")
+    return images, y, scenes, test
+
+
+def run_probe(checkpoint: str | Path, probe_dir: str | Path, test_fraction: float = 0.3, seed: int = 0) -> dict[str, float]:
+    """Probe one checkpoint on the state samples in ``probe_dir`` (split by scene, deterministic)."""
+    images, y, scenes, test = probe_split(probe_dir, test_fraction, seed)
     x = probe_features(checkpoint, images)
-    return fit_probe(x[~test], y[~test], x[test], y[test])
+    return fit_probe(x[~test], y[~test], x[test], y[test], groups=scenes[~test])
+
+
+def run_prior(probe_dir: str | Path, test_fraction: float = 0.3, seed: int = 0) -> dict[str, float]:
+    """The predict-the-mean row on the same split as :func:`run_probe`."""
+    _, y, _, test = probe_split(probe_dir, test_fraction, seed)
+    return prior_metrics(y[~test], y[test])

@@ -272,7 +272,7 @@ def scenes(exp: Experiment) -> Path:
 
 # --------------------------------------------------------------------------- Tab. 7
 def probe(exp: Experiment) -> Path:
-    from rosa.experiments.probe import ANGLE_THRESHOLD_DEG, POS_THRESHOLD_M, run_probe
+    from rosa.experiments.probe import ANGLE_THRESHOLD_DEG, POS_THRESHOLD_M, run_prior, run_probe
     from rosa.model import build_model, get_preset, save_model
 
     sc = exp.scale
@@ -295,13 +295,15 @@ def probe(exp: Experiment) -> Path:
         models["baseline"].append(str(exp.ws.train(exp.arm("baseline", d, s), exp.pre)))
         models["ROSA"].append(str(exp.ws.train(exp.arm("rosa", d, s, ratio=0.25), exp.pre)))
     models["VLM (pretrained)"] = [str(exp.ws.pretrained(exp.pre))]
-    res = {}
+    prior = run_prior(probe_set)
+    res = {"predict-the-mean prior": {k: (float(v), 0.0) for k, v in prior.items()}}
     for name, ckpts in models.items():
         outs = [run_probe(c, probe_set) for c in ckpts]
         res[name] = {k: (float(np.mean([o[k] for o in outs])), float(np.std([o[k] for o in outs]))) for k in outs[0]}
     rep = Report(f"Linear probe of 3D understanding (paper Tab. 7), scale '{sc.name}'")
-    rep.text(f"Ridge probe on frozen last-layer LLM features; accuracy = position error < {100 * POS_THRESHOLD_M:.0f} cm "
-             f"and every angle error < {ANGLE_THRESHOLD_DEG:.0f}°. MSE over standardised pose dimensions.")
+    rep.text(f"Ridge probe on frozen last-layer LLM features (ridge strength cross-validated over training scenes); "
+             f"accuracy = position error < {100 * POS_THRESHOLD_M:.0f} cm and every angle error < "
+             f"{ANGLE_THRESHOLD_DEG:.0f}°. MSE over standardised pose dimensions. The prior predicts the mean pose.")
     rep.table(["model", "acc %", "MSE", "pos err (cm)"], [
         [n, f"{100 * r['acc'][0]:.0f} ± {100 * r['acc'][1]:.0f}", f"{r['mse'][0]:.2f}", f"{100 * r['pos_err_m'][0]:.1f}"]
         for n, r in res.items()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import math
 import os
 import shutil
@@ -20,6 +21,20 @@ from rosa.train.config import TrainConfig
 from rosa.train.data import TrainingData, prepare_data
 from rosa.train.metrics import KindAccumulator
 from rosa.train.models import ModelAdapter, adapter_for
+
+
+class _TiedWeightsNotice(logging.Filter):
+    """Drop accelerate's "Removed shared tensor {'lm_head.weight'}" line, printed at every save_state.
+
+    The LM head is tied to the input embeddings, so the copy is dropped on save and re-tied on load (the
+    kill-and-resume test checks the resumed weights bit for bit); the line only buried the progress output.
+    """
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "Removed shared tensor" not in record.getMessage()
+
+
+logging.getLogger("accelerate.utils.other").addFilter(_TiedWeightsNotice())
 
 RESUME_DIR = "resume"
 FINAL_DIR = "final"
