@@ -369,3 +369,11 @@ def test_vision_lr_scale_gives_the_tower_its_own_lr(tmp_path):
     assert n_opt == sum(1 for p in model.parameters() if p.requires_grad)
     with pytest.raises(ValueError, match="vision_lr_scale"):
         TrainConfig(data=(str(tmp_path),), out=str(tmp_path / "r"), vision_lr_scale=0.0)
+
+
+def test_ratio_has_one_spelling_so_run_keys_match(tmp_path):
+    import dataclasses
+
+    a = TrainConfig(data=(str(tmp_path),), out="r", ratio=0)
+    b = TrainConfig(data=(str(tmp_path),), out="r", ratio=0.0)
+    assert json.dumps(dataclasses.asdict(a)) == json.dumps(dataclasses.asdict(b))

@@ -240,7 +240,8 @@ def ratio(exp: Experiment) -> Path:
     d = exp.demos(sc.base_demos)
     rows, res = [], {}
     for r, paper_sr in zip(PAPER["ratio"]["ratio"], PAPER["ratio"]["sr"], strict=True):
-        name = "baseline" if r == 0 else f"rosa-r{r:g}"
+        # 0 and the paper's 1:4 are the probe's and data-scale's own arms: same names, so their runs are reused.
+        name = "baseline" if r == 0 else "rosa" if r == 0.25 else f"rosa-r{r:g}"
         out = exp.over_seeds(lambda s, r=r, name=name: exp.arm(name, d, s, ratio=r))
         res[f"{r:g}"] = out
         rows.append([f"{r:g}", _sr(out), paper_sr])

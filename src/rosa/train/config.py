@@ -91,6 +91,8 @@ class TrainConfig:
         object.__setattr__(self, "data", tuple(str(d) for d in self.data))
         object.__setattr__(self, "states", tuple(str(d) for d in self.states))
         object.__setattr__(self, "out", str(self.out))
+        # 0 and 0.0 are one ratio: keep one spelling so saved configs (and the experiment runs keyed by them) match.
+        object.__setattr__(self, "ratio", float(self.ratio))
         if self.init is not None:
             object.__setattr__(self, "init", str(self.init))
         if not self.data:
