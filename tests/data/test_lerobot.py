@@ -14,6 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from rosa.core import STATE_INSTRUCTION, Sample, euler_to_mat, mat_to_euler
+from rosa.data.episodes import GRIPPER_DWELL_TOL
 from rosa.data.keyframes import extract_keyframes
 from rosa.data.lerobot import (
     ExportConfig,
@@ -142,12 +143,20 @@ def test_import_dense_recording_cuts_keyframes_like_sim_demos(tmp_path):
         mine = [s for s in samples if s.episode == e]
         grip = (t["fingers"] >= 0.026).astype(float)
         keys = extract_keyframes(t["pos"], grip)
+        # settle_gripper may move a keyframe that follows a gripper change along the dwell after it
+        allowed = set(keys)
+        for k in keys:
+            if k > 0 and grip[k] != grip[k - 1]:
+                f = k
+                while f + 1 < len(grip) and grip[f + 1] == grip[k] and np.linalg.norm(t["pos"][f + 1] - t["pos"][k]) < GRIPPER_DWELL_TOL:
+                    f += 1
+                    allowed.add(f)
         # every sample: image of its observation frame, target = a later keyframe's pose in rosa's convention
         assert len(mine) >= 3
         for s in mine:
             assert s.kind == "action" and s.instruction == f"task {e}" and s.task == "pick"
-            assert s.step in keys
-            later = [k for k in keys if k > s.step]
+            assert s.step in allowed
+            later = [k for k in sorted(allowed) if k > s.step]
             assert any(np.allclose(s.target[:3], t["pos"][k], atol=1e-6) for k in later)
             # ee pointing down, turned by yaw about the vertical -> rosa rpy (0, 0, yaw)
             np.testing.assert_allclose(s.target[3:6], [0.0, 0.0, t["yaw"]], atol=1e-5)
