@@ -48,7 +48,8 @@ def test_reproduce_command_names_every_changed_option():
     cfg = DemoConfig(out="o", tasks=("pick_place",), epochs=3, ratio=0.5)
     cmd = reproduce_command(cfg)
     assert "--tasks pick_place" in cmd and "--epochs 3" in cmd and "--ratio 0.5" in cmd and "--out o" in cmd
-    assert "--preset" not in cmd
+    assert "--preset" not in cmd and "vision" not in cmd
+    assert "--train-vision" in reproduce_command(DemoConfig(out="o", freeze_vision=False))
 
 
 def test_bad_demo_config_is_a_clear_error(tmp_path):

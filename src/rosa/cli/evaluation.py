@@ -53,6 +53,9 @@ def demo_cmd(
     epochs: int = typer.Option(None, "--epochs", help="Training epochs for both arms."),
     preset: str = typer.Option("xs", "--preset", help="Model preset."),
     init: str = typer.Option("pretrained", help="'pretrained' (the tiny VLM) or 'random'."),
+    freeze_vision: bool = typer.Option(
+        True, "--freeze-vision/--train-vision", help="Keep the pretrained vision tower fixed while fine-tuning."
+    ),
     image_size: int = typer.Option(None, "--image-size", help="Front camera size in px (default 96)."),
     ratio: float = typer.Option(None, "--ratio", help="ROSA's state:action ratio (default 0.25 = 1:4)."),
     state_scenes: int = typer.Option(None, help="Relevant scenes for robot-state data."),
@@ -82,7 +85,10 @@ def demo_cmd(
     defaults = {f.name: f.default for f in fields(DemoConfig)}
     kw = {k: (v if v is not None else defaults[k]) for k, v in given.items()}
     try:
-        cfg = DemoConfig(out=str(out), preset=preset, init=init, seed=seed, workers=workers, progress=progress, **kw)
+        cfg = DemoConfig(
+            out=str(out), preset=preset, init=init, freeze_vision=freeze_vision, seed=seed, workers=workers,
+            progress=progress, **kw,
+        )
         report = run_demo(cfg)
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(str(e))

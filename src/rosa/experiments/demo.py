@@ -37,6 +37,9 @@ class DemoConfig:
     pretrain_epochs: int | None = None
     pretrain_tower_steps: int | None = None
     init: str = "pretrained"
+    # Frozen: measured best offline for actions (README). With it ROSA's states cannot shape what the tower
+    # sees, and its state estimates sit at the predict-the-mean error; --train-vision lets them.
+    freeze_vision: bool = True
     seed: int = 0
     eval_episodes: int = 25
     eval_repeats: int = 1
@@ -57,7 +60,9 @@ def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
     states = StateSpec(
         "relevant", cfg.state_scenes, cfg.samples_per_scene, tasks=cfg.tasks, seed=cfg.seed, image_size=cfg.image_size
     )
-    common = dict(demos=demos, preset=cfg.preset, init=cfg.init, epochs=cfg.epochs, seed=cfg.seed)
+    common = dict(
+        demos=demos, preset=cfg.preset, init=cfg.init, epochs=cfg.epochs, seed=cfg.seed, freeze_vision=cfg.freeze_vision
+    )
     return ArmSpec("baseline", **common), ArmSpec("rosa", states=states, ratio=cfg.ratio, **common)
 
 
@@ -224,6 +229,9 @@ def reproduce_command(cfg: DemoConfig) -> str:
     for f in fields(DemoConfig):
         v = getattr(cfg, f.name)
         if f.name in ("progress", "workers") or (v == f.default and f.name != "out"):
+            continue
+        if f.name == "freeze_vision":  # a boolean flag pair
+            parts.append("--freeze-vision" if v else "--train-vision")
             continue
         flag = "--" + f.name.replace("_", "-")
         parts.append(f"{flag} {','.join(v) if isinstance(v, tuple) else v}")

@@ -262,7 +262,9 @@ def scenes(exp: Experiment) -> Path:
     configs.append(("irrelevant", sc.state_scenes, 100))
     for kind, n, pn in configs:
         st = exp.states(kind, n, tasks=d.tasks)
-        out = exp.over_seeds(lambda s, st=st, kind=kind, n=n: exp.arm(f"rosa-{kind}{n}", d, s, ratio=0.25, states=st))
+        # The default relevant count is the other studies' "rosa" arm: the same name reuses its runs.
+        name = "rosa" if (kind, n) == ("relevant", sc.state_scenes) else f"rosa-{kind}{n}"
+        out = exp.over_seeds(lambda s, st=st, name=name: exp.arm(name, d, s, ratio=0.25, states=st))
         res[f"{kind}-{n}"] = out
         rows.append([kind, n, _sr(out), f"{paper.get((kind, pn), '-')} ({pn} scenes)" if pn else "-"])
     rep = Report(f"Scene type and quantity (paper Tab. 6), scale '{sc.name}'")
