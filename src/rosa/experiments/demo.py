@@ -24,7 +24,7 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    # ~20 minutes on 2 cores is the budget: these defaults took 12 min 53 s on 2 idle cores (README).
+    # ~20 minutes on 2 cores is the budget: these defaults took 13 min 36 s on 2 cores (README).
     demos_per_task: int = 60
     epochs: int = 30  # ~1700 steps at 60 demos/task: the budget at which pick_place reached 8 cm (README)
     preset: str = "xs"
