@@ -369,6 +369,8 @@ def test_vision_lr_scale_gives_the_tower_its_own_lr(tmp_path):
     assert n_opt == sum(1 for p in model.parameters() if p.requires_grad)
     with pytest.raises(ValueError, match="vision_lr_scale"):
         TrainConfig(data=(str(tmp_path),), out=str(tmp_path / "r"), vision_lr_scale=0.0)
+    with pytest.raises(ValueError, match="freeze_vision for model 'imagebc'"):
+        TrainConfig(data=(str(tmp_path),), out="r", model="imagebc", extra={"freeze_vision": True})
 
 
 def test_ratio_has_one_spelling_so_run_keys_match(tmp_path):

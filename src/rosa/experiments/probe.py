@@ -149,14 +149,14 @@ def probe_split(probe_dir: str | Path, test_fraction: float = 0.3, seed: int = 0
     return images, y, scenes, test
 
 
-def run_probe(checkpoint: str | Path, probe_dir: str | Path, test_fraction: float = 0.3, seed: int = 0) -> dict[str, float]:
-    """Probe one checkpoint on the state samples in ``probe_dir`` (split by scene, deterministic)."""
-    images, y, scenes, test = probe_split(probe_dir, test_fraction, seed)
+def run_probe(checkpoint: str | Path, split: tuple) -> dict[str, float]:
+    """Probe one checkpoint on a :func:`probe_split` (load the split once for all the models compared)."""
+    images, y, scenes, test = split
     x = probe_features(checkpoint, images)
     return fit_probe(x[~test], y[~test], x[test], y[test], groups=scenes[~test])
 
 
-def run_prior(probe_dir: str | Path, test_fraction: float = 0.3, seed: int = 0) -> dict[str, float]:
+def run_prior(split: tuple) -> dict[str, float]:
     """The predict-the-mean row on the same split as :func:`run_probe`."""
-    _, y, _, test = probe_split(probe_dir, test_fraction, seed)
+    _, y, _, test = split
     return prior_metrics(y[~test], y[test])

@@ -275,7 +275,7 @@ def scenes(exp: Experiment) -> Path:
 
 # --------------------------------------------------------------------------- Tab. 7
 def probe(exp: Experiment) -> Path:
-    from rosa.experiments.probe import ANGLE_THRESHOLD_DEG, POS_THRESHOLD_M, run_prior, run_probe
+    from rosa.experiments.probe import ANGLE_THRESHOLD_DEG, POS_THRESHOLD_M, probe_split, run_prior, run_probe
     from rosa.model import build_model, get_preset, save_model
 
     sc = exp.scale
@@ -298,10 +298,10 @@ def probe(exp: Experiment) -> Path:
         models["baseline"].append(str(exp.ws.train(exp.arm("baseline", d, s), exp.pre)))
         models["ROSA"].append(str(exp.ws.train(exp.arm("rosa", d, s, ratio=0.25), exp.pre)))
     models["VLM (pretrained)"] = [str(exp.ws.pretrained(exp.pre))]
-    prior = run_prior(probe_set)
-    res = {"predict-the-mean prior": {k: (float(v), 0.0) for k, v in prior.items()}}
+    split = probe_split(probe_set)  # decoded once for every model
+    res = {"predict-the-mean prior": {k: (float(v), 0.0) for k, v in run_prior(split).items()}}
     for name, ckpts in models.items():
-        outs = [run_probe(c, probe_set) for c in ckpts]
+        outs = [run_probe(c, split) for c in ckpts]
         res[name] = {k: (float(np.mean([o[k] for o in outs])), float(np.std([o[k] for o in outs]))) for k in outs[0]}
     rep = Report(f"Linear probe of 3D understanding (paper Tab. 7), scale '{sc.name}'")
     rep.text(f"Ridge probe on frozen last-layer LLM features (ridge strength cross-validated over training scenes); "

@@ -118,6 +118,9 @@ class TrainConfig:
         ]
         if self.lr is not None:
             checks.append(("lr", self.lr > 0, "a number > 0"))
+        if self.model == "imagebc":  # its CNN has no separate vision tower to freeze or slow down
+            checks.append(("vision_lr_scale", self.vision_lr_scale == 1.0, "1.0 for model 'imagebc'"))
+            checks.append(("extra", "freeze_vision" not in self.extra, "no freeze_vision for model 'imagebc'"))
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"TrainConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
