@@ -40,6 +40,26 @@ def test_data_scale_reports_every_rung_with_prior_and_plot(results):
         assert rung["prior_error"]["mean_m"] > 0
         assert len(rung["rosa"]["per_seed"]) == len(get_scale("tiny").seeds)
     assert (results / "data-scale-tiny" / "sr_vs_demos.png").stat().st_size > 0
+    assert data["complete"] is True
+    # Random-init rows only at the scale's chosen rungs; other rungs show "-" in the table.
+    with_rand = [r["demos_per_task"] for r in data["rungs"] if "baseline_random_init" in r and "rosa_random_init" in r]
+    assert with_rand == list(get_scale("tiny").random_init_rungs) != list(ladder)
+    assert "| - |" in (results / "data-scale-tiny" / "table.md").read_text()
+
+
+def test_a_partial_data_scale_table_says_so(results, tmp_path):
+    from rosa.experiments.tables import Experiment, _write_data_scale
+
+    rungs = json.loads((results / "data-scale-tiny" / "results.json").read_text())["rungs"]
+    out = _write_data_scale(Experiment("data-scale", get_scale("tiny"), tmp_path, progress=False), rungs[:1])
+    assert json.loads((out / "results.json").read_text())["complete"] is False
+    assert "**Partial**: rungs [2] of [2, 4]" in (out / "table.md").read_text()
+
+
+def test_experiment_runs_keep_only_their_final_checkpoint(results):
+    runs = sorted((results / "work-tiny" / "runs").iterdir())
+    assert runs and all((r / "final").is_dir() for r in runs)
+    assert not list((results / "work-tiny" / "runs").glob("*/checkpoint-epoch-*"))
 
 
 def test_compute_matched_rosa_takes_the_baselines_steps(results):

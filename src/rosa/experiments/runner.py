@@ -91,13 +91,26 @@ class PretrainSpec:
     tower_steps: int | None = None  # phase 1 (rosa.model.pretrain); the tiny test scales use a few
 
 
+def prune_epoch_checkpoints(run: Path) -> None:
+    """Delete a finished run's ``checkpoint-epoch-*`` dirs; ``final/`` (the policy) is what later stages use."""
+    import shutil
+
+    if not (run / "final").exists():
+        return
+    for ckpt in run.glob("checkpoint-epoch-*"):
+        shutil.rmtree(ckpt)
+
+
 class Workspace:
     """A directory of cached stage outputs, shared by the demo and every experiment."""
 
-    def __init__(self, root: str | Path, workers: int = 2, progress: bool = True) -> None:
+    def __init__(self, root: str | Path, workers: int = 2, progress: bool = True,
+                 prune_checkpoints: bool = False) -> None:
+        """``prune_checkpoints``: a finished run keeps only ``final/`` (its epoch checkpoints are deleted)."""
         self.root = Path(root)
         self.workers = workers
         self.progress = progress
+        self.prune_checkpoints = prune_checkpoints
         self.root.mkdir(parents=True, exist_ok=True)
 
     # ------------------------------------------------------------------ data
@@ -188,9 +201,11 @@ class Workspace:
         from rosa.train import train
 
         run = self.run_dir(arm, pretrain)
-        if (run / "final").exists():
-            return run
-        return train(replace(self._train_config(arm, pretrain), out=str(run)))
+        if not (run / "final").exists():
+            train(replace(self._train_config(arm, pretrain), out=str(run)))
+        if self.prune_checkpoints:
+            prune_epoch_checkpoints(run)
+        return run
 
     # ------------------------------------------------------------------ evaluate
     def evaluate(self, arm: ArmSpec, spec: EvalSpec, pretrain: PretrainSpec | None = None) -> dict:

@@ -66,7 +66,9 @@ class Scale:
     pretrain_tower_steps: int | None
     image_size: int = 96
     imagebc: bool = True
-    random_init_row: bool = True
+    # Data-scale rungs that also get random-init rows. Random-init arms train the whole tower (~1.5x the
+    # steps' cost), so the default scale adds them at the analyses' rung only, not at every rung.
+    random_init_rungs: tuple[int, ...] = ()
 
 
 SCALES: dict[str, Scale] = {
@@ -74,13 +76,14 @@ SCALES: dict[str, Scale] = {
         "tiny", tasks=("pick_place",), ladder=(2, 4), base_demos=3, one_shot_tasks=("pick_place",), epochs=1,
         seeds=(0,), eval_episodes=2, eval_repeats=1, state_scenes=4, scene_ladder=(2, 4), samples_per_scene=4,
         probe_scenes=4, probe_samples_per_scene=3, pretrain_scenes=8, pretrain_epochs=1, pretrain_tower_steps=20,
-        imagebc=True, random_init_row=False,
+        imagebc=True, random_init_rungs=(4,),
     ),
     "default": Scale(
         "default", tasks=("pick_place", "slide_block", "open_drawer"), ladder=(5, 10, 20, 40), base_demos=20,
         one_shot_tasks=("pick_place", "slide_block", "open_drawer"), epochs=30, seeds=(0, 1, 2), eval_episodes=25,
         eval_repeats=1, state_scenes=100, scene_ladder=(50, 100, 200), samples_per_scene=8, probe_scenes=60,
         probe_samples_per_scene=10, pretrain_scenes=None, pretrain_epochs=None, pretrain_tower_steps=None,
+        random_init_rungs=(20,),
     ),
 }
 
@@ -101,7 +104,9 @@ class Experiment:
         self.out = Path(results_root) / f"{name}{suffix}"
         # One workspace per scale, shared by all experiments: the ratio, scene and probe studies reuse
         # the same baseline and ROSA runs, and every dataset is collected once.
-        self.ws = Workspace(Path(results_root) / f"work{suffix}", workers=workers, progress=progress)
+        # Runs keep only their final checkpoint: 30 epoch checkpoints x 15 MB x ~100 runs would fill the disk.
+        self.ws = Workspace(Path(results_root) / f"work{suffix}", workers=workers, progress=progress,
+                            prune_checkpoints=True)
         self.pre = PretrainSpec("xs", scale.pretrain_scenes, scale.pretrain_epochs, 0, scale.pretrain_tower_steps)
         self.ev = EvalSpec(scale.tasks, scale.eval_episodes, scale.eval_repeats, workers=workers)
 
@@ -161,12 +166,15 @@ def _sr(r: dict) -> str:
 
 
 # --------------------------------------------------------------------------- Tab. 1 / Fig. 5
+_RANDOM_INIT = ("baseline_random_init", "rosa_random_init")
+
+
 def data_scale(exp: Experiment) -> Path:
     from rosa.experiments.offline import policy_error, prior_error
 
     sc = exp.scale
     held = exp.ws.demos(exp.heldout_demos())
-    rungs = []
+    rungs: list[dict[str, Any]] = []
     for n in sc.ladder:
         d = exp.demos(n)
         base = exp.over_seeds(lambda s, d=d: exp.arm("baseline", d, s))
@@ -175,7 +183,7 @@ def data_scale(exp: Experiment) -> Path:
             lambda s, d=d: replace(exp.arm("rosa-matched", d, s, ratio=0.25), max_steps=exp.steps_of(exp.arm("baseline", d, s)))
         )
         row: dict[str, Any] = {"demos_per_task": n, "baseline": base, "rosa": rosa, "rosa_compute_matched": matched}
-        if sc.random_init_row:
+        if n in sc.random_init_rungs:
             row["baseline_random_init"] = exp.over_seeds(lambda s, d=d: exp.arm("baseline-rand", d, s, init="random"))
             row["rosa_random_init"] = exp.over_seeds(lambda s, d=d: exp.arm("rosa-rand", d, s, ratio=0.25, init="random"))
         if sc.imagebc:
@@ -185,30 +193,42 @@ def data_scale(exp: Experiment) -> Path:
             name: policy_error(row[name]["runs"][0], held) for name in ("baseline", "rosa") if row[name]["runs"]
         }
         rungs.append(row)
+        # Written after every rung: the top rungs take hours, and a partial table is worth reading meanwhile.
+        out = _write_data_scale(exp, rungs)
+    return out
+
+
+def _write_data_scale(exp: Experiment, rungs: list[dict[str, Any]]) -> Path:
+    sc = exp.scale
+    done = [r["demos_per_task"] for r in rungs]
+    complete = len(rungs) == len(sc.ladder)
     rep = Report(f"Data scale (paper Tab. 1 / Fig. 5), scale '{sc.name}'")
+    if not complete:
+        rep.text(f"**Partial**: rungs {done} of {list(sc.ladder)} are done; rerun the command to finish (it resumes).")
     rep.text(f"Tasks: {', '.join(sc.tasks)}; {len(sc.seeds)} training seed(s); {sc.eval_episodes} episodes per task; "
-             f"{sc.epochs} epochs for every arm. Paper: 12 RLBench tasks, 7B model.")
+             f"{sc.epochs} epochs for every arm. Paper: 12 RLBench tasks, 7B model. Errors are held-out keyframe "
+             "position errors (seed-0 run); the prior predicts the training mean per task and keyframe.")
+    extra = [k for k in (*_RANDOM_INIT, "imagebc") if any(k in r for r in rungs)]
     headers = ["demos/task", "baseline SR", "ROSA SR", "ROSA (compute-matched)"]
-    extra = [k for k in ("baseline_random_init", "rosa_random_init", "imagebc") if k in rungs[0]]
     headers += [k.replace("_", " ") + " SR" for k in extra]
     headers += ["prior err (cm)", "baseline err (cm)", "ROSA err (cm)"]
     rows = []
     for r in rungs:
         oe = r["offline_error"]
         rows.append([r["demos_per_task"], _sr(r["baseline"]), _sr(r["rosa"]), _sr(r["rosa_compute_matched"])]
-                    + [_sr(r[k]) for k in extra]
+                    + [_sr(r[k]) if k in r else "-" for k in extra]
                     + [f"{100 * r['prior_error']['mean_m']:.1f}"]
                     + [f"{100 * oe[k]['mean_m']:.1f}" if k in oe else "-" for k in ("baseline", "rosa")])
     rep.table(headers, rows)
     p = PAPER["data-scale"]
     rep.heading("Paper (RLBench, 12 tasks)")
     rep.table(["demos/task", "baseline SR", "ROSA SR"], [[n, b, r] for n, b, r in zip(p["demos"], p["baseline"], p["rosa"], strict=True)])
-    png = line_chart(list(sc.ladder), {
+    png = line_chart(done, {
         "baseline": ([r["baseline"]["sr_mean"] for r in rungs], [r["baseline"]["sr_std"] for r in rungs]),
         "ROSA": ([r["rosa"]["sr_mean"] for r in rungs], [r["rosa"]["sr_std"] for r in rungs]),
     }, exp.out / "sr_vs_demos.png", xlabel="expert demos per task", title="success vs data scale", logx=True)
     rep.image(png, "SR against demos per task (like the paper's Fig. 5)")
-    return exp.write({"rungs": rungs, "paper": p}, rep)
+    return exp.write({"complete": complete, "rungs": rungs, "paper": p}, rep)
 
 
 # --------------------------------------------------------------------------- Tab. 2
