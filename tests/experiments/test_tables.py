@@ -17,7 +17,18 @@ def results(tmp_path_factory):
     r = CliRunner().invoke(app, ["experiment", "all", "--scale", "tiny", "--results", str(root), "--workers", "1",
                                  "--no-progress"])
     assert r.exit_code == 0, r.output
+    (root / "cli-output.txt").write_text(r.output)
     return root
+
+
+def test_each_arm_is_announced_with_its_run_and_cache_status(results):
+    out = (results / "cli-output.txt").read_text()
+    assert "data-scale arm 1: baseline, 2 demos/task, ratio 0, seed 0 -> baseline-" in out
+    # The scene study's default-count arm is the ratio study's own 1:4 run: announced as reused, not retrained.
+    assert "ratio arm 3: rosa, 3 demos/task, ratio 0.25, seed 0 -> rosa-" in out
+    lines = [x for x in out.splitlines() if "scenes arm 2: rosa, 3 demos/task" in x]
+    assert lines and lines[0].endswith("(cached)")
+    assert "(training)" in out
 
 
 @pytest.mark.parametrize("name", EXPERIMENTS)

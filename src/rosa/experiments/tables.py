@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rich.console import Console
 
 from rosa.experiments.report import Report, line_chart
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
@@ -109,6 +110,7 @@ class Experiment:
                             prune_checkpoints=True)
         self.pre = PretrainSpec("xs", scale.pretrain_scenes, scale.pretrain_epochs, 0, scale.pretrain_tower_steps)
         self.ev = EvalSpec(scale.tasks, scale.eval_episodes, scale.eval_repeats, workers=workers)
+        self.console, self._arms = Console(stderr=True), 0
 
     def demos(self, n: int, tasks: tuple[str, ...] | None = None) -> DemoSpec:
         return DemoSpec(tasks or self.scale.tasks, n, seed=0, image_size=self.scale.image_size)
@@ -130,6 +132,14 @@ class Experiment:
         return ArmSpec(name, demos, states if ratio > 0 else None, ratio, epochs=self.scale.epochs, seed=seed, **kw)
 
     def evaluate(self, arm: ArmSpec, ev: EvalSpec | None = None) -> dict:
+        # One line per arm, so a log of an hours-long study says where it is and what was reused.
+        self._arms += 1
+        run = self.ws.run_dir(arm, self.pre)
+        status = "cached" if (run / "final").exists() else "training"
+        steps = f", {arm.max_steps} steps" if arm.max_steps else ""
+        self.console.print(f"[bold]{self.name}[/] arm {self._arms}: {arm.name}, {arm.demos.demos_per_task} demos/task, "
+                           f"ratio {arm.ratio:g}{steps}, seed {arm.seed} -> {run.name} ({status})",
+                           highlight=False, soft_wrap=True)
         return self.ws.evaluate(arm, ev or self.ev, self.pre)
 
     def over_seeds(self, make_arm, ev: EvalSpec | None = None) -> dict:
