@@ -298,10 +298,11 @@ def _append_record(path: Path, result: EpisodeResult) -> None:
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(cfg: EvalConfig, image_size: int, out_dir: str) -> None:
+def _worker_init(cfg: EvalConfig, image_size: int, out_dir: str, one_thread: bool = True) -> None:
     import torch
 
-    torch.set_num_threads(1)  # one core per worker: workers are the parallelism
+    if one_thread:  # one core per worker process: workers are the parallelism
+        torch.set_num_threads(1)
     _WORKER.update(cfg=cfg, agent=_make_agent(cfg), image_size=image_size, out_dir=Path(out_dir))
 
 
@@ -312,7 +313,8 @@ def _worker_run(spec: EpisodeSpec) -> EpisodeResult:
 
 def _run_pending(cfg: EvalConfig, pending: list[EpisodeSpec], image_size: int, out: Path) -> Iterator[EpisodeResult]:
     if cfg.workers == 1:
-        _worker_init(cfg, image_size, str(out))
+        # In this process: keep its thread count, or a training run after this evaluation would be single-threaded.
+        _worker_init(cfg, image_size, str(out), one_thread=False)
         for spec in pending:
             yield _worker_run(spec)
         return

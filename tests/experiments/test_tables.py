@@ -67,6 +67,40 @@ def test_a_partial_data_scale_table_says_so(results, tmp_path):
     assert "**Partial**: rungs [2] of [2, 4]" in (out / "table.md").read_text()
 
 
+def test_data_scale_rungs_extend_an_earlier_study_and_drop_stale_rungs(results):
+    # Run keys hash the workspace's paths, so this reuses the fixture's results root (every arm is cached)
+    # and puts its outputs back afterwards.
+    out = results / "data-scale-tiny"
+    saved = {f: f.read_bytes() for f in out.iterdir() if f.is_file()}
+    first = json.loads(saved[out / "results.json"])
+    args = ["experiment", "data-scale", "--scale", "tiny", "--results", str(results), "--workers", "1", "--no-progress"]
+    try:
+        r = CliRunner().invoke(app, [*args, "--rungs", "4"])
+        assert r.exit_code == 0, r.output
+        data = json.loads((out / "results.json").read_text())
+        assert [x["demos_per_task"] for x in data["rungs"]] == [2, 4] and data["complete"] is True
+        assert data["rungs"][0]["rosa"] == first["rungs"][0]["rosa"]  # kept as measured, not retrained
+        assert "(training)" not in r.output and "(cached)" in r.output  # rung 4's arms were cached
+        assert "Rungs [2] come from an earlier invocation" in (out / "table.md").read_text()
+
+        # A rung whose runs are not this config's (here: renamed) is dropped, and the table says it is partial.
+        stale = data["rungs"][0]["baseline"]
+        stale["runs"] = [p.replace("baseline-", "baseline-old") for p in stale["runs"]]
+        (out / "results.json").write_text(json.dumps(data))
+        r = CliRunner().invoke(app, [*args, "--rungs", "4"])
+        assert r.exit_code == 0, r.output
+        assert "dropping rung 2" in r.output
+        again = json.loads((out / "results.json").read_text())
+        assert [x["demos_per_task"] for x in again["rungs"]] == [4] and again["complete"] is False
+        assert "--rungs 2" in (out / "table.md").read_text()
+
+        bad = CliRunner().invoke(app, [*args, "--rungs", "4,x"])
+        assert bad.exit_code != 0 and "--rungs must be comma-separated integers" in bad.output
+    finally:
+        for f, b in saved.items():
+            f.write_bytes(b)
+
+
 def test_experiment_runs_keep_only_their_final_checkpoint(results):
     runs = sorted((results / "work-tiny" / "runs").iterdir())
     assert runs and all((r / "final").is_dir() for r in runs)

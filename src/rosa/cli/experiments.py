@@ -17,28 +17,52 @@ _HELP = {
 }
 
 
-def _register(name: str) -> None:
-    def cmd(
-        scale: str = typer.Option("default", help="'tiny' (minutes, used by tests) or 'default' (hours on 2 cores)."),
-        results: Path = typer.Option(Path("results"), help="Results root: writes RESULTS/<experiment>[-scale]/."),
-        workers: int = typer.Option(2, help="Worker processes for collection and evaluation."),
-        progress: bool = typer.Option(True, help="Show progress bars."),
-    ) -> None:
-        from rosa.experiments.tables import run_experiment
+def _run(name: str, scale: str, results: Path, workers: int, progress: bool, **options: object) -> None:
+    from rosa.experiments.tables import run_experiment
 
-        try:
-            out = run_experiment(name, scale, results, workers, progress)
-        except (ValueError, KeyError, FileNotFoundError) as e:
-            fail(str(e))
-            return
-        typer.echo((out / "table.md").read_text())
+    try:
+        out = run_experiment(name, scale, results, workers, progress, **options)
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        fail(str(e))
+        return
+    typer.echo((out / "table.md").read_text())
+
+
+_SCALE = typer.Option("default", help="'tiny' (minutes, used by tests) or 'default' (hours on 2 cores).")
+_RESULTS = typer.Option(Path("results"), help="Results root: writes RESULTS/<experiment>[-scale]/.")
+_WORKERS = typer.Option(2, help="Worker processes for collection and evaluation.")
+_PROGRESS = typer.Option(True, help="Show progress bars.")
+
+
+def _register(name: str) -> None:
+    def cmd(scale: str = _SCALE, results: Path = _RESULTS, workers: int = _WORKERS, progress: bool = _PROGRESS) -> None:
+        _run(name, scale, results, workers, progress)
 
     cmd.__doc__ = _HELP[name]
     experiment_app.command(name)(cmd)
 
 
 for _name in _HELP:
-    _register(_name)
+    if _name != "data-scale":
+        _register(_name)
+
+
+@experiment_app.command("data-scale")
+def data_scale_cmd(
+    scale: str = _SCALE, results: Path = _RESULTS, workers: int = _WORKERS, progress: bool = _PROGRESS,
+    rungs: str = typer.Option("", help="Comma-separated demos-per-task rungs to run (default: the scale's whole "
+                              "ladder). Other rungs already in results.json with the same run keys are kept, so "
+                              "a long study can be finished over several invocations."),
+) -> None:
+    try:
+        chosen = tuple(int(x) for x in rungs.split(",") if x.strip()) or None
+    except ValueError:
+        fail(f"--rungs must be comma-separated integers (demos per task), e.g. '20,40'; got {rungs!r}")
+        return
+    _run("data-scale", scale, results, workers, progress, rungs=chosen)
+
+
+data_scale_cmd.__doc__ = _HELP["data-scale"]
 
 
 @experiment_app.command("all")

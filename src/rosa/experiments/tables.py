@@ -179,13 +179,24 @@ def _sr(r: dict) -> str:
 _RANDOM_INIT = ("baseline_random_init", "rosa_random_init")
 
 
-def data_scale(exp: Experiment) -> Path:
+def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
+    """Run the ladder's rungs, or only ``rungs``; rungs already in results.json with the same run keys are kept.
+
+    The top rungs take hours, so a study can be finished over several invocations (or machines):
+    ``--rungs 40`` adds one rung to the table without retraining the others.
+    """
     from rosa.experiments.offline import policy_error, prior_error
 
     sc = exp.scale
+    todo = tuple(rungs) if rungs else sc.ladder
+    bad = [n for n in todo if not isinstance(n, int) or n < 1]
+    if bad or len(set(todo)) != len(todo):
+        raise ValueError(f"data-scale rungs must be distinct positive demos-per-task counts; got {list(todo)}")
+    kept = _earlier_rungs(exp, exclude=todo)
     held = exp.ws.demos(exp.heldout_demos())
-    rungs: list[dict[str, Any]] = []
-    for n in sc.ladder:
+    new: list[dict[str, Any]] = []
+    out = exp.out
+    for n in todo:
         d = exp.demos(n)
         base = exp.over_seeds(lambda s, d=d: exp.arm("baseline", d, s))
         rosa = exp.over_seeds(lambda s, d=d: exp.arm("rosa", d, s, ratio=0.25))
@@ -202,19 +213,56 @@ def data_scale(exp: Experiment) -> Path:
         row["offline_error"] = {
             name: policy_error(row[name]["runs"][0], held) for name in ("baseline", "rosa") if row[name]["runs"]
         }
-        rungs.append(row)
+        row["provenance"] = provenance()  # per rung: a merged table may hold rungs from several commits
+        new.append(row)
         # Written after every rung: the top rungs take hours, and a partial table is worth reading meanwhile.
-        out = _write_data_scale(exp, rungs)
+        out = _write_data_scale(exp, sorted([*kept, *new], key=lambda r: r["demos_per_task"]), kept=kept)
     return out
 
 
-def _write_data_scale(exp: Experiment, rungs: list[dict[str, Any]]) -> Path:
+def _earlier_rungs(exp: Experiment, exclude: tuple[int, ...]) -> list[dict[str, Any]]:
+    """Rungs of an earlier results.json that this invocation does not rerun, if their runs are this config's.
+
+    A rung is kept only when its recorded baseline and ROSA run directories are exactly the ones the
+    current code and scale would train (the names are hashes of the full training config), so a changed
+    recipe never mixes stale numbers into the table.
+    """
+    path = exp.out / "results.json"
+    if not path.exists():
+        return []
+    try:
+        earlier = json.loads(path.read_text()).get("rungs", [])
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path} is not valid JSON ({e}); move it away to start the study afresh") from e
+    kept = []
+    for r in earlier:
+        n = r.get("demos_per_task")
+        if n in exclude or not isinstance(n, int):
+            continue
+        d = exp.demos(n)
+        want = {name: [exp.ws.run_dir(exp.arm(name, d, s, ratio=ratio), exp.pre).name for s in exp.scale.seeds]
+                for name, ratio in (("baseline", 0.0), ("rosa", 0.25))}
+        got = {name: [Path(p).name for p in r.get(name, {}).get("runs", [])] for name in want}
+        if got == want:
+            kept.append(r)
+        else:
+            exp.console.print(f"[yellow]{exp.name}: dropping rung {n} of {path}: its runs were trained with "
+                              "another config; rerun it with --rungs.[/]", highlight=False)
+    return kept
+
+
+def _write_data_scale(exp: Experiment, rungs: list[dict[str, Any]], kept: list[dict[str, Any]] | None = None) -> Path:
     sc = exp.scale
     done = [r["demos_per_task"] for r in rungs]
-    complete = len(rungs) == len(sc.ladder)
+    complete = set(sc.ladder) <= set(done)
     rep = Report(f"Data scale (paper Tab. 1 / Fig. 5), scale '{sc.name}'")
     if not complete:
-        rep.text(f"**Partial**: rungs {done} of {list(sc.ladder)} are done; rerun the command to finish (it resumes).")
+        missing = [n for n in sc.ladder if n not in done]
+        rep.text(f"**Partial**: rungs {done} of {list(sc.ladder)} are done; rerun the command to finish (it resumes), "
+                 f"or add the rest with `--rungs {','.join(map(str, missing))}`.")
+    if kept:
+        rep.text(f"Rungs {[r['demos_per_task'] for r in kept]} come from an earlier invocation of this command with "
+                 "the same run keys (see each rung's provenance in results.json).")
     rep.text(f"Tasks: {', '.join(sc.tasks)}; {len(sc.seeds)} training seed(s); {sc.eval_episodes} episodes per task; "
              f"{sc.epochs} epochs for every arm. Paper: 12 RLBench tasks, 7B model. Errors are held-out keyframe "
              "position errors (seed-0 run); the prior predicts the training mean per task and keyframe.")
@@ -350,7 +398,8 @@ RUNNERS = {"data-scale": data_scale, "one-shot": one_shot, "ratio": ratio, "scen
 
 
 def run_experiment(name: str, scale: str = "default", results_root: str | Path = "results", workers: int = 2,
-                   progress: bool = True) -> Path:
+                   progress: bool = True, **options: Any) -> Path:
+    """Run one experiment; ``options`` are that experiment's own (data-scale: ``rungs``)."""
     if name not in RUNNERS:
         raise ValueError(f"unknown experiment {name!r}; valid: {sorted(RUNNERS)}")
-    return RUNNERS[name](Experiment(name, get_scale(scale), results_root, workers, progress))
+    return RUNNERS[name](Experiment(name, get_scale(scale), results_root, workers, progress), **options)
