@@ -191,11 +191,28 @@ class Workspace:
         )
 
     def run_dir(self, arm: ArmSpec, pretrain: PretrainSpec | None = None) -> Path:
-        """Keyed by the full TrainConfig (data and init dirs are themselves content-keyed)."""
+        """Keyed by the full TrainConfig (data and init dirs are themselves content-keyed).
+
+        Paths enter the key relative to the workspace (or to the installed package, for the bundled
+        VLM), so the same study gets the same run names from any checkout or results location; that is
+        what lets ``data-scale --rungs`` merge rungs measured on another machine.
+        """
         cfg = asdict(self._train_config(arm, pretrain))
         for k in ("out", "progress"):
             cfg.pop(k)
+        cfg["data"] = [self._portable(x) for x in cfg["data"]]
+        cfg["states"] = [self._portable(x) for x in cfg["states"]]
+        cfg["init"] = self._portable(cfg["init"]) if cfg["init"] else cfg["init"]
         return self.root / "runs" / f"{arm.name}-{config_hash(cfg)}"
+
+    def _portable(self, path: str) -> str:
+        import rosa
+
+        p = Path(path).resolve()
+        for base, tag in ((self.root.resolve(), "workspace"), (Path(rosa.__file__).resolve().parent, "rosa")):
+            if p.is_relative_to(base):
+                return f"{tag}:{p.relative_to(base).as_posix()}"
+        return path
 
     def train(self, arm: ArmSpec, pretrain: PretrainSpec | None = None) -> Path:
         from rosa.train import train
