@@ -154,3 +154,28 @@ def test_probe_ridge_is_cross_validated_and_the_prior_is_the_mean():
     # Pure noise features: the chosen ridge keeps the probe near the prior instead of far above it.
     noise = fit_probe(x[:200, 3:], y[:200], x[200:, 3:], y[200:], groups=groups)
     assert noise["pos_err_m"] < 1.2 * prior["pos_err_m"]
+
+
+def test_scenes_writes_a_partial_table_after_each_configuration(tmp_path, monkeypatch):
+    from rosa.experiments import tables
+    from rosa.experiments.tables import Experiment
+
+    exp = Experiment("scenes", get_scale("tiny"), tmp_path, progress=False)
+    seen: list[str] = []
+
+    def fake_over_seeds(make_arm, ev=None):
+        # Read the table written after the previous configuration before "training" this one.
+        md = exp.out / "table.md"
+        seen.append(md.read_text() if md.exists() else "")
+        if len(seen) == 3:
+            raise KeyboardInterrupt  # killed during the third configuration
+        return {"sr_mean": 10.0 * len(seen), "sr_std": 0.0, "per_seed": [], "per_task": {}, "runs": []}
+
+    monkeypatch.setattr(exp, "over_seeds", fake_over_seeds)
+    monkeypatch.setattr(exp, "states", lambda *a, **k: None)
+    monkeypatch.setattr(exp.ws, "states", lambda spec: None)
+    with pytest.raises(KeyboardInterrupt):
+        tables.scenes(exp)
+    assert seen[0] == "" and "**Partial**: 1 of 3 configurations" in seen[1]
+    data = json.loads((exp.out / "results.json").read_text())
+    assert data["complete"] is False and list(data["configs"]) == ["relevant-2", "relevant-4"]

@@ -345,10 +345,16 @@ def scenes(exp: Experiment) -> Path:
         out = exp.over_seeds(lambda s, st=st, name=name: exp.arm(name, d, s, ratio=0.25, states=st))
         res[f"{kind}-{n}"] = out
         rows.append([kind, n, _sr(out), f"{paper.get((kind, pn), '-')} ({pn} scenes)" if pn else "-"])
-    rep = Report(f"Scene type and quantity (paper Tab. 6), scale '{sc.name}'")
-    rep.text(f"{sc.base_demos} demos per task; {sc.samples_per_scene} state samples per scene; ratio 1:4.")
-    rep.table(["scene type", "# scenes", "our SR", "paper SR"], rows)
-    return exp.write({"configs": res, "paper": PAPER["scenes"]}, rep)
+        # Written after every configuration, like data-scale: a long study is readable while it runs.
+        rep = Report(f"Scene type and quantity (paper Tab. 6), scale '{sc.name}'")
+        complete = len(rows) == len(configs)
+        if not complete:
+            rep.text(f"**Partial**: {len(rows)} of {len(configs)} configurations are done; rerun the command to "
+                     "finish (it resumes).")
+        rep.text(f"{sc.base_demos} demos per task; {sc.samples_per_scene} state samples per scene; ratio 1:4.")
+        rep.table(["scene type", "# scenes", "our SR", "paper SR"], rows)
+        result = exp.write({"complete": complete, "configs": res, "paper": PAPER["scenes"]}, rep)
+    return result
 
 
 # --------------------------------------------------------------------------- Tab. 7
