@@ -73,3 +73,24 @@ def test_bad_config_is_a_clear_error(tmp_path):
     evaluate(_cfg(tmp_path, "oracle", "y", episodes=1), progress=False)
     with pytest.raises(ValueError, match="different"):
         evaluate(_cfg(tmp_path, "random", "y", episodes=1), progress=False)
+
+
+def test_an_evaluation_moved_with_its_run_dir_resumes(tmp_path, monkeypatch):
+    import rosa.evaluate as ev
+
+    # Stand an oracle in for the checkpoint: only where the record lives matters here.
+    make_agent = ev._make_agent
+    monkeypatch.setattr(ev, "_make_agent", lambda cfg: make_agent(EvalConfig(policy="oracle", tasks=cfg.tasks, out=cfg.out)))
+    monkeypatch.setattr(ev, "policy_image_size", lambda spec, default=128: default)
+    run_a, run_b = tmp_path / "run-a", tmp_path / "run-b"
+    run_a.mkdir()
+    full = evaluate(_cfg(tmp_path, str(run_a), "run-a/eval", episodes=2), progress=False)
+    record = run_a / "eval" / "episodes.jsonl"
+    record.write_text(record.read_text().splitlines()[0] + "\n")  # killed after one episode
+    (run_a / "eval" / "eval.json").unlink()
+    run_a.rename(run_b)
+    resumed = evaluate(_cfg(tmp_path, str(run_b), "run-b/eval", episodes=2), progress=False)
+    assert resumed["tasks"] == full["tasks"] and len((run_b / "eval" / "episodes.jsonl").read_text().splitlines()) == 2
+    # Another policy pointed at the same record is still refused.
+    with pytest.raises(ValueError, match="different \\['policy'\\]"):
+        evaluate(_cfg(tmp_path, str(tmp_path / "other"), "run-b/eval", episodes=2), progress=False)

@@ -8,15 +8,6 @@ from rosa.policy import ImageBCPolicy, VLAPolicy, load_policy, resolve_checkpoin
 from tests.model.helpers import INSTRUCTIONS, bounds, perturb, rows
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """The test machine is shared: one intra-op thread avoids oversubscription stalls (tiny models gain nothing)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 @pytest.fixture(scope="module")
 def vla():
     torch.manual_seed(0)

@@ -312,6 +312,8 @@ def _worker_run(spec: EpisodeSpec) -> EpisodeResult:
 
 
 def _run_pending(cfg: EvalConfig, pending: list[EpisodeSpec], image_size: int, out: Path) -> Iterator[EpisodeResult]:
+    if not pending:  # a finished record: loading the policy (minutes for a 7B one) would be wasted
+        return
     if cfg.workers == 1:
         # In this process: keep its thread count, or a training run after this evaluation would be single-threaded.
         _worker_init(cfg, image_size, str(out), one_thread=False)
@@ -321,6 +323,23 @@ def _run_pending(cfg: EvalConfig, pending: list[EpisodeSpec], image_size: int, o
     ctx = mp.get_context("spawn")  # never fork a process that holds GL contexts or torch threads
     with ctx.Pool(cfg.workers, initializer=_worker_init, initargs=(cfg, image_size, str(out))) as pool:
         yield from pool.imap_unordered(_worker_run, pending)
+
+
+def _same_policy(old: dict, mine: dict) -> bool:
+    """Whether a recorded evaluation is of this policy, also after its run directory was moved or renamed.
+
+    Experiments keep each evaluation inside its run (``RUN/eval-<key>``); when the two sit at the same
+    relative position in both records, they travelled together, so a partial record stays resumable.
+    """
+    a, b = old.get("policy"), mine.get("policy")
+    if a == b:
+        return True
+    if not (a and b and old.get("out") and mine.get("out")):
+        return False
+    try:
+        return Path(old["out"]).relative_to(a) == Path(mine["out"]).relative_to(b)
+    except ValueError:  # an evaluation kept outside its policy's directory: only the same path is the same
+        return False
 
 
 def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
@@ -338,7 +357,9 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     if config_path.exists():
         old = json.loads(config_path.read_text())
         mine = json.loads(json.dumps(asdict(cfg), default=list))
-        differs = {k for k in ("policy", "split", "variant", "max_steps") if old.get(k) != mine.get(k)}
+        differs = {k for k in ("split", "variant", "max_steps") if old.get(k) != mine.get(k)}
+        if not _same_policy(old, mine):
+            differs.add("policy")
         if differs:
             raise ValueError(
                 f"{out} holds an evaluation with a different {sorted(differs)}; use a new --out directory"
