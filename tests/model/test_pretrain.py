@@ -35,7 +35,9 @@ def test_pretrain_then_fine_tune_from_it(tmp_path):
     from tests.test_train import _samples  # the shared synthetic-data helper
 
     out = tmp_path / "pre"
-    cfg = PretrainConfig(out=str(out), scenes=4, max_steps=3, batch_size=8, val_fraction=0.25, progress=False)
+    # A few phase-1 tower steps keep both phases in the path (phase 1 itself is tested below).
+    cfg = PretrainConfig(out=str(out), scenes=4, max_steps=3, batch_size=8, val_fraction=0.25, tower_steps=5,
+                         tower_batch_size=8, progress=False)
     ckpt = pretrain(cfg)
     assert (ckpt / "model.safetensors").is_file() and (ckpt / "rosa_processor.json").is_file()
     meta = json.loads((out / "data" / "meta.json").read_text())

@@ -70,6 +70,9 @@ class Scale:
     # Data-scale rungs that also get random-init rows. Random-init arms train the whole tower (~1.5x the
     # steps' cost), so the default scale adds them at the analyses' rung only, not at every rung.
     random_init_rungs: tuple[int, ...] = ()
+    # Keyframe steps per evaluation episode (the paper's protocol: 25). A failing policy runs every episode to
+    # this limit, so it sets the evaluation cost; the tiny scale checks structure, not numbers, and caps it.
+    eval_max_steps: int = 25
 
 
 SCALES: dict[str, Scale] = {
@@ -77,7 +80,7 @@ SCALES: dict[str, Scale] = {
         "tiny", tasks=("pick_place",), ladder=(2, 4), base_demos=3, one_shot_tasks=("pick_place",), epochs=1,
         seeds=(0,), eval_episodes=2, eval_repeats=1, state_scenes=4, scene_ladder=(2, 4), samples_per_scene=4,
         probe_scenes=4, probe_samples_per_scene=3, pretrain_scenes=8, pretrain_epochs=1, pretrain_tower_steps=20,
-        imagebc=True, random_init_rungs=(4,),
+        imagebc=True, random_init_rungs=(4,), eval_max_steps=8,
     ),
     "default": Scale(
         "default", tasks=("pick_place", "slide_block", "open_drawer"), ladder=(5, 10, 20, 40), base_demos=20,
@@ -109,7 +112,7 @@ class Experiment:
         self.ws = Workspace(Path(results_root) / f"work{suffix}", workers=workers, progress=progress,
                             prune_checkpoints=True)
         self.pre = PretrainSpec("xs", scale.pretrain_scenes, scale.pretrain_epochs, 0, scale.pretrain_tower_steps)
-        self.ev = EvalSpec(scale.tasks, scale.eval_episodes, scale.eval_repeats, workers=workers)
+        self.ev = EvalSpec(scale.tasks, scale.eval_episodes, scale.eval_repeats, scale.eval_max_steps, workers=workers)
         self.console, self._arms = Console(stderr=True), 0
 
     def demos(self, n: int, tasks: tuple[str, ...] | None = None) -> DemoSpec:
@@ -263,7 +266,8 @@ def _write_data_scale(exp: Experiment, rungs: list[dict[str, Any]], kept: list[d
     if kept:
         rep.text(f"Rungs {[r['demos_per_task'] for r in kept]} come from an earlier invocation of this command with "
                  "the same run keys (see each rung's provenance in results.json).")
-    rep.text(f"Tasks: {', '.join(sc.tasks)}; {len(sc.seeds)} training seed(s); {sc.eval_episodes} episodes per task; "
+    rep.text(f"Tasks: {', '.join(sc.tasks)}; {len(sc.seeds)} training seed(s); {sc.eval_episodes} episodes per task of at most "
+             f"{sc.eval_max_steps} keyframe steps; "
              f"{sc.epochs} epochs for every arm. Paper: 12 RLBench tasks, 7B model. Errors are held-out keyframe "
              "position errors (seed-0 run); the prior predicts the training mean per task and keyframe.")
     extra = [k for k in (*_RANDOM_INIT, "imagebc") if any(k in r for r in rungs)]
