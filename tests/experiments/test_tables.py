@@ -50,12 +50,21 @@ def test_data_scale_reports_every_rung_with_prior_and_plot(results):
         assert {"baseline", "rosa", "rosa_compute_matched", "imagebc", "prior_error"} <= set(rung)
         assert rung["prior_error"]["mean_m"] > 0
         assert len(rung["rosa"]["per_seed"]) == len(get_scale("tiny").seeds)
+        # Episode counts pooled over seeds, consistent with the per-seed rates (they feed the p column).
+        sc = get_scale("tiny")
+        base = rung["baseline"]
+        assert base["episodes"] == len(sc.seeds) * len(sc.tasks) * sc.eval_episodes * sc.eval_repeats
+        assert base["successes"] == pytest.approx(sum(base["per_seed"]) / 100 * base["episodes"] / len(sc.seeds))
     assert (results / "data-scale-tiny" / "sr_vs_demos.png").stat().st_size > 0
     assert data["complete"] is True
     # Random-init rows only at the scale's chosen rungs; other rungs show "-" in the table.
     with_rand = [r["demos_per_task"] for r in data["rungs"] if "baseline_random_init" in r and "rosa_random_init" in r]
     assert with_rand == list(get_scale("tiny").random_init_rungs) != list(ladder)
-    assert "| - |" in (results / "data-scale-tiny" / "table.md").read_text()
+    md = (results / "data-scale-tiny" / "table.md").read_text()
+    assert "| - |" in md
+    r0 = data["rungs"][0]
+    assert "p ROSA > baseline" in md and "Fisher exact test" in md
+    assert f"({r0['rosa']['successes']}/{r0['rosa']['episodes']} vs {r0['baseline']['successes']}/" in md
 
 
 def test_a_partial_data_scale_table_says_so(results, tmp_path):

@@ -30,6 +30,7 @@ from rich.console import Console
 
 from rosa.experiments.report import Report, line_chart
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
+from rosa.experiments.stats import fisher_greater, successes
 from rosa.io import atomic_write_json, provenance
 
 # Numbers reported in the paper (RLBench, 12 tasks; success rate %).
@@ -147,18 +148,21 @@ class Experiment:
 
     def over_seeds(self, make_arm, ev: EvalSpec | None = None) -> dict:
         """Train+evaluate ``make_arm(seed)`` for every seed; SR mean +- std over seeds."""
-        avgs, per_task, runs = [], {}, []
+        avgs, per_task, runs, counts = [], {}, [], []
         for s in self.scale.seeds:
             arm = make_arm(s)
             res = self.evaluate(arm, ev)
             runs.append(str(self.ws.run_dir(arm, self.pre)))
             avgs.append(res["average"]["success_rate_mean"])
+            counts.append(successes(res))
             for t, v in res["tasks"].items():
                 per_task.setdefault(t, []).append(v["success_rate_mean"])
         return {
             "sr_mean": float(np.mean(avgs)), "sr_std": float(np.std(avgs)), "per_seed": avgs,
             "per_task": {t: {"mean": float(np.mean(v)), "std": float(np.std(v))} for t, v in per_task.items()},
             "runs": runs,
+            # Pooled over seeds, for the significance column (rosa.experiments.stats).
+            "successes": sum(k for k, _ in counts), "episodes": sum(n for _, n in counts),
         }
 
     def steps_of(self, arm: ArmSpec) -> int:
@@ -176,6 +180,18 @@ class Experiment:
 
 def _sr(r: dict) -> str:
     return f"{r['sr_mean']:.1f} ± {r['sr_std']:.1f}"
+
+
+def _p(a: dict, b: dict) -> str:
+    """One-sided Fisher p that ``a`` beats ``b``, from their pooled episode counts ("-" if a record lacks them)."""
+    if "successes" not in a or "successes" not in b:
+        return "-"
+    p = fisher_greater(a["successes"], a["episodes"], b["successes"], b["episodes"])
+    return f"{p:.3f} ({a['successes']}/{a['episodes']} vs {b['successes']}/{b['episodes']})"
+
+
+_P_NOTE = ("p: one-sided Fisher exact test that the row beats the baseline, on episodes pooled over seeds. It "
+           "holds the trained policies fixed, so it measures episode luck only, not the spread between seeds.")
 
 
 # --------------------------------------------------------------------------- Tab. 1 / Fig. 5
@@ -271,17 +287,19 @@ def _write_data_scale(exp: Experiment, rungs: list[dict[str, Any]], kept: list[d
              f"{sc.epochs} epochs for every arm. Paper: 12 RLBench tasks, 7B model. Errors are held-out keyframe "
              "position errors (seed-0 run); the prior predicts the training mean per task and keyframe.")
     extra = [k for k in (*_RANDOM_INIT, "imagebc") if any(k in r for r in rungs)]
-    headers = ["demos/task", "baseline SR", "ROSA SR", "ROSA (compute-matched)"]
+    headers = ["demos/task", "baseline SR", "ROSA SR", "p ROSA > baseline", "ROSA (compute-matched)"]
     headers += [k.replace("_", " ") + " SR" for k in extra]
     headers += ["prior err (cm)", "baseline err (cm)", "ROSA err (cm)"]
     rows = []
     for r in rungs:
         oe = r["offline_error"]
-        rows.append([r["demos_per_task"], _sr(r["baseline"]), _sr(r["rosa"]), _sr(r["rosa_compute_matched"])]
+        rows.append([r["demos_per_task"], _sr(r["baseline"]), _sr(r["rosa"]), _p(r["rosa"], r["baseline"]),
+                     _sr(r["rosa_compute_matched"])]
                     + [_sr(r[k]) if k in r else "-" for k in extra]
                     + [f"{100 * r['prior_error']['mean_m']:.1f}"]
                     + [f"{100 * oe[k]['mean_m']:.1f}" if k in oe else "-" for k in ("baseline", "rosa")])
     rep.table(headers, rows)
+    rep.text(_P_NOTE)
     p = PAPER["data-scale"]
     rep.heading("Paper (RLBench, 12 tasks)")
     rep.table(["demos/task", "baseline SR", "ROSA SR"], [[n, b, r] for n, b, r in zip(p["demos"], p["baseline"], p["rosa"], strict=True)])
@@ -306,10 +324,12 @@ def one_shot(exp: Experiment) -> Path:
     rep = Report(f"One-shot (paper Tab. 2), scale '{sc.name}'")
     rep.text("One expert demo per task. ROSA rows: robot-state samples at the paper's 1:4, and at 1:1.")
     tasks = list(sc.one_shot_tasks)
-    rep.table(["method", *tasks, "average"], [
-        [name, *[f"{r['per_task'][t]['mean']:.1f} ± {r['per_task'][t]['std']:.1f}" for t in tasks], _sr(r)]
+    rep.table(["method", *tasks, "average", "p vs baseline"], [
+        [name, *[f"{r['per_task'][t]['mean']:.1f} ± {r['per_task'][t]['std']:.1f}" for t in tasks], _sr(r),
+         "-" if r is base else _p(r, base)]
         for name, r in (("baseline", base), ("ROSA 1:4", rosa), ("ROSA 1:1", rosa_1))
     ])
+    rep.text(_P_NOTE)
     p = PAPER["one-shot"]
     rep.heading("Paper (RLBench)")
     rep.table(["method", *p["tasks"]], [["baseline", *p["baseline"]], ["ROSA", *p["rosa"]]])
@@ -326,10 +346,11 @@ def ratio(exp: Experiment) -> Path:
         name = "baseline" if r == 0 else "rosa" if r == 0.25 else f"rosa-r{r:g}"
         out = exp.over_seeds(lambda s, r=r, name=name: exp.arm(name, d, s, ratio=r))
         res[f"{r:g}"] = out
-        rows.append([f"{r:g}", _sr(out), paper_sr])
+        rows.append([f"{r:g}", _sr(out), "-" if r == 0 else _p(out, res["0"]), paper_sr])
     rep = Report(f"State:action ratio (paper Tab. 5), scale '{sc.name}'")
     rep.text(f"{sc.base_demos} demos per task (paper: 100), tasks {', '.join(sc.tasks)}.")
-    rep.table(["state/action ratio", "our SR", "paper SR"], rows)
+    rep.table(["state/action ratio", "our SR", "p vs ratio 0", "paper SR"], rows)
+    rep.text(_P_NOTE.replace("the baseline", "ratio 0 (the baseline)"))
     return exp.write({"ratios": res, "paper": PAPER["ratio"]}, rep)
 
 
