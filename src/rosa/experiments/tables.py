@@ -190,8 +190,9 @@ def _p(a: dict, b: dict) -> str:
     return f"{p:.3f} ({a['successes']}/{a['episodes']} vs {b['successes']}/{b['episodes']})"
 
 
-_P_NOTE = ("p: one-sided Fisher exact test that the row beats the baseline, on episodes pooled over seeds. It "
-           "holds the trained policies fixed, so it measures episode luck only, not the spread between seeds.")
+def _p_note(reference: str = "the baseline") -> str:
+    return (f"p: one-sided Fisher exact test that the row beats {reference}, on episodes pooled over seeds. It "
+            "holds the trained policies fixed, so it measures episode luck only, not the spread between seeds.")
 
 
 # --------------------------------------------------------------------------- Tab. 1 / Fig. 5
@@ -299,7 +300,7 @@ def _write_data_scale(exp: Experiment, rungs: list[dict[str, Any]], kept: list[d
                     + [f"{100 * r['prior_error']['mean_m']:.1f}"]
                     + [f"{100 * oe[k]['mean_m']:.1f}" if k in oe else "-" for k in ("baseline", "rosa")])
     rep.table(headers, rows)
-    rep.text(_P_NOTE)
+    rep.text(_p_note())
     p = PAPER["data-scale"]
     rep.heading("Paper (RLBench, 12 tasks)")
     rep.table(["demos/task", "baseline SR", "ROSA SR"], [[n, b, r] for n, b, r in zip(p["demos"], p["baseline"], p["rosa"], strict=True)])
@@ -329,7 +330,7 @@ def one_shot(exp: Experiment) -> Path:
          "-" if r is base else _p(r, base)]
         for name, r in (("baseline", base), ("ROSA 1:4", rosa), ("ROSA 1:1", rosa_1))
     ])
-    rep.text(_P_NOTE)
+    rep.text(_p_note())
     p = PAPER["one-shot"]
     rep.heading("Paper (RLBench)")
     rep.table(["method", *p["tasks"]], [["baseline", *p["baseline"]], ["ROSA", *p["rosa"]]])
@@ -350,7 +351,7 @@ def ratio(exp: Experiment) -> Path:
     rep = Report(f"State:action ratio (paper Tab. 5), scale '{sc.name}'")
     rep.text(f"{sc.base_demos} demos per task (paper: 100), tasks {', '.join(sc.tasks)}.")
     rep.table(["state/action ratio", "our SR", "p vs ratio 0", "paper SR"], rows)
-    rep.text(_P_NOTE.replace("the baseline", "ratio 0 (the baseline)"))
+    rep.text(_p_note("ratio 0 (the baseline)"))
     return exp.write({"ratios": res, "paper": PAPER["ratio"]}, rep)
 
 
