@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -108,6 +109,46 @@ def test_data_scale_rungs_extend_an_earlier_study_and_drop_stale_rungs(results):
     finally:
         for f, b in saved.items():
             f.write_bytes(b)
+
+
+def test_a_study_continues_from_its_run_records_without_the_workspace(results, tmp_path, monkeypatch):
+    import shutil
+
+    import rosa.evaluate
+    import rosa.experiments.offline
+    import rosa.model.pretrain
+    import rosa.train
+
+    records = json.loads((results / "run-records-tiny.json").read_text())["runs"]
+    runs = sorted(p.name for p in (results / "work-tiny" / "runs").iterdir())
+    assert runs and set(runs) <= set(records)
+    assert all(any(k.startswith("eval-") for k in records[r]) for r in runs)
+
+    # A fresh machine: the committed records, no workspace. Nothing may be trained or evaluated again.
+    fresh = tmp_path / "results"
+    fresh.mkdir()
+    shutil.copy(results / "run-records-tiny.json", fresh)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("recomputed a recorded outcome")
+
+    for mod, fn in ((rosa.train, "train"), (rosa.evaluate, "evaluate"), (rosa.experiments.offline, "policy_error"),
+                    (rosa.model.pretrain, "pretrain")):
+        monkeypatch.setattr(mod, fn, refuse)
+    r = CliRunner().invoke(app, ["experiment", "data-scale", "--scale", "tiny", "--results", str(fresh),
+                                 "--workers", "1", "--no-progress"])
+    assert r.exit_code == 0, r.output
+    assert "(recorded)" in r.output and "(training)" not in r.output and "(cached)" not in r.output
+    assert not (fresh / "work-tiny" / "runs").exists()
+
+    def measured(rung):
+        arms = {k: {f: v for f, v in a.items() if f != "runs"} | {"runs": [Path(x).name for x in a["runs"]]}
+                for k, a in rung.items() if isinstance(a, dict) and "runs" in a}
+        return arms, rung["offline_error"], rung["prior_error"]
+
+    then = json.loads((results / "data-scale-tiny" / "results.json").read_text())["rungs"]
+    now = json.loads((fresh / "data-scale-tiny" / "results.json").read_text())["rungs"]
+    assert [measured(x) for x in now] == [measured(x) for x in then]
 
 
 def test_experiment_runs_keep_only_their_final_checkpoint(results):

@@ -114,7 +114,8 @@ class Workspace:
         self.root.mkdir(parents=True, exist_ok=True)
 
     # ------------------------------------------------------------------ data
-    def demos(self, spec: DemoSpec) -> Path:
+    # ``make=False``: only the directory a stage would fill, with no work done; run keys need no more.
+    def demos(self, spec: DemoSpec, make: bool = True) -> Path:
         from rosa.data.episodes import DemoCollectionConfig, collect_demos
 
         seed = check_train_seed(DEMO_SEED_BASE + spec.seed, "demo seed")
@@ -124,11 +125,11 @@ class Workspace:
         )
         # Keyed by the collector's full plan, so a changed collection default never reuses stale data.
         out = self.root / "data" / f"demos-{config_hash(cfg.plan())}"
-        if not (out / "meta.json").exists():
+        if make and not (out / "meta.json").exists():
             collect_demos(replace(cfg, out=str(out)), progress=self.progress)
         return out
 
-    def states(self, spec: StateSpec) -> Path:
+    def states(self, spec: StateSpec, make: bool = True) -> Path:
         from rosa.data.states import StateCollectionConfig, collect_states
 
         seed = check_train_seed(STATE_SEED_BASE + spec.seed, "state seed")
@@ -138,7 +139,7 @@ class Workspace:
             image_size=spec.image_size, workers=self.workers,
         )
         out = self.root / "data" / f"states-{config_hash(cfg.plan())}"
-        if not (out / "meta.json").exists():
+        if make and not (out / "meta.json").exists():
             collect_states(replace(cfg, out=str(out)), progress=self.progress)
         return out
 
@@ -153,7 +154,7 @@ class Workspace:
             workers=self.workers, progress=self.progress, **{k: v for k, v in given.items() if v is not None},
         )
 
-    def pretrained(self, spec: PretrainSpec) -> Path:
+    def pretrained(self, spec: PretrainSpec, make: bool = True) -> Path:
         from rosa.model.pretrain import bundled_checkpoint, pretrain, recipe_of
 
         cfg = self.pretrain_config(spec)
@@ -166,18 +167,19 @@ class Workspace:
         bundled = bundled_checkpoint(recipe)
         if bundled is not None:  # shipped with the package, made by this very recipe: ~30 min of pretraining saved
             return bundled
-        pretrain(replace(cfg, out=str(out)))
+        if make:
+            pretrain(replace(cfg, out=str(out)))
         return out / "final"
 
     # ------------------------------------------------------------------ train
-    def _train_config(self, arm: ArmSpec, pretrain: PretrainSpec | None) -> Any:
+    def _train_config(self, arm: ArmSpec, pretrain: PretrainSpec | None, make: bool = True) -> Any:
         from rosa.train import TrainConfig
 
-        demos = self.demos(arm.demos)
-        states = (self.states(arm.states),) if arm.states is not None and arm.ratio > 0 else ()
+        demos = self.demos(arm.demos, make)
+        states = (self.states(arm.states, make),) if arm.states is not None and arm.ratio > 0 else ()
         init: str | None
         if arm.init == "pretrained" and arm.model == "rosa":
-            init = str(self.pretrained(pretrain or PretrainSpec(preset=arm.preset)))
+            init = str(self.pretrained(pretrain or PretrainSpec(preset=arm.preset), make))
         elif arm.init in ("random", "pretrained"):
             init = None
         else:
@@ -195,9 +197,10 @@ class Workspace:
 
         Paths enter the key relative to the workspace (or to the installed package, for the bundled
         VLM), so the same study gets the same run names from any checkout or results location; that is
-        what lets ``data-scale --rungs`` merge rungs measured on another machine.
+        what lets ``data-scale --rungs`` merge rungs measured on another machine. Naming a run collects,
+        pretrains and trains nothing.
         """
-        cfg = asdict(self._train_config(arm, pretrain))
+        cfg = asdict(self._train_config(arm, pretrain, make=False))
         for k in ("out", "progress"):
             cfg.pop(k)
         cfg["data"] = [self._portable(x) for x in cfg["data"]]
@@ -225,11 +228,16 @@ class Workspace:
         return run
 
     # ------------------------------------------------------------------ evaluate
+    @staticmethod
+    def eval_name(spec: EvalSpec) -> str:
+        """An evaluation's key: its protocol, not how many processes run it."""
+        return f"eval-{config_hash(replace(spec, workers=0))}"
+
     def evaluate(self, arm: ArmSpec, spec: EvalSpec, pretrain: PretrainSpec | None = None) -> dict:
         from rosa.evaluate import EvalConfig, evaluate
 
         run = self.train(arm, pretrain)
-        out = run / f"eval-{config_hash(replace(spec, workers=0))}"
+        out = run / self.eval_name(spec)
         if (out / "eval.json").exists():
             return json.loads((out / "eval.json").read_text())
         cfg = EvalConfig(

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from rosa.experiments.records import RunRecords
 from rosa.experiments.report import Report, line_chart
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
 from rosa.experiments.stats import fisher_greater, successes
@@ -112,6 +113,8 @@ class Experiment:
         # Runs keep only their final checkpoint: 30 epoch checkpoints x 15 MB x ~100 runs would fill the disk.
         self.ws = Workspace(Path(results_root) / f"work{suffix}", workers=workers, progress=progress,
                             prune_checkpoints=True)
+        # The workspace is a cache that a fresh machine lacks; the records are committed with the results.
+        self.records = RunRecords(Path(results_root) / f"run-records{suffix}.json")
         self.pre = PretrainSpec("xs", scale.pretrain_scenes, scale.pretrain_epochs, 0, scale.pretrain_tower_steps)
         self.ev = EvalSpec(scale.tasks, scale.eval_episodes, scale.eval_repeats, scale.eval_max_steps, workers=workers)
         self.console, self._arms = Console(stderr=True), 0
@@ -138,13 +141,20 @@ class Experiment:
     def evaluate(self, arm: ArmSpec, ev: EvalSpec | None = None) -> dict:
         # One line per arm, so a log of an hours-long study says where it is and what was reused.
         self._arms += 1
+        ev = ev or self.ev
         run = self.ws.run_dir(arm, self.pre)
-        status = "cached" if (run / "final").exists() else "training"
+        key = self.ws.eval_name(ev)
+        recorded = self.records.get(run.name, key)
+        status = "cached" if (run / "final").exists() else "recorded" if recorded is not None else "training"
         steps = f", {arm.max_steps} steps" if arm.max_steps else ""
         self.console.print(f"[bold]{self.name}[/] arm {self._arms}: {arm.name}, {arm.demos.demos_per_task} demos/task, "
                            f"ratio {arm.ratio:g}{steps}, seed {arm.seed} -> {run.name} ({status})",
                            highlight=False, soft_wrap=True)
-        return self.ws.evaluate(arm, ev or self.ev, self.pre)
+        if recorded is not None:
+            return recorded
+        res = self.ws.evaluate(arm, ev, self.pre)
+        self.records.put(run.name, key, res)
+        return res
 
     def over_seeds(self, make_arm, ev: EvalSpec | None = None) -> dict:
         """Train+evaluate ``make_arm(seed)`` for every seed; SR mean +- std over seeds."""
@@ -167,9 +177,25 @@ class Experiment:
 
     def steps_of(self, arm: ArmSpec) -> int:
         """Optimisation steps the finished run of ``arm`` took (for compute-matched arms)."""
-        run = self.ws.train(arm, self.pre)
-        rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines() if x.strip()]
-        return int(max(r.get("step", 0) for r in rows))
+        name = self.ws.run_dir(arm, self.pre).name
+        steps = self.records.get(name, "steps")
+        if steps is None:
+            run = self.ws.train(arm, self.pre)
+            rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines() if x.strip()]
+            steps = int(max(r.get("step", 0) for r in rows))
+            self.records.put(name, "steps", steps)
+        return int(steps)
+
+    def offline_error(self, arm: ArmSpec, heldout: Path) -> dict[str, float]:
+        """Held-out keyframe error of the run of ``arm`` (rosa.experiments.offline), trained if need be."""
+        from rosa.experiments.offline import policy_error
+
+        name, key = self.ws.run_dir(arm, self.pre).name, f"offline-{heldout.name}"
+        err = self.records.get(name, key)
+        if err is None:
+            err = policy_error(self.ws.train(arm, self.pre), heldout)
+            self.records.put(name, key, err)
+        return err
 
     def write(self, results: dict, report: Report) -> Path:
         results = {"experiment": self.name, "scale": asdict(self.scale), **results, "provenance": provenance()}
@@ -205,7 +231,7 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
     The top rungs take hours, so a study can be finished over several invocations (or machines):
     ``--rungs 40`` adds one rung to the table without retraining the others.
     """
-    from rosa.experiments.offline import policy_error, prior_error
+    from rosa.experiments.offline import prior_error
 
     sc = exp.scale
     todo = tuple(rungs) if rungs else sc.ladder
@@ -218,8 +244,13 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
     out = exp.out
     for n in todo:
         d = exp.demos(n)
+        first = sc.seeds[0]
+        # Offline errors (seed 0) are taken as soon as each arm is trained: a study continued on another
+        # machine from the run records would otherwise retrain a run just to measure it.
         base = exp.over_seeds(lambda s, d=d: exp.arm("baseline", d, s))
+        offline = {"baseline": exp.offline_error(exp.arm("baseline", d, first), held)}
         rosa = exp.over_seeds(lambda s, d=d: exp.arm("rosa", d, s, ratio=0.25))
+        offline["rosa"] = exp.offline_error(exp.arm("rosa", d, first, ratio=0.25), held)
         matched = exp.over_seeds(
             lambda s, d=d: replace(exp.arm("rosa-matched", d, s, ratio=0.25), max_steps=exp.steps_of(exp.arm("baseline", d, s)))
         )
@@ -230,9 +261,7 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
         if sc.imagebc:
             row["imagebc"] = exp.over_seeds(lambda s, d=d: exp.arm("imagebc", d, s, model="imagebc"))
         row["prior_error"] = prior_error(exp.ws.demos(d), held)
-        row["offline_error"] = {
-            name: policy_error(row[name]["runs"][0], held) for name in ("baseline", "rosa") if row[name]["runs"]
-        }
+        row["offline_error"] = offline
         row["provenance"] = provenance()  # per rung: a merged table may hold rungs from several commits
         new.append(row)
         # Written after every rung: the top rungs take hours, and a partial table is worth reading meanwhile.

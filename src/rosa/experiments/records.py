@@ -1,0 +1,61 @@
+"""Run records: the measured outcomes of a study's finished runs, committed beside its results.
+
+The workspace (``results/work``) holds the datasets and checkpoints: gigabytes, git-ignored, and gone on a
+fresh machine. A study at the default scale takes longer than one machine session (a data-scale rung of 18
+runs is about 3 hours on 2 cores), so each finished run's evaluation summary, step count and offline error
+also go into a small JSON file (``results/run-records.json``) that is committed with the results. A rerun
+on a machine without the workspace takes a run's outcome from there instead of retraining it.
+
+A record is found only under the run's own name, a hash of its full training config, and the outcome's
+own key (for an evaluation, a hash of the protocol). A changed recipe gives new names and is retrained.
+A record keeps the provenance (commit, date) of the evaluation that measured it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from rosa.io import atomic_write_json
+
+_ABOUT = ("Measured outcomes of finished experiment runs, keyed by run name (a hash of the training config) "
+          "and outcome (eval-<protocol hash>, steps, offline-<held-out set>). Written by `rosa experiment`; "
+          "see rosa.experiments.records.")
+
+
+class RunRecords:
+    """A JSON file of ``{run name: {outcome key: value}}``, rewritten atomically on every new outcome."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._runs: dict[str, dict[str, Any]] = {}
+        if self.path.exists():
+            try:
+                data = json.loads(self.path.read_text())
+            except json.JSONDecodeError as e:
+                raise ValueError(f"run records {self.path} are not valid JSON ({e}); restore the file from git "
+                                 "or move it away (its runs are then retrained)") from e
+            runs = data.get("runs") if isinstance(data, dict) else None
+            if not isinstance(runs, dict) or not all(isinstance(v, dict) for v in runs.values()):
+                raise ValueError(f"run records {self.path} must be an object with a 'runs' object of "
+                                 "{run name: {outcome: value}}")
+            self._runs = runs
+
+    def get(self, run: str, key: str) -> Any | None:
+        """The recorded outcome ``key`` of run ``run``, or None."""
+        return self._runs.get(run, {}).get(key)
+
+    def put(self, run: str, key: str, value: Any) -> None:
+        if self._runs.get(run, {}).get(key) == value:
+            return
+        self._runs.setdefault(run, {})[key] = value
+        # Sorted, so the committed file's diffs show only the runs that changed.
+        runs = {r: dict(sorted(v.items())) for r, v in sorted(self._runs.items())}
+        atomic_write_json(self.path, {"about": _ABOUT, "runs": runs})
+
+    def __contains__(self, run: str) -> bool:
+        return run in self._runs
+
+    def __len__(self) -> int:
+        return len(self._runs)
