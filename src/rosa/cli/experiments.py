@@ -29,7 +29,9 @@ def _run(name: str, scale: str, results: Path, workers: int, progress: bool, **o
 
 
 _SCALE = typer.Option("default", help="'tiny' (minutes, used by tests) or 'default' (hours on 2 cores).")
-_RESULTS = typer.Option(Path("results"), help="Results root: writes RESULTS/<experiment>[-scale]/.")
+_RESULTS = typer.Option(Path("results"), help="Results root: writes RESULTS/<experiment>[-scale]/, caches every "
+                        "stage in RESULTS/work[-scale]/ and records finished runs' outcomes in "
+                        "RESULTS/run-records[-scale].json (commit it to continue a study elsewhere).")
 _WORKERS = typer.Option(2, help="Worker processes for collection and evaluation.")
 _PROGRESS = typer.Option(True, help="Show progress bars.")
 
