@@ -6,6 +6,7 @@ import contextlib
 import dataclasses
 import json
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -106,8 +107,30 @@ def git_commit() -> str:
         return "unknown"
 
 
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
 def provenance() -> dict[str, str]:
-    """Package version and git commit, recorded beside every artefact."""
+    """Package version, git commit and the machine, recorded beside every artefact.
+
+    The machine is recorded because float kernels differ between CPU models and library builds, so the same
+    config and seed may train a different policy elsewhere: one 20-demo baseline scored 4.0 % in one session
+    and 5.3 % on the fresh machine of a later one.
+    """
+    from importlib import metadata
+
     from rosa import __version__
 
-    return {"rosa_version": __version__, "git_commit": git_commit()}
+    out = {"rosa_version": __version__, "git_commit": git_commit(), "python": platform.python_version(),
+           "cpu": _cpu_model()}
+    for lib in ("torch", "numpy", "mujoco", "transformers"):
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            out[f"{lib}_version"] = metadata.version(lib)
+    return out

@@ -44,7 +44,7 @@ def test_round_trip_and_meta(tmp_path) -> None:
     assert meta["counts"]["by_kind"] == {"action": 10, "state": 3}
     assert meta["counts"]["by_kind_task"]["action"] == {"pick_cube": 10}
     assert meta["seeds"] == {"base": 7}
-    assert {"rosa_version", "git_commit"} <= set(meta["provenance"])
+    assert {"rosa_version", "git_commit", "cpu", "torch_version", "mujoco_version"} <= set(meta["provenance"])
     b = bounds_of(out)
     t = np.stack([s.target for s in samples])
     np.testing.assert_allclose(b.low[:3], t[:, :3].min(axis=0), atol=1e-6)

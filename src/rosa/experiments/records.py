@@ -8,7 +8,7 @@ on a machine without the workspace takes a run's outcome from there instead of r
 
 A record is found only under the run's own name, a hash of its full training config, and the outcome's
 own key (for an evaluation, a hash of the protocol). A changed recipe gives new names and is retrained.
-A record keeps the provenance (commit, date) of the evaluation that measured it.
+A record keeps the provenance (commit, machine, library versions) of the evaluation that measured it.
 """
 
 from __future__ import annotations
