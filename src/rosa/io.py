@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import os
 import platform
@@ -92,8 +93,13 @@ def to_jsonable(obj: Any) -> Any:
     return obj
 
 
+@functools.cache
 def git_commit() -> str:
-    """The git commit of the source tree, with ``-dirty`` when it has changes; ``unknown`` outside git."""
+    """The git commit of the source tree, with ``-dirty`` when it has changes; ``unknown`` outside git.
+
+    Read once per process: the code a process runs is what it imported, so a long job must not record a
+    commit made while it ran. ``rosa`` reads it as the CLI starts (rosa.cli.app).
+    """
     here = Path(__file__).resolve().parent
     try:
         sha = subprocess.run(

@@ -1,0 +1,47 @@
+"""rosa.io: provenance names the code a process loaded."""
+
+from __future__ import annotations
+
+import subprocess
+from types import SimpleNamespace
+
+import pytest
+
+from rosa import io
+
+
+@pytest.fixture
+def fake_git(monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
+    """``git`` as a dict: HEAD and the porcelain status the fake subprocess reports."""
+    repo = {"head": "a" * 40, "status": ""}
+
+    def run(cmd: list[str], **_: object) -> SimpleNamespace:
+        return SimpleNamespace(stdout=repo["head"] if "rev-parse" in cmd else repo["status"])
+
+    monkeypatch.setattr(subprocess, "run", run)
+    io.git_commit.cache_clear()
+    yield repo
+    io.git_commit.cache_clear()  # later tests read the real tree
+
+
+def test_a_commit_made_while_a_job_runs_is_not_credited_to_it(fake_git: dict[str, str]) -> None:
+    assert io.provenance()["git_commit"] == "a" * 40
+    fake_git["head"], fake_git["status"] = "b" * 40, " M src/rosa/io.py"
+    assert io.provenance()["git_commit"] == "a" * 40
+
+
+def test_a_dirty_tree_is_marked(fake_git: dict[str, str]) -> None:
+    fake_git["status"] = " M src/rosa/io.py"
+    assert io.git_commit() == "a" * 40 + "-dirty"
+
+
+def test_outside_git_the_commit_is_unknown(monkeypatch: pytest.MonkeyPatch) -> None:
+    def fail(*_: object, **__: object) -> None:
+        raise subprocess.CalledProcessError(128, "git")
+
+    monkeypatch.setattr(subprocess, "run", fail)
+    io.git_commit.cache_clear()
+    try:
+        assert io.git_commit() == "unknown"
+    finally:
+        io.git_commit.cache_clear()
