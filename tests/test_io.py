@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+from collections.abc import Iterator
 from types import SimpleNamespace
 
 import pytest
@@ -11,17 +12,21 @@ from rosa import io
 
 
 @pytest.fixture
-def fake_git(monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
+def fake_git(monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, str]]:
     """``git`` as a dict: HEAD and the porcelain status the fake subprocess reports."""
     repo = {"head": "a" * 40, "status": ""}
 
     def run(cmd: list[str], **_: object) -> SimpleNamespace:
-        return SimpleNamespace(stdout=repo["head"] if "rev-parse" in cmd else repo["status"])
+        if cmd[0] != "git":
+            return SimpleNamespace(returncode=1, stdout="")
+        return SimpleNamespace(returncode=0, stdout=repo["head"] if "rev-parse" in cmd else repo["status"])
 
     monkeypatch.setattr(subprocess, "run", run)
     io.git_commit.cache_clear()
+    io._mesa_version.cache_clear()
     yield repo
-    io.git_commit.cache_clear()  # later tests read the real tree
+    io.git_commit.cache_clear()  # later tests read the real tree and packages
+    io._mesa_version.cache_clear()
 
 
 def test_a_commit_made_while_a_job_runs_is_not_credited_to_it(fake_git: dict[str, str]) -> None:
@@ -45,3 +50,24 @@ def test_outside_git_the_commit_is_unknown(monkeypatch: pytest.MonkeyPatch) -> N
         assert io.git_commit() == "unknown"
     finally:
         io.git_commit.cache_clear()
+
+
+@pytest.mark.parametrize(("dpkg", "expected"), [("22.3.6-1+deb12u1", "22.3.6-1+deb12u1"), (None, None)])
+def test_the_mesa_package_is_recorded_where_dpkg_knows_it(
+    monkeypatch: pytest.MonkeyPatch, dpkg: str | None, expected: str | None
+) -> None:
+    def run(cmd: list[str], **_: object) -> SimpleNamespace:
+        if cmd[0] == "dpkg-query":
+            if dpkg is None:
+                raise FileNotFoundError("dpkg-query")  # not a Debian system
+            return SimpleNamespace(returncode=0, stdout=dpkg)
+        return SimpleNamespace(returncode=0, stdout="a" * 40 if "rev-parse" in cmd else "")
+
+    monkeypatch.setattr(subprocess, "run", run)
+    io.git_commit.cache_clear()
+    io._mesa_version.cache_clear()
+    try:
+        assert io.provenance().get("mesa_version") == expected
+    finally:
+        io.git_commit.cache_clear()
+        io._mesa_version.cache_clear()

@@ -123,11 +123,22 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
+@functools.cache
+def _mesa_version() -> str | None:
+    """Debian's Mesa package version (it renders every camera image here), or None where dpkg has no Mesa."""
+    try:
+        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "libgl1-mesa-dri"], capture_output=True,
+                             text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else None
+
+
 def provenance() -> dict[str, str]:
     """Package version, git commit and the machine, recorded beside every artefact.
 
-    The machine is recorded because float kernels differ between CPU models and library builds, so the same
-    config and seed may train a different policy elsewhere: one 20-demo baseline scored 4.0 % in one session
+    The machine is recorded because float kernels differ between CPU models and library builds, and Mesa's
+    software rasteriser draws every camera image, so the same config and seed may train a different policy elsewhere: one 20-demo baseline scored 4.0 % in one session
     and 5.3 % on the fresh machine of a later one.
     """
     from importlib import metadata
@@ -139,4 +150,6 @@ def provenance() -> dict[str, str]:
     for lib in ("torch", "numpy", "mujoco", "transformers"):
         with contextlib.suppress(metadata.PackageNotFoundError):
             out[f"{lib}_version"] = metadata.version(lib)
+    if mesa := _mesa_version():
+        out["mesa_version"] = mesa
     return out
