@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -41,6 +43,9 @@ def test_experiment_writes_results_table_and_paper_columns(results, name):
     md = (out / "table.md").read_text()
     assert md.startswith("# ") and "paper" in md.lower() and md.count("|") > 10
     assert (out / "table.html").stat().st_size > 0
+    # Every experiment draws a plot, and its table shows it.
+    pngs = re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", md)
+    assert pngs and all((out / p).stat().st_size > 0 for p in pngs)
 
 
 def test_data_scale_reports_every_rung_with_prior_and_plot(results):
@@ -229,3 +234,46 @@ def test_scenes_writes_a_partial_table_after_each_configuration(tmp_path, monkey
     assert seen[0] == "" and "**Partial**: 1 of 3 configurations" in seen[1]
     data = json.loads((exp.out / "results.json").read_text())
     assert data["complete"] is False and list(data["configs"]) == ["relevant-2", "relevant-4"]
+
+
+def test_redraw_rewrites_tables_and_plots_from_results_alone(results, tmp_path, monkeypatch):
+    import rosa.evaluate
+    import rosa.experiments.offline
+    import rosa.model.pretrain
+    import rosa.train
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("redraw trained or evaluated something")
+
+    for mod, fn in ((rosa.train, "train"), (rosa.evaluate, "evaluate"), (rosa.experiments.offline, "policy_error"),
+                    (rosa.model.pretrain, "pretrain")):
+        monkeypatch.setattr(mod, fn, refuse)
+    for name in EXPERIMENTS:  # only results.json travels: no workspace, no tables, no plots
+        (tmp_path / f"{name}-tiny").mkdir()
+        shutil.copy(results / f"{name}-tiny" / "results.json", tmp_path / f"{name}-tiny")
+    for name in EXPERIMENTS:
+        r = CliRunner().invoke(app, ["experiment", name, "--scale", "tiny", "--results", str(tmp_path), "--redraw"])
+        assert r.exit_code == 0, r.output
+        new, old = tmp_path / f"{name}-tiny", results / f"{name}-tiny"
+        assert (new / "table.md").read_text() == (old / "table.md").read_text()
+        assert (new / "results.json").read_bytes() == (old / "results.json").read_bytes()  # left as measured
+        assert sorted(p.name for p in new.glob("*.png")) == sorted(p.name for p in old.glob("*.png"))
+
+    missing = CliRunner().invoke(app, ["experiment", "ratio", "--scale", "tiny", "--results", str(tmp_path / "none"),
+                                       "--redraw"])
+    assert missing.exit_code == 2 and "ratio-tiny/results.json does not exist" in missing.output
+    shutil.copy(tmp_path / "probe-tiny" / "results.json", tmp_path / "ratio-tiny" / "results.json")
+    wrong = CliRunner().invoke(app, ["experiment", "ratio", "--scale", "tiny", "--results", str(tmp_path), "--redraw"])
+    assert wrong.exit_code == 2 and "is not a results.json of the 'ratio' experiment" in wrong.output
+
+
+def test_p_values_of_older_records_come_from_whole_per_seed_counts():
+    from rosa.experiments.tables import _p, _pooled
+
+    old = {"per_seed": [4.0, 4 / 3, 8 / 3]}  # of 75 episodes each: 3, 1 and 2 successes
+    assert _pooled(old, 75) == (6, 225)
+    assert _pooled({"successes": 5, "episodes": 9, "per_seed": [1.0]}, 75) == (5, 9)  # recorded counts win
+    assert _pooled({"per_seed": [1.0]}, 75) is None  # 0.75 of an episode: another protocol, nothing inferred
+    assert _pooled(old, None) is None
+    assert _p(old, {"per_seed": [0.0, 0.0, 0.0]}, 75).endswith("(6/225 vs 0/225)")
+    assert _p(old, {"per_seed": [0.0]}) == "-"

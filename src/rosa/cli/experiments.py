@@ -17,11 +17,16 @@ _HELP = {
 }
 
 
-def _run(name: str, scale: str, results: Path, workers: int, progress: bool, **options: object) -> None:
+def _run(name: str, scale: str, results: Path, workers: int, progress: bool, redraw: bool = False,
+         **options: object) -> None:
+    from rosa.experiments.tables import redraw as redraw_report
     from rosa.experiments.tables import run_experiment
 
     try:
-        out = run_experiment(name, scale, results, workers, progress, **options)
+        if redraw:
+            out = redraw_report(name, results, scale)
+        else:
+            out = run_experiment(name, scale, results, workers, progress, **options)
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(str(e))
         return
@@ -34,11 +39,14 @@ _RESULTS = typer.Option(Path("results"), help="Results root: writes RESULTS/<exp
                         "RESULTS/run-records[-scale].json (commit it to continue a study elsewhere).")
 _WORKERS = typer.Option(2, help="Worker processes for collection and evaluation.")
 _PROGRESS = typer.Option(True, help="Show progress bars.")
+_REDRAW = typer.Option(False, help="Only rewrite the table and plots from the existing results.json; train and "
+                       "evaluate nothing.")
 
 
 def _register(name: str) -> None:
-    def cmd(scale: str = _SCALE, results: Path = _RESULTS, workers: int = _WORKERS, progress: bool = _PROGRESS) -> None:
-        _run(name, scale, results, workers, progress)
+    def cmd(scale: str = _SCALE, results: Path = _RESULTS, workers: int = _WORKERS, progress: bool = _PROGRESS,
+            redraw: bool = _REDRAW) -> None:
+        _run(name, scale, results, workers, progress, redraw)
 
     cmd.__doc__ = _HELP[name]
     experiment_app.command(name)(cmd)
@@ -52,6 +60,7 @@ for _name in _HELP:
 @experiment_app.command("data-scale")
 def data_scale_cmd(
     scale: str = _SCALE, results: Path = _RESULTS, workers: int = _WORKERS, progress: bool = _PROGRESS,
+    redraw: bool = _REDRAW,
     rungs: str = typer.Option("", help="Comma-separated demos-per-task rungs to run (default: the scale's whole "
                               "ladder). Other rungs already in results.json with the same run keys are kept, so "
                               "a long study can be finished over several invocations."),
@@ -61,7 +70,7 @@ def data_scale_cmd(
     except ValueError:
         fail(f"--rungs must be comma-separated integers (demos per task), e.g. '20,40'; got {rungs!r}")
         return
-    _run("data-scale", scale, results, workers, progress, rungs=chosen)
+    _run("data-scale", scale, results, workers, progress, redraw, rungs=chosen)
 
 
 data_scale_cmd.__doc__ = _HELP["data-scale"]

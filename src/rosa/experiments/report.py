@@ -127,11 +127,17 @@ def bar_chart(
     w = 0.8 / max(n, 1)
     fig, ax = plt.subplots(figsize=(max(5, 1.3 * len(groups) + 2), 3.6), dpi=120)
     for k, (name, (means, stds)) in enumerate(series.items()):
-        ax.bar(x + (k - (n - 1) / 2) * w, means, w, yerr=stds, capsize=3, label=name)
+        bars = ax.bar(x + (k - (n - 1) / 2) * w, means, w, yerr=stds, capsize=3, label=name)
+        ax.bar_label(bars, fmt="%.1f", fontsize=7, padding=2)  # a 0 % bar is otherwise invisible
     ax.set_xticks(x, groups, rotation=15)
     ax.set_ylabel(ylabel)
-    ax.set_ylim(0, 105 if "%" in ylabel else None)
-    ax.legend(frameon=False)
+    if "%" in ylabel:  # a percentage axis, zoomed to the bars: rates of a few % would be invisible on 0-100
+        top = max((m + s for ms, ss in series.values() for m, s in zip(ms, ss, strict=True)), default=0.0)
+        ax.set_ylim(0, min(105.0, max(5.0, 1.2 * top)))
+    else:
+        ax.set_ylim(0, None)
+    if n > 1:
+        ax.legend(frameon=False)
     ax.set_title(title)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()

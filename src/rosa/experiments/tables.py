@@ -21,7 +21,7 @@ PNG plots. Stage outputs are cached under ``results/work[-<scale>]``, shared by 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +29,7 @@ import numpy as np
 from rich.console import Console
 
 from rosa.experiments.records import RunRecords
-from rosa.experiments.report import Report, line_chart
+from rosa.experiments.report import Report, bar_chart, line_chart
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
 from rosa.experiments.stats import fisher_greater, successes
 from rosa.io import atomic_write_json, provenance
@@ -197,6 +197,10 @@ class Experiment:
             self.records.put(name, key, err)
         return err
 
+    def episodes_per_seed(self, tasks: tuple[str, ...] | None = None) -> int:
+        """Closed-loop episodes behind one seed's success rate."""
+        return len(tasks or self.scale.tasks) * self.scale.eval_episodes * self.scale.eval_repeats
+
     def write(self, results: dict, report: Report) -> Path:
         results = {"experiment": self.name, "scale": asdict(self.scale), **results, "provenance": provenance()}
         atomic_write_json(self.out / "results.json", results)
@@ -208,12 +212,29 @@ def _sr(r: dict) -> str:
     return f"{r['sr_mean']:.1f} ± {r['sr_std']:.1f}"
 
 
-def _p(a: dict, b: dict) -> str:
-    """One-sided Fisher p that ``a`` beats ``b``, from their pooled episode counts ("-" if a record lacks them)."""
-    if "successes" not in a or "successes" not in b:
+def _pooled(r: dict, per_seed: int | None) -> tuple[int, int] | None:
+    """Successes and episodes pooled over seeds: recorded, or else exactly implied by the per-seed rates.
+
+    Records written before the counts existed hold only each seed's rate over ``per_seed`` episodes; a rate
+    that is not a whole number of episodes means the protocol differed, and nothing is inferred.
+    """
+    if "successes" in r:
+        return int(r["successes"]), int(r["episodes"])
+    if not per_seed or "per_seed" not in r:
+        return None
+    ks = [rate * per_seed / 100 for rate in r["per_seed"]]
+    if any(abs(k - round(k)) > 1e-6 for k in ks):
+        return None
+    return sum(round(k) for k in ks), per_seed * len(ks)
+
+
+def _p(a: dict, b: dict, per_seed: int | None = None) -> str:
+    """One-sided Fisher p that ``a`` beats ``b``, from their pooled episode counts ("-" if they are unknown)."""
+    ka, kb = _pooled(a, per_seed), _pooled(b, per_seed)
+    if ka is None or kb is None:
         return "-"
-    p = fisher_greater(a["successes"], a["episodes"], b["successes"], b["episodes"])
-    return f"{p:.3f} ({a['successes']}/{a['episodes']} vs {b['successes']}/{b['episodes']})"
+    p = fisher_greater(*ka, *kb)
+    return f"{p:.3f} ({ka[0]}/{ka[1]} vs {kb[0]}/{kb[1]})"
 
 
 def _p_note(reference: str = "the baseline") -> str:
@@ -301,7 +322,14 @@ def _earlier_rungs(exp: Experiment, exclude: tuple[int, ...]) -> list[dict[str, 
 
 
 def _write_data_scale(exp: Experiment, rungs: list[dict[str, Any]], kept: list[dict[str, Any]] | None = None) -> Path:
+    complete = set(exp.scale.ladder) <= {r["demos_per_task"] for r in rungs}
+    rep = _data_scale_report(exp, {"rungs": rungs}, kept)
+    return exp.write({"complete": complete, "rungs": rungs, "paper": PAPER["data-scale"]}, rep)
+
+
+def _data_scale_report(exp: Experiment, res: dict[str, Any], kept: list[dict[str, Any]] | None = None) -> Report:
     sc = exp.scale
+    rungs = res["rungs"]
     done = [r["demos_per_task"] for r in rungs]
     complete = set(sc.ladder) <= set(done)
     rep = Report(f"Data scale (paper Tab. 1 / Fig. 5), scale '{sc.name}'")
@@ -338,7 +366,7 @@ def _write_data_scale(exp: Experiment, rungs: list[dict[str, Any]], kept: list[d
         "ROSA": ([r["rosa"]["sr_mean"] for r in rungs], [r["rosa"]["sr_std"] for r in rungs]),
     }, exp.out / "sr_vs_demos.png", xlabel="expert demos per task", title="success vs data scale", logx=True)
     rep.image(png, "SR against demos per task (like the paper's Fig. 5)")
-    return exp.write({"complete": complete, "rungs": rungs, "paper": p}, rep)
+    return rep
 
 
 # --------------------------------------------------------------------------- Tab. 2
@@ -351,70 +379,111 @@ def one_shot(exp: Experiment) -> Path:
     # With one demo, 1:4 is only one or two state samples per task; the paper does not say which amount
     # its one-shot run used, so we also report the largest ratio the mixing admits (1:1).
     rosa_1 = exp.over_seeds(lambda s: exp.arm("rosa-r1", d, s, ratio=1.0), ev)
+    res = {"baseline": base, "rosa": rosa, "rosa_ratio_1": rosa_1}
+    return exp.write({**res, "paper": PAPER["one-shot"]}, _one_shot_report(exp, res))
+
+
+def _one_shot_report(exp: Experiment, results: dict[str, Any]) -> Report:
+    res = results
+    sc = exp.scale
+    n = exp.episodes_per_seed(sc.one_shot_tasks)
+    arms = (("baseline", res["baseline"]), ("ROSA 1:4", res["rosa"]), ("ROSA 1:1", res["rosa_ratio_1"]))
     rep = Report(f"One-shot (paper Tab. 2), scale '{sc.name}'")
     rep.text("One expert demo per task. ROSA rows: robot-state samples at the paper's 1:4, and at 1:1.")
     tasks = list(sc.one_shot_tasks)
     rep.table(["method", *tasks, "average", "p vs baseline"], [
         [name, *[f"{r['per_task'][t]['mean']:.1f} ± {r['per_task'][t]['std']:.1f}" for t in tasks], _sr(r),
-         "-" if r is base else _p(r, base)]
-        for name, r in (("baseline", base), ("ROSA 1:4", rosa), ("ROSA 1:1", rosa_1))
+         "-" if name == "baseline" else _p(r, res["baseline"], n)]
+        for name, r in arms
     ])
     rep.text(_p_note())
     p = PAPER["one-shot"]
     rep.heading("Paper (RLBench)")
     rep.table(["method", *p["tasks"]], [["baseline", *p["baseline"]], ["ROSA", *p["rosa"]]])
-    return exp.write({"baseline": base, "rosa": rosa, "rosa_ratio_1": rosa_1, "paper": p}, rep)
+    png = bar_chart([*tasks, "average"], {
+        name: ([r["per_task"][t]["mean"] for t in tasks] + [r["sr_mean"]],
+               [r["per_task"][t]["std"] for t in tasks] + [r["sr_std"]])
+        for name, r in arms
+    }, exp.out / "sr_per_task.png", title="one-shot: success per task (mean ± std over seeds)")
+    rep.image(png, "One-shot success rate per task")
+    return rep
 
 
 # --------------------------------------------------------------------------- Tab. 5
 def ratio(exp: Experiment) -> Path:
     sc = exp.scale
     d = exp.demos(sc.base_demos)
-    rows, res = [], {}
-    for r, paper_sr in zip(PAPER["ratio"]["ratio"], PAPER["ratio"]["sr"], strict=True):
+    res: dict[str, Any] = {}
+    for r in PAPER["ratio"]["ratio"]:
         # 0 and the paper's 1:4 are the probe's and data-scale's own arms: same names, so their runs are reused.
         name = "baseline" if r == 0 else "rosa" if r == 0.25 else f"rosa-r{r:g}"
         out = exp.over_seeds(lambda s, r=r, name=name: exp.arm(name, d, s, ratio=r))
         res[f"{r:g}"] = out
-        rows.append([f"{r:g}", _sr(out), "-" if r == 0 else _p(out, res["0"]), paper_sr])
+    return exp.write({"ratios": res, "paper": PAPER["ratio"]}, _ratio_report(exp, {"ratios": res}))
+
+
+def _ratio_report(exp: Experiment, results: dict[str, Any]) -> Report:
+    sc, res = exp.scale, results["ratios"]
+    n = exp.episodes_per_seed()
+    paper = {f"{r:g}": v for r, v in zip(PAPER["ratio"]["ratio"], PAPER["ratio"]["sr"], strict=True)}
+    rows = [[k, _sr(out), "-" if k == "0" else _p(out, res["0"], n), paper.get(k, "-")] for k, out in res.items()]
     rep = Report(f"State:action ratio (paper Tab. 5), scale '{sc.name}'")
     rep.text(f"{sc.base_demos} demos per task (paper: 100), tasks {', '.join(sc.tasks)}.")
     rep.table(["state/action ratio", "our SR", "p vs ratio 0", "paper SR"], rows)
     rep.text(_p_note("ratio 0 (the baseline)"))
-    return exp.write({"ratios": res, "paper": PAPER["ratio"]}, rep)
+    png = bar_chart([f"{k}" for k in res], {"ours": ([r["sr_mean"] for r in res.values()],
+                                                     [r["sr_std"] for r in res.values()])},
+                    exp.out / "sr_vs_ratio.png", title="success against the state:action ratio (mean ± std over seeds)")
+    rep.image(png, "SR against the state:action ratio (paper Tab. 5)")
+    return rep
 
 
 # --------------------------------------------------------------------------- Tab. 6
+def _scene_configs(sc: Scale) -> list[tuple[str, int, int | None]]:
+    """(scene type, our scene count, the paper's count in the same row) for every configuration."""
+    paper_counts = (50, 100, 200)
+    configs = [("relevant", n, paper_counts[i] if i < 3 else None) for i, n in enumerate(sc.scene_ladder)]
+    return [*configs, ("irrelevant", sc.state_scenes, 100)]
+
+
 def scenes(exp: Experiment) -> Path:
     sc = exp.scale
     d = exp.demos(sc.base_demos)
-    res, rows = {}, []
-    paper = {(t, n): v for t, n, v in PAPER["scenes"]["rows"]}
-    paper_counts = (50, 100, 200)
-    configs = [("relevant", n, paper_counts[i] if i < 3 else None) for i, n in enumerate(sc.scene_ladder)]
-    configs.append(("irrelevant", sc.state_scenes, 100))
-    for kind, n, pn in configs:
+    res: dict[str, Any] = {}
+    configs = _scene_configs(sc)
+    for kind, n, _ in configs:
         st = exp.states(kind, n, tasks=d.tasks)
         # The default relevant count is the other studies' "rosa" arm: the same name reuses its runs.
         name = "rosa" if (kind, n) == ("relevant", sc.state_scenes) else f"rosa-{kind}{n}"
-        out = exp.over_seeds(lambda s, st=st, name=name: exp.arm(name, d, s, ratio=0.25, states=st))
-        res[f"{kind}-{n}"] = out
-        rows.append([kind, n, _sr(out), f"{paper.get((kind, pn), '-')} ({pn} scenes)" if pn else "-"])
+        res[f"{kind}-{n}"] = exp.over_seeds(lambda s, st=st, name=name: exp.arm(name, d, s, ratio=0.25, states=st))
         # Written after every configuration, like data-scale: a long study is readable while it runs.
-        rep = Report(f"Scene type and quantity (paper Tab. 6), scale '{sc.name}'")
-        complete = len(rows) == len(configs)
-        if not complete:
-            rep.text(f"**Partial**: {len(rows)} of {len(configs)} configurations are done; rerun the command to "
-                     "finish (it resumes).")
-        rep.text(f"{sc.base_demos} demos per task; {sc.samples_per_scene} state samples per scene; ratio 1:4.")
-        rep.table(["scene type", "# scenes", "our SR", "paper SR"], rows)
-        result = exp.write({"complete": complete, "configs": res, "paper": PAPER["scenes"]}, rep)
+        complete = len(res) == len(configs)
+        result = exp.write({"complete": complete, "configs": res, "paper": PAPER["scenes"]}, _scenes_report(exp, {"configs": res}))
     return result
+
+
+def _scenes_report(exp: Experiment, results: dict[str, Any]) -> Report:
+    sc, res = exp.scale, results["configs"]
+    paper = {(t, n): v for t, n, v in PAPER["scenes"]["rows"]}
+    configs = _scene_configs(sc)
+    rows = [[kind, n, _sr(res[f"{kind}-{n}"]), f"{paper.get((kind, pn), '-')} ({pn} scenes)" if pn else "-"]
+            for kind, n, pn in configs if f"{kind}-{n}" in res]
+    rep = Report(f"Scene type and quantity (paper Tab. 6), scale '{sc.name}'")
+    if len(rows) < len(configs):
+        rep.text(f"**Partial**: {len(rows)} of {len(configs)} configurations are done; rerun the command to "
+                 "finish (it resumes).")
+    rep.text(f"{sc.base_demos} demos per task; {sc.samples_per_scene} state samples per scene; ratio 1:4.")
+    rep.table(["scene type", "# scenes", "our SR", "paper SR"], rows)
+    png = bar_chart([f"{kind} {n}" for kind, n, *_ in rows], {"ours": (
+        [res[f"{kind}-{n}"]["sr_mean"] for kind, n, *_ in rows], [res[f"{kind}-{n}"]["sr_std"] for kind, n, *_ in rows])},
+        exp.out / "sr_vs_scenes.png", title="success against the state data's scenes (mean ± std over seeds)")
+    rep.image(png, "SR against the scene type and count of the state data (paper Tab. 6)")
+    return rep
 
 
 # --------------------------------------------------------------------------- Tab. 7
 def probe(exp: Experiment) -> Path:
-    from rosa.experiments.probe import ANGLE_THRESHOLD_DEG, POS_THRESHOLD_M, probe_split, run_prior, run_probe
+    from rosa.experiments.probe import probe_split, run_prior, run_probe
     from rosa.model import build_model, get_preset, save_model
 
     sc = exp.scale
@@ -442,7 +511,14 @@ def probe(exp: Experiment) -> Path:
     for name, ckpts in models.items():
         outs = [run_probe(c, split) for c in ckpts]
         res[name] = {k: (float(np.mean([o[k] for o in outs])), float(np.std([o[k] for o in outs]))) for k in outs[0]}
-    rep = Report(f"Linear probe of 3D understanding (paper Tab. 7), scale '{sc.name}'")
+    return exp.write({"models": models, "probe": res, "paper": PAPER["probe"]}, _probe_report(exp, {"probe": res}))
+
+
+def _probe_report(exp: Experiment, results: dict[str, Any]) -> Report:
+    from rosa.experiments.probe import ANGLE_THRESHOLD_DEG, POS_THRESHOLD_M
+
+    res = results["probe"]
+    rep = Report(f"Linear probe of 3D understanding (paper Tab. 7), scale '{exp.scale.name}'")
     rep.text(f"Ridge probe on frozen last-layer LLM features (ridge strength cross-validated over training scenes); "
              f"accuracy = position error < {100 * POS_THRESHOLD_M:.0f} cm and every angle error < "
              f"{ANGLE_THRESHOLD_DEG:.0f}°. MSE over standardised pose dimensions. The prior predicts the mean pose.")
@@ -452,10 +528,45 @@ def probe(exp: Experiment) -> Path:
     ])
     rep.heading("Paper")
     rep.table(["model", "acc %", "error"], [list(r) for r in PAPER["probe"]["rows"]])
-    return exp.write({"models": models, "probe": res, "paper": PAPER["probe"]}, rep)
+    png = bar_chart(list(res), {"position error": ([100 * r["pos_err_m"][0] for r in res.values()],
+                                                   [100 * r["pos_err_m"][1] for r in res.values()])},
+                    exp.out / "probe_error.png", ylabel="probe position error (cm)",
+                    title="linear probe: end-effector position error (lower is better)")
+    rep.image(png, "Probe position error per model (paper Tab. 7 reports accuracy and error)")
+    return rep
 
 
 RUNNERS = {"data-scale": data_scale, "one-shot": one_shot, "ratio": ratio, "scenes": scenes, "probe": probe}
+
+
+REPORTS = {"data-scale": _data_scale_report, "one-shot": _one_shot_report, "ratio": _ratio_report,
+           "scenes": _scenes_report, "probe": _probe_report}
+
+
+def redraw(name: str, results_root: str | Path = "results", scale: str = "default") -> Path:
+    """Rewrite an experiment's table and plots from its ``results.json``, training and evaluating nothing.
+
+    For a study whose runs are gone (or took hours) when only the presentation changed. ``results.json``
+    itself is left as measured; the report uses the scale recorded in it, not the current code's.
+    """
+    if name not in REPORTS:
+        raise ValueError(f"unknown experiment {name!r}; valid: {sorted(REPORTS)}")
+    base = get_scale(scale)
+    exp = Experiment(name, base, results_root, workers=1, progress=False)
+    path = exp.out / "results.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} does not exist: run `rosa experiment {name} --scale {scale}` first")
+    try:
+        results = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path} is not valid JSON ({e})") from e
+    if not isinstance(results, dict) or results.get("experiment") != name:
+        raise ValueError(f"{path} is not a results.json of the {name!r} experiment")
+    known = {f.name for f in fields(Scale)}
+    recorded = {k: tuple(v) if isinstance(v, list) else v for k, v in results.get("scale", {}).items() if k in known}
+    exp.scale = replace(base, **recorded)
+    REPORTS[name](exp, results).write(exp.out, stem="table")
+    return exp.out
 
 
 def run_experiment(name: str, scale: str = "default", results_root: str | Path = "results", workers: int = 2,
