@@ -171,6 +171,8 @@ def line_chart(
         ax.fill_between(xs, m - s, m + s, alpha=0.2)
     if logx:
         ax.set_xscale("log")
+        ax.set_xticks(list(xs), [f"{x:g}" for x in xs])  # the measured points, not 6x10^0-style decades
+        ax.minorticks_off()
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -337,9 +337,16 @@ def _data_scale_report(exp: Experiment, res: dict[str, Any], kept: list[dict[str
         missing = [n for n in sc.ladder if n not in done]
         rep.text(f"**Partial**: rungs {done} of {list(sc.ladder)} are done; rerun the command to finish (it resumes), "
                  f"or add the rest with `--rungs {','.join(map(str, missing))}`.")
+    by_commit: dict[str, list[int]] = {}
+    for r in rungs:
+        by_commit.setdefault(str(r.get("provenance", {}).get("git_commit", "unknown"))[:10], []).append(r["demos_per_task"])
     if kept:
         rep.text(f"Rungs {[r['demos_per_task'] for r in kept]} come from an earlier invocation of this command with "
                  "the same run keys (see each rung's provenance in results.json).")
+    elif len(by_commit) > 1:  # e.g. a redrawn table of a study finished over several invocations
+        rep.text("The rungs were written by several invocations of this command with the same run keys: "
+                 + "; ".join(f"rungs {v} at commit {k}" for k, v in by_commit.items())
+                 + " (each rung's provenance in results.json names its machine).")
     rep.text(f"Tasks: {', '.join(sc.tasks)}; {len(sc.seeds)} training seed(s); {sc.eval_episodes} episodes per task of at most "
              f"{sc.eval_max_steps} keyframe steps; "
              f"{sc.epochs} epochs for every arm. Paper: 12 RLBench tasks, 7B model. Errors are held-out keyframe "
