@@ -265,6 +265,9 @@ def test_redraw_rewrites_tables_and_plots_from_results_alone(results, tmp_path, 
     shutil.copy(tmp_path / "probe-tiny" / "results.json", tmp_path / "ratio-tiny" / "results.json")
     wrong = CliRunner().invoke(app, ["experiment", "ratio", "--scale", "tiny", "--results", str(tmp_path), "--redraw"])
     assert wrong.exit_code == 2 and "is not a results.json of the 'ratio' experiment" in wrong.output
+    (tmp_path / "ratio-tiny" / "results.json").write_text(json.dumps({"experiment": "ratio", "scale": {}}))
+    short = CliRunner().invoke(app, ["experiment", "ratio", "--scale", "tiny", "--results", str(tmp_path), "--redraw"])
+    assert short.exit_code == 2 and "lacks what the ratio table needs" in short.output
 
 
 def test_p_values_of_older_records_come_from_whole_per_seed_counts():

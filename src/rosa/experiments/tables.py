@@ -390,8 +390,7 @@ def one_shot(exp: Experiment) -> Path:
     return exp.write({**res, "paper": PAPER["one-shot"]}, _one_shot_report(exp, res))
 
 
-def _one_shot_report(exp: Experiment, results: dict[str, Any]) -> Report:
-    res = results
+def _one_shot_report(exp: Experiment, res: dict[str, Any]) -> Report:
     sc = exp.scale
     n = exp.episodes_per_seed(sc.one_shot_tasks)
     arms = (("baseline", res["baseline"]), ("ROSA 1:4", res["rosa"]), ("ROSA 1:1", res["rosa_ratio_1"]))
@@ -572,7 +571,12 @@ def redraw(name: str, results_root: str | Path = "results", scale: str = "defaul
     known = {f.name for f in fields(Scale)}
     recorded = {k: tuple(v) if isinstance(v, list) else v for k, v in results.get("scale", {}).items() if k in known}
     exp.scale = replace(base, **recorded)
-    REPORTS[name](exp, results).write(exp.out, stem="table")
+    try:
+        report = REPORTS[name](exp, results)
+    except (KeyError, IndexError, TypeError) as e:
+        raise ValueError(f"{path} lacks what the {name} table needs ({type(e).__name__}: {e}); it may come from an "
+                         "older rosa: rerun the experiment instead") from e
+    report.write(exp.out, stem="table")
     return exp.out
 
 
