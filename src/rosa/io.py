@@ -138,8 +138,8 @@ def provenance() -> dict[str, str]:
     """Package version, git commit and the machine, recorded beside every artefact.
 
     The machine is recorded because float kernels differ between CPU models and library builds, and Mesa's
-    software rasteriser draws every camera image, so the same config and seed may train a different policy elsewhere: one 20-demo baseline scored 4.0 % in one session
-    and 5.3 % on the fresh machine of a later one.
+    software rasteriser draws every camera image, so the same config and seed may train a different policy
+    elsewhere: one 20-demo baseline scored 4.0 % in one session and 5.3 % on the fresh machine of a later one.
     """
     from importlib import metadata
 
