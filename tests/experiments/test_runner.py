@@ -32,3 +32,26 @@ def test_run_names_do_not_depend_on_the_results_location(tmp_path, monkeypatch):
     # ...while the key still follows the config.
     ws = Workspace(tmp_path / "a/results", workers=1, progress=False)
     assert ws.run_dir(ArmSpec("baseline", demos, None, 0.0, epochs=2, seed=0)).name != names[0]
+
+
+def test_a_new_bundled_vlm_gets_new_run_names(tmp_path, monkeypatch):
+    """The bundled VLM lives at one path whatever recipe made it; runs started from it are keyed by that recipe,
+    so records measured from an earlier bundled VLM are never reused for a new one."""
+    import json
+
+    import rosa
+
+    pkg = tmp_path / "pkg"
+    ckpt = pkg / "model" / "bundled" / "xs" / "final"
+    ckpt.mkdir(parents=True)
+    monkeypatch.setattr(rosa, "__file__", str(pkg / "__init__.py"))
+    ws = Workspace(tmp_path / "results", workers=1, progress=False)
+    recipe = ckpt.parent / "recipe.json"
+    keys = []
+    for r in ({"epochs": 8}, {"epochs": 8, "arm_fraction": 0.5}):
+        recipe.write_text(json.dumps({"recipe": r}))
+        keys.append(ws._init_key(str(ckpt)))
+    assert keys[0].startswith("rosa:model/bundled/xs/final@") and keys[0] != keys[1]
+    # A checkpoint of the workspace is already keyed by its recipe through its directory name.
+    own = ws.root / "pretrain" / "xs-abc" / "final"
+    assert ws._init_key(str(own)) == "workspace:pretrain/xs-abc/final"

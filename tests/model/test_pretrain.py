@@ -29,6 +29,28 @@ def test_scene_questions_are_deterministic_and_hold_no_robot_state():
     assert [q["answer"] for q in c] != [q["answer"] for q in a]
 
 
+def test_posed_arm_scenes_ask_where_the_gripper_is_in_the_image():
+    from rosa.model.pretrain import GRIPPER, _arm_posed, where_question
+
+    home = scene_questions("pick_place", 7, 96)
+    a = scene_questions("pick_place", 7, 96, pose_arm=True)
+    b = scene_questions("pick_place", 7, 96, pose_arm=True)
+    assert [(q["question"], q["answer"]) for q in a] == [(q["question"], q["answer"]) for q in b]
+    assert not np.array_equal(a[0]["image"], home[0]["image"])  # the arm moved into another pose
+    grip = [q for q in a if q["question"] == where_question(GRIPPER)]
+    assert len(grip) == 1 and grip[0]["kind"] == "where"
+    u, v = (int(t) for t in grip[0]["answer"].replace("<act_", " ").replace(">", " ").split())
+    # In view (the collector keeps the TCP inside the image) and not the home pose's spot.
+    assert 0 <= u < 256 and 0 <= v < 256
+    assert all("state" not in q["question"] for q in a)
+    # The same objects are asked about as at home: only the arm differs.
+    assert sorted(q["question"] for q in a if q["question"] != grip[0]["question"]) == sorted(
+        q["question"] for q in home
+    )
+    share = np.mean([_arm_posed(0, i, 0.5) for i in range(400)])
+    assert 0.4 < share < 0.6 and not any(_arm_posed(0, i, 0.0) for i in range(50))
+
+
 def test_pretrain_then_fine_tune_from_it(tmp_path):
     from rosa.data.store import bounds_of, write_dataset
     from rosa.train import TrainConfig, train
@@ -146,7 +168,8 @@ def test_bundled_vlm_is_the_one_the_default_demo_asks_for(tmp_path):
     assert bundled_checkpoint({**recipe_of(cfg), "preset": "s"}) is None
 
 
-@pytest.mark.parametrize("field,value", [("scenes", 0), ("epochs", 0), ("lr", 0.0), ("tower_steps", -1)])
+@pytest.mark.parametrize("field,value", [("scenes", 0), ("epochs", 0), ("lr", 0.0), ("tower_steps", -1),
+                                         ("arm_fraction", 1.5)])
 def test_bad_pretrain_config_is_refused_by_name(field, value):
     with pytest.raises(ValueError, match=f"PretrainConfig.{field}"):
         PretrainConfig(out="x", **{field: value})

@@ -95,6 +95,9 @@ def pretrain_cmd(
     lr: float | None = typer.Option(None, help="Phase-2 peak learning rate (default: 3e-4)."),
     batch_size: int | None = typer.Option(None, help="Per-process batch size (default: 32)."),
     tower_steps: int | None = typer.Option(None, help="Phase-1 tower localisation steps, 0 skips it (default: 1500)."),
+    arm_fraction: float | None = typer.Option(
+        None, help="Share of scenes with the arm at a random pose and a 'where is the gripper' question (default: 0)."
+    ),
     seed: int = typer.Option(0, help="Seed of the scene generation and of training."),
     workers: int = typer.Option(1, help="Processes rendering scenes."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
@@ -103,7 +106,9 @@ def pretrain_cmd(
     from rosa.model.pretrain import PretrainConfig, pretrain
 
     try:
-        given = dict(scenes=scenes, epochs=epochs, lr=lr, batch_size=batch_size, tower_steps=tower_steps)
+        given = dict(
+            scenes=scenes, epochs=epochs, lr=lr, batch_size=batch_size, tower_steps=tower_steps, arm_fraction=arm_fraction
+        )
         cfg = PretrainConfig(
             out=str(out), preset=preset, max_steps=steps, seed=seed, workers=workers, progress=progress,
             **{k: v for k, v in given.items() if v is not None},

@@ -205,8 +205,18 @@ class Workspace:
             cfg.pop(k)
         cfg["data"] = [self._portable(x) for x in cfg["data"]]
         cfg["states"] = [self._portable(x) for x in cfg["states"]]
-        cfg["init"] = self._portable(cfg["init"]) if cfg["init"] else cfg["init"]
+        cfg["init"] = self._init_key(cfg["init"]) if cfg["init"] else cfg["init"]
         return self.root / "runs" / f"{arm.name}-{config_hash(cfg)}"
+
+    def _init_key(self, init: str) -> str:
+        """``init`` as a run key: portable, and for the bundled VLM also the recipe that made it -- a new bundled
+        VLM replaces the old one at the same path, and run records measured from the old one must not be taken
+        for the new one's."""
+        key = self._portable(init)
+        recipe = Path(init).parent / "recipe.json"
+        if key.startswith("rosa:") and recipe.is_file():
+            key += "@" + config_hash(json.loads(recipe.read_text())["recipe"])
+        return key
 
     def _portable(self, path: str) -> str:
         import rosa

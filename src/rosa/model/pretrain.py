@@ -93,6 +93,12 @@ class PretrainConfig:
     tower_steps: int = 1500  # phase 1: optimizer steps of direct (u, v) regression of the tower (0: skip it)
     tower_lr: float = 1e-3
     tower_batch_size: int = 32
+    # Scenes with the arm posed at a random safe pose (the robot-state collector's workspace and safety checks)
+    # and the question "where is the gripper in the image?": a web VLM grounds any visible object, a robot
+    # gripper included, in 2-D. Without it our tower has no features for the arm at all (its probe sat at the
+    # predict-the-mean error, 18.2 vs 18.8 cm, where the paper's VLM reads the arm to 5.2 cm), so a VLA could not
+    # tell the phases of a task apart. Still no robot state: no pose in the robot's frame, no gripper opening.
+    arm_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         checks = [
@@ -105,6 +111,7 @@ class PretrainConfig:
             ("tower_lr", self.tower_lr > 0, "a number > 0"),
             ("tower_batch_size", self.tower_batch_size >= 1, "an integer >= 1"),
             ("val_fraction", 0.0 <= self.val_fraction < 1.0, "a number in [0, 1)"),
+            ("arm_fraction", 0.0 <= self.arm_fraction <= 1.0, "a number in [0, 1]"),
         ]
         for name, ok, expected in checks:
             if not ok:
@@ -112,7 +119,10 @@ class PretrainConfig:
 
     def data_plan(self, image_size: int) -> dict[str, Any]:
         """Everything the VQA set depends on (and nothing else)."""
-        return {"scenes": self.scenes, "seed": self.seed, "tasks": list(VQA_TASKS), "image_size": image_size}
+        plan = {"scenes": self.scenes, "seed": self.seed, "tasks": list(VQA_TASKS), "image_size": image_size}
+        if self.arm_fraction:  # absent at 0, so sets made before the field existed keep their plan
+            plan["arm_fraction"] = self.arm_fraction
+        return plan
 
 
 # --------------------------------------------------------------------------- data generation
@@ -149,14 +159,39 @@ def where_question(name: str) -> str:
     return f"where is the {name} in the image?"
 
 
-def scene_questions(task: str, seed: int, image_size: int) -> list[dict[str, Any]]:
-    """Render one scene and ask about it: a list of {image, question, answer, task, scene, kind}."""
+GRIPPER = "gripper"  # the name the "where" question uses for the robot's fingertips
+
+
+def _pose_arm(env, seed: int) -> np.ndarray | None:
+    """Move the arm to a random safe pose in view, as the robot-state collector does; return the TCP's image
+    position (u, v), or None where no safe pose was found. The scene is reset to ``seed`` if the arm pushed
+    something."""
+    from collections import Counter
+
+    from rosa.data.episodes import derive_seed
+    from rosa.data.states import SafetyChecker, StateCollectionConfig, next_state_sample, reset_scene
+
+    cfg = StateCollectionConfig()
+    reset_scene(env, seed)
+    checker = SafetyChecker(env, cfg.clearance, cfg.path_step, cfg.visible_margin)
+    checker.sync()
+    rng = np.random.default_rng(derive_seed(seed, "pretrain-arm"))
+    sample, _ = next_state_sample(env, checker, rng, cfg, Counter(), seed)
+    if sample is None:
+        return None
+    return env.project(np.asarray(sample.target[:3], dtype=np.float64)[None])[0]
+
+
+def scene_questions(task: str, seed: int, image_size: int, pose_arm: bool = False) -> list[dict[str, Any]]:
+    """Render one scene and ask about it: a list of {image, question, answer, task, scene, kind}. With
+    ``pose_arm`` the arm stands at a random safe pose and one more question asks where the gripper is."""
     from rosa.sim import make_env
 
     env = make_env(task, image_size=image_size)
     try:
         obs, _ = env.reset(seed=seed)
-        image = np.asarray(obs["image"], dtype=np.uint8)
+        gripper_uv = _pose_arm(env, seed) if pose_arm else None
+        image = np.asarray(env.render() if pose_arm else obs["image"], dtype=np.uint8)
         rng = np.random.default_rng(seed)
         objs = []
         for body, pose in env.object_poses().items():
@@ -166,7 +201,7 @@ def scene_questions(task: str, seed: int, image_size: int) -> list[dict[str, Any
             objs.append({"name": body, "uv": uv, "colour": _body_colour(env, body)})
     finally:
         env.close()
-    scene = f"{task}/seed{seed}"
+    scene = f"{task}/seed{seed}" + ("/arm" if pose_arm else "")
     qa: list[tuple[str, str, str]] = []
     names = sorted(o["name"] for o in objs)
     qa.append(("objects", "what objects are on the table?", " and ".join(f"the {n}" for n in names)))
@@ -178,16 +213,23 @@ def scene_questions(task: str, seed: int, image_size: int) -> list[dict[str, Any
         a, b = (objs[i] for i in rng.choice(len(objs), size=2, replace=False))
         side = "left" if a["uv"][0] < b["uv"][0] else "right"
         qa.append(("side", f"is the {a['name']} left or right of the {b['name']}?", side))
+    if gripper_uv is not None:
+        u, v = _bin(gripper_uv[0], image_size), _bin(gripper_uv[1], image_size)
+        qa.append(("where", where_question(GRIPPER), f"<act_{u}><act_{v}>"))
     return [
         {"image": image, "question": q, "answer": ans, "kind": k, "task": task, "scene": scene}
         for k, q, ans in qa
     ]
 
 
-def _unit(args: tuple[int, int, int]) -> list[dict[str, Any]]:
-    seed, index, image_size = args
+def _arm_posed(seed: int, index: int, fraction: float) -> bool:
+    return fraction > 0 and zlib.crc32(f"rosa-pretrain-arm/{seed}/{index}".encode()) / 2**32 < fraction
+
+
+def _unit(args: tuple[int, int, int, float]) -> list[dict[str, Any]]:
+    seed, index, image_size, arm_fraction = args
     task = VQA_TASKS[index % len(VQA_TASKS)]
-    return scene_questions(task, _scene_seed(seed, index), image_size)
+    return scene_questions(task, _scene_seed(seed, index), image_size, _arm_posed(seed, index, arm_fraction))
 
 
 def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, progress: bool = True) -> Path:
@@ -202,7 +244,7 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
         if meta.get("format") == VQA_FORMAT and meta.get("config") == to_jsonable(plan):
             return out
         raise ValueError(f"{out}: holds a VQA set made with another config; choose another --out")
-    jobs = [(plan["seed"], i, plan["image_size"]) for i in range(plan["scenes"])]
+    jobs = [(plan["seed"], i, plan["image_size"], plan.get("arm_fraction", 0.0)) for i in range(plan["scenes"])]
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc="vqa scenes", unit="scene", disable=not progress)
     if workers > 1:
@@ -554,7 +596,10 @@ RECIPE_EXCLUDE = ("out", "workers", "progress")  # where and how a run executes,
 
 def recipe_of(cfg: PretrainConfig) -> dict[str, Any]:
     """The fields of ``cfg`` that determine the checkpoint (the key a cached or bundled VLM must match)."""
-    return {k: v for k, v in dataclasses.asdict(cfg).items() if k not in RECIPE_EXCLUDE}
+    recipe = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in RECIPE_EXCLUDE}
+    if not recipe["arm_fraction"]:  # recipes from before the field keep their key
+        del recipe["arm_fraction"]
+    return recipe
 
 
 def bundled_checkpoint(recipe: dict[str, Any]) -> Path | None:
