@@ -23,8 +23,9 @@ Rows (``--configs``, comma-separated):
 
 Each row trains with the trainer (``rosa.train.train``) and is evaluated on *every* keyframe of the held-out
 demos through the policy itself (``rosa.policy.load_policy``: free-running constrained decoding), reporting the
-Euclidean position error (mean and median, cm) and gripper accuracy. The prior predicts the training-set mean
-action. Runs are cached in ``--out`` (a finished run is not retrained), so the table can be rebuilt cheaply.
+Euclidean position error (mean and median, cm) and gripper accuracy; and per keyframe index the error and how
+often the prediction lies nearer the pose the arm is already at than the target (a policy that cannot tell the
+task's phase from the image repeats where it is). The prior predicts the training-set mean action. Runs are cached in ``--out`` (a finished run is not retrained), so the table can be rebuilt cheaply.
 ``--lr-sweep 2e-5,1e-4,...`` trains the ``xs`` row at each lr instead (how the tiny-preset default was picked).
 """
 
@@ -42,16 +43,24 @@ import torch
 
 
 def load_eval(test_dir: str):
+    """Held-out action samples: images, instructions, targets, and each one's keyframe index in its episode."""
+    from rosa.data.store import load_dataset
     from rosa.train.data import load_table
 
     t = load_table((test_dir,))
     keep = ~t.is_state
     instructions = [s for s, k in zip(t.instructions, keep, strict=True) if k]
-    return t.images[torch.as_tensor(keep)].numpy(), instructions, t.targets[keep]
+    cols = load_dataset(test_dir).remove_columns(["image"])[:]
+    episode, step = np.asarray(cols["episode"])[keep], np.asarray(cols["step"])[keep]
+    index = np.zeros(len(step), dtype=np.int64)  # the stored step is the control step; rank it per episode
+    for e in np.unique(episode):
+        rows = np.flatnonzero(episode == e)
+        index[rows[np.argsort(step[rows])]] = np.arange(len(rows))
+    return t.images[torch.as_tensor(keep)].numpy(), instructions, t.targets[keep], (episode, index)
 
 
 def evaluate(
-    run: Path, images: np.ndarray, instructions: list[str], targets: np.ndarray, bs: int = 64
+    run: Path, images: np.ndarray, instructions: list[str], targets: np.ndarray, keyframes, bs: int = 64
 ) -> dict:
     from rosa.policy import load_policy
 
@@ -59,7 +68,33 @@ def evaluate(
     preds = np.concatenate(
         [pol.predict(list(images[i : i + bs]), instructions[i : i + bs]) for i in range(0, len(images), bs)]
     )
-    return errors(preds, targets)
+    return {**errors(preds, targets), "per_keyframe": per_keyframe(preds, targets, *keyframes)}
+
+
+def per_keyframe(preds: np.ndarray, targets: np.ndarray, episode: np.ndarray, index: np.ndarray) -> list[dict]:
+    """Position error per keyframe index, and how often the prediction lies nearer the pose the arm is already
+    at (the previous keyframe's target) than the target: a policy that cannot tell the task's phase repeats it."""
+    current = np.full_like(targets, np.nan)
+    for i in np.flatnonzero(index > 0):
+        current[i] = targets[(episode == episode[i]) & (index == index[i] - 1)][0]
+    err = np.linalg.norm(preds[:, :3] - targets[:, :3], axis=1)
+    to_current = np.linalg.norm(preds[:, :3] - current[:, :3], axis=1)
+    out = []
+    for k in np.unique(index):
+        m = index == k
+        row = {"keyframe": int(k), "n": int(m.sum()), "pos_mean_cm": 100 * float(err[m].mean()),
+               "pos_median_cm": 100 * float(np.median(err[m]))}
+        if k > 0:
+            row["nearer_current"] = float(np.mean(to_current[m] < err[m]))
+        out.append(row)
+    return out
+
+
+def print_per_keyframe(rows: list[dict]) -> None:
+    print(f"    {'keyframe':>8} {'n':>4} {'mean (cm)':>10} {'median':>7} {'nearer the current pose':>24}")
+    for r in rows:
+        near = f"{r['nearer_current']:.2f}" if "nearer_current" in r else ""
+        print(f"    {r['keyframe']:>8} {r['n']:>4} {r['pos_mean_cm']:>10.2f} {r['pos_median_cm']:>7.2f} {near:>24}")
 
 
 def errors(preds: np.ndarray, targets: np.ndarray) -> dict:
@@ -141,7 +176,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    images, instructions, targets = load_eval(args.test)
+    images, instructions, targets, keyframes = load_eval(args.test)
     from rosa.train.data import load_table
 
     train_t = load_table((args.train,))
@@ -159,8 +194,9 @@ def main(argv: list[str] | None = None) -> None:
         label = name if lr is None else f"{name} lr={lr:g}"
         for seed in seeds:
             run = run_row(name, seed, args, lr)
-            res = evaluate(run, images, instructions, targets)
-            print(f"  {label} seed {seed}: {res}", flush=True)
+            res = evaluate(run, images, instructions, targets, keyframes)
+            print(f"  {label} seed {seed}: {({k: v for k, v in res.items() if k != 'per_keyframe'})}", flush=True)
+            print_per_keyframe(res["per_keyframe"])
             table.setdefault(label, []).append(res)
     n_train = int((~train_t.is_state).sum())
     print(

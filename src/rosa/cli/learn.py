@@ -96,7 +96,7 @@ def pretrain_cmd(
     batch_size: int | None = typer.Option(None, help="Per-process batch size (default: 32)."),
     tower_steps: int | None = typer.Option(None, help="Phase-1 tower localisation steps, 0 skips it (default: 1500)."),
     arm_fraction: float | None = typer.Option(
-        None, help="Share of scenes with the arm at a random pose and a 'where is the gripper' question (default: 0)."
+        None, help="Share of scenes with the arm at a random pose and a 'where is the gripper' question (default: 0.5)."
     ),
     seed: int = typer.Option(0, help="Seed of the scene generation and of training."),
     workers: int = typer.Option(1, help="Processes rendering scenes."),

@@ -16,15 +16,19 @@ copies that tower into the LLaVA and trains the whole model on all the VQA with 
 whether the LM learns to read positions off the tokens at all: at 3e-4 for 8 epochs the VLM's own decoded
 ``where`` answers are ~1 px off (``where_error.json``), at 1e-3 for 4 epochs they were at chance (19 px).
 
-The data holds **no robot state and no actions**: every sample is a rendered task scene (the arm at home)
-with a question about the scene and its answer, generated from privileged simulator state:
+The data holds **no robot state and no actions**: every sample is a rendered task scene with a question about
+the scene and its answer, generated from privileged simulator state. The arm stands at home, or, in an
+``arm_fraction`` share of the scenes, at a random safe pose drawn as the robot-state collector draws them
+(:mod:`rosa.data.states`), and those scenes also ask where the gripper is in the image:
 
 * ``what objects are on the table?`` -> ``the banana and the plate`` (names in alphabetical order);
 * ``what colour is the {object}?`` -> a colour word (nearest named colour of the object's mean RGBA);
 * ``where is the {object} in the image?`` -> two bin tokens ``<act_u><act_v>``: the object's projected
   centre (``env.project``) quantised to 256 bins over the image width and height -- the same tokens the
   actions use, so the model starts fine-tuning with spatial meanings attached to them;
-* ``is the {a} left or right of the {b}?`` -> ``left`` / ``right`` (in the image).
+* ``is the {a} left or right of the {b}?`` -> ``left`` / ``right`` (in the image);
+* ``where is the gripper in the image?`` -> the fingertips' projected centre, as for the objects (posed-arm
+  scenes only): 2-D grounding of a visible thing, as a web VLM has, never the pose in the robot's frame.
 
 Scenes come from the fruit-and-container tasks (pick_place, two_in_container), each scene's seed derived from
 ``(seed, index)``, so the dataset -- and, on CPU, the checkpoint -- is reproducible from the seed. The VQA
@@ -98,7 +102,7 @@ class PretrainConfig:
     # gripper included, in 2-D. Without it our tower has no features for the arm at all (its probe sat at the
     # predict-the-mean error, 18.2 vs 18.8 cm, where the paper's VLM reads the arm to 5.2 cm), so a VLA could not
     # tell the phases of a task apart. Still no robot state: no pose in the robot's frame, no gripper opening.
-    arm_fraction: float = 0.0
+    arm_fraction: float = 0.5
 
     def __post_init__(self) -> None:
         checks = [
