@@ -590,6 +590,18 @@ def where_pixel_error(checkpoint: str | Path, data: VQAData, rows: np.ndarray, b
     return {"n": int(len(e)), "mean_px": float(e.mean()), "median_px": float(np.median(e))}
 
 
+def where_errors(checkpoint: str | Path, data: VQAData) -> dict[str, dict]:
+    """:func:`where_pixel_error` on the validation scenes: all ``where`` questions, and the gripper's apart from
+    the objects' where the set asks about the gripper (the arm moves, so it is the harder one to point at)."""
+    idx, names, _ = where_rows(data, data.val_actions)
+    out = {"val": where_pixel_error(checkpoint, data, idx)}
+    gripper = np.array([n == GRIPPER for n in names], dtype=bool)
+    if gripper.any():
+        out["val_objects"] = where_pixel_error(checkpoint, data, idx[~gripper])
+        out["val_gripper"] = where_pixel_error(checkpoint, data, idx[gripper])
+    return out
+
+
 BUNDLED_DIR = Path(__file__).parent / "bundled"
 """Pretrained tiny VLMs shipped in the package: ``bundled/<preset>/`` holds a ``rosa pretrain`` checkpoint
 (``final/``) beside ``recipe.json`` (the PretrainConfig fields that fix its content) and the run's
@@ -646,6 +658,5 @@ def pretrain(cfg: PretrainConfig) -> Path:
         tcfg, data=data, adapter=adapter,
         foreign_ok=(DATA_DIR, "pretrain_config.json", TOWER_METRICS, WHERE_METRICS),
     )
-    where = {"val": where_pixel_error(out / "final", data, data.val_actions)}
-    atomic_write_json(out / WHERE_METRICS, {"metrics": where, "provenance": provenance()})
+    atomic_write_json(out / WHERE_METRICS, {"metrics": where_errors(out / "final", data), "provenance": provenance()})
     return out / "final"
