@@ -99,9 +99,9 @@ class PretrainConfig:
     tower_batch_size: int = 32
     # Scenes with the arm posed at a random safe pose (the robot-state collector's workspace and safety checks)
     # and the question "where is the gripper in the image?": a web VLM grounds any visible object, a robot
-    # gripper included, in 2-D. Without it our tower has no features for the arm at all (its probe sat at the
-    # predict-the-mean error, 18.2 vs 18.8 cm, where the paper's VLM reads the arm to 5.2 cm), so a VLA could not
-    # tell the phases of a task apart. Still no robot state: no pose in the robot's frame, no gripper opening.
+    # gripper included, in 2-D. Without it the tower had no features for the arm: a linear probe read the arm's
+    # position to 18.2 cm (predict-the-mean: 18.8), with it to 13.1 cm (the paper's VLM: 5.2; README). Still no
+    # robot state: no pose in the robot's frame, no gripper opening. 0 gives the previous recipe.
     arm_fraction: float = 0.5
 
     def __post_init__(self) -> None:
