@@ -40,7 +40,7 @@ def test_posed_arm_scenes_ask_where_the_gripper_is_in_the_image():
     grip = [q for q in a if q["question"] == where_question(GRIPPER)]
     assert len(grip) == 1 and grip[0]["kind"] == "where"
     u, v = (int(t) for t in grip[0]["answer"].replace("<act_", " ").replace(">", " ").split())
-    # In view (the collector keeps the TCP inside the image) and not the home pose's spot.
+    # In view: the collector keeps the TCP inside the image.
     assert 0 <= u < 256 and 0 <= v < 256
     assert all("state" not in q["question"] for q in a)
     # The same objects are asked about as at home: only the arm differs.
