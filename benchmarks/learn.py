@@ -25,7 +25,8 @@ Each row trains with the trainer (``rosa.train.train``) and is evaluated on *eve
 demos through the policy itself (``rosa.policy.load_policy``: free-running constrained decoding), reporting the
 Euclidean position error (mean and median, cm) and gripper accuracy; and per keyframe index the error and how
 often the prediction lies nearer the pose the arm is already at than the target (a policy that cannot tell the
-task's phase from the image repeats where it is). The prior predicts the training-set mean action. Runs are cached in ``--out`` (a finished run is not retrained), so the table can be rebuilt cheaply.
+task's phase from the image repeats where it is). The prior predicts the training-set mean action. Runs are
+cached in ``--out`` (a finished run is not retrained), so the table can be rebuilt cheaply.
 ``--lr-sweep 2e-5,1e-4,...`` trains the ``xs`` row at each lr instead (how the tiny-preset default was picked).
 """
 

@@ -32,20 +32,30 @@ def test_scene_questions_are_deterministic_and_hold_no_robot_state():
 def test_posed_arm_scenes_ask_where_the_gripper_is_in_the_image():
     from rosa.model.pretrain import GRIPPER, _arm_posed, where_question
 
-    home = scene_questions("pick_place", 7, 96)
+    at_home = scene_questions("pick_place", 7, 96)
     a = scene_questions("pick_place", 7, 96, pose_arm=True)
     b = scene_questions("pick_place", 7, 96, pose_arm=True)
     assert [(q["question"], q["answer"]) for q in a] == [(q["question"], q["answer"]) for q in b]
-    assert not np.array_equal(a[0]["image"], home[0]["image"])  # the arm moved into another pose
+    assert not np.array_equal(a[0]["image"], at_home[0]["image"])  # the arm moved into another pose
     grip = [q for q in a if q["question"] == where_question(GRIPPER)]
     assert len(grip) == 1 and grip[0]["kind"] == "where"
-    u, v = (int(t) for t in grip[0]["answer"].replace("<act_", " ").replace(">", " ").split())
-    # In view: the collector keeps the TCP inside the image.
-    assert 0 <= u < 256 and 0 <= v < 256
+    # The answer is the posed gripper's image position: not where the gripper stands at home, and another
+    # scene poses it elsewhere.
+    from rosa.sim import make_env
+
+    env = make_env("pick_place", image_size=96)
+    try:
+        env.reset(seed=7)
+        home_uv = env.project(np.asarray(env.robot_state().pose[:3], dtype=np.float64)[None])[0]
+    finally:
+        env.close()
+    home = f"<act_{int(home_uv[0] / 96 * 256)}><act_{int(home_uv[1] / 96 * 256)}>"
+    other = [q for q in scene_questions("pick_place", 8, 96, pose_arm=True) if q["question"] == grip[0]["question"]]
+    assert grip[0]["answer"] != home and other and other[0]["answer"] != grip[0]["answer"]
     assert all("state" not in q["question"] for q in a)
     # The same objects are asked about as at home: only the arm differs.
     assert sorted(q["question"] for q in a if q["question"] != grip[0]["question"]) == sorted(
-        q["question"] for q in home
+        q["question"] for q in at_home
     )
     share = np.mean([_arm_posed(0, i, 0.5) for i in range(400)])
     assert 0.4 < share < 0.6 and not any(_arm_posed(0, i, 0.0) for i in range(50))

@@ -193,9 +193,13 @@ def scene_questions(task: str, seed: int, image_size: int, pose_arm: bool = Fals
 
     env = make_env(task, image_size=image_size)
     try:
-        obs, _ = env.reset(seed=seed)
-        gripper_uv = _pose_arm(env, seed) if pose_arm else None
-        image = np.asarray(env.render() if pose_arm else obs["image"], dtype=np.uint8)
+        gripper_uv = None
+        if pose_arm:
+            gripper_uv = _pose_arm(env, seed)  # resets the scene itself
+            image = np.asarray(env.render(), dtype=np.uint8)
+        else:
+            obs, _ = env.reset(seed=seed)
+            image = np.asarray(obs["image"], dtype=np.uint8)
         rng = np.random.default_rng(seed)
         objs = []
         for body, pose in env.object_poses().items():
