@@ -16,7 +16,13 @@ from typer.testing import CliRunner
 
 from rosa.cli import app
 from rosa.core import STATE_INSTRUCTION
-from rosa.data.episodes import DemoCollectionConfig, collect_demos, sample_frames, settle_gripper_keyframes
+from rosa.data.episodes import (
+    DemoCollectionConfig,
+    collect_demos,
+    fold_gripper_keyframes,
+    sample_frames,
+    settle_gripper_keyframes,
+)
 from rosa.data.states import (
     SafetyChecker,
     StateCollectionConfig,
@@ -85,6 +91,27 @@ def test_settle_gripper_keyframes_moves_to_the_end_of_the_dwell() -> None:
     # The dwell never reaches the next keyframe, and keyframes not after a change stay.
     assert settle_gripper_keyframes(poses, [0, 3, 4, 6, 11]) == [0, 3, 5, 6, 11]
     assert settle_gripper_keyframes(poses, [0, 2, 10, 11]) == [0, 2, 10, 11]
+
+
+def test_fold_gripper_keyframes_makes_the_move_and_the_grip_one_action() -> None:
+    # Home (0), above the item (3), down at it (6), closed there (8), lifted (11), carried (14), released (16).
+    xyz = [(0, 0, 0.5)] * 2 + [(0.3, 0, 0.3)] * 3 + [(0.3, 0, 0.1)] * 4 + [(0.3, 0, 0.25)] * 3 + [(0.5, 0.2, 0.25)] * 5
+    g = [1] * 7 + [0] * 9 + [1]
+    poses = np.zeros((len(xyz), 7))
+    poses[:, :3], poses[:, 6] = xyz, g
+    poses[8, 2] += 0.002  # the fingers' grip shifts the arm a little, within the duplicate tolerance
+    keys = [0, 3, 6, 8, 11, 14, 16]
+    assert fold_gripper_keyframes(poses, keys) == [0, 3, 8, 11, 16]
+    # The targets: from above the item, "down and closed"; from there, the lift; from the carry pose, the release.
+    targets = [poses[b, [2, 6]] for _, b in sample_frames(fold_gripper_keyframes(poses, keys))]
+    np.testing.assert_allclose(targets, [(0.3, 1), (0.102, 0), (0.25, 0), (0.25, 1)])
+    # The first keyframe (the reset image) is never replaced, and a gripper change with a move is not folded.
+    poses0 = poses.copy()
+    poses0[1, 6] = 0
+    assert fold_gripper_keyframes(poses0, [0, 1, 6]) == [0, 1, 6]
+    moved = poses.copy()
+    moved[8, 2] = 0.12
+    assert fold_gripper_keyframes(moved, keys) == [0, 3, 6, 8, 11, 16]
 
 
 @pytest.mark.slow

@@ -85,6 +85,10 @@ def collect_demos_cmd(
         False, "--dense-images/--keyframe-images", help="Render every control step, or keyframes only."
     ),
     augment_every: int = typer.Option(0, "--augment-every", help="Also use every k-th frame between keyframes (0 = off)."),
+    fold_gripper: bool = typer.Option(
+        False, "--fold-gripper/--no-fold-gripper",
+        help="Fold gripper-only keyframes into the move before them (one action: move, then open/close).",
+    ),
     workers: int = typer.Option(1, "--workers", help="Parallel worker processes (output does not depend on it)."),
 ) -> None:
     """Run the scripted experts, extract keyframes (paper Alg. 1) and store action samples."""
@@ -100,6 +104,7 @@ def collect_demos_cmd(
             image_size=image_size,
             dense_images=dense_images,
             augment_every=augment_every,
+            fold_gripper=fold_gripper,
             workers=workers,
         )
         path = collect_demos(cfg)

@@ -56,6 +56,10 @@ def demo_cmd(
     freeze_vision: bool = typer.Option(
         True, "--freeze-vision/--train-vision", help="Keep the pretrained vision tower fixed while fine-tuning."
     ),
+    fold_gripper: bool = typer.Option(
+        None, "--fold-gripper/--no-fold-gripper",
+        help="Fold gripper-only keyframes into the move before them (rosa collect demos --fold-gripper).",
+    ),
     image_size: int = typer.Option(None, "--image-size", help="Front camera size in px (default 96)."),
     ratio: float = typer.Option(None, "--ratio", help="ROSA's state:action ratio (default 0.25 = 1:4)."),
     state_scenes: int = typer.Option(None, help="Relevant scenes for robot-state data."),
@@ -80,7 +84,7 @@ def demo_cmd(
         "samples_per_scene": samples_per_scene, "pretrain_scenes": pretrain_scenes,
         "pretrain_epochs": pretrain_epochs, "pretrain_tower_steps": pretrain_tower_steps,
         "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
-        "image_size": image_size, "ratio": ratio,
+        "image_size": image_size, "ratio": ratio, "fold_gripper": fold_gripper,
     }
     defaults = {f.name: f.default for f in fields(DemoConfig)}
     kw = {k: (v if v is not None else defaults[k]) for k, v in given.items()}

@@ -20,6 +20,12 @@ what a policy sees in closed loop once its gripper action has executed. (Offline
 bundled tower, which does not see the fingers: pick_place, 100 demos, ``benchmarks/learn.py`` seed 0, the
 lift keyframe's held-out median error was 16.2 cm before and 16.1 cm after; all keyframes 7.98 and 7.67 cm.)
 
+``fold_gripper`` (off by default): a keyframe that only changes the gripper (same position and orientation as
+the keyframe before it) replaces that keyframe, so the move and the gripper command become one action ("go down
+to the item, then close"), which the env executes in that order (move, then gripper). It removes the one pair of
+observations that differ only in the fingers (arm at the grasp pose, open vs closed), which a 96 px front camera
+barely shows: with it each arm pose in a demo belongs to one phase.
+
 Collection (:func:`collect_demos`) is one unit per (task, episode slot). A slot tries seeds derived from
 (base seed, task, slot, attempt) until the expert succeeds (at most ``max_attempts``); failed attempts are
 dropped and counted. The result does not depend on the number of worker processes, and a killed collection
@@ -126,6 +132,27 @@ def settle_gripper_keyframes(poses: np.ndarray, keyframes: list[int], tol: float
     return out
 
 
+def fold_gripper_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[int]:
+    """Fold each gripper-only keyframe into the keyframe before it (see the module docstring).
+
+    Keyframe ``k`` replaces ``k_prev`` when both have the same position and orientation (the duplicate
+    tolerances) and different gripper commands. The first keyframe (the reset image) is never replaced.
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    out = [keyframes[0]]
+    for k in keyframes[1:]:
+        prev = p[out[-1]]
+        same_place = (
+            float(np.linalg.norm(prev[:3] - p[k, :3])) < DUPLICATE_POS_TOL
+            and rotation_angle_between(euler_to_mat(prev[3:6]), euler_to_mat(p[k, 3:6])) < DUPLICATE_ROT_TOL
+        )
+        if len(out) > 1 and same_place and (prev[GRIPPER_DIM] >= 0.5) != (p[k, GRIPPER_DIM] >= 0.5):
+            out[-1] = k
+        else:
+            out.append(k)
+    return out
+
+
 def sample_frames(keyframes: list[int], augment_every: int = 0) -> list[tuple[int, int]]:
     """(observation frame, target keyframe) pairs: each keyframe but the last, plus augmentation frames."""
     if augment_every < 0:
@@ -176,6 +203,7 @@ class DemoCollectionConfig:
     eps: float = DEFAULT_EPS
     merge_duplicates: bool = True
     settle_gripper: bool = True
+    fold_gripper: bool = False
     max_attempts: int = 5  # seeds tried per episode slot before giving up on it
     variation: str | None = None  # None: the task's variations at random per episode
     split: str = "train"
@@ -192,6 +220,8 @@ def collection_plan(cfg: Any, kind: str) -> dict[str, Any]:
     d = to_jsonable(cfg)
     for k in ("out", "workers"):
         d.pop(k)
+    if d.get("fold_gripper") is False:  # added later: at its default, the plans of earlier datasets still match
+        d.pop("fold_gripper")
     d["kind"] = kind
     return d
 
@@ -336,6 +366,8 @@ def demo_unit_work(cfg: DemoCollectionConfig, unit: DemoUnit) -> tuple[list[Samp
             keys = merge_duplicate_keyframes(ep.poses, keys)
         if cfg.settle_gripper:
             keys = settle_gripper_keyframes(ep.poses, keys)
+        if cfg.fold_gripper:
+            keys = fold_gripper_keyframes(ep.poses, keys)
         env = cached_env(unit.task, cfg.image_size, cfg.split, cfg.dense_images, cfg.variation)
         for obs_frame, _ in sample_frames(keys, cfg.augment_every):
             if obs_frame not in ep.images:

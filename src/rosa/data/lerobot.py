@@ -84,6 +84,7 @@ class LeRobotMapping:
     eps: float | None = None  # keyframe threshold (m); None = rosa.data.keyframes.DEFAULT_EPS
     merge_duplicates: bool = True
     settle_gripper: bool = True  # see rosa.data.episodes: the image after a gripper change shows the new grip
+    fold_gripper: bool = False  # see rosa.data.episodes: a gripper-only keyframe joins the move before it
 
     def __post_init__(self) -> None:
         if self.orientation not in ("rosa", "ee"):
@@ -341,7 +342,12 @@ def iter_lerobot_samples(
     path: str | os.PathLike, mapping: LeRobotMapping = LeRobotMapping()
 ) -> Iterator[Sample]:
     """Samples from a LeRobot v3 dataset (see the module docstring for the two layouts)."""
-    from rosa.data.episodes import merge_duplicate_keyframes, sample_frames, settle_gripper_keyframes
+    from rosa.data.episodes import (
+        fold_gripper_keyframes,
+        merge_duplicate_keyframes,
+        sample_frames,
+        settle_gripper_keyframes,
+    )
     from rosa.data.keyframes import DEFAULT_EPS, extract_keyframes
 
     reader = LeRobotReader(path)
@@ -387,6 +393,8 @@ def iter_lerobot_samples(
             keys = merge_duplicate_keyframes(poses, keys)
         if mapping.settle_gripper:
             keys = settle_gripper_keyframes(poses, keys)
+        if mapping.fold_gripper:
+            keys = fold_gripper_keyframes(poses, keys)
         pairs = sample_frames(keys)
         imgs = reader.images(ep, camera, sorted({obs for obs, _ in pairs}))
         for obs, tgt in pairs:

@@ -40,6 +40,7 @@ class DemoConfig:
     # Frozen: measured best offline for actions (README). With it ROSA's states cannot shape what the tower
     # sees, and its state estimates sit at the predict-the-mean error; --train-vision lets them.
     freeze_vision: bool = True
+    fold_gripper: bool = False  # gripper-only keyframes folded into the move before them (rosa.data.episodes)
     seed: int = 0
     eval_episodes: int = 25
     eval_repeats: int = 1
@@ -56,7 +57,9 @@ class DemoConfig:
 
 
 def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
-    demos = DemoSpec(cfg.tasks, cfg.demos_per_task, seed=cfg.seed, image_size=cfg.image_size)
+    demos = DemoSpec(
+        cfg.tasks, cfg.demos_per_task, seed=cfg.seed, image_size=cfg.image_size, fold_gripper=cfg.fold_gripper
+    )
     states = StateSpec(
         "relevant", cfg.state_scenes, cfg.samples_per_scene, tasks=cfg.tasks, seed=cfg.seed, image_size=cfg.image_size
     )

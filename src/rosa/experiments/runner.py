@@ -36,6 +36,7 @@ class DemoSpec:
     demos_per_task: int
     seed: int = 0
     image_size: int = 96
+    fold_gripper: bool = False  # rosa.data.episodes: gripper-only keyframes folded into the move before them
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ class Workspace:
         seed = check_train_seed(DEMO_SEED_BASE + spec.seed, "demo seed")
         cfg = DemoCollectionConfig(
             tasks=spec.tasks, episodes_per_task=spec.demos_per_task, seed=seed, image_size=spec.image_size,
-            workers=self.workers,
+            fold_gripper=spec.fold_gripper, workers=self.workers,
         )
         # Keyed by the collector's full plan, so a changed collection default never reuses stale data.
         out = self.root / "data" / f"demos-{config_hash(cfg.plan())}"
