@@ -50,6 +50,9 @@ def test_reproduce_command_names_every_changed_option():
     assert "--tasks pick_place" in cmd and "--epochs 3" in cmd and "--ratio 0.5" in cmd and "--out o" in cmd
     assert "--preset" not in cmd and "vision" not in cmd
     assert "--train-vision" in reproduce_command(DemoConfig(out="o", freeze_vision=False))
+    folded = reproduce_command(DemoConfig(out="o", fold_gripper=not DemoConfig.fold_gripper))
+    assert ("--fold-gripper" if not DemoConfig.fold_gripper else "--no-fold-gripper") in folded.split()
+    assert "True" not in folded and "False" not in folded  # boolean options are flags, not values
 
 
 def test_bad_demo_config_is_a_clear_error(tmp_path):

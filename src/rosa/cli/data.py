@@ -86,7 +86,7 @@ def collect_demos_cmd(
     ),
     augment_every: int = typer.Option(0, "--augment-every", help="Also use every k-th frame between keyframes (0 = off)."),
     fold_gripper: bool = typer.Option(
-        False, "--fold-gripper/--no-fold-gripper",
+        True, "--fold-gripper/--no-fold-gripper",
         help="Fold gripper-only keyframes into the move before them (one action: move, then open/close).",
     ),
     workers: int = typer.Option(1, "--workers", help="Parallel worker processes (output does not depend on it)."),

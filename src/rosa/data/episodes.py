@@ -20,11 +20,13 @@ what a policy sees in closed loop once its gripper action has executed. (Offline
 bundled tower, which does not see the fingers: pick_place, 100 demos, ``benchmarks/learn.py`` seed 0, the
 lift keyframe's held-out median error was 16.2 cm before and 16.1 cm after; all keyframes 7.98 and 7.67 cm.)
 
-``fold_gripper`` (off by default): a keyframe that only changes the gripper (same position and orientation as
+``fold_gripper`` (default on): a keyframe that only changes the gripper (same position and orientation as
 the keyframe before it) replaces that keyframe, so the move and the gripper command become one action ("go down
 to the item, then close"), which the env executes in that order (move, then gripper). It removes the one pair of
 observations that differ only in the fingers (arm at the grasp pose, open vs closed), which a 96 px front camera
-barely shows: with it each arm pose in a demo belongs to one phase.
+barely shows: with it each arm pose in a demo belongs to one phase. Measured by ``rosa demo`` (same seed, data
+and budget otherwise, one run each; README): baseline / ROSA average success 17.3 / 8.0 % without it and
+29.3 / 32.0 % with it, open_drawer going from 44 / 16 to 80 / 84 %.
 
 Collection (:func:`collect_demos`) is one unit per (task, episode slot). A slot tries seeds derived from
 (base seed, task, slot, attempt) until the expert succeeds (at most ``max_attempts``); failed attempts are
@@ -203,7 +205,7 @@ class DemoCollectionConfig:
     eps: float = DEFAULT_EPS
     merge_duplicates: bool = True
     settle_gripper: bool = True
-    fold_gripper: bool = False
+    fold_gripper: bool = True
     max_attempts: int = 5  # seeds tried per episode slot before giving up on it
     variation: str | None = None  # None: the task's variations at random per episode
     split: str = "train"
@@ -220,7 +222,7 @@ def collection_plan(cfg: Any, kind: str) -> dict[str, Any]:
     d = to_jsonable(cfg)
     for k in ("out", "workers"):
         d.pop(k)
-    if d.get("fold_gripper") is False:  # added later: at its default, the plans of earlier datasets still match
+    if d.get("fold_gripper") is False:  # added later: off, a plan is the one earlier datasets (unfolded) have
         d.pop("fold_gripper")
     d["kind"] = kind
     return d

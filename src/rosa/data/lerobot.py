@@ -84,7 +84,7 @@ class LeRobotMapping:
     eps: float | None = None  # keyframe threshold (m); None = rosa.data.keyframes.DEFAULT_EPS
     merge_duplicates: bool = True
     settle_gripper: bool = True  # see rosa.data.episodes: the image after a gripper change shows the new grip
-    fold_gripper: bool = False  # see rosa.data.episodes: a gripper-only keyframe joins the move before it
+    fold_gripper: bool = True  # see rosa.data.episodes: a gripper-only keyframe joins the move before it
 
     def __post_init__(self) -> None:
         if self.orientation not in ("rosa", "ee"):

@@ -40,7 +40,8 @@ class DemoConfig:
     # Frozen: measured best offline for actions (README). With it ROSA's states cannot shape what the tower
     # sees, and its state estimates sit at the predict-the-mean error; --train-vision lets them.
     freeze_vision: bool = True
-    fold_gripper: bool = False  # gripper-only keyframes folded into the move before them (rosa.data.episodes)
+    # Gripper-only keyframes folded into the move before them (rosa.data.episodes): measured better (README).
+    fold_gripper: bool = True
     seed: int = 0
     eval_episodes: int = 25
     eval_repeats: int = 1
@@ -127,7 +128,9 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
         f"{len(tasks)} tasks, fine-tuned from {'the tiny pretrained VLM' if cfg.init == 'pretrained' else 'random init'} "
         f"for {cfg.epochs} epochs with seed {cfg.seed}. ROSA adds robot-state samples from {cfg.state_scenes} relevant "
         f"scenes at state:action = {cfg.ratio:g}. Closed-loop: {cfg.eval_episodes} episodes per task x "
-        f"{cfg.eval_repeats} repeat(s) on fixed evaluation seeds, at most 25 keyframe steps."
+        f"{cfg.eval_repeats} repeat(s) on fixed evaluation seeds, at most 25 keyframe steps. The vision tower is "
+        f"{'frozen' if cfg.freeze_vision else 'trained'}; the keyframes are Algorithm 1's"
+        + (", with each gripper-only keyframe folded into the move before it." if cfg.fold_gripper else ".")
     )
     rep.text(
         f"Data: {nd.get('num_samples', '?')} action samples ({_by_task(nd)}) and a pool of "
@@ -233,8 +236,11 @@ def reproduce_command(cfg: DemoConfig) -> str:
         v = getattr(cfg, f.name)
         if f.name in ("progress", "workers") or (v == f.default and f.name != "out"):
             continue
-        if f.name == "freeze_vision":  # a boolean flag pair
+        if f.name == "freeze_vision":  # boolean flag pairs
             parts.append("--freeze-vision" if v else "--train-vision")
+            continue
+        if f.name == "fold_gripper":
+            parts.append("--fold-gripper" if v else "--no-fold-gripper")
             continue
         flag = "--" + f.name.replace("_", "-")
         parts.append(f"{flag} {','.join(v) if isinstance(v, tuple) else v}")

@@ -36,7 +36,7 @@ class DemoSpec:
     demos_per_task: int
     seed: int = 0
     image_size: int = 96
-    fold_gripper: bool = False  # rosa.data.episodes: gripper-only keyframes folded into the move before them
+    fold_gripper: bool = True  # rosa.data.episodes: gripper-only keyframes folded into the move before them
 
 
 @dataclass(frozen=True)

@@ -168,7 +168,8 @@ class Robot(Protocol):
 
     * ``observe()`` -> ``(image uint8 (H, W, 3), state float32 (7,))``: the camera view and the current pose;
     * ``move_to(action)`` -> :class:`MoveResult`: go to the target (after checking ``safety_box``; a target
-      outside it is refused *before* anything moves);
+      outside it is refused *before* anything moves), *then* set the gripper, as the simulator does: with
+      ``fold_gripper`` (rosa.data.episodes) one action is "move there, then close";
     * ``home()`` -> :class:`MoveResult`: back to the home pose, gripper open;
     * ``close()``: release hardware.
     """
