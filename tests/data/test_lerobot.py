@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from fractions import Fraction
 from pathlib import Path
@@ -133,9 +134,11 @@ WIDOWX_MAPPING = LeRobotMapping(
 )
 
 
-def test_import_dense_recording_cuts_keyframes_like_sim_demos(tmp_path):
+@pytest.mark.parametrize("fold", [True, False])
+def test_import_dense_recording_cuts_keyframes_like_sim_demos(tmp_path, fold):
     truth = _write_dense_lerobot(tmp_path / "lr")
-    out = import_lerobot(tmp_path / "lr", tmp_path / "ds", WIDOWX_MAPPING, progress=False)
+    mapping = dataclasses.replace(WIDOWX_MAPPING, fold_gripper=fold)
+    out = import_lerobot(tmp_path / "lr", tmp_path / "ds", mapping, progress=False)
     ds = load_dataset(out)
     samples = [sample_from_row(ds[i]) for i in range(len(ds))]
     assert read_meta(out)["source"]["format"] == "lerobot-v3.0"
@@ -152,7 +155,10 @@ def test_import_dense_recording_cuts_keyframes_like_sim_demos(tmp_path):
                     f += 1
                     allowed.add(f)
         # every sample: image of its observation frame, target = a later keyframe's pose in rosa's convention
-        assert len(mine) >= 3
+        assert len(mine) >= (2 if fold else 3)
+        # Unfolded, one sample asks only to close the gripper where the arm stands; folded, every sample moves it.
+        gripper_only = [s for s in mine if np.linalg.norm(s.target[:3] - t["pos"][s.step]) < 5e-3]
+        assert (len(gripper_only) == 0) if fold else (len(gripper_only) >= 1)
         for s in mine:
             assert s.kind == "action" and s.instruction == f"task {e}" and s.task == "pick"
             assert s.step in allowed
@@ -162,9 +168,10 @@ def test_import_dense_recording_cuts_keyframes_like_sim_demos(tmp_path):
             np.testing.assert_allclose(s.target[3:6], [0.0, 0.0, t["yaw"]], atol=1e-5)
             expected = _frame_image(t["start"] + s.step)
             assert np.abs(s.image.astype(int) - expected.astype(int)).mean() < 3  # the right video frame
-        # the grasp shows up: some target closes the gripper, the first sample starts open
+        # the grasp shows up: some target closes the gripper (folded: the first, "go down and close"), and unfolded
+        # the first sample still keeps it open
         assert mine[0].image.shape == (H, W, 3)
-        assert {float(s.target[6]) for s in mine} == {0.0, 1.0}
+        assert {float(s.target[6]) for s in mine} == ({0.0} if fold else {0.0, 1.0})
         np.testing.assert_allclose(mine[-1].target[:3], t["pos"][-1], atol=1e-6)
 
 
@@ -244,10 +251,15 @@ def test_cli_import_and_export(tmp_path):
     r = runner.invoke(app, ["data", "import-lerobot", str(tmp_path / "lr"), "--out", str(tmp_path / "ds"),
                             "--pose-indices", "0,1,2,3,4,5,7", "--orientation", "ee", "--gripper-threshold", "0.026"])
     assert r.exit_code == 0, r.output
-    assert "{'action': 6}" in r.output
+    assert "{'action': 4}" in r.output  # 2 per episode: to the grasp and close, then the lift
     r = runner.invoke(app, ["data", "export-lerobot", str(tmp_path / "ds"), "--out", str(tmp_path / "back")])
     assert r.exit_code == 0, r.output
-    assert "6 frames in 2 episodes" in r.output
+    assert "4 frames in 2 episodes" in r.output
+    r = runner.invoke(app, ["data", "import-lerobot", str(tmp_path / "lr"), "--out", str(tmp_path / "unfolded"),
+                            "--pose-indices", "0,1,2,3,4,5,7", "--orientation", "ee", "--gripper-threshold", "0.026",
+                            "--no-fold-gripper"])
+    assert r.exit_code == 0, r.output
+    assert "{'action': 6}" in r.output
     r = runner.invoke(app, ["data", "import-lerobot", str(tmp_path / "lr"), "--out", str(tmp_path / "x"),
                             "--camera", "wrist"])
     assert r.exit_code == 2 and "camera 'wrist'" in r.output

@@ -277,6 +277,10 @@ def import_lerobot_cmd(
     layout: str = typer.Option("auto", help="auto, dense (cut keyframes) or samples (frames are samples)."),
     task: str = typer.Option("", "--task", help="Task name for the samples (default: the directory name)."),
     eps: float = typer.Option(None, "--eps", help="Keyframe stillness threshold (m, default as for sim)."),
+    fold_gripper: bool = typer.Option(
+        True, "--fold-gripper/--no-fold-gripper",
+        help="Fold gripper-only keyframes into the move before them, as for sim demos (the robot moves, then grips).",
+    ),
 ) -> None:
     """Import a LeRobot v3 recording: keyframes cut like the sim demos -> action samples."""
     from rosa.data.lerobot import LeRobotMapping, import_lerobot
@@ -293,7 +297,7 @@ def import_lerobot_cmd(
         mapping = LeRobotMapping(
             camera_key=camera, pose_key=pose_key, pose_indices=idx, gripper_key=gripper_key,
             gripper_index=gripper_index, gripper_threshold=gripper_threshold, gripper_open_high=not gripper_open_low,
-            orientation=orientation, layout=layout, task=task, eps=eps, **kwargs,
+            orientation=orientation, layout=layout, task=task, eps=eps, fold_gripper=fold_gripper, **kwargs,
         )
         result = import_lerobot(path, out, mapping)
     except (ValueError, KeyError) as e:
