@@ -24,9 +24,12 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    # ~20 minutes on 2 cores is the budget: these defaults took 13 min 36 s on 2 cores (README).
+    # ~20 minutes on 2 cores is the budget: these defaults took 14 min 41 s on 2 cores (2026-12-17, README).
     demos_per_task: int = 60
-    epochs: int = 30  # ~1700 steps at 60 demos/task: the budget at which pick_place reached 8 cm (README)
+    # 615 steps at 60 demos/task (folded keyframes). 30 epochs took 25 min 56 s, and its validation loss was lowest
+    # by epoch 5 (memorisation after). With 15 epochs the two arms' mean success was 29.3 % against 30.7 %, inside the
+    # noise, and it fits the budget (README).
+    epochs: int = 15
     preset: str = "xs"
     image_size: int = 96
     ratio: float = 0.25  # the paper's state:action = 1:4
