@@ -55,6 +55,13 @@ def test_reproduce_command_names_every_changed_option():
     assert "True" not in folded and "False" not in folded  # boolean options are flags, not values
 
 
+def test_report_names_what_the_arms_started_from():
+    from rosa.experiments.demo import _start
+
+    assert _start("pretrained") == "the tiny pretrained VLM" and _start("random") == "random init"
+    assert _start("runs/vlm/final") == "the checkpoint `runs/vlm/final`"  # not "random init"
+
+
 def test_bad_demo_config_is_a_clear_error(tmp_path):
     r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "x"), "--ratio", "0"])
     assert r.exit_code == 2 and "ratio" in r.output

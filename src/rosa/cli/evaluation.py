@@ -52,7 +52,7 @@ def demo_cmd(
     demos_per_task: int = typer.Option(None, "--demos-per-task", help="Expert demos per task."),
     epochs: int = typer.Option(None, "--epochs", help="Training epochs for both arms."),
     preset: str = typer.Option("xs", "--preset", help="Model preset."),
-    init: str = typer.Option("pretrained", help="'pretrained' (the tiny VLM) or 'random'."),
+    init: str = typer.Option("pretrained", help="'pretrained' (the tiny VLM), 'random', or a checkpoint to start from."),
     freeze_vision: bool = typer.Option(
         True, "--freeze-vision/--train-vision", help="Keep the pretrained vision tower fixed while fine-tuning."
     ),

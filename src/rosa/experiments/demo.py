@@ -128,7 +128,7 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
     ns = read_meta(states_dir).get("counts", {})
     rep.text(
         f"Preset `{cfg.preset}` ({cfg.image_size} px), {cfg.demos_per_task} expert demos per task on "
-        f"{len(tasks)} tasks, fine-tuned from {'the tiny pretrained VLM' if cfg.init == 'pretrained' else 'random init'} "
+        f"{len(tasks)} tasks, fine-tuned from {_start(cfg.init)} "
         f"for {cfg.epochs} epochs with seed {cfg.seed}. ROSA adds robot-state samples from {cfg.state_scenes} relevant "
         f"scenes at state:action = {cfg.ratio:g}. Closed-loop: {cfg.eval_episodes} episodes per task x "
         f"{cfg.eval_repeats} repeat(s) on fixed evaluation seeds, at most 25 keyframe steps. The vision tower is "
@@ -228,6 +228,11 @@ def noise_note(sr_a: float, sr_b: float, episodes: int) -> str:
         f" That is within sampling noise: the standard error of the difference over {episodes} episodes per arm"
         f" is {se:.1f} points."
     )
+
+
+def _start(init: str) -> str:
+    """What the arms were fine-tuned from, in words (``init``: "pretrained", "random" or a checkpoint)."""
+    return {"pretrained": "the tiny pretrained VLM", "random": "random init"}.get(init, f"the checkpoint `{init}`")
 
 
 def reproduce_command(cfg: DemoConfig) -> str:
