@@ -91,12 +91,16 @@ def episode_keyframes(ep: Episode, method: str = "alg1", eps: float = DEFAULT_EP
     raise ValueError(f"keyframe method: expected one of {KEYFRAME_METHODS}, got {method!r}")
 
 
-def _same_pose(a: np.ndarray, b: np.ndarray) -> bool:
+def _same_place(a: np.ndarray, b: np.ndarray) -> bool:
+    """Same position and orientation, within the duplicate tolerances (the gripper aside)."""
     return (
         float(np.linalg.norm(a[:3] - b[:3])) < DUPLICATE_POS_TOL
         and rotation_angle_between(euler_to_mat(a[3:6]), euler_to_mat(b[3:6])) < DUPLICATE_ROT_TOL
-        and (a[GRIPPER_DIM] >= 0.5) == (b[GRIPPER_DIM] >= 0.5)
     )
+
+
+def _same_pose(a: np.ndarray, b: np.ndarray) -> bool:
+    return _same_place(a, b) and (a[GRIPPER_DIM] >= 0.5) == (b[GRIPPER_DIM] >= 0.5)
 
 
 def merge_duplicate_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[int]:
@@ -144,11 +148,7 @@ def fold_gripper_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[int]
     out = [keyframes[0]]
     for k in keyframes[1:]:
         prev = p[out[-1]]
-        same_place = (
-            float(np.linalg.norm(prev[:3] - p[k, :3])) < DUPLICATE_POS_TOL
-            and rotation_angle_between(euler_to_mat(prev[3:6]), euler_to_mat(p[k, 3:6])) < DUPLICATE_ROT_TOL
-        )
-        if len(out) > 1 and same_place and (prev[GRIPPER_DIM] >= 0.5) != (p[k, GRIPPER_DIM] >= 0.5):
+        if len(out) > 1 and _same_place(prev, p[k]) and (prev[GRIPPER_DIM] >= 0.5) != (p[k, GRIPPER_DIM] >= 0.5):
             out[-1] = k
         else:
             out.append(k)

@@ -235,6 +235,9 @@ def _start(init: str) -> str:
     return {"pretrained": "the tiny pretrained VLM", "random": "random init"}.get(init, f"the checkpoint `{init}`")
 
 
+_FLAG_PAIRS = {"freeze_vision": ("--freeze-vision", "--train-vision"), "fold_gripper": ("--fold-gripper", "--no-fold-gripper")}
+
+
 def reproduce_command(cfg: DemoConfig) -> str:
     """The ``rosa demo`` command line that gives ``cfg`` (only the options that differ from the defaults)."""
     from dataclasses import fields
@@ -244,11 +247,8 @@ def reproduce_command(cfg: DemoConfig) -> str:
         v = getattr(cfg, f.name)
         if f.name in ("progress", "workers") or (v == f.default and f.name != "out"):
             continue
-        if f.name == "freeze_vision":  # boolean flag pairs
-            parts.append("--freeze-vision" if v else "--train-vision")
-            continue
-        if f.name == "fold_gripper":
-            parts.append("--fold-gripper" if v else "--no-fold-gripper")
+        if f.name in _FLAG_PAIRS:  # booleans are flag pairs on the CLI, not values
+            parts.append(_FLAG_PAIRS[f.name][0 if v else 1])
             continue
         flag = "--" + f.name.replace("_", "-")
         parts.append(f"{flag} {','.join(v) if isinstance(v, tuple) else v}")
