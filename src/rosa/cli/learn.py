@@ -37,6 +37,11 @@ def train_cmd(
         help="Peak learning rate (default: 2e-5 for pretrained hub models, 3e-4 for a tiny preset from --init, "
         "else 1e-3).",
     ),
+    bin_sigma: float = typer.Option(
+        None,
+        help="Soft bin targets: std in bins of a Gaussian around each action-token label (default: 0, the "
+        "paper's one-hot CE, for pretrained hub models; 16 for the tiny presets). 0 = one-hot.",
+    ),
     warmup_ratio: float = typer.Option(0.03, help="Fraction of steps with linear warmup, then cosine decay."),
     weight_decay: float = typer.Option(0.0, help="AdamW weight decay (not on biases and norms)."),
     batch_size: int = typer.Option(16, help="Per-process batch size."),
@@ -67,6 +72,7 @@ def train_cmd(
             epochs=epochs,
             max_steps=steps,
             lr=lr,
+            bin_sigma=bin_sigma,
             warmup_ratio=warmup_ratio,
             weight_decay=weight_decay,
             batch_size=batch_size,

@@ -554,6 +554,10 @@ class _VQAAdapter:
 
         save_model(model, collator.processor, path, extra=extra)
 
+    def loss_fn(self, collator, bin_sigma: float):
+        # The VQA answers (words, and *where* bins) keep one-hot CE: the bundled VLM's recipe was measured so.
+        return lambda model, batch: model(**batch).loss
+
     def accumulate(self, acc, collator, outputs, batch, targets, keep, **_) -> None:
         import torch.nn.functional as F
 
@@ -649,6 +653,7 @@ def pretrain(cfg: PretrainConfig) -> Path:
         epochs=cfg.epochs,
         max_steps=cfg.max_steps,
         lr=cfg.lr,
+        bin_sigma=0.0,
         batch_size=cfg.batch_size,
         seed=cfg.seed,
         val_fraction=cfg.val_fraction,

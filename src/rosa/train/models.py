@@ -6,6 +6,7 @@ how a checkpoint is started and how validation reads a prediction out of the mod
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -92,6 +93,21 @@ class ModelAdapter:
             {"preset": mc.get("name"), "init": str(path), "pretrained_hub_weights": pretrained},
         )
 
+    def loss_fn(self, processor: Any, bin_sigma: float) -> Callable[[torch.nn.Module, dict], torch.Tensor]:
+        """The training loss of one batch. One-hot targets use LLaVA's own loss from ``labels`` (the paper's
+        objective, unchanged); soft bin targets are computed here from the logits (:mod:`rosa.train.loss`)."""
+        if bin_sigma <= 0:
+            return lambda model, batch: model(**batch).loss
+        from rosa.train.loss import answer_loss
+
+        action_ids = torch.as_tensor(_action_ids(processor))
+
+        def soft(model: torch.nn.Module, batch: dict) -> torch.Tensor:
+            out = model(**{k: v for k, v in batch.items() if k != "labels"})
+            return answer_loss(out.logits, batch["labels"], action_ids, bin_sigma)
+
+        return soft
+
     def save(
         self, model: torch.nn.Module, processor: Any, path: Path, extra: dict[str, Any], state_dict=None
     ) -> None:
@@ -168,6 +184,9 @@ class ImageBCAdapter(ModelAdapter):
     """Image-BC regresses the normalised pose and a gripper logit: no tokens, its prediction is read directly."""
 
     arch = "imagebc"
+
+    def loss_fn(self, processor: Any, bin_sigma: float) -> Callable[[torch.nn.Module, dict], torch.Tensor]:
+        return lambda model, batch: model(**batch).loss  # MSE + BCE on its own regression output
 
     def accumulate(
         self,

@@ -1,0 +1,73 @@
+"""The VLA's training loss: next-token cross-entropy on the answer (7 action tokens + ``<eos>``), with optional
+soft bin targets.
+
+With ``sigma = 0`` this is exactly the paper's objective (one-hot next-token CE; LLaVA computes it from
+``labels``). With ``sigma > 0`` each action-bin label becomes a discretised Gaussian over the 256 bin tokens,
+centred on the true bin with a standard deviation of ``sigma`` bins (truncated at the ends and renormalised);
+The gripper token and ``<eos>`` keep one-hot targets. It is still the cross-entropy of the model's next-token distribution over the
+whole vocabulary, so mass outside the bin tokens is penalised as before. Why: one-hot CE over 256 bins treats a
+bin one step off like one 200 steps off, and on a few hundred keyframes it memorises the training bins instead
+of learning where things are. Measured on the pick_place learnability split (``benchmarks/learn.py``'s folded
+data: 565 training keyframes from 100 demos, 169 held-out keyframes from 30 others), with an MLP on the bundled
+VLM's frozen tower tokens plus a bag-of-words instruction, 4000 steps, seed 0, held-out mean / median position
+error (the prior: 12.5 cm):
+
+==================  =============
+MSE regression      3.31 / 2.10 cm
+one-hot CE          5.78 / 3.07
+sigma 2 bins        4.58 / 2.39
+sigma 4             3.91 / 1.89
+sigma 8             3.69 / 1.60
+sigma 16            2.99 / 1.38
+sigma 32            2.90 / 1.40
+==================  =============
+
+The bins are per-dimension (the Bounds): on that data one bin is 0.9 / 1.3 / 0.65 mm in x / y / z, so 16 bins
+is 1-2 cm.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from rosa.core import GRIPPER_DIM
+
+IGNORE = -100
+
+
+def soft_bin_targets(bins: torch.Tensor, num_bins: int, sigma: float) -> torch.Tensor:
+    """``(N,)`` bin indices -> ``(N, num_bins)`` target distributions (a truncated Gaussian of ``sigma`` bins)."""
+    grid = torch.arange(num_bins, device=bins.device, dtype=torch.float32)
+    logq = -0.5 * ((grid[None, :] - bins[:, None].float()) / sigma) ** 2
+    return torch.softmax(logq, dim=-1)
+
+
+def answer_loss(logits: torch.Tensor, labels: torch.Tensor, action_ids: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Mean next-token CE over the supervised positions (``labels != -100``), as LLaVA's own loss averages it.
+
+    ``logits (B, T, V)`` and ``labels (B, T)`` are unshifted (position t predicts token t + 1); ``action_ids``
+    are the bin tokens' ids in bin order. The soft targets cover the 6 pose tokens; the gripper token (the 7th
+    bin token of an answer) is an open/close decision, not a quantity with near misses, and stays one-hot.
+    Only the supervised rows are taken to float32, so a 150k-token vocabulary does not cost a float32 copy of
+    the whole logits tensor.
+    """
+    lg, lb = logits[:, :-1], labels[:, 1:]
+    sup = lb != IGNORE
+    if sigma <= 0:
+        return F.nll_loss(lg[sup].float().log_softmax(-1), lb[sup])
+    ids = action_ids.to(lb.device)
+    is_bin = torch.isin(lb, ids) & sup
+    pose = is_bin & (is_bin.cumsum(1) <= GRIPPER_DIM)  # the first 6 bin tokens of each answer
+    rows = lg[sup].float().log_softmax(-1)  # (N, V)
+    target = lb[sup]
+    smooth = pose[sup]
+    loss = torch.empty(len(target), device=rows.device, dtype=rows.dtype)
+    hard = ~smooth
+    if hard.any():
+        loss[hard] = -rows[hard].gather(1, target[hard, None]).squeeze(1)
+    if smooth.any():
+        bins = torch.searchsorted(ids, target[smooth])
+        q = soft_bin_targets(bins, len(ids), sigma)
+        loss[smooth] = -(q * rows[smooth][:, ids]).sum(-1)
+    return loss.mean()

@@ -1,0 +1,103 @@
+"""rosa.train.loss: the answer loss, one-hot (the paper's) and with soft bin targets."""
+
+import pytest
+import torch
+
+import rosa  # noqa: F401
+from rosa.model import build_vla, get_preset
+from rosa.train import TrainConfig
+from rosa.train.loop import _resolve_bin_sigma
+from rosa.train.loss import answer_loss, soft_bin_targets
+from rosa.train.models import ModelAdapter
+from tests.model.helpers import INSTRUCTIONS, bounds, rows
+
+
+def test_one_hot_answer_loss_is_llavas_own_loss():
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    batch = processor(rows(3))
+    ids = torch.as_tensor(processor.ids.actions)
+    with torch.no_grad():
+        ref = model(**batch).loss
+        out = model(**{k: v for k, v in batch.items() if k != "labels"})
+    torch.testing.assert_close(answer_loss(out.logits, batch["labels"], ids, 0.0), ref)
+
+
+def test_soft_targets_are_gaussians_over_the_bins_truncated_at_the_ends():
+    q = soft_bin_targets(torch.tensor([100, 0, 255]), 256, 4.0)
+    torch.testing.assert_close(q.sum(-1), torch.ones(3))
+    assert q.argmax(-1).tolist() == [100, 0, 255]
+    torch.testing.assert_close(q[0, 96], q[0, 104])  # symmetric
+    assert q[0, 100] > q[0, 104] > q[0, 112] > 0
+    assert q[1, 0] > q[0, 100]  # the truncated end holds the mass that would fall off it
+
+
+def _logits_peaked_at(col: int, vocab: int = 300) -> torch.Tensor:
+    lg = torch.zeros(1, 3, vocab)
+    lg[0, 1, col] = 8.0  # position 1 predicts token 2
+    return lg
+
+
+def test_soft_targets_score_a_near_miss_better_than_a_far_one_and_one_hot_does_not():
+    ids = torch.arange(10, 266)  # 256 bin tokens at vocabulary ids 10..265
+    labels = torch.tensor([[-100, -100, 10 + 120]])  # the answer token is bin 120
+    near, far = _logits_peaked_at(10 + 122), _logits_peaked_at(10 + 200)
+    soft_near, soft_far = (answer_loss(x, labels, ids, 4.0) for x in (near, far))
+    hard_near, hard_far = (answer_loss(x, labels, ids, 0.0) for x in (near, far))
+    assert soft_near < soft_far - 0.5
+    torch.testing.assert_close(hard_near, hard_far)
+    # A non-bin label (<eos>) keeps its one-hot target whatever sigma is.
+    eos = torch.tensor([[-100, -100, 3]])
+    torch.testing.assert_close(answer_loss(near, eos, ids, 4.0), answer_loss(near, eos, ids, 0.0))
+
+
+def test_bin_sigma_defaults_to_the_papers_one_hot_for_hub_models_and_soft_for_tiny_ones(tmp_path):
+    cfg = TrainConfig(data=("d",), out=str(tmp_path))
+    assert _resolve_bin_sigma(cfg, {"pretrained_hub_weights": True}) == 0.0
+    assert _resolve_bin_sigma(cfg, {"pretrained_hub_weights": False, "init": "x"}) == 16.0
+    assert _resolve_bin_sigma(TrainConfig(data=("d",), out="o", bin_sigma=1.5), {"pretrained_hub_weights": True}) == 1.5
+    assert _resolve_bin_sigma(TrainConfig(data=("d",), out="o", model="imagebc", preset="imagebc"), {}) == 0.0
+    with pytest.raises(ValueError, match="bin_sigma"):
+        TrainConfig(data=("d",), out="o", bin_sigma=-1.0)
+    with pytest.raises(ValueError, match="bin_sigma"):
+        TrainConfig(data=("d",), out="o", model="imagebc", preset="imagebc", bin_sigma=2.0)
+
+
+def test_the_adapters_soft_loss_trains_and_matches_the_module():
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    batch = processor(rows(4))
+    soft = ModelAdapter().loss_fn(processor, 4.0)
+    hard = ModelAdapter().loss_fn(processor, 0.0)
+    with torch.no_grad():
+        assert not torch.allclose(soft(model, batch), hard(model, batch))
+        torch.testing.assert_close(hard(model, batch), model(**batch).loss)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(20):
+        loss = soft(model, batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.7 * losses[0], losses
+
+
+def test_the_gripper_token_keeps_a_one_hot_target():
+    ids = torch.arange(10, 266)
+    answer = [10 + b for b in (100, 110, 120, 130, 140, 150, 255)] + [3]  # 6 pose bins, gripper, <eos>
+    labels = torch.tensor([[-100, *answer]])
+    grip_pos = 6  # logits at position t predict label t + 1: the gripper label is at index 7
+
+    def loss(col: int, pos: int, sigma: float) -> torch.Tensor:
+        lg = torch.zeros(1, len(answer) + 1, 300)
+        lg[0, pos, col] = 8.0
+        return answer_loss(lg, labels, ids, sigma)
+
+    # At the gripper, a bin just below 255 is as wrong as any other: soft and one-hot change alike.
+    d_soft = loss(10 + 250, grip_pos, 4.0) - loss(10 + 100, grip_pos, 4.0)
+    d_hard = loss(10 + 250, grip_pos, 0.0) - loss(10 + 100, grip_pos, 0.0)
+    torch.testing.assert_close(d_soft, d_hard)
+    torch.testing.assert_close(d_hard, torch.tensor(0.0))
+    # At a pose token (x, label bin 100) the same near miss is rewarded.
+    assert loss(10 + 102, 0, 4.0) < loss(10 + 200, 0, 4.0) - 0.05
