@@ -133,7 +133,7 @@ def run_row(name: str, seed: int, args, lr: float | None = None) -> Path:
     if row["init"] and not args.pretrained:
         raise SystemExit(f"row {name!r} needs --pretrained (a `rosa pretrain` output)")
     tag = f"{name}-seed{seed}" + (f"-lr{lr:g}" if lr is not None else "")
-    if args.bin_sigma is not None and row["model"] == "rosa":
+    if args.bin_sigma and row["model"] == "rosa":
         tag += f"-sigma{args.bin_sigma:g}"
     cfg = TrainConfig(
         data=(args.train,),
@@ -145,7 +145,7 @@ def run_row(name: str, seed: int, args, lr: float | None = None) -> Path:
         epochs=args.epochs,
         max_steps=args.steps,
         lr=lr if lr is not None else args.lr,
-        bin_sigma=args.bin_sigma if row["model"] == "rosa" else None,
+        bin_sigma=args.bin_sigma if row["model"] == "rosa" else 0.0,
         batch_size=args.batch_size,
         seed=seed,
         val_fraction=0.0,  # the held-out demos are the test set
@@ -174,8 +174,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=0, help="optimizer steps per run (0: --epochs decide)")
     ap.add_argument("--lr", type=float, default=None, help="default: the trainer's default for the preset")
     ap.add_argument("--batch-size", type=int, default=16)
-    ap.add_argument("--bin-sigma", type=float, default=None,
-                    help="soft bin targets, std in bins (default: the trainer's default for the preset)")
+    ap.add_argument("--bin-sigma", type=float, default=0.0,
+                    help="soft bin targets for the VLA rows, std in bins (0: one-hot, the trainer's default)")
     ap.add_argument("--lr-sweep", default="", help="comma-separated lrs: train the xs row at each instead")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--progress", action="store_true")

@@ -6,7 +6,6 @@ import torch
 import rosa  # noqa: F401
 from rosa.model import build_vla, get_preset
 from rosa.train import TrainConfig
-from rosa.train.loop import _resolve_bin_sigma
 from rosa.train.loss import answer_loss, soft_bin_targets
 from rosa.train.models import ModelAdapter
 from tests.model.helpers import INSTRUCTIONS, bounds, rows
@@ -51,12 +50,8 @@ def test_soft_targets_score_a_near_miss_better_than_a_far_one_and_one_hot_does_n
     torch.testing.assert_close(answer_loss(near, eos, ids, 4.0), answer_loss(near, eos, ids, 0.0))
 
 
-def test_bin_sigma_defaults_to_the_papers_one_hot_for_hub_models_and_soft_for_tiny_ones(tmp_path):
-    cfg = TrainConfig(data=("d",), out=str(tmp_path))
-    assert _resolve_bin_sigma(cfg, {"pretrained_hub_weights": True}) == 0.0
-    assert _resolve_bin_sigma(cfg, {"pretrained_hub_weights": False, "init": "x"}) == 16.0
-    assert _resolve_bin_sigma(TrainConfig(data=("d",), out="o", bin_sigma=1.5), {"pretrained_hub_weights": True}) == 1.5
-    assert _resolve_bin_sigma(TrainConfig(data=("d",), out="o", model="imagebc", preset="imagebc"), {}) == 0.0
+def test_bin_sigma_defaults_to_the_papers_one_hot_and_is_checked(tmp_path):
+    assert TrainConfig(data=("d",), out=str(tmp_path)).bin_sigma == 0.0
     with pytest.raises(ValueError, match="bin_sigma"):
         TrainConfig(data=("d",), out="o", bin_sigma=-1.0)
     with pytest.raises(ValueError, match="bin_sigma"):

@@ -24,7 +24,7 @@ def test_tiny_demo_writes_complete_report_and_reuses_stages(tmp_path):
     assert r.exit_code == 0, r.output
     md = (out / "report.md").read_text()
     for needle in ("| baseline |", "| ROSA |", "success.png", "curves_baseline.png", "rollouts/rosa_pick_place.gif",
-                   "action pos err (cm)"):
+                   "action pos err (cm)", "one-hot cross-entropy (the paper's objective)"):
         assert needle in md
     for f in ("report.html", "success.png", "curves_rosa.png", "rollouts/baseline_pick_place.gif", "demo.json"):
         assert (out / f).stat().st_size > 0

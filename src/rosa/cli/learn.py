@@ -38,9 +38,9 @@ def train_cmd(
         "else 1e-3).",
     ),
     bin_sigma: float = typer.Option(
-        None,
-        help="Soft bin targets: std in bins of a Gaussian around each action-token label (default: 0, the "
-        "paper's one-hot CE, for pretrained hub models; 16 for the tiny presets). 0 = one-hot.",
+        0.0,
+        help="Soft bin targets: std in bins of a Gaussian around each pose-token label (0 = the paper's one-hot "
+        "CE). 16 halved the tiny default's offline error but lowered closed-loop success; see the README.",
     ),
     warmup_ratio: float = typer.Option(0.03, help="Fraction of steps with linear warmup, then cosine decay."),
     weight_decay: float = typer.Option(0.0, help="AdamW weight decay (not on biases and norms)."),

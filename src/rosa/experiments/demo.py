@@ -134,6 +134,7 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
         f"{cfg.eval_repeats} repeat(s) on fixed evaluation seeds, at most 25 keyframe steps. The vision tower is "
         f"{'frozen' if cfg.freeze_vision else 'trained'}; the keyframes are Algorithm 1's"
         + (", with each gripper-only keyframe folded into the move before it." if cfg.fold_gripper else ".")
+        + _objective(runs["baseline"])
     )
     rep.text(
         f"Data: {nd.get('num_samples', '?')} action samples ({_by_task(nd)}) and a pool of "
@@ -199,6 +200,18 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
     rep.heading("Reproduce")
     rep.code(reproduce_command(cfg))
     rep.write(out)
+
+
+def _objective(run: Path) -> str:
+    """The training objective the run resolved (its train_config.json), as a sentence for the report."""
+    f = Path(run) / "train_config.json"
+    sigma = json.loads(f.read_text()).get("resolved", {}).get("bin_sigma") if f.is_file() else None
+    if sigma is None:
+        return ""
+    if not sigma:
+        return " The action tokens are learnt with one-hot cross-entropy (the paper's objective)."
+    return (f" The pose tokens are learnt with soft bin targets (a Gaussian of {sigma:g} bins, rosa.train.loss); "
+            "the gripper token with one-hot cross-entropy.")
 
 
 def _val_row(run: Path) -> list[str]:

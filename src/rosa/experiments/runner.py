@@ -207,6 +207,8 @@ class Workspace:
         cfg["data"] = [self._portable(x) for x in cfg["data"]]
         cfg["states"] = [self._portable(x) for x in cfg["states"]]
         cfg["init"] = self._init_key(cfg["init"]) if cfg["init"] else cfg["init"]
+        if not cfg["bin_sigma"]:  # the one-hot default, as before the field existed: recorded runs keep their names
+            del cfg["bin_sigma"]
         return self.root / "runs" / f"{arm.name}-{config_hash(cfg)}"
 
     def _init_key(self, init: str) -> str:

@@ -33,12 +33,6 @@ first. On VQA alone (cached tower tokens) the ``where`` answers were 8.8 px off 
 after the same 750 steps.
 """
 
-TINY_BIN_SIGMA = 16.0
-"""Default soft-bin-target width (in bins) for the tiny presets; hub-pretrained models keep the paper's one-hot CE.
-
-See :mod:`rosa.train.loss` for why, and the measurement that picked it.
-"""
-
 DEFAULT_STATE_RATIO = 0.25
 """state : action = 1 : 4 (paper Sec. 3.3)."""
 
@@ -71,9 +65,10 @@ class TrainConfig:
     # The vision tower's lr as a fraction of lr (LLaVA-OneVision style): a pretrained tower can adapt a little
     # (e.g. to see the gripper's fingers) without being overwritten by the first steps. 1.0: one lr for all.
     vision_lr_scale: float = 1.0
-    # Soft bin targets (rosa.train.loss): std in bins of a Gaussian around each action-token label. None: 0 (the
-    # paper's one-hot CE) for hub-pretrained models, TINY_BIN_SIGMA for the tiny presets.
-    bin_sigma: float | None = None
+    # Soft bin targets (rosa.train.loss): std in bins of a Gaussian around each pose-token label; 0 is the paper's
+    # one-hot CE. 16 halves the tiny default's offline position error but lowered its gripper accuracy and
+    # closed-loop success (README, "Soft bin targets"), so it is an option, not the default.
+    bin_sigma: float = 0.0
     warmup_ratio: float = 0.03  # LLaVA's fine-tuning recipe
     weight_decay: float = 0.0  # LLaVA's fine-tuning recipe
     adam_betas: tuple[float, float] = (0.9, 0.999)
@@ -127,12 +122,11 @@ class TrainConfig:
         ]
         if self.lr is not None:
             checks.append(("lr", self.lr > 0, "a number > 0"))
-        if self.bin_sigma is not None:
-            checks.append(("bin_sigma", self.bin_sigma >= 0, "a number >= 0 (bins; 0 = one-hot targets)"))
+        checks.append(("bin_sigma", self.bin_sigma >= 0, "a number >= 0 (bins; 0 = one-hot targets)"))
         if self.model == "imagebc":  # its CNN has no separate vision tower to freeze or slow down
             checks.append(("vision_lr_scale", self.vision_lr_scale == 1.0, "1.0 for model 'imagebc'"))
             checks.append(("extra", "freeze_vision" not in self.extra, "no freeze_vision for model 'imagebc'"))
-            checks.append(("bin_sigma", not self.bin_sigma, "None or 0 for model 'imagebc' (it emits no tokens)"))
+            checks.append(("bin_sigma", not self.bin_sigma, "0 for model 'imagebc' (it emits no tokens)"))
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"TrainConfig.{name}: expected {expected}, got {getattr(self, name)!r}")

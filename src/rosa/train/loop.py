@@ -105,8 +105,7 @@ def train(
     set_seed(cfg.seed)  # every rank builds identical weights
     model, processor, model_info = adapter.build(cfg, data)
     lr = _resolve_lr(cfg, model_info)
-    bin_sigma = _resolve_bin_sigma(cfg, model_info)
-    loss_of = adapter.loss_fn(processor, bin_sigma)
+    loss_of = adapter.loss_fn(processor, cfg.bin_sigma)
     optimizer = _optimizer(model, lr, cfg)
 
     world, rank = acc.num_processes, acc.process_index
@@ -127,7 +126,7 @@ def train(
         "config": cfg.to_dict(),
         "resolved": {
             "lr": lr,
-            "bin_sigma": bin_sigma,
+            "bin_sigma": cfg.bin_sigma,
             "mixed_precision": acc.mixed_precision,
             "distributed_type": str(acc.distributed_type),
             "num_processes": world,
@@ -292,16 +291,6 @@ def _resolve_lr(cfg: TrainConfig, model_info: dict[str, Any]) -> float:
     if model_info.get("pretrained_hub_weights"):
         return PAPER_LR
     return TINY_FINETUNE_LR if model_info.get("init") else TINY_RANDOM_INIT_LR
-
-
-def _resolve_bin_sigma(cfg: TrainConfig, model_info: dict[str, Any]) -> float:
-    from rosa.train.config import TINY_BIN_SIGMA
-
-    if cfg.bin_sigma is not None:
-        return float(cfg.bin_sigma)
-    if cfg.model == "imagebc" or model_info.get("pretrained_hub_weights"):
-        return 0.0
-    return TINY_BIN_SIGMA
 
 
 def _optimizer(model: torch.nn.Module, lr: float, cfg: TrainConfig) -> torch.optim.Optimizer:
