@@ -2,28 +2,30 @@
 soft bin targets.
 
 With ``sigma = 0`` this is exactly the paper's objective (one-hot next-token CE; LLaVA computes it from
-``labels``). With ``sigma > 0`` each action-bin label becomes a discretised Gaussian over the 256 bin tokens,
-centred on the true bin with a standard deviation of ``sigma`` bins (truncated at the ends and renormalised);
-The gripper token and ``<eos>`` keep one-hot targets. It is still the cross-entropy of the model's next-token distribution over the
-whole vocabulary, so mass outside the bin tokens is penalised as before. Why: one-hot CE over 256 bins treats a
+``labels``). With ``sigma > 0`` each of the 6 pose-token labels becomes a discretised Gaussian over the 256 bin
+tokens, centred on the true bin with a standard deviation of ``sigma`` bins (truncated at the ends and
+renormalised); the gripper token and ``<eos>`` keep one-hot targets. It is still the cross-entropy of the model's
+next-token distribution over the whole vocabulary, so mass outside the bin tokens is penalised as before. Why: one-hot CE over 256 bins treats a
 bin one step off like one 200 steps off, and on a few hundred keyframes it memorises the training bins instead
 of learning where things are. Measured on the pick_place learnability split (``benchmarks/learn.py``'s folded
 data: 565 training keyframes from 100 demos, 169 held-out keyframes from 30 others), with an MLP on the bundled
 VLM's frozen tower tokens plus a bag-of-words instruction, 4000 steps, seed 0, held-out mean / median position
-error (the prior: 12.5 cm):
+error (the prior: 12.5 cm; ``benchmarks/readout.py --sigmas 0,2,4,8,16,32``):
 
 ==================  =============
 MSE regression      3.31 / 2.10 cm
 one-hot CE          5.78 / 3.07
-sigma 2 bins        4.58 / 2.39
-sigma 4             3.91 / 1.89
-sigma 8             3.69 / 1.60
-sigma 16            2.99 / 1.38
-sigma 32            2.90 / 1.40
+sigma 2 bins        4.75 / 2.31
+sigma 4             4.09 / 1.88
+sigma 8             3.69 / 1.68
+sigma 16            2.86 / 1.43
+sigma 32            2.73 / 1.45
 ==================  =============
 
 The bins are per-dimension (the Bounds): on that data one bin is 0.9 / 1.3 / 0.65 mm in x / y / z, so 16 bins
-is 1-2 cm.
+is 1-2 cm. The VLA itself, trained on that split with sigma 16 (``benchmarks/learn.py --bin-sigma 16``), went
+from 7.01 to 4.56 cm, but its gripper accuracy fell (0.84 to 0.71) and so did its closed-loop success in
+``rosa demo``; hence the default stays 0 (README, "Soft bin targets").
 """
 
 from __future__ import annotations
