@@ -27,16 +27,20 @@ from torch import nn
 BINS = 256
 
 
-def tower_tokens(checkpoint: str, table) -> torch.Tensor:
+def tower_tokens(checkpoint: str, tables: list) -> list[torch.Tensor]:
+    """The frozen tower's output tokens for every image of each table (the checkpoint is loaded once)."""
     from transformers import LlavaForConditionalGeneration
 
     from rosa.model.processor import RosaProcessor
 
-    model = LlavaForConditionalGeneration.from_pretrained(checkpoint).eval()
+    tower = LlavaForConditionalGeneration.from_pretrained(checkpoint).eval().model.vision_tower
     proc = RosaProcessor.from_pretrained(checkpoint)
-    x = proc.preprocess_images(table.images.numpy())
-    with torch.no_grad():
-        return torch.cat([model.model.vision_tower(x[i : i + 64]).last_hidden_state for i in range(0, len(x), 64)])
+    out = []
+    for t in tables:
+        x = proc.preprocess_images(t.images.numpy())
+        with torch.no_grad():
+            out.append(torch.cat([tower(x[i : i + 64]).last_hidden_state for i in range(0, len(x), 64)]))
+    return out
 
 
 def bag_of_words(instructions: list[str], vocab: list[str]) -> torch.Tensor:
@@ -115,9 +119,9 @@ def main(argv: list[str] | None = None) -> None:
     tables = {k: load_table((getattr(args, k),)) for k in ("train", "test")}
     vocab = sorted({w for t in tables.values() for s in t.instructions for w in s.split()})
     data: dict = {}
-    for k, t in tables.items():
+    for (k, t), tokens in zip(tables.items(), tower_tokens(args.pretrained, list(tables.values())), strict=True):
         keep = ~t.is_state
-        toks = tower_tokens(args.pretrained, t)[torch.as_tensor(keep)]
+        toks = tokens[torch.as_tensor(keep)]
         words = bag_of_words([s for s, m in zip(t.instructions, keep, strict=True) if m], vocab)
         data[k] = (toks, words, torch.as_tensor(t.targets[keep, :3]))
     ytr, yte = data["train"][2], data["test"][2].numpy()
