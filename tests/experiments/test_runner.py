@@ -55,3 +55,25 @@ def test_a_new_bundled_vlm_gets_new_run_names(tmp_path, monkeypatch):
     # A checkpoint of the workspace is already keyed by its recipe through its directory name.
     own = ws.root / "pretrain" / "xs-abc" / "final"
     assert ws._init_key(str(own)) == "workspace:pretrain/xs-abc/final"
+
+
+def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkeypatch):
+    """Run names are config hashes, and measured outcomes are stored under them. The demo's 15-epoch arms
+    (gripper folded, bundled VLM, the README's *Results of the main job*) were recorded as these two names; a
+    new TrainConfig field at its old behaviour (``bin_sigma=0``) must not rename them."""
+    import rosa.data.episodes as episodes
+    import rosa.data.states as states_mod
+    from rosa.experiments.demo import DEFAULT_TASKS
+
+    def fake_collect(cfg, progress=True):
+        Path(cfg.out).mkdir(parents=True)
+        (Path(cfg.out) / "meta.json").write_text("{}")
+
+    monkeypatch.setattr(episodes, "collect_demos", fake_collect)
+    monkeypatch.setattr(states_mod, "collect_states", fake_collect)
+    demos = DemoSpec(DEFAULT_TASKS, 60, seed=0, image_size=96, fold_gripper=True)
+    st = StateSpec("relevant", 50, 8, tasks=DEFAULT_TASKS, seed=0, image_size=96)
+    common = dict(demos=demos, preset="xs", init="pretrained", epochs=15, seed=0, freeze_vision=True)
+    ws = Workspace(tmp_path / "work", workers=1, progress=False)
+    assert ws.run_dir(ArmSpec("baseline", **common)).name == "baseline-5bb70294ad"
+    assert ws.run_dir(ArmSpec("rosa", states=st, ratio=0.25, **common)).name == "rosa-fff387fa9c"
