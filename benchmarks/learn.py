@@ -135,6 +135,8 @@ def run_row(name: str, seed: int, args, lr: float | None = None) -> Path:
     tag = f"{name}-seed{seed}" + (f"-lr{lr:g}" if lr is not None else "")
     if args.bin_sigma and row["model"] == "rosa":
         tag += f"-sigma{args.bin_sigma:g}"
+    if args.token_noise and row["model"] == "rosa":
+        tag += f"-noise{args.token_noise:g}"
     cfg = TrainConfig(
         data=(args.train,),
         states=(args.states,) if row["states"] else (),
@@ -146,6 +148,7 @@ def run_row(name: str, seed: int, args, lr: float | None = None) -> Path:
         max_steps=args.steps,
         lr=lr if lr is not None else args.lr,
         bin_sigma=args.bin_sigma if row["model"] == "rosa" else 0.0,
+        token_noise=args.token_noise if row["model"] == "rosa" else 0.0,
         batch_size=args.batch_size,
         seed=seed,
         val_fraction=0.0,  # the held-out demos are the test set
@@ -176,6 +179,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--batch-size", type=int, default=16)
     ap.add_argument("--bin-sigma", type=float, default=0.0,
                     help="soft bin targets for the VLA rows, std in bins (0: one-hot, the trainer's default)")
+    ap.add_argument("--token-noise", type=float, default=0.0,
+                    help="noise (std, bins) on the teacher-forced pose tokens for the VLA rows (0: off)")
     ap.add_argument("--lr-sweep", default="", help="comma-separated lrs: train the xs row at each instead")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--progress", action="store_true")

@@ -6,7 +6,7 @@ import torch
 import rosa  # noqa: F401
 from rosa.model import build_vla, get_preset
 from rosa.train import TrainConfig
-from rosa.train.loss import answer_loss, soft_bin_targets
+from rosa.train.loss import answer_loss, jitter_pose_inputs, soft_bin_targets
 from rosa.train.models import ModelAdapter
 from tests.model.helpers import INSTRUCTIONS, bounds, rows
 
@@ -96,3 +96,45 @@ def test_the_gripper_token_keeps_a_one_hot_target():
     torch.testing.assert_close(d_hard, torch.tensor(0.0))
     # At a pose token (x, label bin 100) the same near miss is rewarded.
     assert loss(10 + 102, 0, 4.0) < loss(10 + 200, 0, 4.0) - 0.05
+
+
+def test_token_noise_moves_only_the_teacher_forced_pose_tokens():
+    ids = torch.arange(10, 266)
+    answer = [10 + b for b in (100, 110, 120, 130, 0, 255, 255)] + [3]  # 6 pose bins, gripper, <eos>
+    input_ids = torch.tensor([[5, 6, *answer]] * 64)
+    labels = torch.tensor([[-100, -100, *answer]] * 64)
+    gen = torch.Generator().manual_seed(0)
+    out = jitter_pose_inputs(input_ids, labels, ids, 8.0, gen)
+    assert torch.equal(out[:, :2], input_ids[:, :2])  # the prompt
+    assert torch.equal(out[:, 8:], input_ids[:, 8:])  # the gripper token and <eos>
+    moved = out[:, 2:8] - 10
+    assert ((moved >= 0) & (moved <= 255)).all()  # still bin tokens, clamped at both ends
+    assert (moved[:, :4] != input_ids[:, 2:6] - 10).float().mean() > 0.8
+    assert 4.0 < (moved[:, :4] - (input_ids[:, 2:6] - 10)).float().std() < 12.0
+    assert moved[:, 4].min() == 0 and moved[:, 5].max() == 255
+    assert torch.equal(labels[:, 2:], input_ids[:, 2:])  # labels are not touched
+    assert torch.equal(jitter_pose_inputs(input_ids, labels, ids, 1e-9, gen), input_ids)
+
+
+def test_the_adapter_feeds_noisy_pose_tokens_but_scores_the_true_labels():
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    batch = processor(rows(4))
+    clean = ModelAdapter().loss_fn(processor, 0.0)
+    noisy = ModelAdapter().loss_fn(processor, 0.0, token_noise=16.0)
+    with torch.no_grad():
+        ref = clean(model, batch)
+        torch.manual_seed(1)
+        a = noisy(model, batch)
+        torch.manual_seed(1)
+        b = noisy(model, batch)
+    assert not torch.allclose(a, ref)
+    torch.testing.assert_close(a, b)
+    # On the processor's real batches the moved tokens are the answers' 6 pose tokens, nowhere else.
+    ids = torch.as_tensor(processor.ids.actions)
+    moved = jitter_pose_inputs(batch["input_ids"], batch["labels"], ids, 1000.0) != batch["input_ids"]
+    answer = batch["labels"] != -100
+    assert not (moved & ~answer).any()
+    assert (moved.sum(1) >= 4).all() and (moved.sum(1) <= 6).all()  # the noise comes from torch's (checkpointed) RNG
+    with pytest.raises(ValueError, match="token_noise"):
+        TrainConfig(data=("d",), out="o", token_noise=-1.0)

@@ -62,6 +62,10 @@ def demo_cmd(
     ),
     image_size: int = typer.Option(None, "--image-size", help="Front camera size in px (default 96)."),
     ratio: float = typer.Option(None, "--ratio", help="ROSA's state:action ratio (default 0.25 = 1:4)."),
+    bin_sigma: float = typer.Option(None, "--bin-sigma", help="Soft pose-token targets, std in bins (rosa train)."),
+    token_noise: float = typer.Option(
+        None, "--token-noise", help="Noise on the teacher-forced pose tokens, std in bins (rosa train)."
+    ),
     state_scenes: int = typer.Option(None, help="Relevant scenes for robot-state data."),
     samples_per_scene: int = typer.Option(None, help="Robot-state samples per scene."),
     pretrain_scenes: int = typer.Option(None, help="Scenes for the VLM pretraining data."),
@@ -85,6 +89,7 @@ def demo_cmd(
         "pretrain_epochs": pretrain_epochs, "pretrain_tower_steps": pretrain_tower_steps,
         "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
         "image_size": image_size, "ratio": ratio, "fold_gripper": fold_gripper,
+        "bin_sigma": bin_sigma, "token_noise": token_noise,
     }
     defaults = {f.name: f.default for f in fields(DemoConfig)}
     kw = {k: (v if v is not None else defaults[k]) for k, v in given.items()}

@@ -42,6 +42,11 @@ def train_cmd(
         help="Soft bin targets: std in bins of a Gaussian around each pose-token label (0 = the paper's one-hot "
         "CE). 16 halved the tiny default's offline error but lowered closed-loop success; see the README.",
     ),
+    token_noise: float = typer.Option(
+        0.0,
+        help="Gaussian noise (std, bins) on the teacher-forced pose tokens while training, so that later tokens "
+        "(the gripper) read the image, not the exact pose tokens (0 = off).",
+    ),
     warmup_ratio: float = typer.Option(0.03, help="Fraction of steps with linear warmup, then cosine decay."),
     weight_decay: float = typer.Option(0.0, help="AdamW weight decay (not on biases and norms)."),
     batch_size: int = typer.Option(16, help="Per-process batch size."),
@@ -73,6 +78,7 @@ def train_cmd(
             max_steps=steps,
             lr=lr,
             bin_sigma=bin_sigma,
+            token_noise=token_noise,
             warmup_ratio=warmup_ratio,
             weight_decay=weight_decay,
             batch_size=batch_size,

@@ -45,6 +45,9 @@ class DemoConfig:
     freeze_vision: bool = True
     # Gripper-only keyframes folded into the move before them (rosa.data.episodes): measured better (README).
     fold_gripper: bool = True
+    # The training objective of both arms (TrainConfig.bin_sigma / token_noise; README, "Soft bin targets").
+    bin_sigma: float = 0.0
+    token_noise: float = 0.0
     seed: int = 0
     eval_episodes: int = 25
     eval_repeats: int = 1
@@ -68,7 +71,8 @@ def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
         "relevant", cfg.state_scenes, cfg.samples_per_scene, tasks=cfg.tasks, seed=cfg.seed, image_size=cfg.image_size
     )
     common = dict(
-        demos=demos, preset=cfg.preset, init=cfg.init, epochs=cfg.epochs, seed=cfg.seed, freeze_vision=cfg.freeze_vision
+        demos=demos, preset=cfg.preset, init=cfg.init, epochs=cfg.epochs, seed=cfg.seed, freeze_vision=cfg.freeze_vision,
+        bin_sigma=cfg.bin_sigma, token_noise=cfg.token_noise,
     )
     return ArmSpec("baseline", **common), ArmSpec("rosa", states=states, ratio=cfg.ratio, **common)
 
@@ -205,13 +209,18 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
 def _objective(run: Path) -> str:
     """The training objective the run resolved (its train_config.json), as a sentence for the report."""
     f = Path(run) / "train_config.json"
-    sigma = json.loads(f.read_text()).get("resolved", {}).get("bin_sigma") if f.is_file() else None
+    resolved = json.loads(f.read_text()).get("resolved", {}) if f.is_file() else {}
+    sigma, noise = resolved.get("bin_sigma"), resolved.get("token_noise") or 0.0
     if sigma is None:
         return ""
     if not sigma:
-        return " The action tokens are learnt with one-hot cross-entropy (the paper's objective)."
-    return (f" The pose tokens are learnt with soft bin targets (a Gaussian of {sigma:g} bins, rosa.train.loss); "
-            "the gripper token with one-hot cross-entropy.")
+        text = " The action tokens are learnt with one-hot cross-entropy (the paper's objective)."
+    else:
+        text = (f" The pose tokens are learnt with soft bin targets (a Gaussian of {sigma:g} bins, rosa.train.loss); "
+                "the gripper token with one-hot cross-entropy.")
+    if noise:
+        text += f" The pose tokens the LM reads in training carry Gaussian noise of {noise:g} bins."
+    return text
 
 
 def _val_row(run: Path) -> list[str]:

@@ -70,6 +70,8 @@ class ArmSpec:
     # frozen).
     # Random-init arms always train their tower.
     freeze_vision: bool = True
+    bin_sigma: float = 0.0  # TrainConfig.bin_sigma (soft pose-token targets; 0 = the paper's one-hot CE)
+    token_noise: float = 0.0  # TrainConfig.token_noise (noise on the teacher-forced pose tokens; 0 = off)
 
 
 @dataclass(frozen=True)
@@ -189,7 +191,7 @@ class Workspace:
             data=(str(demos),), out="", states=tuple(str(s) for s in states), ratio=arm.ratio,
             preset="imagebc" if arm.model == "imagebc" else arm.preset, model=arm.model, init=init,
             epochs=arm.epochs, max_steps=arm.max_steps, lr=arm.lr, batch_size=arm.batch_size, seed=arm.seed,
-            progress=self.progress,
+            progress=self.progress, bin_sigma=arm.bin_sigma, token_noise=arm.token_noise,
             extra={"freeze_vision": True} if arm.freeze_vision and init is not None and arm.model == "rosa" else {},
         )
 
@@ -207,8 +209,9 @@ class Workspace:
         cfg["data"] = [self._portable(x) for x in cfg["data"]]
         cfg["states"] = [self._portable(x) for x in cfg["states"]]
         cfg["init"] = self._init_key(cfg["init"]) if cfg["init"] else cfg["init"]
-        if not cfg["bin_sigma"]:  # the one-hot default, as before the field existed: recorded runs keep their names
-            del cfg["bin_sigma"]
+        for added in ("bin_sigma", "token_noise"):  # off, as before these fields existed: recorded runs keep their names
+            if not cfg[added]:
+                del cfg[added]
         return self.root / "runs" / f"{arm.name}-{config_hash(cfg)}"
 
     def _init_key(self, init: str) -> str:

@@ -554,8 +554,9 @@ class _VQAAdapter:
 
         save_model(model, collator.processor, path, extra=extra)
 
-    def loss_fn(self, collator, bin_sigma: float):
-        # The VQA answers (words, and *where* bins) keep one-hot CE: the bundled VLM's recipe was measured so.
+    def loss_fn(self, collator, bin_sigma: float, token_noise: float = 0.0):
+        # The VQA answers (words, and *where* bins) keep one-hot CE and clean inputs: the bundled VLM's recipe was
+        # measured so.
         return lambda model, batch: model(**batch).loss
 
     def accumulate(self, acc, collator, outputs, batch, targets, keep, **_) -> None:

@@ -69,6 +69,9 @@ class TrainConfig:
     # one-hot CE. 16 halves the tiny default's offline position error but lowered its gripper accuracy and
     # closed-loop success (README, "Soft bin targets"), so it is an option, not the default.
     bin_sigma: float = 0.0
+    # Gaussian noise (std, bins) on the teacher-forced pose tokens the LM reads while training (labels unchanged;
+    # rosa.train.loss.jitter_pose_inputs): without it the gripper token is read off the exact pose tokens. 0: off.
+    token_noise: float = 0.0
     warmup_ratio: float = 0.03  # LLaVA's fine-tuning recipe
     weight_decay: float = 0.0  # LLaVA's fine-tuning recipe
     adam_betas: tuple[float, float] = (0.9, 0.999)
@@ -123,10 +126,12 @@ class TrainConfig:
         if self.lr is not None:
             checks.append(("lr", self.lr > 0, "a number > 0"))
         checks.append(("bin_sigma", self.bin_sigma >= 0, "a number >= 0 (bins; 0 = one-hot targets)"))
+        checks.append(("token_noise", self.token_noise >= 0, "a number >= 0 (bins; 0 = off)"))
         if self.model == "imagebc":  # its CNN has no separate vision tower to freeze or slow down
             checks.append(("vision_lr_scale", self.vision_lr_scale == 1.0, "1.0 for model 'imagebc'"))
             checks.append(("extra", "freeze_vision" not in self.extra, "no freeze_vision for model 'imagebc'"))
             checks.append(("bin_sigma", not self.bin_sigma, "0 for model 'imagebc' (it emits no tokens)"))
+            checks.append(("token_noise", not self.token_noise, "0 for model 'imagebc' (it reads no tokens)"))
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"TrainConfig.{name}: expected {expected}, got {getattr(self, name)!r}")

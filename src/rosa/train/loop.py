@@ -105,7 +105,7 @@ def train(
     set_seed(cfg.seed)  # every rank builds identical weights
     model, processor, model_info = adapter.build(cfg, data)
     lr = _resolve_lr(cfg, model_info)
-    loss_of = adapter.loss_fn(processor, cfg.bin_sigma)
+    loss_of = adapter.loss_fn(processor, cfg.bin_sigma, cfg.token_noise)
     optimizer = _optimizer(model, lr, cfg)
 
     world, rank = acc.num_processes, acc.process_index
@@ -127,6 +127,7 @@ def train(
         "resolved": {
             "lr": lr,
             "bin_sigma": cfg.bin_sigma,
+            "token_noise": cfg.token_noise,
             "mixed_precision": acc.mixed_precision,
             "distributed_type": str(acc.distributed_type),
             "num_processes": world,

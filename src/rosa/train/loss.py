@@ -45,6 +45,35 @@ def soft_bin_targets(bins: torch.Tensor, num_bins: int, sigma: float) -> torch.T
     return torch.softmax(logq, dim=-1)
 
 
+def pose_positions(labels: torch.Tensor, action_ids: torch.Tensor) -> torch.Tensor:
+    """``(B, T)`` bool: where ``labels`` (unshifted, ``-100`` = not supervised) hold one of an answer's first 6 bin
+    tokens, the pose tokens (the 7th bin token is the gripper)."""
+    is_bin = torch.isin(labels, action_ids.to(labels.device)) & (labels != IGNORE)
+    return is_bin & (is_bin.cumsum(1) <= GRIPPER_DIM)
+
+
+def jitter_pose_inputs(
+    input_ids: torch.Tensor, labels: torch.Tensor, action_ids: torch.Tensor, std: float, generator: torch.Generator | None = None
+) -> torch.Tensor:
+    """A copy of ``input_ids`` whose teacher-forced pose tokens are moved by Gaussian noise of ``std`` bins
+    (rounded, clamped to the bin range); the labels are not touched.
+
+    Why: fed the true pose tokens, the tiny VLA reads the gripper token off their exact values instead of off
+    the image. On the demo's 3 tasks (100 demos each, one-hot CE; 247 held-out keyframes) its gripper accuracy
+    was 0.98 given the true 6 pose bins, 0.93 given its own greedy ones and 0.82 given the true bins moved by
+    up to 8. Any drift in its own pose tokens (soft targets make them drift more) then breaks the gripper.
+    Noisy inputs in training make every later token rely on the image instead.
+    """
+    ids = action_ids.to(input_ids.device)
+    pose = pose_positions(labels, ids)  # labels are aligned with input_ids: the token itself sits there
+    out = input_ids.clone()
+    bins = torch.searchsorted(ids, input_ids[pose])
+    noise = torch.randn(bins.shape, generator=generator, device=bins.device) * std
+    moved = (bins + noise.round().long()).clamp(0, len(ids) - 1)
+    out[pose] = ids[moved]
+    return out
+
+
 def answer_loss(logits: torch.Tensor, labels: torch.Tensor, action_ids: torch.Tensor, sigma: float) -> torch.Tensor:
     """Mean next-token CE over the supervised positions (``labels != -100``), as LLaVA's own loss averages it.
 
@@ -59,8 +88,7 @@ def answer_loss(logits: torch.Tensor, labels: torch.Tensor, action_ids: torch.Te
     if sigma <= 0:
         return F.nll_loss(lg[sup].float().log_softmax(-1), lb[sup])
     ids = action_ids.to(lb.device)
-    is_bin = torch.isin(lb, ids) & sup
-    pose = is_bin & (is_bin.cumsum(1) <= GRIPPER_DIM)  # the first 6 bin tokens of each answer
+    pose = pose_positions(lb, ids)
     rows = lg[sup].float().log_softmax(-1)  # (N, V)
     target = lb[sup]
     smooth = pose[sup]

@@ -93,20 +93,28 @@ class ModelAdapter:
             {"preset": mc.get("name"), "init": str(path), "pretrained_hub_weights": pretrained},
         )
 
-    def loss_fn(self, processor: Any, bin_sigma: float) -> Callable[[torch.nn.Module, dict], torch.Tensor]:
+    def loss_fn(
+        self, processor: Any, bin_sigma: float, token_noise: float = 0.0
+    ) -> Callable[[torch.nn.Module, dict], torch.Tensor]:
         """The training loss of one batch. One-hot targets use LLaVA's own loss from ``labels`` (the paper's
-        objective, unchanged); soft bin targets are computed here from the logits (:mod:`rosa.train.loss`)."""
-        if bin_sigma <= 0:
-            return lambda model, batch: model(**batch).loss
-        from rosa.train.loss import answer_loss
+        objective, unchanged); soft bin targets are computed here from the logits (:mod:`rosa.train.loss`).
+        ``token_noise > 0`` moves the teacher-forced pose tokens of each answer by that many bins (std) before the
+        forward pass (:func:`rosa.train.loss.jitter_pose_inputs`); the labels stay. The noise draws on torch's
+        global RNG, whose state the trainer's resumable checkpoints carry."""
+        from rosa.train.loss import answer_loss, jitter_pose_inputs
 
         action_ids = torch.as_tensor(_action_ids(processor))
 
-        def soft(model: torch.nn.Module, batch: dict) -> torch.Tensor:
+        def loss(model: torch.nn.Module, batch: dict) -> torch.Tensor:
+            if token_noise > 0:
+                batch = dict(batch)
+                batch["input_ids"] = jitter_pose_inputs(batch["input_ids"], batch["labels"], action_ids, token_noise)
+            if bin_sigma <= 0:
+                return model(**batch).loss
             out = model(**{k: v for k, v in batch.items() if k != "labels"})
             return answer_loss(out.logits, batch["labels"], action_ids, bin_sigma)
 
-        return soft
+        return loss
 
     def save(
         self, model: torch.nn.Module, processor: Any, path: Path, extra: dict[str, Any], state_dict=None
@@ -185,7 +193,9 @@ class ImageBCAdapter(ModelAdapter):
 
     arch = "imagebc"
 
-    def loss_fn(self, processor: Any, bin_sigma: float) -> Callable[[torch.nn.Module, dict], torch.Tensor]:
+    def loss_fn(
+        self, processor: Any, bin_sigma: float, token_noise: float = 0.0
+    ) -> Callable[[torch.nn.Module, dict], torch.Tensor]:
         return lambda model, batch: model(**batch).loss  # MSE + BCE on its own regression output
 
     def accumulate(
