@@ -73,6 +73,39 @@ def test_constrained_kv_decoding_equals_masked_greedy_reference(lean):
     np.testing.assert_array_equal(got, ref)
 
 
+@pytest.mark.parametrize("lean", [True, False])
+def test_answer_distribution_follows_the_greedy_path_or_the_fed_tokens(lean):
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    perturb(model, std=0.3)
+    model.eval()
+    policy = VLAPolicy(model, processor, lean=lean)
+    rs = rows(4)
+    images, instructions = [r["image"] for r in rs], [r["instruction"] for r in rs]
+    greedy = policy.predict_bins(images, instructions)
+    bins, probs = policy.answer_distribution(images, instructions)
+    np.testing.assert_array_equal(bins, greedy)
+    assert probs.shape == (4, 7, processor.bins)
+    np.testing.assert_allclose(probs.sum(-1), 1.0, atol=1e-5)
+    np.testing.assert_array_equal(probs.argmax(-1), greedy)
+    # Feeding the greedy tokens is the greedy path; feeding others changes every position after the first.
+    _, same = policy.answer_distribution(images, instructions, fed_bins=greedy)
+    np.testing.assert_allclose(same, probs, atol=1e-6)
+    other = (greedy + 97) % processor.bins
+    _, fed = policy.answer_distribution(images, instructions, fed_bins=other)
+    np.testing.assert_allclose(fed[:, 0], probs[:, 0], atol=1e-6)
+    assert np.abs(fed[:, 1:] - probs[:, 1:]).max() > 1e-3
+    # ...and matches the cache-free reference given the same tokens.
+    aid = torch.as_tensor(processor.ids.actions)
+    b = processor.encode_prompts(images[:1], instructions[:1])
+    ids = torch.cat([b["input_ids"], aid[torch.as_tensor(other[:1, :6])]], dim=1)
+    with torch.no_grad():
+        last = model(input_ids=ids, pixel_values=b["pixel_values"]).logits[0, -1, aid]
+    np.testing.assert_allclose(fed[0, 6], torch.softmax(last, -1).numpy(), atol=1e-5)
+    with pytest.raises(ValueError, match="fed_bins"):
+        policy.answer_distribution(images, instructions, fed_bins=greedy[:2])
+
+
 def test_policy_sees_weights_updated_in_place(vla):
     torch.manual_seed(1)
     model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)

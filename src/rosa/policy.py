@@ -259,9 +259,22 @@ class VLAPolicy:
     def predict_bins(self, images: Sequence[Any], instructions: Sequence[str]) -> np.ndarray:
         """``(B, 7)`` int64 action bins by constrained greedy decoding with a KV cache."""
         with _evaluating(self.model), torch.inference_mode():
-            return self._decode(images, instructions)
+            return self._decode(images, instructions)[0]
 
-    def _decode(self, images: Sequence[Any], instructions: Sequence[str]) -> np.ndarray:
+    def answer_distribution(
+        self, images: Sequence[Any], instructions: Sequence[str], fed_bins: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(bins (B, 7), probabilities (B, 7, num_bins))``: the model's distribution over the bins at each of the
+        7 answer positions, given its own greedy tokens so far (``fed_bins=None``, exactly what :meth:`predict`
+        decodes) or given the tokens ``fed_bins (B, 7)`` instead (the first 6 are fed; e.g. the true bins, to see
+        how much a later token leans on the earlier ones). ``bins`` are the argmaxes."""
+        with _evaluating(self.model), torch.inference_mode():
+            return self._decode(images, instructions, fed_bins=fed_bins, keep_probs=True)
+
+    def _decode(
+        self, images: Sequence[Any], instructions: Sequence[str], fed_bins: np.ndarray | None = None,
+        keep_probs: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         batch = {k: v.to(self.device) for k, v in self.processor.encode_prompts(images, instructions).items()}
         dtype = next(self.model.parameters()).dtype
         batch["pixel_values"] = batch["pixel_values"].to(dtype)
@@ -272,14 +285,21 @@ class VLAPolicy:
         mask, pos = batch["attention_mask"], batch["position_ids"][:, -1:]
         n = mask.shape[0]
         bins = torch.empty((n, POSE_DIM), dtype=torch.long, device=self.device)
+        fed = None if fed_bins is None else torch.as_tensor(np.asarray(fed_bins), dtype=torch.long, device=self.device)
+        if fed is not None and tuple(fed.shape) != (n, POSE_DIM):
+            raise ValueError(f"answer_distribution: fed_bins must be ({n}, {POSE_DIM}), got {tuple(fed.shape)}")
+        probs = []
         ones = torch.ones((n, 1), dtype=mask.dtype, device=self.device)
         lean = None if self._lean_weights is None else _LeanSteps(self._lean_weights, cache, mask, POSE_DIM - 1)
         for step in range(POSE_DIM):
             logits = torch.nn.functional.linear(h, w, bias)
             bins[:, step] = logits.argmax(-1)
+            if keep_probs:
+                probs.append(torch.softmax(logits.float(), -1))
             if step == POSE_DIM - 1:
                 break
-            token, pos = self.action_ids[bins[:, step]], pos + 1
+            token = self.action_ids[bins[:, step] if fed is None else fed[:, step]]
+            pos = pos + 1
             if lean is not None:
                 h = lean(token, pos)
                 continue
@@ -288,7 +308,7 @@ class VLAPolicy:
                 input_ids=token.unsqueeze(1), attention_mask=mask, position_ids=pos, cache=cache, use_cache=True
             )
             cache, h = out.cache, out.last_hidden_state[:, -1]
-        return bins.cpu().numpy()
+        return bins.cpu().numpy(), (torch.stack(probs, 1).cpu().numpy() if keep_probs else None)
 
     def predict(self, image: Any, instruction: str | Sequence[str]) -> np.ndarray:
         """float32 ``(7,)`` for one image + instruction, ``(B, 7)`` for lists of them."""
