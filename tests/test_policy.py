@@ -56,8 +56,8 @@ def test_random_weights_give_valid_actions_single_and_batched(vla):
     np.testing.assert_array_equal(batch[0], a)
 
 
-@pytest.mark.parametrize("lean", [True, False])
-def test_constrained_kv_decoding_equals_masked_greedy_reference(lean):
+def _perturbed(lean: bool):
+    """A VLA with non-trivial weights, its policy, and 4 prompts of different lengths (a left-padded batch)."""
     torch.manual_seed(0)
     model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
     perturb(model, std=0.3)
@@ -65,8 +65,12 @@ def test_constrained_kv_decoding_equals_masked_greedy_reference(lean):
     policy = VLAPolicy(model, processor, lean=lean)
     assert policy.lean is lean
     rs = rows(4)
-    # Different instruction lengths, so the batch is left-padded.
-    images, instructions = [r["image"] for r in rs], [r["instruction"] for r in rs]
+    return model, processor, policy, [r["image"] for r in rs], [r["instruction"] for r in rs]
+
+
+@pytest.mark.parametrize("lean", [True, False])
+def test_constrained_kv_decoding_equals_masked_greedy_reference(lean):
+    model, processor, policy, images, instructions = _perturbed(lean)
     got = policy.predict_bins(images, instructions)
     ref = _reference_bins(model, processor, images, instructions)
     assert len({tuple(r) for r in ref}) > 1 and len(set(ref.ravel())) > 3  # the check is not vacuous
@@ -75,13 +79,7 @@ def test_constrained_kv_decoding_equals_masked_greedy_reference(lean):
 
 @pytest.mark.parametrize("lean", [True, False])
 def test_answer_distribution_follows_the_greedy_path_or_the_fed_tokens(lean):
-    torch.manual_seed(0)
-    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
-    perturb(model, std=0.3)
-    model.eval()
-    policy = VLAPolicy(model, processor, lean=lean)
-    rs = rows(4)
-    images, instructions = [r["image"] for r in rs], [r["instruction"] for r in rs]
+    model, processor, policy, images, instructions = _perturbed(lean)
     greedy = policy.predict_bins(images, instructions)
     bins, probs = policy.answer_distribution(images, instructions)
     np.testing.assert_array_equal(bins, greedy)
