@@ -66,8 +66,9 @@ class TrainConfig:
     # (e.g. to see the gripper's fingers) without being overwritten by the first steps. 1.0: one lr for all.
     vision_lr_scale: float = 1.0
     # Soft bin targets (rosa.train.loss): std in bins of a Gaussian around each pose-token label; 0 is the paper's
-    # one-hot CE. 16 halves the tiny default's offline position error but lowered its gripper accuracy and
-    # closed-loop success (README, "Soft bin targets"), so it is an option, not the default.
+    # one-hot CE. 16 halves the tiny default's offline position error but alone lowered its gripper accuracy and
+    # closed-loop success; with token_noise 8 the gripper recovers and the demo gained 3.3 points, under the 4 the
+    # rule asked for (README, "Soft bin targets"), so both are options, not the default.
     bin_sigma: float = 0.0
     # Gaussian noise (std, bins) on the teacher-forced pose tokens the LM reads while training (labels unchanged;
     # rosa.train.loss.jitter_pose_inputs): without it the gripper token is read off the exact pose tokens. 0: off.

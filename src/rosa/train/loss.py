@@ -25,7 +25,9 @@ sigma 32            2.73 / 1.45
 The bins are per-dimension (the Bounds): on that data one bin is 0.9 / 1.3 / 0.65 mm in x / y / z, so 16 bins
 is 1-2 cm. The VLA itself, trained on that split with sigma 16 (``benchmarks/learn.py --bin-sigma 16``), went
 from 7.01 to 4.56 cm, but its gripper accuracy fell (0.84 to 0.71) and so did its closed-loop success in
-``rosa demo``; hence the default stays 0 (README, "Soft bin targets").
+``rosa demo``. The gripper was being read off the exact teacher-forced pose tokens; noise on those inputs
+(:func:`jitter_pose_inputs`, ``token_noise``) removes that, and with it soft targets gained in closed loop too, by
+less than the switch rule asked for; hence the default stays 0 (README, "Soft bin targets").
 """
 
 from __future__ import annotations
