@@ -167,6 +167,25 @@ def test_finished_run_is_not_retrained_and_other_config_is_refused(trained_run, 
         train(_cfg(datasets_dir, trained_run, epochs=4))
 
 
+def test_a_run_from_before_a_config_field_existed_is_still_the_same_run(tmp_path):
+    """A run started before ``token_noise`` and ``bin_sigma`` existed has neither in its train_config.json; it
+    used their defaults, so it resumes (or is reused) under the same config, and only a real change is refused."""
+    import dataclasses
+    import json
+
+    from rosa.train.loop import CONFIG_FILE, _prepare_run_dir
+
+    run = tmp_path / "run"
+    run.mkdir()
+    cfg = TrainConfig(data=("d",), out=str(run))
+    old = cfg.to_dict()
+    del old["token_noise"], old["bin_sigma"]
+    (run / CONFIG_FILE).write_text(json.dumps({"config": old}))
+    _prepare_run_dir(run, cfg, overwrite=False)
+    with pytest.raises(ValueError, match=r"different config \(differs in \['token_noise'\]\)"):
+        _prepare_run_dir(run, dataclasses.replace(cfg, token_noise=8.0), overwrite=False)
+
+
 # --------------------------------------------------------------------------- exact resume after a kill
 def _cli(args: list[str], env_extra: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     env = dict(os.environ, OMP_NUM_THREADS="1", **(env_extra or {}))

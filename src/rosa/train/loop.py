@@ -237,7 +237,16 @@ def train(
 
 
 def _comparable(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in d.items() if k not in _VOLATILE}
+    """The config fields that decide a run. A field missing from a run started before it existed counts as its
+    default (what that run used), so such a run still resumes."""
+    import dataclasses
+
+    defaults = {
+        f.name: json.loads(json.dumps(f.default))
+        for f in dataclasses.fields(TrainConfig)
+        if f.default is not dataclasses.MISSING
+    }
+    return {k: v for k, v in {**defaults, **d}.items() if k not in _VOLATILE}
 
 
 def _prepare_run_dir(run: Path, cfg: TrainConfig, overwrite: bool, foreign_ok: tuple[str, ...] = ()) -> None:
