@@ -53,8 +53,8 @@ def main(argv: list[str] | None = None) -> None:
             out_p.append(p)
         return np.concatenate(out_b), np.concatenate(out_p)
 
-    def gripper_acc(bins: np.ndarray) -> float:
-        return float(((bins[:, 6] >= nb / 2).astype(np.float32) == targets[:, 6]).mean())
+    def gripper_acc(bins: np.ndarray) -> float:  # the tokenizer's own open/closed rule
+        return float((tok.decode(bins)[:, 6] == targets[:, 6]).mean())
 
     rng = np.random.default_rng(args.seed)
     greedy, probs = run(None)
@@ -72,12 +72,13 @@ def main(argv: list[str] | None = None) -> None:
 
     lo, hi = tok.bounds.low_array[:3], tok.bounds.high_array[:3]
 
-    def err(bins_f: np.ndarray) -> np.ndarray:
+    def err(bins_f: np.ndarray) -> np.ndarray:  # fractional bins, which ActionTokenizer.decode refuses
         xyz = lo + bins_f[:, :3] / (nb - 1) * (hi - lo)
         return np.linalg.norm(xyz - targets[:, :3], axis=1) * 100
 
     grid = np.arange(nb)
-    reads = {"argmax": err(greedy[:, :3].astype(np.float64))}
+    argmax_xyz = tok.decode(greedy)[:, :3]  # what the policy outputs
+    reads = {"argmax": np.linalg.norm(argmax_xyz - targets[:, :3], axis=1) * 100}
     for w in (8, 32, nb):
         win = np.abs(grid[None, None, :] - greedy[:, :3, None]) <= w
         p = probs[:, :3] * win

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import logging
 import math
@@ -239,8 +240,6 @@ def train(
 def _comparable(d: dict[str, Any]) -> dict[str, Any]:
     """The config fields that decide a run. A field missing from a run started before it existed counts as its
     default (what that run used), so such a run still resumes."""
-    import dataclasses
-
     defaults = {
         f.name: json.loads(json.dumps(f.default))
         for f in dataclasses.fields(TrainConfig)
