@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from rosa.experiments.runner import ArmSpec, DemoSpec, StateSpec, Workspace
@@ -73,7 +74,18 @@ def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkey
     monkeypatch.setattr(states_mod, "collect_states", fake_collect)
     demos = DemoSpec(DEFAULT_TASKS, 60, seed=0, image_size=96, fold_gripper=True)
     st = StateSpec("relevant", 50, 8, tasks=DEFAULT_TASKS, seed=0, image_size=96)
-    common = dict(demos=demos, preset="xs", init="pretrained", epochs=15, seed=0, freeze_vision=True)
+    # The VLM bundled then (fruit-and-container scenes only), at the package path the run key names.
+    import rosa
+
+    pkg = tmp_path / "pkg"
+    vlm = pkg / "model" / "bundled" / "xs" / "final"
+    vlm.mkdir(parents=True)
+    monkeypatch.setattr(rosa, "__file__", str(pkg / "__init__.py"))
+    recipe = {"preset": "xs", "scenes": 1000, "epochs": 8, "max_steps": 0, "lr": 0.0003, "batch_size": 32,
+              "seed": 300000000, "val_fraction": 0.05, "tower_steps": 1500, "tower_lr": 0.001,
+              "tower_batch_size": 32, "arm_fraction": 0.5}
+    (vlm.parent / "recipe.json").write_text(json.dumps({"recipe": recipe}))
+    common = dict(demos=demos, preset="xs", init=str(vlm), epochs=15, seed=0, freeze_vision=True)
     ws = Workspace(tmp_path / "work", workers=1, progress=False)
     assert ws.run_dir(ArmSpec("baseline", **common)).name == "baseline-5bb70294ad"
     assert ws.run_dir(ArmSpec("rosa", states=st, ratio=0.25, **common)).name == "rosa-fff387fa9c"

@@ -29,6 +29,40 @@ def test_scene_questions_are_deterministic_and_hold_no_robot_state():
     assert [q["answer"] for q in c] != [q["answer"] for q in a]
 
 
+def test_scenes_without_free_objects_ask_about_what_a_policy_must_see_in_the_instructions_words():
+    """slide_block's coloured targets are mocap tiles and open_drawer's drawers hang on slide joints: neither is a
+    free body, and a VLM captioning free bodies only never localised them."""
+    from rosa.model.pretrain import where_question
+    from rosa.sim import make_env
+
+    qs = scene_questions("slide_block", 7, 96)
+    where = {q["question"]: q["answer"] for q in qs if q["kind"] == "where"}
+    env = make_env("slide_block", image_size=96)
+    try:
+        env.reset(seed=7)
+        for colour in ("red", "green", "blue", "yellow"):
+            assert env.task.object_word(f"target_{colour}") == f"{colour} target"
+            uv = env.project(np.asarray(env.sim.body_pos(f"target_{colour}"), dtype=np.float64)[None])[0]
+            assert where[where_question(f"{colour} target")] == f"<act_{int(uv[0] / 96 * 256)}><act_{int(uv[1] / 96 * 256)}>"
+    finally:
+        env.close()
+    assert where_question("block") in where and not any("_" in q for q in where)
+    drawers = {q["question"] for q in scene_questions("open_drawer", 7, 96) if q["kind"] == "where"}
+    assert {where_question(f"{d} drawer") for d in ("top", "middle", "bottom")} <= drawers
+
+
+def test_the_task_list_is_part_of_the_recipe_and_old_recipes_keep_their_key():
+    from rosa.model.pretrain import LEGACY_VQA_TASKS, VQA_TASKS, recipe_of
+
+    assert set(VQA_TASKS) >= {"pick_place", "slide_block", "open_drawer"}
+    new = recipe_of(PretrainConfig(out="x"))
+    assert new["tasks"] == list(VQA_TASKS)
+    old = recipe_of(PretrainConfig(out="x", tasks=LEGACY_VQA_TASKS))
+    assert "tasks" not in old and {k: v for k, v in new.items() if k != "tasks"} == old
+    plan = PretrainConfig(out="x", tasks=["slide_block"]).data_plan(96)
+    assert plan["tasks"] == ["slide_block"]
+
+
 def test_posed_arm_scenes_ask_where_the_gripper_is_in_the_image():
     from rosa.model.pretrain import GRIPPER, _arm_posed, where_question
 
@@ -179,7 +213,23 @@ def test_bundled_vlm_is_the_one_the_default_demo_asks_for(tmp_path):
 
 
 @pytest.mark.parametrize("field,value", [("scenes", 0), ("epochs", 0), ("lr", 0.0), ("tower_steps", -1),
-                                         ("arm_fraction", 1.5)])
+                                         ("arm_fraction", 1.5), ("tasks", ()), ("tasks", ("pick_place", "fly"))])
 def test_bad_pretrain_config_is_refused_by_name(field, value):
     with pytest.raises(ValueError, match=f"PretrainConfig.{field}"):
         PretrainConfig(out="x", **{field: value})
+
+
+def test_rosa_pretrain_takes_a_task_list_and_names_a_bad_one(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    import rosa.model.pretrain as pre
+    from rosa.cli.app import app
+
+    seen = []
+    monkeypatch.setattr(pre, "pretrain", lambda cfg: seen.append(cfg) or tmp_path / "final")
+    r = CliRunner().invoke(app, ["pretrain", "--out", str(tmp_path), "--tasks", "slide_block, open_drawer"])
+    assert r.exit_code == 0, r.output
+    assert seen[0].tasks == ("slide_block", "open_drawer")
+    r = CliRunner().invoke(app, ["pretrain", "--out", str(tmp_path), "--tasks", "pick_place,fly"])
+    assert r.exit_code != 0 and "PretrainConfig.tasks" in r.output and "fly" in r.output
+    assert len(seen) == 1

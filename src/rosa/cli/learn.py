@@ -110,6 +110,9 @@ def pretrain_cmd(
     arm_fraction: float | None = typer.Option(
         None, help="Share of scenes with the arm at a random pose and a 'where is the gripper' question (default: 0.5)."
     ),
+    tasks: str | None = typer.Option(
+        None, help="Comma-separated simulator tasks whose scenes are captioned (default: every benchmark task)."
+    ),
     seed: int = typer.Option(0, help="Seed of the scene generation and of training."),
     workers: int = typer.Option(1, help="Processes rendering scenes."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
@@ -119,7 +122,8 @@ def pretrain_cmd(
 
     try:
         given = dict(
-            scenes=scenes, epochs=epochs, lr=lr, batch_size=batch_size, tower_steps=tower_steps, arm_fraction=arm_fraction
+            scenes=scenes, epochs=epochs, lr=lr, batch_size=batch_size, tower_steps=tower_steps, arm_fraction=arm_fraction,
+            tasks=None if tasks is None else tuple(t.strip() for t in tasks.split(",") if t.strip()),
         )
         cfg = PretrainConfig(
             out=str(out), preset=preset, max_steps=steps, seed=seed, workers=workers, progress=progress,

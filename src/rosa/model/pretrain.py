@@ -30,8 +30,11 @@ the scene and its answer, generated from privileged simulator state. The arm sta
 * ``where is the gripper in the image?`` -> the fingertips' projected centre, as for the objects (posed-arm
   scenes only): 2-D grounding of a visible thing, as a web VLM has, never the pose in the robot's frame.
 
-Scenes come from the fruit-and-container tasks (pick_place, two_in_container), each scene's seed derived from
-``(seed, index)``, so the dataset -- and, on CPU, the checkpoint -- is reproducible from the seed. The VQA
+Scenes come from every task of the benchmark (``PretrainConfig.tasks``, in turn), each scene's seed derived from
+``(seed, index)``. The objects asked about are the bodies the task says a policy must see
+(``Task.object_bodies``, named by ``Task.object_word``). A web VLM has seen blocks, coloured squares and drawers;
+from a VLM pretrained on fruit scenes only, slide_block's first keyframe was predicted no better than by the
+training mean (README). The dataset -- and, on CPU, the checkpoint -- is reproducible from the seed. The VQA
 answers are free text, which the sample schema (``rosa.data.schema``: a 7-float target) cannot hold, so the
 set is stored in the same on-disk layout as the data stage's datasets (``P/data/data`` = ``datasets``
 Arrow, ``P/data/meta.json`` with counts, config and provenance, written atomically) under its own format
@@ -60,7 +63,15 @@ from rosa.io import atomic_dir, atomic_write_json, provenance, to_jsonable
 from rosa.train.data import SampleTable, TrainingData, _mix_seed, split_episodes
 
 VQA_FORMAT = "rosa-vqa"
-VQA_TASKS = ("pick_place", "two_in_container")
+# Every task of the benchmark, in a fixed order (scene i comes from tasks[i % len(tasks)]), so a task added to the
+# registry later does not change this recipe.
+VQA_TASKS = (
+    "pick_place", "two_in_container", "close_jar", "open_drawer", "put_item_in_drawer", "slide_block",
+    "push_buttons", "turn_tap",
+)
+# The recipe of the VLMs bundled before 2026-12-18 (fruit and container scenes only): omitted from plans and
+# recipes, so those keep their keys.
+LEGACY_VQA_TASKS = ("pick_place", "two_in_container")
 DATA_DIR = "data"
 PLACEHOLDER_BOUNDS = Bounds(low=(0.0,) * 6 + (0.0,), high=(1.0,) * 6 + (1.0,), source="pretrain placeholder")
 
@@ -103,8 +114,18 @@ class PretrainConfig:
     # position to 18.2 cm (predict-the-mean: 18.8), with it to 13.1 cm (the paper's VLM: 5.2; README). Still no
     # robot state: no pose in the robot's frame, no gripper opening. 0 gives the previous recipe.
     arm_fraction: float = 0.5
+    tasks: tuple[str, ...] = VQA_TASKS  # the simulator tasks whose scenes are captioned
 
     def __post_init__(self) -> None:
+        from rosa.sim.tasks import load_all
+
+        object.__setattr__(self, "tasks", tuple(self.tasks))
+        known = load_all()
+        unknown = [t for t in self.tasks if t not in known]
+        if not self.tasks or unknown:
+            raise ValueError(
+                f"PretrainConfig.tasks: expected one or more of {', '.join(known)}, got {list(self.tasks)!r}"
+            )
         checks = [
             ("scenes", self.scenes >= 1, "an integer >= 1"),
             ("epochs", self.epochs >= 1, "an integer >= 1"),
@@ -123,7 +144,7 @@ class PretrainConfig:
 
     def data_plan(self, image_size: int) -> dict[str, Any]:
         """Everything the VQA set depends on (and nothing else)."""
-        plan = {"scenes": self.scenes, "seed": self.seed, "tasks": list(VQA_TASKS), "image_size": image_size}
+        plan = {"scenes": self.scenes, "seed": self.seed, "tasks": list(self.tasks), "image_size": image_size}
         if self.arm_fraction:  # absent at 0, so sets made before the field existed keep their plan
             plan["arm_fraction"] = self.arm_fraction
         return plan
@@ -202,11 +223,14 @@ def scene_questions(task: str, seed: int, image_size: int, pose_arm: bool = Fals
             image = np.asarray(obs["image"], dtype=np.uint8)
         rng = np.random.default_rng(seed)
         objs = []
-        for body, pose in env.object_poses().items():
-            uv = env.project(np.asarray(pose[:3])[None])[0]
+        # The free bodies first, in the model's order (the fruit scenes' questions, as the earlier VLMs had
+        # them), then the fixed or mocap ones a policy must see (targets, drawers, buttons).
+        bodies = list(env.object_poses()) + [b for b in env.task.object_bodies() if b not in env.object_poses()]
+        for body in bodies:
+            uv = env.project(np.asarray(env.sim.body_pos(body), dtype=np.float64)[None])[0]
             if not (0 <= uv[0] < image_size and 0 <= uv[1] < image_size):
                 continue
-            objs.append({"name": body, "uv": uv, "colour": _body_colour(env, body)})
+            objs.append({"name": env.task.object_word(body), "uv": uv, "colour": _body_colour(env, body)})
     finally:
         env.close()
     scene = f"{task}/seed{seed}" + ("/arm" if pose_arm else "")
@@ -234,9 +258,9 @@ def _arm_posed(seed: int, index: int, fraction: float) -> bool:
     return fraction > 0 and zlib.crc32(f"rosa-pretrain-arm/{seed}/{index}".encode()) / 2**32 < fraction
 
 
-def _unit(args: tuple[int, int, int, float]) -> list[dict[str, Any]]:
-    seed, index, image_size, arm_fraction = args
-    task = VQA_TASKS[index % len(VQA_TASKS)]
+def _unit(args: tuple[int, int, int, float, tuple[str, ...]]) -> list[dict[str, Any]]:
+    seed, index, image_size, arm_fraction, tasks = args
+    task = tasks[index % len(tasks)]
     return scene_questions(task, _scene_seed(seed, index), image_size, _arm_posed(seed, index, arm_fraction))
 
 
@@ -252,7 +276,8 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
         if meta.get("format") == VQA_FORMAT and meta.get("config") == to_jsonable(plan):
             return out
         raise ValueError(f"{out}: holds a VQA set made with another config; choose another --out")
-    jobs = [(plan["seed"], i, plan["image_size"], plan.get("arm_fraction", 0.0)) for i in range(plan["scenes"])]
+    tasks = tuple(plan.get("tasks", LEGACY_VQA_TASKS))
+    jobs = [(plan["seed"], i, plan["image_size"], plan.get("arm_fraction", 0.0), tasks) for i in range(plan["scenes"])]
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc="vqa scenes", unit="scene", disable=not progress)
     if workers > 1:
@@ -624,6 +649,10 @@ def recipe_of(cfg: PretrainConfig) -> dict[str, Any]:
     recipe = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in RECIPE_EXCLUDE}
     if not recipe["arm_fraction"]:  # recipes from before the field keep their key
         del recipe["arm_fraction"]
+    if tuple(recipe["tasks"]) == LEGACY_VQA_TASKS:
+        del recipe["tasks"]
+    else:
+        recipe["tasks"] = list(recipe["tasks"])  # as recipe.json holds it
     return recipe
 
 

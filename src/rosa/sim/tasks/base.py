@@ -99,6 +99,10 @@ class Task:
         """Bodies a policy must see (checked to be >= 8 px wide in the front view at 128 px)."""
         return ()
 
+    def object_word(self, body: str) -> str:
+        """What the VLM's captions call ``body`` (``rosa.model.pretrain``): the words a user's instruction uses."""
+        return body.replace("_", " ")
+
 
 class Expert:
     """The scripted expert of one episode: ``next_action(env)`` -> 7-vector, or None when done."""

@@ -103,6 +103,11 @@ class SlideBlock(Task):
         extra = tuple(DISTRACTORS) if self.variant == "distractors" else ()
         return (BLOCK, *(_target_name(c) for c in COLOURS), *extra)
 
+    def object_word(self, body: str) -> str:
+        if body.startswith("target_"):  # "target_red" -> "red target", as the instructions say it
+            return f"{body.removeprefix('target_')} target"
+        return super().object_word(body)
+
     def words(self) -> dict[str, str]:
         return {"colour": self.variation, "block": "puck" if self.variant == "novel_block" else "block"}
 
