@@ -52,13 +52,13 @@ def test_scenes_without_free_objects_ask_about_what_a_policy_must_see_in_the_ins
 
 
 def test_the_task_list_is_part_of_the_recipe_and_old_recipes_keep_their_key():
-    from rosa.model.pretrain import LEGACY_VQA_TASKS, VQA_TASKS, recipe_of
+    from rosa.model.pretrain import EVERY_TASK, VQA_TASKS, recipe_of
 
-    assert set(VQA_TASKS) >= {"pick_place", "slide_block", "open_drawer"}
-    new = recipe_of(PretrainConfig(out="x"))
-    assert new["tasks"] == list(VQA_TASKS)
-    old = recipe_of(PretrainConfig(out="x", tasks=LEGACY_VQA_TASKS))
-    assert "tasks" not in old and {k: v for k, v in new.items() if k != "tasks"} == old
+    assert set(EVERY_TASK) >= {"pick_place", "slide_block", "open_drawer"} and set(VQA_TASKS) < set(EVERY_TASK)
+    default = recipe_of(PretrainConfig(out="x"))
+    assert "tasks" not in default  # the bundled VLM's recipe, from before the field
+    every = recipe_of(PretrainConfig(out="x", tasks=EVERY_TASK))
+    assert every["tasks"] == list(EVERY_TASK) and {k: v for k, v in every.items() if k != "tasks"} == default
     plan = PretrainConfig(out="x", tasks=["slide_block"]).data_plan(96)
     assert plan["tasks"] == ["slide_block"]
 
@@ -230,6 +230,8 @@ def test_rosa_pretrain_takes_a_task_list_and_names_a_bad_one(tmp_path, monkeypat
     r = CliRunner().invoke(app, ["pretrain", "--out", str(tmp_path), "--tasks", "slide_block, open_drawer"])
     assert r.exit_code == 0, r.output
     assert seen[0].tasks == ("slide_block", "open_drawer")
+    r = CliRunner().invoke(app, ["pretrain", "--out", str(tmp_path), "--tasks", "all"])
+    assert r.exit_code == 0 and seen[1].tasks == pre.EVERY_TASK
     r = CliRunner().invoke(app, ["pretrain", "--out", str(tmp_path), "--tasks", "pick_place,fly"])
     assert r.exit_code != 0 and "PretrainConfig.tasks" in r.output and "fly" in r.output
-    assert len(seen) == 1
+    assert len(seen) == 2

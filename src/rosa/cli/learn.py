@@ -96,6 +96,12 @@ def train_cmd(
     typer.echo(str(run))
 
 
+def _pretrain_tasks(text: str) -> tuple[str, ...]:
+    from rosa.model.pretrain import EVERY_TASK
+
+    return EVERY_TASK if text.strip() == "all" else tuple(t.strip() for t in text.split(",") if t.strip())
+
+
 @app.command("pretrain")
 def pretrain_cmd(
     out: Path = typer.Option(..., "--out", help="Output directory: data/ (the VQA set) and the checkpoint."),
@@ -111,7 +117,8 @@ def pretrain_cmd(
         None, help="Share of scenes with the arm at a random pose and a 'where is the gripper' question (default: 0.5)."
     ),
     tasks: str | None = typer.Option(
-        None, help="Comma-separated simulator tasks whose scenes are captioned (default: every benchmark task)."
+        None, help="Comma-separated simulator tasks whose scenes are captioned, or 'all' for every benchmark task "
+        "(default: pick_place,two_in_container, the bundled VLM's recipe)."
     ),
     seed: int = typer.Option(0, help="Seed of the scene generation and of training."),
     workers: int = typer.Option(1, help="Processes rendering scenes."),
@@ -123,7 +130,7 @@ def pretrain_cmd(
     try:
         given = dict(
             scenes=scenes, epochs=epochs, lr=lr, batch_size=batch_size, tower_steps=tower_steps, arm_fraction=arm_fraction,
-            tasks=None if tasks is None else tuple(t.strip() for t in tasks.split(",") if t.strip()),
+            tasks=None if tasks is None else _pretrain_tasks(tasks),
         )
         cfg = PretrainConfig(
             out=str(out), preset=preset, max_steps=steps, seed=seed, workers=workers, progress=progress,

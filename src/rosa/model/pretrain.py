@@ -30,11 +30,11 @@ the scene and its answer, generated from privileged simulator state. The arm sta
 * ``where is the gripper in the image?`` -> the fingertips' projected centre, as for the objects (posed-arm
   scenes only): 2-D grounding of a visible thing, as a web VLM has, never the pose in the robot's frame.
 
-Scenes come from every task of the benchmark (``PretrainConfig.tasks``, in turn), each scene's seed derived from
-``(seed, index)``. The objects asked about are the bodies the task says a policy must see
-(``Task.object_bodies``, named by ``Task.object_word``). A web VLM has seen blocks, coloured squares and drawers;
-from a VLM pretrained on fruit scenes only, slide_block's first keyframe was predicted no better than by the
-training mean (README). The dataset -- and, on CPU, the checkpoint -- is reproducible from the seed. The VQA
+Scenes come from ``PretrainConfig.tasks`` in turn (by default the fruit-and-container tasks pick_place and
+two_in_container; ``EVERY_TASK`` for all of the benchmark's), each scene's seed derived from ``(seed, index)``.
+The objects asked about are the free bodies and the fixed or mocap bodies the task says a policy must see
+(``Task.object_bodies``: slide_block's coloured targets, open_drawer's drawers), named by ``Task.object_word``.
+The dataset -- and, on CPU, the checkpoint -- is reproducible from the seed. The VQA
 answers are free text, which the sample schema (``rosa.data.schema``: a 7-float target) cannot hold, so the
 set is stored in the same on-disk layout as the data stage's datasets (``P/data/data`` = ``datasets``
 Arrow, ``P/data/meta.json`` with counts, config and provenance, written atomically) under its own format
@@ -63,15 +63,17 @@ from rosa.io import atomic_dir, atomic_write_json, provenance, to_jsonable
 from rosa.train.data import SampleTable, TrainingData, _mix_seed, split_episodes
 
 VQA_FORMAT = "rosa-vqa"
-# Every task of the benchmark, in a fixed order (scene i comes from tasks[i % len(tasks)]), so a task added to the
-# registry later does not change this recipe.
-VQA_TASKS = (
+# The default: fruit-and-container scenes, the bundled VLM's recipe.
+VQA_TASKS = ("pick_place", "two_in_container")
+# Every task of the benchmark in a fixed order (scene i comes from tasks[i % len(tasks)]; `rosa pretrain --tasks
+# all`), so a task added to the registry later does not change that recipe. Measured (2026-12-18, README): with
+# the same 1000 scenes and steps it localised worse (phase-1 tower 4.0 px mean against 1.5, the VLM's decoded
+# object positions 7.6 px against 2.1) and the default demo went from 29.3 % to 28.0 % (mean of both arms), so it
+# is not the default.
+EVERY_TASK = (
     "pick_place", "two_in_container", "close_jar", "open_drawer", "put_item_in_drawer", "slide_block",
     "push_buttons", "turn_tap",
 )
-# The recipe of the VLMs bundled before 2026-12-18 (fruit and container scenes only): omitted from plans and
-# recipes, so those keep their keys.
-LEGACY_VQA_TASKS = ("pick_place", "two_in_container")
 DATA_DIR = "data"
 PLACEHOLDER_BOUNDS = Bounds(low=(0.0,) * 6 + (0.0,), high=(1.0,) * 6 + (1.0,), source="pretrain placeholder")
 
@@ -276,7 +278,7 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
         if meta.get("format") == VQA_FORMAT and meta.get("config") == to_jsonable(plan):
             return out
         raise ValueError(f"{out}: holds a VQA set made with another config; choose another --out")
-    tasks = tuple(plan.get("tasks", LEGACY_VQA_TASKS))
+    tasks = tuple(plan.get("tasks", VQA_TASKS))
     jobs = [(plan["seed"], i, plan["image_size"], plan.get("arm_fraction", 0.0), tasks) for i in range(plan["scenes"])]
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc="vqa scenes", unit="scene", disable=not progress)
@@ -649,7 +651,7 @@ def recipe_of(cfg: PretrainConfig) -> dict[str, Any]:
     recipe = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in RECIPE_EXCLUDE}
     if not recipe["arm_fraction"]:  # recipes from before the field keep their key
         del recipe["arm_fraction"]
-    if tuple(recipe["tasks"]) == LEGACY_VQA_TASKS:
+    if tuple(recipe["tasks"]) == VQA_TASKS:  # recipes from before the field keep their key
         del recipe["tasks"]
     else:
         recipe["tasks"] = list(recipe["tasks"])  # as recipe.json holds it
