@@ -5,8 +5,8 @@
 
 The first keyframe of an episode is predicted from the untouched scene, so it tests whether the VLA localises
 what the task is about (slide_block: the block and the named target; pick_place: the fruit). A policy whose
-first-keyframe error is no lower than the prior's (the training mean of that task's first keyframes) does not
-see those objects at all.
+first-keyframe error is no lower than the prior's does not see those objects at all. The prior is the project's
+(``rosa.experiments.offline.keyframe_prior``): the training mean target at the same task and keyframe index.
 """
 
 from __future__ import annotations
@@ -14,13 +14,10 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-import torch
 
 
 def main(argv: list[str] | None = None) -> None:
-    from rosa.data.store import load_dataset
-    from rosa.policy import VLAPolicy
-    from rosa.train.data import load_table
+    from rosa.experiments.offline import keyframe_prior, policy_predictions
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--train", required=True, help="the demos the policies were trained on (for the prior)")
@@ -29,37 +26,21 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--batch", type=int, default=64)
     args = ap.parse_args(argv)
 
-    tr = load_dataset(args.train).remove_columns(["image"])
-    tr_action = np.asarray(tr["kind"]) == "action"
-    tr_xyz = np.asarray(tr["target"], dtype=np.float64)[tr_action, :3]
-    tr_task, tr_first = np.asarray(tr["task"])[tr_action], (np.asarray(tr["step"]) == 0)[tr_action]
-    meta = load_dataset(args.test).remove_columns(["image"])
-    t = load_table((args.test,))
-    keep = ~t.is_state
-    images = t.images[torch.as_tensor(keep)].numpy()
-    instructions = [s for s, k in zip(t.instructions, keep, strict=True) if k]
-    xyz = t.targets[keep, :3]
-    task, first = np.asarray(meta["task"])[keep], (np.asarray(meta["step"]) == 0)[keep]
+    tasks, index, y, prior = keyframe_prior(args.train, args.test)
+    task, first = np.asarray(tasks), index == 0
     names = list(np.unique(task))
 
     def cells(err: np.ndarray) -> list[str]:
         return [f"{err[(task == k) & first].mean():6.2f} / {err[task == k].mean():6.2f}" for k in names]
 
-    print(f"{len(instructions)} held-out keyframes, {int(first.sum())} of them first keyframes; "
+    print(f"{len(task)} held-out keyframes, {int(first.sum())} of them first keyframes; "
           "cells: first keyframe / all keyframes, mean position error (cm)")
     print(f"{'':48s}" + "".join(f" | {k:>17s}" for k in names) + " | all, mean / median")
-    prior = np.zeros_like(xyz)
-    for k in names:  # each task's first keyframes from its own training mean; the rest from the task's mean
-        prior[task == k] = tr_xyz[tr_task == k].mean(0)
-        prior[(task == k) & first] = tr_xyz[(tr_task == k) & tr_first].mean(0)
-    rows = [("prior (training mean)", np.linalg.norm(prior - xyz, axis=1) * 100)]
+    rows = [("prior (training mean per keyframe)", np.linalg.norm(prior - y[:, :3], axis=1) * 100)]
     for path in args.policy:
-        policy = VLAPolicy.from_pretrained(path)
-        pred = np.concatenate([
-            policy.predict(list(images[i:i + args.batch]), instructions[i:i + args.batch])
-            for i in range(0, len(instructions), args.batch)
-        ])
-        rows.append((path, np.linalg.norm(pred[:, :3] - xyz, axis=1) * 100))
+        pred, y_pol = policy_predictions(path, args.test, args.batch)
+        assert np.array_equal(y_pol, y), "the held-out samples came back in another order"
+        rows.append((path, np.linalg.norm(pred[:, :3] - y[:, :3], axis=1) * 100))
     for name, err in rows:
         print(f"{name[-48:]:48s}" + "".join(f" | {c:>17s}" for c in cells(err))
               + f" | {err.mean():5.2f} / {np.median(err):5.2f}")

@@ -31,8 +31,9 @@ def _keyframe_index(ds) -> tuple[list[str], np.ndarray, np.ndarray]:
     return [t for t, m in zip(tasks, keep, strict=True) if m], idx[keep], targets[keep]
 
 
-def prior_error(train_dir: str | Path, heldout_dir: str | Path) -> dict[str, float]:
-    """Position error (m) of predicting the training mean target per (task, keyframe index)."""
+def keyframe_prior(train_dir: str | Path, heldout_dir: str | Path) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+    """Per held-out action sample, in dataset order: its task, keyframe index, target (n, 7), and the prior's
+    position (n, 3): the training mean target at the same (task, keyframe index), else of the task."""
     from rosa.data.store import load_dataset
 
     tr_tasks, tr_k, tr_y = _keyframe_index(load_dataset(train_dir))
@@ -45,30 +46,40 @@ def prior_error(train_dir: str | Path, heldout_dir: str | Path) -> dict[str, flo
     means = {key: np.mean(v, axis=0) for key, v in by_key.items()}
     task_means = {t: np.mean(v, axis=0) for t, v in by_task.items()}
     pred = np.stack([means.get((t, k), task_means.get(t, tr_y[:, :3].mean(0))) for t, k in zip(te_tasks, te_k.tolist(), strict=True)])
-    err = np.linalg.norm(pred - te_y[:, :3], axis=1)
+    return te_tasks, te_k, te_y, pred
+
+
+def prior_error(train_dir: str | Path, heldout_dir: str | Path) -> dict[str, float]:
+    """Position error (m) of predicting the training mean target per (task, keyframe index)."""
+    _, _, y, pred = keyframe_prior(train_dir, heldout_dir)
+    err = np.linalg.norm(pred - y[:, :3], axis=1)
     return {"mean_m": float(err.mean()), "median_m": float(np.median(err)), "n": int(len(err))}
 
 
-def policy_error(run: str | Path, heldout_dir: str | Path, batch_size: int = 32) -> dict[str, float]:
-    """Position error (m) and gripper accuracy of a policy's decoded actions on held-out demo samples."""
+def policy_predictions(run: str | Path, heldout_dir: str | Path, batch_size: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """A policy's decoded actions on the held-out action samples, in dataset order, and their targets."""
     from rosa.data.store import load_dataset
     from rosa.policy import load_policy
 
     policy = load_policy(run)
     ds = load_dataset(heldout_dir).filter(lambda k: k == "action", input_columns="kind")
-    errs, grip = [], []
+    preds, ys = [], []
     for start in range(0, len(ds), batch_size):
         rows = ds[start : start + batch_size]
         images = [np.asarray(im.convert("RGB")) for im in rows["image"]]
-        pred = np.asarray(policy.predict(images, list(rows["instruction"])), dtype=np.float64)
-        y = np.asarray(rows["target"], dtype=np.float64)
-        errs.append(np.linalg.norm(pred[:, :3] - y[:, :3], axis=1))
-        grip.append((pred[:, 6] > 0.5) == (y[:, 6] > 0.5))
-    e = np.concatenate(errs)
+        preds.append(np.asarray(policy.predict(images, list(rows["instruction"])), dtype=np.float64))
+        ys.append(np.asarray(rows["target"], dtype=np.float64))
+    return np.concatenate(preds), np.concatenate(ys)
+
+
+def policy_error(run: str | Path, heldout_dir: str | Path, batch_size: int = 32) -> dict[str, float]:
+    """Position error (m) and gripper accuracy of a policy's decoded actions on held-out demo samples."""
+    pred, y = policy_predictions(run, heldout_dir, batch_size)
+    e = np.linalg.norm(pred[:, :3] - y[:, :3], axis=1)
     return {
         "mean_m": float(e.mean()),
         "median_m": float(np.median(e)),
         "within_2cm": float((e < 0.02).mean()),
-        "gripper_acc": float(np.concatenate(grip).mean()),
+        "gripper_acc": float(((pred[:, 6] > 0.5) == (y[:, 6] > 0.5)).mean()),
         "n": int(len(e)),
     }

@@ -227,7 +227,8 @@ def scene_questions(task: str, seed: int, image_size: int, pose_arm: bool = Fals
         objs = []
         # The free bodies first, in the model's order (the fruit scenes' questions, as the earlier VLMs had
         # them), then the fixed or mocap ones a policy must see (targets, drawers, buttons).
-        bodies = list(env.object_poses()) + [b for b in env.task.object_bodies() if b not in env.object_poses()]
+        free = list(env.object_poses())
+        bodies = free + [b for b in env.task.object_bodies() if b not in free]
         for body in bodies:
             uv = env.project(np.asarray(env.sim.body_pos(body), dtype=np.float64)[None])[0]
             if not (0 <= uv[0] < image_size and 0 <= uv[1] < image_size):
