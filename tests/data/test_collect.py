@@ -114,6 +114,28 @@ def test_fold_gripper_keyframes_makes_the_move_and_the_grip_one_action() -> None
     assert fold_gripper_keyframes(moved, keys) == [0, 3, 6, 8, 11, 16]
 
 
+def test_augmentation_frames_come_only_from_the_first_span_of_each_move() -> None:
+    keys = [0, 60, 100]
+    # PerAct's augmentation: every m-th frame up to the next keyframe, each paired with that keyframe.
+    assert sample_frames(keys, 15) == [(0, 60), (15, 60), (30, 60), (45, 60), (60, 100), (75, 100), (90, 100)]
+    # With a span of one half, nothing from the second half of a move (the arm nearly at its target).
+    half = sample_frames(keys, 15, 0.5)
+    assert half == [(0, 60), (15, 60), (30, 60), (60, 100), (75, 100)]
+    assert all(o - a <= 0.5 * (b - a) for (o, b), a in zip(half, [0, 0, 0, 60, 60], strict=True))
+    assert sample_frames(keys, 0, 0.5) == sample_frames(keys)  # no augmentation, no effect
+    for bad in (0.0, -0.2, 1.5):
+        with pytest.raises(ValueError, match="augment_span"):
+            sample_frames(keys, 15, bad)
+    with pytest.raises(ValueError, match="augment_span"):
+        collect_demos(DemoCollectionConfig(tasks=TASKS, augment_every=5, augment_span=0.0, out="x"), progress=False)
+
+
+def test_a_full_span_keeps_the_collection_key_of_earlier_datasets() -> None:
+    base = DemoCollectionConfig(tasks=TASKS, augment_every=10)
+    assert "augment_span" not in base.plan()  # datasets collected before the field existed keep their key
+    assert DemoCollectionConfig(tasks=TASKS, augment_every=10, augment_span=0.5).plan()["augment_span"] == 0.5
+
+
 @pytest.mark.slow
 def test_collect_states_kill_resume_and_workers(tmp_path) -> None:
     """States for two tasks; then the same collection run as a CLI subprocess with 2 workers, killed (SIGKILL, whole

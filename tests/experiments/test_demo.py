@@ -53,6 +53,8 @@ def test_reproduce_command_names_every_changed_option():
     folded = reproduce_command(DemoConfig(out="o", fold_gripper=not DemoConfig.fold_gripper))
     assert ("--fold-gripper" if not DemoConfig.fold_gripper else "--no-fold-gripper") in folded.split()
     assert "True" not in folded and "False" not in folded  # boolean options are flags, not values
+    aug = reproduce_command(DemoConfig(out="o", augment_every=20, augment_span=0.5))
+    assert "--augment-every 20" in aug and "--augment-span 0.5" in aug
 
 
 def test_report_names_what_the_arms_started_from():
@@ -65,6 +67,8 @@ def test_report_names_what_the_arms_started_from():
 def test_bad_demo_config_is_a_clear_error(tmp_path):
     r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "x"), "--ratio", "0"])
     assert r.exit_code == 2 and "ratio" in r.output
+    r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "x"), "--augment-every", "20", "--augment-span", "1.5"])
+    assert r.exit_code == 2 and "augment_span" in r.output
 
 
 def test_noise_note_only_when_the_gap_is_inside_two_standard_errors():

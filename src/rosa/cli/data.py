@@ -85,6 +85,9 @@ def collect_demos_cmd(
         False, "--dense-images/--keyframe-images", help="Render every control step, or keyframes only."
     ),
     augment_every: int = typer.Option(0, "--augment-every", help="Also use every k-th frame between keyframes (0 = off)."),
+    augment_span: float = typer.Option(
+        1.0, "--augment-span", help="Augmentation frames only from this first fraction of each move (1 = anywhere)."
+    ),
     fold_gripper: bool = typer.Option(
         True, "--fold-gripper/--no-fold-gripper",
         help="Fold gripper-only keyframes into the move before them (one action: move, then open/close).",
@@ -104,6 +107,7 @@ def collect_demos_cmd(
             image_size=image_size,
             dense_images=dense_images,
             augment_every=augment_every,
+            augment_span=augment_span,
             fold_gripper=fold_gripper,
             workers=workers,
         )

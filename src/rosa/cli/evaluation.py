@@ -60,6 +60,12 @@ def demo_cmd(
         None, "--fold-gripper/--no-fold-gripper",
         help="Fold gripper-only keyframes into the move before them (rosa collect demos --fold-gripper).",
     ),
+    augment_every: int = typer.Option(
+        None, "--augment-every", help="Demo augmentation: every k-th frame between keyframes (rosa collect demos)."
+    ),
+    augment_span: float = typer.Option(
+        None, "--augment-span", help="Augmentation frames only from this first fraction of each move."
+    ),
     image_size: int = typer.Option(None, "--image-size", help="Front camera size in px (default 96)."),
     ratio: float = typer.Option(None, "--ratio", help="ROSA's state:action ratio (default 0.25 = 1:4)."),
     bin_sigma: float = typer.Option(None, "--bin-sigma", help="Soft pose-token targets, std in bins (rosa train)."),
@@ -89,7 +95,8 @@ def demo_cmd(
         "pretrain_epochs": pretrain_epochs, "pretrain_tower_steps": pretrain_tower_steps,
         "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
         "image_size": image_size, "ratio": ratio, "fold_gripper": fold_gripper,
-        "bin_sigma": bin_sigma, "token_noise": token_noise,
+        "bin_sigma": bin_sigma, "token_noise": token_noise, "augment_every": augment_every,
+        "augment_span": augment_span,
     }
     defaults = {f.name: f.default for f in fields(DemoConfig)}
     kw = {k: (v if v is not None else defaults[k]) for k, v in given.items()}

@@ -4,7 +4,11 @@ An :class:`Episode` is one expert run recorded per control step (TCP pose + comm
 velocities; images at every step or only where needed). Its keyframes (paper Alg. 1, :mod:`rosa.data.keyframes`)
 turn it into samples: the image at keyframe ``k_j``, the task instruction, and as target the 7-DoF pose of the
 next keyframe ``k_{j+1}`` (``kind="action"``). With ``augment_every = m > 0`` every m-th frame between two
-keyframes is an extra sample with the same target (PerAct's "demo augmentation").
+keyframes is an extra sample with the same target (PerAct's "demo augmentation"). ``augment_span = f < 1``
+keeps only those in the first fraction ``f`` of each move's frames: a frame just before a keyframe, paired with
+that keyframe, shows the arm already (nearly) there and so teaches "stay where you are" (measured with ``f = 1``,
+``m = 40``, unfolded keyframes: held-out error 7.45 -> 8.88 cm, README), which is how closed-loop episodes stall.
+Frames early in a move are the arm slightly past the last keyframe: what a policy sees when it arrives off target.
 
 ``merge_duplicates`` (default on): at a gripper change Algorithm 1 marks the arrival frame and both frames
 around the change, all at (nearly) the same pose; a transition between two keyframes with the same pose
@@ -155,22 +159,29 @@ def fold_gripper_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[int]
     return out
 
 
-def sample_frames(keyframes: list[int], augment_every: int = 0) -> list[tuple[int, int]]:
-    """(observation frame, target keyframe) pairs: each keyframe but the last, plus augmentation frames."""
+def sample_frames(keyframes: list[int], augment_every: int = 0, augment_span: float = 1.0) -> list[tuple[int, int]]:
+    """(observation frame, target keyframe) pairs: each keyframe but the last, plus augmentation frames: every
+    ``augment_every``-th frame of a move ``a -> b`` that lies within its first ``augment_span`` (``i - a <=
+    augment_span * (b - a)``, and always before ``b``)."""
     if augment_every < 0:
         raise ValueError(f"augment_every must be >= 0, got {augment_every}")
+    if not 0.0 < augment_span <= 1.0:
+        raise ValueError(f"augment_span must be in (0, 1] (a fraction of each move), got {augment_span}")
     pairs = []
     for a, b in zip(keyframes[:-1], keyframes[1:], strict=True):
         pairs.append((a, b))
         if augment_every:
-            pairs.extend((i, b) for i in range(a + augment_every, b, augment_every))
+            last = a + augment_span * (b - a)
+            pairs.extend((i, b) for i in range(a + augment_every, b, augment_every) if i <= last)
     return pairs
 
 
-def samples_from_episode(ep: Episode, keyframes: list[int], augment_every: int = 0) -> list[Sample]:
+def samples_from_episode(
+    ep: Episode, keyframes: list[int], augment_every: int = 0, augment_span: float = 1.0
+) -> list[Sample]:
     """Action samples of an episode (see the module docstring); needs ``ep.images`` at every observation frame."""
     out = []
-    for obs, tgt in sample_frames(keyframes, augment_every):
+    for obs, tgt in sample_frames(keyframes, augment_every, augment_span):
         if obs not in ep.images:
             raise KeyError(f"episode {ep.index} of {ep.task!r}: no image recorded at frame {obs}")
         out.append(
@@ -201,6 +212,7 @@ class DemoCollectionConfig:
     image_size: int = 128
     dense_images: bool = False  # render every control step (slow) instead of only the sample frames
     augment_every: int = 0
+    augment_span: float = 1.0  # augmentation frames only from this first fraction of each move (see above)
     keyframe_method: str = "alg1"
     eps: float = DEFAULT_EPS
     merge_duplicates: bool = True
@@ -224,6 +236,8 @@ def collection_plan(cfg: Any, kind: str) -> dict[str, Any]:
         d.pop(k)
     if d.get("fold_gripper") is False:  # added later: off, a plan is the one earlier datasets (unfolded) have
         d.pop("fold_gripper")
+    if d.get("augment_span") == 1.0:  # added later: at 1.0 a plan is the one earlier datasets have
+        d.pop("augment_span")
     d["kind"] = kind
     return d
 
@@ -256,6 +270,8 @@ def _check_demo_config(cfg: DemoCollectionConfig) -> None:
         raise ValueError(f"collect demos: keyframe_method must be one of {KEYFRAME_METHODS}, got {cfg.keyframe_method!r}")
     if cfg.max_attempts < 1 or cfg.augment_every < 0 or cfg.eps <= 0:
         raise ValueError("collect demos: max_attempts >= 1, augment_every >= 0 and eps > 0 required")
+    if not 0.0 < cfg.augment_span <= 1.0:
+        raise ValueError(f"collect demos: augment_span must be in (0, 1] (a fraction of each move), got {cfg.augment_span}")
     if cfg.workers < 1:
         raise ValueError(f"collect demos: workers must be >= 1, got {cfg.workers}")
     if not cfg.out:
@@ -371,10 +387,10 @@ def demo_unit_work(cfg: DemoCollectionConfig, unit: DemoUnit) -> tuple[list[Samp
         if cfg.fold_gripper:
             keys = fold_gripper_keyframes(ep.poses, keys)
         env = cached_env(unit.task, cfg.image_size, cfg.split, cfg.dense_images, cfg.variation)
-        for obs_frame, _ in sample_frames(keys, cfg.augment_every):
+        for obs_frame, _ in sample_frames(keys, cfg.augment_every, cfg.augment_span):
             if obs_frame not in ep.images:
                 ep.images[obs_frame] = render_qpos(env, qpos[obs_frame])
-        samples = samples_from_episode(ep, keys, cfg.augment_every)
+        samples = samples_from_episode(ep, keys, cfg.augment_every, cfg.augment_span)
         return samples, {
             "task": unit.task,
             "slot": unit.slot,

@@ -45,6 +45,9 @@ class DemoConfig:
     freeze_vision: bool = True
     # Gripper-only keyframes folded into the move before them (rosa.data.episodes): measured better (README).
     fold_gripper: bool = True
+    # Demo augmentation (rosa.data.episodes): every m-th frame of the first `augment_span` of each move. Off.
+    augment_every: int = 0
+    augment_span: float = 1.0
     # The training objective of both arms (TrainConfig.bin_sigma / token_noise; README, "Soft bin targets").
     bin_sigma: float = 0.0
     token_noise: float = 0.0
@@ -61,11 +64,17 @@ class DemoConfig:
             raise ValueError("DemoConfig: demos_per_task and epochs must be >= 1")
         if not 0.0 < self.ratio <= 1.0:
             raise ValueError(f"DemoConfig.ratio: ROSA needs a state ratio in (0, 1], got {self.ratio}")
+        if self.augment_every < 0 or not 0.0 < self.augment_span <= 1.0:
+            raise ValueError(
+                f"DemoConfig: augment_every must be >= 0 and augment_span in (0, 1], got {self.augment_every} and "
+                f"{self.augment_span}"
+            )
 
 
 def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
     demos = DemoSpec(
-        cfg.tasks, cfg.demos_per_task, seed=cfg.seed, image_size=cfg.image_size, fold_gripper=cfg.fold_gripper
+        cfg.tasks, cfg.demos_per_task, seed=cfg.seed, image_size=cfg.image_size, fold_gripper=cfg.fold_gripper,
+        augment_every=cfg.augment_every, augment_span=cfg.augment_span,
     )
     states = StateSpec(
         "relevant", cfg.state_scenes, cfg.samples_per_scene, tasks=cfg.tasks, seed=cfg.seed, image_size=cfg.image_size

@@ -37,6 +37,8 @@ class DemoSpec:
     seed: int = 0
     image_size: int = 96
     fold_gripper: bool = True  # rosa.data.episodes: gripper-only keyframes folded into the move before them
+    augment_every: int = 0  # rosa.data.episodes: demo augmentation (0 = keyframes only)
+    augment_span: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -124,7 +126,8 @@ class Workspace:
         seed = check_train_seed(DEMO_SEED_BASE + spec.seed, "demo seed")
         cfg = DemoCollectionConfig(
             tasks=spec.tasks, episodes_per_task=spec.demos_per_task, seed=seed, image_size=spec.image_size,
-            fold_gripper=spec.fold_gripper, workers=self.workers,
+            fold_gripper=spec.fold_gripper, augment_every=spec.augment_every, augment_span=spec.augment_span,
+            workers=self.workers,
         )
         # Keyed by the collector's full plan, so a changed collection default never reuses stale data.
         out = self.root / "data" / f"demos-{config_hash(cfg.plan())}"
