@@ -6,7 +6,8 @@ set, and trains a small MLP (tokens + a bag-of-words instruction) to predict the
 
 * ``mse``: regression of the normalised xyz (what Image-BC does), and
 * ``sigma S``: 256-bin cross-entropy per dimension with soft targets of ``S`` bins (0 = one-hot, the paper's
-  token objective; ``rosa.train.loss``), decoded by argmax.
+  token objective; ``rosa.train.loss``), decoded by argmax. Bins come from the project's ``ActionTokenizer``
+  with Bounds fitted on the training targets, as ``rosa train`` fits them.
 
 It prints the held-out mean / median position error of each beside the predict-the-mean prior. A few minutes on
 2 cores::
@@ -24,7 +25,8 @@ import numpy as np
 import torch
 from torch import nn
 
-BINS = 256
+from rosa.tokenizer import DEFAULT_BINS as BINS
+from rosa.tokenizer import ActionTokenizer
 
 
 def tower_tokens(checkpoint: str, tables: list) -> list[torch.Tensor]:
@@ -68,14 +70,15 @@ def fit(objective: str, sigma: float, data: dict, steps: int, seed: int) -> np.n
     from rosa.train.loss import soft_bin_targets
 
     torch.manual_seed(seed)
-    ttr, wtr, ytr = data["train"]
-    lo, hi = data["low"], data["high"]
+    ttr, wtr, ytr7 = data["train"]
+    ytr = ytr7[:, :3]
+    tok: ActionTokenizer = data["tokenizer"]
     n_out = 3 if objective == "mse" else 3 * BINS
     head = Head(ttr.shape[1], ttr.shape[2], wtr.shape[1], n_out)
     opt = torch.optim.AdamW(head.parameters(), 1e-3, weight_decay=0.01)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, 1e-3, total_steps=steps, pct_start=0.05)
     mu, sd = ytr.mean(0), ytr.std(0)
-    bins = ((ytr - lo) / (hi - lo) * BINS).long().clamp(0, BINS - 1)
+    bins = torch.as_tensor(tok.encode(ytr7.numpy())[:, :3])
     for _ in range(steps):
         head.train()
         i = torch.randint(0, len(ytr), (32,))
@@ -97,8 +100,9 @@ def fit(objective: str, sigma: float, data: dict, steps: int, seed: int) -> np.n
         out = head(tte, wte)
     if objective == "mse":
         return (out * sd + mu).numpy()
-    centre = (out.view(-1, 3, BINS).argmax(-1).float() + 0.5) / BINS
-    return (lo + centre * (hi - lo)).numpy()
+    full = np.zeros((len(tte), 7), dtype=np.int64)
+    full[:, :3] = out.view(-1, 3, BINS).argmax(-1).numpy()
+    return tok.decode(full)[:, :3].astype(np.float64)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -123,9 +127,9 @@ def main(argv: list[str] | None = None) -> None:
         keep = ~t.is_state
         toks = tokens[torch.as_tensor(keep)]
         words = bag_of_words([s for s, m in zip(t.instructions, keep, strict=True) if m], vocab)
-        data[k] = (toks, words, torch.as_tensor(t.targets[keep, :3]))
-    ytr, yte = data["train"][2], data["test"][2].numpy()
-    data["low"], data["high"] = ytr.min(0).values - 0.01, ytr.max(0).values + 0.01
+        data[k] = (toks, words, torch.as_tensor(t.targets[keep]))
+    ytr, yte = data["train"][2][:, :3], data["test"][2][:, :3].numpy()
+    data["tokenizer"] = ActionTokenizer.fit(data["train"][2].numpy())
 
     def err(pred: np.ndarray) -> str:
         e = 100 * np.linalg.norm(pred - yte, axis=1)

@@ -313,6 +313,14 @@ def test_premixed_ratio_is_kept_exactly_and_split_by_episode(datasets_dir):
     assert len(td.val_actions) == 8  # 2 of 16 episodes of 4 keyframes
 
 
+def test_a_state_pool_too_small_for_the_ratio_is_refused_before_training(datasets_dir):
+    d = datasets_dir
+    # 1:1 of 56 training actions needs 56 states per epoch; the pool's training split has 40 of its 48 (whole episodes validate).
+    with pytest.raises(ValueError, match=r"ratio 1.0 of 56 training action samples needs 56 .* holds only 40 \(of 48"):
+        prepare_data((str(d / "actions"),), (str(d / "states"),), 1.0, True, 0.125, seed=0)
+    assert len(prepare_data((str(d / "actions"),), (str(d / "states"),), 0.7, True, 0.125, seed=0).epoch_states(0)) == 39
+
+
 def test_states_with_a_mixed_dataset_is_refused(datasets_dir):
     d = datasets_dir
     with pytest.raises(ValueError, match="already holds"):

@@ -46,3 +46,26 @@ def test_registered_with_auto_classes(tmp_path):
     x = torch.randn(1, 3, 96, 96)
     with torch.no_grad():
         torch.testing.assert_close(again(x).last_hidden_state, tower.eval()(x).last_hidden_state)
+
+
+def test_import_rosa_is_cheap_and_the_tower_joins_transformers_when_it_comes(tmp_path):
+    """`import rosa` loads neither torch nor transformers (seconds of start-up for `rosa --help`); a checkpoint
+    with our tower still loads through plain transformers afterwards, in a fresh interpreter."""
+    import subprocess
+    import sys
+
+    KeypointVisionModel(KeypointVisionConfig(num_keypoints=4)).save_pretrained(tmp_path)
+    code = (
+        "import sys, rosa\n"
+        "assert 'torch' not in sys.modules and 'transformers' not in sys.modules, 'import rosa loaded torch'\n"
+        "from transformers import AutoConfig, AutoModel\n"
+        f"m = AutoModel.from_pretrained({str(tmp_path)!r})\n"
+        "print(type(AutoConfig.for_model('rosa_keypoint_vision')).__name__, type(m).__name__)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["KeypointVisionConfig", "KeypointVisionModel"]
+    # Without `import rosa` transformers does not know the tower: the registration is what the test sees.
+    code_plain = code.replace("import sys, rosa\n", "import sys\n")
+    r = subprocess.run([sys.executable, "-c", code_plain], capture_output=True, text=True, timeout=300)
+    assert r.returncode != 0 and "rosa_keypoint_vision" in r.stderr

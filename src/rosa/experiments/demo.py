@@ -107,6 +107,7 @@ def run_demo(cfg: DemoConfig) -> Path:
 
     demos_dir = stage("collect expert demos", lambda: ws.demos(baseline.demos))
     states_dir = stage("collect robot-state data", lambda: ws.states(rosa.states))  # type: ignore[arg-type]
+    _check_state_pool(ws, rosa, pre, cfg)
     if cfg.init == "pretrained":
         stage("pretrain the tiny VLM (captions + VQA, no states or actions)", lambda: ws.pretrained(pre))
     runs = {}
@@ -128,6 +129,21 @@ def run_demo(cfg: DemoConfig) -> Path:
     write_report(cfg, out, runs, results, timings, demos_dir, states_dir)
     console.print(f"report: {out / 'report.md'} and {out / 'report.html'}")
     return out / "report.md"
+
+
+def _check_state_pool(ws: Workspace, arm: ArmSpec, pre: PretrainSpec, cfg: DemoConfig) -> None:
+    """Before anything trains: the ROSA arm's state pool must cover its exact ratio (more action samples, e.g. with
+    demo augmentation, need more states), else the run would stop after the baseline's training."""
+    from rosa.train.data import prepare_data
+
+    tc = ws._train_config(arm, pre, make=False)
+    try:
+        prepare_data(tc.data, tc.states, tc.ratio, tc.redraw_states, tc.val_fraction, tc.seed)
+    except ValueError as e:
+        raise ValueError(
+            f"rosa demo: {e}. The pool is --state-scenes {cfg.state_scenes} x --samples-per-scene "
+            f"{cfg.samples_per_scene}; raise one of them"
+        ) from e
 
 
 def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings: dict, demos_dir: Path, states_dir: Path) -> None:

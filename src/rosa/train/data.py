@@ -246,6 +246,13 @@ def prepare_data(
         train_pool, val_s, _, _ = split_episodes(table.episode_keys, pool, val_fraction, rng)
         used_ratio: float | None = float(ratio)
         train_s = train_pool
+        need = n_state_samples(len(train_a), used_ratio)
+        if need > len(train_s):  # found now, not at the first epoch's draw after the model is built
+            raise ValueError(
+                f"--states {list(states)}: ratio {ratio} of {len(train_a)} training action samples needs {need} "
+                f"state samples each epoch, but the pool's training split holds only {len(train_s)} (of "
+                f"{len(pool)}; the rest validate); collect more states or lower the ratio"
+            )
     elif len(data_states):
         used_ratio = _premixed_ratio(metas, data, len(actions), len(data_states))
         k = n_state_samples(len(train_a), used_ratio)
