@@ -137,6 +137,8 @@ def run_row(name: str, seed: int, args, lr: float | None = None) -> Path:
         tag += f"-sigma{args.bin_sigma:g}"
     if args.token_noise and row["model"] == "rosa":
         tag += f"-noise{args.token_noise:g}"
+    if args.vision_dropout and row["model"] == "rosa":
+        tag += f"-vdrop{args.vision_dropout:g}"
     cfg = TrainConfig(
         data=(args.train,),
         states=(args.states,) if row["states"] else (),
@@ -149,6 +151,7 @@ def run_row(name: str, seed: int, args, lr: float | None = None) -> Path:
         lr=lr if lr is not None else args.lr,
         bin_sigma=args.bin_sigma if row["model"] == "rosa" else 0.0,
         token_noise=args.token_noise if row["model"] == "rosa" else 0.0,
+        vision_dropout=args.vision_dropout if row["model"] == "rosa" else 0.0,
         batch_size=args.batch_size,
         seed=seed,
         val_fraction=0.0,  # the held-out demos are the test set
@@ -181,6 +184,8 @@ def main(argv: list[str] | None = None) -> None:
                     help="soft bin targets for the VLA rows, std in bins (0: one-hot, the trainer's default)")
     ap.add_argument("--token-noise", type=float, default=0.0,
                     help="noise (std, bins) on the teacher-forced pose tokens for the VLA rows (0: off)")
+    ap.add_argument("--vision-dropout", type=float, default=0.0,
+                    help="dropout on the projected image tokens in training (TrainConfig.vision_dropout)")
     ap.add_argument("--lr-sweep", default="", help="comma-separated lrs: train the xs row at each instead")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--progress", action="store_true")

@@ -400,6 +400,32 @@ def test_vision_lr_scale_gives_the_tower_its_own_lr(tmp_path):
         TrainConfig(data=(str(tmp_path),), out="r", model="imagebc", extra={"freeze_vision": True})
 
 
+def test_vision_dropout_perturbs_the_image_tokens_only_while_training(tmp_path):
+    from rosa.model import build_vla, get_preset
+    from rosa.train.models import ModelAdapter
+    from tests.model.helpers import bounds
+
+    torch.manual_seed(0)
+    model, _ = build_vla(get_preset("xs"), bounds(), ["pick up the red cube"])
+    proj = model.model.multi_modal_projector
+    x = torch.randn(2, 4, proj.linear_1.in_features)
+    clean = proj(x)
+    ModelAdapter.add_vision_dropout(model, 0.5)
+    proj.train()
+    a, b = proj(x), proj(x)
+    assert not torch.equal(a, b)  # a fresh mask per forward pass
+    zeroed = (a == 0) & (clean != 0)
+    assert 0.3 < zeroed.float().mean() < 0.7  # about half the features dropped, the rest scaled by 1 / (1 - p)
+    torch.testing.assert_close(a[~zeroed], 2 * clean[~zeroed])
+    proj.eval()
+    torch.testing.assert_close(proj(x), clean)  # validation and the saved policy see the plain projector
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="vision_dropout"):
+            TrainConfig(data=(str(tmp_path),), out="r", vision_dropout=bad)
+    with pytest.raises(ValueError, match="vision_dropout"):
+        TrainConfig(data=(str(tmp_path),), out="r", model="imagebc", preset="imagebc", vision_dropout=0.1)
+
+
 def test_ratio_has_one_spelling_so_run_keys_match(tmp_path):
     import dataclasses
 

@@ -47,6 +47,9 @@ def train_cmd(
         help="Gaussian noise (std, bins) on the teacher-forced pose tokens while training, so that later tokens "
         "(the gripper) read the image, not the exact pose tokens (0 = off).",
     ),
+    vision_dropout: float = typer.Option(
+        0.0, help="Dropout on the projected image tokens while training (0 = off, the paper's recipe)."
+    ),
     warmup_ratio: float = typer.Option(0.03, help="Fraction of steps with linear warmup, then cosine decay."),
     weight_decay: float = typer.Option(0.0, help="AdamW weight decay (not on biases and norms)."),
     batch_size: int = typer.Option(16, help="Per-process batch size."),
@@ -79,6 +82,7 @@ def train_cmd(
             lr=lr,
             bin_sigma=bin_sigma,
             token_noise=token_noise,
+            vision_dropout=vision_dropout,
             warmup_ratio=warmup_ratio,
             weight_decay=weight_decay,
             batch_size=batch_size,

@@ -212,7 +212,7 @@ class Workspace:
         cfg["data"] = [self._portable(x) for x in cfg["data"]]
         cfg["states"] = [self._portable(x) for x in cfg["states"]]
         cfg["init"] = self._init_key(cfg["init"]) if cfg["init"] else cfg["init"]
-        for added in ("bin_sigma", "token_noise"):  # off, as before these fields existed: recorded runs keep their names
+        for added in ("bin_sigma", "token_noise", "vision_dropout"):  # off, as before these fields existed: recorded runs keep their names
             if not cfg[added]:
                 del cfg[added]
         return self.root / "runs" / f"{arm.name}-{config_hash(cfg)}"

@@ -73,6 +73,10 @@ class TrainConfig:
     # Gaussian noise (std, bins) on the teacher-forced pose tokens the LM reads while training (labels unchanged;
     # rosa.train.loss.jitter_pose_inputs): without it the gripper token is read off the exact pose tokens. 0: off.
     token_noise: float = 0.0
+    # Dropout (probability) on the projected image tokens the LM reads, in training only (rosa.train.models): the
+    # frozen tower's tokens support 2.8 cm through a dropout-regularised MLP (benchmarks/readout.py) while the VLA
+    # memorises its 565 keyframes (0.8 cm on them, 4.1 held out). 0: off, the paper's recipe.
+    vision_dropout: float = 0.0
     warmup_ratio: float = 0.03  # LLaVA's fine-tuning recipe
     weight_decay: float = 0.0  # LLaVA's fine-tuning recipe
     adam_betas: tuple[float, float] = (0.9, 0.999)
@@ -128,11 +132,13 @@ class TrainConfig:
             checks.append(("lr", self.lr > 0, "a number > 0"))
         checks.append(("bin_sigma", self.bin_sigma >= 0, "a number >= 0 (bins; 0 = one-hot targets)"))
         checks.append(("token_noise", self.token_noise >= 0, "a number >= 0 (bins; 0 = off)"))
+        checks.append(("vision_dropout", 0.0 <= self.vision_dropout < 1.0, "a probability in [0, 1) (0 = off)"))
         if self.model == "imagebc":  # its CNN has no separate vision tower to freeze or slow down
             checks.append(("vision_lr_scale", self.vision_lr_scale == 1.0, "1.0 for model 'imagebc'"))
             checks.append(("extra", "freeze_vision" not in self.extra, "no freeze_vision for model 'imagebc'"))
             checks.append(("bin_sigma", not self.bin_sigma, "0 for model 'imagebc' (it emits no tokens)"))
             checks.append(("token_noise", not self.token_noise, "0 for model 'imagebc' (it reads no tokens)"))
+            checks.append(("vision_dropout", not self.vision_dropout, "0 for model 'imagebc' (no projector)"))
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"TrainConfig.{name}: expected {expected}, got {getattr(self, name)!r}")

@@ -107,6 +107,8 @@ def train(
     model, processor, model_info = adapter.build(cfg, data)
     lr = _resolve_lr(cfg, model_info)
     loss_of = adapter.loss_fn(processor, cfg.bin_sigma, cfg.token_noise)
+    if cfg.vision_dropout > 0:
+        adapter.add_vision_dropout(model, cfg.vision_dropout)
     optimizer = _optimizer(model, lr, cfg)
 
     world, rank = acc.num_processes, acc.process_index
@@ -129,6 +131,7 @@ def train(
             "lr": lr,
             "bin_sigma": cfg.bin_sigma,
             "token_noise": cfg.token_noise,
+            "vision_dropout": cfg.vision_dropout,
             "mixed_precision": acc.mixed_precision,
             "distributed_type": str(acc.distributed_type),
             "num_processes": world,

@@ -116,6 +116,19 @@ class ModelAdapter:
 
         return loss
 
+    @staticmethod
+    def add_vision_dropout(model: torch.nn.Module, p: float) -> None:
+        """Dropout ``p`` on the projector's output (the image tokens as the LM reads them) while ``model`` trains.
+
+        A forward hook, so the architecture and checkpoints are LLaVA's own; it is a no-op in eval mode and draws
+        on torch's global RNG (carried by the resumable checkpoints, like the token noise)."""
+        from transformers.models.llava.modeling_llava import LlavaMultiModalProjector
+
+        projectors = [m for m in model.modules() if isinstance(m, LlavaMultiModalProjector)]
+        if len(projectors) != 1:
+            raise ValueError(f"vision_dropout: expected one LLaVA projector in the model, found {len(projectors)}")
+        projectors[0].register_forward_hook(lambda mod, args, out: F.dropout(out, p, training=mod.training))
+
     def save(
         self, model: torch.nn.Module, processor: Any, path: Path, extra: dict[str, Any], state_dict=None
     ) -> None:
