@@ -55,6 +55,7 @@ def test_reproduce_command_names_every_changed_option():
     assert "True" not in folded and "False" not in folded  # boolean options are flags, not values
     aug = reproduce_command(DemoConfig(out="o", augment_every=20, augment_span=0.5))
     assert "--augment-every 20" in aug and "--augment-span 0.5" in aug
+    assert "--vision-dropout 0.1" in reproduce_command(DemoConfig(out="o", vision_dropout=0.1))
 
 
 def test_report_names_what_the_arms_started_from():

@@ -72,6 +72,9 @@ def demo_cmd(
     token_noise: float = typer.Option(
         None, "--token-noise", help="Noise on the teacher-forced pose tokens, std in bins (rosa train)."
     ),
+    vision_dropout: float = typer.Option(
+        None, "--vision-dropout", help="Dropout on the projected image tokens while training (rosa train)."
+    ),
     state_scenes: int = typer.Option(None, help="Relevant scenes for robot-state data."),
     samples_per_scene: int = typer.Option(None, help="Robot-state samples per scene."),
     pretrain_scenes: int = typer.Option(None, help="Scenes for the VLM pretraining data."),
@@ -96,7 +99,7 @@ def demo_cmd(
         "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
         "image_size": image_size, "ratio": ratio, "fold_gripper": fold_gripper,
         "bin_sigma": bin_sigma, "token_noise": token_noise, "augment_every": augment_every,
-        "augment_span": augment_span,
+        "augment_span": augment_span, "vision_dropout": vision_dropout,
     }
     defaults = {f.name: f.default for f in fields(DemoConfig)}
     kw = {k: (v if v is not None else defaults[k]) for k, v in given.items()}

@@ -51,6 +51,7 @@ class DemoConfig:
     # The training objective of both arms (TrainConfig.bin_sigma / token_noise; README, "Soft bin targets").
     bin_sigma: float = 0.0
     token_noise: float = 0.0
+    vision_dropout: float = 0.0  # TrainConfig.vision_dropout
     seed: int = 0
     eval_episodes: int = 25
     eval_repeats: int = 1
@@ -81,7 +82,7 @@ def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
     )
     common = dict(
         demos=demos, preset=cfg.preset, init=cfg.init, epochs=cfg.epochs, seed=cfg.seed, freeze_vision=cfg.freeze_vision,
-        bin_sigma=cfg.bin_sigma, token_noise=cfg.token_noise,
+        bin_sigma=cfg.bin_sigma, token_noise=cfg.token_noise, vision_dropout=cfg.vision_dropout,
     )
     return ArmSpec("baseline", **common), ArmSpec("rosa", states=states, ratio=cfg.ratio, **common)
 
@@ -245,6 +246,9 @@ def _objective(run: Path) -> str:
                 "the gripper token with one-hot cross-entropy.")
     if noise:
         text += f" The pose tokens the LM reads in training carry Gaussian noise of {noise:g} bins."
+    dropout = resolved.get("vision_dropout") or 0.0
+    if dropout:
+        text += f" In training, dropout of {dropout:g} acts on the projected image tokens."
     return text
 
 

@@ -74,6 +74,7 @@ class ArmSpec:
     freeze_vision: bool = True
     bin_sigma: float = 0.0  # TrainConfig.bin_sigma (soft pose-token targets; 0 = the paper's one-hot CE)
     token_noise: float = 0.0  # TrainConfig.token_noise (noise on the teacher-forced pose tokens; 0 = off)
+    vision_dropout: float = 0.0  # TrainConfig.vision_dropout (dropout on the projected image tokens; 0 = off)
 
 
 @dataclass(frozen=True)
@@ -195,6 +196,7 @@ class Workspace:
             preset="imagebc" if arm.model == "imagebc" else arm.preset, model=arm.model, init=init,
             epochs=arm.epochs, max_steps=arm.max_steps, lr=arm.lr, batch_size=arm.batch_size, seed=arm.seed,
             progress=self.progress, bin_sigma=arm.bin_sigma, token_noise=arm.token_noise,
+            vision_dropout=arm.vision_dropout,
             extra={"freeze_vision": True} if arm.freeze_vision and init is not None and arm.model == "rosa" else {},
         )
 
