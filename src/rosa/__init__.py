@@ -7,6 +7,10 @@ coordinate-keeping vision tower joins transformers' Auto classes as soon as tran
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from importlib.machinery import ModuleSpec
+from types import ModuleType
+
 __version__ = "0.1.0"
 
 from rosa.core import (  # noqa: E402
@@ -39,10 +43,10 @@ class _AfterImport:
     and ``LlavaForConditionalGeneration.from_pretrained(ckpt)`` still finds the tower, whenever transformers comes.
     """
 
-    def __init__(self, name: str, callback) -> None:
+    def __init__(self, name: str, callback: Callable[[], None]) -> None:
         self.name, self.callback = name, callback
 
-    def find_spec(self, fullname: str, path=None, target=None):
+    def find_spec(self, fullname: str, path: object = None, target: object = None) -> ModuleSpec | None:
         import importlib.util
         import sys
 
@@ -55,10 +59,10 @@ class _AfterImport:
         loader, callback = spec.loader, self.callback
 
         class _Then:
-            def create_module(self, spec):
-                return loader.create_module(spec)
+            def create_module(self, s: ModuleSpec) -> ModuleType | None:
+                return loader.create_module(s)
 
-            def exec_module(self, module) -> None:
+            def exec_module(self, module: ModuleType) -> None:
                 module.__loader__ = spec.loader = loader  # the module keeps its own loader
                 loader.exec_module(module)
                 callback()
