@@ -73,9 +73,11 @@ class TrainConfig:
     # Gaussian noise (std, bins) on the teacher-forced pose tokens the LM reads while training (labels unchanged;
     # rosa.train.loss.jitter_pose_inputs): without it the gripper token is read off the exact pose tokens. 0: off.
     token_noise: float = 0.0
-    # Dropout (probability) on the projected image tokens the LM reads, in training only (rosa.train.models): the
-    # frozen tower's tokens support 2.8 cm through a dropout-regularised MLP (benchmarks/readout.py) while the VLA
-    # memorises its 565 keyframes (0.8 cm on them, 4.1 held out). 0: off, the paper's recipe.
+    # Dropout (probability) on the projected image tokens the LM reads, in training only (rosa.train.models). Why
+    # try it: the VLA memorises its 565 pick_place keyframes (0.8 cm on them, 4.1 held out) while a dropout-
+    # regularised MLP on the same frozen tokens reaches 2.8 cm (benchmarks/readout.py). Measured with 0.1 on top
+    # of bin_sigma 16 + token_noise 8: 4.10 -> 3.26 cm at seed 0 but 3.69 -> 4.03 at seed 1, and no closed-loop
+    # gain on the one-hot default (README), so 0 (off, the paper's recipe) stays.
     vision_dropout: float = 0.0
     warmup_ratio: float = 0.03  # LLaVA's fine-tuning recipe
     weight_decay: float = 0.0  # LLaVA's fine-tuning recipe
