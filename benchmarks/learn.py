@@ -44,20 +44,18 @@ import torch
 
 
 def load_eval(test_dir: str):
-    """Held-out action samples: images, instructions, targets, and each one's keyframe index in its episode."""
+    """Held-out keyframe samples: images, instructions, targets, and each one's keyframe index in its episode
+    (``rosa.experiments.offline.keyframe_rows``: demo-augmentation frames are left out)."""
     from rosa.data.store import load_dataset
+    from rosa.experiments.offline import keyframe_rows
     from rosa.train.data import load_table
 
     t = load_table((test_dir,))
-    keep = ~t.is_state
-    instructions = [s for s, k in zip(t.instructions, keep, strict=True) if k]
-    cols = load_dataset(test_dir).remove_columns(["image"])[:]
-    episode, step = np.asarray(cols["episode"])[keep], np.asarray(cols["step"])[keep]
-    index = np.zeros(len(step), dtype=np.int64)  # the stored step is the control step; rank it per episode
-    for e in np.unique(episode):
-        rows = np.flatnonzero(episode == e)
-        index[rows[np.argsort(step[rows])]] = np.arange(len(rows))
-    return t.images[torch.as_tensor(keep)].numpy(), instructions, t.targets[keep], (episode, index)
+    ds = load_dataset(test_dir)
+    rows, index = keyframe_rows(ds)
+    episode = np.asarray(ds.select_columns(["episode"])["episode"])[rows]
+    instructions = [t.instructions[i] for i in rows]
+    return t.images[torch.as_tensor(rows)].numpy(), instructions, t.targets[rows], (episode, index)
 
 
 def evaluate(

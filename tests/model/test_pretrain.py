@@ -63,6 +63,51 @@ def test_the_task_list_is_part_of_the_recipe_and_old_recipes_keep_their_key():
     assert plan["tasks"] == ["slide_block"]
 
 
+def test_near_object_poses_put_the_gripper_just_above_a_scene_object_and_keep_old_recipes():
+    from rosa.model.pretrain import GRIPPER, NEAR_HEIGHT, _arm_near, recipe_of, where_question
+    from rosa.sim import make_env
+
+    def where(qa, name):
+        return next(q for q in qa if q["question"] == where_question(name))
+
+    def px_from_bodies(qa, env) -> float:
+        """Image distance of the gripper answer from the nearest body's near column (the heights posed above it)."""
+        g = [int(t) for t in where(qa, GRIPPER)["answer"].replace("<act_", " ").replace(">", " ").split()]
+        uv = np.array(g) / 256 * 96
+        out = np.inf
+        for body in dict.fromkeys([*env.object_poses(), *env.task.object_bodies()]):
+            p = np.asarray(env.sim.body_pos(body), dtype=np.float64)
+            col = np.array([p + [0, 0, h] for h in np.linspace(*NEAR_HEIGHT, 9)])
+            out = min(out, float(np.min(np.linalg.norm(env.project(col) - uv, axis=1))))
+        return out
+
+    env = make_env("pick_place", image_size=96)
+    dist = {True: [], False: []}
+    try:
+        for seed in range(7, 13):
+            anywhere = scene_questions("pick_place", seed, 96, pose_arm=True)
+            near = scene_questions("pick_place", seed, 96, pose_arm=True, near=True)
+            again = scene_questions("pick_place", seed, 96, pose_arm=True, near=True)
+            assert [(q["question"], q["answer"]) for q in near] == [(q["question"], q["answer"]) for q in again]
+            assert np.array_equal(near[0]["image"], again[0]["image"])
+            assert near[0]["scene"].endswith("/arm-near") and anywhere[0]["scene"].endswith("/arm")
+            # the same questions: only the arm's pose differs
+            assert [q["question"] for q in near] == [q["question"] for q in anywhere]
+            env.reset(seed=seed)
+            dist[True].append(px_from_bodies(near, env))
+            dist[False].append(px_from_bodies(anywhere, env))
+    finally:
+        env.close()
+    # Measured on seeds 7-16: near 0.3-5.0 px (the 1.5 cm horizontal jitter), anywhere 1.3-42 px, mean 22.
+    assert max(dist[True]) < 8.0 and np.mean(dist[True]) < np.mean(dist[False]) / 3, dist
+    share = np.mean([_arm_near(0, i, 0.5) for i in range(400)])
+    assert 0.4 < share < 0.6 and not any(_arm_near(0, i, 0.0) for i in range(50))
+    assert "arm_near_fraction" not in recipe_of(PretrainConfig(out="x"))  # the bundled VLM keeps its key
+    assert recipe_of(PretrainConfig(out="x", arm_near_fraction=0.5))["arm_near_fraction"] == 0.5
+    assert "arm_near_fraction" not in PretrainConfig(out="x").data_plan(96)
+    assert PretrainConfig(out="x", arm_near_fraction=0.5).data_plan(96)["arm_near_fraction"] == 0.5
+
+
 def test_posed_arm_scenes_ask_where_the_gripper_is_in_the_image():
     from rosa.model.pretrain import GRIPPER, _arm_posed, where_question
 
@@ -213,7 +258,8 @@ def test_bundled_vlm_is_the_one_the_default_demo_asks_for(tmp_path):
 
 
 @pytest.mark.parametrize("field,value", [("scenes", 0), ("epochs", 0), ("lr", 0.0), ("tower_steps", -1),
-                                         ("arm_fraction", 1.5), ("tasks", ()), ("tasks", ("pick_place", "fly"))])
+                                         ("arm_fraction", 1.5), ("arm_near_fraction", -0.1), ("tasks", ()),
+                                         ("tasks", ("pick_place", "fly"))])
 def test_bad_pretrain_config_is_refused_by_name(field, value):
     with pytest.raises(ValueError, match=f"PretrainConfig.{field}"):
         PretrainConfig(out="x", **{field: value})

@@ -120,6 +120,9 @@ def pretrain_cmd(
     arm_fraction: float | None = typer.Option(
         None, help="Share of scenes with the arm at a random pose and a 'where is the gripper' question (default: 0.5)."
     ),
+    arm_near_fraction: float | None = typer.Option(
+        None, help="Share of those posed scenes with the fingertips 0-16 cm above a scene object (default: 0)."
+    ),
     tasks: str | None = typer.Option(
         None, help="Comma-separated simulator tasks whose scenes are captioned, or 'all' for every benchmark task "
         "(default: pick_place,two_in_container, the bundled VLM's recipe)."
@@ -134,7 +137,7 @@ def pretrain_cmd(
     try:
         given = dict(
             scenes=scenes, epochs=epochs, lr=lr, batch_size=batch_size, tower_steps=tower_steps, arm_fraction=arm_fraction,
-            tasks=None if tasks is None else _pretrain_tasks(tasks),
+            arm_near_fraction=arm_near_fraction, tasks=None if tasks is None else _pretrain_tasks(tasks),
         )
         cfg = PretrainConfig(
             out=str(out), preset=preset, max_steps=steps, seed=seed, workers=workers, progress=progress,

@@ -137,7 +137,7 @@ def _check_state_pool(ws: Workspace, arm: ArmSpec, pre: PretrainSpec, cfg: DemoC
     demo augmentation, need more states), else the run would stop after the baseline's training."""
     from rosa.train.data import prepare_data
 
-    tc = ws._train_config(arm, pre, make=False)
+    tc = ws.train_config(arm, pre, make=False)
     try:
         prepare_data(tc.data, tc.states, tc.ratio, tc.redraw_states, tc.val_fraction, tc.seed)
     except ValueError as e:

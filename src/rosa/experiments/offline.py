@@ -14,25 +14,40 @@ from pathlib import Path
 import numpy as np
 
 
-def _keyframe_index(ds) -> tuple[list[str], np.ndarray, np.ndarray]:
-    """Per action sample: task, its keyframe index within its episode (by step order), and the target."""
-    tasks, episodes, steps = ds["task"], ds["episode"], ds["step"]
-    kinds = ds["kind"]
-    targets = np.asarray(ds["target"], dtype=np.float64)
+def keyframe_rows(ds) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of a dataset's keyframe action samples, in dataset order, and each one's keyframe index in its episode.
+
+    Demo augmentation (``augment_every``) adds frames inside each move with the move's target. They are not
+    keyframes, and ranking them with the keyframes would shift every later index. In step order an episode's action
+    samples form runs of one target each, and the first sample of a run is the keyframe the move starts from.
+    """
+    cols = ds.select_columns(["task", "episode", "step", "kind", "target"])[:]
+    targets = np.asarray(cols["target"], dtype=np.float64)
     order: dict[tuple[str, int], list[tuple[int, int]]] = defaultdict(list)
-    for i, (t, e, s, k) in enumerate(zip(tasks, episodes, steps, kinds, strict=True)):
+    for i, (t, e, s, k) in enumerate(zip(cols["task"], cols["episode"], cols["step"], cols["kind"], strict=True)):
         if k == "action":
             order[(t, e)].append((s, i))
-    idx = np.full(len(tasks), -1)
+    idx = np.full(len(targets), -1)
     for items in order.values():
-        for k, (_, i) in enumerate(sorted(items)):
-            idx[i] = k
-    keep = idx >= 0
-    return [t for t, m in zip(tasks, keep, strict=True) if m], idx[keep], targets[keep]
+        k, last = -1, None
+        for _, i in sorted(items):
+            if last is None or not np.array_equal(targets[i], last):
+                k += 1
+                idx[i] = k
+            last = targets[i]
+    rows = np.flatnonzero(idx >= 0)
+    return rows, idx[rows]
+
+
+def _keyframe_index(ds) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Per keyframe action sample: task, its keyframe index within its episode, and the target."""
+    rows, idx = keyframe_rows(ds)
+    tasks = ds["task"]
+    return [tasks[i] for i in rows], idx, np.asarray(ds["target"], dtype=np.float64)[rows]
 
 
 def keyframe_prior(train_dir: str | Path, heldout_dir: str | Path) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
-    """Per held-out action sample, in dataset order: its task, keyframe index, target (n, 7), and the prior's
+    """Per held-out keyframe sample, in dataset order: its task, keyframe index, target (n, 7), and the prior's
     position (n, 3): the training mean target at the same (task, keyframe index), else of the task."""
     from rosa.data.store import load_dataset
 
@@ -57,12 +72,14 @@ def prior_error(train_dir: str | Path, heldout_dir: str | Path) -> dict[str, flo
 
 
 def policy_predictions(run: str | Path, heldout_dir: str | Path, batch_size: int = 32) -> tuple[np.ndarray, np.ndarray]:
-    """A policy's decoded actions on the held-out action samples, in dataset order, and their targets."""
+    """A policy's decoded actions on the held-out keyframe samples (as :func:`keyframe_rows` picks them), in dataset
+    order, and their targets."""
     from rosa.data.store import load_dataset
     from rosa.policy import load_policy
 
     policy = load_policy(run)
-    ds = load_dataset(heldout_dir).filter(lambda k: k == "action", input_columns="kind")
+    ds = load_dataset(heldout_dir)
+    ds = ds.select(keyframe_rows(ds)[0])
     preds, ys = [], []
     for start in range(0, len(ds), batch_size):
         rows = ds[start : start + batch_size]
@@ -73,7 +90,7 @@ def policy_predictions(run: str | Path, heldout_dir: str | Path, batch_size: int
 
 
 def policy_error(run: str | Path, heldout_dir: str | Path, batch_size: int = 32) -> dict[str, float]:
-    """Position error (m) and gripper accuracy of a policy's decoded actions on held-out demo samples."""
+    """Position error (m) and gripper accuracy of a policy's decoded actions on held-out keyframe samples."""
     pred, y = policy_predictions(run, heldout_dir, batch_size)
     e = np.linalg.norm(pred[:, :3] - y[:, :3], axis=1)
     return {

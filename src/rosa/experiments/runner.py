@@ -179,7 +179,9 @@ class Workspace:
         return out / "final"
 
     # ------------------------------------------------------------------ train
-    def _train_config(self, arm: ArmSpec, pretrain: PretrainSpec | None, make: bool = True) -> Any:
+    def train_config(self, arm: ArmSpec, pretrain: PretrainSpec | None, make: bool = True) -> Any:
+        """The arm's ``TrainConfig`` with an empty ``out`` (:meth:`train` names the run). With ``make=False`` its
+        data and init paths are named without collecting or pretraining anything."""
         from rosa.train import TrainConfig
 
         demos = self.demos(arm.demos, make)
@@ -208,7 +210,7 @@ class Workspace:
         what lets ``data-scale --rungs`` merge rungs measured on another machine. Naming a run collects,
         pretrains and trains nothing.
         """
-        cfg = asdict(self._train_config(arm, pretrain, make=False))
+        cfg = asdict(self.train_config(arm, pretrain, make=False))
         for k in ("out", "progress"):
             cfg.pop(k)
         cfg["data"] = [self._portable(x) for x in cfg["data"]]
@@ -243,7 +245,7 @@ class Workspace:
 
         run = self.run_dir(arm, pretrain)
         if not (run / "final").exists():
-            train(replace(self._train_config(arm, pretrain), out=str(run)))
+            train(replace(self.train_config(arm, pretrain), out=str(run)))
         if self.prune_checkpoints:
             prune_epoch_checkpoints(run)
         return run

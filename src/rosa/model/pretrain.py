@@ -116,6 +116,11 @@ class PretrainConfig:
     # position to 18.2 cm (predict-the-mean: 18.8), with it to 13.1 cm (the paper's VLM: 5.2; README). Still no
     # robot state: no pose in the robot's frame, no gripper opening. 0 gives the previous recipe.
     arm_fraction: float = 0.5
+    # Of the posed scenes, this share poses the fingertips near a scene object (0-16 cm above it, pointing down,
+    # open or closed) instead of anywhere in the workspace: the poses a task's expert passes through around an
+    # object, where a fine-tuned VLA confused the pre-grasp with the grasp. Still 2-D grounding of the gripper
+    # only. 0 (the bundled recipe) leaves it out of the recipe.
+    arm_near_fraction: float = 0.0
     tasks: tuple[str, ...] = VQA_TASKS  # the simulator tasks whose scenes are captioned
 
     def __post_init__(self) -> None:
@@ -139,6 +144,7 @@ class PretrainConfig:
             ("tower_batch_size", self.tower_batch_size >= 1, "an integer >= 1"),
             ("val_fraction", 0.0 <= self.val_fraction < 1.0, "a number in [0, 1)"),
             ("arm_fraction", 0.0 <= self.arm_fraction <= 1.0, "a number in [0, 1]"),
+            ("arm_near_fraction", 0.0 <= self.arm_near_fraction <= 1.0, "a number in [0, 1] (of the posed scenes)"),
         ]
         for name, ok, expected in checks:
             if not ok:
@@ -149,6 +155,8 @@ class PretrainConfig:
         plan = {"scenes": self.scenes, "seed": self.seed, "tasks": list(self.tasks), "image_size": image_size}
         if self.arm_fraction:  # absent at 0, so sets made before the field existed keep their plan
             plan["arm_fraction"] = self.arm_fraction
+        if self.arm_fraction and self.arm_near_fraction:  # likewise
+            plan["arm_near_fraction"] = self.arm_near_fraction
         return plan
 
 
@@ -189,10 +197,14 @@ def where_question(name: str) -> str:
 GRIPPER = "gripper"  # the name the "where" question uses for the robot's fingertips
 
 
-def _pose_arm(env, seed: int) -> np.ndarray | None:
-    """Move the arm to a random safe pose in view, as the robot-state collector does; return the TCP's image
-    position (u, v), or None where no safe pose was found. The scene is reset to ``seed`` if the arm pushed
-    something."""
+NEAR_HEIGHT = (-0.01, 0.16)  # m of the TCP above a body's origin for near-object poses: grasp to lift height
+NEAR_JITTER = 0.015  # m (std) of the TCP's horizontal offset from the body
+
+
+def _pose_arm(env, seed: int, near: bool = False) -> np.ndarray | None:
+    """Move the arm to a random safe pose in view, as the robot-state collector does, or with ``near`` to a
+    pose above a random scene object; return the TCP's image position (u, v), or None where no safe pose was
+    found. The scene is reset to ``seed`` if the arm pushed something."""
     from collections import Counter
 
     from rosa.data.episodes import derive_seed
@@ -200,6 +212,8 @@ def _pose_arm(env, seed: int) -> np.ndarray | None:
 
     cfg = StateCollectionConfig()
     reset_scene(env, seed)
+    if near:
+        return _pose_arm_near(env, seed, cfg)
     checker = SafetyChecker(env, cfg.clearance, cfg.path_step, cfg.visible_margin)
     checker.sync()
     rng = np.random.default_rng(derive_seed(seed, "pretrain-arm"))
@@ -209,16 +223,48 @@ def _pose_arm(env, seed: int) -> np.ndarray | None:
     return env.project(np.asarray(sample.target[:3], dtype=np.float64)[None])[0]
 
 
-def scene_questions(task: str, seed: int, image_size: int, pose_arm: bool = False) -> list[dict[str, Any]]:
+def _pose_arm_near(env, seed: int, cfg) -> np.ndarray | None:
+    """Fingertips pointing down 0-16 cm above a random free or task body, open or closed. The checks are the
+    state collector's, but with no clearance at the goal: open fingers may straddle an item, as at a grasp;
+    a pose that touches or pushes anything is redrawn."""
+    from rosa.data.episodes import derive_seed
+    from rosa.data.states import SafetyChecker, _moved, reset_scene, teleport
+    from rosa.sim.tasks.base import top_down
+
+    checker = SafetyChecker(env, 0.0, cfg.path_step, cfg.visible_margin)
+    checker.sync()
+    rng = np.random.default_rng(derive_seed(seed, "pretrain-arm-near"))
+    bodies = list(dict.fromkeys([*env.object_poses(), *env.task.object_bodies()]))
+    for _ in range(cfg.max_tries):
+        p = np.asarray(env.sim.body_pos(bodies[rng.integers(len(bodies))]), dtype=np.float64)
+        xy = p[:2] + rng.normal(0.0, NEAR_JITTER, 2)
+        target = top_down([xy[0], xy[1], p[2] + rng.uniform(*NEAR_HEIGHT)], rng.uniform(-np.pi / 2, np.pi / 2),
+                          float(rng.random() < 0.5))
+        if checker.check(target) is not None:
+            continue
+        before = env.object_poses()
+        teleport(env, checker.last_solution, bool(target[6] >= 0.5), cfg.settle)
+        if _moved(before, env.object_poses()):
+            reset_scene(env, seed)
+            checker.sync()
+            continue
+        return env.project(np.asarray(env.robot_state().pose[:3], dtype=np.float64)[None])[0]
+    return None
+
+
+def scene_questions(
+    task: str, seed: int, image_size: int, pose_arm: bool = False, near: bool = False
+) -> list[dict[str, Any]]:
     """Render one scene and ask about it: a list of {image, question, answer, task, scene, kind}. With
-    ``pose_arm`` the arm stands at a random safe pose and one more question asks where the gripper is."""
+    ``pose_arm`` the arm stands at a random safe pose (with ``near`` above a scene object) and one more
+    question asks where the gripper is."""
     from rosa.sim import make_env
 
     env = make_env(task, image_size=image_size)
     try:
         gripper_uv = None
         if pose_arm:
-            gripper_uv = _pose_arm(env, seed)  # resets the scene itself
+            gripper_uv = _pose_arm(env, seed, near)  # resets the scene itself
             image = np.asarray(env.render(), dtype=np.uint8)
         else:
             obs, _ = env.reset(seed=seed)
@@ -236,7 +282,7 @@ def scene_questions(task: str, seed: int, image_size: int, pose_arm: bool = Fals
             objs.append({"name": env.task.object_word(body), "uv": uv, "colour": _body_colour(env, body)})
     finally:
         env.close()
-    scene = f"{task}/seed{seed}" + ("/arm" if pose_arm else "")
+    scene = f"{task}/seed{seed}" + ("/arm-near" if pose_arm and near else "/arm" if pose_arm else "")
     qa: list[tuple[str, str, str]] = []
     names = sorted(o["name"] for o in objs)
     qa.append(("objects", "what objects are on the table?", " and ".join(f"the {n}" for n in names)))
@@ -261,10 +307,17 @@ def _arm_posed(seed: int, index: int, fraction: float) -> bool:
     return fraction > 0 and zlib.crc32(f"rosa-pretrain-arm/{seed}/{index}".encode()) / 2**32 < fraction
 
 
-def _unit(args: tuple[int, int, int, float, tuple[str, ...]]) -> list[dict[str, Any]]:
-    seed, index, image_size, arm_fraction, tasks = args
+def _arm_near(seed: int, index: int, fraction: float) -> bool:
+    return fraction > 0 and zlib.crc32(f"rosa-pretrain-arm-near/{seed}/{index}".encode()) / 2**32 < fraction
+
+
+def _unit(args: tuple[int, int, int, float, tuple[str, ...], float]) -> list[dict[str, Any]]:
+    seed, index, image_size, arm_fraction, tasks, near_fraction = args
     task = tasks[index % len(tasks)]
-    return scene_questions(task, _scene_seed(seed, index), image_size, _arm_posed(seed, index, arm_fraction))
+    posed = _arm_posed(seed, index, arm_fraction)
+    return scene_questions(
+        task, _scene_seed(seed, index), image_size, posed, posed and _arm_near(seed, index, near_fraction)
+    )
 
 
 def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, progress: bool = True) -> Path:
@@ -280,7 +333,10 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
             return out
         raise ValueError(f"{out}: holds a VQA set made with another config; choose another --out")
     tasks = tuple(plan.get("tasks", VQA_TASKS))
-    jobs = [(plan["seed"], i, plan["image_size"], plan.get("arm_fraction", 0.0), tasks) for i in range(plan["scenes"])]
+    jobs = [
+        (plan["seed"], i, plan["image_size"], plan.get("arm_fraction", 0.0), tasks, plan.get("arm_near_fraction", 0.0))
+        for i in range(plan["scenes"])
+    ]
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc="vqa scenes", unit="scene", disable=not progress)
     if workers > 1:
@@ -652,6 +708,8 @@ def recipe_of(cfg: PretrainConfig) -> dict[str, Any]:
     recipe = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in RECIPE_EXCLUDE}
     if not recipe["arm_fraction"]:  # recipes from before the field keep their key
         del recipe["arm_fraction"]
+    if not recipe["arm_near_fraction"]:  # likewise
+        del recipe["arm_near_fraction"]
     if tuple(recipe["tasks"]) == VQA_TASKS:  # recipes from before the field keep their key
         del recipe["tasks"]
     else:
