@@ -71,18 +71,24 @@ def evaluate(
 
 
 def per_keyframe(preds: np.ndarray, targets: np.ndarray, episode: np.ndarray, index: np.ndarray) -> list[dict]:
-    """Position error per keyframe index, and how often the prediction lies nearer the pose the arm is already
-    at (the previous keyframe's target) than the target: a policy that cannot tell the task's phase repeats it."""
+    """Position error per keyframe index; how often the prediction lies nearer the pose the arm is already at (the
+    previous keyframe's target) than the target: a policy that cannot tell the task's phase repeats it; and how
+    often the target of its own episode it lies nearest is a *later* keyframe's: it skips ahead, as if, above the
+    item, the item were already held."""
     current = np.full_like(targets, np.nan)
     for i in np.flatnonzero(index > 0):
         current[i] = targets[(episode == episode[i]) & (index == index[i] - 1)][0]
     err = np.linalg.norm(preds[:, :3] - targets[:, :3], axis=1)
     to_current = np.linalg.norm(preds[:, :3] - current[:, :3], axis=1)
+    ahead = np.zeros(len(preds), dtype=bool)
+    for i in range(len(preds)):
+        own = np.flatnonzero(episode == episode[i])
+        ahead[i] = index[own[np.argmin(np.linalg.norm(targets[own, :3] - preds[i, :3], axis=1))]] > index[i]
     out = []
     for k in np.unique(index):
         m = index == k
         row = {"keyframe": int(k), "n": int(m.sum()), "pos_mean_cm": 100 * float(err[m].mean()),
-               "pos_median_cm": 100 * float(np.median(err[m]))}
+               "pos_median_cm": 100 * float(np.median(err[m])), "nearest_later": float(ahead[m].mean())}
         if k > 0:
             row["nearer_current"] = float(np.mean(to_current[m] < err[m]))
         out.append(row)
@@ -90,10 +96,12 @@ def per_keyframe(preds: np.ndarray, targets: np.ndarray, episode: np.ndarray, in
 
 
 def print_per_keyframe(rows: list[dict]) -> None:
-    print(f"    {'keyframe':>8} {'n':>4} {'mean (cm)':>10} {'median':>7} {'nearer the current pose':>24}")
+    print(f"    {'keyframe':>8} {'n':>4} {'mean (cm)':>10} {'median':>7} {'nearer the current pose':>24} "
+          f"{'nearest a later target':>23}")
     for r in rows:
         near = f"{r['nearer_current']:.2f}" if "nearer_current" in r else ""
-        print(f"    {r['keyframe']:>8} {r['n']:>4} {r['pos_mean_cm']:>10.2f} {r['pos_median_cm']:>7.2f} {near:>24}")
+        print(f"    {r['keyframe']:>8} {r['n']:>4} {r['pos_mean_cm']:>10.2f} {r['pos_median_cm']:>7.2f} {near:>24} "
+              f"{r['nearest_later']:>23.2f}")
 
 
 def errors(preds: np.ndarray, targets: np.ndarray) -> dict:
@@ -137,6 +145,8 @@ def run_row(name: str, seed: int, args, lr: float | None = None) -> Path:
         tag += f"-noise{args.token_noise:g}"
     if args.vision_dropout and row["model"] == "rosa":
         tag += f"-vdrop{args.vision_dropout:g}"
+    if args.lora and row["model"] == "rosa":
+        tag += "-lora"
     cfg = TrainConfig(
         data=(args.train,),
         states=(args.states,) if row["states"] else (),
@@ -150,6 +160,7 @@ def run_row(name: str, seed: int, args, lr: float | None = None) -> Path:
         bin_sigma=args.bin_sigma if row["model"] == "rosa" else 0.0,
         token_noise=args.token_noise if row["model"] == "rosa" else 0.0,
         vision_dropout=args.vision_dropout if row["model"] == "rosa" else 0.0,
+        lora=args.lora and row["model"] == "rosa",
         batch_size=args.batch_size,
         seed=seed,
         val_fraction=0.0,  # the held-out demos are the test set
@@ -184,6 +195,7 @@ def main(argv: list[str] | None = None) -> None:
                     help="noise (std, bins) on the teacher-forced pose tokens for the VLA rows (0: off)")
     ap.add_argument("--vision-dropout", type=float, default=0.0,
                     help="dropout on the projected image tokens in training (TrainConfig.vision_dropout)")
+    ap.add_argument("--lora", action="store_true", help="LoRA on the LM (TrainConfig.lora); the projector trains fully")
     ap.add_argument("--lr-sweep", default="", help="comma-separated lrs: train the xs row at each instead")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--progress", action="store_true")
