@@ -24,11 +24,13 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    # ~20 minutes on 2 cores is the budget: these defaults took 14 min 41 s on 2 cores (2026-12-17, README).
-    demos_per_task: int = 60
-    # 615 steps at 60 demos/task (folded keyframes). 30 epochs took 25 min 56 s, and its validation loss was lowest
-    # by epoch 5 (memorisation after). With 15 epochs the two arms' mean success was 29.3 % against 30.7 %, inside the
-    # noise, and it fits the budget (README).
+    # ~20 minutes on 2 cores is the budget: these defaults took 15 min 48 s on 2 cores, collection included
+    # (2026-12-18, README). 100 demos gave a two-arm mean of 36.7 % against 29.3 % at 60 (same VLM and objective);
+    # 60 was the default while this took 39.5 min on a slower machine.
+    demos_per_task: int = 100
+    # 1035 steps at 100 demos/task (folded keyframes). At 60 demos, 30 epochs took 25 min 56 s and its validation
+    # loss was lowest by epoch 5 (memorisation after); 15 epochs gave a two-arm mean of 29.3 % against 30.7 %, and
+    # at 100 demos 10 epochs lost (28.0 against 36.7; README).
     epochs: int = 15
     preset: str = "xs"
     image_size: int = 96
