@@ -19,7 +19,8 @@ whether the LM learns to read positions off the tokens at all: at 3e-4 for 8 epo
 The data holds **no robot state and no actions**: every sample is a rendered task scene with a question about
 the scene and its answer, generated from privileged simulator state. The arm stands at home, or, in an
 ``arm_fraction`` share of the scenes, at a random safe pose drawn as the robot-state collector draws them
-(:mod:`rosa.data.states`), and those scenes also ask where the gripper is in the image:
+(:mod:`rosa.data.states`) or, in an ``arm_near_fraction`` share of those, with the fingertips just above a scene
+object, and those scenes also ask where the gripper is in the image:
 
 * ``what objects are on the table?`` -> ``the banana and the plate`` (names in alphabetical order);
 * ``what colour is the {object}?`` -> a colour word (nearest named colour of the object's mean RGBA);
@@ -118,8 +119,10 @@ class PretrainConfig:
     arm_fraction: float = 0.5
     # Of the posed scenes, this share poses the fingertips near a scene object (0-16 cm above it, pointing down,
     # open or closed) instead of anywhere in the workspace: the poses a task's expert passes through around an
-    # object, where a fine-tuned VLA confused the pre-grasp with the grasp. Still 2-D grounding of the gripper
-    # only. 0 (the bundled recipe) leaves it out of the recipe.
+    # object, where VLAs fine-tuned from the bundled VLM confuse the pre-grasp with the grasp. Still 2-D grounding
+    # of the gripper only. At 0.5 the VLM's gripper answers on held-out demo frames fell from 5.3 / 5.6 to 3.6 /
+    # 3.3 px at keyframes 1 / 2, and learn.py's error (soft targets + noise) from 3.90 to 2.82 cm over two seeds,
+    # but the demo's closed-loop success fell (36.7 -> 29.3 %, one-hot; README), so 0 (the bundled recipe) stays.
     arm_near_fraction: float = 0.0
     tasks: tuple[str, ...] = VQA_TASKS  # the simulator tasks whose scenes are captioned
 
@@ -706,10 +709,10 @@ RECIPE_EXCLUDE = ("out", "workers", "progress")  # where and how a run executes,
 def recipe_of(cfg: PretrainConfig) -> dict[str, Any]:
     """The fields of ``cfg`` that determine the checkpoint (the key a cached or bundled VLM must match)."""
     recipe = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in RECIPE_EXCLUDE}
+    if not recipe["arm_near_fraction"] or not recipe["arm_fraction"]:  # likewise; no posed scenes: no effect
+        del recipe["arm_near_fraction"]
     if not recipe["arm_fraction"]:  # recipes from before the field keep their key
         del recipe["arm_fraction"]
-    if not recipe["arm_near_fraction"]:  # likewise
-        del recipe["arm_near_fraction"]
     if tuple(recipe["tasks"]) == VQA_TASKS:  # recipes from before the field keep their key
         del recipe["tasks"]
     else:
