@@ -24,7 +24,8 @@ def test_tiny_demo_writes_complete_report_and_reuses_stages(tmp_path):
     assert r.exit_code == 0, r.output
     md = (out / "report.md").read_text()
     for needle in ("| baseline |", "| ROSA |", "success.png", "curves_baseline.png", "rollouts/rosa_pick_place.gif",
-                   "action pos err (cm)", "one-hot cross-entropy (the paper's objective)"):
+                   "action pos err (cm)", f"soft bin targets (a Gaussian of {DemoConfig.bin_sigma:g} bins",
+                   f"noise of {DemoConfig.token_noise:g} bins"):
         assert needle in md
     for f in ("report.html", "success.png", "curves_rosa.png", "rollouts/baseline_pick_place.gif", "demo.json"):
         assert (out / f).stat().st_size > 0
@@ -80,3 +81,16 @@ def test_noise_note_only_when_the_gap_is_inside_two_standard_errors():
     assert noise_note(10.0, 60.0, 75) == ""  # a real gap
     assert noise_note(0.0, 0.0, 75) == ""  # nothing to compare
     assert noise_note(5.0, 6.0, 0) == ""
+
+
+def test_the_report_names_the_objective_each_run_resolved(tmp_path):
+    from rosa.experiments.demo import _objective
+
+    def said(**resolved) -> str:
+        (tmp_path / "train_config.json").write_text(json.dumps({"resolved": resolved}))
+        return _objective(tmp_path)
+
+    assert "one-hot cross-entropy (the paper's objective)" in said(bin_sigma=0.0, token_noise=0.0)
+    soft = said(bin_sigma=16.0, token_noise=8.0)
+    assert "a Gaussian of 16 bins" in soft and "noise of 8 bins" in soft and "paper's objective" not in soft
+    assert _objective(tmp_path / "missing") == ""

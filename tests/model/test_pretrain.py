@@ -102,13 +102,13 @@ def test_near_object_poses_put_the_gripper_just_above_a_scene_object_and_keep_ol
     assert max(dist[True]) < 8.0 and np.mean(dist[True]) < np.mean(dist[False]) / 3, dist
     share = np.mean([_arm_near(0, i, 0.5) for i in range(400)])
     assert 0.4 < share < 0.6 and not any(_arm_near(0, i, 0.0) for i in range(50))
-    # At 0 (the default, the bundled VLM's), or with no posed scenes to place, the recipe and the data plan are the
-    # earlier ones, so earlier VLMs keep their key.
-    for off in (PretrainConfig(out="x"), PretrainConfig(out="x", arm_fraction=0.0, arm_near_fraction=0.5)):
+    # At 0, or with no posed scenes to place, the recipe and the data plan are the earlier ones, so earlier VLMs
+    # (the previous bundled one: --arm-near-fraction 0; the one before: --arm-fraction 0) keep their key.
+    for off in (PretrainConfig(out="x", arm_near_fraction=0.0), PretrainConfig(out="x", arm_fraction=0.0)):
         assert "arm_near_fraction" not in recipe_of(off) and "arm_near_fraction" not in off.data_plan(96)
     assert "arm_fraction" not in recipe_of(PretrainConfig(out="x", arm_fraction=0.0))
-    assert recipe_of(PretrainConfig(out="x", arm_near_fraction=0.5))["arm_near_fraction"] == 0.5
-    assert PretrainConfig(out="x", arm_near_fraction=0.5).data_plan(96)["arm_near_fraction"] == 0.5
+    assert recipe_of(PretrainConfig(out="x"))["arm_near_fraction"] == 0.5  # the default, the bundled VLM's
+    assert PretrainConfig(out="x").data_plan(96)["arm_near_fraction"] == 0.5
 
 
 def test_posed_arm_scenes_ask_where_the_gripper_is_in_the_image():

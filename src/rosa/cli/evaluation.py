@@ -68,9 +68,9 @@ def demo_cmd(
     ),
     image_size: int = typer.Option(None, "--image-size", help="Front camera size in px (default 96)."),
     ratio: float = typer.Option(None, "--ratio", help="ROSA's state:action ratio (default 0.25 = 1:4)."),
-    bin_sigma: float = typer.Option(None, "--bin-sigma", help="Soft pose-token targets, std in bins (rosa train)."),
+    bin_sigma: float = typer.Option(None, "--bin-sigma", help="Soft pose-token targets, std in bins (default 16; 0 with --token-noise 0: the paper's one-hot CE)."),
     token_noise: float = typer.Option(
-        None, "--token-noise", help="Noise on the teacher-forced pose tokens, std in bins (rosa train)."
+        None, "--token-noise", help="Noise on the teacher-forced pose tokens, std in bins (default 8)."
     ),
     vision_dropout: float = typer.Option(
         None, "--vision-dropout", help="Dropout on the projected image tokens while training (rosa train)."

@@ -121,7 +121,7 @@ def pretrain_cmd(
         None, help="Share of scenes with the arm at a random pose and a 'where is the gripper' question (default: 0.5)."
     ),
     arm_near_fraction: float | None = typer.Option(
-        None, help="Share of those posed scenes with the fingertips 0-16 cm above a scene object (default: 0)."
+        None, help="Share of those posed scenes with the fingertips 0-16 cm above a scene object (default: 0.5)."
     ),
     tasks: str | None = typer.Option(
         None, help="Comma-separated simulator tasks whose scenes are captioned, or 'all' for every benchmark task "

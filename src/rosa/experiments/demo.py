@@ -50,9 +50,11 @@ class DemoConfig:
     # Demo augmentation (rosa.data.episodes): every m-th frame of the first `augment_span` of each move. Off.
     augment_every: int = 0
     augment_span: float = 1.0
-    # The training objective of both arms (TrainConfig.bin_sigma / token_noise; README, "Soft bin targets").
-    bin_sigma: float = 0.0
-    token_noise: float = 0.0
+    # The training objective of both arms (TrainConfig.bin_sigma / token_noise; README, "Soft bin targets"): soft
+    # bin targets of 16 bins and noise of 8 bins on the teacher-forced pose tokens. From the bundled VLM at 100 demos
+    # the two arms' mean success was 44.7 % with them and 29.3 % with the paper's one-hot CE (0, 0; README).
+    bin_sigma: float = 16.0
+    token_noise: float = 8.0
     vision_dropout: float = 0.0  # TrainConfig.vision_dropout
     seed: int = 0
     eval_episodes: int = 25

@@ -119,11 +119,12 @@ class PretrainConfig:
     arm_fraction: float = 0.5
     # Of the posed scenes, this share poses the fingertips near a scene object (0-16 cm above it, pointing down,
     # open or closed) instead of anywhere in the workspace: the poses a task's expert passes through around an
-    # object, where VLAs fine-tuned from the bundled VLM confuse the pre-grasp with the grasp. Still 2-D grounding
-    # of the gripper only. At 0.5 the VLM's gripper answers on held-out demo frames fell from 5.3 / 5.6 to 3.6 /
-    # 3.3 px at keyframes 1 / 2, and learn.py's error (soft targets + noise) from 3.90 to 2.82 cm over two seeds,
-    # but the demo's closed-loop success fell (36.7 -> 29.3 %, one-hot; README), so 0 (the bundled recipe) stays.
-    arm_near_fraction: float = 0.0
+    # object, where VLAs fine-tuned from the previous VLM (0 here) confused the pre-grasp with the grasp. Still 2-D
+    # grounding of the gripper only. At 0.5 (the bundled VLM since 2026-12-18) the VLM's gripper answers on held-out
+    # demo frames fell from 5.3 / 5.6 to 3.6 / 3.3 px at keyframes 1 / 2 and learn.py's error with soft targets +
+    # token noise from 3.90 to 2.82 cm (two seeds); the demo's success rose from 40.0 to 44.7 % with that objective
+    # and fell from 36.7 to 29.3 % with one-hot CE (README).
+    arm_near_fraction: float = 0.5
     tasks: tuple[str, ...] = VQA_TASKS  # the simulator tasks whose scenes are captioned
 
     def __post_init__(self) -> None:
