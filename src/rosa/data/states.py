@@ -241,9 +241,10 @@ def _copy_model(model):
     return copy.copy(model)  # MjModel supports copy (a deep copy of the C struct)
 
 
-def _moved(
+def moved_objects(
     before: dict[str, np.ndarray], after: dict[str, np.ndarray], pos_tol: float = PUSH_POS_TOL, rot_tol: float = PUSH_ROT_TOL
 ) -> list[str]:
+    """Names of the objects whose pose (``env.object_poses()``) moved by more than the tolerances: pushed."""
     out = []
     for name, a in before.items():
         b = after[name]
@@ -260,7 +261,7 @@ def reset_scene(env, seed: int) -> dict:
     for _ in range(15):
         env.settle(0.1)
         now = env.object_poses()
-        if not _moved(before, now, 2e-4, np.deg2rad(0.2)):
+        if not moved_objects(before, now, 2e-4, np.deg2rad(0.2)):
             break
         before = now
     return info
@@ -328,7 +329,7 @@ def next_state_sample(
                 continue
         else:
             teleport(env, checker.last_solution, bool(target[6] >= 0.5), cfg.settle)
-        pushed = _moved(before, env.object_poses())
+        pushed = moved_objects(before, env.object_poses())
         if pushed:
             stats["pushed"] += 1
             if cfg.on_push == "reset":

@@ -232,7 +232,7 @@ def _pose_arm_near(env, seed: int, cfg) -> np.ndarray | None:
     state collector's, but with no clearance at the goal: open fingers may straddle an item, as at a grasp;
     a pose that touches or pushes anything is redrawn."""
     from rosa.data.episodes import derive_seed
-    from rosa.data.states import SafetyChecker, _moved, reset_scene, teleport
+    from rosa.data.states import SafetyChecker, moved_objects, reset_scene, teleport
     from rosa.sim.tasks.base import top_down
 
     checker = SafetyChecker(env, 0.0, cfg.path_step, cfg.visible_margin)
@@ -248,7 +248,7 @@ def _pose_arm_near(env, seed: int, cfg) -> np.ndarray | None:
             continue
         before = env.object_poses()
         teleport(env, checker.last_solution, bool(target[6] >= 0.5), cfg.settle)
-        if _moved(before, env.object_poses()):
+        if moved_objects(before, env.object_poses()):
             reset_scene(env, seed)
             checker.sync()
             continue
