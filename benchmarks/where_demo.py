@@ -32,11 +32,12 @@ def main(argv: list[str] | None = None) -> None:
 
     ds = load_dataset(args.test)
     rows, index = keyframe_rows(ds)
-    tasks = sorted({ds["task"][int(i)] for i in rows})
+    cols = ds.select_columns(["task", "episode", "target"])[:]  # read once, without the images
+    tasks = sorted({cols["task"][int(i)] for i in rows})
     if len(tasks) != 1:
         raise SystemExit(f"--test {args.test}: expected the demos of one task (one camera), got {tasks}")
-    episode = np.asarray(ds["episode"])[rows]
-    targets = np.asarray(ds["target"], dtype=np.float64)[rows]
+    episode = np.asarray(cols["episode"])[rows]
+    targets = np.asarray(cols["target"], dtype=np.float64)[rows]
     env = make_env(tasks[0], image_size=int(np.asarray(ds[int(rows[0])]["image"]).shape[0]))
     env.reset(seed=0)  # the camera is fixed: any layout projects the same
     size = env.image_size
