@@ -138,6 +138,22 @@ def grasp_yaw(yaw: float) -> float:
     return float((wrap_angle(yaw) + np.pi / 2) % np.pi - np.pi / 2)
 
 
+def symmetric_yaw(yaw: float, order: int) -> float:
+    """The grasp yaw an expert should use for an object with ``order``-fold rotational symmetry in plan view: of
+    its equivalent yaws the one in [-pi/order, pi/order); 0 for ``order`` 0 (round: any yaw grasps it).
+
+    Why: a symmetric object's body frame is invisible. An expert that turns the wrist by it teaches a yaw the
+    image does not show -- label noise the policy cannot learn, on the token it shares with the objects whose
+    yaw does matter (measured: README, "Grasp yaw of symmetric objects").
+    """
+    if order < 0:
+        raise ValueError(f"symmetric_yaw: order must be >= 0, got {order}")
+    if order == 0:
+        return 0.0
+    period = 2 * np.pi / order
+    return float((wrap_angle(yaw) + period / 2) % period - period / 2)
+
+
 def grasp_height(object_top: float, depth: float = 0.025) -> float:
     """TCP height to grasp ``depth`` below an object's top, without the fingertips touching the table."""
     return max(object_top - depth, FINGERTIP_BELOW_TCP + GRASP_CLEARANCE)

@@ -15,7 +15,15 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from rosa.sim.tasks.base import PRE_GRASP_HEIGHT, Task, grasp_height, register, sample_layout, top_down
+from rosa.sim.tasks.base import (
+    PRE_GRASP_HEIGHT,
+    Task,
+    grasp_height,
+    register,
+    sample_layout,
+    symmetric_yaw,
+    top_down,
+)
 from rosa.sim.tasks.pick_place import _ring_walls, body_xml
 
 PALETTE: dict[str, tuple[float, float, float]] = {
@@ -97,7 +105,7 @@ class CloseJar(Task):
 
     def expert(self, sim) -> Iterator[np.ndarray]:
         p = sim.body_pos("lid")
-        yaw = sim.body_yaw("lid")
+        yaw = symmetric_yaw(sim.body_yaw("lid"), 0)  # the lid is round: its body yaw is invisible
         z = grasp_height(LID_HEIGHT, 0.02)
         yield top_down([p[0], p[1], z + PRE_GRASP_HEIGHT], yaw, 1.0)
         yield top_down([p[0], p[1], z], yaw, 0.0)

@@ -16,7 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rosa.sim.tasks.base import PRE_GRASP_HEIGHT, Task, grasp_height, register, sample_layout, top_down
+from rosa.sim.tasks.base import (
+    PRE_GRASP_HEIGHT,
+    Task,
+    grasp_height,
+    register,
+    sample_layout,
+    symmetric_yaw,
+    top_down,
+)
 
 
 @dataclass(frozen=True)
@@ -29,6 +37,9 @@ class Item:
     height: float  # resting height of its top (m)
     grasp_yaw: float = 0.0  # tool yaw relative to the body's yaw for a grasp across its width
     half_width: float = 0.03  # extent across the grasp's tool x axis (what two items side by side need)
+    # Rotational symmetry in plan view (1: none, 4: square, 8: eight-pointed star, 0: round): the expert grasps
+    # at the equivalent yaw nearest 0 (base.symmetric_yaw), so its yaw is one the image shows.
+    symmetry: int = 1
 
 
 @dataclass(frozen=True)
@@ -77,6 +88,7 @@ ITEMS: dict[str, Item] = {
         radius=0.03,
         height=0.071,
         half_width=0.024,
+        symmetry=0,
     ),
     # Starfruit: two square prisms turned 45 degrees, an eight-pointed star in plan view.
     "starfruit": Item(
@@ -86,6 +98,7 @@ ITEMS: dict[str, Item] = {
         radius=0.036,
         height=0.04,
         half_width=0.033,
+        symmetry=8,
     ),
     "cube": Item(
         "cube",
@@ -93,6 +106,7 @@ ITEMS: dict[str, Item] = {
         radius=0.038,
         height=0.05,
         half_width=0.036,
+        symmetry=4,
     ),
 }
 
@@ -148,11 +162,16 @@ def inside(sim, item: str, container: Container) -> bool:
     return horiz_ok and rel[2] < container.top + 0.01
 
 
+def item_grasp_yaw(sim, item: Item) -> float:
+    """The tool yaw that grasps ``item`` across its width, reduced by its symmetry (:func:`symmetric_yaw`)."""
+    return symmetric_yaw(sim.body_yaw(item.name) + item.grasp_yaw, item.symmetry)
+
+
 def pick_and_place(sim, item: Item, container: Container, place_xy=None, place_yaw=None) -> Iterator[np.ndarray]:
     """Keyframes: above the item, down and close, lift, over the container (turned to ``place_yaw``),
     down, open, up."""
     p = sim.body_pos(item.name)
-    yaw = sim.body_yaw(item.name) + item.grasp_yaw
+    yaw = item_grasp_yaw(sim, item)
     z = grasp_height(item.height, item.height / 2)
     yield top_down([p[0], p[1], z + PRE_GRASP_HEIGHT], yaw, 1.0)
     yield top_down([p[0], p[1], z], yaw, 0.0)

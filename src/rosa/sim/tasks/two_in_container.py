@@ -17,7 +17,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from rosa.sim.tasks.base import Task, register, sample_layout
-from rosa.sim.tasks.pick_place import CONTAINERS, ITEMS, body_xml, inside, pick_and_place
+from rosa.sim.tasks.pick_place import CONTAINERS, ITEMS, body_xml, inside, item_grasp_yaw, pick_and_place
 
 
 @register
@@ -77,7 +77,7 @@ class TwoInContainer(Task):
     def expert(self, sim) -> Iterator[np.ndarray]:
         first, second = self.items
         c = sim.body_pos(self.container.name)[:2]
-        yaw2 = sim.body_yaw(second.name) + second.grasp_yaw
+        yaw2 = item_grasp_yaw(sim, second)
         along = np.array([np.cos(yaw2), np.sin(yaw2)])  # tool x of the second grasp: fingers open across it
         # The first item's long axis (tool x) goes across `along`: it then only needs its width there.
         gap = 0.0075  # each side of the centre: 1.5 cm between the two items
