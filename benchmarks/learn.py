@@ -23,9 +23,9 @@ Rows (``--configs``, comma-separated):
 
 Each row trains with the trainer (``rosa.train.train``) and is evaluated on *every* keyframe of the held-out
 demos through the policy itself (``rosa.policy.load_policy``: free-running constrained decoding), reporting the
-Euclidean position error (mean and median, cm) and gripper accuracy; and per keyframe index the error and how
-often the prediction lies nearer the pose the arm is already at than the target (a policy that cannot tell the
-task's phase from the image repeats where it is). The prior predicts the training-set mean action. Runs are
+Euclidean position error (mean and median, cm), gripper accuracy and yaw error (degrees, modulo a half turn);
+and per keyframe index the error and how often the prediction lies nearer the pose the arm is already at than
+the target (a policy that cannot tell the task's phase from the image repeats where it is). The prior predicts the training-set mean action. Runs are
 cached in ``--out`` (a finished run is not retrained), so the table can be rebuilt cheaply.
 ``--lr-sweep 2e-5,1e-4,...`` trains the ``xs`` row at each lr instead (how the tiny-preset default was picked).
 """
@@ -107,10 +107,15 @@ def print_per_keyframe(rows: list[dict]) -> None:
 def errors(preds: np.ndarray, targets: np.ndarray) -> dict:
     pos = np.linalg.norm(preds[:, :3] - targets[:, :3], axis=1)
     grip = float(np.mean((preds[:, 6] >= 0.5) == (targets[:, 6] >= 0.5)))
+    # Yaw modulo a half turn: a parallel gripper grasps the same at y and y + 180 (the experts' yaws lie in
+    # [-90, 90), rosa.sim.tasks.base.grasp_yaw), so 89 against -89 is 2 degrees off, not 178.
+    d = np.degrees(preds[:, 5] - targets[:, 5])
+    yaw = np.abs((d + 90.0) % 180.0 - 90.0)
     return {
         "pos_mean_cm": 100 * float(pos.mean()),
         "pos_median_cm": 100 * float(np.median(pos)),
         "gripper_acc": grip,
+        "yaw_mean_deg": float(yaw.mean()),
     }
 
 
@@ -229,13 +234,15 @@ def main(argv: list[str] | None = None) -> None:
         f"\npick_place: {n_train} training keyframes (100 demos), {len(targets)} held-out keyframes; "
         f"epochs {args.epochs}, steps {args.steps or 'by epochs'}, seeds {seeds}"
     )
-    print(f"{'config':<24} {'pos err mean (cm)':>18} {'median (cm)':>12} {'gripper acc':>12}  runs")
+    print(f"{'config':<24} {'pos err mean (cm)':>18} {'median (cm)':>12} {'gripper acc':>12} "
+          f"{'yaw err (deg)':>14}  runs")
     for label, rs in table.items():
         m = statistics.mean(r["pos_mean_cm"] for r in rs)
         sd = statistics.stdev(r["pos_mean_cm"] for r in rs) if len(rs) > 1 else 0.0
         med = statistics.mean(r["pos_median_cm"] for r in rs)
         g = statistics.mean(r["gripper_acc"] for r in rs)
-        print(f"{label:<24} {m:>11.2f} ± {sd:<4.2f} {med:>12.2f} {g:>12.3f}  {len(rs)}")
+        y = statistics.mean(r["yaw_mean_deg"] for r in rs)
+        print(f"{label:<24} {m:>11.2f} ± {sd:<4.2f} {med:>12.2f} {g:>12.3f} {y:>14.1f}  {len(rs)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps({"args": vars(args), "table": table}, indent=2))

@@ -125,3 +125,40 @@ def test_two_in_container_unseen_box(run_expert) -> None:
         assert run_expert(env, 1)["success"] and env.task.container.name == "box"
     finally:
         env.close()
+
+
+def test_symmetric_yaw_is_the_equivalent_yaw_nearest_zero() -> None:
+    from rosa.sim.tasks.base import symmetric_yaw
+
+    deg = np.radians
+    assert symmetric_yaw(deg(123.0), 0) == 0.0  # round: any yaw
+    assert symmetric_yaw(deg(50.0), 8) == pytest.approx(deg(5.0))  # eight-pointed star: period 45
+    assert symmetric_yaw(deg(-40.0), 8) == pytest.approx(deg(5.0))
+    assert symmetric_yaw(deg(100.0), 4) == pytest.approx(deg(10.0))  # square: period 90
+    assert symmetric_yaw(deg(200.0), 1) == pytest.approx(deg(-160.0))  # no symmetry: only wrapped
+    with pytest.raises(ValueError, match="order"):
+        symmetric_yaw(0.0, -1)
+
+
+def _first_yaw(env, seed: int, body_yaw: float | None = None) -> float:
+    """The expert's pre-grasp yaw, with the item turned to ``body_yaw`` first where given."""
+    env.reset(seed=seed)
+    item = env.task.item.name
+    if body_yaw is not None:
+        env.sim.set_free_pose(item, env.sim.body_pos(item), yaw=body_yaw)
+        env.sim.forward()
+    return float(next(env.task.expert(env.sim))[5])
+
+
+def test_pick_place_expert_yaw_is_one_the_image_shows(envs) -> None:
+    """Round and star-shaped items look the same turned by their symmetry, so the expert's yaw must be too; the
+    banana's follows its body."""
+    berry, star, banana = (envs("pick_place", variation=f"{i}_plate") for i in ("strawberry", "starfruit", "banana"))
+    for seed in range(3):
+        assert _first_yaw(berry, seed) == 0.0
+        assert _first_yaw(berry, seed, 0.7) == 0.0
+        y = _first_yaw(star, seed, 0.3)
+        assert abs(y) <= np.pi / 8 + 1e-6
+        assert _first_yaw(star, seed, 0.3 + np.pi / 4) == pytest.approx(y, abs=1e-4)
+        assert _first_yaw(banana, seed, 0.3) == pytest.approx(0.3, abs=1e-4)
+        assert _first_yaw(banana, seed, 0.3 + np.pi / 4) == pytest.approx(0.3 + np.pi / 4, abs=1e-4)
