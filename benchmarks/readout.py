@@ -9,11 +9,15 @@ set, and trains a small MLP (tokens + a bag-of-words instruction) to predict the
   token objective; ``rosa.train.loss``), decoded by argmax. Bins come from the project's ``ActionTokenizer``
   with Bounds fitted on the training targets, as ``rosa train`` fits them.
 
-It prints the held-out mean / median position error of each beside the predict-the-mean prior. A few minutes on
-2 cores::
+It prints the held-out mean / median position error of each beside the predict-the-mean prior. ``--yaw ITEM``
+instead asks whether the tokens carry an item's orientation: on the keyframes before the grasp (indices 0 and 1)
+of the episodes that name ITEM, the MLP regresses the target yaw as ``(cos 2y, sin 2y)`` (a half turn is the same
+grasp) and the held-out error in degrees is printed beside a constant prediction's. A few minutes on 2 cores::
 
     .venv/bin/python benchmarks/readout.py --train B/pp_train_fold --test B/pp_test_fold \\
         --pretrained src/rosa/model/bundled/xs/final --sigmas 0,2,4,8,16,32
+    .venv/bin/python benchmarks/readout.py --train B/pp_train_fold --test B/pp_test_fold \\
+        --pretrained src/rosa/model/bundled/xs/final --yaw banana --steps 1500 --seed 0
 """
 
 from __future__ import annotations
@@ -105,6 +109,46 @@ def fit(objective: str, sigma: float, data: dict, steps: int, seed: int) -> np.n
     return tok.decode(full)[:, :3].astype(np.float64)
 
 
+def yaw_error_deg(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
+    return np.abs((np.degrees(pred - true) + 90.0) % 180.0 - 90.0)
+
+
+def fit_yaw(data: dict, steps: int, seed: int) -> np.ndarray:
+    """Held-out yaw predictions (radians) of one MLP regressing ``(cos 2y, sin 2y)``."""
+    torch.manual_seed(seed)
+    ttr, wtr, ytr = data["train"]
+    y = ytr[:, 5].double()
+    goal = torch.stack([torch.cos(2 * y), torch.sin(2 * y)], 1).float()
+    head = Head(ttr.shape[1], ttr.shape[2], wtr.shape[1], 2)
+    opt = torch.optim.AdamW(head.parameters(), 1e-3, weight_decay=0.01)
+    for _ in range(steps):
+        head.train()
+        i = torch.randint(0, len(ttr), (32,))
+        loss = ((head(ttr[i], wtr[i]) - goal[i]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    head.eval()
+    tte, wte, _ = data["test"]
+    with torch.no_grad():
+        out = head(tte, wte).numpy()
+    return 0.5 * np.arctan2(out[:, 1], out[:, 0])
+
+
+def before_grasp(path: str, item: str) -> np.ndarray:
+    """Rows of the keyframes 0 and 1 (rosa.experiments.offline.keyframe_rows) of the episodes naming ``item``."""
+    from rosa.data.store import load_dataset
+    from rosa.experiments.offline import keyframe_rows
+
+    ds = load_dataset(path)
+    rows, index = keyframe_rows(ds)
+    text = ds.select_columns(["instruction"])["instruction"]
+    keep = [r for r, k in zip(rows, index, strict=True) if k <= 1 and item in text[r].split()]
+    if not keep:
+        raise SystemExit(f"--yaw {item!r}: no keyframe 0 or 1 in {path} names it")
+    return np.asarray(keep)
+
+
 def main(argv: list[str] | None = None) -> None:
     from rosa.train.data import load_table
 
@@ -116,6 +160,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--yaw", metavar="ITEM", help="read ITEM's grasp yaw before the grasp instead of the xyz")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     import rosa  # noqa: F401  (registers the keypoint tower)
@@ -125,9 +170,21 @@ def main(argv: list[str] | None = None) -> None:
     data: dict = {}
     for (k, t), tokens in zip(tables.items(), tower_tokens(args.pretrained, list(tables.values())), strict=True):
         keep = ~t.is_state
+        if args.yaw:
+            keep = np.zeros(len(t.is_state), dtype=bool)
+            keep[before_grasp(getattr(args, k), args.yaw)] = True
         toks = tokens[torch.as_tensor(keep)]
         words = bag_of_words([s for s, m in zip(t.instructions, keep, strict=True) if m], vocab)
         data[k] = (toks, words, torch.as_tensor(t.targets[keep]))
+    if args.yaw:
+        true = data["test"][2][:, 5].numpy()
+        print(f"{args.yaw}: {len(data['train'][2])} training and {len(true)} held-out keyframes before the grasp; "
+              f"MLP on the frozen tower of {args.pretrained}, {args.steps} steps, seed {args.seed}")
+        e0 = yaw_error_deg(np.zeros_like(true), true)
+        e = yaw_error_deg(fit_yaw(data, args.steps, args.seed), true)
+        print(f"held-out yaw error (deg): constant 0 {e0.mean():.1f} / {np.median(e0):.1f}, "
+              f"MLP {e.mean():.1f} / {np.median(e):.1f} (mean / median)")
+        return
     ytr, yte = data["train"][2][:, :3], data["test"][2][:, :3].numpy()
     data["tokenizer"] = ActionTokenizer.fit(data["train"][2].numpy())
 

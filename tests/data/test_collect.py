@@ -243,3 +243,17 @@ def test_bad_inputs(tmp_path) -> None:
     result = CliRunner().invoke(app, ["collect", "demos", "--tasks", "nope", "--out", str(tmp_path / "y")])
     assert result.exit_code == 2 and "unknown task" in result.output
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_a_changed_expert_changes_the_demo_plan(monkeypatch) -> None:
+    """Cached demo sets are keyed by the plan (rosa.experiments.runner) and collections resume only into the same
+    plan, so demos recorded by an earlier expert are never reused or extended by a changed one."""
+    import rosa.sim.tasks.base as base
+    from rosa.data.episodes import DemoCollectionConfig
+    from rosa.experiments.runner import config_hash
+
+    cfg = DemoCollectionConfig(tasks=("pick_place",), episodes_per_task=2, out="x")
+    now = cfg.plan()
+    assert now["expert_version"] == base.EXPERT_VERSION
+    monkeypatch.setattr(base, "EXPERT_VERSION", base.EXPERT_VERSION + 1)
+    assert config_hash(cfg.plan()) != config_hash(now)

@@ -224,7 +224,10 @@ class DemoCollectionConfig:
     workers: int = 1
 
     def plan(self) -> dict[str, Any]:
-        return collection_plan(self, "demos")
+        from rosa.sim.tasks.base import EXPERT_VERSION
+
+        # A changed expert records other demos: the plan (a cached set's key, a collection's resume check) says so.
+        return {**collection_plan(self, "demos"), "expert_version": EXPERT_VERSION}
 
 
 def collection_plan(cfg: Any, kind: str) -> dict[str, Any]:

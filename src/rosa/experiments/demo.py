@@ -52,7 +52,8 @@ class DemoConfig:
     augment_span: float = 1.0
     # The training objective of both arms (TrainConfig.bin_sigma / token_noise; README, "Soft bin targets"): soft
     # bin targets of 16 bins and noise of 8 bins on the teacher-forced pose tokens. From the bundled VLM at 100 demos
-    # the two arms' mean success was 44.7 % with them and 29.3 % with the paper's one-hot CE (0, 0; README).
+    # the two arms' mean success was 44.7 % with them and 29.3 % with the paper's one-hot CE (0, 0; README); 51.3 %
+    # with them once the experts' grasp yaw of symmetric objects was corrected.
     bin_sigma: float = 16.0
     token_noise: float = 8.0
     vision_dropout: float = 0.0  # TrainConfig.vision_dropout

@@ -23,6 +23,11 @@ if TYPE_CHECKING:
 
 TASKS: dict[str, type[Task]] = {}
 
+EXPERT_VERSION = 2
+"""Bumped whenever a scripted expert changes the actions it records, so that cached demo sets are not reused
+across it (``rosa.experiments.runner.DemoSpec`` is keyed by it). 2: symmetric objects are grasped at the
+equivalent yaw nearest 0 (:func:`symmetric_yaw`)."""
+
 
 def register(cls: type[Task]) -> type[Task]:
     """Class decorator adding a Task subclass to :data:`TASKS` under ``cls.name``."""
