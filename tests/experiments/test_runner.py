@@ -61,9 +61,11 @@ def test_a_new_bundled_vlm_gets_new_run_names(tmp_path, monkeypatch):
 def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkeypatch):
     """Run names are config hashes, and measured outcomes are stored under them. The demo's 15-epoch arms
     (gripper folded, bundled VLM, the README's *Results of the main job*) were recorded as these two names; a
-    new TrainConfig field at its old behaviour (``bin_sigma=0``) must not rename them."""
+    new TrainConfig field at its old behaviour (``bin_sigma=0``) must not rename them. They were recorded with the
+    experts of ``EXPERT_VERSION`` 1 (before the field existed)."""
     import rosa.data.episodes as episodes
     import rosa.data.states as states_mod
+    import rosa.sim.tasks.base as base
     from rosa.experiments.demo import DEFAULT_TASKS
 
     def fake_collect(cfg, progress=True):
@@ -72,6 +74,7 @@ def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkey
 
     monkeypatch.setattr(episodes, "collect_demos", fake_collect)
     monkeypatch.setattr(states_mod, "collect_states", fake_collect)
+    monkeypatch.setattr(base, "EXPERT_VERSION", 1)
     demos = DemoSpec(DEFAULT_TASKS, 60, seed=0, image_size=96, fold_gripper=True)
     st = StateSpec("relevant", 50, 8, tasks=DEFAULT_TASKS, seed=0, image_size=96)
     # The VLM bundled then (fruit-and-container scenes only), at the package path the run key names.

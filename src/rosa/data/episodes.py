@@ -227,7 +227,9 @@ class DemoCollectionConfig:
         from rosa.sim.tasks.base import EXPERT_VERSION
 
         # A changed expert records other demos: the plan (a cached set's key, a collection's resume check) says so.
-        return {**collection_plan(self, "demos"), "expert_version": EXPERT_VERSION}
+        # Version 1 (the experts before the field existed) stays out, so its recorded sets and runs keep their names.
+        plan = collection_plan(self, "demos")
+        return plan if EXPERT_VERSION == 1 else {**plan, "expert_version": EXPERT_VERSION}
 
 
 def collection_plan(cfg: Any, kind: str) -> dict[str, Any]:
