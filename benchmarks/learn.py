@@ -23,7 +23,8 @@ Rows (``--configs``, comma-separated):
 
 Each row trains with the trainer (``rosa.train.train``) and is evaluated on *every* keyframe of the held-out
 demos through the policy itself (``rosa.policy.load_policy``: free-running constrained decoding), reporting the
-Euclidean position error (mean and median, cm), gripper accuracy and yaw error (degrees, modulo a half turn);
+Euclidean position error (mean and median, cm), gripper accuracy and yaw error (degrees, modulo a half turn; also per item, and printed for the banana, the
+one item whose yaw the image shows);
 and per keyframe index the error and how often the prediction lies nearer the pose the arm is already at than
 the target (a policy that cannot tell the task's phase from the image repeats where it is). The prior predicts the training-set mean action. Runs are
 cached in ``--out`` (a finished run is not retrained), so the table can be rebuilt cheaply.
@@ -67,7 +68,7 @@ def evaluate(
     preds = np.concatenate(
         [pol.predict(list(images[i : i + bs]), instructions[i : i + bs]) for i in range(0, len(images), bs)]
     )
-    return {**errors(preds, targets), "per_keyframe": per_keyframe(preds, targets, *keyframes)}
+    return {**errors(preds, targets, instructions), "per_keyframe": per_keyframe(preds, targets, *keyframes)}
 
 
 def per_keyframe(preds: np.ndarray, targets: np.ndarray, episode: np.ndarray, index: np.ndarray) -> list[dict]:
@@ -104,19 +105,29 @@ def print_per_keyframe(rows: list[dict]) -> None:
               f"{r['nearest_later']:>23.2f}")
 
 
-def errors(preds: np.ndarray, targets: np.ndarray) -> dict:
+ITEMS = ("banana", "starfruit", "strawberry")  # pick_place's train items (rosa.sim.tasks.pick_place)
+
+
+def errors(preds: np.ndarray, targets: np.ndarray, instructions: list[str] | None = None) -> dict:
     pos = np.linalg.norm(preds[:, :3] - targets[:, :3], axis=1)
     grip = float(np.mean((preds[:, 6] >= 0.5) == (targets[:, 6] >= 0.5)))
     # Yaw modulo a half turn: a parallel gripper grasps the same at y and y + 180 (the experts' yaws lie in
     # [-90, 90), rosa.sim.tasks.base.grasp_yaw), so 89 against -89 is 2 degrees off, not 178.
     d = np.degrees(preds[:, 5] - targets[:, 5])
     yaw = np.abs((d + 90.0) % 180.0 - 90.0)
-    return {
+    out = {
         "pos_mean_cm": 100 * float(pos.mean()),
         "pos_median_cm": 100 * float(np.median(pos)),
         "gripper_acc": grip,
         "yaw_mean_deg": float(yaw.mean()),
     }
+    # Per item (named in the instruction): only the banana's yaw is visible and matters; the strawberry's
+    # target is always 0 and the starfruit's within +-22.5 (rosa.sim.tasks.base.symmetric_yaw).
+    for item in ITEMS if instructions is not None else ():
+        m = np.array([item in t for t in instructions])
+        if m.any():
+            out[f"yaw_{item}_deg"] = float(yaw[m].mean())
+    return out
 
 
 ROWS = {
@@ -213,7 +224,7 @@ def main(argv: list[str] | None = None) -> None:
     train_t = load_table((args.train,))
     mean = train_t.targets[~train_t.is_state].mean(0)
     table: dict[str, list[dict]] = {
-        "prior (training mean)": [errors(np.tile(mean, (len(targets), 1)), targets)]
+        "prior (training mean)": [errors(np.tile(mean, (len(targets), 1)), targets, instructions)]
     }
     if args.lr_sweep:
         jobs = [("xs", float(lr)) for lr in args.lr_sweep.split(",")]
@@ -235,14 +246,15 @@ def main(argv: list[str] | None = None) -> None:
         f"epochs {args.epochs}, steps {args.steps or 'by epochs'}, seeds {seeds}"
     )
     print(f"{'config':<24} {'pos err mean (cm)':>18} {'median (cm)':>12} {'gripper acc':>12} "
-          f"{'yaw err (deg)':>14}  runs")
+          f"{'yaw err (deg)':>14} {'banana yaw':>11}  runs")
     for label, rs in table.items():
         m = statistics.mean(r["pos_mean_cm"] for r in rs)
         sd = statistics.stdev(r["pos_mean_cm"] for r in rs) if len(rs) > 1 else 0.0
         med = statistics.mean(r["pos_median_cm"] for r in rs)
         g = statistics.mean(r["gripper_acc"] for r in rs)
         y = statistics.mean(r["yaw_mean_deg"] for r in rs)
-        print(f"{label:<24} {m:>11.2f} ± {sd:<4.2f} {med:>12.2f} {g:>12.3f} {y:>14.1f}  {len(rs)}")
+        b = statistics.mean(r.get("yaw_banana_deg", float("nan")) for r in rs)
+        print(f"{label:<24} {m:>11.2f} ± {sd:<4.2f} {med:>12.2f} {g:>12.3f} {y:>14.1f} {b:>11.1f}  {len(rs)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps({"args": vars(args), "table": table}, indent=2))
