@@ -24,8 +24,8 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    # ~20 minutes on 2 cores is the budget: these defaults take about 17 min on 2 cores, collection included
-    # (2026-12-18, README). 100 demos gave a two-arm mean of 36.7 % against 29.3 % at 60 (same VLM, one-hot CE);
+    # ~20 minutes on 2 cores is the budget: these defaults take about 19.5 min on 2 cores, collection and 3 evaluation
+    # repeats included (2026-12-19, README). 100 demos gave a two-arm mean of 36.7 % against 29.3 % at 60 (same VLM, one-hot CE);
     # 60 was the default while that took 39.5 min on a slower machine.
     demos_per_task: int = 100
     # 1035 steps at 100 demos/task (folded keyframes). At 60 demos, 30 epochs took 25 min 56 s and its validation
@@ -59,7 +59,9 @@ class DemoConfig:
     vision_dropout: float = 0.0  # TrainConfig.vision_dropout
     seed: int = 0
     eval_episodes: int = 25
-    eval_repeats: int = 1
+    # Three repeats on fresh seeds, as the paper scores (Sec. 4.1): one repeat of 25 episodes per task has a standard
+    # error of about 6 points on the average, and the one-repeat 52.0 % of the baseline was 44.4 +- 5.4 over three.
+    eval_repeats: int = 3
     workers: int = 2
     progress: bool = True
 
