@@ -24,7 +24,7 @@ Rows (``--configs``, comma-separated):
 Each row trains with the trainer (``rosa.train.train``) and is evaluated on *every* keyframe of the held-out
 demos through the policy itself (``rosa.policy.load_policy``: free-running constrained decoding), reporting the
 Euclidean position error (mean and median, cm), gripper accuracy and yaw error (degrees, modulo a half turn; also per item, and printed for the banana, the
-one item whose yaw the image shows);
+one item whose yaw the image shows, over all its keyframes and at the grasp, keyframes 0-1);
 and per keyframe index the error and how often the prediction lies nearer the pose the arm is already at than
 the target (a policy that cannot tell the task's phase from the image repeats where it is). The prior predicts the training-set mean action. Runs are
 cached in ``--out`` (a finished run is not retrained), so the table can be rebuilt cheaply.
@@ -68,7 +68,17 @@ def evaluate(
     preds = np.concatenate(
         [pol.predict(list(images[i : i + bs]), instructions[i : i + bs]) for i in range(0, len(images), bs)]
     )
-    return {**errors(preds, targets, instructions), "per_keyframe": per_keyframe(preds, targets, *keyframes)}
+    return {**all_errors(preds, targets, instructions, keyframes[1]), "per_keyframe": per_keyframe(preds, targets, *keyframes)}
+
+
+def all_errors(preds: np.ndarray, targets: np.ndarray, instructions: list[str], index: np.ndarray) -> dict:
+    """:func:`errors`, plus each item's yaw error at the grasp: keyframes 0-1 (above the item, the grasp), the rows
+    ``readout.py --yaw`` reads."""
+    res = errors(preds, targets, instructions)
+    at = np.flatnonzero(index <= 1)
+    grasp = errors(preds[at], targets[at], [instructions[i] for i in at])
+    res.update({f"{k[:-4]}_grasp_deg": v for k, v in grasp.items() if k.startswith("yaw_") and k != "yaw_mean_deg"})
+    return res
 
 
 def per_keyframe(preds: np.ndarray, targets: np.ndarray, episode: np.ndarray, index: np.ndarray) -> list[dict]:
@@ -224,7 +234,7 @@ def main(argv: list[str] | None = None) -> None:
     train_t = load_table((args.train,))
     mean = train_t.targets[~train_t.is_state].mean(0)
     table: dict[str, list[dict]] = {
-        "prior (training mean)": [errors(np.tile(mean, (len(targets), 1)), targets, instructions)]
+        "prior (training mean)": [all_errors(np.tile(mean, (len(targets), 1)), targets, instructions, keyframes[1])]
     }
     if args.lr_sweep:
         jobs = [("xs", float(lr)) for lr in args.lr_sweep.split(",")]
@@ -246,7 +256,7 @@ def main(argv: list[str] | None = None) -> None:
         f"epochs {args.epochs}, steps {args.steps or 'by epochs'}, seeds {seeds}"
     )
     print(f"{'config':<24} {'pos err mean (cm)':>18} {'median (cm)':>12} {'gripper acc':>12} "
-          f"{'yaw err (deg)':>14} {'banana yaw':>11}  runs")
+          f"{'yaw err (deg)':>14} {'banana yaw':>11} {'at grasp':>9}  runs")
     for label, rs in table.items():
         m = statistics.mean(r["pos_mean_cm"] for r in rs)
         sd = statistics.stdev(r["pos_mean_cm"] for r in rs) if len(rs) > 1 else 0.0
@@ -254,7 +264,8 @@ def main(argv: list[str] | None = None) -> None:
         g = statistics.mean(r["gripper_acc"] for r in rs)
         y = statistics.mean(r["yaw_mean_deg"] for r in rs)
         b = statistics.mean(r.get("yaw_banana_deg", float("nan")) for r in rs)
-        print(f"{label:<24} {m:>11.2f} ± {sd:<4.2f} {med:>12.2f} {g:>12.3f} {y:>14.1f} {b:>11.1f}  {len(rs)}")
+        bg = statistics.mean(r.get("yaw_banana_grasp_deg", float("nan")) for r in rs)
+        print(f"{label:<24} {m:>11.2f} ± {sd:<4.2f} {med:>12.2f} {g:>12.3f} {y:>14.1f} {b:>11.1f} {bg:>9.1f}  {len(rs)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps({"args": vars(args), "table": table}, indent=2))
