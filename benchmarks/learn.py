@@ -23,8 +23,9 @@ Rows (``--configs``, comma-separated):
 
 Each row trains with the trainer (``rosa.train.train``) and is evaluated on *every* keyframe of the held-out
 demos through the policy itself (``rosa.policy.load_policy``: free-running constrained decoding), reporting the
-Euclidean position error (mean and median, cm), gripper accuracy and yaw error (degrees, modulo a half turn; also per item, and printed for the banana, the
-one item whose yaw the image shows, over all its keyframes and at the grasp, keyframes 0-1);
+Euclidean position error (mean and median, cm), gripper accuracy and yaw error (degrees, modulo a half turn;
+also per item, over all its keyframes and at the grasp, keyframes 0-1; the banana's, the one item whose yaw the
+image shows, is printed);
 and per keyframe index the error and how often the prediction lies nearer the pose the arm is already at than
 the target (a policy that cannot tell the task's phase from the image repeats where it is). The prior predicts the training-set mean action. Runs are
 cached in ``--out`` (a finished run is not retrained), so the table can be rebuilt cheaply.
@@ -72,12 +73,18 @@ def evaluate(
 
 
 def all_errors(preds: np.ndarray, targets: np.ndarray, instructions: list[str], index: np.ndarray) -> dict:
-    """:func:`errors`, plus each item's yaw error at the grasp: keyframes 0-1 (above the item, the grasp), the rows
-    ``readout.py --yaw`` reads."""
-    res = errors(preds, targets, instructions)
-    at = np.flatnonzero(index <= 1)
-    grasp = errors(preds[at], targets[at], [instructions[i] for i in at])
-    res.update({f"{k[:-4]}_grasp_deg": v for k, v in grasp.items() if k.startswith("yaw_") and k != "yaw_mean_deg"})
+    """:func:`errors`, with each item's yaw error over its keyframes and at the grasp: keyframes 0-1 (above the
+    item, the grasp), the rows ``readout.py --yaw`` reads. Only the banana's yaw is visible: the strawberry's target
+    is 0, the starfruit's within +-22.5 (rosa.sim.tasks.base.symmetric_yaw)."""
+    from rosa.sim.tasks.pick_place import TRAIN_ITEMS
+
+    yaw = yaw_errors_deg(preds, targets)
+    res = errors(preds, targets)
+    for item in TRAIN_ITEMS:
+        named = np.array([item in t.split() for t in instructions])
+        if named.any():
+            res[f"yaw_{item}_deg"] = float(yaw[named].mean())
+            res[f"yaw_{item}_grasp_deg"] = float(yaw[named & (index <= 1)].mean())
     return res
 
 
@@ -115,29 +122,22 @@ def print_per_keyframe(rows: list[dict]) -> None:
               f"{r['nearest_later']:>23.2f}")
 
 
-ITEMS = ("banana", "starfruit", "strawberry")  # pick_place's train items (rosa.sim.tasks.pick_place)
+def yaw_errors_deg(preds: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Yaw error modulo a half turn: a parallel gripper grasps the same at y and y + 180 (the experts' yaws lie in
+    [-90, 90), rosa.sim.tasks.base.grasp_yaw), so 89 against -89 is 2 degrees off, not 178."""
+    d = np.degrees(preds[:, 5] - targets[:, 5])
+    return np.abs((d + 90.0) % 180.0 - 90.0)
 
 
-def errors(preds: np.ndarray, targets: np.ndarray, instructions: list[str] | None = None) -> dict:
+def errors(preds: np.ndarray, targets: np.ndarray) -> dict:
     pos = np.linalg.norm(preds[:, :3] - targets[:, :3], axis=1)
     grip = float(np.mean((preds[:, 6] >= 0.5) == (targets[:, 6] >= 0.5)))
-    # Yaw modulo a half turn: a parallel gripper grasps the same at y and y + 180 (the experts' yaws lie in
-    # [-90, 90), rosa.sim.tasks.base.grasp_yaw), so 89 against -89 is 2 degrees off, not 178.
-    d = np.degrees(preds[:, 5] - targets[:, 5])
-    yaw = np.abs((d + 90.0) % 180.0 - 90.0)
-    out = {
+    return {
         "pos_mean_cm": 100 * float(pos.mean()),
         "pos_median_cm": 100 * float(np.median(pos)),
         "gripper_acc": grip,
-        "yaw_mean_deg": float(yaw.mean()),
+        "yaw_mean_deg": float(yaw_errors_deg(preds, targets).mean()),
     }
-    # Per item (named in the instruction): only the banana's yaw is visible and matters; the strawberry's
-    # target is always 0 and the starfruit's within +-22.5 (rosa.sim.tasks.base.symmetric_yaw).
-    for item in ITEMS if instructions is not None else ():
-        m = np.array([item in t for t in instructions])
-        if m.any():
-            out[f"yaw_{item}_deg"] = float(yaw[m].mean())
-    return out
 
 
 ROWS = {

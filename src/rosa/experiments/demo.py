@@ -24,9 +24,9 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    # ~20 minutes on 2 cores is the budget: these defaults take about 19.5 min on 2 cores, collection and 3 evaluation
-    # repeats included (2026-12-19, README). 100 demos gave a two-arm mean of 36.7 % against 29.3 % at 60 (same VLM, one-hot CE);
-    # 60 was the default while that took 39.5 min on a slower machine.
+    # ~20 minutes on 2 cores is the budget: these defaults take about 19.5 min on 2 cores, collection and 3
+    # evaluation repeats included (2026-12-19, README). 100 demos gave a two-arm mean of 36.7 % against 29.3 % at 60
+    # (same VLM, one-hot CE); 60 was the default while that took 39.5 min on a slower machine.
     demos_per_task: int = 100
     # 1035 steps at 100 demos/task (folded keyframes). At 60 demos, 30 epochs took 25 min 56 s and its validation
     # loss was lowest by epoch 5 (memorisation after); 15 epochs gave a two-arm mean of 29.3 % against 30.7 %, and
