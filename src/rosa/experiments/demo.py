@@ -24,7 +24,7 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    # ~20 minutes on 2 cores is the budget: these defaults take about 19.5 min on 2 cores, collection and 3
+    # ~20 minutes on 2 cores is the budget: these defaults take 18 min 31 s fresh on 2 cores, collection and 3
     # evaluation repeats included (2026-12-19, README). 100 demos gave a two-arm mean of 36.7 % against 29.3 % at 60
     # (same VLM, one-hot CE); 60 was the default while that took 39.5 min on a slower machine.
     demos_per_task: int = 100
