@@ -35,7 +35,9 @@ class DemoConfig:
     preset: str = "xs"
     image_size: int = 96
     ratio: float = 0.25  # the paper's state:action = 1:4
-    state_scenes: int = 50  # relevant scenes (paper Tab. 6: 50-100 suffice)
+    # Relevant scenes. The paper's Tab. 6 is best at 100 (63.7 % against 58.1 at 50); here 100 gave ROSA 44.4 % against
+    # 48.4 over 3 repeats, with the tower frozen (2026-12-19, README), so 50 stays.
+    state_scenes: int = 50
     samples_per_scene: int = 8
     # None: PretrainConfig's defaults, i.e. the bundled VLM's recipe, so a fresh machine reuses that checkpoint.
     pretrain_scenes: int | None = None
