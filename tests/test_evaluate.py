@@ -28,6 +28,34 @@ def test_oracle_scores_high_and_random_scores_zero(tmp_path):
     assert oracle["tasks"][TASK]["videos"] and (tmp_path / "oracle" / "eval.md").read_text().count(TASK) == 1
 
 
+def test_a_policy_caught_in_a_cycle_is_recorded_as_stalled_or_looping(tmp_path):
+    import numpy as np
+
+    from rosa.evaluate import EpisodeSpec, loop_period, run_episode
+    from rosa.sim.tasks.base import top_down
+
+    class Cycle:  # visits the first `period` of five poses in turn; period 5 is past MAX_LOOP_PERIOD
+        def __init__(self, period: int) -> None:
+            self.period = period
+
+        def reset(self, env, seed):
+            self.k = 0
+
+        def act(self, env, obs):
+            self.k += 1
+            return top_down([0.5, 0.03 * (self.k % self.period), 0.3], 0.0, 1.0)
+
+    cfg = _cfg(tmp_path, "random", "loop", max_steps=12)
+    spec = EpisodeSpec(TASK, 0, 0, eval_seed(TASK, 0, 0), None, False)
+    reasons = {p: run_episode(spec, cfg, Cycle(p), 96, tmp_path) for p in (1, 2, 5)}
+    assert {p: (r.reason, r.steps, r.success) for p, r in reasons.items()} == {
+        1: ("stalled", 12, False), 2: ("looping", 12, False), 5: ("max_steps", 12, False)}
+    a, b, c = (np.full(7, v, dtype=np.float32) for v in (0, 1, 2))
+    assert loop_period([c] + [a] * 6) == 1 and loop_period([c] + [a] * 5) is None  # the last 6 count
+    assert loop_period([c] + [a, b] * 3) == 2 and loop_period([a, b, c] * 2) == 3
+    assert loop_period([a] * 6 + [b]) is None  # moving again at the end
+
+
 def test_eval_seeds_are_disjoint_from_training_seeds():
     seeds = {eval_seed(t, r, i) for t in ("pick_place", "open_drawer") for r in range(3) for i in range(25)}
     assert len(seeds) == 150 and min(seeds) >= EVAL_SEED_START

@@ -4,7 +4,10 @@
   by construction from every training-side seed (those are all below ``EVAL_SEED_START``).
 * An episode runs for at most ``max_steps`` (25) keyframe moves. An invalid action (unreachable,
   IK failure, collision) ends it as a failure with the reason recorded. Success is the task's
-  predicate.
+  predicate. An episode that runs out its steps is recorded as ``stalled`` when its last
+  ``LOOP_STEPS`` actions were one and the same, ``looping`` when they cycle through two or three
+  actions, else as ``max_steps``: the labels only tell a policy caught in a cycle from one still
+  searching; every episode still runs all its steps.
 * ``episodes`` per task, repeated ``repeats`` times on different seeds; we report the per-task
   success rate as mean +- std over repeats and the average over tasks.
 
@@ -29,6 +32,13 @@ import numpy as np
 
 from rosa.core import eval_seed
 from rosa.io import atomic_write_json, atomic_write_text, provenance
+
+# Why separate labels: a greedy policy that asks for the pose the arm already holds sees the same image again and
+# answers the same, so it repeats one action to the step limit (stalled); one that sends the arm back and forth
+# between two or three poses does the same in a cycle (looping). In the demo's pick_place failures (README) these
+# are wrong guesses of the task's phase (holding the item at the grasp height, hovering open above it).
+LOOP_STEPS = 6
+MAX_LOOP_PERIOD = 3
 
 ORACLE = "oracle"
 """Policy spec for the scripted expert (privileged state): the protocol's upper reference."""
@@ -87,7 +97,7 @@ class EpisodeResult:
     variant: str | None
     success: bool
     steps: int
-    reason: str  # "success", "max_steps", "policy_done", or the env's invalid reason
+    reason: str  # "success", "max_steps", "stalled", "looping", "policy_done", or the env's invalid reason
     instruction: str
     video: str | None = None
 
@@ -205,11 +215,13 @@ def run_episode(spec: EpisodeSpec, cfg: EvalConfig, agent: Any, image_size: int,
         if spec.record_video:
             frames.append(_annotate(env, obs["instruction"], 0, cfg.video_size, ""))
         success, reason, steps = False, "max_steps", 0
+        actions: list[np.ndarray] = []
         for step in range(1, cfg.max_steps + 1):
             action = agent.act(env, obs)
             if action is None:  # only the scripted expert says it is done
                 reason = "policy_done"
                 break
+            actions.append(np.asarray(action, dtype=np.float32))
             obs, _, terminated, truncated, info = env.step(action)
             steps = step
             if spec.record_video:
@@ -222,7 +234,8 @@ def run_episode(spec: EpisodeSpec, cfg: EvalConfig, agent: Any, image_size: int,
                 success, reason = True, "success"
                 break
             if truncated:  # the env's step limit is the protocol's
-                reason = "max_steps"
+                period = loop_period(actions)
+                reason = "max_steps" if period is None else "stalled" if period == 1 else "looping"
                 break
             if terminated:
                 reason = "terminated"
@@ -239,6 +252,19 @@ def run_episode(spec: EpisodeSpec, cfg: EvalConfig, agent: Any, image_size: int,
         )
     finally:
         env.close()
+
+
+def loop_period(actions: Sequence[np.ndarray], n: int = LOOP_STEPS, max_period: int = MAX_LOOP_PERIOD) -> int | None:
+    """The smallest period ``p <= max_period`` of the last ``n`` actions (each of them equals the one ``p`` steps
+    before it, within those ``n``; a policy's actions are decoded bins, so exactly equal), or None. 1: the same
+    action ``n`` times; 2: two actions in turn."""
+    if len(actions) < n:
+        return None
+    last = actions[-n:]
+    for p in range(1, max_period + 1):
+        if all(np.array_equal(last[i], last[i - p]) for i in range(p, n)):
+            return p
+    return None
 
 
 def _annotate(env: Any, instruction: str, step: int, size: int, label: str) -> np.ndarray:
@@ -427,6 +453,8 @@ def to_markdown(summary: dict) -> str:
         "",
         f"{summary['episodes_per_task']} episodes per task x {summary['repeats']} repeats, "
         f"at most {summary['max_steps']} keyframe steps each. Success rate in %, mean +- std over repeats.",
+        f"Failures that ran out their steps: `stalled` (the same action for the last {LOOP_STEPS}), `looping` (2 "
+        f"to {MAX_LOOP_PERIOD} actions in turn), `max_steps` (still moving); any other reason is the env's.",
         "",
         "| task | success rate | failure reasons |",
         "|---|---|---|",
