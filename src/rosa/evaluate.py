@@ -33,7 +33,7 @@ import numpy as np
 from rosa.core import eval_seed
 from rosa.io import atomic_write_json, atomic_write_text, provenance
 
-# Why separate labels: a greedy policy that asks for the pose the arm already holds sees the same image again and
+# Why separate labels: a greedy policy that asks for the pose the arm already holds sees nearly the same image and
 # answers the same, so it repeats one action to the step limit (stalled); one that sends the arm back and forth
 # between two or three poses does the same in a cycle (looping). In the demo's pick_place failures (README) these
 # are wrong guesses of the task's phase (holding the item at the grasp height, hovering open above it).
