@@ -123,7 +123,14 @@ def test_run_policy_success_step_limit_and_safety_stop():
 
     wander = ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1]])
     r = run_policy(PointRobot(), wander, "pick", max_steps=4)
-    assert r.stop == "max_steps" and len(r.steps) == 4 and wander.calls == 4
+    assert r.stop == "max_steps" and len(r.steps) == 4 and wander.calls == 4  # too few steps to call it stalled
+    r = run_policy(PointRobot(), ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1]]), "pick", max_steps=8)
+    assert r.stop == "stalled" and len(r.steps) == 8 and "the same action" in r.message
+    back_and_forth = ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1], [0.35, 0, 0.2, 0, 0, 0, 1]] * 4)
+    r = run_policy(PointRobot(), back_and_forth, "pick", max_steps=8)
+    assert r.stop == "looping" and "a cycle of 2 actions" in r.message
+    moving = ScriptedPolicy([[0.3 + 0.01 * i, 0, 0.2, 0, 0, 0, 1] for i in range(8)])
+    assert run_policy(PointRobot(), moving, "pick", max_steps=8).stop == "max_steps"
 
     robot = PointRobot()
     unsafe = ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1], [0.3, 0, -0.05, 0, 0, 0, 1]])

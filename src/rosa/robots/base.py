@@ -16,6 +16,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from rosa.core import ANGLE_DIMS, DIM_NAMES, STATE_INSTRUCTION, Policy, Sample, check_pose, wrap_angle
+from rosa.evaluate import LOOP_STEPS, loop_period
 
 _TOL = 1e-6  # m / rad: float32 targets (e.g. clipped to a limit) may sit one rounding error past it
 
@@ -234,7 +235,9 @@ class StepRecord:
 
 @dataclass
 class RunResult:
-    """A closed-loop run. ``stop`` is why it ended: "success", "max_steps", "safety_stop" or "move_failed"."""
+    """A closed-loop run. ``stop`` is why it ended: "success", "safety_stop", "move_failed", or, when it ran out its
+    steps, "stalled" / "looping" / "max_steps" (the labels of :mod:`rosa.evaluate`: the last actions one and the
+    same, cycling through two or three, or still moving)."""
 
     steps: list[StepRecord]
     stop: str
@@ -277,7 +280,14 @@ def run_policy(
             return RunResult(steps, "move_failed", f"move failed at step {i}: {res.reason}", res.success)
         if res.success:
             return RunResult(steps, "success", f"task succeeded after {i + 1} steps", True)
-    return RunResult(steps, "max_steps", f"stopped after the step limit of {max_steps}", False)
+    period = loop_period([rec.action for rec in steps])
+    if period is None:
+        return RunResult(steps, "max_steps", f"stopped after the step limit of {max_steps}", False)
+    what = "the same action" if period == 1 else f"a cycle of {period} actions"
+    return RunResult(
+        steps, "stalled" if period == 1 else "looping",
+        f"stopped after the step limit of {max_steps}; the last {LOOP_STEPS} steps repeated {what}", False,
+    )
 
 
 # --------------------------------------------------------------------------- robot-state collection
