@@ -18,12 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from rosa.core import grasp_yaw_error_deg
+
 LOW = 0.07  # a move whose TCP target lies below this height (m) is a grasp attempt
-
-
-def yaw_error_deg(a: float, b: float) -> float:
-    """|a - b| in degrees modulo a half turn (a parallel gripper grasps the same at y and y + 180)."""
-    return abs((np.degrees(a - b) + 90.0) % 180.0 - 90.0)
 
 
 def log_episode(policy, index: int, max_steps: int, image_size: int) -> dict:
@@ -63,7 +60,7 @@ def summarise(records: list[dict]) -> list[dict]:
             if low:
                 a, g = low[0]["action"], r["expert_grasp"]
                 xy.append(100 * float(np.hypot(a[0] - r["item_start"][0], a[1] - r["item_start"][1])))
-                yaw.append(yaw_error_deg(a[5], g[5]))
+                yaw.append(float(grasp_yaw_error_deg(a[5], g[5])))
         rows.append({"item": item, "episodes": len(rs), "success": sum(r["success"] for r in rs),
                      "ever_held": sum(any(s["held"] for s in r["steps"]) for r in rs), "grasp_attempts": len(xy),
                      "grasp_xy_cm": float(np.mean(xy)) if xy else float("nan"),

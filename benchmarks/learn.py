@@ -44,6 +44,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from rosa.core import grasp_yaw_error_deg
+
 
 def load_eval(test_dir: str):
     """Held-out keyframe samples: images, instructions, targets, and each one's keyframe index in its episode
@@ -78,7 +80,7 @@ def all_errors(preds: np.ndarray, targets: np.ndarray, instructions: list[str], 
     is 0, the starfruit's within +-22.5 (rosa.sim.tasks.base.symmetric_yaw)."""
     from rosa.sim.tasks.pick_place import TRAIN_ITEMS
 
-    yaw = yaw_errors_deg(preds, targets)
+    yaw = grasp_yaw_error_deg(preds[:, 5], targets[:, 5])
     res = errors(preds, targets)
     for item in TRAIN_ITEMS:
         named = np.array([item in t.split() for t in instructions])
@@ -122,13 +124,6 @@ def print_per_keyframe(rows: list[dict]) -> None:
               f"{r['nearest_later']:>23.2f}")
 
 
-def yaw_errors_deg(preds: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """Yaw error modulo a half turn: a parallel gripper grasps the same at y and y + 180 (the experts' yaws lie in
-    [-90, 90), rosa.sim.tasks.base.grasp_yaw), so 89 against -89 is 2 degrees off, not 178."""
-    d = np.degrees(preds[:, 5] - targets[:, 5])
-    return np.abs((d + 90.0) % 180.0 - 90.0)
-
-
 def errors(preds: np.ndarray, targets: np.ndarray) -> dict:
     pos = np.linalg.norm(preds[:, :3] - targets[:, :3], axis=1)
     grip = float(np.mean((preds[:, 6] >= 0.5) == (targets[:, 6] >= 0.5)))
@@ -136,7 +131,7 @@ def errors(preds: np.ndarray, targets: np.ndarray) -> dict:
         "pos_mean_cm": 100 * float(pos.mean()),
         "pos_median_cm": 100 * float(np.median(pos)),
         "gripper_acc": grip,
-        "yaw_mean_deg": float(yaw_errors_deg(preds, targets).mean()),
+        "yaw_mean_deg": float(grasp_yaw_error_deg(preds[:, 5], targets[:, 5]).mean()),
     }
 
 

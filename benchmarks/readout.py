@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from rosa.core import grasp_yaw_error_deg
 from rosa.tokenizer import DEFAULT_BINS as BINS
 from rosa.tokenizer import ActionTokenizer
 
@@ -109,10 +110,6 @@ def fit(objective: str, sigma: float, data: dict, steps: int, seed: int) -> np.n
     return tok.decode(full)[:, :3].astype(np.float64)
 
 
-def yaw_error_deg(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
-    return np.abs((np.degrees(pred - true) + 90.0) % 180.0 - 90.0)
-
-
 def fit_yaw(data: dict, steps: int, seed: int) -> np.ndarray:
     """Held-out yaw predictions (radians) of one MLP regressing ``(cos 2y, sin 2y)``."""
     torch.manual_seed(seed)
@@ -180,8 +177,8 @@ def main(argv: list[str] | None = None) -> None:
         true = data["test"][2][:, 5].numpy()
         print(f"{args.yaw}: {len(data['train'][2])} training and {len(true)} held-out keyframes before the grasp; "
               f"MLP on the frozen tower of {args.pretrained}, {args.steps} steps, seed {args.seed}")
-        e0 = yaw_error_deg(np.zeros_like(true), true)
-        e = yaw_error_deg(fit_yaw(data, args.steps, args.seed), true)
+        e0 = grasp_yaw_error_deg(np.zeros_like(true), true)
+        e = grasp_yaw_error_deg(fit_yaw(data, args.steps, args.seed), true)
         print(f"held-out yaw error (deg): constant 0 {e0.mean():.1f} / {np.median(e0):.1f}, "
               f"MLP {e.mean():.1f} / {np.median(e):.1f} (mean / median)")
         return

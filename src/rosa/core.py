@@ -44,6 +44,13 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     return (np.asarray(a, dtype=np.float64) + np.pi) % (2 * np.pi) - np.pi
 
 
+def grasp_yaw_error_deg(pred: np.ndarray | float, true: np.ndarray | float) -> np.ndarray:
+    """|pred - true| in degrees modulo a half turn: a parallel gripper grasps the same at yaw y and y + 180, so 89
+    against -89 is 2 degrees off, not 178 (the experts' yaws lie in [-90, 90), ``rosa.sim.tasks.base.grasp_yaw``)."""
+    d = np.degrees(np.asarray(pred, dtype=np.float64) - np.asarray(true, dtype=np.float64))
+    return np.abs((d + 90.0) % 180.0 - 90.0)
+
+
 def euler_to_mat(rpy: np.ndarray) -> np.ndarray:
     """Extrinsic XYZ Euler (roll, pitch, yaw) -> 3x3 rotation matrix ``Rz @ Ry @ Rx``."""
     r, p, y = (float(v) for v in np.asarray(rpy, dtype=np.float64).reshape(3))
