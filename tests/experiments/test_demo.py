@@ -5,14 +5,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from rosa.cli import app
-from rosa.experiments.demo import DemoConfig, reproduce_command
+from rosa.experiments.demo import MIN_SAMPLES_PER_SCENE, DemoConfig, reproduce_command, samples_per_scene_for
 
 TINY = [
     "--tasks", "pick_place", "--demos-per-task", "2", "--epochs", "1", "--state-scenes", "2",
-    "--samples-per-scene", "2", "--pretrain-scenes", "4", "--pretrain-epochs", "1", "--pretrain-tower-steps", "20",
+    "--pretrain-scenes", "4", "--pretrain-epochs", "1", "--pretrain-tower-steps", "20",
     "--eval-episodes", "1",
     "--eval-repeats", "1", "--workers", "1", "--no-progress",
 ]
@@ -31,6 +32,10 @@ def test_tiny_demo_writes_complete_report_and_reuses_stages(tmp_path):
         assert (out / f).stat().st_size > 0
     record = json.loads((out / "demo.json").read_text())
     assert set(record["results"]) == {"baseline", "rosa"}
+    # samples_per_scene left to the demo: resolved from the demos (2 of them need few states), recorded; the
+    # report's command stays the one asked for.
+    assert record["config"]["samples_per_scene"] == MIN_SAMPLES_PER_SCENE
+    assert "--samples-per-scene" not in md.split("## Reproduce")[-1]
     assert 0.0 <= record["results"]["rosa"]["average"]["success_rate_mean"] <= 100.0
     # Both arms are trained from the same pretrained VLM with the same seed; only ROSA sees states.
     cfgs = {k: json.loads((Path(v) / "train_config.json").read_text())["config"] for k, v in record["runs"].items()}
@@ -94,3 +99,17 @@ def test_the_report_names_the_objective_each_run_resolved(tmp_path):
     soft = said(bin_sigma=16.0, token_noise=8.0)
     assert "a Gaussian of 16 bins" in soft and "noise of 8 bins" in soft and "paper's objective" not in soft
     assert _objective(tmp_path / "missing") == ""
+
+
+def test_state_pool_is_sized_to_cover_the_ratio_of_the_demos():
+    # The default tasks' ~1100 training actions need 275 states at 1:4: 45 training scenes x 8 hold 360.
+    assert samples_per_scene_for(1100, 0.25, 50, 0.1) == MIN_SAMPLES_PER_SCENE
+    # two_in_container's long demos (1957 training actions, measured) need 489: 45 x 11 = 495.
+    assert samples_per_scene_for(1957, 0.25, 50, 0.1) == 11
+    for n, ratio, scenes, vf in [(1957, 0.25, 50, 0.1), (5000, 1.0, 7, 0.2), (300, 0.5, 3, 0.0)]:
+        k = samples_per_scene_for(n, ratio, scenes, vf)
+        n_val = min(max(round(vf * scenes), 1), scenes - 1) if vf > 0 else 0
+        need = round(ratio * n)
+        assert (scenes - n_val) * k >= need > (scenes - n_val) * (k - 1)  # enough, and the fewest that are
+    with pytest.raises(ValueError, match="samples_per_scene"):
+        DemoConfig(out="o", samples_per_scene=0)

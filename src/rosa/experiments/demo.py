@@ -8,9 +8,10 @@ run that writes it; a second run reuses the finished stages from ``OUT/work``.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from rosa.experiments.report import Report, bar_chart, fmt_sr
@@ -38,7 +39,10 @@ class DemoConfig:
     # Relevant scenes. The paper's Tab. 6 is best at 100 (63.7 % against 58.1 at 50); here 100 gave ROSA 44.4 % against
     # 48.4 over 3 repeats, with the tower frozen (2026-12-19, README), so 50 stays.
     state_scenes: int = 50
-    samples_per_scene: int = 8
+    # None: 8 (MIN_SAMPLES_PER_SCENE), or more when the demos' training action samples need more at the ratio: each
+    # epoch draws ratio x actions states afresh, without repeats, from the pool's training split (two_in_container's
+    # long demos need 489 of them at 1:4, against the 360 of 50 x 8). Given, it is used as is.
+    samples_per_scene: int | None = None
     # None: PretrainConfig's defaults, i.e. the bundled VLM's recipe, so a fresh machine reuses that checkpoint.
     pretrain_scenes: int | None = None
     pretrain_epochs: int | None = None
@@ -74,6 +78,8 @@ class DemoConfig:
             raise ValueError("DemoConfig: demos_per_task and epochs must be >= 1")
         if not 0.0 < self.ratio <= 1.0:
             raise ValueError(f"DemoConfig.ratio: ROSA needs a state ratio in (0, 1], got {self.ratio}")
+        if self.samples_per_scene is not None and self.samples_per_scene < 1:
+            raise ValueError(f"DemoConfig.samples_per_scene: expected an integer >= 1, got {self.samples_per_scene}")
         if self.augment_every < 0 or not 0.0 < self.augment_span <= 1.0:
             raise ValueError(
                 f"DemoConfig: augment_every must be >= 0 and augment_span in (0, 1], got {self.augment_every} and "
@@ -81,7 +87,35 @@ class DemoConfig:
             )
 
 
+MIN_SAMPLES_PER_SCENE = 8  # the demo's pool since the first session: 50 x 8 covers 1:4 of the default tasks' demos
+
+
+def samples_per_scene_for(n_train_actions: int, ratio: float, scenes: int, val_fraction: float) -> int:
+    """Robot-state samples per scene so that the pool's training split covers ``ratio`` x ``n_train_actions`` states
+    (:func:`rosa.train.data.prepare_data` holds whole scenes out for validation, as
+    :func:`rosa.train.data.split_episodes` does), and at least :data:`MIN_SAMPLES_PER_SCENE`."""
+    from rosa.data.mix import n_state_samples
+
+    need = n_state_samples(n_train_actions, ratio)
+    n_val = min(max(round(val_fraction * scenes), 1), scenes - 1) if val_fraction > 0 and scenes >= 2 else 0
+    return max(MIN_SAMPLES_PER_SCENE, math.ceil(need / (scenes - n_val)))
+
+
+def _resolve_samples_per_scene(ws: Workspace, cfg: DemoConfig, pre: PretrainSpec) -> DemoConfig:
+    """``cfg`` with ``samples_per_scene`` set, from the collected demos' training split, when it was left None."""
+    if cfg.samples_per_scene is not None:
+        return cfg
+    from rosa.train.data import prepare_data
+
+    tc = ws.train_config(arms(replace(cfg, samples_per_scene=MIN_SAMPLES_PER_SCENE))[0], pre, make=False)
+    plan = prepare_data(tc.data, (), tc.ratio, tc.redraw_states, tc.val_fraction, tc.seed)
+    n = samples_per_scene_for(len(plan.train_actions), cfg.ratio, cfg.state_scenes, tc.val_fraction)
+    return replace(cfg, samples_per_scene=n)
+
+
 def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
+    if cfg.samples_per_scene is None:
+        raise ValueError("arms: resolve DemoConfig.samples_per_scene first (_resolve_samples_per_scene)")
     demos = DemoSpec(
         cfg.tasks, cfg.demos_per_task, seed=cfg.seed, image_size=cfg.image_size, fold_gripper=cfg.fold_gripper,
         augment_every=cfg.augment_every, augment_span=cfg.augment_span,
@@ -103,7 +137,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     out = Path(cfg.out)
     ws = Workspace(out / "work", workers=cfg.workers, progress=cfg.progress)
     pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, cfg.seed, cfg.pretrain_tower_steps)
-    baseline, rosa = arms(cfg)
+    baseline, _ = arms(replace(cfg, samples_per_scene=cfg.samples_per_scene or MIN_SAMPLES_PER_SCENE))
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, cfg.eval_repeats, workers=cfg.workers)
     timings: dict[str, float] = {}
 
@@ -116,6 +150,9 @@ def run_demo(cfg: DemoConfig) -> Path:
         return r
 
     demos_dir = stage("collect expert demos", lambda: ws.demos(baseline.demos))
+    command = reproduce_command(cfg)  # as asked: a resolved samples_per_scene is the same again
+    cfg = _resolve_samples_per_scene(ws, cfg, pre)
+    baseline, rosa = arms(cfg)
     states_dir = stage("collect robot-state data", lambda: ws.states(rosa.states))  # type: ignore[arg-type]
     _check_state_pool(ws, rosa, pre, cfg)
     if cfg.init == "pretrained":
@@ -136,7 +173,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         "provenance": provenance(),
     }
     atomic_write_json(out / "demo.json", record)
-    write_report(cfg, out, runs, results, timings, demos_dir, states_dir)
+    write_report(cfg, out, runs, results, timings, demos_dir, states_dir, command)
     console.print(f"report: {out / 'report.md'} and {out / 'report.html'}")
     return out / "report.md"
 
@@ -156,7 +193,10 @@ def _check_state_pool(ws: Workspace, arm: ArmSpec, pre: PretrainSpec, cfg: DemoC
         ) from e
 
 
-def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings: dict, demos_dir: Path, states_dir: Path) -> None:
+def write_report(
+    cfg: DemoConfig, out: Path, runs: dict, results: dict, timings: dict, demos_dir: Path, states_dir: Path,
+    command: str | None = None,
+) -> None:
     from rosa.data.store import read_meta
     from rosa.plot import plot_run
 
@@ -237,7 +277,7 @@ def write_report(cfg: DemoConfig, out: Path, runs: dict, results: dict, timings:
     rep.heading("Timing (seconds, this run; 0 = reused from an earlier run)")
     rep.table(["stage", "seconds"], [[k, f"{v:.0f}"] for k, v in timings.items()])
     rep.heading("Reproduce")
-    rep.code(reproduce_command(cfg))
+    rep.code(command or reproduce_command(cfg))
     rep.write(out)
 
 
