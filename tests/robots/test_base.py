@@ -131,6 +131,15 @@ def test_run_policy_success_step_limit_and_safety_stop():
     assert r.stop == "looping" and "a cycle of 2 actions" in r.message
     moving = ScriptedPolicy([[0.3 + 0.01 * i, 0, 0.2, 0, 0, 0, 1] for i in range(8)])
     assert run_policy(PointRobot(), moving, "pick", max_steps=8).stop == "max_steps"
+    # --stop-on-cycle: ends as soon as the cycle is seen (6 steps), not at the step limit; a moving policy runs on.
+    stuck = ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1]])
+    r = run_policy(PointRobot(), stuck, "pick", max_steps=20, stop_on_cycle=True)
+    assert r.stop == "stalled" and len(r.steps) == 6 and stuck.calls == 6 and "stop-on-cycle" in r.message
+    back_and_forth = ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1], [0.35, 0, 0.2, 0, 0, 0, 1]] * 10)
+    r = run_policy(PointRobot(), back_and_forth, "pick", max_steps=20, stop_on_cycle=True)
+    assert r.stop == "looping" and len(r.steps) == 6
+    moving = ScriptedPolicy([[0.3 + 0.01 * i, 0, 0.2, 0, 0, 0, 1] for i in range(8)])
+    assert len(run_policy(PointRobot(), moving, "pick", max_steps=8, stop_on_cycle=True).steps) == 8
 
     robot = PointRobot()
     unsafe = ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1], [0.3, 0, -0.05, 0, 0, 0, 1]])

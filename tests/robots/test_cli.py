@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 import threading
@@ -62,12 +63,33 @@ def test_robot_states_on_the_sim_writes_a_state_dataset(tmp_path):
         assert 0.40 - 5e-3 <= s.target[0] <= 0.55 + 5e-3 and 0.20 - 5e-3 <= s.target[2] <= 0.32 + 5e-3
 
 
-@pytest.fixture
-def served_policy():
-    """A fake policy behind a real uvicorn port; its second action dives below the table."""
+@contextlib.contextmanager
+def _served(policy):
+    """``policy`` behind a real uvicorn port; yields its URL."""
     import uvicorn
 
     from rosa.serve.server import create_app
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(create_app(policy), host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 20
+    while not server.started:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(timeout=10)
+
+
+@pytest.fixture
+def served_policy():
+    """A fake policy behind a real uvicorn port; its second action dives below the table."""
 
     class Diver:
         def __init__(self) -> None:
@@ -78,19 +100,22 @@ def served_policy():
             z = 0.25 if self.n == 1 else -0.3
             return np.array([0.45, 0.0, z, 0, 0, 0, 1], np.float32)
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(create_app(Diver()), host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 20
-    while not server.started:
-        assert time.monotonic() < deadline
-        time.sleep(0.05)
-    yield f"http://127.0.0.1:{port}"
-    server.should_exit = True
-    thread.join(timeout=10)
+    with _served(Diver()) as url:
+        yield url
+
+
+def test_run_stop_on_cycle_ends_a_stalled_policy_early(tmp_path):
+    class Hover:
+        def predict(self, image, instruction):
+            return np.array([0.45, 0.0, 0.25, 0, 0, 0, 1], np.float32)
+
+    log = tmp_path / "run.json"
+    with _served(Hover()) as url:
+        r = runner.invoke(app, ["run", "--robot", "sim", "--policy", url, "--max-steps", "20", "--image-size", "96",
+                                "--stop-on-cycle", "--log", str(log)])
+    assert r.exit_code == 0, r.output
+    rec = json.loads(log.read_text())["result"]
+    assert rec["stop"] == "stalled" and len(rec["steps"]) == 6 and "stalled" in r.output
 
 
 def test_run_on_sim_through_the_server_stops_at_the_safety_box(served_policy, tmp_path):

@@ -153,6 +153,10 @@ def run_cmd(
     camera_serial: str = typer.Option(None, "--camera-serial", help="WidowX: RealSense serial number."),
     resize: str = typer.Option(None, "--resize", help="WidowX: resize camera frames to 'W,H'."),
     log: Path = typer.Option(None, "--log", help="Write the run (states, actions, stop reason) as JSON here."),
+    stop_on_cycle: bool = typer.Option(
+        False, "--stop-on-cycle", help="Stop once the last 6 actions repeat one action or a cycle of 2-3 (a greedy "
+        "policy will not leave it)."
+    ),
 ) -> None:
     """Closed-loop keyframe control; an out-of-box prediction stops the run (safety stop)."""
     from rosa.io import atomic_write_json
@@ -174,7 +178,7 @@ def run_cmd(
             a = " ".join(f"{v:+.3f}" for v in rec.action)
             typer.echo(f"step {rec.step:2d}: action [{a}] {'ok' if rec.ok else 'STOP: ' + rec.reason}")
 
-        result = run_policy(bot, pol, text, max_steps=max_steps, on_step=show)
+        result = run_policy(bot, pol, text, max_steps=max_steps, on_step=show, stop_on_cycle=stop_on_cycle)
     finally:
         bot.close()
     typer.echo(f"{result.stop}: {result.message}")

@@ -251,10 +251,14 @@ def run_policy(
     instruction: str,
     max_steps: int = 25,
     on_step: Callable[[StepRecord], None] | None = None,
+    stop_on_cycle: bool = False,
 ) -> RunResult:
     """Keyframe control: observe -> predict the next keyframe -> check it against the safety box -> move.
 
     An out-of-box prediction is a *safety stop*: the run ends with a message and the arm stays where it is.
+    ``stop_on_cycle`` ends the run as soon as the last ``LOOP_STEPS`` actions repeat one action or a cycle of two or
+    three: a greedy policy that sees (nearly) the same image again answers the same, so it will not leave the cycle,
+    and on a real arm the remaining steps only wear it (``rosa eval`` keeps going, as the protocol says).
     """
     if max_steps < 1:
         raise ValueError(f"max_steps: expected >= 1, got {max_steps}")
@@ -280,13 +284,18 @@ def run_policy(
             return RunResult(steps, "move_failed", f"move failed at step {i}: {res.reason}", res.success)
         if res.success:
             return RunResult(steps, "success", f"task succeeded after {i + 1} steps", True)
+        if stop_on_cycle and i + 1 < max_steps and (period := loop_period([r.action for r in steps])) is not None:
+            return _cycle_result(steps, period, f"stopped at step {i} (--stop-on-cycle)")
     period = loop_period([rec.action for rec in steps])
     if period is None:
         return RunResult(steps, "max_steps", f"stopped after the step limit of {max_steps}", False)
+    return _cycle_result(steps, period, f"stopped after the step limit of {max_steps}")
+
+
+def _cycle_result(steps: list[StepRecord], period: int, when: str) -> RunResult:
     what = "the same action" if period == 1 else f"a cycle of {period} actions"
     return RunResult(
-        steps, "stalled" if period == 1 else "looping",
-        f"stopped after the step limit of {max_steps}; the last {LOOP_STEPS} steps repeated {what}", False,
+        steps, "stalled" if period == 1 else "looping", f"{when}; the last {LOOP_STEPS} steps repeated {what}", False
     )
 
 
