@@ -134,7 +134,7 @@ def test_run_policy_success_step_limit_and_safety_stop():
     # --stop-on-cycle: ends as soon as the cycle is seen (6 steps), not at the step limit; a moving policy runs on.
     stuck = ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1]])
     r = run_policy(PointRobot(), stuck, "pick", max_steps=20, stop_on_cycle=True)
-    assert r.stop == "stalled" and len(r.steps) == 6 and stuck.calls == 6 and "stop-on-cycle" in r.message
+    assert r.stop == "stalled" and len(r.steps) == 6 and stuck.calls == 6 and "caught in a cycle" in r.message
     back_and_forth = ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1], [0.35, 0, 0.2, 0, 0, 0, 1]] * 10)
     r = run_policy(PointRobot(), back_and_forth, "pick", max_steps=20, stop_on_cycle=True)
     assert r.stop == "looping" and len(r.steps) == 6

@@ -285,7 +285,7 @@ def run_policy(
         if res.success:
             return RunResult(steps, "success", f"task succeeded after {i + 1} steps", True)
         if stop_on_cycle and i + 1 < max_steps and (period := loop_period([r.action for r in steps])) is not None:
-            return _cycle_result(steps, period, f"stopped at step {i} (--stop-on-cycle)")
+            return _cycle_result(steps, period, f"stopped early at step {i}, caught in a cycle")
     period = loop_period([rec.action for rec in steps])
     if period is None:
         return RunResult(steps, "max_steps", f"stopped after the step limit of {max_steps}", False)
