@@ -113,3 +113,5 @@ def test_state_pool_is_sized_to_cover_the_ratio_of_the_demos():
         assert (scenes - n_val) * k >= need > (scenes - n_val) * (k - 1)  # enough, and the fewest that are
     with pytest.raises(ValueError, match="samples_per_scene"):
         DemoConfig(out="o", samples_per_scene=0)
+    with pytest.raises(ValueError, match="state_scenes"):
+        DemoConfig(out="o", state_scenes=0)

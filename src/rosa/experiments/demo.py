@@ -78,6 +78,8 @@ class DemoConfig:
             raise ValueError("DemoConfig: demos_per_task and epochs must be >= 1")
         if not 0.0 < self.ratio <= 1.0:
             raise ValueError(f"DemoConfig.ratio: ROSA needs a state ratio in (0, 1], got {self.ratio}")
+        if self.state_scenes < 1:
+            raise ValueError(f"DemoConfig.state_scenes: expected an integer >= 1, got {self.state_scenes}")
         if self.samples_per_scene is not None and self.samples_per_scene < 1:
             raise ValueError(f"DemoConfig.samples_per_scene: expected an integer >= 1, got {self.samples_per_scene}")
         if self.augment_every < 0 or not 0.0 < self.augment_span <= 1.0:
