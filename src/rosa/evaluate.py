@@ -234,8 +234,7 @@ def run_episode(spec: EpisodeSpec, cfg: EvalConfig, agent: Any, image_size: int,
                 success, reason = True, "success"
                 break
             if truncated:  # the env's step limit is the protocol's
-                period = loop_period(actions)
-                reason = "max_steps" if period is None else "stalled" if period == 1 else "looping"
+                reason = cycle_label(loop_period(actions))
                 break
             if terminated:
                 reason = "terminated"
@@ -252,6 +251,11 @@ def run_episode(spec: EpisodeSpec, cfg: EvalConfig, agent: Any, image_size: int,
         )
     finally:
         env.close()
+
+
+def cycle_label(period: int | None) -> str:
+    """The failure label of an episode that ran out its steps, from :func:`loop_period` of its actions."""
+    return "max_steps" if period is None else "stalled" if period == 1 else "looping"
 
 
 def loop_period(actions: Sequence[np.ndarray], n: int = LOOP_STEPS, max_period: int = MAX_LOOP_PERIOD) -> int | None:

@@ -115,13 +115,18 @@ def _resolve_samples_per_scene(ws: Workspace, cfg: DemoConfig, pre: PretrainSpec
     return replace(cfg, samples_per_scene=n)
 
 
-def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
-    if cfg.samples_per_scene is None:
-        raise ValueError("arms: resolve DemoConfig.samples_per_scene first (_resolve_samples_per_scene)")
-    demos = DemoSpec(
+def demo_spec(cfg: DemoConfig) -> DemoSpec:
+    """The expert demos both arms train on."""
+    return DemoSpec(
         cfg.tasks, cfg.demos_per_task, seed=cfg.seed, image_size=cfg.image_size, fold_gripper=cfg.fold_gripper,
         augment_every=cfg.augment_every, augment_span=cfg.augment_span,
     )
+
+
+def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
+    if cfg.samples_per_scene is None:
+        raise ValueError("arms: resolve DemoConfig.samples_per_scene first (_resolve_samples_per_scene)")
+    demos = demo_spec(cfg)
     states = StateSpec(
         "relevant", cfg.state_scenes, cfg.samples_per_scene, tasks=cfg.tasks, seed=cfg.seed, image_size=cfg.image_size
     )
@@ -139,7 +144,6 @@ def run_demo(cfg: DemoConfig) -> Path:
     out = Path(cfg.out)
     ws = Workspace(out / "work", workers=cfg.workers, progress=cfg.progress)
     pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, cfg.seed, cfg.pretrain_tower_steps)
-    baseline, _ = arms(replace(cfg, samples_per_scene=cfg.samples_per_scene or MIN_SAMPLES_PER_SCENE))
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, cfg.eval_repeats, workers=cfg.workers)
     timings: dict[str, float] = {}
 
@@ -151,7 +155,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         console.print(f"[green]done[/] {name} in {timings[name]:.0f} s")
         return r
 
-    demos_dir = stage("collect expert demos", lambda: ws.demos(baseline.demos))
+    demos_dir = stage("collect expert demos", lambda: ws.demos(demo_spec(cfg)))
     command = reproduce_command(cfg)  # as asked: a resolved samples_per_scene is the same again
     cfg = _resolve_samples_per_scene(ws, cfg, pre)
     baseline, rosa = arms(cfg)

@@ -16,7 +16,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from rosa.core import ANGLE_DIMS, DIM_NAMES, STATE_INSTRUCTION, Policy, Sample, check_pose, wrap_angle
-from rosa.evaluate import LOOP_STEPS, loop_period
+from rosa.evaluate import LOOP_STEPS, cycle_label, loop_period
 
 _TOL = 1e-6  # m / rad: float32 targets (e.g. clipped to a limit) may sit one rounding error past it
 
@@ -294,9 +294,7 @@ def run_policy(
 
 def _cycle_result(steps: list[StepRecord], period: int, when: str) -> RunResult:
     what = "the same action" if period == 1 else f"a cycle of {period} actions"
-    return RunResult(
-        steps, "stalled" if period == 1 else "looping", f"{when}; the last {LOOP_STEPS} steps repeated {what}", False
-    )
+    return RunResult(steps, cycle_label(period), f"{when}; the last {LOOP_STEPS} steps repeated {what}", False)
 
 
 # --------------------------------------------------------------------------- robot-state collection
