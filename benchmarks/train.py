@@ -1,6 +1,7 @@
 """Training throughput: our trainer (accelerate loop, rosa.train) vs a bare PyTorch loop, same model and batches.
 
     .venv/bin/python benchmarks/train.py [--data DIR] [--preset xs] [--steps 60] [--batch-size 16] [--threads 1]
+                                         [--freeze-vision]
 
 Both loops build the same model from the same seed, collate the same samples through the same processor and do
 forward, backward, clip (1.0), AdamW and a cosine schedule. Throughput is the median samples/s over windows of
@@ -9,7 +10,9 @@ Both wall-clock and per-CPU-second rates are printed: on a shared machine the CP
 The bare loop runs before and after the trainer (mean of both) to average out drift on a shared machine.
 Peak memory: the largest resident set size (CPU) or ``torch.cuda.max_memory_allocated`` (GPU) seen during each
 phase, above the process's level before it. Without ``--data`` a synthetic dataset is written to a temp dir.
-Goal: trainer / bare >= 0.9.
+Goal: trainer / bare >= 0.9. With ``--freeze-vision`` both loops keep the tower fixed and the trainer reuses its
+features (rosa.train.tower_cache) once it has seen an image, which the bare loop does not: the ratio then shows
+the cache's gain (each image is computed once, in the first epoch; the windows of that epoch are counted too).
 """
 
 from __future__ import annotations
@@ -89,7 +92,9 @@ def synthetic_dataset(root: Path, n: int = 320, size: int = 96) -> Path:
     return write_dataset(samples, root / "synthetic")
 
 
-def bare_loop(data_dir: str, preset: str, steps: int, batch_size: int, lr: float, window: int) -> list[float]:
+def bare_loop(
+    data_dir: str, preset: str, steps: int, batch_size: int, lr: float, window: int, freeze: bool
+) -> list[float]:
     """The plainest loop on the same model, data order and collation as the trainer."""
     from transformers import get_cosine_schedule_with_warmup
 
@@ -98,7 +103,8 @@ def bare_loop(data_dir: str, preset: str, steps: int, batch_size: int, lr: float
 
     data = prepare_data((data_dir,), (), 0.25, True, 0.0, seed=0)
     torch.manual_seed(0)
-    model, processor = build_model(get_preset(preset), data.bounds, sorted(set(data.table.instructions)))
+    mcfg = get_preset(preset).replace(freeze_vision=freeze)
+    model, processor = build_model(mcfg, data.bounds, sorted(set(data.table.instructions)))
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     model.to(device).train()
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=lr)
@@ -128,7 +134,7 @@ def bare_loop(data_dir: str, preset: str, steps: int, batch_size: int, lr: float
 
 
 def trainer_loop(
-    data_dir: str, preset: str, steps: int, batch_size: int, lr: float, window: int
+    data_dir: str, preset: str, steps: int, batch_size: int, lr: float, window: int, freeze: bool
 ) -> list[float]:
     from rosa.train import TrainConfig, train
 
@@ -145,6 +151,7 @@ def trainer_loop(
             save_every_steps=10**9,
             save_epoch_checkpoints=False,
             progress=False,
+            extra={"freeze_vision": True} if freeze else {},
         )
         run = train(cfg)
         recs = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
@@ -159,11 +166,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--batch-size", type=int, default=16)
     ap.add_argument("--window", type=int, default=10)
     ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads (the machine is shared)")
+    ap.add_argument("--freeze-vision", action="store_true", help="both loops keep the vision tower fixed")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     with tempfile.TemporaryDirectory() as tmp:
         data = args.data or str(synthetic_dataset(Path(tmp)))
-        common = (data, args.preset, args.steps, args.batch_size, 1e-3, args.window)
+        common = (data, args.preset, args.steps, args.batch_size, 1e-3, args.window, args.freeze_vision)
         results = {}
         for name, fn in (("bare", bare_loop), ("trainer", trainer_loop), ("bare_again", bare_loop)):
             with PeakRSS() as mem:
@@ -181,7 +189,8 @@ def main(argv: list[str] | None = None) -> None:
     for i, unit in enumerate(("wall-clock", "CPU-time")):
         bare = (results["bare"][i] + results["bare_again"][i]) / 2
         print(
-            f"device {dev}, preset {args.preset}, batch {args.batch_size}: trainer / bare ({unit}) = "
+            f"device {dev}, preset {args.preset}, batch {args.batch_size}"
+            f"{', tower frozen' if args.freeze_vision else ''}: trainer / bare ({unit}) = "
             f"{results['trainer'][i] / bare:.3f} (goal >= 0.9)"
         )
 

@@ -22,6 +22,7 @@ from rosa.train.config import TrainConfig
 from rosa.train.data import TrainingData, prepare_data
 from rosa.train.metrics import KindAccumulator
 from rosa.train.models import ModelAdapter, adapter_for
+from rosa.train.tower_cache import attach_tower_cache
 
 
 class _TiedWeightsNotice(logging.Filter):
@@ -110,6 +111,9 @@ def train(
     if cfg.vision_dropout > 0:
         adapter.add_vision_dropout(model, cfg.vision_dropout)
     optimizer = _optimizer(model, lr, cfg)
+    # Exact (same features), so not a config field; FSDP / ZeRO-3 shard the tower's weights and call it their own way.
+    sharded = acc.distributed_type in (DistributedType.FSDP, DistributedType.DEEPSPEED)
+    tower_cache = None if sharded else attach_tower_cache(model)
 
     world, rank = acc.num_processes, acc.process_index
     n_micro = _micro_batches_per_epoch(data, cfg, world)
@@ -142,6 +146,7 @@ def train(
             "warmup_steps": math.ceil(cfg.warmup_ratio * total_steps),
             "model": model_info,
             "state_selection": "re-drawn each epoch" if cfg.redraw_states else "drawn once",
+            "tower_cache": tower_cache is not None,
         },
         "counts": data.counts(0),
         "provenance": provenance(),
@@ -227,6 +232,10 @@ def train(
 
     if bar is not None:
         bar.close()
+    if tower_cache is not None:
+        c = tower_cache.summary()
+        _say(acc, f"frozen-tower cache: {c['images']} images, {c['hits']} hits, {c['misses']} computed")
+        tower_cache.detach()
     _save_checkpoint(acc, run / FINAL_DIR, adapter, model, processor, run)
     acc.wait_for_everyone()
     if acc.is_main_process:
