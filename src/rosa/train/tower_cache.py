@@ -5,8 +5,8 @@ images, about a fifth of an ``xs`` training step on CPU (51 of 257 ms at batch 1
 image by its pixel bytes, so it returns exactly what the tower would for any image, validation's included, and
 it is only attached when the tower cannot change or draw at random: every parameter frozen, no active dropout.
 
-It stores only the hidden states LLaVA reads (``vision_feature_layer``), so a CLIP tower's 25 layers cost one
-layer each; past ``max_bytes`` new images are computed as usual and not kept.
+It keeps only the hidden states LLaVA reads (``vision_feature_layer``): of a CLIP ViT-L's 25, one per image.
+Past ``max_bytes`` new images are computed as usual and not kept.
 """
 
 from __future__ import annotations
