@@ -27,7 +27,9 @@ class DemoConfig:
     tasks: tuple[str, ...] = DEFAULT_TASKS
     # ~20 minutes on 2 cores is the budget: these defaults take 18 min 31 s fresh on 2 cores, collection and 3
     # evaluation repeats included (2026-12-19, README). 100 demos gave a two-arm mean of 36.7 % against 29.3 % at 60
-    # (same VLM, one-hot CE); 60 was the default while that took 39.5 min on a slower machine.
+    # (same VLM, one-hot CE); 60 was the default while that took 39.5 min on a slower machine. 150 with the tower
+    # trained (--demos-per-task 150 --train-vision) passes 50 % on both arms (ROSA 56.4, baseline 59.1 over 3 repeats;
+    # either change alone: ROSA 48.0 / 48.4) but takes about 34 min fresh (2026-12-20, README).
     demos_per_task: int = 100
     # 1035 steps at 100 demos/task (folded keyframes). At 60 demos, 30 epochs took 25 min 56 s and its validation
     # loss was lowest by epoch 5 (memorisation after); 15 epochs gave a two-arm mean of 29.3 % against 30.7 %, and
@@ -49,7 +51,8 @@ class DemoConfig:
     pretrain_tower_steps: int | None = None
     init: str = "pretrained"
     # Frozen: measured best offline for actions (README). With it ROSA's states cannot shape what the tower
-    # sees, and its state estimates sit at the predict-the-mean error; --train-vision lets them.
+    # sees, and its state estimates sit at the predict-the-mean error; --train-vision lets them. Trained at 100 demos:
+    # ROSA 48.4 %, baseline 50.2 (3 repeats; frozen 48.4 / 44.4), 24 min; see demos_per_task for 150.
     freeze_vision: bool = True
     # Gripper-only keyframes folded into the move before them (rosa.data.episodes): measured better (README).
     fold_gripper: bool = True
