@@ -1,7 +1,7 @@
 """Reuse a frozen vision tower's features across a training run.
 
 Why: with the tower frozen (``rosa demo``'s default) every epoch recomputes the same features of the same
-images, about a fifth of an ``xs`` training step on CPU (51 of 257 ms at batch 16, 96 px). The cache keys each
+images: ``benchmarks/train.py --freeze-vision`` runs 1.2-1.3x faster with the cache (xs, CPU). The cache keys each
 image by its pixel bytes, so it returns exactly what the tower would for any image, validation's included, and
 it is only attached when the tower cannot change or draw at random: every parameter frozen, no active dropout.
 
@@ -57,8 +57,10 @@ class TowerCache:
     def forward(self, pixel_values: torch.Tensor, *args: Any, **kwargs: Any) -> BaseModelOutputWithPooling:
         keys = self._keys(pixel_values)
         todo: list[int] = []  # the first position of each image not stored yet
+        seen: set[bytes] = set()
         for i, k in enumerate(keys):
-            if k not in self.store and all(keys[j] != k for j in todo):
+            if k not in self.store and k not in seen:
+                seen.add(k)
                 todo.append(i)
         fresh: dict[bytes, tuple[torch.Tensor, ...]] = {}
         if todo:
@@ -71,7 +73,8 @@ class TowerCache:
                 )
             self.num_layers = len(out.hidden_states)
             for j, i in enumerate(todo):
-                fresh[keys[i]] = tuple(out.hidden_states[layer][j].detach() for layer in self.layers)
+                # clone: a view would keep the whole batch's tensor alive, past what max_bytes counts
+                fresh[keys[i]] = tuple(out.hidden_states[layer][j].detach().clone() for layer in self.layers)
         self.misses += len(todo)
         self.hits += len(keys) - len(todo)
         for k, feats in fresh.items():
