@@ -84,11 +84,16 @@ def demo_cmd(
     eval_repeats: int = typer.Option(None, help="Evaluation repeats on fresh seeds (default 3, the paper's)."),
     seed: int = typer.Option(0, help="One seed for data, init and training of both arms."),
     workers: int = typer.Option(2, help="Worker processes for collection and evaluation."),
+    concurrent_arms: bool = typer.Option(
+        None, "--concurrent-arms/--sequential-arms",
+        help="On CPU, train both arms at once (half the cores each) and evaluate each once trained (default on).",
+    ),
     progress: bool = typer.Option(True, help="Show progress bars."),
 ) -> None:
     """Main job: collect data, train baseline and ROSA (same seed and budget), evaluate both, write a report."""
     from dataclasses import fields
 
+    from rosa.experiments.concurrent import StageFailed
     from rosa.experiments.demo import DemoConfig, run_demo
 
     given = {
@@ -99,7 +104,7 @@ def demo_cmd(
         "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
         "image_size": image_size, "ratio": ratio, "fold_gripper": fold_gripper,
         "bin_sigma": bin_sigma, "token_noise": token_noise, "augment_every": augment_every,
-        "augment_span": augment_span, "vision_dropout": vision_dropout,
+        "augment_span": augment_span, "vision_dropout": vision_dropout, "concurrent_arms": concurrent_arms,
     }
     defaults = {f.name: f.default for f in fields(DemoConfig)}
     kw = {k: (v if v is not None else defaults[k]) for k, v in given.items()}
@@ -109,7 +114,7 @@ def demo_cmd(
             progress=progress, **kw,
         )
         report = run_demo(cfg)
-    except (ValueError, KeyError, FileNotFoundError) as e:
+    except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
         fail(str(e))
         return
     typer.echo(str(report))

@@ -14,6 +14,7 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+from rosa.experiments.concurrent import train_and_evaluate, use_concurrent_arms
 from rosa.experiments.report import Report, bar_chart, fmt_sr
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
 from rosa.io import atomic_write_json, provenance
@@ -72,6 +73,10 @@ class DemoConfig:
     # error of about 6 points on the average, and the one-repeat 52.0 % of the baseline was 44.4 +- 5.4 over three.
     eval_repeats: int = 3
     workers: int = 2
+    # On CPU (no GPU, workers >= 2) the two arms train side by side, half the cores each, and the first one trained
+    # is evaluated beside the other's training (rosa.experiments.concurrent): one training process of this model
+    # does not keep 2 cores busy. False: one stage after another, each with every core.
+    concurrent_arms: bool = True
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -166,12 +171,17 @@ def run_demo(cfg: DemoConfig) -> Path:
     _check_state_pool(ws, rosa, pre, cfg)
     if cfg.init == "pretrained":
         stage("pretrain the tiny VLM (captions + VQA, no states or actions)", lambda: ws.pretrained(pre))
-    runs = {}
-    for arm in (baseline, rosa):
-        runs[arm.name] = stage(f"train {arm.name}", lambda a=arm: ws.train(a, pre))
-    results = {}
-    for arm in (baseline, rosa):
-        results[arm.name] = stage(f"evaluate {arm.name}", lambda a=arm: ws.evaluate(a, ev, pre))
+    runs: dict = {}
+    results: dict = {}
+    if use_concurrent_arms(cfg.concurrent_arms, cfg.workers):
+        console.rule("[bold]train both arms at once, each evaluated once trained")
+        runs, results, overlapped = train_and_evaluate(ws, (baseline, rosa), pre, ev, console)
+        timings.update(overlapped)
+    else:
+        for arm in (baseline, rosa):
+            runs[arm.name] = stage(f"train {arm.name}", lambda a=arm: ws.train(a, pre))
+        for arm in (baseline, rosa):
+            results[arm.name] = stage(f"evaluate {arm.name}", lambda a=arm: ws.evaluate(a, ev, pre))
 
     record = {
         "config": asdict(cfg),
@@ -284,6 +294,11 @@ def write_report(
                 shutil.copyfile(vids[0], dst)
                 rep.image(dst, f"{name}: first evaluation episode of {t}")
     rep.heading("Timing (seconds, this run; 0 = reused from an earlier run)")
+    if any("overlap" in k for k in timings):
+        rep.text(
+            "The two arms trained at once (half the cores each) and each was evaluated once trained, so the train "
+            "and evaluate stages overlap: their wall-clock total is its own row."
+        )
     rep.table(["stage", "seconds"], [[k, f"{v:.0f}"] for k, v in timings.items()])
     rep.heading("Reproduce")
     rep.code(command or reproduce_command(cfg))
@@ -344,7 +359,11 @@ def _start(init: str) -> str:
     return {"pretrained": "the tiny pretrained VLM", "random": "random init"}.get(init, f"the checkpoint `{init}`")
 
 
-_FLAG_PAIRS = {"freeze_vision": ("--freeze-vision", "--train-vision"), "fold_gripper": ("--fold-gripper", "--no-fold-gripper")}
+_FLAG_PAIRS = {
+    "freeze_vision": ("--freeze-vision", "--train-vision"),
+    "fold_gripper": ("--fold-gripper", "--no-fold-gripper"),
+    "concurrent_arms": ("--concurrent-arms", "--sequential-arms"),
+}
 
 
 def reproduce_command(cfg: DemoConfig) -> str:

@@ -147,6 +147,8 @@ def train(
             "model": model_info,
             "state_selection": "re-drawn each epoch" if cfg.redraw_states else "drawn once",
             "tower_cache": tower_cache is not None,
+            # Float sums may round differently at another intra-op thread count: part of what reproduces a run.
+            "torch_threads": torch.get_num_threads(),
         },
         "counts": data.counts(0),
         "provenance": provenance(),

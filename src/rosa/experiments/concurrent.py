@@ -1,0 +1,212 @@
+"""Train the demo's two arms at once and evaluate each as soon as it is trained, on a CPU machine.
+
+Why: one training process of the tiny VLA does not keep two cores busy (the demo's trainer, 60 steps, 2 cores:
+one process with 2 threads 50-58 samples/s; two processes with 1 thread each 34 + 34 at once; session notes). So
+on CPU the arms train side by side, each in its own process with half the cores as torch threads, and the arm
+that finishes first is evaluated beside the other's training. Every stage is still ``Workspace``'s own
+(content-keyed, resumable); only *where* it runs changes. A run's result depends on its config and its thread
+count (recorded as ``resolved.torch_threads`` in ``train_config.json``), never on what ran beside it: the
+evaluation's episodes run one thread each either way.
+
+Each stage runs in a spawned child process that dies with its parent (Linux ``PR_SET_PDEATHSIG``; elsewhere it
+checks its parent), so a killed ``rosa demo`` leaves no orphan writing into the workspace, and a rerun resumes each
+stage where it stopped. A child's output goes to ``WORK/logs/<stage>.log``; the parent draws the progress bars from
+the files the stages write (``metrics.jsonl``, ``episodes.jsonl``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import multiprocessing as mp
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from rosa.experiments.runner import ArmSpec, EvalSpec, PretrainSpec, Workspace
+
+POLL_S = 0.5
+
+
+class StageFailed(RuntimeError):
+    """A stage's child process ended with an error; the message names the stage and holds its log's tail."""
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity, not the machine's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS and Windows have no affinity call
+        return os.cpu_count() or 1
+
+
+def use_concurrent_arms(requested: bool, workers: int) -> bool:
+    """Whether the arms should train side by side: asked for, more than one worker, no GPU (two arms on one GPU
+    would compete for its memory; one arm keeps it busy) and at least two cores."""
+    import torch
+
+    return requested and workers >= 2 and not torch.cuda.is_available() and available_cores() >= 2
+
+
+def _die_with_parent(parent: int) -> None:
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the parent died before prctl took hold
+        os._exit(1)
+
+
+def _stage_main(
+    kind: str, root: str, workers: int, arm: ArmSpec, pre: PretrainSpec, ev: EvalSpec | None, threads: int,
+    log: str, parent: int,
+) -> None:
+    """A child's body: run one Workspace stage with ``threads`` torch threads, its output into ``log``."""
+    _die_with_parent(parent)
+    fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    import torch
+
+    torch.set_num_threads(threads)
+    ws = Workspace(root, workers=workers, progress=False)
+    if kind == "train":
+        ws.train(arm, pre)
+    else:
+        assert ev is not None
+        ws.evaluate(arm, ev, pre)
+
+
+@dataclass
+class _Stage:
+    name: str
+    kind: str  # "train" | "evaluate"
+    arm: ArmSpec
+    cores: int = 1
+    run: Path = field(default_factory=Path)
+    proc: Any = None
+    started: float = 0.0
+    seconds: float | None = None
+    log: Path = field(default_factory=Path)
+
+
+def _progress_of(stage: _Stage, ws: Workspace, ev: EvalSpec) -> tuple[int, int | None]:
+    """(done, total) of a stage, read from the files it writes; total None while unknown."""
+    run = stage.run
+    if stage.kind == "train":
+        total = None
+        cfg = run / "train_config.json"
+        if cfg.is_file():
+            with contextlib.suppress(json.JSONDecodeError, KeyError):
+                total = json.loads(cfg.read_text())["resolved"]["total_steps"]
+        done = 0
+        metrics = run / "metrics.jsonl"
+        if metrics.is_file():
+            for line in metrics.read_text().splitlines():
+                try:
+                    done = max(done, int(json.loads(line).get("step", 0)))
+                except (json.JSONDecodeError, ValueError, TypeError):
+                    continue
+        return done, total
+    record = run / ws.eval_name(ev) / "episodes.jsonl"
+    done = sum(1 for x in record.read_text().splitlines() if x.strip()) if record.is_file() else 0
+    total = ev.episodes * ev.repeats * len(ev.tasks) if ev.split == "train" else None
+    return done, total
+
+
+def train_and_evaluate(
+    ws: Workspace, arms: tuple[ArmSpec, ...], pre: PretrainSpec, ev: EvalSpec, console: Any = None,
+) -> tuple[dict[str, Path], dict[str, dict], dict[str, float]]:
+    """Train every arm at once and evaluate each once it is trained; returns (runs, results, seconds per stage).
+
+    ``ev.workers`` is the evaluation's process count once no arm trains; an arm evaluated while others still
+    train gets the cores they leave (at least one). Stages already finished in ``ws`` are not started again.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    cores = available_cores()
+    threads = max(1, cores // len(arms))
+    logs = ws.root / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    ctx = mp.get_context("spawn")  # never fork a process that holds torch threads
+    stages = {
+        (a.name, k): _Stage(f"{k} {a.name}", k, a, run=ws.run_dir(a, pre), log=logs / f"{k}_{a.name}.log")
+        for a in arms for k in ("train", "evaluate")
+    }
+    pending = list(stages.values())
+    running: list[_Stage] = []
+    timings: dict[str, float] = {}
+
+    def finished(s: _Stage) -> bool:
+        return (s.run / "final").exists() if s.kind == "train" else (s.run / ws.eval_name(ev) / "eval.json").exists()
+
+    def start(s: _Stage, n: int) -> None:
+        stage_ev = replace(ev, workers=n) if s.kind == "evaluate" else None
+        s.cores, s.started = n, time.perf_counter()
+        s.proc = ctx.Process(
+            target=_stage_main, name=f"rosa-{s.kind}-{s.arm.name}",
+            args=(s.kind, str(ws.root), ws.workers, s.arm, pre, stage_ev, n if s.kind == "train" else 1, str(s.log),
+                  os.getpid()),
+        )
+        s.proc.start()
+        running.append(s)
+        bar.start_task(ids[s.name])
+
+    t0 = time.perf_counter()
+    columns = (TextColumn("{task.description:<18}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console, disable=not ws.progress) as bar:
+        ids = {s.name: bar.add_task(s.name, total=None, start=False) for s in stages.values()}
+        try:
+            while pending or running:
+                for s in list(pending):
+                    if s.kind == "evaluate" and stages[(s.arm.name, "train")] in pending + running:
+                        continue  # not trained yet
+                    pending.remove(s)
+                    if finished(s):
+                        timings[s.name] = 0.0  # reused from an earlier run
+                        continue
+                    if s.kind == "train":
+                        start(s, threads)
+                    else:  # the cores no training stage holds, at least one; all of ev.workers once none trains
+                        training = sum(r.cores for r in running if r.kind == "train")
+                        start(s, max(1, ev.workers - training) if training else ev.workers)
+                for s in list(running):
+                    done, total = _progress_of(s, ws, ev)
+                    bar.update(ids[s.name], completed=done, total=total)
+                    code = s.proc.exitcode
+                    if code is None:
+                        continue
+                    running.remove(s)
+                    if code != 0:
+                        raise StageFailed(
+                            f"rosa demo: stage '{s.name}' failed (exit code {code}); its log is {s.log}:\n"
+                            + _tail(s.log)
+                        )
+                    s.seconds = timings[s.name] = time.perf_counter() - s.started
+                    done, total = _progress_of(s, ws, ev)
+                    bar.update(ids[s.name], completed=total or done, total=total or done)
+                    bar.stop_task(ids[s.name])
+                for s in stages.values():
+                    if s.name in timings and not s.seconds and s.proc is None:
+                        bar.update(ids[s.name], completed=1, total=1, description=f"{s.name} (reused)")
+                if running:
+                    time.sleep(POLL_S)
+        finally:
+            for s in running:  # an error or Ctrl-C: nothing keeps writing; a rerun resumes each stage
+                s.proc.kill()
+                s.proc.join()
+    timings["train + evaluate (wall, stages overlap)"] = time.perf_counter() - t0
+    runs = {a.name: ws.run_dir(a, pre) for a in arms}
+    results = {a.name: json.loads((runs[a.name] / ws.eval_name(ev) / "eval.json").read_text()) for a in arms}
+    return runs, results, timings
+
+
+def _tail(path: Path, lines: int = 20) -> str:
+    if not path.is_file():
+        return "(no output)"
+    return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
