@@ -55,7 +55,10 @@ def test_reproduce_command_names_every_changed_option():
     cmd = reproduce_command(cfg)
     assert "--tasks pick_place" in cmd and "--epochs 3" in cmd and "--ratio 0.5" in cmd and "--out o" in cmd
     assert "--preset" not in cmd and "vision" not in cmd
-    assert "--train-vision" in reproduce_command(DemoConfig(out="o", freeze_vision=False))
+    tower = reproduce_command(DemoConfig(out="o", freeze_vision=not DemoConfig.freeze_vision))
+    assert ("--freeze-vision" if not DemoConfig.freeze_vision else "--train-vision") in tower.split()
+    sequential = reproduce_command(DemoConfig(out="o", concurrent_arms=not DemoConfig.concurrent_arms))
+    assert ("--concurrent-arms" if not DemoConfig.concurrent_arms else "--sequential-arms") in sequential.split()
     folded = reproduce_command(DemoConfig(out="o", fold_gripper=not DemoConfig.fold_gripper))
     assert ("--fold-gripper" if not DemoConfig.fold_gripper else "--no-fold-gripper") in folded.split()
     assert "True" not in folded and "False" not in folded  # boolean options are flags, not values

@@ -54,7 +54,8 @@ def demo_cmd(
     preset: str = typer.Option("xs", "--preset", help="Model preset."),
     init: str = typer.Option("pretrained", help="'pretrained' (the tiny VLM), 'random', or a checkpoint to start from."),
     freeze_vision: bool = typer.Option(
-        True, "--freeze-vision/--train-vision", help="Keep the pretrained vision tower fixed while fine-tuning."
+        None, "--freeze-vision/--train-vision",
+        help="Keep the pretrained vision tower fixed while fine-tuning (default: DemoConfig's).",
     ),
     fold_gripper: bool = typer.Option(
         None, "--fold-gripper/--no-fold-gripper",
@@ -105,12 +106,13 @@ def demo_cmd(
         "image_size": image_size, "ratio": ratio, "fold_gripper": fold_gripper,
         "bin_sigma": bin_sigma, "token_noise": token_noise, "augment_every": augment_every,
         "augment_span": augment_span, "vision_dropout": vision_dropout, "concurrent_arms": concurrent_arms,
+        "freeze_vision": freeze_vision,
     }
     defaults = {f.name: f.default for f in fields(DemoConfig)}
     kw = {k: (v if v is not None else defaults[k]) for k, v in given.items()}
     try:
         cfg = DemoConfig(
-            out=str(out), preset=preset, init=init, freeze_vision=freeze_vision, seed=seed, workers=workers,
+            out=str(out), preset=preset, init=init, seed=seed, workers=workers,
             progress=progress, **kw,
         )
         report = run_demo(cfg)

@@ -26,16 +26,16 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    # ~20 minutes on 2 cores is the budget: these defaults take 18 min 31 s fresh on 2 cores, collection and 3
-    # evaluation repeats included (2026-12-19, README). 100 demos gave a two-arm mean of 36.7 % against 29.3 % at 60
-    # (same VLM, one-hot CE); 60 was the default while that took 39.5 min on a slower machine. 150 with the tower
-    # trained (--demos-per-task 150 --train-vision) passes 50 % on both arms (ROSA 56.4, baseline 59.1 over 3 repeats;
-    # either change alone: ROSA 48.0 / 48.4) but takes about 34 min fresh (2026-12-20, README).
-    demos_per_task: int = 100
-    # 1035 steps at 100 demos/task (folded keyframes). At 60 demos, 30 epochs took 25 min 56 s and its validation
-    # loss was lowest by epoch 5 (memorisation after); 15 epochs gave a two-arm mean of 29.3 % against 30.7 %, and
-    # at 100 demos 10 epochs lost (28.0 against 36.7; README).
-    epochs: int = 15
+    # ~20 minutes on 2 cores is the budget. 150 demos per task, the tower trained and 12 epochs, with the arms
+    # trained at once (concurrent_arms): ROSA 52.4 %, baseline 52.0 over 3 repeats, 19 min 21 s fresh (2026-12-20,
+    # README). Before: 100 demos, tower frozen, 15 epochs, one stage after another: ROSA 48.4, baseline 44.4, 18 min 31 s
+    # to 21 min 44 s; 150 demos alone (ROSA 48.0) or the tower trained alone (48.4) did not lift ROSA, both together
+    # at 15 epochs did (56.4, baseline 59.1) but took about 34 min one stage after another.
+    demos_per_task: int = 150
+    # 1236 steps for the baseline at 150 demos/task (folded keyframes), 1536 for ROSA. At 150 demos with the tower
+    # trained, 15 epochs' validation action error was 4.2-4.4 cm at epoch 10 and 3.6-3.9 at 15 (3.9 at 12 epochs'
+    # end); at 60 demos, 30 epochs had memorised by epoch 5, and at 100 demos 10 epochs lost to 15 (README).
+    epochs: int = 12
     preset: str = "xs"
     image_size: int = 96
     ratio: float = 0.25  # the paper's state:action = 1:4
@@ -51,10 +51,10 @@ class DemoConfig:
     pretrain_epochs: int | None = None
     pretrain_tower_steps: int | None = None
     init: str = "pretrained"
-    # Frozen: measured best offline for actions (README). With it ROSA's states cannot shape what the tower
-    # sees, and its state estimates sit at the predict-the-mean error; --train-vision lets them. Trained at 100 demos:
-    # ROSA 48.4 %, baseline 50.2 (3 repeats; frozen 48.4 / 44.4), 24 min; see demos_per_task for 150.
-    freeze_vision: bool = True
+    # Trained, as the paper fine-tunes all layers (Sec. 3.3): only then can ROSA's states shape what the tower sees.
+    # Frozen was measured best offline for actions (README) and is what the 100-demo default used (ROSA 48.4);
+    # trained at 100 demos ROSA stayed at 48.4 (baseline 50.2); see demos_per_task for 150.
+    freeze_vision: bool = False
     # Gripper-only keyframes folded into the move before them (rosa.data.episodes): measured better (README).
     fold_gripper: bool = True
     # Demo augmentation (rosa.data.episodes): every m-th frame of the first `augment_span` of each move. Off.
