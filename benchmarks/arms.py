@@ -6,7 +6,9 @@ What `rosa demo` does on CPU (rosa.experiments.concurrent) against what it did b
 two runs (the demo's objective: soft targets of 16 bins, noise of 8; seeds 0 and 1 so they are two different
 runs), ``--steps`` optimizer steps each, no validation or checkpoints; the sequential pair runs before and after
 the concurrent one (mean of both) to average out drift on a shared machine. Without ``--data`` a synthetic
-dataset is written to a temp dir. Prints the samples/s of each side and concurrent / sequential throughput.
+dataset is written to a temp dir. Prints the samples/s of each side and concurrent / sequential throughput, by wall
+time (process start and model load included, as in the demo) and by steady samples/s (the two at once summed,
+against the mean of one).
 """
 
 from __future__ import annotations
@@ -99,7 +101,9 @@ def main(argv: list[str] | None = None) -> None:
           f"{rates['seq_a'][0]:.1f}, {rates['seq_a'][1]:.1f} / {rates['seq_b'][0]:.1f}, {rates['seq_b'][1]:.1f}")
     print(f"  at once, {half} thread(s) each: {conc:.1f} s; steady samples/s {rates['conc'][0]:.1f} + "
           f"{rates['conc'][1]:.1f}")
-    print(f"concurrent / sequential throughput (wall) = {seq / conc:.3f}")
+    steady_seq = statistics.mean(rates["seq_a"] + rates["seq_b"])
+    print(f"concurrent / sequential throughput: wall {seq / conc:.3f}, steady samples/s "
+          f"{sum(rates['conc']) / steady_seq:.3f}")
 
 
 if __name__ == "__main__":

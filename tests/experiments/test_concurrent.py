@@ -3,12 +3,7 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import signal
-import subprocess
-import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -88,46 +83,3 @@ def test_a_failing_stage_is_named_with_its_log(tmp_path):
     with pytest.raises(StageFailed, match=r"stage 'train baseline' failed .* its log is .*train_baseline\.log"):
         train_and_evaluate(ws, (arm,), PretrainSpec(), EvalSpec(("pick_place",), episodes=1, repeats=1))
     assert "no_such_checkpoint" in (tmp_path / "work" / "logs" / "train_baseline.log").read_text()
-
-
-def _alive(pid: int) -> bool:
-    """Running (a zombie that no init has reaped yet is dead)."""
-    try:
-        status = Path(f"/proc/{pid}/status").read_text()
-    except FileNotFoundError:
-        return False
-    return "State:\tZ" not in status
-
-
-_ORPHAN_SCRIPT = """
-import multiprocessing as mp, os, sys, time
-from rosa.experiments.concurrent import _die_with_parent
-
-def child(parent):
-    _die_with_parent(parent)
-    time.sleep(120)
-
-if __name__ == "__main__":
-    p = mp.get_context("spawn").Process(target=child, args=(os.getpid(),))
-    p.start()
-    time.sleep(3)  # the child has imported and armed itself
-    print(p.pid, flush=True)
-    time.sleep(120)
-"""
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
-def test_a_stage_process_dies_with_a_killed_parent(tmp_path):
-    script = tmp_path / "parent.py"
-    script.write_text(_ORPHAN_SCRIPT)
-    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
-    child = int(parent.stdout.readline())
-    assert _alive(child)  # while its parent is
-    parent.send_signal(signal.SIGKILL)
-    parent.wait()
-    for _ in range(100):
-        if not _alive(child):
-            return
-        time.sleep(0.1)
-    os.kill(child, signal.SIGKILL)
-    pytest.fail("the stage process outlived its killed parent")

@@ -8,8 +8,7 @@ that finishes first is evaluated beside the other's training. Every stage is sti
 count (recorded as ``resolved.torch_threads`` in ``train_config.json``), never on what ran beside it: the
 evaluation's episodes run one thread each either way.
 
-Each stage runs in a spawned child process that dies with its parent (Linux ``PR_SET_PDEATHSIG``; elsewhere it
-checks its parent), so a killed ``rosa demo`` leaves no orphan writing into the workspace, and a rerun resumes each
+Each stage runs in a spawned child process that dies with its parent (:func:`rosa.io.die_with_parent`), so a killed ``rosa demo`` leaves no orphan writing into the workspace, and a rerun resumes each
 stage where it stopped. A child's output goes to ``WORK/logs/<stage>.log``; the parent draws the progress bars from
 the files the stages write (``metrics.jsonl``, ``episodes.jsonl``).
 """
@@ -20,14 +19,13 @@ import contextlib
 import json
 import multiprocessing as mp
 import os
-import signal
-import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from rosa.experiments.runner import ArmSpec, EvalSpec, PretrainSpec, Workspace
+from rosa.io import die_with_parent
 
 POLL_S = 0.5
 
@@ -52,22 +50,12 @@ def use_concurrent_arms(requested: bool, workers: int) -> bool:
     return requested and workers >= 2 and not torch.cuda.is_available() and available_cores() >= 2
 
 
-def _die_with_parent(parent: int) -> None:
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        with contextlib.suppress(OSError):
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:  # the parent died before prctl took hold
-        os._exit(1)
-
-
 def _stage_main(
     kind: str, root: str, workers: int, arm: ArmSpec, pre: PretrainSpec, ev: EvalSpec | None, threads: int,
     log: str, parent: int,
 ) -> None:
     """A child's body: run one Workspace stage with ``threads`` torch threads, its output into ``log``."""
-    _die_with_parent(parent)
+    die_with_parent(parent)
     fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
