@@ -1,16 +1,17 @@
 """Train the demo's two arms at once and evaluate each as soon as it is trained, on a CPU machine.
 
-Why: one training process of the tiny VLA does not keep two cores busy (the demo's trainer, 60 steps, 2 cores:
-one process with 2 threads 50-58 samples/s; two processes with 1 thread each 34 + 34 at once; session notes). So
-on CPU the arms train side by side, each in its own process with half the cores as torch threads, and the arm
-that finishes first is evaluated beside the other's training. Every stage is still ``Workspace``'s own
-(content-keyed, resumable); only *where* it runs changes. A run's result depends on its config and its thread
-count (recorded as ``resolved.torch_threads`` in ``train_config.json``), never on what ran beside it: the
-evaluation's episodes run one thread each either way.
+Why: one training process of the tiny VLA does not keep two cores busy. ``benchmarks/arms.py`` on the demo's data
+(two 60-step runs, the tower trained): one after another with 2 threads each, 62-63 samples/s once warm; at once
+with 1 thread each, 37 + 37; 1.33 x the throughput by wall time. So on CPU the arms train side by side, each in its
+own process with half the cores as torch threads, and the arm that finishes first is evaluated beside the other's
+training. Every stage is still ``Workspace``'s own (content-keyed, resumable); only *where* it runs changes. A
+run's result depends on its config and its thread count (recorded as ``resolved.torch_threads`` in
+``train_config.json``), never on what ran beside it: the evaluation's episodes run one thread each either way.
 
-Each stage runs in a spawned child process that dies with its parent (:func:`rosa.io.die_with_parent`), so a killed ``rosa demo`` leaves no orphan writing into the workspace, and a rerun resumes each
-stage where it stopped. A child's output goes to ``WORK/logs/<stage>.log``; the parent draws the progress bars from
-the files the stages write (``metrics.jsonl``, ``episodes.jsonl``).
+Each stage runs in a spawned child process that dies with its parent (:func:`rosa.io.die_with_parent`), so a
+killed ``rosa demo`` leaves no orphan writing into the workspace, and a rerun resumes each stage where it stopped.
+A child's output goes to ``WORK/logs/<stage>.log``; the parent draws the progress bars from the files the stages
+write (``metrics.jsonl``, ``episodes.jsonl``).
 """
 
 from __future__ import annotations
