@@ -87,7 +87,7 @@ def demo_cmd(
     workers: int = typer.Option(2, help="Worker processes for collection and evaluation."),
     concurrent_arms: bool = typer.Option(
         None, "--concurrent-arms/--sequential-arms",
-        help="On CPU, train both arms at once (half the cores each) and evaluate each once trained (default on).",
+        help="On CPU with --workers >= 2, train both arms at once (half the cores each) and evaluate each once trained (default on).",
     ),
     progress: bool = typer.Option(True, help="Show progress bars."),
 ) -> None:
