@@ -44,21 +44,16 @@ def _run(jobs: list[tuple], at_once: bool) -> float:
     """Wall seconds for ``jobs`` (args of _one), all at once or one after another, each in its own process."""
     ctx = mp.get_context("spawn")
     t0 = time.perf_counter()
-    if at_once:
-        procs = [ctx.Process(target=_one, args=j) for j in jobs]
-        for p in procs:
-            p.start()
-        for p in procs:
-            p.join()
-            if p.exitcode:
-                raise SystemExit(f"a training process failed (exit {p.exitcode})")
-    else:
-        for j in jobs:
-            p = ctx.Process(target=_one, args=j)
-            p.start()
-            p.join()
-            if p.exitcode:
-                raise SystemExit(f"a training process failed (exit {p.exitcode})")
+    procs = []
+    for j in jobs:
+        procs.append(ctx.Process(target=_one, args=j))
+        procs[-1].start()
+        if not at_once:
+            procs[-1].join()
+    for p in procs:
+        p.join()
+        if p.exitcode:
+            raise SystemExit(f"a training process failed (exit {p.exitcode})")
     return time.perf_counter() - t0
 
 

@@ -93,13 +93,11 @@ from rosa.io import die_with_parent
 
 def child(parent):
     die_with_parent(parent)
+    print(os.getpid(), flush=True)  # only once armed: the test kills the parent after reading this
     time.sleep(120)
 
 if __name__ == "__main__":
-    p = mp.get_context("spawn").Process(target=child, args=(os.getpid(),))
-    p.start()
-    time.sleep(3)  # the child has imported and armed itself
-    print(p.pid, flush=True)
+    mp.get_context("spawn").Process(target=child, args=(os.getpid(),)).start()
     time.sleep(120)
 """
 

@@ -80,7 +80,6 @@ class _Stage:
     run: Path = field(default_factory=Path)
     proc: Any = None
     started: float = 0.0
-    seconds: float | None = None
     log: Path = field(default_factory=Path)
 
 
@@ -158,6 +157,7 @@ def train_and_evaluate(
                     pending.remove(s)
                     if finished(s):
                         timings[s.name] = 0.0  # reused from an earlier run
+                        bar.update(ids[s.name], completed=1, total=1, description=f"{s.name} (reused)")
                         continue
                     if s.kind == "train":
                         start(s, threads)
@@ -176,13 +176,10 @@ def train_and_evaluate(
                             f"rosa demo: stage '{s.name}' failed (exit code {code}); its log is {s.log}:\n"
                             + _tail(s.log)
                         )
-                    s.seconds = timings[s.name] = time.perf_counter() - s.started
+                    timings[s.name] = time.perf_counter() - s.started
                     done, total = _progress_of(s, ws, ev)
                     bar.update(ids[s.name], completed=total or done, total=total or done)
                     bar.stop_task(ids[s.name])
-                for s in stages.values():
-                    if s.name in timings and not s.seconds and s.proc is None:
-                        bar.update(ids[s.name], completed=1, total=1, description=f"{s.name} (reused)")
                 if running:
                     time.sleep(POLL_S)
         finally:
