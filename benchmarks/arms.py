@@ -33,9 +33,22 @@ def _one(data: str, out: str, steps: int, seed: int, threads: int, init: str | N
 
     torch.set_num_threads(threads)
     cfg = TrainConfig(
-        data=(data,), out=out, preset="xs", init=init, max_steps=steps, batch_size=16, lr=3e-4, seed=seed,
-        val_fraction=0.0, log_every_steps=10, save_every_steps=10**9, save_epoch_checkpoints=False, progress=False,
-        bin_sigma=16.0, token_noise=8.0, extra={"freeze_vision": True} if freeze and init else {},
+        data=(data,),
+        out=out,
+        preset="xs",
+        init=init,
+        max_steps=steps,
+        batch_size=16,
+        lr=3e-4,
+        seed=seed,
+        val_fraction=0.0,
+        log_every_steps=10,
+        save_every_steps=10**9,
+        save_epoch_checkpoints=False,
+        progress=False,
+        bin_sigma=16.0,
+        token_noise=8.0,
+        extra={"freeze_vision": True} if freeze and init else {},
     )
     train(cfg)
 
@@ -69,8 +82,12 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", help="a rosa dataset dir (default: a synthetic one)")
     ap.add_argument("--steps", type=int, default=60)
-    ap.add_argument("--init", help="a checkpoint to fine-tune (e.g. the bundled VLM's final/); default random init")
-    ap.add_argument("--train-vision", action="store_true", help="with --init: train the tower too (default frozen)")
+    ap.add_argument(
+        "--init", help="a checkpoint to fine-tune (e.g. the bundled VLM's final/); default random init"
+    )
+    ap.add_argument(
+        "--train-vision", action="store_true", help="with --init: train the tower too (default frozen)"
+    )
     args = ap.parse_args(argv)
     cores = available_cores()
     half = max(1, cores // 2)
@@ -84,21 +101,33 @@ def main(argv: list[str] | None = None) -> None:
         freeze = not args.train_vision
 
         def jobs(tag: str, threads: int) -> list[tuple]:
-            return [(data, os.path.join(tmp, f"{tag}{s}"), args.steps, s, threads, args.init, freeze) for s in (0, 1)]
+            return [
+                (data, os.path.join(tmp, f"{tag}{s}"), args.steps, s, threads, args.init, freeze)
+                for s in (0, 1)
+            ]
 
         seq1 = _run(jobs("seq_a", cores), at_once=False)
         conc = _run(jobs("conc", half), at_once=True)
         seq2 = _run(jobs("seq_b", cores), at_once=False)
-        rates = {tag: [_steady_rate(os.path.join(tmp, f"{tag}{s}")) for s in (0, 1)] for tag in ("seq_a", "conc", "seq_b")}
+        rates = {
+            tag: [_steady_rate(os.path.join(tmp, f"{tag}{s}")) for s in (0, 1)]
+            for tag in ("seq_a", "conc", "seq_b")
+        }
     seq = (seq1 + seq2) / 2
     print(f"{cores} cores, 2 runs x {args.steps} steps of batch 16 (process start and model load included)")
-    print(f"  one after another, {cores} thread(s) each: {seq1:.1f} s and {seq2:.1f} s; steady samples/s "
-          f"{rates['seq_a'][0]:.1f}, {rates['seq_a'][1]:.1f} / {rates['seq_b'][0]:.1f}, {rates['seq_b'][1]:.1f}")
-    print(f"  at once, {half} thread(s) each: {conc:.1f} s; steady samples/s {rates['conc'][0]:.1f} + "
-          f"{rates['conc'][1]:.1f}")
+    print(
+        f"  one after another, {cores} thread(s) each: {seq1:.1f} s and {seq2:.1f} s; steady samples/s "
+        f"{rates['seq_a'][0]:.1f}, {rates['seq_a'][1]:.1f} / {rates['seq_b'][0]:.1f}, {rates['seq_b'][1]:.1f}"
+    )
+    print(
+        f"  at once, {half} thread(s) each: {conc:.1f} s; steady samples/s {rates['conc'][0]:.1f} + "
+        f"{rates['conc'][1]:.1f}"
+    )
     steady_seq = statistics.mean(rates["seq_a"] + rates["seq_b"])
-    print(f"concurrent / sequential throughput: wall {seq / conc:.3f}, steady samples/s "
-          f"{sum(rates['conc']) / steady_seq:.3f}")
+    print(
+        f"concurrent / sequential throughput: wall {seq / conc:.3f}, steady samples/s "
+        f"{sum(rates['conc']) / steady_seq:.3f}"
+    )
 
 
 if __name__ == "__main__":

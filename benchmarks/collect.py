@@ -46,15 +46,23 @@ def main() -> None:
         for n in (args.workers, 1):  # the in-process 1-worker run renders, so it goes last
             out = tmp / f"w{n}"
             c = StateCollectionConfig(
-                tasks=(args.task,), num_scenes=args.scenes, samples_per_scene=args.per_scene,
-                image_size=args.image_size, out=str(out), workers=n,
+                tasks=(args.task,),
+                num_scenes=args.scenes,
+                samples_per_scene=args.per_scene,
+                image_size=args.image_size,
+                out=str(out),
+                workers=n,
             )
             t = time.perf_counter()
             collect_states(c, progress=False)
             times[n] = time.perf_counter() - t
             total = args.scenes * args.per_scene
-            print(f"collect_states, {n} worker(s): {total} samples in {times[n]:.1f} s = {total / times[n]:.1f} samples/s")
-        print(f"scaling with {args.workers} workers: {times[1] / times[args.workers]:.2f}x (goal >= 1.7x on 2 cores)")
+            print(
+                f"collect_states, {n} worker(s): {total} samples in {times[n]:.1f} s = {total / times[n]:.1f} samples/s"
+            )
+        print(
+            f"scaling with {args.workers} workers: {times[1] / times[args.workers]:.2f}x (goal >= 1.7x on 2 cores)"
+        )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -70,7 +78,9 @@ def main() -> None:
     render_rate = args.renders / (time.perf_counter() - t)
     print(f"bare render ({args.task}, {args.image_size}px, 1 core): {render_rate:.1f} images/s")
 
-    cfg = StateCollectionConfig(tasks=(args.task,), samples_per_scene=args.samples, image_size=args.image_size, out="-")
+    cfg = StateCollectionConfig(
+        tasks=(args.task,), samples_per_scene=args.samples, image_size=args.image_size, out="-"
+    )
     state_unit_work(dataclasses.replace(cfg, samples_per_scene=2), SceneUnit(0, args.task, 1))  # warm-up
     t = time.perf_counter()
     samples, info = state_unit_work(cfg, SceneUnit(0, args.task, 2))

@@ -48,7 +48,9 @@ def main(argv: list[str] | None = None) -> None:
         out_b, out_p = [], []
         for i in range(0, n, args.batch):
             sl = slice(i, i + args.batch)
-            b, p = policy.answer_distribution(list(images[sl]), instructions[sl], None if fed is None else fed[sl])
+            b, p = policy.answer_distribution(
+                list(images[sl]), instructions[sl], None if fed is None else fed[sl]
+            )
             out_b.append(b)
             out_p.append(p)
         return np.concatenate(out_b), np.concatenate(out_p)
@@ -58,12 +60,17 @@ def main(argv: list[str] | None = None) -> None:
 
     rng = np.random.default_rng(args.seed)
     greedy, probs = run(None)
-    print(f"{n} held-out keyframes ({', '.join(f'{k} {int((tasks == k).sum())}' for k in np.unique(tasks))}); "
-          f"policy {args.policy}")
+    print(
+        f"{n} held-out keyframes ({', '.join(f'{k} {int((tasks == k).sum())}' for k in np.unique(tasks))}); "
+        f"policy {args.policy}"
+    )
     print("\ngripper accuracy, by the 6 pose tokens fed before it")
     print(f"  {'its own greedy tokens':40s} {gripper_acc(greedy):.3f}")
-    rows = [("the true bins", 0), ("the true bins, each moved by U[-8, 8]", 8),
-            ("the true bins, each moved by U[-32, 32]", 32)]
+    rows = [
+        ("the true bins", 0),
+        ("the true bins, each moved by U[-8, 8]", 8),
+        ("the true bins, each moved by U[-32, 32]", 32),
+    ]
     for name, k in rows:
         fed = true_bins.copy()
         if k:
@@ -87,7 +94,9 @@ def main(argv: list[str] | None = None) -> None:
         )
     print("\nposition error (cm), mean / median" + "".join(f" | {k}" for k in np.unique(tasks)))
     for name, e in reads.items():
-        per = "".join(f" | {e[tasks == k].mean():5.2f} / {np.median(e[tasks == k]):5.2f}" for k in np.unique(tasks))
+        per = "".join(
+            f" | {e[tasks == k].mean():5.2f} / {np.median(e[tasks == k]):5.2f}" for k in np.unique(tasks)
+        )
         print(f"  {name:28s} {e.mean():5.2f} / {np.median(e):5.2f}{per}")
 
 

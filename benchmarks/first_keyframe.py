@@ -33,8 +33,10 @@ def main(argv: list[str] | None = None) -> None:
     def cells(err: np.ndarray) -> list[str]:
         return [f"{err[(task == k) & first].mean():6.2f} / {err[task == k].mean():6.2f}" for k in names]
 
-    print(f"{len(task)} held-out keyframes, {int(first.sum())} of them first keyframes; "
-          "cells: first keyframe / all keyframes, mean position error (cm)")
+    print(
+        f"{len(task)} held-out keyframes, {int(first.sum())} of them first keyframes; "
+        "cells: first keyframe / all keyframes, mean position error (cm)"
+    )
     print(f"{'':48s}" + "".join(f" | {k:>17s}" for k in names) + " | all, mean / median")
     rows = [("prior (training mean per keyframe)", np.linalg.norm(prior - y[:, :3], axis=1) * 100)]
     for path in args.policy:
@@ -42,8 +44,11 @@ def main(argv: list[str] | None = None) -> None:
         assert np.array_equal(y_pol, y), "the held-out samples came back in another order"
         rows.append((path, np.linalg.norm(pred[:, :3] - y[:, :3], axis=1) * 100))
     for name, err in rows:
-        print(f"{name[-48:]:48s}" + "".join(f" | {c:>17s}" for c in cells(err))
-              + f" | {err.mean():5.2f} / {np.median(err):5.2f}")
+        print(
+            f"{name[-48:]:48s}"
+            + "".join(f" | {c:>17s}" for c in cells(err))
+            + f" | {err.mean():5.2f} / {np.median(err):5.2f}"
+        )
 
 
 if __name__ == "__main__":

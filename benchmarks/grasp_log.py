@@ -33,14 +33,29 @@ def log_episode(policy, index: int, max_steps: int, image_size: int) -> dict:
         task, sim = env.task, env.sim
         item = task.item.name
         expert = task.expert(sim)
-        grasp = [np.asarray(next(expert), dtype=np.float64) for _ in range(2)][1]  # keyframe 1: down and close
-        rec = {"index": index, "instruction": obs["instruction"], "item": item, "success": False,
-               "item_start": sim.body_pos(item).tolist(), "expert_grasp": grasp.tolist(), "steps": []}
+        grasp = [np.asarray(next(expert), dtype=np.float64) for _ in range(2)][
+            1
+        ]  # keyframe 1: down and close
+        rec = {
+            "index": index,
+            "instruction": obs["instruction"],
+            "item": item,
+            "success": False,
+            "item_start": sim.body_pos(item).tolist(),
+            "expert_grasp": grasp.tolist(),
+            "steps": [],
+        }
         for _ in range(max_steps):
             action = np.asarray(policy.predict(obs["image"], obs["instruction"]), dtype=np.float64)
             obs, _, terminated, truncated, info = env.step(action)
-            rec["steps"].append({"action": action.tolist(), "item": sim.body_pos(item).tolist(),
-                                 "held": bool(sim.grasped(item)), "invalid": info.get("invalid")})
+            rec["steps"].append(
+                {
+                    "action": action.tolist(),
+                    "item": sim.body_pos(item).tolist(),
+                    "held": bool(sim.grasped(item)),
+                    "invalid": info.get("invalid"),
+                }
+            )
             if info.get("success"):
                 rec["success"] = True
             if info.get("success") or info.get("invalid") or terminated or truncated:
@@ -61,10 +76,17 @@ def summarise(records: list[dict]) -> list[dict]:
                 a, g = low[0]["action"], r["expert_grasp"]
                 xy.append(100 * float(np.hypot(a[0] - r["item_start"][0], a[1] - r["item_start"][1])))
                 yaw.append(float(grasp_yaw_error_deg(a[5], g[5])))
-        rows.append({"item": item, "episodes": len(rs), "success": sum(r["success"] for r in rs),
-                     "ever_held": sum(any(s["held"] for s in r["steps"]) for r in rs), "grasp_attempts": len(xy),
-                     "grasp_xy_cm": float(np.mean(xy)) if xy else float("nan"),
-                     "grasp_yaw_deg": float(np.mean(yaw)) if yaw else float("nan")})
+        rows.append(
+            {
+                "item": item,
+                "episodes": len(rs),
+                "success": sum(r["success"] for r in rs),
+                "ever_held": sum(any(s["held"] for s in r["steps"]) for r in rs),
+                "grasp_attempts": len(xy),
+                "grasp_xy_cm": float(np.mean(xy)) if xy else float("nan"),
+                "grasp_yaw_deg": float(np.mean(yaw)) if yaw else float("nan"),
+            }
+        )
     return rows
 
 
@@ -86,12 +108,18 @@ def main(argv: list[str] | None = None) -> None:
     size = policy_image_size(args.policy)
     records = [log_episode(policy, i, args.max_steps, size) for i in range(args.episodes)]
     rows = summarise(records)
-    print(f"pick_place, {args.policy}: {sum(r['success'] for r in records)} / {len(records)} episodes succeeded")
-    print(f"{'item':<11} {'episodes':>8} {'success':>8} {'ever held':>10} {'attempts':>9} {'grasp xy (cm)':>14} "
-          f"{'grasp yaw err (deg)':>20}")
+    print(
+        f"pick_place, {args.policy}: {sum(r['success'] for r in records)} / {len(records)} episodes succeeded"
+    )
+    print(
+        f"{'item':<11} {'episodes':>8} {'success':>8} {'ever held':>10} {'attempts':>9} {'grasp xy (cm)':>14} "
+        f"{'grasp yaw err (deg)':>20}"
+    )
     for r in rows:
-        print(f"{r['item']:<11} {r['episodes']:>8} {r['success']:>8} {r['ever_held']:>10} {r['grasp_attempts']:>9} "
-              f"{r['grasp_xy_cm']:>14.1f} {r['grasp_yaw_deg']:>20.1f}")
+        print(
+            f"{r['item']:<11} {r['episodes']:>8} {r['success']:>8} {r['ever_held']:>10} {r['grasp_attempts']:>9} "
+            f"{r['grasp_xy_cm']:>14.1f} {r['grasp_yaw_deg']:>20.1f}"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps({"summary": rows, "episodes": records}, indent=1))
 

@@ -71,7 +71,10 @@ def evaluate(
     preds = np.concatenate(
         [pol.predict(list(images[i : i + bs]), instructions[i : i + bs]) for i in range(0, len(images), bs)]
     )
-    return {**all_errors(preds, targets, instructions, keyframes[1]), "per_keyframe": per_keyframe(preds, targets, *keyframes)}
+    return {
+        **all_errors(preds, targets, instructions, keyframes[1]),
+        "per_keyframe": per_keyframe(preds, targets, *keyframes),
+    }
 
 
 def all_errors(preds: np.ndarray, targets: np.ndarray, instructions: list[str], index: np.ndarray) -> dict:
@@ -90,7 +93,9 @@ def all_errors(preds: np.ndarray, targets: np.ndarray, instructions: list[str], 
     return res
 
 
-def per_keyframe(preds: np.ndarray, targets: np.ndarray, episode: np.ndarray, index: np.ndarray) -> list[dict]:
+def per_keyframe(
+    preds: np.ndarray, targets: np.ndarray, episode: np.ndarray, index: np.ndarray
+) -> list[dict]:
     """Position error per keyframe index; how often the prediction lies nearer the pose the arm is already at (the
     previous keyframe's target) than the target: a policy that cannot tell the task's phase repeats it; and how
     often the target of its own episode it lies nearest is a *later* keyframe's: it skips ahead, as if, above the
@@ -107,8 +112,13 @@ def per_keyframe(preds: np.ndarray, targets: np.ndarray, episode: np.ndarray, in
     out = []
     for k in np.unique(index):
         m = index == k
-        row = {"keyframe": int(k), "n": int(m.sum()), "pos_mean_cm": 100 * float(err[m].mean()),
-               "pos_median_cm": 100 * float(np.median(err[m])), "nearest_later": float(ahead[m].mean())}
+        row = {
+            "keyframe": int(k),
+            "n": int(m.sum()),
+            "pos_mean_cm": 100 * float(err[m].mean()),
+            "pos_median_cm": 100 * float(np.median(err[m])),
+            "nearest_later": float(ahead[m].mean()),
+        }
         if k > 0:
             row["nearer_current"] = float(np.mean(to_current[m] < err[m]))
         out.append(row)
@@ -116,12 +126,16 @@ def per_keyframe(preds: np.ndarray, targets: np.ndarray, episode: np.ndarray, in
 
 
 def print_per_keyframe(rows: list[dict]) -> None:
-    print(f"    {'keyframe':>8} {'n':>4} {'mean (cm)':>10} {'median':>7} {'nearer the current pose':>24} "
-          f"{'nearest a later target':>23}")
+    print(
+        f"    {'keyframe':>8} {'n':>4} {'mean (cm)':>10} {'median':>7} {'nearer the current pose':>24} "
+        f"{'nearest a later target':>23}"
+    )
     for r in rows:
         near = f"{r['nearer_current']:.2f}" if "nearer_current" in r else ""
-        print(f"    {r['keyframe']:>8} {r['n']:>4} {r['pos_mean_cm']:>10.2f} {r['pos_median_cm']:>7.2f} {near:>24} "
-              f"{r['nearest_later']:>23.2f}")
+        print(
+            f"    {r['keyframe']:>8} {r['n']:>4} {r['pos_mean_cm']:>10.2f} {r['pos_median_cm']:>7.2f} {near:>24} "
+            f"{r['nearest_later']:>23.2f}"
+        )
 
 
 def errors(preds: np.ndarray, targets: np.ndarray) -> dict:
@@ -140,13 +154,19 @@ ROWS = {
     "rosa": dict(preset="xs", model="rosa", states=True, init=False),
     "clip": dict(preset="xs-clip", model="rosa", states=False, init=False),
     "pretrained": dict(preset="xs", model="rosa", states=False, init=True),
-    "pretrained-frozen": dict(preset="xs", model="rosa", states=False, init=True, extra={"freeze_vision": True}),
+    "pretrained-frozen": dict(
+        preset="xs", model="rosa", states=False, init=True, extra={"freeze_vision": True}
+    ),
     "rosa-pretrained": dict(preset="xs", model="rosa", states=True, init=True),
     "rosa-pretrained-frozen": dict(
         preset="xs", model="rosa", states=True, init=True, extra={"freeze_vision": True}
     ),
-    "pretrained-vlr": dict(preset="xs", model="rosa", states=False, init=True, train={"vision_lr_scale": 0.1}),
-    "rosa-pretrained-vlr": dict(preset="xs", model="rosa", states=True, init=True, train={"vision_lr_scale": 0.1}),
+    "pretrained-vlr": dict(
+        preset="xs", model="rosa", states=False, init=True, train={"vision_lr_scale": 0.1}
+    ),
+    "rosa-pretrained-vlr": dict(
+        preset="xs", model="rosa", states=True, init=True, train={"vision_lr_scale": 0.1}
+    ),
     "imagebc": dict(preset="imagebc", model="imagebc", states=False, init=False),
 }
 
@@ -210,13 +230,27 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=0, help="optimizer steps per run (0: --epochs decide)")
     ap.add_argument("--lr", type=float, default=None, help="default: the trainer's default for the preset")
     ap.add_argument("--batch-size", type=int, default=16)
-    ap.add_argument("--bin-sigma", type=float, default=0.0,
-                    help="soft bin targets for the VLA rows, std in bins (0: one-hot, the trainer's default)")
-    ap.add_argument("--token-noise", type=float, default=0.0,
-                    help="noise (std, bins) on the teacher-forced pose tokens for the VLA rows (0: off)")
-    ap.add_argument("--vision-dropout", type=float, default=0.0,
-                    help="dropout on the projected image tokens in training (TrainConfig.vision_dropout)")
-    ap.add_argument("--lora", action="store_true", help="LoRA on the LM (TrainConfig.lora); the projector trains fully")
+    ap.add_argument(
+        "--bin-sigma",
+        type=float,
+        default=0.0,
+        help="soft bin targets for the VLA rows, std in bins (0: one-hot, the trainer's default)",
+    )
+    ap.add_argument(
+        "--token-noise",
+        type=float,
+        default=0.0,
+        help="noise (std, bins) on the teacher-forced pose tokens for the VLA rows (0: off)",
+    )
+    ap.add_argument(
+        "--vision-dropout",
+        type=float,
+        default=0.0,
+        help="dropout on the projected image tokens in training (TrainConfig.vision_dropout)",
+    )
+    ap.add_argument(
+        "--lora", action="store_true", help="LoRA on the LM (TrainConfig.lora); the projector trains fully"
+    )
     ap.add_argument("--lr-sweep", default="", help="comma-separated lrs: train the xs row at each instead")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--progress", action="store_true")
@@ -229,7 +263,9 @@ def main(argv: list[str] | None = None) -> None:
     train_t = load_table((args.train,))
     mean = train_t.targets[~train_t.is_state].mean(0)
     table: dict[str, list[dict]] = {
-        "prior (training mean)": [all_errors(np.tile(mean, (len(targets), 1)), targets, instructions, keyframes[1])]
+        "prior (training mean)": [
+            all_errors(np.tile(mean, (len(targets), 1)), targets, instructions, keyframes[1])
+        ]
     }
     if args.lr_sweep:
         jobs = [("xs", float(lr)) for lr in args.lr_sweep.split(",")]
@@ -242,7 +278,10 @@ def main(argv: list[str] | None = None) -> None:
         for seed in seeds:
             run = run_row(name, seed, args, lr)
             res = evaluate(run, images, instructions, targets, keyframes)
-            print(f"  {label} seed {seed}: {({k: v for k, v in res.items() if k != 'per_keyframe'})}", flush=True)
+            print(
+                f"  {label} seed {seed}: { ({k: v for k, v in res.items() if k != 'per_keyframe'}) }",
+                flush=True,
+            )
             print_per_keyframe(res["per_keyframe"])
             table.setdefault(label, []).append(res)
     n_train = int((~train_t.is_state).sum())
@@ -250,8 +289,10 @@ def main(argv: list[str] | None = None) -> None:
         f"\npick_place: {n_train} training keyframes (100 demos), {len(targets)} held-out keyframes; "
         f"epochs {args.epochs}, steps {args.steps or 'by epochs'}, seeds {seeds}"
     )
-    print(f"{'config':<24} {'pos err mean (cm)':>18} {'median (cm)':>12} {'gripper acc':>12} "
-          f"{'yaw err (deg)':>14} {'banana yaw':>11} {'at grasp':>9}  runs")
+    print(
+        f"{'config':<24} {'pos err mean (cm)':>18} {'median (cm)':>12} {'gripper acc':>12} "
+        f"{'yaw err (deg)':>14} {'banana yaw':>11} {'at grasp':>9}  runs"
+    )
     for label, rs in table.items():
         m = statistics.mean(r["pos_mean_cm"] for r in rs)
         sd = statistics.stdev(r["pos_mean_cm"] for r in rs) if len(rs) > 1 else 0.0
@@ -260,7 +301,9 @@ def main(argv: list[str] | None = None) -> None:
         y = statistics.mean(r["yaw_mean_deg"] for r in rs)
         b = statistics.mean(r.get("yaw_banana_deg", float("nan")) for r in rs)
         bg = statistics.mean(r.get("yaw_banana_grasp_deg", float("nan")) for r in rs)
-        print(f"{label:<24} {m:>11.2f} ± {sd:<4.2f} {med:>12.2f} {g:>12.3f} {y:>14.1f} {b:>11.1f} {bg:>9.1f}  {len(rs)}")
+        print(
+            f"{label:<24} {m:>11.2f} ± {sd:<4.2f} {med:>12.2f} {g:>12.3f} {y:>14.1f} {b:>11.1f} {bg:>9.1f}  {len(rs)}"
+        )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps({"args": vars(args), "table": table}, indent=2))

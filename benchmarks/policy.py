@@ -38,9 +38,14 @@ def generate_bins(policy: VLAPolicy, images, instructions) -> np.ndarray:
     batch.pop("position_ids")  # generate() derives positions from the attention mask
     aid = policy.action_ids
     out = policy.model.generate(
-        **batch, max_new_tokens=7, min_new_tokens=7, do_sample=False, num_beams=1,
+        **batch,
+        max_new_tokens=7,
+        min_new_tokens=7,
+        do_sample=False,
+        num_beams=1,
         logits_processor=LogitsProcessorList([ActionOnly(aid)]),
-        pad_token_id=policy.processor.ids.pad, eos_token_id=None,
+        pad_token_id=policy.processor.ids.pad,
+        eos_token_id=None,
     )
     new = out[:, -7:]
     lookup = {int(t): i for i, t in enumerate(aid.tolist())}
@@ -83,8 +88,10 @@ def main() -> None:
     size = processor.image.size
     n_params = sum(p.numel() for p in model.parameters())
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    print(f"preset={args.preset} params={n_params / 1e6:.2f}M image={size}px visual_tokens={processor.num_image_tokens} "
-          f"threads={torch.get_num_threads()} reps={args.reps}")
+    print(
+        f"preset={args.preset} params={n_params / 1e6:.2f}M image={size}px visual_tokens={processor.num_image_tokens} "
+        f"threads={torch.get_num_threads()} reps={args.reps}"
+    )
     for b in args.batch:
         images = [rng.integers(0, 256, (size, size, 3), dtype=np.uint8) for _ in range(b)]
         instructions = [instruction] * b
@@ -93,16 +100,27 @@ def main() -> None:
             generic.predict_bins(images, instructions), ref
         )
         with torch.inference_mode():
-            t = timeit({
-                "ours": lambda images=images, instructions=instructions: policy.predict(images, instructions),
-                "loop": lambda images=images, instructions=instructions: generic.predict(images, instructions),
-                "gen": lambda images=images, instructions=instructions: generate_bins(policy, images, instructions),
-            }, args.reps)
+            t = timeit(
+                {
+                    "ours": lambda images=images, instructions=instructions: policy.predict(
+                        images, instructions
+                    ),
+                    "loop": lambda images=images, instructions=instructions: generic.predict(
+                        images, instructions
+                    ),
+                    "gen": lambda images=images, instructions=instructions: generate_bins(
+                        policy, images, instructions
+                    ),
+                },
+                args.reps,
+            )
         ours, loop, gen = t["ours"], t["loop"], t["gen"]
         for k, what in enumerate(("wall", "cpu ")):
-            print(f"batch={b:3d} {what}  ours {ours[k] * 1e3 / b:6.2f} ms/action ({ours[k] * 1e3:6.1f} ms/call)  "
-                  f"generic loop {loop[k] * 1e3 / b:6.2f}  generate() {gen[k] * 1e3 / b:6.2f} ms/action  "
-                  f"speed-up vs generate() x{gen[k] / ours[k]:4.2f}  same bins: {same}")
+            print(
+                f"batch={b:3d} {what}  ours {ours[k] * 1e3 / b:6.2f} ms/action ({ours[k] * 1e3:6.1f} ms/call)  "
+                f"generic loop {loop[k] * 1e3 / b:6.2f}  generate() {gen[k] * 1e3 / b:6.2f} ms/action  "
+                f"speed-up vs generate() x{gen[k] / ours[k]:4.2f}  same bins: {same}"
+            )
 
 
 if __name__ == "__main__":

@@ -33,8 +33,10 @@ def main(argv: list[str] | None = None) -> None:
     rows.update({c: run_probe(c, split) for c in args.checkpoints})
     print(f"{'model':<48} {'acc %':>6} {'MSE':>6} {'pos. error (cm)':>16} {'angle error (deg)':>18}")
     for name, r in rows.items():
-        print(f"{name:<48} {100 * r['acc']:>6.0f} {r['mse']:>6.2f} {100 * r['pos_err_m']:>16.1f} "
-              f"{r['angle_err_deg']:>18.1f}")
+        print(
+            f"{name:<48} {100 * r['acc']:>6.0f} {r['mse']:>6.2f} {100 * r['pos_err_m']:>16.1f} "
+            f"{r['angle_err_deg']:>18.1f}"
+        )
 
 
 if __name__ == "__main__":

@@ -63,8 +63,14 @@ class Head(nn.Module):
     def __init__(self, n_tokens: int, width: int, n_words: int, n_out: int) -> None:
         super().__init__()
         self.text = nn.Linear(n_words, 128)
-        self.mlp = nn.Sequential(nn.Linear(n_tokens * width + 128, 512), nn.GELU(), nn.Dropout(0.1),
-                                 nn.Linear(512, 512), nn.GELU(), nn.Linear(512, n_out))
+        self.mlp = nn.Sequential(
+            nn.Linear(n_tokens * width + 128, 512),
+            nn.GELU(),
+            nn.Dropout(0.1),
+            nn.Linear(512, 512),
+            nn.GELU(),
+            nn.Linear(512, n_out),
+        )
 
     def forward(self, tokens: torch.Tensor, words: torch.Tensor) -> torch.Tensor:
         return self.mlp(torch.cat([tokens.flatten(1), self.text(words)], 1))
@@ -93,8 +99,11 @@ def fit(objective: str, sigma: float, data: dict, steps: int, seed: int) -> np.n
         else:
             logp = out.view(-1, BINS).log_softmax(-1)
             b = bins[i].reshape(-1)
-            loss = (-(soft_bin_targets(b, BINS, sigma) * logp).sum(-1).mean() if sigma > 0
-                    else nn.functional.nll_loss(logp, b))
+            loss = (
+                -(soft_bin_targets(b, BINS, sigma) * logp).sum(-1).mean()
+                if sigma > 0
+                else nn.functional.nll_loss(logp, b)
+            )
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -165,7 +174,9 @@ def main(argv: list[str] | None = None) -> None:
     tables = {k: load_table((getattr(args, k),)) for k in ("train", "test")}
     vocab = sorted({w for t in tables.values() for s in t.instructions for w in s.split()})
     data: dict = {}
-    for (k, t), tokens in zip(tables.items(), tower_tokens(args.pretrained, list(tables.values())), strict=True):
+    for (k, t), tokens in zip(
+        tables.items(), tower_tokens(args.pretrained, list(tables.values())), strict=True
+    ):
         keep = ~t.is_state
         if args.yaw:
             keep = np.zeros(len(t.is_state), dtype=bool)
@@ -175,12 +186,16 @@ def main(argv: list[str] | None = None) -> None:
         data[k] = (toks, words, torch.as_tensor(t.targets[keep]))
     if args.yaw:
         true = data["test"][2][:, 5].numpy()
-        print(f"{args.yaw}: {len(data['train'][2])} training and {len(true)} held-out keyframes before the grasp; "
-              f"MLP on the frozen tower of {args.pretrained}, {args.steps} steps, seed {args.seed}")
+        print(
+            f"{args.yaw}: {len(data['train'][2])} training and {len(true)} held-out keyframes before the grasp; "
+            f"MLP on the frozen tower of {args.pretrained}, {args.steps} steps, seed {args.seed}"
+        )
         e0 = grasp_yaw_error_deg(np.zeros_like(true), true)
         e = grasp_yaw_error_deg(fit_yaw(data, args.steps, args.seed), true)
-        print(f"held-out yaw error (deg): constant 0 {e0.mean():.1f} / {np.median(e0):.1f}, "
-              f"MLP {e.mean():.1f} / {np.median(e):.1f} (mean / median)")
+        print(
+            f"held-out yaw error (deg): constant 0 {e0.mean():.1f} / {np.median(e0):.1f}, "
+            f"MLP {e.mean():.1f} / {np.median(e):.1f} (mean / median)"
+        )
         return
     ytr, yte = data["train"][2][:, :3], data["test"][2][:, :3].numpy()
     data["tokenizer"] = ActionTokenizer.fit(data["train"][2].numpy())
@@ -189,8 +204,10 @@ def main(argv: list[str] | None = None) -> None:
         e = 100 * np.linalg.norm(pred - yte, axis=1)
         return f"{e.mean():6.2f} / {np.median(e):5.2f}"
 
-    print(f"{len(ytr)} training keyframes, {len(yte)} held-out; MLP on the frozen tower of {args.pretrained}, "
-          f"{args.steps} steps, seed {args.seed}")
+    print(
+        f"{len(ytr)} training keyframes, {len(yte)} held-out; MLP on the frozen tower of {args.pretrained}, "
+        f"{args.steps} steps, seed {args.seed}"
+    )
     print(f"{'objective':<22} {'held-out pos err mean / median (cm)':>36}")
     print(f"{'prior (training mean)':<22} {err(np.tile(ytr.mean(0).numpy(), (len(yte), 1))):>36}")
     print(f"{'mse regression':<22} {err(fit('mse', 0.0, data, args.steps, args.seed)):>36}", flush=True)

@@ -107,8 +107,18 @@ def start_server(policy_dir: str | None, port: int, max_batch: int, device: str)
         cmd = [sys.executable, __file__, "--_serve-constant", str(port), "--max-batch", str(max_batch)]
     else:
         rosa = Path(sys.executable).with_name("rosa")
-        cmd = [str(rosa), "serve", "--policy", policy_dir, "--port", str(port), "--max-batch", str(max_batch),
-               "--device", device]
+        cmd = [
+            str(rosa),
+            "serve",
+            "--policy",
+            policy_dir,
+            "--port",
+            str(port),
+            "--max-batch",
+            str(max_batch),
+            "--device",
+            device,
+        ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=os.environ.copy())
     deadline = time.monotonic() + 180
     while True:
@@ -127,13 +137,17 @@ def start_server(policy_dir: str | None, port: int, max_batch: int, device: str)
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", help="run or checkpoint directory (default: a random-weight xs VLA)")
-    ap.add_argument("--image-size", default="128", help="N (square, sim default 128) or WxH, e.g. 1280x720 (D435i)")
+    ap.add_argument(
+        "--image-size", default="128", help="N (square, sim default 128) or WxH, e.g. 1280x720 (D435i)"
+    )
     ap.add_argument("--requests", type=int, default=48, help="requests per measurement")
     ap.add_argument("--concurrency", default="1,4,8", help="comma-separated client counts")
     ap.add_argument("--max-batch", default="1,8", help="comma-separated server --max-batch values")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--format", default="PNG", choices=["PNG", "JPEG"], help="image encoding on the wire")
-    ap.add_argument("--overhead", action="store_true", help="zero-cost policy: measure the serving overhead only")
+    ap.add_argument(
+        "--overhead", action="store_true", help="zero-cost policy: measure the serving overhead only"
+    )
     ap.add_argument("--_serve-constant", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args._serve_constant is not None:
@@ -150,13 +164,18 @@ def main() -> None:
     elif args.policy:
         policy_dir, what = args.policy, f"checkpoint {args.policy}"
     else:
-        policy_dir, what = str(_random_xs_checkpoint(Path(tmp.name))), "RANDOM-WEIGHT xs VLA (no trained run given)"
+        policy_dir, what = (
+            str(_random_xs_checkpoint(Path(tmp.name))),
+            "RANDOM-WEIGHT xs VLA (no trained run given)",
+        )
     rng = np.random.default_rng(0)
     w, _, h = args.image_size.partition("x")
     w, h = int(w), int(h or w)
     image = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
-    print(f"policy: {what}; image {w}x{h} (random noise: worst case for PNG); device {args.device}; "
-          f"torch threads {torch.get_num_threads()}; {os.cpu_count()} CPUs")
+    print(
+        f"policy: {what}; image {w}x{h} (random noise: worst case for PNG); device {args.device}; "
+        f"torch threads {torch.get_num_threads()}; {os.cpu_count()} CPUs"
+    )
 
     policy = ConstantPolicy() if policy_dir is None else load_policy(policy_dir, device=args.device)
     bench_local(policy, image, args.requests)

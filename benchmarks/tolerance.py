@@ -73,11 +73,15 @@ def main(argv: list[str] | None = None) -> None:
         wins: dict[tuple[str, float], int] = {}
         offsets: dict[float, list[float]] = {s: [] for s in sigmas}
         with ProcessPoolExecutor(args.workers) as pool:
-            for task, s, ok, offs in tqdm(pool.map(_run, jobs, chunksize=4), total=len(jobs), desc="episodes"):
+            for task, s, ok, offs in tqdm(
+                pool.map(_run, jobs, chunksize=4), total=len(jobs), desc="episodes"
+            ):
                 wins[(task, s)] = wins.get((task, s), 0) + int(ok)
                 offsets[s].extend(offs)
     axes = "x, y" if args.xy_only else "x, y, z"
-    print(f"\nexpert success (%) with N(0, sigma^2) on {axes} of every keyframe, {args.episodes} episodes per cell")
+    print(
+        f"\nexpert success (%) with N(0, sigma^2) on {axes} of every keyframe, {args.episodes} episodes per cell"
+    )
     print("| sigma per axis (cm) | mean offset (cm) | " + " | ".join(tasks) + " | average |")
     print("|---|---|" + "---|" * (len(tasks) + 1))
     for s in sigmas:

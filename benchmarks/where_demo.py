@@ -25,7 +25,9 @@ def main(argv: list[str] | None = None) -> None:
     from rosa.sim import make_env
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("checkpoints", nargs="+", help="pretrained VLMs (rosa pretrain .../final) or fine-tuned runs")
+    ap.add_argument(
+        "checkpoints", nargs="+", help="pretrained VLMs (rosa pretrain .../final) or fine-tuned runs"
+    )
     ap.add_argument("--test", required=True, help="a held-out demo set of one task (rosa collect demos)")
     ap.add_argument("--batch", type=int, default=64)
     args = ap.parse_args(argv)
@@ -47,21 +49,29 @@ def main(argv: list[str] | None = None) -> None:
     env.close()
     images = [np.asarray(ds[int(rows[i])]["image"].convert("RGB")) for i in todo]
     k_of = index[todo]
-    print(f"{args.test}: {len(todo)} keyframe observations of {tasks[0]}, the gripper's answer error in px "
-          f"(of {size}), mean / median (vertical bias)")
+    print(
+        f"{args.test}: {len(todo)} keyframe observations of {tasks[0]}, the gripper's answer error in px "
+        f"(of {size}), mean / median (vertical bias)"
+    )
     ks = sorted(set(k_of.tolist()))
     print(f"{'checkpoint':<48} " + " ".join(f"{'kf ' + str(k):>22}" for k in ks))
     for ck in args.checkpoints:
         pol = load_policy(ck)
         q = [where_question(GRIPPER)] * len(images)
-        bins = np.concatenate([pol.predict_bins(images[i : i + args.batch], q[i : i + args.batch])
-                               for i in range(0, len(images), args.batch)])
+        bins = np.concatenate(
+            [
+                pol.predict_bins(images[i : i + args.batch], q[i : i + args.batch])
+                for i in range(0, len(images), args.batch)
+            ]
+        )
         pred = (bins[:, :2] + 0.5) / 256 * size  # the first two answer tokens are <act_u><act_v>
         err = np.linalg.norm(pred - truth, axis=1)
         cells = []
         for k in ks:
             m = k_of == k
-            cells.append(f"{err[m].mean():5.2f} / {np.median(err[m]):4.2f} ({np.mean(pred[m, 1] - truth[m, 1]):+4.1f})")
+            cells.append(
+                f"{err[m].mean():5.2f} / {np.median(err[m]):4.2f} ({np.mean(pred[m, 1] - truth[m, 1]):+4.1f})"
+            )
         print(f"{ck[-48:]:<48} " + " ".join(f"{c:>22}" for c in cells), flush=True)
 
 

@@ -24,7 +24,13 @@ def test_oracle_scores_high_and_random_scores_zero(tmp_path):
     assert oracle["tasks"][TASK]["success_rate_mean"] >= 75.0
     assert rand["tasks"][TASK]["success_rate_mean"] == 0.0
     # Failures of the random policy carry the env's reason, not a generic label.
-    assert set(rand["failure_reasons"]) <= {"max_steps", "unreachable", "ik_failure", "collision", "out_of_workspace"}
+    assert set(rand["failure_reasons"]) <= {
+        "max_steps",
+        "unreachable",
+        "ik_failure",
+        "collision",
+        "out_of_workspace",
+    }
     assert oracle["tasks"][TASK]["videos"] and (tmp_path / "oracle" / "eval.md").read_text().count(TASK) == 1
 
 
@@ -49,7 +55,10 @@ def test_a_policy_caught_in_a_cycle_is_recorded_as_stalled_or_looping(tmp_path):
     spec = EpisodeSpec(TASK, 0, 0, eval_seed(TASK, 0, 0), None, False)
     reasons = {p: run_episode(spec, cfg, Cycle(p), 96, tmp_path) for p in (1, 2, 5)}
     assert {p: (r.reason, r.steps, r.success) for p, r in reasons.items()} == {
-        1: ("stalled", 12, False), 2: ("looping", 12, False), 5: ("max_steps", 12, False)}
+        1: ("stalled", 12, False),
+        2: ("looping", 12, False),
+        5: ("max_steps", 12, False),
+    }
     a, b, c = (np.full(7, v, dtype=np.float32) for v in (0, 1, 2))
     assert loop_period([c] + [a] * 6) == 1 and loop_period([c] + [a] * 5) is None  # the last 6 count
     assert loop_period([c] + [a, b] * 3) == 2 and loop_period([a, b, c] * 2) == 3
@@ -65,8 +74,13 @@ def test_eval_seeds_are_disjoint_from_training_seeds():
     # Every layout seed the collectors derive stays on the training side.
     from rosa.data.episodes import derive_seed
 
-    derived = [derive_seed(base, task, slot, attempt) for base in (0, 7, 2**40) for task in ("pick_place", "a")
-               for slot in range(50) for attempt in range(3)]
+    derived = [
+        derive_seed(base, task, slot, attempt)
+        for base in (0, 7, 2**40)
+        for task in ("pick_place", "a")
+        for slot in range(50)
+        for attempt in range(3)
+    ]
     assert max(derived) < EVAL_SEED_START and not seeds & set(derived)
 
 
@@ -79,7 +93,11 @@ def test_resume_after_kill_runs_no_episode_twice(tmp_path):
     # A kill after two episodes, mid-way through writing the third line.
     record.write_text("\n".join(lines[:2]) + "\n" + lines[2][:17])
     resumed = evaluate(cfg, progress=False)
-    keys = [json.loads(x)["index"] for x in record.read_text().splitlines() if x.startswith("{") and x.endswith("}")]
+    keys = [
+        json.loads(x)["index"]
+        for x in record.read_text().splitlines()
+        if x.startswith("{") and x.endswith("}")
+    ]
     assert sorted(keys) == [0, 1, 2, 3]
     assert resumed["tasks"] == full["tasks"]
 
@@ -89,7 +107,9 @@ def test_same_policy_and_seeds_give_same_result(tmp_path):
     b = evaluate(_cfg(tmp_path, "random", "b", max_steps=3, workers=2), progress=False)
     ra = [json.loads(x) for x in (tmp_path / "a" / "episodes.jsonl").read_text().splitlines()]
     rb = [json.loads(x) for x in (tmp_path / "b" / "episodes.jsonl").read_text().splitlines()]
-    assert sorted((r["index"], r["steps"], r["reason"]) for r in ra) == sorted((r["index"], r["steps"], r["reason"]) for r in rb)
+    assert sorted((r["index"], r["steps"], r["reason"]) for r in ra) == sorted(
+        (r["index"], r["steps"], r["reason"]) for r in rb
+    )
     assert a["tasks"] == b["tasks"]
 
 
@@ -108,7 +128,9 @@ def test_an_evaluation_moved_with_its_run_dir_resumes(tmp_path, monkeypatch):
 
     # Stand an oracle in for the checkpoint: only where the record lives matters here.
     make_agent = ev._make_agent
-    monkeypatch.setattr(ev, "_make_agent", lambda cfg: make_agent(EvalConfig(policy="oracle", tasks=cfg.tasks, out=cfg.out)))
+    monkeypatch.setattr(
+        ev, "_make_agent", lambda cfg: make_agent(EvalConfig(policy="oracle", tasks=cfg.tasks, out=cfg.out))
+    )
     monkeypatch.setattr(ev, "policy_image_size", lambda spec, default=128: default)
     run_a, run_b = tmp_path / "run-a", tmp_path / "run-b"
     run_a.mkdir()
@@ -118,7 +140,10 @@ def test_an_evaluation_moved_with_its_run_dir_resumes(tmp_path, monkeypatch):
     (run_a / "eval" / "eval.json").unlink()
     run_a.rename(run_b)
     resumed = evaluate(_cfg(tmp_path, str(run_b), "run-b/eval", episodes=2), progress=False)
-    assert resumed["tasks"] == full["tasks"] and len((run_b / "eval" / "episodes.jsonl").read_text().splitlines()) == 2
+    assert (
+        resumed["tasks"] == full["tasks"]
+        and len((run_b / "eval" / "episodes.jsonl").read_text().splitlines()) == 2
+    )
     # Another policy pointed at the same record is still refused.
     with pytest.raises(ValueError, match="different \\['policy'\\]"):
         evaluate(_cfg(tmp_path, str(tmp_path / "other"), "run-b/eval", episodes=2), progress=False)

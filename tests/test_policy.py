@@ -18,7 +18,9 @@ def _valid(actions: np.ndarray, b) -> None:
     assert actions.dtype == np.float32 and np.isfinite(actions).all()
     u = b.unwrap(actions.astype(np.float64))
     eps = 1e-5
-    assert (u[..., :6] >= np.asarray(b.low[:6]) - eps).all() and (u[..., :6] <= np.asarray(b.high[:6]) + eps).all()
+    assert (u[..., :6] >= np.asarray(b.low[:6]) - eps).all() and (
+        u[..., :6] <= np.asarray(b.high[:6]) + eps
+    ).all()
     assert set(np.unique(actions[..., 6])) <= {0.0, 1.0}
     assert (actions[..., 3:6] >= -np.pi).all() and (actions[..., 3:6] < np.pi).all()
 
@@ -138,7 +140,8 @@ def test_run_directory_resolution_and_load_policy(vla, tmp_path):
     assert isinstance(policy, VLAPolicy)
     r = rows(1)[0]
     np.testing.assert_array_equal(
-        policy.predict(r["image"], r["instruction"]), VLAPolicy(model, processor).predict(r["image"], r["instruction"])
+        policy.predict(r["image"], r["instruction"]),
+        VLAPolicy(model, processor).predict(r["image"], r["instruction"]),
     )
     with pytest.raises(FileNotFoundError, match="checkpoint"):
         resolve_checkpoint(tmp_path)
@@ -177,12 +180,15 @@ def test_lora_model_decodes_with_its_adapters():
     from rosa.model import LoraSettings
 
     torch.manual_seed(0)
-    model, processor = build_vla(get_preset("xs").replace(lora=LoraSettings(r=4, dropout=0.0)), bounds(), INSTRUCTIONS)
+    model, processor = build_vla(
+        get_preset("xs").replace(lora=LoraSettings(r=4, dropout=0.0)), bounds(), INSTRUCTIONS
+    )
     perturb(model, std=0.3)  # adapters included: the LoRA delta is far from zero
     policy = VLAPolicy(model, processor)
     assert not policy.lean  # wrapped projections take the generic loop
     rs = rows(2)
     images, instructions = [r["image"] for r in rs], [r["instruction"] for r in rs]
     np.testing.assert_array_equal(
-        policy.predict_bins(images, instructions), _reference_bins(model.eval(), processor, images, instructions)
+        policy.predict_bins(images, instructions),
+        _reference_bins(model.eval(), processor, images, instructions),
     )

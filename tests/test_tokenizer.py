@@ -71,7 +71,9 @@ def test_equal_angles_across_the_seam_are_adjacent() -> None:
     assert same[3] == same[5]
     assert tok.clip_counts["roll"] == 0 and tok.clip_counts["yaw"] == 0
     # Without circular handling the two would be ~2pi apart: check fitted bounds do the same.
-    fitted = ActionTokenizer.fit(np.array([[0, 0, 0, PI - 0.01, 0, 0, 0], [1, 1, 1, -PI + 0.01, 0.1, 0.1, 1]]))
+    fitted = ActionTokenizer.fit(
+        np.array([[0, 0, 0, PI - 0.01, 0, 0, 0], [1, 1, 1, -PI + 0.01, 0.1, 0.1, 1]])
+    )
     rb = fitted.encode(np.array([[0.5, 0.5, 0.5, PI - 0.01, 0, 0, 1], [0.5, 0.5, 0.5, -PI + 0.01, 0, 0, 1]]))
     assert {int(rb[0, 3]), int(rb[1, 3])} == {0, 255}  # the two ends of a 0.02-rad arc, not of a 2pi one
     assert fitted.bounds.high[3] - fitted.bounds.low[3] < 0.03

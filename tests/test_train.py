@@ -316,9 +316,18 @@ def test_premixed_ratio_is_kept_exactly_and_split_by_episode(datasets_dir):
 def test_a_state_pool_too_small_for_the_ratio_is_refused_before_training(datasets_dir):
     d = datasets_dir
     # 1:1 of 56 training actions needs 56 states per epoch; the pool's training split has 40 of its 48 (whole episodes validate).
-    with pytest.raises(ValueError, match=r"ratio 1.0 of 56 training action samples needs 56 .* holds only 40 \(of 48"):
+    with pytest.raises(
+        ValueError, match=r"ratio 1.0 of 56 training action samples needs 56 .* holds only 40 \(of 48"
+    ):
         prepare_data((str(d / "actions"),), (str(d / "states"),), 1.0, True, 0.125, seed=0)
-    assert len(prepare_data((str(d / "actions"),), (str(d / "states"),), 0.7, True, 0.125, seed=0).epoch_states(0)) == 39
+    assert (
+        len(
+            prepare_data((str(d / "actions"),), (str(d / "states"),), 0.7, True, 0.125, seed=0).epoch_states(
+                0
+            )
+        )
+        == 39
+    )
 
 
 def test_states_with_a_mixed_dataset_is_refused(datasets_dir):
@@ -415,7 +424,9 @@ def test_vision_dropout_perturbs_the_image_tokens_only_while_training(tmp_path):
     a, b = proj(x), proj(x)
     assert not torch.equal(a, b)  # a fresh mask per forward pass
     zeroed = (a == 0) & (clean != 0)
-    assert 0.3 < zeroed.float().mean() < 0.7  # about half the features dropped, the rest scaled by 1 / (1 - p)
+    assert (
+        0.3 < zeroed.float().mean() < 0.7
+    )  # about half the features dropped, the rest scaled by 1 / (1 - p)
     torch.testing.assert_close(a[~zeroed], 2 * clean[~zeroed])
     proj.eval()
     torch.testing.assert_close(proj(x), clean)  # validation and the saved policy see the plain projector

@@ -135,6 +135,8 @@ def test_the_adapter_feeds_noisy_pose_tokens_but_scores_the_true_labels():
     moved = jitter_pose_inputs(batch["input_ids"], batch["labels"], ids, 1000.0) != batch["input_ids"]
     answer = batch["labels"] != -100
     assert not (moved & ~answer).any()
-    assert (moved.sum(1) >= 4).all() and (moved.sum(1) <= 6).all()  # the noise comes from torch's (checkpointed) RNG
+    assert (moved.sum(1) >= 4).all() and (
+        moved.sum(1) <= 6
+    ).all()  # the noise comes from torch's (checkpointed) RNG
     with pytest.raises(ValueError, match="token_noise"):
         TrainConfig(data=("d",), out="o", token_noise=-1.0)

@@ -161,7 +161,9 @@ class Sample:
         if not isinstance(self.instruction, str) or not self.instruction.strip():
             raise ValueError("Sample.instruction: expected a non-empty string")
         self.image = img
-        self.target = check_pose(self.target, f"Sample.target (task={self.task!r}, episode={self.episode}, step={self.step})")
+        self.target = check_pose(
+            self.target, f"Sample.target (task={self.task!r}, episode={self.episode}, step={self.step})"
+        )
 
 
 # --------------------------------------------------------------------------- Bounds
@@ -187,7 +189,9 @@ class Bounds:
 
     def __post_init__(self) -> None:
         if len(self.low) != POSE_DIM or len(self.high) != POSE_DIM:
-            raise ValueError(f"Bounds: expected 7 low and 7 high values, got {len(self.low)} and {len(self.high)}")
+            raise ValueError(
+                f"Bounds: expected 7 low and 7 high values, got {len(self.low)} and {len(self.high)}"
+            )
         for i, (lo, hi) in enumerate(zip(self.low, self.high, strict=True)):
             if not (np.isfinite(lo) and np.isfinite(hi)) or hi < lo:
                 raise ValueError(f"Bounds: dimension '{DIM_NAMES[i]}' has invalid range [{lo}, {hi}]")
@@ -318,7 +322,9 @@ def eval_seed(task: str, repeat: int, episode: int) -> int:
     import zlib
 
     if repeat < 0 or episode < 0 or episode >= 10_000 or repeat >= 100:
-        raise ValueError(f"eval_seed: need 0 <= repeat < 100 and 0 <= episode < 10000, got {repeat}, {episode}")
+        raise ValueError(
+            f"eval_seed: need 0 <= repeat < 100 and 0 <= episode < 10000, got {repeat}, {episode}"
+        )
     return EVAL_SEED_START + (zlib.crc32(task.encode()) % 100_000) * 1_000_000 + repeat * 10_000 + episode
 
 

@@ -54,7 +54,9 @@ class EvalConfig:
     episodes: int = 25  # per task and repeat (paper: 25)
     repeats: int = 3  # paper: 3
     max_steps: int = 25  # keyframe moves per episode (PerAct protocol)
-    split: str = "train"  # "train" = the training distribution of variants; "unseen" = held-out variants (Tab. 4)
+    split: str = (
+        "train"  # "train" = the training distribution of variants; "unseen" = held-out variants (Tab. 4)
+    )
     variant: str | None = None  # one held-out variant for split="unseen"; None = cycle through all
     image_size: int | None = None  # None: taken from the checkpoint
     workers: int = 1
@@ -65,7 +67,11 @@ class EvalConfig:
     def __post_init__(self) -> None:
         if not self.tasks:
             raise ValueError("EvalConfig.tasks: give at least one task")
-        for name, v in (("episodes", self.episodes), ("repeats", self.repeats), ("max_steps", self.max_steps)):
+        for name, v in (
+            ("episodes", self.episodes),
+            ("repeats", self.repeats),
+            ("max_steps", self.max_steps),
+        ):
             if v < 1:
                 raise ValueError(f"EvalConfig.{name}: expected >= 1, got {v}")
         if self.workers < 1:
@@ -178,7 +184,9 @@ def episode_specs(cfg: EvalConfig, variants_by_task: dict[str, list[str | None]]
             for i in range(cfg.episodes):
                 variant = variants[i % len(variants)]
                 specs.append(
-                    EpisodeSpec(task, r, i, eval_seed(task, r, i), variant, record_video=(r == 0 and i < cfg.videos))
+                    EpisodeSpec(
+                        task, r, i, eval_seed(task, r, i), variant, record_video=(r == 0 and i < cfg.videos)
+                    )
                 )
     return specs
 
@@ -203,11 +211,15 @@ def _heldout_variants(cfg: EvalConfig) -> dict[str, list[str | None]]:
     return out
 
 
-def run_episode(spec: EpisodeSpec, cfg: EvalConfig, agent: Any, image_size: int, out_dir: Path) -> EpisodeResult:
+def run_episode(
+    spec: EpisodeSpec, cfg: EvalConfig, agent: Any, image_size: int, out_dir: Path
+) -> EpisodeResult:
     from rosa.sim import make_env
 
     # The env's own truncation is the protocol's step limit, not the task's expert-sized default.
-    env = make_env(spec.task, image_size=image_size, split=cfg.split, variant=spec.variant, max_steps=cfg.max_steps)
+    env = make_env(
+        spec.task, image_size=image_size, split=cfg.split, variant=spec.variant, max_steps=cfg.max_steps
+    )
     try:
         obs, _ = env.reset(seed=spec.seed)
         agent.reset(env, spec.seed)
@@ -244,10 +256,20 @@ def run_episode(spec: EpisodeSpec, cfg: EvalConfig, agent: Any, image_size: int,
             reason = "success" if success else reason
         video = None
         if spec.record_video and frames:
-            video = _write_video(frames, out_dir / "videos" / f"{spec.task}_{spec.variant or 'train'}_{spec.index}.gif")
+            video = _write_video(
+                frames, out_dir / "videos" / f"{spec.task}_{spec.variant or 'train'}_{spec.index}.gif"
+            )
         return EpisodeResult(
-            spec.task, spec.repeat, spec.index, spec.seed, spec.variant, success, steps, reason,
-            obs["instruction"], video,
+            spec.task,
+            spec.repeat,
+            spec.index,
+            spec.seed,
+            spec.variant,
+            success,
+            steps,
+            reason,
+            obs["instruction"],
+            video,
         )
     finally:
         env.close()
@@ -258,7 +280,9 @@ def cycle_label(period: int | None) -> str:
     return "max_steps" if period is None else "stalled" if period == 1 else "looping"
 
 
-def loop_period(actions: Sequence[np.ndarray], n: int = LOOP_STEPS, max_period: int = MAX_LOOP_PERIOD) -> int | None:
+def loop_period(
+    actions: Sequence[np.ndarray], n: int = LOOP_STEPS, max_period: int = MAX_LOOP_PERIOD
+) -> int | None:
     """The smallest period ``p <= max_period`` of the last ``n`` actions (each of them equals the one ``p`` steps
     before it, within those ``n``; a policy's actions are decoded bins, so exactly equal), or None. 1: the same
     action ``n`` times; 2: two actions in turn."""
@@ -341,7 +365,9 @@ def _worker_run(spec: EpisodeSpec) -> EpisodeResult:
     return run_episode(spec, w["cfg"], w["agent"], w["image_size"], w["out_dir"])
 
 
-def _run_pending(cfg: EvalConfig, pending: list[EpisodeSpec], image_size: int, out: Path) -> Iterator[EpisodeResult]:
+def _run_pending(
+    cfg: EvalConfig, pending: list[EpisodeSpec], image_size: int, out: Path
+) -> Iterator[EpisodeResult]:
     if not pending:  # a finished record: loading the policy (minutes for a 7B one) would be wasted
         return
     if cfg.workers == 1:
@@ -406,7 +432,9 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
 
     from tqdm import tqdm
 
-    bar = tqdm(total=len(specs), initial=len(specs) - len(pending), desc="eval episodes", disable=not progress)
+    bar = tqdm(
+        total=len(specs), initial=len(specs) - len(pending), desc="eval episodes", disable=not progress
+    )
     for result in _run_pending(cfg, pending, image_size, out):
         _append_record(record_path, result)
         done[result.key] = result
@@ -433,10 +461,14 @@ def summarize(results: Sequence[EpisodeResult], cfg: EvalConfig) -> dict:
             "per_repeat": [float(x) for x in rates],
             "episodes": len(rs),
             "failure_reasons": dict(Counter(r.reason for r in rs if not r.success)),
-            "mean_steps_success": float(np.mean([r.steps for r in rs if r.success])) if any(r.success for r in rs) else None,
+            "mean_steps_success": float(np.mean([r.steps for r in rs if r.success]))
+            if any(r.success for r in rs)
+            else None,
             "videos": [r.video for r in rs if r.video],
         }
-    per_repeat_avg = [float(np.mean([per_task[t]["per_repeat"][k] for t in cfg.tasks])) for k in range(cfg.repeats)]
+    per_repeat_avg = [
+        float(np.mean([per_task[t]["per_repeat"][k] for t in cfg.tasks])) for k in range(cfg.repeats)
+    ]
     return {
         "policy": cfg.policy,
         "split": cfg.split,
@@ -444,7 +476,10 @@ def summarize(results: Sequence[EpisodeResult], cfg: EvalConfig) -> dict:
         "episodes_per_task": cfg.episodes,
         "repeats": cfg.repeats,
         "max_steps": cfg.max_steps,
-        "average": {"success_rate_mean": float(np.mean(per_repeat_avg)), "success_rate_std": float(np.std(per_repeat_avg))},
+        "average": {
+            "success_rate_mean": float(np.mean(per_repeat_avg)),
+            "success_rate_std": float(np.std(per_repeat_avg)),
+        },
         "tasks": per_task,
         "failure_reasons": dict(Counter(r.reason for r in results if not r.success)),
         "provenance": provenance(),
@@ -487,4 +522,13 @@ def print_summary(summary: dict) -> None:
     Console().print(table)
 
 
-__all__ = ["ORACLE", "RANDOM", "EpisodeResult", "EvalConfig", "evaluate", "print_summary", "summarize", "to_markdown"]
+__all__ = [
+    "ORACLE",
+    "RANDOM",
+    "EpisodeResult",
+    "EvalConfig",
+    "evaluate",
+    "print_summary",
+    "summarize",
+    "to_markdown",
+]

@@ -44,7 +44,9 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600 files; artefacts should read like any other file
+        os.fchmod(
+            fd, 0o666 & ~_umask()
+        )  # mkstemp makes 0600 files; artefacts should read like any other file
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -128,7 +130,11 @@ def git_commit() -> str:
             ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True, text=True, timeout=5
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=5,
         ).stdout.strip()
         return sha + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
@@ -149,8 +155,12 @@ def _cpu_model() -> str:
 def _mesa_version() -> str | None:
     """Debian's Mesa package version (it renders every camera image here), or None where dpkg has no Mesa."""
     try:
-        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "libgl1-mesa-dri"], capture_output=True,
-                             text=True, timeout=5)
+        out = subprocess.run(
+            ["dpkg-query", "-W", "-f=${Version}", "libgl1-mesa-dri"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else None
@@ -167,8 +177,12 @@ def provenance() -> dict[str, str]:
 
     from rosa import __version__
 
-    out = {"rosa_version": __version__, "git_commit": git_commit(), "python": platform.python_version(),
-           "cpu": _cpu_model()}
+    out = {
+        "rosa_version": __version__,
+        "git_commit": git_commit(),
+        "python": platform.python_version(),
+        "cpu": _cpu_model(),
+    }
     for lib in ("torch", "numpy", "mujoco", "transformers"):
         with contextlib.suppress(metadata.PackageNotFoundError):
             out[f"{lib}_version"] = metadata.version(lib)

@@ -68,7 +68,9 @@ def _as_batch(image: Any, instruction: Any) -> tuple[list[Any], list[str], bool]
     if isinstance(instruction, str):
         arr = np.asarray(image) if not isinstance(image, torch.Tensor) else image
         if getattr(arr, "ndim", 0) != 3:
-            raise ValueError(f"predict: a single instruction needs one (H, W, 3) image, got shape {tuple(arr.shape)}")
+            raise ValueError(
+                f"predict: a single instruction needs one (H, W, 3) image, got shape {tuple(arr.shape)}"
+            )
         return [image], [instruction], True
     if not isinstance(instruction, Sequence) or not all(isinstance(s, str) for s in instruction):
         raise ValueError("predict: expected an instruction string or a list of instruction strings")
@@ -120,8 +122,10 @@ class _LeanWeights:
             and all(
                 type(getattr(mod, name, None)) is torch.nn.Linear
                 for layer in layers
-                for mod, names in ((layer.self_attn, ("q_proj", "k_proj", "v_proj", "o_proj")),
-                                   (layer.mlp, ("gate_proj", "up_proj", "down_proj")))
+                for mod, names in (
+                    (layer.self_attn, ("q_proj", "k_proj", "v_proj", "o_proj")),
+                    (layer.mlp, ("gate_proj", "up_proj", "down_proj")),
+                )
                 for name in names
             )
         )
@@ -149,8 +153,13 @@ class _LeanWeights:
         zero = a.q_proj.weight.new_zeros
         return {
             "qkv_w": torch.cat([a.q_proj.weight, a.k_proj.weight, a.v_proj.weight]).detach(),
-            "qkv_b": None if all(b is None for b in biases) else torch.cat(
-                [b if b is not None else zero(p.weight.shape[0]) for b, p in zip(biases, (a.q_proj, a.k_proj, a.v_proj), strict=True)]
+            "qkv_b": None
+            if all(b is None for b in biases)
+            else torch.cat(
+                [
+                    b if b is not None else zero(p.weight.shape[0])
+                    for b, p in zip(biases, (a.q_proj, a.k_proj, a.v_proj), strict=True)
+                ]
             ).detach(),
             "splits": [a.q_proj.weight.shape[0], a.k_proj.weight.shape[0], a.v_proj.weight.shape[0]],
             "head_dim": a.head_dim,
@@ -184,7 +193,9 @@ class _LeanSteps:
                 buf = src.new_empty((src.shape[0], src.shape[1], t + steps, src.shape[3]))
                 buf[:, :, :t] = src
                 dst.append(buf)
-        keep = torch.cat([attention_mask.bool(), attention_mask.new_ones((n, steps), dtype=torch.bool)], dim=1)
+        keep = torch.cat(
+            [attention_mask.bool(), attention_mask.new_ones((n, steps), dtype=torch.bool)], dim=1
+        )
         # None when nothing is padded: then every cached position is visible and SDPA needs no mask.
         self.mask = None if bool(keep.all()) else keep[:, None, None, :]
 
@@ -204,8 +215,12 @@ class _LeanSteps:
             self.k[i][:, :, t] = k[:, :, 0]
             self.v[i][:, :, t] = v.view(b, -1, hd)
             o = torch.nn.functional.scaled_dot_product_attention(
-                q, self.k[i][:, :, : t + 1], self.v[i][:, :, : t + 1], attn_mask=mask,
-                scale=L["scaling"], enable_gqa=q.shape[1] != k.shape[1],
+                q,
+                self.k[i][:, :, : t + 1],
+                self.v[i][:, :, : t + 1],
+                attn_mask=mask,
+                scale=L["scaling"],
+                enable_gqa=q.shape[1] != k.shape[1],
             )
             x = x + linear(o.transpose(1, 2).reshape(b, 1, -1), L["o_w"], L["o_b"])
             gate, up = linear(L["norm2"](x), L["gate_up_w"]).chunk(2, dim=-1)
@@ -246,7 +261,9 @@ class VLAPolicy:
         """A policy from a checkpoint or run directory (see :func:`resolve_checkpoint`)."""
         ckpt = resolve_checkpoint(path)
         if checkpoint_arch(ckpt) != "llava":
-            raise ValueError(f"VLAPolicy: {ckpt} is an Image-BC checkpoint (use ImageBCPolicy or load_policy)")
+            raise ValueError(
+                f"VLAPolicy: {ckpt} is an Image-BC checkpoint (use ImageBCPolicy or load_policy)"
+            )
         model, processor = load_model(ckpt, device=device)
         return cls(model, processor, device)
 
@@ -272,25 +289,38 @@ class VLAPolicy:
             return self._decode(images, instructions, fed_bins=fed_bins, keep_probs=True)
 
     def _decode(
-        self, images: Sequence[Any], instructions: Sequence[str], fed_bins: np.ndarray | None = None,
+        self,
+        images: Sequence[Any],
+        instructions: Sequence[str],
+        fed_bins: np.ndarray | None = None,
         keep_probs: bool = False,
     ) -> tuple[np.ndarray, np.ndarray | None]:
         batch = {k: v.to(self.device) for k, v in self.processor.encode_prompts(images, instructions).items()}
         dtype = next(self.model.parameters()).dtype
         batch["pixel_values"] = batch["pixel_values"].to(dtype)
-        base = self._llava.model  # LlavaModel: hidden states only, the LM head is applied to action rows below
+        base = (
+            self._llava.model
+        )  # LlavaModel: hidden states only, the LM head is applied to action rows below
         w, bias = self._action_head()
         out = base(**batch, use_cache=True)
         cache, h = out.cache, out.last_hidden_state[:, -1]
         mask, pos = batch["attention_mask"], batch["position_ids"][:, -1:]
         n = mask.shape[0]
         bins = torch.empty((n, POSE_DIM), dtype=torch.long, device=self.device)
-        fed = None if fed_bins is None else torch.as_tensor(np.asarray(fed_bins), dtype=torch.long, device=self.device)
+        fed = (
+            None
+            if fed_bins is None
+            else torch.as_tensor(np.asarray(fed_bins), dtype=torch.long, device=self.device)
+        )
         if fed is not None and tuple(fed.shape) != (n, POSE_DIM):
-            raise ValueError(f"answer_distribution: fed_bins must be ({n}, {POSE_DIM}), got {tuple(fed.shape)}")
+            raise ValueError(
+                f"answer_distribution: fed_bins must be ({n}, {POSE_DIM}), got {tuple(fed.shape)}"
+            )
         probs = []
         ones = torch.ones((n, 1), dtype=mask.dtype, device=self.device)
-        lean = None if self._lean_weights is None else _LeanSteps(self._lean_weights, cache, mask, POSE_DIM - 1)
+        lean = (
+            None if self._lean_weights is None else _LeanSteps(self._lean_weights, cache, mask, POSE_DIM - 1)
+        )
         for step in range(POSE_DIM):
             logits = torch.nn.functional.linear(h, w, bias)
             bins[:, step] = logits.argmax(-1)
@@ -305,7 +335,11 @@ class VLAPolicy:
                 continue
             mask = torch.cat([mask, ones], dim=1)
             out = base.language_model(
-                input_ids=token.unsqueeze(1), attention_mask=mask, position_ids=pos, cache=cache, use_cache=True
+                input_ids=token.unsqueeze(1),
+                attention_mask=mask,
+                position_ids=pos,
+                cache=cache,
+                use_cache=True,
             )
             cache, h = out.cache, out.last_hidden_state[:, -1]
         return bins.cpu().numpy(), (torch.stack(probs, 1).cpu().numpy() if keep_probs else None)
@@ -324,7 +358,9 @@ class ImageBCPolicy:
         self, model: torch.nn.Module, processor: ImageBCProcessor, device: str | torch.device | None = None
     ) -> None:
         if not isinstance(processor, ImageBCProcessor):
-            raise ValueError("ImageBCPolicy: expected an ImageBCProcessor (use VLAPolicy for a VLA checkpoint)")
+            raise ValueError(
+                "ImageBCPolicy: expected an ImageBCProcessor (use VLAPolicy for a VLA checkpoint)"
+            )
         self.model, self.device = _place(model, device)
         self.processor = processor
 

@@ -168,7 +168,9 @@ class ActionTokenizer:
         if not np.all(np.isfinite(b)) or np.any(b != np.round(b)):
             raise ValueError("ActionTokenizer.decode: bins must be integers")
         if b.min(initial=0) < 0 or b.max(initial=0) > self.bins - 1:
-            raise ValueError(f"ActionTokenizer.decode: bins must lie in [0, {self.bins - 1}], got {b.min()}..{b.max()}")
+            raise ValueError(
+                f"ActionTokenizer.decode: bins must lie in [0, {self.bins - 1}], got {b.min()}..{b.max()}"
+            )
         x = self._low + b / (self.bins - 1) * (self.bounds.high_array - self._low)
         for d in ANGLE_DIMS:
             x[:, d] = wrap_angle(x[:, d])
@@ -191,13 +193,17 @@ class ActionTokenizer:
             raise TypeError(f"ActionTokenizer.from_text: expected a string, got {type(text).__name__}")
         parts = text.split()
         if len(parts) != POSE_DIM:
-            raise ValueError(f"ActionTokenizer.from_text: expected {POSE_DIM} integers separated by spaces, got {text!r}")
+            raise ValueError(
+                f"ActionTokenizer.from_text: expected {POSE_DIM} integers separated by spaces, got {text!r}"
+            )
         try:
             b = np.array([int(p) for p in parts], dtype=np.int64)
         except ValueError as e:
             raise ValueError(f"ActionTokenizer.from_text: expected integers, got {text!r}") from e
         if b.min() < 0 or b.max() > self.bins - 1:
-            raise ValueError(f"ActionTokenizer.from_text: tokens must lie in [0, {self.bins - 1}], got {text!r}")
+            raise ValueError(
+                f"ActionTokenizer.from_text: tokens must lie in [0, {self.bins - 1}], got {text!r}"
+            )
         return b
 
     def values_to_text(self, values: np.ndarray) -> str | list[str]:
@@ -212,6 +218,8 @@ class ActionTokenizer:
 def _as_batch(a: np.ndarray, what: str) -> tuple[np.ndarray, bool]:
     arr = np.asarray(a, dtype=np.float64)
     if arr.ndim not in (1, 2) or arr.shape[-1] != POSE_DIM:
-        raise ValueError(f"{what}: expected shape (7,) or (N, 7) as [x, y, z, roll, pitch, yaw, gripper], got {arr.shape}")
+        raise ValueError(
+            f"{what}: expected shape (7,) or (N, 7) as [x, y, z, roll, pitch, yaw, gripper], got {arr.shape}"
+        )
     single = arr.ndim == 1
     return arr.reshape(-1, POSE_DIM), single

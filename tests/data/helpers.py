@@ -7,11 +7,15 @@ import numpy as np
 from rosa.core import STATE_INSTRUCTION, Sample
 
 
-def make_samples(n: int, kind: str = "action", seed: int = 0, task: str = "pick_cube", size: int = 16) -> list[Sample]:
+def make_samples(
+    n: int, kind: str = "action", seed: int = 0, task: str = "pick_cube", size: int = 16
+) -> list[Sample]:
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
-        target = np.concatenate([rng.uniform(0.2, 0.6, 3), rng.uniform(-0.5, 0.5, 3), [float(rng.integers(0, 2))]])
+        target = np.concatenate(
+            [rng.uniform(0.2, 0.6, 3), rng.uniform(-0.5, 0.5, 3), [float(rng.integers(0, 2))]]
+        )
         out.append(
             Sample(
                 image=rng.integers(0, 256, size=(size, size, 3), dtype=np.uint8),

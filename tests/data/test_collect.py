@@ -48,7 +48,9 @@ def _same_table(a: Path, b: Path) -> None:
 
 
 def test_collect_demos_two_tasks(tmp_path) -> None:
-    cfg = DemoCollectionConfig(tasks=TASKS, episodes_per_task=1, seed=3, out=str(tmp_path / "demos"), image_size=SIZE)
+    cfg = DemoCollectionConfig(
+        tasks=TASKS, episodes_per_task=1, seed=3, out=str(tmp_path / "demos"), image_size=SIZE
+    )
     out = collect_demos(cfg, progress=False)
     ds, meta = load_dataset(out), read_meta(out)
     col = meta["collection"]
@@ -67,18 +69,26 @@ def test_collect_demos_two_tasks(tmp_path) -> None:
     t = target_array(ds)
     assert set(np.unique(t[:, 6]).tolist()) == {0.0, 1.0}  # both tasks close and open the gripper
     # Consecutive samples of an episode have different targets (no "stay where you are" samples).
-    assert all(np.abs(t[i] - t[i + 1]).max() > 1e-3 for i in range(len(t) - 1) if rows["episode"][i] == rows["episode"][i + 1])
+    assert all(
+        np.abs(t[i] - t[i + 1]).max() > 1e-3
+        for i in range(len(t) - 1)
+        if rows["episode"][i] == rows["episode"][i + 1]
+    )
     assert meta["camera"]["image_size"] == SIZE and np.asarray(meta["camera"]["matrix"]).shape == (3, 4)
     assert ds[0]["image"].size == (SIZE, SIZE)
     # After a gripper change the next observation is taken once the fingers have moved, not one control step
     # after the command (where it would look the same as the observation that asked for the change).
     steps, episodes = rows["step"], list(zip(rows["task"], rows["episode"], strict=True))
     changes = [  # sample i asks for the change; sample i + 1 is observed after it
-        i for i in range(1, len(t) - 1)
+        i
+        for i in range(1, len(t) - 1)
         if episodes[i - 1] == episodes[i] == episodes[i + 1] and (t[i, 6] >= 0.5) != (t[i - 1, 6] >= 0.5)
     ]
     assert changes and all(steps[i + 1] - steps[i] > 3 for i in changes)
-    assert all(np.abs(np.asarray(ds[i]["image"], float) - np.asarray(ds[i + 1]["image"], float)).mean() > 0.1 for i in changes)
+    assert all(
+        np.abs(np.asarray(ds[i]["image"], float) - np.asarray(ds[i + 1]["image"], float)).mean() > 0.1
+        for i in changes
+    )
 
 
 def test_settle_gripper_keyframes_moves_to_the_end_of_the_dwell() -> None:
@@ -95,7 +105,13 @@ def test_settle_gripper_keyframes_moves_to_the_end_of_the_dwell() -> None:
 
 def test_fold_gripper_keyframes_makes_the_move_and_the_grip_one_action() -> None:
     # Home (0), above the item (3), down at it (6), closed there (8), lifted (11), carried (14), released (16).
-    xyz = [(0, 0, 0.5)] * 2 + [(0.3, 0, 0.3)] * 3 + [(0.3, 0, 0.1)] * 4 + [(0.3, 0, 0.25)] * 3 + [(0.5, 0.2, 0.25)] * 5
+    xyz = (
+        [(0, 0, 0.5)] * 2
+        + [(0.3, 0, 0.3)] * 3
+        + [(0.3, 0, 0.1)] * 4
+        + [(0.3, 0, 0.25)] * 3
+        + [(0.5, 0.2, 0.25)] * 5
+    )
     g = [1] * 7 + [0] * 9 + [1]
     poses = np.zeros((len(xyz), 7))
     poses[:, :3], poses[:, 6] = xyz, g
@@ -127,7 +143,9 @@ def test_augmentation_frames_come_only_from_the_first_span_of_each_move() -> Non
         with pytest.raises(ValueError, match="augment_span"):
             sample_frames(keys, 15, bad)
     with pytest.raises(ValueError, match="augment_span"):
-        collect_demos(DemoCollectionConfig(tasks=TASKS, augment_every=5, augment_span=0.0, out="x"), progress=False)
+        collect_demos(
+            DemoCollectionConfig(tasks=TASKS, augment_every=5, augment_span=0.0, out="x"), progress=False
+        )
 
 
 def test_a_full_span_keeps_the_collection_key_of_earlier_datasets() -> None:
@@ -154,17 +172,35 @@ def test_collect_states_kill_resume_and_workers(tmp_path) -> None:
 
     out = tmp_path / "killed"
     cmd = [
-        sys.executable, "-c", "from rosa.cli import main; main()", "collect", "states", "--tasks", ",".join(TASKS),
-        "--num-scenes", "4", "--samples-per-scene", "3", "--seed", "5", "--out", str(out), "--image-size", str(SIZE),
+        sys.executable,
+        "-c",
+        "from rosa.cli import main; main()",
+        "collect",
+        "states",
+        "--tasks",
+        ",".join(TASKS),
+        "--num-scenes",
+        "4",
+        "--samples-per-scene",
+        "3",
+        "--seed",
+        "5",
+        "--out",
+        str(out),
+        "--image-size",
+        str(SIZE),
     ]
-    proc = subprocess.Popen([*cmd, "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [*cmd, "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
+    )
     shards = out / "shards"
     deadline = time.time() + 180
     while time.time() < deadline and proc.poll() is None and not list(shards.glob("unit-*/unit.json")):
         time.sleep(0.05)
     if proc.poll() is not None:
-        pytest.fail(f"collection exited (rc={proc.returncode}) before it could be killed: {proc.stderr.read()[-1500:]}")
+        pytest.fail(
+            f"collection exited (rc={proc.returncode}) before it could be killed: {proc.stderr.read()[-1500:]}"
+        )
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     proc.stderr.close()
@@ -197,7 +233,10 @@ def test_state_labels_lie_on_the_rendered_gripper(motion: str) -> None:
     checker = SafetyChecker(env, cfg.clearance, cfg.path_step, cfg.visible_margin)
     checker.sync()
     model, data = env.sim.model, env.sim.data
-    bid = {n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"panda0_{n}") for n in ("leftfinger", "rightfinger", "link7")}
+    bid = {
+        n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"panda0_{n}")
+        for n in ("leftfinger", "rightfinger", "link7")
+    }
     seg = mujoco.Renderer(model, 128, 128)
     seg.enable_segmentation_rendering()
     rng = np.random.default_rng(0)
@@ -207,7 +246,9 @@ def test_state_labels_lie_on_the_rendered_gripper(motion: str) -> None:
         for _ in range(6):
             sample, image = next_state_sample(env, checker, rng, cfg, stats, reset_seed=11)
             assert sample is not None
-            np.testing.assert_array_equal(image, env.render())  # the stored image shows the scene as it is now
+            np.testing.assert_array_equal(
+                image, env.render()
+            )  # the stored image shows the scene as it is now
             seg.update_scene(data, camera="front")
             ids = seg.render()
             is_geom = ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
@@ -216,7 +257,9 @@ def test_state_labels_lie_on_the_rendered_gripper(motion: str) -> None:
             if (left | right).sum() < 10:  # fingers hidden behind the arm in this view: nothing to compare
                 continue
             u, v = env.project(sample.target[:3])[0]
-            assert _on_gripper(u, v, left, right, hand), f"state projects to ({u:.1f}, {v:.1f}), off the rendered fingers"
+            assert _on_gripper(u, v, left, right, hand), (
+                f"state projects to ({u:.1f}, {v:.1f}), off the rendered fingers"
+            )
             # The same check rejects a label 15 cm to the side, so it can catch wrong labels.
             u2, v2 = env.project(sample.target[:3] + np.array([0.0, 0.15, 0.0]))[0]
             assert not _on_gripper(u2, v2, left, right, hand)
@@ -235,7 +278,9 @@ def test_bad_inputs(tmp_path) -> None:
     with pytest.raises(KeyError, match="unknown task"):
         collect_states(_states_cfg(tmp_path / "x", tasks=("no_such_task",)))
     with pytest.raises(ValueError, match="workspace box is empty along z"):
-        collect_states(_states_cfg(tmp_path / "x", workspace=WorkspaceConfig(low=(0.3, -0.2, 0.3), high=(0.6, 0.2, 0.2))))
+        collect_states(
+            _states_cfg(tmp_path / "x", workspace=WorkspaceConfig(low=(0.3, -0.2, 0.3), high=(0.6, 0.2, 0.2)))
+        )
     with pytest.raises(ValueError, match="on_push"):
         collect_states(_states_cfg(tmp_path / "x", on_push="ignore"))
     with pytest.raises(ValueError, match="scenes must be one of"):

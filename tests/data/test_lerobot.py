@@ -49,7 +49,7 @@ def _trajectory(offset: float) -> tuple[np.ndarray, np.ndarray]:
     segs.append(np.repeat(p2[None], 4, 0))
     pos = np.concatenate(segs)
     fingers = np.full(len(pos), 0.037)  # open (m between fingers)
-    fingers[3 + 7 + 2:] = 0.016  # closes while stopped at p1
+    fingers[3 + 7 + 2 :] = 0.016  # closes while stopped at p1
     return pos, fingers
 
 
@@ -73,7 +73,9 @@ def _write_dense_lerobot(root: Path) -> list[dict]:
             for pkt in stream.encode(frame):
                 container.mux(pkt)
             state = [*pos[f], *ee_rpy, 0.123, fingers[f]]  # an unrelated dim at 6, gripper at 7
-            rows.append(dict(index=g, episode_index=e, frame_index=f, timestamp=f / FPS, task_index=e, state=state))
+            rows.append(
+                dict(index=g, episode_index=e, frame_index=f, timestamp=f / FPS, task_index=e, state=state)
+            )
             g += 1
         episodes.append(
             {
@@ -151,7 +153,11 @@ def test_import_dense_recording_cuts_keyframes_like_sim_demos(tmp_path, fold):
         for k in keys:
             if k > 0 and grip[k] != grip[k - 1]:
                 f = k
-                while f + 1 < len(grip) and grip[f + 1] == grip[k] and np.linalg.norm(t["pos"][f + 1] - t["pos"][k]) < GRIPPER_DWELL_TOL:
+                while (
+                    f + 1 < len(grip)
+                    and grip[f + 1] == grip[k]
+                    and np.linalg.norm(t["pos"][f + 1] - t["pos"][k]) < GRIPPER_DWELL_TOL
+                ):
                     f += 1
                     allowed.add(f)
         # every sample: image of its observation frame, target = a later keyframe's pose in rosa's convention
@@ -203,12 +209,33 @@ def _rosa_samples() -> list[Sample]:
             img = np.zeros((H, W, 3), np.uint8)
             img[:, : W // 2] = 40 * e + 10 * step % 200
             img[:, W // 2 :] = 200 - step
-            out.append(Sample(img, "put the banana in the plate", rng.uniform(-1, 1, 7).astype(np.float32),
-                              "action", task="banana", variation=f"v{e}", episode=e, step=step, scene=f"s{e}"))
+            out.append(
+                Sample(
+                    img,
+                    "put the banana in the plate",
+                    rng.uniform(-1, 1, 7).astype(np.float32),
+                    "action",
+                    task="banana",
+                    variation=f"v{e}",
+                    episode=e,
+                    step=step,
+                    scene=f"s{e}",
+                )
+            )
     for step in range(3):
         img = np.full((H, W, 3), 90 + 30 * step, np.uint8)
-        out.append(Sample(img, STATE_INSTRUCTION, rng.uniform(-1, 1, 7).astype(np.float32), "state",
-                          task="banana", episode=0, step=step, scene="states"))
+        out.append(
+            Sample(
+                img,
+                STATE_INSTRUCTION,
+                rng.uniform(-1, 1, 7).astype(np.float32),
+                "state",
+                task="banana",
+                episode=0,
+                step=step,
+                scene="states",
+            )
+        )
     return out
 
 
@@ -218,8 +245,14 @@ def test_export_then_import_round_trip(tmp_path):
     lr = export_lerobot(tmp_path / "ours", tmp_path / "lr", ExportConfig(fps=5), progress=False)
     info = json.loads((lr / "meta/info.json").read_text())
     assert info["codebase_version"] == "v3.0" and info["total_frames"] == len(original)
-    assert info["total_episodes"] == 3 and (lr / "videos/observation.images.front/chunk-000/file-000.mp4").is_file()
-    assert set(pd.read_parquet(lr / "meta/tasks.parquet").index) == {STATE_INSTRUCTION, "put the banana in the plate"}
+    assert (
+        info["total_episodes"] == 3
+        and (lr / "videos/observation.images.front/chunk-000/file-000.mp4").is_file()
+    )
+    assert set(pd.read_parquet(lr / "meta/tasks.parquet").index) == {
+        STATE_INSTRUCTION,
+        "put the banana in the plate",
+    }
 
     back = import_lerobot(lr, tmp_path / "again", progress=False)
     ds = load_dataset(back)
@@ -234,7 +267,9 @@ def test_export_then_import_round_trip(tmp_path):
 
 def test_export_refuses_mixed_image_sizes(tmp_path):
     s = _rosa_samples()[:2]
-    s[1] = Sample(np.zeros((16, 16, 3), np.uint8), s[1].instruction, s[1].target, "action", episode=0, step=99)
+    s[1] = Sample(
+        np.zeros((16, 16, 3), np.uint8), s[1].instruction, s[1].target, "action", episode=0, step=99
+    )
     write_dataset(s, tmp_path / "ours")
     with pytest.raises(ValueError, match="one image size"):
         export_lerobot(tmp_path / "ours", tmp_path / "lr", progress=False)
@@ -248,18 +283,48 @@ def test_cli_import_and_export(tmp_path):
 
     runner = CliRunner()
     _write_dense_lerobot(tmp_path / "lr")
-    r = runner.invoke(app, ["data", "import-lerobot", str(tmp_path / "lr"), "--out", str(tmp_path / "ds"),
-                            "--pose-indices", "0,1,2,3,4,5,7", "--orientation", "ee", "--gripper-threshold", "0.026"])
+    r = runner.invoke(
+        app,
+        [
+            "data",
+            "import-lerobot",
+            str(tmp_path / "lr"),
+            "--out",
+            str(tmp_path / "ds"),
+            "--pose-indices",
+            "0,1,2,3,4,5,7",
+            "--orientation",
+            "ee",
+            "--gripper-threshold",
+            "0.026",
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "{'action': 4}" in r.output  # 2 per episode: to the grasp and close, then the lift
     r = runner.invoke(app, ["data", "export-lerobot", str(tmp_path / "ds"), "--out", str(tmp_path / "back")])
     assert r.exit_code == 0, r.output
     assert "4 frames in 2 episodes" in r.output
-    r = runner.invoke(app, ["data", "import-lerobot", str(tmp_path / "lr"), "--out", str(tmp_path / "unfolded"),
-                            "--pose-indices", "0,1,2,3,4,5,7", "--orientation", "ee", "--gripper-threshold", "0.026",
-                            "--no-fold-gripper"])
+    r = runner.invoke(
+        app,
+        [
+            "data",
+            "import-lerobot",
+            str(tmp_path / "lr"),
+            "--out",
+            str(tmp_path / "unfolded"),
+            "--pose-indices",
+            "0,1,2,3,4,5,7",
+            "--orientation",
+            "ee",
+            "--gripper-threshold",
+            "0.026",
+            "--no-fold-gripper",
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "{'action': 6}" in r.output
-    r = runner.invoke(app, ["data", "import-lerobot", str(tmp_path / "lr"), "--out", str(tmp_path / "x"),
-                            "--camera", "wrist"])
+    r = runner.invoke(
+        app,
+        ["data", "import-lerobot", str(tmp_path / "lr"), "--out", str(tmp_path / "x"), "--camera", "wrist"],
+    )
     assert r.exit_code == 2 and "camera 'wrist'" in r.output

@@ -84,12 +84,38 @@ def test_show_and_mix_cli(two_datasets, tmp_path) -> None:
     assert "pick_cube" in result.output and "Bounds" in result.output
     sheet = Image.open(tmp_path / "sheet.png")
     assert sheet.size[0] == 4 * 256
-    result = runner.invoke(app, ["data", "mix", "--actions", str(a), "--states", str(s), "--ratio", "0.25",
-                                 "--out", str(tmp_path / "m")])
+    result = runner.invoke(
+        app,
+        [
+            "data",
+            "mix",
+            "--actions",
+            str(a),
+            "--states",
+            str(s),
+            "--ratio",
+            "0.25",
+            "--out",
+            str(tmp_path / "m"),
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert "20 action + 5 state" in result.output
-    result = runner.invoke(app, ["data", "mix", "--actions", str(a), "--states", str(s), "--ratio", "2",
-                                 "--out", str(tmp_path / "m3")])
+    result = runner.invoke(
+        app,
+        [
+            "data",
+            "mix",
+            "--actions",
+            str(a),
+            "--states",
+            str(s),
+            "--ratio",
+            "2",
+            "--out",
+            str(tmp_path / "m3"),
+        ],
+    )
     assert result.exit_code == 2 and "ratio must be" in result.output
     result = runner.invoke(app, ["data", "show", str(tmp_path / "missing")])
     assert result.exit_code == 2 and "not a rosa dataset" in result.output

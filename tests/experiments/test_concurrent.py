@@ -17,8 +17,17 @@ from rosa.experiments.demo import DemoConfig, run_demo
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, Workspace
 
 TINY = dict(
-    tasks=("pick_place",), demos_per_task=2, epochs=1, state_scenes=2, pretrain_scenes=4, pretrain_epochs=1,
-    pretrain_tower_steps=20, eval_episodes=2, eval_repeats=1, workers=2, progress=False,
+    tasks=("pick_place",),
+    demos_per_task=2,
+    epochs=1,
+    state_scenes=2,
+    pretrain_scenes=4,
+    pretrain_epochs=1,
+    pretrain_tower_steps=20,
+    eval_episodes=2,
+    eval_repeats=1,
+    workers=2,
+    progress=False,
 )
 
 
@@ -79,7 +88,11 @@ def test_concurrent_arms_give_what_one_stage_after_another_gives(tmp_path, monke
 
 def test_a_failing_stage_is_named_with_its_log(tmp_path):
     ws = Workspace(tmp_path / "work", workers=2, progress=False)
-    arm = ArmSpec("baseline", DemoSpec(("pick_place",), 1), init=str(tmp_path / "no_such_checkpoint"), epochs=1)
-    with pytest.raises(StageFailed, match=r"stage 'train baseline' failed .* its log is .*train_baseline\.log"):
+    arm = ArmSpec(
+        "baseline", DemoSpec(("pick_place",), 1), init=str(tmp_path / "no_such_checkpoint"), epochs=1
+    )
+    with pytest.raises(
+        StageFailed, match=r"stage 'train baseline' failed .* its log is .*train_baseline\.log"
+    ):
         train_and_evaluate(ws, (arm,), PretrainSpec(), EvalSpec(("pick_place",), episodes=1, repeats=1))
     assert "no_such_checkpoint" in (tmp_path / "work" / "logs" / "train_baseline.log").read_text()

@@ -12,10 +12,27 @@ from rosa.cli import app
 from rosa.experiments.demo import MIN_SAMPLES_PER_SCENE, DemoConfig, reproduce_command, samples_per_scene_for
 
 TINY = [
-    "--tasks", "pick_place", "--demos-per-task", "2", "--epochs", "1", "--state-scenes", "2",
-    "--pretrain-scenes", "4", "--pretrain-epochs", "1", "--pretrain-tower-steps", "20",
-    "--eval-episodes", "1",
-    "--eval-repeats", "1", "--workers", "1", "--no-progress",
+    "--tasks",
+    "pick_place",
+    "--demos-per-task",
+    "2",
+    "--epochs",
+    "1",
+    "--state-scenes",
+    "2",
+    "--pretrain-scenes",
+    "4",
+    "--pretrain-epochs",
+    "1",
+    "--pretrain-tower-steps",
+    "20",
+    "--eval-episodes",
+    "1",
+    "--eval-repeats",
+    "1",
+    "--workers",
+    "1",
+    "--no-progress",
 ]
 
 
@@ -24,11 +41,24 @@ def test_tiny_demo_writes_complete_report_and_reuses_stages(tmp_path):
     r = CliRunner().invoke(app, ["demo", "--out", str(out), *TINY])
     assert r.exit_code == 0, r.output
     md = (out / "report.md").read_text()
-    for needle in ("| baseline |", "| ROSA |", "success.png", "curves_baseline.png", "rollouts/rosa_pick_place.gif",
-                   "action pos err (cm)", f"soft bin targets (a Gaussian of {DemoConfig.bin_sigma:g} bins",
-                   f"noise of {DemoConfig.token_noise:g} bins"):
+    for needle in (
+        "| baseline |",
+        "| ROSA |",
+        "success.png",
+        "curves_baseline.png",
+        "rollouts/rosa_pick_place.gif",
+        "action pos err (cm)",
+        f"soft bin targets (a Gaussian of {DemoConfig.bin_sigma:g} bins",
+        f"noise of {DemoConfig.token_noise:g} bins",
+    ):
         assert needle in md
-    for f in ("report.html", "success.png", "curves_rosa.png", "rollouts/baseline_pick_place.gif", "demo.json"):
+    for f in (
+        "report.html",
+        "success.png",
+        "curves_rosa.png",
+        "rollouts/baseline_pick_place.gif",
+        "demo.json",
+    ):
         assert (out / f).stat().st_size > 0
     record = json.loads((out / "demo.json").read_text())
     assert set(record["results"]) == {"baseline", "rosa"}
@@ -38,11 +68,18 @@ def test_tiny_demo_writes_complete_report_and_reuses_stages(tmp_path):
     assert "--samples-per-scene" not in md.split("## Reproduce")[-1]
     assert 0.0 <= record["results"]["rosa"]["average"]["success_rate_mean"] <= 100.0
     # Both arms are trained from the same pretrained VLM with the same seed; only ROSA sees states.
-    cfgs = {k: json.loads((Path(v) / "train_config.json").read_text())["config"] for k, v in record["runs"].items()}
-    assert cfgs["baseline"]["init"] == cfgs["rosa"]["init"] and cfgs["baseline"]["seed"] == cfgs["rosa"]["seed"]
+    cfgs = {
+        k: json.loads((Path(v) / "train_config.json").read_text())["config"]
+        for k, v in record["runs"].items()
+    }
+    assert (
+        cfgs["baseline"]["init"] == cfgs["rosa"]["init"] and cfgs["baseline"]["seed"] == cfgs["rosa"]["seed"]
+    )
     assert cfgs["baseline"]["states"] == [] and cfgs["rosa"]["states"] and cfgs["rosa"]["ratio"] == 0.25
     # A second run reuses every finished stage: no checkpoint or evaluation record is rewritten.
-    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.name in ("model.safetensors", "episodes.jsonl")}
+    stamps = {
+        p: p.stat().st_mtime_ns for p in out.rglob("*") if p.name in ("model.safetensors", "episodes.jsonl")
+    }
     assert len(stamps) >= 5  # pretrain + 2 runs (final and epoch checkpoints) + 2 evaluations
     r2 = CliRunner().invoke(app, ["demo", "--out", str(out), *TINY])
     assert r2.exit_code == 0, r2.output
@@ -58,7 +95,9 @@ def test_reproduce_command_names_every_changed_option():
     tower = reproduce_command(DemoConfig(out="o", freeze_vision=not DemoConfig.freeze_vision))
     assert ("--freeze-vision" if not DemoConfig.freeze_vision else "--train-vision") in tower.split()
     sequential = reproduce_command(DemoConfig(out="o", concurrent_arms=not DemoConfig.concurrent_arms))
-    assert ("--concurrent-arms" if not DemoConfig.concurrent_arms else "--sequential-arms") in sequential.split()
+    assert (
+        "--concurrent-arms" if not DemoConfig.concurrent_arms else "--sequential-arms"
+    ) in sequential.split()
     folded = reproduce_command(DemoConfig(out="o", fold_gripper=not DemoConfig.fold_gripper))
     assert ("--fold-gripper" if not DemoConfig.fold_gripper else "--no-fold-gripper") in folded.split()
     assert "True" not in folded and "False" not in folded  # boolean options are flags, not values
@@ -77,7 +116,9 @@ def test_report_names_what_the_arms_started_from():
 def test_bad_demo_config_is_a_clear_error(tmp_path):
     r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "x"), "--ratio", "0"])
     assert r.exit_code == 2 and "ratio" in r.output
-    r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "x"), "--augment-every", "20", "--augment-span", "1.5"])
+    r = CliRunner().invoke(
+        app, ["demo", "--out", str(tmp_path / "x"), "--augment-every", "20", "--augment-span", "1.5"]
+    )
     assert r.exit_code == 2 and "augment_span" in r.output
 
 

@@ -25,7 +25,9 @@ def _episode(episode: int, augment_every: int, offset: float) -> list[Sample]:
 def _dataset(tmp_path, name: str, augment_every: int):
     samples = [s for e in range(3) for s in _episode(e, augment_every, 0.01 * e)]
     # a state sample in the middle must not count either
-    samples.insert(2, Sample(np.zeros((8, 8, 3), np.uint8), STATE_INSTRUCTION, np.zeros(7, np.float32), "state"))
+    samples.insert(
+        2, Sample(np.zeros((8, 8, 3), np.uint8), STATE_INSTRUCTION, np.zeros(7, np.float32), "state")
+    )
     return write_dataset(samples[::-1], tmp_path / name)  # rows out of step order: the index must sort them
 
 
@@ -37,7 +39,9 @@ def test_keyframe_rows_skip_augmentation_frames_and_states(tmp_path):
         rows, idx = keyframe_rows(ds)
         assert len(rows) == 9 and sorted(idx.tolist()) == [0, 0, 0, 1, 1, 1, 2, 2, 2]
         steps = np.asarray(ds["step"])[rows]
-        assert set(steps.tolist()) == set(KEYFRAMES[:-1])  # the observation of each keyframe sample is a keyframe
+        assert set(steps.tolist()) == set(
+            KEYFRAMES[:-1]
+        )  # the observation of each keyframe sample is a keyframe
         assert np.array_equal(steps, np.asarray(KEYFRAMES)[idx])
         assert all(ds["kind"][i] == "action" for i in rows)
 

@@ -35,11 +35,14 @@ def test_an_unchanged_outcome_does_not_rewrite_the_file(tmp_path):
     assert '"about"  ' not in path.read_text() and RunRecords(path).get("r", "steps") == 4
 
 
-@pytest.mark.parametrize("text, message", [
-    ("{not json", "not valid JSON"),
-    ('{"runs": [1, 2]}', "must be an object with a 'runs' object"),
-    ('{"runs": {"r": 3}}', "must be an object with a 'runs' object"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("{not json", "not valid JSON"),
+        ('{"runs": [1, 2]}', "must be an object with a 'runs' object"),
+        ('{"runs": {"r": 3}}', "must be an object with a 'runs' object"),
+    ],
+)
 def test_a_broken_records_file_is_refused_with_its_path(tmp_path, text, message):
     path = tmp_path / "run-records.json"
     path.write_text(text)

@@ -24,8 +24,10 @@ def test_run_names_do_not_depend_on_the_results_location(tmp_path, monkeypatch):
     names = []
     for where in ("a/results", "b/elsewhere/results"):
         ws = Workspace(tmp_path / where, workers=1, progress=False)
-        for arm in (ArmSpec("baseline", demos, None, 0.0, epochs=1, seed=0),
-                    ArmSpec("rosa", demos, st, 0.25, epochs=1, seed=0)):
+        for arm in (
+            ArmSpec("baseline", demos, None, 0.0, epochs=1, seed=0),
+            ArmSpec("rosa", demos, st, 0.25, epochs=1, seed=0),
+        ):
             run = ws.run_dir(arm)
             assert run.parent == ws.root / "runs"
             names.append(run.name)
@@ -84,9 +86,20 @@ def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkey
     vlm = pkg / "model" / "bundled" / "xs" / "final"
     vlm.mkdir(parents=True)
     monkeypatch.setattr(rosa, "__file__", str(pkg / "__init__.py"))
-    recipe = {"preset": "xs", "scenes": 1000, "epochs": 8, "max_steps": 0, "lr": 0.0003, "batch_size": 32,
-              "seed": 300000000, "val_fraction": 0.05, "tower_steps": 1500, "tower_lr": 0.001,
-              "tower_batch_size": 32, "arm_fraction": 0.5}
+    recipe = {
+        "preset": "xs",
+        "scenes": 1000,
+        "epochs": 8,
+        "max_steps": 0,
+        "lr": 0.0003,
+        "batch_size": 32,
+        "seed": 300000000,
+        "val_fraction": 0.05,
+        "tower_steps": 1500,
+        "tower_lr": 0.001,
+        "tower_batch_size": 32,
+        "arm_fraction": 0.5,
+    }
     (vlm.parent / "recipe.json").write_text(json.dumps({"recipe": recipe}))
     common = dict(demos=demos, preset="xs", init=str(vlm), epochs=15, seed=0, freeze_vision=True)
     ws = Workspace(tmp_path / "work", workers=1, progress=False)

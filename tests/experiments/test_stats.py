@@ -38,6 +38,8 @@ def test_fisher_rejects_impossible_counts(args: tuple) -> None:
 
 
 def test_successes_counts_every_task_and_repeat() -> None:
-    evaluation = {"tasks": {"pick_place": {"episodes": 50}, "open_drawer": {"episodes": 50}},
-                  "failure_reasons": {"max_steps": 90, "ik_failure": 7}}
+    evaluation = {
+        "tasks": {"pick_place": {"episodes": 50}, "open_drawer": {"episodes": 50}},
+        "failure_reasons": {"max_steps": 90, "ik_failure": 7},
+    }
     assert successes(evaluation) == (3, 100)

@@ -17,8 +17,10 @@ from rosa.experiments.tables import EXPERIMENTS, PAPER, get_scale
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     root = tmp_path_factory.mktemp("results")
-    r = CliRunner().invoke(app, ["experiment", "all", "--scale", "tiny", "--results", str(root), "--workers", "1",
-                                 "--no-progress"])
+    r = CliRunner().invoke(
+        app,
+        ["experiment", "all", "--scale", "tiny", "--results", str(root), "--workers", "1", "--no-progress"],
+    )
     assert r.exit_code == 0, r.output
     (root / "cli-output.txt").write_text(r.output)
     return root
@@ -60,11 +62,15 @@ def test_data_scale_reports_every_rung_with_prior_and_plot(results):
         sc = get_scale("tiny")
         base = rung["baseline"]
         assert base["episodes"] == len(sc.seeds) * len(sc.tasks) * sc.eval_episodes * sc.eval_repeats
-        assert base["successes"] == pytest.approx(sum(base["per_seed"]) / 100 * base["episodes"] / len(sc.seeds))
+        assert base["successes"] == pytest.approx(
+            sum(base["per_seed"]) / 100 * base["episodes"] / len(sc.seeds)
+        )
     assert (results / "data-scale-tiny" / "sr_vs_demos.png").stat().st_size > 0
     assert data["complete"] is True
     # Random-init rows only at the scale's chosen rungs; other rungs show "-" in the table.
-    with_rand = [r["demos_per_task"] for r in data["rungs"] if "baseline_random_init" in r and "rosa_random_init" in r]
+    with_rand = [
+        r["demos_per_task"] for r in data["rungs"] if "baseline_random_init" in r and "rosa_random_init" in r
+    ]
     assert with_rand == list(get_scale("tiny").random_init_rungs) != list(ladder)
     md = (results / "data-scale-tiny" / "table.md").read_text()
     assert "| - |" in md
@@ -88,7 +94,17 @@ def test_data_scale_rungs_extend_an_earlier_study_and_drop_stale_rungs(results):
     out = results / "data-scale-tiny"
     saved = {f: f.read_bytes() for f in out.iterdir() if f.is_file()}
     first = json.loads(saved[out / "results.json"])
-    args = ["experiment", "data-scale", "--scale", "tiny", "--results", str(results), "--workers", "1", "--no-progress"]
+    args = [
+        "experiment",
+        "data-scale",
+        "--scale",
+        "tiny",
+        "--results",
+        str(results),
+        "--workers",
+        "1",
+        "--no-progress",
+    ]
     try:
         r = CliRunner().invoke(app, [*args, "--rungs", "4"])
         assert r.exit_code == 0, r.output
@@ -137,18 +153,37 @@ def test_a_study_continues_from_its_run_records_without_the_workspace(results, t
     def refuse(*args, **kwargs):
         raise AssertionError("recomputed a recorded outcome")
 
-    for mod, fn in ((rosa.train, "train"), (rosa.evaluate, "evaluate"), (rosa.experiments.offline, "policy_error"),
-                    (rosa.model.pretrain, "pretrain")):
+    for mod, fn in (
+        (rosa.train, "train"),
+        (rosa.evaluate, "evaluate"),
+        (rosa.experiments.offline, "policy_error"),
+        (rosa.model.pretrain, "pretrain"),
+    ):
         monkeypatch.setattr(mod, fn, refuse)
-    r = CliRunner().invoke(app, ["experiment", "data-scale", "--scale", "tiny", "--results", str(fresh),
-                                 "--workers", "1", "--no-progress"])
+    r = CliRunner().invoke(
+        app,
+        [
+            "experiment",
+            "data-scale",
+            "--scale",
+            "tiny",
+            "--results",
+            str(fresh),
+            "--workers",
+            "1",
+            "--no-progress",
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "(recorded)" in r.output and "(training)" not in r.output and "(cached)" not in r.output
     assert not (fresh / "work-tiny" / "runs").exists()
 
     def measured(rung):
-        arms = {k: {f: v for f, v in a.items() if f != "runs"} | {"runs": [Path(x).name for x in a["runs"]]}
-                for k, a in rung.items() if isinstance(a, dict) and "runs" in a}
+        arms = {
+            k: {f: v for f, v in a.items() if f != "runs"} | {"runs": [Path(x).name for x in a["runs"]]}
+            for k, a in rung.items()
+            if isinstance(a, dict) and "runs" in a
+        }
         return arms, rung["offline_error"], rung["prior_error"]
 
     then = json.loads((results / "data-scale-tiny" / "results.json").read_text())["rungs"]
@@ -172,7 +207,11 @@ def test_compute_matched_rosa_takes_the_baselines_steps(results):
     def config(run):
         return json.loads((run / "train_config.json").read_text())["config"]
 
-    baselines = {(tuple(config(r)["data"]), config(r)["seed"]): r for r in runs.glob("baseline-*") if config(r)["init"] is not None}
+    baselines = {
+        (tuple(config(r)["data"]), config(r)["seed"]): r
+        for r in runs.glob("baseline-*")
+        if config(r)["init"] is not None
+    }
     matched = sorted(runs.glob("rosa-matched-*"))
     assert len(matched) == len(get_scale("tiny").ladder)
     for m in matched:
@@ -183,7 +222,13 @@ def test_compute_matched_rosa_takes_the_baselines_steps(results):
 
 def test_probe_compares_four_models(results):
     data = json.loads((results / "probe-tiny" / "results.json").read_text())
-    assert set(data["probe"]) == {"predict-the-mean prior", "untrained", "VLM (pretrained)", "baseline", "ROSA"}
+    assert set(data["probe"]) == {
+        "predict-the-mean prior",
+        "untrained",
+        "VLM (pretrained)",
+        "baseline",
+        "ROSA",
+    }
     for r in data["probe"].values():
         assert 0.0 <= r["acc"][0] <= 1.0 and r["mse"][0] >= 0.0
 
@@ -245,28 +290,39 @@ def test_redraw_rewrites_tables_and_plots_from_results_alone(results, tmp_path, 
     def refuse(*args, **kwargs):
         raise AssertionError("redraw trained or evaluated something")
 
-    for mod, fn in ((rosa.train, "train"), (rosa.evaluate, "evaluate"), (rosa.experiments.offline, "policy_error"),
-                    (rosa.model.pretrain, "pretrain")):
+    for mod, fn in (
+        (rosa.train, "train"),
+        (rosa.evaluate, "evaluate"),
+        (rosa.experiments.offline, "policy_error"),
+        (rosa.model.pretrain, "pretrain"),
+    ):
         monkeypatch.setattr(mod, fn, refuse)
     for name in EXPERIMENTS:  # only results.json travels: no workspace, no tables, no plots
         (tmp_path / f"{name}-tiny").mkdir()
         shutil.copy(results / f"{name}-tiny" / "results.json", tmp_path / f"{name}-tiny")
     for name in EXPERIMENTS:
-        r = CliRunner().invoke(app, ["experiment", name, "--scale", "tiny", "--results", str(tmp_path), "--redraw"])
+        r = CliRunner().invoke(
+            app, ["experiment", name, "--scale", "tiny", "--results", str(tmp_path), "--redraw"]
+        )
         assert r.exit_code == 0, r.output
         new, old = tmp_path / f"{name}-tiny", results / f"{name}-tiny"
         assert (new / "table.md").read_text() == (old / "table.md").read_text()
         assert (new / "results.json").read_bytes() == (old / "results.json").read_bytes()  # left as measured
         assert sorted(p.name for p in new.glob("*.png")) == sorted(p.name for p in old.glob("*.png"))
 
-    missing = CliRunner().invoke(app, ["experiment", "ratio", "--scale", "tiny", "--results", str(tmp_path / "none"),
-                                       "--redraw"])
+    missing = CliRunner().invoke(
+        app, ["experiment", "ratio", "--scale", "tiny", "--results", str(tmp_path / "none"), "--redraw"]
+    )
     assert missing.exit_code == 2 and "ratio-tiny/results.json does not exist" in missing.output
     shutil.copy(tmp_path / "probe-tiny" / "results.json", tmp_path / "ratio-tiny" / "results.json")
-    wrong = CliRunner().invoke(app, ["experiment", "ratio", "--scale", "tiny", "--results", str(tmp_path), "--redraw"])
+    wrong = CliRunner().invoke(
+        app, ["experiment", "ratio", "--scale", "tiny", "--results", str(tmp_path), "--redraw"]
+    )
     assert wrong.exit_code == 2 and "is not a results.json of the 'ratio' experiment" in wrong.output
     (tmp_path / "ratio-tiny" / "results.json").write_text(json.dumps({"experiment": "ratio", "scale": {}}))
-    short = CliRunner().invoke(app, ["experiment", "ratio", "--scale", "tiny", "--results", str(tmp_path), "--redraw"])
+    short = CliRunner().invoke(
+        app, ["experiment", "ratio", "--scale", "tiny", "--results", str(tmp_path), "--redraw"]
+    )
     assert short.exit_code == 2 and "lacks what the ratio table needs" in short.output
 
 

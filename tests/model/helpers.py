@@ -35,12 +35,14 @@ def rows(n: int = 4, size: int = 96, seed: int = 0) -> list[dict]:
     out = []
     for i in range(n):
         instruction = STATE_INSTRUCTION if i % 4 == 3 else INSTRUCTIONS[i % len(INSTRUCTIONS)]
-        out.append({
-            "image": rng.integers(0, 256, (size, size, 3), dtype=np.uint8),
-            "instruction": instruction,
-            "target": t[i],
-            "kind": "state" if i % 4 == 3 else "action",
-        })
+        out.append(
+            {
+                "image": rng.integers(0, 256, (size, size, 3), dtype=np.uint8),
+                "instruction": instruction,
+                "target": t[i],
+                "kind": "state" if i % 4 == 3 else "action",
+            }
+        )
     return out
 
 
@@ -62,16 +64,32 @@ def save_tiny_qwen2(directory: Path, with_pad: bool = True) -> Path:
     tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
     tok.decoder = decoders.ByteLevel()
     specials = ["<|endoftext|>", "<|im_end|>"]
-    trainer = trainers.BpeTrainer(vocab_size=400, special_tokens=specials,
-                                  initial_alphabet=pre_tokenizers.ByteLevel.alphabet(), show_progress=False)
-    tok.train_from_iterator(["the quick brown fox jumps over the lazy dog", *INSTRUCTIONS] * 3, trainer=trainer)
-    fast = PreTrainedTokenizerFast(tokenizer_object=tok, eos_token="<|im_end|>",
-                                   pad_token="<|endoftext|>" if with_pad else None)
+    trainer = trainers.BpeTrainer(
+        vocab_size=400,
+        special_tokens=specials,
+        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
+        show_progress=False,
+    )
+    tok.train_from_iterator(
+        ["the quick brown fox jumps over the lazy dog", *INSTRUCTIONS] * 3, trainer=trainer
+    )
+    fast = PreTrainedTokenizerFast(
+        tokenizer_object=tok, eos_token="<|im_end|>", pad_token="<|endoftext|>" if with_pad else None
+    )
     torch.manual_seed(0)
     # Like Qwen2.5, the embedding matrix is padded beyond the tokenizer (to a multiple of 64).
     vocab = (len(fast) + 63) // 64 * 64
-    lm = Qwen2ForCausalLM(Qwen2Config(vocab_size=vocab, hidden_size=64, intermediate_size=128, num_hidden_layers=2,
-                                      num_attention_heads=4, num_key_value_heads=2, tie_word_embeddings=False))
+    lm = Qwen2ForCausalLM(
+        Qwen2Config(
+            vocab_size=vocab,
+            hidden_size=64,
+            intermediate_size=128,
+            num_hidden_layers=2,
+            num_attention_heads=4,
+            num_key_value_heads=2,
+            tie_word_embeddings=False,
+        )
+    )
     lm.save_pretrained(directory)
     fast.save_pretrained(directory)
     return directory
@@ -84,14 +102,26 @@ def save_tiny_clip(directory: Path, image_size: int = 64, full: bool = False) ->
     from transformers import CLIPConfig, CLIPModel, CLIPVisionConfig, CLIPVisionModel
 
     torch.manual_seed(1)
-    vc = dict(image_size=image_size, patch_size=16, hidden_size=32, intermediate_size=64, num_hidden_layers=2,
-              num_attention_heads=2)
+    vc = dict(
+        image_size=image_size,
+        patch_size=16,
+        hidden_size=32,
+        intermediate_size=64,
+        num_hidden_layers=2,
+        num_attention_heads=2,
+    )
     if full:
-        CLIPModel(CLIPConfig(vision_config=vc, text_config=dict(hidden_size=32, intermediate_size=64,
-                                                                 num_hidden_layers=1, num_attention_heads=2))
-                  ).save_pretrained(directory)
+        CLIPModel(
+            CLIPConfig(
+                vision_config=vc,
+                text_config=dict(
+                    hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2
+                ),
+            )
+        ).save_pretrained(directory)
     else:
         CLIPVisionModel(CLIPVisionConfig(**vc)).save_pretrained(directory)
-    (directory / "preprocessor_config.json").write_text(json.dumps(
-        {"image_mean": [0.1, 0.2, 0.3], "image_std": [0.4, 0.5, 0.6], "crop_size": image_size}))
+    (directory / "preprocessor_config.json").write_text(
+        json.dumps({"image_mean": [0.1, 0.2, 0.3], "image_std": [0.4, 0.5, 0.6], "crop_size": image_size})
+    )
     return directory

@@ -13,8 +13,14 @@ def test_checkpoint_reloads_with_plain_transformers_and_gives_the_same_logits(na
     model, processor = build_vla(get_preset(name), bounds(), INSTRUCTIONS)
     model.eval()
     save_vla(model, processor, tmp_path / "ckpt", extra={"train_config.json": {"lr": 1e-3}})
-    for f in ("model.safetensors", "config.json", "tokenizer.json", "bounds.json", "rosa_processor.json",
-              "train_config.json"):
+    for f in (
+        "model.safetensors",
+        "config.json",
+        "tokenizer.json",
+        "bounds.json",
+        "rosa_processor.json",
+        "train_config.json",
+    ):
         assert (tmp_path / "ckpt" / f).is_file(), f
     batch = processor(rows(3))
     plain = LlavaForConditionalGeneration.from_pretrained(tmp_path / "ckpt").eval()

@@ -19,7 +19,7 @@ def _square_rows() -> list[dict]:
     rows = []
     for r, c in _PLACES:
         img = np.clip(rng.normal(128, 30, (96, 96, 3)), 0, 255).astype(np.uint8)
-        img[r:r + 6, c:c + 6] = (220, 30, 30)
+        img[r : r + 6, c : c + 6] = (220, 30, 30)
         t = np.zeros(7, np.float32)
         t[0] = 0.4 + ((c + 3) / 96 - 0.5) * 0.4  # x from the column, y from the row: 0.4 m across the image
         t[1] = ((r + 3) / 96 - 0.5) * 0.4
@@ -58,7 +58,9 @@ def test_imagebc_localises_four_squares():
         opt.step()
     model.eval()
     with torch.no_grad():
-        pred = proc.denormalise(model(**{k: v for k, v in batch.items() if k != "targets"}).prediction.numpy())
+        pred = proc.denormalise(
+            model(**{k: v for k, v in batch.items() if k != "targets"}).prediction.numpy()
+        )
     t = np.stack([r["target"] for r in rows])
     err = np.linalg.norm(pred[:, :2] - t[:, :2], axis=1)
     prior = np.linalg.norm(t[:, :2] - t[:, :2].mean(0), axis=1)

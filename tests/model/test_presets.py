@@ -28,7 +28,11 @@ def test_xs_uses_the_keypoint_tower_with_its_last_layer():
     assert model.config.vision_config.model_type == "rosa_keypoint_vision"
     assert model.config.vision_feature_layer == -1
     assert model.config.vision_feature_select_strategy == "full"
-    assert processor.num_image_tokens == model.config.vision_config.num_keypoints == model.config.image_seq_length
+    assert (
+        processor.num_image_tokens
+        == model.config.vision_config.num_keypoints
+        == model.config.image_seq_length
+    )
 
 
 def test_paper_preset_is_config_only():

@@ -43,7 +43,10 @@ def test_scenes_without_free_objects_ask_about_what_a_policy_must_see_in_the_ins
         for colour in ("red", "green", "blue", "yellow"):
             assert env.task.object_word(f"target_{colour}") == f"{colour} target"
             uv = env.project(np.asarray(env.sim.body_pos(f"target_{colour}"), dtype=np.float64)[None])[0]
-            assert where[where_question(f"{colour} target")] == f"<act_{int(uv[0] / 96 * 256)}><act_{int(uv[1] / 96 * 256)}>"
+            assert (
+                where[where_question(f"{colour} target")]
+                == f"<act_{int(uv[0] / 96 * 256)}><act_{int(uv[1] / 96 * 256)}>"
+            )
     finally:
         env.close()
     assert where_question("block") in where and not any("_" in q for q in where)
@@ -54,7 +57,9 @@ def test_scenes_without_free_objects_ask_about_what_a_policy_must_see_in_the_ins
 def test_the_task_list_is_part_of_the_recipe_and_old_recipes_keep_their_key():
     from rosa.model.pretrain import EVERY_TASK, VQA_TASKS, recipe_of
 
-    assert set(EVERY_TASK) >= {"pick_place", "slide_block", "open_drawer"} and set(VQA_TASKS) < set(EVERY_TASK)
+    assert set(EVERY_TASK) >= {"pick_place", "slide_block", "open_drawer"} and set(VQA_TASKS) < set(
+        EVERY_TASK
+    )
     default = recipe_of(PretrainConfig(out="x"))
     assert "tasks" not in default  # the bundled VLM's recipe, from before the field
     every = recipe_of(PretrainConfig(out="x", tasks=EVERY_TASK))
@@ -88,7 +93,9 @@ def test_near_object_poses_put_the_gripper_just_above_a_scene_object_and_keep_ol
             anywhere = scene_questions("pick_place", seed, 96, pose_arm=True)
             near = scene_questions("pick_place", seed, 96, pose_arm=True, near=True)
             again = scene_questions("pick_place", seed, 96, pose_arm=True, near=True)
-            assert [(q["question"], q["answer"]) for q in near] == [(q["question"], q["answer"]) for q in again]
+            assert [(q["question"], q["answer"]) for q in near] == [
+                (q["question"], q["answer"]) for q in again
+            ]
             assert np.array_equal(near[0]["image"], again[0]["image"])
             assert near[0]["scene"].endswith("/arm-near") and anywhere[0]["scene"].endswith("/arm")
             # the same questions: only the arm's pose differs
@@ -132,7 +139,9 @@ def test_posed_arm_scenes_ask_where_the_gripper_is_in_the_image():
     finally:
         env.close()
     home = f"<act_{int(home_uv[0] / 96 * 256)}><act_{int(home_uv[1] / 96 * 256)}>"
-    other = [q for q in scene_questions("pick_place", 8, 96, pose_arm=True) if q["question"] == grip[0]["question"]]
+    other = [
+        q for q in scene_questions("pick_place", 8, 96, pose_arm=True) if q["question"] == grip[0]["question"]
+    ]
     assert grip[0]["answer"] != home and other and other[0]["answer"] != grip[0]["answer"]
     assert all("state" not in q["question"] for q in a)
     # The same objects are asked about as at home: only the arm differs.
@@ -150,8 +159,16 @@ def test_pretrain_then_fine_tune_from_it(tmp_path):
 
     out = tmp_path / "pre"
     # A few phase-1 tower steps keep both phases in the path (phase 1 itself is tested below).
-    cfg = PretrainConfig(out=str(out), scenes=4, max_steps=3, batch_size=8, val_fraction=0.25, tower_steps=5,
-                         tower_batch_size=8, progress=False)
+    cfg = PretrainConfig(
+        out=str(out),
+        scenes=4,
+        max_steps=3,
+        batch_size=8,
+        val_fraction=0.25,
+        tower_steps=5,
+        tower_batch_size=8,
+        progress=False,
+    )
     ckpt = pretrain(cfg)
     assert (ckpt / "model.safetensors").is_file() and (ckpt / "rosa_processor.json").is_file()
     meta = json.loads((out / "data" / "meta.json").read_text())
@@ -227,8 +244,9 @@ def test_attend_readout_answers_with_a_keypoint_of_the_tower():
     from rosa.model.tower import KeypointVisionConfig, KeypointVisionModel
 
     torch.manual_seed(0)
-    tower = KeypointVisionModel(KeypointVisionConfig(image_size=32, channels=(8, 8), strides=(2, 1),
-                                                     num_keypoints=4, hidden_size=16))
+    tower = KeypointVisionModel(
+        KeypointVisionConfig(image_size=32, channels=(8, 8), strides=(2, 1), num_keypoints=4, hidden_size=16)
+    )
     net = TowerRegressor(tower, ["bowl", "plate"])
     pix = torch.randn(3, 3, 32, 32)
     uv = net(pix, ["bowl", "plate", "bowl"])
@@ -260,9 +278,19 @@ def test_bundled_vlm_is_the_one_the_default_demo_asks_for(tmp_path):
     assert bundled_checkpoint({**recipe_of(cfg), "preset": "s"}) is None
 
 
-@pytest.mark.parametrize("field,value", [("scenes", 0), ("epochs", 0), ("lr", 0.0), ("tower_steps", -1),
-                                         ("arm_fraction", 1.5), ("arm_near_fraction", -0.1), ("tasks", ()),
-                                         ("tasks", ("pick_place", "fly"))])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("scenes", 0),
+        ("epochs", 0),
+        ("lr", 0.0),
+        ("tower_steps", -1),
+        ("arm_fraction", 1.5),
+        ("arm_near_fraction", -0.1),
+        ("tasks", ()),
+        ("tasks", ("pick_place", "fly")),
+    ],
+)
 def test_bad_pretrain_config_is_refused_by_name(field, value):
     with pytest.raises(ValueError, match=f"PretrainConfig.{field}"):
         PretrainConfig(out="x", **{field: value})

@@ -8,7 +8,9 @@ from tests.model.helpers import bounds, rows, save_tiny_clip, save_tiny_qwen2
 
 
 def _cfg(**kw):
-    return get_preset("xs-clip").replace(vision_feature_layer=-2, vision_feature_select_strategy="default", **kw)
+    return get_preset("xs-clip").replace(
+        vision_feature_layer=-2, vision_feature_select_strategy="default", **kw
+    )
 
 
 def test_vision_tower_and_lm_from_local_checkpoints(tmp_path):
@@ -20,7 +22,9 @@ def test_vision_tower_and_lm_from_local_checkpoints(tmp_path):
     assert all(torch.equal(tower[k], v) for k, v in saved.items())
     lm_saved = load_file(str(lm_dir / "model.safetensors"))
     lm = model.model.language_model.state_dict()
-    assert torch.equal(lm["layers.0.self_attn.q_proj.weight"], lm_saved["model.layers.0.self_attn.q_proj.weight"])
+    assert torch.equal(
+        lm["layers.0.self_attn.q_proj.weight"], lm_saved["model.layers.0.self_attn.q_proj.weight"]
+    )
     # Image size and normalisation come from the checkpoint, not from the preset's 96 px.
     assert processor.image.size == 64 and processor.image.mean == (0.1, 0.2, 0.3)
     assert processor.num_image_tokens == (64 // 16) ** 2  # CLS dropped ("default")

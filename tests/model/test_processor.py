@@ -61,9 +61,13 @@ def test_accepts_samples_pil_and_dataset_rows(built):
     _, proc = built
     r = rows(3, size=64)
     ref = proc(r)
-    samples = [Sample(image=x["image"], instruction=x["instruction"], target=x["target"], kind=x["kind"]) for x in r]
+    samples = [
+        Sample(image=x["image"], instruction=x["instruction"], target=x["target"], kind=x["kind"]) for x in r
+    ]
     pil = [dict(x, image=Image.fromarray(x["image"])) for x in r]
-    cols = {k: [x.get(k, "") for x in r] for k in ("instruction", "target", "kind", "task", "variation", "scene")}
+    cols = {
+        k: [x.get(k, "") for x in r] for k in ("instruction", "target", "kind", "task", "variation", "scene")
+    }
     ds = datasets.Dataset.from_dict(
         {**cols, "image": [x["image"] for x in r], "episode": [0] * 3, "step": [0] * 3}, features=FEATURES
     )

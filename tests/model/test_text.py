@@ -28,7 +28,9 @@ def test_action_tokens_are_single_distinct_ids():
     tok = build_tiny_tokenizer(instruction_corpus(INSTRUCTIONS))
     ids = SpecialIds.of(tok, 256)
     assert len(set(ids.actions.tolist())) == 256
-    assert tok("".join(action_token_strings(256)), add_special_tokens=False)["input_ids"] == ids.actions.tolist()
+    assert (
+        tok("".join(action_token_strings(256)), add_special_tokens=False)["input_ids"] == ids.actions.tolist()
+    )
     assert ids.image not in ids.actions and ids.bos is not None
 
 
@@ -46,7 +48,10 @@ def test_pretrained_lm_keeps_its_vocabulary_and_gets_256_appended_ids(tmp_path):
     # Every old token keeps its id, and encodes text exactly as before.
     assert all(vocab[t] == i for t, i in old_vocab.items())
     text = "the quick brown fox"
-    assert tok(text, add_special_tokens=False)["input_ids"] == old_tok(text, add_special_tokens=False)["input_ids"]
+    assert (
+        tok(text, add_special_tokens=False)["input_ids"]
+        == old_tok(text, add_special_tokens=False)["input_ids"]
+    )
     ids = processor.ids
     n_old = len(old_tok)
     assert sorted(ids.actions.tolist()) == ids.actions.tolist()

@@ -7,7 +7,9 @@ from rosa.model.tower import KeypointVisionConfig, KeypointVisionModel, coordina
 
 def test_tower_outputs_keypoint_tokens_and_hidden_states():
     torch.manual_seed(0)
-    cfg = KeypointVisionConfig(image_size=64, channels=[16, 32], strides=[2, 2], num_keypoints=8, hidden_size=24)
+    cfg = KeypointVisionConfig(
+        image_size=64, channels=[16, 32], strides=[2, 2], num_keypoints=8, hidden_size=24
+    )
     tower = KeypointVisionModel(cfg).eval()
     x = torch.randn(3, 3, 64, 64)
     out = tower(x, output_hidden_states=-1)

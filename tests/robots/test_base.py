@@ -16,7 +16,9 @@ from rosa.robots import (
     run_policy,
 )
 
-BOX = SafetyBox(low=(0.2, -0.2, 0.05), high=(0.6, 0.2, 0.4), angle_low=(-0.5, -0.5, -3.0), angle_high=(0.5, 0.5, 3.0))
+BOX = SafetyBox(
+    low=(0.2, -0.2, 0.05), high=(0.6, 0.2, 0.4), angle_low=(-0.5, -0.5, -3.0), angle_high=(0.5, 0.5, 3.0)
+)
 
 
 class PointRobot:
@@ -81,7 +83,13 @@ def test_safety_box_and_workspace_agree():
     box = SafetyBox.from_workspace(ws)
     assert box.low == ws.low and box.angle_high[0] == ws.roll[1]
     back = box.to_workspace(ws.p_open)
-    assert (back.low, back.high, back.roll, back.pitch, back.yaw) == (ws.low, ws.high, ws.roll, ws.pitch, ws.yaw)
+    assert (back.low, back.high, back.roll, back.pitch, back.yaw) == (
+        ws.low,
+        ws.high,
+        ws.roll,
+        ws.pitch,
+        ws.yaw,
+    )
 
 
 def test_safety_box_validation():
@@ -97,10 +105,14 @@ def test_planned_targets_stay_inside_and_are_seeded():
     t = plan_robot_states(BOX, RobotStatesConfig(num_samples=200, seed=3))
     assert all(BOX.check(x).ok for x in t)
     assert set(np.unique(t[:, 6])) == {0.0, 1.0}
-    assert set(np.unique(plan_robot_states(BOX, RobotStatesConfig(num_samples=20, p_open=1.0))[:, 6])) == {1.0}
+    assert set(np.unique(plan_robot_states(BOX, RobotStatesConfig(num_samples=20, p_open=1.0))[:, 6])) == {
+        1.0
+    }
     cfg = RobotStatesConfig(num_samples=5, seed=7)
     np.testing.assert_array_equal(plan_robot_states(BOX, cfg), plan_robot_states(BOX, cfg))
-    assert not np.array_equal(plan_robot_states(BOX, cfg), plan_robot_states(BOX, RobotStatesConfig(5, seed=8)))
+    assert not np.array_equal(
+        plan_robot_states(BOX, cfg), plan_robot_states(BOX, RobotStatesConfig(5, seed=8))
+    )
 
 
 class ScriptedPolicy:
@@ -123,7 +135,9 @@ def test_run_policy_success_step_limit_and_safety_stop():
 
     wander = ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1]])
     r = run_policy(PointRobot(), wander, "pick", max_steps=4)
-    assert r.stop == "max_steps" and len(r.steps) == 4 and wander.calls == 4  # too few steps to call it stalled
+    assert (
+        r.stop == "max_steps" and len(r.steps) == 4 and wander.calls == 4
+    )  # too few steps to call it stalled
     r = run_policy(PointRobot(), ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1]]), "pick", max_steps=8)
     assert r.stop == "stalled" and len(r.steps) == 8 and "the same action" in r.message
     back_and_forth = ScriptedPolicy([[0.3, 0, 0.2, 0, 0, 0, 1], [0.35, 0, 0.2, 0, 0, 0, 1]] * 4)
@@ -156,7 +170,9 @@ def test_collect_robot_states_labels_are_read_back_states():
     robot = PointRobot()
     targets = plan_robot_states(BOX, RobotStatesConfig(num_samples=6, seed=0))
     targets[2, 2] = 5.0  # outside the box: skipped, never sent
-    samples = list(collect_robot_states(robot, targets, scene="table", task="t", config=RobotStatesConfig(home_every=3)))
+    samples = list(
+        collect_robot_states(robot, targets, scene="table", task="t", config=RobotStatesConfig(home_every=3))
+    )
     assert len(samples) == 5 and len(robot.moves) == 5 + robot.homes and robot.homes == 1
     for s in samples:
         assert s.kind == "state" and s.instruction == STATE_INSTRUCTION and s.scene == "table"

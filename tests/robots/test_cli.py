@@ -22,18 +22,26 @@ BOX = ["--box-low", "0.40,-0.10,0.20", "--box-high", "0.55,0.10,0.32", "--max-ti
 
 
 def test_robot_states_dry_run_prints_targets_inside_the_box():
-    r = runner.invoke(app, ["collect", "robot-states", "--robot", "widowx", "--num-samples", "4", "--dry-run", *BOX])
+    r = runner.invoke(
+        app, ["collect", "robot-states", "--robot", "widowx", "--num-samples", "4", "--dry-run", *BOX]
+    )
     assert r.exit_code == 0, r.output
     assert "nothing moves" in r.output
     rows = [line.split() for line in r.output.splitlines() if line[:3].strip().isdigit()]
     assert len(rows) == 4
-    box = SafetyBox(low=(0.40, -0.10, 0.20), high=(0.55, 0.10, 0.32), angle_low=(-0.3, -0.3, -np.pi / 2),
-                    angle_high=(0.3, 0.3, np.pi / 2))
+    box = SafetyBox(
+        low=(0.40, -0.10, 0.20),
+        high=(0.55, 0.10, 0.32),
+        angle_low=(-0.3, -0.3, -np.pi / 2),
+        angle_high=(0.3, 0.3, np.pi / 2),
+    )
     for row in rows:
         t = np.array([float(v) for v in row[1:8]])
         assert box.check(t).ok
     # no Interbotix installed here: a dry run must not need it
-    again = runner.invoke(app, ["collect", "robot-states", "--robot", "widowx", "--num-samples", "4", "--dry-run", *BOX])
+    again = runner.invoke(
+        app, ["collect", "robot-states", "--robot", "widowx", "--num-samples", "4", "--dry-run", *BOX]
+    )
     assert again.output == r.output  # seeded
 
 
@@ -50,8 +58,21 @@ def test_robot_states_on_the_sim_writes_a_state_dataset(tmp_path):
     out = tmp_path / "states"
     r = runner.invoke(
         app,
-        ["collect", "robot-states", "--robot", "sim", "--num-samples", "3", "--out", str(out), "--image-size", "96",
-         "--seed", "2", *BOX],
+        [
+            "collect",
+            "robot-states",
+            "--robot",
+            "sim",
+            "--num-samples",
+            "3",
+            "--out",
+            str(out),
+            "--image-size",
+            "96",
+            "--seed",
+            "2",
+            *BOX,
+        ],
     )
     assert r.exit_code == 0, r.output
     meta = read_meta(out)
@@ -73,7 +94,9 @@ def _served(policy):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(create_app(policy), host="127.0.0.1", port=port, log_level="warning"))
+    server = uvicorn.Server(
+        uvicorn.Config(create_app(policy), host="127.0.0.1", port=port, log_level="warning")
+    )
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     deadline = time.monotonic() + 20
@@ -111,8 +134,23 @@ def test_run_stop_on_cycle_ends_a_stalled_policy_early(tmp_path):
 
     log = tmp_path / "run.json"
     with _served(Hover()) as url:
-        r = runner.invoke(app, ["run", "--robot", "sim", "--policy", url, "--max-steps", "20", "--image-size", "96",
-                                "--stop-on-cycle", "--log", str(log)])
+        r = runner.invoke(
+            app,
+            [
+                "run",
+                "--robot",
+                "sim",
+                "--policy",
+                url,
+                "--max-steps",
+                "20",
+                "--image-size",
+                "96",
+                "--stop-on-cycle",
+                "--log",
+                str(log),
+            ],
+        )
     assert r.exit_code == 0, r.output
     rec = json.loads(log.read_text())["result"]
     assert rec["stop"] == "stalled" and len(rec["steps"]) == 6 and "stalled" in r.output
@@ -122,8 +160,19 @@ def test_run_on_sim_through_the_server_stops_at_the_safety_box(served_policy, tm
     log = tmp_path / "run.json"
     r = runner.invoke(
         app,
-        ["run", "--robot", "sim", "--policy", served_policy, "--max-steps", "5", "--image-size", "96",
-         "--log", str(log)],
+        [
+            "run",
+            "--robot",
+            "sim",
+            "--policy",
+            served_policy,
+            "--max-steps",
+            "5",
+            "--image-size",
+            "96",
+            "--log",
+            str(log),
+        ],
     )
     assert r.exit_code == 1, r.output
     assert "step  0" in r.output and "safety_stop" in r.output and "z=-0.3000" in r.output
@@ -132,5 +181,7 @@ def test_run_on_sim_through_the_server_stops_at_the_safety_box(served_policy, tm
 
 
 def test_run_with_missing_policy_fails_clearly(tmp_path):
-    r = runner.invoke(app, ["run", "--robot", "sim", "--policy", str(tmp_path / "nope"), "--instruction", "x"])
+    r = runner.invoke(
+        app, ["run", "--robot", "sim", "--policy", str(tmp_path / "nope"), "--instruction", "x"]
+    )
     assert r.exit_code == 2 and "does not exist" in r.output

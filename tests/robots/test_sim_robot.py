@@ -67,8 +67,12 @@ def test_run_policy_safety_stop_on_sim(robot):
 
 
 def test_collect_robot_states_on_sim(robot):
-    box = SafetyBox(low=(0.35, -0.15, 0.2), high=(0.55, 0.15, 0.35), angle_low=(-0.3, -0.3, -0.5),
-                    angle_high=(0.3, 0.3, 0.5))
+    box = SafetyBox(
+        low=(0.35, -0.15, 0.2),
+        high=(0.55, 0.15, 0.35),
+        angle_low=(-0.3, -0.3, -0.5),
+        angle_high=(0.3, 0.3, 0.5),
+    )
     targets = plan_robot_states(box, RobotStatesConfig(num_samples=3, seed=1))
     samples = list(collect_robot_states(robot, targets, scene="sim/seed0"))
     assert len(samples) == 3

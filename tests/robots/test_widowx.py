@@ -29,11 +29,36 @@ class FakeArm:
         self.T = np.eye(4)
         self.T[:3, 3] = [0.458, 0.0, 0.361]
 
-    def set_ee_pose_components(self, x=0, y=0, z=0, roll=0, pitch=0, yaw=None, custom_guess=None, execute=True,
-                               moving_time=None, accel_time=None, blocking=True):
-        self.log.append(("set_ee_pose_components", dict(x=x, y=y, z=z, roll=roll, pitch=pitch, yaw=yaw,
-                                                        moving_time=moving_time, accel_time=accel_time,
-                                                        blocking=blocking)))
+    def set_ee_pose_components(
+        self,
+        x=0,
+        y=0,
+        z=0,
+        roll=0,
+        pitch=0,
+        yaw=None,
+        custom_guess=None,
+        execute=True,
+        moving_time=None,
+        accel_time=None,
+        blocking=True,
+    ):
+        self.log.append(
+            (
+                "set_ee_pose_components",
+                dict(
+                    x=x,
+                    y=y,
+                    z=z,
+                    roll=roll,
+                    pitch=pitch,
+                    yaw=yaw,
+                    moving_time=moving_time,
+                    accel_time=accel_time,
+                    blocking=blocking,
+                ),
+            )
+        )
         if not self.reachable:
             return [0.0] * 6, False
         self.T = np.eye(4)
@@ -178,7 +203,9 @@ def test_unreachable_target_is_reported(fake_interbotix):
 def test_custom_safety_box(fake_interbotix):
     box = SafetyBox(low=(0.2, -0.1, 0.1), high=(0.4, 0.1, 0.3))
     robot, _ = _robot(WidowXConfig(safety_box=box))
-    assert robot.move_to(np.array([0.3, 0.0, 0.2, 1.0, 0, 0, 1], np.float32)).ok  # no angle limits in this box
+    assert robot.move_to(
+        np.array([0.3, 0.0, 0.2, 1.0, 0, 0, 1], np.float32)
+    ).ok  # no angle limits in this box
     assert not robot.move_to(np.array([0.3, 0.2, 0.2, 0, 0, 0, 1], np.float32)).ok
     with pytest.raises(ValueError, match="home_pose"):
         WidowXConfig(safety_box=SafetyBox(low=(0.0, 0.0, 0.0), high=(0.1, 0.1, 0.1)))

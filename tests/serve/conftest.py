@@ -14,7 +14,10 @@ class FakePolicy:
 
     def __init__(self) -> None:
         self.tokenizer = ActionTokenizer(
-            Bounds(low=(-1.0, -1.0, 0.0, -np.pi, -np.pi, -np.pi, 0.0), high=(1.0, 1.0, 1.0, np.pi, np.pi, np.pi, 1.0))
+            Bounds(
+                low=(-1.0, -1.0, 0.0, -np.pi, -np.pi, -np.pi, 0.0),
+                high=(1.0, 1.0, 1.0, np.pi, np.pi, np.pi, 1.0),
+            )
         )
         self.bounds = self.tokenizer.bounds
         self.calls: list[int] = []  # batch size of each call

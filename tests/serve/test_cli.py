@@ -31,12 +31,17 @@ def test_real_vla_checkpoint_served(xs_checkpoint):
 
     policy = load_policy(xs_checkpoint)
     image = np.random.default_rng(0).integers(0, 256, (128, 128, 3), dtype=np.uint8)
-    with TestClient(create_app(policy, source=str(xs_checkpoint), info=_checkpoint_info(str(xs_checkpoint)))) as c:
+    with TestClient(
+        create_app(policy, source=str(xs_checkpoint), info=_checkpoint_info(str(xs_checkpoint)))
+    ) as c:
         h = c.get("/health").json()
         assert h["model"]["class"] == "VLAPolicy" and h["model"]["checkpoint"] == str(xs_checkpoint)
         assert h["bounds"]["low"] == pytest.approx(list(policy.processor.bounds.low))
-        body = c.post("/act", files={"image": ("x", encode_image(image), "image/png")},
-                      data={"instruction": "pick up the banana"}).json()
+        body = c.post(
+            "/act",
+            files={"image": ("x", encode_image(image), "image/png")},
+            data={"instruction": "pick up the banana"},
+        ).json()
     bins = policy.predict_bins([image], ["pick up the banana"])[0]
     assert body["tokens"] == bins.tolist()
     np.testing.assert_allclose(body["action"], policy.predict(image, "pick up the banana"), atol=1e-6)

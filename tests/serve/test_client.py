@@ -54,7 +54,9 @@ def test_round_trip_over_a_real_port(policy, image):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     server = uvicorn.Server(
-        uvicorn.Config(create_app(policy, ServerConfig(port=port)), host="127.0.0.1", port=port, log_level="warning")
+        uvicorn.Config(
+            create_app(policy, ServerConfig(port=port)), host="127.0.0.1", port=port, log_level="warning"
+        )
     )
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()

@@ -16,7 +16,9 @@ from tests.serve.conftest import BrokenPolicy
 
 @pytest.fixture
 def client(policy):
-    app = create_app(policy, ServerConfig(limits=Limits(max_request_bytes=2_000_000, max_image_side=512)), "fake-run")
+    app = create_app(
+        policy, ServerConfig(limits=Limits(max_request_bytes=2_000_000, max_image_side=512)), "fake-run"
+    )
     with TestClient(app) as c:
         yield c
 
@@ -30,7 +32,11 @@ def test_health_reports_model_and_bounds(client, policy):
     assert r.status_code == 200
     h = r.json()
     assert h["status"] == "ok"
-    assert h["model"]["class"] == "FakePolicy" and h["model"]["source"] == "fake-run" and h["model"]["name"] == "fake"
+    assert (
+        h["model"]["class"] == "FakePolicy"
+        and h["model"]["source"] == "fake-run"
+        and h["model"]["name"] == "fake"
+    )
     assert h["model"]["bins"] == 256
     assert h["bounds"]["low"] == pytest.approx(list(policy.bounds.low))
     assert h["bounds"]["dims"] == list(DIM_NAMES)
@@ -112,7 +118,9 @@ def test_request_size_limit_header_and_stream(client):
 
 def test_server_survives_bad_input_and_policy_failure(client, image):
     for _ in range(3):
-        assert client.post("/act", content=b"{", headers={"content-type": "application/json"}).status_code == 400
+        assert (
+            client.post("/act", content=b"{", headers={"content-type": "application/json"}).status_code == 400
+        )
     assert client.post("/act", **_multipart(encode_image(image))).status_code == 200
 
     app = create_app(BrokenPolicy())
@@ -162,7 +170,11 @@ def test_batching_groups_queued_requests_by_image_size(policy, image):
     for im, (action, _, _) in zip([image, image, image, other, image, image], results, strict=True):
         np.testing.assert_allclose(action, policy.predict(im, "pick"), atol=1e-6)
     served = policy.calls[:-6]  # the reference predictions above were appended after the served calls
-    assert served == [1, 4, 1]  # the held request, then the four same-size images together, then the other size
+    assert served == [
+        1,
+        4,
+        1,
+    ]  # the held request, then the four same-size images together, then the other size
 
 
 def test_vla_style_policy_reports_the_bins_it_decoded(image):
@@ -178,7 +190,9 @@ def test_vla_style_policy_reports_the_bins_it_decoded(image):
         )
 
         def predict_bins(self, images, instructions):
-            return np.stack([inner.tokenizer.encode(inner._one(i, s)) for i, s in zip(images, instructions, strict=True)])
+            return np.stack(
+                [inner.tokenizer.encode(inner._one(i, s)) for i, s in zip(images, instructions, strict=True)]
+            )
 
         def predict(self, image, instruction):
             raise AssertionError("the server should use predict_bins")

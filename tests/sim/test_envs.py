@@ -16,7 +16,9 @@ def test_gym_ids_registered_without_mujoco() -> None:
     import sys
 
     code = "import sys, rosa.sim, gymnasium as g; print('mujoco' in sys.modules, 'rosa/PickPlace-v0' in g.registry)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split()
     assert out == ["False", "True"]
 
 

@@ -67,7 +67,9 @@ def test_reachable_target_reached(sim: Sim, target) -> None:
     assert res.invalid is None
     st = sim.robot.state()
     assert np.linalg.norm(st.pose[:3] - target[:3]) < 0.005
-    assert rotation_angle_between(pose_to_rot(st.pose[3:6]), pose_to_rot(np.array(target[3:6]))) < np.deg2rad(3)
+    assert rotation_angle_between(pose_to_rot(st.pose[3:6]), pose_to_rot(np.array(target[3:6]))) < np.deg2rad(
+        3
+    )
     assert st.gripper == target[6]
     if target[6] == 0.0:
         assert st.finger_distance < 0.005  # closed on nothing

@@ -93,7 +93,9 @@ def test_success_requires_release(envs) -> None:
 def test_close_jar_wrong_jar_is_failure(envs) -> None:
     env = envs("close_jar", variation="blue")
     env.reset(seed=3)
-    env.task.target = "jar_b" if env.task.target == "jar_a" else "jar_a"  # the expert now closes the other jar
+    env.task.target = (
+        "jar_b" if env.task.target == "jar_a" else "jar_a"
+    )  # the expert now closes the other jar
     ex = env.expert()
     while (a := ex.next_action(env)) is not None:
         env.step(a)
@@ -153,7 +155,9 @@ def _first_yaw(env, seed: int, body_yaw: float | None = None) -> float:
 def test_pick_place_expert_yaw_is_one_the_image_shows(envs) -> None:
     """Round and star-shaped items look the same turned by their symmetry, so the expert's yaw must be too; the
     banana's follows its body."""
-    berry, star, banana = (envs("pick_place", variation=f"{i}_plate") for i in ("strawberry", "starfruit", "banana"))
+    berry, star, banana = (
+        envs("pick_place", variation=f"{i}_plate") for i in ("strawberry", "starfruit", "banana")
+    )
     for seed in range(3):
         assert _first_yaw(berry, seed) == 0.0
         assert _first_yaw(berry, seed, 0.7) == 0.0

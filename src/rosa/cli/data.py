@@ -26,7 +26,9 @@ def mix_cmd(
     except (ValueError, KeyError) as e:
         fail(str(e))
     m = read_meta(path)["mix"]
-    typer.echo(f"wrote {path}: {m['n_actions']} action + {m['n_states']} state samples (ratio {ratio}, seed {seed})")
+    typer.echo(
+        f"wrote {path}: {m['n_actions']} action + {m['n_states']} state samples (ratio {ratio}, seed {seed})"
+    )
 
 
 @data_app.command("export-llava")
@@ -34,7 +36,9 @@ def export_llava_cmd(
     dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
     out: Path = typer.Option(..., "--out", help="Export directory (llava.json + images/)."),
     bins: int = typer.Option(256, help="Number of bins per dimension."),
-    quantile: bool = typer.Option(False, "--quantile/--minmax", help="Use the q01/q99 bounds instead of min/max."),
+    quantile: bool = typer.Option(
+        False, "--quantile/--minmax", help="Use the q01/q99 bounds instead of min/max."
+    ),
 ) -> None:
     """Export as LLaVA conversation JSON with action tokens from the dataset's Bounds."""
     from rosa.data.export import export_llava
@@ -77,22 +81,31 @@ def _tasks(tasks: str | None) -> tuple[str, ...] | None:
 @collect_app.command("demos")
 def collect_demos_cmd(
     tasks: str = typer.Option(..., "--tasks", help="Comma-separated task names."),
-    episodes_per_task: int = typer.Option(10, "--episodes-per-task", help="Successful episodes kept per task."),
+    episodes_per_task: int = typer.Option(
+        10, "--episodes-per-task", help="Successful episodes kept per task."
+    ),
     seed: int = typer.Option(0, help="Base seed; every episode's seed derives from it."),
     out: Path = typer.Option(..., "--out", help="Dataset directory (resumable: rerun the same command)."),
     image_size: int = typer.Option(128, "--image-size"),
     dense_images: bool = typer.Option(
         False, "--dense-images/--keyframe-images", help="Render every control step, or keyframes only."
     ),
-    augment_every: int = typer.Option(0, "--augment-every", help="Also use every k-th frame between keyframes (0 = off)."),
+    augment_every: int = typer.Option(
+        0, "--augment-every", help="Also use every k-th frame between keyframes (0 = off)."
+    ),
     augment_span: float = typer.Option(
-        1.0, "--augment-span", help="Augmentation frames only from this first fraction of each move (1 = anywhere)."
+        1.0,
+        "--augment-span",
+        help="Augmentation frames only from this first fraction of each move (1 = anywhere).",
     ),
     fold_gripper: bool = typer.Option(
-        True, "--fold-gripper/--no-fold-gripper",
+        True,
+        "--fold-gripper/--no-fold-gripper",
         help="Fold gripper-only keyframes into the move before them (one action: move, then open/close).",
     ),
-    workers: int = typer.Option(1, "--workers", help="Parallel worker processes (output does not depend on it)."),
+    workers: int = typer.Option(
+        1, "--workers", help="Parallel worker processes (output does not depend on it)."
+    ),
 ) -> None:
     """Run the scripted experts, extract keyframes (paper Alg. 1) and store action samples."""
     from rosa.data.episodes import DemoCollectionConfig, collect_demos
@@ -124,16 +137,24 @@ def collect_demos_cmd(
 
 @collect_app.command("states")
 def collect_states_cmd(
-    scenes: str = typer.Option("relevant", "--scenes", help="relevant (task scenes) or irrelevant (no task objects)."),
+    scenes: str = typer.Option(
+        "relevant", "--scenes", help="relevant (task scenes) or irrelevant (no task objects)."
+    ),
     num_scenes: int = typer.Option(10, "--num-scenes"),
     samples_per_scene: int = typer.Option(20, "--samples-per-scene"),
     seed: int = typer.Option(0, help="Base seed; every scene's seed derives from it."),
     out: Path = typer.Option(..., "--out", help="Dataset directory (resumable: rerun the same command)."),
-    tasks: str = typer.Option(None, "--tasks", help="Comma-separated tasks whose scenes to use (relevant only)."),
+    tasks: str = typer.Option(
+        None, "--tasks", help="Comma-separated tasks whose scenes to use (relevant only)."
+    ),
     image_size: int = typer.Option(128, "--image-size"),
     on_push: str = typer.Option("reset", "--on-push", help="When a motion moves an object: reset or keep."),
-    motion: str = typer.Option("teleport", "--motion", help="teleport (set the checked IK solution) or move (controller)."),
-    workers: int = typer.Option(1, "--workers", help="Parallel worker processes (output does not depend on it)."),
+    motion: str = typer.Option(
+        "teleport", "--motion", help="teleport (set the checked IK solution) or move (controller)."
+    ),
+    workers: int = typer.Option(
+        1, "--workers", help="Parallel worker processes (output does not depend on it)."
+    ),
 ) -> None:
     """Random safe motions in task (or irrelevant) scenes; store image + current state samples."""
     from rosa.data.states import StateCollectionConfig, collect_states

@@ -54,11 +54,15 @@ def load_policy_spec(spec: str, device: str = "cpu"):
     from rosa.policy import load_policy
 
     if not Path(spec).exists():
-        raise FileNotFoundError(f"policy: {spec} does not exist (expected a run or checkpoint directory, or a URL)")
+        raise FileNotFoundError(
+            f"policy: {spec} does not exist (expected a run or checkpoint directory, or a URL)"
+        )
     return load_policy(spec, device=device)
 
 
-def _safety_box(robot: str, low: str | None, high: str | None, max_tilt: float | None, for_states: bool = False):
+def _safety_box(
+    robot: str, low: str | None, high: str | None, max_tilt: float | None, for_states: bool = False
+):
     """The box from the options, defaulting per robot. Sim: the controller's workspace for ``run``, and for
     state collection the data stage's :class:`rosa.data.states.WorkspaceConfig` (as ``rosa collect states``)."""
     from rosa.robots import SafetyBox
@@ -84,8 +88,16 @@ def _safety_box(robot: str, low: str | None, high: str | None, max_tilt: float |
     return SafetyBox(low=lo or base.low, high=hi or base.high, angle_low=angle_low, angle_high=angle_high)
 
 
-def _make_robot(robot: str, box, task: str | None, seed: int, image_size: int, camera_serial: str | None,
-                max_speed: float, resize: str | None):
+def _make_robot(
+    robot: str,
+    box,
+    task: str | None,
+    seed: int,
+    image_size: int,
+    camera_serial: str | None,
+    max_speed: float,
+    resize: str | None,
+):
     from rosa.robots import ROBOTS, make_robot
 
     if robot not in ROBOTS:
@@ -99,7 +111,9 @@ def _make_robot(robot: str, box, task: str | None, seed: int, image_size: int, c
 
     size = _floats(resize, 2, "--resize")
     cfg = WidowXConfig(max_speed=max_speed, safety_box=box)
-    camera = RealSenseCamera(serial=camera_serial, output_size=None if size is None else (int(size[0]), int(size[1])))
+    camera = RealSenseCamera(
+        serial=camera_serial, output_size=None if size is None else (int(size[0]), int(size[1]))
+    )
     try:
         return make_robot("widowx", config=cfg, camera=camera)
     except BaseException:
@@ -114,9 +128,13 @@ def serve_cmd(
     host: str = typer.Option("127.0.0.1", help="Interface to bind (127.0.0.1 = this machine only)."),
     port: int = typer.Option(8000, help="TCP port."),
     device: str = typer.Option("cpu", help="Torch device for the policy, e.g. cpu or cuda."),
-    max_batch: int = typer.Option(1, "--max-batch", help="Group up to this many concurrent requests per call."),
+    max_batch: int = typer.Option(
+        1, "--max-batch", help="Group up to this many concurrent requests per call."
+    ),
     batch_wait_ms: float = typer.Option(2.0, "--batch-wait-ms", help="How long to wait to fill a batch."),
-    max_request_mb: float = typer.Option(16.0, "--max-request-mb", help="Largest accepted request body (MiB)."),
+    max_request_mb: float = typer.Option(
+        16.0, "--max-request-mb", help="Largest accepted request body (MiB)."
+    ),
 ) -> None:
     """Serve a policy over HTTP: POST /act (image + instruction -> 7-DoF action), GET /health, /docs."""
     from rosa.serve.schema import Limits
@@ -127,8 +145,12 @@ def serve_cmd(
         info = _checkpoint_info(policy) if not policy.startswith("http") else {}
         limits = Limits(max_request_bytes=int(max_request_mb * 1024 * 1024))
         if limits.max_image_bytes > limits.max_request_bytes:
-            limits = Limits(max_request_bytes=limits.max_request_bytes, max_image_bytes=limits.max_request_bytes)
-        cfg = ServerConfig(host=host, port=port, max_batch=max_batch, batch_wait_ms=batch_wait_ms, limits=limits)
+            limits = Limits(
+                max_request_bytes=limits.max_request_bytes, max_image_bytes=limits.max_request_bytes
+            )
+        cfg = ServerConfig(
+            host=host, port=port, max_batch=max_batch, batch_wait_ms=batch_wait_ms, limits=limits
+        )
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(str(e))
     typer.echo(f"serving {policy} on http://{host}:{port} (POST /act, GET /health, docs at /docs)")
@@ -140,7 +162,9 @@ def serve_cmd(
 def run_cmd(
     robot: str = typer.Option(..., "--robot", help=ROBOT_HELP),
     policy: str = typer.Option(..., "--policy", help="Run/checkpoint directory, or the URL of `rosa serve`."),
-    instruction: str = typer.Option(None, "--instruction", help="Language instruction (sim: default = the task's)."),
+    instruction: str = typer.Option(
+        None, "--instruction", help="Language instruction (sim: default = the task's)."
+    ),
     max_steps: int = typer.Option(25, "--max-steps", help="Keyframe steps before stopping."),
     task: str = typer.Option(None, "--task", help="Sim only: the task (default: the first benchmark task)."),
     seed: int = typer.Option(0, help="Sim only: scene seed."),
@@ -148,14 +172,20 @@ def run_cmd(
     device: str = typer.Option("cpu", help="Torch device for a local policy."),
     box_low: str = typer.Option(None, "--box-low", help="Safety box lower corner 'x,y,z' (m)."),
     box_high: str = typer.Option(None, "--box-high", help="Safety box upper corner 'x,y,z' (m)."),
-    max_tilt: float = typer.Option(None, "--max-tilt", help="Largest |roll|, |pitch| from pointing down (rad)."),
+    max_tilt: float = typer.Option(
+        None, "--max-tilt", help="Largest |roll|, |pitch| from pointing down (rad)."
+    ),
     max_speed: float = typer.Option(0.10, "--max-speed", help="WidowX: tool speed cap (m/s)."),
     camera_serial: str = typer.Option(None, "--camera-serial", help="WidowX: RealSense serial number."),
     resize: str = typer.Option(None, "--resize", help="WidowX: resize camera frames to 'W,H'."),
-    log: Path = typer.Option(None, "--log", help="Write the run (states, actions, stop reason) as JSON here."),
+    log: Path = typer.Option(
+        None, "--log", help="Write the run (states, actions, stop reason) as JSON here."
+    ),
     stop_on_cycle: bool = typer.Option(
-        False, "--stop-on-cycle", help="Stop once the last 6 actions repeat one action or a cycle of 2-3 (a greedy "
-        "policy will not leave it)."
+        False,
+        "--stop-on-cycle",
+        help="Stop once the last 6 actions repeat one action or a cycle of 2-3 (a greedy "
+        "policy will not leave it).",
     ),
 ) -> None:
     """Closed-loop keyframe control; an out-of-box prediction stops the run (safety stop)."""
@@ -203,7 +233,9 @@ def collect_robot_states_cmd(
     image_size: int = typer.Option(128, "--image-size", help="Sim only: rendered image size."),
     box_low: str = typer.Option(None, "--box-low", help="Safety box lower corner 'x,y,z' (m)."),
     box_high: str = typer.Option(None, "--box-high", help="Safety box upper corner 'x,y,z' (m)."),
-    max_tilt: float = typer.Option(None, "--max-tilt", help="Largest |roll|, |pitch| from pointing down (rad)."),
+    max_tilt: float = typer.Option(
+        None, "--max-tilt", help="Largest |roll|, |pitch| from pointing down (rad)."
+    ),
     max_speed: float = typer.Option(0.10, "--max-speed", help="WidowX: tool speed cap (m/s)."),
     camera_serial: str = typer.Option(None, "--camera-serial", help="WidowX: RealSense serial number."),
     resize: str = typer.Option(None, "--resize", help="WidowX: resize camera frames to 'W,H'."),
@@ -237,8 +269,12 @@ def collect_robot_states_cmd(
         scene_name = scene or (f"{robot}/{getattr(bot, 'task', '')}/seed{seed}" if robot == "sim" else robot)
         bot.home()
         samples = tqdm(
-            collect_robot_states(bot, targets, scene=scene_name, task=getattr(bot, "task", "") or "", config=cfg),
-            total=len(targets), desc="robot-states", unit="sample",
+            collect_robot_states(
+                bot, targets, scene=scene_name, task=getattr(bot, "task", "") or "", config=cfg
+            ),
+            total=len(targets),
+            desc="robot-states",
+            unit="sample",
         )
         meta = {
             "collection": {
@@ -259,7 +295,9 @@ def collect_robot_states_cmd(
     from rosa.data.store import read_meta
 
     n = read_meta(path)["counts"]["num_samples"]
-    typer.echo(f"wrote {path}: {n} state samples from {len(targets)} planned targets ({len(targets) - n} skipped)")
+    typer.echo(
+        f"wrote {path}: {n} state samples from {len(targets)} planned targets ({len(targets) - n} skipped)"
+    )
 
 
 # --------------------------------------------------------------------------- rosa data import/export-lerobot
@@ -268,21 +306,32 @@ def import_lerobot_cmd(
     path: Path = typer.Argument(..., help="A LeRobotDataset v3 directory."),
     out: Path = typer.Option(..., "--out", help="rosa dataset directory to write."),
     camera: str = typer.Option(None, "--camera", help="Camera key, e.g. observation.images.front."),
-    pose_key: str = typer.Option("observation.state", "--pose-key", help="Column with the end-effector pose."),
+    pose_key: str = typer.Option(
+        "observation.state", "--pose-key", help="Column with the end-effector pose."
+    ),
     pose_indices: str = typer.Option(
         "0,1,2,3,4,5,6", "--pose-indices", help="Indices of x,y,z,roll,pitch,yaw[,gripper] in --pose-key."
     ),
-    gripper_key: str = typer.Option(None, "--gripper-key", help="Column with the gripper (default: in the pose)."),
+    gripper_key: str = typer.Option(
+        None, "--gripper-key", help="Column with the gripper (default: in the pose)."
+    ),
     gripper_index: int = typer.Option(0, "--gripper-index", help="Index of the gripper in --gripper-key."),
-    gripper_threshold: float = typer.Option(0.5, "--gripper-threshold", help="Raw value at/above which = open."),
+    gripper_threshold: float = typer.Option(
+        0.5, "--gripper-threshold", help="Raw value at/above which = open."
+    ),
     gripper_open_low: bool = typer.Option(False, "--gripper-open-low", help="Smaller raw values mean open."),
-    orientation: str = typer.Option("rosa", help="rosa (relative to pointing-down home) or ee (raw ee Euler)."),
-    home_rpy: str = typer.Option(None, "--home-rpy", help="With --orientation ee: ee roll,pitch,yaw at home."),
+    orientation: str = typer.Option(
+        "rosa", help="rosa (relative to pointing-down home) or ee (raw ee Euler)."
+    ),
+    home_rpy: str = typer.Option(
+        None, "--home-rpy", help="With --orientation ee: ee roll,pitch,yaw at home."
+    ),
     layout: str = typer.Option("auto", help="auto, dense (cut keyframes) or samples (frames are samples)."),
     task: str = typer.Option("", "--task", help="Task name for the samples (default: the directory name)."),
     eps: float = typer.Option(None, "--eps", help="Keyframe stillness threshold (m, default as for sim)."),
     fold_gripper: bool = typer.Option(
-        True, "--fold-gripper/--no-fold-gripper",
+        True,
+        "--fold-gripper/--no-fold-gripper",
         help="Fold gripper-only keyframes into the move before them, as for sim demos (the robot moves, then grips).",
     ),
 ) -> None:
@@ -299,9 +348,19 @@ def import_lerobot_cmd(
         if home_rpy is not None:
             kwargs["home_rpy"] = _floats(home_rpy, 3, "--home-rpy")
         mapping = LeRobotMapping(
-            camera_key=camera, pose_key=pose_key, pose_indices=idx, gripper_key=gripper_key,
-            gripper_index=gripper_index, gripper_threshold=gripper_threshold, gripper_open_high=not gripper_open_low,
-            orientation=orientation, layout=layout, task=task, eps=eps, fold_gripper=fold_gripper, **kwargs,
+            camera_key=camera,
+            pose_key=pose_key,
+            pose_indices=idx,
+            gripper_key=gripper_key,
+            gripper_index=gripper_index,
+            gripper_threshold=gripper_threshold,
+            gripper_open_high=not gripper_open_low,
+            orientation=orientation,
+            layout=layout,
+            task=task,
+            eps=eps,
+            fold_gripper=fold_gripper,
+            **kwargs,
         )
         result = import_lerobot(path, out, mapping)
     except (ValueError, KeyError) as e:
@@ -325,7 +384,9 @@ def export_lerobot_cmd(
 
     try:
         result = export_lerobot(
-            dataset, out, ExportConfig(fps=fps, camera_key=camera_key, codec=codec, crf=crf, robot_type=robot_type)
+            dataset,
+            out,
+            ExportConfig(fps=fps, camera_key=camera_key, codec=codec, crf=crf, robot_type=robot_type),
         )
     except (ValueError, KeyError) as e:
         fail(str(e))

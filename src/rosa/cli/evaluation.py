@@ -11,8 +11,12 @@ from rosa.cli.app import app, fail
 
 @app.command("eval")
 def eval_cmd(
-    policy: str = typer.Option(..., "--policy", help="Run or checkpoint dir; or 'oracle' / 'random' references."),
-    tasks: list[str] = typer.Option(..., "--tasks", help="Benchmark tasks (repeat the option or comma-separate)."),
+    policy: str = typer.Option(
+        ..., "--policy", help="Run or checkpoint dir; or 'oracle' / 'random' references."
+    ),
+    tasks: list[str] = typer.Option(
+        ..., "--tasks", help="Benchmark tasks (repeat the option or comma-separate)."
+    ),
     out: Path = typer.Option(None, "--out", help="Results dir (default: POLICY/eval[-unseen])."),
     episodes: int = typer.Option(25, help="Episodes per task and repeat (paper: 25)."),
     repeats: int = typer.Option(3, help="Repeats on fresh seeds (paper: 3); SR is mean ± std over them."),
@@ -34,8 +38,17 @@ def eval_cmd(
         out = Path(policy) / ("eval" if split == "train" else "eval-unseen")
     try:
         cfg = EvalConfig(
-            policy=policy, tasks=names, out=str(out), episodes=episodes, repeats=repeats, max_steps=max_steps,
-            split=split, variant=variant, workers=workers, videos=videos, image_size=image_size,
+            policy=policy,
+            tasks=names,
+            out=str(out),
+            episodes=episodes,
+            repeats=repeats,
+            max_steps=max_steps,
+            split=split,
+            variant=variant,
+            workers=workers,
+            videos=videos,
+            image_size=image_size,
         )
         summary = evaluate(cfg, progress=progress)
     except (ValueError, KeyError, FileNotFoundError) as e:
@@ -47,29 +60,43 @@ def eval_cmd(
 
 @app.command("demo")
 def demo_cmd(
-    out: Path = typer.Option(Path("outputs/demo"), "--out", help="Output dir (report.md/.html; work/ caches stages)."),
-    tasks: str = typer.Option(None, "--tasks", help="Comma-separated benchmark tasks (default: the demo's three)."),
+    out: Path = typer.Option(
+        Path("outputs/demo"), "--out", help="Output dir (report.md/.html; work/ caches stages)."
+    ),
+    tasks: str = typer.Option(
+        None, "--tasks", help="Comma-separated benchmark tasks (default: the demo's three)."
+    ),
     demos_per_task: int = typer.Option(None, "--demos-per-task", help="Expert demos per task."),
     epochs: int = typer.Option(None, "--epochs", help="Training epochs for both arms."),
     preset: str = typer.Option("xs", "--preset", help="Model preset."),
-    init: str = typer.Option("pretrained", help="'pretrained' (the tiny VLM), 'random', or a checkpoint to start from."),
+    init: str = typer.Option(
+        "pretrained", help="'pretrained' (the tiny VLM), 'random', or a checkpoint to start from."
+    ),
     freeze_vision: bool = typer.Option(
-        None, "--freeze-vision/--train-vision",
+        None,
+        "--freeze-vision/--train-vision",
         help="Keep the pretrained vision tower fixed while fine-tuning (default: DemoConfig's).",
     ),
     fold_gripper: bool = typer.Option(
-        None, "--fold-gripper/--no-fold-gripper",
+        None,
+        "--fold-gripper/--no-fold-gripper",
         help="Fold gripper-only keyframes into the move before them (rosa collect demos --fold-gripper).",
     ),
     augment_every: int = typer.Option(
-        None, "--augment-every", help="Demo augmentation: every k-th frame between keyframes (rosa collect demos)."
+        None,
+        "--augment-every",
+        help="Demo augmentation: every k-th frame between keyframes (rosa collect demos).",
     ),
     augment_span: float = typer.Option(
         None, "--augment-span", help="Augmentation frames only from this first fraction of each move."
     ),
     image_size: int = typer.Option(None, "--image-size", help="Front camera size in px (default 96)."),
     ratio: float = typer.Option(None, "--ratio", help="ROSA's state:action ratio (default 0.25 = 1:4)."),
-    bin_sigma: float = typer.Option(None, "--bin-sigma", help="Soft pose-token targets, std in bins (default 16; 0 with --token-noise 0: the paper's one-hot CE)."),
+    bin_sigma: float = typer.Option(
+        None,
+        "--bin-sigma",
+        help="Soft pose-token targets, std in bins (default 16; 0 with --token-noise 0: the paper's one-hot CE).",
+    ),
     token_noise: float = typer.Option(
         None, "--token-noise", help="Noise on the teacher-forced pose tokens, std in bins (default 8)."
     ),
@@ -82,11 +109,14 @@ def demo_cmd(
     pretrain_epochs: int = typer.Option(None, help="VLM pretraining epochs."),
     pretrain_tower_steps: int = typer.Option(None, help="VLM pretraining phase-1 (tower) steps."),
     eval_episodes: int = typer.Option(None, help="Evaluation episodes per task (default 25)."),
-    eval_repeats: int = typer.Option(None, help="Evaluation repeats on fresh seeds (default 3, the paper's)."),
+    eval_repeats: int = typer.Option(
+        None, help="Evaluation repeats on fresh seeds (default 3, the paper's)."
+    ),
     seed: int = typer.Option(0, help="One seed for data, init and training of both arms."),
     workers: int = typer.Option(2, help="Worker processes for collection and evaluation."),
     concurrent_arms: bool = typer.Option(
-        None, "--concurrent-arms/--sequential-arms",
+        None,
+        "--concurrent-arms/--sequential-arms",
         help="On CPU with --workers >= 2, train both arms at once (half the cores each) and evaluate each once trained (default on).",
     ),
     progress: bool = typer.Option(True, help="Show progress bars."),
@@ -99,21 +129,37 @@ def demo_cmd(
 
     given = {
         "tasks": tuple(t for t in tasks.split(",") if t) if tasks else None,
-        "demos_per_task": demos_per_task, "epochs": epochs, "state_scenes": state_scenes,
-        "samples_per_scene": samples_per_scene, "pretrain_scenes": pretrain_scenes,
-        "pretrain_epochs": pretrain_epochs, "pretrain_tower_steps": pretrain_tower_steps,
-        "eval_episodes": eval_episodes, "eval_repeats": eval_repeats,
-        "image_size": image_size, "ratio": ratio, "fold_gripper": fold_gripper,
-        "bin_sigma": bin_sigma, "token_noise": token_noise, "augment_every": augment_every,
-        "augment_span": augment_span, "vision_dropout": vision_dropout, "concurrent_arms": concurrent_arms,
+        "demos_per_task": demos_per_task,
+        "epochs": epochs,
+        "state_scenes": state_scenes,
+        "samples_per_scene": samples_per_scene,
+        "pretrain_scenes": pretrain_scenes,
+        "pretrain_epochs": pretrain_epochs,
+        "pretrain_tower_steps": pretrain_tower_steps,
+        "eval_episodes": eval_episodes,
+        "eval_repeats": eval_repeats,
+        "image_size": image_size,
+        "ratio": ratio,
+        "fold_gripper": fold_gripper,
+        "bin_sigma": bin_sigma,
+        "token_noise": token_noise,
+        "augment_every": augment_every,
+        "augment_span": augment_span,
+        "vision_dropout": vision_dropout,
+        "concurrent_arms": concurrent_arms,
         "freeze_vision": freeze_vision,
     }
     defaults = {f.name: f.default for f in fields(DemoConfig)}
     kw = {k: (v if v is not None else defaults[k]) for k, v in given.items()}
     try:
         cfg = DemoConfig(
-            out=str(out), preset=preset, init=init, seed=seed, workers=workers,
-            progress=progress, **kw,
+            out=str(out),
+            preset=preset,
+            init=init,
+            seed=seed,
+            workers=workers,
+            progress=progress,
+            **kw,
         )
         report = run_demo(cfg)
     except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:

@@ -17,8 +17,15 @@ _HELP = {
 }
 
 
-def _run(name: str, scale: str, results: Path, workers: int, progress: bool, redraw: bool = False,
-         **options: object) -> None:
+def _run(
+    name: str,
+    scale: str,
+    results: Path,
+    workers: int,
+    progress: bool,
+    redraw: bool = False,
+    **options: object,
+) -> None:
     from rosa.experiments.tables import redraw as redraw_report
     from rosa.experiments.tables import run_experiment
 
@@ -34,18 +41,27 @@ def _run(name: str, scale: str, results: Path, workers: int, progress: bool, red
 
 
 _SCALE = typer.Option("default", help="'tiny' (minutes, used by tests) or 'default' (hours on 2 cores).")
-_RESULTS = typer.Option(Path("results"), help="Results root: writes RESULTS/<experiment>[-scale]/, caches every "
-                        "stage in RESULTS/work[-scale]/ and records finished runs' outcomes in "
-                        "RESULTS/run-records[-scale].json (commit it to continue a study elsewhere).")
+_RESULTS = typer.Option(
+    Path("results"),
+    help="Results root: writes RESULTS/<experiment>[-scale]/, caches every "
+    "stage in RESULTS/work[-scale]/ and records finished runs' outcomes in "
+    "RESULTS/run-records[-scale].json (commit it to continue a study elsewhere).",
+)
 _WORKERS = typer.Option(2, help="Worker processes for collection and evaluation.")
 _PROGRESS = typer.Option(True, help="Show progress bars.")
-_REDRAW = typer.Option(False, help="Only rewrite the table and plots from the existing results.json; train and "
-                       "evaluate nothing.")
+_REDRAW = typer.Option(
+    False, help="Only rewrite the table and plots from the existing results.json; train and evaluate nothing."
+)
 
 
 def _register(name: str) -> None:
-    def cmd(scale: str = _SCALE, results: Path = _RESULTS, workers: int = _WORKERS, progress: bool = _PROGRESS,
-            redraw: bool = _REDRAW) -> None:
+    def cmd(
+        scale: str = _SCALE,
+        results: Path = _RESULTS,
+        workers: int = _WORKERS,
+        progress: bool = _PROGRESS,
+        redraw: bool = _REDRAW,
+    ) -> None:
         _run(name, scale, results, workers, progress, redraw)
 
     cmd.__doc__ = _HELP[name]
@@ -59,11 +75,17 @@ for _name in _HELP:
 
 @experiment_app.command("data-scale")
 def data_scale_cmd(
-    scale: str = _SCALE, results: Path = _RESULTS, workers: int = _WORKERS, progress: bool = _PROGRESS,
+    scale: str = _SCALE,
+    results: Path = _RESULTS,
+    workers: int = _WORKERS,
+    progress: bool = _PROGRESS,
     redraw: bool = _REDRAW,
-    rungs: str = typer.Option("", help="Comma-separated demos-per-task rungs to run (default: the scale's whole "
-                              "ladder). Other rungs already in results.json with the same run keys are kept, so "
-                              "a long study can be finished over several invocations."),
+    rungs: str = typer.Option(
+        "",
+        help="Comma-separated demos-per-task rungs to run (default: the scale's whole "
+        "ladder). Other rungs already in results.json with the same run keys are kept, so "
+        "a long study can be finished over several invocations.",
+    ),
 ) -> None:
     try:
         chosen = tuple(int(x) for x in rungs.split(",") if x.strip()) or None

@@ -111,21 +111,28 @@ def pretrain_cmd(
     out: Path = typer.Option(..., "--out", help="Output directory: data/ (the VQA set) and the checkpoint."),
     preset: str = typer.Option("xs", help="Tiny model preset to pretrain."),
     # None: PretrainConfig's default (the bundled VLM's recipe), so the CLI and the library cannot drift apart.
-    scenes: int | None = typer.Option(None, help="Simulated scenes to caption (default: PretrainConfig's, 1000)."),
+    scenes: int | None = typer.Option(
+        None, help="Simulated scenes to caption (default: PretrainConfig's, 1000)."
+    ),
     epochs: int | None = typer.Option(None, help="Phase-2 (VQA) pretraining epochs (default: 8)."),
     steps: int = typer.Option(0, "--steps", help="Stop after this many optimizer steps (0: epochs decide)."),
     lr: float | None = typer.Option(None, help="Phase-2 peak learning rate (default: 3e-4)."),
     batch_size: int | None = typer.Option(None, help="Per-process batch size (default: 32)."),
-    tower_steps: int | None = typer.Option(None, help="Phase-1 tower localisation steps, 0 skips it (default: 1500)."),
+    tower_steps: int | None = typer.Option(
+        None, help="Phase-1 tower localisation steps, 0 skips it (default: 1500)."
+    ),
     arm_fraction: float | None = typer.Option(
-        None, help="Share of scenes with the arm at a random pose and a 'where is the gripper' question (default: 0.5)."
+        None,
+        help="Share of scenes with the arm at a random pose and a 'where is the gripper' question (default: 0.5).",
     ),
     arm_near_fraction: float | None = typer.Option(
-        None, help="Share of those posed scenes with the fingertips 0-16 cm above a scene object (default: 0.5)."
+        None,
+        help="Share of those posed scenes with the fingertips 0-16 cm above a scene object (default: 0.5).",
     ),
     tasks: str | None = typer.Option(
-        None, help="Comma-separated simulator tasks whose scenes are captioned, or 'all' for every benchmark task "
-        "(default: pick_place,two_in_container, the bundled VLM's recipe)."
+        None,
+        help="Comma-separated simulator tasks whose scenes are captioned, or 'all' for every benchmark task "
+        "(default: pick_place,two_in_container, the bundled VLM's recipe).",
     ),
     seed: int = typer.Option(0, help="Seed of the scene generation and of training."),
     workers: int = typer.Option(1, help="Processes rendering scenes."),
@@ -136,11 +143,22 @@ def pretrain_cmd(
 
     try:
         given = dict(
-            scenes=scenes, epochs=epochs, lr=lr, batch_size=batch_size, tower_steps=tower_steps, arm_fraction=arm_fraction,
-            arm_near_fraction=arm_near_fraction, tasks=None if tasks is None else _pretrain_tasks(tasks),
+            scenes=scenes,
+            epochs=epochs,
+            lr=lr,
+            batch_size=batch_size,
+            tower_steps=tower_steps,
+            arm_fraction=arm_fraction,
+            arm_near_fraction=arm_near_fraction,
+            tasks=None if tasks is None else _pretrain_tasks(tasks),
         )
         cfg = PretrainConfig(
-            out=str(out), preset=preset, max_steps=steps, seed=seed, workers=workers, progress=progress,
+            out=str(out),
+            preset=preset,
+            max_steps=steps,
+            seed=seed,
+            workers=workers,
+            progress=progress,
             **{k: v for k, v in given.items() if v is not None},
         )
         ckpt = pretrain(cfg)

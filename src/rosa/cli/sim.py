@@ -113,7 +113,9 @@ def expert_cmd(
                 break
         ok += bool(info["success"])
     env.close()
-    typer.echo(f"{task}: expert success {ok}/{episodes} = {100 * ok / episodes:.1f}%  invalid moves: {invalid or 'none'}")
+    typer.echo(
+        f"{task}: expert success {ok}/{episodes} = {100 * ok / episodes:.1f}%  invalid moves: {invalid or 'none'}"
+    )
     if video is not None:
         import imageio.v2 as imageio
 

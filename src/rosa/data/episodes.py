@@ -86,7 +86,9 @@ class Episode:
         return len(self.poses)
 
 
-def episode_keyframes(ep: Episode, method: str = "alg1", eps: float = DEFAULT_EPS, delta: float = PERACT_DELTA) -> list[int]:
+def episode_keyframes(
+    ep: Episode, method: str = "alg1", eps: float = DEFAULT_EPS, delta: float = PERACT_DELTA
+) -> list[int]:
     """Keyframes of an episode by Algorithm 1 (positions + gripper) or PerAct (joint velocities + gripper)."""
     if method == "alg1":
         return extract_keyframes(ep.poses[:, :3], ep.poses[:, GRIPPER_DIM], eps=eps)
@@ -122,7 +124,9 @@ def merge_duplicate_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[i
     return out
 
 
-def settle_gripper_keyframes(poses: np.ndarray, keyframes: list[int], tol: float = GRIPPER_DWELL_TOL) -> list[int]:
+def settle_gripper_keyframes(
+    poses: np.ndarray, keyframes: list[int], tol: float = GRIPPER_DWELL_TOL
+) -> list[int]:
     """Move each keyframe that directly follows a gripper change to the end of the dwell that follows it.
 
     The dwell is the run of frames after the change that stay within ``tol`` metres of the change frame's
@@ -152,14 +156,20 @@ def fold_gripper_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[int]
     out = [keyframes[0]]
     for k in keyframes[1:]:
         prev = p[out[-1]]
-        if len(out) > 1 and _same_place(prev, p[k]) and (prev[GRIPPER_DIM] >= 0.5) != (p[k, GRIPPER_DIM] >= 0.5):
+        if (
+            len(out) > 1
+            and _same_place(prev, p[k])
+            and (prev[GRIPPER_DIM] >= 0.5) != (p[k, GRIPPER_DIM] >= 0.5)
+        ):
             out[-1] = k
         else:
             out.append(k)
     return out
 
 
-def sample_frames(keyframes: list[int], augment_every: int = 0, augment_span: float = 1.0) -> list[tuple[int, int]]:
+def sample_frames(
+    keyframes: list[int], augment_every: int = 0, augment_span: float = 1.0
+) -> list[tuple[int, int]]:
     """(observation frame, target keyframe) pairs: each keyframe but the last, plus augmentation frames: every
     ``augment_every``-th frame of a move ``a -> b`` that lies within its first ``augment_span`` (``i - a <=
     augment_span * (b - a)``, and always before ``b``)."""
@@ -272,11 +282,15 @@ def _check_demo_config(cfg: DemoCollectionConfig) -> None:
     if cfg.episodes_per_task < 1:
         raise ValueError(f"collect demos: episodes_per_task must be >= 1, got {cfg.episodes_per_task}")
     if cfg.keyframe_method not in KEYFRAME_METHODS:
-        raise ValueError(f"collect demos: keyframe_method must be one of {KEYFRAME_METHODS}, got {cfg.keyframe_method!r}")
+        raise ValueError(
+            f"collect demos: keyframe_method must be one of {KEYFRAME_METHODS}, got {cfg.keyframe_method!r}"
+        )
     if cfg.max_attempts < 1 or cfg.augment_every < 0 or cfg.eps <= 0:
         raise ValueError("collect demos: max_attempts >= 1, augment_every >= 0 and eps > 0 required")
     if not 0.0 < cfg.augment_span <= 1.0:
-        raise ValueError(f"collect demos: augment_span must be in (0, 1] (a fraction of each move), got {cfg.augment_span}")
+        raise ValueError(
+            f"collect demos: augment_span must be in (0, 1] (a fraction of each move), got {cfg.augment_span}"
+        )
     if cfg.workers < 1:
         raise ValueError(f"collect demos: workers must be >= 1, got {cfg.workers}")
     if not cfg.out:
@@ -316,7 +330,12 @@ def cached_env(task: str, image_size: int, split: str, dense_images: bool, varia
     env = _ENVS.get(key)
     if env is None:
         env = _recording_env_class()(
-            task, variation=variation, image_size=image_size, split=split, record_dense=True, dense_images=dense_images
+            task,
+            variation=variation,
+            image_size=image_size,
+            split=split,
+            record_dense=True,
+            dense_images=dense_images,
         )
         _ENVS[key] = env
     return env

@@ -70,8 +70,11 @@ def export_llava(
                 "num_samples": len(records),
                 "tokenizer": tok.to_dict(),
                 "clipped": stats.as_dict(),
-                "source": {"path": str(Path(dataset_dir).resolve()), "counts": src_meta.get("counts"),
-                           "provenance": src_meta.get("provenance")},
+                "source": {
+                    "path": str(Path(dataset_dir).resolve()),
+                    "counts": src_meta.get("counts"),
+                    "provenance": src_meta.get("provenance"),
+                },
                 "provenance": provenance(),
             },
         )

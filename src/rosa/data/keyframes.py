@@ -55,7 +55,9 @@ def _check_trajectory(positions: np.ndarray, grippers: np.ndarray) -> tuple[np.n
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"extract_keyframes: positions must have shape (T, 3), got {p.shape}")
     if g.shape != (len(p),):
-        raise ValueError(f"extract_keyframes: grippers must have shape ({len(p)},) like positions, got {g.shape}")
+        raise ValueError(
+            f"extract_keyframes: grippers must have shape ({len(p)},) like positions, got {g.shape}"
+        )
     if len(p) == 0:
         raise ValueError("extract_keyframes: empty trajectory")
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(g))):

@@ -90,7 +90,9 @@ class LeRobotMapping:
         if self.orientation not in ("rosa", "ee"):
             raise ValueError(f"LeRobotMapping.orientation: expected 'rosa' or 'ee', got {self.orientation!r}")
         if self.layout not in ("auto", "dense", "samples"):
-            raise ValueError(f"LeRobotMapping.layout: expected 'auto', 'dense' or 'samples', got {self.layout!r}")
+            raise ValueError(
+                f"LeRobotMapping.layout: expected 'auto', 'dense' or 'samples', got {self.layout!r}"
+            )
         n = 6 if self.gripper_key else 7
         if len(self.pose_indices) not in (n, 7):
             raise ValueError(
@@ -152,7 +154,9 @@ class LeRobotReader:
 
         files = sorted((self.root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
         if not files:
-            raise LeRobotFormatError(f"not a LeRobot v3 dataset: no meta/episodes/chunk-*/file-*.parquet in {self.root}")
+            raise LeRobotFormatError(
+                f"not a LeRobot v3 dataset: no meta/episodes/chunk-*/file-*.parquet in {self.root}"
+            )
         rows: list[dict] = []
         for f in files:
             rows.extend(pq.read_table(f).to_pylist())
@@ -169,8 +173,12 @@ class LeRobotReader:
 
         files = sorted((self.root / "data").glob("chunk-*/file-*.parquet"))
         if not files:
-            raise LeRobotFormatError(f"not a LeRobot v3 dataset: no data/chunk-*/file-*.parquet in {self.root}")
-        want = list(dict.fromkeys(["index", "episode_index", "frame_index", "timestamp", "task_index", *columns]))
+            raise LeRobotFormatError(
+                f"not a LeRobot v3 dataset: no data/chunk-*/file-*.parquet in {self.root}"
+            )
+        want = list(
+            dict.fromkeys(["index", "episode_index", "frame_index", "timestamp", "task_index", *columns])
+        )
         tables = []
         for f in files:
             schema = pq.read_schema(f)
@@ -221,7 +229,9 @@ class LeRobotReader:
             chunk, file = ep.meta[prefix + "chunk_index"], ep.meta[prefix + "file_index"]
             t0 = float(ep.meta[prefix + "from_timestamp"])
         except KeyError as e:
-            raise LeRobotFormatError(f"meta/episodes: episode {ep.index} lacks {e.args[0]!r} for camera {camera}") from e
+            raise LeRobotFormatError(
+                f"meta/episodes: episode {ep.index} lacks {e.args[0]!r} for camera {camera}"
+            ) from e
         path = self.video_path(camera, chunk, file)
         times = {p: t0 + float(ep.rows["timestamp"][p]) for p in positions}
         fps = float(feat.get("info", {}).get("video.fps", self.fps or 30.0))
@@ -383,7 +393,9 @@ def iter_lerobot_samples(
 
     for key in [mapping.pose_key] + ([mapping.gripper_key] if mapping.gripper_key else []):
         if key not in reader.features:
-            raise LeRobotFormatError(f"mapping: column {key!r} not in the dataset; features: {sorted(reader.features)}")
+            raise LeRobotFormatError(
+                f"mapping: column {key!r} not in the dataset; features: {sorted(reader.features)}"
+            )
     cols = [mapping.pose_key, *image_cols] + ([mapping.gripper_key] if mapping.gripper_key else [])
     eps = DEFAULT_EPS if mapping.eps is None else mapping.eps
     for ep in reader.episode_frames(cols):
@@ -412,7 +424,10 @@ def iter_lerobot_samples(
 
 
 def import_lerobot(
-    path: str | os.PathLike, out: str | os.PathLike, mapping: LeRobotMapping = LeRobotMapping(), progress: bool = True
+    path: str | os.PathLike,
+    out: str | os.PathLike,
+    mapping: LeRobotMapping = LeRobotMapping(),
+    progress: bool = True,
 ) -> Path:
     """Convert a LeRobot v3 dataset into a rosa dataset directory at ``out``."""
     from tqdm import tqdm
@@ -468,11 +483,15 @@ def export_lerobot(
     ds = load_dataset(dataset_dir)
     if len(ds) == 0:
         raise ValueError(f"export-lerobot: {dataset_dir} holds no samples")
-    cols = ds.select_columns(["instruction", "kind", "task", "variation", "episode", "step", "scene"]).to_dict()
+    cols = ds.select_columns(
+        ["instruction", "kind", "task", "variation", "episode", "step", "scene"]
+    ).to_dict()
     # One LeRobot episode per (kind, task, variation, episode, scene), frames in step order.
     groups: dict[tuple, list[int]] = defaultdict(list)
     for i in range(len(ds)):
-        groups[(cols["kind"][i], cols["task"][i], cols["variation"][i], cols["episode"][i], cols["scene"][i])].append(i)
+        groups[
+            (cols["kind"][i], cols["task"][i], cols["variation"][i], cols["episode"][i], cols["scene"][i])
+        ].append(i)
     order = [sorted(rows, key=lambda i: cols["step"][i]) for rows in groups.values()]
     tasks: dict[str, int] = {}
     for i in range(len(ds)):
@@ -481,10 +500,21 @@ def export_lerobot(
     first = np.asarray(ds[0]["image"].convert("RGB"))
     h, w = first.shape[:2]
     with atomic_dir(out) as tmp:
-        video = _VideoWriter(tmp / VIDEO_PATH.format(video_key=config.camera_key, chunk_index=0, file_index=0),
-                             w, h, config)
-        frames: dict[str, list] = {k: [] for k in ("action", "timestamp", "frame_index", "episode_index", "index",
-                                                   "task_index", STEP_FEATURE)}
+        video = _VideoWriter(
+            tmp / VIDEO_PATH.format(video_key=config.camera_key, chunk_index=0, file_index=0), w, h, config
+        )
+        frames: dict[str, list] = {
+            k: []
+            for k in (
+                "action",
+                "timestamp",
+                "frame_index",
+                "episode_index",
+                "index",
+                "task_index",
+                STEP_FEATURE,
+            )
+        }
         episodes: list[dict] = []
         rosa_eps: list[dict] = []
         bar = tqdm(total=len(ds), desc="export-lerobot", unit="sample", disable=not progress)
@@ -528,8 +558,14 @@ def export_lerobot(
                 }
             )
             rosa_eps.append(
-                {"episode_index": e, "kind": cols["kind"][i0], "task": cols["task"][i0],
-                 "variation": cols["variation"][i0], "episode": int(cols["episode"][i0]), "scene": cols["scene"][i0]}
+                {
+                    "episode_index": e,
+                    "kind": cols["kind"][i0],
+                    "task": cols["task"][i0],
+                    "variation": cols["variation"][i0],
+                    "episode": int(cols["episode"][i0]),
+                    "scene": cols["scene"][i0],
+                }
             )
         bar.close()
         video.close()
@@ -547,7 +583,9 @@ def export_lerobot(
             }
         )
         _write_parquet(pq, table, tmp / DATA_PATH.format(chunk_index=0, file_index=0))
-        _write_parquet(pq, pa.Table.from_pylist(episodes), tmp / EPISODES_PATH.format(chunk_index=0, file_index=0))
+        _write_parquet(
+            pq, pa.Table.from_pylist(episodes), tmp / EPISODES_PATH.format(chunk_index=0, file_index=0)
+        )
         task_df = pd.DataFrame({"task_index": list(tasks.values())}, index=pd.Index(list(tasks), name="task"))
         task_df.to_parquet(tmp / TASKS_PATH)
         scalar = lambda dtype: {"dtype": dtype, "shape": [1], "names": None}  # noqa: E731

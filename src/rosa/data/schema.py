@@ -11,7 +11,9 @@ FEATURES = datasets.Features(
     {
         "image": datasets.Image(),  # RGB uint8 (H, W, 3), stored PNG-encoded
         "instruction": datasets.Value("string"),
-        "target": datasets.Sequence(datasets.Value("float32"), length=7),  # [x, y, z, roll, pitch, yaw, gripper]
+        "target": datasets.Sequence(
+            datasets.Value("float32"), length=7
+        ),  # [x, y, z, roll, pitch, yaw, gripper]
         "kind": datasets.Value("string"),  # "action" | "state"
         "task": datasets.Value("string"),
         "variation": datasets.Value("string"),

@@ -76,7 +76,9 @@ def print_summary(dataset_dir: str | os.PathLike) -> dict:
     for key in ("collection", "mix"):
         if key in meta:
             console.print(f"{key}:", {k: v for k, v in meta[key].items() if k not in skip})
-    console.print(f"camera matrix: {'yes' if meta.get('camera') else 'no'}; provenance: {meta.get('provenance')}")
+    console.print(
+        f"camera matrix: {'yes' if meta.get('camera') else 'no'}; provenance: {meta.get('provenance')}"
+    )
     return meta
 
 
@@ -126,7 +128,12 @@ def contact_sheet(
         lines.append(f"{s.kind} #{int(i)} [{xyz}] {grip}")
         lines.append(f"rpy [{', '.join(f'{c:.2f}' for c in s.target[3:6])}] {s.task or s.scene}")
         for j, line in enumerate(lines):
-            d.text((x0 + 3, y0 + tile + 2 + 13 * j), line, fill=colour if j == len(lines) - 2 else (0, 0, 0), font=font)
+            d.text(
+                (x0 + 3, y0 + tile + 2 + 13 * j),
+                line,
+                fill=colour if j == len(lines) - 2 else (0, 0, 0),
+                font=font,
+            )
     out = Path(out_png)
     buf = io.BytesIO()
     sheet.save(buf, format="PNG")

@@ -67,7 +67,9 @@ class WorkspaceConfig:
     def check(self) -> None:
         for i, axis in enumerate("xyz"):
             if not self.low[i] < self.high[i]:
-                raise ValueError(f"workspace box is empty along {axis}: low {self.low[i]} >= high {self.high[i]}")
+                raise ValueError(
+                    f"workspace box is empty along {axis}: low {self.low[i]} >= high {self.high[i]}"
+                )
         for name in ("roll", "pitch", "yaw"):
             lo, hi = getattr(self, name)
             if not lo <= hi:
@@ -93,7 +95,9 @@ class StateCollectionConfig:
     samples_per_scene: int = 20
     seed: int = 0
     out: str = ""
-    tasks: tuple[str, ...] | None = None  # scenes to cycle through; None: every benchmark task / irrelevant scene
+    tasks: tuple[str, ...] | None = (
+        None  # scenes to cycle through; None: every benchmark task / irrelevant scene
+    )
     image_size: int = 128
     workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
     on_push: str = "reset"
@@ -143,7 +147,9 @@ def _check_state_config(cfg: StateCollectionConfig) -> list[str]:
             f"collect states: num_scenes and samples_per_scene must be >= 1, got {cfg.num_scenes}, {cfg.samples_per_scene}"
         )
     if cfg.clearance < 0 or cfg.path_step <= 0 or cfg.max_tries < 1 or cfg.workers < 1:
-        raise ValueError("collect states: clearance >= 0, path_step > 0, max_tries >= 1 and workers >= 1 required")
+        raise ValueError(
+            "collect states: clearance >= 0, path_step > 0, max_tries >= 1 and workers >= 1 required"
+        )
     if not 0.0 <= cfg.visible_margin < 0.5:
         raise ValueError(f"collect states: visible_margin must be in [0, 0.5), got {cfg.visible_margin}")
     if not cfg.out:
@@ -168,7 +174,9 @@ class SafetyChecker:
         # A private copy of the model: robot geoms get a collision margin so "contact" means "closer than
         # clearance"; the simulation itself never sees it.
         self.cmodel = _copy_model(self.model)
-        names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(self.model.nbody)]
+        names = [
+            mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(self.model.nbody)
+        ]
         self.is_robot_body = np.array([n.startswith("panda0_") for n in names])
         robot_geoms = self.is_robot_body[self.model.geom_bodyid]
         self.cmodel.geom_margin[robot_geoms] = clearance
@@ -242,13 +250,19 @@ def _copy_model(model):
 
 
 def moved_objects(
-    before: dict[str, np.ndarray], after: dict[str, np.ndarray], pos_tol: float = PUSH_POS_TOL, rot_tol: float = PUSH_ROT_TOL
+    before: dict[str, np.ndarray],
+    after: dict[str, np.ndarray],
+    pos_tol: float = PUSH_POS_TOL,
+    rot_tol: float = PUSH_ROT_TOL,
 ) -> list[str]:
     """Names of the objects whose pose (``env.object_poses()``) moved by more than the tolerances: pushed."""
     out = []
     for name, a in before.items():
         b = after[name]
-        if np.linalg.norm(a[:3] - b[:3]) > pos_tol or rotation_angle_between(quat_to_mat(a[3:]), quat_to_mat(b[3:])) > rot_tol:
+        if (
+            np.linalg.norm(a[:3] - b[:3]) > pos_tol
+            or rotation_angle_between(quat_to_mat(a[3:]), quat_to_mat(b[3:])) > rot_tol
+        ):
             out.append(name)
     return out
 
@@ -312,7 +326,12 @@ def teleport(env, q: np.ndarray, gripper_open: bool, settle: float) -> None:
 
 
 def next_state_sample(
-    env, checker: SafetyChecker, rng: np.random.Generator, cfg: StateCollectionConfig, stats: Counter, reset_seed: int
+    env,
+    checker: SafetyChecker,
+    rng: np.random.Generator,
+    cfg: StateCollectionConfig,
+    stats: Counter,
+    reset_seed: int,
 ) -> tuple[Sample | None, np.ndarray | None]:
     """Draw targets until one is safe, go there, and return (sample, image); (None, None) after max_tries."""
     for _ in range(cfg.max_tries):
@@ -338,7 +357,9 @@ def next_state_sample(
                 continue
         stats["kept"] += 1
         image = env.render()
-        return Sample(image=image, instruction=STATE_INSTRUCTION, target=read_back_state(env), kind="state"), image
+        return Sample(
+            image=image, instruction=STATE_INSTRUCTION, target=read_back_state(env), kind="state"
+        ), image
     stats["gave_up"] += 1
     return None, None
 
@@ -376,12 +397,15 @@ def collect_states(config: StateCollectionConfig, progress: bool = True) -> Path
 
     names = _check_state_config(config)
     units = [
-        SceneUnit(i, names[i % len(names)], derive_seed(config.seed, "scene", i)) for i in range(config.num_scenes)
+        SceneUnit(i, names[i % len(names)], derive_seed(config.seed, "scene", i))
+        for i in range(config.num_scenes)
     ]
     writer = ShardedWriter(config.out, config.plan(), len(units))
     if writer.complete:
         return Path(config.out)
-    run_units(writer, units, partial(state_unit_work, config), config.workers, desc="states", progress=progress)
+    run_units(
+        writer, units, partial(state_unit_work, config), config.workers, desc="states", progress=progress
+    )
     infos = writer.unit_infos()
     camera = next((r["camera"] for r in infos if r.get("camera") is not None), None)
     totals: Counter = Counter()

@@ -166,14 +166,20 @@ def read_meta(path: str | os.PathLike) -> dict:
         raise DatasetError(f"not a rosa dataset: {d} is not a directory")
     meta_path = d / META_FILE
     if not meta_path.is_file():
-        hint = " (an unfinished collection: rerun the same command to resume)" if (d / PLAN_FILE).exists() else ""
+        hint = (
+            " (an unfinished collection: rerun the same command to resume)"
+            if (d / PLAN_FILE).exists()
+            else ""
+        )
         raise DatasetError(f"not a rosa dataset: missing {META_FILE} in {d}{hint}")
     try:
         meta = json.loads(meta_path.read_text())
     except (OSError, json.JSONDecodeError) as e:
         raise DatasetError(f"not a rosa dataset: {meta_path} is not valid JSON ({e})") from e
     if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
-        raise DatasetError(f"not a rosa dataset: {meta_path} has format {meta.get('format')!r}, expected {FORMAT_NAME!r}")
+        raise DatasetError(
+            f"not a rosa dataset: {meta_path} has format {meta.get('format')!r}, expected {FORMAT_NAME!r}"
+        )
     if meta.get("schema_version") != SCHEMA_VERSION:
         raise DatasetError(
             f"{d}: schema version {meta.get('schema_version')!r}, this rosa reads version {SCHEMA_VERSION}"
@@ -275,9 +281,13 @@ class ShardedWriter:
                     "it, or choose another --out"
                 )
         elif od.exists() and any(p for p in od.iterdir() if not p.name.startswith(".")):
-            raise DatasetError(f"{od} exists, is not empty and is not a rosa collection; choose another --out")
+            raise DatasetError(
+                f"{od} exists, is not empty and is not a rosa collection; choose another --out"
+            )
         else:
-            atomic_write_json(plan_path, {"format": COLLECTION_FORMAT, "n_units": self.n_units, "plan": self.plan})
+            atomic_write_json(
+                plan_path, {"format": COLLECTION_FORMAT, "n_units": self.n_units, "plan": self.plan}
+            )
         shards = od / SHARDS_DIR
         shards.mkdir(parents=True, exist_ok=True)
         for p in shards.iterdir():  # temp dirs of shards whose writer was killed
@@ -319,7 +329,9 @@ class ShardedWriter:
             return self.out_dir
         missing = self.pending()
         if missing:
-            raise DatasetError(f"{self.out_dir}: cannot finalize, {len(missing)} units unfinished (first {missing[0]})")
+            raise DatasetError(
+                f"{self.out_dir}: cannot finalize, {len(missing)} units unfinished (first {missing[0]})"
+            )
         parts = []
         for i in range(self.n_units):
             if self._unit_record(i)["num_samples"] > 0:

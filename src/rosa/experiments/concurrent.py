@@ -52,8 +52,15 @@ def use_concurrent_arms(requested: bool, workers: int) -> bool:
 
 
 def _stage_main(
-    kind: str, root: str, workers: int, arm: ArmSpec, pre: PretrainSpec, ev: EvalSpec | None, threads: int,
-    log: str, parent: int,
+    kind: str,
+    root: str,
+    workers: int,
+    arm: ArmSpec,
+    pre: PretrainSpec,
+    ev: EvalSpec | None,
+    threads: int,
+    log: str,
+    parent: int,
 ) -> None:
     """A child's body: run one Workspace stage with ``threads`` torch threads, its output into ``log``."""
     die_with_parent(parent)
@@ -108,7 +115,11 @@ def _progress_of(stage: _Stage, ws: Workspace, ev: EvalSpec) -> tuple[int, int |
 
 
 def train_and_evaluate(
-    ws: Workspace, arms: tuple[ArmSpec, ...], pre: PretrainSpec, ev: EvalSpec, console: Any = None,
+    ws: Workspace,
+    arms: tuple[ArmSpec, ...],
+    pre: PretrainSpec,
+    ev: EvalSpec,
+    console: Any = None,
 ) -> tuple[dict[str, Path], dict[str, dict], dict[str, float]]:
     """Train every arm at once and evaluate each once it is trained; returns (runs, results, seconds per stage).
 
@@ -124,22 +135,37 @@ def train_and_evaluate(
     ctx = mp.get_context("spawn")  # never fork a process that holds torch threads
     stages = {
         (a.name, k): _Stage(f"{k} {a.name}", k, a, run=ws.run_dir(a, pre), log=logs / f"{k}_{a.name}.log")
-        for a in arms for k in ("train", "evaluate")
+        for a in arms
+        for k in ("train", "evaluate")
     }
     pending = list(stages.values())
     running: list[_Stage] = []
     timings: dict[str, float] = {}
 
     def finished(s: _Stage) -> bool:
-        return (s.run / "final").exists() if s.kind == "train" else (s.run / ws.eval_name(ev) / "eval.json").exists()
+        return (
+            (s.run / "final").exists()
+            if s.kind == "train"
+            else (s.run / ws.eval_name(ev) / "eval.json").exists()
+        )
 
     def start(s: _Stage, n: int) -> None:
         stage_ev = replace(ev, workers=n) if s.kind == "evaluate" else None
         s.cores, s.started = n, time.perf_counter()
         s.proc = ctx.Process(
-            target=_stage_main, name=f"rosa-{s.kind}-{s.arm.name}",
-            args=(s.kind, str(ws.root), ws.workers, s.arm, pre, stage_ev, n if s.kind == "train" else 1, str(s.log),
-                  os.getpid()),
+            target=_stage_main,
+            name=f"rosa-{s.kind}-{s.arm.name}",
+            args=(
+                s.kind,
+                str(ws.root),
+                ws.workers,
+                s.arm,
+                pre,
+                stage_ev,
+                n if s.kind == "train" else 1,
+                str(s.log),
+                os.getpid(),
+            ),
         )
         s.proc.start()
         running.append(s)

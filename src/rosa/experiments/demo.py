@@ -89,7 +89,9 @@ class DemoConfig:
         if self.state_scenes < 1:
             raise ValueError(f"DemoConfig.state_scenes: expected an integer >= 1, got {self.state_scenes}")
         if self.samples_per_scene is not None and self.samples_per_scene < 1:
-            raise ValueError(f"DemoConfig.samples_per_scene: expected an integer >= 1, got {self.samples_per_scene}")
+            raise ValueError(
+                f"DemoConfig.samples_per_scene: expected an integer >= 1, got {self.samples_per_scene}"
+            )
         if self.augment_every < 0 or not 0.0 < self.augment_span <= 1.0:
             raise ValueError(
                 f"DemoConfig: augment_every must be >= 0 and augment_span in (0, 1], got {self.augment_every} and "
@@ -97,7 +99,9 @@ class DemoConfig:
             )
 
 
-MIN_SAMPLES_PER_SCENE = 8  # the demo's pool since the first session: 50 x 8 covers 1:4 of the default tasks' demos
+MIN_SAMPLES_PER_SCENE = (
+    8  # the demo's pool since the first session: 50 x 8 covers 1:4 of the default tasks' demos
+)
 
 
 def samples_per_scene_for(n_train_actions: int, ratio: float, scenes: int, val_fraction: float) -> int:
@@ -126,8 +130,13 @@ def _resolve_samples_per_scene(ws: Workspace, cfg: DemoConfig, pre: PretrainSpec
 def demo_spec(cfg: DemoConfig) -> DemoSpec:
     """The expert demos both arms train on."""
     return DemoSpec(
-        cfg.tasks, cfg.demos_per_task, seed=cfg.seed, image_size=cfg.image_size, fold_gripper=cfg.fold_gripper,
-        augment_every=cfg.augment_every, augment_span=cfg.augment_span,
+        cfg.tasks,
+        cfg.demos_per_task,
+        seed=cfg.seed,
+        image_size=cfg.image_size,
+        fold_gripper=cfg.fold_gripper,
+        augment_every=cfg.augment_every,
+        augment_span=cfg.augment_span,
     )
 
 
@@ -136,11 +145,23 @@ def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
         raise ValueError("arms: resolve DemoConfig.samples_per_scene first (_resolve_samples_per_scene)")
     demos = demo_spec(cfg)
     states = StateSpec(
-        "relevant", cfg.state_scenes, cfg.samples_per_scene, tasks=cfg.tasks, seed=cfg.seed, image_size=cfg.image_size
+        "relevant",
+        cfg.state_scenes,
+        cfg.samples_per_scene,
+        tasks=cfg.tasks,
+        seed=cfg.seed,
+        image_size=cfg.image_size,
     )
     common = dict(
-        demos=demos, preset=cfg.preset, init=cfg.init, epochs=cfg.epochs, seed=cfg.seed, freeze_vision=cfg.freeze_vision,
-        bin_sigma=cfg.bin_sigma, token_noise=cfg.token_noise, vision_dropout=cfg.vision_dropout,
+        demos=demos,
+        preset=cfg.preset,
+        init=cfg.init,
+        epochs=cfg.epochs,
+        seed=cfg.seed,
+        freeze_vision=cfg.freeze_vision,
+        bin_sigma=cfg.bin_sigma,
+        token_noise=cfg.token_noise,
+        vision_dropout=cfg.vision_dropout,
     )
     return ArmSpec("baseline", **common), ArmSpec("rosa", states=states, ratio=cfg.ratio, **common)
 
@@ -151,7 +172,9 @@ def run_demo(cfg: DemoConfig) -> Path:
     console = Console()
     out = Path(cfg.out)
     ws = Workspace(out / "work", workers=cfg.workers, progress=cfg.progress)
-    pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, cfg.seed, cfg.pretrain_tower_steps)
+    pre = PretrainSpec(
+        cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, cfg.seed, cfg.pretrain_tower_steps
+    )
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, cfg.eval_repeats, workers=cfg.workers)
     timings: dict[str, float] = {}
 
@@ -213,7 +236,13 @@ def _check_state_pool(ws: Workspace, arm: ArmSpec, pre: PretrainSpec, cfg: DemoC
 
 
 def write_report(
-    cfg: DemoConfig, out: Path, runs: dict, results: dict, timings: dict, demos_dir: Path, states_dir: Path,
+    cfg: DemoConfig,
+    out: Path,
+    runs: dict,
+    results: dict,
+    timings: dict,
+    demos_dir: Path,
+    states_dir: Path,
     command: str | None = None,
 ) -> None:
     from rosa.data.store import read_meta
@@ -244,7 +273,10 @@ def write_report(
     for name, res in (("baseline", b), ("ROSA", r)):
         rows.append(
             [name]
-            + [fmt_sr(res["tasks"][t]["success_rate_mean"], res["tasks"][t]["success_rate_std"]) for t in tasks]
+            + [
+                fmt_sr(res["tasks"][t]["success_rate_mean"], res["tasks"][t]["success_rate_std"])
+                for t in tasks
+            ]
             + [fmt_sr(res["average"]["success_rate_mean"], res["average"]["success_rate_std"])]
         )
     rep.table(headers, rows)
@@ -254,17 +286,22 @@ def write_report(
         f"({delta:+.1f} points on average)."
     )
     verdict += noise_note(
-        b["average"]["success_rate_mean"], r["average"]["success_rate_mean"],
+        b["average"]["success_rate_mean"],
+        r["average"]["success_rate_mean"],
         cfg.eval_episodes * cfg.eval_repeats * len(tasks),
     )
     rep.text(verdict + " Both arms share data, seed and epochs; ROSA's extra samples are robot states only.")
     chart = bar_chart(
         [*tasks, "average"],
         {
-            "baseline": ([b["tasks"][t]["success_rate_mean"] for t in tasks] + [b["average"]["success_rate_mean"]],
-                         [b["tasks"][t]["success_rate_std"] for t in tasks] + [b["average"]["success_rate_std"]]),
-            "ROSA": ([r["tasks"][t]["success_rate_mean"] for t in tasks] + [r["average"]["success_rate_mean"]],
-                     [r["tasks"][t]["success_rate_std"] for t in tasks] + [r["average"]["success_rate_std"]]),
+            "baseline": (
+                [b["tasks"][t]["success_rate_mean"] for t in tasks] + [b["average"]["success_rate_mean"]],
+                [b["tasks"][t]["success_rate_std"] for t in tasks] + [b["average"]["success_rate_std"]],
+            ),
+            "ROSA": (
+                [r["tasks"][t]["success_rate_mean"] for t in tasks] + [r["average"]["success_rate_mean"]],
+                [r["tasks"][t]["success_rate_std"] for t in tasks] + [r["average"]["success_rate_std"]],
+            ),
         },
         out / "success.png",
         title="closed-loop success",
@@ -315,8 +352,10 @@ def _objective(run: Path) -> str:
     if not sigma:
         text = " The action tokens are learnt with one-hot cross-entropy (the paper's objective)."
     else:
-        text = (f" The pose tokens are learnt with soft bin targets (a Gaussian of {sigma:g} bins, rosa.train.loss); "
-                "the gripper token with one-hot cross-entropy.")
+        text = (
+            f" The pose tokens are learnt with soft bin targets (a Gaussian of {sigma:g} bins, rosa.train.loss); "
+            "the gripper token with one-hot cross-entropy."
+        )
     if noise:
         text += f" The pose tokens the LM reads in training carry Gaussian noise of {noise:g} bins."
     dropout = resolved.get("vision_dropout") or 0.0
@@ -356,7 +395,9 @@ def noise_note(sr_a: float, sr_b: float, episodes: int) -> str:
 
 def _start(init: str) -> str:
     """What the arms were fine-tuned from, in words (``init``: "pretrained", "random" or a checkpoint)."""
-    return {"pretrained": "the tiny pretrained VLM", "random": "random init"}.get(init, f"the checkpoint `{init}`")
+    return {"pretrained": "the tiny pretrained VLM", "random": "random init"}.get(
+        init, f"the checkpoint `{init}`"
+    )
 
 
 _FLAG_PAIRS = {

@@ -24,7 +24,9 @@ def keyframe_rows(ds) -> tuple[np.ndarray, np.ndarray]:
     cols = ds.select_columns(["task", "episode", "step", "kind", "target"])[:]
     targets = np.asarray(cols["target"], dtype=np.float64)
     order: dict[tuple[str, int], list[tuple[int, int]]] = defaultdict(list)
-    for i, (t, e, s, k) in enumerate(zip(cols["task"], cols["episode"], cols["step"], cols["kind"], strict=True)):
+    for i, (t, e, s, k) in enumerate(
+        zip(cols["task"], cols["episode"], cols["step"], cols["kind"], strict=True)
+    ):
         if k == "action":
             order[(t, e)].append((s, i))
     idx = np.full(len(targets), -1)
@@ -46,7 +48,9 @@ def _keyframe_index(ds) -> tuple[list[str], np.ndarray, np.ndarray]:
     return [tasks[i] for i in rows], idx, np.asarray(ds["target"], dtype=np.float64)[rows]
 
 
-def keyframe_prior(train_dir: str | Path, heldout_dir: str | Path) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+def keyframe_prior(
+    train_dir: str | Path, heldout_dir: str | Path
+) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
     """Per held-out keyframe sample, in dataset order: its task, keyframe index, target (n, 7), and the prior's
     position (n, 3): the training mean target at the same (task, keyframe index), else of the task."""
     from rosa.data.store import load_dataset
@@ -60,7 +64,12 @@ def keyframe_prior(train_dir: str | Path, heldout_dir: str | Path) -> tuple[list
         by_task[t].append(y)
     means = {key: np.mean(v, axis=0) for key, v in by_key.items()}
     task_means = {t: np.mean(v, axis=0) for t, v in by_task.items()}
-    pred = np.stack([means.get((t, k), task_means.get(t, tr_y[:, :3].mean(0))) for t, k in zip(te_tasks, te_k.tolist(), strict=True)])
+    pred = np.stack(
+        [
+            means.get((t, k), task_means.get(t, tr_y[:, :3].mean(0)))
+            for t, k in zip(te_tasks, te_k.tolist(), strict=True)
+        ]
+    )
     return te_tasks, te_k, te_y, pred
 
 
@@ -71,7 +80,9 @@ def prior_error(train_dir: str | Path, heldout_dir: str | Path) -> dict[str, flo
     return {"mean_m": float(err.mean()), "median_m": float(np.median(err)), "n": int(len(err))}
 
 
-def policy_predictions(run: str | Path, heldout_dir: str | Path, batch_size: int = 32) -> tuple[np.ndarray, np.ndarray]:
+def policy_predictions(
+    run: str | Path, heldout_dir: str | Path, batch_size: int = 32
+) -> tuple[np.ndarray, np.ndarray]:
     """A policy's decoded actions on the held-out keyframe samples (as :func:`keyframe_rows` picks them), in dataset
     order, and their targets."""
     from rosa.data.store import load_dataset

@@ -91,7 +91,9 @@ def choose_ridge(x: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int = 
     return RIDGE_GRID[int(np.argmin(errs))]
 
 
-def pose_metrics(pos: np.ndarray, ang: np.ndarray, y_train: np.ndarray, y_test: np.ndarray) -> dict[str, float]:
+def pose_metrics(
+    pos: np.ndarray, ang: np.ndarray, y_train: np.ndarray, y_test: np.ndarray
+) -> dict[str, float]:
     """The module doc's metrics for predicted positions ``(N, 3)`` and angles ``(N, 3)``."""
     pos_err = np.linalg.norm(pos - y_test[:, :3], axis=1)
     ang_err = np.degrees(np.abs(wrap_angle(ang - y_test[:, 3:6])))
@@ -142,10 +144,14 @@ def probe_split(probe_dir: str | Path, test_fraction: float = 0.3, seed: int = 0
     scenes = np.asarray(ds["scene"])
     uniq = np.unique(scenes)
     rng = np.random.default_rng(seed)
-    test_scenes = set(rng.choice(uniq, size=max(1, int(round(test_fraction * len(uniq)))), replace=False).tolist())
+    test_scenes = set(
+        rng.choice(uniq, size=max(1, int(round(test_fraction * len(uniq)))), replace=False).tolist()
+    )
     test = np.array([s in test_scenes for s in scenes])
     if test.all() or not test.any():
-        raise ValueError(f"probe set {probe_dir}: need at least 2 scenes to split train/test, got {len(uniq)}")
+        raise ValueError(
+            f"probe set {probe_dir}: need at least 2 scenes to split train/test, got {len(uniq)}"
+        )
     return images, y, scenes, test
 
 

@@ -19,9 +19,11 @@ from typing import Any
 
 from rosa.io import atomic_write_json
 
-_ABOUT = ("Measured outcomes of finished experiment runs, keyed by run name (a hash of the training config) "
-          "and outcome (eval-<protocol hash>, steps, offline-<held-out set>). Written by `rosa experiment`; "
-          "see rosa.experiments.records.")
+_ABOUT = (
+    "Measured outcomes of finished experiment runs, keyed by run name (a hash of the training config) "
+    "and outcome (eval-<protocol hash>, steps, offline-<held-out set>). Written by `rosa experiment`; "
+    "see rosa.experiments.records."
+)
 
 
 class RunRecords:
@@ -34,12 +36,16 @@ class RunRecords:
             try:
                 data = json.loads(self.path.read_text())
             except json.JSONDecodeError as e:
-                raise ValueError(f"run records {self.path} are not valid JSON ({e}); restore the file from git "
-                                 "or move it away (its runs are then retrained)") from e
+                raise ValueError(
+                    f"run records {self.path} are not valid JSON ({e}); restore the file from git "
+                    "or move it away (its runs are then retrained)"
+                ) from e
             runs = data.get("runs") if isinstance(data, dict) else None
             if not isinstance(runs, dict) or not all(isinstance(v, dict) for v in runs.values()):
-                raise ValueError(f"run records {self.path} must be an object with a 'runs' object of "
-                                 "{run name: {outcome: value}}")
+                raise ValueError(
+                    f"run records {self.path} must be an object with a 'runs' object of "
+                    "{run name: {outcome: value}}"
+                )
             self._runs = runs
 
     def get(self, run: str, key: str) -> Any | None:

@@ -110,8 +110,9 @@ def prune_epoch_checkpoints(run: Path) -> None:
 class Workspace:
     """A directory of cached stage outputs, shared by the demo and every experiment."""
 
-    def __init__(self, root: str | Path, workers: int = 2, progress: bool = True,
-                 prune_checkpoints: bool = False) -> None:
+    def __init__(
+        self, root: str | Path, workers: int = 2, progress: bool = True, prune_checkpoints: bool = False
+    ) -> None:
         """``prune_checkpoints``: a finished run keeps only ``final/`` (its epoch checkpoints are deleted)."""
         self.root = Path(root)
         self.workers = workers
@@ -126,8 +127,13 @@ class Workspace:
 
         seed = check_train_seed(DEMO_SEED_BASE + spec.seed, "demo seed")
         cfg = DemoCollectionConfig(
-            tasks=spec.tasks, episodes_per_task=spec.demos_per_task, seed=seed, image_size=spec.image_size,
-            fold_gripper=spec.fold_gripper, augment_every=spec.augment_every, augment_span=spec.augment_span,
+            tasks=spec.tasks,
+            episodes_per_task=spec.demos_per_task,
+            seed=seed,
+            image_size=spec.image_size,
+            fold_gripper=spec.fold_gripper,
+            augment_every=spec.augment_every,
+            augment_span=spec.augment_span,
             workers=self.workers,
         )
         # Keyed by the collector's full plan, so a changed collection default never reuses stale data.
@@ -141,9 +147,13 @@ class Workspace:
 
         seed = check_train_seed(STATE_SEED_BASE + spec.seed, "state seed")
         cfg = StateCollectionConfig(
-            scenes=spec.scenes, num_scenes=spec.num_scenes, samples_per_scene=spec.samples_per_scene,
-            tasks=(spec.tasks or None) if spec.scenes == "relevant" else None, seed=seed,
-            image_size=spec.image_size, workers=self.workers,
+            scenes=spec.scenes,
+            num_scenes=spec.num_scenes,
+            samples_per_scene=spec.samples_per_scene,
+            tasks=(spec.tasks or None) if spec.scenes == "relevant" else None,
+            seed=seed,
+            image_size=spec.image_size,
+            workers=self.workers,
         )
         out = self.root / "data" / f"states-{config_hash(cfg.plan())}"
         if make and not (out / "meta.json").exists():
@@ -157,8 +167,12 @@ class Workspace:
 
         given = {"scenes": spec.scenes, "epochs": spec.epochs, "tower_steps": spec.tower_steps}
         return PretrainConfig(
-            out="", preset=spec.preset, seed=check_train_seed(PRETRAIN_SEED_BASE + spec.seed),
-            workers=self.workers, progress=self.progress, **{k: v for k, v in given.items() if v is not None},
+            out="",
+            preset=spec.preset,
+            seed=check_train_seed(PRETRAIN_SEED_BASE + spec.seed),
+            workers=self.workers,
+            progress=self.progress,
+            **{k: v for k, v in given.items() if v is not None},
         )
 
     def pretrained(self, spec: PretrainSpec, make: bool = True) -> Path:
@@ -172,7 +186,9 @@ class Workspace:
         if (out / "final").exists():
             return out / "final"
         bundled = bundled_checkpoint(recipe)
-        if bundled is not None:  # shipped with the package, made by this very recipe: ~30 min of pretraining saved
+        if (
+            bundled is not None
+        ):  # shipped with the package, made by this very recipe: ~30 min of pretraining saved
             return bundled
         if make:
             pretrain(replace(cfg, out=str(out)))
@@ -194,12 +210,25 @@ class Workspace:
         else:
             init = arm.init
         return TrainConfig(
-            data=(str(demos),), out="", states=tuple(str(s) for s in states), ratio=arm.ratio,
-            preset="imagebc" if arm.model == "imagebc" else arm.preset, model=arm.model, init=init,
-            epochs=arm.epochs, max_steps=arm.max_steps, lr=arm.lr, batch_size=arm.batch_size, seed=arm.seed,
-            progress=self.progress, bin_sigma=arm.bin_sigma, token_noise=arm.token_noise,
+            data=(str(demos),),
+            out="",
+            states=tuple(str(s) for s in states),
+            ratio=arm.ratio,
+            preset="imagebc" if arm.model == "imagebc" else arm.preset,
+            model=arm.model,
+            init=init,
+            epochs=arm.epochs,
+            max_steps=arm.max_steps,
+            lr=arm.lr,
+            batch_size=arm.batch_size,
+            seed=arm.seed,
+            progress=self.progress,
+            bin_sigma=arm.bin_sigma,
+            token_noise=arm.token_noise,
             vision_dropout=arm.vision_dropout,
-            extra={"freeze_vision": True} if arm.freeze_vision and init is not None and arm.model == "rosa" else {},
+            extra={"freeze_vision": True}
+            if arm.freeze_vision and init is not None and arm.model == "rosa"
+            else {},
         )
 
     def run_dir(self, arm: ArmSpec, pretrain: PretrainSpec | None = None) -> Path:
@@ -216,7 +245,11 @@ class Workspace:
         cfg["data"] = [self._portable(x) for x in cfg["data"]]
         cfg["states"] = [self._portable(x) for x in cfg["states"]]
         cfg["init"] = self._init_key(cfg["init"]) if cfg["init"] else cfg["init"]
-        for added in ("bin_sigma", "token_noise", "vision_dropout"):  # off, as before these fields existed: recorded runs keep their names
+        for added in (
+            "bin_sigma",
+            "token_noise",
+            "vision_dropout",
+        ):  # off, as before these fields existed: recorded runs keep their names
             if not cfg[added]:
                 del cfg[added]
         return self.root / "runs" / f"{arm.name}-{config_hash(cfg)}"
@@ -264,7 +297,13 @@ class Workspace:
         if (out / "eval.json").exists():
             return json.loads((out / "eval.json").read_text())
         cfg = EvalConfig(
-            policy=str(run), tasks=spec.tasks, out=str(out), episodes=spec.episodes, repeats=spec.repeats,
-            max_steps=spec.max_steps, split=spec.split, workers=spec.workers or self.workers,
+            policy=str(run),
+            tasks=spec.tasks,
+            out=str(out),
+            episodes=spec.episodes,
+            repeats=spec.repeats,
+            max_steps=spec.max_steps,
+            split=spec.split,
+            workers=spec.workers or self.workers,
         )
         return evaluate(cfg, progress=self.progress)

@@ -19,12 +19,17 @@ def fisher_greater(successes_a: int, episodes_a: int, successes_b: int, episodes
     """
     for name, k, n in (("A", successes_a, episodes_a), ("B", successes_b, episodes_b)):
         if not (isinstance(k, int) and isinstance(n, int)) or n < 1 or not 0 <= k <= n:
-            raise ValueError(f"arm {name}: successes and episodes must be integers with 0 <= successes <= "
-                             f"episodes and episodes >= 1; got {k} of {n}")
+            raise ValueError(
+                f"arm {name}: successes and episodes must be integers with 0 <= successes <= "
+                f"episodes and episodes >= 1; got {k} of {n}"
+            )
     total, hits = episodes_a + episodes_b, successes_a + successes_b
     denom = comb(total, episodes_a)
     # Exact integer sums: the tail terms of large tables underflow a float product long before they vanish.
-    tail = sum(comb(hits, x) * comb(total - hits, episodes_a - x) for x in range(successes_a, min(episodes_a, hits) + 1))
+    tail = sum(
+        comb(hits, x) * comb(total - hits, episodes_a - x)
+        for x in range(successes_a, min(episodes_a, hits) + 1)
+    )
     return tail / denom
 
 

@@ -36,11 +36,25 @@ from rosa.io import atomic_write_json, provenance
 
 # Numbers reported in the paper (RLBench, 12 tasks; success rate %).
 PAPER = {
-    "data-scale": {"demos": [50, 100, 200, 400, 500], "baseline": [18.6, 52.3, 78.8, 86.1, 90.5],
-                   "rosa": [25.7, 63.7, 80.1, 88.0, 92.1]},
-    "one-shot": {"tasks": ["turn tap", "put money in safe", "push buttons"], "baseline": [0, 0, 0], "rosa": [4, 4, 32]},
+    "data-scale": {
+        "demos": [50, 100, 200, 400, 500],
+        "baseline": [18.6, 52.3, 78.8, 86.1, 90.5],
+        "rosa": [25.7, 63.7, 80.1, 88.0, 92.1],
+    },
+    "one-shot": {
+        "tasks": ["turn tap", "put money in safe", "push buttons"],
+        "baseline": [0, 0, 0],
+        "rosa": [4, 4, 32],
+    },
     "ratio": {"ratio": [0, 1 / 8, 1 / 4, 1 / 2], "sr": [52.3, 56.0, 63.7, 58.7]},
-    "scenes": {"rows": [("relevant", 50, 58.1), ("relevant", 100, 63.7), ("relevant", 200, 62.9), ("irrelevant", 100, 63.7)]},
+    "scenes": {
+        "rows": [
+            ("relevant", 50, 58.1),
+            ("relevant", 100, 63.7),
+            ("relevant", 200, 62.9),
+            ("irrelevant", 100, 63.7),
+        ]
+    },
     "probe": {"rows": [("VLM", 0, 5.2), ("baseline", 61, 2.1), ("ROSA", 92, 1.4)]},
 }
 EXPERIMENTS = ("data-scale", "one-shot", "ratio", "scenes", "probe")
@@ -79,16 +93,45 @@ class Scale:
 
 SCALES: dict[str, Scale] = {
     "tiny": Scale(
-        "tiny", tasks=("pick_place",), ladder=(2, 4), base_demos=3, one_shot_tasks=("pick_place",), epochs=1,
-        seeds=(0,), eval_episodes=2, eval_repeats=1, state_scenes=4, scene_ladder=(2, 4), samples_per_scene=4,
-        probe_scenes=4, probe_samples_per_scene=3, pretrain_scenes=8, pretrain_epochs=1, pretrain_tower_steps=20,
-        imagebc=True, random_init_rungs=(4,), eval_max_steps=8,
+        "tiny",
+        tasks=("pick_place",),
+        ladder=(2, 4),
+        base_demos=3,
+        one_shot_tasks=("pick_place",),
+        epochs=1,
+        seeds=(0,),
+        eval_episodes=2,
+        eval_repeats=1,
+        state_scenes=4,
+        scene_ladder=(2, 4),
+        samples_per_scene=4,
+        probe_scenes=4,
+        probe_samples_per_scene=3,
+        pretrain_scenes=8,
+        pretrain_epochs=1,
+        pretrain_tower_steps=20,
+        imagebc=True,
+        random_init_rungs=(4,),
+        eval_max_steps=8,
     ),
     "default": Scale(
-        "default", tasks=("pick_place", "slide_block", "open_drawer"), ladder=(5, 10, 20, 40), base_demos=20,
-        one_shot_tasks=("pick_place", "slide_block", "open_drawer"), epochs=30, seeds=(0, 1, 2), eval_episodes=25,
-        eval_repeats=1, state_scenes=100, scene_ladder=(50, 100, 200), samples_per_scene=8, probe_scenes=60,
-        probe_samples_per_scene=10, pretrain_scenes=None, pretrain_epochs=None, pretrain_tower_steps=None,
+        "default",
+        tasks=("pick_place", "slide_block", "open_drawer"),
+        ladder=(5, 10, 20, 40),
+        base_demos=20,
+        one_shot_tasks=("pick_place", "slide_block", "open_drawer"),
+        epochs=30,
+        seeds=(0, 1, 2),
+        eval_episodes=25,
+        eval_repeats=1,
+        state_scenes=100,
+        scene_ladder=(50, 100, 200),
+        samples_per_scene=8,
+        probe_scenes=60,
+        probe_samples_per_scene=10,
+        pretrain_scenes=None,
+        pretrain_epochs=None,
+        pretrain_tower_steps=None,
         random_init_rungs=(20,),
     ),
 }
@@ -103,20 +146,31 @@ def get_scale(name: str) -> Scale:
 class Experiment:
     """Shared plumbing: the workspace, arm construction, seed aggregation and output writing."""
 
-    def __init__(self, name: str, scale: Scale, results_root: str | Path = "results", workers: int = 2,
-                 progress: bool = True) -> None:
+    def __init__(
+        self,
+        name: str,
+        scale: Scale,
+        results_root: str | Path = "results",
+        workers: int = 2,
+        progress: bool = True,
+    ) -> None:
         self.name, self.scale = name, scale
         suffix = "" if scale.name == "default" else f"-{scale.name}"
         self.out = Path(results_root) / f"{name}{suffix}"
         # One workspace per scale, shared by all experiments: the ratio, scene and probe studies reuse
         # the same baseline and ROSA runs, and every dataset is collected once.
         # Runs keep only their final checkpoint: 30 epoch checkpoints x 15 MB x ~100 runs would fill the disk.
-        self.ws = Workspace(Path(results_root) / f"work{suffix}", workers=workers, progress=progress,
-                            prune_checkpoints=True)
+        self.ws = Workspace(
+            Path(results_root) / f"work{suffix}", workers=workers, progress=progress, prune_checkpoints=True
+        )
         # The workspace is a cache that a fresh machine lacks; the records are committed with the results.
         self.records = RunRecords(Path(results_root) / f"run-records{suffix}.json")
-        self.pre = PretrainSpec("xs", scale.pretrain_scenes, scale.pretrain_epochs, 0, scale.pretrain_tower_steps)
-        self.ev = EvalSpec(scale.tasks, scale.eval_episodes, scale.eval_repeats, scale.eval_max_steps, workers=workers)
+        self.pre = PretrainSpec(
+            "xs", scale.pretrain_scenes, scale.pretrain_epochs, 0, scale.pretrain_tower_steps
+        )
+        self.ev = EvalSpec(
+            scale.tasks, scale.eval_episodes, scale.eval_repeats, scale.eval_max_steps, workers=workers
+        )
         self.console, self._arms = Console(stderr=True), 0
 
     def demos(self, n: int, tasks: tuple[str, ...] | None = None) -> DemoSpec:
@@ -124,19 +178,41 @@ class Experiment:
 
     def heldout_demos(self, tasks: tuple[str, ...] | None = None) -> DemoSpec:
         # Different seed base than any training demo set: layouts never repeat a training episode's.
-        return DemoSpec(tasks or self.scale.tasks, max(2, self.scale.ladder[0]), seed=999, image_size=self.scale.image_size)
+        return DemoSpec(
+            tasks or self.scale.tasks,
+            max(2, self.scale.ladder[0]),
+            seed=999,
+            image_size=self.scale.image_size,
+        )
 
-    def states(self, scenes: str = "relevant", num: int | None = None, tasks: tuple[str, ...] | None = None) -> StateSpec:
+    def states(
+        self, scenes: str = "relevant", num: int | None = None, tasks: tuple[str, ...] | None = None
+    ) -> StateSpec:
         # Irrelevant scenes are the simulator's own non-benchmark scene set-ups: no task names.
         names = (tasks or self.scale.tasks) if scenes == "relevant" else ()
-        return StateSpec(scenes, num or self.scale.state_scenes, self.scale.samples_per_scene,
-                         tasks=names, seed=0, image_size=self.scale.image_size)
+        return StateSpec(
+            scenes,
+            num or self.scale.state_scenes,
+            self.scale.samples_per_scene,
+            tasks=names,
+            seed=0,
+            image_size=self.scale.image_size,
+        )
 
-    def arm(self, name: str, demos: DemoSpec, seed: int, ratio: float = 0.0, states: StateSpec | None = None,
-            **kw: Any) -> ArmSpec:
+    def arm(
+        self,
+        name: str,
+        demos: DemoSpec,
+        seed: int,
+        ratio: float = 0.0,
+        states: StateSpec | None = None,
+        **kw: Any,
+    ) -> ArmSpec:
         if ratio > 0 and states is None:
             states = self.states(tasks=demos.tasks)
-        return ArmSpec(name, demos, states if ratio > 0 else None, ratio, epochs=self.scale.epochs, seed=seed, **kw)
+        return ArmSpec(
+            name, demos, states if ratio > 0 else None, ratio, epochs=self.scale.epochs, seed=seed, **kw
+        )
 
     def evaluate(self, arm: ArmSpec, ev: EvalSpec | None = None) -> dict:
         # One line per arm, so a log of an hours-long study says where it is and what was reused.
@@ -147,9 +223,12 @@ class Experiment:
         recorded = self.records.get(run.name, key)
         status = "cached" if (run / "final").exists() else "recorded" if recorded is not None else "training"
         steps = f", {arm.max_steps} steps" if arm.max_steps else ""
-        self.console.print(f"[bold]{self.name}[/] arm {self._arms}: {arm.name}, {arm.demos.demos_per_task} demos/task, "
-                           f"ratio {arm.ratio:g}{steps}, seed {arm.seed} -> {run.name} ({status})",
-                           highlight=False, soft_wrap=True)
+        self.console.print(
+            f"[bold]{self.name}[/] arm {self._arms}: {arm.name}, {arm.demos.demos_per_task} demos/task, "
+            f"ratio {arm.ratio:g}{steps}, seed {arm.seed} -> {run.name} ({status})",
+            highlight=False,
+            soft_wrap=True,
+        )
         if recorded is not None:
             return recorded
         res = self.ws.evaluate(arm, ev, self.pre)
@@ -168,11 +247,16 @@ class Experiment:
             for t, v in res["tasks"].items():
                 per_task.setdefault(t, []).append(v["success_rate_mean"])
         return {
-            "sr_mean": float(np.mean(avgs)), "sr_std": float(np.std(avgs)), "per_seed": avgs,
-            "per_task": {t: {"mean": float(np.mean(v)), "std": float(np.std(v))} for t, v in per_task.items()},
+            "sr_mean": float(np.mean(avgs)),
+            "sr_std": float(np.std(avgs)),
+            "per_seed": avgs,
+            "per_task": {
+                t: {"mean": float(np.mean(v)), "std": float(np.std(v))} for t, v in per_task.items()
+            },
             "runs": runs,
             # Pooled over seeds, for the significance column (rosa.experiments.stats).
-            "successes": sum(k for k, _ in counts), "episodes": sum(n for _, n in counts),
+            "successes": sum(k for k, _ in counts),
+            "episodes": sum(n for _, n in counts),
         }
 
     def steps_of(self, arm: ArmSpec) -> int:
@@ -202,7 +286,12 @@ class Experiment:
         return len(tasks or self.scale.tasks) * self.scale.eval_episodes * self.scale.eval_repeats
 
     def write(self, results: dict, report: Report) -> Path:
-        results = {"experiment": self.name, "scale": asdict(self.scale), **results, "provenance": provenance()}
+        results = {
+            "experiment": self.name,
+            "scale": asdict(self.scale),
+            **results,
+            "provenance": provenance(),
+        }
         atomic_write_json(self.out / "results.json", results)
         report.write(self.out, stem="table")
         return self.out
@@ -238,8 +327,10 @@ def _p(a: dict, b: dict, per_seed: int | None = None) -> str:
 
 
 def _p_note(reference: str = "the baseline") -> str:
-    return (f"p: one-sided Fisher exact test that the row beats {reference}, on episodes pooled over seeds. It "
-            "holds the trained policies fixed, so it measures episode luck only, not the spread between seeds.")
+    return (
+        f"p: one-sided Fisher exact test that the row beats {reference}, on episodes pooled over seeds. It "
+        "holds the trained policies fixed, so it measures episode luck only, not the spread between seeds."
+    )
 
 
 # --------------------------------------------------------------------------- Tab. 1 / Fig. 5
@@ -258,7 +349,9 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
     todo = tuple(rungs) if rungs else sc.ladder
     bad = [n for n in todo if not isinstance(n, int) or n < 1]
     if bad or len(set(todo)) != len(todo):
-        raise ValueError(f"data-scale rungs must be distinct positive demos-per-task counts; got {list(todo)}")
+        raise ValueError(
+            f"data-scale rungs must be distinct positive demos-per-task counts; got {list(todo)}"
+        )
     kept = _earlier_rungs(exp, exclude=todo)
     held = exp.ws.demos(exp.heldout_demos())
     new: list[dict[str, Any]] = []
@@ -273,12 +366,23 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
         rosa = exp.over_seeds(lambda s, d=d: exp.arm("rosa", d, s, ratio=0.25))
         offline["rosa"] = exp.offline_error(exp.arm("rosa", d, first, ratio=0.25), held)
         matched = exp.over_seeds(
-            lambda s, d=d: replace(exp.arm("rosa-matched", d, s, ratio=0.25), max_steps=exp.steps_of(exp.arm("baseline", d, s)))
+            lambda s, d=d: replace(
+                exp.arm("rosa-matched", d, s, ratio=0.25), max_steps=exp.steps_of(exp.arm("baseline", d, s))
+            )
         )
-        row: dict[str, Any] = {"demos_per_task": n, "baseline": base, "rosa": rosa, "rosa_compute_matched": matched}
+        row: dict[str, Any] = {
+            "demos_per_task": n,
+            "baseline": base,
+            "rosa": rosa,
+            "rosa_compute_matched": matched,
+        }
         if n in sc.random_init_rungs:
-            row["baseline_random_init"] = exp.over_seeds(lambda s, d=d: exp.arm("baseline-rand", d, s, init="random"))
-            row["rosa_random_init"] = exp.over_seeds(lambda s, d=d: exp.arm("rosa-rand", d, s, ratio=0.25, init="random"))
+            row["baseline_random_init"] = exp.over_seeds(
+                lambda s, d=d: exp.arm("baseline-rand", d, s, init="random")
+            )
+            row["rosa_random_init"] = exp.over_seeds(
+                lambda s, d=d: exp.arm("rosa-rand", d, s, ratio=0.25, init="random")
+            )
         if sc.imagebc:
             row["imagebc"] = exp.over_seeds(lambda s, d=d: exp.arm("imagebc", d, s, model="imagebc"))
         row["prior_error"] = prior_error(exp.ws.demos(d), held)
@@ -310,24 +414,33 @@ def _earlier_rungs(exp: Experiment, exclude: tuple[int, ...]) -> list[dict[str, 
         if n in exclude or not isinstance(n, int):
             continue
         d = exp.demos(n)
-        want = {name: [exp.ws.run_dir(exp.arm(name, d, s, ratio=ratio), exp.pre).name for s in exp.scale.seeds]
-                for name, ratio in (("baseline", 0.0), ("rosa", 0.25))}
+        want = {
+            name: [exp.ws.run_dir(exp.arm(name, d, s, ratio=ratio), exp.pre).name for s in exp.scale.seeds]
+            for name, ratio in (("baseline", 0.0), ("rosa", 0.25))
+        }
         got = {name: [Path(p).name for p in r.get(name, {}).get("runs", [])] for name in want}
         if got == want:
             kept.append(r)
         else:
-            exp.console.print(f"[yellow]{exp.name}: dropping rung {n} of {path}: its runs were trained with "
-                              "another config; rerun it with --rungs.[/]", highlight=False)
+            exp.console.print(
+                f"[yellow]{exp.name}: dropping rung {n} of {path}: its runs were trained with "
+                "another config; rerun it with --rungs.[/]",
+                highlight=False,
+            )
     return kept
 
 
-def _write_data_scale(exp: Experiment, rungs: list[dict[str, Any]], kept: list[dict[str, Any]] | None = None) -> Path:
+def _write_data_scale(
+    exp: Experiment, rungs: list[dict[str, Any]], kept: list[dict[str, Any]] | None = None
+) -> Path:
     complete = set(exp.scale.ladder) <= {r["demos_per_task"] for r in rungs}
     rep = _data_scale_report(exp, {"rungs": rungs}, kept)
     return exp.write({"complete": complete, "rungs": rungs, "paper": PAPER["data-scale"]}, rep)
 
 
-def _data_scale_report(exp: Experiment, res: dict[str, Any], kept: list[dict[str, Any]] | None = None) -> Report:
+def _data_scale_report(
+    exp: Experiment, res: dict[str, Any], kept: list[dict[str, Any]] | None = None
+) -> Report:
     sc = exp.scale
     rungs = res["rungs"]
     done = [r["demos_per_task"] for r in rungs]
@@ -335,22 +448,32 @@ def _data_scale_report(exp: Experiment, res: dict[str, Any], kept: list[dict[str
     rep = Report(f"Data scale (paper Tab. 1 / Fig. 5), scale '{sc.name}'")
     if not complete:
         missing = [n for n in sc.ladder if n not in done]
-        rep.text(f"**Partial**: rungs {done} of {list(sc.ladder)} are done; rerun the command to finish (it resumes), "
-                 f"or add the rest with `--rungs {','.join(map(str, missing))}`.")
+        rep.text(
+            f"**Partial**: rungs {done} of {list(sc.ladder)} are done; rerun the command to finish (it resumes), "
+            f"or add the rest with `--rungs {','.join(map(str, missing))}`."
+        )
     by_commit: dict[str, list[int]] = {}
     for r in rungs:
-        by_commit.setdefault(str(r.get("provenance", {}).get("git_commit", "unknown"))[:10], []).append(r["demos_per_task"])
+        by_commit.setdefault(str(r.get("provenance", {}).get("git_commit", "unknown"))[:10], []).append(
+            r["demos_per_task"]
+        )
     if kept:
-        rep.text(f"Rungs {[r['demos_per_task'] for r in kept]} come from an earlier invocation of this command with "
-                 "the same run keys (see each rung's provenance in results.json).")
+        rep.text(
+            f"Rungs {[r['demos_per_task'] for r in kept]} come from an earlier invocation of this command with "
+            "the same run keys (see each rung's provenance in results.json)."
+        )
     elif len(by_commit) > 1:  # e.g. a redrawn table of a study finished over several invocations
-        rep.text("The rungs were written by several invocations of this command with the same run keys: "
-                 + "; ".join(f"rungs {v} at commit {k}" for k, v in by_commit.items())
-                 + " (each rung's provenance in results.json names its machine).")
-    rep.text(f"Tasks: {', '.join(sc.tasks)}; {len(sc.seeds)} training seed(s); {sc.eval_episodes} episodes per task of at most "
-             f"{sc.eval_max_steps} keyframe steps; "
-             f"{sc.epochs} epochs for every arm. Paper: 12 RLBench tasks, 7B model. Errors are held-out keyframe "
-             "position errors (seed-0 run); the prior predicts the training mean per task and keyframe.")
+        rep.text(
+            "The rungs were written by several invocations of this command with the same run keys: "
+            + "; ".join(f"rungs {v} at commit {k}" for k, v in by_commit.items())
+            + " (each rung's provenance in results.json names its machine)."
+        )
+    rep.text(
+        f"Tasks: {', '.join(sc.tasks)}; {len(sc.seeds)} training seed(s); {sc.eval_episodes} episodes per task of at most "
+        f"{sc.eval_max_steps} keyframe steps; "
+        f"{sc.epochs} epochs for every arm. Paper: 12 RLBench tasks, 7B model. Errors are held-out keyframe "
+        "position errors (seed-0 run); the prior predicts the training mean per task and keyframe."
+    )
     extra = [k for k in (*_RANDOM_INIT, "imagebc") if any(k in r for r in rungs)]
     headers = ["demos/task", "baseline SR", "ROSA SR", "p ROSA > baseline", "ROSA (compute-matched)"]
     headers += [k.replace("_", " ") + " SR" for k in extra]
@@ -358,20 +481,37 @@ def _data_scale_report(exp: Experiment, res: dict[str, Any], kept: list[dict[str
     rows = []
     for r in rungs:
         oe = r["offline_error"]
-        rows.append([r["demos_per_task"], _sr(r["baseline"]), _sr(r["rosa"]), _p(r["rosa"], r["baseline"]),
-                     _sr(r["rosa_compute_matched"])]
-                    + [_sr(r[k]) if k in r else "-" for k in extra]
-                    + [f"{100 * r['prior_error']['mean_m']:.1f}"]
-                    + [f"{100 * oe[k]['mean_m']:.1f}" if k in oe else "-" for k in ("baseline", "rosa")])
+        rows.append(
+            [
+                r["demos_per_task"],
+                _sr(r["baseline"]),
+                _sr(r["rosa"]),
+                _p(r["rosa"], r["baseline"]),
+                _sr(r["rosa_compute_matched"]),
+            ]
+            + [_sr(r[k]) if k in r else "-" for k in extra]
+            + [f"{100 * r['prior_error']['mean_m']:.1f}"]
+            + [f"{100 * oe[k]['mean_m']:.1f}" if k in oe else "-" for k in ("baseline", "rosa")]
+        )
     rep.table(headers, rows)
     rep.text(_p_note())
     p = PAPER["data-scale"]
     rep.heading("Paper (RLBench, 12 tasks)")
-    rep.table(["demos/task", "baseline SR", "ROSA SR"], [[n, b, r] for n, b, r in zip(p["demos"], p["baseline"], p["rosa"], strict=True)])
-    png = line_chart(done, {
-        "baseline": ([r["baseline"]["sr_mean"] for r in rungs], [r["baseline"]["sr_std"] for r in rungs]),
-        "ROSA": ([r["rosa"]["sr_mean"] for r in rungs], [r["rosa"]["sr_std"] for r in rungs]),
-    }, exp.out / "sr_vs_demos.png", xlabel="expert demos per task", title="success vs data scale", logx=True)
+    rep.table(
+        ["demos/task", "baseline SR", "ROSA SR"],
+        [[n, b, r] for n, b, r in zip(p["demos"], p["baseline"], p["rosa"], strict=True)],
+    )
+    png = line_chart(
+        done,
+        {
+            "baseline": ([r["baseline"]["sr_mean"] for r in rungs], [r["baseline"]["sr_std"] for r in rungs]),
+            "ROSA": ([r["rosa"]["sr_mean"] for r in rungs], [r["rosa"]["sr_std"] for r in rungs]),
+        },
+        exp.out / "sr_vs_demos.png",
+        xlabel="expert demos per task",
+        title="success vs data scale",
+        logx=True,
+    )
     rep.image(png, "SR against demos per task (like the paper's Fig. 5)")
     return rep
 
@@ -397,20 +537,34 @@ def _one_shot_report(exp: Experiment, res: dict[str, Any]) -> Report:
     rep = Report(f"One-shot (paper Tab. 2), scale '{sc.name}'")
     rep.text("One expert demo per task. ROSA rows: robot-state samples at the paper's 1:4, and at 1:1.")
     tasks = list(sc.one_shot_tasks)
-    rep.table(["method", *tasks, "average", "p vs baseline"], [
-        [name, *[f"{r['per_task'][t]['mean']:.1f} ± {r['per_task'][t]['std']:.1f}" for t in tasks], _sr(r),
-         "-" if name == "baseline" else _p(r, res["baseline"], n)]
-        for name, r in arms
-    ])
+    rep.table(
+        ["method", *tasks, "average", "p vs baseline"],
+        [
+            [
+                name,
+                *[f"{r['per_task'][t]['mean']:.1f} ± {r['per_task'][t]['std']:.1f}" for t in tasks],
+                _sr(r),
+                "-" if name == "baseline" else _p(r, res["baseline"], n),
+            ]
+            for name, r in arms
+        ],
+    )
     rep.text(_p_note())
     p = PAPER["one-shot"]
     rep.heading("Paper (RLBench)")
     rep.table(["method", *p["tasks"]], [["baseline", *p["baseline"]], ["ROSA", *p["rosa"]]])
-    png = bar_chart([*tasks, "average"], {
-        name: ([r["per_task"][t]["mean"] for t in tasks] + [r["sr_mean"]],
-               [r["per_task"][t]["std"] for t in tasks] + [r["sr_std"]])
-        for name, r in arms
-    }, exp.out / "sr_per_task.png", title="one-shot: success per task (mean ± std over seeds)")
+    png = bar_chart(
+        [*tasks, "average"],
+        {
+            name: (
+                [r["per_task"][t]["mean"] for t in tasks] + [r["sr_mean"]],
+                [r["per_task"][t]["std"] for t in tasks] + [r["sr_std"]],
+            )
+            for name, r in arms
+        },
+        exp.out / "sr_per_task.png",
+        title="one-shot: success per task (mean ± std over seeds)",
+    )
     rep.image(png, "One-shot success rate per task")
     return rep
 
@@ -432,14 +586,19 @@ def _ratio_report(exp: Experiment, results: dict[str, Any]) -> Report:
     sc, res = exp.scale, results["ratios"]
     n = exp.episodes_per_seed()
     paper = {f"{r:g}": v for r, v in zip(PAPER["ratio"]["ratio"], PAPER["ratio"]["sr"], strict=True)}
-    rows = [[k, _sr(out), "-" if k == "0" else _p(out, res["0"], n), paper.get(k, "-")] for k, out in res.items()]
+    rows = [
+        [k, _sr(out), "-" if k == "0" else _p(out, res["0"], n), paper.get(k, "-")] for k, out in res.items()
+    ]
     rep = Report(f"State:action ratio (paper Tab. 5), scale '{sc.name}'")
     rep.text(f"{sc.base_demos} demos per task (paper: 100), tasks {', '.join(sc.tasks)}.")
     rep.table(["state/action ratio", "our SR", "p vs ratio 0", "paper SR"], rows)
     rep.text(_p_note("ratio 0 (the baseline)"))
-    png = bar_chart([f"{k}" for k in res], {"ours": ([r["sr_mean"] for r in res.values()],
-                                                     [r["sr_std"] for r in res.values()])},
-                    exp.out / "sr_vs_ratio.png", title="success against the state:action ratio (mean ± std over seeds)")
+    png = bar_chart(
+        [f"{k}" for k in res],
+        {"ours": ([r["sr_mean"] for r in res.values()], [r["sr_std"] for r in res.values()])},
+        exp.out / "sr_vs_ratio.png",
+        title="success against the state:action ratio (mean ± std over seeds)",
+    )
     rep.image(png, "SR against the state:action ratio (paper Tab. 5)")
     return rep
 
@@ -461,10 +620,15 @@ def scenes(exp: Experiment) -> Path:
         st = exp.states(kind, n, tasks=d.tasks)
         # The default relevant count is the other studies' "rosa" arm: the same name reuses its runs.
         name = "rosa" if (kind, n) == ("relevant", sc.state_scenes) else f"rosa-{kind}{n}"
-        res[f"{kind}-{n}"] = exp.over_seeds(lambda s, st=st, name=name: exp.arm(name, d, s, ratio=0.25, states=st))
+        res[f"{kind}-{n}"] = exp.over_seeds(
+            lambda s, st=st, name=name: exp.arm(name, d, s, ratio=0.25, states=st)
+        )
         # Written after every configuration, like data-scale: a long study is readable while it runs.
         complete = len(res) == len(configs)
-        result = exp.write({"complete": complete, "configs": res, "paper": PAPER["scenes"]}, _scenes_report(exp, {"configs": res}))
+        result = exp.write(
+            {"complete": complete, "configs": res, "paper": PAPER["scenes"]},
+            _scenes_report(exp, {"configs": res}),
+        )
     return result
 
 
@@ -472,17 +636,30 @@ def _scenes_report(exp: Experiment, results: dict[str, Any]) -> Report:
     sc, res = exp.scale, results["configs"]
     paper = {(t, n): v for t, n, v in PAPER["scenes"]["rows"]}
     configs = _scene_configs(sc)
-    rows = [[kind, n, _sr(res[f"{kind}-{n}"]), f"{paper.get((kind, pn), '-')} ({pn} scenes)" if pn else "-"]
-            for kind, n, pn in configs if f"{kind}-{n}" in res]
+    rows = [
+        [kind, n, _sr(res[f"{kind}-{n}"]), f"{paper.get((kind, pn), '-')} ({pn} scenes)" if pn else "-"]
+        for kind, n, pn in configs
+        if f"{kind}-{n}" in res
+    ]
     rep = Report(f"Scene type and quantity (paper Tab. 6), scale '{sc.name}'")
     if len(rows) < len(configs):
-        rep.text(f"**Partial**: {len(rows)} of {len(configs)} configurations are done; rerun the command to "
-                 "finish (it resumes).")
+        rep.text(
+            f"**Partial**: {len(rows)} of {len(configs)} configurations are done; rerun the command to "
+            "finish (it resumes)."
+        )
     rep.text(f"{sc.base_demos} demos per task; {sc.samples_per_scene} state samples per scene; ratio 1:4.")
     rep.table(["scene type", "# scenes", "our SR", "paper SR"], rows)
-    png = bar_chart([f"{kind} {n}" for kind, n, *_ in rows], {"ours": (
-        [res[f"{kind}-{n}"]["sr_mean"] for kind, n, *_ in rows], [res[f"{kind}-{n}"]["sr_std"] for kind, n, *_ in rows])},
-        exp.out / "sr_vs_scenes.png", title="success against the state data's scenes (mean ± std over seeds)")
+    png = bar_chart(
+        [f"{kind} {n}" for kind, n, *_ in rows],
+        {
+            "ours": (
+                [res[f"{kind}-{n}"]["sr_mean"] for kind, n, *_ in rows],
+                [res[f"{kind}-{n}"]["sr_std"] for kind, n, *_ in rows],
+            )
+        },
+        exp.out / "sr_vs_scenes.png",
+        title="success against the state data's scenes (mean ± std over seeds)",
+    )
     rep.image(png, "SR against the scene type and count of the state data (paper Tab. 6)")
     return rep
 
@@ -495,8 +672,16 @@ def probe(exp: Experiment) -> Path:
     sc = exp.scale
     d = exp.demos(sc.base_demos)
     # A NEW held-out state set: its own seed and scene count, never used for training.
-    probe_set = exp.ws.states(StateSpec("relevant", sc.probe_scenes, sc.probe_samples_per_scene, tasks=sc.tasks,
-                                        seed=777, image_size=sc.image_size))
+    probe_set = exp.ws.states(
+        StateSpec(
+            "relevant",
+            sc.probe_scenes,
+            sc.probe_samples_per_scene,
+            tasks=sc.tasks,
+            seed=777,
+            image_size=sc.image_size,
+        )
+    )
     models: dict[str, list[str]] = {"untrained": [], "VLM (pretrained)": [], "baseline": [], "ROSA": []}
     for s in sc.seeds:
         untrained = exp.ws.root / "untrained" / f"seed{s}"
@@ -516,8 +701,12 @@ def probe(exp: Experiment) -> Path:
     res = {"predict-the-mean prior": {k: (float(v), 0.0) for k, v in run_prior(split).items()}}
     for name, ckpts in models.items():
         outs = [run_probe(c, split) for c in ckpts]
-        res[name] = {k: (float(np.mean([o[k] for o in outs])), float(np.std([o[k] for o in outs]))) for k in outs[0]}
-    return exp.write({"models": models, "probe": res, "paper": PAPER["probe"]}, _probe_report(exp, {"probe": res}))
+        res[name] = {
+            k: (float(np.mean([o[k] for o in outs])), float(np.std([o[k] for o in outs]))) for k in outs[0]
+        }
+    return exp.write(
+        {"models": models, "probe": res, "paper": PAPER["probe"]}, _probe_report(exp, {"probe": res})
+    )
 
 
 def _probe_report(exp: Experiment, results: dict[str, Any]) -> Report:
@@ -525,19 +714,37 @@ def _probe_report(exp: Experiment, results: dict[str, Any]) -> Report:
 
     res = results["probe"]
     rep = Report(f"Linear probe of 3D understanding (paper Tab. 7), scale '{exp.scale.name}'")
-    rep.text(f"Ridge probe on frozen last-layer LLM features (ridge strength cross-validated over training scenes); "
-             f"accuracy = position error < {100 * POS_THRESHOLD_M:.0f} cm and every angle error < "
-             f"{ANGLE_THRESHOLD_DEG:.0f}°. MSE over standardised pose dimensions. The prior predicts the mean pose.")
-    rep.table(["model", "acc %", "MSE", "pos err (cm)"], [
-        [n, f"{100 * r['acc'][0]:.0f} ± {100 * r['acc'][1]:.0f}", f"{r['mse'][0]:.2f}", f"{100 * r['pos_err_m'][0]:.1f}"]
-        for n, r in res.items()
-    ])
+    rep.text(
+        f"Ridge probe on frozen last-layer LLM features (ridge strength cross-validated over training scenes); "
+        f"accuracy = position error < {100 * POS_THRESHOLD_M:.0f} cm and every angle error < "
+        f"{ANGLE_THRESHOLD_DEG:.0f}°. MSE over standardised pose dimensions. The prior predicts the mean pose."
+    )
+    rep.table(
+        ["model", "acc %", "MSE", "pos err (cm)"],
+        [
+            [
+                n,
+                f"{100 * r['acc'][0]:.0f} ± {100 * r['acc'][1]:.0f}",
+                f"{r['mse'][0]:.2f}",
+                f"{100 * r['pos_err_m'][0]:.1f}",
+            ]
+            for n, r in res.items()
+        ],
+    )
     rep.heading("Paper")
     rep.table(["model", "acc %", "error"], [list(r) for r in PAPER["probe"]["rows"]])
-    png = bar_chart(list(res), {"position error": ([100 * r["pos_err_m"][0] for r in res.values()],
-                                                   [100 * r["pos_err_m"][1] for r in res.values()])},
-                    exp.out / "probe_error.png", ylabel="probe position error (cm)",
-                    title="linear probe: end-effector position error (lower is better)")
+    png = bar_chart(
+        list(res),
+        {
+            "position error": (
+                [100 * r["pos_err_m"][0] for r in res.values()],
+                [100 * r["pos_err_m"][1] for r in res.values()],
+            )
+        },
+        exp.out / "probe_error.png",
+        ylabel="probe position error (cm)",
+        title="linear probe: end-effector position error (lower is better)",
+    )
     rep.image(png, "Probe position error per model (paper Tab. 7 reports accuracy and error)")
     return rep
 
@@ -545,8 +752,13 @@ def _probe_report(exp: Experiment, results: dict[str, Any]) -> Report:
 RUNNERS = {"data-scale": data_scale, "one-shot": one_shot, "ratio": ratio, "scenes": scenes, "probe": probe}
 
 
-REPORTS = {"data-scale": _data_scale_report, "one-shot": _one_shot_report, "ratio": _ratio_report,
-           "scenes": _scenes_report, "probe": _probe_report}
+REPORTS = {
+    "data-scale": _data_scale_report,
+    "one-shot": _one_shot_report,
+    "ratio": _ratio_report,
+    "scenes": _scenes_report,
+    "probe": _probe_report,
+}
 
 
 def redraw(name: str, results_root: str | Path = "results", scale: str = "default") -> Path:
@@ -569,19 +781,29 @@ def redraw(name: str, results_root: str | Path = "results", scale: str = "defaul
     if not isinstance(results, dict) or results.get("experiment") != name:
         raise ValueError(f"{path} is not a results.json of the {name!r} experiment")
     known = {f.name for f in fields(Scale)}
-    recorded = {k: tuple(v) if isinstance(v, list) else v for k, v in results.get("scale", {}).items() if k in known}
+    recorded = {
+        k: tuple(v) if isinstance(v, list) else v for k, v in results.get("scale", {}).items() if k in known
+    }
     exp.scale = replace(base, **recorded)
     try:
         report = REPORTS[name](exp, results)
     except (KeyError, IndexError, TypeError) as e:
-        raise ValueError(f"{path} lacks what the {name} table needs ({type(e).__name__}: {e}); it may come from an "
-                         "older rosa: rerun the experiment instead") from e
+        raise ValueError(
+            f"{path} lacks what the {name} table needs ({type(e).__name__}: {e}); it may come from an "
+            "older rosa: rerun the experiment instead"
+        ) from e
     report.write(exp.out, stem="table")
     return exp.out
 
 
-def run_experiment(name: str, scale: str = "default", results_root: str | Path = "results", workers: int = 2,
-                   progress: bool = True, **options: Any) -> Path:
+def run_experiment(
+    name: str,
+    scale: str = "default",
+    results_root: str | Path = "results",
+    workers: int = 2,
+    progress: bool = True,
+    **options: Any,
+) -> Path:
     """Run one experiment; ``options`` are that experiment's own (data-scale: ``rungs``)."""
     if name not in RUNNERS:
         raise ValueError(f"unknown experiment {name!r}; valid: {sorted(RUNNERS)}")

@@ -59,16 +59,25 @@ def _vision_from_config(cfg: ModelConfig) -> PreTrainedModel:
     if cfg.tower == "keypoint":
         k = cfg.keypoint
         vc: PretrainedConfig = KeypointVisionConfig(
-            image_size=cfg.image_size, channels=list(k.channels), strides=list(k.strides),
-            num_keypoints=k.num_keypoints, hidden_size=k.hidden_size, fourier_bands=k.fourier_bands,
-            coord_gain=k.coord_gain, center_features=k.center_features,
+            image_size=cfg.image_size,
+            channels=list(k.channels),
+            strides=list(k.strides),
+            num_keypoints=k.num_keypoints,
+            hidden_size=k.hidden_size,
+            fourier_bands=k.fourier_bands,
+            coord_gain=k.coord_gain,
+            center_features=k.center_features,
         )
     else:
         v = cfg.vit
         klass = CLIPVisionConfig if cfg.tower == "clip" else SiglipVisionConfig
         vc = klass(
-            image_size=cfg.image_size, patch_size=v.patch_size, hidden_size=v.hidden_size,
-            num_hidden_layers=v.num_layers, num_attention_heads=v.num_heads, intermediate_size=v.intermediate_size,
+            image_size=cfg.image_size,
+            patch_size=v.patch_size,
+            hidden_size=v.hidden_size,
+            num_hidden_layers=v.num_layers,
+            num_attention_heads=v.num_heads,
+            intermediate_size=v.intermediate_size,
         )
     return AutoModel.from_config(vc)
 
@@ -103,7 +112,9 @@ def _preprocessor_json(name_or_path: str) -> dict | None:
     try:  # a hub id: use the cache only, never the network
         from huggingface_hub import hf_hub_download
 
-        return json.loads(Path(hf_hub_download(name_or_path, "preprocessor_config.json", local_files_only=True)).read_text())
+        return json.loads(
+            Path(hf_hub_download(name_or_path, "preprocessor_config.json", local_files_only=True)).read_text()
+        )
     except Exception:  # noqa: BLE001 - no cached preprocessor config: fall back to the tower family's defaults
         return None
 
@@ -111,10 +122,17 @@ def _preprocessor_json(name_or_path: str) -> dict | None:
 def _tiny_lm(cfg: ModelConfig, tokenizer: PreTrainedTokenizerBase) -> Qwen2ForCausalLM:
     m = cfg.lm
     qc = Qwen2Config(
-        vocab_size=len(tokenizer), hidden_size=m.hidden_size, intermediate_size=m.intermediate_size,
-        num_hidden_layers=m.num_layers, num_attention_heads=m.num_heads, num_key_value_heads=m.num_kv_heads,
-        max_position_embeddings=m.max_position_embeddings, tie_word_embeddings=m.tie_word_embeddings,
-        pad_token_id=tokenizer.pad_token_id, bos_token_id=tokenizer.bos_token_id, eos_token_id=tokenizer.eos_token_id,
+        vocab_size=len(tokenizer),
+        hidden_size=m.hidden_size,
+        intermediate_size=m.intermediate_size,
+        num_hidden_layers=m.num_layers,
+        num_attention_heads=m.num_heads,
+        num_key_value_heads=m.num_kv_heads,
+        max_position_embeddings=m.max_position_embeddings,
+        tie_word_embeddings=m.tie_word_embeddings,
+        pad_token_id=tokenizer.pad_token_id,
+        bos_token_id=tokenizer.bos_token_id,
+        eos_token_id=tokenizer.eos_token_id,
     )
     return Qwen2ForCausalLM(qc)
 
@@ -218,7 +236,9 @@ def apply_training_options(model: nn.Module, cfg: ModelConfig) -> nn.Module:
 
     names = "|".join(cfg.lora.target_modules)
     lora = LoraConfig(
-        r=cfg.lora.r, lora_alpha=cfg.lora.alpha, lora_dropout=cfg.lora.dropout,
+        r=cfg.lora.r,
+        lora_alpha=cfg.lora.alpha,
+        lora_dropout=cfg.lora.dropout,
         # Only the language model's projections (not the vision tower's q/k/v).
         target_modules=rf".*language_model.*\.({names})",
     )
@@ -238,7 +258,9 @@ def build_vla(
     :func:`save_vla` merges it into a plain LLaVA checkpoint.
     """
     if cfg.arch != "llava":
-        raise ValueError(f"build_vla: expected a config with arch='llava', got {cfg.arch!r} (use build_imagebc)")
+        raise ValueError(
+            f"build_vla: expected a config with arch='llava', got {cfg.arch!r} (use build_imagebc)"
+        )
     if not isinstance(bounds, Bounds):
         raise TypeError(f"build_vla: expected rosa.core.Bounds, got {type(bounds).__name__}")
     dtype = _DTYPES[cfg.dtype]
@@ -253,7 +275,9 @@ def build_vla(
         vision = model.model.vision_tower
         model.config.image_seq_length = num_image_tokens(vision.config, cfg.vision_feature_select_strategy)
     else:
-        vision = load_vision_tower(cfg.vision_id, dtype) if cfg.vision_id else _vision_from_config(cfg).to(dtype)
+        vision = (
+            load_vision_tower(cfg.vision_id, dtype) if cfg.vision_id else _vision_from_config(cfg).to(dtype)
+        )
         if cfg.lm_id:
             lm = AutoModelForCausalLM.from_pretrained(cfg.lm_id, dtype=dtype)
             tokenizer = AutoTokenizer.from_pretrained(cfg.lm_id)
@@ -294,18 +318,28 @@ def build_imagebc(
     tokenizer = build_tiny_tokenizer(instruction_corpus(instructions), bins=cfg.bins)
     vision = _vision_from_config(cfg)
     bc = ImageBCConfig(
-        vision_config=vision.config.to_dict(), vocab_size=len(tokenizer), pad_token_id=tokenizer.pad_token_id,
-        text_hidden_size=cfg.lm.hidden_size, head_hidden=cfg.head_hidden, gripper_loss_weight=cfg.gripper_loss_weight,
+        vision_config=vision.config.to_dict(),
+        vocab_size=len(tokenizer),
+        pad_token_id=tokenizer.pad_token_id,
+        text_hidden_size=cfg.lm.hidden_size,
+        head_hidden=cfg.head_hidden,
+        gripper_loss_weight=cfg.gripper_loss_weight,
     )
     model = ImageBCModel(bc)
     processor = ImageBCProcessor(
-        tokenizer=tokenizer, bounds=bounds, image=_image_config(vision, cfg),
-        num_image_tokens=0, bins=cfg.bins, model_config=cfg.to_dict(),
+        tokenizer=tokenizer,
+        bounds=bounds,
+        image=_image_config(vision, cfg),
+        num_image_tokens=0,
+        bins=cfg.bins,
+        model_config=cfg.to_dict(),
     )
     return model, processor
 
 
-def build_model(cfg: ModelConfig, bounds: Bounds, instructions: Sequence[str] = ()) -> tuple[nn.Module, RosaProcessor]:
+def build_model(
+    cfg: ModelConfig, bounds: Bounds, instructions: Sequence[str] = ()
+) -> tuple[nn.Module, RosaProcessor]:
     """``build_vla`` or ``build_imagebc`` according to ``cfg.arch``."""
     return (build_vla if cfg.arch == "llava" else build_imagebc)(cfg, bounds, instructions)
 
@@ -317,12 +351,17 @@ def _plain_model(model: nn.Module) -> PreTrainedModel:
     if isinstance(model, PeftModel):
         return copy.deepcopy(model).merge_and_unload()
     if not isinstance(model, PreTrainedModel):
-        raise TypeError(f"save: expected a transformers PreTrainedModel or peft model, got {type(model).__name__}")
+        raise TypeError(
+            f"save: expected a transformers PreTrainedModel or peft model, got {type(model).__name__}"
+        )
     return model
 
 
 def save_model(
-    model: nn.Module, processor: RosaProcessor, directory: str | os.PathLike, extra: Mapping[str, Any] | None = None
+    model: nn.Module,
+    processor: RosaProcessor,
+    directory: str | os.PathLike,
+    extra: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write a self-contained checkpoint atomically: safetensors weights + config, tokenizer, bounds.json,
     rosa_processor.json; ``extra`` maps more JSON file names to content (e.g. the training config)."""
@@ -366,7 +405,9 @@ def load_model(
     return model, RosaProcessor.from_pretrained(directory)
 
 
-def load_vla(directory: str | os.PathLike, device: str | torch.device = "cpu", dtype: torch.dtype | None = None):
+def load_vla(
+    directory: str | os.PathLike, device: str | torch.device = "cpu", dtype: torch.dtype | None = None
+):
     """Reload a VLA checkpoint -> ``(LlavaForConditionalGeneration, RosaProcessor)``."""
     if checkpoint_arch(directory) != "llava":
         raise ValueError(f"{directory}: an Image-BC checkpoint, not a VLA (use load_model)")

@@ -18,7 +18,15 @@ from typing import Any, Literal
 Arch = Literal["llava", "imagebc"]
 TowerKind = Literal["keypoint", "clip", "siglip"]
 
-LM_PROJECTIONS: tuple[str, ...] = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
+LM_PROJECTIONS: tuple[str, ...] = (
+    "q_proj",
+    "k_proj",
+    "v_proj",
+    "o_proj",
+    "gate_proj",
+    "up_proj",
+    "down_proj",
+)
 
 
 @dataclass(frozen=True)
@@ -109,7 +117,9 @@ class ModelConfig:
         if self.arch not in ("llava", "imagebc"):
             raise ValueError(f"ModelConfig.arch: expected 'llava' or 'imagebc', got {self.arch!r}")
         if self.tower not in ("keypoint", "clip", "siglip"):
-            raise ValueError(f"ModelConfig.tower: expected 'keypoint', 'clip' or 'siglip', got {self.tower!r}")
+            raise ValueError(
+                f"ModelConfig.tower: expected 'keypoint', 'clip' or 'siglip', got {self.tower!r}"
+            )
         if self.arch == "imagebc" and self.tower != "keypoint":
             raise ValueError("ModelConfig: Image-BC uses the keypoint CNN tower; set tower='keypoint'")
         if self.image_size < 16:

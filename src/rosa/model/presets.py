@@ -21,14 +21,17 @@ _PRESETS: dict[str, ModelConfig] = {
     "s": ModelConfig(
         name="s",
         image_size=128,
-        keypoint=KeypointTowerSettings(channels=(32, 64, 128, 128, 256), strides=(2, 2, 1, 2, 1),
-                                       num_keypoints=48, hidden_size=192),
+        keypoint=KeypointTowerSettings(
+            channels=(32, 64, 128, 128, 256), strides=(2, 2, 1, 2, 1), num_keypoints=48, hidden_size=192
+        ),
         lm=LMSettings(hidden_size=384, num_layers=6, num_heads=6, num_kv_heads=2, intermediate_size=1152),
     ),
     "xs-clip": ModelConfig(
         name="xs-clip",
         tower="clip",
-        vit=ViTTowerSettings(patch_size=16, hidden_size=128, num_layers=4, num_heads=4, intermediate_size=512),
+        vit=ViTTowerSettings(
+            patch_size=16, hidden_size=128, num_layers=4, num_heads=4, intermediate_size=512
+        ),
         vision_feature_layer=-1,
         vision_feature_select_strategy="default",
     ),

@@ -72,8 +72,14 @@ VQA_TASKS = ("pick_place", "two_in_container")
 # object positions 7.6 px against 2.1) and the default demo went from 29.3 % to 28.0 % (mean of both arms), so it
 # is not the default.
 EVERY_TASK = (
-    "pick_place", "two_in_container", "close_jar", "open_drawer", "put_item_in_drawer", "slide_block",
-    "push_buttons", "turn_tap",
+    "pick_place",
+    "two_in_container",
+    "close_jar",
+    "open_drawer",
+    "put_item_in_drawer",
+    "slide_block",
+    "push_buttons",
+    "turn_tap",
 )
 DATA_DIR = "data"
 PLACEHOLDER_BOUNDS = Bounds(low=(0.0,) * 6 + (0.0,), high=(1.0,) * 6 + (1.0,), source="pretrain placeholder")
@@ -148,7 +154,11 @@ class PretrainConfig:
             ("tower_batch_size", self.tower_batch_size >= 1, "an integer >= 1"),
             ("val_fraction", 0.0 <= self.val_fraction < 1.0, "a number in [0, 1)"),
             ("arm_fraction", 0.0 <= self.arm_fraction <= 1.0, "a number in [0, 1]"),
-            ("arm_near_fraction", 0.0 <= self.arm_near_fraction <= 1.0, "a number in [0, 1] (of the posed scenes)"),
+            (
+                "arm_near_fraction",
+                0.0 <= self.arm_near_fraction <= 1.0,
+                "a number in [0, 1] (of the posed scenes)",
+            ),
         ]
         for name, ok, expected in checks:
             if not ok:
@@ -242,8 +252,11 @@ def _pose_arm_near(env, seed: int, cfg) -> np.ndarray | None:
     for _ in range(cfg.max_tries):
         p = np.asarray(env.sim.body_pos(bodies[rng.integers(len(bodies))]), dtype=np.float64)
         xy = p[:2] + rng.normal(0.0, NEAR_JITTER, 2)
-        target = top_down([xy[0], xy[1], p[2] + rng.uniform(*NEAR_HEIGHT)], rng.uniform(-np.pi / 2, np.pi / 2),
-                          float(rng.random() < 0.5))
+        target = top_down(
+            [xy[0], xy[1], p[2] + rng.uniform(*NEAR_HEIGHT)],
+            rng.uniform(-np.pi / 2, np.pi / 2),
+            float(rng.random() < 0.5),
+        )
         if checker.check(target) is not None:
             continue
         before = env.object_poses()
@@ -338,7 +351,14 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
         raise ValueError(f"{out}: holds a VQA set made with another config; choose another --out")
     tasks = tuple(plan.get("tasks", VQA_TASKS))
     jobs = [
-        (plan["seed"], i, plan["image_size"], plan.get("arm_fraction", 0.0), tasks, plan.get("arm_near_fraction", 0.0))
+        (
+            plan["seed"],
+            i,
+            plan["image_size"],
+            plan.get("arm_fraction", 0.0),
+            tasks,
+            plan.get("arm_near_fraction", 0.0),
+        )
         for i in range(plan["scenes"])
     ]
     rows: list[dict[str, Any]] = []
@@ -501,7 +521,9 @@ def where_rows(data: VQAData, idx: np.ndarray) -> tuple[np.ndarray, list[str], n
             continue
         bins = [int(b) for b in _BINS.findall(data.table.answers[i])]
         if len(bins) != 2:
-            raise ValueError(f"VQA row {i}: a 'where' answer must hold two bin tokens, got {data.table.answers[i]!r}")
+            raise ValueError(
+                f"VQA row {i}: a 'where' answer must hold two bin tokens, got {data.table.answers[i]!r}"
+            )
         keep.append(i)
         names.append(m.group(1))
         uv.append([(b + 0.5) / 256 * 2 - 1 for b in bins])  # bin centre, same 256 bins as the answers
@@ -536,7 +558,13 @@ class TowerRegressor(nn.Module):
 
 
 def pretrain_tower(
-    tower: nn.Module, processor, data: VQAData, steps: int, lr: float, batch_size: int, seed: int,
+    tower: nn.Module,
+    processor,
+    data: VQAData,
+    steps: int,
+    lr: float,
+    batch_size: int,
+    seed: int,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Phase 1: train ``tower`` in place to regress the named object's image position; returns metrics
@@ -678,10 +706,12 @@ def where_pixel_error(checkpoint: str | Path, data: VQAData, rows: np.ndarray, b
     pol = load_policy(checkpoint)
     questions = [where_question(n) for n in names]
     images = data.table.images[torch.from_numpy(idx)].numpy()
-    bins = np.concatenate([
-        pol.predict_bins(list(images[i : i + batch_size]), questions[i : i + batch_size])
-        for i in range(0, len(idx), batch_size)
-    ])
+    bins = np.concatenate(
+        [
+            pol.predict_bins(list(images[i : i + batch_size]), questions[i : i + batch_size])
+            for i in range(0, len(idx), batch_size)
+        ]
+    )
     pred = (bins[:, :2] + 0.5) / 256 * 2 - 1  # the first two answer tokens are <act_u><act_v>
     e = np.linalg.norm(pred - uv, axis=1) * pol.processor.image.size / 2
     return {"n": int(len(e)), "mean_px": float(e.mean()), "median_px": float(np.median(e))}
@@ -759,8 +789,12 @@ def pretrain(cfg: PretrainConfig) -> Path:
         out / "pretrain_config.json", {"config": dataclasses.asdict(cfg), "provenance": provenance()}
     )
     train(
-        tcfg, data=data, adapter=adapter,
+        tcfg,
+        data=data,
+        adapter=adapter,
         foreign_ok=(DATA_DIR, "pretrain_config.json", TOWER_METRICS, WHERE_METRICS),
     )
-    atomic_write_json(out / WHERE_METRICS, {"metrics": where_errors(out / "final", data), "provenance": provenance()})
+    atomic_write_json(
+        out / WHERE_METRICS, {"metrics": where_errors(out / "final", data), "provenance": provenance()}
+    )
     return out / "final"

@@ -89,7 +89,9 @@ def preprocess_images(images: Any, cfg: ImageConfig) -> torch.Tensor:
     for g in groups:
         x = g.permute(0, 3, 1, 2).float().div_(255.0)
         if x.shape[-2:] != (cfg.size, cfg.size):
-            x = F.interpolate(x, size=(cfg.size, cfg.size), mode="bilinear", align_corners=False, antialias=True)
+            x = F.interpolate(
+                x, size=(cfg.size, cfg.size), mode="bilinear", align_corners=False, antialias=True
+            )
         out.append(x)
     x = torch.cat(out) if len(out) > 1 else out[0]
     mean = torch.tensor(cfg.mean).view(1, 3, 1, 1)
@@ -163,18 +165,20 @@ class RosaProcessor:
         bins = self.action_tokenizer.encode(check_pose(target, "target"))
         return [int(i) for i in self.ids.actions[bins]] + [self.ids.eos]
 
-    def _pad_left(self, seqs: list[list[int]], labels: list[list[int]] | None = None) -> dict[str, torch.Tensor]:
+    def _pad_left(
+        self, seqs: list[list[int]], labels: list[list[int]] | None = None
+    ) -> dict[str, torch.Tensor]:
         n = max(len(s) for s in seqs)
         ids = torch.full((len(seqs), n), self.ids.pad, dtype=torch.long)
         mask = torch.zeros((len(seqs), n), dtype=torch.long)
         for i, s in enumerate(seqs):
-            ids[i, n - len(s):] = torch.tensor(s)
-            mask[i, n - len(s):] = 1
+            ids[i, n - len(s) :] = torch.tensor(s)
+            mask[i, n - len(s) :] = 1
         out = {"input_ids": ids, "attention_mask": mask, "position_ids": (mask.cumsum(1) - 1).clamp_(min=0)}
         if labels is not None:
             lab = torch.full((len(seqs), n), -100, dtype=torch.long)
             for i, s in enumerate(labels):
-                lab[i, n - len(s):] = torch.tensor(s)
+                lab[i, n - len(s) :] = torch.tensor(s)
             out["labels"] = lab
         return out
 
@@ -185,7 +189,9 @@ class RosaProcessor:
         seqs, labels = [], []
         for i, (_, instruction, target) in enumerate(items):
             if target is None:
-                raise KeyError(f"row {i}: missing 'target' (needed for a training batch; use encode_prompts to infer)")
+                raise KeyError(
+                    f"row {i}: missing 'target' (needed for a training batch; use encode_prompts to infer)"
+                )
             p, a = self.prompt_ids(instruction), self.answer_ids(target)
             seqs.append(p + a)
             labels.append([-100] * len(p) + a)

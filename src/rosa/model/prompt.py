@@ -43,7 +43,9 @@ class PromptTemplate:
         if not isinstance(instruction, str) or not instruction.strip():
             raise ValueError(f"prompt: expected a non-empty instruction string, got {instruction!r}")
         if IMAGE_TOKEN in instruction:
-            raise ValueError(f"prompt: the instruction must not contain the image placeholder {IMAGE_TOKEN!r}")
+            raise ValueError(
+                f"prompt: the instruction must not contain the image placeholder {IMAGE_TOKEN!r}"
+            )
         out: list[int] = [] if ids.bos is None else [ids.bos]
         out += _encode(tokenizer, f"{self.prefix}{instruction}{self.after_instruction}")
         out += [ids.image] * num_image_tokens

@@ -77,7 +77,9 @@ def _sim_instructions() -> list[str]:
     return out
 
 
-def build_tiny_tokenizer(corpus: Sequence[str], bins: int = 256, vocab_size: int = 1024) -> PreTrainedTokenizerFast:
+def build_tiny_tokenizer(
+    corpus: Sequence[str], bins: int = 256, vocab_size: int = 1024
+) -> PreTrainedTokenizerFast:
     """Train a byte-level BPE on ``corpus`` and add ROSA's special and action tokens."""
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
 

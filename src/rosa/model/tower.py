@@ -174,7 +174,9 @@ class KeypointVisionModel(PreTrainedModel):
                 f"got {tuple(pixel_values.shape)}"
             )
         h0, h1 = self.embed_keypoints(*self.keypoints(pixel_values))
-        out = BaseModelOutputWithPooling(last_hidden_state=h1, pooler_output=h1.mean(1), hidden_states=(h0, h1))
+        out = BaseModelOutputWithPooling(
+            last_hidden_state=h1, pooler_output=h1.mean(1), hidden_states=(h0, h1)
+        )
         if return_dict is False:
             return out.to_tuple()
         return out

@@ -46,7 +46,9 @@ class SafetyBox:
 
     def __post_init__(self) -> None:
         if len(self.low) != 3 or len(self.high) != 3:
-            raise ValueError(f"SafetyBox: low/high must be 3 values (x, y, z), got {self.low} and {self.high}")
+            raise ValueError(
+                f"SafetyBox: low/high must be 3 values (x, y, z), got {self.low} and {self.high}"
+            )
         for i in range(3):
             if not self.low[i] < self.high[i]:
                 raise ValueError(f"SafetyBox: {DIM_NAMES[i]} range [{self.low[i]}, {self.high[i]}] is empty")
@@ -125,15 +127,24 @@ class SafetyBox:
         lo = self.angle_low or (0.0, 0.0, -np.pi / 2)
         hi = self.angle_high or (0.0, 0.0, np.pi / 2)
         return WorkspaceConfig(
-            low=self.low, high=self.high, roll=(lo[0], hi[0]), pitch=(lo[1], hi[1]), yaw=(lo[2], hi[2]), p_open=p_open
+            low=self.low,
+            high=self.high,
+            roll=(lo[0], hi[0]),
+            pitch=(lo[1], hi[1]),
+            yaw=(lo[2], hi[2]),
+            p_open=p_open,
         )
 
     def to_dict(self) -> dict:
         def floats(v):
             return None if v is None else [round(float(x), 6) for x in v]
 
-        return {"low": floats(self.low), "high": floats(self.high), "angle_low": floats(self.angle_low),
-                "angle_high": floats(self.angle_high)}
+        return {
+            "low": floats(self.low),
+            "high": floats(self.high),
+            "angle_low": floats(self.angle_low),
+            "angle_high": floats(self.angle_high),
+        }
 
 
 def _clip_angle(a: float, lo: float, hi: float) -> float:
@@ -199,7 +210,9 @@ class Camera(Protocol):
 class FakeCamera:
     """A camera for tests and dry runs: returns a fixed image, or calls ``frame_fn()`` for each read."""
 
-    def __init__(self, image: np.ndarray | None = None, frame_fn: Callable[[], np.ndarray] | None = None) -> None:
+    def __init__(
+        self, image: np.ndarray | None = None, frame_fn: Callable[[], np.ndarray] | None = None
+    ) -> None:
         if image is None and frame_fn is None:
             image = np.zeros((224, 224, 3), np.uint8)
         self._image = None if image is None else _check_image(image, "FakeCamera image")
@@ -274,7 +287,9 @@ def run_policy(
             steps.append(rec)
             if on_step:
                 on_step(rec)
-            return RunResult(steps, "safety_stop", f"safety stop at step {i}: {check.reason}; the arm was not moved")
+            return RunResult(
+                steps, "safety_stop", f"safety stop at step {i}: {check.reason}; the arm was not moved"
+            )
         res = robot.move_to(action)
         rec = StepRecord(i, state, action, res.ok, res.reason)
         steps.append(rec)
@@ -284,7 +299,11 @@ def run_policy(
             return RunResult(steps, "move_failed", f"move failed at step {i}: {res.reason}", res.success)
         if res.success:
             return RunResult(steps, "success", f"task succeeded after {i + 1} steps", True)
-        if stop_on_cycle and i + 1 < max_steps and (period := loop_period([r.action for r in steps])) is not None:
+        if (
+            stop_on_cycle
+            and i + 1 < max_steps
+            and (period := loop_period([r.action for r in steps])) is not None
+        ):
             return _cycle_result(steps, period, f"stopped early at step {i}, caught in a cycle")
     period = loop_period([rec.action for rec in steps])
     if period is None:
@@ -294,7 +313,9 @@ def run_policy(
 
 def _cycle_result(steps: list[StepRecord], period: int, when: str) -> RunResult:
     what = "the same action" if period == 1 else f"a cycle of {period} actions"
-    return RunResult(steps, cycle_label(period), f"{when}; the last {LOOP_STEPS} steps repeated {what}", False)
+    return RunResult(
+        steps, cycle_label(period), f"{when}; the last {LOOP_STEPS} steps repeated {what}", False
+    )
 
 
 # --------------------------------------------------------------------------- robot-state collection

@@ -123,7 +123,9 @@ class WidowX:
         self._shutdown = None
         if bot is None:
             cls, startup, self._shutdown = _load_interbotix()
-            bot = cls(robot_model=config.robot_model, group_name=config.group_name, gripper_name=config.gripper_name)
+            bot = cls(
+                robot_model=config.robot_model, group_name=config.group_name, gripper_name=config.gripper_name
+            )
             if startup is not None:  # ROS 2 needs its executor spinning before the first command
                 startup()
         self.bot = bot
@@ -159,7 +161,9 @@ class WidowX:
         """Seconds for a move so that neither the speed nor the angular speed cap is exceeded."""
         cfg = self.config
         dist = float(np.linalg.norm(np.asarray(target[:3], np.float64) - np.asarray(current[:3], np.float64)))
-        ang = rotation_angle_between(to_interbotix_rotation(current[3:6]), to_interbotix_rotation(target[3:6]))
+        ang = rotation_angle_between(
+            to_interbotix_rotation(current[3:6]), to_interbotix_rotation(target[3:6])
+        )
         return max(dist / cfg.max_speed, ang / cfg.max_angular_speed, cfg.min_moving_time)
 
     def move_to(self, action: np.ndarray) -> MoveResult:

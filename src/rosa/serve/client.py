@@ -90,7 +90,9 @@ class PolicyClient:
         try:
             r = self._http.request(method, path, **kwargs)
         except httpx.TransportError as e:
-            raise ConnectionError(f"policy server at {self.url} is unreachable ({type(e).__name__}: {e})") from e
+            raise ConnectionError(
+                f"policy server at {self.url} is unreachable ({type(e).__name__}: {e})"
+            ) from e
         if r.status_code >= 400:
             try:
                 detail = str(r.json().get("detail", r.text))
@@ -110,4 +112,3 @@ class PolicyClient:
 
     def __repr__(self) -> str:
         return f"PolicyClient({self.url!r})"
-

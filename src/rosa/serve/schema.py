@@ -57,17 +57,25 @@ class ActRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    image: str = Field(description="PNG or JPEG bytes, base64-encoded (a 'data:image/...;base64,' prefix is allowed)")
+    image: str = Field(
+        description="PNG or JPEG bytes, base64-encoded (a 'data:image/...;base64,' prefix is allowed)"
+    )
     instruction: str = Field(description="Language instruction, e.g. 'put the banana in the plate'")
 
 
 class ActResponse(BaseModel):
     """The predicted 7-DoF action in physical units (see rosa.core), plus its bin tokens when the policy has them."""
 
-    action: list[float] = Field(min_length=7, max_length=7, description="[x, y, z, roll, pitch, yaw, gripper]")
+    action: list[float] = Field(
+        min_length=7, max_length=7, description="[x, y, z, roll, pitch, yaw, gripper]"
+    )
     names: list[str] = Field(default_factory=lambda: list(DIM_NAMES))
-    tokens: list[int] | None = Field(default=None, description="the 7 bin indices the policy decoded, if it exposes them")
-    latency_ms: float = Field(description="server-side time spent in the policy for this request (batching included)")
+    tokens: list[int] | None = Field(
+        default=None, description="the 7 bin indices the policy decoded, if it exposes them"
+    )
+    latency_ms: float = Field(
+        description="server-side time spent in the policy for this request (batching included)"
+    )
 
 
 class BoundsModel(BaseModel):
@@ -116,13 +124,19 @@ def decode_image(data: bytes, limits: Limits = DEFAULT_LIMITS) -> np.ndarray:
     if not data:
         raise InputError("image: empty upload; expected PNG or JPEG bytes")
     if len(data) > limits.max_image_bytes:
-        raise InputError(f"image: {len(data)} bytes exceeds the limit of {limits.max_image_bytes}", status=413)
+        raise InputError(
+            f"image: {len(data)} bytes exceeds the limit of {limits.max_image_bytes}", status=413
+        )
     try:
         img = Image.open(io.BytesIO(data))  # lazy: reads the header only
     except UnidentifiedImageError:
-        raise InputError(f"image: not a recognised image; expected one of {IMAGE_FORMATS}", status=415) from None
+        raise InputError(
+            f"image: not a recognised image; expected one of {IMAGE_FORMATS}", status=415
+        ) from None
     if img.format not in IMAGE_FORMATS:
-        raise InputError(f"image: format {img.format} is not accepted; expected one of {IMAGE_FORMATS}", status=415)
+        raise InputError(
+            f"image: format {img.format} is not accepted; expected one of {IMAGE_FORMATS}", status=415
+        )
     w, h = img.size
     if max(w, h) > limits.max_image_side or min(w, h) < limits.min_image_side:
         raise InputError(
@@ -143,7 +157,9 @@ def decode_base64_image(text: str, limits: Limits = DEFAULT_LIMITS) -> np.ndarra
         if not sep or ";base64" not in head:
             raise InputError("image: a data URL must look like 'data:image/png;base64,<data>'")
     if len(text) > (limits.max_image_bytes * 4) // 3 + 4:
-        raise InputError(f"image: base64 payload exceeds the limit of {limits.max_image_bytes} bytes", status=413)
+        raise InputError(
+            f"image: base64 payload exceeds the limit of {limits.max_image_bytes} bytes", status=413
+        )
     try:
         data = base64.b64decode(text, validate=True)
     except (binascii.Error, ValueError):
@@ -160,6 +176,7 @@ def check_instruction(text: object, limits: Limits = DEFAULT_LIMITS) -> str:
         raise InputError("instruction: empty; expected a non-empty language instruction")
     if len(s) > limits.max_instruction_chars:
         raise InputError(
-            f"instruction: {len(s)} characters exceeds the limit of {limits.max_instruction_chars}", status=413
+            f"instruction: {len(s)} characters exceeds the limit of {limits.max_instruction_chars}",
+            status=413,
         )
     return s

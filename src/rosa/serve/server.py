@@ -47,7 +47,9 @@ from rosa.serve.schema import (
 
 @dataclass(frozen=True)
 class ServerConfig:
-    host: str = "127.0.0.1"  # loopback by default: a policy server drives a robot, don't expose it by accident
+    host: str = (
+        "127.0.0.1"  # loopback by default: a policy server drives a robot, don't expose it by accident
+    )
     port: int = 8000
     max_batch: int = 1  # >1 groups concurrent requests into one policy call
     batch_wait_ms: float = 2.0  # how long the worker waits for more requests to fill a batch
@@ -65,7 +67,10 @@ def policy_bounds(policy: Policy) -> Bounds | None:
 
 
 def _action_tokenizer(policy: Policy):
-    for tok in (getattr(policy, "tokenizer", None), getattr(getattr(policy, "processor", None), "action_tokenizer", None)):
+    for tok in (
+        getattr(policy, "tokenizer", None),
+        getattr(getattr(policy, "processor", None), "action_tokenizer", None),
+    ):
         if tok is not None and callable(getattr(tok, "encode", None)) and hasattr(tok, "bins"):
             return tok
     return None
@@ -221,7 +226,9 @@ class BodySizeLimit:
                 await _send_error(send, 400, f"Content-Length: expected an integer, got {cl!r}")
                 return
             if n > self.max_bytes:
-                await _send_error(send, 413, f"request body of {n} bytes exceeds the limit of {self.max_bytes}")
+                await _send_error(
+                    send, 413, f"request body of {n} bytes exceeds the limit of {self.max_bytes}"
+                )
                 return
         received = 0
         started = False
@@ -270,7 +277,11 @@ _ACT_OPENAPI = {
                     "type": "object",
                     "required": [IMAGE_FIELD, INSTRUCTION_FIELD],
                     "properties": {
-                        IMAGE_FIELD: {"type": "string", "format": "binary", "description": "PNG or JPEG file"},
+                        IMAGE_FIELD: {
+                            "type": "string",
+                            "format": "binary",
+                            "description": "PNG or JPEG file",
+                        },
                         INSTRUCTION_FIELD: {"type": "string"},
                     },
                 }
@@ -286,13 +297,17 @@ def create_app(
 ) -> FastAPI:
     """A FastAPI app serving ``policy``. ``source`` (the run directory) and ``info`` are reported by ``/health``."""
     if not callable(getattr(policy, "predict", None)):
-        raise TypeError(f"create_app: expected a Policy with predict(image, instruction), got {type(policy).__name__}")
+        raise TypeError(
+            f"create_app: expected a Policy with predict(image, instruction), got {type(policy).__name__}"
+        )
     limits = config.limits
     predictor = BatchingPredictor(policy, config.max_batch, config.batch_wait_ms)
     bounds = policy_bounds(policy)
     health = HealthResponse(
         model=describe_policy(policy, source, info),
-        bounds=None if bounds is None else BoundsModel(**{k: v for k, v in bounds.to_dict().items() if k != "extra"}),
+        bounds=None
+        if bounds is None
+        else BoundsModel(**{k: v for k, v in bounds.to_dict().items() if k != "extra"}),
         limits=asdict(limits),
         max_batch=config.max_batch,
     )
@@ -335,7 +350,9 @@ def create_app(
         try:
             action, tokens, dt = await asyncio.wrap_future(fut)
         except Exception as e:
-            return JSONResponse(status_code=500, content={"detail": f"policy failed: {type(e).__name__}: {e}"})
+            return JSONResponse(
+                status_code=500, content={"detail": f"policy failed: {type(e).__name__}: {e}"}
+            )
         return ActResponse(
             action=[float(v) for v in action],
             tokens=None if tokens is None else [int(t) for t in tokens],
@@ -368,8 +385,12 @@ async def _parse_act(request: Request, limits: Limits) -> tuple[np.ndarray, str]
         try:
             req = ActRequest.model_validate(payload)
         except ValidationError as e:
-            msgs = "; ".join(f"{'.'.join(str(p) for p in err['loc']) or 'body'}: {err['msg']}" for err in e.errors())
-            raise InputError(f"body: {msgs} (expected {{'image': <base64 PNG/JPEG>, 'instruction': <str>}})") from None
+            msgs = "; ".join(
+                f"{'.'.join(str(p) for p in err['loc']) or 'body'}: {err['msg']}" for err in e.errors()
+            )
+            raise InputError(
+                f"body: {msgs} (expected {{'image': <base64 PNG/JPEG>, 'instruction': <str>}})"
+            ) from None
         instruction = check_instruction(req.instruction, limits)
         return decode_base64_image(req.image, limits), instruction
     if ctype == "multipart/form-data":
@@ -397,8 +418,12 @@ def _version() -> str:
     return __version__
 
 
-def serve(policy: Policy, config: ServerConfig = ServerConfig(), source: str = "", info: dict | None = None) -> None:
+def serve(
+    policy: Policy, config: ServerConfig = ServerConfig(), source: str = "", info: dict | None = None
+) -> None:
     """Run the server in the foreground (blocks until interrupted)."""
     import uvicorn
 
-    uvicorn.run(create_app(policy, config, source, info), host=config.host, port=config.port, log_level="info")
+    uvicorn.run(
+        create_app(policy, config, source, info), host=config.host, port=config.port, log_level="info"
+    )

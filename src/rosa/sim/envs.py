@@ -99,7 +99,9 @@ class RosaEnv(gym.Env):
             if not cls.unseen_variants:
                 raise ValueError(f"task {task!r} has no held-out variants; use split='train'")
             if variant is not None and variant not in cls.unseen_variants:
-                raise KeyError(f"task {task!r} has no held-out variant {variant!r}; valid: {list(cls.unseen_variants)}")
+                raise KeyError(
+                    f"task {task!r} has no held-out variant {variant!r}; valid: {list(cls.unseen_variants)}"
+                )
         if render_mode != "rgb_array":
             raise ValueError(f"render_mode: only 'rgb_array' is supported, got {render_mode!r}")
         self.image_size = _render.check_size(image_size)
@@ -155,7 +157,9 @@ class RosaEnv(gym.Env):
         if self.split == "unseen" and variant is None:
             variant = cls.unseen_variants[int(rng.integers(len(cls.unseen_variants)))]
         if options:
-            raise ValueError(f"reset options: unknown keys {sorted(options)}; valid: ['variation', 'variant']")
+            raise ValueError(
+                f"reset options: unknown keys {sorted(options)}; valid: ['variation', 'variant']"
+            )
         if variant is not None and self.split != "unseen":
             raise ValueError(f"variant {variant!r} is held out: make the env with split='unseen'")
         self.task = cls(variation, variant)
@@ -190,7 +194,9 @@ class RosaEnv(gym.Env):
         self._require_reset()
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (POSE_DIM,):
-            raise ValueError(f"action: expected 7 values [x, y, z, roll, pitch, yaw, gripper], got shape {np.shape(action)}")
+            raise ValueError(
+                f"action: expected 7 values [x, y, z, roll, pitch, yaw, gripper], got shape {np.shape(action)}"
+            )
         frames: list[dict] | None = [self.current_frame()] if self.record_dense else None
         res = self.sim.robot.move(a, record=self.current_frame if self.record_dense else None)
         self._steps += 1
@@ -263,7 +269,10 @@ class RosaEnv(gym.Env):
     def object_poses(self) -> dict[str, np.ndarray]:
         """``{body: [x, y, z, qw, qx, qy, qz]}`` of every free body, to detect objects moved by accident."""
         self._require_reset()
-        return {b: np.concatenate([self.sim.body_pos(b), self.sim.data.xquat[self.sim.body_id(b)]]) for b in self.sim.free_bodies()}
+        return {
+            b: np.concatenate([self.sim.body_pos(b), self.sim.data.xquat[self.sim.body_id(b)]])
+            for b in self.sim.free_bodies()
+        }
 
     def settle(self, seconds: float = 0.3) -> None:
         self._require_reset()
@@ -297,7 +306,15 @@ def make_env(
     **kw,
 ) -> RosaEnv:
     """Build a :class:`RosaEnv` directly (no Gymnasium wrappers)."""
-    return RosaEnv(task, variation=variation, image_size=image_size, split=split, variant=variant, record_dense=record_dense, **kw)
+    return RosaEnv(
+        task,
+        variation=variation,
+        image_size=image_size,
+        split=split,
+        variant=variant,
+        record_dense=record_dense,
+        **kw,
+    )
 
 
 def _register_gym_ids() -> None:

@@ -42,8 +42,14 @@ def configure_gl() -> str:
 
 
 def check_size(size: int) -> int:
-    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not MIN_SIZE <= int(size) <= MAX_SIZE:
-        raise ValueError(f"image_size: expected an integer in [{MIN_SIZE}, {MAX_SIZE}] (square images), got {size!r}")
+    if (
+        isinstance(size, bool)
+        or not isinstance(size, (int, np.integer))
+        or not MIN_SIZE <= int(size) <= MAX_SIZE
+    ):
+        raise ValueError(
+            f"image_size: expected an integer in [{MIN_SIZE}, {MAX_SIZE}] (square images), got {size!r}"
+        )
     return int(size)
 
 

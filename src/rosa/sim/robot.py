@@ -115,12 +115,17 @@ class Panda:
         # Joint speed the servos can sustain against the damping with half their force to spare.
         self.v_max = 0.5 * model.actuator_forcerange[self.arm_act, 1] / model.dof_damping[self.dadr]
         robot_bodies = [
-            b for b in range(model.nbody) if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b).startswith("panda0_")
+            b
+            for b in range(model.nbody)
+            if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b).startswith("panda0_")
         ]
         self.robot_bodies = np.array(robot_bodies)
         self._is_robot_body = np.zeros(model.nbody, bool)
         self._is_robot_body[robot_bodies] = True
-        finger_bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("panda0_leftfinger", "panda0_rightfinger")]
+        finger_bodies = [
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n)
+            for n in ("panda0_leftfinger", "panda0_rightfinger")
+        ]
         self.finger_bodies = np.array(finger_bodies)
         self.table_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "table")
         self._ik = mujoco.MjData(model)  # scratch data: IK never disturbs the simulation
@@ -311,7 +316,9 @@ class Panda:
             n_sub = max(self.substeps, int(np.ceil(np.max(np.abs(dq) / self.v_max) / TIMESTEP)))
             # Ramp the command across the substeps: step changes every 20 ms make the arm jerk off the path.
             for k in range(1, n_sub + 1):
-                self.data.ctrl[self.arm_act] = np.clip(q_prev + dq * (k / n_sub), self.ctrl_low, self.ctrl_high)
+                self.data.ctrl[self.arm_act] = np.clip(
+                    q_prev + dq * (k / n_sub), self.ctrl_low, self.ctrl_high
+                )
                 mujoco.mj_step(self.model, self.data)
             if record is not None:
                 res.frames.append(record())
@@ -321,7 +328,10 @@ class Panda:
         q, ep, er = self.ik(goal_p, goal_r, q, cfg.ik_iters)
         self.data.ctrl[self.arm_act] = q
         for _ in range(int(np.ceil(cfg.settle_time / cfg.control_dt))):
-            if np.abs(self.data.qpos[self.qadr] - q).max() < cfg.settle_tol and np.abs(self.data.qvel[self.dadr]).max() < 1e-2:
+            if (
+                np.abs(self.data.qpos[self.qadr] - q).max() < cfg.settle_tol
+                and np.abs(self.data.qvel[self.dadr]).max() < 1e-2
+            ):
                 break
             self._step(self.substeps)
             if record is not None:

@@ -30,9 +30,15 @@ PALETTE = {
 # (MJCF geoms for one item named {n}, footprint radius): shapes unlike any benchmark object.
 SHAPES: tuple[tuple[str, float], ...] = (
     ('<geom name="{n}_g" class="object" type="cylinder" size="0.012 0.05" pos="0 0 0.05"/>', 0.03),  # peg
-    ('<geom name="{n}_g" class="object" type="ellipsoid" size="0.035 0.022 0.015" pos="0 0 0.015"/>', 0.04),  # pebble
+    (
+        '<geom name="{n}_g" class="object" type="ellipsoid" size="0.035 0.022 0.015" pos="0 0 0.015"/>',
+        0.04,
+    ),  # pebble
     ('<geom name="{n}_g" class="object" type="box" size="0.045 0.03 0.006" pos="0 0 0.006"/>', 0.055),  # tile
-    ('<geom name="{n}_g" class="object" type="capsule" size="0.015 0.03" pos="0 0 0.045"/>', 0.03),  # standing capsule
+    (
+        '<geom name="{n}_g" class="object" type="capsule" size="0.015 0.03" pos="0 0 0.045"/>',
+        0.03,
+    ),  # standing capsule
 )
 
 SCENES: dict[str, type[Task]] = {}
@@ -77,7 +83,9 @@ class Clutter(StateScene):
     def scene(self):
         from rosa.sim.world import SceneXML
 
-        bodies = [f'<body name="{n}" pos="0 0 -1"><freejoint/>{g.format(n=n)}</body>' for n, g, _ in self._items()]
+        bodies = [
+            f'<body name="{n}" pos="0 0 -1"><freejoint/>{g.format(n=n)}</body>' for n, g, _ in self._items()
+        ]
         return SceneXML(worldbody="\n".join(bodies))
 
     def object_bodies(self) -> tuple[str, ...]:

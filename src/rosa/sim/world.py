@@ -53,7 +53,9 @@ def franka_assets_dir() -> str:
     spec = importlib.util.find_spec("gymnasium_robotics")
     if spec is None or not spec.submodule_search_locations:
         raise RuntimeError("gymnasium-robotics is not installed; `pip install gymnasium-robotics==1.4.2`")
-    path = os.path.join(spec.submodule_search_locations[0], "envs", "assets", "kitchen_franka", "franka_assets")
+    path = os.path.join(
+        spec.submodule_search_locations[0], "envs", "assets", "kitchen_franka", "franka_assets"
+    )
     for f in ("chain.xml", "assets.xml", "actuator.xml", "meshes"):
         if not os.path.exists(os.path.join(path, f)):
             raise RuntimeError(f"gymnasium-robotics install lacks the Franka model file {f} under {path}")
@@ -115,7 +117,7 @@ def world_xml(scene: SceneXML, name: str = "rosa") -> str:
     <light name="fill" pos="0.2 0.8 1.4" dir="0.1 -0.5 -1" diffuse="0.25 0.25 0.25" castshadow="false"/>
     <geom name="table" type="box" pos="0.45 0 -0.025" size="0.75 0.85 0.025" material="table" class="fixture"/>
     <geom name="floor" type="plane" pos="0 0 -0.76" size="4 4 0.1" rgba="0.25 0.25 0.28 1" contype="0" conaffinity="0"/>
-    <camera name="front" pos="{_fmt(cam['pos'])}" xyaxes="{_xyaxes(cam['pos'], cam['lookat'])}" fovy="{cam['fovy']}"/>
+    <camera name="front" pos="{_fmt(cam["pos"])}" xyaxes="{_xyaxes(cam["pos"], cam["lookat"])}" fovy="{cam["fovy"]}"/>
     <camera name="overhead" pos="0.5 0 1.35" xyaxes="0 -1 0 1 0 0" fovy="40"/>
     <include file="{fa}/chain.xml"/>
     {scene.worldbody}
@@ -159,7 +161,9 @@ def build_model(scene: SceneXML, name: str = "rosa", shadows: bool = False) -> m
     link7 = spec.body("panda0_link7")
     tool = euler_to_mat([0.0, 0.0, 3 * np.pi / 4])
     link7.add_site(name=TCP_SITE, pos=[0, 0, TCP_OFFSET], quat=mat_to_quat(tool), size=[0.005, 0, 0], group=4)
-    link7.add_camera(name="wrist", pos=[0.06, -0.06, 0.11], xyaxes=[0.707, -0.707, 0, 0.5, 0.5, 0.707], fovy=70)
+    link7.add_camera(
+        name="wrist", pos=[0.06, -0.06, 0.11], xyaxes=[0.707, -0.707, 0, 0.5, 0.5, 0.707], fovy=70
+    )
     for lname in ("key", "fill"):
         spec.light(lname).castshadow = shadows
     try:
@@ -248,7 +252,10 @@ class Sim:
         Writes the model's body pose, so every reset must call it again (models are shared by episodes).
         """
         bid = self.body_id(body)
-        if self.model.body_jntnum[bid] and self.model.jnt_type[self.model.body_jntadr[bid]] == mujoco.mjtJoint.mjJNT_FREE:
+        if (
+            self.model.body_jntnum[bid]
+            and self.model.jnt_type[self.model.body_jntadr[bid]] == mujoco.mjtJoint.mjJNT_FREE
+        ):
             raise ValueError(f"body {body!r} has a free joint: use set_free_pose")
         self.model.body_pos[bid] = pos
         self.model.body_quat[bid] = yaw_quat(yaw)

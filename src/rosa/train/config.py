@@ -61,7 +61,9 @@ class TrainConfig:
     # optimisation (paper Sec. 3.3: 6 epochs in sim, lr 2e-5, warmup + cosine decay)
     epochs: int = 6
     max_steps: int = 0  # > 0: stop after this many optimizer steps (the schedule spans them)
-    lr: float | None = None  # None: PAPER_LR (hub model), TINY_FINETUNE_LR (tiny, from init), TINY_RANDOM_INIT_LR
+    lr: float | None = (
+        None  # None: PAPER_LR (hub model), TINY_FINETUNE_LR (tiny, from init), TINY_RANDOM_INIT_LR
+    )
     # The vision tower's lr as a fraction of lr (LLaVA-OneVision style): a pretrained tower can adapt a little
     # (e.g. to see the gripper's fingers) without being overwritten by the first steps. 1.0: one lr for all.
     vision_lr_scale: float = 1.0
@@ -118,7 +120,11 @@ class TrainConfig:
             ("grad_accum", self.grad_accum >= 1, "an integer >= 1"),
             ("ratio", 0.0 <= self.ratio <= 1.0, "a number in [0, 1] (states per action, 0.25 = 1:4)"),
             ("warmup_ratio", 0.0 <= self.warmup_ratio < 1.0, "a number in [0, 1)"),
-            ("vision_lr_scale", self.vision_lr_scale > 0, "a number > 0 (freeze the tower with freeze_vision)"),
+            (
+                "vision_lr_scale",
+                self.vision_lr_scale > 0,
+                "a number > 0 (freeze the tower with freeze_vision)",
+            ),
             ("val_fraction", 0.0 <= self.val_fraction < 1.0, "a number in [0, 1)"),
             ("max_grad_norm", self.max_grad_norm >= 0, "a number >= 0 (0 disables clipping)"),
             ("save_every_steps", self.save_every_steps >= 1, "an integer >= 1"),
@@ -134,10 +140,14 @@ class TrainConfig:
             checks.append(("lr", self.lr > 0, "a number > 0"))
         checks.append(("bin_sigma", self.bin_sigma >= 0, "a number >= 0 (bins; 0 = one-hot targets)"))
         checks.append(("token_noise", self.token_noise >= 0, "a number >= 0 (bins; 0 = off)"))
-        checks.append(("vision_dropout", 0.0 <= self.vision_dropout < 1.0, "a probability in [0, 1) (0 = off)"))
+        checks.append(
+            ("vision_dropout", 0.0 <= self.vision_dropout < 1.0, "a probability in [0, 1) (0 = off)")
+        )
         if self.model == "imagebc":  # its CNN has no separate vision tower to freeze or slow down
             checks.append(("vision_lr_scale", self.vision_lr_scale == 1.0, "1.0 for model 'imagebc'"))
-            checks.append(("extra", "freeze_vision" not in self.extra, "no freeze_vision for model 'imagebc'"))
+            checks.append(
+                ("extra", "freeze_vision" not in self.extra, "no freeze_vision for model 'imagebc'")
+            )
             checks.append(("bin_sigma", not self.bin_sigma, "0 for model 'imagebc' (it emits no tokens)"))
             checks.append(("token_noise", not self.token_noise, "0 for model 'imagebc' (it reads no tokens)"))
             checks.append(("vision_dropout", not self.vision_dropout, "0 for model 'imagebc' (no projector)"))

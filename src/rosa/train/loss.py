@@ -56,7 +56,11 @@ def pose_positions(labels: torch.Tensor, action_ids: torch.Tensor) -> torch.Tens
 
 
 def jitter_pose_inputs(
-    input_ids: torch.Tensor, labels: torch.Tensor, action_ids: torch.Tensor, std: float, generator: torch.Generator | None = None
+    input_ids: torch.Tensor,
+    labels: torch.Tensor,
+    action_ids: torch.Tensor,
+    std: float,
+    generator: torch.Generator | None = None,
 ) -> torch.Tensor:
     """A copy of ``input_ids`` whose teacher-forced pose tokens are moved by Gaussian noise of ``std`` bins
     (rounded, clamped to the bin range); the labels are not touched.
@@ -77,7 +81,9 @@ def jitter_pose_inputs(
     return out
 
 
-def answer_loss(logits: torch.Tensor, labels: torch.Tensor, action_ids: torch.Tensor, sigma: float) -> torch.Tensor:
+def answer_loss(
+    logits: torch.Tensor, labels: torch.Tensor, action_ids: torch.Tensor, sigma: float
+) -> torch.Tensor:
     """Mean next-token CE over the supervised positions (``labels != -100``), as LLaVA's own loss averages it.
 
     ``logits (B, T, V)`` and ``labels (B, T)`` are unshifted (position t predicts token t + 1); ``action_ids``

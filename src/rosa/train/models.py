@@ -108,7 +108,9 @@ class ModelAdapter:
         def loss(model: torch.nn.Module, batch: dict) -> torch.Tensor:
             if token_noise > 0:
                 batch = dict(batch)
-                batch["input_ids"] = jitter_pose_inputs(batch["input_ids"], batch["labels"], action_ids, token_noise)
+                batch["input_ids"] = jitter_pose_inputs(
+                    batch["input_ids"], batch["labels"], action_ids, token_noise
+                )
             if bin_sigma <= 0:
                 return model(**batch).loss
             out = model(**{k: v for k, v in batch.items() if k != "labels"})
@@ -126,7 +128,9 @@ class ModelAdapter:
 
         projectors = [m for m in model.modules() if isinstance(m, LlavaMultiModalProjector)]
         if len(projectors) != 1:
-            raise ValueError(f"vision_dropout: expected one LLaVA projector in the model, found {len(projectors)}")
+            raise ValueError(
+                f"vision_dropout: expected one LLaVA projector in the model, found {len(projectors)}"
+            )
         projectors[0].register_forward_hook(lambda mod, args, out: F.dropout(out, p, training=mod.training))
 
     def save(

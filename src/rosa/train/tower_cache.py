@@ -50,7 +50,10 @@ class TowerCache:
     @staticmethod
     def _keys(pixel_values: torch.Tensor) -> list[bytes]:
         raw = pixel_values.detach().cpu().contiguous()
-        if raw.dtype in (torch.bfloat16, torch.float16):  # numpy has no bfloat16: hash the same bytes as int16
+        if raw.dtype in (
+            torch.bfloat16,
+            torch.float16,
+        ):  # numpy has no bfloat16: hash the same bytes as int16
             raw = raw.view(torch.int16)
         return [hashlib.blake2b(img.numpy().tobytes(), digest_size=16).digest() for img in raw]
 

@@ -20,7 +20,9 @@ TASK_MODULES += ["open_drawer", "put_item_in_drawer", "slide_block", "push_butto
 
 def task_module_names() -> list[str]:
     """Names of task modules present in this package, without importing them."""
-    found = {m.name for m in pkgutil.iter_modules(__path__) if m.name != "base" and not m.name.startswith("_")}
+    found = {
+        m.name for m in pkgutil.iter_modules(__path__) if m.name != "base" and not m.name.startswith("_")
+    }
     return [n for n in TASK_MODULES if n in found] + sorted(found - set(TASK_MODULES))
 
 

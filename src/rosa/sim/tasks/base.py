@@ -34,7 +34,9 @@ def register(cls: type[Task]) -> type[Task]:
     if not cls.name or not cls.variations:
         raise ValueError(f"{cls.__name__}: a registered Task needs a name and at least one variation")
     if cls.name in TASKS and TASKS[cls.name] is not cls:
-        raise ValueError(f"task name {cls.name!r} registered twice ({TASKS[cls.name].__name__}, {cls.__name__})")
+        raise ValueError(
+            f"task name {cls.name!r} registered twice ({TASKS[cls.name].__name__}, {cls.__name__})"
+        )
     TASKS[cls.name] = cls
     return cls
 
@@ -60,7 +62,9 @@ class Task:
 
     def __init__(self, variation: str, variant: str | None = None) -> None:
         if variation not in self.variations:
-            raise KeyError(f"task {self.name!r} has no variation {variation!r}; valid: {list(self.variations)}")
+            raise KeyError(
+                f"task {self.name!r} has no variation {variation!r}; valid: {list(self.variations)}"
+            )
         if variant is not None and variant not in self.unseen_variants:
             raise KeyError(
                 f"task {self.name!r} has no held-out variant {variant!r}; valid: {list(self.unseen_variants) or 'none'}"

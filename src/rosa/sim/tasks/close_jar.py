@@ -94,7 +94,9 @@ class CloseJar(Task):
         distractor = "jar_b" if self.target == "jar_a" else "jar_a"
         sim.set_rgba(f"{self.target}_glass", (*PALETTE[self.variation], 1.0))
         sim.set_rgba(f"{distractor}_glass", (*PALETTE[self.other], 1.0))
-        for name, xy in zip(("jar_a", "jar_b", "lid"), sample_layout(rng, [0.045, 0.045, 0.045], gap=0.03), strict=True):
+        for name, xy in zip(
+            ("jar_a", "jar_b", "lid"), sample_layout(rng, [0.045, 0.045, 0.045], gap=0.03), strict=True
+        ):
             sim.set_free_pose(name, [xy[0], xy[1], 0.0005], yaw=float(rng.uniform(-np.pi, np.pi)))
 
     def success(self, sim) -> bool:

@@ -167,7 +167,9 @@ def item_grasp_yaw(sim, item: Item) -> float:
     return symmetric_yaw(sim.body_yaw(item.name) + item.grasp_yaw, item.symmetry)
 
 
-def pick_and_place(sim, item: Item, container: Container, place_xy=None, place_yaw=None) -> Iterator[np.ndarray]:
+def pick_and_place(
+    sim, item: Item, container: Container, place_xy=None, place_yaw=None
+) -> Iterator[np.ndarray]:
     """Keyframes: above the item, down and close, lift, over the container (turned to ``place_yaw``),
     down, open, up."""
     p = sim.body_pos(item.name)
@@ -222,7 +224,10 @@ class PickPlace(Task):
     def scene(self):
         from rosa.sim.world import SceneXML
 
-        bodies = [body_xml(self.container.name, self.container.geoms), body_xml(self.item.name, self.item.geoms)]
+        bodies = [
+            body_xml(self.container.name, self.container.geoms),
+            body_xml(self.item.name, self.item.geoms),
+        ]
         bodies += [body_xml(d, ITEMS[d].geoms) for d in self.distractors]
         return SceneXML(worldbody="\n".join(bodies))
 

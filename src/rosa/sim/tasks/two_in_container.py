@@ -63,7 +63,12 @@ class TwoInContainer(Task):
 
     def words(self) -> dict[str, str]:
         a, b = self.items
-        return {"first": a.name, "second": b.name, "container": self.container.name, "prep": self.container.prep}
+        return {
+            "first": a.name,
+            "second": b.name,
+            "container": self.container.name,
+            "prep": self.container.prep,
+        }
 
     def reset(self, sim, rng: np.random.Generator) -> None:
         names = [self.container.name, *(i.name for i in self.items)]
@@ -82,6 +87,10 @@ class TwoInContainer(Task):
         # The first item's long axis (tool x) goes across `along`: it then only needs its width there.
         gap = 0.0075  # each side of the centre: 1.5 cm between the two items
         yield from pick_and_place(
-            sim, first, self.container, place_xy=c + (first.half_width + gap) * along, place_yaw=yaw2 + np.pi / 2
+            sim,
+            first,
+            self.container,
+            place_xy=c + (first.half_width + gap) * along,
+            place_yaw=yaw2 + np.pi / 2,
         )
         yield from pick_and_place(sim, second, self.container, place_xy=c - (second.half_width + gap) * along)
