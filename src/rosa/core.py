@@ -167,6 +167,11 @@ class Sample:
 
 
 # --------------------------------------------------------------------------- Bounds
+FEASIBLE_MARGIN = (0.02, 0.05)
+"""(metres, radians) beyond the experts' keyframes: the feasible action space that robot states are drawn from
+(paper Sec. 3.2) and the range that every arm of a comparison tokenizes over, so that states lie inside the
+bounds and ROSA's bins are the baseline's."""
+
 BoundsMethod = Literal["minmax", "quantile"]
 
 
@@ -254,6 +259,29 @@ class Bounds:
             high[d] += pad
         method = "minmax" if quantiles == (0.0, 1.0) else "quantile"
         return cls(tuple(map(float, low)), tuple(map(float, high)), method, tuple(quantiles), source)
+
+    def widen(self, position: float, angle: float, source: str = "") -> Bounds:
+        """These bounds with ``position`` metres added on both sides of x, y, z and ``angle`` radians on both sides
+        of roll, pitch, yaw (an arc never exceeds a full turn); the gripper keeps ``[0, 1]``."""
+        if position < 0 or angle < 0:
+            raise ValueError(f"Bounds.widen: margins must be >= 0, got position {position}, angle {angle}")
+        low, high = list(self.low), list(self.high)
+        for d in range(POSE_DIM):
+            if d == GRIPPER_DIM:
+                continue
+            m = angle if d in ANGLE_DIMS else position
+            low[d], high[d] = low[d] - m, high[d] + m
+            if d in ANGLE_DIMS and high[d] - low[d] > 2 * np.pi:
+                mid = (low[d] + high[d]) / 2
+                low[d], high[d] = mid - np.pi, mid + np.pi
+        return Bounds(
+            tuple(map(float, low)),
+            tuple(map(float, high)),
+            self.method,
+            self.quantiles,
+            source or self.source,
+            dict(self.extra),
+        )
 
     def to_dict(self) -> dict:
         d = asdict(self)

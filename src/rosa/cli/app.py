@@ -44,3 +44,14 @@ def fail(message: str) -> None:
     """Print a clear error (no traceback) and exit with status 2."""
     typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
     raise typer.Exit(code=2)
+
+
+def parse_pair(text: str, flag: str) -> tuple[float, float]:
+    """``"a,b"`` -> two floats >= 0, or a ValueError naming ``flag``."""
+    try:
+        parts = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        parts = ()
+    if len(parts) != 2 or not all(p >= 0 for p in parts):
+        raise ValueError(f"{flag}: expected two numbers >= 0 as 'metres,radians', got {text!r}")
+    return parts  # type: ignore[return-value]

@@ -7,6 +7,8 @@ from pathlib import Path
 import typer
 
 from rosa.cli.app import collect_app, data_app, fail
+from rosa.cli.app import parse_pair as _pair
+from rosa.core import FEASIBLE_MARGIN
 
 
 @data_app.command("mix")
@@ -155,6 +157,17 @@ def collect_states_cmd(
     workers: int = typer.Option(
         1, "--workers", help="Parallel worker processes (output does not depend on it)."
     ),
+    workspace_from: Path = typer.Option(
+        None,
+        "--workspace-from",
+        help="A demos dataset: draw each task's states around its expert keyframes (the feasible action "
+        "space). Without it: the wide default workspace.",
+    ),
+    workspace_margin: str = typer.Option(
+        ",".join(f"{m:g}" for m in FEASIBLE_MARGIN),
+        "--workspace-margin",
+        help="Metres,radians added around the keyframes (with --workspace-from).",
+    ),
 ) -> None:
     """Random safe motions in task (or irrelevant) scenes; store image + current state samples."""
     from rosa.data.states import StateCollectionConfig, collect_states
@@ -172,6 +185,8 @@ def collect_states_cmd(
             on_push=on_push,
             motion=motion,
             workers=workers,
+            workspace_from=str(workspace_from) if workspace_from else "",
+            workspace_margin=_pair(workspace_margin, "--workspace-margin"),
             **kwargs,
         )
         path = collect_states(cfg)

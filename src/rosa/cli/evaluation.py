@@ -104,6 +104,11 @@ def demo_cmd(
         None, "--vision-dropout", help="Dropout on the projected image tokens while training (rosa train)."
     ),
     state_scenes: int = typer.Option(None, help="Relevant scenes for robot-state data."),
+    workspace: str = typer.Option(
+        None,
+        "--workspace",
+        help="Where robot states are drawn: feasible (around the experts' keyframes; default) or wide.",
+    ),
     samples_per_scene: int = typer.Option(None, help="Robot-state samples per scene."),
     pretrain_scenes: int = typer.Option(None, help="Scenes for the VLM pretraining data."),
     pretrain_epochs: int = typer.Option(None, help="VLM pretraining epochs."),
@@ -148,6 +153,7 @@ def demo_cmd(
         "vision_dropout": vision_dropout,
         "concurrent_arms": concurrent_arms,
         "freeze_vision": freeze_vision,
+        "workspace": workspace,
     }
     defaults = {f.name: f.default for f in fields(DemoConfig)}
     kw = {k: (v if v is not None else defaults[k]) for k, v in given.items()}

@@ -115,3 +115,22 @@ def all_cmd(
             fail(f"{name}: {e}")
             return
         typer.echo((out / "table.md").read_text())
+
+
+@experiment_app.command("mechanism")
+def mechanism_cmd(
+    scale: str = _SCALE,
+    results: Path = _RESULTS,
+    workers: int = _WORKERS,
+    progress: bool = _PROGRESS,
+) -> None:
+    """Baseline, ROSA 1:4 and 1:1, shuffled-label and compute-matched controls on the same demos and bounds."""
+    from rosa.experiments.concurrent import StageFailed
+    from rosa.experiments.mechanism import run_mechanism
+
+    try:
+        out = run_mechanism(scale, results, workers, progress)
+    except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
+        fail(str(e))
+        return
+    typer.echo((out / "table.md").read_text())

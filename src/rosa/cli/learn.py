@@ -7,6 +7,8 @@ from pathlib import Path
 import typer
 
 from rosa.cli.app import app, fail
+from rosa.cli.app import parse_pair as _pair
+from rosa.core import FEASIBLE_MARGIN
 
 
 @app.command("train")
@@ -22,6 +24,20 @@ def train_cmd(
         0.25, help="States per action when mixing on the fly (0.25 = the paper's 1:4)."
     ),
     fixed_states: bool = typer.Option(False, help="Draw the on-the-fly states once instead of every epoch."),
+    bounds: str = typer.Option(
+        "actions",
+        "--bounds",
+        help="Tokenizer range: actions (the action samples' range plus --bounds-margin, the same for every arm "
+        "on these demos) or all (fitted on every sample, states included).",
+    ),
+    bounds_margin: str = typer.Option(
+        ",".join(f"{m:g}" for m in FEASIBLE_MARGIN),
+        "--bounds-margin",
+        help="Metres,radians added to the action range (with --bounds actions).",
+    ),
+    shuffle_state_labels: bool = typer.Option(
+        False, help="Control: permute the training states' targets among themselves."
+    ),
     preset: str = typer.Option(
         "xs", help="Model preset (rosa.model.presets); 'imagebc' = the Image-BC baseline."
     ),
@@ -71,6 +87,9 @@ def train_cmd(
             states=tuple(str(s) for s in states or ()),
             ratio=ratio,
             redraw_states=not fixed_states,
+            bounds=bounds,
+            bounds_margin=_pair(bounds_margin, "--bounds-margin"),
+            shuffle_state_labels=shuffle_state_labels,
             preset=preset,
             model=model or ("imagebc" if preset == "imagebc" else "rosa"),
             init=None if init is None else str(init),

@@ -30,14 +30,14 @@ does not depend on the number of workers, and a killed collection resumes (see :
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from rosa.core import STATE_INSTRUCTION, Sample, quat_to_mat, rotation_angle_between
+from rosa.core import FEASIBLE_MARGIN, STATE_INSTRUCTION, Bounds, Sample, quat_to_mat, rotation_angle_between
 from rosa.data.episodes import collection_plan, derive_seed
 
 SCENE_KINDS = ("relevant", "irrelevant")
@@ -51,6 +51,9 @@ FINGER_OPEN_DISTANCE = 0.04  # m between the fingers (fully open = 0.08): above 
 @dataclass(frozen=True)
 class WorkspaceConfig:
     """Where random states are drawn: a TCP position box (base frame, m) and orientation ranges (rad).
+
+    The defaults are the *wide* workspace; :func:`feasible_workspaces` derives each task's feasible one from its
+    experts' keyframes (paper Sec. 3.2), which is what the demo and the experiments use.
 
     Defaults cover the camera-framed table region the tasks use and the heights their experts visit, tilts
     up to 0.35 rad plus the forward pitch (~0.7 rad) the drawer experts pull with, and any gripper yaw (a
@@ -79,6 +82,18 @@ class WorkspaceConfig:
         if not 0.0 <= self.p_open <= 1.0:
             raise ValueError(f"workspace p_open must be in [0, 1], got {self.p_open}")
 
+    @classmethod
+    def around(cls, targets: np.ndarray, margin: tuple[float, float] = FEASIBLE_MARGIN) -> WorkspaceConfig:
+        """The box and angle arcs that hold ``(N, 7)`` keyframe targets, widened by ``margin`` (m, rad)."""
+        b = Bounds.fit(np.asarray(targets, dtype=np.float32)).widen(*margin)
+        return cls(
+            low=tuple(b.low[:3]),
+            high=tuple(b.high[:3]),
+            roll=(b.low[3], b.high[3]),
+            pitch=(b.low[4], b.high[4]),
+            yaw=(b.low[5], b.high[5]),
+        )
+
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         pos = rng.uniform(self.low, self.high)
         rpy = [rng.uniform(*self.roll), rng.uniform(*self.pitch), rng.uniform(*self.yaw)]
@@ -99,7 +114,11 @@ class StateCollectionConfig:
         None  # scenes to cycle through; None: every benchmark task / irrelevant scene
     )
     image_size: int = 128
-    workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
+    workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)  # used when workspace_from is empty
+    # A demos dataset: each task's scenes draw states in the box and angle arcs of that task's expert keyframes
+    # widened by workspace_margin (m, rad), the feasible action space; irrelevant scenes use all tasks' keyframes.
+    workspace_from: str = ""
+    workspace_margin: tuple[float, float] = FEASIBLE_MARGIN
     on_push: str = "reset"
     motion: str = "teleport"  # or "move": drive there with the env's controller (path, settling, gripper)
     settle: float = 0.06  # s of physics after a teleport (servos and contacts settle)
@@ -111,7 +130,13 @@ class StateCollectionConfig:
     workers: int = 1
 
     def plan(self) -> dict[str, Any]:
-        return collection_plan(self, "states")
+        d = collection_plan(self, "states")
+        if not self.workspace_from:  # the wide workspace: the plan earlier datasets have
+            d.pop("workspace_from")
+            d.pop("workspace_margin")
+        else:
+            d.pop("workspace")
+        return d
 
 
 def scene_names(cfg: StateCollectionConfig) -> list[str]:
@@ -332,10 +357,13 @@ def next_state_sample(
     cfg: StateCollectionConfig,
     stats: Counter,
     reset_seed: int,
+    workspace: WorkspaceConfig | None = None,
 ) -> tuple[Sample | None, np.ndarray | None]:
-    """Draw targets until one is safe, go there, and return (sample, image); (None, None) after max_tries."""
+    """Draw targets until one is safe, go there, and return (sample, image); (None, None) after max_tries.
+    ``workspace``: where targets are drawn (default ``cfg.workspace``)."""
+    workspace = workspace or cfg.workspace
     for _ in range(cfg.max_tries):
-        target = cfg.workspace.sample(rng)
+        target = workspace.sample(rng)
         reason = checker.check(target)
         if reason is not None:
             stats[f"rejected_{reason}"] += 1
@@ -364,8 +392,12 @@ def next_state_sample(
     return None, None
 
 
-def state_unit_work(cfg: StateCollectionConfig, unit: SceneUnit) -> tuple[list[Sample], dict]:
-    """All samples of one scene, and a record of what happened there."""
+def state_unit_work(
+    cfg: StateCollectionConfig, unit: SceneUnit, workspaces: dict[str, WorkspaceConfig] | None = None
+) -> tuple[list[Sample], dict]:
+    """All samples of one scene, and a record of what happened there. ``workspaces``: per scene name (from
+    :func:`resolve_workspaces`); a scene missing there draws from ``cfg.workspace``."""
+    workspace = (workspaces or {}).get(unit.scene, cfg.workspace)
     env = scene_env(unit.scene, cfg.image_size, cfg.split)
     info = reset_scene(env, unit.seed)
     checker = SafetyChecker(env, cfg.clearance, cfg.path_step, cfg.visible_margin)
@@ -375,7 +407,7 @@ def state_unit_work(cfg: StateCollectionConfig, unit: SceneUnit) -> tuple[list[S
     samples = []
     variation = str(info.get("variation") or "")
     for k in range(cfg.samples_per_scene):
-        s, _ = next_state_sample(env, checker, rng, cfg, stats, unit.seed)
+        s, _ = next_state_sample(env, checker, rng, cfg, stats, unit.seed, workspace)
         if s is None:
             break
         s.variation, s.episode, s.step, s.scene = variation, unit.index, k, f"{unit.scene}/seed{unit.seed}"
@@ -391,11 +423,53 @@ def state_unit_work(cfg: StateCollectionConfig, unit: SceneUnit) -> tuple[list[S
     }
 
 
+def feasible_workspaces(
+    demos: str | Path, margin: tuple[float, float] = FEASIBLE_MARGIN
+) -> tuple[dict[str, WorkspaceConfig], WorkspaceConfig]:
+    """Each task's feasible workspace (:meth:`WorkspaceConfig.around` its expert keyframes in ``demos``), and the
+    one around all of them (for scenes without a task)."""
+    from rosa.data.store import load_dataset
+
+    try:
+        cols = load_dataset(demos).select_columns(["kind", "task", "target"])[:]
+    except Exception as e:  # a missing or broken dataset: say which and what was expected
+        raise ValueError(f"workspace_from {str(demos)!r}: not a readable demos dataset ({e})") from e
+    targets = np.asarray(cols["target"], dtype=np.float32).reshape(-1, 7)
+    is_action = np.asarray(cols["kind"]) == "action"
+    tasks = np.asarray(cols["task"])
+    if not is_action.any():
+        raise ValueError(f"workspace_from {str(demos)!r}: holds no expert keyframes (action samples)")
+    per_task = {
+        str(t): WorkspaceConfig.around(targets[is_action & (tasks == t)], margin)
+        for t in sorted(set(tasks[is_action].tolist()))
+    }
+    return per_task, WorkspaceConfig.around(targets[is_action], margin)
+
+
+def resolve_workspaces(cfg: StateCollectionConfig, names: list[str]) -> dict[str, WorkspaceConfig]:
+    """The workspace each scene of the collection draws from (see ``StateCollectionConfig.workspace_from``)."""
+    if not cfg.workspace_from:
+        return {n: cfg.workspace for n in names}
+    per_task, overall = feasible_workspaces(cfg.workspace_from, cfg.workspace_margin)
+    if cfg.scenes == "irrelevant":
+        return {n: overall for n in names}
+    missing = [n for n in names if n not in per_task]
+    if missing:
+        raise ValueError(
+            f"collect states: workspace_from {cfg.workspace_from!r} holds no expert keyframes of task(s) "
+            f"{missing} (it has {sorted(per_task)}); collect demos of them or pass those tasks' demos"
+        )
+    return {n: per_task[n] for n in names}
+
+
 def collect_states(config: StateCollectionConfig, progress: bool = True) -> Path:
     """Collect (or resume collecting) robot-state samples into ``config.out``; returns the dataset directory."""
     from rosa.data.store import ShardedWriter, run_units
 
     names = _check_state_config(config)
+    workspaces = resolve_workspaces(config, sorted(set(names)))
+    for w in workspaces.values():
+        w.check()
     units = [
         SceneUnit(i, names[i % len(names)], derive_seed(config.seed, "scene", i))
         for i in range(config.num_scenes)
@@ -404,7 +478,12 @@ def collect_states(config: StateCollectionConfig, progress: bool = True) -> Path
     if writer.complete:
         return Path(config.out)
     run_units(
-        writer, units, partial(state_unit_work, config), config.workers, desc="states", progress=progress
+        writer,
+        units,
+        partial(state_unit_work, config, workspaces=workspaces),
+        config.workers,
+        desc="states",
+        progress=progress,
     )
     infos = writer.unit_infos()
     camera = next((r["camera"] for r in infos if r.get("camera") is not None), None)
@@ -420,6 +499,11 @@ def collect_states(config: StateCollectionConfig, progress: bool = True) -> Path
                 "samples": sum(r["samples"] for r in infos),
                 "shortfall": sum(r["shortfall"] for r in infos),
                 "totals": dict(sorted(totals.items())),
+                "workspace": {
+                    "from": config.workspace_from or "wide (WorkspaceConfig defaults)",
+                    "margin": list(config.workspace_margin) if config.workspace_from else None,
+                    "scenes": {n: asdict(w) for n, w in workspaces.items()},
+                },
                 "units": infos,
             },
             "seeds": {"base": config.seed, "scenes": [u.seed for u in units]},

@@ -46,6 +46,9 @@ class DemoConfig:
     # epoch draws ratio x actions states afresh, without repeats, from the pool's training split (two_in_container's
     # long demos need 489 of them at 1:4, against the 360 of 50 x 8). Given, it is used as is.
     samples_per_scene: int | None = None
+    # Where states are drawn: "feasible" (each task's expert keyframes' box and angle arcs plus FEASIBLE_MARGIN, the
+    # paper's feasible action space) or "wide" (WorkspaceConfig's defaults: tilts the experts never use).
+    workspace: str = "feasible"
     # None: PretrainConfig's defaults, i.e. the bundled VLM's recipe, so a fresh machine reuses that checkpoint.
     pretrain_scenes: int | None = None
     pretrain_epochs: int | None = None
@@ -86,6 +89,8 @@ class DemoConfig:
             raise ValueError("DemoConfig: demos_per_task and epochs must be >= 1")
         if not 0.0 < self.ratio <= 1.0:
             raise ValueError(f"DemoConfig.ratio: ROSA needs a state ratio in (0, 1], got {self.ratio}")
+        if self.workspace not in ("feasible", "wide"):
+            raise ValueError(f"DemoConfig.workspace: expected 'feasible' or 'wide', got {self.workspace!r}")
         if self.state_scenes < 1:
             raise ValueError(f"DemoConfig.state_scenes: expected an integer >= 1, got {self.state_scenes}")
         if self.samples_per_scene is not None and self.samples_per_scene < 1:
@@ -151,6 +156,7 @@ def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
         tasks=cfg.tasks,
         seed=cfg.seed,
         image_size=cfg.image_size,
+        workspace_from=demos if cfg.workspace == "feasible" else None,
     )
     common = dict(
         demos=demos,

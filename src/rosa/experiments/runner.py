@@ -49,6 +49,9 @@ class StateSpec:
     tasks: tuple[str, ...] = ()  # for relevant scenes: whose layouts
     seed: int = 0
     image_size: int = 96
+    # The demos whose keyframes fix the feasible workspace states are drawn in (StateCollectionConfig.workspace_from:
+    # each task's keyframe box and angle arcs plus FEASIBLE_MARGIN); None: the wide WorkspaceConfig defaults.
+    workspace_from: DemoSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -67,11 +70,10 @@ class ArmSpec:
     seed: int = 0
     lr: float | None = None
     batch_size: int = 16
-    # A VLA started from a checkpoint keeps its (localising) vision tower frozen: fine-tuned on a few hundred
-    # keyframes it drifts (pick_place, 100 demos, tower-only VLM, lr 1e-3, 1000 steps: 16.7 cm unfrozen vs 13.8
-    # frozen).
-    # Random-init arms always train their tower.
-    freeze_vision: bool = True
+    # Trained, as the paper fine-tunes every layer (Sec. 3.3): only then can states shape what the tower sees.
+    # True (a VLA from a checkpoint keeps its tower frozen) is an ablation. Random-init arms always train it.
+    freeze_vision: bool = False
+    shuffle_state_labels: bool = False  # TrainConfig.shuffle_state_labels (the shuffled-label control)
     bin_sigma: float = 0.0  # TrainConfig.bin_sigma (soft pose-token targets; 0 = the paper's one-hot CE)
     token_noise: float = 0.0  # TrainConfig.token_noise (noise on the teacher-forced pose tokens; 0 = off)
     vision_dropout: float = 0.0  # TrainConfig.vision_dropout (dropout on the projected image tokens; 0 = off)
@@ -154,8 +156,12 @@ class Workspace:
             seed=seed,
             image_size=spec.image_size,
             workers=self.workers,
+            workspace_from=str(self.demos(spec.workspace_from, make)) if spec.workspace_from else "",
         )
-        out = self.root / "data" / f"states-{config_hash(cfg.plan())}"
+        plan = cfg.plan()
+        if cfg.workspace_from:  # the demos are content-keyed: their name, not where the workspace lives
+            plan["workspace_from"] = self._portable(cfg.workspace_from)
+        out = self.root / "data" / f"states-{config_hash(plan)}"
         if make and not (out / "meta.json").exists():
             collect_states(replace(cfg, out=str(out)), progress=self.progress)
         return out
@@ -226,6 +232,7 @@ class Workspace:
             bin_sigma=arm.bin_sigma,
             token_noise=arm.token_noise,
             vision_dropout=arm.vision_dropout,
+            shuffle_state_labels=arm.shuffle_state_labels,
             extra={"freeze_vision": True}
             if arm.freeze_vision and init is not None and arm.model == "rosa"
             else {},
@@ -249,6 +256,7 @@ class Workspace:
             "bin_sigma",
             "token_noise",
             "vision_dropout",
+            "shuffle_state_labels",
         ):  # off, as before these fields existed: recorded runs keep their names
             if not cfg[added]:
                 del cfg[added]

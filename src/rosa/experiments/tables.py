@@ -186,8 +186,13 @@ class Experiment:
         )
 
     def states(
-        self, scenes: str = "relevant", num: int | None = None, tasks: tuple[str, ...] | None = None
+        self,
+        scenes: str = "relevant",
+        num: int | None = None,
+        tasks: tuple[str, ...] | None = None,
+        workspace_from: DemoSpec | None = None,
     ) -> StateSpec:
+        """``workspace_from``: the arm's demos, whose keyframes fix the feasible workspace (None: the wide one)."""
         # Irrelevant scenes are the simulator's own non-benchmark scene set-ups: no task names.
         names = (tasks or self.scale.tasks) if scenes == "relevant" else ()
         return StateSpec(
@@ -197,6 +202,7 @@ class Experiment:
             tasks=names,
             seed=0,
             image_size=self.scale.image_size,
+            workspace_from=workspace_from,
         )
 
     def arm(
@@ -209,7 +215,7 @@ class Experiment:
         **kw: Any,
     ) -> ArmSpec:
         if ratio > 0 and states is None:
-            states = self.states(tasks=demos.tasks)
+            states = self.states(tasks=demos.tasks, workspace_from=demos)
         return ArmSpec(
             name, demos, states if ratio > 0 else None, ratio, epochs=self.scale.epochs, seed=seed, **kw
         )
@@ -617,7 +623,7 @@ def scenes(exp: Experiment) -> Path:
     res: dict[str, Any] = {}
     configs = _scene_configs(sc)
     for kind, n, _ in configs:
-        st = exp.states(kind, n, tasks=d.tasks)
+        st = exp.states(kind, n, tasks=d.tasks, workspace_from=d)
         # The default relevant count is the other studies' "rosa" arm: the same name reuses its runs.
         name = "rosa" if (kind, n) == ("relevant", sc.state_scenes) else f"rosa-{kind}{n}"
         res[f"{kind}-{n}"] = exp.over_seeds(

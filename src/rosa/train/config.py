@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rosa.core import FEASIBLE_MARGIN
+
 PAPER_LR = 2e-5
 """Full fine-tuning of a *pretrained* VLM (paper Sec. 3.3)."""
 
@@ -53,6 +55,13 @@ class TrainConfig:
     states: tuple[str, ...] = ()
     ratio: float = DEFAULT_STATE_RATIO
     redraw_states: bool = True
+    # The tokenizer's range. "actions": the action samples' min/max widened by bounds_margin (m, rad), so arms that
+    # share demos share bins whatever states they add (states drawn in the feasible space lie inside); "all":
+    # fitted on every sample, states included (each arm then gets its own bins).
+    bounds: str = "actions"
+    bounds_margin: tuple[float, float] = FEASIBLE_MARGIN
+    # A control: the training states' targets permuted among themselves (same images, wrong labels).
+    shuffle_state_labels: bool = False
     # model
     preset: str = "xs"
     model: str = "rosa"  # "rosa" (the VLA) or "imagebc" (the Image-BC baseline)
@@ -130,6 +139,17 @@ class TrainConfig:
             ("save_every_steps", self.save_every_steps >= 1, "an integer >= 1"),
             ("log_every_steps", self.log_every_steps >= 1, "an integer >= 1"),
             ("model", self.model in ("rosa", "imagebc"), "'rosa' or 'imagebc'"),
+            ("bounds", self.bounds in ("actions", "all"), "'actions' or 'all'"),
+            (
+                "bounds_margin",
+                len(self.bounds_margin) == 2 and all(m >= 0 for m in self.bounds_margin),
+                "two numbers >= 0 (metres, radians)",
+            ),
+            (
+                "shuffle_state_labels",
+                not self.shuffle_state_labels or self.ratio > 0,
+                "False unless states are mixed in (ratio > 0)",
+            ),
             (
                 "mixed_precision",
                 self.mixed_precision in ("auto", "no", "bf16", "fp16"),
@@ -158,6 +178,7 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["adam_betas"] = list(self.adam_betas)
+        d["bounds_margin"] = list(self.bounds_margin)
         return d
 
     @classmethod
@@ -167,7 +188,7 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"TrainConfig: unknown keys {unknown}; expected a subset of {sorted(names)}")
         d = dict(d)
-        for k in ("data", "states", "adam_betas"):
+        for k in ("data", "states", "adam_betas", "bounds_margin"):
             if k in d:
                 d[k] = tuple(d[k])
         return cls(**d)

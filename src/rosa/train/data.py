@@ -19,14 +19,16 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from rosa.core import STATE_INSTRUCTION, Bounds
+from rosa.core import FEASIBLE_MARGIN, STATE_INSTRUCTION, Bounds
+
+BOUNDS_MODES = ("actions", "all")
 
 
 @dataclass
@@ -215,8 +217,16 @@ def prepare_data(
     val_fraction: float,
     seed: int,
     progress: bool = False,
+    bounds: str = "actions",
+    bounds_margin: tuple[float, float] = FEASIBLE_MARGIN,
+    shuffle_state_labels: bool = False,
 ) -> TrainingData:
-    """Load ``data`` (+ the ``states`` pool), split by episode and fix the mixing plan (see module doc)."""
+    """Load ``data`` (+ the ``states`` pool), split by episode and fix the mixing plan (see module doc).
+
+    ``bounds`` and ``bounds_margin``: :attr:`rosa.train.TrainConfig.bounds`. ``shuffle_state_labels``: the
+    training states' targets are permuted among themselves (a control; validation states keep theirs)."""
+    if bounds not in BOUNDS_MODES:
+        raise ValueError(f"bounds: expected one of {BOUNDS_MODES}, got {bounds!r}")
     from rosa.data.mix import n_state_samples
     from rosa.data.store import read_meta
 
@@ -263,7 +273,23 @@ def prepare_data(
         used_ratio = None
         train_s = val_s = np.zeros(0, dtype=np.int64)
 
-    bounds = _bounds(metas, data, states, table)
+    if bounds == "actions":
+        fitted = Bounds.fit(table.targets[actions]).widen(*bounds_margin)
+        b = replace(
+            fitted,
+            source=f"the action samples of {json.dumps(list(data))} widened by {list(bounds_margin)} (m, rad)",
+        )
+    else:
+        b = _bounds(metas, data, states, table)
+    shuffled = None
+    if shuffle_state_labels:
+        if not len(train_s):
+            raise ValueError("shuffle_state_labels: there are no training state samples to shuffle")
+        # One fixed permutation, drawn from its own stream: the same images, each with another state's target.
+        perm = np.random.default_rng(_mix_seed(seed, 0x5AFF)).permutation(len(train_s))
+        table.targets = table.targets.copy()
+        table.targets[train_s] = table.targets[train_s[perm]]
+        shuffled = int(np.sum(perm != np.arange(len(perm))))
     prov = {
         "data": [{"dir": str(Path(d).resolve()), "meta": metas[d]} for d in data],
         "states": [{"dir": str(Path(d).resolve()), "meta": metas[d]} for d in states],
@@ -278,8 +304,8 @@ def prepare_data(
         ratio=used_ratio,
         redraw_states=redraw_states,
         seed=seed,
-        bounds=bounds,
-        provenance=prov,
+        bounds=b,
+        provenance={**prov, "shuffled_state_labels": shuffled},
     )
 
 

@@ -102,6 +102,9 @@ def train(
             cfg.val_fraction,
             cfg.seed,
             progress=cfg.progress,
+            bounds=cfg.bounds,
+            bounds_margin=cfg.bounds_margin,
+            shuffle_state_labels=cfg.shuffle_state_labels,
         )
     adapter = adapter or adapter_for(cfg)
     set_seed(cfg.seed)  # every rank builds identical weights

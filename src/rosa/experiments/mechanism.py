@@ -1,0 +1,402 @@
+"""``rosa experiment mechanism``: does robot-state data make the VLA learn more from the same demos, and why?
+
+Arms, every one with each training seed, all on the same demos, bounds (``TrainConfig.bounds="actions"``: the
+demos' range, so every arm has the same bins), trainable tower, objective and epochs:
+
+* ``baseline``: expert actions only;
+* ``rosa``: + robot states from the demos' feasible workspace at 1:4 (paper Sec. 3.3);
+* ``rosa-1to1``: the same states at 1:1;
+* ``rosa-shuffled``: the same state images at 1:4 with their targets permuted among themselves: extra images
+  and an extra question, but nothing true to learn about the arm. ROSA beating the baseline *and* this arm is
+  what says the labels teach;
+* ``rosa-matched``: ``rosa`` stopped at the baseline's optimisation steps (fewer passes over the demos).
+
+Measured per arm and seed: the offline position error of the decoded action on every keyframe of fixed held-out
+demos (per keyframe index too), the state error on held-out robot-state samples (the manipulation check: did the
+arm learn to read the state at all), and for ``closed_loop`` arms the closed-loop success rate. p values: one-sided
+Fisher on episodes pooled over seeds, and a one-sided paired t-test over seeds (offline error and success rate).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rosa.experiments.report import Report, bar_chart
+from rosa.experiments.runner import ArmSpec, DemoSpec, StateSpec
+from rosa.experiments.stats import fisher_greater, paired_t_greater, successes
+
+ARMS = ("baseline", "rosa", "rosa-1to1", "rosa-shuffled", "rosa-matched")
+# The paper's 50-demo rung of Tab. 1 (RLBench, 12 tasks): the margin the goal asks for.
+PAPER_50 = {"baseline": 18.6, "rosa": 25.7}
+
+
+@dataclass(frozen=True)
+class MechanismConfig:
+    """One mechanism study. The defaults are the demo's recipe at a rung where its baseline is off the floor."""
+
+    tasks: tuple[str, ...] = ("pick_place", "slide_block", "open_drawer")
+    demos_per_task: int = 50
+    seeds: tuple[int, ...] = (0, 1, 2)
+    epochs: int = 12
+    state_scenes: int = 50
+    heldout_demos: int = 10  # per task, other seeds than any training demo
+    heldout_state_scenes: int = 12
+    eval_episodes: int = 25  # per task and seed
+    eval_max_steps: int = 25
+    closed_loop: tuple[str, ...] = ("baseline", "rosa", "rosa-shuffled")
+    bin_sigma: float = 16.0  # the demo's objective for every arm (rosa.experiments.demo.DemoConfig)
+    token_noise: float = 8.0
+    image_size: int = 96
+    preset: str = "xs"
+    pretrain_scenes: int | None = None  # None: the bundled VLM's recipe
+    pretrain_epochs: int | None = None
+    pretrain_tower_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        if len(self.seeds) < 1 or self.demos_per_task < 1 or self.epochs < 1 or self.state_scenes < 2:
+            raise ValueError(
+                "MechanismConfig: seeds must be non-empty, demos_per_task and epochs >= 1, state_scenes >= 2"
+            )
+        unknown = sorted(set(self.closed_loop) - set(ARMS))
+        if unknown:
+            raise ValueError(f"MechanismConfig.closed_loop: unknown arm(s) {unknown}; valid: {list(ARMS)}")
+
+
+MECHANISM_SCALES = {
+    "default": MechanismConfig(),
+    # Structure only (tests): one task, a few demos, one epoch.
+    "tiny": MechanismConfig(
+        tasks=("pick_place",), demos_per_task=3, seeds=(0, 1), epochs=1, state_scenes=3, heldout_demos=2,
+        heldout_state_scenes=2, eval_episodes=1, eval_max_steps=4, closed_loop=("baseline", "rosa"),
+        pretrain_scenes=8, pretrain_epochs=1, pretrain_tower_steps=20,
+    ),
+}  # fmt: skip
+
+
+def demos_spec(cfg: MechanismConfig) -> DemoSpec:
+    return DemoSpec(cfg.tasks, cfg.demos_per_task, seed=0, image_size=cfg.image_size)
+
+
+def state_spec(cfg: MechanismConfig, samples_per_scene: int) -> StateSpec:
+    d = demos_spec(cfg)
+    return StateSpec(
+        "relevant", cfg.state_scenes, samples_per_scene, tasks=cfg.tasks, seed=0, image_size=cfg.image_size,
+        workspace_from=d,
+    )  # fmt: skip
+
+
+def arms(
+    cfg: MechanismConfig, seed: int, samples_per_scene: int, matched_steps: int = 0
+) -> dict[str, ArmSpec]:
+    """Every arm of one seed. They differ only in the fields their names say (tested)."""
+    common = dict(
+        demos=demos_spec(cfg), preset=cfg.preset, epochs=cfg.epochs, seed=seed, bin_sigma=cfg.bin_sigma,
+        token_noise=cfg.token_noise,
+    )  # fmt: skip
+    st = state_spec(cfg, samples_per_scene)
+    out = {
+        "baseline": ArmSpec("baseline", **common),
+        "rosa": ArmSpec("rosa", states=st, ratio=0.25, **common),
+        "rosa-1to1": ArmSpec("rosa-1to1", states=st, ratio=1.0, **common),
+        "rosa-shuffled": ArmSpec("rosa-shuffled", states=st, ratio=0.25, shuffle_state_labels=True, **common),
+    }
+    if matched_steps:
+        out["rosa-matched"] = ArmSpec(
+            "rosa-matched", states=st, ratio=0.25, max_steps=matched_steps, **common
+        )
+    return out
+
+
+def run_mechanism(
+    scale: str = "default", results_root: str | Path = "results", workers: int = 2, progress: bool = True
+) -> Path:
+    """Train, measure and report every arm (cached and resumable like every experiment); returns the output dir."""
+    from rosa.experiments.demo import samples_per_scene_for
+    from rosa.experiments.runner import EvalSpec, PretrainSpec
+    from rosa.experiments.tables import Experiment, Scale
+    from rosa.train.data import prepare_data
+
+    if scale not in MECHANISM_SCALES:
+        raise ValueError(f"unknown scale {scale!r}; valid: {sorted(MECHANISM_SCALES)}")
+    cfg = MECHANISM_SCALES[scale]
+    sc = Scale(
+        scale, tasks=cfg.tasks, ladder=(cfg.demos_per_task,), base_demos=cfg.demos_per_task,
+        one_shot_tasks=cfg.tasks, epochs=cfg.epochs, seeds=cfg.seeds, eval_episodes=cfg.eval_episodes,
+        eval_repeats=1, state_scenes=cfg.state_scenes, scene_ladder=(), samples_per_scene=0, probe_scenes=0,
+        probe_samples_per_scene=0, pretrain_scenes=cfg.pretrain_scenes, pretrain_epochs=cfg.pretrain_epochs,
+        pretrain_tower_steps=cfg.pretrain_tower_steps, image_size=cfg.image_size, eval_max_steps=cfg.eval_max_steps,
+    )  # fmt: skip
+    exp = Experiment("mechanism", sc, results_root, workers, progress)
+    exp.pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, 0, cfg.pretrain_tower_steps)
+    ev = EvalSpec(cfg.tasks, cfg.eval_episodes, 1, cfg.eval_max_steps, workers=workers)
+
+    # The 1:1 arm draws as many states per epoch as there are training actions: size the pool for it.
+    demos_dir = exp.ws.demos(demos_spec(cfg))
+    plan = prepare_data((str(demos_dir),), (), 0.0, True, 0.1, 0)
+    per_scene = samples_per_scene_for(len(plan.train_actions), 1.0, cfg.state_scenes, 0.1)
+    held = exp.ws.demos(DemoSpec(cfg.tasks, cfg.heldout_demos, seed=999, image_size=cfg.image_size))
+    held_states = exp.ws.states(
+        StateSpec(
+            "relevant", cfg.heldout_state_scenes, 10, tasks=cfg.tasks, seed=999, image_size=cfg.image_size,
+            workspace_from=demos_spec(cfg),
+        )
+    )  # fmt: skip
+
+    per_arm: dict[str, dict[str, Any]] = {name: {"seeds": {}} for name in ARMS}
+    bounds: dict[str, Any] = {}
+    for seed in cfg.seeds:
+        base_steps = exp.steps_of(arms(cfg, seed, per_scene)["baseline"])
+        for name, arm in arms(cfg, seed, per_scene, matched_steps=base_steps).items():
+            run = exp.ws.train(arm, exp.pre)
+            rec: dict[str, Any] = {"run": run.name}
+            rec["bounds"] = _run_bounds(run)
+            bounds.setdefault(name, []).append(rec["bounds"])
+            rec["offline"] = _cached(
+                exp, run.name, f"keyframes-{held.name}", lambda r=run: keyframe_error(r, held)
+            )
+            rec["state"] = _cached(
+                exp, run.name, f"states-{held_states.name}", lambda r=run: state_error(r, held_states)
+            )
+            if name in cfg.closed_loop:
+                res = exp.evaluate(arm, ev)
+                k, n = successes(res)
+                rec["closed_loop"] = {"sr": res["average"]["success_rate_mean"], "successes": k, "episodes": n,
+                                      "per_task": {t: v["success_rate_mean"] for t, v in res["tasks"].items()}}  # fmt: skip
+            rec["steps"] = exp.steps_of(arm)
+            per_arm[name]["seeds"][str(seed)] = rec
+    same = all(b == bounds["baseline"] for b in bounds.values())
+    prior = _cached(
+        exp, "prior", f"keyframes-{held.name}-{demos_dir.name}", lambda: prior_keyframe_error(demos_dir, held)
+    )
+    summary = summarise(cfg, per_arm)
+    results = {
+        "config": asdict(cfg), "samples_per_scene": per_scene, "identical_bounds": same, "arms": per_arm,
+        "summary": summary, "prior": prior, "paper_50_demos": PAPER_50,
+        "data": {"demos": demos_dir.name, "heldout_demos": held.name, "heldout_states": held_states.name},
+    }  # fmt: skip
+    return exp.write(results, report(cfg, results, exp.out))
+
+
+def _cached(exp, run: str, key: str, fn) -> Any:
+    got = exp.records.get(run, key)
+    if got is None:
+        got = fn()
+        exp.records.put(run, key, got)
+    return got
+
+
+# --------------------------------------------------------------------------- measurements
+def keyframe_error(run: str | Path, heldout: str | Path) -> dict[str, Any]:
+    """Decoded-action position error on every held-out keyframe: mean, and mean per keyframe index per task."""
+    from rosa.data.store import load_dataset
+    from rosa.experiments.offline import keyframe_rows, policy_predictions
+
+    pred, y = policy_predictions(run, heldout)
+    return _per_keyframe(
+        np.linalg.norm(pred[:, :3] - y[:, :3], axis=1), pred, y, load_dataset(heldout), keyframe_rows
+    )
+
+
+def prior_keyframe_error(train: str | Path, heldout: str | Path) -> dict[str, Any]:
+    """The same figures for the predict-the-training-mean-action prior."""
+    from rosa.data.store import load_dataset
+    from rosa.experiments.offline import keyframe_rows
+
+    tr = load_dataset(train)
+    mean = np.asarray(tr.select(keyframe_rows(tr)[0]).select_columns(["target"])[:]["target"]).mean(0)
+    ds = load_dataset(heldout)
+    y = np.asarray(ds.select(keyframe_rows(ds)[0]).select_columns(["target"])[:]["target"], dtype=np.float64)
+    pred = np.broadcast_to(mean, y.shape)
+    return _per_keyframe(np.linalg.norm(pred[:, :3] - y[:, :3], axis=1), pred, y, ds, keyframe_rows)
+
+
+def _per_keyframe(err: np.ndarray, pred: np.ndarray, y: np.ndarray, ds, keyframe_rows) -> dict[str, Any]:
+    rows, index = keyframe_rows(ds)
+    tasks = np.asarray(ds.select_columns(["task"])[:]["task"])[rows]
+    by: dict[str, dict[str, float]] = {}
+    for t in sorted(set(tasks.tolist())):
+        for k in sorted(set(index[tasks == t].tolist())):
+            m = (tasks == t) & (index == k)
+            by.setdefault(t, {})[str(k)] = float(err[m].mean())
+    return {
+        "pos_err_m": float(err.mean()),
+        "gripper_acc": float(((pred[:, 6] > 0.5) == (y[:, 6] > 0.5)).mean()),
+        "per_keyframe_m": by,
+        "n": int(len(err)),
+    }
+
+
+def state_error(run: str | Path, states: str | Path, batch_size: int = 32) -> dict[str, float]:
+    """The policy asked the state question on held-out robot-state samples: position error, yaw error modulo a
+    half turn (the gripper is symmetric), gripper accuracy. An arm trained without states answers it too (with
+    whatever its action head says), which is the comparison."""
+    from rosa.core import STATE_INSTRUCTION
+    from rosa.data.store import load_dataset
+    from rosa.policy import load_policy
+
+    policy = load_policy(run)
+    ds = load_dataset(states)
+    preds, ys = [], []
+    for start in range(0, len(ds), batch_size):
+        rows = ds[start : start + batch_size]
+        images = [np.asarray(im.convert("RGB")) for im in rows["image"]]
+        preds.append(np.asarray(policy.predict(images, [STATE_INSTRUCTION] * len(images)), dtype=np.float64))
+        ys.append(np.asarray(rows["target"], dtype=np.float64))
+    p, y = np.concatenate(preds), np.concatenate(ys)
+    dyaw = np.abs((p[:, 5] - y[:, 5] + np.pi / 2) % np.pi - np.pi / 2)
+    return {
+        "pos_err_m": float(np.linalg.norm(p[:, :3] - y[:, :3], axis=1).mean()),
+        "yaw_err_deg": float(np.degrees(dyaw).mean()),
+        "gripper_acc": float(((p[:, 6] > 0.5) == (y[:, 6] > 0.5)).mean()),
+        "n": int(len(y)),
+    }
+
+
+# --------------------------------------------------------------------------- summary and report
+def _values(per_arm: dict, name: str, path: tuple[str, ...]) -> list[float]:
+    out = []
+    for rec in per_arm[name]["seeds"].values():
+        v: Any = rec
+        for k in path:
+            v = v.get(k) if isinstance(v, dict) else None
+        if v is not None:
+            out.append(float(v))
+    return out
+
+
+def summarise(cfg: MechanismConfig, per_arm: dict) -> dict[str, Any]:
+    """Mean and std over seeds per arm, and ROSA's p values against the baseline and the shuffled control."""
+    s: dict[str, Any] = {}
+    for name in ARMS:
+        row: dict[str, Any] = {}
+        for key, path in (
+            ("offline_cm", ("offline", "pos_err_m")),
+            ("state_cm", ("state", "pos_err_m")),
+            ("state_yaw_deg", ("state", "yaw_err_deg")),
+            ("state_gripper", ("state", "gripper_acc")),
+            ("sr", ("closed_loop", "sr")),
+        ):
+            v = _values(per_arm, name, path)
+            if key in ("offline_cm", "state_cm"):
+                v = [100 * x for x in v]
+            row[key] = {"mean": float(np.mean(v)), "std": float(np.std(v)), "per_seed": v} if v else None
+        k = sum(
+            int(r["closed_loop"]["successes"]) for r in per_arm[name]["seeds"].values() if "closed_loop" in r
+        )
+        n = sum(
+            int(r["closed_loop"]["episodes"]) for r in per_arm[name]["seeds"].values() if "closed_loop" in r
+        )
+        row["pooled"] = [k, n] if n else None
+        s[name] = row
+    tests: dict[str, Any] = {}
+    for other in ("baseline", "rosa-shuffled"):
+        t: dict[str, Any] = {}
+        a, b = s["rosa"], s[other]
+        if a["pooled"] and b["pooled"]:
+            t["sr_fisher"] = fisher_greater(*a["pooled"], *b["pooled"])
+        if a["sr"] and b["sr"] and len(a["sr"]["per_seed"]) == len(b["sr"]["per_seed"]) >= 2:
+            t["sr_paired_t"] = paired_t_greater(a["sr"]["per_seed"], b["sr"]["per_seed"])
+        if len(cfg.seeds) >= 2:  # lower error is better: test other > rosa
+            t["offline_paired_t"] = paired_t_greater(b["offline_cm"]["per_seed"], a["offline_cm"]["per_seed"])
+        tests[f"rosa_vs_{other}"] = t
+    s["tests"] = tests
+    return s
+
+
+def _ms(row: dict | None, digits: int = 1) -> str:
+    return "-" if not row else f"{row['mean']:.{digits}f} ± {row['std']:.{digits}f}"
+
+
+def _p(x: float | None) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
+
+
+def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
+    s = res["summary"]
+    rep = Report("ROSA's mechanism: baseline, ROSA and its controls on the same demos")
+    rep.text(
+        f"{cfg.demos_per_task} expert demos per task on {', '.join(cfg.tasks)}; {len(cfg.seeds)} training seeds; "
+        f"{cfg.epochs} epochs from the bundled VLM, the tower trained, soft bin targets {cfg.bin_sigma:g} and "
+        f"token noise {cfg.token_noise:g} for every arm. States: {cfg.state_scenes} relevant scenes x "
+        f"{res['samples_per_scene']} samples in the demos' feasible workspace. Every arm tokenizes with the demos' "
+        f"bounds: identical across arms: **{res['identical_bounds']}**. Closed loop: {cfg.eval_episodes} episodes "
+        f"per task and seed (at most {cfg.eval_max_steps} keyframe steps)."
+    )
+    prior = res["prior"]["pos_err_m"] * 100
+    rows = []
+    for name in ARMS:
+        r = s[name]
+        pooled = f"{r['pooled'][0]}/{r['pooled'][1]}" if r["pooled"] else "-"
+        rows.append([name, _ms(r["sr"]), pooled, _ms(r["offline_cm"], 2), _ms(r["state_cm"], 2),
+                     _ms(r["state_yaw_deg"]), _ms(r["state_gripper"], 2)])  # fmt: skip
+    rep.table(
+        ["arm", "success (%)", "episodes", "held-out keyframe pos err (cm)", "state pos err (cm)",
+         "state yaw err (°)", "state gripper acc"],
+        rows,
+    )  # fmt: skip
+    rep.text(f"Predict-the-mean prior on the same held-out keyframes: {prior:.2f} cm.")
+    rep.heading("Does ROSA beat the baseline and the shuffled-label control?")
+    t = s["tests"]
+    rep.table(
+        ["comparison", "success: Fisher p (pooled)", "success: paired t p (seeds)", "keyframe error: paired t p"],
+        [[k.replace("_", " "), _p(v.get("sr_fisher")), _p(v.get("sr_paired_t")), _p(v.get("offline_paired_t"))]
+         for k, v in t.items()],
+    )  # fmt: skip
+    rep.text(
+        "One-sided: that ROSA succeeds more often, or has the lower keyframe error. Fisher treats the trained "
+        "policies as fixed (episode luck only); the paired t-test pairs the arms by training seed."
+    )
+    rep.heading("The paper at its 50-demo rung (RLBench, 12 tasks)")
+    rep.table(["arm", "success (%)"], [["baseline", PAPER_50["baseline"]], ["ROSA", PAPER_50["rosa"]]])
+    rep.heading("Held-out keyframe error per keyframe index (cm, mean over seeds)")
+    kf_rows = []
+    for task, ks in res["prior"]["per_keyframe_m"].items():
+        for k in ks:
+            vals = [f"{100 * res['prior']['per_keyframe_m'][task][k]:.1f}"]
+            for name in ARMS:
+                v = [
+                    r["offline"]["per_keyframe_m"].get(task, {}).get(k)
+                    for r in res["arms"][name]["seeds"].values()
+                ]
+                v = [x for x in v if x is not None]
+                vals.append(f"{100 * np.mean(v):.1f}" if v else "-")
+            kf_rows.append([task, k, *vals])
+    rep.table(["task", "keyframe", "prior", *ARMS], kf_rows)
+    sr_arms = [a for a in ARMS if s[a]["sr"]]
+    if sr_arms:
+        chart = bar_chart(
+            ["success (%)"], {a: ([s[a]["sr"]["mean"]], [s[a]["sr"]["std"]]) for a in sr_arms},
+            out / "success.png", title="closed-loop success, mean ± std over seeds",
+        )  # fmt: skip
+        rep.image(chart, "closed-loop success per arm")
+    chart = bar_chart(
+        ["held-out keyframe pos err", "state pos err"],
+        {a: ([s[a]["offline_cm"]["mean"], s[a]["state_cm"]["mean"]], [s[a]["offline_cm"]["std"], s[a]["state_cm"]["std"]])
+         for a in ARMS if s[a]["offline_cm"] and s[a]["state_cm"]},
+        out / "errors.png", ylabel="cm", title="offline errors, mean ± std over seeds",
+    )  # fmt: skip
+    rep.image(chart, "offline errors per arm")
+    rep.heading("Reproduce")
+    scale = next((k for k, v in MECHANISM_SCALES.items() if v == cfg), "default")
+    rep.code(f"rosa experiment mechanism --scale {scale}")
+    return rep
+
+
+def identical_except(a: ArmSpec, b: ArmSpec, allowed: set[str]) -> list[str]:
+    """The ArmSpec fields in which ``a`` and ``b`` differ beyond ``allowed`` (and the name)."""
+    da, db = asdict(replace(a, name="")), asdict(replace(b, name=""))
+    return sorted(k for k in da if da[k] != db[k] and k not in allowed)
+
+
+def _run_bounds(run: Path) -> list[list[float]]:
+    """The bounds a finished run tokenized with (its data record), as [low, high]."""
+    from rosa.train.loop import DATA_FILE
+
+    b = json.loads((run / DATA_FILE).read_text())["bounds"]
+    return [list(b["low"]), list(b["high"])]
