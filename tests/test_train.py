@@ -15,7 +15,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from rosa.core import STATE_INSTRUCTION, Sample
+from rosa.core import FEASIBLE_MARGIN, STATE_INSTRUCTION, Sample
 from rosa.data.mix import mix_dirs, n_state_samples
 from rosa.data.store import write_dataset
 from rosa.train import FINAL_DIR, METRICS_FILE, RESUME_DIR, TrainConfig, epoch_dir, train
@@ -443,3 +443,43 @@ def test_ratio_has_one_spelling_so_run_keys_match(tmp_path):
     a = TrainConfig(data=(str(tmp_path),), out="r", ratio=0)
     b = TrainConfig(data=(str(tmp_path),), out="r", ratio=0.0)
     assert json.dumps(dataclasses.asdict(a)) == json.dumps(dataclasses.asdict(b))
+
+
+def test_arms_on_the_same_demos_share_bounds_whatever_states_they_add(datasets_dir):
+    d = datasets_dir
+    alone = prepare_data((str(d / "actions"),), (), 0.0, True, 0.125, seed=0)
+    rosa = prepare_data((str(d / "actions"),), (str(d / "states"),), 0.25, True, 0.125, seed=1)
+    shuffled = prepare_data(
+        (str(d / "actions"),), (str(d / "states"),), 0.5, True, 0.125, seed=2, shuffle_state_labels=True
+    )
+    assert alone.bounds.low == rosa.bounds.low == shuffled.bounds.low
+    assert alone.bounds.high == rosa.bounds.high == shuffled.bounds.high
+    # The margin is the one states are drawn with: 2 cm beyond the actions' own range.
+    targets = alone.table.targets[~alone.table.is_state]
+    assert np.isclose(alone.bounds.low[0], targets[:, 0].min() - FEASIBLE_MARGIN[0], atol=1e-6)
+    # The legacy mode refits on states too, and then ROSA's bins differ from the baseline's.
+    legacy = prepare_data(
+        (str(d / "actions"),), (str(d / "states"),), 0.25, True, 0.125, seed=1, bounds="all"
+    )
+    assert legacy.bounds.low != rosa.bounds.low or legacy.bounds.high != rosa.bounds.high
+    with pytest.raises(ValueError, match="bounds: expected one of"):
+        prepare_data((str(d / "actions"),), (), 0.0, True, 0.125, seed=0, bounds="wide")
+
+
+def test_shuffled_state_labels_permute_only_the_training_states(datasets_dir):
+    d = datasets_dir
+    plain = prepare_data((str(d / "actions"),), (str(d / "states"),), 0.25, True, 0.125, seed=0)
+    shuf = prepare_data(
+        (str(d / "actions"),), (str(d / "states"),), 0.25, True, 0.125, seed=0, shuffle_state_labels=True
+    )
+    tr = plain.train_states_pool
+    assert np.array_equal(tr, shuf.train_states_pool)
+    a, b = plain.table.targets[tr], shuf.table.targets[tr]
+    assert not np.array_equal(a, b)  # the labels moved ...
+    assert np.array_equal(np.sort(a, axis=0), np.sort(b, axis=0))  # ... among themselves
+    for rows in (plain.val_states, plain.train_actions, plain.val_actions):  # everything else is untouched
+        assert np.array_equal(plain.table.targets[rows], shuf.table.targets[rows])
+    assert torch.equal(plain.table.images, shuf.table.images)
+    assert shuf.provenance["shuffled_state_labels"] > 0.9 * len(tr)
+    with pytest.raises(ValueError, match="shuffle_state_labels"):
+        TrainConfig(data=(str(d / "actions"),), out="x", ratio=0.0, shuffle_state_labels=True)

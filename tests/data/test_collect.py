@@ -302,3 +302,54 @@ def test_a_changed_expert_changes_the_demo_plan(monkeypatch) -> None:
     assert now["expert_version"] == base.EXPERT_VERSION
     monkeypatch.setattr(base, "EXPERT_VERSION", base.EXPERT_VERSION + 1)
     assert config_hash(cfg.plan()) != config_hash(now)
+
+
+def test_states_drawn_in_each_tasks_feasible_workspace(tmp_path) -> None:
+    from rosa.core import FEASIBLE_MARGIN
+    from rosa.data.states import feasible_workspaces
+
+    demos = collect_demos(
+        DemoCollectionConfig(
+            tasks=TASKS, episodes_per_task=2, seed=3, out=str(tmp_path / "d"), image_size=SIZE
+        ),
+        progress=False,
+    )
+    per_task, overall = feasible_workspaces(demos)
+    assert set(per_task) == set(TASKS)
+    # open_drawer's experts pull with the gripper pitched forward; pick_place's hold it level: two workspaces.
+    assert per_task["open_drawer"].pitch[0] > per_task["pick_place"].pitch[1]
+    out = collect_states(_states_cfg(tmp_path / "s", workspace_from=str(demos)), progress=False)
+    meta = read_meta(out)
+    ws = meta["collection"]["workspace"]
+    assert ws["from"] == str(demos) and ws["margin"] == list(FEASIBLE_MARGIN)
+    ds = load_dataset(out)
+    t, scenes = target_array(ds), [s.split("/")[0] for s in ds["scene"]]
+    assert len(t) == 12
+    for task in TASKS:
+        w, rows = per_task[task], t[[s == task for s in scenes]]
+        assert ws["scenes"][task]["roll"] == list(w.roll)
+        # Read-back states: the settled arm sits within a few mm / mrad of a target drawn inside the box and arcs.
+        assert np.all(rows[:, :3] >= np.asarray(w.low) - 0.005) and np.all(
+            rows[:, :3] <= np.asarray(w.high) + 0.005
+        )
+        for d, (lo, hi) in ((3, w.roll), (4, w.pitch)):
+            assert np.all(rows[:, d] >= lo - 0.01) and np.all(rows[:, d] <= hi + 0.01), (task, d, rows[:, d])
+    # The plan names where the workspace came from, so a wide collection is another dataset.
+    assert _states_cfg(tmp_path / "s", workspace_from=str(demos)).plan() != _states_cfg(tmp_path / "s").plan()
+    assert "workspace_from" not in _states_cfg(tmp_path / "s").plan()
+
+
+def test_a_workspace_without_the_scenes_task_is_refused(tmp_path) -> None:
+    demos = collect_demos(
+        DemoCollectionConfig(
+            tasks=("pick_place",), episodes_per_task=1, seed=3, out=str(tmp_path / "d"), image_size=SIZE
+        ),
+        progress=False,
+    )
+    with pytest.raises(ValueError, match=r"holds no expert keyframes of task\(s\) \['open_drawer'\]"):
+        collect_states(_states_cfg(tmp_path / "s", workspace_from=str(demos)), progress=False)
+    r = CliRunner().invoke(
+        app,
+        ["collect", "states", "--out", str(tmp_path / "s2"), "--workspace-from", str(tmp_path / "nothing")],
+    )
+    assert r.exit_code != 0 and "workspace_from" in r.output and "Traceback" not in r.output

@@ -76,6 +76,17 @@ def test_tiny_demo_writes_complete_report_and_reuses_stages(tmp_path):
         cfgs["baseline"]["init"] == cfgs["rosa"]["init"] and cfgs["baseline"]["seed"] == cfgs["rosa"]["seed"]
     )
     assert cfgs["baseline"]["states"] == [] and cfgs["rosa"]["states"] and cfgs["rosa"]["ratio"] == 0.25
+    # One set of bounds per comparison: both arms tokenize with the demos' range, whatever states ROSA adds,
+    # and ROSA's states were drawn in the feasible workspace, so they lie inside it.
+    bounds = {k: json.loads((Path(v) / "data.json").read_text())["bounds"] for k, v in record["runs"].items()}
+    assert (
+        bounds["baseline"]["low"] == bounds["rosa"]["low"]
+        and bounds["baseline"]["high"] == bounds["rosa"]["high"]
+    )
+    assert cfgs["rosa"]["bounds"] == cfgs["baseline"]["bounds"] == "actions"
+    states_meta = json.loads((Path(record["data"]["states"]) / "meta.json").read_text())
+    assert states_meta["collection"]["workspace"]["from"] == record["data"]["demos"]
+    _assert_inside(Path(record["data"]["states"]), bounds["rosa"])
     # A second run reuses every finished stage: no checkpoint or evaluation record is rewritten.
     stamps = {
         p: p.stat().st_mtime_ns for p in out.rglob("*") if p.name in ("model.safetensors", "episodes.jsonl")
@@ -85,6 +96,17 @@ def test_tiny_demo_writes_complete_report_and_reuses_stages(tmp_path):
     assert r2.exit_code == 0, r2.output
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
     assert json.loads((out / "demo.json").read_text())["results"] == record["results"]
+
+
+def _assert_inside(dataset: Path, bounds: dict) -> None:
+    import numpy as np
+
+    from rosa.core import Bounds
+    from rosa.data.store import load_dataset
+
+    b = Bounds.from_dict(bounds)
+    t = b.unwrap(np.asarray(load_dataset(dataset).select_columns(["target"])[:]["target"], dtype=np.float64))
+    assert np.all(t >= b.low_array - 1e-6) and np.all(t <= b.high_array + 1e-6)
 
 
 def test_reproduce_command_names_every_changed_option():

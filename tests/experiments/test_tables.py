@@ -191,6 +191,24 @@ def test_a_study_continues_from_its_run_records_without_the_workspace(results, t
     assert [measured(x) for x in now] == [measured(x) for x in then]
 
 
+def test_every_arm_on_the_same_demos_tokenizes_with_the_same_bounds(results):
+    # One set of bounds per comparison: every run of every experiment on one demos dataset (baseline, ROSA at any
+    # ratio or scene kind, compute-matched, random init) has the same bins.
+    by_demos: dict[str, set] = {}
+    for data in (results / "work-tiny" / "runs").glob("*/data.json"):
+        rec = json.loads(data.read_text())
+        b = rec["bounds"]
+        by_demos.setdefault(rec["data"][0]["dir"], set()).add((tuple(b["low"]), tuple(b["high"])))
+    assert len(by_demos) >= 2  # the ladder's rungs at least
+    assert all(len(v) == 1 for v in by_demos.values()), by_demos
+    cfgs = [
+        json.loads(p.read_text())["config"]
+        for p in (results / "work-tiny" / "runs").glob("*/train_config.json")
+    ]
+    vla = [c for c in cfgs if c["model"] == "rosa"]
+    assert vla and not any(c["extra"].get("freeze_vision") for c in vla)  # the tower is trained in every arm
+
+
 def test_experiment_runs_keep_only_their_final_checkpoint(results):
     runs = sorted((results / "work-tiny" / "runs").iterdir())
     assert runs and all((r / "final").is_dir() for r in runs)
@@ -336,3 +354,49 @@ def test_p_values_of_older_records_come_from_whole_per_seed_counts():
     assert _pooled(old, None) is None
     assert _p(old, {"per_seed": [0.0, 0.0, 0.0]}, 75).endswith("(6/225 vs 0/225)")
     assert _p(old, {"per_seed": [0.0]}) == "-"
+
+
+def test_mechanism_runs_every_arm_with_one_set_of_bounds(results):
+    # Shares the tiny workspace (pretrained VLM, demos) with the other experiments, so only its arms train here.
+    r = CliRunner().invoke(
+        app,
+        [
+            "experiment",
+            "mechanism",
+            "--scale",
+            "tiny",
+            "--results",
+            str(results),
+            "--workers",
+            "1",
+            "--no-progress",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    out = results / "mechanism-tiny"
+    res = json.loads((out / "results.json").read_text())
+    assert res["identical_bounds"] is True
+    for name in ("baseline", "rosa", "rosa-1to1", "rosa-shuffled", "rosa-matched"):
+        seeds = res["arms"][name]["seeds"]
+        assert set(seeds) == {"0", "1"}
+        for rec in seeds.values():
+            assert rec["offline"]["n"] > 0 and rec["state"]["n"] > 0 and rec["offline"]["per_keyframe_m"]
+    # Compute-matched: the baseline's steps; closed loop for the configured arms only.
+    for s in ("0", "1"):
+        assert (
+            res["arms"]["rosa-matched"]["seeds"][s]["steps"] == res["arms"]["baseline"]["seeds"][s]["steps"]
+        )
+    assert (
+        "closed_loop" in res["arms"]["rosa"]["seeds"]["0"]
+        and "closed_loop" not in res["arms"]["rosa-1to1"]["seeds"]["0"]
+    )
+    md = (out / "table.md").read_text()
+    for needle in (
+        "rosa vs baseline",
+        "rosa vs rosa-shuffled",
+        "| 18.6 |",
+        "per keyframe index",
+        "errors.png",
+    ):
+        assert needle in md
+    assert (out / "errors.png").stat().st_size > 0

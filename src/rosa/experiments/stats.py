@@ -45,7 +45,9 @@ def paired_t_greater(a: list[float], b: list[float]) -> float:
     seed each). Unlike :func:`fisher_greater` it counts the spread between seeds; with 3 pairs it needs a
     consistent difference to fall below 0.05. Equal pairs give 0.5 (no evidence either way)."""
     if len(a) != len(b) or len(a) < 2:
-        raise ValueError(f"paired_t_greater: expected two equal-length lists of >= 2 values, got {len(a)}, {len(b)}")
+        raise ValueError(
+            f"paired_t_greater: expected two equal-length lists of >= 2 values, got {len(a)}, {len(b)}"
+        )
     d = [x - y for x, y in zip(a, b, strict=True)]
     n = len(d)
     mean = sum(d) / n
