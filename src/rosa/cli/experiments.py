@@ -123,13 +123,23 @@ def mechanism_cmd(
     results: Path = _RESULTS,
     workers: int = _WORKERS,
     progress: bool = _PROGRESS,
+    arms: str = typer.Option(None, help="Comma-separated arms to train (default: all five)."),
+    closed_loop: str = typer.Option(None, help="Comma-separated arms evaluated closed-loop."),
+    eval_episodes: int = typer.Option(None, min=1, help="Closed-loop episodes per task and seed."),
 ) -> None:
     """Baseline, ROSA 1:4 and 1:1, shuffled-label and compute-matched controls on the same demos and bounds."""
     from rosa.experiments.concurrent import StageFailed
     from rosa.experiments.mechanism import run_mechanism
 
+    given = {
+        "arms": tuple(a for a in arms.split(",") if a) if arms else None,
+        "closed_loop": tuple(a for a in closed_loop.split(",") if a) if closed_loop else None,
+        "eval_episodes": eval_episodes,
+    }
     try:
-        out = run_mechanism(scale, results, workers, progress)
+        out = run_mechanism(
+            scale, results, workers, progress, **{k: v for k, v in given.items() if v is not None}
+        )
     except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
         fail(str(e))
         return

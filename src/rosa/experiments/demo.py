@@ -263,7 +263,13 @@ def write_report(
         f"Preset `{cfg.preset}` ({cfg.image_size} px), {cfg.demos_per_task} expert demos per task on "
         f"{len(tasks)} tasks, fine-tuned from {_start(cfg.init)} "
         f"for {cfg.epochs} epochs with seed {cfg.seed}. ROSA adds robot-state samples from {cfg.state_scenes} relevant "
-        f"scenes at state:action = {cfg.ratio:g}. Closed-loop: {cfg.eval_episodes} episodes per task x "
+        f"scenes at state:action = {cfg.ratio:g}, drawn "
+        + (
+            "around the demos' expert keyframes (the feasible action space)"
+            if cfg.workspace == "feasible"
+            else "in the wide default workspace"
+        )
+        + f"; both arms tokenize with the same bounds (the demos' range plus a margin). Closed-loop: {cfg.eval_episodes} episodes per task x "
         f"{cfg.eval_repeats} repeat(s) on fixed evaluation seeds, at most 25 keyframe steps. The vision tower is "
         f"{'frozen' if cfg.freeze_vision else 'trained'}; the keyframes are Algorithm 1's"
         + (", with each gripper-only keyframe folded into the move before it." if cfg.fold_gripper else ".")

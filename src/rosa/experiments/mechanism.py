@@ -49,6 +49,9 @@ class MechanismConfig:
     heldout_state_scenes: int = 12
     eval_episodes: int = 25  # per task and seed
     eval_max_steps: int = 25
+    arms: tuple[str, ...] = (
+        ARMS  # which arms to train (a subset when compute is short; the report says which)
+    )
     closed_loop: tuple[str, ...] = ("baseline", "rosa", "rosa-shuffled")
     bin_sigma: float = 16.0  # the demo's objective for every arm (rosa.experiments.demo.DemoConfig)
     token_noise: float = 8.0
@@ -63,9 +66,18 @@ class MechanismConfig:
             raise ValueError(
                 "MechanismConfig: seeds must be non-empty, demos_per_task and epochs >= 1, state_scenes >= 2"
             )
-        unknown = sorted(set(self.closed_loop) - set(ARMS))
-        if unknown:
-            raise ValueError(f"MechanismConfig.closed_loop: unknown arm(s) {unknown}; valid: {list(ARMS)}")
+        for field in ("arms", "closed_loop"):
+            unknown = sorted(set(getattr(self, field)) - set(ARMS))
+            if unknown:
+                raise ValueError(f"MechanismConfig.{field}: unknown arm(s) {unknown}; valid: {list(ARMS)}")
+        if "baseline" not in self.arms or "rosa" not in self.arms:
+            raise ValueError(
+                f"MechanismConfig.arms: must include 'baseline' and 'rosa', got {list(self.arms)}"
+            )
+        if not set(self.closed_loop) <= set(self.arms):
+            raise ValueError(
+                f"MechanismConfig.closed_loop: {sorted(set(self.closed_loop) - set(self.arms))} are not trained (arms)"
+            )
 
 
 MECHANISM_SCALES = {
@@ -114,9 +126,14 @@ def arms(
 
 
 def run_mechanism(
-    scale: str = "default", results_root: str | Path = "results", workers: int = 2, progress: bool = True
+    scale: str = "default",
+    results_root: str | Path = "results",
+    workers: int = 2,
+    progress: bool = True,
+    **overrides: Any,
 ) -> Path:
-    """Train, measure and report every arm (cached and resumable like every experiment); returns the output dir."""
+    """Train, measure and report every arm (cached and resumable like every experiment); returns the output dir.
+    ``overrides``: MechanismConfig fields replacing the scale's (e.g. ``arms``, ``eval_episodes``)."""
     from rosa.experiments.demo import samples_per_scene_for
     from rosa.experiments.runner import EvalSpec, PretrainSpec
     from rosa.experiments.tables import Experiment, Scale
@@ -124,7 +141,7 @@ def run_mechanism(
 
     if scale not in MECHANISM_SCALES:
         raise ValueError(f"unknown scale {scale!r}; valid: {sorted(MECHANISM_SCALES)}")
-    cfg = MECHANISM_SCALES[scale]
+    cfg = replace(MECHANISM_SCALES[scale], **overrides)
     sc = Scale(
         scale, tasks=cfg.tasks, ladder=(cfg.demos_per_task,), base_demos=cfg.demos_per_task,
         one_shot_tasks=cfg.tasks, epochs=cfg.epochs, seeds=cfg.seeds, eval_episodes=cfg.eval_episodes,
@@ -148,11 +165,13 @@ def run_mechanism(
         )
     )  # fmt: skip
 
-    per_arm: dict[str, dict[str, Any]] = {name: {"seeds": {}} for name in ARMS}
+    per_arm: dict[str, dict[str, Any]] = {name: {"seeds": {}} for name in cfg.arms}
     bounds: dict[str, Any] = {}
     for seed in cfg.seeds:
         base_steps = exp.steps_of(arms(cfg, seed, per_scene)["baseline"])
         for name, arm in arms(cfg, seed, per_scene, matched_steps=base_steps).items():
+            if name not in cfg.arms:
+                continue
             run = exp.ws.train(arm, exp.pre)
             rec: dict[str, Any] = {"run": run.name}
             rec["bounds"] = _run_bounds(run)
@@ -175,10 +194,12 @@ def run_mechanism(
         exp, "prior", f"keyframes-{held.name}-{demos_dir.name}", lambda: prior_keyframe_error(demos_dir, held)
     )
     summary = summarise(cfg, per_arm)
+    command = reproduce_command(scale, cfg)
     results = {
         "config": asdict(cfg), "samples_per_scene": per_scene, "identical_bounds": same, "arms": per_arm,
         "summary": summary, "prior": prior, "paper_50_demos": PAPER_50,
         "data": {"demos": demos_dir.name, "heldout_demos": held.name, "heldout_states": held_states.name},
+        "command": command,
     }  # fmt: skip
     return exp.write(results, report(cfg, results, exp.out))
 
@@ -273,7 +294,7 @@ def _values(per_arm: dict, name: str, path: tuple[str, ...]) -> list[float]:
 def summarise(cfg: MechanismConfig, per_arm: dict) -> dict[str, Any]:
     """Mean and std over seeds per arm, and ROSA's p values against the baseline and the shuffled control."""
     s: dict[str, Any] = {}
-    for name in ARMS:
+    for name in per_arm:
         row: dict[str, Any] = {}
         for key, path in (
             ("offline_cm", ("offline", "pos_err_m")),
@@ -296,6 +317,8 @@ def summarise(cfg: MechanismConfig, per_arm: dict) -> dict[str, Any]:
         s[name] = row
     tests: dict[str, Any] = {}
     for other in ("baseline", "rosa-shuffled"):
+        if other not in s:
+            continue
         t: dict[str, Any] = {}
         a, b = s["rosa"], s[other]
         if a["pooled"] and b["pooled"]:
@@ -329,8 +352,9 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
         f"per task and seed (at most {cfg.eval_max_steps} keyframe steps)."
     )
     prior = res["prior"]["pos_err_m"] * 100
+    trained = [a for a in ARMS if a in res["arms"]]
     rows = []
-    for name in ARMS:
+    for name in trained:
         r = s[name]
         pooled = f"{r['pooled'][0]}/{r['pooled'][1]}" if r["pooled"] else "-"
         rows.append([name, _ms(r["sr"]), pooled, _ms(r["offline_cm"], 2), _ms(r["state_cm"], 2),
@@ -367,8 +391,8 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
                 v = [x for x in v if x is not None]
                 vals.append(f"{100 * np.mean(v):.1f}" if v else "-")
             kf_rows.append([task, k, *vals])
-    rep.table(["task", "keyframe", "prior", *ARMS], kf_rows)
-    sr_arms = [a for a in ARMS if s[a]["sr"]]
+    rep.table(["task", "keyframe", "prior", *trained], kf_rows)
+    sr_arms = [a for a in trained if s[a]["sr"]]
     if sr_arms:
         chart = bar_chart(
             ["success (%)"], {a: ([s[a]["sr"]["mean"]], [s[a]["sr"]["std"]]) for a in sr_arms},
@@ -378,14 +402,29 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
     chart = bar_chart(
         ["held-out keyframe pos err", "state pos err"],
         {a: ([s[a]["offline_cm"]["mean"], s[a]["state_cm"]["mean"]], [s[a]["offline_cm"]["std"], s[a]["state_cm"]["std"]])
-         for a in ARMS if s[a]["offline_cm"] and s[a]["state_cm"]},
+         for a in trained if s[a]["offline_cm"] and s[a]["state_cm"]},
         out / "errors.png", ylabel="cm", title="offline errors, mean ± std over seeds",
     )  # fmt: skip
     rep.image(chart, "offline errors per arm")
+    untrained = [a for a in ARMS if a not in res["arms"]]
+    if untrained:
+        rep.text(f"Not trained in this run: {', '.join(untrained)} (`--arms`).")
     rep.heading("Reproduce")
-    scale = next((k for k, v in MECHANISM_SCALES.items() if v == cfg), "default")
-    rep.code(f"rosa experiment mechanism --scale {scale}")
+    rep.code(res["command"])
     return rep
+
+
+def reproduce_command(scale: str, cfg: MechanismConfig) -> str:
+    """The command that gives ``cfg``: the scale and the options that differ from it."""
+    base = MECHANISM_SCALES[scale]
+    parts = [f"rosa experiment mechanism --scale {scale}"]
+    if cfg.arms != base.arms:
+        parts.append("--arms " + ",".join(cfg.arms))
+    if cfg.closed_loop != base.closed_loop:
+        parts.append("--closed-loop " + ",".join(cfg.closed_loop))
+    if cfg.eval_episodes != base.eval_episodes:
+        parts.append(f"--eval-episodes {cfg.eval_episodes}")
+    return " ".join(parts)
 
 
 def identical_except(a: ArmSpec, b: ArmSpec, allowed: set[str]) -> list[str]:
