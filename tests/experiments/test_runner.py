@@ -101,7 +101,7 @@ def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkey
         "arm_fraction": 0.5,
     }
     (vlm.parent / "recipe.json").write_text(json.dumps({"recipe": recipe}))
-    common = dict(demos=demos, preset="xs", init=str(vlm), epochs=15, seed=0, freeze_vision=True)
+    common = dict(demos=demos, preset="xs", init=str(vlm), epochs=15, seed=0, freeze_vision=True, bounds="all")
     ws = Workspace(tmp_path / "work", workers=1, progress=False)
     assert ws.run_dir(ArmSpec("baseline", **common)).name == "baseline-5bb70294ad"
     assert ws.run_dir(ArmSpec("rosa", states=st, ratio=0.25, **common)).name == "rosa-fff387fa9c"

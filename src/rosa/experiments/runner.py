@@ -74,6 +74,7 @@ class ArmSpec:
     # True (a VLA from a checkpoint keeps its tower frozen) is an ablation. Random-init arms always train it.
     freeze_vision: bool = False
     shuffle_state_labels: bool = False  # TrainConfig.shuffle_state_labels (the shuffled-label control)
+    bounds: str = "actions"  # TrainConfig.bounds: "all" is the earlier per-arm fit (kept for recorded runs)
     bin_sigma: float = 0.0  # TrainConfig.bin_sigma (soft pose-token targets; 0 = the paper's one-hot CE)
     token_noise: float = 0.0  # TrainConfig.token_noise (noise on the teacher-forced pose tokens; 0 = off)
     vision_dropout: float = 0.0  # TrainConfig.vision_dropout (dropout on the projected image tokens; 0 = off)
@@ -233,6 +234,7 @@ class Workspace:
             token_noise=arm.token_noise,
             vision_dropout=arm.vision_dropout,
             shuffle_state_labels=arm.shuffle_state_labels,
+            bounds=arm.bounds,
             extra={"freeze_vision": True}
             if arm.freeze_vision and init is not None and arm.model == "rosa"
             else {},
@@ -260,6 +262,8 @@ class Workspace:
         ):  # off, as before these fields existed: recorded runs keep their names
             if not cfg[added]:
                 del cfg[added]
+        if cfg["bounds"] == "all":  # the tokenizer range every run had before the field existed
+            del cfg["bounds"], cfg["bounds_margin"]
         return self.root / "runs" / f"{arm.name}-{config_hash(cfg)}"
 
     def _init_key(self, init: str) -> str:
