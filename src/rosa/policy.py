@@ -350,6 +350,29 @@ class VLAPolicy:
         actions = self.processor.decode_bins(self.predict_bins(images, instructions))
         return actions[0] if single else actions
 
+    @property
+    def context_length(self) -> int | None:
+        """The LM's position limit: the prompt plus the 8 answer tokens must fit in it."""
+        cfg = getattr(self._llava.config, "text_config", self._llava.config)
+        n = getattr(cfg, "max_position_embeddings", None)
+        return None if n is None else int(n)
+
+    def check_instruction(self, instruction: str) -> int:
+        """The sequence length (prompt + answer) ``instruction`` gives, or ValueError: a reserved token in it, or
+        a sequence past :attr:`context_length`. Uncached, so a rejected text never fills the prompt cache."""
+        from rosa.model.prompt import ANSWER_LENGTH
+
+        p = self.processor
+        n = len(p.template.prompt_ids(p.tokenizer, p.ids, instruction, p.num_image_tokens)) + ANSWER_LENGTH
+        limit = self.context_length
+        if limit is not None and n > limit:
+            own = len(p.tokenizer(instruction, add_special_tokens=False)["input_ids"])
+            raise ValueError(
+                f"instruction: {own} tokens; with the image, template and answer the sequence is {n} tokens, "
+                f"past the model's context of {limit} (expected at most {max(0, limit - (n - own))} tokens)"
+            )
+        return n
+
 
 class ImageBCPolicy:
     """An Image-BC checkpoint as a :class:`rosa.core.Policy`."""

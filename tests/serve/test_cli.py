@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 from rosa.cli import app
 from rosa.core import Bounds
 from rosa.serve.schema import encode_image
-from rosa.serve.server import create_app
+from rosa.serve.server import ServerConfig, create_app
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +32,12 @@ def test_real_vla_checkpoint_served(xs_checkpoint):
     policy = load_policy(xs_checkpoint)
     image = np.random.default_rng(0).integers(0, 256, (128, 128, 3), dtype=np.uint8)
     with TestClient(
-        create_app(policy, source=str(xs_checkpoint), info=_checkpoint_info(str(xs_checkpoint)))
+        create_app(
+            policy,
+            ServerConfig(verbose_health=True),
+            source=str(xs_checkpoint),
+            info=_checkpoint_info(str(xs_checkpoint)),
+        )
     ) as c:
         h = c.get("/health").json()
         assert h["model"]["class"] == "VLAPolicy" and h["model"]["checkpoint"] == str(xs_checkpoint)

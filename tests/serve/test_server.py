@@ -17,7 +17,12 @@ from tests.serve.conftest import BrokenPolicy
 @pytest.fixture
 def client(policy):
     app = create_app(
-        policy, ServerConfig(limits=Limits(max_request_bytes=2_000_000, max_image_side=512)), "fake-run"
+        policy,
+        ServerConfig(
+            limits=Limits(max_request_bytes=2_000_000, max_image_bytes=2_000_000, max_image_side=512),
+            verbose_health=True,
+        ),
+        "fake-run",
     )
     with TestClient(app) as c:
         yield c

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 from transformers import PreTrainedTokenizerBase
 
 from rosa.core import POSE_DIM
-from rosa.model.text import IMAGE_TOKEN, SpecialIds
+from rosa.model.text import IMAGE_TOKEN, SpecialIds, find_reserved, reserved_strings
 
 ANSWER_LENGTH = POSE_DIM + 1  # 7 action tokens + <eos>
 
@@ -42,9 +42,11 @@ class PromptTemplate:
     ) -> list[int]:
         if not isinstance(instruction, str) or not instruction.strip():
             raise ValueError(f"prompt: expected a non-empty instruction string, got {instruction!r}")
-        if IMAGE_TOKEN in instruction:
+        # Training data and served requests both come through here: text must never become control tokens.
+        if (found := find_reserved(instruction, reserved_strings(tokenizer))) is not None:
             raise ValueError(
-                f"prompt: the instruction must not contain the image placeholder {IMAGE_TOKEN!r}"
+                f"prompt: the instruction {instruction[:80]!r} contains the reserved token {found!r} "
+                f"(e.g. {IMAGE_TOKEN!r}, action or special tokens); expected plain text"
             )
         out: list[int] = [] if ids.bos is None else [ids.bos]
         out += _encode(tokenizer, f"{self.prefix}{instruction}{self.after_instruction}")

@@ -12,6 +12,7 @@ special tokens ROSA needs and ``bins`` action tokens ``<act_0> .. <act_{bins-1}>
 from __future__ import annotations
 
 import importlib
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -39,6 +40,40 @@ _BASE_CORPUS: tuple[str, ...] = (
 
 def action_token_strings(bins: int) -> list[str]:
     return [ACTION_TOKEN_FORMAT.format(i) for i in range(bins)]
+
+
+# Any <act_N>, whatever the bin count: a text that looks like an action token is refused even by a model with
+# fewer bins, so the same instruction is valid or invalid for every checkpoint.
+_ACTION_TOKEN_RE = re.compile(r"<act_\d+>")
+ROSA_RESERVED: tuple[str, ...] = (IMAGE_TOKEN, PAD_TOKEN, BOS_TOKEN, EOS_TOKEN)
+
+
+def reserved_strings(tokenizer: PreTrainedTokenizerBase | None = None) -> tuple[str, ...]:
+    """The strings an instruction must not contain: ROSA's own tokens plus every added or special token of
+    ``tokenizer`` (a fast tokenizer matches these inside plain text and would emit their ids)."""
+    if tokenizer is None:
+        return ROSA_RESERVED
+    # Cached per tokenizer and vocabulary size: the prompt of every training sample asks.
+    key = (id(tokenizer), len(tokenizer))
+    if (hit := _RESERVED_CACHE.get(key)) is not None:
+        return hit
+    out = set(ROSA_RESERVED) | {t for t in tokenizer.get_added_vocab() if t.strip()}
+    out |= {t for t in getattr(tokenizer, "all_special_tokens", []) if isinstance(t, str) and t.strip()}
+    res = tuple(sorted(t for t in out if not _ACTION_TOKEN_RE.fullmatch(t)))
+    if len(_RESERVED_CACHE) > 64:
+        _RESERVED_CACHE.clear()
+    _RESERVED_CACHE[key] = res
+    return res
+
+
+_RESERVED_CACHE: dict[tuple[int, int], tuple[str, ...]] = {}
+
+
+def find_reserved(text: str, reserved: Sequence[str] = ROSA_RESERVED) -> str | None:
+    """The first reserved token string inside ``text`` (see :func:`reserved_strings`), or None."""
+    if m := _ACTION_TOKEN_RE.search(text):
+        return m.group()
+    return next((r for r in reserved if r in text), None)
 
 
 def instruction_corpus(instructions: Sequence[str] = ()) -> list[str]:

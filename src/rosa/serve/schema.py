@@ -15,7 +15,9 @@ from __future__ import annotations
 import base64
 import binascii
 import io
-from dataclasses import dataclass
+import re
+import warnings
+from dataclasses import dataclass, fields
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -37,7 +39,31 @@ class Limits:
     max_image_bytes: int = 12 * 1024 * 1024  # the encoded PNG/JPEG
     max_image_side: int = 4096  # pixels, checked from the header before decoding (no decompression bombs)
     min_image_side: int = 8
-    max_instruction_chars: int = 2000
+    # Decoded RGB pixels: per request, and summed over every request admitted and not yet answered (a 78 KB PNG
+    # can claim 4096x4096 = 48 MB once decoded, so the encoded size alone bounds nothing).
+    max_image_pixels: int = 2048 * 2048
+    max_pending_pixels: int = 32 * 2048 * 2048
+    max_instruction_chars: int = 2000  # a cheap first cut; the real limit is the model's context, in tokens
+    max_json_depth: int = 8  # the body is one flat object: nesting is only ever an attack on the parser
+    max_number_digits: int = (
+        64  # longer JSON numbers are never parsed (Python's int() is quadratic in digits)
+    )
+    max_queue: int = 64  # requests admitted (parsing, queued or in the policy); more get 503 + Retry-After
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"Limits.{f.name}: expected an integer >= 1, got {v!r}")
+        if self.min_image_side > self.max_image_side:
+            raise ValueError(
+                f"Limits: min_image_side {self.min_image_side} exceeds max_image_side {self.max_image_side}"
+            )
+        if self.max_image_pixels > self.max_pending_pixels:
+            raise ValueError(
+                f"Limits: max_image_pixels {self.max_image_pixels} exceeds max_pending_pixels "
+                f"{self.max_pending_pixels} (one request could never be admitted)"
+            )
 
 
 DEFAULT_LIMITS = Limits()
@@ -89,10 +115,14 @@ class BoundsModel(BaseModel):
 
 class HealthResponse(BaseModel):
     status: str = "ok"
-    model: dict = Field(default_factory=dict, description="what the loaded policy says about itself")
+    model: dict = Field(
+        default_factory=dict,
+        description="what the loaded policy says about itself (class and bins; more with --verbose-health)",
+    )
     bounds: BoundsModel | None = None
     limits: dict = Field(default_factory=dict)
     max_batch: int = 1
+    warnings: list[str] = Field(default_factory=list, description="why this policy may not be fit to drive")
 
 
 class ErrorResponse(BaseModel):
@@ -117,8 +147,9 @@ def encode_image(image: np.ndarray, fmt: str = "PNG", quality: int = 95) -> byte
     return buf.getvalue()
 
 
-def decode_image(data: bytes, limits: Limits = DEFAULT_LIMITS) -> np.ndarray:
-    """PNG/JPEG bytes -> uint8 ``(H, W, 3)`` RGB, or :class:`InputError` saying what is wrong."""
+def probe_image(data: bytes, limits: Limits = DEFAULT_LIMITS):
+    """Check an encoded PNG/JPEG from its header alone (format, sides, pixel count) and return the lazily
+    opened Pillow image; :class:`InputError` says what is wrong. Nothing is decoded yet."""
     from PIL import Image, UnidentifiedImageError
 
     if not data:
@@ -128,11 +159,20 @@ def decode_image(data: bytes, limits: Limits = DEFAULT_LIMITS) -> np.ndarray:
             f"image: {len(data)} bytes exceeds the limit of {limits.max_image_bytes}", status=413
         )
     try:
-        img = Image.open(io.BytesIO(data))  # lazy: reads the header only
+        with warnings.catch_warnings():
+            # Pillow only warns below twice its own pixel limit; our limits below are the ones that count.
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            img = Image.open(io.BytesIO(data))  # lazy: reads the header only
+    except Image.DecompressionBombError as e:
+        raise InputError(
+            f"image: {e}; expected at most {limits.max_image_pixels} pixels", status=413
+        ) from None
     except UnidentifiedImageError:
         raise InputError(
             f"image: not a recognised image; expected one of {IMAGE_FORMATS}", status=415
         ) from None
+    except (OSError, ValueError, SyntaxError) as e:  # a header that Pillow recognises but cannot read
+        raise InputError(f"image: unreadable header ({e}); expected a PNG or JPEG file") from None
     if img.format not in IMAGE_FORMATS:
         raise InputError(
             f"image: format {img.format} is not accepted; expected one of {IMAGE_FORMATS}", status=415
@@ -143,15 +183,36 @@ def decode_image(data: bytes, limits: Limits = DEFAULT_LIMITS) -> np.ndarray:
             f"image: size {w}x{h} is outside the accepted range "
             f"[{limits.min_image_side}, {limits.max_image_side}] pixels per side"
         )
+    if w * h > limits.max_image_pixels:
+        raise InputError(
+            f"image: size {w}x{h} = {w * h} pixels exceeds the limit of {limits.max_image_pixels}", status=413
+        )
+    return img
+
+
+def decode_probed(img) -> np.ndarray:
+    """A :func:`probe_image` result -> uint8 ``(H, W, 3)`` RGB, or :class:`InputError` for corrupt data."""
+    from PIL import Image
+
     try:
-        rgb = img.convert("RGB")  # drops alpha, expands greyscale/palette
-        return np.asarray(rgb, dtype=np.uint8).copy()
-    except (OSError, ValueError, SyntaxError) as e:  # truncated or corrupt payloads
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            rgb = img.convert("RGB")  # drops alpha, expands greyscale/palette
+        a = np.asarray(rgb, dtype=np.uint8)
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as e:  # truncated or corrupt
         raise InputError(f"image: could not decode the {img.format} data ({e})") from None
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise InputError(f"image: decoded to shape {a.shape}; expected (H, W, 3)")
+    return a.copy()
 
 
-def decode_base64_image(text: str, limits: Limits = DEFAULT_LIMITS) -> np.ndarray:
-    """A base64 string (optionally a ``data:image/...;base64,`` URL) -> uint8 ``(H, W, 3)``."""
+def decode_image(data: bytes, limits: Limits = DEFAULT_LIMITS) -> np.ndarray:
+    """PNG/JPEG bytes -> uint8 ``(H, W, 3)`` RGB, or :class:`InputError` saying what is wrong."""
+    return decode_probed(probe_image(data, limits))
+
+
+def base64_image_bytes(text: str, limits: Limits = DEFAULT_LIMITS) -> bytes:
+    """A base64 string (optionally a ``data:image/...;base64,`` URL) -> the encoded image bytes."""
     if text.startswith("data:"):
         head, sep, text = text.partition(",")
         if not sep or ";base64" not in head:
@@ -161,16 +222,30 @@ def decode_base64_image(text: str, limits: Limits = DEFAULT_LIMITS) -> np.ndarra
             f"image: base64 payload exceeds the limit of {limits.max_image_bytes} bytes", status=413
         )
     try:
-        data = base64.b64decode(text, validate=True)
+        return base64.b64decode(text, validate=True)
     except (binascii.Error, ValueError):
         raise InputError("image: not valid base64") from None
-    return decode_image(data, limits)
+
+
+def decode_base64_image(text: str, limits: Limits = DEFAULT_LIMITS) -> np.ndarray:
+    """A base64 string (optionally a ``data:image/...;base64,`` URL) -> uint8 ``(H, W, 3)``."""
+    return decode_image(base64_image_bytes(text, limits), limits)
+
+
+# C0/C1 controls other than tab and newlines, and Unicode noncharacters: no instruction needs them, and they
+# (NUL, escape sequences) confuse logs and tokenizers.
+_BAD_CHARS = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\ufdd0-\ufdef\ufffe\uffff]")
 
 
 def check_instruction(text: object, limits: Limits = DEFAULT_LIMITS) -> str:
-    """Return the stripped instruction or raise :class:`InputError`."""
+    """Return the stripped instruction or raise :class:`InputError` (type, emptiness, length, Unicode)."""
     if not isinstance(text, str):
         raise InputError(f"instruction: expected a string, got {type(text).__name__}")
+    if len(text) > 4 * limits.max_instruction_chars:  # before strip(), which would copy a huge string
+        raise InputError(
+            f"instruction: {len(text)} characters exceeds the limit of {limits.max_instruction_chars}",
+            status=413,
+        )
     s = text.strip()
     if not s:
         raise InputError("instruction: empty; expected a non-empty language instruction")
@@ -178,5 +253,17 @@ def check_instruction(text: object, limits: Limits = DEFAULT_LIMITS) -> str:
         raise InputError(
             f"instruction: {len(s)} characters exceeds the limit of {limits.max_instruction_chars}",
             status=413,
+        )
+    try:
+        s.encode("utf-8")
+    except UnicodeEncodeError as e:  # a lone surrogate, e.g. from a JSON "\ud800" escape
+        raise InputError(
+            f"instruction: invalid Unicode at character {e.start} (U+{ord(s[e.start]):04X}, an unpaired "
+            "surrogate); expected valid UTF-8 text"
+        ) from None
+    if m := _BAD_CHARS.search(s):
+        raise InputError(
+            f"instruction: control character U+{ord(m.group()):04X} at character {m.start()}; "
+            "expected printable text (tab and newline are allowed)"
         )
     return s

@@ -13,17 +13,22 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import hmac
+import ipaddress
 import json
+import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 from fastapi import FastAPI, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from pydantic import ValidationError
+from starlette.requests import ClientDisconnect
 
 from rosa.core import Bounds, Policy, check_pose
 from rosa.serve.schema import (
@@ -39,10 +44,14 @@ from rosa.serve.schema import (
     HealthResponse,
     InputError,
     Limits,
+    base64_image_bytes,
     check_instruction,
-    decode_base64_image,
-    decode_image,
+    decode_probed,
+    probe_image,
 )
+
+log = logging.getLogger("rosa.serve")
+RETRY_AFTER_S = 1  # what a 503 asks the client to wait: a batch of the xs model takes well under a second
 
 
 @dataclass(frozen=True)
@@ -54,6 +63,51 @@ class ServerConfig:
     max_batch: int = 1  # >1 groups concurrent requests into one policy call
     batch_wait_ms: float = 2.0  # how long the worker waits for more requests to fill a batch
     limits: Limits = DEFAULT_LIMITS
+    api_key: str | None = None  # when set, every request needs "Authorization: Bearer <key>"
+    verbose_health: bool = (
+        False  # /health adds paths, provenance (git commit, CPU) and the policy's describe()
+    )
+
+    def __post_init__(self) -> None:
+        if isinstance(self.port, bool) or not isinstance(self.port, int) or not 0 <= self.port <= 65535:
+            raise ValueError(f"port: expected an integer in [0, 65535], got {self.port!r}")
+        if isinstance(self.max_batch, bool) or not isinstance(self.max_batch, int) or self.max_batch < 1:
+            raise ValueError(f"max_batch: expected an integer >= 1, got {self.max_batch!r}")
+        if not 0.0 <= float(self.batch_wait_ms) <= 1000.0:
+            raise ValueError(f"batch_wait_ms: expected a number in [0, 1000], got {self.batch_wait_ms!r}")
+        if self.api_key is not None and not self.api_key.strip():
+            raise ValueError("api_key: expected a non-empty key (or none at all)")
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` only accepts connections from this machine."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False  # a host name: it may resolve to anything
+
+
+def exposure_warning(config: ServerConfig) -> str | None:
+    """A warning when the server is reachable from other machines without a key (it drives a robot)."""
+    if config.api_key is None and not is_loopback(config.host):
+        return (
+            f"binding {config.host}, reachable from other machines, without --api-key: anyone who can reach "
+            "this port can drive the robot behind it"
+        )
+    return None
+
+
+def policy_warnings(policy: Policy) -> list[str]:
+    """Why a policy may be unfit to drive a robot, for ``/health`` and the ``rosa serve`` banner."""
+    b = policy_bounds(policy)
+    if b is not None and "placeholder" in (b.source or ""):
+        return [
+            f"the action bounds are placeholders ({b.source!r}, not fitted to any robot's data): this "
+            "checkpoint is pretrained only; fine-tune it before driving a robot"
+        ]
+    return []
 
 
 # --------------------------------------------------------------------------- policy introspection
@@ -188,13 +242,60 @@ class BatchingPredictor:
             actions, tokens = predict_with_tokens(
                 self.policy, [j.image for j in jobs], [j.instruction for j in jobs]
             )
-        except Exception as e:  # the policy failed: every waiting request gets the error, the worker lives on
+        except Exception as e:
+            if len(jobs) == 1:  # the policy failed on this request alone; the worker lives on
+                jobs[0].future.set_exception(e)
+                return
+            # One bad request must not fail its batch-mates: rerun each alone, so only the culprit fails.
             for j in jobs:
-                j.future.set_exception(e)
+                self._predict([j])
             return
         dt = time.perf_counter() - t0
         for i, j in enumerate(jobs):
             j.future.set_result((actions[i], None if tokens is None else tokens[i], dt))
+
+
+class Admission:
+    """Bounds the work the server holds: requests admitted and not yet answered, and their decoded pixels.
+
+    A request over either bound is answered 503 with ``Retry-After`` instead of queueing without limit. The
+    pixel budget is reserved from the image header, before decoding, and given back once the request ends.
+    """
+
+    def __init__(self, max_requests: int, max_pixels: int) -> None:
+        self.max_requests, self.max_pixels = int(max_requests), int(max_pixels)
+        self.requests = 0
+        self.pixels = 0
+        self._lock = threading.Lock()  # the event loop reserves; a TestClient may call from several threads
+
+    def enter(self) -> bool:
+        with self._lock:
+            if self.requests >= self.max_requests:
+                return False
+            self.requests += 1
+            return True
+
+    def leave(self) -> None:
+        with self._lock:
+            self.requests -= 1
+
+    def reserve(self, pixels: int) -> bool:
+        with self._lock:
+            if self.pixels + pixels > self.max_pixels:
+                return False
+            self.pixels += pixels
+            return True
+
+    def release(self, pixels: int) -> None:
+        with self._lock:
+            self.pixels -= pixels
+
+
+class Busy(InputError):
+    """The server is at its admission bound: 503 with Retry-After (raised before any work is done)."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message, status=503)
 
 
 # --------------------------------------------------------------------------- request size limit
@@ -255,16 +356,44 @@ class BodySizeLimit:
                 await _send_error(send, 413, f"request body exceeds the limit of {self.max_bytes} bytes")
 
 
-async def _send_error(send, status: int, detail: str) -> None:
+async def _send_error(send, status: int, detail: str, headers: list[tuple[bytes, bytes]] = ()) -> None:
     body = json.dumps({"detail": detail}).encode()
     await send(
         {
             "type": "http.response.start",
             "status": status,
-            "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+                *headers,
+            ],
         }
     )
     await send({"type": "http.response.body", "body": body})
+
+
+class BearerAuth:
+    """ASGI middleware: every request needs ``Authorization: Bearer <key>`` (compared in constant time)."""
+
+    def __init__(self, app, api_key: str) -> None:
+        self.app = app
+        self.expected = f"Bearer {api_key}".encode()
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        got = dict(scope.get("headers") or []).get(b"authorization", b"")
+        if not hmac.compare_digest(got, self.expected):
+            what = "missing" if not got else "wrong"
+            await _send_error(
+                send,
+                401,
+                f"Authorization: {what} API key; expected the header 'Authorization: Bearer <key>'",
+                [(b"www-authenticate", b"Bearer")],
+            )
+            return
+        await self.app(scope, receive, send)
 
 
 # --------------------------------------------------------------------------- the app
@@ -292,24 +421,60 @@ _ACT_OPENAPI = {
 }
 
 
+def instruction_checker(policy: Policy) -> Callable[[str], None]:
+    """What the policy itself refuses in an instruction, checked before the request is queued: reserved token
+    strings (``<image>``, ``<act_N>``, special tokens) and, for a VLA, a prompt past the model's context."""
+    from rosa.model.text import find_reserved, reserved_strings
+
+    proc = getattr(policy, "processor", None)
+    reserved = reserved_strings(getattr(proc, "tokenizer", None))
+    own_check = getattr(policy, "check_instruction", None)
+
+    def check(text: str) -> None:
+        if (found := find_reserved(text, reserved)) is not None:
+            raise InputError(
+                f"instruction: contains the reserved token {found!r}; expected plain text (the image "
+                "placeholder, action tokens and special tokens cannot be sent as text)"
+            )
+        if callable(own_check):
+            try:
+                own_check(text)
+            except ValueError as e:
+                msg = str(e)
+                raise InputError(msg if msg.startswith("instruction") else f"instruction: {msg}") from None
+
+    return check
+
+
 def create_app(
     policy: Policy, config: ServerConfig = ServerConfig(), source: str = "", info: dict | None = None
 ) -> FastAPI:
-    """A FastAPI app serving ``policy``. ``source`` (the run directory) and ``info`` are reported by ``/health``."""
+    """A FastAPI app serving ``policy``. ``source`` (the run directory) and ``info`` are reported by ``/health``
+    only with ``config.verbose_health`` (they name paths, the git commit and the machine)."""
     if not callable(getattr(policy, "predict", None)):
         raise TypeError(
             f"create_app: expected a Policy with predict(image, instruction), got {type(policy).__name__}"
         )
     limits = config.limits
     predictor = BatchingPredictor(policy, config.max_batch, config.batch_wait_ms)
+    admission = Admission(limits.max_queue, limits.max_pending_pixels)
+    check_text = instruction_checker(policy)
     bounds = policy_bounds(policy)
+    if config.verbose_health:
+        model_info = describe_policy(policy, source, info)
+    else:
+        model_info = {"class": type(policy).__name__}
+        tok = _action_tokenizer(policy)
+        if tok is not None:
+            model_info["bins"] = int(tok.bins)
     health = HealthResponse(
-        model=describe_policy(policy, source, info),
+        model=model_info,
         bounds=None
         if bounds is None
         else BoundsModel(**{k: v for k, v in bounds.to_dict().items() if k != "extra"}),
         limits=asdict(limits),
         max_batch=config.max_batch,
+        warnings=policy_warnings(policy),
     )
 
     @contextlib.asynccontextmanager
@@ -325,12 +490,18 @@ def create_app(
         lifespan=lifespan,
     )
     app.add_middleware(BodySizeLimit, max_bytes=limits.max_request_bytes)
+    if config.api_key is not None:
+        app.add_middleware(
+            BearerAuth, api_key=config.api_key
+        )  # added last = runs first: before any body is read
     app.state.predictor = predictor
     app.state.policy = policy
+    app.state.admission = admission
 
     @app.exception_handler(InputError)
     async def _input_error(_request: Request, exc: InputError) -> JSONResponse:
-        return JSONResponse(status_code=exc.status, content={"detail": str(exc)})
+        headers = {"Retry-After": str(RETRY_AFTER_S)} if exc.status in (429, 503) else None
+        return JSONResponse(status_code=exc.status, content={"detail": str(exc)}, headers=headers)
 
     @app.get(HEALTH_PATH, response_model=HealthResponse)
     async def get_health() -> HealthResponse:
@@ -339,20 +510,46 @@ def create_app(
     @app.post(
         ACT_PATH,
         response_model=ActResponse,
-        responses={c: {"model": ErrorResponse} for c in (400, 413, 415, 422, 500)},
+        responses={c: {"model": ErrorResponse} for c in (400, 401, 413, 415, 422, 500, 503)},
         openapi_extra=_ACT_OPENAPI,
     )
     async def act(request: Request) -> ActResponse:
-        # The body is parsed here rather than by FastAPI's signature so that one endpoint can take both
-        # multipart uploads and JSON, each with our own messages.
-        image, instruction = await _parse_act(request, limits)
-        fut = predictor.submit(image, instruction)
+        # Admission before the body is read: a flood is refused while it costs next to nothing.
+        if not admission.enter():
+            raise Busy(f"server busy: {admission.max_requests} requests in progress; retry later")
+        reserved = 0
         try:
-            action, tokens, dt = await asyncio.wrap_future(fut)
-        except Exception as e:
-            return JSONResponse(
-                status_code=500, content={"detail": f"policy failed: {type(e).__name__}: {e}"}
-            )
+            # The body is parsed here rather than by FastAPI's signature so that one endpoint can take both
+            # multipart uploads and JSON, each with our own messages.
+            img, instruction = await _parse_act(request, limits)
+            check_text(instruction)
+            w, h = img.size
+            if not admission.reserve(w * h):
+                raise Busy(
+                    f"server busy: decoded images in progress would pass {admission.max_pixels} pixels; "
+                    "retry later"
+                )
+            reserved = w * h
+            image = decode_probed(img)
+            fut = predictor.submit(image, instruction)
+            try:
+                action, tokens, dt = await asyncio.wrap_future(fut)
+            except InputError:
+                raise
+            except Exception as e:
+                log.error("policy failed on one request: %s: %s", type(e).__name__, e)
+                return JSONResponse(
+                    status_code=500, content={"detail": f"policy failed: {type(e).__name__}: {e}"}
+                )
+        except ClientDisconnect:
+            # Nothing to answer; one line instead of the framework's traceback.
+            client = request.client
+            log.warning("client %s disconnected before its request was read", client and client.host)
+            return Response(status_code=499)
+        finally:
+            admission.leave()
+            if reserved:
+                admission.release(reserved)
         return ActResponse(
             action=[float(v) for v in action],
             tokens=None if tokens is None else [int(t) for t in tokens],
@@ -374,41 +571,116 @@ def create_app(
     return app
 
 
-async def _parse_act(request: Request, limits: Limits) -> tuple[np.ndarray, str]:
+def json_depth(raw: bytes) -> int:
+    """An upper bound on the ``[``/``{`` nesting the JSON parser reaches on ``raw`` (UTF-8), without parsing
+    (the parser recurses once per level). Exact for valid JSON; for invalid JSON the parser stops at the first
+    error, and before it every backslash is inside a string, so the escape logic below holds there."""
+    if raw.count(b"[") + raw.count(b"{") <= 1:
+        return min(1, raw.count(b"[") + raw.count(b"{"))
+    b = np.frombuffer(raw, dtype=np.uint8)
+    idx = np.arange(len(b), dtype=np.int32)
+    backslash = b == ord("\\")
+    last_plain = np.maximum.accumulate(np.where(backslash, -1, idx))  # last non-backslash at or before i
+    run = np.zeros(len(b), dtype=np.int32)  # backslashes right before i: an odd run escapes a quote
+    run[1:] = idx[:-1] - last_plain[:-1]
+    quote = (b == ord('"')) & (run % 2 == 0)
+    outside = np.cumsum(quote, dtype=np.int32) % 2 == 0  # brackets inside strings do not nest
+    step = ((b == ord("[")) | (b == ord("{"))).astype(np.int32) - ((b == ord("]")) | (b == ord("}")))
+    return int(np.cumsum(np.where(outside, step, 0), dtype=np.int32).max())
+
+
+class _LongNumber:
+    """Stands in for a JSON number with too many digits: never converted, and refused by the schema as the
+    wrong type for its field (so the message names the field)."""
+
+    def __init__(self, digits: int) -> None:
+        self.digits = digits
+
+
+def _loads(raw: bytes, limits: Limits) -> Any:
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(
+            f"body: not valid UTF-8 at byte {e.start}; expected UTF-8 JSON", status=400
+        ) from None
+    depth = json_depth(raw)
+    if depth > limits.max_json_depth:
+        raise InputError(
+            f"body: JSON nested {depth} levels deep; expected at most {limits.max_json_depth} "
+            "(the body is one flat object)",
+            status=400,
+        )
+
+    def number(s: str) -> Any:
+        return _LongNumber(len(s)) if len(s) > limits.max_number_digits else int(s)
+
+    def unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in pairs:
+            if k in out:
+                raise InputError(f"{k[:40]!r}: given twice; expected each field once", status=400)
+            out[k] = v
+        return out
+
+    try:
+        return json.loads(
+            text,
+            parse_int=number,
+            parse_float=lambda s: _LongNumber(len(s)) if len(s) > limits.max_number_digits else float(s),
+            object_pairs_hook=unique_keys,
+        )
+    except json.JSONDecodeError as e:
+        raise InputError(f"body: malformed JSON ({e})", status=400) from None
+    except RecursionError:  # the depth check above should make this unreachable; a 4xx all the same
+        raise InputError("body: JSON nested too deeply", status=400) from None
+
+
+def _validation_message(e: ValidationError) -> str:
+    parts = []
+    for err in e.errors():
+        loc = ".".join(str(p) for p in err["loc"])
+        parts.append(f"{loc}: {err['msg']}" if loc else err["msg"])
+    return "; ".join(parts)
+
+
+async def _parse_act(request: Request, limits: Limits):
+    """The lazily opened image (header checked, not decoded) and the checked instruction, or InputError."""
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if ctype == "application/json":
-        raw = await request.body()
-        try:
-            payload = json.loads(raw)
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise InputError(f"body: malformed JSON ({e})", status=400) from None
+        payload = _loads(await request.body(), limits)
+        if not isinstance(payload, dict):
+            raise InputError(
+                f"body: expected a JSON object {{'image': <base64 PNG/JPEG>, 'instruction': <str>}}, "
+                f"got {type(payload).__name__}"
+            )
         try:
             req = ActRequest.model_validate(payload)
         except ValidationError as e:
-            msgs = "; ".join(
-                f"{'.'.join(str(p) for p in err['loc']) or 'body'}: {err['msg']}" for err in e.errors()
-            )
             raise InputError(
-                f"body: {msgs} (expected {{'image': <base64 PNG/JPEG>, 'instruction': <str>}})"
+                f"body: {_validation_message(e)} (expected {{'image': <base64 PNG/JPEG>, 'instruction': <str>}})"
             ) from None
         instruction = check_instruction(req.instruction, limits)
-        return decode_base64_image(req.image, limits), instruction
+        return probe_image(base64_image_bytes(req.image, limits), limits), instruction
     if ctype == "multipart/form-data":
         try:
             form = await request.form(max_files=1, max_fields=4)
-        except RequestTooLarge:
+        except (RequestTooLarge, ClientDisconnect):
             raise
         except Exception as e:  # python-multipart / starlette parse errors
             raise InputError(f"body: malformed multipart form ({e})", status=400) from None
-        upload = form.get(IMAGE_FIELD)
-        if upload is None or isinstance(upload, str):
-            raise InputError(f"multipart field '{IMAGE_FIELD}': expected a PNG or JPEG file upload")
-        instruction = check_instruction(form.get(INSTRUCTION_FIELD, ""), limits)
-        data = await upload.read()
-        await form.close()
-        return decode_image(data, limits), instruction
+        try:
+            upload = form.get(IMAGE_FIELD)
+            if upload is None or isinstance(upload, str):
+                raise InputError(f"multipart field '{IMAGE_FIELD}': expected a PNG or JPEG file upload")
+            instruction = check_instruction(form.get(INSTRUCTION_FIELD, ""), limits)
+            data = await upload.read()
+        finally:
+            await form.close()
+        return probe_image(data, limits), instruction
     raise InputError(
-        f"Content-Type: expected multipart/form-data or application/json, got {ctype or 'none'!r}", status=415
+        f"Content-Type: expected multipart/form-data or application/json, got {ctype[:80] or 'none'!r}",
+        status=415,
     )
 
 
@@ -424,6 +696,8 @@ def serve(
     """Run the server in the foreground (blocks until interrupted)."""
     import uvicorn
 
+    if (warning := exposure_warning(config)) is not None:
+        log.warning(warning)
     uvicorn.run(
         create_app(policy, config, source, info), host=config.host, port=config.port, log_level="info"
     )
