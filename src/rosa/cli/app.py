@@ -44,3 +44,29 @@ def fail(message: str) -> None:
     """Print a clear error (no traceback) and exit with status 2."""
     typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
     raise typer.Exit(code=2)
+
+
+def finite_option(
+    default: float | None, *flags: str, min: float | None = None, max: float | None = None, **kwargs
+):
+    """A float ``typer.Option`` range-checked at parse time that also refuses nan and inf (click's range
+    check lets nan through, since every comparison with nan is false). A bad value exits 2 naming the flag."""
+    import math
+
+    lo, hi = min, max
+
+    def check(value: float | None) -> float | None:
+        if value is None:
+            return value
+        if not math.isfinite(value):
+            raise typer.BadParameter(f"expected a finite number, got {value}")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            want = (
+                f"in [{lo:g}, {hi:g}]"
+                if lo is not None and hi is not None
+                else (f">= {lo:g}" if lo is not None else f"<= {hi:g}")
+            )
+            raise typer.BadParameter(f"expected a number {want}, got {value:g}")
+        return value
+
+    return typer.Option(default, *flags, callback=check, **kwargs)

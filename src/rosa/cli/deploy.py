@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import typer
 
-from rosa.cli.app import app, collect_app, data_app, fail
+from rosa.cli.app import app, collect_app, data_app, fail, finite_option
 
 ROBOT_HELP = "Robot: 'sim' (the MuJoCo env) or 'widowx' (WidowX 250s + RealSense D435i)."
 
@@ -126,35 +126,76 @@ def _make_robot(
 def serve_cmd(
     policy: str = typer.Option(..., "--policy", help="Run or checkpoint directory to serve."),
     host: str = typer.Option("127.0.0.1", help="Interface to bind (127.0.0.1 = this machine only)."),
-    port: int = typer.Option(8000, help="TCP port."),
+    port: int = typer.Option(8000, min=1, max=65535, help="TCP port."),
     device: str = typer.Option("cpu", help="Torch device for the policy, e.g. cpu or cuda."),
     max_batch: int = typer.Option(
-        1, "--max-batch", help="Group up to this many concurrent requests per call."
+        1, "--max-batch", min=1, max=256, help="Group up to this many concurrent requests per call."
     ),
-    batch_wait_ms: float = typer.Option(2.0, "--batch-wait-ms", help="How long to wait to fill a batch."),
-    max_request_mb: float = typer.Option(
-        16.0, "--max-request-mb", help="Largest accepted request body (MiB)."
+    batch_wait_ms: float = finite_option(
+        2.0, "--batch-wait-ms", min=0.0, max=1000.0, help="How long to wait to fill a batch."
+    ),
+    max_request_mb: float = finite_option(
+        16.0, "--max-request-mb", min=0.01, max=1024.0, help="Largest accepted request body (MiB)."
+    ),
+    max_queue: int = typer.Option(
+        64, "--max-queue", min=1, max=100_000, help="Requests held at once; more are answered 503."
+    ),
+    max_image_pixels: int = typer.Option(
+        2048 * 2048, "--max-image-pixels", min=64, max=64 * 2**20, help="Largest decoded image (pixels)."
+    ),
+    max_pending_mpixels: float = finite_option(
+        128.0,
+        "--max-pending-mpixels",
+        min=0.01,
+        max=16384.0,
+        help="Decoded pixels (millions) held over all requests at once; more are answered 503.",
+    ),
+    api_key: str = typer.Option(
+        None,
+        "--api-key",
+        envvar="ROSA_API_KEY",
+        help="Require 'Authorization: Bearer <key>' on every request (or set ROSA_API_KEY).",
+    ),
+    verbose_health: bool = typer.Option(
+        False, "--verbose-health", help="/health also reports paths, git commit, machine and model details."
     ),
 ) -> None:
     """Serve a policy over HTTP: POST /act (image + instruction -> 7-DoF action), GET /health, /docs."""
     from rosa.serve.schema import Limits
-    from rosa.serve.server import ServerConfig, serve
+    from rosa.serve.server import ServerConfig, exposure_warning, policy_warnings, serve
 
     try:
+        request_bytes = int(max_request_mb * 1024 * 1024)
+        pending = max(int(max_pending_mpixels * 1e6), max_image_pixels)
+        limits = Limits(
+            max_request_bytes=request_bytes,
+            max_image_bytes=min(Limits.max_image_bytes, request_bytes),
+            max_image_pixels=max_image_pixels,
+            max_pending_pixels=pending,
+            max_queue=max_queue,
+        )
+        cfg = ServerConfig(
+            host=host,
+            port=port,
+            max_batch=max_batch,
+            batch_wait_ms=batch_wait_ms,
+            limits=limits,
+            api_key=api_key,
+            verbose_health=verbose_health,
+        )
+        # Config first: a bad flag is refused before a (slow) checkpoint load.
         pol = load_policy_spec(policy, device)
         info = _checkpoint_info(policy) if not policy.startswith("http") else {}
-        limits = Limits(max_request_bytes=int(max_request_mb * 1024 * 1024))
-        if limits.max_image_bytes > limits.max_request_bytes:
-            limits = Limits(
-                max_request_bytes=limits.max_request_bytes, max_image_bytes=limits.max_request_bytes
-            )
-        cfg = ServerConfig(
-            host=host, port=port, max_batch=max_batch, batch_wait_ms=batch_wait_ms, limits=limits
-        )
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(str(e))
-    typer.echo(f"serving {policy} on http://{host}:{port} (POST /act, GET /health, docs at /docs)")
-    serve(pol, cfg, source=str(policy), info=info)
+    for w in filter(None, [exposure_warning(cfg), *policy_warnings(pol)]):
+        typer.secho(f"warning: {w}", fg=typer.colors.YELLOW, err=True)
+    auth = "; bearer key required" if api_key else ""
+    typer.echo(f"serving {policy} on http://{host}:{port} (POST /act, GET /health, docs at /docs{auth})")
+    try:
+        serve(pol, cfg, source=str(policy), info=info)
+    except OSError as e:  # the port is taken or the address cannot be bound
+        fail(f"--host/--port: cannot listen on {host}:{port} ({e.strerror or e})")
 
 
 # --------------------------------------------------------------------------- rosa run

@@ -40,7 +40,14 @@ class PolicyClient:
         timeout: float = 30.0,
         image_format: str = "PNG",
         http: httpx.Client | None = None,
+        api_key: str | None = None,
     ) -> None:
+        """``api_key`` (default: the ``ROSA_API_KEY`` environment variable) is sent as a bearer token, for a
+        server started with ``--api-key``."""
+        import os
+
+        key = api_key if api_key is not None else os.environ.get("ROSA_API_KEY") or None
+        self._headers = {} if key is None else {"Authorization": f"Bearer {key}"}
         self.image_format = image_format.upper()
         if self.image_format not in ("PNG", "JPEG"):
             raise ValueError(f"PolicyClient.image_format: expected 'PNG' or 'JPEG', got {image_format!r}")
@@ -88,7 +95,7 @@ class PolicyClient:
 
     def _request(self, method: str, path: str, **kwargs) -> httpx.Response:
         try:
-            r = self._http.request(method, path, **kwargs)
+            r = self._http.request(method, path, headers=self._headers, **kwargs)
         except httpx.TransportError as e:
             raise ConnectionError(
                 f"policy server at {self.url} is unreachable ({type(e).__name__}: {e})"

@@ -261,6 +261,11 @@ def check_instruction(text: object, limits: Limits = DEFAULT_LIMITS) -> str:
             f"instruction: invalid Unicode at character {e.start} (U+{ord(s[e.start]):04X}, an unpaired "
             "surrogate); expected valid UTF-8 text"
         ) from None
+    if (i := s.find("\ufffd")) >= 0:  # what a lenient decoder (e.g. of a form field) leaves for bad bytes
+        raise InputError(
+            f"instruction: U+FFFD (the replacement character) at character {i}: the text was not valid UTF-8; "
+            "expected valid UTF-8 text"
+        )
     if m := _BAD_CHARS.search(s):
         raise InputError(
             f"instruction: control character U+{ord(m.group()):04X} at character {m.start()}; "

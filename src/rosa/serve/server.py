@@ -28,6 +28,7 @@ import numpy as np
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, Response
 from pydantic import ValidationError
+from starlette.formparsers import MultiPartParser
 from starlette.requests import ClientDisconnect
 
 from rosa.core import Bounds, Policy, check_pose
@@ -644,6 +645,23 @@ def _validation_message(e: ValidationError) -> str:
     return "; ".join(parts)
 
 
+class _StrictMultiPartParser(MultiPartParser):
+    """Starlette's parser, except that a text field that is not UTF-8 is refused (Starlette would decode it
+    as Latin-1 without a word, and the policy would see mojibake)."""
+
+    def on_part_end(self) -> None:
+        part = self._current_part
+        if part.file is None:
+            try:
+                bytes(part.data).decode("utf-8")
+            except UnicodeDecodeError as e:
+                raise InputError(
+                    f"multipart field {part.field_name[:40]!r}: not valid UTF-8 at byte {e.start}; "
+                    "expected UTF-8 text"
+                ) from None
+        super().on_part_end()
+
+
 async def _parse_act(request: Request, limits: Limits):
     """The lazily opened image (header checked, not decoded) and the checked instruction, or InputError."""
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
@@ -664,16 +682,29 @@ async def _parse_act(request: Request, limits: Limits):
         return probe_image(base64_image_bytes(req.image, limits), limits), instruction
     if ctype == "multipart/form-data":
         try:
-            form = await request.form(max_files=1, max_fields=4)
-        except (RequestTooLarge, ClientDisconnect):
+            # Two files, so that an instruction sent as a file gets a message naming it (a third fails here).
+            async with contextlib.aclosing(request.stream()) as stream:
+                form = await _StrictMultiPartParser(
+                    request.headers, stream, max_files=2, max_fields=4
+                ).parse()
+        except (RequestTooLarge, ClientDisconnect, InputError):
             raise
         except Exception as e:  # python-multipart / starlette parse errors
             raise InputError(f"body: malformed multipart form ({e})", status=400) from None
         try:
+            unknown = sorted(set(form.keys()) - {IMAGE_FIELD, INSTRUCTION_FIELD})
+            if unknown:
+                raise InputError(
+                    f"multipart field {unknown[0][:40]!r}: unexpected; expected only "
+                    f"'{IMAGE_FIELD}' (file) and '{INSTRUCTION_FIELD}' (text)"
+                )
             upload = form.get(IMAGE_FIELD)
             if upload is None or isinstance(upload, str):
                 raise InputError(f"multipart field '{IMAGE_FIELD}': expected a PNG or JPEG file upload")
-            instruction = check_instruction(form.get(INSTRUCTION_FIELD, ""), limits)
+            text = form.get(INSTRUCTION_FIELD, "")
+            if not isinstance(text, str):
+                raise InputError(f"multipart field '{INSTRUCTION_FIELD}': expected a text field, got a file")
+            instruction = check_instruction(text, limits)
             data = await upload.read()
         finally:
             await form.close()

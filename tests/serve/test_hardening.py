@@ -1,0 +1,310 @@
+"""Hostile input and load: every malformed request is a 4xx naming the field, one bad request fails alone,
+the server bounds the work it holds, an API key is enforced, and /health says little unless asked."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+
+import httpx
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from rosa.serve.schema import Limits, encode_image
+from rosa.serve.server import ServerConfig, create_app, exposure_warning, json_depth
+from tests.serve.conftest import FakePolicy
+from tests.serve.corpus import cases, run, valid_request
+
+
+@pytest.fixture(scope="module")
+def xs_policy():
+    """The bundled pretrained xs VLA: real tokenizer, real 512-position context."""
+    from rosa.model.pretrain import BUNDLED_DIR
+    from rosa.policy import load_policy
+
+    return load_policy(BUNDLED_DIR / "xs" / "final")
+
+
+@pytest.fixture(scope="module")
+def xs_client(xs_policy):
+    with TestClient(create_app(xs_policy), raise_server_exceptions=False) as c:
+        yield c
+
+
+CASES = cases()
+
+
+def test_corpus_is_large_enough():
+    assert len(CASES) >= 60
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_malformed_request_is_4xx_naming_the_field(xs_client, case):
+    r = xs_client.request(case.method, case.path, **case.kwargs)
+    assert r.status_code in case.statuses(), r.text[:300]
+    detail = r.json()["detail"]
+    assert isinstance(detail, str) and case.needle in detail
+    assert "body: body:" not in detail
+    # The server is alive and still serves a valid request after each one.
+    assert xs_client.get("/health").status_code == 200
+    assert xs_client.post("/act", **valid_request()).status_code == 200
+
+
+def test_corpus_counts(xs_client):
+    counts = run(
+        lambda c: xs_client.request(c.method, c.path, **c.kwargs),
+        lambda: xs_client.post("/act", **valid_request()).status_code == 200,
+    )
+    assert counts["tried"] == len(CASES) and counts["4xx"] == len(CASES)
+    assert counts["5xx"] == 0 and counts["crashes"] == 0 and counts["wrong"] == []
+
+
+def test_long_instruction_message_gives_the_token_budget(xs_client):
+    r = xs_client.post("/act", json={**valid_request()["json"], "instruction": "\U0001f600" * 2000})
+    d = r.json()["detail"]
+    assert r.status_code == 422 and "tokens" in d and "512" in d
+
+
+def test_training_prompts_refuse_reserved_tokens(xs_policy):
+    """The same check guards training data: a sample whose instruction holds a control token is refused."""
+    for text in ("pick <image>", "go <act_3>", "stop <eos>"):
+        with pytest.raises(ValueError, match="reserved token"):
+            xs_policy.processor.prompt_ids(text)
+    assert xs_policy.processor.prompt_ids("pick up the banana")
+
+
+def test_json_depth_ignores_brackets_in_strings():
+    assert json_depth(b'{"a": "[[[[[[[[[[[[", "b": "\\\\"}') == 1
+    assert json_depth(b'{"a": "\\"[[[[[[[[[["}') == 1
+    assert json_depth(b"[" * 1000) == 1000
+    assert json_depth(b'{"a": [[[1]]]}') == 4
+
+
+# --------------------------------------------------------------------------- batches and load
+class Gated(FakePolicy):
+    """Holds the worker inside its first call until released; raises on a batch holding 'poison' (like a
+    policy that fails on one row of a batch and so on the whole batch)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.entered, self.release = threading.Event(), threading.Event()
+        self.first = True
+
+    def predict(self, image, instruction):
+        if self.first:
+            self.first = False
+            self.entered.set()
+            assert self.release.wait(60), "test never released the worker"
+        texts = [instruction] if isinstance(instruction, str) else list(instruction)
+        if "poison" in texts:
+            raise TypeError("cannot encode this row")
+        return super().predict(image, instruction)
+
+
+def _json_req(image: np.ndarray, instruction: str = "pick") -> dict:
+    import base64
+
+    return {"image": base64.b64encode(encode_image(image)).decode(), "instruction": instruction}
+
+
+async def _wait_for(predicate, what: str) -> None:
+    for _ in range(6000):  # waits on state, not on time: the loop yields until the predicate holds
+        if predicate():
+            return
+        await asyncio.sleep(0.01)
+    raise AssertionError(f"gave up waiting for {what}")
+
+
+def test_poisoned_request_fails_alone_in_its_batch(image):
+    policy = Gated()
+    app = create_app(policy, ServerConfig(max_batch=8, batch_wait_ms=0.0))
+    predictor = app.state.predictor
+
+    async def go():
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t", timeout=60) as c:
+            hold = asyncio.create_task(c.post("/act", json=_json_req(image)))
+            await _wait_for(policy.entered.is_set, "the worker to enter the policy")
+            texts = ["pick"] * 3 + ["poison"] + ["pick"] * 4
+            rest = [asyncio.create_task(c.post("/act", json=_json_req(image, t))) for t in texts]
+            await _wait_for(lambda: predictor._queue.qsize() == len(texts), "all requests to queue")
+            policy.release.set()
+            return await hold, [await t for t in rest], texts
+
+    try:
+        held, rs, texts = asyncio.run(go())
+    finally:
+        predictor.close()
+    assert held.status_code == 200
+    for t, r in zip(texts, rs, strict=True):
+        if t == "poison":
+            assert r.status_code == 500 and "TypeError" in r.json()["detail"]
+        else:
+            assert r.status_code == 200, r.text
+    # The batch of 8 was tried once, failed, and each request was rerun alone.
+    assert policy.calls[0] == 1 and policy.calls[1:] == [1] * 7
+
+
+def test_admission_bound_answers_503_with_retry_after(image):
+    policy = Gated()
+    app = create_app(policy, ServerConfig(limits=Limits(max_queue=2)))
+
+    async def go():
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t", timeout=60) as c:
+            a = asyncio.create_task(c.post("/act", json=_json_req(image)))
+            await _wait_for(policy.entered.is_set, "the first request to hold the worker")
+            b = asyncio.create_task(c.post("/act", json=_json_req(image)))
+            await _wait_for(lambda: app.state.predictor._queue.qsize() == 1, "the second request to queue")
+            refused = await c.post("/act", json=_json_req(image))
+            health = await c.get("/health")  # not admission-bound: a full queue never hides the server
+            policy.release.set()
+            ok = [await a, await b]
+            after = await c.post("/act", json=_json_req(image))
+            return refused, health, ok, after
+
+    try:
+        refused, health, ok, after = asyncio.run(go())
+    finally:
+        app.state.predictor.close()
+    assert refused.status_code == 503 and refused.headers["retry-after"] == "1"
+    assert "busy" in refused.json()["detail"]
+    assert health.status_code == 200
+    assert [r.status_code for r in ok] == [200, 200] and after.status_code == 200
+    assert app.state.admission.requests == 0 and app.state.admission.pixels == 0
+
+
+def test_pixel_budget_bounds_decoded_images_in_flight(image):
+    h, w = image.shape[:2]
+    policy = Gated()
+    limits = Limits(max_image_pixels=h * w, max_pending_pixels=h * w + 10)
+    app = create_app(policy, ServerConfig(limits=limits))
+
+    async def go():
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t", timeout=60) as c:
+            a = asyncio.create_task(c.post("/act", json=_json_req(image)))
+            await _wait_for(policy.entered.is_set, "the first request to hold its pixels")
+            refused = await c.post("/act", json=_json_req(image))
+            policy.release.set()
+            return refused, await a, await c.post("/act", json=_json_req(image))
+
+    try:
+        refused, first, after = asyncio.run(go())
+    finally:
+        app.state.predictor.close()
+    assert refused.status_code == 503 and "pixels" in refused.json()["detail"]
+    assert refused.headers["retry-after"] == "1"
+    assert first.status_code == 200 and after.status_code == 200
+
+
+# --------------------------------------------------------------------------- exposure
+def test_api_key_is_required_when_set(policy, image):
+    from rosa.serve.client import PolicyClient, PolicyServerError
+
+    app = create_app(policy, ServerConfig(api_key="s3cret"))
+    with TestClient(app) as c:
+        for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": "s3cret"}):
+            r = c.get("/health", headers=headers)
+            assert r.status_code == 401 and "Authorization" in r.json()["detail"]
+            assert r.headers["www-authenticate"] == "Bearer"
+        r = c.post(
+            "/act", files={"image": ("x", encode_image(image), "image/png")}, data={"instruction": "x"}
+        )
+        assert r.status_code == 401
+        assert c.get("/health", headers={"Authorization": "Bearer s3cret"}).status_code == 200
+        with pytest.raises(PolicyServerError) as e:
+            PolicyClient(http=c).health()
+        assert e.value.status == 401
+        action = PolicyClient(http=c, api_key="s3cret").predict(image, "pick")
+        np.testing.assert_allclose(action, policy.predict(image, "pick"), atol=1e-6)
+
+
+def test_exposure_warning_only_for_non_loopback_without_key():
+    assert exposure_warning(ServerConfig(host="0.0.0.0")) is not None
+    assert exposure_warning(ServerConfig(host="192.168.1.5")) is not None
+    assert exposure_warning(ServerConfig(host="0.0.0.0", api_key="k")) is None
+    for host in ("127.0.0.1", "localhost", "::1", "127.0.0.2"):
+        assert exposure_warning(ServerConfig(host=host)) is None
+
+
+def test_health_is_minimal_unless_verbose(policy):
+    with TestClient(create_app(policy, source="/abs/path/run", info={"checkpoint": "/abs/x"})) as c:
+        h = c.get("/health").json()
+    assert h["model"] == {"class": "FakePolicy", "bins": 256}
+    assert "/abs" not in str(h)
+    with TestClient(create_app(policy, ServerConfig(verbose_health=True), source="/abs/path/run")) as c:
+        assert c.get("/health").json()["model"]["source"] == "/abs/path/run"
+
+
+def test_placeholder_bounds_are_warned_about(xs_policy):
+    with TestClient(create_app(xs_policy)) as c:
+        warnings = c.get("/health").json()["warnings"]
+    assert len(warnings) == 1 and "placeholder" in warnings[0]
+
+
+def test_client_disconnect_is_one_warning_line(policy, caplog):
+    app = create_app(policy)
+    sent: list[dict] = []
+
+    async def go():
+        scope = {
+            "type": "http",
+            "asgi": {"version": "3.0"},
+            "http_version": "1.1",
+            "method": "POST",
+            "path": "/act",
+            "raw_path": b"/act",
+            "query_string": b"",
+            "headers": [(b"content-type", b"application/json"), (b"content-length", b"100")],
+            "client": ("127.0.0.1", 5000),
+            "server": ("127.0.0.1", 8000),
+            "scheme": "http",
+        }
+
+        async def receive():
+            return {"type": "http.disconnect"}
+
+        async def send(message):
+            sent.append(message)
+
+        await app(scope, receive, send)
+
+    with caplog.at_level(logging.DEBUG):
+        asyncio.run(go())
+    app.state.predictor.close()
+    records = [r for r in caplog.records if r.name.startswith(("rosa", "uvicorn", "starlette", "fastapi"))]
+    assert [r.levelname for r in records] == ["WARNING"]
+    assert "disconnected" in records[0].getMessage() and records[0].exc_info is None
+    assert app.state.admission.requests == 0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        ({"port": 99999}, "port"),
+        ({"port": -1}, "port"),
+        ({"max_batch": 0}, "max_batch"),
+        ({"batch_wait_ms": -1.0}, "batch_wait_ms"),
+        ({"api_key": "  "}, "api_key"),
+    ],
+)
+def test_server_config_rejects_bad_values(kwargs, needle):
+    with pytest.raises(ValueError, match=needle):
+        ServerConfig(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        ({"max_request_bytes": -1}, "max_request_bytes"),
+        ({"max_queue": 0}, "max_queue"),
+        ({"max_image_pixels": 10, "max_pending_pixels": 5}, "max_pending_pixels"),
+        ({"min_image_side": 100, "max_image_side": 50}, "min_image_side"),
+    ],
+)
+def test_limits_reject_bad_values(kwargs, needle):
+    with pytest.raises(ValueError, match=needle):
+        Limits(**kwargs)
