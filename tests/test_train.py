@@ -182,7 +182,7 @@ def test_a_run_from_before_a_config_field_existed_is_still_the_same_run(tmp_path
     del old["token_noise"], old["bin_sigma"]
     (run / CONFIG_FILE).write_text(json.dumps({"config": old}))
     _prepare_run_dir(run, cfg, overwrite=False)
-    with pytest.raises(ValueError, match=r"different config \(differs in \['token_noise'\]\)"):
+    with pytest.raises(ValueError, match=r"different config \(token_noise: run has"):
         _prepare_run_dir(run, dataclasses.replace(cfg, token_noise=8.0), overwrite=False)
 
 

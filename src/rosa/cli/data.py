@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from rosa.cli.app import collect_app, data_app, fail
+from rosa.cli.app import collect_app, data_app, fail, finite_option
 
 
 @data_app.command("mix")
@@ -14,8 +14,10 @@ def mix_cmd(
     actions: Path = typer.Option(..., "--actions", help="Dataset of expert action samples."),
     states: Path = typer.Option(..., "--states", help="Dataset of robot-state samples."),
     out: Path = typer.Option(..., "--out", help="Where to write the mixed dataset."),
-    ratio: float = typer.Option(0.25, help="State samples per action sample (paper: 1:4 = 0.25)."),
-    seed: int = typer.Option(0, help="Seed of the state selection."),
+    ratio: float = finite_option(
+        0.25, help="State samples per action sample (paper: 1:4 = 0.25).", min=0.0, max=100.0
+    ),
+    seed: int = typer.Option(0, help="Seed of the state selection.", min=0, max=2147483647),
 ) -> None:
     """Mix action and state data: round(ratio * #actions) states drawn without replacement."""
     from rosa.data.mix import mix_dirs
@@ -35,7 +37,7 @@ def mix_cmd(
 def export_llava_cmd(
     dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
     out: Path = typer.Option(..., "--out", help="Export directory (llava.json + images/)."),
-    bins: int = typer.Option(256, help="Number of bins per dimension."),
+    bins: int = typer.Option(256, help="Number of bins per dimension.", min=2, max=4096),
     quantile: bool = typer.Option(
         False, "--quantile/--minmax", help="Use the q01/q99 bounds instead of min/max."
     ),
@@ -54,8 +56,8 @@ def export_llava_cmd(
 def show_cmd(
     dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
     out: Path = typer.Option(None, "--out", help="Contact sheet PNG (default: DATASET/contact_sheet.png)."),
-    n: int = typer.Option(16, "-n", help="Number of random samples on the contact sheet."),
-    seed: int = typer.Option(0, help="Seed of the sample choice."),
+    n: int = typer.Option(16, "-n", help="Number of random samples on the contact sheet.", min=1, max=10000),
+    seed: int = typer.Option(0, help="Seed of the sample choice.", min=0, max=2147483647),
 ) -> None:
     """Print counts and Bounds; write a contact sheet of random samples with their targets drawn."""
     from rosa.data.show import contact_sheet, print_summary
@@ -82,21 +84,33 @@ def _tasks(tasks: str | None) -> tuple[str, ...] | None:
 def collect_demos_cmd(
     tasks: str = typer.Option(..., "--tasks", help="Comma-separated task names."),
     episodes_per_task: int = typer.Option(
-        10, "--episodes-per-task", help="Successful episodes kept per task."
+        10,
+        "--episodes-per-task",
+        help="Successful episodes kept per task.",
+        min=1,
+        max=1000000,
     ),
-    seed: int = typer.Option(0, help="Base seed; every episode's seed derives from it."),
+    seed: int = typer.Option(
+        0, help="Base seed; every episode's seed derives from it.", min=0, max=2147483647
+    ),
     out: Path = typer.Option(..., "--out", help="Dataset directory (resumable: rerun the same command)."),
-    image_size: int = typer.Option(128, "--image-size"),
+    image_size: int = typer.Option(128, "--image-size", min=96, max=336),
     dense_images: bool = typer.Option(
         False, "--dense-images/--keyframe-images", help="Render every control step, or keyframes only."
     ),
     augment_every: int = typer.Option(
-        0, "--augment-every", help="Also use every k-th frame between keyframes (0 = off)."
+        0,
+        "--augment-every",
+        help="Also use every k-th frame between keyframes (0 = off).",
+        min=0,
+        max=10000,
     ),
-    augment_span: float = typer.Option(
+    augment_span: float = finite_option(
         1.0,
         "--augment-span",
         help="Augmentation frames only from this first fraction of each move (1 = anywhere).",
+        min=1e-06,
+        max=1.0,
     ),
     fold_gripper: bool = typer.Option(
         True,
@@ -104,7 +118,11 @@ def collect_demos_cmd(
         help="Fold gripper-only keyframes into the move before them (one action: move, then open/close).",
     ),
     workers: int = typer.Option(
-        1, "--workers", help="Parallel worker processes (output does not depend on it)."
+        1,
+        "--workers",
+        help="Parallel worker processes (output does not depend on it).",
+        min=1,
+        max=256,
     ),
 ) -> None:
     """Run the scripted experts, extract keyframes (paper Alg. 1) and store action samples."""
@@ -140,20 +158,24 @@ def collect_states_cmd(
     scenes: str = typer.Option(
         "relevant", "--scenes", help="relevant (task scenes) or irrelevant (no task objects)."
     ),
-    num_scenes: int = typer.Option(10, "--num-scenes"),
-    samples_per_scene: int = typer.Option(20, "--samples-per-scene"),
-    seed: int = typer.Option(0, help="Base seed; every scene's seed derives from it."),
+    num_scenes: int = typer.Option(10, "--num-scenes", min=1, max=1000000),
+    samples_per_scene: int = typer.Option(20, "--samples-per-scene", min=1, max=1000000),
+    seed: int = typer.Option(0, help="Base seed; every scene's seed derives from it.", min=0, max=2147483647),
     out: Path = typer.Option(..., "--out", help="Dataset directory (resumable: rerun the same command)."),
     tasks: str = typer.Option(
         None, "--tasks", help="Comma-separated tasks whose scenes to use (relevant only)."
     ),
-    image_size: int = typer.Option(128, "--image-size"),
+    image_size: int = typer.Option(128, "--image-size", min=96, max=336),
     on_push: str = typer.Option("reset", "--on-push", help="When a motion moves an object: reset or keep."),
     motion: str = typer.Option(
         "teleport", "--motion", help="teleport (set the checked IK solution) or move (controller)."
     ),
     workers: int = typer.Option(
-        1, "--workers", help="Parallel worker processes (output does not depend on it)."
+        1,
+        "--workers",
+        help="Parallel worker processes (output does not depend on it).",
+        min=1,
+        max=256,
     ),
 ) -> None:
     """Random safe motions in task (or irrelevant) scenes; store image + current state samples."""

@@ -206,15 +206,23 @@ def run_cmd(
     instruction: str = typer.Option(
         None, "--instruction", help="Language instruction (sim: default = the task's)."
     ),
-    max_steps: int = typer.Option(25, "--max-steps", help="Keyframe steps before stopping."),
+    max_steps: int = typer.Option(
+        25, "--max-steps", help="Keyframe steps before stopping.", min=1, max=10000
+    ),
     task: str = typer.Option(None, "--task", help="Sim only: the task (default: the first benchmark task)."),
-    seed: int = typer.Option(0, help="Sim only: scene seed."),
-    image_size: int = typer.Option(128, "--image-size", help="Sim only: rendered image size."),
+    seed: int = typer.Option(0, help="Sim only: scene seed.", min=0, max=2147483647),
+    image_size: int = typer.Option(
+        128, "--image-size", help="Sim only: rendered image size.", min=96, max=336
+    ),
     device: str = typer.Option("cpu", help="Torch device for a local policy."),
     box_low: str = typer.Option(None, "--box-low", help="Safety box lower corner 'x,y,z' (m)."),
     box_high: str = typer.Option(None, "--box-high", help="Safety box upper corner 'x,y,z' (m)."),
-    max_tilt: float = typer.Option(
-        None, "--max-tilt", help="Largest |roll|, |pitch| from pointing down (rad)."
+    max_tilt: float = finite_option(
+        None,
+        "--max-tilt",
+        help="Largest |roll|, |pitch| from pointing down (rad).",
+        min=0.0,
+        max=1.5708,
     ),
     max_speed: float = typer.Option(0.10, "--max-speed", help="WidowX: tool speed cap (m/s)."),
     camera_serial: str = typer.Option(None, "--camera-serial", help="WidowX: RealSense serial number."),
@@ -263,19 +271,31 @@ def run_cmd(
 @collect_app.command("robot-states")
 def collect_robot_states_cmd(
     robot: str = typer.Option(..., "--robot", help=ROBOT_HELP),
-    num_samples: int = typer.Option(100, "--num-samples", help="Random safe targets to visit."),
+    num_samples: int = typer.Option(
+        100, "--num-samples", help="Random safe targets to visit.", min=1, max=1000000
+    ),
     out: Path = typer.Option(None, "--out", help="Dataset directory (required unless --dry-run)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print the planned targets; do not move."),
-    seed: int = typer.Option(0, help="Seed of the target sampling."),
+    seed: int = typer.Option(0, help="Seed of the target sampling.", min=0, max=2147483647),
     scene: str = typer.Option("", "--scene", help="Name of the scene setup, stored with every sample."),
-    p_open: float = typer.Option(0.5, "--p-open", help="Probability that a target has the gripper open."),
-    home_every: int = typer.Option(0, "--home-every", help="Return home after this many moves (0 = never)."),
+    p_open: float = finite_option(
+        0.5, "--p-open", help="Probability that a target has the gripper open.", min=0.0, max=1.0
+    ),
+    home_every: int = typer.Option(
+        0, "--home-every", help="Return home after this many moves (0 = never).", min=0, max=1000000
+    ),
     task: str = typer.Option(None, "--task", help="Sim only: the scene's task."),
-    image_size: int = typer.Option(128, "--image-size", help="Sim only: rendered image size."),
+    image_size: int = typer.Option(
+        128, "--image-size", help="Sim only: rendered image size.", min=96, max=336
+    ),
     box_low: str = typer.Option(None, "--box-low", help="Safety box lower corner 'x,y,z' (m)."),
     box_high: str = typer.Option(None, "--box-high", help="Safety box upper corner 'x,y,z' (m)."),
-    max_tilt: float = typer.Option(
-        None, "--max-tilt", help="Largest |roll|, |pitch| from pointing down (rad)."
+    max_tilt: float = finite_option(
+        None,
+        "--max-tilt",
+        help="Largest |roll|, |pitch| from pointing down (rad).",
+        min=0.0,
+        max=1.5708,
     ),
     max_speed: float = typer.Option(0.10, "--max-speed", help="WidowX: tool speed cap (m/s)."),
     camera_serial: str = typer.Option(None, "--camera-serial", help="WidowX: RealSense serial number."),
@@ -356,9 +376,15 @@ def import_lerobot_cmd(
     gripper_key: str = typer.Option(
         None, "--gripper-key", help="Column with the gripper (default: in the pose)."
     ),
-    gripper_index: int = typer.Option(0, "--gripper-index", help="Index of the gripper in --gripper-key."),
-    gripper_threshold: float = typer.Option(
-        0.5, "--gripper-threshold", help="Raw value at/above which = open."
+    gripper_index: int = typer.Option(
+        0, "--gripper-index", help="Index of the gripper in --gripper-key.", min=0, max=4096
+    ),
+    gripper_threshold: float = finite_option(
+        0.5,
+        "--gripper-threshold",
+        help="Raw value at/above which = open.",
+        min=-1000000000.0,
+        max=1000000000.0,
     ),
     gripper_open_low: bool = typer.Option(False, "--gripper-open-low", help="Smaller raw values mean open."),
     orientation: str = typer.Option(
@@ -369,7 +395,9 @@ def import_lerobot_cmd(
     ),
     layout: str = typer.Option("auto", help="auto, dense (cut keyframes) or samples (frames are samples)."),
     task: str = typer.Option("", "--task", help="Task name for the samples (default: the directory name)."),
-    eps: float = typer.Option(None, "--eps", help="Keyframe stillness threshold (m, default as for sim)."),
+    eps: float = finite_option(
+        None, "--eps", help="Keyframe stillness threshold (m, default as for sim).", min=1e-09, max=1.0
+    ),
     fold_gripper: bool = typer.Option(
         True,
         "--fold-gripper/--no-fold-gripper",
@@ -414,10 +442,10 @@ def import_lerobot_cmd(
 def export_lerobot_cmd(
     dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
     out: Path = typer.Option(..., "--out", help="LeRobotDataset v3 directory to write."),
-    fps: int = typer.Option(10, help="Frame rate written to the dataset and video."),
+    fps: int = typer.Option(10, help="Frame rate written to the dataset and video.", min=1, max=1000),
     camera_key: str = typer.Option("observation.images.front", "--camera-key"),
     codec: str = typer.Option("libx264", help="Video encoder: libx264, hevc or libsvtav1."),
-    crf: int = typer.Option(18, help="Video quality (lower = better)."),
+    crf: int = typer.Option(18, help="Video quality (lower = better).", min=0, max=63),
     robot_type: str = typer.Option("", "--robot-type", help="robot_type in info.json."),
 ) -> None:
     """Export a rosa dataset as a LeRobotDataset v3 (one frame per sample; `import-lerobot` reads it back)."""

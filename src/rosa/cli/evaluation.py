@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from rosa.cli.app import app, fail
+from rosa.cli.app import app, fail, finite_option
 
 
 @app.command("eval")
@@ -18,14 +18,20 @@ def eval_cmd(
         ..., "--tasks", help="Benchmark tasks (repeat the option or comma-separate)."
     ),
     out: Path = typer.Option(None, "--out", help="Results dir (default: POLICY/eval[-unseen])."),
-    episodes: int = typer.Option(25, help="Episodes per task and repeat (paper: 25)."),
-    repeats: int = typer.Option(3, help="Repeats on fresh seeds (paper: 3); SR is mean ± std over them."),
-    max_steps: int = typer.Option(25, help="Keyframe steps per episode before it counts as failed."),
+    episodes: int = typer.Option(25, help="Episodes per task and repeat (paper: 25).", min=1, max=100000),
+    repeats: int = typer.Option(
+        3, help="Repeats on fresh seeds (paper: 3); SR is mean ± std over them.", min=1, max=1000
+    ),
+    max_steps: int = typer.Option(
+        25, help="Keyframe steps per episode before it counts as failed.", min=1, max=10000
+    ),
     split: str = typer.Option("train", help="'train' variants, or 'unseen' held-out variants (Tab. 4)."),
     variant: str = typer.Option(None, help="With --split unseen: only this held-out variant."),
-    workers: int = typer.Option(1, help="Parallel episode worker processes."),
-    videos: int = typer.Option(1, help="Record a GIF of the first N episodes of each task."),
-    image_size: int = typer.Option(None, help="Env image size (default: the checkpoint's)."),
+    workers: int = typer.Option(1, help="Parallel episode worker processes.", min=1, max=256),
+    videos: int = typer.Option(
+        1, help="Record a GIF of the first N episodes of each task.", min=0, max=10000
+    ),
+    image_size: int = typer.Option(None, help="Env image size (default: the checkpoint's).", min=96, max=336),
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
     """Evaluate a policy closed-loop on fixed test seeds; rerun the same command to resume."""
@@ -66,8 +72,10 @@ def demo_cmd(
     tasks: str = typer.Option(
         None, "--tasks", help="Comma-separated benchmark tasks (default: the demo's three)."
     ),
-    demos_per_task: int = typer.Option(None, "--demos-per-task", help="Expert demos per task."),
-    epochs: int = typer.Option(None, "--epochs", help="Training epochs for both arms."),
+    demos_per_task: int = typer.Option(
+        None, "--demos-per-task", help="Expert demos per task.", min=1, max=1000000
+    ),
+    epochs: int = typer.Option(None, "--epochs", help="Training epochs for both arms.", min=1, max=10000),
     preset: str = typer.Option("xs", "--preset", help="Model preset."),
     init: str = typer.Option(
         "pretrained", help="'pretrained' (the tiny VLM), 'random', or a checkpoint to start from."
@@ -86,34 +94,65 @@ def demo_cmd(
         None,
         "--augment-every",
         help="Demo augmentation: every k-th frame between keyframes (rosa collect demos).",
+        min=0,
+        max=10000,
     ),
-    augment_span: float = typer.Option(
-        None, "--augment-span", help="Augmentation frames only from this first fraction of each move."
+    augment_span: float = finite_option(
+        None,
+        "--augment-span",
+        help="Augmentation frames only from this first fraction of each move.",
+        min=1e-06,
+        max=1.0,
     ),
-    image_size: int = typer.Option(None, "--image-size", help="Front camera size in px (default 96)."),
-    ratio: float = typer.Option(None, "--ratio", help="ROSA's state:action ratio (default 0.25 = 1:4)."),
-    bin_sigma: float = typer.Option(
+    image_size: int = typer.Option(
+        None, "--image-size", help="Front camera size in px (default 96).", min=96, max=336
+    ),
+    ratio: float = finite_option(
+        None, "--ratio", help="ROSA's state:action ratio (default 0.25 = 1:4).", min=0.0, max=100.0
+    ),
+    bin_sigma: float = finite_option(
         None,
         "--bin-sigma",
         help="Soft pose-token targets, std in bins (default 16; 0 with --token-noise 0: the paper's one-hot CE).",
+        min=0.0,
+        max=256.0,
     ),
-    token_noise: float = typer.Option(
-        None, "--token-noise", help="Noise on the teacher-forced pose tokens, std in bins (default 8)."
+    token_noise: float = finite_option(
+        None,
+        "--token-noise",
+        help="Noise on the teacher-forced pose tokens, std in bins (default 8).",
+        min=0.0,
+        max=256.0,
     ),
-    vision_dropout: float = typer.Option(
-        None, "--vision-dropout", help="Dropout on the projected image tokens while training (rosa train)."
+    vision_dropout: float = finite_option(
+        None,
+        "--vision-dropout",
+        help="Dropout on the projected image tokens while training (rosa train).",
+        min=0.0,
+        max=0.99,
     ),
-    state_scenes: int = typer.Option(None, help="Relevant scenes for robot-state data."),
-    samples_per_scene: int = typer.Option(None, help="Robot-state samples per scene."),
-    pretrain_scenes: int = typer.Option(None, help="Scenes for the VLM pretraining data."),
-    pretrain_epochs: int = typer.Option(None, help="VLM pretraining epochs."),
-    pretrain_tower_steps: int = typer.Option(None, help="VLM pretraining phase-1 (tower) steps."),
-    eval_episodes: int = typer.Option(None, help="Evaluation episodes per task (default 25)."),
+    state_scenes: int = typer.Option(None, help="Relevant scenes for robot-state data.", min=1, max=1000000),
+    samples_per_scene: int = typer.Option(None, help="Robot-state samples per scene.", min=1, max=1000000),
+    pretrain_scenes: int = typer.Option(
+        None, help="Scenes for the VLM pretraining data.", min=1, max=1000000
+    ),
+    pretrain_epochs: int = typer.Option(None, help="VLM pretraining epochs.", min=1, max=10000),
+    pretrain_tower_steps: int = typer.Option(
+        None, help="VLM pretraining phase-1 (tower) steps.", min=0, max=1000000000
+    ),
+    eval_episodes: int = typer.Option(
+        None, help="Evaluation episodes per task (default 25).", min=1, max=100000
+    ),
     eval_repeats: int = typer.Option(
-        None, help="Evaluation repeats on fresh seeds (default 3, the paper's)."
+        None,
+        help="Evaluation repeats on fresh seeds (default 3, the paper's).",
+        min=1,
+        max=1000,
     ),
-    seed: int = typer.Option(0, help="One seed for data, init and training of both arms."),
-    workers: int = typer.Option(2, help="Worker processes for collection and evaluation."),
+    seed: int = typer.Option(
+        0, help="One seed for data, init and training of both arms.", min=0, max=2147483647
+    ),
+    workers: int = typer.Option(2, help="Worker processes for collection and evaluation.", min=1, max=256),
     concurrent_arms: bool = typer.Option(
         None,
         "--concurrent-arms/--sequential-arms",

@@ -102,7 +102,7 @@ data_scale_cmd.__doc__ = _HELP["data-scale"]
 def all_cmd(
     scale: str = typer.Option("default", help="'tiny' or 'default'."),
     results: Path = typer.Option(Path("results"), help="Results root."),
-    workers: int = typer.Option(2, help="Worker processes."),
+    workers: int = typer.Option(2, help="Worker processes.", min=1, max=256),
     progress: bool = typer.Option(True, help="Show progress bars."),
 ) -> None:
     """Run every experiment at one scale (each resumes and reuses cached stages)."""

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from rosa.cli.app import app, fail
+from rosa.cli.app import app, fail, finite_option
 
 
 @app.command("train")
@@ -18,8 +18,11 @@ def train_cmd(
         ..., "--out", help="Run directory (rerun the same command to resume a killed run)."
     ),
     states: list[Path] = typer.Option(None, "--states", help="Robot-state dataset(s) mixed in on the fly."),
-    ratio: float = typer.Option(
-        0.25, help="States per action when mixing on the fly (0.25 = the paper's 1:4)."
+    ratio: float = finite_option(
+        0.25,
+        help="States per action when mixing on the fly (0.25 = the paper's 1:4).",
+        min=0.0,
+        max=100.0,
     ),
     fixed_states: bool = typer.Option(False, help="Draw the on-the-fly states once instead of every epoch."),
     preset: str = typer.Option(
@@ -29,35 +32,58 @@ def train_cmd(
     init: Path = typer.Option(None, help="Start from this checkpoint (e.g. a `rosa pretrain` output)."),
     lora: bool = typer.Option(False, help="Train LoRA adapters on the LM instead of all its weights."),
     freeze_vision: bool = typer.Option(False, help="Keep the vision tower's weights fixed."),
-    vision_lr_scale: float = typer.Option(1.0, help="The vision tower's lr as a fraction of --lr."),
-    epochs: int = typer.Option(6, help="Epochs (paper: 6 in simulation)."),
-    steps: int = typer.Option(0, "--steps", help="Stop after this many optimizer steps (0: epochs decide)."),
-    lr: float = typer.Option(
+    vision_lr_scale: float = finite_option(
+        1.0, help="The vision tower's lr as a fraction of --lr.", min=0.0, max=100.0
+    ),
+    epochs: int = typer.Option(6, help="Epochs (paper: 6 in simulation).", min=1, max=10000),
+    steps: int = typer.Option(
+        0, "--steps", help="Stop after this many optimizer steps (0: epochs decide).", min=0, max=1000000000
+    ),
+    lr: float = finite_option(
         None,
         help="Peak learning rate (default: 2e-5 for pretrained hub models, 3e-4 for a tiny preset from --init, "
         "else 1e-3).",
+        min=1e-12,
+        max=10.0,
     ),
-    bin_sigma: float = typer.Option(
+    bin_sigma: float = finite_option(
         0.0,
         help="Soft bin targets: std in bins of a Gaussian around each pose-token label (0 = the paper's one-hot "
         "CE). 16 halved the tiny default's offline error but lowered closed-loop success; see the README.",
+        min=0.0,
+        max=256.0,
     ),
-    token_noise: float = typer.Option(
+    token_noise: float = finite_option(
         0.0,
         help="Gaussian noise (std, bins) on the teacher-forced pose tokens while training, so that later tokens "
         "(the gripper) read the image, not the exact pose tokens (0 = off).",
+        min=0.0,
+        max=256.0,
     ),
-    vision_dropout: float = typer.Option(
-        0.0, help="Dropout on the projected image tokens while training (0 = off, the paper's recipe)."
+    vision_dropout: float = finite_option(
+        0.0,
+        help="Dropout on the projected image tokens while training (0 = off, the paper's recipe).",
+        min=0.0,
+        max=0.99,
     ),
-    warmup_ratio: float = typer.Option(0.03, help="Fraction of steps with linear warmup, then cosine decay."),
-    weight_decay: float = typer.Option(0.0, help="AdamW weight decay (not on biases and norms)."),
-    batch_size: int = typer.Option(16, help="Per-process batch size."),
-    grad_accum: int = typer.Option(1, help="Gradient accumulation steps."),
-    seed: int = typer.Option(0, help="The one seed of the run (split, order, init, state draws)."),
-    val_fraction: float = typer.Option(0.1, help="Fraction of episodes held out for validation."),
+    warmup_ratio: float = finite_option(
+        0.03, help="Fraction of steps with linear warmup, then cosine decay.", min=0.0, max=1.0
+    ),
+    weight_decay: float = finite_option(
+        0.0, help="AdamW weight decay (not on biases and norms).", min=0.0, max=10.0
+    ),
+    batch_size: int = typer.Option(16, help="Per-process batch size.", min=1, max=65536),
+    grad_accum: int = typer.Option(1, help="Gradient accumulation steps.", min=1, max=4096),
+    seed: int = typer.Option(
+        0, help="The one seed of the run (split, order, init, state draws).", min=0, max=2147483647
+    ),
+    val_fraction: float = finite_option(
+        0.1, help="Fraction of episodes held out for validation.", min=0.0, max=0.99
+    ),
     mixed_precision: str = typer.Option("auto", help="auto (bf16 on a GPU that has it), no, bf16, fp16."),
-    save_every: int = typer.Option(50, help="Save resumable state every N optimizer steps."),
+    save_every: int = typer.Option(
+        50, help="Save resumable state every N optimizer steps.", min=1, max=1000000000
+    ),
     overwrite: bool = typer.Option(False, help="Delete an existing run at --out first."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
@@ -112,30 +138,48 @@ def pretrain_cmd(
     preset: str = typer.Option("xs", help="Tiny model preset to pretrain."),
     # None: PretrainConfig's default (the bundled VLM's recipe), so the CLI and the library cannot drift apart.
     scenes: int | None = typer.Option(
-        None, help="Simulated scenes to caption (default: PretrainConfig's, 1000)."
+        None,
+        help="Simulated scenes to caption (default: PretrainConfig's, 1000).",
+        min=1,
+        max=1000000,
     ),
-    epochs: int | None = typer.Option(None, help="Phase-2 (VQA) pretraining epochs (default: 8)."),
-    steps: int = typer.Option(0, "--steps", help="Stop after this many optimizer steps (0: epochs decide)."),
-    lr: float | None = typer.Option(None, help="Phase-2 peak learning rate (default: 3e-4)."),
-    batch_size: int | None = typer.Option(None, help="Per-process batch size (default: 32)."),
+    epochs: int | None = typer.Option(
+        None, help="Phase-2 (VQA) pretraining epochs (default: 8).", min=1, max=10000
+    ),
+    steps: int = typer.Option(
+        0, "--steps", help="Stop after this many optimizer steps (0: epochs decide).", min=0, max=1000000000
+    ),
+    lr: float | None = finite_option(
+        None, help="Phase-2 peak learning rate (default: 3e-4).", min=1e-12, max=10.0
+    ),
+    batch_size: int | None = typer.Option(
+        None, help="Per-process batch size (default: 32).", min=1, max=65536
+    ),
     tower_steps: int | None = typer.Option(
-        None, help="Phase-1 tower localisation steps, 0 skips it (default: 1500)."
+        None,
+        help="Phase-1 tower localisation steps, 0 skips it (default: 1500).",
+        min=0,
+        max=1000000000,
     ),
-    arm_fraction: float | None = typer.Option(
+    arm_fraction: float | None = finite_option(
         None,
         help="Share of scenes with the arm at a random pose and a 'where is the gripper' question (default: 0.5).",
+        min=0.0,
+        max=1.0,
     ),
-    arm_near_fraction: float | None = typer.Option(
+    arm_near_fraction: float | None = finite_option(
         None,
         help="Share of those posed scenes with the fingertips 0-16 cm above a scene object (default: 0.5).",
+        min=0.0,
+        max=1.0,
     ),
     tasks: str | None = typer.Option(
         None,
         help="Comma-separated simulator tasks whose scenes are captioned, or 'all' for every benchmark task "
         "(default: pick_place,two_in_container, the bundled VLM's recipe).",
     ),
-    seed: int = typer.Option(0, help="Seed of the scene generation and of training."),
-    workers: int = typer.Option(1, help="Processes rendering scenes."),
+    seed: int = typer.Option(0, help="Seed of the scene generation and of training.", min=0, max=2147483647),
+    workers: int = typer.Option(1, help="Processes rendering scenes.", min=1, max=256),
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
     """Vision-language pretraining on simulator VQA (no robot state, no actions): a start for `rosa train --init`."""

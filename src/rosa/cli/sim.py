@@ -48,8 +48,8 @@ def _make(task: str, size: int, variation: str | None, split: str, variant: str 
 @sim_app.command("render")
 def render_cmd(
     task: str = typer.Option(..., "--task", help="Task or scene name (see `rosa tasks`)."),
-    seed: int = typer.Option(0, "--seed"),
-    size: int = typer.Option(224, "--size", help="Square image size, 96..336."),
+    seed: int = typer.Option(0, "--seed", min=0, max=2147483647),
+    size: int = typer.Option(224, "--size", help="Square image size, 96..336.", min=96, max=336),
     out: Path = typer.Option(Path("render.png"), "--out", help="PNG to write."),
     variation: str = typer.Option(None, "--variation"),
     split: str = typer.Option("train", "--split", help="train | unseen"),
@@ -80,8 +80,10 @@ def render_cmd(
 def expert_cmd(
     task: str = typer.Option(..., "--task"),
     episodes: int = typer.Option(10, "--episodes", min=1),
-    seed: int = typer.Option(0, "--seed", help="First seed; episodes use seed, seed+1, ..."),
-    size: int = typer.Option(128, "--size"),
+    seed: int = typer.Option(
+        0, "--seed", help="First seed; episodes use seed, seed+1, ...", min=0, max=2147483647
+    ),
+    size: int = typer.Option(128, "--size", min=96, max=336),
     variation: str = typer.Option(None, "--variation"),
     split: str = typer.Option("train", "--split"),
     variant: str = typer.Option(None, "--variant"),

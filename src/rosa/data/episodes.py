@@ -40,6 +40,7 @@ resumes where it stopped (:mod:`rosa.data.store`).
 
 from __future__ import annotations
 
+import os
 import zlib
 from dataclasses import dataclass, field
 from functools import partial
@@ -295,6 +296,27 @@ def _check_demo_config(cfg: DemoCollectionConfig) -> None:
         raise ValueError(f"collect demos: workers must be >= 1, got {cfg.workers}")
     if not cfg.out:
         raise ValueError("collect demos: no output directory (out) given")
+    _check_out_and_size(cfg.out, cfg.image_size, "collect demos")
+
+
+def _check_out_and_size(out: str, image_size: int, what: str) -> None:
+    """Checks that need no simulator, done before anything is written: a refused command leaves nothing
+    behind that blocks its corrected rerun."""
+    from rosa.sim.render import MAX_SIZE, MIN_SIZE, check_size
+
+    try:
+        check_size(image_size)
+    except ValueError:
+        raise ValueError(
+            f"{what}: --image-size: expected an integer in [{MIN_SIZE}, {MAX_SIZE}] (square images), "
+            f"got {image_size!r}"
+        ) from None
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{what}: --out {out} is a file; expected a directory (new or resumable)")
+    parent = next((p for p in [path, *path.parents] if p.exists()), Path("."))
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{what}: --out {out}: {parent} is not writable")
 
 
 def derive_seed(*parts: int | str) -> int:

@@ -154,6 +154,9 @@ def _check_state_config(cfg: StateCollectionConfig) -> list[str]:
         raise ValueError(f"collect states: visible_margin must be in [0, 0.5), got {cfg.visible_margin}")
     if not cfg.out:
         raise ValueError("collect states: no output directory (out) given")
+    from rosa.data.episodes import _check_out_and_size
+
+    _check_out_and_size(cfg.out, cfg.image_size, "collect states")
     return scene_names(cfg)
 
 

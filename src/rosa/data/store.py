@@ -274,7 +274,13 @@ class ShardedWriter:
             stored = json.loads(plan_path.read_text())
             if stored.get("format") != COLLECTION_FORMAT:
                 raise DatasetError(f"{plan_path} is not a rosa collection plan")
-            if stored.get("plan") != self.plan:
+            if stored.get("plan") != self.plan and not self._has_finished_units():
+                # Nothing was collected under the old plan (it failed before its first unit), so a corrected
+                # command takes the directory over instead of being told to repeat the failed one.
+                atomic_write_json(
+                    plan_path, {"format": COLLECTION_FORMAT, "n_units": self.n_units, "plan": self.plan}
+                )
+            elif stored.get("plan") != self.plan:
                 raise DatasetError(
                     f"{od} holds an unfinished collection with a different config (differs in "
                     f"{_diff_keys(stored.get('plan') or {}, self.plan)}); rerun the original command to resume "
@@ -293,6 +299,9 @@ class ShardedWriter:
         for p in shards.iterdir():  # temp dirs of shards whose writer was killed
             if p.name.startswith("."):
                 shutil.rmtree(p, ignore_errors=True)
+
+    def _has_finished_units(self) -> bool:
+        return any((p / UNIT_FILE).is_file() for p in (self.out_dir / SHARDS_DIR).glob("unit-*"))
 
     def done(self) -> set[int]:
         """Indices of the units whose shard is complete."""

@@ -127,7 +127,8 @@ def train(
     )
     model, optimizer = acc.prepare(model, optimizer)
     # Not prepared: accelerate would step it once per process, but our step counts are already per process.
-    acc.register_for_checkpointing(scheduler)
+    # Nor registered for checkpointing: accelerate unpickles registered objects with weights_only=False, so the
+    # scheduler's state is kept as JSON beside the resume state instead (see _save_resume / load_resume_state).
 
     summary = {
         "config": cfg.to_dict(),
@@ -149,6 +150,8 @@ def train(
             "tower_cache": tower_cache is not None,
             # Float sums may round differently at another intra-op thread count: part of what reproduces a run.
             "torch_threads": torch.get_num_threads(),
+            # The input paths as absolute paths: a resume compares these, however --data or --out is spelled.
+            "paths": _resolved_paths(cfg.to_dict()),
         },
         "counts": data.counts(0),
         "provenance": provenance(),
@@ -164,8 +167,7 @@ def train(
 
     state = {"global_step": 0, "epoch": 0, "micro_done": 0, "metrics_offset": 0}
     if (run / RESUME_DIR / "trainer_state.json").is_file():
-        acc.load_state(str(run / RESUME_DIR))
-        state = json.loads((run / RESUME_DIR / "trainer_state.json").read_text())
+        state = load_resume_state(acc, run / RESUME_DIR, scheduler)
         _say(
             acc,
             f"resuming from step {state['global_step']} (epoch {state['epoch']}, batch {state['micro_done']})",
@@ -217,7 +219,13 @@ def train(
             if bar is not None:
                 bar.update(1)
             if step % cfg.save_every_steps == 0 and step < total_steps:
-                _save_resume(acc, run, dict(state, global_step=step, epoch=epoch, micro_done=micro_done), log)
+                _save_resume(
+                    acc,
+                    run,
+                    dict(state, global_step=step, epoch=epoch, micro_done=micro_done),
+                    log,
+                    scheduler,
+                )
                 window.restart()
             if crash_at and step == crash_at:
                 os.kill(os.getpid(), signal.SIGKILL)
@@ -225,7 +233,9 @@ def train(
             # A complete epoch: validate, keep a policy checkpoint, and mark the next epoch's start as resumable.
             _end_of_epoch(acc, cfg, run, adapter, model, processor, data, log, step, epoch)
             if epoch + 1 < n_epochs:
-                _save_resume(acc, run, dict(state, global_step=step, epoch=epoch + 1, micro_done=0), log)
+                _save_resume(
+                    acc, run, dict(state, global_step=step, epoch=epoch + 1, micro_done=0), log, scheduler
+                )
             window.restart()
             continue
         # max_steps reached mid-epoch.
@@ -251,31 +261,64 @@ def train(
 # --------------------------------------------------------------------------- run directory
 
 
-def _comparable(d: dict[str, Any]) -> dict[str, Any]:
+_PATH_FIELDS = ("data", "states", "init")
+
+
+def _resolved_paths(d: dict[str, Any], base: Path | None = None) -> dict[str, Any]:
+    """The path-valued config fields as absolute paths (``init`` only when it names an existing path: it may
+    also name a pretrain recipe)."""
+    base = Path.cwd() if base is None else base
+
+    def absolute(p: str) -> str:
+        return str((base / p).resolve()) if not Path(p).is_absolute() else str(Path(p).resolve())
+
+    out: dict[str, Any] = {}
+    for k in _PATH_FIELDS:
+        v = d.get(k)
+        if isinstance(v, (list, tuple)):
+            out[k] = [absolute(str(p)) for p in v]
+        elif isinstance(v, str) and (base / v).exists():
+            out[k] = absolute(v)
+        else:
+            out[k] = v
+    return out
+
+
+def _comparable(d: dict[str, Any], paths: dict[str, Any] | None = None) -> dict[str, Any]:
     """The config fields that decide a run. A field missing from a run started before it existed counts as its
-    default (what that run used), so such a run still resumes."""
+    default (what that run used), so such a run still resumes. ``out`` never counts (the run directory is the
+    one being compared, however it is spelled) and path fields count as the absolute ``paths``."""
     defaults = {
         f.name: json.loads(json.dumps(f.default))
         for f in dataclasses.fields(TrainConfig)
         if f.default is not dataclasses.MISSING
     }
-    return {k: v for k, v in {**defaults, **d}.items() if k not in _VOLATILE}
+    merged = {**defaults, **d, **(paths if paths is not None else _resolved_paths(d))}
+    return {k: v for k, v in merged.items() if k not in _VOLATILE and k != "out"}
 
 
 def _prepare_run_dir(run: Path, cfg: TrainConfig, overwrite: bool, foreign_ok: tuple[str, ...] = ()) -> None:
     if overwrite and run.exists():
         shutil.rmtree(run)
     if (run / CONFIG_FILE).is_file():
-        old = json.loads((run / CONFIG_FILE).read_text()).get("config", {})
+        summary = json.loads((run / CONFIG_FILE).read_text())
+        old = summary.get("config", {})
+        old_cmp = _comparable(old, summary.get("resolved", {}).get("paths"))
         new = json.loads(json.dumps(cfg.to_dict()))
-        diff = sorted(k for k in set(old) | set(new) if _comparable(old).get(k) != _comparable(new).get(k))
+        new_cmp = _comparable(new)
+        diff = sorted(k for k in set(old_cmp) | set(new_cmp) if old_cmp.get(k) != new_cmp.get(k))
         if diff:
+            shown = "; ".join(f"{k}: run has {old_cmp.get(k)!r}, now {new_cmp.get(k)!r}" for k in diff[:3])
             raise ValueError(
-                f"{run}: holds a run with a different config (differs in {diff}); "
-                f"pick another --out, or pass --overwrite to replace it"
+                f"{run}: holds a run started with a different config ({shown}). To resume it, rerun with the "
+                f"settings recorded in {run / CONFIG_FILE}; to train this config, pick another --out. "
+                "(--overwrite would delete that run and all its progress.)"
             )
     elif run.exists() and any(p.name not in foreign_ok for p in run.iterdir()):
-        raise ValueError(f"{run}: exists and is not a training run; pick another --out or pass --overwrite")
+        raise ValueError(
+            f"{run}: exists and is not a training run; pick another --out "
+            "(--overwrite would delete everything in it)"
+        )
     run.mkdir(parents=True, exist_ok=True)
 
 
@@ -436,8 +479,12 @@ class _MetricsLog:
             self.tb.close()
 
 
-def _save_resume(acc, run: Path, state: dict[str, Any], log: _MetricsLog) -> None:
-    """Optimizer, scheduler, model, RNG states (accelerate save_state) + position, as one atomic directory."""
+SCHEDULER_FILE = "scheduler.json"
+
+
+def _save_resume(acc, run: Path, state: dict[str, Any], log: _MetricsLog, scheduler) -> None:
+    """Optimizer, model, RNG states (accelerate save_state: safetensors and weights-only torch files), the
+    scheduler and the position as JSON, as one atomic directory."""
     from accelerate.utils import broadcast_object_list
 
     with contextlib.ExitStack() as stack:
@@ -448,9 +495,63 @@ def _save_resume(acc, run: Path, state: dict[str, Any], log: _MetricsLog) -> Non
             tmp = broadcast_object_list(tmp)
         acc.save_state(tmp[0])  # every rank writes its own RNG state into the same directory
         if acc.is_main_process:
+            atomic_write_json(Path(tmp[0]) / SCHEDULER_FILE, scheduler.state_dict())
             atomic_write_json(Path(tmp[0]) / "trainer_state.json", dict(state, metrics_offset=log.offset()))
         acc.wait_for_everyone()
     acc.wait_for_everyone()
+
+
+def load_resume_state(acc, directory: Path, scheduler) -> dict[str, Any]:
+    """Load what :func:`_save_resume` wrote and return the position, never running code from the directory.
+
+    accelerate loads the model from safetensors and the optimizer and RNG states with ``weights_only=True``
+    (tensors, numbers and numpy arrays only); no object is registered with it, so it unpickles nothing else,
+    and a ``custom_checkpoint_*.pkl`` is refused unopened. The scheduler comes from JSON. Anything that would
+    need more than plain data is refused with a ValueError naming the file.
+    """
+    import pickle
+
+    directory = Path(directory)
+    aside = (
+        f"if this run directory is yours and the file was damaged, move {directory} aside and rerun: the "
+        "run restarts from its first step (its epoch checkpoints stay)"
+    )
+    legacy = sorted(p.name for p in directory.glob("custom_checkpoint_*.pkl"))
+    if legacy:
+        # Saved by an older rosa (scheduler registered with accelerate, which unpickles it with
+        # weights_only=False), or planted: either way it is never opened.
+        raise ValueError(
+            f"{directory / legacy[0]}: a pickled object, which is never loaded (unpickling it could run code); "
+            f"the scheduler's state is now kept in {SCHEDULER_FILE}. {aside}"
+        )
+    try:
+        # accelerate swallows any failure to load the RNG states (the run would silently stop being
+        # reproducible): load this rank's file first, the same weights-only way, so a failure is seen.
+        from accelerate.utils.other import load as weights_only_load
+
+        rng = directory / f"random_states_{acc.process_index}.pkl"
+        if rng.is_file():
+            weights_only_load(rng)
+        acc.load_state(str(directory))
+    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError, KeyError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        if isinstance(e, pickle.UnpicklingError) or "weights_only" in str(e).lower():
+            raise ValueError(
+                f"{directory}: holds a pickled object that is not plain tensors or numbers ({first}); refusing to "
+                f"load it, since unpickling it could run code. {aside}"
+            ) from None
+        raise ValueError(f"{directory}: the saved training state cannot be read ({first}); {aside}") from None
+    try:
+        scheduler.load_state_dict(json.loads((directory / SCHEDULER_FILE).read_text()))
+        state = json.loads((directory / "trainer_state.json").read_text())
+    except (ValueError, KeyError, TypeError, RuntimeError, EOFError, OSError) as e:
+        raise ValueError(
+            f"{directory}: the saved scheduler or position cannot be read ({e}); {aside}"
+        ) from None
+    for k in ("global_step", "epoch", "micro_done", "metrics_offset"):
+        if not isinstance(state.get(k), int) or state[k] < 0:
+            raise ValueError(f"{directory / 'trainer_state.json'}: {k}: expected an integer >= 0; {aside}")
+    return state
 
 
 def _save_checkpoint(acc, path: Path, adapter: ModelAdapter, model, processor, run: Path) -> None:
