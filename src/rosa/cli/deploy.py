@@ -11,6 +11,7 @@ import numpy as np
 import typer
 
 from rosa.cli.app import app, collect_app, data_app, fail, finite_option
+from rosa.robots.widowx import MAX_TOOL_SPEED
 
 ROBOT_HELP = "Robot: 'sim' (the MuJoCo env) or 'widowx' (WidowX 250s + RealSense D435i)."
 
@@ -25,6 +26,8 @@ def _floats(text: str | None, n: int, what: str) -> tuple[float, ...] | None:
         fail(f"{what}: expected {n} comma-separated numbers, got {text!r}")
     if len(vals) != n:
         fail(f"{what}: expected {n} comma-separated numbers, got {len(vals)} in {text!r}")
+    if not all(np.isfinite(vals)):
+        fail(f"{what}: expected {n} finite numbers, got {text!r}")
     return vals
 
 
@@ -72,6 +75,15 @@ def _safety_box(
         from rosa.robots.widowx import default_safety_box
 
         base = default_safety_box()
+        # Refused, not clipped: a box the operator mistyped should be retyped, not silently shrunk.
+        if lo is not None or hi is not None:
+            from rosa.robots.widowx import check_reach
+
+            try:
+                box = SafetyBox(low=lo or base.low, high=hi or base.high)
+            except ValueError as e:
+                fail(f"--box-low/--box-high: {e}")
+            check_reach(box, "--box-low/--box-high")
     elif for_states:
         from rosa.data.states import WorkspaceConfig
 
@@ -224,7 +236,13 @@ def run_cmd(
         min=0.0,
         max=1.5708,
     ),
-    max_speed: float = typer.Option(0.10, "--max-speed", help="WidowX: tool speed cap (m/s)."),
+    max_speed: float = finite_option(
+        0.10,
+        "--max-speed",
+        min=0.005,
+        max=MAX_TOOL_SPEED,
+        help=f"WidowX: tool speed cap (m/s, at most the hardware ceiling {MAX_TOOL_SPEED}).",
+    ),
     camera_serial: str = typer.Option(None, "--camera-serial", help="WidowX: RealSense serial number."),
     resize: str = typer.Option(None, "--resize", help="WidowX: resize camera frames to 'W,H'."),
     log: Path = typer.Option(
@@ -236,6 +254,11 @@ def run_cmd(
         help="Stop once the last 6 actions repeat one action or a cycle of 2-3 (a greedy "
         "policy will not leave it).",
     ),
+    dry_run: bool = typer.Option(
+        False,
+        "--dry-run",
+        help="Check the flags, load the policy, plan the first step and print it; never opens the arm.",
+    ),
 ) -> None:
     """Closed-loop keyframe control; an out-of-box prediction stops the run (safety stop)."""
     from rosa.io import atomic_write_json
@@ -243,7 +266,14 @@ def run_cmd(
 
     try:
         box = _safety_box(robot, box_low, box_high, max_tilt)
+        if robot == "widowx":
+            from rosa.robots.widowx import WidowXConfig
+
+            WidowXConfig(max_speed=max_speed, safety_box=box)  # the arm's own checks, before connecting
         pol = load_policy_spec(policy, device)
+        if dry_run:
+            _dry_run(robot, pol, box, instruction, task, seed, image_size, camera_serial, resize, max_speed)
+            return
         bot = _make_robot(robot, box, task, seed, image_size, camera_serial, max_speed, resize)
     except (ValueError, KeyError, FileNotFoundError, ImportError, ConnectionError) as e:
         fail(str(e))
@@ -265,6 +295,45 @@ def run_cmd(
         atomic_write_json(log, {"robot": robot, "policy": policy, "instruction": text, "result": result})
     if result.stop in ("safety_stop", "move_failed"):
         raise typer.Exit(code=1)
+
+
+def _dry_run(robot, pol, box, instruction, task, seed, image_size, camera_serial, resize, max_speed) -> None:
+    """Plan the first step of ``rosa run`` and print it. Sim: the scene's first image. WidowX: one camera frame
+    when the camera opens (the arm is never connected), else only the checked settings."""
+    speed = f", tool speed cap {max_speed} m/s" if robot == "widowx" else ""
+    typer.echo(f"dry run: safety box {box.to_dict()}{speed}; nothing moves")
+    if robot == "sim":
+        bot = _make_robot(robot, box, task, seed, image_size, None, max_speed, None)
+        try:
+            text = instruction or bot.instruction
+            image, _ = bot.observe()
+        finally:
+            bot.close()
+    else:
+        from rosa.robots.widowx import RealSenseCamera
+
+        if not instruction:
+            fail("--instruction: required for this robot")
+        text = instruction
+        size = _floats(resize, 2, "--resize")
+        try:
+            camera = RealSenseCamera(
+                serial=camera_serial, output_size=None if size is None else (int(size[0]), int(size[1]))
+            )
+        except (ImportError, RuntimeError, ConnectionError) as e:
+            typer.echo(f"no camera ({str(e).splitlines()[0][:120]}): the policy was loaded but not queried")
+            return
+        try:
+            image = camera.read()
+        finally:
+            camera.close()
+    action = np.asarray(pol.predict(image, text), dtype=np.float32).reshape(-1)
+    check = box.check(action)
+    a = " ".join(f"{v:+.3f}" for v in action)
+    typer.echo(f"instruction: {text!r}")
+    typer.echo(
+        f"planned step 0: action [{a}] {'inside the safety box' if check.ok else 'STOP: ' + check.reason}"
+    )
 
 
 # --------------------------------------------------------------------------- rosa collect robot-states
@@ -297,7 +366,13 @@ def collect_robot_states_cmd(
         min=0.0,
         max=1.5708,
     ),
-    max_speed: float = typer.Option(0.10, "--max-speed", help="WidowX: tool speed cap (m/s)."),
+    max_speed: float = finite_option(
+        0.10,
+        "--max-speed",
+        min=0.005,
+        max=MAX_TOOL_SPEED,
+        help=f"WidowX: tool speed cap (m/s, at most the hardware ceiling {MAX_TOOL_SPEED}).",
+    ),
     camera_serial: str = typer.Option(None, "--camera-serial", help="WidowX: RealSense serial number."),
     resize: str = typer.Option(None, "--resize", help="WidowX: resize camera frames to 'W,H'."),
 ) -> None:

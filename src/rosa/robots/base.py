@@ -49,6 +49,11 @@ class SafetyBox:
             raise ValueError(
                 f"SafetyBox: low/high must be 3 values (x, y, z), got {self.low} and {self.high}"
             )
+        values = [*self.low, *self.high, *(self.angle_low or ()), *(self.angle_high or ())]
+        if not all(np.isfinite(float(v)) for v in values):
+            raise ValueError(
+                f"SafetyBox: every limit must be a finite number, got low={self.low}, high={self.high}"
+            )
         for i in range(3):
             if not self.low[i] < self.high[i]:
                 raise ValueError(f"SafetyBox: {DIM_NAMES[i]} range [{self.low[i]}, {self.high[i]}] is empty")

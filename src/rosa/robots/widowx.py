@@ -56,6 +56,35 @@ def from_interbotix_rotation(rot: np.ndarray) -> np.ndarray:
     return mat_to_euler(np.asarray(rot, dtype=np.float64).reshape(3, 3) @ HOME_ROT.T)
 
 
+# The WX250s's reach (Trossen's spec: 650 mm from the base), and the table the base stands on.
+REACH_M = 0.65
+TABLE_Z = 0.0
+# Hardware ceilings for the tool's speed caps: far under what the servos can do, so that a person can always
+# stop the arm by hand whatever a config or flag asks for.
+MAX_TOOL_SPEED = 0.25  # m/s
+MAX_TOOL_ANGULAR_SPEED = 2.0  # rad/s
+
+
+def check_reach(box: SafetyBox, what: str = "safety box") -> SafetyBox:
+    """``box`` if every point of it is inside the arm's reach envelope (|p| <= REACH_M from the base, z >=
+    TABLE_Z), else ValueError naming the corner; the box is convex, so its corners decide."""
+    lo, hi = box.low_array, box.high_array
+    if lo[2] < TABLE_Z:
+        raise ValueError(
+            f"{what}: z low {lo[2]:.3f} m is below the table (z = {TABLE_Z} m at the arm's base); "
+            f"expected z >= {TABLE_Z}"
+        )
+    corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
+    dist = np.linalg.norm(corners, axis=1)
+    if dist.max() > REACH_M + 1e-9:
+        c = corners[int(dist.argmax())]
+        raise ValueError(
+            f"{what}: corner ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m is {dist.max():.3f} m from the arm's "
+            f"base, beyond the WX250s reach of {REACH_M} m; expected a box inside the reach envelope"
+        )
+    return box
+
+
 def default_safety_box() -> SafetyBox:
     """A conservative tabletop box for a WX250s on a table (reach 650 mm): in front of the base, above the
     table top, and within 35 deg of pointing down (roll/pitch) -- adjust to the real scene."""
@@ -83,8 +112,17 @@ class WidowXConfig:
     safety_box: SafetyBox = field(default_factory=default_safety_box)
 
     def __post_init__(self) -> None:
-        if self.max_speed <= 0 or self.max_angular_speed <= 0:
-            raise ValueError("WidowXConfig: max_speed and max_angular_speed must be > 0")
+        if not 0 < self.max_speed <= MAX_TOOL_SPEED:
+            raise ValueError(
+                f"WidowXConfig.max_speed: expected a speed in (0, {MAX_TOOL_SPEED}] m/s (the hardware "
+                f"ceiling), got {self.max_speed}"
+            )
+        if not 0 < self.max_angular_speed <= MAX_TOOL_ANGULAR_SPEED:
+            raise ValueError(
+                f"WidowXConfig.max_angular_speed: expected (0, {MAX_TOOL_ANGULAR_SPEED}] rad/s, "
+                f"got {self.max_angular_speed}"
+            )
+        check_reach(self.safety_box, "WidowXConfig.safety_box")
         if not 0 < self.accel_fraction <= 0.5:
             raise ValueError(f"WidowXConfig.accel_fraction: expected in (0, 0.5], got {self.accel_fraction}")
         if not self.safety_box.contains(np.asarray(self.home_pose, dtype=np.float32)):
