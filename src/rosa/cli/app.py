@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 
 import typer
 
@@ -70,3 +71,19 @@ def finite_option(
         return value
 
     return typer.Option(default, *flags, callback=check, **kwargs)
+
+
+def check_out_dir(value: Path | None) -> Path | None:
+    """Callback for an ``--out`` that names a directory: refused at parse time (exit 2, naming the flag) when it
+    is a file, sits under a file, or its nearest existing parent is not writable, so nothing is written."""
+    if value is None:
+        return value
+    p = Path(value)
+    if p.exists() and not p.is_dir():
+        raise typer.BadParameter(f"{p} is a file; expected a directory")
+    parent = next((a for a in [p, *p.absolute().parents] if a.exists()), Path("/"))
+    if not parent.is_dir():
+        raise typer.BadParameter(f"{parent} is a file, so {p} cannot be created; expected a directory path")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise typer.BadParameter(f"{parent} is not writable; expected a directory this user can write")
+    return value

@@ -6,14 +6,14 @@ from pathlib import Path
 
 import typer
 
-from rosa.cli.app import collect_app, data_app, fail, finite_option
+from rosa.cli.app import check_out_dir, collect_app, data_app, fail, finite_option
 
 
 @data_app.command("mix")
 def mix_cmd(
     actions: Path = typer.Option(..., "--actions", help="Dataset of expert action samples."),
     states: Path = typer.Option(..., "--states", help="Dataset of robot-state samples."),
-    out: Path = typer.Option(..., "--out", help="Where to write the mixed dataset."),
+    out: Path = typer.Option(..., "--out", help="Where to write the mixed dataset.", callback=check_out_dir),
     ratio: float = finite_option(
         0.25, help="State samples per action sample (paper: 1:4 = 0.25).", min=0.0, max=100.0
     ),
@@ -36,7 +36,9 @@ def mix_cmd(
 @data_app.command("export-llava")
 def export_llava_cmd(
     dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
-    out: Path = typer.Option(..., "--out", help="Export directory (llava.json + images/)."),
+    out: Path = typer.Option(
+        ..., "--out", help="Export directory (llava.json + images/).", callback=check_out_dir
+    ),
     bins: int = typer.Option(256, help="Number of bins per dimension.", min=2, max=4096),
     quantile: bool = typer.Option(
         False, "--quantile/--minmax", help="Use the q01/q99 bounds instead of min/max."
@@ -93,7 +95,9 @@ def collect_demos_cmd(
     seed: int = typer.Option(
         0, help="Base seed; every episode's seed derives from it.", min=0, max=2147483647
     ),
-    out: Path = typer.Option(..., "--out", help="Dataset directory (resumable: rerun the same command)."),
+    out: Path = typer.Option(
+        ..., "--out", help="Dataset directory (resumable: rerun the same command).", callback=check_out_dir
+    ),
     image_size: int = typer.Option(128, "--image-size", min=96, max=336),
     dense_images: bool = typer.Option(
         False, "--dense-images/--keyframe-images", help="Render every control step, or keyframes only."
@@ -143,7 +147,7 @@ def collect_demos_cmd(
             workers=workers,
         )
         path = collect_demos(cfg)
-    except (ValueError, KeyError) as e:
+    except (ValueError, KeyError, OSError) as e:
         fail(str(e))
     meta = read_meta(path)
     c = meta["collection"]
@@ -161,7 +165,9 @@ def collect_states_cmd(
     num_scenes: int = typer.Option(10, "--num-scenes", min=1, max=1000000),
     samples_per_scene: int = typer.Option(20, "--samples-per-scene", min=1, max=1000000),
     seed: int = typer.Option(0, help="Base seed; every scene's seed derives from it.", min=0, max=2147483647),
-    out: Path = typer.Option(..., "--out", help="Dataset directory (resumable: rerun the same command)."),
+    out: Path = typer.Option(
+        ..., "--out", help="Dataset directory (resumable: rerun the same command).", callback=check_out_dir
+    ),
     tasks: str = typer.Option(
         None, "--tasks", help="Comma-separated tasks whose scenes to use (relevant only)."
     ),
@@ -197,7 +203,7 @@ def collect_states_cmd(
             **kwargs,
         )
         path = collect_states(cfg)
-    except (ValueError, KeyError) as e:
+    except (ValueError, KeyError, OSError) as e:
         fail(str(e))
     meta = read_meta(path)
     c = meta["collection"]

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import typer
 
-from rosa.cli.app import app, collect_app, data_app, fail, finite_option
+from rosa.cli.app import app, check_out_dir, collect_app, data_app, fail, finite_option
 from rosa.robots.widowx import MAX_TOOL_SPEED
 
 ROBOT_HELP = "Robot: 'sim' (the MuJoCo env) or 'widowx' (WidowX 250s + RealSense D435i)."
@@ -343,7 +343,9 @@ def collect_robot_states_cmd(
     num_samples: int = typer.Option(
         100, "--num-samples", help="Random safe targets to visit.", min=1, max=1000000
     ),
-    out: Path = typer.Option(None, "--out", help="Dataset directory (required unless --dry-run)."),
+    out: Path = typer.Option(
+        None, "--out", help="Dataset directory (required unless --dry-run).", callback=check_out_dir
+    ),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print the planned targets; do not move."),
     seed: int = typer.Option(0, help="Seed of the target sampling.", min=0, max=2147483647),
     scene: str = typer.Option("", "--scene", help="Name of the scene setup, stored with every sample."),
@@ -440,7 +442,7 @@ def collect_robot_states_cmd(
 @data_app.command("import-lerobot")
 def import_lerobot_cmd(
     path: Path = typer.Argument(..., help="A LeRobotDataset v3 directory."),
-    out: Path = typer.Option(..., "--out", help="rosa dataset directory to write."),
+    out: Path = typer.Option(..., "--out", help="rosa dataset directory to write.", callback=check_out_dir),
     camera: str = typer.Option(None, "--camera", help="Camera key, e.g. observation.images.front."),
     pose_key: str = typer.Option(
         "observation.state", "--pose-key", help="Column with the end-effector pose."
@@ -516,7 +518,9 @@ def import_lerobot_cmd(
 @data_app.command("export-lerobot")
 def export_lerobot_cmd(
     dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
-    out: Path = typer.Option(..., "--out", help="LeRobotDataset v3 directory to write."),
+    out: Path = typer.Option(
+        ..., "--out", help="LeRobotDataset v3 directory to write.", callback=check_out_dir
+    ),
     fps: int = typer.Option(10, help="Frame rate written to the dataset and video.", min=1, max=1000),
     camera_key: str = typer.Option("observation.images.front", "--camera-key"),
     codec: str = typer.Option("libx264", help="Video encoder: libx264, hevc or libsvtav1."),

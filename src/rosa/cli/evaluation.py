@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from rosa.cli.app import app, fail, finite_option
+from rosa.cli.app import app, check_out_dir, fail, finite_option
 
 
 @app.command("eval")
@@ -17,7 +17,9 @@ def eval_cmd(
     tasks: list[str] = typer.Option(
         ..., "--tasks", help="Benchmark tasks (repeat the option or comma-separate)."
     ),
-    out: Path = typer.Option(None, "--out", help="Results dir (default: POLICY/eval[-unseen])."),
+    out: Path = typer.Option(
+        None, "--out", help="Results dir (default: POLICY/eval[-unseen]).", callback=check_out_dir
+    ),
     episodes: int = typer.Option(25, help="Episodes per task and repeat (paper: 25).", min=1, max=100000),
     repeats: int = typer.Option(
         3, help="Repeats on fresh seeds (paper: 3); SR is mean ± std over them.", min=1, max=1000
@@ -67,7 +69,10 @@ def eval_cmd(
 @app.command("demo")
 def demo_cmd(
     out: Path = typer.Option(
-        Path("outputs/demo"), "--out", help="Output dir (report.md/.html; work/ caches stages)."
+        Path("outputs/demo"),
+        "--out",
+        help="Output dir (report.md/.html; work/ caches stages).",
+        callback=check_out_dir,
     ),
     tasks: str = typer.Option(
         None, "--tasks", help="Comma-separated benchmark tasks (default: the demo's three)."

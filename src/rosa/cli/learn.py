@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from rosa.cli.app import app, fail, finite_option
+from rosa.cli.app import app, check_out_dir, fail, finite_option
 
 
 @app.command("train")
@@ -15,7 +15,10 @@ def train_cmd(
         ..., "--data", help="Dataset dir(s): expert actions, or a mixed dataset."
     ),
     out: Path = typer.Option(
-        ..., "--out", help="Run directory (rerun the same command to resume a killed run)."
+        ...,
+        "--out",
+        help="Run directory (rerun the same command to resume a killed run).",
+        callback=check_out_dir,
     ),
     states: list[Path] = typer.Option(None, "--states", help="Robot-state dataset(s) mixed in on the fly."),
     ratio: float = finite_option(
@@ -120,7 +123,7 @@ def train_cmd(
             progress=progress,
         )
         run = train(cfg, overwrite=overwrite)
-    except (ValueError, KeyError, FileNotFoundError) as e:
+    except (ValueError, KeyError, OSError) as e:
         fail(str(e))
         return
     typer.echo(str(run))
@@ -134,7 +137,9 @@ def _pretrain_tasks(text: str) -> tuple[str, ...]:
 
 @app.command("pretrain")
 def pretrain_cmd(
-    out: Path = typer.Option(..., "--out", help="Output directory: data/ (the VQA set) and the checkpoint."),
+    out: Path = typer.Option(
+        ..., "--out", help="Output directory: data/ (the VQA set) and the checkpoint.", callback=check_out_dir
+    ),
     preset: str = typer.Option("xs", help="Tiny model preset to pretrain."),
     # None: PretrainConfig's default (the bundled VLM's recipe), so the CLI and the library cannot drift apart.
     scenes: int | None = typer.Option(
@@ -206,7 +211,7 @@ def pretrain_cmd(
             **{k: v for k, v in given.items() if v is not None},
         )
         ckpt = pretrain(cfg)
-    except (ValueError, KeyError, FileNotFoundError) as e:
+    except (ValueError, KeyError, OSError) as e:
         fail(str(e))
         return
     typer.echo(str(ckpt))
