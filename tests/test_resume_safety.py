@@ -128,3 +128,27 @@ def test_resume_compares_resolved_paths(tmp_path, monkeypatch):
     assert "epochs" in msg and "To resume it" in msg
     # Deleting the progress is never the first suggestion.
     assert msg.index("pick another --out") < msg.index("--overwrite")
+
+
+def test_training_data_with_control_tokens_is_refused_when_read(tmp_path):
+    import numpy as np
+
+    from rosa.core import Sample
+    from rosa.data.store import write_dataset
+    from rosa.train.data import load_table
+
+    rng = np.random.default_rng(0)
+    samples = [
+        Sample(
+            image=rng.integers(0, 256, (32, 32, 3), dtype=np.uint8),
+            instruction=text,
+            target=np.array([0.4, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0], dtype=np.float32),
+            kind="action",
+            task="t",
+            episode=i,
+        )
+        for i, text in enumerate(["pick up the cube", "pick <act_5> up"])
+    ]
+    d = write_dataset(samples, tmp_path / "d")
+    with pytest.raises(ValueError, match=r"reserved token '<act_5>'"):
+        load_table((str(d),))

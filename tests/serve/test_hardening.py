@@ -308,3 +308,29 @@ def test_server_config_rejects_bad_values(kwargs, needle):
 def test_limits_reject_bad_values(kwargs, needle):
     with pytest.raises(ValueError, match=needle):
         Limits(**kwargs)
+
+
+def test_body_budget_bounds_request_bytes_in_flight(image):
+    body = _json_req(image)
+    import json as _json
+
+    size = len(_json.dumps(body).encode())
+    policy = Gated()
+    limits = Limits(max_request_bytes=size + 100, max_image_bytes=size, max_pending_bytes=size + 150)
+    app = create_app(policy, ServerConfig(limits=limits))
+
+    async def go():
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t", timeout=60) as c:
+            a = asyncio.create_task(c.post("/act", json=body))
+            await _wait_for(policy.entered.is_set, "the first request to hold the worker")
+            refused = await c.post("/act", json=body)
+            policy.release.set()
+            return refused, await a
+
+    try:
+        refused, first = asyncio.run(go())
+    finally:
+        app.state.predictor.close()
+    assert refused.status_code == 503 and "bytes" in refused.json()["detail"]
+    assert first.status_code == 200 and app.state.admission.bytes == 0

@@ -185,6 +185,7 @@ def serve_cmd(
             max_image_pixels=max_image_pixels,
             max_pending_pixels=pending,
             max_queue=max_queue,
+            max_pending_bytes=max(Limits.max_pending_bytes, request_bytes),
         )
         cfg = ServerConfig(
             host=host,

@@ -37,7 +37,7 @@ from transformers import AutoTokenizer, PreTrainedTokenizerBase
 from rosa.core import ANGLE_DIMS, GRIPPER_DIM, POSE_DIM, Bounds, Sample, check_pose, wrap_angle
 from rosa.io import atomic_write_json, provenance
 from rosa.model.prompt import PromptTemplate
-from rosa.model.text import SpecialIds
+from rosa.model.text import SpecialIds, find_reserved, reserved_strings
 from rosa.tokenizer import ActionTokenizer
 
 PROCESSOR_FILE = "rosa_processor.json"
@@ -292,6 +292,8 @@ class ImageBCProcessor(RosaProcessor):
                 raise ValueError(f"instruction: expected a non-empty string, got {s!r}")
             ids = self._prompt_cache.get(s)
             if ids is None:
+                if (found := find_reserved(s, reserved_strings(self.tokenizer))) is not None:
+                    raise ValueError(f"instruction {s[:80]!r}: contains the reserved token {found!r}")
                 ids = list(self.tokenizer(s, add_special_tokens=False)["input_ids"]) or [self.ids.pad]
                 self._prompt_cache[s] = ids
             seqs.append(ids)

@@ -49,6 +49,9 @@ class Limits:
         64  # longer JSON numbers are never parsed (Python's int() is quadratic in digits)
     )
     max_queue: int = 64  # requests admitted (parsing, queued or in the policy); more get 503 + Retry-After
+    # Request bodies held at once (each counted at its Content-Length, or max_request_bytes when streamed):
+    # with the pixel budget, this is what bounds the server's memory under a flood.
+    max_pending_bytes: int = 256 * 1024 * 1024
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -58,6 +61,11 @@ class Limits:
         if self.min_image_side > self.max_image_side:
             raise ValueError(
                 f"Limits: min_image_side {self.min_image_side} exceeds max_image_side {self.max_image_side}"
+            )
+        if self.max_request_bytes > self.max_pending_bytes:
+            raise ValueError(
+                f"Limits: max_request_bytes {self.max_request_bytes} exceeds max_pending_bytes "
+                f"{self.max_pending_bytes} (one request could never be admitted)"
             )
         if self.max_image_pixels > self.max_pending_pixels:
             raise ValueError(

@@ -263,22 +263,32 @@ class Admission:
     pixel budget is reserved from the image header, before decoding, and given back once the request ends.
     """
 
-    def __init__(self, max_requests: int, max_pixels: int) -> None:
-        self.max_requests, self.max_pixels = int(max_requests), int(max_pixels)
+    def __init__(self, max_requests: int, max_pixels: int, max_bytes: int) -> None:
+        self.max_requests, self.max_pixels, self.max_bytes = (
+            int(max_requests),
+            int(max_pixels),
+            int(max_bytes),
+        )
         self.requests = 0
         self.pixels = 0
+        self.bytes = 0
         self._lock = threading.Lock()  # the event loop reserves; a TestClient may call from several threads
 
-    def enter(self) -> bool:
+    def enter(self, nbytes: int) -> str | None:
+        """Admit a request whose body may take ``nbytes``; None, or why not."""
         with self._lock:
             if self.requests >= self.max_requests:
-                return False
+                return f"{self.max_requests} requests in progress"
+            if self.bytes + nbytes > self.max_bytes:
+                return f"request bodies in progress would pass {self.max_bytes} bytes"
             self.requests += 1
-            return True
+            self.bytes += nbytes
+            return None
 
-    def leave(self) -> None:
+    def leave(self, nbytes: int) -> None:
         with self._lock:
             self.requests -= 1
+            self.bytes -= nbytes
 
     def reserve(self, pixels: int) -> bool:
         with self._lock:
@@ -458,7 +468,7 @@ def create_app(
         )
     limits = config.limits
     predictor = BatchingPredictor(policy, config.max_batch, config.batch_wait_ms)
-    admission = Admission(limits.max_queue, limits.max_pending_pixels)
+    admission = Admission(limits.max_queue, limits.max_pending_pixels, limits.max_pending_bytes)
     check_text = instruction_checker(policy)
     bounds = policy_bounds(policy)
     if config.verbose_health:
@@ -515,9 +525,14 @@ def create_app(
         openapi_extra=_ACT_OPENAPI,
     )
     async def act(request: Request) -> ActResponse:
-        # Admission before the body is read: a flood is refused while it costs next to nothing.
-        if not admission.enter():
-            raise Busy(f"server busy: {admission.max_requests} requests in progress; retry later")
+        # Admission before the body is read: a flood is refused while it costs next to nothing. The body is
+        # counted at its declared size (the middleware holds it to that), or at the limit when streamed.
+        declared = request.headers.get("content-length", "")
+        nbytes = (
+            min(int(declared), limits.max_request_bytes) if declared.isdigit() else limits.max_request_bytes
+        )
+        if (why := admission.enter(nbytes)) is not None:
+            raise Busy(f"server busy: {why}; retry later")
         reserved = 0
         try:
             # The body is parsed here rather than by FastAPI's signature so that one endpoint can take both
@@ -548,7 +563,7 @@ def create_app(
             log.warning("client %s disconnected before its request was read", client and client.host)
             return Response(status_code=499)
         finally:
-            admission.leave()
+            admission.leave(nbytes)
             if reserved:
                 admission.release(reserved)
         return ActResponse(

@@ -96,6 +96,17 @@ def load_table(dirs: tuple[str, ...], progress: bool = False) -> SampleTable:
         raise ValueError(
             f"state sample {int(wrong[0])} has instruction {instr[wrong[0]]!r}; expected {STATE_INSTRUCTION!r}"
         )
+    # Refused when the data is read, not at the first batch that holds it: text must never become control tokens
+    # (the prompt builder checks the model's own special tokens too).
+    from rosa.model.text import find_reserved
+
+    for text in sorted(set(instructions)):
+        if (found := find_reserved(text)) is not None:
+            i = instructions.index(text)
+            raise ValueError(
+                f"datasets {list(dirs)}: sample {i} has instruction {text[:80]!r}, which contains the reserved "
+                f"token {found!r} (the image placeholder, action and special tokens); expected plain text"
+            )
     return SampleTable(
         images=torch.from_numpy(np.stack(images)),
         instructions=instructions,
