@@ -206,7 +206,7 @@ def serve_cmd(
     auth = "; bearer key required" if api_key else ""
     typer.echo(f"serving {policy} on http://{host}:{port} (POST /act, GET /health, docs at /docs{auth})")
     try:
-        serve(pol, cfg, source=str(policy), info=info)
+        serve(pol, cfg, source=str(policy), info=info, warn=False)
     except OSError as e:  # the port is taken or the address cannot be bound
         fail(f"--host/--port: cannot listen on {host}:{port} ({e.strerror or e})")
 

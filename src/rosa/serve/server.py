@@ -737,12 +737,17 @@ def _version() -> str:
 
 
 def serve(
-    policy: Policy, config: ServerConfig = ServerConfig(), source: str = "", info: dict | None = None
+    policy: Policy,
+    config: ServerConfig = ServerConfig(),
+    source: str = "",
+    info: dict | None = None,
+    warn: bool = True,
 ) -> None:
-    """Run the server in the foreground (blocks until interrupted)."""
+    """Run the server in the foreground (blocks until interrupted). ``warn``: log :func:`exposure_warning`
+    (``rosa serve`` prints it itself)."""
     import uvicorn
 
-    if (warning := exposure_warning(config)) is not None:
+    if warn and (warning := exposure_warning(config)) is not None:
         log.warning(warning)
     uvicorn.run(
         create_app(policy, config, source, info), host=config.host, port=config.port, log_level="info"
