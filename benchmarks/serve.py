@@ -4,6 +4,7 @@
     .venv/bin/python benchmarks/serve.py --policy runs/x       # a trained run / checkpoint
     .venv/bin/python benchmarks/serve.py --concurrency 1,4,8 --requests 64 --max-batch 1,8 --device cuda
     .venv/bin/python benchmarks/serve.py --overhead --image-size 1280x720   # zero-cost policy: HTTP + PNG cost only
+    .venv/bin/python benchmarks/serve.py --max-batch 1 --concurrency 1 --flood 200   # memory ceiling under a flood
 
 The server runs as a separate process through the real CLI (``rosa serve``), so its numbers include process
 isolation, HTTP, multipart parsing, PNG encode/decode and the worker-thread hand-off. Figures are printed,
@@ -85,6 +86,38 @@ def bench_server(url: str, image: np.ndarray, concurrency: int, n: int, label: s
         c.close()
 
 
+def _peak_rss_mb(pid: int) -> float:
+    """The process's peak resident memory (Linux /proc VmHWM), in MB."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def bench_flood(url: str, pid: int, n: int, side: int) -> None:
+    """``n`` concurrent requests, each a ``side``² PNG (all zeros: tiny on the wire, ``side``² x 3 bytes once
+    decoded). The server's peak RSS shows whether its queue and pixel bounds hold; refusals are 503s."""
+    import httpx
+
+    from rosa.serve.schema import encode_image
+
+    png = encode_image(np.zeros((side, side, 3), np.uint8))
+    before = _peak_rss_mb(pid)
+
+    def one(_: int) -> int:
+        with httpx.Client(base_url=url, timeout=300) as c:
+            files = {"image": ("x.png", png, "image/png")}
+            return c.post("/act", files=files, data={"instruction": "pick"}).status_code
+
+    with ThreadPoolExecutor(min(n, 64)) as ex:
+        codes = list(ex.map(one, range(n)))
+    counts = {c: codes.count(c) for c in sorted(set(codes))}
+    print(
+        f"flood: {n} concurrent {side}x{side} PNGs ({len(png) / 1024:.0f} KB each): answers {counts}; "
+        f"server peak RSS {before:.0f} -> {_peak_rss_mb(pid):.0f} MB"
+    )
+
+
 class ConstantPolicy:
     """Costs nothing: isolates the serving overhead (PNG, HTTP, multipart, worker hand-off)."""
 
@@ -148,6 +181,8 @@ def main() -> None:
     ap.add_argument(
         "--overhead", action="store_true", help="zero-cost policy: measure the serving overhead only"
     )
+    ap.add_argument("--flood", type=int, default=0, help="also send this many concurrent large images")
+    ap.add_argument("--flood-side", type=int, default=2048, help="side of the flood's square PNGs (px)")
     ap.add_argument("--_serve-constant", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args._serve_constant is not None:
@@ -188,6 +223,8 @@ def main() -> None:
             for c in (int(v) for v in args.concurrency.split(",")):
                 label = f"HTTP {args.format} max_batch={mb}"
                 bench_server(f"http://127.0.0.1:{port}", image, c, args.requests, label, args.format)
+            if args.flood:
+                bench_flood(f"http://127.0.0.1:{port}", proc.pid, args.flood, args.flood_side)
         finally:
             proc.terminate()
             proc.wait(timeout=30)

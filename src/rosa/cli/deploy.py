@@ -156,7 +156,7 @@ def serve_cmd(
         2048 * 2048, "--max-image-pixels", min=64, max=64 * 2**20, help="Largest decoded image (pixels)."
     ),
     max_pending_mpixels: float = finite_option(
-        128.0,
+        64.0,
         "--max-pending-mpixels",
         min=0.01,
         max=16384.0,

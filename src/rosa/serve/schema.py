@@ -42,7 +42,7 @@ class Limits:
     # Decoded RGB pixels: per request, and summed over every request admitted and not yet answered (a 78 KB PNG
     # can claim 4096x4096 = 48 MB once decoded, so the encoded size alone bounds nothing).
     max_image_pixels: int = 2048 * 2048
-    max_pending_pixels: int = 32 * 2048 * 2048
+    max_pending_pixels: int = 16 * 2048 * 2048
     max_instruction_chars: int = 2000  # a cheap first cut; the real limit is the model's context, in tokens
     max_json_depth: int = 8  # the body is one flat object: nesting is only ever an attack on the parser
     max_number_digits: int = (
