@@ -334,3 +334,43 @@ def test_body_budget_bounds_request_bytes_in_flight(image):
         app.state.predictor.close()
     assert refused.status_code == 503 and "bytes" in refused.json()["detail"]
     assert first.status_code == 200 and app.state.admission.bytes == 0
+
+
+@pytest.mark.parametrize("ctype", [b"application/json", b"multipart/form-data; boundary=zz"])
+def test_a_stalled_body_is_answered_408(policy, ctype):
+    app = create_app(policy, ServerConfig(limits=Limits(body_timeout_s=1)))
+    sent: list[dict] = []
+
+    async def go():
+        scope = {
+            "type": "http",
+            "asgi": {"version": "3.0"},
+            "http_version": "1.1",
+            "method": "POST",
+            "path": "/act",
+            "raw_path": b"/act",
+            "query_string": b"",
+            "headers": [(b"content-type", ctype), (b"content-length", b"1000")],
+            "client": ("127.0.0.1", 5000),
+            "server": ("127.0.0.1", 8000),
+            "scheme": "http",
+        }
+        first = True
+
+        async def receive():  # ten bytes, then nothing: the client stalls
+            nonlocal first
+            if first:
+                first = False
+                return {"type": "http.request", "body": b"0123456789", "more_body": True}
+            await asyncio.Event().wait()
+
+        async def send(message):
+            sent.append(message)
+
+        await app(scope, receive, send)
+
+    asyncio.run(go())
+    app.state.predictor.close()
+    assert sent[0]["status"] == 408
+    assert b"body" in sent[1]["body"]
+    assert app.state.admission.requests == 0

@@ -52,6 +52,7 @@ class Limits:
     # Request bodies held at once (each counted at its Content-Length, or max_request_bytes when streamed):
     # with the pixel budget, this is what bounds the server's memory under a flood.
     max_pending_bytes: int = 256 * 1024 * 1024
+    body_timeout_s: int = 30  # a body not received by then is answered 408 (a stalled client frees its slot)
 
     def __post_init__(self) -> None:
         for f in fields(self):

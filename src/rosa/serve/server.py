@@ -521,7 +521,7 @@ def create_app(
     @app.post(
         ACT_PATH,
         response_model=ActResponse,
-        responses={c: {"model": ErrorResponse} for c in (400, 401, 413, 415, 422, 500, 503)},
+        responses={c: {"model": ErrorResponse} for c in (400, 401, 408, 413, 415, 422, 500, 503)},
         openapi_extra=_ACT_OPENAPI,
     )
     async def act(request: Request) -> ActResponse:
@@ -660,6 +660,17 @@ def _validation_message(e: ValidationError) -> str:
     return "; ".join(parts)
 
 
+async def _within(awaitable, limits: Limits):
+    """Await the body, or 408 once ``limits.body_timeout_s`` has passed (a stalled upload holds a slot)."""
+    try:
+        return await asyncio.wait_for(awaitable, timeout=limits.body_timeout_s)
+    except TimeoutError:
+        raise InputError(
+            f"body: not received within {limits.body_timeout_s} s; expected the whole body promptly",
+            status=408,
+        ) from None
+
+
 class _StrictMultiPartParser(MultiPartParser):
     """Starlette's parser, except that a text field that is not UTF-8 is refused (Starlette would decode it
     as Latin-1 without a word, and the policy would see mojibake)."""
@@ -681,7 +692,7 @@ async def _parse_act(request: Request, limits: Limits):
     """The lazily opened image (header checked, not decoded) and the checked instruction, or InputError."""
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if ctype == "application/json":
-        payload = _loads(await request.body(), limits)
+        payload = _loads(await _within(request.body(), limits), limits)
         if not isinstance(payload, dict):
             raise InputError(
                 f"body: expected a JSON object {{'image': <base64 PNG/JPEG>, 'instruction': <str>}}, "
@@ -699,9 +710,8 @@ async def _parse_act(request: Request, limits: Limits):
         try:
             # Two files, so that an instruction sent as a file gets a message naming it (a third fails here).
             async with contextlib.aclosing(request.stream()) as stream:
-                form = await _StrictMultiPartParser(
-                    request.headers, stream, max_files=2, max_fields=4
-                ).parse()
+                parser = _StrictMultiPartParser(request.headers, stream, max_files=2, max_fields=4)
+                form = await _within(parser.parse(), limits)
         except (RequestTooLarge, ClientDisconnect, InputError):
             raise
         except Exception as e:  # python-multipart / starlette parse errors
