@@ -3,6 +3,7 @@
 Used by ``tests/serve/test_corpus.py`` (in-process) and runnable against a live server to count outcomes:
 
     PYTHONPATH=src python -m tests.serve.corpus            # starts `rosa serve` on the bundled xs checkpoint
+    PYTHONPATH=src python -m tests.serve.corpus --max-batch 8   # the same, batching
     PYTHONPATH=src python -m tests.serve.corpus --url URL  # a server that is already running
 
 Every case is what a hostile but fair client could send; none needs more than a few MB.
@@ -350,6 +351,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--url", default=None, help="a running server (default: start one on the bundled xs)")
+    ap.add_argument("--max-batch", default="1", help="--max-batch of the server this starts")
     args = ap.parse_args(argv)
     proc = None
     url = args.url
@@ -363,6 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         code = "import sys; from rosa.cli import main; sys.argv[0] = 'rosa'; main()"
         ckpt = BUNDLED_DIR / "xs" / "final"
         cmd = [sys.executable, "-c", code, "serve", "--policy", str(ckpt), "--port", str(port)]
+        cmd += ["--max-batch", args.max_batch]
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         url = f"http://127.0.0.1:{port}"
     http = httpx.Client(base_url=url, timeout=60.0)

@@ -298,7 +298,18 @@ def run_cmd(
         raise typer.Exit(code=1)
 
 
-def _dry_run(robot, pol, box, instruction, task, seed, image_size, camera_serial, resize, max_speed) -> None:
+def _dry_run(
+    robot: str,
+    pol: Any,
+    box: Any,
+    instruction: str | None,
+    task: str | None,
+    seed: int,
+    image_size: int,
+    camera_serial: str | None,
+    resize: str | None,
+    max_speed: float,
+) -> None:
     """Plan the first step of ``rosa run`` and print it. Sim: the scene's first image. WidowX: one camera frame
     when the camera opens (the arm is never connected), else only the checked settings."""
     speed = f", tool speed cap {max_speed} m/s" if robot == "widowx" else ""

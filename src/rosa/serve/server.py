@@ -20,9 +20,9 @@ import logging
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from fastapi import FastAPI, Request
@@ -52,6 +52,7 @@ from rosa.serve.schema import (
 )
 
 log = logging.getLogger("rosa.serve")
+T = TypeVar("T")
 RETRY_AFTER_S = 1  # what a 503 asks the client to wait: a batch of the xs model takes well under a second
 
 
@@ -660,7 +661,7 @@ def _validation_message(e: ValidationError) -> str:
     return "; ".join(parts)
 
 
-async def _within(awaitable, limits: Limits):
+async def _within(awaitable: Awaitable[T], limits: Limits) -> T:
     """Await the body, or 408 once ``limits.body_timeout_s`` has passed (a stalled upload holds a slot)."""
     try:
         return await asyncio.wait_for(awaitable, timeout=limits.body_timeout_s)
@@ -688,7 +689,7 @@ class _StrictMultiPartParser(MultiPartParser):
         super().on_part_end()
 
 
-async def _parse_act(request: Request, limits: Limits):
+async def _parse_act(request: Request, limits: Limits) -> tuple[Any, str]:
     """The lazily opened image (header checked, not decoded) and the checked instruction, or InputError."""
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if ctype == "application/json":
