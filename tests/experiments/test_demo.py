@@ -119,7 +119,7 @@ def test_bad_demo_config_is_a_clear_error(tmp_path):
     r = CliRunner().invoke(
         app, ["demo", "--out", str(tmp_path / "x"), "--augment-every", "20", "--augment-span", "1.5"]
     )
-    assert r.exit_code == 2 and "augment_span" in r.output
+    assert r.exit_code == 2 and "--augment-span" in r.output
 
 
 def test_noise_note_only_when_the_gap_is_inside_two_standard_errors():
