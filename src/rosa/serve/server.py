@@ -588,22 +588,32 @@ def create_app(
     return app
 
 
-def json_depth(raw: bytes) -> int:
+def json_depth(raw: bytes, chunk: int = 1 << 20) -> int:
     """An upper bound on the ``[``/``{`` nesting the JSON parser reaches on ``raw`` (UTF-8), without parsing
     (the parser recurses once per level). Exact for valid JSON; for invalid JSON the parser stops at the first
-    error, and before it every backslash is inside a string, so the escape logic below holds there."""
+    error, and before it every backslash is inside a string, so the escape logic below holds there. Runs in
+    ``chunk``-byte pieces, so a 16 MB body costs a few MB of scratch, not hundreds."""
     if raw.count(b"[") + raw.count(b"{") <= 1:
         return min(1, raw.count(b"[") + raw.count(b"{"))
-    b = np.frombuffer(raw, dtype=np.uint8)
-    idx = np.arange(len(b), dtype=np.int32)
-    backslash = b == ord("\\")
-    last_plain = np.maximum.accumulate(np.where(backslash, -1, idx))  # last non-backslash at or before i
-    run = np.zeros(len(b), dtype=np.int32)  # backslashes right before i: an odd run escapes a quote
-    run[1:] = idx[:-1] - last_plain[:-1]
-    quote = (b == ord('"')) & (run % 2 == 0)
-    outside = np.cumsum(quote, dtype=np.int32) % 2 == 0  # brackets inside strings do not nest
-    step = ((b == ord("[")) | (b == ord("{"))).astype(np.int32) - ((b == ord("]")) | (b == ord("}")))
-    return int(np.cumsum(np.where(outside, step, 0), dtype=np.int32).max())
+    depth = best = 0
+    inside = 0  # 1 while inside a string at the chunk boundary
+    run_in = 0  # backslashes right before the chunk
+    for start in range(0, len(raw), chunk):
+        b = np.frombuffer(raw, dtype=np.uint8, count=min(chunk, len(raw) - start), offset=start)
+        idx = np.arange(len(b), dtype=np.int32)
+        last_plain = np.maximum.accumulate(np.where(b == ord("\\"), -1, idx))  # last non-backslash <= i
+        run = np.empty(len(b), dtype=np.int32)  # backslashes right before i: an odd run escapes a quote
+        run[0] = run_in
+        prev = last_plain[:-1]
+        run[1:] = idx[:-1] - prev + np.where(prev < 0, run_in, 0)
+        quotes = np.cumsum((b == ord('"')) & (run % 2 == 0), dtype=np.int32)
+        outside = (quotes + inside) % 2 == 0  # brackets inside strings do not nest
+        step = ((b == ord("[")) | (b == ord("{"))).astype(np.int32) - ((b == ord("]")) | (b == ord("}")))
+        level = np.cumsum(np.where(outside, step, 0), dtype=np.int32) + depth
+        best, depth = max(best, int(level.max())), int(level[-1])
+        inside = int((quotes[-1] + inside) % 2)
+        run_in = len(b) - 1 - int(last_plain[-1]) if last_plain[-1] >= 0 else run_in + len(b)
+    return best
 
 
 class _LongNumber:
