@@ -551,8 +551,6 @@ def create_app(
             fut = predictor.submit(image, instruction)
             try:
                 action, tokens, dt = await asyncio.wrap_future(fut)
-            except InputError:
-                raise
             except Exception as e:
                 log.error("policy failed on one request: %s: %s", type(e).__name__, e)
                 return JSONResponse(
