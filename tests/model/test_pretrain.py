@@ -199,7 +199,10 @@ def test_pretrain_then_fine_tune_from_it(tmp_path):
     from rosa.policy import load_policy
 
     pol = load_policy(run)
-    assert pol.processor.bounds.low == bounds_of(tmp_path / "actions").low  # the run's bounds, not pretrain's
+    # The run's bounds (the demos' range plus the feasible-space margin), not pretrain's.
+    from rosa.core import FEASIBLE_MARGIN
+
+    assert pol.processor.bounds.low == bounds_of(tmp_path / "actions").widen(*FEASIBLE_MARGIN).low
     assert pol.predict(_samples(1, "action", 3)[0].image, "pick up the red cube").shape == (7,)
 
 

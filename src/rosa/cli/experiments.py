@@ -102,7 +102,7 @@ data_scale_cmd.__doc__ = _HELP["data-scale"]
 def all_cmd(
     scale: str = typer.Option("default", help="'tiny' or 'default'."),
     results: Path = typer.Option(Path("results"), help="Results root."),
-    workers: int = typer.Option(2, help="Worker processes."),
+    workers: int = typer.Option(2, help="Worker processes.", min=1, max=256),
     progress: bool = typer.Option(True, help="Show progress bars."),
 ) -> None:
     """Run every experiment at one scale (each resumes and reuses cached stages)."""
@@ -124,8 +124,11 @@ def mechanism_cmd(
     workers: int = _WORKERS,
     progress: bool = _PROGRESS,
     arms: str = typer.Option(None, help="Comma-separated arms to train (default: all five)."),
-    closed_loop: str = typer.Option(None, help="Comma-separated arms evaluated closed-loop."),
+    closed_loop: str = typer.Option(
+        None, help="Comma-separated arms evaluated closed-loop ('none': no arm)."
+    ),
     eval_episodes: int = typer.Option(None, min=1, help="Closed-loop episodes per task and seed."),
+    seeds: str = typer.Option(None, help="Comma-separated training seeds (default: the scale's, 0,1,2)."),
 ) -> None:
     """Baseline, ROSA 1:4 and 1:1, shuffled-label and compute-matched controls on the same demos and bounds."""
     from rosa.experiments.concurrent import StageFailed
@@ -135,8 +138,11 @@ def mechanism_cmd(
         "arms": tuple(a for a in arms.split(",") if a) if arms else None,
         "closed_loop": tuple(a for a in closed_loop.split(",") if a) if closed_loop else None,
         "eval_episodes": eval_episodes,
+        "seeds": _ints(seeds, "--seeds") if seeds else None,
     }
     try:
+        if given["closed_loop"] == ("none",):
+            given["closed_loop"] = ()
         out = run_mechanism(
             scale, results, workers, progress, **{k: v for k, v in given.items() if v is not None}
         )
@@ -144,3 +150,11 @@ def mechanism_cmd(
         fail(str(e))
         return
     typer.echo((out / "table.md").read_text())
+
+
+def _ints(text: str, flag: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        fail(f"{flag}: expected comma-separated integers, got {text!r}")
+        raise

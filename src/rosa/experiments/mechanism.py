@@ -421,7 +421,9 @@ def reproduce_command(scale: str, cfg: MechanismConfig) -> str:
     if cfg.arms != base.arms:
         parts.append("--arms " + ",".join(cfg.arms))
     if cfg.closed_loop != base.closed_loop:
-        parts.append("--closed-loop " + ",".join(cfg.closed_loop))
+        parts.append("--closed-loop " + (",".join(cfg.closed_loop) or "none"))
+    if cfg.seeds != base.seeds:
+        parts.append("--seeds " + ",".join(str(x) for x in cfg.seeds))
     if cfg.eval_episodes != base.eval_episodes:
         parts.append(f"--eval-episodes {cfg.eval_episodes}")
     return " ".join(parts)
