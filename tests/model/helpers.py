@@ -125,3 +125,117 @@ def save_tiny_clip(directory: Path, image_size: int = 64, full: bool = False) ->
         json.dumps({"image_mean": [0.1, 0.2, 0.3], "image_std": [0.4, 0.5, 0.6], "crop_size": image_size})
     )
     return directory
+
+
+def _tiny_bpe(specials: list[str], words: list[str]):
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
+
+    tok = Tokenizer(models.BPE())
+    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    tok.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(
+        vocab_size=400,
+        special_tokens=specials,
+        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
+        show_progress=False,
+    )
+    tok.train_from_iterator(words * 3, trainer=trainer)
+    return tok
+
+
+LLAVA_CHAT_TEMPLATE = (
+    "{% for message in messages %}{% if message['role'] == 'user' %}USER: "
+    "{% for c in message['content'] %}{% if c['type'] == 'image' %}<image>\n"
+    "{% elif c['type'] == 'text' %}{{ c['text'] }}{% endif %}{% endfor %} {% endif %}{% endfor %}"
+    "{% if add_generation_prompt %}ASSISTANT:{% endif %}"
+)
+
+
+def save_tiny_llava(
+    directory: Path,
+    text: str = "llama",
+    image_size: int = 32,
+    mean: float = 0.5,
+    legacy_processor_file: bool = False,
+) -> Path:
+    """A tiny random llava-hf style checkpoint (CLIP tower + Llama or Qwen2 LM, LlavaProcessor with a chat
+    template) written by ``save_pretrained``, as a hub download would hold it. ``legacy_processor_file``: the
+    image processor alone in preprocessor_config.json (transformers 4), not transformers 5's
+    processor_config.json."""
+    import json
+
+    from tokenizers import processors
+    from transformers import (
+        CLIPImageProcessorPil,
+        CLIPVisionConfig,
+        LlamaConfig,
+        LlavaConfig,
+        LlavaForConditionalGeneration,
+        LlavaProcessor,
+        PreTrainedTokenizerFast,
+        Qwen2Config,
+    )
+
+    words = ["USER: ASSISTANT: the quick brown fox", *INSTRUCTIONS]
+    if text == "llama":
+        tok = _tiny_bpe(["<unk>", "<s>", "</s>", "<image>"], words)
+        # Like Llama's tokenizer: <s> is added in front of every encoded text.
+        tok.post_processor = processors.TemplateProcessing(single="<s> $A", special_tokens=[("<s>", 1)])
+        fast = PreTrainedTokenizerFast(
+            tokenizer_object=tok, bos_token="<s>", eos_token="</s>", unk_token="<unk>"
+        )
+        text_config = LlamaConfig
+    elif text == "qwen2":
+        tok = _tiny_bpe(["<|endoftext|>", "<|im_end|>", "<image>"], words)
+        fast = PreTrainedTokenizerFast(
+            tokenizer_object=tok, eos_token="<|im_end|>", pad_token="<|endoftext|>"
+        )
+        text_config = Qwen2Config
+    else:
+        raise ValueError(f"save_tiny_llava: text must be 'llama' or 'qwen2', got {text!r}")
+    torch.manual_seed(2)
+    patch = 8
+    config = LlavaConfig(
+        vision_config=CLIPVisionConfig(
+            image_size=image_size,
+            patch_size=patch,
+            hidden_size=32,
+            intermediate_size=64,
+            num_hidden_layers=2,
+            num_attention_heads=2,
+        ),
+        text_config=text_config(
+            vocab_size=(len(fast) + 63) // 64 * 64,  # padded beyond the tokenizer, as hub checkpoints are
+            hidden_size=64,
+            intermediate_size=128,
+            num_hidden_layers=2,
+            num_attention_heads=4,
+            num_key_value_heads=2,
+            tie_word_embeddings=False,
+        ),
+        image_token_index=fast.convert_tokens_to_ids("<image>"),
+        image_seq_length=(image_size // patch) ** 2,
+        vision_feature_layer=-2,
+        vision_feature_select_strategy="default",
+    )
+    LlavaForConditionalGeneration(config).save_pretrained(directory)
+    image_processor = CLIPImageProcessorPil(
+        size={"shortest_edge": image_size},
+        crop_size={"height": image_size, "width": image_size},
+        image_mean=[mean] * 3,
+        image_std=[0.25] * 3,
+    )
+    processor = LlavaProcessor(
+        image_processor=image_processor,
+        tokenizer=fast,
+        patch_size=patch,
+        vision_feature_select_strategy="default",
+        chat_template=LLAVA_CHAT_TEMPLATE,
+        num_additional_image_tokens=1,
+    )
+    processor.save_pretrained(directory)
+    if legacy_processor_file:
+        nested = json.loads((directory / "processor_config.json").read_text())["image_processor"]
+        (directory / "processor_config.json").unlink()
+        (directory / "preprocessor_config.json").write_text(json.dumps(nested))
+    return directory

@@ -42,7 +42,11 @@ def train_cmd(
         "xs", help="Model preset (rosa.model.presets); 'imagebc' = the Image-BC baseline."
     ),
     model: str = typer.Option("", help="'rosa' or 'imagebc' (default: from the preset)."),
-    init: Path = typer.Option(None, help="Start from this checkpoint (e.g. a `rosa pretrain` output)."),
+    init: str = typer.Option(
+        None,
+        help="Start from this checkpoint: a rosa run or checkpoint (e.g. a `rosa pretrain` output), or a "
+        "LLaVA-family model (a llava-hf save_pretrained directory or a hub id).",
+    ),
     lora: bool = typer.Option(False, help="Train LoRA adapters on the LM instead of all its weights."),
     freeze_vision: bool = typer.Option(False, help="Keep the vision tower's weights fixed."),
     vision_lr_scale: float = typer.Option(1.0, help="The vision tower's lr as a fraction of --lr."),
@@ -92,7 +96,7 @@ def train_cmd(
             shuffle_state_labels=shuffle_state_labels,
             preset=preset,
             model=model or ("imagebc" if preset == "imagebc" else "rosa"),
-            init=None if init is None else str(init),
+            init=init,
             lora=lora,
             extra={"freeze_vision": True} if freeze_vision else {},
             vision_lr_scale=vision_lr_scale,
@@ -113,7 +117,7 @@ def train_cmd(
             progress=progress,
         )
         run = train(cfg, overwrite=overwrite)
-    except (ValueError, KeyError, FileNotFoundError) as e:
+    except (ValueError, KeyError, FileNotFoundError, ImportError) as e:
         fail(str(e))
         return
     typer.echo(str(run))

@@ -48,6 +48,7 @@ from rosa.core import Bounds
 from rosa.io import atomic_dir, atomic_write_json
 from rosa.model.config import ModelConfig
 from rosa.model.processor import CLIP_MEAN, CLIP_STD, HALF, ImageBCProcessor, ImageConfig, RosaProcessor
+from rosa.model.prompt import PromptTemplate
 from rosa.model.text import SpecialIds, add_rosa_tokens, build_tiny_tokenizer, instruction_corpus
 from rosa.model.tower import KeypointVisionConfig, num_image_tokens
 
@@ -91,32 +92,115 @@ def load_vision_tower(name_or_path: str, dtype: torch.dtype = torch.float32) -> 
 
 
 def _image_config(vision: PreTrainedModel, cfg: ModelConfig) -> ImageConfig:
-    """Image size from the tower's own config; normalisation from the checkpoint's preprocessor if it has one."""
+    """Image size from the tower's own config; normalisation from the checkpoint's processor if it has one."""
     size = int(vision.config.image_size)
     if isinstance(vision.config, KeypointVisionConfig):
         return ImageConfig(size, HALF, HALF)
     source = cfg.llava_id or cfg.vision_id
     if source is not None:
-        pre = _preprocessor_json(source)
+        pre = image_processor_config(source)
         if pre and "image_mean" in pre and "image_std" in pre:
-            return ImageConfig(size, tuple(pre["image_mean"]), tuple(pre["image_std"]))
+            return ImageConfig(size, _triple(pre["image_mean"]), _triple(pre["image_std"]))
     return ImageConfig(size, CLIP_MEAN, CLIP_STD) if "clip" in vision.config.model_type else ImageConfig(size)
 
 
-def _preprocessor_json(name_or_path: str) -> dict | None:
-    path = Path(name_or_path) / "preprocessor_config.json"
-    if path.is_file():
-        return json.loads(path.read_text())
+def _triple(v: Any) -> tuple[float, float, float]:
+    """An image processor's mean/std: three numbers, or one for every channel."""
+    vals = [float(v)] * 3 if isinstance(v, (int, float)) else [float(x) for x in v]
+    if len(vals) != 3:
+        raise ValueError(f"image processor: expected 3 per-channel values for image_mean/std, got {v!r}")
+    return vals[0], vals[1], vals[2]
+
+
+# transformers < 5 wrote the image processor alone to preprocessor_config.json; transformers 5 writes the
+# whole processor to processor_config.json with the image processor nested under "image_processor".
+_PROCESSOR_FILES = ("preprocessor_config.json", "processor_config.json")
+
+
+def _checkpoint_file(name_or_path: str, filename: str) -> Path | None:
+    """``filename`` of a local checkpoint directory, or of a hub id from the local cache only (never the network)."""
     if Path(name_or_path).exists():
-        return None
-    try:  # a hub id: use the cache only, never the network
+        path = Path(name_or_path) / filename
+        return path if path.is_file() else None
+    try:
         from huggingface_hub import hf_hub_download
 
-        return json.loads(
-            Path(hf_hub_download(name_or_path, "preprocessor_config.json", local_files_only=True)).read_text()
-        )
-    except Exception:  # noqa: BLE001 - no cached preprocessor config: fall back to the tower family's defaults
+        return Path(hf_hub_download(name_or_path, filename, local_files_only=True))
+    except Exception:  # noqa: BLE001 - not cached (or not a hub id): the caller falls back to defaults
         return None
+
+
+def image_processor_config(name_or_path: str) -> dict[str, Any] | None:
+    """The image processor settings (``image_mean``, ``image_std``, ``size``, ...) a checkpoint was saved with,
+    whichever processor file transformers wrote; None if it has neither."""
+    for filename in _PROCESSOR_FILES:
+        path = _checkpoint_file(name_or_path, filename)
+        if path is None:
+            continue
+        d = json.loads(path.read_text())
+        nested = d.get("image_processor")
+        if isinstance(nested, dict):
+            return nested
+        if "image_mean" in d or "image_processor_type" in d:
+            return d
+    return None
+
+
+def checkpoint_chat_template(name_or_path: str, tokenizer: PreTrainedTokenizerBase) -> str | None:
+    """The chat template a checkpoint carries: the processor's (chat_template.jinja / .json, or a key of
+    processor_config.json), else the tokenizer's."""
+    path = _checkpoint_file(name_or_path, "chat_template.jinja")
+    if path is not None:
+        return path.read_text()
+    path = _checkpoint_file(name_or_path, "chat_template.json")
+    if path is not None:
+        return json.loads(path.read_text()).get("chat_template")
+    path = _checkpoint_file(name_or_path, "processor_config.json")
+    if path is not None and isinstance(json.loads(path.read_text()).get("chat_template"), str):
+        return json.loads(path.read_text())["chat_template"]
+    template = getattr(tokenizer, "chat_template", None)
+    return template if isinstance(template, str) else None
+
+
+LLAVA_MODEL_TYPES = ("llava",)
+"""Checkpoint ``model_type`` values that ``llava_id`` / ``rosa train --init`` load: LLaVA-1.5-style models
+(vision tower, MLP projector, causal LM; e.g. llava-hf/llava-1.5-7b-hf, or any ``save_pretrained`` of a
+``LlavaForConditionalGeneration``)."""
+
+
+def load_llava_checkpoint(
+    name_or_path: str, dtype: torch.dtype = torch.float32
+) -> tuple[LlavaForConditionalGeneration, PreTrainedTokenizerBase]:
+    """A LLaVA-family checkpoint and its tokenizer from a local directory or a hub id, with clear errors for a
+    directory that is not one and for a hub id that cannot be reached (or is not in the local cache)."""
+    local = Path(name_or_path)
+    if local.exists() and not (local / "config.json").is_file():
+        raise FileNotFoundError(f"{name_or_path}: not a model checkpoint (no config.json)")
+    if not local.exists():
+        from huggingface_hub.utils import HFValidationError, validate_repo_id
+
+        try:
+            validate_repo_id(name_or_path)
+        except HFValidationError:
+            raise FileNotFoundError(
+                f"{name_or_path}: no such directory, and not a hub id (expected 'owner/name')"
+            ) from None
+    try:
+        config = AutoConfig.from_pretrained(name_or_path)
+    except OSError as e:
+        raise FileNotFoundError(
+            f"{name_or_path}: neither a local directory nor a Hugging Face hub model that could be loaded "
+            f"(no network, or not in the local cache: {str(e).splitlines()[0]}); download it first "
+            "(`hf download <id>`) or pass a local save_pretrained directory"
+        ) from None
+    if config.model_type not in LLAVA_MODEL_TYPES:
+        raise ValueError(
+            f"{name_or_path}: a {config.model_type!r} checkpoint; expected a LLaVA-family model (model_type in "
+            f"{list(LLAVA_MODEL_TYPES)})"
+        )
+    model = LlavaForConditionalGeneration.from_pretrained(name_or_path, dtype=dtype)
+    tokenizer = AutoTokenizer.from_pretrained(name_or_path)
+    return model, tokenizer
 
 
 def _tiny_lm(cfg: ModelConfig, tokenizer: PreTrainedTokenizerBase) -> Qwen2ForCausalLM:
@@ -264,16 +348,22 @@ def build_vla(
     if not isinstance(bounds, Bounds):
         raise TypeError(f"build_vla: expected rosa.core.Bounds, got {type(bounds).__name__}")
     dtype = _DTYPES[cfg.dtype]
+    template = None
     if cfg.llava_id is not None:
-        model = LlavaForConditionalGeneration.from_pretrained(cfg.llava_id, dtype=dtype)
-        tokenizer = AutoTokenizer.from_pretrained(cfg.llava_id)
+        model, tokenizer = load_llava_checkpoint(cfg.llava_id, dtype)
         _extend_vocab(model, tokenizer, cfg.bins, cfg.action_embedding_init)
         ids = SpecialIds.of(tokenizer, cfg.bins)
         model.config.image_token_id = ids.image
-        model.config.vision_feature_layer = cfg.vision_feature_layer
-        model.config.vision_feature_select_strategy = cfg.vision_feature_select_strategy
+        # The feature layer and selection are the checkpoint's: its projector was trained on those features.
+        cfg = cfg.replace(
+            vision_feature_layer=int(model.config.vision_feature_layer),
+            vision_feature_select_strategy=model.config.vision_feature_select_strategy,
+        )
         vision = model.model.vision_tower
         model.config.image_seq_length = num_image_tokens(vision.config, cfg.vision_feature_select_strategy)
+        template = PromptTemplate.from_chat_template(
+            tokenizer, checkpoint_chat_template(cfg.llava_id, tokenizer)
+        )
     else:
         vision = (
             load_vision_tower(cfg.vision_id, dtype) if cfg.vision_id else _vision_from_config(cfg).to(dtype)
@@ -301,6 +391,7 @@ def build_vla(
         bounds=bounds,
         image=_image_config(vision, cfg),
         num_image_tokens=int(model.config.image_seq_length),
+        template=template,
         bins=cfg.bins,
         model_config=cfg.to_dict(),
     )
@@ -367,14 +458,26 @@ def save_model(
     rosa_processor.json; ``extra`` maps more JSON file names to content (e.g. the training config)."""
     directory = Path(directory)
     with atomic_dir(directory) as tmp:
-        _plain_model(model).save_pretrained(tmp)
-        processor.save_pretrained(tmp)
+        plain = _plain_model(model)
+        plain.save_pretrained(tmp)
+        processor.save_pretrained(tmp, vision_config=_vision_config_of(plain))
         for name, obj in (extra or {}).items():
             atomic_write_json(tmp / name, obj)
     return directory
 
 
 save_vla = save_model
+
+
+def _vision_config_of(model: nn.Module) -> Any:
+    """A LLaVA's vision config with its feature selection attached (what an HF processor needs); else None."""
+    config = getattr(model, "config", None)
+    vc = getattr(config, "vision_config", None)
+    if vc is None:
+        return None
+    vc = copy.copy(vc)
+    vc.vision_feature_select_strategy = config.vision_feature_select_strategy
+    return vc
 
 
 def checkpoint_arch(directory: str | os.PathLike) -> str:

@@ -37,7 +37,7 @@ from transformers import AutoTokenizer, PreTrainedTokenizerBase
 from rosa.core import ANGLE_DIMS, GRIPPER_DIM, POSE_DIM, Bounds, Sample, check_pose, wrap_angle
 from rosa.io import atomic_write_json, provenance
 from rosa.model.prompt import PromptTemplate
-from rosa.model.text import SpecialIds
+from rosa.model.text import IMAGE_TOKEN, SpecialIds
 from rosa.tokenizer import ActionTokenizer
 
 PROCESSOR_FILE = "rosa_processor.json"
@@ -228,12 +228,60 @@ class RosaProcessor:
             "provenance": provenance(),
         }
 
-    def save_pretrained(self, directory: str | os.PathLike) -> None:
+    def save_pretrained(self, directory: str | os.PathLike, vision_config: Any = None) -> None:
+        """The tokenizer, bounds.json and rosa_processor.json, plus (for a VLA) a transformers ``LlavaProcessor``
+        with the same image preprocessing and prompt, so ``AutoProcessor.from_pretrained`` opens the checkpoint.
+        ``vision_config``: the tower's config, whose patch size the LlavaProcessor states where it applies."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        self.tokenizer.save_pretrained(d)
+        if self.kind == "vla":
+            self.hf_processor(vision_config).save_pretrained(d)  # writes the tokenizer too
+        else:
+            self.tokenizer.save_pretrained(d)
         self.bounds.save(d / BOUNDS_FILE)
         atomic_write_json(d / PROCESSOR_FILE, self._config())
+
+    def hf_processor(self, vision_config: Any = None) -> Any:
+        """A transformers ``LlavaProcessor`` equivalent to this one for prompts: the same tokenizer (action tokens
+        included), a chat template that renders :attr:`template`, as many ``<image>`` tokens per image, and CLIP-
+        style resizing to the same size with the same mean and std (PIL resampling, so pixels differ slightly
+        from :func:`preprocess_images`). It neither makes answers nor decodes actions: that is this class."""
+        from transformers import LlavaProcessor
+
+        try:  # transformers 5 without torchvision: the PIL backend, named as such
+            from transformers import CLIPImageProcessorPil as ImageProcessor
+        except ImportError:
+            from transformers import CLIPImageProcessor as ImageProcessor
+        size = self.image.size
+        image_processor = ImageProcessor(
+            size={"shortest_edge": size},
+            crop_size={"height": size, "width": size},
+            image_mean=list(self.image.mean),
+            image_std=list(self.image.std),
+        )
+        patch = getattr(vision_config, "patch_size", None)
+        strategy = (self.model_config or {}).get("vision_feature_select_strategy", "full")
+        if vision_config is not None and hasattr(vision_config, "vision_feature_select_strategy"):
+            strategy = vision_config.vision_feature_select_strategy
+        n_vit = None if not patch else (size // patch) ** 2 + 1 - (strategy == "default")
+        if n_vit != self.num_image_tokens:
+            # A tower that is not a CLS + patches ViT (the keypoint CNN): one "patch" of the whole image plus
+            # N - 1 extra tokens is LlavaProcessor's way of writing N tokens per image.
+            patch, extra, strategy = size, self.num_image_tokens - 1, "full"
+        else:
+            extra = 1
+        probe = self.tokenizer("a", add_special_tokens=True)["input_ids"]
+        adds_bos = self.ids.bos is not None and bool(probe) and probe[0] == self.ids.bos
+        bos = self.tokenizer.bos_token if self.ids.bos is not None and not adds_bos else None
+        return LlavaProcessor(
+            image_processor=image_processor,
+            tokenizer=self.tokenizer,
+            patch_size=patch,
+            vision_feature_select_strategy=strategy,
+            chat_template=self.template.to_chat_template(bos),
+            image_token=IMAGE_TOKEN,
+            num_additional_image_tokens=extra,
+        )
 
     @classmethod
     def from_pretrained(cls, directory: str | os.PathLike) -> RosaProcessor:

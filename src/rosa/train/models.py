@@ -48,6 +48,12 @@ class ModelAdapter:
             mcfg = self.model_config(cfg)
             model, processor = build_model(mcfg, data.bounds, instructions)
             info = {"preset": cfg.preset, "init": None, "pretrained_hub_weights": mcfg.pretrained}
+        elif self.arch == "llava" and not _is_rosa_start(cfg.init):
+            # A VLM from elsewhere (a llava-hf save_pretrained folder or hub id): built like the preset's
+            # ``llava_id``, so the ROSA tokens are appended and its processor settings are read.
+            mcfg = self.model_config(cfg).replace(llava_id=str(cfg.init))
+            model, processor = build_model(mcfg, data.bounds, instructions)
+            info = {"preset": cfg.preset, "init": str(cfg.init), "pretrained_hub_weights": True}
         else:
             model, processor, info = self._from_init(cfg, data)
         info["parameters"] = int(sum(p.numel() for p in model.parameters()))
@@ -138,6 +144,7 @@ class ModelAdapter:
     ) -> None:
         """A self-contained checkpoint (the model stage's save) plus ``extra`` JSON files, atomically."""
         from rosa.model import save_model
+        from rosa.model.build import _vision_config_of
 
         if state_dict is None:
             save_model(model, processor, path, extra=extra)
@@ -145,7 +152,7 @@ class ModelAdapter:
         # FSDP / ZeRO-3: the parameters live in shards; save the gathered full state dict instead.
         with atomic_dir(path) as tmp:
             model.save_pretrained(tmp, state_dict=state_dict, safe_serialization=True)
-            processor.save_pretrained(tmp)
+            processor.save_pretrained(tmp, vision_config=_vision_config_of(model))
             for name, obj in extra.items():
                 atomic_write_json(tmp / name, obj)
 
@@ -244,6 +251,17 @@ def resolve_checkpoint(path: str | Path) -> Path:
     from rosa.policy import resolve_checkpoint as resolve
 
     return resolve(path)
+
+
+def _is_rosa_start(init: str | Path) -> bool:
+    """Whether ``--init`` names a rosa checkpoint or run (else: a LLaVA-family checkpoint, local or on the hub)."""
+    if not Path(init).exists():
+        return False
+    try:
+        resolve_checkpoint(init)
+    except FileNotFoundError:
+        return False
+    return True
 
 
 def _action_ids(processor) -> np.ndarray:
