@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from rosa.core import POSE_DIM
-from rosa.model.build import checkpoint_arch, load_model
+from rosa.model.build import checkpoint_arch, is_adapter_dir, load_lora_adapter, load_model
 from rosa.model.processor import PROCESSOR_FILE, ImageBCProcessor, RosaProcessor
 
 # The trainer writes checkpoint-epoch-<k>; step-numbered checkpoint-<n> (other trainers) are accepted too.
@@ -258,7 +258,11 @@ class VLAPolicy:
 
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> VLAPolicy:
-        """A policy from a checkpoint or run directory (see :func:`resolve_checkpoint`)."""
+        """A policy from a checkpoint or run directory (see :func:`resolve_checkpoint`), or from a LoRA
+        checkpoint's ``adapter/`` directory (its base model with the adapter on top, unmerged)."""
+        if is_adapter_dir(path):
+            model, processor = load_lora_adapter(path, device=device)
+            return cls(model, processor, device)
         ckpt = resolve_checkpoint(path)
         if checkpoint_arch(ckpt) != "llava":
             raise ValueError(
@@ -383,6 +387,8 @@ class ImageBCPolicy:
 
 def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> VLAPolicy | ImageBCPolicy:
     """The right policy class for the checkpoint at ``path`` (checkpoint or run directory)."""
+    if is_adapter_dir(path):
+        return VLAPolicy.from_pretrained(path, device=device)
     ckpt = resolve_checkpoint(path)
     klass = VLAPolicy if checkpoint_arch(ckpt) == "llava" else ImageBCPolicy
     return klass.from_pretrained(ckpt, device=device)

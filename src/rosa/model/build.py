@@ -47,7 +47,15 @@ from transformers.models.llava.modeling_llava import LlavaMultiModalProjector
 from rosa.core import Bounds
 from rosa.io import atomic_dir, atomic_write_json
 from rosa.model.config import ModelConfig
-from rosa.model.processor import CLIP_MEAN, CLIP_STD, HALF, ImageBCProcessor, ImageConfig, RosaProcessor
+from rosa.model.processor import (
+    CLIP_MEAN,
+    CLIP_STD,
+    HALF,
+    PROCESSOR_FILE,
+    ImageBCProcessor,
+    ImageConfig,
+    RosaProcessor,
+)
 from rosa.model.prompt import PromptTemplate
 from rosa.model.text import SpecialIds, add_rosa_tokens, build_tiny_tokenizer, instruction_corpus
 from rosa.model.tower import KeypointVisionConfig, num_image_tokens
@@ -325,11 +333,11 @@ def apply_training_options(model: nn.Module, cfg: ModelConfig) -> nn.Module:
         lora_dropout=cfg.lora.dropout,
         # Only the language model's projections (not the vision tower's q/k/v).
         target_modules=rf".*language_model.*\.({names})",
+        # The projector trains fully; as a module to save, its trained copy is part of the adapter files, so
+        # base + adapter is the whole trained model.
+        modules_to_save=["multi_modal_projector"],
     )
-    peft_model = get_peft_model(model, lora)
-    for p in peft_model.base_model.model.model.multi_modal_projector.parameters():
-        p.requires_grad_(True)
-    return peft_model
+    return get_peft_model(model, lora)
 
 
 # --------------------------------------------------------------------------- public API
@@ -448,14 +456,28 @@ def _plain_model(model: nn.Module) -> PreTrainedModel:
     return model
 
 
+ADAPTER_DIR = "adapter"
+"""A LoRA checkpoint's adapter files (peft ``save_pretrained``), beside the merged weights."""
+ADAPTER_BASE_FILE = "rosa_base.json"
+"""In the adapter directory: where its base model is (see :func:`load_lora_adapter`)."""
+
+
 def save_model(
     model: nn.Module,
     processor: RosaProcessor,
     directory: str | os.PathLike,
     extra: Mapping[str, Any] | None = None,
+    lora_base: str | None = None,
 ) -> Path:
     """Write a self-contained checkpoint atomically: safetensors weights + config, tokenizer, bounds.json,
-    rosa_processor.json; ``extra`` maps more JSON file names to content (e.g. the training config)."""
+    rosa_processor.json; ``extra`` maps more JSON file names to content (e.g. the training config).
+
+    A LoRA model is saved merged and, in ``adapter/``, as peft's adapter files (LoRA weights and the trained
+    projector). ``lora_base`` names the model those apply to: a rosa checkpoint directory (relative paths are
+    from the adapter directory) or a LLaVA-family checkpoint (local or hub id) that ROSA's tokens are added to
+    again when it is loaded."""
+    from peft import PeftModel
+
     directory = Path(directory)
     with atomic_dir(directory) as tmp:
         plain = _plain_model(model)
@@ -463,7 +485,64 @@ def save_model(
         processor.save_pretrained(tmp, vision_config=_vision_config_of(plain))
         for name, obj in (extra or {}).items():
             atomic_write_json(tmp / name, obj)
+        if isinstance(model, PeftModel):
+            _save_adapter(model, tmp / ADAPTER_DIR, lora_base)
     return directory
+
+
+def _save_adapter(model: nn.Module, directory: Path, base: str | None) -> None:
+    model.save_pretrained(directory)
+    if base is not None:
+        # peft's own record of the base, for users loading the adapter with peft directly.
+        cfg_path = directory / "adapter_config.json"
+        cfg = json.loads(cfg_path.read_text())
+        cfg["base_model_name_or_path"] = base
+        atomic_write_json(cfg_path, cfg)
+    atomic_write_json(directory / ADAPTER_BASE_FILE, {"base": base})
+
+
+def is_adapter_dir(path: str | os.PathLike) -> bool:
+    return (Path(path) / "adapter_config.json").is_file() and (Path(path) / ADAPTER_BASE_FILE).is_file()
+
+
+def load_lora_adapter(
+    directory: str | os.PathLike, device: str | torch.device = "cpu"
+) -> tuple[nn.Module, RosaProcessor]:
+    """A LoRA checkpoint's adapter form -> ``(PeftModel, RosaProcessor)`` in eval mode: its base model with the
+    adapter files of ``directory`` (a checkpoint's ``adapter/``) on top; the processor is the checkpoint's.
+
+    The base is a rosa checkpoint (used as it is) or a LLaVA-family checkpoint, to which ROSA's tokens are
+    appended again exactly as training did; either way its vocabulary must be the checkpoint's."""
+    from peft import PeftModel
+
+    directory = Path(directory)
+    if not is_adapter_dir(directory):
+        raise FileNotFoundError(
+            f"{directory}: not a LoRA adapter directory (expected adapter_config.json and {ADAPTER_BASE_FILE})"
+        )
+    processor = RosaProcessor.from_pretrained(directory.parent)
+    base = json.loads((directory / ADAPTER_BASE_FILE).read_text()).get("base")
+    if base is None:
+        raise FileNotFoundError(
+            f"{directory}: the adapter names no base model; load the merged weights instead"
+        )
+    local = directory / base
+    if local.exists():
+        base = str(local.resolve())
+    if (Path(base) / PROCESSOR_FILE).is_file():
+        model, base_processor = load_model(base)
+        tokenizer = base_processor.tokenizer
+    else:
+        model, tokenizer = load_llava_checkpoint(base)
+        mc = processor.model_config or {}
+        _extend_vocab(model, tokenizer, processor.bins, mc.get("action_embedding_init", "ordinal"))
+        model.config.image_token_id = SpecialIds.of(tokenizer, processor.bins).image
+    if tokenizer.get_vocab() != processor.tokenizer.get_vocab():
+        raise ValueError(
+            f"{directory}: the base model {base} has another vocabulary than the checkpoint it was trained into"
+        )
+    model = PeftModel.from_pretrained(model, directory)
+    return model.to(device).eval(), processor
 
 
 save_vla = save_model
@@ -473,7 +552,7 @@ def _vision_config_of(model: nn.Module) -> Any:
     """A LLaVA's vision config with its feature selection attached (what an HF processor needs); else None."""
     config = getattr(model, "config", None)
     vc = getattr(config, "vision_config", None)
-    if vc is None:
+    if vc is None or not hasattr(config, "vision_feature_select_strategy"):  # Image-BC: no LLaVA processor
         return None
     vc = copy.copy(vc)
     vc.vision_feature_select_strategy = config.vision_feature_select_strategy

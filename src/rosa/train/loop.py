@@ -109,6 +109,9 @@ def train(
     adapter = adapter or adapter_for(cfg)
     set_seed(cfg.seed)  # every rank builds identical weights
     model, processor, model_info = adapter.build(cfg, data)
+    if acc.is_main_process:
+        adapter.write_lora_base(model, processor, run)
+    acc.wait_for_everyone()
     lr = _resolve_lr(cfg, model_info)
     loss_of = adapter.loss_fn(processor, cfg.bin_sigma, cfg.token_noise)
     if cfg.vision_dropout > 0:

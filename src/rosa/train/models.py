@@ -19,11 +19,16 @@ from rosa.train.config import TrainConfig
 from rosa.train.data import TrainingData
 from rosa.train.metrics import KindAccumulator
 
+LORA_BASE_DIR = "lora_base"
+
 
 class ModelAdapter:
     """The VLA (LLaVA emitting 7 bin tokens). Image-BC overrides the prediction read-out."""
 
     arch = "llava"
+    # A LoRA run's base model, as its checkpoints' adapter/ names it (see rosa.model.build.save_model): the
+    # --init checkpoint, or LORA_BASE_DIR in the run for a model built here. Set by build().
+    lora_base: str | None = None
 
     def model_config(self, cfg: TrainConfig):
         from rosa.model import LoraSettings, get_preset
@@ -48,14 +53,19 @@ class ModelAdapter:
             mcfg = self.model_config(cfg)
             model, processor = build_model(mcfg, data.bounds, instructions)
             info = {"preset": cfg.preset, "init": None, "pretrained_hub_weights": mcfg.pretrained}
+            # Random parts (at least the projector): the base is written into the run (write_lora_base).
+            self.lora_base = f"../../{LORA_BASE_DIR}"
         elif self.arch == "llava" and not _is_rosa_start(cfg.init):
             # A VLM from elsewhere (a llava-hf save_pretrained folder or hub id): built like the preset's
             # ``llava_id``, so the ROSA tokens are appended and its processor settings are read.
             mcfg = self.model_config(cfg).replace(llava_id=str(cfg.init))
             model, processor = build_model(mcfg, data.bounds, instructions)
             info = {"preset": cfg.preset, "init": str(cfg.init), "pretrained_hub_weights": True}
+            local = Path(cfg.init)
+            self.lora_base = str(local.resolve()) if local.exists() else str(cfg.init)
         else:
             model, processor, info = self._from_init(cfg, data)
+            self.lora_base = str(Path(info["init"]).resolve())
         info["parameters"] = int(sum(p.numel() for p in model.parameters()))
         info["trainable_parameters"] = int(sum(p.numel() for p in model.parameters() if p.requires_grad))
         return model, processor, info
@@ -99,6 +109,20 @@ class ModelAdapter:
             {"preset": mc.get("name"), "init": str(path), "pretrained_hub_weights": pretrained},
         )
 
+    def write_lora_base(self, model: torch.nn.Module, processor: Any, run: Path) -> None:
+        """For a LoRA model built here (no --init), its frozen base once into ``RUN/lora_base`` (a rosa
+        checkpoint), which the checkpoints' adapter files apply to. A no-op otherwise or when it exists."""
+        import copy
+
+        from peft import PeftModel
+
+        from rosa.model import save_model
+
+        path = run / LORA_BASE_DIR
+        if not isinstance(model, PeftModel) or self.lora_base != f"../../{LORA_BASE_DIR}" or path.is_dir():
+            return
+        save_model(copy.deepcopy(model).unload(), processor, path)
+
     def loss_fn(
         self, processor: Any, bin_sigma: float, token_noise: float = 0.0
     ) -> Callable[[torch.nn.Module, dict], torch.Tensor]:
@@ -133,6 +157,10 @@ class ModelAdapter:
         from transformers.models.llava.modeling_llava import LlavaMultiModalProjector
 
         projectors = [m for m in model.modules() if isinstance(m, LlavaMultiModalProjector)]
+        if (
+            len(projectors) > 1
+        ):  # LoRA keeps a frozen original beside the trained copy: the trained one reads out
+            projectors = [m for m in projectors if any(p.requires_grad for p in m.parameters())]
         if len(projectors) != 1:
             raise ValueError(
                 f"vision_dropout: expected one LLaVA projector in the model, found {len(projectors)}"
@@ -147,7 +175,7 @@ class ModelAdapter:
         from rosa.model.build import _vision_config_of
 
         if state_dict is None:
-            save_model(model, processor, path, extra=extra)
+            save_model(model, processor, path, extra=extra, lora_base=self.lora_base)
             return
         # FSDP / ZeRO-3: the parameters live in shards; save the gathered full state dict instead.
         with atomic_dir(path) as tmp:
