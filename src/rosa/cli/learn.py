@@ -79,6 +79,12 @@ def train_cmd(
     mixed_precision: str = typer.Option("auto", help="auto (bf16 on a GPU that has it), no, bf16, fp16."),
     save_every: int = typer.Option(50, help="Save resumable state every N optimizer steps."),
     overwrite: bool = typer.Option(False, help="Delete an existing run at --out first."),
+    report_to: str = typer.Option(
+        None,
+        "--report-to",
+        help="Experiment trackers: none, or comma-separated tensorboard (RUN/tensorboard), wandb, trackio "
+        "(default: TrainConfig's, none). Offline: WANDB_MODE=offline; trackio is local by default.",
+    ),
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
     """Fine-tune a VLA (or Image-BC) on expert actions, with robot states mixed at an exact ratio."""
@@ -115,6 +121,8 @@ def train_cmd(
             mixed_precision=mixed_precision,
             save_every_steps=save_every,
             progress=progress,
+            # None: TrainConfig's default, so the CLI and the library cannot drift apart.
+            **({} if report_to is None else {"report_to": report_to}),
         )
         run = train(cfg, overwrite=overwrite)
     except (ValueError, KeyError, FileNotFoundError, ImportError) as e:

@@ -35,6 +35,9 @@ first. On VQA alone (cached tower tokens) the ``where`` answers were 8.8 px off 
 after the same 750 steps.
 """
 
+REPORT_TO_CHOICES = ("none", "tensorboard", "wandb", "trackio")
+"""Experiment trackers a run can log to (through accelerate's trackers), beside RUN/metrics.jsonl."""
+
 DEFAULT_STATE_RATIO = 0.25
 """state : action = 1 : 4 (paper Sec. 3.3)."""
 
@@ -104,7 +107,11 @@ class TrainConfig:
     save_every_steps: int = 50  # resumable state (optimizer, scheduler, RNG, position)
     save_epoch_checkpoints: bool = True
     log_every_steps: int = 10
-    tensorboard: bool = False
+    # Experiment trackers, comma-separated (REPORT_TO_CHOICES): "none", or any of tensorboard (RUN/tensorboard),
+    # wandb, trackio. metrics.jsonl is written in any case. Offline: wandb with WANDB_MODE=offline (files in
+    # RUN/wandb); trackio is local unless told of a Space.
+    report_to: str = "none"
+    tensorboard: bool = False  # older spelling of report_to="tensorboard" (either turns it on)
     progress: bool = True
     extra: dict[str, Any] = field(default_factory=dict)  # model-builder options passed through
 
@@ -156,6 +163,15 @@ class TrainConfig:
                 "auto, no, bf16 or fp16",
             ),
         ]
+        trackers = [t.strip() for t in str(self.report_to).split(",")]
+        checks.append(
+            (
+                "report_to",
+                all(t in REPORT_TO_CHOICES for t in trackers)
+                and ("none" not in trackers or len(trackers) == 1),
+                f"'none' or a comma-separated subset of {list(REPORT_TO_CHOICES[1:])}",
+            )
+        )
         if self.lr is not None:
             checks.append(("lr", self.lr > 0, "a number > 0"))
         checks.append(("bin_sigma", self.bin_sigma >= 0, "a number >= 0 (bins; 0 = one-hot targets)"))
@@ -174,6 +190,14 @@ class TrainConfig:
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"TrainConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
+
+    @property
+    def trackers(self) -> tuple[str, ...]:
+        """The trackers to log to: ``report_to``'s, plus tensorboard when the older ``tensorboard`` flag is set."""
+        names = [t.strip() for t in self.report_to.split(",") if t.strip() not in ("", "none")]
+        if self.tensorboard and "tensorboard" not in names:
+            names.append("tensorboard")
+        return tuple(names)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)

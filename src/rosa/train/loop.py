@@ -47,7 +47,10 @@ CRASH_ENV = "ROSA_TRAIN_CRASH_AFTER_STEP"
 """Debug hook for the resume test: SIGKILL this process right after that optimizer step (and its saves)."""
 
 # Config fields that may differ between a killed run and its restart without changing the result.
-_VOLATILE = ("progress", "tensorboard")
+_VOLATILE = ("progress", "tensorboard", "report_to")
+TRACKER_PROJECT = "rosa"
+"""The project name runs report under (wandb / trackio project; RUN/tensorboard/rosa for tensorboard)."""
+_TRACKER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb", "trackio": "trackio"}
 
 
 def epoch_dir(k: int) -> str:
@@ -72,10 +75,18 @@ def train(
     ``cfg.out`` before the run starts (the pretrain stage keeps its data there).
     """
     from accelerate import Accelerator
-    from accelerate.utils import DistributedDataParallelKwargs, DistributedType, set_seed
+    from accelerate.utils import (
+        DistributedDataParallelKwargs,
+        DistributedType,
+        ProjectConfiguration,
+        set_seed,
+    )
 
     run = Path(cfg.out)
+    trackers = _check_trackers(cfg.trackers)
     acc = Accelerator(
+        log_with=list(trackers) or None,
+        project_config=ProjectConfiguration(project_dir=str(run), logging_dir=str(run / "tensorboard")),
         # Without an accelerator device, say so: only then does accelerate pick gloo for torchrun on CPU.
         cpu=not _has_accelerator_device(),
         mixed_precision=_mixed_precision(cfg.mixed_precision),
@@ -176,7 +187,11 @@ def train(
             acc,
             f"resuming from step {state['global_step']} (epoch {state['epoch']}, batch {state['micro_done']})",
         )
-    log = _MetricsLog(run / METRICS_FILE, acc.is_main_process, state["metrics_offset"], cfg.tensorboard)
+    if trackers:
+        acc.init_trackers(TRACKER_PROJECT, config=_flat_scalars(summary), init_kwargs=_tracker_kwargs(run))
+    log = _MetricsLog(
+        run / METRICS_FILE, acc.is_main_process, state["metrics_offset"], acc if trackers else None
+    )
 
     crash_at = int(os.environ.get(CRASH_ENV, "0") or 0)
     bar = _progress(acc, cfg, total_steps, state["global_step"])
@@ -404,33 +419,69 @@ class _Window:
         return rec
 
 
-class _MetricsLog:
-    """RUN/metrics.jsonl, append-only. On resume it is cut back to the length it had at the saved state."""
+def _check_trackers(names: tuple[str, ...]) -> tuple[str, ...]:
+    """The trackers, each importable (a clear error naming the missing package otherwise)."""
+    import importlib.util
 
-    def __init__(self, path: Path, main: bool, offset: int, tensorboard: bool) -> None:
+    for name in names:
+        package = _TRACKER_PACKAGES[name]
+        if importlib.util.find_spec(package) is None:
+            raise ImportError(
+                f"--report-to {name}: the {package!r} package is not installed; "
+                f"pip install {package} (or rosa-vla[tracking]), or pick another tracker"
+            )
+    return names
+
+
+def _tracker_kwargs(run: Path) -> dict[str, dict[str, Any]]:
+    # One tracker run per rosa run, named after its directory; wandb keeps its (offline) files in the run.
+    return {"wandb": {"name": run.name, "dir": str(run)}, "trackio": {"name": run.name}}
+
+
+def _flat_scalars(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested summary as ``a/b`` keys with int/float/str/bool values (what every tracker's config takes)."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flat_scalars(v, f"{key}/"))
+        elif isinstance(v, (bool, int, float, str)):
+            out[key] = v
+        else:
+            out[key] = json.dumps(v)
+    return out
+
+
+class _MetricsLog:
+    """RUN/metrics.jsonl, append-only. On resume it is cut back to the length it had at the saved state.
+
+    With ``trackers`` (the Accelerator, whose trackers are started) every record with a step is also logged
+    there: training records as ``train/<name>``, validation as ``val/<kind>/<name>``."""
+
+    def __init__(self, path: Path, main: bool, offset: int, trackers: Any = None) -> None:
         self.path, self.main = path, main
         self.f = None
-        self.tb = None
+        self.trackers = trackers
         if not main:
             return
         if path.exists():
             with open(path, "r+b") as f:
                 f.truncate(offset)
         self.f = open(path, "a", buffering=1)  # noqa: SIM115 (kept open for the whole run)
-        if tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self.tb = SummaryWriter(str(path.parent / "tensorboard"))
 
     def write(self, rec: dict[str, Any]) -> None:
         if self.f is None:
             return
         self.f.write(json.dumps(rec) + "\n")
         self.f.flush()
-        if self.tb is not None and "step" in rec:
-            for k, v in rec.items():
-                if isinstance(v, (int, float)) and k not in ("step",):
-                    self.tb.add_scalar(k, v, rec["step"])
+        if self.trackers is not None and "step" in rec:
+            group = "val" if rec.get("event") == "val" else "train"
+            values = {
+                f"{group}/{k}": v
+                for k, v in rec.items()
+                if isinstance(v, (int, float)) and not isinstance(v, bool) and k != "step"
+            }
+            self.trackers.log(values, step=int(rec["step"]))
 
     def offset(self) -> int:
         return self.f.tell() if self.f is not None else 0
@@ -438,8 +489,6 @@ class _MetricsLog:
     def close(self) -> None:
         if self.f is not None:
             self.f.close()
-        if self.tb is not None:
-            self.tb.close()
 
 
 def _save_resume(acc, run: Path, state: dict[str, Any], log: _MetricsLog) -> None:
