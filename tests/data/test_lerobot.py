@@ -18,9 +18,14 @@ from rosa.core import STATE_INSTRUCTION, Sample, euler_to_mat, mat_to_euler
 from rosa.data.episodes import GRIPPER_DWELL_TOL
 from rosa.data.keyframes import extract_keyframes
 from rosa.data.lerobot import (
+    SIM_START_STATE,
+    STATE_FEATURE,
+    STATE_KNOWN_FEATURE,
+    STEP_FEATURE,
     ExportConfig,
     LeRobotFormatError,
     LeRobotMapping,
+    current_states,
     export_lerobot,
     import_lerobot,
     iter_lerobot_samples,
@@ -328,3 +333,104 @@ def test_cli_import_and_export(tmp_path):
         ["data", "import-lerobot", str(tmp_path / "lr"), "--out", str(tmp_path / "x"), "--camera", "wrist"],
     )
     assert r.exit_code == 2 and "camera 'wrist'" in r.output
+
+
+# --------------------------------------------------------------------------- observation.state and stats
+def test_export_writes_the_current_state_and_image_stats(tmp_path):
+    original = _rosa_samples()
+    write_dataset(original, tmp_path / "ours")
+    lr = export_lerobot(tmp_path / "ours", tmp_path / "lr", ExportConfig(fps=5), progress=False)
+    info = json.loads((lr / "meta/info.json").read_text())
+    assert info["features"][STATE_FEATURE] == {
+        "dtype": "float32",
+        "shape": [7],
+        "names": info["features"]["action"]["names"],
+    }
+    table = pq.read_table(lr / "data/chunk-000/file-000.parquet").to_pandas()
+    by_scene = {}
+    for s in original:
+        by_scene.setdefault((s.kind, s.episode, s.scene), []).append(s)
+    for ep, frames in table.groupby("episode_index"):
+        frames = frames.sort_values("frame_index")
+        meta = info["rosa"]["episodes"][ep]
+        src = sorted(by_scene[(meta["kind"], meta["episode"], meta["scene"])], key=lambda s: s.step)
+        states = np.stack(frames[STATE_FEATURE].to_numpy())
+        known = frames[STATE_KNOWN_FEATURE].to_numpy()
+        if meta["kind"] == "state":  # a state sample's target is where the robot is
+            np.testing.assert_array_equal(states, np.stack([s.target for s in src]))
+            assert known.all()
+        else:  # step 0 at the start pose, then where the previous move ended
+            np.testing.assert_allclose(states[0], SIM_START_STATE)
+            np.testing.assert_array_equal(states[1:], np.stack([s.target for s in src[:-1]]))
+            assert known.all()
+    stats = json.loads((lr / "meta/stats.json").read_text())
+    pixels = np.stack([s.image for s in original]).reshape(-1, 3) / 255.0
+    cam = stats["observation.images.front"]
+    assert np.asarray(cam["mean"]).shape == (3, 1, 1) and cam["count"] == [len(original)]
+    np.testing.assert_allclose(np.asarray(cam["mean"]).ravel(), pixels.mean(0), atol=1e-9)
+    np.testing.assert_allclose(np.asarray(cam["std"]).ravel(), pixels.std(0), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(cam["min"]).ravel(), pixels.min(0))
+    np.testing.assert_allclose(np.asarray(cam["max"]).ravel(), pixels.max(0))
+    np.testing.assert_allclose(
+        np.asarray(cam["q50"]).ravel(), np.quantile(pixels, 0.5, axis=0, method="inverted_cdf")
+    )
+    all_states = np.stack(table[STATE_FEATURE].to_numpy())
+    np.testing.assert_allclose(stats[STATE_FEATURE]["mean"], all_states.mean(0), rtol=1e-5, atol=1e-6)
+    for key in ("action", STATE_FEATURE):
+        assert {"min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"} <= set(stats[key])
+    # Every numeric feature LeRobot normalises or indexes by has stats.
+    assert {k for k, f in info["features"].items() if f["dtype"] not in ("bool", "string")} <= set(stats) | {
+        STEP_FEATURE
+    }
+    # And the export still imports back as the samples it was made from.
+    back = load_dataset(import_lerobot(lr, tmp_path / "again", progress=False))
+    assert len(back) == len(original)
+
+
+def test_current_states_where_the_pose_is_and_is_not_known():
+    t = np.arange(5 * 7, dtype=np.float32).reshape(5, 7)
+    t[2] = t[1]  # an augmentation frame: the same target as the frame before, the pose mid-move
+    states, known = current_states(t, ["action"] * 5, [0, 4, 6, 9, 12], SIM_START_STATE)
+    np.testing.assert_allclose(states[0], SIM_START_STATE)
+    np.testing.assert_array_equal(states[1], t[0])
+    np.testing.assert_array_equal(states[2], states[1])  # the move's start stands in
+    np.testing.assert_array_equal(states[3], t[2])
+    assert known.tolist() == [True, True, False, True, True]
+    # No known start (or a first frame after step 0): its own target stands in, flagged unknown.
+    states, known = current_states(t[:2], ["action"] * 2, [3, 5], SIM_START_STATE)
+    np.testing.assert_array_equal(states[0], t[0])
+    assert known.tolist() == [False, True]
+    states, known = current_states(t[:2], ["action"] * 2, [0, 5], None)
+    assert known.tolist() == [False, True]
+
+
+def test_the_start_state_is_the_simulators_home_pose_and_is_checked():
+    from rosa.sim.robot import HOME_POSE
+
+    np.testing.assert_array_equal(np.asarray(SIM_START_STATE), HOME_POSE)
+    with pytest.raises(ValueError, match="start_state"):
+        ExportConfig(start_state=(0.0, 1.0))
+
+
+def test_cli_export_start_state(tmp_path):
+    from typer.testing import CliRunner
+
+    from rosa.cli import app
+
+    write_dataset(_rosa_samples(), tmp_path / "ours")
+    runner = CliRunner()
+    args = ["data", "export-lerobot", str(tmp_path / "ours"), "--fps", "5"]
+    r = runner.invoke(app, [*args, "--out", str(tmp_path / "lr"), "--start-state", "unknown"])
+    assert r.exit_code == 0, r.output
+    table = pq.read_table(tmp_path / "lr/data/chunk-000/file-000.parquet").to_pandas()
+    firsts = table[(table["frame_index"] == 0) & (table["task_index"] == 0)]
+    assert len(firsts) == 2 and not firsts[STATE_KNOWN_FEATURE].any()  # the action episodes' step-0 frames
+    r = runner.invoke(app, [*args, "--out", str(tmp_path / "lr2"), "--start-state", "0.4,0,0.3,0,0,0,1"])
+    assert r.exit_code == 0, r.output
+    table = pq.read_table(tmp_path / "lr2/data/chunk-000/file-000.parquet").to_pandas()
+    first = table[(table["frame_index"] == 0) & (table["task_index"] == 0)].iloc[0]
+    np.testing.assert_allclose(first[STATE_FEATURE], [0.4, 0, 0.3, 0, 0, 0, 1], rtol=1e-6)
+    r = runner.invoke(app, [*args, "--out", str(tmp_path / "lr3"), "--start-state", "up"])
+    assert r.exit_code == 2 and "--start-state" in r.output and "Traceback" not in r.output
+    r = runner.invoke(app, [*args, "--out", str(tmp_path / "lr4"), "--start-state", "1,2"])
+    assert r.exit_code == 2 and "start_state" in r.output

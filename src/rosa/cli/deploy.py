@@ -378,15 +378,34 @@ def export_lerobot_cmd(
     codec: str = typer.Option("libx264", help="Video encoder: libx264, hevc or libsvtav1."),
     crf: int = typer.Option(18, help="Video quality (lower = better)."),
     robot_type: str = typer.Option("", "--robot-type", help="robot_type in info.json."),
+    start_state: str = typer.Option(
+        "home",
+        "--start-state",
+        help="The robot's pose at each episode's step 0, for observation.state: home (rosa's simulator), "
+        "unknown, or 7 comma-separated numbers x,y,z,roll,pitch,yaw,gripper.",
+    ),
 ) -> None:
     """Export a rosa dataset as a LeRobotDataset v3 (one frame per sample; `import-lerobot` reads it back)."""
-    from rosa.data.lerobot import ExportConfig, export_lerobot
+    from rosa.data.lerobot import SIM_START_STATE, ExportConfig, export_lerobot
 
     try:
+        if start_state == "home":
+            start: tuple[float, ...] | None = SIM_START_STATE
+        elif start_state == "unknown":
+            start = None
+        else:
+            try:
+                start = tuple(float(x) for x in start_state.split(","))
+            except ValueError:
+                raise ValueError(
+                    f"--start-state: expected home, unknown or 7 comma-separated numbers, got {start_state!r}"
+                ) from None
         result = export_lerobot(
             dataset,
             out,
-            ExportConfig(fps=fps, camera_key=camera_key, codec=codec, crf=crf, robot_type=robot_type),
+            ExportConfig(
+                fps=fps, camera_key=camera_key, codec=codec, crf=crf, robot_type=robot_type, start_state=start
+            ),
         )
     except (ValueError, KeyError) as e:
         fail(str(e))

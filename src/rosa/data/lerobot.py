@@ -17,7 +17,10 @@ Frames are decoded with PyAV and matched to the frame timestamps as lerobot does
 (``video time = from_timestamp + timestamp``).
 
 **Export** (:func:`export_lerobot`) writes each rosa sample as one frame: ``action`` = the 7-DoF target,
-the image as a video feature, the instruction as its task. State samples are recognisable by their
+``observation.state`` = the robot's current 7-DoF pose (TCP pose and gripper, see :func:`current_states`),
+the image as a video feature, the instruction as its task; ``meta/stats.json`` holds min/max/mean/std/count and
+the q01/q10/q50/q90/q99 quantiles of the action, the state and the camera (per channel, in [0, 1], shaped
+``(3, 1, 1)`` as lerobot writes image stats), which LeRobot's policies normalise with. State samples are recognisable by their
 instruction (:data:`rosa.core.STATE_INSTRUCTION`). ``info.json`` carries a ``rosa`` block (layout "samples"
 and our per-episode provenance) so that importing an export gives the samples back as they were, instead of
 re-cutting keyframes from what are already keyframes.
@@ -48,6 +51,12 @@ INFO_PATH = "meta/info.json"
 STATS_PATH = "meta/stats.json"
 DEFAULT_CAMERA = "observation.images.front"  # the paper's single front camera
 STEP_FEATURE = "rosa.step"
+STATE_FEATURE = "observation.state"
+STATE_KNOWN_FEATURE = "rosa.state_known"
+SIM_START_STATE: tuple[float, ...] = (0.45, 0.0, 0.38, 0.0, 0.0, 0.0, 1.0)
+"""The pose every simulated rosa episode starts from (``rosa.sim.robot.HOME_POSE``; kept here so that the export
+does not import the simulator)."""
+QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 LAYOUT_SAMPLES = "samples"
 
 
@@ -463,6 +472,45 @@ class ExportConfig:
     crf: int = 18  # visually lossless for training images
     gop: int = 2  # lerobot's default keyframe interval: cheap random access
     robot_type: str = ""
+    # The robot's pose when an episode starts (its step-0 frame's state). Simulated rosa demos start at home;
+    # None for data recorded elsewhere whose start is not known (see current_states).
+    start_state: tuple[float, ...] | None = SIM_START_STATE
+
+    def __post_init__(self) -> None:
+        if self.start_state is not None and len(self.start_state) != 7:
+            raise ValueError(
+                f"ExportConfig.start_state: expected 7 numbers [x, y, z, roll, pitch, yaw, gripper] or None, "
+                f"got {self.start_state!r}"
+            )
+
+
+def current_states(
+    targets: np.ndarray, kinds: list[str], steps: list[int], start_state: tuple[float, ...] | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(states (N, 7), known (N,))``: the robot's pose at each sample's image, for one episode in step order.
+
+    A state sample's target *is* its current pose. An action sample's image is taken at the keyframe the
+    previous move ended on, so its state is the previous sample's target when the target changes there; an
+    episode's step-0 frame is at ``start_state``. Where the pose is not known (an augmentation frame in the
+    middle of a move, or a first frame with no start state) the last known pose stands in (the move's start;
+    for a first frame, its own target) and ``known`` is False.
+    """
+    t = np.asarray(targets, dtype=np.float32)
+    states = np.zeros_like(t)
+    known = np.zeros(len(t), dtype=bool)
+    for f in range(len(t)):
+        if kinds[f] == "state":
+            states[f], known[f] = t[f], True
+        elif f == 0 or kinds[f - 1] == "state":
+            if start_state is not None and steps[f] == 0:
+                states[f], known[f] = np.asarray(start_state, dtype=np.float32), True
+            else:
+                states[f] = t[f]
+        elif not np.array_equal(t[f], t[f - 1]):
+            states[f], known[f] = t[f - 1], True
+        else:
+            states[f] = states[f - 1]
+    return states, known
 
 
 def export_lerobot(
@@ -503,10 +551,13 @@ def export_lerobot(
         video = _VideoWriter(
             tmp / VIDEO_PATH.format(video_key=config.camera_key, chunk_index=0, file_index=0), w, h, config
         )
+        image_hist = np.zeros((3, 256), dtype=np.int64)  # per-channel pixel counts: exact image stats
         frames: dict[str, list] = {
             k: []
             for k in (
                 "action",
+                STATE_FEATURE,
+                STATE_KNOWN_FEATURE,
                 "timestamp",
                 "frame_index",
                 "episode_index",
@@ -521,6 +572,12 @@ def export_lerobot(
         g = 0
         for e, rows in enumerate(order):
             t_from = video.n / config.fps
+            states, known = current_states(
+                np.stack([np.asarray(ds[i]["target"], dtype=np.float32) for i in rows]),
+                [cols["kind"][i] for i in rows],
+                [int(cols["step"][i]) for i in rows],
+                config.start_state,
+            )
             for f, i in enumerate(rows):
                 row = ds[i]
                 img = np.asarray(row["image"].convert("RGB"), dtype=np.uint8)
@@ -530,7 +587,11 @@ def export_lerobot(
                         "a LeRobot video needs one image size"
                     )
                 video.write(img)
+                for c in range(3):
+                    image_hist[c] += np.bincount(img[..., c].ravel(), minlength=256)
                 frames["action"].append(np.asarray(row["target"], dtype=np.float32))
+                frames[STATE_FEATURE].append(states[f])
+                frames[STATE_KNOWN_FEATURE].append(bool(known[f]))
                 frames["timestamp"].append(np.float32(f / config.fps))
                 frames["frame_index"].append(f)
                 frames["episode_index"].append(e)
@@ -571,9 +632,14 @@ def export_lerobot(
         video.close()
 
         actions = np.stack(frames["action"]).astype(np.float32)
+        state_arr = np.stack(frames[STATE_FEATURE]).astype(np.float32)
         table = pa.table(
             {
                 "action": pa.FixedSizeListArray.from_arrays(pa.array(actions.reshape(-1), pa.float32()), 7),
+                STATE_FEATURE: pa.FixedSizeListArray.from_arrays(
+                    pa.array(state_arr.reshape(-1), pa.float32()), 7
+                ),
+                STATE_KNOWN_FEATURE: pa.array(frames[STATE_KNOWN_FEATURE], pa.bool_()),
                 "timestamp": pa.array(frames["timestamp"], pa.float32()),
                 "frame_index": pa.array(frames["frame_index"], pa.int64()),
                 "episode_index": pa.array(frames["episode_index"], pa.int64()),
@@ -619,6 +685,8 @@ def export_lerobot(
                     },
                 },
                 "action": {"dtype": "float32", "shape": [7], "names": list(DIM_NAMES)},
+                STATE_FEATURE: {"dtype": "float32", "shape": [7], "names": list(DIM_NAMES)},
+                STATE_KNOWN_FEATURE: scalar("bool"),
                 STEP_FEATURE: scalar("int64"),
                 "timestamp": scalar("float32"),
                 "frame_index": scalar("int64"),
@@ -635,7 +703,14 @@ def export_lerobot(
             },
         }
         atomic_write_json(tmp / INFO_PATH, info)
-        atomic_write_json(tmp / STATS_PATH, {"action": _stats(actions)})
+        stats = {
+            "action": _stats(actions),
+            STATE_FEATURE: _stats(state_arr),
+            config.camera_key: _image_stats(image_hist, g),
+        }
+        for key in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
+            stats[key] = _stats(np.asarray(frames[key], dtype=np.float64)[:, None])
+        atomic_write_json(tmp / STATS_PATH, stats)
     return Path(out)
 
 
@@ -645,13 +720,40 @@ def _write_parquet(pq, table, path: Path) -> None:
 
 
 def _stats(x: np.ndarray) -> dict[str, list]:
-    return {
+    out = {
         "min": x.min(0).tolist(),
         "max": x.max(0).tolist(),
         "mean": x.mean(0).tolist(),
         "std": x.std(0).tolist(),
         "count": [int(len(x))],
     }
+    for q in QUANTILES:
+        out[f"q{round(q * 100):02d}"] = np.quantile(x, q, axis=0).tolist()
+    return out
+
+
+def _image_stats(hist: np.ndarray, frames: int) -> dict[str, list]:
+    """Per-channel stats of pixel values in [0, 1] from ``(3, 256)`` counts, shaped ``(3, 1, 1)`` like lerobot's
+    image stats; ``count`` is the number of frames, as lerobot counts images."""
+    values = np.arange(256) / 255.0
+    n = hist.sum(1)
+    mean = (hist * values).sum(1) / n
+    std = np.sqrt(np.maximum((hist * values**2).sum(1) / n - mean**2, 0.0))
+    cum = np.cumsum(hist, 1) / n[:, None]
+
+    def per_channel(v: np.ndarray) -> list:
+        return [[[float(x)]] for x in v]
+
+    out = {
+        "min": per_channel(values[np.argmax(hist > 0, 1)]),
+        "max": per_channel(values[255 - np.argmax(hist[:, ::-1] > 0, 1)]),
+        "mean": per_channel(mean),
+        "std": per_channel(std),
+        "count": [int(frames)],
+    }
+    for q in QUANTILES:
+        out[f"q{round(q * 100):02d}"] = per_channel(values[np.argmax(cum >= q, 1)])
+    return out
 
 
 class _VideoWriter:
