@@ -120,7 +120,8 @@ def train(
     adapter = adapter or adapter_for(cfg)
     set_seed(cfg.seed)  # every rank builds identical weights
     model, processor, model_info = adapter.build(cfg, data)
-    if acc.is_main_process:
+    # Adapters are duck-typed (the pretrain stage has its own); only ModelAdapter's LoRA runs keep a base.
+    if acc.is_main_process and hasattr(adapter, "write_lora_base"):
         adapter.write_lora_base(model, processor, run)
     acc.wait_for_everyone()
     lr = _resolve_lr(cfg, model_info)
