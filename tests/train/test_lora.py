@@ -100,3 +100,19 @@ def test_a_killed_lora_run_resumes_to_the_uninterrupted_weights(actions, tmp_pat
     for name in ("model.safetensors", f"{ADAPTER_DIR}/adapter_model.safetensors"):
         a, b = load_file(str(ref / FINAL_DIR / name)), load_file(str(killed / FINAL_DIR / name))
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
+
+
+def test_a_lora_run_from_a_rosa_checkpoint_uses_it_as_the_base(actions, tmp_path):
+    from rosa.model import build_vla, get_preset, save_vla
+    from tests.model.helpers import bounds
+
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs"), bounds())
+    save_vla(model, processor, tmp_path / "start")
+    run = train(_cfg(actions, tmp_path / "run", init=str(tmp_path / "start")))
+    adapter = run / FINAL_DIR / ADAPTER_DIR
+    assert json.loads((adapter / ADAPTER_BASE_FILE).read_text())["base"] == str(
+        (tmp_path / "start").resolve()
+    )
+    assert not (run / LORA_BASE_DIR).exists()
+    _same_predictions(VLAPolicy.from_pretrained(run), VLAPolicy.from_pretrained(adapter))
