@@ -48,7 +48,11 @@ def train_cmd(
         "xs", help="Model preset (rosa.model.presets); 'imagebc' = the Image-BC baseline."
     ),
     model: str = typer.Option("", help="'rosa' or 'imagebc' (default: from the preset)."),
-    init: Path = typer.Option(None, help="Start from this checkpoint (e.g. a `rosa pretrain` output)."),
+    init: str = typer.Option(
+        None,
+        help="Start from this checkpoint: a rosa run or checkpoint (e.g. a `rosa pretrain` output), or a "
+        "LLaVA-family model (a llava-hf save_pretrained directory or a hub id).",
+    ),
     lora: bool = typer.Option(False, help="Train LoRA adapters on the LM instead of all its weights."),
     freeze_vision: bool = typer.Option(False, help="Keep the vision tower's weights fixed."),
     vision_lr_scale: float = finite_option(
@@ -104,6 +108,12 @@ def train_cmd(
         50, help="Save resumable state every N optimizer steps.", min=1, max=1000000000
     ),
     overwrite: bool = typer.Option(False, help="Delete an existing run at --out first."),
+    report_to: str = typer.Option(
+        None,
+        "--report-to",
+        help="Experiment trackers: none, or comma-separated tensorboard (RUN/tensorboard), wandb, trackio "
+        "(default: TrainConfig's, none). Offline: WANDB_MODE=offline; trackio is local by default.",
+    ),
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
     """Fine-tune a VLA (or Image-BC) on expert actions, with robot states mixed at an exact ratio."""
@@ -121,7 +131,7 @@ def train_cmd(
             shuffle_state_labels=shuffle_state_labels,
             preset=preset,
             model=model or ("imagebc" if preset == "imagebc" else "rosa"),
-            init=None if init is None else str(init),
+            init=init,
             lora=lora,
             extra={"freeze_vision": True} if freeze_vision else {},
             vision_lr_scale=vision_lr_scale,
@@ -140,9 +150,11 @@ def train_cmd(
             mixed_precision=mixed_precision,
             save_every_steps=save_every,
             progress=progress,
+            # None: TrainConfig's default, so the CLI and the library cannot drift apart.
+            **({} if report_to is None else {"report_to": report_to}),
         )
         run = train(cfg, overwrite=overwrite)
-    except (ValueError, KeyError, OSError) as e:
+    except (ValueError, KeyError, OSError, ImportError) as e:
         fail(str(e))
         return
     typer.echo(str(run))
