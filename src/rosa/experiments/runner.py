@@ -249,7 +249,7 @@ class Workspace:
         pretrains and trains nothing.
         """
         cfg = asdict(self.train_config(arm, pretrain, make=False))
-        for k in ("out", "progress"):
+        for k in ("out", "progress", "report_to"):  # where it logs is not what it learns
             cfg.pop(k)
         cfg["data"] = [self._portable(x) for x in cfg["data"]]
         cfg["states"] = [self._portable(x) for x in cfg["states"]]
