@@ -193,11 +193,15 @@ def run_mechanism(
     prior = _cached(
         exp, "prior", f"keyframes-{held.name}-{demos_dir.name}", lambda: prior_keyframe_error(demos_dir, held)
     )
+    pool = exp.ws.states(state_spec(cfg, per_scene))
+    prior_state = _cached(
+        exp, "prior", f"states-{held_states.name}-{pool.name}", lambda: prior_state_error(pool, held_states)
+    )
     summary = summarise(cfg, per_arm)
     command = reproduce_command(scale, cfg)
     results = {
         "config": asdict(cfg), "samples_per_scene": per_scene, "identical_bounds": same, "arms": per_arm,
-        "summary": summary, "prior": prior, "paper_50_demos": PAPER_50,
+        "summary": summary, "prior": prior, "prior_state": prior_state, "paper_50_demos": PAPER_50,
         "data": {"demos": demos_dir.name, "heldout_demos": held.name, "heldout_states": held_states.name},
         "command": command,
     }  # fmt: skip
@@ -275,6 +279,26 @@ def state_error(run: str | Path, states: str | Path, batch_size: int = 32) -> di
         "pos_err_m": float(np.linalg.norm(p[:, :3] - y[:, :3], axis=1).mean()),
         "yaw_err_deg": float(np.degrees(dyaw).mean()),
         "gripper_acc": float(((p[:, 6] > 0.5) == (y[:, 6] > 0.5)).mean()),
+        "n": int(len(y)),
+    }
+
+
+def prior_state_error(pool: str | Path, heldout: str | Path) -> dict[str, float]:
+    """The state-question figures of a constant answer: the pool's mean position, its circular mean yaw (on the
+    doubled angle: a half turn is the same grasp) and its majority gripper."""
+    from rosa.data.store import load_dataset
+
+    def targets(d: str | Path) -> np.ndarray:
+        return np.asarray(load_dataset(d).select_columns(["target"])[:]["target"], dtype=np.float64)
+
+    tr, y = targets(pool), targets(heldout)
+    yaw = 0.5 * np.arctan2(np.sin(2 * tr[:, 5]).mean(), np.cos(2 * tr[:, 5]).mean())
+    grip = float(tr[:, 6].mean() > 0.5)
+    dyaw = np.abs((yaw - y[:, 5] + np.pi / 2) % np.pi - np.pi / 2)
+    return {
+        "pos_err_m": float(np.linalg.norm(tr[:, :3].mean(0) - y[:, :3], axis=1).mean()),
+        "yaw_err_deg": float(np.degrees(dyaw).mean()),
+        "gripper_acc": float(((y[:, 6] > 0.5) == (grip > 0.5)).mean()),
         "n": int(len(y)),
     }
 
@@ -364,7 +388,16 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
          "state yaw err (°)", "state gripper acc"],
         rows,
     )  # fmt: skip
-    rep.text(f"Predict-the-mean prior on the same held-out keyframes: {prior:.2f} cm.")
+    ps = res.get("prior_state")
+    rep.text(
+        f"Predict-the-mean priors: {prior:.2f} cm on the held-out keyframes"
+        + (
+            f"; on the held-out states {100 * ps['pos_err_m']:.2f} cm, yaw {ps['yaw_err_deg']:.1f}°, gripper "
+            f"{ps['gripper_acc']:.2f} (the state pool's mean pose, circular mean yaw, majority gripper)."
+            if ps
+            else "."
+        )
+    )
     rep.heading("Does ROSA beat the baseline and the shuffled-label control?")
     t = s["tests"]
     rep.table(
