@@ -58,6 +58,7 @@ def test_summary_tests_rosa_against_the_baseline_and_the_shuffled_control():
     assert t["rosa_vs_rosa-shuffled"]["offline_paired_t"] < 0.05
     assert s["rosa"]["pooled"] == [30 + 33 + 30, 225]
     assert s["rosa-1to1"]["sr"] is None  # not run closed-loop
+    assert s["rosa"]["sr"]["per_seed"] == {"0": 40.0, "1": 44.0, "2": 41.33}
     # No difference: no evidence.
     same = summarise(
         cfg, _per_arm({"baseline": [20.0] * 3, "rosa": [20.0] * 3}, {n: [0.05] * 3 for n in ARMS})
@@ -79,3 +80,17 @@ def test_student_t_tail_matches_known_values():
 def test_a_bad_config_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown arm"):
         MechanismConfig(closed_loop=("baseline", "nope"))
+
+
+def test_paired_tests_pair_by_seed_when_a_seed_is_missing():
+    cfg = MechanismConfig()
+    errs = {n: [0.05, 0.06, 0.07] for n in ARMS}
+    errs["rosa"] = [0.04, 0.05, 0.06]
+    per_arm = _per_arm({}, errs)
+    del per_arm["rosa-shuffled"]["seeds"]["0"]  # not finished: the other two seeds still pair up
+    s = summarise(cfg, per_arm)
+    assert s["rosa-shuffled"]["offline_cm"]["per_seed"] == pytest.approx({"1": 6.0, "2": 7.0})
+    # A constant 1 cm gain on both pairs (float noise aside): as strong as evidence gets.
+    assert s["tests"]["rosa_vs_rosa-shuffled"]["offline_paired_t"] < 1e-6
+    del per_arm["rosa-shuffled"]["seeds"]["1"]
+    assert summarise(cfg, per_arm)["tests"]["rosa_vs_rosa-shuffled"]["offline_paired_t"] is None

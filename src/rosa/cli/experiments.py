@@ -129,6 +129,9 @@ def mechanism_cmd(
     ),
     eval_episodes: int = typer.Option(None, min=1, help="Closed-loop episodes per task and seed."),
     seeds: str = typer.Option(None, help="Comma-separated training seeds (default: the scale's, 0,1,2)."),
+    finished_only: bool = typer.Option(
+        False, help="Train and evaluate nothing: report the finished runs and name what is missing."
+    ),
 ) -> None:
     """Baseline, ROSA 1:4 and 1:1, shuffled-label and compute-matched controls on the same demos and bounds."""
     from rosa.experiments.concurrent import StageFailed
@@ -144,7 +147,12 @@ def mechanism_cmd(
         if given["closed_loop"] == ("none",):
             given["closed_loop"] = ()
         out = run_mechanism(
-            scale, results, workers, progress, **{k: v for k, v in given.items() if v is not None}
+            scale,
+            results,
+            workers,
+            progress,
+            finished_only,
+            **{k: v for k, v in given.items() if v is not None},
         )
     except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
         fail(str(e))

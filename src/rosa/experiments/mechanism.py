@@ -130,10 +130,13 @@ def run_mechanism(
     results_root: str | Path = "results",
     workers: int = 2,
     progress: bool = True,
+    finished_only: bool = False,
     **overrides: Any,
 ) -> Path:
     """Train, measure and report every arm (cached and resumable like every experiment); returns the output dir.
-    ``overrides``: MechanismConfig fields replacing the scale's (e.g. ``arms``, ``eval_episodes``)."""
+    ``overrides``: MechanismConfig fields replacing the scale's (e.g. ``arms``, ``eval_episodes``).
+    ``finished_only``: train and evaluate nothing; report the runs and evaluations that exist (the report lists
+    what is missing), e.g. to read a study that several processes are filling."""
     from rosa.experiments.demo import samples_per_scene_for
     from rosa.experiments.runner import EvalSpec, PretrainSpec
     from rosa.experiments.tables import Experiment, Scale
@@ -167,10 +170,18 @@ def run_mechanism(
 
     per_arm: dict[str, dict[str, Any]] = {name: {"seeds": {}} for name in cfg.arms}
     bounds: dict[str, Any] = {}
+    missing: list[str] = []
     for seed in cfg.seeds:
-        base_steps = exp.steps_of(arms(cfg, seed, per_scene)["baseline"])
+        base = arms(cfg, seed, per_scene)["baseline"]
+        if finished_only and not (exp.ws.run_dir(base, exp.pre) / "final").exists():
+            missing.append(f"seed {seed}: every arm (no finished baseline)")
+            continue
+        base_steps = exp.steps_of(base)
         for name, arm in arms(cfg, seed, per_scene, matched_steps=base_steps).items():
             if name not in cfg.arms:
+                continue
+            if finished_only and not (exp.ws.run_dir(arm, exp.pre) / "final").exists():
+                missing.append(f"{name} seed {seed}")
                 continue
             run = exp.ws.train(arm, exp.pre)
             rec: dict[str, Any] = {"run": run.name}
@@ -182,7 +193,10 @@ def run_mechanism(
             rec["state"] = _cached(
                 exp, run.name, f"states-{held_states.name}", lambda r=run: state_error(r, held_states)
             )
-            if name in cfg.closed_loop:
+            evaluated = (run / exp.ws.eval_name(ev) / "eval.json").exists()
+            if name in cfg.closed_loop and finished_only and not evaluated:
+                missing.append(f"{name} seed {seed} closed loop")
+            elif name in cfg.closed_loop:
                 res = exp.evaluate(arm, ev)
                 k, n = successes(res)
                 rec["closed_loop"] = {"sr": res["average"]["success_rate_mean"], "successes": k, "episodes": n,
@@ -204,6 +218,7 @@ def run_mechanism(
         "summary": summary, "prior": prior, "prior_state": prior_state, "paper_50_demos": PAPER_50,
         "data": {"demos": demos_dir.name, "heldout_demos": held.name, "heldout_states": held_states.name},
         "command": command,
+        "missing": missing,
     }  # fmt: skip
     return exp.write(results, report(cfg, results, exp.out))
 
@@ -304,15 +319,22 @@ def prior_state_error(pool: str | Path, heldout: str | Path) -> dict[str, float]
 
 
 # --------------------------------------------------------------------------- summary and report
-def _values(per_arm: dict, name: str, path: tuple[str, ...]) -> list[float]:
-    out = []
-    for rec in per_arm[name]["seeds"].values():
+def _values(per_arm: dict, name: str, path: tuple[str, ...]) -> dict[str, float]:
+    """``{seed: value}`` of one measurement of one arm, for the seeds that have it."""
+    out = {}
+    for seed, rec in per_arm[name]["seeds"].items():
         v: Any = rec
         for k in path:
             v = v.get(k) if isinstance(v, dict) else None
         if v is not None:
-            out.append(float(v))
+            out[seed] = float(v)
     return out
+
+
+def _paired(a: dict[str, float], b: dict[str, float]) -> float | None:
+    """One-sided paired t p that ``a`` exceeds ``b``, over the seeds both have (None under 2 pairs)."""
+    common = sorted(set(a) & set(b))
+    return paired_t_greater([a[k] for k in common], [b[k] for k in common]) if len(common) >= 2 else None
 
 
 def summarise(cfg: MechanismConfig, per_arm: dict) -> dict[str, Any]:
@@ -329,8 +351,11 @@ def summarise(cfg: MechanismConfig, per_arm: dict) -> dict[str, Any]:
         ):
             v = _values(per_arm, name, path)
             if key in ("offline_cm", "state_cm"):
-                v = [100 * x for x in v]
-            row[key] = {"mean": float(np.mean(v)), "std": float(np.std(v)), "per_seed": v} if v else None
+                v = {k: 100 * x for k, x in v.items()}
+            vals = list(v.values())
+            row[key] = (
+                {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "per_seed": v} if v else None
+            )
         k = sum(
             int(r["closed_loop"]["successes"]) for r in per_arm[name]["seeds"].values() if "closed_loop" in r
         )
@@ -347,10 +372,10 @@ def summarise(cfg: MechanismConfig, per_arm: dict) -> dict[str, Any]:
         a, b = s["rosa"], s[other]
         if a["pooled"] and b["pooled"]:
             t["sr_fisher"] = fisher_greater(*a["pooled"], *b["pooled"])
-        if a["sr"] and b["sr"] and len(a["sr"]["per_seed"]) == len(b["sr"]["per_seed"]) >= 2:
-            t["sr_paired_t"] = paired_t_greater(a["sr"]["per_seed"], b["sr"]["per_seed"])
-        if len(cfg.seeds) >= 2:  # lower error is better: test other > rosa
-            t["offline_paired_t"] = paired_t_greater(b["offline_cm"]["per_seed"], a["offline_cm"]["per_seed"])
+        if a["sr"] and b["sr"]:
+            t["sr_paired_t"] = _paired(a["sr"]["per_seed"], b["sr"]["per_seed"])
+        if a["offline_cm"] and b["offline_cm"]:  # lower error is better: test other > rosa
+            t["offline_paired_t"] = _paired(b["offline_cm"]["per_seed"], a["offline_cm"]["per_seed"])
         tests[f"rosa_vs_{other}"] = t
     s["tests"] = tests
     return s
@@ -442,6 +467,10 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
     untrained = [a for a in ARMS if a not in res["arms"]]
     if untrained:
         rep.text(f"Not trained in this run: {', '.join(untrained)} (`--arms`).")
+    if res.get("missing"):
+        rep.text(
+            "Missing from this report (not finished when it was written): " + "; ".join(res["missing"]) + "."
+        )
     rep.heading("Reproduce")
     rep.code(res["command"])
     return rep
