@@ -94,3 +94,24 @@ def test_paired_tests_pair_by_seed_when_a_seed_is_missing():
     assert s["tests"]["rosa_vs_rosa-shuffled"]["offline_paired_t"] < 1e-6
     del per_arm["rosa-shuffled"]["seeds"]["1"]
     assert summarise(cfg, per_arm)["tests"]["rosa_vs_rosa-shuffled"]["offline_paired_t"] is None
+
+
+def test_the_report_covers_a_subset_of_arms_and_names_what_is_missing(tmp_path):
+    from rosa.experiments.mechanism import report
+
+    cfg = MechanismConfig(arms=("baseline", "rosa"), closed_loop=("baseline", "rosa"))
+    per_arm = _per_arm({"baseline": [20.0, 22.0], "rosa": [24.0, 26.0]}, {n: [0.05, 0.06] for n in ARMS})
+    per_arm = {k: v for k, v in per_arm.items() if k in cfg.arms}
+    for rec in (r for a in per_arm.values() for r in a["seeds"].values()):
+        rec["offline"]["per_keyframe_m"] = {"pick_place": {"0": 0.05}}
+    prior = {"pos_err_m": 0.1, "per_keyframe_m": {"pick_place": {"0": 0.1}}}
+    res = {
+        "arms": per_arm, "summary": summarise(cfg, per_arm), "prior": prior, "samples_per_scene": 13,
+        "identical_bounds": True, "command": "rosa experiment mechanism --arms baseline,rosa",
+        "missing": ["rosa seed 2"],
+    }  # fmt: skip
+    md = report(cfg, res, tmp_path).to_markdown(tmp_path)
+    assert "| rosa vs baseline |" in md and "rosa-shuffled" not in md.split("Not trained")[0]
+    assert "Not trained in this run: rosa-1to1, rosa-shuffled, rosa-matched" in md
+    assert "Missing from this report (not finished when it was written): rosa seed 2." in md
+    assert "| pick_place | 0 | 10.0 | 5.0 | 5.0 |" in md

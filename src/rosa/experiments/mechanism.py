@@ -441,7 +441,7 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
     for task, ks in res["prior"]["per_keyframe_m"].items():
         for k in ks:
             vals = [f"{100 * res['prior']['per_keyframe_m'][task][k]:.1f}"]
-            for name in ARMS:
+            for name in trained:
                 v = [
                     r["offline"]["per_keyframe_m"].get(task, {}).get(k)
                     for r in res["arms"][name]["seeds"].values()
