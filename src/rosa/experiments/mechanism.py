@@ -203,7 +203,8 @@ def run_mechanism(
                                       "per_task": {t: v["success_rate_mean"] for t, v in res["tasks"].items()}}  # fmt: skip
             rec["steps"] = exp.steps_of(arm)
             per_arm[name]["seeds"][str(seed)] = rec
-    same = all(b == bounds["baseline"] for b in bounds.values())
+    # Every arm and seed trains on the same demos, so one set of bounds must serve them all.
+    same = len({json.dumps(b) for per_seed in bounds.values() for b in per_seed}) == 1
     prior = _cached(
         exp, "prior", f"keyframes-{held.name}-{demos_dir.name}", lambda: prior_keyframe_error(demos_dir, held)
     )
