@@ -140,3 +140,74 @@ def test_the_adapter_feeds_noisy_pose_tokens_but_scores_the_true_labels():
     ).all()  # the noise comes from torch's (checkpointed) RNG
     with pytest.raises(ValueError, match="token_noise"):
         TrainConfig(data=("d",), out="o", token_noise=-1.0)
+
+
+# --------------------------------------------------------------------------- TCP heatmap
+def test_tcp_pixels_project_through_the_camera_into_grid_coordinates():
+    import numpy as np
+
+    from rosa.train.loss import tcp_pixels
+
+    # A pinhole 100 px camera looking along +z: u = 50 + 100 x / z, v = 50 + 100 y / z.
+    cam = np.array([[100.0, 0, 50, 0], [0, 100.0, 50, 0], [0, 0, 1, 0]])
+    uv = tcp_pixels(np.array([[0, 0, 1, 0, 0, 0, 1], [0.25, -0.5, 1, 0, 0, 0, 0]]), cam, 100)
+    np.testing.assert_allclose(uv, [[0.0, 0.0], [0.5, -1.0]], atol=1e-6)
+
+
+def test_heatmap_loss_is_lowest_for_logits_peaked_at_the_label_and_ignores_invalid_rows():
+    from rosa.model.tower import coordinate_grid
+    from rosa.train.loss import heatmap_loss
+
+    grid = coordinate_grid(8, 8, torch.device("cpu"), torch.float32)
+    uv = grid[:, 2, 5][None]  # the centre of row 2, column 5
+
+    def bump(row: int, col: int) -> torch.Tensor:  # log of a 1-cell Gaussian at (row, col)
+        d2 = ((grid - grid[:, row, col, None, None]) ** 2).sum(0) / (2 / 8) ** 2
+        return (-0.5 * d2)[None]
+
+    near, far = bump(2, 5), bump(6, 1)
+    valid = torch.tensor([True])
+    assert (
+        heatmap_loss(near, uv, valid)
+        < heatmap_loss(torch.zeros(1, 8, 8), uv, valid)
+        < heatmap_loss(far, uv, valid)
+    )
+    logits = torch.randn(1, 8, 8, requires_grad=True)
+    masked = heatmap_loss(logits, uv, torch.tensor([False]))
+    assert masked.item() == 0.0
+    masked.backward()  # still part of the graph
+
+
+def test_with_tcp_heatmap_adds_the_weighted_loss_and_hides_the_labels_from_the_model():
+    from rosa.model import ImageBCConfig, ImageBCModel, KeypointVisionConfig
+    from rosa.train.loss import heatmap_loss, with_tcp_heatmap
+
+    torch.manual_seed(0)
+    vc = KeypointVisionConfig(
+        image_size=32,
+        channels=[8],
+        strides=[2],
+        num_keypoints=2,
+        hidden_size=16,
+        fovea_tokens=1,
+        input_size=48,
+    )
+    model = ImageBCModel(ImageBCConfig(vision_config=vc.to_dict(), vocab_size=10, text_hidden_size=8))
+    seen = {}
+
+    def base(m, batch):
+        seen.update(batch)
+        return m(**batch).loss
+
+    batch = {
+        "pixel_values": torch.randn(2, 3, 48, 48),
+        "input_ids": torch.ones(2, 3, dtype=torch.long),
+        "targets": torch.zeros(2, 7),
+        "tcp_uv": torch.tensor([[0.1, -0.2], [0.5, 0.5]]),
+        "tcp_valid": torch.tensor([True, False]),
+    }
+    total = with_tcp_heatmap(base, 0.5)(model, batch)
+    assert "tcp_uv" not in seen and "tcp_valid" not in seen
+    main = model(**{k: v for k, v in batch.items() if not k.startswith("tcp_")})
+    hm = heatmap_loss(model.vision.last_fovea_logits, batch["tcp_uv"], batch["tcp_valid"])
+    torch.testing.assert_close(total, main.loss + 0.5 * hm)

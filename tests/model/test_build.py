@@ -116,3 +116,50 @@ def test_the_answer_depends_on_the_image():
     want = processor.action_tokenizer.encode(torch.stack([torch.as_tensor(r["target"]) for r in rs]).numpy())
     assert len({tuple(w) for w in want.tolist()}) == 4
     assert (got == want).mean() > 0.9, (got, want)
+
+
+def test_add_fovea_keeps_every_weight_and_adds_tokens(tmp_path):
+    from rosa.model import FoveaSettings
+    from rosa.model.build import add_fovea
+    from rosa.model.processor import ImageConfig, RosaProcessor
+
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    assert add_fovea(model, FoveaSettings(tokens=2, input_size=128))
+    assert not add_fovea(model, FoveaSettings(tokens=2, input_size=128))  # already has one
+    after = model.state_dict()
+    new = sorted(set(after) - set(before))
+    assert new and all(".fovea_" in k for k in new)
+    for k, v in before.items():
+        torch.testing.assert_close(after[k], v, rtol=0, atol=0)
+    assert model.config.image_seq_length == 34
+    p2 = RosaProcessor(
+        tokenizer=processor.tokenizer,
+        bounds=processor.bounds,
+        image=ImageConfig(128, processor.image.mean, processor.image.std),
+        num_image_tokens=34,
+        bins=processor.bins,
+    )
+    batch = p2(rows(2, size=128))
+    assert batch["pixel_values"].shape[-1] == 128
+    model.eval()
+    with torch.no_grad():
+        ref = model(**batch).logits
+    save_vla(model, p2, tmp_path / "ckpt")
+    again = LlavaForConditionalGeneration.from_pretrained(tmp_path / "ckpt").eval()
+    assert again.config.vision_config.fovea_tokens == 2
+    with torch.no_grad():
+        torch.testing.assert_close(again(**batch).logits, ref, rtol=0, atol=0)
+
+
+def test_a_fovea_config_builds_a_fovea_tower_and_a_full_resolution_processor():
+    from rosa.model import FoveaSettings
+
+    cfg = get_preset("xs").replace(fovea={"tokens": 3, "input_size": 128})  # a dict, as from JSON
+    assert cfg.fovea == FoveaSettings(tokens=3, input_size=128)
+    model, processor = build_vla(cfg, bounds(), INSTRUCTIONS)
+    assert processor.num_image_tokens == 35 and processor.image.size == 128
+    assert model.config.vision_config.image_size == 96  # the keypoint CNN still runs at the preset's size
+    with pytest.raises(ValueError, match="fovea"):
+        get_preset("xs-clip").replace(fovea={"tokens": 2})

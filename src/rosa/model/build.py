@@ -67,6 +67,7 @@ def _vision_from_config(cfg: ModelConfig) -> PreTrainedModel:
             fourier_bands=k.fourier_bands,
             coord_gain=k.coord_gain,
             center_features=k.center_features,
+            **(cfg.fovea.tower_fields() if cfg.fovea is not None else {}),
         )
     else:
         v = cfg.vit
@@ -94,7 +95,7 @@ def _image_config(vision: PreTrainedModel, cfg: ModelConfig) -> ImageConfig:
     """Image size from the tower's own config; normalisation from the checkpoint's preprocessor if it has one."""
     size = int(vision.config.image_size)
     if isinstance(vision.config, KeypointVisionConfig):
-        return ImageConfig(size, HALF, HALF)
+        return ImageConfig(vision.config.input_resolution, HALF, HALF)
     source = cfg.llava_id or cfg.vision_id
     if source is not None:
         pre = _preprocessor_json(source)
@@ -223,6 +224,32 @@ def _assemble(
     if meta:
         raise RuntimeError(f"build_vla: parameters left uninitialised: {meta[:5]}")
     return model
+
+
+def add_fovea(model: PreTrainedModel, fovea) -> bool:
+    """Give a built or loaded LLaVA's keypoint tower the fovea ``fovea``
+    (:class:`~rosa.model.config.FoveaSettings`) unless it has one: the tower is rebuilt with the fovea fields, every
+    existing weight copied over, the fovea's own parameters freshly initialised. True when the tower changed (the
+    caller's processor then needs the new ``num_image_tokens`` and input size)."""
+    from rosa.model.tower import KeypointVisionModel
+
+    if not isinstance(model, LlavaForConditionalGeneration):  # Image-BC's head is sized by the token count
+        raise ValueError(f"add_fovea: expected a LLaVA model, got {type(model).__name__}")
+    tower = model.model.vision_tower
+    if not isinstance(tower, KeypointVisionModel):
+        raise ValueError(f"add_fovea: only the keypoint tower has a fovea, got {type(tower).__name__}")
+    if tower.config.fovea_tokens > 0:
+        return False
+    vc = KeypointVisionConfig(**{**tower.config.to_dict(), **fovea.tower_fields()})
+    new = KeypointVisionModel(vc).to(dtype=next(tower.parameters()).dtype)
+    missing, unexpected = new.load_state_dict(tower.state_dict(), strict=False)
+    if unexpected or any(not k.startswith("fovea_") for k in missing):
+        raise RuntimeError(f"add_fovea: weights do not match (missing {missing}, unexpected {unexpected})")
+    new.train(tower.training)
+    model.model.vision_tower = new
+    model.config.vision_config = vc
+    model.config.image_seq_length = vc.num_image_tokens
+    return True
 
 
 def apply_training_options(model: nn.Module, cfg: ModelConfig) -> nn.Module:

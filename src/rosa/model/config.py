@@ -58,6 +58,28 @@ class KeypointTowerSettings:
 
 
 @dataclass(frozen=True)
+class FoveaSettings:
+    """The keypoint tower's fovea (:mod:`rosa.model.tower`): ``tokens`` more image tokens encoding a crop of the
+    ``input_size`` px image (0: ``image_size``) around a soft-argmax location on the tower's last map."""
+
+    tokens: int = 4
+    crop: float = 0.3125
+    resolution: int = 32
+    channels: tuple[int, ...] = (32, 64, 64)
+    input_size: int = 0
+
+    def tower_fields(self) -> dict[str, Any]:
+        """The :class:`~rosa.model.tower.KeypointVisionConfig` fields these settings set."""
+        return {
+            "fovea_tokens": int(self.tokens),
+            "fovea_crop": float(self.crop),
+            "fovea_resolution": int(self.resolution),
+            "fovea_channels": [int(c) for c in self.channels],
+            "input_size": int(self.input_size),
+        }
+
+
+@dataclass(frozen=True)
 class ViTTowerSettings:
     """A from-scratch CLIP/SigLIP ViT (only used when no ``vision_id`` is given)."""
 
@@ -90,6 +112,9 @@ class ModelConfig:
     image_size: int = 96
     tower: TowerKind = "keypoint"
     keypoint: KeypointTowerSettings = field(default_factory=KeypointTowerSettings)
+    # None: no fovea (the paper's tower). Given with --init, it is added to the checkpoint's keypoint tower, its
+    # new parameters freshly initialised (rosa.model.build.add_fovea).
+    fovea: FoveaSettings | None = None
     vit: ViTTowerSettings = field(default_factory=ViTTowerSettings)
     lm: LMSettings = field(default_factory=LMSettings)
     # Pretrained parts: a hub id or a local directory; None = build from config.
@@ -114,6 +139,16 @@ class ModelConfig:
     gripper_loss_weight: float = 1.0
 
     def __post_init__(self) -> None:
+        if isinstance(self.fovea, dict):  # from JSON (a saved config, or TrainConfig.extra)
+            f = {k: tuple(v) if isinstance(v, list) else v for k, v in self.fovea.items()}
+            object.__setattr__(self, "fovea", FoveaSettings(**f))
+        if self.fovea is not None:
+            if self.tower != "keypoint":
+                raise ValueError("ModelConfig.fovea: only the keypoint tower has a fovea")
+            if self.fovea.tokens < 1 or not 0.0 < self.fovea.crop <= 2.0 or self.fovea.resolution < 4:
+                raise ValueError(
+                    f"ModelConfig.fovea: expected tokens >= 1, 0 < crop <= 2, resolution >= 4, got {self.fovea}"
+                )
         if self.arch not in ("llava", "imagebc"):
             raise ValueError(f"ModelConfig.arch: expected 'llava' or 'imagebc', got {self.arch!r}")
         if self.tower not in ("keypoint", "clip", "siglip"):
@@ -152,6 +187,7 @@ class ModelConfig:
                 "vit": ViTTowerSettings,
                 "lm": LMSettings,
                 "lora": LoraSettings,
+                "fovea": FoveaSettings,
             }
             for key, sub in nested.items():
                 if isinstance(d.get(key), dict):

@@ -67,7 +67,7 @@ class ImageBCModel(PreTrainedModel):
         self.vision = KeypointVisionModel(config.vision_config)
         self.embed = nn.Embedding(config.vocab_size, config.text_hidden_size, padding_idx=config.pad_token_id)
         vc = config.vision_config
-        n_in = vc.num_keypoints * vc.hidden_size + config.text_hidden_size
+        n_in = vc.num_image_tokens * vc.hidden_size + config.text_hidden_size
         h = config.head_hidden
         self.head = nn.Sequential(
             nn.Linear(n_in, h), nn.GELU(), nn.Linear(h, h), nn.GELU(), nn.Linear(h, POSE_DIM)

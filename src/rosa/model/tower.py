@@ -20,12 +20,14 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 from transformers import AutoConfig, AutoModel, PretrainedConfig, PreTrainedModel
 from transformers import initialization as init
 from transformers.modeling_outputs import BaseModelOutputWithPooling
 
 MODEL_TYPE = "rosa_keypoint_vision"
+FOVEA_POOL = 4  # the crop CNN's map is pooled to FOVEA_POOL x FOVEA_POOL cells before its tokens
 
 
 class KeypointVisionConfig(PretrainedConfig):
@@ -46,10 +48,23 @@ class KeypointVisionConfig(PretrainedConfig):
     center_features: bool = False  # subtract the image-mean feature from each keypoint's pooled feature
     num_groups: int = 8
     initializer_range: float = 0.02
+    # The fovea (0 tokens: off, the towers saved before it existed): a location heatmap on the last map, a crop of
+    # the input at its soft-argmax, a small CNN on the crop -> ``fovea_tokens`` more tokens after the keypoints.
+    fovea_tokens: int = 0
+    fovea_crop: float = 0.3125  # crop side as a fraction of the image side (40 px of 128)
+    fovea_resolution: int = 32  # the crop is resampled to this many pixels a side
+    fovea_channels: list[int] | tuple[int, ...] = (32, 64, 64)  # stride-2 blocks of the crop CNN
+    # Resolution the tower is fed (0: image_size). Larger: the keypoint CNN still runs at image_size (the input is
+    # resized inside), the fovea crops from the full-resolution input.
+    input_size: int = 0
 
     @property
     def num_image_tokens(self) -> int:
-        return int(self.num_keypoints)
+        return int(self.num_keypoints) + int(self.fovea_tokens)
+
+    @property
+    def input_resolution(self) -> int:
+        return int(self.input_size) or int(self.image_size)
 
     @property
     def feature_map_size(self) -> int:
@@ -111,6 +126,18 @@ class KeypointVisionModel(PreTrainedModel):
         self.register_buffer(
             "fourier_freqs", (2.0 ** torch.arange(config.fourier_bands)) * math.pi, persistent=False
         )
+        # The fovea's location logits of the last forward (B, h, w): what the TCP-heatmap loss supervises.
+        self.last_fovea_logits: torch.Tensor | None = None
+        if config.fovea_tokens > 0:
+            self.fovea_logits = nn.Conv2d(c_last, 1, 1)
+            f_blocks: list[nn.Module] = []
+            f_in = config.num_channels
+            for c in config.fovea_channels:  # CoordConv (the crop's own x/y) before every block
+                f_blocks.append(_ConvBlock(f_in + 2, int(c), 2, config.num_groups))
+                f_in = int(c)
+            self.fovea_blocks = nn.ModuleList(f_blocks)
+            self.fovea_embed = nn.Linear(n_coord + f_in * FOVEA_POOL**2, config.fovea_tokens * d)
+            self.fovea_id = nn.Parameter(torch.zeros(config.fovea_tokens, d))
         self.post_init()
 
     def _init_weights(self, module: nn.Module) -> None:
@@ -120,6 +147,8 @@ class KeypointVisionModel(PreTrainedModel):
         elif isinstance(module, KeypointVisionModel):
             init.zeros_(module.log_temperature)
             init.normal_(module.keypoint_id, std=self.config.initializer_range)
+            if self.config.fovea_tokens > 0:
+                init.normal_(module.fovea_id, std=self.config.initializer_range)
             init.copy_(
                 module.fourier_freqs,
                 (2.0 ** torch.arange(self.config.fourier_bands, dtype=torch.float32)) * math.pi,
@@ -128,15 +157,25 @@ class KeypointVisionModel(PreTrainedModel):
     def get_input_embeddings(self) -> nn.Module:
         return self.blocks[0].conv
 
-    def keypoints(self, pixel_values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(xy (B, K, 2) in [-1, 1], pooled features (B, K, C))``."""
+    def feature_map(self, pixel_values: torch.Tensor) -> torch.Tensor:
+        """The CoordConv CNN's last map ``(B, C, h, w)``, computed at ``image_size``."""
         x = pixel_values.to(self.keypoint_logits.weight.dtype)
+        s = int(self.config.image_size)
+        if self.config.input_size and x.shape[-2:] != (s, s):
+            x = F.interpolate(x, size=(s, s), mode="bilinear", align_corners=False, antialias=True)
         last = len(self.blocks) - 1
         for i, block in enumerate(self.blocks):
             if i == 0 or (i == last and i > 0):
                 grid = coordinate_grid(x.shape[-2], x.shape[-1], x.device, x.dtype)
                 x = torch.cat([x, grid.expand(x.shape[0], -1, -1, -1)], dim=1)
             x = block(x)
+        return x
+
+    def keypoints(
+        self, pixel_values: torch.Tensor, feature_map: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(xy (B, K, 2) in [-1, 1], pooled features (B, K, C))``."""
+        x = self.feature_map(pixel_values) if feature_map is None else feature_map
         b, c, h, w = x.shape
         logits = self.keypoint_logits(x).flatten(2) * torch.exp(self.log_temperature)  # (B, K, h*w)
         attn = torch.softmax(logits.float(), dim=-1).to(x.dtype)
@@ -150,14 +189,55 @@ class KeypointVisionModel(PreTrainedModel):
             pooled = pooled - feats.mean(1, keepdim=True)
         return xy, pooled
 
+    def _coord_features(self, xy: torch.Tensor) -> torch.Tensor:
+        ang = xy.unsqueeze(-1) * self.fourier_freqs.to(xy.dtype)  # (..., 2, bands)
+        coord = torch.cat([xy, torch.sin(ang).flatten(-2), torch.cos(ang).flatten(-2)], dim=-1)
+        # 18 coordinate features next to C=128 pooled ones: without a gain, where things are is ~1/8 of a token.
+        return coord * float(self.config.coord_gain)
+
     def embed_keypoints(self, xy: torch.Tensor, pooled: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Keypoints -> ``(embedded tokens, output tokens)``, both ``(B, K, hidden_size)``."""
-        ang = xy.unsqueeze(-1) * self.fourier_freqs.to(xy.dtype)  # (B, K, 2, bands)
-        coord = torch.cat([xy, torch.sin(ang).flatten(2), torch.cos(ang).flatten(2)], dim=-1)
-        # 18 coordinate features next to C=128 pooled ones: without a gain, where things are is ~1/8 of a token.
-        coord = coord * float(self.config.coord_gain)
-        h0 = self.token_embed(torch.cat([coord, pooled], dim=-1)) + self.keypoint_id
-        return h0, self.out_norm(h0 + self.mlp(self.mlp_norm(h0)))
+        h0 = self.token_embed(torch.cat([self._coord_features(xy), pooled], dim=-1)) + self.keypoint_id
+        return h0, self._refine(h0)
+
+    def _refine(self, h0: torch.Tensor) -> torch.Tensor:
+        return self.out_norm(h0 + self.mlp(self.mlp_norm(h0)))
+
+    def fovea_location(self, feature_map: torch.Tensor) -> torch.Tensor:
+        """Soft-argmax ``(B, 2)`` in ``[-1, 1]`` of the fovea heatmap; keeps its logits in ``last_fovea_logits``."""
+        b, _, h, w = feature_map.shape
+        logits = self.fovea_logits(feature_map).flatten(1)  # (B, h*w)
+        self.last_fovea_logits = logits.view(b, h, w)
+        attn = torch.softmax(logits.float(), dim=-1).to(feature_map.dtype)
+        grid = coordinate_grid(h, w, feature_map.device, feature_map.dtype).flatten(1)
+        return attn @ grid.T
+
+    def fovea_crop(self, pixel_values: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, R, R)``: the square of side ``fovea_crop`` (of the image) centred at ``xy``, bilinearly
+        resampled (differentiable in ``xy``); outside the image it reads zeros."""
+        b = pixel_values.shape[0]
+        r, s = int(self.config.fovea_resolution), float(self.config.fovea_crop)
+        theta = torch.zeros(b, 2, 3, device=xy.device, dtype=pixel_values.dtype)
+        theta[:, 0, 0] = s
+        theta[:, 1, 1] = s
+        theta[:, :, 2] = xy.to(pixel_values.dtype)
+        grid = F.affine_grid(theta, [b, pixel_values.shape[1], r, r], align_corners=False)
+        return F.grid_sample(pixel_values, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+
+    def fovea(
+        self, pixel_values: torch.Tensor, feature_map: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The fovea's ``(embedded tokens, output tokens)``, both ``(B, fovea_tokens, hidden_size)``."""
+        xy = self.fovea_location(feature_map)
+        x = self.fovea_crop(pixel_values.to(feature_map.dtype), xy)
+        for block in self.fovea_blocks:
+            grid = coordinate_grid(x.shape[-2], x.shape[-1], x.device, x.dtype)
+            x = block(torch.cat([x, grid.expand(x.shape[0], -1, -1, -1)], dim=1))
+        # A small grid, not a global pool: where in the crop the fingers are and how far apart is the signal.
+        local = F.adaptive_avg_pool2d(x, FOVEA_POOL).flatten(1)
+        h0 = self.fovea_embed(torch.cat([self._coord_features(xy), local], dim=-1))
+        h0 = h0.view(x.shape[0], self.config.fovea_tokens, -1) + self.fovea_id
+        return h0, self._refine(h0)
 
     def forward(
         self,
@@ -173,7 +253,11 @@ class KeypointVisionModel(PreTrainedModel):
                 f"KeypointVisionModel: expected pixel_values (B, {self.config.num_channels}, H, W), "
                 f"got {tuple(pixel_values.shape)}"
             )
-        h0, h1 = self.embed_keypoints(*self.keypoints(pixel_values))
+        fmap = self.feature_map(pixel_values)
+        h0, h1 = self.embed_keypoints(*self.keypoints(pixel_values, fmap))
+        if self.config.fovea_tokens > 0:
+            f0, f1 = self.fovea(pixel_values, fmap)
+            h0, h1 = torch.cat([h0, f0], dim=1), torch.cat([h1, f1], dim=1)
         out = BaseModelOutputWithPooling(
             last_hidden_state=h1, pooler_output=h1.mean(1), hidden_states=(h0, h1)
         )

@@ -81,6 +81,10 @@ class TrainConfig:
     # of bin_sigma 16 + token_noise 8: 4.10 -> 3.26 cm at seed 0 but 3.69 -> 4.03 at seed 1, and no closed-loop
     # gain on the one-hot default (README), so 0 (off, the paper's recipe) stays.
     vision_dropout: float = 0.0
+    # Weight of an auxiliary loss (not in the paper) on towers with a fovea (rosa.model.tower): the fovea's
+    # location heatmap is pulled towards the pixel the true TCP projects to, for state samples only (their target
+    # is the current pose) and only where the state dataset's meta.json records the camera. 0: off.
+    tcp_heatmap_weight: float = 0.0
     warmup_ratio: float = 0.03  # LLaVA's fine-tuning recipe
     weight_decay: float = 0.0  # LLaVA's fine-tuning recipe
     adam_betas: tuple[float, float] = (0.9, 0.999)
@@ -140,6 +144,7 @@ class TrainConfig:
             checks.append(("lr", self.lr > 0, "a number > 0"))
         checks.append(("bin_sigma", self.bin_sigma >= 0, "a number >= 0 (bins; 0 = one-hot targets)"))
         checks.append(("token_noise", self.token_noise >= 0, "a number >= 0 (bins; 0 = off)"))
+        checks.append(("tcp_heatmap_weight", self.tcp_heatmap_weight >= 0, "a number >= 0 (0 = off)"))
         checks.append(
             ("vision_dropout", 0.0 <= self.vision_dropout < 1.0, "a probability in [0, 1) (0 = off)")
         )

@@ -227,12 +227,16 @@ def prepare_data(
     rng = np.random.default_rng(_mix_seed(seed, 0x5B17))
 
     actions = np.flatnonzero(in_data & ~table.is_state)
-    if len(actions) == 0:
+    data_states = np.flatnonzero(in_data & table.is_state)
+    if len(actions) == 0 and (states or len(data_states) == 0):
         raise ValueError(f"--data {list(data)}: holds no action samples; expected expert keyframes")
     train_a, val_a, _, _ = split_episodes(table.episode_keys, actions, val_fraction, rng)
-    data_states = np.flatnonzero(in_data & table.is_state)
     on_the_fly = bool(states)
-    if on_the_fly:
+    if len(actions) == 0:
+        # Robot-state samples alone (state estimation as its own task): every state trains, split by episode.
+        used_ratio = None
+        train_s, val_s, _, _ = split_episodes(table.episode_keys, data_states, val_fraction, rng)
+    elif on_the_fly:
         if len(data_states):
             raise ValueError(
                 f"--data {list(data)} already holds {len(data_states)} state samples (a mixed dataset) and "
@@ -297,3 +301,24 @@ def _bounds(metas: dict, data: tuple[str, ...], states: tuple[str, ...], table: 
         return Bounds.from_dict(metas[data[0]]["bounds"])
     # The tokenizer must cover actions *and* states; the data stage fits bounds the same way when it mixes.
     return Bounds.fit(table.targets, source="fitted by rosa.train on " + json.dumps(list((*data, *states))))
+
+
+def tcp_pixel_labels(data: TrainingData) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample of ``data.table``: the pixel the TCP projects to (``(N, 2)`` in ``[-1, 1]``,
+    :func:`rosa.train.loss.tcp_pixels`) and whether it is known: a state sample (its target is the current pose)
+    from a dataset whose meta.json records the camera (``rosa.data.states.collect_states`` writes it)."""
+    from rosa.train.loss import tcp_pixels
+
+    t = data.table
+    uv = np.zeros((len(t), 2), dtype=np.float32)
+    valid = np.zeros(len(t), dtype=bool)
+    metas = [r["meta"] for r in (*data.provenance["data"], *data.provenance["states"])]
+    source = np.asarray([k[0] for k in t.episode_keys])
+    for si, meta in enumerate(metas):
+        cam = meta.get("camera")
+        rows = np.flatnonzero((source == si) & t.is_state)
+        if not cam or not len(rows):
+            continue
+        uv[rows] = tcp_pixels(t.targets[rows], np.asarray(cam["matrix"]), int(cam["image_size"]))
+        valid[rows] = True
+    return uv, valid

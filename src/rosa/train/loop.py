@@ -108,6 +108,18 @@ def train(
     model, processor, model_info = adapter.build(cfg, data)
     lr = _resolve_lr(cfg, model_info)
     loss_of = adapter.loss_fn(processor, cfg.bin_sigma, cfg.token_noise)
+    tcp_labels = None
+    if cfg.tcp_heatmap_weight > 0:
+        from rosa.train.data import tcp_pixel_labels
+        from rosa.train.loss import with_tcp_heatmap
+
+        tcp_labels = tcp_pixel_labels(data)
+        if not tcp_labels[1].any():
+            raise ValueError(
+                "tcp_heatmap_weight: no training sample has a TCP pixel (state samples from a dataset whose "
+                "meta.json records the camera)"
+            )
+        loss_of = with_tcp_heatmap(loss_of, cfg.tcp_heatmap_weight)
     if cfg.vision_dropout > 0:
         adapter.add_vision_dropout(model, cfg.vision_dropout)
     optimizer = _optimizer(model, lr, cfg)
@@ -192,7 +204,11 @@ def train(
             group = batches[g0 : g0 + cfg.grad_accum]
             loss_sum = torch.zeros((), device=device)
             for j, idx in enumerate(group):
-                batch = _to_device(processor(data.table.rows(idx)), device, dtype)
+                batch = processor(data.table.rows(idx))
+                if tcp_labels is not None:
+                    batch["tcp_uv"] = torch.from_numpy(tcp_labels[0][idx])
+                    batch["tcp_valid"] = torch.from_numpy(tcp_labels[1][idx])
+                batch = _to_device(batch, device, dtype)
                 sync = j == len(group) - 1
                 with contextlib.nullcontext() if sync else acc.no_sync(model):
                     loss = loss_of(model, batch)

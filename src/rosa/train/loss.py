@@ -33,6 +33,7 @@ less than the switch rule asked for; hence the default stays 0 (README, "Soft bi
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -110,3 +111,48 @@ def answer_loss(
         q = soft_bin_targets(bins, len(ids), sigma)
         loss[smooth] = -(q * rows[smooth][:, ids]).sum(-1)
     return loss.mean()
+
+
+# --------------------------------------------------------------------------- TCP heatmap (an option, not the paper's)
+TCP_KEYS = ("tcp_uv", "tcp_valid")
+
+
+def tcp_pixels(targets: np.ndarray, camera: np.ndarray, image_size: int) -> np.ndarray:
+    """``(N, 2)`` image coordinates in ``[-1, 1]`` (x = column, y = row; pixel edges at -1 and 1, as
+    :func:`rosa.model.tower.coordinate_grid` and ``grid_sample(align_corners=False)`` have them) of the TCP
+    positions ``targets[:, :3]`` through the ``(3, 4)`` camera matrix of a ``image_size`` px render."""
+    p = np.asarray(targets, dtype=np.float64)[:, :3]
+    h = np.concatenate([p, np.ones((len(p), 1))], axis=1) @ np.asarray(camera, dtype=np.float64).T
+    uv = h[:, :2] / h[:, 2:3]
+    return (uv / float(image_size) * 2.0 - 1.0).astype(np.float32)
+
+
+def heatmap_loss(logits: torch.Tensor, uv: torch.Tensor, valid: torch.Tensor, sigma_cells: float = 1.0):
+    """Cross-entropy of the ``(B, h, w)`` location logits against a Gaussian (``sigma_cells`` map cells) around
+    ``uv (B, 2)`` in ``[-1, 1]``, over the rows where ``valid``; 0 (still part of the graph) when none is."""
+    from rosa.model.tower import coordinate_grid
+
+    b, h, w = logits.shape
+    grid = coordinate_grid(h, w, logits.device, torch.float32).flatten(1)  # (2, h*w)
+    d2 = ((grid[None] - uv.float()[:, :, None]) ** 2).sum(1)  # (B, h*w)
+    q = torch.softmax(-0.5 * d2 / (sigma_cells * 2.0 / h) ** 2, dim=-1)
+    ce = -(q * logits.float().flatten(1).log_softmax(-1)).sum(-1)
+    m = valid.to(ce.dtype)
+    return (ce * m).sum() / m.sum().clamp(min=1.0)
+
+
+def with_tcp_heatmap(loss_fn, weight: float):
+    """``loss_fn`` plus ``weight`` x :func:`heatmap_loss` on the model's fovea (its ``last_fovea_logits`` of this
+    forward pass), the labels taken out of the batch (``tcp_uv``, ``tcp_valid``) before the model sees it."""
+    from rosa.model.tower import KeypointVisionModel
+
+    def loss(model: torch.nn.Module, batch: dict) -> torch.Tensor:
+        batch = dict(batch)
+        uv, valid = (batch.pop(k) for k in TCP_KEYS)
+        towers = [m for m in model.modules() if isinstance(m, KeypointVisionModel) and m.config.fovea_tokens]
+        if len(towers) != 1:
+            raise ValueError(f"tcp_heatmap_weight: expected one tower with a fovea, found {len(towers)}")
+        main = loss_fn(model, batch)
+        return main + weight * heatmap_loss(towers[0].last_fovea_logits, uv, valid)
+
+    return loss

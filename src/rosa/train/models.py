@@ -63,17 +63,30 @@ class ModelAdapter:
             raise ValueError(
                 f"--init {cfg.init}: a {checkpoint_arch(path)!r} checkpoint, expected {self.arch!r}"
             )
+        from rosa.model.build import add_fovea
+        from rosa.model.config import ModelConfig
+        from rosa.model.processor import ImageConfig
+
         model, old = load_model(path)
         model.train()
+        image, n_tokens, model_config = old.image, old.num_image_tokens, old.model_config
+        fovea = (cfg.extra or {}).get("fovea")
+        if fovea is not None and add_fovea(model, ModelConfig(fovea=fovea).fovea):
+            # A new branch on the checkpoint's tower: more image tokens, perhaps a larger input.
+            vc = model.config.vision_config
+            image = ImageConfig(vc.input_resolution, old.image.mean, old.image.std)
+            n_tokens = vc.num_image_tokens
+            mc_old = ModelConfig.from_dict(old.model_config) if old.model_config else ModelConfig()
+            model_config = mc_old.replace(fovea=fovea).to_dict()
         # The text tokenizer, image preprocessing and prompt come with the weights; the bounds are this run's.
         processor = type(old)(
             tokenizer=old.tokenizer,
             bounds=data.bounds,
-            image=old.image,
-            num_image_tokens=old.num_image_tokens,
+            image=image,
+            num_image_tokens=n_tokens,
             template=old.template,
             bins=old.bins,
-            model_config=old.model_config,
+            model_config=model_config,
         )
         assert isinstance(processor, RosaProcessor)
         if cfg.lora or cfg.extra:
