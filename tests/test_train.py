@@ -443,3 +443,62 @@ def test_ratio_has_one_spelling_so_run_keys_match(tmp_path):
     a = TrainConfig(data=(str(tmp_path),), out="r", ratio=0)
     b = TrainConfig(data=(str(tmp_path),), out="r", ratio=0.0)
     assert json.dumps(dataclasses.asdict(a)) == json.dumps(dataclasses.asdict(b))
+
+
+# --------------------------------------------------------------------------- states only, the TCP-heatmap option
+def _state_camera() -> dict:
+    # x in [0.2, 0.6] spans the columns, y the rows (the squares of _samples sit about there), at depth 1.
+    s = SIZE / 0.4
+    return {"matrix": [[s, 0, 0, -0.2 * s], [0, s, 0, -0.2 * s], [0, 0, 0, 1.0]], "image_size": SIZE}
+
+
+def test_states_alone_train_and_the_heatmap_label_needs_a_fovea_and_a_camera(tmp_path):
+    from rosa.policy import load_policy
+    from rosa.train.data import tcp_pixel_labels
+
+    with_cam, no_cam = tmp_path / "states_cam", tmp_path / "states"
+    write_dataset(_samples(32, "state", 4), with_cam, meta={"camera": _state_camera()})
+    write_dataset(_samples(32, "state", 4), no_cam)
+    data = prepare_data((str(with_cam),), (), 0.25, True, 0.0, 0)
+    assert len(data.train_actions) == 0 and len(data.epoch_indices(0)) == 32
+    uv, valid = tcp_pixel_labels(data)
+    assert valid.all() and np.abs(uv).max() <= 1.0
+    assert not tcp_pixel_labels(prepare_data((str(no_cam),), (), 0.25, True, 0.0, 0))[1].any()
+    fovea = {"fovea": {"tokens": 2, "resolution": 8, "channels": [8, 8], "input_size": SIZE}}
+    kw = dict(states=(), val_fraction=0.0, epochs=1, model="imagebc", preset="imagebc")
+    run = train(
+        _cfg(tmp_path, tmp_path / "bc", data=(str(with_cam),), tcp_heatmap_weight=1.0, extra=fovea, **kw)
+    )
+    pol = load_policy(run)
+    assert pol.predict(_samples(1, "state", 9)[0].image, STATE_INSTRUCTION).shape == (7,)
+    with pytest.raises(ValueError, match="no training sample has a TCP pixel"):
+        train(
+            _cfg(tmp_path, tmp_path / "nocam", data=(str(no_cam),), tcp_heatmap_weight=1.0, extra=fovea, **kw)
+        )
+    with pytest.raises(ValueError, match="one tower with a fovea"):
+        train(_cfg(tmp_path, tmp_path / "nofovea", data=(str(with_cam),), tcp_heatmap_weight=1.0, **kw))
+
+
+def test_init_with_a_fovea_option_adds_the_branch_to_the_checkpoints_tower(datasets_dir, tmp_path):
+    from rosa.model import build_vla, get_preset, load_vla, save_vla
+    from rosa.policy import load_policy
+    from rosa.train.data import load_table
+
+    t = load_table((str(datasets_dir / "actions"),))
+    model, processor = build_vla(
+        get_preset("xs"),
+        prepare_data((str(datasets_dir / "actions"),), (), 0.25, True, 0.0, 0).bounds,
+        t.instructions,
+    )
+    save_vla(model, processor, tmp_path / "init")
+    fovea = {"fovea": {"tokens": 2, "resolution": 8, "channels": [8, 8], "input_size": 64}}
+    run = train(
+        _cfg(datasets_dir, tmp_path / "run", states=(), init=str(tmp_path / "init"), max_steps=2, extra=fovea)
+    )
+    tuned, proc = load_vla(run / FINAL_DIR)
+    assert tuned.config.vision_config.fovea_tokens == 2 and proc.num_image_tokens == 34
+    assert proc.image.size == 64 and proc.model_config["fovea"]["tokens"] == 2
+    old = _weights(tmp_path / "init")
+    new = _weights(run / FINAL_DIR)
+    assert set(new) - set(old) and all(".fovea_" in k for k in set(new) - set(old))
+    assert load_policy(run).predict(_samples(1, "action", 5)[0].image, "pick up the red cube").shape == (7,)
