@@ -111,9 +111,13 @@ def run_row(name: str, seed: int, args) -> Path:
     extra: dict = {}
     if row.get("fovea"):
         extra["fovea"] = dict(FOVEA, input_size=args.image_size)
+    vla = row["model"] == "rosa"
+    tag = f"{name}-seed{seed}-steps{args.steps}" + (
+        f"-sigma{args.bin_sigma:g}" if vla and args.bin_sigma else ""
+    )
     cfg = TrainConfig(
         data=(args.train,),
-        out=str(Path(args.out) / f"{name}-seed{seed}-steps{args.steps}"),
+        out=str(Path(args.out) / tag),
         preset=row["preset"],
         model=row["model"],
         init=args.pretrained if row["init"] else None,
@@ -126,6 +130,7 @@ def run_row(name: str, seed: int, args) -> Path:
         save_every_steps=200,
         progress=args.progress,
         tcp_heatmap_weight=args.heatmap_weight if row.get("heatmap") else 0.0,
+        bin_sigma=args.bin_sigma if vla else 0.0,
         extra=extra,
     )
     t0 = time.time()
@@ -147,6 +152,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=1500, help="optimizer steps per run")
     ap.add_argument("--lr", type=float, default=None, help="default: the trainer's default for the row")
     ap.add_argument("--batch-size", type=int, default=16)
+    ap.add_argument(
+        "--bin-sigma", type=float, default=0.0, help="soft bin targets for the VLA rows (bins; 0: one-hot)"
+    )
     ap.add_argument("--heatmap-weight", type=float, default=1.0, help="TCP-heatmap loss weight (its rows)")
     ap.add_argument("--tasks", default="pick_place", help="scenes the states are collected in")
     ap.add_argument("--train-scenes", type=int, default=100)
@@ -188,7 +196,10 @@ def main(argv: list[str] | None = None) -> None:
         for seed in (int(s) for s in args.seeds.split(",")):
             res = evaluate(run_row(name, seed, args), images, targets)
             print(f"  {name} seed {seed}: {res}", flush=True)
-            table.setdefault(name, []).append(res)
+            label = name + (
+                f" sigma {args.bin_sigma:g}" if args.bin_sigma and ROWS[name]["model"] == "rosa" else ""
+            )
+            table.setdefault(label, []).append(res)
     print(
         f"\nstate estimation: {len(train_targets)} training states, {len(targets)} held-out states "
         f"({args.tasks}, tilt +-{args.tilt} rad); {args.steps} steps, batch {args.batch_size}, "

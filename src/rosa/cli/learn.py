@@ -50,6 +50,19 @@ def train_cmd(
     vision_dropout: float = typer.Option(
         0.0, help="Dropout on the projected image tokens while training (0 = off, the paper's recipe)."
     ),
+    fovea_tokens: int = typer.Option(
+        0,
+        help="Give the keypoint tower a fovea of this many extra image tokens (a crop of the image at a learned "
+        "location; added, freshly initialised, to an --init checkpoint's tower). 0 = off, the paper's tower.",
+    ),
+    fovea_input_size: int = typer.Option(
+        0, help="With --fovea-tokens: the image size the tower is fed and crops from (0 = the preset's)."
+    ),
+    tcp_heatmap_weight: float = typer.Option(
+        0.0,
+        help="Weight of the auxiliary loss pulling the fovea's location towards the pixel the TCP projects to, "
+        "on state samples whose dataset records the camera (0 = off, the paper's recipe).",
+    ),
     warmup_ratio: float = typer.Option(0.03, help="Fraction of steps with linear warmup, then cosine decay."),
     weight_decay: float = typer.Option(0.0, help="AdamW weight decay (not on biases and norms)."),
     batch_size: int = typer.Option(16, help="Per-process batch size."),
@@ -64,6 +77,9 @@ def train_cmd(
     """Fine-tune a VLA (or Image-BC) on expert actions, with robot states mixed at an exact ratio."""
     from rosa.train import TrainConfig, train
 
+    extra: dict = {"freeze_vision": True} if freeze_vision else {}
+    if fovea_tokens:
+        extra["fovea"] = {"tokens": fovea_tokens, "input_size": fovea_input_size}
     try:
         cfg = TrainConfig(
             data=tuple(str(d) for d in data),
@@ -75,7 +91,7 @@ def train_cmd(
             model=model or ("imagebc" if preset == "imagebc" else "rosa"),
             init=None if init is None else str(init),
             lora=lora,
-            extra={"freeze_vision": True} if freeze_vision else {},
+            extra=extra,
             vision_lr_scale=vision_lr_scale,
             epochs=epochs,
             max_steps=steps,
@@ -83,6 +99,7 @@ def train_cmd(
             bin_sigma=bin_sigma,
             token_noise=token_noise,
             vision_dropout=vision_dropout,
+            tcp_heatmap_weight=tcp_heatmap_weight,
             warmup_ratio=warmup_ratio,
             weight_decay=weight_decay,
             batch_size=batch_size,
