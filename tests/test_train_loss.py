@@ -208,6 +208,7 @@ def test_with_tcp_heatmap_adds_the_weighted_loss_and_hides_the_labels_from_the_m
     }
     total = with_tcp_heatmap(base, 0.5)(model, batch)
     assert "tcp_uv" not in seen and "tcp_valid" not in seen
+    assert model.vision.last_fovea_logits is None  # read and let go: no graph outlives the step
     main = model(**{k: v for k, v in batch.items() if not k.startswith("tcp_")})
     hm = heatmap_loss(model.vision.last_fovea_logits, batch["tcp_uv"], batch["tcp_valid"])
     torch.testing.assert_close(total, main.loss + 0.5 * hm)

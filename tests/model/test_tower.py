@@ -107,6 +107,9 @@ def test_fovea_adds_tokens_after_the_keypoints():
     x = torch.randn(2, 3, 64, 64)
     out = tower(x)
     assert out.last_hidden_state.shape == (2, 7, 16)
+    assert tower.last_fovea_logits is None  # kept only on request (the TCP-heatmap loss asks)
+    tower.keep_fovea_logits = True
+    tower(x)
     assert tower.last_fovea_logits.shape == (2, 16, 16)  # the 32 px backbone's map (stride 2)
     # The keypoint tokens are the ones the backbone computes on the input resized to image_size.
     small = F.interpolate(x, size=(32, 32), mode="bilinear", align_corners=False, antialias=True)

@@ -8,7 +8,15 @@ error against a 15.4 cm predict-the-mean prior), while a small CNN with spatial-
 ``(x, y)`` of one learned feature detector (plus Fourier features of it, for resolution) and the features
 pooled under its attention map, so where things are survives into the language model.
 
-``pixel_values (B, 3, H, W)`` -> ``last_hidden_state (B, K, hidden_size)``. ``hidden_states`` holds the
+Optional fovea (``fovea_tokens > 0``; 0, the default, is the tower above, so checkpoints saved before it load
+unchanged): a 1-channel location heatmap on the last map, a crop of the input at its soft-argmax
+(``grid_sample``, differentiable in the location) taken from the full-resolution input (``input_size``; the
+keypoint CNN still runs at ``image_size``), and a small CoordConv CNN on the crop whose pooled 4x4 map plus the
+location's Fourier features become ``fovea_tokens`` more tokens after the keypoints. Why: reading the arm's state
+needs the gripper located to a pixel or two and its fingers seen up close (open/closed, yaw), which 32 keypoints
+of a 96 px image pool away.
+
+``pixel_values (B, 3, H, W)`` -> ``last_hidden_state (B, K + fovea_tokens, hidden_size)``. ``hidden_states`` holds the
 embedded keypoint tokens and the final tokens, so LLaVA's ``vision_feature_layer=-1`` (with strategy
 ``"full"``: there is no CLS token) selects the output. The classes are registered with ``AutoConfig`` /
 ``AutoModel`` on import (``import rosa`` does it), so a saved LLaVA checkpoint that contains this tower reloads
@@ -126,7 +134,9 @@ class KeypointVisionModel(PreTrainedModel):
         self.register_buffer(
             "fourier_freqs", (2.0 ** torch.arange(config.fourier_bands)) * math.pi, persistent=False
         )
-        # The fovea's location logits of the last forward (B, h, w): what the TCP-heatmap loss supervises.
+        # The fovea's location logits of the last forward (B, h, w), kept only while keep_fovea_logits is set:
+        # what the TCP-heatmap loss supervises. Off otherwise, so no autograd graph outlives its step.
+        self.keep_fovea_logits = False
         self.last_fovea_logits: torch.Tensor | None = None
         if config.fovea_tokens > 0:
             self.fovea_logits = nn.Conv2d(c_last, 1, 1)
@@ -204,10 +214,12 @@ class KeypointVisionModel(PreTrainedModel):
         return self.out_norm(h0 + self.mlp(self.mlp_norm(h0)))
 
     def fovea_location(self, feature_map: torch.Tensor) -> torch.Tensor:
-        """Soft-argmax ``(B, 2)`` in ``[-1, 1]`` of the fovea heatmap; keeps its logits in ``last_fovea_logits``."""
+        """Soft-argmax ``(B, 2)`` in ``[-1, 1]`` of the fovea heatmap (its logits go to ``last_fovea_logits`` when
+        ``keep_fovea_logits``)."""
         b, _, h, w = feature_map.shape
         logits = self.fovea_logits(feature_map).flatten(1)  # (B, h*w)
-        self.last_fovea_logits = logits.view(b, h, w)
+        if self.keep_fovea_logits:
+            self.last_fovea_logits = logits.view(b, h, w)
         attn = torch.softmax(logits.float(), dim=-1).to(feature_map.dtype)
         grid = coordinate_grid(h, w, feature_map.device, feature_map.dtype).flatten(1)
         return attn @ grid.T

@@ -152,7 +152,10 @@ def with_tcp_heatmap(loss_fn, weight: float):
         towers = [m for m in model.modules() if isinstance(m, KeypointVisionModel) and m.config.fovea_tokens]
         if len(towers) != 1:
             raise ValueError(f"tcp_heatmap_weight: expected one tower with a fovea, found {len(towers)}")
+        tower = towers[0]
+        tower.keep_fovea_logits = True
         main = loss_fn(model, batch)
-        return main + weight * heatmap_loss(towers[0].last_fovea_logits, uv, valid)
+        logits, tower.last_fovea_logits = tower.last_fovea_logits, None
+        return main + weight * heatmap_loss(logits, uv, valid)
 
     return loss
