@@ -4,6 +4,8 @@
     PYTHONPATH=src python benchmarks/state_task.py --out B/state_task --configs vla,imagebc
     # the foveated tower (+ TCP-heatmap label) for both models, same data
     PYTHONPATH=src python benchmarks/state_task.py --out B/state_task --configs vla-fovea,imagebc-fovea
+    # soft bin targets for the VLA rows (their runs and table rows are tagged "sigma 16")
+    PYTHONPATH=src python benchmarks/state_task.py --out B/state_task --configs vla-fovea --bin-sigma 16
 
 States are drawn as the experts hold the gripper (``rosa.sim.tasks.base.top_down``: roll = pitch = 0, any yaw):
 roll and pitch within +-``--tilt`` rad, yaw in [-90, 90) deg, the TCP anywhere in the default
@@ -175,6 +177,11 @@ def main(argv: list[str] | None = None) -> None:
         args.train = str(collect(out / "states_train", "train", args))
     if args.test is None:
         args.test = str(collect(out / "states_test", "test", args))
+    from rosa.data.store import read_meta
+
+    shared = set(read_meta(args.train)["seeds"]["scenes"]) & set(read_meta(args.test)["seeds"]["scenes"])
+    if shared:
+        raise SystemExit(f"--train and --test share scene seeds {sorted(shared)[:5]}: not held out")
     if args.collect_only:
         return
     if args.pretrained is None:
