@@ -117,6 +117,8 @@ def run_row(name: str, seed: int, args) -> Path:
     tag = f"{name}-seed{seed}-steps{args.steps}" + (
         f"-sigma{args.bin_sigma:g}" if vla and args.bin_sigma else ""
     )
+    if row.get("heatmap") and args.heatmap_weight != 1.0:
+        tag += f"-hm{args.heatmap_weight:g}"
     cfg = TrainConfig(
         data=(args.train,),
         out=str(Path(args.out) / tag),
@@ -204,6 +206,11 @@ def main(argv: list[str] | None = None) -> None:
             res = evaluate(run_row(name, seed, args), images, targets)
             print(f"  {name} seed {seed}: {res}", flush=True)
             label = name + (
+                f" hm {args.heatmap_weight:g}"
+                if ROWS[name].get("heatmap") and args.heatmap_weight != 1.0
+                else ""
+            )
+            label = label + (
                 f" sigma {args.bin_sigma:g}" if args.bin_sigma and ROWS[name]["model"] == "rosa" else ""
             )
             table.setdefault(label, []).append(res)
