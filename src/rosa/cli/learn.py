@@ -103,6 +103,26 @@ def train_cmd(
     val_fraction: float = finite_option(
         0.1, help="Fraction of episodes held out for validation.", min=0.0, max=0.99
     ),
+    fovea_tokens: int = typer.Option(
+        0,
+        help="Give the keypoint tower a fovea of this many extra image tokens (a crop of the image at a learned "
+        "location; added, freshly initialised, to an --init checkpoint's tower). 0 = off, the paper's tower.",
+        min=0,
+        max=256,
+    ),
+    fovea_input_size: int = typer.Option(
+        0,
+        help="With --fovea-tokens: the image size the tower is fed and crops from (0 = the preset's).",
+        min=0,
+        max=4096,
+    ),
+    tcp_heatmap_weight: float = finite_option(
+        0.0,
+        help="Weight of the auxiliary loss pulling the fovea's location towards the pixel the TCP projects to, "
+        "on state samples whose dataset records the camera (0 = off, the paper's recipe).",
+        min=0.0,
+        max=1000.0,
+    ),
     mixed_precision: str = typer.Option("auto", help="auto (bf16 on a GPU that has it), no, bf16, fp16."),
     save_every: int = typer.Option(
         50, help="Save resumable state every N optimizer steps.", min=1, max=1000000000
@@ -119,6 +139,9 @@ def train_cmd(
     """Fine-tune a VLA (or Image-BC) on expert actions, with robot states mixed at an exact ratio."""
     from rosa.train import TrainConfig, train
 
+    extra: dict = {"freeze_vision": True} if freeze_vision else {}
+    if fovea_tokens:
+        extra["fovea"] = {"tokens": fovea_tokens, "input_size": fovea_input_size}
     try:
         cfg = TrainConfig(
             data=tuple(str(d) for d in data),
@@ -133,7 +156,7 @@ def train_cmd(
             model=model or ("imagebc" if preset == "imagebc" else "rosa"),
             init=init,
             lora=lora,
-            extra={"freeze_vision": True} if freeze_vision else {},
+            extra=extra,
             vision_lr_scale=vision_lr_scale,
             epochs=epochs,
             max_steps=steps,
@@ -141,6 +164,7 @@ def train_cmd(
             bin_sigma=bin_sigma,
             token_noise=token_noise,
             vision_dropout=vision_dropout,
+            tcp_heatmap_weight=tcp_heatmap_weight,
             warmup_ratio=warmup_ratio,
             weight_decay=weight_decay,
             batch_size=batch_size,
