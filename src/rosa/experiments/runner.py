@@ -259,6 +259,7 @@ class Workspace:
             "token_noise",
             "vision_dropout",
             "shuffle_state_labels",
+            "tcp_heatmap_weight",
         ):  # off, as before these fields existed: recorded runs keep their names
             if not cfg[added]:
                 del cfg[added]
