@@ -1,11 +1,11 @@
 """Robot-state estimation alone: can a model read the arm's 7-DoF state off the image?
 
     # collects its data into OUT/states_train and OUT/states_test on the first run (or pass --train/--test)
-    PYTHONPATH=src python benchmarks/state_task.py --out B/state_task --configs vla,imagebc
+    PYTHONPATH=src python benchmarks/state_task.py --out outputs/state_task --configs vla,imagebc
     # the foveated tower (+ TCP-heatmap label) for both models, same data
-    PYTHONPATH=src python benchmarks/state_task.py --out B/state_task --configs vla-fovea,imagebc-fovea
+    PYTHONPATH=src python benchmarks/state_task.py --out outputs/state_task --configs vla-fovea,imagebc-fovea
     # soft bin targets for the VLA rows (their runs and table rows are tagged "sigma 16")
-    PYTHONPATH=src python benchmarks/state_task.py --out B/state_task --configs vla-fovea --bin-sigma 16
+    PYTHONPATH=src python benchmarks/state_task.py --out outputs/state_task --configs vla-fovea --bin-sigma 16
 
 States are drawn as the experts hold the gripper (``rosa.sim.tasks.base.top_down``: roll = pitch = 0, any yaw):
 roll and pitch within +-``--tilt`` rad, yaw in [-90, 90) deg, the TCP anywhere in the default
