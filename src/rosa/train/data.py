@@ -289,10 +289,12 @@ def prepare_data(
         train_s = val_s = np.zeros(0, dtype=np.int64)
 
     if bounds == "actions":
-        fitted = Bounds.fit(table.targets[actions]).widen(*bounds_margin)
+        # States alone (no actions to take the range from): their own range, widened the same way.
+        rows, kind = (actions, "action") if len(actions) else (data_states, "state")
+        fitted = Bounds.fit(table.targets[rows]).widen(*bounds_margin)
         b = replace(
             fitted,
-            source=f"the action samples of {json.dumps(list(data))} widened by {list(bounds_margin)} (m, rad)",
+            source=f"the {kind} samples of {json.dumps(list(data))} widened by {list(bounds_margin)} (m, rad)",
         )
     else:
         b = _bounds(metas, data, states, table)
