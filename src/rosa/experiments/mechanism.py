@@ -383,7 +383,11 @@ def summarise(cfg: MechanismConfig, per_arm: dict) -> dict[str, Any]:
 
 
 def _ms(row: dict | None, digits: int = 1) -> str:
-    return "-" if not row else f"{row['mean']:.{digits}f} ± {row['std']:.{digits}f}"
+    if not row:
+        return "-"
+    if len(row["per_seed"]) == 1:  # no spread to show: say so rather than print ± 0
+        return f"{row['mean']:.{digits}f} (1 seed)"
+    return f"{row['mean']:.{digits}f} ± {row['std']:.{digits}f}"
 
 
 def _p(x: float | None) -> str:
