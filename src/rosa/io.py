@@ -171,7 +171,7 @@ def provenance() -> dict[str, str]:
 
     The machine is recorded because float kernels differ between CPU models and library builds, and Mesa's
     software rasteriser draws every camera image, so the same config and seed may train a different policy
-    elsewhere: one 20-demo baseline scored 4.0 % in one session and 5.3 % on the fresh machine of a later one.
+    elsewhere: one 20-demo baseline scored 4.0 % on one machine and 5.3 % on a fresh one.
     """
     from importlib import metadata
 

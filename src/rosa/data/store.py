@@ -11,7 +11,7 @@ each finished unit becomes its own shard ``DIR/shards/unit-000042/`` (``unit.jso
 into place in one step by :func:`rosa.io.atomic_dir`, so a half-written shard is never visible. A collection
 killed and restarted with the same command finds the finished shards, skips those units and does the rest;
 each unit's randomness comes from its own seed, so the result does not depend on which units ran in which
-process or session. :meth:`ShardedWriter.finalize` concatenates the shards in unit order into ``DIR/data``
+process or in which invocation. :meth:`ShardedWriter.finalize` concatenates the shards in unit order into ``DIR/data``
 and writes ``meta.json`` -- kill + resume therefore gives exactly the dataset an uninterrupted run gives.
 """
 

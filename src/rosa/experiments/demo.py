@@ -104,9 +104,7 @@ class DemoConfig:
             )
 
 
-MIN_SAMPLES_PER_SCENE = (
-    8  # the demo's pool since the first session: 50 x 8 covers 1:4 of the default tasks' demos
-)
+MIN_SAMPLES_PER_SCENE = 8  # 50 scenes x 8 covers 1:4 of the default tasks' demos
 
 
 def samples_per_scene_for(n_train_actions: int, ratio: float, scenes: int, val_fraction: float) -> int:

@@ -236,12 +236,10 @@ def _cached(exp, run: str, key: str, fn) -> Any:
 def keyframe_error(run: str | Path, heldout: str | Path) -> dict[str, Any]:
     """Decoded-action position error on every held-out keyframe: mean, and mean per keyframe index per task."""
     from rosa.data.store import load_dataset
-    from rosa.experiments.offline import keyframe_rows, policy_predictions
+    from rosa.experiments.offline import policy_predictions
 
     pred, y = policy_predictions(run, heldout)
-    return _per_keyframe(
-        np.linalg.norm(pred[:, :3] - y[:, :3], axis=1), pred, y, load_dataset(heldout), keyframe_rows
-    )
+    return _per_keyframe(pred, y, load_dataset(heldout))
 
 
 def prior_keyframe_error(train: str | Path, heldout: str | Path) -> dict[str, Any]:
@@ -254,10 +252,15 @@ def prior_keyframe_error(train: str | Path, heldout: str | Path) -> dict[str, An
     ds = load_dataset(heldout)
     y = np.asarray(ds.select(keyframe_rows(ds)[0]).select_columns(["target"])[:]["target"], dtype=np.float64)
     pred = np.broadcast_to(mean, y.shape)
-    return _per_keyframe(np.linalg.norm(pred[:, :3] - y[:, :3], axis=1), pred, y, ds, keyframe_rows)
+    return _per_keyframe(pred, y, ds)
 
 
-def _per_keyframe(err: np.ndarray, pred: np.ndarray, y: np.ndarray, ds, keyframe_rows) -> dict[str, Any]:
+def _per_keyframe(pred: np.ndarray, y: np.ndarray, ds) -> dict[str, Any]:
+    """Position error of ``pred`` against ``y`` (both in :func:`keyframe_rows` order of ``ds``): mean, per task and
+    keyframe index, and gripper accuracy."""
+    from rosa.experiments.offline import keyframe_rows
+
+    err = np.linalg.norm(pred[:, :3] - y[:, :3], axis=1)
     rows, index = keyframe_rows(ds)
     tasks = np.asarray(ds.select_columns(["task"])[:]["task"])[rows]
     by: dict[str, dict[str, float]] = {}

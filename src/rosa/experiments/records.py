@@ -1,7 +1,7 @@
 """Run records: the measured outcomes of a study's finished runs, committed beside its results.
 
 The workspace (``results/work``) holds the datasets and checkpoints: gigabytes, git-ignored, and gone on a
-fresh machine. A study at the default scale takes longer than one machine session (the data-scale study's four
+fresh machine. A study at the default scale takes longer than one machine stays available (the data-scale study's four
 rungs took about 5 hours on 2 cores), so each finished run's evaluation summary, step count and offline error
 also go into a small JSON file (``results/run-records.json``) that is committed with the results. A rerun
 on a machine without the workspace takes a run's outcome from there instead of retraining it.
