@@ -17,7 +17,7 @@ from rosa.experiments.demo import DEFAULT_TASKS
 from rosa.experiments.probe import probe_split, run_prior, run_probe
 from rosa.experiments.runner import StateSpec, Workspace
 
-PROBE_SEED = 777  # the probe experiment's own state set (rosa.experiments.tables.probe)
+PROBE_SEED = 777  # the probe experiment's own state set (rosa.experiments.probe)
 
 
 def main(argv: list[str] | None = None) -> None:

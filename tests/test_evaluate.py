@@ -147,3 +147,18 @@ def test_an_evaluation_moved_with_its_run_dir_resumes(tmp_path, monkeypatch):
     # Another policy pointed at the same record is still refused.
     with pytest.raises(ValueError, match="different \\['policy'\\]"):
         evaluate(_cfg(tmp_path, str(tmp_path / "other"), "run-b/eval", episodes=2), progress=False)
+
+
+def test_held_out_variants_are_counted_per_variant(tmp_path):
+    from rosa.evaluate import EpisodeResult, summarize
+
+    cfg = _cfg(tmp_path, "oracle", "v", episodes=4, split="unseen")
+    rs = [
+        EpisodeResult(TASK, 0, i, i, v, ok, 3, "success" if ok else "max_steps", "x")
+        for i, (v, ok) in enumerate([("a", True), ("b", False), ("a", False), ("b", False)])
+    ]
+    out = summarize(rs, cfg)["tasks"][TASK]
+    assert out["variants"] == {"a": {"episodes": 2, "successes": 1}, "b": {"episodes": 2, "successes": 0}}
+    # The training split has no variants to count.
+    train = [EpisodeResult(TASK, 0, i, i, None, True, 3, "success", "x") for i in range(4)]
+    assert "variants" not in summarize(train, _cfg(tmp_path, "oracle", "t", episodes=4))["tasks"][TASK]

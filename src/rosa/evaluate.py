@@ -466,6 +466,13 @@ def summarize(results: Sequence[EpisodeResult], cfg: EvalConfig) -> dict:
             else None,
             "videos": [r.video for r in rs if r.video],
         }
+        if any(r.variant is not None for r in rs):
+            # Held-out variants cycle within a task: the per-variant counts are what a generalisation table needs.
+            per_task[task]["variants"] = {
+                v: {"episodes": len(g), "successes": sum(r.success for r in g)}
+                for v in dict.fromkeys(r.variant for r in rs)
+                for g in [[r for r in rs if r.variant == v]]
+            }
     per_repeat_avg = [
         float(np.mean([per_task[t]["per_repeat"][k] for t in cfg.tasks])) for k in range(cfg.repeats)
     ]

@@ -26,8 +26,8 @@ def _run(
     redraw: bool = False,
     **options: object,
 ) -> None:
-    from rosa.experiments.tables import redraw as redraw_report
-    from rosa.experiments.tables import run_experiment
+    from rosa.experiments.registry import redraw as redraw_report
+    from rosa.experiments.registry import run_experiment
 
     try:
         if redraw:
@@ -106,7 +106,7 @@ def all_cmd(
     progress: bool = typer.Option(True, help="Show progress bars."),
 ) -> None:
     """Run every experiment at one scale (each resumes and reuses cached stages)."""
-    from rosa.experiments.tables import EXPERIMENTS, run_experiment
+    from rosa.experiments.registry import EXPERIMENTS, run_experiment
 
     for name in EXPERIMENTS:
         try:

@@ -139,7 +139,7 @@ def run_mechanism(
     what is missing), e.g. to read a study that several processes are filling."""
     from rosa.experiments.demo import samples_per_scene_for
     from rosa.experiments.runner import EvalSpec, PretrainSpec
-    from rosa.experiments.tables import Experiment, Scale
+    from rosa.experiments.study import Experiment, Scale
     from rosa.train.data import prepare_data
 
     if scale not in MECHANISM_SCALES:

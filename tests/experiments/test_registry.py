@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from rosa.cli import app
-from rosa.experiments.tables import EXPERIMENTS, PAPER, get_scale
+from rosa.experiments.study import EXPERIMENTS, PAPER, get_scale
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,8 @@ def test_data_scale_reports_every_rung_with_prior_and_plot(results):
 
 
 def test_a_partial_data_scale_table_says_so(results, tmp_path):
-    from rosa.experiments.tables import Experiment, _write_data_scale
+    from rosa.experiments.data_scale import _write_data_scale
+    from rosa.experiments.study import Experiment
 
     rungs = json.loads((results / "data-scale-tiny" / "results.json").read_text())["rungs"]
     out = _write_data_scale(Experiment("data-scale", get_scale("tiny"), tmp_path, progress=False), rungs[:1])
@@ -238,7 +239,7 @@ def test_compute_matched_rosa_takes_the_baselines_steps(results):
         assert cfg["states"] and cfg["max_steps"] == steps(base) == steps(m)
 
 
-def test_probe_compares_four_models(results):
+def test_probe_compares_every_model_with_both_feature_sets_and_per_component_errors(results):
     data = json.loads((results / "probe-tiny" / "results.json").read_text())
     assert set(data["probe"]) == {
         "predict-the-mean prior",
@@ -246,9 +247,46 @@ def test_probe_compares_four_models(results):
         "VLM (pretrained)",
         "baseline",
         "ROSA",
+        "ROSA, shuffled labels",
     }
-    for r in data["probe"].values():
+    for name, r in data["probe"].items():
         assert 0.0 <= r["acc"][0] <= 1.0 and r["mse"][0] >= 0.0
+        assert 0.0 <= r["yaw_err_deg"][0] <= 90.0 and 0.0 <= r["gripper_acc"][0] <= 1.0
+        if name != "predict-the-mean prior":
+            assert set(r["by_features"]) == {"answer", "image"}
+            assert set(r["kept"]) <= {"answer", "image"}
+    # The feature set kept is the one with the lower cross-validated error on the training scenes.
+    for outs in data["per_seed"].values():
+        for o in outs:
+            cv = {f: o["features"][f]["cv_error"] for f in ("answer", "image")}
+            assert o["kept"] == min(cv, key=cv.get) and o["pos_err_m"] == o["features"][o["kept"]]["pos_err_m"]
+    md = (results / "probe-tiny" / "table.md").read_text()
+    assert "yaw err" in md and "gripper acc" in md and "Both feature sets" in md
+
+
+def test_unseen_reports_every_held_out_variant_beside_the_seen_ones(results):
+    from rosa.sim import list_variants
+
+    data = json.loads((results / "unseen-tiny" / "results.json").read_text())
+    sc = get_scale("tiny")
+    assert data["variants"] == {t: list_variants()[t] for t in sc.tasks if t in list_variants()}
+    assert set(data["arms"]) == {"baseline", "rosa", "rosa-irrelevant"}
+    for arm in data["arms"].values():
+        summ = arm["summary"]
+        for t, vs in data["variants"].items():
+            for v in vs:
+                assert summ[f"{t}/{v}"]["episodes"] == sc.unseen_episodes_per_variant * len(sc.seeds)
+        n_variants = sum(len(v) for v in data["variants"].values())
+        assert summ["unseen"]["episodes"] == n_variants * sc.unseen_episodes_per_variant * len(sc.seeds)
+        assert summ["seen"]["episodes"] == sc.eval_episodes * len(sc.seeds) * len(data["variants"])
+    # The arms are the other tables' runs: ROSA is the ratio table's 1:4 run, the irrelevant arm the scene table's.
+    scenes = json.loads((results / "scenes-tiny" / "results.json").read_text())["configs"]
+    irr = [Path(r).name for r in scenes[f"irrelevant-{sc.state_scenes}"]["runs"]]
+    assert [s["run"] for s in data["arms"]["rosa-irrelevant"]["seeds"].values()] == irr
+    ratio = json.loads((results / "ratio-tiny" / "results.json").read_text())["ratios"]
+    assert [s["run"] for s in data["arms"]["rosa"]["seeds"].values()] == [Path(r).name for r in ratio["0.25"]["runs"]]
+    md = (results / "unseen-tiny" / "table.md").read_text()
+    assert "pick_place/unseen_both" in md and "p unseen gain > seen gain" in md and "Cube in Box" in md
 
 
 def test_probe_ridge_is_cross_validated_and_the_prior_is_the_mean():
@@ -275,8 +313,8 @@ def test_probe_ridge_is_cross_validated_and_the_prior_is_the_mean():
 
 
 def test_scenes_writes_a_partial_table_after_each_configuration(tmp_path, monkeypatch):
-    from rosa.experiments import tables
-    from rosa.experiments.tables import Experiment
+    from rosa.experiments import scenes
+    from rosa.experiments.study import Experiment
 
     exp = Experiment("scenes", get_scale("tiny"), tmp_path, progress=False)
     seen: list[str] = []
@@ -293,7 +331,7 @@ def test_scenes_writes_a_partial_table_after_each_configuration(tmp_path, monkey
     monkeypatch.setattr(exp, "states", lambda *a, **k: None)
     monkeypatch.setattr(exp.ws, "states", lambda spec: None)
     with pytest.raises(KeyboardInterrupt):
-        tables.scenes(exp)
+        scenes.scenes(exp)
     assert seen[0] == "" and "**Partial**: 1 of 3 configurations" in seen[1]
     data = json.loads((exp.out / "results.json").read_text())
     assert data["complete"] is False and list(data["configs"]) == ["relevant-2", "relevant-4"]
@@ -345,7 +383,8 @@ def test_redraw_rewrites_tables_and_plots_from_results_alone(results, tmp_path, 
 
 
 def test_p_values_of_older_records_come_from_whole_per_seed_counts():
-    from rosa.experiments.tables import _p, _pooled
+    from rosa.experiments.study import p_cell as _p
+    from rosa.experiments.study import pooled_counts as _pooled
 
     old = {"per_seed": [4.0, 4 / 3, 8 / 3]}  # of 75 episodes each: 3, 1 and 2 successes
     assert _pooled(old, 75) == (6, 225)

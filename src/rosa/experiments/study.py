@@ -1,0 +1,357 @@
+"""Shared plumbing of the paper's experiments (one module each: data_scale, one_shot, ratio, scenes, probe,
+unseen): the scales, the arms, seed aggregation, p values and output writing.
+
+Method:
+
+* every configuration is trained with ``len(scale.seeds)`` seeds (>= 3 at the default scale) and
+  evaluated closed-loop (``scale.eval_episodes`` per task); we report mean +- std over seeds;
+* every arm of one comparison differs only in what its name says: the same demos, bounds (the demos' own,
+  ``ArmSpec.bounds="actions"``), trainable tower, objective (``Scale.bin_sigma`` / ``token_noise``), epochs and
+  seeds; robot states come from the demos' feasible workspace;
+* budgets follow the paper: the same number of *epochs* over each run's training set, so ROSA sees
+  the expert data as often as the baseline, plus the state samples. A compute-matched ROSA row (the
+  baseline's optimisation steps) is reported beside it;
+* the predict-the-mean prior's held-out keyframe error is printed beside every data-scale rung: a
+  rung where both arms are no better than the prior says nothing about ROSA;
+* fine-tuning starts from the pretrained tiny VLM; Image-BC is the non-VLA reference.
+
+The default scale is the recipe of ``rosa experiment mechanism``: its baseline and ROSA runs are the tables'
+own (same run keys), so the two studies share every run they have in common.
+
+Outputs: ``results/<experiment>/results.json``, ``table.md`` (paper numbers in adjacent columns) and
+PNG plots. Stage outputs are cached under ``results/work[-<scale>]``, shared by all experiments and runs.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+
+from rosa.experiments.records import RunRecords
+from rosa.experiments.report import Report
+from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
+from rosa.experiments.stats import fisher_greater, successes
+from rosa.io import atomic_write_json, provenance
+
+# Numbers reported in the paper (RLBench, 12 tasks; success rate %), kept as data beside the code.
+PAPER: dict[str, Any] = json.loads((Path(__file__).with_name("paper.json")).read_text())
+EXPERIMENTS = ("data-scale", "one-shot", "ratio", "scenes", "probe", "unseen")
+
+
+@dataclass(frozen=True)
+class Scale:
+    """How big an experiment run is. ``tiny`` is for tests (minutes); ``default`` for 2-core machines."""
+
+    name: str
+    tasks: tuple[str, ...]
+    ladder: tuple[int, ...]  # demos per task for data-scale (paper: 50, 100, 200, 400, 500 over 12 tasks)
+    base_demos: int  # demos per task for the analyses (paper: 100)
+    one_shot_tasks: tuple[str, ...]
+    epochs: int
+    seeds: tuple[int, ...]
+    eval_episodes: int
+    eval_repeats: int
+    state_scenes: int  # relevant scenes of the default ROSA arm (paper: 100)
+    scene_ladder: tuple[int, ...]  # paper: 50, 100, 200
+    # Robot-state samples per scene; None: enough for a 1:1 ratio on the base rung's demos (what the mechanism
+    # study collects), so one state pool serves every ratio and rung.
+    samples_per_scene: int | None
+    probe_scenes: int
+    probe_samples_per_scene: int
+    pretrain_scenes: int | None  # None: PretrainConfig's default (the bundled VLM's recipe)
+    pretrain_epochs: int | None
+    pretrain_tower_steps: int | None
+    image_size: int = 96
+    imagebc: bool = True
+    # Data-scale rungs that also get random-init rows. Random-init arms train the whole tower (~1.5x the
+    # steps' cost), so the default scale adds them at the analyses' rung only, not at every rung.
+    random_init_rungs: tuple[int, ...] = ()
+    # Keyframe steps per evaluation episode (the paper's protocol: 25). A failing policy runs every episode to
+    # this limit, so it sets the evaluation cost; the tiny scale checks structure, not numbers, and caps it.
+    eval_max_steps: int = 25
+    # The objective of every arm (TrainConfig.bin_sigma / token_noise; 0 = the paper's one-hot CE).
+    bin_sigma: float = 0.0
+    token_noise: float = 0.0
+    # One demo per task is a dozen samples: at the rungs' epochs it would take a handful of steps, so the
+    # one-shot arms get their own epoch count (None: ``epochs``).
+    one_shot_epochs: int | None = None
+    unseen_episodes_per_variant: int = 25  # per held-out variant and seed (rosa.experiments.unseen)
+
+
+SCALES: dict[str, Scale] = {
+    "tiny": Scale(
+        "tiny",
+        tasks=("pick_place",),
+        ladder=(2, 4),
+        base_demos=3,
+        one_shot_tasks=("pick_place",),
+        epochs=1,
+        seeds=(0,),
+        eval_episodes=2,
+        eval_repeats=1,
+        state_scenes=4,
+        scene_ladder=(2, 4),
+        samples_per_scene=4,
+        probe_scenes=4,
+        probe_samples_per_scene=3,
+        pretrain_scenes=8,
+        pretrain_epochs=1,
+        pretrain_tower_steps=20,
+        imagebc=True,
+        random_init_rungs=(4,),
+        eval_max_steps=8,
+        unseen_episodes_per_variant=1,
+    ),
+    # The mechanism study's recipe (rosa.experiments.mechanism.MechanismConfig): 12 epochs from the bundled VLM,
+    # soft bin targets 16 and token noise 8, 50 relevant state scenes; rungs where the baseline climbs; the
+    # analyses at 50 demos per task, where the baseline is off the floor. 17 episodes per task and seed is the
+    # mechanism study's closed loop, so its evaluations are reused.
+    "default": Scale(
+        "default",
+        tasks=("pick_place", "slide_block", "open_drawer"),
+        ladder=(10, 25, 50, 100, 150),
+        base_demos=50,
+        one_shot_tasks=("pick_place", "slide_block", "open_drawer"),
+        epochs=12,
+        seeds=(0, 1, 2),
+        eval_episodes=17,
+        eval_repeats=1,
+        state_scenes=50,
+        scene_ladder=(25, 50, 100),
+        samples_per_scene=None,
+        probe_scenes=60,
+        probe_samples_per_scene=10,
+        pretrain_scenes=None,
+        pretrain_epochs=None,
+        pretrain_tower_steps=None,
+        bin_sigma=16.0,
+        token_noise=8.0,
+        one_shot_epochs=400,
+    ),
+}
+
+
+def get_scale(name: str) -> Scale:
+    if name not in SCALES:
+        raise ValueError(f"unknown scale {name!r}; valid: {sorted(SCALES)}")
+    return SCALES[name]
+
+
+class Experiment:
+    """Shared plumbing: the workspace, arm construction, seed aggregation and output writing."""
+
+    def __init__(
+        self,
+        name: str,
+        scale: Scale,
+        results_root: str | Path = "results",
+        workers: int = 2,
+        progress: bool = True,
+    ) -> None:
+        self.name, self.scale = name, scale
+        suffix = "" if scale.name == "default" else f"-{scale.name}"
+        self.out = Path(results_root) / f"{name}{suffix}"
+        # One workspace per scale, shared by all experiments: the ratio, scene and probe studies reuse
+        # the same baseline and ROSA runs, and every dataset is collected once.
+        # Runs keep only their final checkpoint: 30 epoch checkpoints x 15 MB x ~100 runs would fill the disk.
+        self.ws = Workspace(
+            Path(results_root) / f"work{suffix}", workers=workers, progress=progress, prune_checkpoints=True
+        )
+        # The workspace is a cache that a fresh machine lacks; the records are committed with the results.
+        self.records = RunRecords(Path(results_root) / f"run-records{suffix}.json")
+        self.pre = PretrainSpec(
+            "xs", scale.pretrain_scenes, scale.pretrain_epochs, 0, scale.pretrain_tower_steps
+        )
+        self.ev = EvalSpec(
+            scale.tasks, scale.eval_episodes, scale.eval_repeats, scale.eval_max_steps, workers=workers
+        )
+        self.console, self._arms = Console(stderr=True), 0
+        self._per_scene: int | None = None
+
+    def demos(self, n: int, tasks: tuple[str, ...] | None = None) -> DemoSpec:
+        return DemoSpec(tasks or self.scale.tasks, n, seed=0, image_size=self.scale.image_size)
+
+    def heldout_demos(self, tasks: tuple[str, ...] | None = None) -> DemoSpec:
+        # Different seed base than any training demo set: layouts never repeat a training episode's.
+        return DemoSpec(
+            tasks or self.scale.tasks,
+            max(2, self.scale.ladder[0]),
+            seed=999,
+            image_size=self.scale.image_size,
+        )
+
+    def states(
+        self,
+        scenes: str = "relevant",
+        num: int | None = None,
+        tasks: tuple[str, ...] | None = None,
+        workspace_from: DemoSpec | None = None,
+    ) -> StateSpec:
+        """``workspace_from``: the arm's demos, whose keyframes fix the feasible workspace (None: the wide one)."""
+        # Irrelevant scenes are the simulator's own non-benchmark scene set-ups: no task names.
+        names = (tasks or self.scale.tasks) if scenes == "relevant" else ()
+        return StateSpec(
+            scenes,
+            num or self.scale.state_scenes,
+            self.samples_per_scene(),
+            tasks=names,
+            seed=0,
+            image_size=self.scale.image_size,
+            workspace_from=workspace_from,
+        )
+
+    def samples_per_scene(self) -> int:
+        """``scale.samples_per_scene``, or the pool a 1:1 ratio needs on the base rung's demos (collected if need be)."""
+        if self.scale.samples_per_scene is not None:
+            return self.scale.samples_per_scene
+        if self._per_scene is None:
+            from rosa.experiments.demo import samples_per_scene_for
+            from rosa.train.data import prepare_data
+
+            demos_dir = self.ws.demos(self.demos(self.scale.base_demos))
+            plan = prepare_data((str(demos_dir),), (), 0.0, True, 0.1, 0)
+            self._per_scene = samples_per_scene_for(
+                len(plan.train_actions), 1.0, self.scale.state_scenes, 0.1
+            )
+        return self._per_scene
+
+    def arm(
+        self,
+        name: str,
+        demos: DemoSpec,
+        seed: int,
+        ratio: float = 0.0,
+        states: StateSpec | None = None,
+        **kw: Any,
+    ) -> ArmSpec:
+        if ratio > 0 and states is None:
+            states = self.states(tasks=demos.tasks, workspace_from=demos)
+        kw = {
+            "epochs": self.scale.epochs,
+            "bin_sigma": self.scale.bin_sigma,
+            "token_noise": self.scale.token_noise,
+        } | kw
+        return ArmSpec(name, demos, states if ratio > 0 else None, ratio, seed=seed, **kw)
+
+    def evaluate(self, arm: ArmSpec, ev: EvalSpec | None = None) -> dict:
+        # One line per arm, so a log of an hours-long study says where it is and what was reused.
+        self._arms += 1
+        ev = ev or self.ev
+        run = self.ws.run_dir(arm, self.pre)
+        key = self.ws.eval_name(ev)
+        recorded = self.records.get(run.name, key)
+        status = "cached" if (run / "final").exists() else "recorded" if recorded is not None else "training"
+        steps = f", {arm.max_steps} steps" if arm.max_steps else ""
+        self.console.print(
+            f"[bold]{self.name}[/] arm {self._arms}: {arm.name}, {arm.demos.demos_per_task} demos/task, "
+            f"ratio {arm.ratio:g}{steps}, seed {arm.seed} -> {run.name} ({status})",
+            highlight=False,
+            soft_wrap=True,
+        )
+        if recorded is not None:
+            return recorded
+        res = self.ws.evaluate(arm, ev, self.pre)
+        self.records.put(run.name, key, res)
+        return res
+
+    def over_seeds(self, make_arm, ev: EvalSpec | None = None) -> dict:
+        """Train+evaluate ``make_arm(seed)`` for every seed; SR mean +- std over seeds."""
+        avgs, per_task, runs, counts = [], {}, [], []
+        for s in self.scale.seeds:
+            arm = make_arm(s)
+            res = self.evaluate(arm, ev)
+            runs.append(str(self.ws.run_dir(arm, self.pre)))
+            avgs.append(res["average"]["success_rate_mean"])
+            counts.append(successes(res))
+            for t, v in res["tasks"].items():
+                per_task.setdefault(t, []).append(v["success_rate_mean"])
+        return {
+            "sr_mean": float(np.mean(avgs)),
+            "sr_std": float(np.std(avgs)),
+            "per_seed": avgs,
+            "per_task": {
+                t: {"mean": float(np.mean(v)), "std": float(np.std(v))} for t, v in per_task.items()
+            },
+            "runs": runs,
+            # Pooled over seeds, for the significance column (rosa.experiments.stats).
+            "successes": sum(k for k, _ in counts),
+            "episodes": sum(n for _, n in counts),
+        }
+
+    def steps_of(self, arm: ArmSpec) -> int:
+        """Optimisation steps the finished run of ``arm`` took (for compute-matched arms)."""
+        name = self.ws.run_dir(arm, self.pre).name
+        steps = self.records.get(name, "steps")
+        if steps is None:
+            run = self.ws.train(arm, self.pre)
+            rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines() if x.strip()]
+            steps = int(max(r.get("step", 0) for r in rows))
+            self.records.put(name, "steps", steps)
+        return int(steps)
+
+    def offline_error(self, arm: ArmSpec, heldout: Path) -> dict[str, float]:
+        """Held-out keyframe error of the run of ``arm`` (rosa.experiments.offline), trained if need be."""
+        from rosa.experiments.offline import policy_error
+
+        name, key = self.ws.run_dir(arm, self.pre).name, f"offline-{heldout.name}"
+        err = self.records.get(name, key)
+        if err is None:
+            err = policy_error(self.ws.train(arm, self.pre), heldout)
+            self.records.put(name, key, err)
+        return err
+
+    def episodes_per_seed(self, tasks: tuple[str, ...] | None = None) -> int:
+        """Closed-loop episodes behind one seed's success rate."""
+        return len(tasks or self.scale.tasks) * self.scale.eval_episodes * self.scale.eval_repeats
+
+    def write(self, results: dict, report: Report) -> Path:
+        results = {
+            "experiment": self.name,
+            "scale": asdict(self.scale),
+            **results,
+            "provenance": provenance(),
+        }
+        atomic_write_json(self.out / "results.json", results)
+        report.write(self.out, stem="table")
+        return self.out
+
+
+def sr_cell(r: dict) -> str:
+    return f"{r['sr_mean']:.1f} ± {r['sr_std']:.1f}"
+
+
+def pooled_counts(r: dict, per_seed: int | None) -> tuple[int, int] | None:
+    """Successes and episodes pooled over seeds: recorded, or else exactly implied by the per-seed rates.
+
+    Records written before the counts existed hold only each seed's rate over ``per_seed`` episodes; a rate
+    that is not a whole number of episodes means the protocol differed, and nothing is inferred.
+    """
+    if "successes" in r:
+        return int(r["successes"]), int(r["episodes"])
+    if not per_seed or "per_seed" not in r:
+        return None
+    ks = [rate * per_seed / 100 for rate in r["per_seed"]]
+    if any(abs(k - round(k)) > 1e-6 for k in ks):
+        return None
+    return sum(round(k) for k in ks), per_seed * len(ks)
+
+
+def p_cell(a: dict, b: dict, per_seed: int | None = None) -> str:
+    """One-sided Fisher p that ``a`` beats ``b``, from their pooled episode counts ("-" if they are unknown)."""
+    ka, kb = pooled_counts(a, per_seed), pooled_counts(b, per_seed)
+    if ka is None or kb is None:
+        return "-"
+    p = fisher_greater(*ka, *kb)
+    return f"{p:.3f} ({ka[0]}/{ka[1]} vs {kb[0]}/{kb[1]})"
+
+
+def p_note(reference: str = "the baseline") -> str:
+    return (
+        f"p: one-sided Fisher exact test that the row beats {reference}, on episodes pooled over seeds. It "
+        "holds the trained policies fixed, so it measures episode luck only, not the spread between seeds."
+    )

@@ -1,0 +1,202 @@
+"""Generalisation to held-out variants (the paper's unseen tasks, Tab. 4): ``rosa experiment unseen``.
+
+The arms train on the training variants only (the base rung's demos) and are evaluated closed loop on every
+held-out variant of the scale's tasks (``split="unseen"``: for pick_place an unseen object, an unseen container,
+both, and distractors; for slide_block distractors and a novel block), ``Scale.unseen_episodes_per_variant``
+episodes per variant and seed. Beside it, each arm's success on the same tasks' training variants (the other
+tables' evaluation), so the table says whether ROSA's gain is larger on unseen variants than on seen ones.
+
+Arms: the baseline, ROSA with relevant scenes (the other tables' ROSA run) and ROSA with irrelevant scenes (the
+scene table's irrelevant run): the paper's claim is that state data teaches the arm, whatever the scene.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rosa.experiments.report import Report, bar_chart
+from rosa.experiments.runner import EvalSpec
+from rosa.experiments.stats import fisher_greater, paired_t_greater
+from rosa.experiments.study import PAPER, Experiment
+
+ARMS = ("baseline", "rosa", "rosa-irrelevant")
+LABELS = {
+    "baseline": "baseline",
+    "rosa": "ROSA (relevant scenes)",
+    "rosa-irrelevant": "ROSA (irrelevant scenes)",
+}
+
+
+def heldout_variants(tasks: tuple[str, ...]) -> dict[str, list[str]]:
+    """Each task's held-out variants (tasks without any are left out)."""
+    from rosa.sim import list_variants
+
+    return {t: list(v) for t, v in list_variants().items() if t in tasks and v}
+
+
+def unseen(exp: Experiment) -> Path:
+    sc = exp.scale
+    d = exp.demos(sc.base_demos)
+    variants = heldout_variants(sc.tasks)
+    if not variants:
+        raise ValueError(f"scale {sc.name!r}: none of its tasks {list(sc.tasks)} has held-out variants")
+    irrelevant = exp.states("irrelevant", sc.state_scenes, tasks=d.tasks, workspace_from=d)
+    make = {
+        "baseline": lambda s: exp.arm("baseline", d, s),
+        "rosa": lambda s: exp.arm("rosa", d, s, ratio=0.25),
+        # The scene table's name for the same arm, so the two tables share its runs.
+        "rosa-irrelevant": lambda s: exp.arm(f"rosa-irrelevant{sc.state_scenes}", d, s, ratio=0.25, states=irrelevant),
+    }  # fmt: skip
+    per_arm: dict[str, Any] = {}
+    for name in ARMS:
+        seeds: dict[str, Any] = {}
+        for s in sc.seeds:
+            arm = make[name](s)
+            seen = exp.evaluate(arm)
+            rec: dict[str, Any] = {
+                "run": exp.ws.run_dir(arm, exp.pre).name,
+                "seen": {t: _count(seen["tasks"][t]) for t in variants},
+                "unseen": {},
+            }
+            for task, vs in variants.items():
+                ev = EvalSpec((task,), sc.unseen_episodes_per_variant * len(vs), 1, sc.eval_max_steps, "unseen",
+                              workers=exp.ev.workers)  # fmt: skip
+                res = exp.evaluate(arm, ev)
+                rec["unseen"][task] = res["tasks"][task]["variants"]
+            seeds[str(s)] = rec
+        per_arm[name] = {"seeds": seeds, "summary": _summary(seeds, variants)}
+    results = {
+        "variants": variants,
+        "arms": per_arm,
+        "tests": _tests(per_arm, variants),
+        "paper": PAPER["unseen"],
+    }
+    return exp.write(results, _unseen_report(exp, results))
+
+
+def _count(task_result: dict) -> dict[str, int]:
+    n = int(task_result["episodes"])
+    return {"episodes": n, "successes": round(task_result["success_rate_mean"] * n / 100)}
+
+
+def _rate(c: dict[str, int]) -> float:
+    return 100.0 * c["successes"] / max(1, c["episodes"])
+
+
+def _cells(rec: dict[str, Any], variants: dict[str, list[str]]) -> dict[str, dict[str, int]]:
+    """One seed's counts per column: seen, every task/variant, and the unseen total."""
+    out = {"seen": {"episodes": 0, "successes": 0}, "unseen": {"episodes": 0, "successes": 0}}
+    for t in variants:
+        for k in ("episodes", "successes"):
+            out["seen"][k] += rec["seen"][t][k]
+    for t, vs in variants.items():
+        for v in vs:
+            c = rec["unseen"][t][v]
+            out[f"{t}/{v}"] = dict(c)
+            for k in ("episodes", "successes"):
+                out["unseen"][k] += c[k]
+    return out
+
+
+def _summary(seeds: dict[str, Any], variants: dict[str, list[str]]) -> dict[str, Any]:
+    cells = [_cells(r, variants) for r in seeds.values()]
+    out = {}
+    for col in cells[0]:
+        rates = [_rate(c[col]) for c in cells]
+        out[col] = {
+            "mean": float(np.mean(rates)),
+            "std": float(np.std(rates)),
+            "per_seed": rates,
+            "successes": sum(c[col]["successes"] for c in cells),
+            "episodes": sum(c[col]["episodes"] for c in cells),
+        }
+    return out
+
+
+def _tests(per_arm: dict[str, Any], variants: dict[str, list[str]]) -> dict[str, Any]:
+    """ROSA arms against the baseline on seen and unseen variants: pooled Fisher, paired t by seed, and the gain."""
+    base = per_arm["baseline"]["summary"]
+    out = {}
+    for name in ARMS[1:]:
+        summ = per_arm[name]["summary"]
+        row = {}
+        for col in ("seen", "unseen"):
+            a, b = summ[col], base[col]
+            row[col] = {
+                "gain": a["mean"] - b["mean"],
+                "fisher_p": fisher_greater(a["successes"], a["episodes"], b["successes"], b["episodes"]),
+                "paired_t_p": paired_t_greater(a["per_seed"], b["per_seed"])
+                if len(a["per_seed"]) >= 2
+                else None,
+            }
+        # Is the gain larger on unseen variants? Paired by seed: (unseen gain) - (seen gain).
+        gu = [x - y for x, y in zip(summ["unseen"]["per_seed"], base["unseen"]["per_seed"], strict=True)]
+        gs = [x - y for x, y in zip(summ["seen"]["per_seed"], base["seen"]["per_seed"], strict=True)]
+        row["unseen_gain_exceeds_seen_p"] = paired_t_greater(gu, gs) if len(gu) >= 2 else None
+        out[name] = row
+    return out
+
+
+def _unseen_report(exp: Experiment, results: dict[str, Any]) -> Report:
+    sc, variants, arms = exp.scale, results["variants"], results["arms"]
+    cols = [f"{t}/{v}" for t, vs in variants.items() for v in vs]
+    rep = Report(f"Generalisation to held-out variants (paper Tab. 4), scale '{sc.name}'")
+    seeds = len(next(iter(arms.values()))["seeds"])
+    rep.text(
+        f"{sc.base_demos} demos per task on the training variants of {', '.join(sc.tasks)}; evaluated on every "
+        f"held-out variant of {', '.join(variants)}: {sc.unseen_episodes_per_variant} episodes per variant and "
+        f"seed, {seeds} training seeds. 'seen': the same tasks' training variants ({sc.eval_episodes} episodes "
+        "per task and seed). Success in %, mean ± std over seeds; episodes pooled in brackets."
+    )
+
+    def cell(c: dict) -> str:
+        return f"{c['mean']:.1f} ± {c['std']:.1f} ({c['successes']}/{c['episodes']})"
+
+    rep.table(
+        ["arm", "seen", *cols, "unseen (all)"],
+        [[LABELS[n], *[cell(arms[n]["summary"][c]) for c in ["seen", *cols, "unseen"]]] for n in arms],
+    )
+    rows = []
+    for name, t in results["tests"].items():
+
+        def fmt(p: float | None) -> str:
+            return "-" if p is None else f"{p:.3f}"
+
+        rows.append(
+            [LABELS[name], f"{t['seen']['gain']:+.1f}", fmt(t["seen"]["fisher_p"]), fmt(t["seen"]["paired_t_p"]),
+             f"{t['unseen']['gain']:+.1f}", fmt(t["unseen"]["fisher_p"]), fmt(t["unseen"]["paired_t_p"]),
+             fmt(t["unseen_gain_exceeds_seen_p"])]
+        )  # fmt: skip
+    rep.heading("Against the baseline")
+    rep.table(
+        ["arm", "seen gain (pts)", "Fisher p", "paired t p", "unseen gain (pts)", "Fisher p", "paired t p",
+         "p unseen gain > seen gain"],
+        rows,
+    )  # fmt: skip
+    rep.text(
+        "One-sided: that the arm beats the baseline (Fisher on episodes pooled over seeds; paired t by training "
+        "seed), and that its gain over the baseline is larger on unseen variants than on seen ones (paired t)."
+    )
+    p = PAPER["unseen"]
+    rep.heading("Paper (real WidowX robot, 10 trials per task)")
+    rep.table(
+        ["method", *p["names"], "average"],
+        [["baseline", *p["baseline"], p["average"]["baseline"]], ["ROSA", *p["rosa"], p["average"]["rosa"]]],
+    )
+    png = bar_chart(
+        ["seen", *cols, "unseen"],
+        {
+            LABELS[n]: (
+                [arms[n]["summary"][c]["mean"] for c in ["seen", *cols, "unseen"]],
+                [arms[n]["summary"][c]["std"] for c in ["seen", *cols, "unseen"]],
+            )
+            for n in arms
+        },
+        exp.out / "sr_per_variant.png",
+        title="success on seen and held-out variants (mean ± std over seeds)",
+    )
+    rep.image(png, "Success per held-out variant, beside the training variants")
+    return rep
