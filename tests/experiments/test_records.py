@@ -49,3 +49,19 @@ def test_a_broken_records_file_is_refused_with_its_path(tmp_path, text, message)
     with pytest.raises(ValueError, match=message) as e:
         RunRecords(path)
     assert str(path) in str(e.value)
+
+
+def test_two_writers_of_one_file_lose_nothing(tmp_path):
+    from rosa.experiments.records import RunRecords
+
+    path = tmp_path / "run-records.json"
+    a, b = RunRecords(path), RunRecords(path)  # two studies filling one file at once
+    a.put("run-a", "eval", 1)
+    b.put("run-b", "eval", 2)
+    a.put("run-a", "steps", 3)
+    again = RunRecords(path)
+    assert (
+        again.get("run-a", "eval") == 1
+        and again.get("run-b", "eval") == 2
+        and again.get("run-a", "steps") == 3
+    )

@@ -13,6 +13,7 @@ A record keeps the provenance (commit, machine, library versions) of the evaluat
 
 from __future__ import annotations
 
+import fcntl
 import json
 from pathlib import Path
 from typing import Any
@@ -31,22 +32,24 @@ class RunRecords:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self._runs: dict[str, dict[str, Any]] = {}
-        if self.path.exists():
-            try:
-                data = json.loads(self.path.read_text())
-            except json.JSONDecodeError as e:
-                raise ValueError(
-                    f"run records {self.path} are not valid JSON ({e}); restore the file from git "
-                    "or move it away (its runs are then retrained)"
-                ) from e
-            runs = data.get("runs") if isinstance(data, dict) else None
-            if not isinstance(runs, dict) or not all(isinstance(v, dict) for v in runs.values()):
-                raise ValueError(
-                    f"run records {self.path} must be an object with a 'runs' object of "
-                    "{run name: {outcome: value}}"
-                )
-            self._runs = runs
+        self._runs: dict[str, dict[str, Any]] = self._read()
+
+    def _read(self) -> dict[str, dict[str, Any]]:
+        if not self.path.exists():
+            return {}
+        try:
+            data = json.loads(self.path.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(
+                f"run records {self.path} are not valid JSON ({e}); restore the file from git "
+                "or move it away (its runs are then retrained)"
+            ) from e
+        runs = data.get("runs") if isinstance(data, dict) else None
+        if not isinstance(runs, dict) or not all(isinstance(v, dict) for v in runs.values()):
+            raise ValueError(
+                f"run records {self.path} must be an object with a 'runs' object of {{run name: {{outcome: value}}}}"
+            )
+        return runs
 
     def get(self, run: str, key: str) -> Any | None:
         """The recorded outcome ``key`` of run ``run``, or None."""
@@ -55,10 +58,18 @@ class RunRecords:
     def put(self, run: str, key: str, value: Any) -> None:
         if self._runs.get(run, {}).get(key) == value:
             return
-        self._runs.setdefault(run, {})[key] = value
-        # Sorted, so the committed file's diffs show only the runs that changed.
-        runs = {r: dict(sorted(v.items())) for r, v in sorted(self._runs.items())}
-        atomic_write_json(self.path, {"about": _ABOUT, "runs": runs})
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        # Several studies may fill one file at once: merge with what is on disk, under a lock, so none is lost.
+        with open(self.path.with_name(self.path.name + ".lock"), "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            for r, v in self._read().items():
+                self._runs.setdefault(r, {}).update(
+                    {k: x for k, x in v.items() if k not in self._runs.get(r, {})}
+                )
+            self._runs.setdefault(run, {})[key] = value
+            # Sorted, so the committed file's diffs show only the runs that changed.
+            runs = {r: dict(sorted(v.items())) for r, v in sorted(self._runs.items())}
+            atomic_write_json(self.path, {"about": _ABOUT, "runs": runs})
 
     def __contains__(self, run: str) -> bool:
         return run in self._runs
