@@ -31,11 +31,11 @@ def main(argv: list[str] | None = None) -> None:
     split = probe_split(probe_set)
     rows = {"predict-the-mean prior": run_prior(split)}
     rows.update({c: run_probe(c, split) for c in args.checkpoints})
-    print(f"{'model':<48} {'acc %':>6} {'MSE':>6} {'pos. error (cm)':>16} {'angle error (deg)':>18}")
+    print(f"{'model':<48} {'acc %':>6} {'MSE':>6} {'pos. error (cm)':>16} {'yaw error (deg)':>16}")
     for name, r in rows.items():
         print(
             f"{name:<48} {100 * r['acc']:>6.0f} {r['mse']:>6.2f} {100 * r['pos_err_m']:>16.1f} "
-            f"{r['angle_err_deg']:>18.1f}"
+            f"{r['yaw_err_deg']:>16.1f}"
         )
 
 

@@ -45,6 +45,9 @@ def test_experiment_writes_results_table_and_paper_columns(results, name):
     md = (out / "table.md").read_text()
     assert md.startswith("# ") and "paper" in md.lower() and md.count("|") > 10
     assert (out / "table.html").stat().st_size > 0
+    if name != "probe":  # closed-loop tables say at which commit and on which CPU their evaluations ran
+        assert sum(x["evaluations"] for x in data["sources"]) >= 1
+        assert f"at commit {data['sources'][0]['git_commit']} on {data['sources'][0]['cpu']}" in md
     # Every experiment draws a plot, and its table shows it.
     pngs = re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", md)
     assert pngs and all((out / p).stat().st_size > 0 for p in pngs)
@@ -144,7 +147,7 @@ def test_a_study_continues_from_its_run_records_without_the_workspace(results, t
     records = json.loads((results / "run-records-tiny.json").read_text())["runs"]
     runs = sorted(p.name for p in (results / "work-tiny" / "runs").iterdir())
     assert runs and set(runs) <= set(records)
-    assert all(any(k.startswith("eval-") for k in records[r]) for r in runs)
+    assert all(any(k.startswith(("eval-", "probe-")) for k in records[r]) for r in runs)
 
     # A fresh machine: the committed records, no workspace. Nothing may be trained or evaluated again.
     fresh = tmp_path / "results"

@@ -13,7 +13,8 @@ _HELP = {
     "one-shot": "One expert demo per task, with and without state data (paper Tab. 2).",
     "ratio": "State:action ratios 0, 1/8, 1/4, 1/2 (paper Tab. 5).",
     "scenes": "Relevant scenes at several counts vs irrelevant scenes (paper Tab. 6).",
-    "probe": "Linear probe of 3D understanding: untrained, VLM, baseline, ROSA (paper Tab. 7).",
+    "probe": "Linear probe of 3D understanding: prior, untrained, VLM, baseline, ROSA, shuffled control (paper Tab. 7).",
+    "unseen": "Trained on the training variants, evaluated on every held-out variant (paper Tab. 4).",
 }
 
 

@@ -234,31 +234,47 @@ def probe(exp: Experiment) -> Path:
             workspace_from=d,
         )
     )
-    models: dict[str, list[str]] = {"untrained": [], "VLM (pretrained)": [], "baseline": [], "ROSA": []}
-    models["ROSA, shuffled labels"] = []
+    arms = {
+        "baseline": lambda s: exp.arm("baseline", d, s),
+        "ROSA": lambda s: exp.arm("rosa", d, s, ratio=0.25),
+        "ROSA, shuffled labels": lambda s: exp.arm("rosa-shuffled", d, s, ratio=0.25, shuffle_state_labels=True),
+    }  # fmt: skip
+    untrained = []
     for s in sc.seeds:
-        untrained = exp.ws.root / "untrained" / f"seed{s}"
-        if not (untrained / "config.json").exists():
+        path = exp.ws.root / "untrained" / f"seed{s}"
+        if not (path / "config.json").exists():
             import torch
 
             from rosa.data.store import bounds_of
 
             torch.manual_seed(s)
             model, proc = build_model(get_preset("xs"), bounds_of(exp.ws.demos(d)), [])
-            save_model(model, proc, untrained)
-        models["untrained"].append(str(untrained))
-        models["baseline"].append(str(exp.ws.train(exp.arm("baseline", d, s), exp.pre)))
-        models["ROSA"].append(str(exp.ws.train(exp.arm("rosa", d, s, ratio=0.25), exp.pre)))
-        shuffled = exp.arm("rosa-shuffled", d, s, ratio=0.25, shuffle_state_labels=True)
-        models["ROSA, shuffled labels"].append(str(exp.ws.train(shuffled, exp.pre)))
-    models["VLM (pretrained)"] = [str(exp.ws.pretrained(exp.pre))]
+            save_model(model, proc, path)
+        untrained.append(str(path))
     split = probe_split(probe_set)  # decoded once for every model
+    key = f"probe-{Path(probe_set).name}"
     res: dict[str, Any] = {PRIOR: {k: (float(v), 0.0) for k, v in run_prior(split).items()}}
-    per_seed: dict[str, list[dict[str, Any]]] = {}
-    for name, ckpts in models.items():
-        exp.console.print(f"probe: {name} ({len(ckpts)} model(s))", highlight=False)
-        outs = [run_probe(c, split) for c in ckpts]
-        per_seed[name] = outs
+    per_seed: dict[str, list[dict[str, Any]]] = {
+        "untrained": [run_probe(c, split) for c in untrained],
+        "VLM (pretrained)": [run_probe(exp.ws.pretrained(exp.pre), split)],
+    }
+    models: dict[str, list[str]] = {
+        "untrained": untrained,
+        "VLM (pretrained)": [str(exp.ws.pretrained(exp.pre))],
+    }
+    for name, make in arms.items():
+        models[name], per_seed[name] = [], []
+        for s in sc.seeds:
+            # Recorded per run, so the table is redrawn on a machine without the trained runs.
+            run = exp.ws.run_dir(make(s), exp.pre).name
+            got = exp.records.get(run, key)
+            if got is None:
+                got = run_probe(exp.ws.train(make(s), exp.pre), split)
+                exp.records.put(run, key, got)
+            models[name].append(run)
+            per_seed[name].append(got)
+        exp.console.print(f"probe: {name} done ({len(sc.seeds)} seed(s))", highlight=False)
+    for name, outs in per_seed.items():
         res[name] = {
             k: (float(np.mean([o[k] for o in outs])), float(np.std([o[k] for o in outs]))) for k in METRICS
         }

@@ -31,7 +31,8 @@ class RunRecords:
     """A JSON file of ``{run name: {outcome key: value}}``, rewritten atomically on every new outcome."""
 
     def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
+        # Resolved: a records file linked into another checkout is then written, and locked, in one place.
+        self.path = Path(path).resolve()
         self._runs: dict[str, dict[str, Any]] = self._read()
 
     def _read(self) -> dict[str, dict[str, Any]]:

@@ -12,7 +12,7 @@ from rosa.experiments.one_shot import _one_shot_report, one_shot
 from rosa.experiments.probe import _probe_report, probe
 from rosa.experiments.ratio import _ratio_report, ratio
 from rosa.experiments.scenes import _scenes_report, scenes
-from rosa.experiments.study import EXPERIMENTS, Experiment, Scale, get_scale
+from rosa.experiments.study import EXPERIMENTS, Experiment, Scale, get_scale, sources_text
 from rosa.experiments.unseen import _unseen_report, unseen
 
 __all__ = ["EXPERIMENTS", "RUNNERS", "REPORTS", "redraw", "run_experiment"]
@@ -68,6 +68,8 @@ def redraw(name: str, results_root: str | Path = "results", scale: str = "defaul
             f"{path} lacks what the {name} table needs ({type(e).__name__}: {e}); it may come from an "
             "older rosa: rerun the experiment instead"
         ) from e
+    if results.get("sources"):
+        report.text(sources_text(results))
     report.write(exp.out, stem="table")
     return exp.out
 

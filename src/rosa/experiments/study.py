@@ -172,6 +172,8 @@ class Experiment:
         )
         self.console, self._arms = Console(stderr=True), 0
         self._per_scene: int | None = None
+        # (commit, CPU) of every evaluation a table uses: reused runs may come from other commits and machines.
+        self.sources: dict[tuple[str, str], int] = {}
 
     def demos(self, n: int, tasks: tuple[str, ...] | None = None) -> DemoSpec:
         return DemoSpec(tasks or self.scale.tasks, n, seed=0, image_size=self.scale.image_size)
@@ -253,10 +255,12 @@ class Experiment:
             highlight=False,
             soft_wrap=True,
         )
-        if recorded is not None:
-            return recorded
-        res = self.ws.evaluate(arm, ev, self.pre)
-        self.records.put(run.name, key, res)
+        res = recorded if recorded is not None else self.ws.evaluate(arm, ev, self.pre)
+        if recorded is None:
+            self.records.put(run.name, key, res)
+        prov = res.get("provenance", {})
+        src = (str(prov.get("git_commit", "unknown"))[:10], str(prov.get("cpu", "unknown")))
+        self.sources[src] = self.sources.get(src, 0) + 1
         return res
 
     def over_seeds(self, make_arm, ev: EvalSpec | None = None) -> dict:
@@ -316,9 +320,23 @@ class Experiment:
             **results,
             "provenance": provenance(),
         }
+        if self.sources:
+            results["sources"] = [
+                {"git_commit": c, "cpu": cpu, "evaluations": n}
+                for (c, cpu), n in sorted(self.sources.items())
+            ]
+            report.text(sources_text(results))
         atomic_write_json(self.out / "results.json", results)
         report.write(self.out, stem="table")
         return self.out
+
+
+def sources_text(results: dict) -> str:
+    """The table's line on where its closed-loop numbers were measured (commit and CPU of each evaluation)."""
+    parts = [
+        f"{x['evaluations']} at commit {x['git_commit']} on {x['cpu']}" for x in results.get("sources", [])
+    ]
+    return "Evaluations behind this table: " + "; ".join(parts) + "." if parts else ""
 
 
 def sr_cell(r: dict) -> str:
