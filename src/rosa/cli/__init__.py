@@ -7,6 +7,8 @@ from rosa.cli import deploy as _deploy  # noqa: F401,E402
 from rosa.cli import evaluation as _evaluation  # noqa: F401,E402
 from rosa.cli import experiments as _experiments  # noqa: F401,E402
 from rosa.cli import learn as _learn  # noqa: F401,E402
+from rosa.cli import lerobot as _lerobot  # noqa: F401,E402
+from rosa.cli import robots as _robots  # noqa: F401,E402
 
 # Importing each module attaches its commands to `app`.
 from rosa.cli import sim as _sim  # noqa: F401,E402

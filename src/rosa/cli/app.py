@@ -98,3 +98,20 @@ def check_out_dir(value: Path | None) -> Path | None:
     if not os.access(parent, os.W_OK | os.X_OK):
         raise typer.BadParameter(f"{parent} is not writable; expected a directory this user can write")
     return value
+
+
+def parse_floats(text: str | None, n: int, what: str) -> tuple[float, ...] | None:
+    """``"a,b,..."`` -> ``n`` finite floats (None stays None); anything else exits 2 naming ``what``."""
+    import math
+
+    if text is None:
+        return None
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        fail(f"{what}: expected {n} comma-separated numbers, got {text!r}")
+    if len(vals) != n:
+        fail(f"{what}: expected {n} comma-separated numbers, got {len(vals)} in {text!r}")
+    if not all(math.isfinite(v) for v in vals):
+        fail(f"{what}: expected {n} finite numbers, got {text!r}")
+    return vals

@@ -1,0 +1,134 @@
+"""CLI commands: ``rosa data import-lerobot`` and ``rosa data export-lerobot``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from rosa.cli.app import check_out_dir, data_app, fail, finite_option, parse_floats
+
+
+# --------------------------------------------------------------------------- rosa data import/export-lerobot
+@data_app.command("import-lerobot")
+def import_lerobot_cmd(
+    path: Path = typer.Argument(..., help="A LeRobotDataset v3 directory."),
+    out: Path = typer.Option(..., "--out", help="rosa dataset directory to write.", callback=check_out_dir),
+    camera: str = typer.Option(None, "--camera", help="Camera key, e.g. observation.images.front."),
+    pose_key: str = typer.Option(
+        "observation.state", "--pose-key", help="Column with the end-effector pose."
+    ),
+    pose_indices: str = typer.Option(
+        "0,1,2,3,4,5,6", "--pose-indices", help="Indices of x,y,z,roll,pitch,yaw[,gripper] in --pose-key."
+    ),
+    gripper_key: str = typer.Option(
+        None, "--gripper-key", help="Column with the gripper (default: in the pose)."
+    ),
+    gripper_index: int = typer.Option(
+        0, "--gripper-index", help="Index of the gripper in --gripper-key.", min=0, max=4096
+    ),
+    gripper_threshold: float = finite_option(
+        0.5,
+        "--gripper-threshold",
+        help="Raw value at/above which = open.",
+        min=-1000000000.0,
+        max=1000000000.0,
+    ),
+    gripper_open_low: bool = typer.Option(False, "--gripper-open-low", help="Smaller raw values mean open."),
+    orientation: str = typer.Option(
+        "rosa", help="rosa (relative to pointing-down home) or ee (raw ee Euler)."
+    ),
+    home_rpy: str = typer.Option(
+        None, "--home-rpy", help="With --orientation ee: ee roll,pitch,yaw at home."
+    ),
+    layout: str = typer.Option("auto", help="auto, dense (cut keyframes) or samples (frames are samples)."),
+    task: str = typer.Option("", "--task", help="Task name for the samples (default: the directory name)."),
+    eps: float = finite_option(
+        None, "--eps", help="Keyframe stillness threshold (m, default as for sim).", min=1e-09, max=1.0
+    ),
+    fold_gripper: bool = typer.Option(
+        True,
+        "--fold-gripper/--no-fold-gripper",
+        help="Fold gripper-only keyframes into the move before them, as for sim demos (the robot moves, then grips).",
+    ),
+) -> None:
+    """Import a LeRobot v3 recording: keyframes cut like the sim demos -> action samples."""
+    from rosa.data.lerobot import LeRobotMapping, import_lerobot
+    from rosa.data.store import read_meta
+
+    try:
+        idx = tuple(int(v) for v in pose_indices.split(","))
+    except ValueError:
+        fail(f"--pose-indices: expected comma-separated integers, got {pose_indices!r}")
+    try:
+        kwargs: dict[str, Any] = {}
+        if home_rpy is not None:
+            kwargs["home_rpy"] = parse_floats(home_rpy, 3, "--home-rpy")
+        mapping = LeRobotMapping(
+            camera_key=camera,
+            pose_key=pose_key,
+            pose_indices=idx,
+            gripper_key=gripper_key,
+            gripper_index=gripper_index,
+            gripper_threshold=gripper_threshold,
+            gripper_open_high=not gripper_open_low,
+            orientation=orientation,
+            layout=layout,
+            task=task,
+            eps=eps,
+            fold_gripper=fold_gripper,
+            **kwargs,
+        )
+        result = import_lerobot(path, out, mapping)
+    except (ValueError, KeyError) as e:
+        fail(str(e))
+    c = read_meta(result)["counts"]
+    typer.echo(f"wrote {result}: {c['num_samples']} samples {c['by_kind']}")
+
+
+@data_app.command("export-lerobot")
+def export_lerobot_cmd(
+    dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
+    out: Path = typer.Option(
+        ..., "--out", help="LeRobotDataset v3 directory to write.", callback=check_out_dir
+    ),
+    fps: int = typer.Option(10, help="Frame rate written to the dataset and video.", min=1, max=1000),
+    camera_key: str = typer.Option("observation.images.front", "--camera-key"),
+    codec: str = typer.Option("libx264", help="Video encoder: libx264, hevc or libsvtav1."),
+    crf: int = typer.Option(18, help="Video quality (lower = better).", min=0, max=63),
+    robot_type: str = typer.Option("", "--robot-type", help="robot_type in info.json."),
+    start_state: str = typer.Option(
+        "home",
+        "--start-state",
+        help="The robot's pose at each episode's step 0, for observation.state: home (rosa's simulator), "
+        "unknown, or 7 comma-separated numbers x,y,z,roll,pitch,yaw,gripper.",
+    ),
+) -> None:
+    """Export a rosa dataset as a LeRobotDataset v3 (one frame per sample; `import-lerobot` reads it back)."""
+    from rosa.data.lerobot import SIM_START_STATE, ExportConfig, export_lerobot
+
+    try:
+        if start_state == "home":
+            start: tuple[float, ...] | None = SIM_START_STATE
+        elif start_state == "unknown":
+            start = None
+        else:
+            try:
+                start = tuple(float(x) for x in start_state.split(","))
+            except ValueError:
+                raise ValueError(
+                    f"--start-state: expected home, unknown or 7 comma-separated numbers, got {start_state!r}"
+                ) from None
+        result = export_lerobot(
+            dataset,
+            out,
+            ExportConfig(
+                fps=fps, camera_key=camera_key, codec=codec, crf=crf, robot_type=robot_type, start_state=start
+            ),
+        )
+    except (ValueError, KeyError) as e:
+        fail(str(e))
+    info = json.loads((result / "meta" / "info.json").read_text())
+    typer.echo(f"wrote {result}: {info['total_frames']} frames in {info['total_episodes']} episodes")

@@ -1,0 +1,216 @@
+"""LeRobotDataset v3 -> rosa dataset.
+
+A dense real-robot recording is imported like our sim demos: the 7-DoF end-effector pose per frame (picked out
+of a state column by :class:`LeRobotMapping`), keyframes by :func:`rosa.data.keyframes.extract_keyframes`,
+duplicate keyframes merged, and one action sample per keyframe pair (image at ``k_j``, target = pose at
+``k_{j+1}``) via :mod:`rosa.data.episodes`. Frames are decoded with PyAV and matched to the frame timestamps as
+lerobot does (``video time = from_timestamp + timestamp``). A rosa export (``info.json["rosa"]["layout"] ==
+"samples"``) is read back frame by frame, as the samples it was written from.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rosa.core import GRIPPER_DIM, STATE_INSTRUCTION, Sample, euler_to_mat, mat_to_euler
+from rosa.data.lerobot.reader import LeRobotEpisode, LeRobotReader
+from rosa.data.lerobot.spec import DEFAULT_CAMERA, LAYOUT_SAMPLES, STEP_FEATURE, LeRobotFormatError
+
+
+@dataclass(frozen=True)
+class LeRobotMapping:
+    """Which LeRobot columns make up our 7-DoF pose and image.
+
+    ``pose_key``/``pose_indices``: the column holding the end-effector pose and the 7 indices in it of
+    x, y, z, roll, pitch, yaw, gripper (gripper may come from ``gripper_key``/``gripper_index`` instead).
+    ``orientation``: "rosa" when roll/pitch/yaw already follow rosa.core (relative to pointing-down home),
+    "ee" when they are the raw end-effector frame as extrinsic XYZ Euler; ``home_rpy`` is then that
+    frame's orientation at our home (default: WidowX ``ee_gripper_link`` pointing down = pitch +pi/2).
+    ``gripper_threshold``: the raw gripper value at and above which it counts as open (finger distance,
+    or a 0..1 command); ``gripper_open_high=False`` when larger means closed.
+    ``layout``: "auto" (rosa exports are read as samples, anything else as dense recordings), "dense" or
+    "samples".
+    """
+
+    camera_key: str | None = None  # None: the dataset's only camera, or DEFAULT_CAMERA among several
+    pose_key: str = "observation.state"
+    pose_indices: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
+    gripper_key: str | None = None
+    gripper_index: int = 0
+    gripper_threshold: float = 0.5
+    gripper_open_high: bool = True
+    orientation: str = "rosa"  # "rosa" | "ee"
+    home_rpy: tuple[float, float, float] = (0.0, float(np.pi / 2), 0.0)
+    layout: str = "auto"  # "auto" | "dense" | "samples"
+    task: str = ""  # our `task` name for the samples; default: the dataset directory name
+    eps: float | None = None  # keyframe threshold (m); None = rosa.data.keyframes.DEFAULT_EPS
+    merge_duplicates: bool = True
+    settle_gripper: bool = True  # see rosa.data.episodes: the image after a gripper change shows the new grip
+    fold_gripper: bool = True  # see rosa.data.episodes: a gripper-only keyframe joins the move before it
+
+    def __post_init__(self) -> None:
+        if self.orientation not in ("rosa", "ee"):
+            raise ValueError(f"LeRobotMapping.orientation: expected 'rosa' or 'ee', got {self.orientation!r}")
+        if self.layout not in ("auto", "dense", "samples"):
+            raise ValueError(
+                f"LeRobotMapping.layout: expected 'auto', 'dense' or 'samples', got {self.layout!r}"
+            )
+        n = 6 if self.gripper_key else 7
+        if len(self.pose_indices) not in (n, 7):
+            raise ValueError(
+                f"LeRobotMapping.pose_indices: expected {n} indices ([x, y, z, roll, pitch, yaw"
+                f"{'' if self.gripper_key else ', gripper'}]), got {list(self.pose_indices)}"
+            )
+
+
+def mapped_poses(ep: LeRobotEpisode, mapping: LeRobotMapping) -> np.ndarray:
+    """The episode's 7-DoF poses ``(T, 7)`` in rosa's convention, per the mapping."""
+    raw = np.asarray(ep.rows[mapping.pose_key], dtype=np.float64)
+    if raw.ndim == 1:
+        raw = raw[:, None]
+    width = raw.shape[1]
+    idx = list(mapping.pose_indices)
+    if max(idx) >= width:
+        raise LeRobotFormatError(
+            f"mapping: pose_indices {idx} exceed the width {width} of column {mapping.pose_key!r}"
+        )
+    poses = np.zeros((len(raw), 7))
+    poses[:, :6] = raw[:, idx[:6]]
+    if mapping.gripper_key:
+        g = np.asarray(ep.rows[mapping.gripper_key], dtype=np.float64)
+        g = g[:, mapping.gripper_index] if g.ndim == 2 else g
+    else:
+        g = raw[:, idx[6]]
+    opened = g >= mapping.gripper_threshold
+    poses[:, GRIPPER_DIM] = (opened if mapping.gripper_open_high else ~opened).astype(np.float64)
+    if mapping.orientation == "ee":
+        home_t = euler_to_mat(np.asarray(mapping.home_rpy)).T
+        for i in range(len(poses)):
+            poses[i, 3:6] = mat_to_euler(euler_to_mat(poses[i, 3:6]) @ home_t)
+    if not np.all(np.isfinite(poses)):
+        raise LeRobotFormatError(f"episode {ep.index}: non-finite values in the mapped poses")
+    return poses.astype(np.float32)
+
+
+def _pick_camera(reader: LeRobotReader, key: str | None) -> str:
+    cams = reader.cameras
+    if key is not None:
+        if key not in cams:
+            raise LeRobotFormatError(f"camera {key!r} not in the dataset; cameras: {cams or 'none'}")
+        return key
+    if len(cams) == 1:
+        return cams[0]
+    if DEFAULT_CAMERA in cams:
+        return DEFAULT_CAMERA
+    raise LeRobotFormatError(f"the dataset has cameras {cams}; choose one with the camera mapping option")
+
+
+def iter_lerobot_samples(
+    path: str | os.PathLike, mapping: LeRobotMapping = LeRobotMapping()
+) -> Iterator[Sample]:
+    """Samples from a LeRobot v3 dataset (see the module docstring for the two layouts)."""
+    from rosa.data.episodes import (
+        fold_gripper_keyframes,
+        merge_duplicate_keyframes,
+        sample_frames,
+        settle_gripper_keyframes,
+    )
+    from rosa.data.keyframes import DEFAULT_EPS, extract_keyframes
+
+    reader = LeRobotReader(path)
+    camera = _pick_camera(reader, mapping.camera_key)
+    rosa_meta = reader.info.get("rosa") or {}
+    layout = mapping.layout
+    if layout == "auto":
+        layout = LAYOUT_SAMPLES if rosa_meta.get("layout") == LAYOUT_SAMPLES else "dense"
+    task_name = mapping.task or Path(path).resolve().name
+    image_cols = [camera] if reader.features[camera].get("dtype") == "image" else []
+
+    if layout == LAYOUT_SAMPLES:
+        cols = ["action", *image_cols] + ([STEP_FEATURE] if STEP_FEATURE in reader.features else [])
+        ep_meta = {int(e["episode_index"]): e for e in rosa_meta.get("episodes", [])}
+        for ep in reader.episode_frames(cols):
+            n = len(ep.rows["index"])
+            imgs = reader.images(ep, camera, list(range(n)))
+            prov = ep_meta.get(ep.index, {})
+            for i in range(n):
+                kind = "state" if ep.task == STATE_INSTRUCTION else "action"
+                yield Sample(
+                    image=imgs[i],
+                    instruction=ep.task,
+                    target=np.asarray(ep.rows["action"][i], dtype=np.float32)[:7],
+                    kind=prov.get("kind", kind),
+                    task=prov.get("task", task_name),
+                    variation=prov.get("variation", ""),
+                    episode=int(prov.get("episode", ep.index)),
+                    step=int(ep.rows[STEP_FEATURE][i]) if STEP_FEATURE in ep.rows else i,
+                    scene=prov.get("scene", ""),
+                )
+        return
+
+    for key in [mapping.pose_key] + ([mapping.gripper_key] if mapping.gripper_key else []):
+        if key not in reader.features:
+            raise LeRobotFormatError(
+                f"mapping: column {key!r} not in the dataset; features: {sorted(reader.features)}"
+            )
+    cols = [mapping.pose_key, *image_cols] + ([mapping.gripper_key] if mapping.gripper_key else [])
+    eps = DEFAULT_EPS if mapping.eps is None else mapping.eps
+    for ep in reader.episode_frames(cols):
+        poses = mapped_poses(ep, mapping)
+        keys = extract_keyframes(poses[:, :3], poses[:, GRIPPER_DIM], eps=eps)
+        if mapping.merge_duplicates:
+            keys = merge_duplicate_keyframes(poses, keys)
+        if mapping.settle_gripper:
+            keys = settle_gripper_keyframes(poses, keys)
+        if mapping.fold_gripper:
+            keys = fold_gripper_keyframes(poses, keys)
+        pairs = sample_frames(keys)
+        imgs = reader.images(ep, camera, sorted({obs for obs, _ in pairs}))
+        for obs, tgt in pairs:
+            yield Sample(
+                image=imgs[obs],
+                instruction=ep.task,
+                target=poses[tgt],
+                kind="action",
+                task=task_name,
+                variation=str(ep.task),
+                episode=ep.index,
+                step=obs,
+                scene=f"lerobot/{Path(path).name}/episode{ep.index}",
+            )
+
+
+def import_lerobot(
+    path: str | os.PathLike,
+    out: str | os.PathLike,
+    mapping: LeRobotMapping = LeRobotMapping(),
+    progress: bool = True,
+) -> Path:
+    """Convert a LeRobot v3 dataset into a rosa dataset directory at ``out``."""
+    from tqdm import tqdm
+
+    from rosa.data.store import write_dataset
+
+    reader = LeRobotReader(path)  # validate up front, before any output exists
+    samples = iter_lerobot_samples(path, mapping)
+    if progress:
+        samples = tqdm(samples, desc="import-lerobot", unit="sample")
+    return write_dataset(
+        samples,
+        out,
+        meta={
+            "source": {
+                "format": f"lerobot-{reader.info.get('codebase_version')}",
+                "path": str(Path(path).resolve()),
+                "robot_type": reader.info.get("robot_type"),
+                "fps": reader.fps,
+                "episodes": len(reader.episodes),
+                "mapping": asdict(mapping),
+            }
+        },
+    )
