@@ -23,6 +23,7 @@ from rosa.data.lerobot import (
     STATE_KNOWN_FEATURE,
     STEP_FEATURE,
     ExportConfig,
+    KinematicsMapping,
     LeRobotFormatError,
     LeRobotMapping,
     current_states,
@@ -58,35 +59,40 @@ def _trajectory(offset: float) -> tuple[np.ndarray, np.ndarray]:
     return pos, fingers
 
 
-def _write_dense_lerobot(root: Path) -> list[dict]:
-    """A 2-episode LeRobot v3 dataset in the WidowX's raw ee convention, written independently of rosa."""
-    yaw = [0.0, 0.4]
-    episodes, rows, truth = [], [], []
+def _write_v3(root: Path, states: list[np.ndarray], robot_type: str = "wx250s") -> list[int]:
+    """A LeRobot v3 dataset, written independently of rosa: one episode per ``(T, D)`` array of
+    ``observation.state`` rows, a front camera video whose frames identify the frame. Returns each episode's
+    first global frame."""
+    episodes, rows, starts = [], [], []
     (root / "videos/observation.images.front/chunk-000").mkdir(parents=True)
     container = av.open(str(root / "videos/observation.images.front/chunk-000/file-000.mp4"), "w")
     stream = container.add_stream("libx264", rate=Fraction(FPS))
     stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
     stream.time_base = Fraction(1, FPS)
     g = 0
-    for e in range(2):
-        pos, fingers = _trajectory(0.05 * e)
-        ee_rpy = mat_to_euler(euler_to_mat([0.0, 0.0, yaw[e]]) @ HOME_EE)  # raw Interbotix Euler
+    for e, ep_states in enumerate(states):
         start = g
-        for f in range(len(pos)):
+        for f, state in enumerate(ep_states):
             frame = av.VideoFrame.from_ndarray(_frame_image(g), format="rgb24")
             frame.pts = g
             for pkt in stream.encode(frame):
                 container.mux(pkt)
-            state = [*pos[f], *ee_rpy, 0.123, fingers[f]]  # an unrelated dim at 6, gripper at 7
             rows.append(
-                dict(index=g, episode_index=e, frame_index=f, timestamp=f / FPS, task_index=e, state=state)
+                dict(
+                    index=g,
+                    episode_index=e,
+                    frame_index=f,
+                    timestamp=f / FPS,
+                    task_index=e,
+                    state=list(state),
+                )
             )
             g += 1
         episodes.append(
             {
                 "episode_index": e,
                 "tasks": [f"task {e}"],
-                "length": len(pos),
+                "length": len(ep_states),
                 "data/chunk_index": 0,
                 "data/file_index": 0,
                 "dataset_from_index": start,
@@ -97,7 +103,7 @@ def _write_dense_lerobot(root: Path) -> list[dict]:
                 "videos/observation.images.front/to_timestamp": g / FPS,
             }
         )
-        truth.append({"pos": pos, "fingers": fingers, "yaw": yaw[e], "start": start})
+        starts.append(start)
     for pkt in stream.encode():
         container.mux(pkt)
     container.close()
@@ -115,24 +121,40 @@ def _write_dense_lerobot(root: Path) -> list[dict]:
     pq.write_table(table, root / "data/chunk-000/file-000.parquet")
     (root / "meta/episodes/chunk-000").mkdir(parents=True)
     pq.write_table(pa.Table.from_pylist(episodes), root / "meta/episodes/chunk-000/file-000.parquet")
-    pd.DataFrame({"task_index": [0, 1]}, index=pd.Index(["task 0", "task 1"], name="task")).to_parquet(
+    names = [f"task {e}" for e in range(len(states))]
+    pd.DataFrame({"task_index": list(range(len(states)))}, index=pd.Index(names, name="task")).to_parquet(
         root / "meta/tasks.parquet"
     )
     info = {
         "codebase_version": "v3.0",
-        "robot_type": "wx250s",
+        "robot_type": robot_type,
         "fps": FPS,
-        "total_episodes": 2,
+        "total_episodes": len(states),
         "total_frames": g,
         "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
         "video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
         "features": {
             "observation.images.front": {"dtype": "video", "shape": [H, W, 3], "info": {"video.fps": FPS}},
-            "observation.state": {"dtype": "float32", "shape": [8]},
+            "observation.state": {"dtype": "float32", "shape": [len(states[0][0])]},
             "timestamp": {"dtype": "float32", "shape": [1]},
         },
     }
     (root / "meta/info.json").write_text(json.dumps(info))
+    return starts
+
+
+def _write_dense_lerobot(root: Path) -> list[dict]:
+    """A 2-episode LeRobot v3 dataset in the WidowX's raw ee convention."""
+    yaw = [0.0, 0.4]
+    states, truth = [], []
+    for e in range(2):
+        pos, fingers = _trajectory(0.05 * e)
+        ee_rpy = mat_to_euler(euler_to_mat([0.0, 0.0, yaw[e]]) @ HOME_EE)  # raw Interbotix Euler
+        # an unrelated dim at 6, gripper at 7
+        states.append(np.asarray([[*pos[f], *ee_rpy, 0.123, fingers[f]] for f in range(len(pos))]))
+        truth.append({"pos": pos, "fingers": fingers, "yaw": yaw[e]})
+    for t, start in zip(truth, _write_v3(root, states), strict=True):
+        t["start"] = start
     return truth
 
 
@@ -434,3 +456,211 @@ def test_cli_export_start_state(tmp_path):
     assert r.exit_code == 2 and "--start-state" in r.output and "Traceback" not in r.output
     r = runner.invoke(app, [*args, "--out", str(tmp_path / "lr4"), "--start-state", "1,2"])
     assert r.exit_code == 2 and "start_state" in r.output
+
+
+# --------------------------------------------------------------------------- joint-space data, forward kinematics
+# A planar arm on a lift: slide `lift` along z, then hinges `shoulder` and `elbow` about z with links of 0.3 m and
+# 0.2 m; the tool frame sits at the end of the forearm. Its pose has a closed form (see _planar_fk).
+PLANAR_MJCF = """<mujoco model="planar">
+  <worldbody>
+    <body name="base">
+      <joint name="lift" type="slide" axis="0 0 1"/>
+      <geom type="box" size=".02 .02 .02"/>
+      <body name="upper" pos="0 0 0.1">
+        <joint name="shoulder" type="hinge" axis="0 0 1"/>
+        <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.01"/>
+        <body name="fore" pos="0.3 0 0">
+          <joint name="elbow" type="hinge" axis="0 0 1"/>
+          <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.01"/>
+          <site name="tool" pos="0.2 0 0"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+_INERTIAL = '<inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
+# The same arm as a URDF; its tool is a link on a fixed joint (as in most URDFs), addressed as a body.
+PLANAR_URDF = f"""<?xml version="1.0"?>
+<robot name="planar">
+  <link name="world_base"/>
+  <link name="base">{_INERTIAL}</link>
+  <link name="upper">{_INERTIAL}</link>
+  <link name="fore">{_INERTIAL}</link>
+  <link name="tool"/>
+  <joint name="lift" type="prismatic"><parent link="world_base"/><child link="base"/><axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="shoulder" type="revolute"><parent link="base"/><child link="upper"/><origin xyz="0 0 0.1"/>
+    <axis xyz="0 0 1"/><limit lower="-3.14" upper="3.14" effort="1" velocity="1"/></joint>
+  <joint name="elbow" type="revolute"><parent link="upper"/><child link="fore"/><origin xyz="0.3 0 0"/>
+    <axis xyz="0 0 1"/><limit lower="-3.14" upper="3.14" effort="1" velocity="1"/></joint>
+  <joint name="tool_mount" type="fixed"><parent link="fore"/><child link="tool"/><origin xyz="0.2 0 0"/></joint>
+</robot>
+"""
+GRIP_OPEN, GRIP_CLOSED = 0.04, 0.005  # raw finger readings
+
+
+def _planar_fk(q: np.ndarray) -> np.ndarray:
+    """Closed-form tool pose ``(T, 6)`` of the planar arm for joint values ``[lift, shoulder, elbow]``."""
+    d, a, b = q[:, 0], q[:, 1], q[:, 2]
+    x = 0.3 * np.cos(a) + 0.2 * np.cos(a + b)
+    y = 0.3 * np.sin(a) + 0.2 * np.sin(a + b)
+    yaw = (a + b + np.pi) % (2 * np.pi) - np.pi
+    zero = np.zeros_like(d)
+    return np.stack([x, y, 0.1 + d, zero, zero, yaw], 1)
+
+
+def _joint_trajectory(offset: float) -> np.ndarray:
+    """A pick in joint space: rest, move, stop, close, move, stop. Rows ``[lift, shoulder, elbow, gripper]``."""
+    w0, w1, w2 = np.array([0.0, 0.2, 0.5]), np.array([-0.05, 0.6, 0.9]), np.array([0.02, -0.3, 1.2])
+    w0, w1, w2 = w0 + [0, offset, 0], w1 + [0, offset, 0], w2 + [0, offset, 0]
+    q = np.concatenate(
+        [np.repeat(w0[None], 3, 0), np.linspace(w0, w1, 8)[1:], np.repeat(w1[None], 5, 0)]
+        + [np.linspace(w1, w2, 8)[1:], np.repeat(w2[None], 4, 0)]
+    )
+    grip = np.full(len(q), GRIP_OPEN)
+    grip[3 + 7 + 2 :] = GRIP_CLOSED  # closes while stopped at w1
+    return np.concatenate([q, grip[:, None]], 1).astype(np.float32)
+
+
+def _write_joint_lerobot(tmp_path: Path) -> tuple[Path, list[np.ndarray]]:
+    states = [_joint_trajectory(0.0), _joint_trajectory(0.3)]
+    _write_v3(tmp_path / "so", states, robot_type="planar")
+    (tmp_path / "arm.xml").write_text(PLANAR_MJCF)
+    (tmp_path / "arm.urdf").write_text(PLANAR_URDF)
+    return tmp_path / "so", states
+
+
+def _kin(tmp_path: Path, **kw) -> LeRobotMapping:
+    k = {"robot_model": str(tmp_path / "arm.xml"), "ee_site": "tool", **kw}
+    return LeRobotMapping(
+        kinematics=KinematicsMapping(**k),
+        gripper_index=3,
+        gripper_range=(GRIP_OPEN, GRIP_CLOSED),
+        task="pick",
+    )
+
+
+def _check_fk_samples(ds_dir: Path, states: list[np.ndarray]) -> None:
+    """Every imported target is the closed-form pose of one of its episode's frames, with the right gripper."""
+    ds = load_dataset(ds_dir)
+    samples = [sample_from_row(ds[i]) for i in range(len(ds))]
+    assert len(samples) == 4  # per episode: to the grasp and close, then the lift (as for the WidowX data)
+    for s in samples:
+        q = states[s.episode].astype(np.float64)
+        truth = _planar_fk(q[:, :3])
+        err = np.abs(truth - s.target[:6]).max(1)
+        assert err.min() < 1e-5, (s.episode, s.step, err.min())
+        at_pose = q[err < 1e-5, 3]  # the arm rests at a keyframe, where the gripper may change
+        assert s.target[6] in (at_pose > (GRIP_OPEN + GRIP_CLOSED) / 2).astype(np.float32)
+    assert {float(s.target[6]) for s in samples} == {0.0}  # folded: both moves end closed
+
+
+def test_joint_space_import_by_forward_kinematics(tmp_path):
+    from rosa.data.lerobot import LeRobotEpisode, mapped_poses
+
+    root, states = _write_joint_lerobot(tmp_path)
+    # every frame: the mapped pose is the closed form
+    for mapping in (
+        _kin(tmp_path),
+        _kin(tmp_path, ee_site=None, ee_body="tool", robot_model=str(tmp_path / "arm.urdf")),
+    ):
+        for e, q in enumerate(states):
+            poses = mapped_poses(LeRobotEpisode(e, "", {"observation.state": q}, {}), mapping)
+            np.testing.assert_allclose(poses[:, :6], _planar_fk(q[:, :3].astype(np.float64)), atol=1e-5)
+            np.testing.assert_array_equal(poses[:, 6], (q[:, 3] > 0.02).astype(np.float32))
+    out = import_lerobot(root, tmp_path / "ds", _kin(tmp_path), progress=False)
+    _check_fk_samples(out, states)
+    meta = read_meta(out)["source"]
+    assert meta["robot_model"]["joints"] == ["lift", "shoulder", "elbow"]
+    assert meta["mapping"]["kinematics"]["ee_site"] == "tool"
+
+
+def test_joint_space_options_reorder_units_and_orientation(tmp_path):
+    from rosa.data.lerobot import LeRobotEpisode, mapped_poses
+
+    _write_joint_lerobot(tmp_path)
+    q = _joint_trajectory(0.1).astype(np.float64)
+    truth = _planar_fk(q[:, :3])
+    # columns [gripper, elbow (deg), shoulder (deg), lift]: named joints, explicit gripper index, degrees
+    cols = np.stack([q[:, 3], np.degrees(q[:, 2]), np.degrees(q[:, 1]), q[:, 0]], 1)
+    mapping = dataclasses.replace(
+        _kin(tmp_path, joints=("elbow", "shoulder", "lift"), joint_units="deg"), gripper_index=0
+    )
+    poses = mapped_poses(LeRobotEpisode(0, "", {"observation.state": cols}, {}), mapping)
+    np.testing.assert_allclose(poses[:, :6], truth, atol=1e-5)
+    # the raw tool frame relative to a home orientation, as for the WidowX's ee frame
+    home = (0.0, np.pi / 2, 0.0)
+    ee = dataclasses.replace(_kin(tmp_path), orientation="ee", home_rpy=home)
+    poses = mapped_poses(LeRobotEpisode(0, "", {"observation.state": q}, {}), ee)
+    for p, t in zip(poses, truth, strict=True):
+        want = mat_to_euler(euler_to_mat(t[3:6]) @ euler_to_mat(home).T)
+        np.testing.assert_allclose(euler_to_mat(p[3:6]), euler_to_mat(want), atol=1e-5)
+
+
+def test_joint_space_errors_name_the_thing(tmp_path):
+    root, _ = _write_joint_lerobot(tmp_path)
+    cases = [
+        (
+            dict(robot_model=str(tmp_path / "none.xml")),
+            r"robot model .*none.xml is missing; expected an MJCF",
+        ),
+        (dict(ee_site="hand"), r"no site named 'hand'; its sites: \['tool'\]"),
+        (dict(ee_site=None, ee_body="hand"), r"no body named 'hand'; its bodies: \['world', 'base', 'upper'"),
+        (
+            dict(joints=("lift", "wrist", "elbow")),
+            r"no joint named 'wrist'; its joints: \['lift', 'shoulder'",
+        ),
+        (dict(joints=("shoulder", "elbow")), r"joint count mismatch: .*\(3\) against 2 model joints"),
+        (dict(joint_indices=(0, 1, 7)), r"joint_indices \[7\] are outside the joint column's 4 values"),
+    ]
+    for kw, match in cases:
+        with pytest.raises(LeRobotFormatError, match=match):
+            import_lerobot(root, tmp_path / "ds", _kin(tmp_path, **kw), progress=False)
+        assert not (tmp_path / "ds").exists()
+    (tmp_path / "bad.xml").write_text("<mujoco><worldbody><body></mujoco>")
+    with pytest.raises(LeRobotFormatError, match="bad.xml: MuJoCo cannot load it"):
+        import_lerobot(
+            root, tmp_path / "ds", _kin(tmp_path, robot_model=str(tmp_path / "bad.xml")), progress=False
+        )
+    with pytest.raises(LeRobotFormatError, match="gripper_index 9 exceeds the width 4"):
+        import_lerobot(
+            root, tmp_path / "ds", dataclasses.replace(_kin(tmp_path), gripper_index=9), progress=False
+        )
+    with pytest.raises(ValueError, match="exactly one of ee_site and ee_body"):
+        KinematicsMapping(robot_model="arm.xml", ee_site="tool", ee_body="fore")
+    with pytest.raises(ValueError, match="joint_units: expected 'rad' or 'deg'"):
+        KinematicsMapping(robot_model="arm.xml", ee_site="tool", joint_units="grad")
+    with pytest.raises(ValueError, match="gripper_index: required with kinematics"):
+        LeRobotMapping(kinematics=KinematicsMapping(robot_model="arm.xml", ee_site="tool"))
+    with pytest.raises(ValueError, match="gripper_range: open and closed are both"):
+        LeRobotMapping(gripper_range=(1.0, 1.0))
+
+
+def test_cli_joint_space_import(tmp_path):
+    from typer.testing import CliRunner
+
+    from rosa.cli import app
+
+    root, states = _write_joint_lerobot(tmp_path)
+    grip = ["--gripper-index", "3", "--gripper-range", "0.04,0.005"]
+    urdf, mjcf = ["--robot-model", str(tmp_path / "arm.urdf")], ["--robot-model", str(tmp_path / "arm.xml")]
+
+    def invoke(out: str, *args: str):
+        return CliRunner().invoke(
+            app, ["data", "import-lerobot", str(root), "--out", str(tmp_path / out), *args]
+        )
+
+    r = invoke("ds", *grip, *urdf, "--ee-body", "tool", "--joints", "lift,shoulder,elbow")
+    assert r.exit_code == 0, r.output
+    assert "{'action': 4}" in r.output
+    _check_fk_samples(tmp_path / "ds", states)
+    for args, message in [
+        ([*grip, "--ee-site", "tool"], "--ee-site: only with --robot-model"),
+        ([*grip, *mjcf, "--ee-site", "hand"], "no site named 'hand'"),
+        ([*mjcf, "--ee-site", "tool"], "--gripper-index: required with --robot-model"),
+        (["--gripper-range", "0.04"], "--gripper-range: expected 2 comma-separated numbers"),
+    ]:
+        r = invoke("x", *args)
+        assert r.exit_code == 2 and message in r.output, (args, r.output)
+    assert not (tmp_path / "x").exists()

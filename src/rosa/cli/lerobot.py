@@ -11,6 +11,13 @@ import typer
 from rosa.cli.app import check_out_dir, data_app, fail, finite_option, parse_floats
 
 
+def _ints(text: str, flag: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        fail(f"{flag}: expected comma-separated integers, got {text!r}")
+
+
 # --------------------------------------------------------------------------- rosa data import/export-lerobot
 @data_app.command("import-lerobot")
 def import_lerobot_cmd(
@@ -27,7 +34,11 @@ def import_lerobot_cmd(
         None, "--gripper-key", help="Column with the gripper (default: in the pose)."
     ),
     gripper_index: int = typer.Option(
-        0, "--gripper-index", help="Index of the gripper in --gripper-key.", min=0, max=4096
+        None,
+        "--gripper-index",
+        help="Index of the gripper in --gripper-key (default 0), or with --robot-model in --pose-key.",
+        min=0,
+        max=4096,
     ),
     gripper_threshold: float = finite_option(
         0.5,
@@ -37,6 +48,31 @@ def import_lerobot_cmd(
         max=1000000000.0,
     ),
     gripper_open_low: bool = typer.Option(False, "--gripper-open-low", help="Smaller raw values mean open."),
+    gripper_range: str = typer.Option(
+        None,
+        "--gripper-range",
+        help="Raw gripper readings 'open,closed' (replaces --gripper-threshold: open above halfway).",
+    ),
+    robot_model: Path = typer.Option(
+        None,
+        "--robot-model",
+        help="Joint-space data: an MJCF or URDF robot model; the end-effector pose is its forward kinematics "
+        "of the joint values in --pose-key.",
+    ),
+    ee_site: str = typer.Option(None, "--ee-site", help="With --robot-model: the end-effector site."),
+    ee_body: str = typer.Option(None, "--ee-body", help="With --robot-model: the end-effector body."),
+    joints: str = typer.Option(
+        None,
+        "--joints",
+        help="With --robot-model: model joints 'a,b,c' of the joint values, in column order "
+        "(default: the model's hinge/slide joints).",
+    ),
+    joint_indices: str = typer.Option(
+        None,
+        "--joint-indices",
+        help="With --robot-model: indices of the joint values in --pose-key (default: all but the gripper's).",
+    ),
+    joint_units: str = typer.Option("rad", "--joint-units", help="With --robot-model: rad or deg (hinges)."),
     orientation: str = typer.Option(
         "rosa", help="rosa (relative to pointing-down home) or ee (raw ee Euler)."
     ),
@@ -54,18 +90,40 @@ def import_lerobot_cmd(
         help="Fold gripper-only keyframes into the move before them, as for sim demos (the robot moves, then grips).",
     ),
 ) -> None:
-    """Import a LeRobot v3 recording: keyframes cut like the sim demos -> action samples."""
+    """Import a LeRobot v3 recording: keyframes cut like the sim demos -> action samples. A joint-space
+    recording (SO-100/101, ALOHA, Koch) needs --robot-model, --ee-site or --ee-body, and --gripper-index."""
     from rosa.data.lerobot import LeRobotMapping, import_lerobot
     from rosa.data.store import read_meta
 
-    try:
-        idx = tuple(int(v) for v in pose_indices.split(","))
-    except ValueError:
-        fail(f"--pose-indices: expected comma-separated integers, got {pose_indices!r}")
+    idx = _ints(pose_indices, "--pose-indices")
+    fk_flags = {
+        "--ee-site": ee_site,
+        "--ee-body": ee_body,
+        "--joints": joints,
+        "--joint-indices": joint_indices,
+    }
+    if robot_model is None and any(v is not None for v in fk_flags.values()):
+        given = [k for k, v in fk_flags.items() if v is not None]
+        fail(f"{', '.join(given)}: only with --robot-model (the robot model to compute the pose with)")
+    if robot_model is not None and gripper_index is None and gripper_key is None:
+        fail("--gripper-index: required with --robot-model (the gripper's index in --pose-key)")
     try:
         kwargs: dict[str, Any] = {}
         if home_rpy is not None:
             kwargs["home_rpy"] = parse_floats(home_rpy, 3, "--home-rpy")
+        if gripper_range is not None:
+            kwargs["gripper_range"] = parse_floats(gripper_range, 2, "--gripper-range")
+        if robot_model is not None:
+            from rosa.data.lerobot import KinematicsMapping
+
+            kwargs["kinematics"] = KinematicsMapping(
+                robot_model=str(robot_model),
+                ee_site=ee_site,
+                ee_body=ee_body,
+                joints=tuple(j.strip() for j in joints.split(",")) if joints else (),
+                joint_indices=_ints(joint_indices, "--joint-indices") if joint_indices else (),
+                joint_units=joint_units,
+            )
         mapping = LeRobotMapping(
             camera_key=camera,
             pose_key=pose_key,

@@ -2,8 +2,9 @@
 
 :mod:`~rosa.data.lerobot.spec` holds the v3 layout (paths, feature names) that both directions share;
 :mod:`~rosa.data.lerobot.reader` reads a v3 directory; :mod:`~rosa.data.lerobot.importer` turns one into rosa
-samples (:func:`import_lerobot`); :mod:`~rosa.data.lerobot.exporter` writes a rosa dataset as one
-(:func:`export_lerobot`). The public names of all four are re-exported here.
+samples (:func:`import_lerobot`), with :mod:`~rosa.data.lerobot.kinematics` for joint-space recordings;
+:mod:`~rosa.data.lerobot.exporter` writes a rosa dataset as one
+(:func:`export_lerobot`). The public names of all five are re-exported here.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from rosa.data.lerobot.importer import (
     iter_lerobot_samples,
     mapped_poses,
 )
+from rosa.data.lerobot.kinematics import ForwardKinematics, KinematicsMapping
 from rosa.data.lerobot.reader import LeRobotEpisode, LeRobotReader, decode_video_frames
 from rosa.data.lerobot.spec import (
     CODEBASE_VERSION,
@@ -54,6 +56,8 @@ __all__ = [
     "TASKS_PATH",
     "VIDEO_PATH",
     "ExportConfig",
+    "ForwardKinematics",
+    "KinematicsMapping",
     "LeRobotEpisode",
     "LeRobotFormatError",
     "LeRobotMapping",

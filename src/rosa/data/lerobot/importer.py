@@ -4,7 +4,8 @@ A dense real-robot recording is imported like our sim demos: the 7-DoF end-effec
 of a state column by :class:`LeRobotMapping`), keyframes by :func:`rosa.data.keyframes.extract_keyframes`,
 duplicate keyframes merged, and one action sample per keyframe pair (image at ``k_j``, target = pose at
 ``k_{j+1}``) via :mod:`rosa.data.episodes`. Frames are decoded with PyAV and matched to the frame timestamps as
-lerobot does (``video time = from_timestamp + timestamp``). A rosa export (``info.json["rosa"]["layout"] ==
+lerobot does (``video time = from_timestamp + timestamp``). A joint-space recording gets its pose by forward
+kinematics of a robot model (:mod:`rosa.data.lerobot.kinematics`). A rosa export (``info.json["rosa"]["layout"] ==
 "samples"``) is read back frame by frame, as the samples it was written from.
 """
 
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from rosa.core import GRIPPER_DIM, STATE_INSTRUCTION, Sample, euler_to_mat, mat_to_euler
+from rosa.data.lerobot.kinematics import ForwardKinematics, KinematicsMapping
 from rosa.data.lerobot.reader import LeRobotEpisode, LeRobotReader
 from rosa.data.lerobot.spec import DEFAULT_CAMERA, LAYOUT_SAMPLES, STEP_FEATURE, LeRobotFormatError
 
@@ -32,7 +34,12 @@ class LeRobotMapping:
     "ee" when they are the raw end-effector frame as extrinsic XYZ Euler; ``home_rpy`` is then that
     frame's orientation at our home (default: WidowX ``ee_gripper_link`` pointing down = pitch +pi/2).
     ``gripper_threshold``: the raw gripper value at and above which it counts as open (finger distance,
-    or a 0..1 command); ``gripper_open_high=False`` when larger means closed.
+    or a 0..1 command); ``gripper_open_high=False`` when larger means closed. ``gripper_range``: the raw
+    ``(open, closed)`` readings instead; the value is normalised to 1 = open, 0 = closed and, since a rosa
+    gripper is open or closed, rounded at the halfway point.
+    ``kinematics``: for a joint-space recording, the robot model that turns the joint values in ``pose_key``
+    into the end-effector pose (see :mod:`rosa.data.lerobot.kinematics`); ``pose_indices`` is then unused and
+    the gripper is ``gripper_index`` of ``gripper_key``, or of ``pose_key`` when there is no ``gripper_key``.
     ``layout``: "auto" (rosa exports are read as samples, anything else as dense recordings), "dense" or
     "samples".
     """
@@ -41,9 +48,11 @@ class LeRobotMapping:
     pose_key: str = "observation.state"
     pose_indices: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
     gripper_key: str | None = None
-    gripper_index: int = 0
+    gripper_index: int | None = None  # None: 0 of gripper_key; with kinematics and no gripper_key, required
     gripper_threshold: float = 0.5
     gripper_open_high: bool = True
+    gripper_range: tuple[float, float] | None = None  # raw (open, closed); overrides the threshold
+    kinematics: KinematicsMapping | None = None
     orientation: str = "rosa"  # "rosa" | "ee"
     home_rpy: tuple[float, float, float] = (0.0, float(np.pi / 2), 0.0)
     layout: str = "auto"  # "auto" | "dense" | "samples"
@@ -60,6 +69,28 @@ class LeRobotMapping:
             raise ValueError(
                 f"LeRobotMapping.layout: expected 'auto', 'dense' or 'samples', got {self.layout!r}"
             )
+        if self.gripper_range is not None:
+            if len(self.gripper_range) != 2 or not np.all(np.isfinite(self.gripper_range)):
+                raise ValueError(
+                    f"LeRobotMapping.gripper_range: expected two finite numbers (open, closed), "
+                    f"got {self.gripper_range!r}"
+                )
+            if self.gripper_range[0] == self.gripper_range[1]:
+                raise ValueError(
+                    f"LeRobotMapping.gripper_range: open and closed are both {self.gripper_range[0]}; expected "
+                    "two different raw readings"
+                )
+        if self.gripper_index is not None and self.gripper_index < 0:
+            raise ValueError(
+                f"LeRobotMapping.gripper_index: expected an index >= 0, got {self.gripper_index}"
+            )
+        if self.kinematics is not None:
+            if self.gripper_index is None and not self.gripper_key:
+                raise ValueError(
+                    "LeRobotMapping.gripper_index: required with kinematics (the gripper's index in "
+                    f"{self.pose_key!r}, beside the joint values)"
+                )
+            return  # pose_indices do not apply: the pose comes from forward kinematics
         n = 6 if self.gripper_key else 7
         if len(self.pose_indices) not in (n, 7):
             raise ValueError(
@@ -68,26 +99,44 @@ class LeRobotMapping:
             )
 
 
-def mapped_poses(ep: LeRobotEpisode, mapping: LeRobotMapping) -> np.ndarray:
-    """The episode's 7-DoF poses ``(T, 7)`` in rosa's convention, per the mapping."""
+def mapped_poses(
+    ep: LeRobotEpisode, mapping: LeRobotMapping, fk: ForwardKinematics | None = None
+) -> np.ndarray:
+    """The episode's 7-DoF poses ``(T, 7)`` in rosa's convention, per the mapping (``fk``: the mapping's loaded
+    robot model, so that a caller with many episodes loads it once)."""
     raw = np.asarray(ep.rows[mapping.pose_key], dtype=np.float64)
     if raw.ndim == 1:
         raw = raw[:, None]
     width = raw.shape[1]
-    idx = list(mapping.pose_indices)
-    if max(idx) >= width:
-        raise LeRobotFormatError(
-            f"mapping: pose_indices {idx} exceed the width {width} of column {mapping.pose_key!r}"
-        )
     poses = np.zeros((len(raw), 7))
-    poses[:, :6] = raw[:, idx[:6]]
-    if mapping.gripper_key:
-        g = np.asarray(ep.rows[mapping.gripper_key], dtype=np.float64)
-        g = g[:, mapping.gripper_index] if g.ndim == 2 else g
+    if mapping.kinematics is not None:
+        fk = fk or ForwardKinematics(mapping.kinematics)
+        own_gripper = None if mapping.gripper_key else mapping.gripper_index
+        if own_gripper is not None and own_gripper >= width:
+            raise LeRobotFormatError(
+                f"mapping: gripper_index {own_gripper} exceeds the width {width} of column {mapping.pose_key!r}"
+            )
+        pos, rot = fk(raw[:, fk.joint_columns(width, own_gripper)])
+        poses[:, :3] = pos
+        poses[:, 3:6] = [mat_to_euler(r) for r in rot]
+        g = raw[:, own_gripper] if own_gripper is not None else None
     else:
-        g = raw[:, idx[6]]
-    opened = g >= mapping.gripper_threshold
-    poses[:, GRIPPER_DIM] = (opened if mapping.gripper_open_high else ~opened).astype(np.float64)
+        idx = list(mapping.pose_indices)
+        if max(idx) >= width:
+            raise LeRobotFormatError(
+                f"mapping: pose_indices {idx} exceed the width {width} of column {mapping.pose_key!r}"
+            )
+        poses[:, :6] = raw[:, idx[:6]]
+        g = None if mapping.gripper_key else raw[:, idx[6]]
+    if g is None:
+        g = np.asarray(ep.rows[mapping.gripper_key], dtype=np.float64)
+        k = mapping.gripper_index or 0
+        if g.ndim == 2 and k >= g.shape[1]:
+            raise LeRobotFormatError(
+                f"mapping: gripper_index {k} exceeds the width {g.shape[1]} of column {mapping.gripper_key!r}"
+            )
+        g = g[:, k] if g.ndim == 2 else g
+    poses[:, GRIPPER_DIM] = _open(g, mapping)
     if mapping.orientation == "ee":
         home_t = euler_to_mat(np.asarray(mapping.home_rpy)).T
         for i in range(len(poses)):
@@ -95,6 +144,15 @@ def mapped_poses(ep: LeRobotEpisode, mapping: LeRobotMapping) -> np.ndarray:
     if not np.all(np.isfinite(poses)):
         raise LeRobotFormatError(f"episode {ep.index}: non-finite values in the mapped poses")
     return poses.astype(np.float32)
+
+
+def _open(g: np.ndarray, mapping: LeRobotMapping) -> np.ndarray:
+    """Raw gripper readings -> 1.0 open / 0.0 closed."""
+    if mapping.gripper_range is not None:
+        open_, closed = mapping.gripper_range
+        return ((g - closed) / (open_ - closed) >= 0.5).astype(np.float64)
+    opened = g >= mapping.gripper_threshold
+    return (opened if mapping.gripper_open_high else ~opened).astype(np.float64)
 
 
 def _pick_camera(reader: LeRobotReader, key: str | None) -> str:
@@ -160,8 +218,9 @@ def iter_lerobot_samples(
             )
     cols = [mapping.pose_key, *image_cols] + ([mapping.gripper_key] if mapping.gripper_key else [])
     eps = DEFAULT_EPS if mapping.eps is None else mapping.eps
+    fk = ForwardKinematics(mapping.kinematics) if mapping.kinematics is not None else None
     for ep in reader.episode_frames(cols):
-        poses = mapped_poses(ep, mapping)
+        poses = mapped_poses(ep, mapping, fk)
         keys = extract_keyframes(poses[:, :3], poses[:, GRIPPER_DIM], eps=eps)
         if mapping.merge_duplicates:
             keys = merge_duplicate_keyframes(poses, keys)
@@ -197,6 +256,10 @@ def import_lerobot(
     from rosa.data.store import write_dataset
 
     reader = LeRobotReader(path)  # validate up front, before any output exists
+    source: dict = {}
+    if mapping.kinematics is not None:
+        fk = ForwardKinematics(mapping.kinematics)  # a bad model or frame name fails here, too
+        source["robot_model"] = {"sha256": fk.sha256, "joints": fk.joint_names}
     samples = iter_lerobot_samples(path, mapping)
     if progress:
         samples = tqdm(samples, desc="import-lerobot", unit="sample")
@@ -211,6 +274,7 @@ def import_lerobot(
                 "fps": reader.fps,
                 "episodes": len(reader.episodes),
                 "mapping": asdict(mapping),
+                **source,
             }
         },
     )
