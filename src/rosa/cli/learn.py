@@ -54,6 +54,17 @@ def train_cmd(
         "LLaVA-family model (a llava-hf save_pretrained directory or a hub id).",
     ),
     lora: bool = typer.Option(False, help="Train LoRA adapters on the LM instead of all its weights."),
+    gradient_checkpointing: bool = typer.Option(
+        False,
+        "--gradient-checkpointing",
+        help="Recompute the LM's (and a hub tower's) activations in the backward pass: less memory, more compute, "
+        "the same loss.",
+    ),
+    load_in: str = typer.Option(
+        "full",
+        "--load-in",
+        help="full, 8bit or 4bit: load the pretrained LM quantised by bitsandbytes (with --lora, on a CUDA GPU).",
+    ),
     freeze_vision: bool = typer.Option(False, help="Keep the vision tower's weights fixed."),
     vision_lr_scale: float = finite_option(
         1.0, help="The vision tower's lr as a fraction of --lr.", min=0.0, max=100.0
@@ -156,6 +167,8 @@ def train_cmd(
             model=model or ("imagebc" if preset == "imagebc" else "rosa"),
             init=init,
             lora=lora,
+            gradient_checkpointing=gradient_checkpointing,
+            load_in=load_in,
             extra=extra,
             vision_lr_scale=vision_lr_scale,
             epochs=epochs,

@@ -260,9 +260,12 @@ class Workspace:
             "vision_dropout",
             "shuffle_state_labels",
             "tcp_heatmap_weight",
+            "gradient_checkpointing",
         ):  # off, as before these fields existed: recorded runs keep their names
             if not cfg[added]:
                 del cfg[added]
+        if cfg["load_in"] == "full":  # likewise: the weights as the preset loads them
+            del cfg["load_in"]
         if cfg["bounds"] == "all":  # the tokenizer range every run had before the field existed
             del cfg["bounds"], cfg["bounds_margin"]
         return self.root / "runs" / f"{arm.name}-{config_hash(cfg)}"

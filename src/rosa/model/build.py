@@ -178,10 +178,11 @@ LLAVA_MODEL_TYPES = ("llava",)
 
 
 def load_llava_checkpoint(
-    name_or_path: str, dtype: torch.dtype = torch.float32
+    name_or_path: str, dtype: torch.dtype = torch.float32, quantization_config: Any = None
 ) -> tuple[LlavaForConditionalGeneration, PreTrainedTokenizerBase]:
     """A LLaVA-family checkpoint and its tokenizer from a local directory or a hub id, with clear errors for a
-    directory that is not one and for a hub id that cannot be reached (or is not in the local cache)."""
+    directory that is not one and for a hub id that cannot be reached (or is not in the local cache).
+    ``quantization_config``: a ``BitsAndBytesConfig`` (rosa.model.memory) to load it quantised."""
     local = Path(name_or_path)
     if local.exists() and not (local / "config.json").is_file():
         raise FileNotFoundError(f"{name_or_path}: not a model checkpoint (no config.json)")
@@ -207,7 +208,8 @@ def load_llava_checkpoint(
             f"{name_or_path}: a {config.model_type!r} checkpoint; expected a LLaVA-family model (model_type in "
             f"{list(LLAVA_MODEL_TYPES)})"
         )
-    model = LlavaForConditionalGeneration.from_pretrained(name_or_path, dtype=dtype)
+    quant = {} if quantization_config is None else {"quantization_config": quantization_config}
+    model = LlavaForConditionalGeneration.from_pretrained(name_or_path, dtype=dtype, **quant)
     tokenizer = AutoTokenizer.from_pretrained(name_or_path)
     return model, tokenizer
 
@@ -344,8 +346,13 @@ def add_fovea(model: PreTrainedModel, fovea) -> bool:
     return True
 
 
-def apply_training_options(model: nn.Module, cfg: ModelConfig) -> nn.Module:
-    """Apply ``cfg.freeze_vision`` and ``cfg.lora`` to a built or loaded LLaVA (returns the model to train)."""
+def apply_training_options(model: nn.Module, cfg: ModelConfig, kbit: bool = False) -> nn.Module:
+    """Apply ``cfg.freeze_vision`` and ``cfg.lora`` to a built or loaded LLaVA (returns the model to train);
+    ``kbit``: its LM was loaded quantised, so it is prepared for LoRA on a k-bit base first."""
+    if kbit:
+        from rosa.model.memory import prepare_for_kbit_training
+
+        model = prepare_for_kbit_training(model)
     if cfg.freeze_vision:
         for p in model.model.vision_tower.parameters():
             p.requires_grad_(False)
@@ -369,12 +376,13 @@ def apply_training_options(model: nn.Module, cfg: ModelConfig) -> nn.Module:
 
 # --------------------------------------------------------------------------- public API
 def build_vla(
-    cfg: ModelConfig, bounds: Bounds, instructions: Sequence[str] = ()
+    cfg: ModelConfig, bounds: Bounds, instructions: Sequence[str] = (), load_in: str = "full"
 ) -> tuple[nn.Module, RosaProcessor]:
     """A LLaVA VLA and its processor; ``instructions`` feed the tiny tokenizer's corpus (unused when pretrained).
 
     With ``cfg.lora`` the model is a peft ``PeftModel`` (LoRA on the LM, projector trainable);
-    :func:`save_vla` merges it into a plain LLaVA checkpoint.
+    :func:`save_vla` merges it into a plain LLaVA checkpoint. ``load_in`` "8bit"/"4bit": the pretrained LM
+    (``lm_id``, or ``llava_id`` less its tower and projector) is loaded quantised (rosa.model.memory).
     """
     if cfg.arch != "llava":
         raise ValueError(
@@ -383,9 +391,10 @@ def build_vla(
     if not isinstance(bounds, Bounds):
         raise TypeError(f"build_vla: expected rosa.core.Bounds, got {type(bounds).__name__}")
     dtype = _DTYPES[cfg.dtype]
+    quant = _quantization(cfg, load_in, dtype)
     template = None
     if cfg.llava_id is not None:
-        model, tokenizer = load_llava_checkpoint(cfg.llava_id, dtype)
+        model, tokenizer = load_llava_checkpoint(cfg.llava_id, dtype, quant)
         _extend_vocab(model, tokenizer, cfg.bins, cfg.action_embedding_init)
         ids = SpecialIds.of(tokenizer, cfg.bins)
         model.config.image_token_id = ids.image
@@ -404,7 +413,9 @@ def build_vla(
             load_vision_tower(cfg.vision_id, dtype) if cfg.vision_id else _vision_from_config(cfg).to(dtype)
         )
         if cfg.lm_id:
-            lm = AutoModelForCausalLM.from_pretrained(cfg.lm_id, dtype=dtype)
+            lm = AutoModelForCausalLM.from_pretrained(
+                cfg.lm_id, dtype=dtype, **({} if quant is None else {"quantization_config": quant})
+            )
             tokenizer = AutoTokenizer.from_pretrained(cfg.lm_id)
         else:
             tokenizer = build_tiny_tokenizer(instruction_corpus(instructions), bins=cfg.bins)
@@ -430,7 +441,22 @@ def build_vla(
         bins=cfg.bins,
         model_config=cfg.to_dict(),
     )
-    return apply_training_options(model, cfg), processor
+    return apply_training_options(model, cfg, kbit=quant is not None), processor
+
+
+def _quantization(cfg: ModelConfig, load_in: str, dtype: torch.dtype) -> Any:
+    """The ``BitsAndBytesConfig`` for ``load_in`` (None for "full"), checked against what the config loads."""
+    if load_in == "full":
+        return None
+    from rosa.model.memory import KEEP_FULL_PRECISION, check_load_in, quantization_config
+
+    check_load_in(load_in, cfg.lora is not None)
+    if not (cfg.lm_id or cfg.llava_id):
+        raise ValueError(
+            f"load_in {load_in}: preset {cfg.name!r} builds its LM from config, so there are no pretrained "
+            "weights to quantise; expected a config with lm_id or llava_id"
+        )
+    return quantization_config(load_in, dtype, skip=KEEP_FULL_PRECISION if cfg.llava_id else ())
 
 
 def build_imagebc(
@@ -464,10 +490,14 @@ def build_imagebc(
 
 
 def build_model(
-    cfg: ModelConfig, bounds: Bounds, instructions: Sequence[str] = ()
+    cfg: ModelConfig, bounds: Bounds, instructions: Sequence[str] = (), load_in: str = "full"
 ) -> tuple[nn.Module, RosaProcessor]:
-    """``build_vla`` or ``build_imagebc`` according to ``cfg.arch``."""
-    return (build_vla if cfg.arch == "llava" else build_imagebc)(cfg, bounds, instructions)
+    """``build_vla`` or ``build_imagebc`` according to ``cfg.arch`` (``load_in``: the VLA's, see build_vla)."""
+    if cfg.arch == "llava":
+        return build_vla(cfg, bounds, instructions, load_in)
+    if load_in != "full":
+        raise ValueError(f"load_in {load_in}: Image-BC has no pretrained LM to quantise; expected 'full'")
+    return build_imagebc(cfg, bounds, instructions)
 
 
 def _plain_model(model: nn.Module) -> PreTrainedModel:

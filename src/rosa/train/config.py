@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from rosa.core import FEASIBLE_MARGIN
+from rosa.model.memory import LOAD_IN_CHOICES
 
 PAPER_LR = 2e-5
 """Full fine-tuning of a *pretrained* VLM (paper Sec. 3.3)."""
@@ -70,6 +71,13 @@ class TrainConfig:
     model: str = "rosa"  # "rosa" (the VLA) or "imagebc" (the Image-BC baseline)
     init: str | None = None  # a pretrain stage output or any checkpoint to start from
     lora: bool = False
+    # Memory for big models (rosa.model.memory). Gradient checkpointing: the LM's (and a hub tower's) layers
+    # recompute their activations in the backward pass instead of keeping them: the same loss and gradients,
+    # less memory, more compute.
+    gradient_checkpointing: bool = False
+    # "8bit" / "4bit": the pretrained LM loaded quantised by bitsandbytes (QLoRA), so only with lora, a
+    # pretrained LM (lm_id / llava_id, or a LLaVA-family --init) and a CUDA GPU; "full": as the preset says.
+    load_in: str = "full"
     # optimisation (paper Sec. 3.3: 6 epochs in sim, lr 2e-5, warmup + cosine decay)
     epochs: int = 6
     max_steps: int = 0  # > 0: stop after this many optimizer steps (the schedule spans them)
@@ -184,7 +192,23 @@ class TrainConfig:
         checks.append(
             ("vision_dropout", 0.0 <= self.vision_dropout < 1.0, "a probability in [0, 1) (0 = off)")
         )
+        checks.append(("load_in", self.load_in in LOAD_IN_CHOICES, f"one of {list(LOAD_IN_CHOICES)}"))
+        checks.append(
+            (
+                "load_in",
+                self.load_in == "full" or self.lora,
+                "'full' unless lora is set (a quantised base is frozen: only LoRA adapters train on it)",
+            )
+        )
         if self.model == "imagebc":  # its CNN has no separate vision tower to freeze or slow down
+            checks.append(("load_in", self.load_in == "full", "'full' for model 'imagebc'"))
+            checks.append(
+                (
+                    "gradient_checkpointing",
+                    not self.gradient_checkpointing,
+                    "False for model 'imagebc' (its CNN has no transformers layers)",
+                )
+            )
             checks.append(("vision_lr_scale", self.vision_lr_scale == 1.0, "1.0 for model 'imagebc'"))
             checks.append(
                 ("extra", "freeze_vision" not in self.extra, "no freeze_vision for model 'imagebc'")

@@ -46,8 +46,9 @@ DATA_FILE = "data.json"
 CRASH_ENV = "ROSA_TRAIN_CRASH_AFTER_STEP"
 """Debug hook for the resume test: SIGKILL this process right after that optimizer step (and its saves)."""
 
-# Config fields that may differ between a killed run and its restart without changing the result.
-_VOLATILE = ("progress", "tensorboard", "report_to")
+# Config fields that may differ between a killed run and its restart without changing the result
+# (gradient checkpointing recomputes the same activations: a run that ran out of memory can resume with it).
+_VOLATILE = ("progress", "tensorboard", "report_to", "gradient_checkpointing")
 TRACKER_PROJECT = "rosa"
 """The project name runs report under (wandb / trackio project; RUN/tensorboard/rosa for tensorboard)."""
 _TRACKER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb", "trackio": "trackio"}
@@ -83,6 +84,7 @@ def train(
     )
 
     run = Path(cfg.out)
+    _check_load_in(cfg)  # a quantised load that cannot work here is refused before anything is loaded
     trackers = _check_trackers(cfg.trackers)
     acc = Accelerator(
         log_with=list(trackers) or None,
@@ -120,6 +122,10 @@ def train(
     adapter = adapter or adapter_for(cfg)
     set_seed(cfg.seed)  # every rank builds identical weights
     model, processor, model_info = adapter.build(cfg, data)
+    if cfg.gradient_checkpointing:
+        from rosa.model.memory import enable_gradient_checkpointing
+
+        model_info["gradient_checkpointing"] = enable_gradient_checkpointing(model)
     # Adapters are duck-typed (the pretrain stage has its own); only ModelAdapter's LoRA runs keep a base.
     if acc.is_main_process and hasattr(adapter, "write_lora_base"):
         adapter.write_lora_base(model, processor, run)
@@ -294,6 +300,31 @@ def train(
     acc.end_training()
     _say(acc, f"done: {run / FINAL_DIR}")
     return run
+
+
+def _check_load_in(cfg: TrainConfig) -> None:
+    """Refuse ``load_in`` 8bit/4bit where it cannot work: no CUDA GPU or bitsandbytes, or no pretrained LM to
+    quantise (a tiny preset builds its LM from config; a rosa checkpoint loads unquantised)."""
+    if cfg.load_in == "full":
+        return
+    from rosa.model.memory import check_load_in
+    from rosa.train.models import _is_rosa_start
+
+    check_load_in(cfg.load_in, cfg.lora)
+    if cfg.init is not None and _is_rosa_start(cfg.init):
+        raise ValueError(
+            f"load_in {cfg.load_in}: --init {cfg.init} is a rosa checkpoint, which loads unquantised; expected "
+            "a LLaVA-family model (hub id or save_pretrained directory) or a preset with a pretrained LM"
+        )
+    if cfg.init is None:
+        from rosa.model import get_preset
+
+        mc = get_preset(cfg.preset)
+        if not (mc.lm_id or mc.llava_id):
+            raise ValueError(
+                f"load_in {cfg.load_in}: preset {cfg.preset!r} builds its LM from config, so there are no "
+                "pretrained weights to quantise; expected a preset with lm_id or llava_id"
+            )
 
 
 # --------------------------------------------------------------------------- run directory

@@ -51,7 +51,7 @@ class ModelAdapter:
         instructions = sorted(set(data.table.instructions))
         if cfg.init is None:
             mcfg = self.model_config(cfg)
-            model, processor = build_model(mcfg, data.bounds, instructions)
+            model, processor = build_model(mcfg, data.bounds, instructions, cfg.load_in)
             info = {"preset": cfg.preset, "init": None, "pretrained_hub_weights": mcfg.pretrained}
             # Random parts (at least the projector): the base is written into the run (write_lora_base).
             self.lora_base = f"../../{LORA_BASE_DIR}"
@@ -59,7 +59,7 @@ class ModelAdapter:
             # A VLM from elsewhere (a llava-hf save_pretrained folder or hub id): built like the preset's
             # ``llava_id``, so the ROSA tokens are appended and its processor settings are read.
             mcfg = self.model_config(cfg).replace(llava_id=str(cfg.init))
-            model, processor = build_model(mcfg, data.bounds, instructions)
+            model, processor = build_model(mcfg, data.bounds, instructions, cfg.load_in)
             info = {"preset": cfg.preset, "init": str(cfg.init), "pretrained_hub_weights": True}
             local = Path(cfg.init)
             self.lora_base = str(local.resolve()) if local.exists() else str(cfg.init)
