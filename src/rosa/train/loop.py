@@ -317,9 +317,7 @@ def _check_load_in(cfg: TrainConfig) -> None:
             "a LLaVA-family model (hub id or save_pretrained directory) or a preset with a pretrained LM"
         )
     if cfg.init is None:
-        from rosa.model import get_preset
-
-        mc = get_preset(cfg.preset)
+        mc = adapter_for(cfg).model_config(cfg)  # the preset with TrainConfig.extra applied
         if not (mc.lm_id or mc.llava_id):
             raise ValueError(
                 f"load_in {cfg.load_in}: preset {cfg.preset!r} builds its LM from config, so there are no "
