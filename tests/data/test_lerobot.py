@@ -659,6 +659,12 @@ def test_cli_joint_space_import(tmp_path):
         ([*grip, "--ee-site", "tool"], "--ee-site: only with --robot-model"),
         ([*grip, *mjcf, "--ee-site", "hand"], "no site named 'hand'"),
         ([*mjcf, "--ee-site", "tool"], "--gripper-index: required with --robot-model"),
+        ([*grip, *mjcf], "--ee-site/--ee-body: expected exactly one with --robot-model"),
+        (
+            [*grip, *mjcf, "--ee-site", "tool", "--joint-units", "grad"],
+            "joint_units: expected 'rad' or 'deg'",
+        ),
+        ([*grip, "--robot-model", str(tmp_path / "none.urdf"), "--ee-body", "tool"], "none.urdf is missing"),
         (["--gripper-range", "0.04"], "--gripper-range: expected 2 comma-separated numbers"),
     ]:
         r = invoke("x", *args)

@@ -37,9 +37,10 @@ def _losses(run: Path) -> list[float]:
     return [r["loss"] for r in recs if "loss" in r and "event" not in r]
 
 
-def test_gradient_checkpointing_trains_to_the_same_loss(actions, tmp_path):
-    plain = train(_cfg(actions, tmp_path / "plain"))
-    ckpt = train(_cfg(actions, tmp_path / "ckpt", gradient_checkpointing=True))
+@pytest.mark.parametrize("lora", [False, True])
+def test_gradient_checkpointing_trains_to_the_same_loss(actions, tmp_path, lora):
+    plain = train(_cfg(actions, tmp_path / "plain", lora=lora))
+    ckpt = train(_cfg(actions, tmp_path / "ckpt", lora=lora, gradient_checkpointing=True))
     a, b = _losses(plain), _losses(ckpt)
     assert len(a) == len(b) == 2
     # step 1 is the same forward pass; step 2 follows an update from the recomputed gradients

@@ -105,6 +105,8 @@ def import_lerobot_cmd(
     if robot_model is None and any(v is not None for v in fk_flags.values()):
         given = [k for k, v in fk_flags.items() if v is not None]
         fail(f"{', '.join(given)}: only with --robot-model (the robot model to compute the pose with)")
+    if robot_model is not None and (ee_site is None) == (ee_body is None):
+        fail("--ee-site/--ee-body: expected exactly one with --robot-model (the end-effector frame)")
     if robot_model is not None and gripper_index is None and gripper_key is None:
         fail("--gripper-index: required with --robot-model (the gripper's index in --pose-key)")
     try:
