@@ -262,7 +262,9 @@ def test_probe_compares_every_model_with_both_feature_sets_and_per_component_err
     for outs in data["per_seed"].values():
         for o in outs:
             cv = {f: o["features"][f]["cv_error"] for f in ("answer", "image")}
-            assert o["kept"] == min(cv, key=cv.get) and o["pos_err_m"] == o["features"][o["kept"]]["pos_err_m"]
+            assert (
+                o["kept"] == min(cv, key=cv.get) and o["pos_err_m"] == o["features"][o["kept"]]["pos_err_m"]
+            )
     md = (results / "probe-tiny" / "table.md").read_text()
     assert "yaw err" in md and "gripper acc" in md and "Both feature sets" in md
 
@@ -287,7 +289,9 @@ def test_unseen_reports_every_held_out_variant_beside_the_seen_ones(results):
     irr = [Path(r).name for r in scenes[f"irrelevant-{sc.state_scenes}"]["runs"]]
     assert [s["run"] for s in data["arms"]["rosa-irrelevant"]["seeds"].values()] == irr
     ratio = json.loads((results / "ratio-tiny" / "results.json").read_text())["ratios"]
-    assert [s["run"] for s in data["arms"]["rosa"]["seeds"].values()] == [Path(r).name for r in ratio["0.25"]["runs"]]
+    assert [s["run"] for s in data["arms"]["rosa"]["seeds"].values()] == [
+        Path(r).name for r in ratio["0.25"]["runs"]
+    ]
     md = (results / "unseen-tiny" / "table.md").read_text()
     assert "pick_place/unseen_both" in md and "p unseen gain > seen gain" in md and "Cube in Box" in md
 
