@@ -26,6 +26,9 @@ def results(tmp_path_factory):
     return root
 
 
+# The module's fixture runs every experiment at the tiny scale; on a loaded 2-core machine that outlasts the
+# suite's default hang guard.
+@pytest.mark.timeout(1800)
 def test_each_arm_is_announced_with_its_run_and_cache_status(results):
     out = (results / "cli-output.txt").read_text()
     assert "data-scale arm 1: baseline, 2 demos/task, ratio 0, seed 0 -> baseline-" in out
