@@ -1,0 +1,72 @@
+"""MkDocs hook: links from the docs to files elsewhere in the repository.
+
+The research notes link to committed results (``../../results/<experiment>/*.png``) and to
+``../../CONTRIBUTING.md``: paths that work where the Markdown is read in the repository. The site is built
+from ``docs/`` alone, so this hook adds each such file to the site under ``repo/<its path>`` (a Markdown file
+becomes a page, whose own links are followed the same way) and points the links there. A link to a file that
+exists nowhere is left as it is, so ``mkdocs build --strict`` still reports it.
+"""
+
+from __future__ import annotations
+
+import os
+import posixpath
+import re
+from pathlib import Path
+
+from mkdocs.structure.files import File, Files
+
+# The target of [text](target) or ![alt](target), without its #anchor or "title".
+LINK = re.compile(r"(\]\()([^)\s#]+)((?:#[^)\s]*)?(?:\s+\"[^\"]*\")?\))")
+PREFIX = "repo"
+
+
+def _paths(config) -> tuple[Path, Path]:
+    docs_dir = Path(config["docs_dir"]).resolve()
+    return docs_dir, docs_dir.parent
+
+
+def _resolve(source: Path, target: str, docs_dir: Path, root: Path) -> str | None:
+    """Where ``target``, linked from the real file ``source``, lands in the site (a docs-relative URI)."""
+    if "://" in target or target.startswith(("/", "mailto:")):
+        return None
+    resolved = (source.parent / target).resolve()
+    if not resolved.is_file():
+        return None
+    if resolved.is_relative_to(docs_dir):
+        return resolved.relative_to(docs_dir).as_posix()
+    if resolved.is_relative_to(root):
+        return f"{PREFIX}/{resolved.relative_to(root).as_posix()}"
+    return None
+
+
+def on_files(files: Files, config) -> Files:
+    docs_dir, root = _paths(config)
+    todo = [Path(f.abs_src_path) for f in files if f.src_uri.endswith(".md")]
+    seen = set(todo)
+    while todo:
+        source = todo.pop()
+        for match in LINK.finditer(source.read_text(encoding="utf-8")):
+            uri = _resolve(source, match.group(2), docs_dir, root)
+            if uri is None or not uri.startswith(f"{PREFIX}/") or files.get_file_from_path(uri):
+                continue
+            real = root / uri.removeprefix(f"{PREFIX}/")
+            files.append(File.generated(config, uri, abs_src_path=str(real)))
+            if uri.endswith(".md") and real not in seen:
+                seen.add(real)
+                todo.append(real)
+    return files
+
+
+def on_page_markdown(markdown: str, page, config, files) -> str:
+    docs_dir, root = _paths(config)
+    source = Path(page.file.abs_src_path)
+    here = posixpath.dirname(page.file.src_uri)
+
+    def relink(match: re.Match) -> str:
+        uri = _resolve(source, match.group(2), docs_dir, root)
+        if uri is None:
+            return match.group(0)
+        return match.group(1) + os.path.relpath(uri, here or ".").replace(os.sep, "/") + match.group(3)
+
+    return LINK.sub(relink, markdown)
