@@ -78,6 +78,7 @@ nav:
       - rosa.serve.client: api/serve-client.md
       - rosa.sim.envs: api/sim-envs.md
   - Troubleshooting: troubleshooting.md
+  - Contributing: repo/CONTRIBUTING.md
   - Research notes:
       - research/README.md
       - research/2026-12-15-paper-tables-default-scale.md

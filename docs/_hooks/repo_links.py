@@ -4,7 +4,8 @@ The research notes link to committed results (``../../results/<experiment>/*.png
 ``../../CONTRIBUTING.md``: paths that work where the Markdown is read in the repository. The site is built
 from ``docs/`` alone, so this hook adds each such file to the site under ``repo/<its path>`` (a Markdown file
 becomes a page, whose own links are followed the same way) and points the links there. A link to a file that
-exists nowhere is left as it is, so ``mkdocs build --strict`` still reports it.
+exists nowhere is left as it is, so ``mkdocs build --strict`` still reports it. A ``repo/<path>`` entry in
+the nav (``repo/CONTRIBUTING.md``) adds that file the same way.
 """
 
 from __future__ import annotations
@@ -40,21 +41,36 @@ def _resolve(source: Path, target: str, docs_dir: Path, root: Path) -> str | Non
     return None
 
 
+def _nav_uris(nav) -> list[str]:
+    """Every ``repo/...`` page named in the nav."""
+    if isinstance(nav, str):
+        return [nav] if nav.startswith(f"{PREFIX}/") else []
+    items = nav.values() if isinstance(nav, dict) else nav or []
+    return [uri for item in items for uri in _nav_uris(item)]
+
+
 def on_files(files: Files, config) -> Files:
     docs_dir, root = _paths(config)
     todo = [Path(f.abs_src_path) for f in files if f.src_uri.endswith(".md")]
     seen = set(todo)
+
+    def add(uri: str) -> None:
+        real = root / uri.removeprefix(f"{PREFIX}/")
+        if files.get_file_from_path(uri) is not None or not real.is_file():
+            return
+        files.append(File.generated(config, uri, abs_src_path=str(real)))
+        if uri.endswith(".md") and real not in seen:
+            seen.add(real)
+            todo.append(real)
+
+    for uri in _nav_uris(config["nav"]):
+        add(uri)
     while todo:
         source = todo.pop()
         for match in LINK.finditer(source.read_text(encoding="utf-8")):
             uri = _resolve(source, match.group(2), docs_dir, root)
-            if uri is None or not uri.startswith(f"{PREFIX}/") or files.get_file_from_path(uri):
-                continue
-            real = root / uri.removeprefix(f"{PREFIX}/")
-            files.append(File.generated(config, uri, abs_src_path=str(real)))
-            if uri.endswith(".md") and real not in seen:
-                seen.add(real)
-                todo.append(real)
+            if uri is not None and uri.startswith(f"{PREFIX}/"):
+                add(uri)
     return files
 
 
