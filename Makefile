@@ -24,14 +24,14 @@ demo: $(STAMP)
 	$(BIN)/rosa demo --out outputs/demo
 
 test: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks docs/_hooks
+	$(BIN)/ruff format --check src tests benchmarks docs/_hooks
 	$(BIN)/mkdocs build --strict --quiet
 	$(BIN)/python -m pytest tests
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks docs/_hooks
+	$(BIN)/ruff format --check src tests benchmarks docs/_hooks
 
 # The documentation site: docs/ and the docstrings of src/rosa -> site/ (any warning fails the build).
 docs: $(STAMP)

@@ -44,6 +44,8 @@ plugins:
         python:
           paths: [src]
           options:
+            extensions:
+              - docs/_hooks/griffe_rst.py:RstRoles
             # The docstrings are reStructuredText-flavoured prose without Args/Returns sections; the
             # google parser reads them as plain Markdown and warns on nothing.
             docstring_style: google
