@@ -6,6 +6,9 @@ from ``docs/`` alone, so this hook adds each such file to the site under ``repo/
 becomes a page, whose own links are followed the same way) and points the links there. A link to a file that
 exists nowhere is left as it is, so ``mkdocs build --strict`` still reports it. A ``repo/<path>`` entry in
 the nav (``repo/CONTRIBUTING.md``) adds that file the same way.
+
+A link to a folder inside ``docs/`` (``2026-12-15-tables/``) points to its ``index.md`` or ``README.md``; a folder
+without one gets a generated ``index.md`` listing its files, so the link does not end in a 404.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from mkdocs.structure.files import File, Files
 # The target of [text](target) or ![alt](target), without its #anchor or "title".
 LINK = re.compile(r"(\]\()([^)\s#]+)((?:#[^)\s]*)?(?:\s+\"[^\"]*\")?\))")
 PREFIX = "repo"
+INDEX_NAMES = ("index.md", "README.md")
 
 
 def _paths(config) -> tuple[Path, Path]:
@@ -32,6 +36,11 @@ def _resolve(source: Path, target: str, docs_dir: Path, root: Path) -> str | Non
     if "://" in target or target.startswith(("/", "mailto:")):
         return None
     resolved = (source.parent / target).resolve()
+    if resolved.is_dir() and resolved.is_relative_to(docs_dir):
+        for name in INDEX_NAMES:
+            if (resolved / name).is_file():
+                return (resolved / name).relative_to(docs_dir).as_posix()
+        return (resolved / INDEX_NAMES[0]).relative_to(docs_dir).as_posix()
     if not resolved.is_file():
         return None
     if resolved.is_relative_to(docs_dir):
@@ -63,18 +72,37 @@ def on_files(files: Files, config) -> Files:
             seen.add(real)
             todo.append(real)
 
+    def add_index(uri: str) -> None:
+        if files.get_file_from_path(uri) is None:
+            files.append(File.generated(config, uri, content=_listing(docs_dir / posixpath.dirname(uri))))
+
     for uri in _nav_uris(config["nav"]):
         add(uri)
     while todo:
         source = todo.pop()
         for match in LINK.finditer(source.read_text(encoding="utf-8")):
             uri = _resolve(source, match.group(2), docs_dir, root)
-            if uri is not None and uri.startswith(f"{PREFIX}/"):
+            if uri is None:
+                continue
+            if uri.startswith(f"{PREFIX}/"):
                 add(uri)
+            elif not (docs_dir / uri).exists():
+                add_index(uri)
     return files
 
 
+def _listing(folder: Path) -> str:
+    """A page linking every file below ``folder`` (Markdown files as pages)."""
+    lines = [f"# {folder.name}", ""]
+    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+        rel = path.relative_to(folder).as_posix()
+        lines.append(f"* [{rel}]({rel})")
+    return "\n".join(lines) + "\n"
+
+
 def on_page_markdown(markdown: str, page, config, files) -> str:
+    if page.file.abs_src_path is None:  # a generated folder listing: its links are already in place
+        return markdown
     docs_dir, root = _paths(config)
     source = Path(page.file.abs_src_path)
     here = posixpath.dirname(page.file.src_uri)
