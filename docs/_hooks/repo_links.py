@@ -1,7 +1,7 @@
 """MkDocs hook: links from the docs to files elsewhere in the repository.
 
-The research notes link to committed results (``../../results/<experiment>/*.png``) and to
-``../../CONTRIBUTING.md``: paths that work where the Markdown is read in the repository. The site is built
+The research notes link to ``../../CONTRIBUTING.md`` (and could link to committed results,
+``../../results/<experiment>/*.png``): paths that work where the Markdown is read in the repository. The site is built
 from ``docs/`` alone, so this hook adds each such file to the site under ``repo/<its path>`` (a Markdown file
 becomes a page, whose own links are followed the same way) and points the links there. A link to a file that
 exists nowhere is left as it is, so ``mkdocs build --strict`` still reports it. A ``repo/<path>`` entry in
