@@ -278,7 +278,7 @@ def test_unseen_reports_every_held_out_variant_beside_the_seen_ones(results):
     data = json.loads((results / "unseen-tiny" / "results.json").read_text())
     sc = get_scale("tiny")
     assert data["variants"] == {t: list_variants()[t] for t in sc.tasks if t in list_variants()}
-    assert set(data["arms"]) == {"baseline", "rosa", "rosa-irrelevant"}
+    assert set(data["arms"]) == {"baseline", "rosa", "rosa-irrelevant"} and data["complete"] is True
     for arm in data["arms"].values():
         summ = arm["summary"]
         for t, vs in data["variants"].items():

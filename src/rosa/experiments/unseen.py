@@ -50,10 +50,12 @@ def unseen(exp: Experiment) -> Path:
         # The scene table's name for the same arm, so the two tables share its runs.
         "rosa-irrelevant": lambda s: exp.arm(f"rosa-irrelevant{sc.state_scenes}", d, s, ratio=0.25, states=irrelevant),
     }  # fmt: skip
-    per_arm: dict[str, Any] = {}
-    for name in ARMS:
-        seeds: dict[str, Any] = {}
-        for s in sc.seeds:
+    # Seed-major, and written after every arm and seed: the evaluation takes hours, and a partial table (every arm
+    # of the first seed) is worth reading meanwhile; a rerun resumes from the records.
+    seeds: dict[str, dict[str, Any]] = {name: {} for name in ARMS}
+    out = exp.out
+    for s in sc.seeds:
+        for name in ARMS:
             arm = make[name](s)
             seen = exp.evaluate(arm)
             rec: dict[str, Any] = {
@@ -66,12 +68,19 @@ def unseen(exp: Experiment) -> Path:
                               workers=exp.ev.workers)  # fmt: skip
                 res = exp.evaluate(arm, ev)
                 rec["unseen"][task] = res["tasks"][task]["variants"]
-            seeds[str(s)] = rec
-        per_arm[name] = {"seeds": seeds, "summary": _summary(seeds, variants)}
+            seeds[name][str(s)] = rec
+            out = _write(exp, variants, seeds)
+    return out
+
+
+def _write(exp: Experiment, variants: dict[str, list[str]], seeds: dict[str, dict[str, Any]]) -> Path:
+    per_arm = {n: {"seeds": v, "summary": _summary(v, variants)} for n, v in seeds.items() if v}
+    complete = all(len(seeds[n]) == len(exp.scale.seeds) for n in ARMS)
     results = {
+        "complete": complete,
         "variants": variants,
         "arms": per_arm,
-        "tests": _tests(per_arm, variants),
+        "tests": _tests(per_arm),
         "paper": PAPER["unseen"],
     }
     return exp.write(results, _unseen_report(exp, results))
@@ -116,26 +125,33 @@ def _summary(seeds: dict[str, Any], variants: dict[str, list[str]]) -> dict[str,
     return out
 
 
-def _tests(per_arm: dict[str, Any], variants: dict[str, list[str]]) -> dict[str, Any]:
-    """ROSA arms against the baseline on seen and unseen variants: pooled Fisher, paired t by seed, and the gain."""
-    base = per_arm["baseline"]["summary"]
+def _tests(per_arm: dict[str, Any]) -> dict[str, Any]:
+    """ROSA arms against the baseline on seen and unseen variants, on the seeds both have: pooled Fisher, paired t
+    by seed, and the gain."""
+    if "baseline" not in per_arm:
+        return {}
     out = {}
     for name in ARMS[1:]:
-        summ = per_arm[name]["summary"]
-        row = {}
+        if name not in per_arm:
+            continue
+        common = sorted(set(per_arm[name]["seeds"]) & set(per_arm["baseline"]["seeds"]))
+        if not common:
+            continue
+        variants = {t: list(v) for t, v in per_arm[name]["seeds"][common[0]]["unseen"].items()}
+        a = _summary({k: per_arm[name]["seeds"][k] for k in common}, variants)
+        b = _summary({k: per_arm["baseline"]["seeds"][k] for k in common}, variants)
+        row: dict[str, Any] = {"seeds": common}
         for col in ("seen", "unseen"):
-            a, b = summ[col], base[col]
+            x, y = a[col], b[col]
             row[col] = {
-                "gain": a["mean"] - b["mean"],
-                "fisher_p": fisher_greater(a["successes"], a["episodes"], b["successes"], b["episodes"]),
-                "paired_t_p": paired_t_greater(a["per_seed"], b["per_seed"])
-                if len(a["per_seed"]) >= 2
-                else None,
+                "gain": x["mean"] - y["mean"],
+                "fisher_p": fisher_greater(x["successes"], x["episodes"], y["successes"], y["episodes"]),
+                "paired_t_p": paired_t_greater(x["per_seed"], y["per_seed"]) if len(common) >= 2 else None,
             }
         # Is the gain larger on unseen variants? Paired by seed: (unseen gain) - (seen gain).
-        gu = [x - y for x, y in zip(summ["unseen"]["per_seed"], base["unseen"]["per_seed"], strict=True)]
-        gs = [x - y for x, y in zip(summ["seen"]["per_seed"], base["seen"]["per_seed"], strict=True)]
-        row["unseen_gain_exceeds_seen_p"] = paired_t_greater(gu, gs) if len(gu) >= 2 else None
+        gu = [p - q for p, q in zip(a["unseen"]["per_seed"], b["unseen"]["per_seed"], strict=True)]
+        gs = [p - q for p, q in zip(a["seen"]["per_seed"], b["seen"]["per_seed"], strict=True)]
+        row["unseen_gain_exceeds_seen_p"] = paired_t_greater(gu, gs) if len(common) >= 2 else None
         out[name] = row
     return out
 
@@ -144,11 +160,16 @@ def _unseen_report(exp: Experiment, results: dict[str, Any]) -> Report:
     sc, variants, arms = exp.scale, results["variants"], results["arms"]
     cols = [f"{t}/{v}" for t, vs in variants.items() for v in vs]
     rep = Report(f"Generalisation to held-out variants (paper Tab. 4), scale '{sc.name}'")
-    seeds = len(next(iter(arms.values()))["seeds"])
+    if not results.get("complete", True):
+        done = ", ".join(f"{LABELS[n]}: seeds {sorted(a['seeds'])}" for n, a in arms.items())
+        rep.text(
+            f"**Partial**: {done} of {list(sc.seeds)}; rerun the command to finish (it resumes from the run records)."
+        )
+    seeds = len(sc.seeds)
     rep.text(
         f"{sc.base_demos} demos per task on the training variants of {', '.join(sc.tasks)}; evaluated on every "
         f"held-out variant of {', '.join(variants)}: {sc.unseen_episodes_per_variant} episodes per variant and "
-        f"seed, {seeds} training seeds. 'seen': the same tasks' training variants ({sc.eval_episodes} episodes "
+        f"seed, {seeds} training seeds planned. 'seen': the same tasks' training variants ({sc.eval_episodes} episodes "
         "per task and seed). Success in %, mean ± std over seeds; episodes pooled in brackets."
     )
 
@@ -166,7 +187,7 @@ def _unseen_report(exp: Experiment, results: dict[str, Any]) -> Report:
             return "-" if p is None else f"{p:.3f}"
 
         rows.append(
-            [LABELS[name], f"{t['seen']['gain']:+.1f}", fmt(t["seen"]["fisher_p"]), fmt(t["seen"]["paired_t_p"]),
+            [f"{LABELS[name]} (seeds {', '.join(t['seeds'])})", f"{t['seen']['gain']:+.1f}", fmt(t["seen"]["fisher_p"]), fmt(t["seen"]["paired_t_p"]),
              f"{t['unseen']['gain']:+.1f}", fmt(t["unseen"]["fisher_p"]), fmt(t["unseen"]["paired_t_p"]),
              fmt(t["unseen_gain_exceeds_seen_p"])]
         )  # fmt: skip
