@@ -258,10 +258,10 @@ def probe(exp: Experiment) -> Path:
         "untrained": [run_probe(c, split) for c in untrained],
         "VLM (pretrained)": [run_probe(exp.ws.pretrained(exp.pre), split)],
     }
-    models: dict[str, list[str]] = {
-        "untrained": untrained,
-        "VLM (pretrained)": [str(exp.ws.pretrained(exp.pre))],
-    }
+    vlm = Path(exp.ws.pretrained(exp.pre)).resolve()
+    # Relative to the working directory when inside it (the bundled VLM is in the package): no local paths.
+    vlm_name = str(vlm.relative_to(Path.cwd())) if vlm.is_relative_to(Path.cwd()) else str(vlm)
+    models: dict[str, list[str]] = {"untrained": untrained, "VLM (pretrained)": [vlm_name]}
     for name, make in arms.items():
         models[name], per_seed[name] = [], []
         for s in sc.seeds:
