@@ -9,7 +9,8 @@ skips ``generate()``'s per-step machinery and the full-vocabulary LM head. For Q
 with the model's own weights and modules, fused q/k/v and gate/up matmuls and a preallocated KV buffer, which
 avoids the per-call mask/cache/output bookkeeping that dominates a one-token step of a small model; any other
 LM takes the generic ``forward(cache=...)`` loop. Both are tested against a masked greedy reference computed
-without any cache.
+without any cache. The VLM family (:mod:`rosa.model.families`: LLaVA, Idefics3, ...) says where the decoder
+is; the prefill is the family's own multimodal forward.
 
 :class:`ImageBCPolicy` runs the Image-BC regressor behind the same interface; :func:`load_policy` picks the
 right one from the checkpoint. ``path`` may be a checkpoint directory or a run directory (then ``RUN/final``
@@ -31,6 +32,7 @@ import torch
 
 from rosa.core import POSE_DIM
 from rosa.model.build import checkpoint_arch, is_adapter_dir, load_lora_adapter, load_model
+from rosa.model.families import family_of
 from rosa.model.processor import PROCESSOR_FILE, ImageBCProcessor, RosaProcessor
 
 # The trainer writes checkpoint-epoch-<k>; step-numbered checkpoint-<n> (other trainers) are accepted too.
@@ -230,7 +232,7 @@ class _LeanSteps:
 
 
 class VLAPolicy:
-    """A LLaVA VLA checkpoint as a :class:`rosa.core.Policy`."""
+    """A VLA checkpoint (LLaVA or another supported VLM family) as a :class:`rosa.core.Policy`."""
 
     def __init__(
         self,
@@ -245,11 +247,12 @@ class VLAPolicy:
         if isinstance(processor, ImageBCProcessor):
             raise ValueError("VLAPolicy: got an Image-BC processor (use ImageBCPolicy or load_policy)")
         self.model, self.device = _place(model, device)
-        # A peft LoRA model decodes through its base LLaVA, whose layers carry the (unmerged) adapters.
+        # A peft LoRA model decodes through its base VLM, whose layers carry the (unmerged) adapters.
         self._llava = model.get_base_model() if hasattr(model, "get_base_model") else model
+        self.family = family_of(self._llava)
         self.processor = processor
         self.action_ids = torch.as_tensor(processor.ids.actions, device=self.device)
-        lm = self._llava.model.language_model
+        lm = self.family.language_model(self._llava)
         supported = _LeanWeights.supports(lm)
         if lean and not supported:
             raise ValueError("VLAPolicy: lean decoding needs a Qwen2/Llama-style LM with full attention")
@@ -302,9 +305,10 @@ class VLAPolicy:
         batch = {k: v.to(self.device) for k, v in self.processor.encode_prompts(images, instructions).items()}
         dtype = next(self.model.parameters()).dtype
         batch["pixel_values"] = batch["pixel_values"].to(dtype)
-        base = (
-            self._llava.model
-        )  # LlavaModel: hidden states only, the LM head is applied to action rows below
+        # The multimodal base (LlavaModel, Idefics3Model, ...): hidden states only, the LM head is applied to the
+        # action rows below.
+        base = self.family.base(self._llava)
+        lm = self.family.language_model(self._llava)
         w, bias = self._action_head()
         out = base(**batch, use_cache=True)
         cache, h = out.cache, out.last_hidden_state[:, -1]
@@ -338,7 +342,7 @@ class VLAPolicy:
                 h = lean(token, pos)
                 continue
             mask = torch.cat([mask, ones], dim=1)
-            out = base.language_model(
+            out = lm(
                 input_ids=token.unsqueeze(1),
                 attention_mask=mask,
                 position_ids=pos,
@@ -367,7 +371,7 @@ class VLAPolicy:
         from rosa.model.prompt import ANSWER_LENGTH
 
         p = self.processor
-        n = len(p.template.prompt_ids(p.tokenizer, p.ids, instruction, p.num_image_tokens)) + ANSWER_LENGTH
+        n = len(p.template.prompt_ids(p.tokenizer, p.ids, instruction, p.image_block)) + ANSWER_LENGTH
         limit = self.context_length
         if limit is not None and n > limit:
             own = len(p.tokenizer(instruction, add_special_tokens=False)["input_ids"])

@@ -55,6 +55,23 @@ def perturb(model: torch.nn.Module, std: float = 0.3, seed: int = 0) -> None:
                 p.copy_(torch.randn(p.shape, generator=g) * std)
 
 
+# The tiny checkpoints' decoder and vision encoder sizes.
+TINY_TEXT = dict(
+    hidden_size=64,
+    intermediate_size=128,
+    num_hidden_layers=2,
+    num_attention_heads=4,
+    num_key_value_heads=2,
+    tie_word_embeddings=False,
+)
+TINY_VISION = dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2)
+
+
+def _padded_vocab(tokenizer) -> int:
+    """The embedding rows of a hub-like checkpoint: padded beyond the tokenizer to a multiple of 64."""
+    return (len(tokenizer) + 63) // 64 * 64
+
+
 def save_tiny_qwen2(directory: Path, with_pad: bool = True) -> Path:
     """A tiny Qwen2 causal LM with its own (non-rosa) BPE tokenizer, saved like a hub checkpoint."""
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
@@ -77,19 +94,8 @@ def save_tiny_qwen2(directory: Path, with_pad: bool = True) -> Path:
         tokenizer_object=tok, eos_token="<|im_end|>", pad_token="<|endoftext|>" if with_pad else None
     )
     torch.manual_seed(0)
-    # Like Qwen2.5, the embedding matrix is padded beyond the tokenizer (to a multiple of 64).
-    vocab = (len(fast) + 63) // 64 * 64
-    lm = Qwen2ForCausalLM(
-        Qwen2Config(
-            vocab_size=vocab,
-            hidden_size=64,
-            intermediate_size=128,
-            num_hidden_layers=2,
-            num_attention_heads=4,
-            num_key_value_heads=2,
-            tie_word_embeddings=False,
-        )
-    )
+    # Like Qwen2.5, the embedding matrix is padded beyond the tokenizer.
+    lm = Qwen2ForCausalLM(Qwen2Config(vocab_size=_padded_vocab(fast), **TINY_TEXT))
     lm.save_pretrained(directory)
     fast.save_pretrained(directory)
     return directory
@@ -196,23 +202,8 @@ def save_tiny_llava(
     torch.manual_seed(2)
     patch = 8
     config = LlavaConfig(
-        vision_config=CLIPVisionConfig(
-            image_size=image_size,
-            patch_size=patch,
-            hidden_size=32,
-            intermediate_size=64,
-            num_hidden_layers=2,
-            num_attention_heads=2,
-        ),
-        text_config=text_config(
-            vocab_size=(len(fast) + 63) // 64 * 64,  # padded beyond the tokenizer, as hub checkpoints are
-            hidden_size=64,
-            intermediate_size=128,
-            num_hidden_layers=2,
-            num_attention_heads=4,
-            num_key_value_heads=2,
-            tie_word_embeddings=False,
-        ),
+        vision_config=CLIPVisionConfig(image_size=image_size, patch_size=patch, **TINY_VISION),
+        text_config=text_config(vocab_size=_padded_vocab(fast), **TINY_TEXT),
         image_token_index=fast.convert_tokens_to_ids("<image>"),
         image_seq_length=(image_size // patch) ** 2,
         vision_feature_layer=-2,
@@ -238,4 +229,64 @@ def save_tiny_llava(
         nested = json.loads((directory / "processor_config.json").read_text())["image_processor"]
         (directory / "processor_config.json").unlink()
         (directory / "preprocessor_config.json").write_text(json.dumps(nested))
+    return directory
+
+
+IDEFICS3_CHAT_TEMPLATE = (
+    "<|im_start|>{% for message in messages %}{{ message['role'] | capitalize }}"
+    "{% if message['content'][0]['type'] == 'image' %}{{ ':' }}{% else %}{{ ': ' }}{% endif %}"
+    "{% for line in message['content'] %}{% if line['type'] == 'text' %}{{ line['text'] }}"
+    "{% elif line['type'] == 'image' %}{{ '<image>' }}{% endif %}{% endfor %}<end_of_utterance>\n{% endfor %}"
+    "{% if add_generation_prompt %}{{ 'Assistant:' }}{% endif %}"
+)
+
+
+def save_tiny_idefics3(
+    directory: Path, image_size: int = 32, mean: float = 0.5, std: float = 0.25, splitting: bool = True
+) -> Path:
+    """A tiny random Idefics3 checkpoint (SigLIP encoder, pixel-shuffle connector, Llama LM, Idefics3Processor
+    with SmolVLM's chat template) written by ``save_pretrained``, as a hub download would hold it. ``splitting``:
+    the processor splits large images into tiles, as the released checkpoints' do (rosa turns it off)."""
+    from transformers import (
+        Idefics3Config,
+        Idefics3ForConditionalGeneration,
+        Idefics3ImageProcessorPil,
+        Idefics3Processor,
+        PreTrainedTokenizerFast,
+    )
+
+    specials = ["<|endoftext|>", "<|im_start|>", "<end_of_utterance>", "<fake_token_around_image>"]
+    tok = _tiny_bpe(
+        [*specials, "<global-img>", "<image>"], ["User: Assistant: the quick brown fox", *INSTRUCTIONS]
+    )
+    fast = PreTrainedTokenizerFast(
+        tokenizer_object=tok,
+        bos_token="<|im_start|>",
+        eos_token="<end_of_utterance>",
+        pad_token="<|endoftext|>",
+    )
+    torch.manual_seed(3)
+    patch, scale = 4, 2
+    config = Idefics3Config(
+        text_config=dict(
+            model_type="llama", vocab_size=_padded_vocab(fast), pad_token_id=fast.pad_token_id, **TINY_TEXT
+        ),
+        vision_config=dict(image_size=image_size, patch_size=patch, **TINY_VISION),
+        scale_factor=scale,
+        image_token_id=fast.convert_tokens_to_ids("<image>"),
+    )
+    Idefics3ForConditionalGeneration(config).save_pretrained(directory)
+    image_processor = Idefics3ImageProcessorPil(
+        do_image_splitting=splitting,
+        size={"longest_edge": 4 * image_size},
+        max_image_size={"longest_edge": image_size},
+        image_mean=[mean] * 3,
+        image_std=[std] * 3,
+    )
+    Idefics3Processor(
+        image_processor=image_processor,
+        tokenizer=fast,
+        image_seq_len=(image_size // patch) ** 2 // scale**2,
+        chat_template=IDEFICS3_CHAT_TEMPLATE,
+    ).save_pretrained(directory)
     return directory

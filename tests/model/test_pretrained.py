@@ -133,7 +133,9 @@ def test_a_tiny_rosa_vla_opens_with_auto_processor_too(tmp_path):
 
 def test_a_checkpoint_that_is_not_llava_is_refused_clearly(tmp_path):
     lm_dir = save_tiny_qwen2(tmp_path / "lm")
-    with pytest.raises(ValueError, match="'qwen2' checkpoint; expected a LLaVA-family model"):
+    with pytest.raises(
+        ValueError, match="model_type 'qwen2' is not a supported vision-language family.*llava"
+    ):
         build_vla(get_preset("xs").replace(llava_id=str(lm_dir)), bounds())
     with pytest.raises(FileNotFoundError, match="not a model checkpoint"):
         build_vla(get_preset("xs").replace(llava_id=str(tmp_path)), bounds())

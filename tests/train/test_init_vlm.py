@@ -82,6 +82,10 @@ def test_a_folder_that_is_not_a_vlm_fails_with_a_clear_message(actions, tmp_path
 
     lm = save_tiny_qwen2(tmp_path / "lm")
     r = _train(actions, tmp_path / "run", str(lm))
-    assert r.exit_code == 2 and "expected a LLaVA-family model" in r.output and "Traceback" not in r.output
+    assert (
+        r.exit_code == 2
+        and "model_type 'qwen2' is not a supported vision-language family" in r.output
+        and "Traceback" not in r.output
+    )
     r = _train(actions, tmp_path / "run2", str(tmp_path / "no" / "such" / "dir"))
     assert r.exit_code == 2 and "no such directory" in r.output and "Traceback" not in r.output

@@ -10,10 +10,11 @@ Qwen2 causal LM (paper Sec. 3.2-3.3). Its three parts are made separately and as
   embeddings resized) or a from-config Qwen2 with a BPE tokenizer trained on the instruction corpus;
 * projector: always new.
 
-``ModelConfig.llava_id`` loads a whole LLaVA checkpoint (and its tokenizer) instead. A checkpoint written by
-:func:`save_vla` is self-contained (weights, tokenizer, bounds.json, rosa_processor.json with the prompt
-template and image preprocessing) and reloads with :func:`load_vla` -- or, for the model alone, with
-``LlavaForConditionalGeneration.from_pretrained`` after ``import rosa``.
+``ModelConfig.llava_id`` loads a whole VLM checkpoint (and its tokenizer) instead: a LLaVA, or another family
+registered in :mod:`rosa.model.families` (Idefics3), whose own architecture, processor settings and chat
+template are kept. A checkpoint written by :func:`save_vla` is self-contained (weights, tokenizer, bounds.json,
+rosa_processor.json with the prompt template and image preprocessing) and reloads with :func:`load_vla` -- or,
+for the model alone, with ``AutoModelForImageTextToText.from_pretrained`` after ``import rosa``.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ from transformers.models.llava.modeling_llava import LlavaMultiModalProjector
 from rosa.core import Bounds
 from rosa.io import atomic_dir, atomic_write_json
 from rosa.model.config import ModelConfig
+from rosa.model.families import LLAVA, Family, family_for_model_type, family_of
 from rosa.model.processor import (
     CLIP_MEAN,
     CLIP_STD,
@@ -55,6 +57,7 @@ from rosa.model.processor import (
     ImageBCProcessor,
     ImageConfig,
     RosaProcessor,
+    triple,
 )
 from rosa.model.prompt import PromptTemplate
 from rosa.model.text import SpecialIds, add_rosa_tokens, build_tiny_tokenizer, instruction_corpus
@@ -109,16 +112,8 @@ def _image_config(vision: PreTrainedModel, cfg: ModelConfig) -> ImageConfig:
     if source is not None:
         pre = image_processor_config(source)
         if pre and "image_mean" in pre and "image_std" in pre:
-            return ImageConfig(size, _triple(pre["image_mean"]), _triple(pre["image_std"]))
+            return ImageConfig(size, triple(pre["image_mean"]), triple(pre["image_std"]))
     return ImageConfig(size, CLIP_MEAN, CLIP_STD) if "clip" in vision.config.model_type else ImageConfig(size)
-
-
-def _triple(v: Any) -> tuple[float, float, float]:
-    """An image processor's mean/std: three numbers, or one for every channel."""
-    vals = [float(v)] * 3 if isinstance(v, (int, float)) else [float(x) for x in v]
-    if len(vals) != 3:
-        raise ValueError(f"image processor: expected 3 per-channel values for image_mean/std, got {v!r}")
-    return vals[0], vals[1], vals[2]
 
 
 # transformers < 5 wrote the image processor alone to preprocessor_config.json; transformers 5 writes the
@@ -171,20 +166,19 @@ def checkpoint_chat_template(name_or_path: str, tokenizer: PreTrainedTokenizerBa
     return template if isinstance(template, str) else None
 
 
-LLAVA_MODEL_TYPES = ("llava",)
-"""Checkpoint ``model_type`` values that ``llava_id`` / ``rosa train --init`` load: LLaVA-1.5-style models
-(vision tower, MLP projector, causal LM; e.g. llava-hf/llava-1.5-7b-hf, or any ``save_pretrained`` of a
-``LlavaForConditionalGeneration``)."""
-
-
-def load_llava_checkpoint(
+def load_vlm_checkpoint(
     name_or_path: str, dtype: torch.dtype = torch.float32
-) -> tuple[LlavaForConditionalGeneration, PreTrainedTokenizerBase]:
-    """A LLaVA-family checkpoint and its tokenizer from a local directory or a hub id, with clear errors for a
-    directory that is not one and for a hub id that cannot be reached (or is not in the local cache)."""
+) -> tuple[PreTrainedModel, PreTrainedTokenizerBase, Family]:
+    """A VLM checkpoint of a supported family (:mod:`rosa.model.families`: LLaVA-1.5 style such as
+    llava-hf/llava-1.5-7b-hf, Idefics3, ...), its tokenizer and its family, from a local directory or a hub id;
+    clear errors for a directory that is not a checkpoint, a model type that is not a supported family (a
+    text-only LM, an unknown ``model_type``), and a hub id that cannot be reached (or is not in the local cache)."""
     local = Path(name_or_path)
     if local.exists() and not (local / "config.json").is_file():
         raise FileNotFoundError(f"{name_or_path}: not a model checkpoint (no config.json)")
+    if local.exists():
+        # Before AutoConfig, which refuses a model_type it does not know without naming what would do.
+        family_for_model_type(json.loads((local / "config.json").read_text()).get("model_type"), name_or_path)
     if not local.exists():
         from huggingface_hub.utils import HFValidationError, validate_repo_id
 
@@ -202,14 +196,10 @@ def load_llava_checkpoint(
             f"(no network, or not in the local cache: {str(e).splitlines()[0]}); download it first "
             "(`hf download <id>`) or pass a local save_pretrained directory"
         ) from None
-    if config.model_type not in LLAVA_MODEL_TYPES:
-        raise ValueError(
-            f"{name_or_path}: a {config.model_type!r} checkpoint; expected a LLaVA-family model (model_type in "
-            f"{list(LLAVA_MODEL_TYPES)})"
-        )
-    model = LlavaForConditionalGeneration.from_pretrained(name_or_path, dtype=dtype)
+    family = family_for_model_type(config.model_type, name_or_path)
+    model = family.model_class().from_pretrained(name_or_path, dtype=dtype)
     tokenizer = AutoTokenizer.from_pretrained(name_or_path)
-    return model, tokenizer
+    return model, tokenizer, family
 
 
 def _tiny_lm(cfg: ModelConfig, tokenizer: PreTrainedTokenizerBase) -> Qwen2ForCausalLM:
@@ -272,18 +262,22 @@ def _init_other_new_rows(model: LlavaForConditionalGeneration, old_len: int, new
 
 
 def _extend_vocab(
-    model: LlavaForConditionalGeneration, tokenizer: PreTrainedTokenizerBase, bins: int, action_init: str
+    model: PreTrainedModel,
+    tokenizer: PreTrainedTokenizerBase,
+    bins: int,
+    action_init: str,
+    family: Family = LLAVA,
 ) -> None:
     """Append ROSA's tokens to a pretrained vocabulary and resize the embeddings; old ids are untouched."""
     old_len = len(tokenizer)
-    add_rosa_tokens(tokenizer, bins)
+    add_rosa_tokens(tokenizer, bins, family.image_token)
     new_ids = set(range(old_len, len(tokenizer)))
     rows = model.get_input_embeddings().weight.shape[0]
     # Checkpoints often pad the embedding matrix beyond the tokenizer (Qwen2.5: 152064 rows, 151665 tokens);
     # never shrink it, only grow it when the new ids do not fit.
     if len(tokenizer) > rows:
         model.resize_token_embeddings(len(tokenizer), mean_resizing=False)
-    actions = [int(i) for i in SpecialIds.of(tokenizer, bins).actions]
+    actions = [int(i) for i in SpecialIds.of(tokenizer, bins, family.image_token).actions]
     _init_other_new_rows(model, old_len, sorted(new_ids - set(actions)))
     if new_ids & set(actions):  # a checkpoint that already has the action tokens keeps their trained rows
         _init_action_rows(model, actions, action_init, reference=old_len)
@@ -345,9 +339,10 @@ def add_fovea(model: PreTrainedModel, fovea) -> bool:
 
 
 def apply_training_options(model: nn.Module, cfg: ModelConfig) -> nn.Module:
-    """Apply ``cfg.freeze_vision`` and ``cfg.lora`` to a built or loaded LLaVA (returns the model to train)."""
+    """Apply ``cfg.freeze_vision`` and ``cfg.lora`` to a built or loaded VLA (returns the model to train)."""
+    family = family_of(model)
     if cfg.freeze_vision:
-        for p in model.model.vision_tower.parameters():
+        for p in family.vision_tower(model).parameters():
             p.requires_grad_(False)
     if cfg.lora is None:
         return model
@@ -359,10 +354,10 @@ def apply_training_options(model: nn.Module, cfg: ModelConfig) -> nn.Module:
         lora_alpha=cfg.lora.alpha,
         lora_dropout=cfg.lora.dropout,
         # Only the language model's projections (not the vision tower's q/k/v).
-        target_modules=rf".*language_model.*\.({names})",
+        target_modules=rf".*{family.language_model_attr}.*\.({names})",
         # The projector trains fully; as a module to save, its trained copy is part of the adapter files, so
         # base + adapter is the whole trained model.
-        modules_to_save=["multi_modal_projector"],
+        modules_to_save=[family.projector_attr],
     )
     return get_peft_model(model, lora)
 
@@ -384,21 +379,29 @@ def build_vla(
         raise TypeError(f"build_vla: expected rosa.core.Bounds, got {type(bounds).__name__}")
     dtype = _DTYPES[cfg.dtype]
     template = None
+    image: ImageConfig | None = None
     if cfg.llava_id is not None:
-        model, tokenizer = load_llava_checkpoint(cfg.llava_id, dtype)
-        _extend_vocab(model, tokenizer, cfg.bins, cfg.action_embedding_init)
-        ids = SpecialIds.of(tokenizer, cfg.bins)
-        model.config.image_token_id = ids.image
-        # The feature layer and selection are the checkpoint's: its projector was trained on those features.
-        cfg = cfg.replace(
-            vision_feature_layer=int(model.config.vision_feature_layer),
-            vision_feature_select_strategy=model.config.vision_feature_select_strategy,
-        )
-        vision = model.model.vision_tower
-        model.config.image_seq_length = num_image_tokens(vision.config, cfg.vision_feature_select_strategy)
+        model, tokenizer, family = load_vlm_checkpoint(cfg.llava_id, dtype)
+        _extend_vocab(model, tokenizer, cfg.bins, cfg.action_embedding_init, family)
+        ids = SpecialIds.of(tokenizer, cfg.bins, family.image_token)
         template = PromptTemplate.from_chat_template(
-            tokenizer, checkpoint_chat_template(cfg.llava_id, tokenizer)
+            tokenizer, checkpoint_chat_template(cfg.llava_id, tokenizer), image_token=family.image_token
         )
+        if family is LLAVA:
+            model.config.image_token_id = ids.image
+            # The feature layer and selection are the checkpoint's: its projector was trained on those features.
+            cfg = cfg.replace(
+                vision_feature_layer=int(model.config.vision_feature_layer),
+                vision_feature_select_strategy=model.config.vision_feature_select_strategy,
+            )
+            vision = model.model.vision_tower
+            model.config.image_seq_length = num_image_tokens(
+                vision.config, cfg.vision_feature_select_strategy
+            )
+        else:
+            # The family's own placeholder keeps its id; its processor says how many tokens an image takes.
+            image, n_tokens = family.checkpoint_image(cfg.llava_id, model)
+            model.config.image_seq_length = n_tokens
     else:
         vision = (
             load_vision_tower(cfg.vision_id, dtype) if cfg.vision_id else _vision_from_config(cfg).to(dtype)
@@ -424,7 +427,7 @@ def build_vla(
     processor = RosaProcessor(
         tokenizer=tokenizer,
         bounds=bounds,
-        image=_image_config(vision, cfg),
+        image=image if image is not None else _image_config(vision, cfg),
         num_image_tokens=int(model.config.image_seq_length),
         template=template,
         bins=cfg.bins,
@@ -560,10 +563,11 @@ def load_lora_adapter(
         model, base_processor = load_model(base)
         tokenizer = base_processor.tokenizer
     else:
-        model, tokenizer = load_llava_checkpoint(base)
+        model, tokenizer, family = load_vlm_checkpoint(base)
         mc = processor.model_config or {}
-        _extend_vocab(model, tokenizer, processor.bins, mc.get("action_embedding_init", "ordinal"))
-        model.config.image_token_id = SpecialIds.of(tokenizer, processor.bins).image
+        _extend_vocab(model, tokenizer, processor.bins, mc.get("action_embedding_init", "ordinal"), family)
+        if family is LLAVA:
+            model.config.image_token_id = SpecialIds.of(tokenizer, processor.bins).image
     if tokenizer.get_vocab() != processor.tokenizer.get_vocab():
         raise ValueError(
             f"{directory}: the base model {base} has another vocabulary than the checkpoint it was trained into"
@@ -587,18 +591,18 @@ def _vision_config_of(model: nn.Module) -> Any:
 
 
 def checkpoint_arch(directory: str | os.PathLike) -> str:
-    """``"llava"`` or ``"imagebc"`` for a checkpoint directory (a clear error otherwise)."""
+    """``"llava"`` (a token-emitting VLA, of any supported VLM family) or ``"imagebc"`` for a checkpoint
+    directory (a clear error otherwise)."""
     path = Path(directory) / "config.json"
     if not path.is_file():
         raise FileNotFoundError(f"{directory}: not a model checkpoint (missing config.json)")
     model_type = json.loads(path.read_text()).get("model_type")
     from rosa.model.imagebc import MODEL_TYPE as IMAGEBC_TYPE
 
-    if model_type == "llava":
-        return "llava"
     if model_type == IMAGEBC_TYPE:
         return "imagebc"
-    raise ValueError(f"{path}: model_type {model_type!r} is neither 'llava' nor {IMAGEBC_TYPE!r}")
+    family_for_model_type(model_type, str(path))
+    return "llava"
 
 
 def load_model(
@@ -608,7 +612,12 @@ def load_model(
     from rosa.model.imagebc import ImageBCModel
 
     arch = checkpoint_arch(directory)
-    klass = LlavaForConditionalGeneration if arch == "llava" else ImageBCModel
+    if arch == "imagebc":
+        klass: type = ImageBCModel
+    else:
+        model_type = json.loads((Path(directory) / "config.json").read_text()).get("model_type")
+        family = family_for_model_type(model_type, str(directory))
+        klass = LlavaForConditionalGeneration if family is LLAVA else family.model_class()
     kwargs = {} if dtype is None else {"dtype": dtype}
     model = klass.from_pretrained(directory, **kwargs).to(device).eval()
     return model, RosaProcessor.from_pretrained(directory)
@@ -617,7 +626,8 @@ def load_model(
 def load_vla(
     directory: str | os.PathLike, device: str | torch.device = "cpu", dtype: torch.dtype | None = None
 ):
-    """Reload a VLA checkpoint -> ``(LlavaForConditionalGeneration, RosaProcessor)``."""
+    """Reload a VLA checkpoint -> ``(model, RosaProcessor)``; the model is a ``LlavaForConditionalGeneration`` or
+    another family's ``*ForConditionalGeneration``."""
     if checkpoint_arch(directory) != "llava":
         raise ValueError(f"{directory}: an Image-BC checkpoint, not a VLA (use load_model)")
     return load_model(directory, device, dtype)

@@ -16,8 +16,10 @@ positions.
 :class:`ImageBCProcessor` gives the Image-BC model the same kind of batch, with the instruction alone as
 ``input_ids`` and a ``targets`` float tensor (the 7-DoF target normalised by the Bounds) instead of labels.
 
-Image preprocessing: uint8 ``(H, W, 3)`` (numpy, PIL or torch) -> float in [0, 1] -> resize to the tower's
-``S x S`` (bilinear, antialiased; simulator frames are square so no crop) -> ``(x - mean) / std``.
+Image preprocessing (LLaVA): uint8 ``(H, W, 3)`` (numpy, PIL or torch) -> float in [0, 1] -> resize to the
+tower's ``S x S`` (bilinear, antialiased; simulator frames are square so no crop) -> ``(x - mean) / std``. Other
+VLM families (:mod:`rosa.model.families`) put images through their checkpoint's own image processor and may add
+inputs (e.g. Idefics3's ``pixel_attention_mask``); ``ImageConfig.family`` names the family.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from transformers import AutoTokenizer, PreTrainedTokenizerBase
 
 from rosa.core import ANGLE_DIMS, GRIPPER_DIM, POSE_DIM, Bounds, Sample, check_pose, wrap_angle
 from rosa.io import atomic_write_json, provenance
+from rosa.model.families import bos_to_write, get_family
 from rosa.model.prompt import PromptTemplate
 from rosa.model.text import IMAGE_TOKEN, SpecialIds, find_reserved, reserved_strings
 from rosa.tokenizer import ActionTokenizer
@@ -50,13 +53,33 @@ HALF = (0.5, 0.5, 0.5)
 
 @dataclass(frozen=True)
 class ImageConfig:
+    """How an image becomes model inputs: its size and normalisation, and the VLM family whose mechanics apply
+    (``processor``: that family's transformers image processor settings, None for LLaVA's own preprocessing)."""
+
     size: int = 96
     mean: tuple[float, float, float] = HALF
     std: tuple[float, float, float] = HALF
+    family: str = "llava"
+    processor: dict[str, Any] | None = None
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ImageConfig:
-        return cls(int(d["size"]), tuple(float(x) for x in d["mean"]), tuple(float(x) for x in d["std"]))
+        settings = d.get("processor")
+        return cls(
+            int(d["size"]),
+            triple(d["mean"]),
+            triple(d["std"]),
+            family=str(d.get("family", "llava")),
+            processor=None if settings is None else dict(settings),
+        )
+
+
+def triple(v: Any) -> tuple[float, float, float]:
+    """An image processor's mean/std: three numbers, or one for every channel."""
+    vals = [float(v)] * 3 if isinstance(v, (int, float)) else [float(x) for x in v]
+    if len(vals) != 3:
+        raise ValueError(f"image processor: expected 3 per-channel values for image_mean/std, got {v!r}")
+    return vals[0], vals[1], vals[2]
 
 
 def _as_uint8_hwc(img: Any, index: int) -> torch.Tensor:
@@ -70,6 +93,17 @@ def _as_uint8_hwc(img: Any, index: int) -> torch.Tensor:
     if arr.dtype != torch.uint8 or arr.ndim != 3 or arr.shape[2] != 3:
         raise ValueError(f"image {index}: expected uint8 (H, W, 3), got {arr.dtype} {tuple(arr.shape)}")
     return arr
+
+
+def uint8_images(images: Any) -> list[torch.Tensor]:
+    """A list of uint8 ``(H, W, 3)`` images (numpy, PIL or torch; or a ``(B, H, W, 3)`` array), checked, as
+    tensors."""
+    if isinstance(images, (np.ndarray, torch.Tensor)) and images.ndim == 4:
+        images = list(images)
+    tensors = [_as_uint8_hwc(im, i) for i, im in enumerate(images)]
+    if not tensors:
+        raise ValueError("images: expected at least one image")
+    return tensors
 
 
 def preprocess_images(images: Any, cfg: ImageConfig) -> torch.Tensor:
@@ -124,7 +158,7 @@ def _rows(rows: Any) -> list[tuple[Any, str, np.ndarray | None]]:
 
 
 class RosaProcessor:
-    """Images + instructions (+ targets) -> LLaVA batches; action tokens -> 7-DoF actions."""
+    """Images + instructions (+ targets) -> VLA batches; action tokens -> 7-DoF actions."""
 
     kind = "vla"
 
@@ -146,17 +180,23 @@ class RosaProcessor:
         self.template = template or PromptTemplate()
         self.bins = int(bins)
         self.model_config = dict(model_config or {})
-        self.ids = SpecialIds.of(tokenizer, bins)
+        self.family = get_family(image.family)
+        self.ids = SpecialIds.of(tokenizer, bins, self.family.image_token)
+        self.image_block = self.family.image_block(tokenizer, self.ids, self.num_image_tokens)
         self._prompt_cache: dict[str, list[int]] = {}
 
     # ------------------------------------------------------------------ pieces
     def preprocess_images(self, images: Any) -> torch.Tensor:
         return preprocess_images(images, self.image)
 
+    def pixel_inputs(self, images: Any) -> dict[str, torch.Tensor]:
+        """The model's image inputs for a batch of images: ``pixel_values`` (and what else the family needs)."""
+        return self.family.pixel_inputs(self.image, images)
+
     def prompt_ids(self, instruction: str) -> list[int]:
         ids = self._prompt_cache.get(instruction)
         if ids is None:
-            ids = self.template.prompt_ids(self.tokenizer, self.ids, instruction, self.num_image_tokens)
+            ids = self.template.prompt_ids(self.tokenizer, self.ids, instruction, self.image_block)
             if len(self._prompt_cache) < 4096:
                 self._prompt_cache[instruction] = ids
         return ids
@@ -196,7 +236,7 @@ class RosaProcessor:
             seqs.append(p + a)
             labels.append([-100] * len(p) + a)
         batch = self._pad_left(seqs, labels)
-        batch["pixel_values"] = self.preprocess_images([im for im, _, _ in items])
+        batch.update(self.pixel_inputs([im for im, _, _ in items]))
         return batch
 
     def encode_prompts(self, images: Any, instructions: Sequence[str]) -> dict[str, torch.Tensor]:
@@ -204,7 +244,7 @@ class RosaProcessor:
         if isinstance(instructions, str):
             raise ValueError("encode_prompts: expected a list of instructions")
         batch = self._pad_left([self.prompt_ids(s) for s in instructions])
-        batch["pixel_values"] = self.preprocess_images(images)
+        batch.update(self.pixel_inputs(images))
         if batch["pixel_values"].shape[0] != len(instructions):
             raise ValueError(
                 f"encode_prompts: got {batch['pixel_values'].shape[0]} images and {len(instructions)} instructions"
@@ -242,46 +282,10 @@ class RosaProcessor:
         atomic_write_json(d / PROCESSOR_FILE, self._config())
 
     def hf_processor(self, vision_config: Any = None) -> Any:
-        """A transformers ``LlavaProcessor`` equivalent to this one for prompts: the same tokenizer (action tokens
-        included), a chat template that renders :attr:`template`, as many ``<image>`` tokens per image, and CLIP-
-        style resizing to the same size with the same mean and std (PIL resampling, so pixels differ slightly
-        from :func:`preprocess_images`). It neither makes answers nor decodes actions: that is this class."""
-        from transformers import LlavaProcessor
-
-        try:  # transformers 5 without torchvision: the PIL backend, named as such
-            from transformers import CLIPImageProcessorPil as ImageProcessor
-        except ImportError:
-            from transformers import CLIPImageProcessor as ImageProcessor
-        size = self.image.size
-        image_processor = ImageProcessor(
-            size={"shortest_edge": size},
-            crop_size={"height": size, "width": size},
-            image_mean=list(self.image.mean),
-            image_std=list(self.image.std),
-        )
-        patch = getattr(vision_config, "patch_size", None)
-        strategy = (self.model_config or {}).get("vision_feature_select_strategy", "full")
-        if vision_config is not None and hasattr(vision_config, "vision_feature_select_strategy"):
-            strategy = vision_config.vision_feature_select_strategy
-        n_vit = None if not patch else (size // patch) ** 2 + 1 - (strategy == "default")
-        if n_vit != self.num_image_tokens:
-            # A tower that is not a CLS + patches ViT (the keypoint CNN): one "patch" of the whole image plus
-            # N - 1 extra tokens is LlavaProcessor's way of writing N tokens per image.
-            patch, extra, strategy = size, self.num_image_tokens - 1, "full"
-        else:
-            extra = 1
-        probe = self.tokenizer("a", add_special_tokens=True)["input_ids"]
-        adds_bos = self.ids.bos is not None and bool(probe) and probe[0] == self.ids.bos
-        bos = self.tokenizer.bos_token if self.ids.bos is not None and not adds_bos else None
-        return LlavaProcessor(
-            image_processor=image_processor,
-            tokenizer=self.tokenizer,
-            patch_size=patch,
-            vision_feature_select_strategy=strategy,
-            chat_template=self.template.to_chat_template(bos),
-            image_token=IMAGE_TOKEN,
-            num_additional_image_tokens=extra,
-        )
+        """The transformers processor of this model's family, equivalent to this one for prompts and images (see
+        :func:`llava_hf_processor` and :mod:`rosa.model.families`). It neither makes answers nor decodes actions:
+        that is this class."""
+        return self.family.hf_processor(self, vision_config)
 
     @classmethod
     def from_pretrained(cls, directory: str | os.PathLike) -> RosaProcessor:
@@ -304,6 +308,47 @@ class RosaProcessor:
             bins=int(cfg.get("bins", 256)),
             model_config=cfg.get("model_config"),
         )
+
+
+def llava_hf_processor(processor: RosaProcessor, vision_config: Any = None) -> Any:
+    """A transformers ``LlavaProcessor`` equivalent to ``processor`` for prompts: the same tokenizer (action tokens
+    included), a chat template that renders its template, as many ``<image>`` tokens per image, and CLIP-style
+    resizing to the same size with the same mean and std (PIL resampling, so pixels differ slightly from
+    :func:`preprocess_images`)."""
+    from transformers import LlavaProcessor
+
+    try:  # transformers 5 without torchvision: the PIL backend, named as such
+        from transformers import CLIPImageProcessorPil as ImageProcessor
+    except ImportError:
+        from transformers import CLIPImageProcessor as ImageProcessor
+    size = processor.image.size
+    image_processor = ImageProcessor(
+        size={"shortest_edge": size},
+        crop_size={"height": size, "width": size},
+        image_mean=list(processor.image.mean),
+        image_std=list(processor.image.std),
+    )
+    patch = getattr(vision_config, "patch_size", None)
+    strategy = (processor.model_config or {}).get("vision_feature_select_strategy", "full")
+    if vision_config is not None and hasattr(vision_config, "vision_feature_select_strategy"):
+        strategy = vision_config.vision_feature_select_strategy
+    n_vit = None if not patch else (size // patch) ** 2 + 1 - (strategy == "default")
+    if n_vit != processor.num_image_tokens:
+        # A tower that is not a CLS + patches ViT (the keypoint CNN): one "patch" of the whole image plus
+        # N - 1 extra tokens is LlavaProcessor's way of writing N tokens per image.
+        patch, extra, strategy = size, processor.num_image_tokens - 1, "full"
+    else:
+        extra = 1
+    bos = bos_to_write(processor)
+    return LlavaProcessor(
+        image_processor=image_processor,
+        tokenizer=processor.tokenizer,
+        patch_size=patch,
+        vision_feature_select_strategy=strategy,
+        chat_template=processor.template.to_chat_template(bos),
+        image_token=IMAGE_TOKEN,
+        num_additional_image_tokens=extra,
+    )
 
 
 class ImageBCProcessor(RosaProcessor):

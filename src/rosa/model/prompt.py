@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 from transformers import PreTrainedTokenizerBase
@@ -49,8 +50,14 @@ class PromptTemplate:
         return f"{self.prefix}{instruction}{self.after_instruction}{image}{self.after_image}"
 
     def prompt_ids(
-        self, tokenizer: PreTrainedTokenizerBase, ids: SpecialIds, instruction: str, num_image_tokens: int
+        self,
+        tokenizer: PreTrainedTokenizerBase,
+        ids: SpecialIds,
+        instruction: str,
+        image: int | Sequence[int],
     ) -> list[int]:
+        """The prompt's ids. ``image``: the ids that stand for the image (a VLM family's image block, see
+        :mod:`rosa.model.families`), or a count N for ``<image>`` x N."""
         if not isinstance(instruction, str) or not instruction.strip():
             raise ValueError(f"prompt: expected a non-empty instruction string, got {instruction!r}")
         # Training data and served requests both come through here: text must never become control tokens.
@@ -59,14 +66,15 @@ class PromptTemplate:
                 f"prompt: the instruction {instruction[:80]!r} contains the reserved token {found!r} "
                 f"(e.g. {IMAGE_TOKEN!r}, action or special tokens); expected plain text"
             )
+        block = [ids.image] * image if isinstance(image, int) else [int(i) for i in image]
         out: list[int] = [] if ids.bos is None else [ids.bos]
         if self.image_first:
             out += _encode(tokenizer, self.prefix)
-            out += [ids.image] * num_image_tokens
+            out += block
             out += _encode(tokenizer, f"{self.after_image}{instruction}{self.after_instruction}")
             return out
         out += _encode(tokenizer, f"{self.prefix}{instruction}{self.after_instruction}")
-        out += [ids.image] * num_image_tokens
+        out += block
         out += _encode(tokenizer, self.after_image)
         return out
 
@@ -130,10 +138,10 @@ class PromptTemplate:
         )
         return cls()
 
-    def to_chat_template(self, bos_token: str | None = None) -> str:
+    def to_chat_template(self, bos_token: str | None = None, image_token: str = IMAGE_TOKEN) -> str:
         """A Jinja chat template that renders one user turn (its text parts and one image) as this template
         does, so ``AutoProcessor`` on a saved checkpoint builds rosa's prompt. ``bos_token``: written first, for
-        a tokenizer that does not add it itself."""
+        a tokenizer that does not add it itself; ``image_token``: the placeholder the processor expands."""
 
         def lit(s: str) -> str:
             return "{{ " + json.dumps(s) + " }}" if s else ""
@@ -144,9 +152,9 @@ class PromptTemplate:
             "| map(attribute='text') | join(' ') -%}{%- endif -%}"
         )
         if self.image_first:
-            body = f"{lit(self.prefix)}<image>{lit(self.after_image)}{{{{ instruction }}}}{lit(self.after_instruction)}"
+            body = f"{lit(self.prefix)}{lit(image_token)}{lit(self.after_image)}{{{{ instruction }}}}{lit(self.after_instruction)}"
         else:
-            body = f"{lit(self.prefix)}{{{{ instruction }}}}{lit(self.after_instruction)}<image>{lit(self.after_image)}"
+            body = f"{lit(self.prefix)}{{{{ instruction }}}}{lit(self.after_instruction)}{lit(image_token)}{lit(self.after_image)}"
         return (
             f"{lit(bos_token or '')}{{%- for message in messages -%}}{{%- if message['role'] == 'user' -%}}"
             f"{text}{body}{{%- endif -%}}{{%- endfor -%}}"

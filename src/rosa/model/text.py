@@ -138,14 +138,17 @@ def build_tiny_tokenizer(
     return fast
 
 
-def add_rosa_tokens(tokenizer: PreTrainedTokenizerBase, bins: int = 256) -> int:
-    """Append ``<image>``, a pad token if missing, and the action tokens to a pretrained tokenizer.
+def add_rosa_tokens(
+    tokenizer: PreTrainedTokenizerBase, bins: int = 256, image_token: str = IMAGE_TOKEN
+) -> int:
+    """Append the image placeholder ``image_token`` (a VLM family's own, ``<image>`` by default), a pad token if
+    missing, and the action tokens to a pretrained tokenizer.
 
     Returns the number of ids added; every existing id keeps its meaning.
     """
     n0 = len(tokenizer)
     vocab = tokenizer.get_vocab()
-    new = [t for t in [IMAGE_TOKEN, *action_token_strings(bins)] if t not in vocab]
+    new = [t for t in [image_token, *action_token_strings(bins)] if t not in vocab]
     tokenizer.add_tokens(new, special_tokens=True)
     if tokenizer.pad_token is None:
         tokenizer.add_tokens([PAD_TOKEN], special_tokens=True)
@@ -163,13 +166,13 @@ class SpecialIds:
     pad: int
     eos: int
     bos: int | None
-    image: int
+    image: int  # the image placeholder: <image>, or the VLM family's own (rosa.model.families)
     actions: np.ndarray  # (bins,) id of <act_i>
 
     @classmethod
-    def of(cls, tokenizer: PreTrainedTokenizerBase, bins: int) -> SpecialIds:
+    def of(cls, tokenizer: PreTrainedTokenizerBase, bins: int, image_token: str = IMAGE_TOKEN) -> SpecialIds:
         vocab = tokenizer.get_vocab()
-        missing = [t for t in [IMAGE_TOKEN, *action_token_strings(bins)] if t not in vocab]
+        missing = [t for t in [image_token, *action_token_strings(bins)] if t not in vocab]
         if missing:
             raise ValueError(
                 f"tokenizer lacks {len(missing)} ROSA tokens (first: {missing[0]!r}); build it with "
@@ -181,6 +184,6 @@ class SpecialIds:
             pad=int(tokenizer.pad_token_id),
             eos=int(tokenizer.eos_token_id),
             bos=None if tokenizer.bos_token_id is None else int(tokenizer.bos_token_id),
-            image=int(vocab[IMAGE_TOKEN]),
+            image=int(vocab[image_token]),
             actions=np.array([vocab[t] for t in action_token_strings(bins)], dtype=np.int64),
         )

@@ -1,0 +1,216 @@
+"""Vision-language model families: what differs between the VLMs a ROSA VLA can be fine-tuned from.
+
+Every family is a ``*ForConditionalGeneration`` model of transformers (``model.model`` the multimodal base,
+``model.lm_head`` the LM head) that ``AutoModelForImageTextToText`` opens, trained with the same next-token
+cross-entropy on the 7 action tokens. What differs is kept here, one :class:`Family` per family:
+
+* which ``config.model_type`` values it covers and the name of its image placeholder token;
+* where its decoder, vision encoder and projector live (freezing, LoRA, constrained decoding);
+* how an image becomes model inputs: pixel tensors and the ids that stand for it in the prompt (the *image
+  block*), read off the checkpoint's own processor;
+* the transformers processor a saved run is written with, so ``AutoProcessor`` opens it.
+
+Registered families (see :data:`FAMILIES` and ``docs/families.md``):
+
+* ``llava`` -- LLaVA-1.5 style (vision tower -> MLP projector -> causal LM), rosa's own models included. Its
+  pixels are resized and normalised by rosa (:func:`rosa.model.processor.preprocess_images`).
+* ``idefics3`` -- Idefics3 (SigLIP -> pixel-shuffle connector -> Llama). Image splitting is disabled: one
+  fixed-size image gives ``image_seq_len`` tokens between ``<fake_token_around_image><global-img>`` and
+  ``<fake_token_around_image>``; pixels go through the checkpoint's own image processor.
+
+Adding a family: subclass :class:`Family`, override what differs from LLaVA, and add an instance to
+:data:`FAMILIES`; the build, processor, policy and server pick it up by ``model_type``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import torch
+from torch import nn
+
+if TYPE_CHECKING:
+    from transformers import PreTrainedTokenizerBase
+
+    from rosa.model.processor import ImageConfig, RosaProcessor
+    from rosa.model.text import SpecialIds
+
+
+@dataclass(frozen=True)
+class Family:
+    """One VLM family; the defaults are LLaVA's."""
+
+    name: str = "llava"
+    model_types: tuple[str, ...] = ("llava",)
+    image_token: str = "<image>"
+    # Attributes of the multimodal base model (``model.model``).
+    language_model_attr: str = "language_model"
+    vision_attr: str = "vision_tower"
+    projector_attr: str = "multi_modal_projector"
+
+    # ------------------------------------------------------------------ modules
+    def base(self, model: nn.Module) -> nn.Module:
+        """The multimodal base (hidden states, no LM head) of a ``*ForConditionalGeneration`` model."""
+        return model.model
+
+    def language_model(self, model: nn.Module) -> nn.Module:
+        return getattr(self.base(model), self.language_model_attr)
+
+    def vision_tower(self, model: nn.Module) -> nn.Module:
+        return getattr(self.base(model), self.vision_attr)
+
+    def model_class(self) -> type:
+        """The class checkpoints of this family are loaded with."""
+        from transformers import AutoModelForImageTextToText
+
+        return AutoModelForImageTextToText
+
+    # ------------------------------------------------------------------ inputs
+    def checkpoint_image(self, source: str, model: nn.Module) -> tuple[ImageConfig, int]:
+        """``(image config, tokens per image)`` of a checkpoint of this family, from its own processor."""
+        raise NotImplementedError(f"family {self.name!r}: reading a checkpoint's image settings")
+
+    def image_block(
+        self, tokenizer: PreTrainedTokenizerBase, ids: SpecialIds, num_image_tokens: int
+    ) -> list[int]:
+        """The prompt ids that stand for one image (LLaVA: the placeholder once per visual token)."""
+        return [ids.image] * num_image_tokens
+
+    def pixel_inputs(self, image: ImageConfig, images: Any) -> dict[str, torch.Tensor]:
+        """uint8 ``(H, W, 3)`` images -> the model's pixel inputs (``pixel_values`` and family extras)."""
+        from rosa.model.processor import preprocess_images
+
+        return {"pixel_values": preprocess_images(images, image)}
+
+    def hf_processor(self, processor: RosaProcessor, vision_config: Any = None) -> Any:
+        """The transformers processor a run of this family is saved with (see ``RosaProcessor.hf_processor``)."""
+        from rosa.model.processor import llava_hf_processor
+
+        return llava_hf_processor(processor, vision_config)
+
+
+@dataclass(frozen=True)
+class Idefics3Family(Family):
+    """Idefics3: SigLIP encoder, pixel-shuffle connector, Llama decoder (``model.model.text_model``)."""
+
+    name: str = "idefics3"
+    model_types: tuple[str, ...] = ("idefics3",)
+    language_model_attr: str = "text_model"
+    vision_attr: str = "vision_model"
+    projector_attr: str = "connector"
+
+    def checkpoint_image(self, source: str, model: nn.Module) -> tuple[ImageConfig, int]:
+        from transformers import AutoProcessor
+
+        from rosa.model.processor import ImageConfig, triple
+
+        try:
+            hf = AutoProcessor.from_pretrained(source)
+        except (OSError, ValueError) as e:
+            raise FileNotFoundError(
+                f"{source}: an {self.name} checkpoint needs its processor (processor_config.json and tokenizer) to "
+                f"place images in the prompt ({str(e).splitlines()[0]})"
+            ) from None
+        ip = hf.image_processor
+        size = int(ip.max_image_size["longest_edge"])
+        # One image of the encoder's own size, unsplit: a fixed number of tokens for every frame.
+        settings = {
+            **ip.to_dict(),
+            "do_image_splitting": False,
+            "size": {"longest_edge": size},
+            "max_image_size": {"longest_edge": size},
+        }
+        settings = json.loads(json.dumps(settings))  # as rosa_processor.json will give it back
+        n = int(hf.image_seq_len)
+        image = ImageConfig(
+            size, triple(ip.image_mean), triple(ip.image_std), family=self.name, processor=settings
+        )
+        return image, n
+
+    def image_block(
+        self, tokenizer: PreTrainedTokenizerBase, ids: SpecialIds, num_image_tokens: int
+    ) -> list[int]:
+        # Idefics3Processor's expansion of one unsplit image.
+        fake, glob = tokenizer.convert_tokens_to_ids(["<fake_token_around_image>", "<global-img>"])
+        return [fake, glob, *([ids.image] * num_image_tokens), fake]
+
+    def _image_processor(self, image: ImageConfig) -> Any:
+        from transformers import Idefics3ImageProcessorPil
+
+        # Cached per settings: the collate function calls this for every batch.
+        key = repr(sorted(image.processor.items()))
+        hit = _IMAGE_PROCESSORS.get(key)
+        if hit is None:
+            hit = Idefics3ImageProcessorPil(
+                **{k: v for k, v in image.processor.items() if k != "image_processor_type"}
+            )
+            _IMAGE_PROCESSORS[key] = hit
+        return hit
+
+    def pixel_inputs(self, image: ImageConfig, images: Any) -> dict[str, torch.Tensor]:
+        from rosa.model.processor import uint8_images
+
+        # One image per sample, each its own (unsplit) list, as Idefics3ImageProcessor batches them.
+        batch = [[im.numpy()] for im in uint8_images(images)]
+        out = self._image_processor(image)(images=batch, return_tensors="pt")
+        return {"pixel_values": out["pixel_values"], "pixel_attention_mask": out["pixel_attention_mask"]}
+
+    def hf_processor(self, processor: RosaProcessor, vision_config: Any = None) -> Any:
+        from transformers import Idefics3Processor
+
+        # Idefics3Processor registers its special tokens on the tokenizer it is given: a copy keeps ours as is.
+        tokenizer = copy.deepcopy(processor.tokenizer)
+        return Idefics3Processor(
+            image_processor=self._image_processor(processor.image),
+            tokenizer=tokenizer,
+            image_seq_len=processor.num_image_tokens,
+            chat_template=processor.template.to_chat_template(bos_to_write(processor), self.image_token),
+        )
+
+
+_IMAGE_PROCESSORS: dict[str, Any] = {}
+
+LLAVA = Family()
+FAMILIES: dict[str, Family] = {f.name: f for f in (LLAVA, Idefics3Family())}
+"""The supported families by name; each covers the ``model_type`` values in its ``model_types``."""
+
+
+def supported_families() -> str:
+    """The registry in words, for error messages."""
+    return ", ".join(f"{f.name} (model_type {' / '.join(f.model_types)})" for f in FAMILIES.values())
+
+
+def get_family(name: str) -> Family:
+    if name not in FAMILIES:
+        raise ValueError(f"unknown VLM family {name!r}; supported: {supported_families()}")
+    return FAMILIES[name]
+
+
+def family_for_model_type(model_type: str | None, source: str = "checkpoint") -> Family:
+    """The family covering ``model_type``, or a ValueError naming it and the supported families."""
+    for f in FAMILIES.values():
+        if model_type in f.model_types:
+            return f
+    raise ValueError(
+        f"{source}: model_type {model_type!r} is not a supported vision-language family; expected a VLM "
+        f"checkpoint of one of: {supported_families()}"
+    )
+
+
+def family_of(model: nn.Module) -> Family:
+    """The family of a built or loaded model (a peft model: of its base model)."""
+    inner = model.get_base_model() if hasattr(model, "get_base_model") else model
+    return family_for_model_type(
+        getattr(getattr(inner, "config", None), "model_type", None), type(inner).__name__
+    )
+
+
+def bos_to_write(processor: RosaProcessor) -> str | None:
+    """The bos token a chat template must write itself: the tokenizer's, when encoding does not add it."""
+    ids, tok = processor.ids, processor.tokenizer
+    probe = tok("a", add_special_tokens=True)["input_ids"]
+    adds_bos = ids.bos is not None and bool(probe) and probe[0] == ids.bos
+    return tok.bos_token if ids.bos is not None and not adds_bos else None
