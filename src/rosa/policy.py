@@ -9,8 +9,9 @@ skips ``generate()``'s per-step machinery and the full-vocabulary LM head. For Q
 with the model's own weights and modules, fused q/k/v and gate/up matmuls and a preallocated KV buffer, which
 avoids the per-call mask/cache/output bookkeeping that dominates a one-token step of a small model; any other
 LM takes the generic ``forward(cache=...)`` loop. Both are tested against a masked greedy reference computed
-without any cache. The VLM family (:mod:`rosa.model.families`: LLaVA, Idefics3, ...) says where the decoder
-is; the prefill is the family's own multimodal forward.
+without any cache. The VLM family (:mod:`rosa.model.families`: LLaVA, Idefics3, Qwen2-VL) says where the
+decoder is and what the prompt's positions are (1-D, or Qwen2-VL's 3-D M-RoPE ones), which the answer tokens
+continue by one each; the prefill is the family's own multimodal forward.
 
 :class:`ImageBCPolicy` runs the Image-BC regressor behind the same interface; :func:`load_policy` picks the
 right one from the checkpoint. ``path`` may be a checkpoint directory or a run directory (then ``RUN/final``
@@ -310,9 +311,11 @@ class VLAPolicy:
         base = self.family.base(self._llava)
         lm = self.family.language_model(self._llava)
         w, bias = self._action_head()
-        out = base(**batch, use_cache=True)
+        # Explicit positions for the prompt, continued by +1 per answer token ((B, L), or (3, B, L) for M-RoPE).
+        positions = self.family.prompt_positions(self._llava, batch)
+        out = base(**{**batch, "position_ids": positions}, use_cache=True)
         cache, h = out.cache, out.last_hidden_state[:, -1]
-        mask, pos = batch["attention_mask"], batch["position_ids"][:, -1:]
+        mask, pos = batch["attention_mask"], positions[..., -1:]
         n = mask.shape[0]
         bins = torch.empty((n, POSE_DIM), dtype=torch.long, device=self.device)
         fed = (

@@ -290,3 +290,76 @@ def save_tiny_idefics3(
         chat_template=IDEFICS3_CHAT_TEMPLATE,
     ).save_pretrained(directory)
     return directory
+
+
+QWEN2_VL_CHAT_TEMPLATE = (
+    "{% for message in messages %}{% if loop.first and message['role'] != 'system' %}"
+    "<|im_start|>system\nYou are a helpful assistant.<|im_end|>\n{% endif %}"
+    "<|im_start|>{{ message['role'] }}\n{% if message['content'] is string %}{{ message['content'] }}<|im_end|>\n"
+    "{% else %}{% for content in message['content'] %}{% if content['type'] == 'image' %}"
+    "<|vision_start|><|image_pad|><|vision_end|>{% elif content['type'] == 'text' %}{{ content['text'] }}"
+    "{% endif %}{% endfor %}<|im_end|>\n{% endif %}{% endfor %}"
+    "{% if add_generation_prompt %}<|im_start|>assistant\n{% endif %}"
+)
+
+
+def save_tiny_qwen2_vl(directory: Path, mean: float = 0.5, std: float = 0.25, version: str = "2") -> Path:
+    """A tiny random Qwen2-VL (``version="2.5"``: Qwen2.5-VL) checkpoint laid out as the hub's (weights and
+    config, the image processor in preprocessor_config.json, the tokenizer with Qwen2-VL's chat template), each
+    written by ``save_pretrained``. Qwen2VLProcessor itself needs torchvision (for its video processor), so it is
+    not assembled here."""
+    from transformers import (
+        PreTrainedTokenizerFast,
+        Qwen2_5_VLConfig,
+        Qwen2_5_VLForConditionalGeneration,
+        Qwen2VLConfig,
+        Qwen2VLForConditionalGeneration,
+        Qwen2VLImageProcessorPil,
+    )
+
+    specials = ["<|endoftext|>", "<|im_start|>", "<|im_end|>", "<|vision_start|>", "<|vision_end|>"]
+    tok = _tiny_bpe(
+        [*specials, "<|image_pad|>", "<|video_pad|>"],
+        ["system user assistant You are a helpful assistant.", *INSTRUCTIONS],
+    )
+    fast = PreTrainedTokenizerFast(tokenizer_object=tok, eos_token="<|im_end|>", pad_token="<|endoftext|>")
+    fast.chat_template = QWEN2_VL_CHAT_TEMPLATE
+    torch.manual_seed(4)
+    ids = {t: fast.convert_tokens_to_ids(t) for t in specials[3:] + ["<|image_pad|>", "<|video_pad|>"]}
+    if version == "2":
+        config_class, model_class = Qwen2VLConfig, Qwen2VLForConditionalGeneration
+        vision = dict(depth=2, embed_dim=32, hidden_size=64, num_heads=2, mlp_ratio=2, patch_size=14)
+    elif version == "2.5":
+        config_class, model_class = Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration
+        vision = dict(
+            depth=2,
+            hidden_size=32,
+            intermediate_size=64,
+            num_heads=2,
+            out_hidden_size=64,
+            window_size=56,
+            fullatt_block_indexes=[1],
+        )
+    else:
+        raise ValueError(f"save_tiny_qwen2_vl: version must be '2' or '2.5', got {version!r}")
+    config = config_class(
+        # head_dim 16: M-RoPE's temporal/height/width sections split its 8 frequencies.
+        text_config=dict(
+            vocab_size=_padded_vocab(fast),
+            rope_scaling={"type": "mrope", "mrope_section": [2, 3, 3]},
+            bos_token_id=None,
+            eos_token_id=fast.eos_token_id,
+            **TINY_TEXT,
+        ),
+        vision_config=vision,
+        image_token_id=ids["<|image_pad|>"],
+        video_token_id=ids["<|video_pad|>"],
+        vision_start_token_id=ids["<|vision_start|>"],
+        vision_end_token_id=ids["<|vision_end|>"],
+    )
+    model_class(config).save_pretrained(directory)
+    Qwen2VLImageProcessorPil(
+        min_pixels=56 * 56, max_pixels=28 * 28 * 256, image_mean=[mean] * 3, image_std=[std] * 3
+    ).save_pretrained(directory)
+    fast.save_pretrained(directory)
+    return directory

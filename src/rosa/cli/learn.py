@@ -51,7 +51,8 @@ def train_cmd(
     init: str = typer.Option(
         None,
         help="Start from this checkpoint: a rosa run or checkpoint (e.g. a `rosa pretrain` output), or a "
-        "VLM of a supported family, LLaVA or Idefics3 (a save_pretrained directory or a hub id).",
+        "VLM of a supported family, LLaVA, Idefics3 or Qwen2-VL / Qwen2.5-VL (a save_pretrained directory or "
+        "a hub id).",
     ),
     lora: bool = typer.Option(False, help="Train LoRA adapters on the LM instead of all its weights."),
     freeze_vision: bool = typer.Option(False, help="Keep the vision tower's weights fixed."),

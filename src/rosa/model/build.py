@@ -10,9 +10,9 @@ Qwen2 causal LM (paper Sec. 3.2-3.3). Its three parts are made separately and as
   embeddings resized) or a from-config Qwen2 with a BPE tokenizer trained on the instruction corpus;
 * projector: always new.
 
-``ModelConfig.llava_id`` loads a whole VLM checkpoint (and its tokenizer) instead: a LLaVA, or another family
-registered in :mod:`rosa.model.families` (Idefics3), whose own architecture, processor settings and chat
-template are kept. A checkpoint written by :func:`save_vla` is self-contained (weights, tokenizer, bounds.json,
+``ModelConfig.llava_id`` loads a whole VLM checkpoint (and its tokenizer) instead: a LLaVA, or another
+family registered in :mod:`rosa.model.families` (Idefics3, Qwen2-VL), whose own architecture, processor
+settings and chat template are kept. A checkpoint written by :func:`save_vla` is self-contained (weights, tokenizer, bounds.json,
 rosa_processor.json with the prompt template and image preprocessing) and reloads with :func:`load_vla` -- or,
 for the model alone, with ``AutoModelForImageTextToText.from_pretrained`` after ``import rosa``.
 """
@@ -342,7 +342,7 @@ def apply_training_options(model: nn.Module, cfg: ModelConfig) -> nn.Module:
     """Apply ``cfg.freeze_vision`` and ``cfg.lora`` to a built or loaded VLA (returns the model to train)."""
     family = family_of(model)
     if cfg.freeze_vision:
-        for p in family.vision_tower(model).parameters():
+        for p in family.vision_parameters(model):
             p.requires_grad_(False)
     if cfg.lora is None:
         return model
@@ -400,7 +400,7 @@ def build_vla(
             )
         else:
             # The family's own placeholder keeps its id; its processor says how many tokens an image takes.
-            image, n_tokens = family.checkpoint_image(cfg.llava_id, model)
+            image, n_tokens = family.checkpoint_image(cfg.llava_id, model, cfg.image_size)
             model.config.image_seq_length = n_tokens
     else:
         vision = (

@@ -17,6 +17,9 @@ Registered families (see :data:`FAMILIES` and ``docs/families.md``):
 * ``idefics3`` -- Idefics3 (SigLIP -> pixel-shuffle connector -> Llama). Image splitting is disabled: one
   fixed-size image gives ``image_seq_len`` tokens between ``<fake_token_around_image><global-img>`` and
   ``<fake_token_around_image>``; pixels go through the checkpoint's own image processor.
+* ``qwen2_vl`` -- Qwen2-VL and Qwen2.5-VL (patch ViT with a 2 x 2 merger -> Qwen2 with M-RoPE). Frames are resized
+  to one fixed size, so ``image_grid_thw`` and the number of ``<|image_pad|>`` tokens are fixed; the model's
+  3-D positions come from its own ``get_rope_index``.
 
 Adding a family: subclass :class:`Family`, override what differs from LLaVA, and add an instance to
 :data:`FAMILIES`; the build, processor, policy and server pick it up by ``model_type``.
@@ -27,6 +30,7 @@ from __future__ import annotations
 import copy
 import json
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -62,6 +66,15 @@ class Family:
     def vision_tower(self, model: nn.Module) -> nn.Module:
         return getattr(self.base(model), self.vision_attr)
 
+    def vision_parameters(self, model: nn.Module) -> list[nn.Parameter]:
+        """What ``freeze_vision`` freezes: the vision encoder's parameters, never the projector's (which trains,
+        as in the paper, even where it lives inside the encoder module)."""
+        return [
+            p
+            for name, p in self.vision_tower(model).named_parameters()
+            if self.projector_attr not in name.split(".")
+        ]
+
     def model_class(self) -> type:
         """The class checkpoints of this family are loaded with."""
         from transformers import AutoModelForImageTextToText
@@ -69,8 +82,9 @@ class Family:
         return AutoModelForImageTextToText
 
     # ------------------------------------------------------------------ inputs
-    def checkpoint_image(self, source: str, model: nn.Module) -> tuple[ImageConfig, int]:
-        """``(image config, tokens per image)`` of a checkpoint of this family, from its own processor."""
+    def checkpoint_image(self, source: str, model: nn.Module, image_size: int) -> tuple[ImageConfig, int]:
+        """``(image config, tokens per image)`` of a checkpoint of this family, from its own processor;
+        ``image_size``: the preset's, for a family whose images have no native size."""
         raise NotImplementedError(f"family {self.name!r}: reading a checkpoint's image settings")
 
     def image_block(
@@ -85,11 +99,29 @@ class Family:
 
         return {"pixel_values": preprocess_images(images, image)}
 
+    def num_images(self, pixels: dict[str, torch.Tensor]) -> int:
+        """How many images :meth:`pixel_inputs` encoded."""
+        return int(pixels["pixel_values"].shape[0])
+
+    def text_inputs(self, batch: dict[str, torch.Tensor], ids: SpecialIds) -> dict[str, torch.Tensor]:
+        """The left-padded ``input_ids``/``attention_mask``/``position_ids`` (+ ``labels``) as the model takes
+        them (LLaVA: as they are)."""
+        return batch
+
+    def prompt_positions(self, model: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The prompt's position ids, ``(B, L)`` or ``(sections, B, L)``: decoding continues from the last one
+        with ``+1`` per token."""
+        return batch["position_ids"]
+
     def hf_processor(self, processor: RosaProcessor, vision_config: Any = None) -> Any:
         """The transformers processor a run of this family is saved with (see ``RosaProcessor.hf_processor``)."""
         from rosa.model.processor import llava_hf_processor
 
         return llava_hf_processor(processor, vision_config)
+
+    def save_hf_processor(self, processor: RosaProcessor, directory: Path, vision_config: Any = None) -> None:
+        """Write :meth:`hf_processor` (and with it the tokenizer) into a checkpoint directory."""
+        self.hf_processor(processor, vision_config).save_pretrained(directory)
 
 
 @dataclass(frozen=True)
@@ -102,7 +134,7 @@ class Idefics3Family(Family):
     vision_attr: str = "vision_model"
     projector_attr: str = "connector"
 
-    def checkpoint_image(self, source: str, model: nn.Module) -> tuple[ImageConfig, int]:
+    def checkpoint_image(self, source: str, model: nn.Module, image_size: int) -> tuple[ImageConfig, int]:
         from transformers import AutoProcessor
 
         from rosa.model.processor import ImageConfig, triple
@@ -140,15 +172,7 @@ class Idefics3Family(Family):
     def _image_processor(self, image: ImageConfig) -> Any:
         from transformers import Idefics3ImageProcessorPil
 
-        # Cached per settings: the collate function calls this for every batch.
-        key = repr(sorted(image.processor.items()))
-        hit = _IMAGE_PROCESSORS.get(key)
-        if hit is None:
-            hit = Idefics3ImageProcessorPil(
-                **{k: v for k, v in image.processor.items() if k != "image_processor_type"}
-            )
-            _IMAGE_PROCESSORS[key] = hit
-        return hit
+        return _cached(image, Idefics3ImageProcessorPil)
 
     def pixel_inputs(self, image: ImageConfig, images: Any) -> dict[str, torch.Tensor]:
         from rosa.model.processor import uint8_images
@@ -171,10 +195,108 @@ class Idefics3Family(Family):
         )
 
 
+@dataclass(frozen=True)
+class Qwen2VLFamily(Family):
+    """Qwen2-VL and Qwen2.5-VL: a ViT over 14 px patches (``model.model.visual``, its ``merger`` the projector)
+    merging 2 x 2 patches per token, and a Qwen2 decoder with 3-D (M-RoPE) positions.
+
+    Images have no native size: every frame is resized to ``S x S`` with ``S`` the preset's ``image_size`` rounded
+    to a whole number of merged patches (28 px) and kept inside the checkpoint processor's pixel range, so each
+    is ``(S / 28)^2`` tokens of ``<|image_pad|>`` (the chat template's ``<|vision_start|>``/``<|vision_end|>``
+    around them are prompt text). The model computes its 3-D positions from ``mm_token_type_ids`` and
+    ``image_grid_thw``; decoding asks it for the prompt's (``get_rope_index``) and continues them."""
+
+    name: str = "qwen2_vl"
+    model_types: tuple[str, ...] = ("qwen2_vl", "qwen2_5_vl")
+    image_token: str = "<|image_pad|>"
+    vision_attr: str = "visual"
+    projector_attr: str = "merger"
+
+    def checkpoint_image(self, source: str, model: nn.Module, image_size: int) -> tuple[ImageConfig, int]:
+        from rosa.model.build import image_processor_config
+        from rosa.model.processor import ImageConfig, triple
+
+        pre = image_processor_config(source)
+        if pre is None:
+            raise FileNotFoundError(
+                f"{source}: a {self.name} checkpoint needs its image processor settings "
+                "(preprocessor_config.json or processor_config.json)"
+            )
+        patch, merge = int(pre.get("patch_size", 14)), int(pre.get("merge_size", 2))
+        unit = patch * merge
+        size_range = pre.get("size") or {}
+        low = int(pre.get("min_pixels") or size_range.get("shortest_edge") or unit * unit)
+        high = int(pre.get("max_pixels") or size_range.get("longest_edge") or 10**8)
+        side = max(unit, round(image_size / unit) * unit)
+        while side * side < low:
+            side += unit
+        while side * side > high and side > unit:
+            side -= unit
+        # min = max = S * S: the processor's smart resize then gives every square frame exactly S x S.
+        settings = {k: v for k, v in pre.items() if k not in ("min_pixels", "max_pixels")}
+        settings = json.loads(
+            json.dumps({**settings, "size": {"shortest_edge": side**2, "longest_edge": side**2}})
+        )
+        mean, std = triple(pre.get("image_mean", 0.5)), triple(pre.get("image_std", 0.5))
+        return ImageConfig(side, mean, std, family=self.name, processor=settings), (side // unit) ** 2
+
+    def _image_processor(self, image: ImageConfig) -> Any:
+        from transformers import Qwen2VLImageProcessorPil
+
+        return _cached(image, Qwen2VLImageProcessorPil)
+
+    def pixel_inputs(self, image: ImageConfig, images: Any) -> dict[str, torch.Tensor]:
+        from rosa.model.processor import uint8_images
+
+        out = self._image_processor(image)(
+            images=[im.numpy() for im in uint8_images(images)], return_tensors="pt"
+        )
+        return {"pixel_values": out["pixel_values"], "image_grid_thw": out["image_grid_thw"]}
+
+    def num_images(self, pixels: dict[str, torch.Tensor]) -> int:
+        return int(pixels["image_grid_thw"].shape[0])  # pixel_values are the patches of all images, flattened
+
+    def text_inputs(self, batch: dict[str, torch.Tensor], ids: SpecialIds) -> dict[str, torch.Tensor]:
+        out = {k: v for k, v in batch.items() if k != "position_ids"}  # 1-D positions would be wrong here
+        out["mm_token_type_ids"] = (batch["input_ids"] == ids.image).to(torch.int32)
+        return out
+
+    def prompt_positions(self, model: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        positions, _ = self.base(model).get_rope_index(
+            batch["input_ids"],
+            mm_token_type_ids=batch["mm_token_type_ids"],
+            image_grid_thw=batch["image_grid_thw"],
+            attention_mask=batch["attention_mask"],
+        )
+        return positions
+
+    def save_hf_processor(self, processor: RosaProcessor, directory: Path, vision_config: Any = None) -> None:
+        # Qwen2VLProcessor needs a video processor, which transformers only builds with torchvision: the parts
+        # are written as a hub Qwen2-VL checkpoint holds them, for AutoProcessor to assemble where it can.
+        processor.tokenizer.save_pretrained(directory)
+        self._image_processor(processor.image).save_pretrained(directory)
+        path = Path(directory) / "preprocessor_config.json"
+        settings = json.loads(path.read_text())
+        path.write_text(json.dumps({**settings, "processor_class": "Qwen2VLProcessor"}, indent=2))
+        chat = processor.template.to_chat_template(bos_to_write(processor), self.image_token)
+        (Path(directory) / "chat_template.jinja").write_text(chat)
+
+
 _IMAGE_PROCESSORS: dict[str, Any] = {}
 
+
+def _cached(image: ImageConfig, klass: type) -> Any:
+    """``klass(**image.processor)``, one per settings: the collate function asks for it at every batch."""
+    key = f"{klass.__name__}:{sorted(image.processor.items())!r}"
+    hit = _IMAGE_PROCESSORS.get(key)
+    if hit is None:
+        hit = klass(**{k: v for k, v in image.processor.items() if k != "image_processor_type"})
+        _IMAGE_PROCESSORS[key] = hit
+    return hit
+
+
 LLAVA = Family()
-FAMILIES: dict[str, Family] = {f.name: f for f in (LLAVA, Idefics3Family())}
+FAMILIES: dict[str, Family] = {f.name: f for f in (LLAVA, Idefics3Family(), Qwen2VLFamily())}
 """The supported families by name; each covers the ``model_type`` values in its ``model_types``."""
 
 

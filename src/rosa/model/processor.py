@@ -235,7 +235,7 @@ class RosaProcessor:
             p, a = self.prompt_ids(instruction), self.answer_ids(target)
             seqs.append(p + a)
             labels.append([-100] * len(p) + a)
-        batch = self._pad_left(seqs, labels)
+        batch = self.family.text_inputs(self._pad_left(seqs, labels), self.ids)
         batch.update(self.pixel_inputs([im for im, _, _ in items]))
         return batch
 
@@ -243,12 +243,11 @@ class RosaProcessor:
         """Inference batch: prompts only (left-padded, so every row's next token goes at the end)."""
         if isinstance(instructions, str):
             raise ValueError("encode_prompts: expected a list of instructions")
-        batch = self._pad_left([self.prompt_ids(s) for s in instructions])
-        batch.update(self.pixel_inputs(images))
-        if batch["pixel_values"].shape[0] != len(instructions):
-            raise ValueError(
-                f"encode_prompts: got {batch['pixel_values'].shape[0]} images and {len(instructions)} instructions"
-            )
+        batch = self.family.text_inputs(self._pad_left([self.prompt_ids(s) for s in instructions]), self.ids)
+        pixels = self.pixel_inputs(images)
+        if (n := self.family.num_images(pixels)) != len(instructions):
+            raise ValueError(f"encode_prompts: got {n} images and {len(instructions)} instructions")
+        batch.update(pixels)
         return batch
 
     def decode_bins(self, bins: np.ndarray) -> np.ndarray:
@@ -275,7 +274,7 @@ class RosaProcessor:
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         if self.kind == "vla":
-            self.hf_processor(vision_config).save_pretrained(d)  # writes the tokenizer too
+            self.family.save_hf_processor(self, d, vision_config)  # writes the tokenizer too
         else:
             self.tokenizer.save_pretrained(d)
         self.bounds.save(d / BOUNDS_FILE)
