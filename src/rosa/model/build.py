@@ -12,9 +12,10 @@ Qwen2 causal LM (paper Sec. 3.2-3.3). Its three parts are made separately and as
 
 ``ModelConfig.llava_id`` loads a whole VLM checkpoint (and its tokenizer) instead: a LLaVA, or another
 family registered in :mod:`rosa.model.families` (Idefics3, Qwen2-VL), whose own architecture, processor
-settings and chat template are kept. A checkpoint written by :func:`save_vla` is self-contained (weights, tokenizer, bounds.json,
-rosa_processor.json with the prompt template and image preprocessing) and reloads with :func:`load_vla` -- or,
-for the model alone, with ``AutoModelForImageTextToText.from_pretrained`` after ``import rosa``.
+settings and chat template are kept. A checkpoint written by :func:`save_vla` is self-contained (weights,
+tokenizer, bounds.json, rosa_processor.json with the prompt template and image preprocessing) and reloads with
+:func:`load_vla` -- or, for the model alone, with ``AutoModelForImageTextToText.from_pretrained`` after
+``import rosa``.
 """
 
 from __future__ import annotations
@@ -170,7 +171,7 @@ def load_vlm_checkpoint(
     name_or_path: str, dtype: torch.dtype = torch.float32
 ) -> tuple[PreTrainedModel, PreTrainedTokenizerBase, Family]:
     """A VLM checkpoint of a supported family (:mod:`rosa.model.families`: LLaVA-1.5 style such as
-    llava-hf/llava-1.5-7b-hf, Idefics3, ...), its tokenizer and its family, from a local directory or a hub id;
+    llava-hf/llava-1.5-7b-hf, Idefics3, Qwen2-VL), its tokenizer and its family, from a local directory or a hub id;
     clear errors for a directory that is not a checkpoint, a model type that is not a supported family (a
     text-only LM, an unknown ``model_type``), and a hub id that cannot be reached (or is not in the local cache)."""
     local = Path(name_or_path)
