@@ -399,10 +399,11 @@ def _resolve_lr(cfg: TrainConfig, model_info: dict[str, Any]) -> float:
 
 def _optimizer(model: torch.nn.Module, lr: float, cfg: TrainConfig) -> torch.optim.Optimizer:
     # As in HF Trainer (LLaVA): no weight decay on biases and norm weights; the tower may get its own lr.
+    vision = _vision_parameter_ids(model)
     buckets: dict[tuple[bool, bool], list[torch.nn.Parameter]] = {}
-    for name, p in model.named_parameters():
+    for p in model.parameters():
         if p.requires_grad:
-            buckets.setdefault(("vision_tower" in name, p.ndim >= 2), []).append(p)
+            buckets.setdefault((id(p) in vision, p.ndim >= 2), []).append(p)
     groups = [
         {
             "params": ps,
@@ -412,6 +413,19 @@ def _optimizer(model: torch.nn.Module, lr: float, cfg: TrainConfig) -> torch.opt
         for (vision, decay), ps in sorted(buckets.items())
     ]
     return torch.optim.AdamW(groups, lr=lr, betas=tuple(cfg.adam_betas))
+
+
+def _vision_parameter_ids(model: torch.nn.Module) -> set[int]:
+    """The vision encoder's parameters: its VLM family's (rosa.model.families; the projector excluded even where
+    it lives inside the encoder), or, for another model, those named ``vision_tower``."""
+    from rosa.model.families import family_of
+
+    inner = model.get_base_model() if hasattr(model, "get_base_model") else model
+    try:
+        family = family_of(inner)
+    except ValueError:
+        return {id(p) for name, p in model.named_parameters() if "vision_tower" in name}
+    return {id(p) for p in family.vision_parameters(inner)}
 
 
 def _micro_batches_per_epoch(data: TrainingData, cfg: TrainConfig, world: int) -> int:
