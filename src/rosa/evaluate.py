@@ -35,8 +35,8 @@ from rosa.io import atomic_write_json, atomic_write_text, provenance
 
 # Why separate labels: a greedy policy that asks for the pose the arm already holds sees nearly the same image and
 # answers the same, so it repeats one action to the step limit (stalled); one that sends the arm back and forth
-# between two or three poses does the same in a cycle (looping). In the demo's pick_place failures (README) these
-# are wrong guesses of the task's phase (holding the item at the grasp height, hovering open above it).
+# between two or three poses does the same in a cycle (looping). In the demo's pick_place failures these are wrong
+# guesses of the task's phase (docs/research/2026-12-19-demo-100-demos-frozen-tower.md).
 LOOP_STEPS = 6
 MAX_LOOP_PERIOD = 3
 

@@ -72,7 +72,7 @@ def train_cmd(
     bin_sigma: float = finite_option(
         0.0,
         help="Soft bin targets: std in bins of a Gaussian around each pose-token label (0 = the paper's one-hot "
-        "CE). 16 halved the tiny default's offline error but lowered closed-loop success; see the README.",
+        "CE). See docs/research/2026-12-17-soft-bin-targets.",
         min=0.0,
         max=256.0,
     ),

@@ -7,7 +7,7 @@ next keyframe ``k_{j+1}`` (``kind="action"``). With ``augment_every = m > 0`` ev
 keyframes is an extra sample with the same target (PerAct's "demo augmentation"). ``augment_span = f < 1``
 keeps only those in the first fraction ``f`` of each move's frames: a frame just before a keyframe, paired with
 that keyframe, shows the arm already (nearly) there and so teaches "stay where you are" (measured with ``f = 1``,
-``m = 40``, unfolded keyframes: held-out error 7.45 -> 8.88 cm, README), which is how closed-loop episodes stall.
+``m = 40``: docs/research/2026-12-17-fold-gripper-and-augmentation.md), which is how closed-loop episodes stall.
 Frames early in a move are the arm slightly past the last keyframe: what a policy sees when it arrives off target.
 
 ``merge_duplicates`` (default on): at a gripper change Algorithm 1 marks the arrival frame and both frames
@@ -28,9 +28,8 @@ lift keyframe's held-out median error was 16.2 cm before and 16.1 cm after; all 
 the keyframe before it) replaces that keyframe, so the move and the gripper command become one action ("go down
 to the item, then close"), which the env executes in that order (move, then gripper). It removes the one pair of
 observations that differ only in the fingers (arm at the grasp pose, open vs closed), which a 96 px front camera
-barely shows: with it each arm pose in a demo belongs to one phase. Measured by ``rosa demo`` (same seed, data
-and budget otherwise, one run each; README): baseline / ROSA average success 17.3 / 8.0 % without it and
-29.3 / 32.0 % with it, open_drawer going from 44 / 16 to 80 / 84 %.
+barely shows: with it each arm pose in a demo belongs to one phase (measured by ``rosa demo``:
+docs/research/2026-12-17-fold-gripper-and-augmentation.md).
 
 Collection (:func:`collect_demos`) is one unit per (task, episode slot). A slot tries seeds derived from
 (base seed, task, slot, attempt) until the expert succeeds (at most ``max_attempts``); failed attempts are

@@ -26,25 +26,18 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    # ~20 minutes on 2 cores is the budget. 150 demos per task, the tower trained and 12 epochs, with the arms
-    # trained at once (concurrent_arms): ROSA 52.4 %, baseline 52.0 over 3 repeats, 19 min 21 s fresh (2026-12-20,
-    # README). Before: 100 demos, tower frozen, 15 epochs, one stage after another: ROSA 48.4, baseline 44.4, 18 min 31 s
-    # to 21 min 44 s; 150 demos alone (ROSA 48.0) or the tower trained alone (48.4) did not lift ROSA, both together
-    # at 15 epochs did (56.4, baseline 59.1) but took about 34 min one stage after another.
+    # Sized to about 20 minutes on 2 cores; how it was chosen: docs/research/2026-12-20-demo-default.md.
     demos_per_task: int = 150
-    # 1236 steps for the baseline at 150 demos/task (folded keyframes), 1536 for ROSA. At 150 demos with the tower
-    # trained, 15 epochs' validation action error was 4.2-4.4 cm at epoch 10 and 3.6-3.9 at 15 (3.9 at 12 epochs'
-    # end); at 60 demos, 30 epochs had memorised by epoch 5, and at 100 demos 10 epochs lost to 15 (README).
+    # Enough to converge at 150 demos/task without memorising (validation error by epoch: the same note).
     epochs: int = 12
     preset: str = "xs"
     image_size: int = 96
     ratio: float = 0.25  # the paper's state:action = 1:4
-    # Relevant scenes. The paper's Tab. 6 is best at 100 (63.7 % against 58.1 at 50); here 100 gave ROSA 44.4 % against
-    # 48.4 over 3 repeats, with the tower frozen (2026-12-19, README), so 50 stays.
+    # Relevant scenes: 100, the paper's best (Tab. 6), did not help here
+    # (docs/research/2026-12-20-demo-default.md).
     state_scenes: int = 50
-    # None: 8 (MIN_SAMPLES_PER_SCENE), or more when the demos' training action samples need more at the ratio: each
-    # epoch draws ratio x actions states afresh, without repeats, from the pool's training split (two_in_container's
-    # long demos need 489 of them at 1:4, against the 360 of 50 x 8). Given, it is used as is.
+    # None: MIN_SAMPLES_PER_SCENE, or more when the demos' training actions need more at the ratio (each epoch draws
+    # ratio x actions states afresh, without repeats, from the pool's training split). Given, it is used as is.
     samples_per_scene: int | None = None
     # Where states are drawn: "feasible" (each task's expert keyframes' box and angle arcs plus FEASIBLE_MARGIN, the
     # paper's feasible action space) or "wide" (WorkspaceConfig's defaults: tilts the experts never use).
@@ -55,25 +48,22 @@ class DemoConfig:
     pretrain_tower_steps: int | None = None
     init: str = "pretrained"
     # Trained, as the paper fine-tunes all layers (Sec. 3.3): only then can ROSA's states shape what the tower sees.
-    # Frozen was measured best offline for actions (README) and is what the 100-demo default used (ROSA 48.4);
-    # trained at 100 demos ROSA stayed at 48.4 (baseline 50.2); see demos_per_task for 150.
     freeze_vision: bool = False
-    # Gripper-only keyframes folded into the move before them (rosa.data.episodes): measured better (README).
+    # Gripper-only keyframes folded into the move before them (rosa.data.episodes;
+    # docs/research/2026-12-17-fold-gripper-and-augmentation.md).
     fold_gripper: bool = True
     # Demo augmentation (rosa.data.episodes): every m-th frame of the first `augment_span` of each move. Off.
     augment_every: int = 0
     augment_span: float = 1.0
-    # The training objective of both arms (TrainConfig.bin_sigma / token_noise; README, "Soft bin targets"): soft
-    # bin targets of 16 bins and noise of 8 bins on the teacher-forced pose tokens. From the bundled VLM at 100 demos
-    # the two arms' mean success was 44.7 % with them and 29.3 % with the paper's one-hot CE (0, 0; README); 51.3 %
-    # with them once the experts' grasp yaw of symmetric objects was corrected.
+    # Soft bin targets with noise on the teacher-forced pose tokens (TrainConfig.bin_sigma / token_noise): both arms
+    # succeed more often with them than with the paper's one-hot CE (docs/research/2026-12-20-demo-default.md).
     bin_sigma: float = 16.0
     token_noise: float = 8.0
     vision_dropout: float = 0.0  # TrainConfig.vision_dropout
     seed: int = 0
     eval_episodes: int = 25
     # Three repeats on fresh seeds, as the paper scores (Sec. 4.1): one repeat of 25 episodes per task has a standard
-    # error of about 6 points on the average, and the one-repeat 52.0 % of the baseline was 44.4 +- 5.4 over three.
+    # error of about 6 points on the average.
     eval_repeats: int = 3
     workers: int = 2
     # On CPU (no GPU, workers >= 2) the two arms train side by side, half the cores each, and the first one trained

@@ -8,13 +8,12 @@ It runs in two phases. **Phase 1** (``tower_steps`` > 0) trains the vision tower
 tower + a small head predicts the named object's image position ``(u, v)`` from the ``where`` questions -- a
 stand-in for the paper's pretrained CLIP encoder. The head (:class:`TowerRegressor`)
 lets the object's name attend over the tower's tokens and answers with the attended keypoints' own ``(x, y)``,
-so keypoints must land on objects: measured on 1000 scenes, 1500 steps, held-out error 31.3 -> 0.50 px (96
-px images); the earlier MLP-on-all-tokens head reached only ~6 px after 400 steps. Why a phase 1 at all:
+so keypoints must land on objects (measurements: docs/research/2026-12-15-tiny-vlm-pretraining.md). Why a phase 1 at all:
 trained end to end with next-token cross-entropy, the tiny LM memorises answer sequences long before the weak
 gradient that reaches a random-init tower teaches it to localise, so the VLA ignores the image. **Phase 2**
 copies that tower into the LLaVA and trains the whole model on all the VQA with CE. Its learning rate decides
-whether the LM learns to read positions off the tokens at all: at 3e-4 for 8 epochs the VLM's own decoded
-``where`` answers are ~1 px off (``where_error.json``), at 1e-3 for 4 epochs they were at chance (19 px).
+whether the LM learns to read positions off the tokens at all (the VLM's own decoded ``where`` answers are
+scored in ``where_error.json``).
 
 The data holds **no robot state and no actions**: every sample is a rendered task scene with a question about
 the scene and its answer, generated from privileged simulator state. The arm stands at home, or, in an
@@ -67,10 +66,8 @@ VQA_FORMAT = "rosa-vqa"
 # The default: fruit-and-container scenes, the bundled VLM's recipe.
 VQA_TASKS = ("pick_place", "two_in_container")
 # Every task of the benchmark in a fixed order (scene i comes from tasks[i % len(tasks)]; `rosa pretrain --tasks
-# all`), so a task added to the registry later does not change that recipe. Measured (2026-12-18, README): with
-# the same 1000 scenes and steps it localised worse (phase-1 tower 4.0 px mean against 1.5, the VLM's decoded
-# object positions 7.6 px against 2.1) and the default demo went from 29.3 % to 28.0 % (mean of both arms), so it
-# is not the default.
+# all`), so a task added to the registry later does not change that recipe. Not the default: the same budget spread
+# over every task localised worse (docs/research/2026-12-18-vlm-pretraining-scenes.md).
 EVERY_TASK = (
     "pick_place",
     "two_in_container",
@@ -104,8 +101,8 @@ class PretrainConfig:
     out: str
     preset: str = "xs"
     scenes: int = 1000
-    # Phase 2 at 3e-4 for 8 epochs: the LM then reads positions off the tokens (held-out "where" answers 0.91 px);
-    # at 1e-3 for 4 epochs it answered 19 px off -- chance -- from the same 0.5 px tower (README: the tiny VLM).
+    # Phase 2 at 3e-4 for 8 epochs: only then does the LM read positions off the tower's tokens
+    # (docs/research/2026-12-15-tiny-vlm-pretraining.md).
     epochs: int = 8
     max_steps: int = 0
     lr: float = 3e-4
@@ -119,17 +116,14 @@ class PretrainConfig:
     tower_batch_size: int = 32
     # Scenes with the arm posed at a random safe pose (the robot-state collector's workspace and safety checks)
     # and the question "where is the gripper in the image?": a web VLM grounds any visible object, a robot
-    # gripper included, in 2-D. Without it the tower had no features for the arm: a linear probe read the arm's
-    # position to 18.2 cm (predict-the-mean: 18.8), with it to 13.1 cm (the paper's VLM: 5.2; README). Still no
-    # robot state: no pose in the robot's frame, no gripper opening. 0 gives the previous recipe.
+    # gripper included, in 2-D; without it the tower had no features for the arm
+    # (docs/research/2026-12-15-paper-tables-default-scale.md). Still no robot state: no pose in the robot's frame, no
+    # gripper opening.
     arm_fraction: float = 0.5
     # Of the posed scenes, this share poses the fingertips near a scene object (0-16 cm above it, pointing down,
     # open or closed) instead of anywhere in the workspace: the poses a task's expert passes through around an
-    # object, where VLAs fine-tuned from the previous VLM (0 here) confused the pre-grasp with the grasp. Still 2-D
-    # grounding of the gripper only. At 0.5 (the bundled VLM since 2026-12-18) the VLM's gripper answers on held-out
-    # demo frames fell from 5.3 / 5.6 to 3.6 / 3.3 px at keyframes 1 / 2 and learn.py's error with soft targets +
-    # token noise from 3.90 to 2.82 cm (two seeds); the demo's success rose from 40.0 to 44.7 % with that objective
-    # and fell from 36.7 to 29.3 % with one-hot CE (README).
+    # object, where VLAs fine-tuned from a VLM without them confused the pre-grasp with the grasp
+    # (docs/research/2026-12-18-near-object-vlm.md). Still 2-D grounding of the gripper only.
     arm_near_fraction: float = 0.5
     tasks: tuple[str, ...] = VQA_TASKS  # the simulator tasks whose scenes are captioned
 
@@ -537,7 +531,8 @@ class TowerRegressor(nn.Module):
     mean of the keypoints' own ``(x, y)``. To answer, some keypoint must sit on the object and its token must say
     which object it is -- the object-centric tokens a causal LM can read with one attention head (instruction
     word -> token -> its coordinates). The earlier head, an MLP on the flattened tokens, localised to ~6 px and
-    spread positions over many tokens, which the LM then failed to decode (README, "The tiny pretrained VLM").
+    spread positions over many tokens, which the LM then failed to decode
+    (docs/research/2026-12-15-tiny-vlm-pretraining.md).
     """
 
     def __init__(self, tower: nn.Module, names: list[str]) -> None:

@@ -79,19 +79,14 @@ class TrainConfig:
     # The vision tower's lr as a fraction of lr (LLaVA-OneVision style): a pretrained tower can adapt a little
     # (e.g. to see the gripper's fingers) without being overwritten by the first steps. 1.0: one lr for all.
     vision_lr_scale: float = 1.0
-    # Soft bin targets (rosa.train.loss): std in bins of a Gaussian around each pose-token label; 0 is the paper's
-    # one-hot CE. 16 halves the tiny default's offline position error but alone lowered its gripper accuracy and
-    # closed-loop success; with token_noise 8 the gripper recovers and the demo gained 3.3 points, under the 4 the
-    # rule asked for (README, "Soft bin targets"), so both are options, not the default.
+    # Soft bin targets (rosa.train.loss): std in bins of a Gaussian around each pose-token label; 0, the default, is
+    # the paper's one-hot CE (rosa demo turns 16 on; docs/research/2026-12-17-soft-bin-targets.md).
     bin_sigma: float = 0.0
     # Gaussian noise (std, bins) on the teacher-forced pose tokens the LM reads while training (labels unchanged;
     # rosa.train.loss.jitter_pose_inputs): without it the gripper token is read off the exact pose tokens. 0: off.
     token_noise: float = 0.0
-    # Dropout (probability) on the projected image tokens the LM reads, in training only (rosa.train.models). Why
-    # try it: the VLA memorises its 565 pick_place keyframes (0.8 cm on them, 4.1 held out) while a dropout-
-    # regularised MLP on the same frozen tokens reaches 2.8 cm (benchmarks/readout.py). Measured with 0.1 on top
-    # of bin_sigma 16 + token_noise 8: 4.10 -> 3.26 cm at seed 0 but 3.69 -> 4.03 at seed 1, and no closed-loop
-    # gain on the one-hot default (README), so 0 (off, the paper's recipe) stays.
+    # Dropout (probability) on the projected image tokens the LM reads, in training only (rosa.train.models), against
+    # memorising the few keyframes; no dependable gain measured (docs/research/2026-12-17-soft-bin-targets.md). 0: off.
     vision_dropout: float = 0.0
     # Weight of an auxiliary loss (not in the paper) on towers with a fovea (rosa.model.tower): the fovea's
     # location heatmap is pulled towards the pixel the true TCP projects to, for state samples only (their target

@@ -5,30 +5,12 @@ With ``sigma = 0`` this is exactly the paper's objective (one-hot next-token CE;
 ``labels``). With ``sigma > 0`` each of the 6 pose-token labels becomes a discretised Gaussian over the 256 bin
 tokens, centred on the true bin with a standard deviation of ``sigma`` bins (truncated at the ends and
 renormalised); the gripper token and ``<eos>`` keep one-hot targets. It is still the cross-entropy of the model's
-next-token distribution over the whole vocabulary, so mass outside the bin tokens is penalised as before. Why: one-hot CE over 256 bins treats a
-bin one step off like one 200 steps off, and on a few hundred keyframes it memorises the training bins instead
-of learning where things are. Measured on the pick_place learnability split (``benchmarks/learn.py``'s folded
-data: 565 training keyframes from 100 demos, 169 held-out keyframes from 30 others), with an MLP on the bundled
-VLM's frozen tower tokens plus a bag-of-words instruction, 4000 steps, seed 0, held-out mean / median position
-error (the prior: 12.5 cm; ``benchmarks/readout.py --sigmas 0,2,4,8,16,32``, rerun 2026-12-18 with the project's
-``ActionTokenizer`` bins):
+next-token distribution over the whole vocabulary, so mass outside the bin tokens is penalised as before.
 
-==================  =============
-MSE regression      3.31 / 2.10 cm
-one-hot CE          5.99 / 3.07
-sigma 2 bins        4.61 / 2.23
-sigma 4             4.19 / 2.03
-sigma 8             3.43 / 1.63
-sigma 16            3.14 / 1.45
-sigma 32            2.72 / 1.44
-==================  =============
-
-At the VLA's budget of samples (``--steps 750``), sigma 16 gives 2.82 / 1.40 cm. The bins are per-dimension (the
-Bounds): on that data one bin is 0.91 / 1.29 / 0.65 mm in x / y / z, so 16 bins is 1-2 cm. The VLA itself, trained on that split with sigma 16 (``benchmarks/learn.py --bin-sigma 16``), went
-from 7.01 to 4.56 cm, but its gripper accuracy fell (0.84 to 0.71) and so did its closed-loop success in
-``rosa demo``. The gripper was being read off the exact teacher-forced pose tokens; noise on those inputs
-(:func:`jitter_pose_inputs`, ``token_noise``) removes that, and with it soft targets gained in closed loop too, by
-less than the switch rule asked for; hence the default stays 0 (README, "Soft bin targets").
+Why: one-hot CE over 256 bins treats a bin one step off like one 200 steps off, and on a few hundred keyframes it
+memorises the training bins instead of learning where things are. Soft targets alone cost the gripper token, which was being read off the exact
+teacher-forced pose tokens; noise on those inputs (:func:`jitter_pose_inputs`, ``token_noise``) removes that.
+Measurements: docs/research/2026-12-17-soft-bin-targets.md.
 """
 
 from __future__ import annotations

@@ -153,7 +153,7 @@ def symmetric_yaw(yaw: float, order: int) -> float:
 
     Why: a symmetric object's body frame is invisible. An expert that turns the wrist by it teaches a yaw the
     image does not show -- label noise the policy cannot learn, on the token it shares with the objects whose
-    yaw does matter (measured: README, "Grasp yaw of symmetric objects").
+    yaw does matter (measured: docs/research/2026-12-19-grasp-yaw.md).
     """
     if order < 0:
         raise ValueError(f"symmetric_yaw: order must be >= 0, got {order}")
