@@ -69,7 +69,8 @@ def test_the_task_list_is_part_of_the_recipe_and_old_recipes_keep_their_key():
 
 
 def test_near_object_poses_put_the_gripper_just_above_a_scene_object_and_keep_old_recipes():
-    from rosa.model.pretrain import GRIPPER, NEAR_HEIGHT, _arm_near, recipe_of, where_question
+    from rosa.model.pretrain import GRIPPER, NEAR_HEIGHT, recipe_of, where_question
+    from rosa.model.pretrain.vqa import _arm_near
     from rosa.sim import make_env
 
     def where(qa, name):
@@ -119,7 +120,8 @@ def test_near_object_poses_put_the_gripper_just_above_a_scene_object_and_keep_ol
 
 
 def test_posed_arm_scenes_ask_where_the_gripper_is_in_the_image():
-    from rosa.model.pretrain import GRIPPER, _arm_posed, where_question
+    from rosa.model.pretrain import GRIPPER, where_question
+    from rosa.model.pretrain.vqa import _arm_posed
 
     at_home = scene_questions("pick_place", 7, 96)
     a = scene_questions("pick_place", 7, 96, pose_arm=True)
@@ -209,7 +211,8 @@ def test_pretrain_then_fine_tune_from_it(tmp_path):
 def test_phase_one_trains_the_tower_that_the_vla_starts_from(tmp_path):
     import torch
 
-    from rosa.model.pretrain import _VQAAdapter, load_vqa, where_rows
+    from rosa.model.pretrain import load_vqa, where_rows
+    from rosa.model.pretrain.adapter import _VQAAdapter
     from rosa.train import TrainConfig
 
     cfg = PretrainConfig(out=str(tmp_path), scenes=4, tower_steps=25, tower_batch_size=8, progress=False)

@@ -1,0 +1,105 @@
+"""Vision-language pretraining of a tiny preset on simulator VQA: a stand-in for the web-scale VQA pretraining
+behind the paper's VLM (Sec. 3.3 fine-tunes an *already pretrained* LLaVA; our tiny presets start from nothing).
+
+    rosa pretrain --out P [--preset xs --scenes 600 --epochs 4 --seed 0]
+    rosa train --data DEMOS --init P --out RUN        # fine-tune from it
+
+It runs in two phases. **Phase 1** (``tower_steps`` > 0) trains the vision tower alone by direct regression:
+tower + a small head predicts the named object's image position ``(u, v)`` from the ``where`` questions -- a
+stand-in for the paper's pretrained CLIP encoder. The head (:class:`TowerRegressor`)
+lets the object's name attend over the tower's tokens and answers with the attended keypoints' own ``(x, y)``,
+so keypoints must land on objects (measurements: docs/research/2026-12-15-tiny-vlm-pretraining.md). Why a phase 1 at all:
+trained end to end with next-token cross-entropy, the tiny LM memorises answer sequences long before the weak
+gradient that reaches a random-init tower teaches it to localise, so the VLA ignores the image. **Phase 2**
+copies that tower into the LLaVA and trains the whole model on all the VQA with CE. Its learning rate decides
+whether the LM learns to read positions off the tokens at all (the VLM's own decoded ``where`` answers are
+scored in ``where_error.json``).
+
+The data holds **no robot state and no actions**: every sample is a rendered task scene with a question about
+the scene and its answer, generated from privileged simulator state. The arm stands at home, or, in an
+``arm_fraction`` share of the scenes, at a random safe pose drawn as the robot-state collector draws them
+(:mod:`rosa.data.states`) or, in an ``arm_near_fraction`` share of those, with the fingertips just above a scene
+object, and those scenes also ask where the gripper is in the image:
+
+* ``what objects are on the table?`` -> ``the banana and the plate`` (names in alphabetical order);
+* ``what colour is the {object}?`` -> a colour word (nearest named colour of the object's mean RGBA);
+* ``where is the {object} in the image?`` -> two bin tokens ``<act_u><act_v>``: the object's projected
+  centre (``env.project``) quantised to 256 bins over the image width and height -- the same tokens the
+  actions use, so the model starts fine-tuning with spatial meanings attached to them;
+* ``is the {a} left or right of the {b}?`` -> ``left`` / ``right`` (in the image);
+* ``where is the gripper in the image?`` -> the fingertips' projected centre, as for the objects (posed-arm
+  scenes only): 2-D grounding of a visible thing, as a web VLM has, never the pose in the robot's frame.
+
+Scenes come from ``PretrainConfig.tasks`` in turn (by default the fruit-and-container tasks pick_place and
+two_in_container; ``EVERY_TASK`` for all of the benchmark's), each scene's seed derived from ``(seed, index)``.
+The objects asked about are the free bodies and the fixed or mocap bodies the task says a policy must see
+(``Task.object_bodies``: slide_block's coloured targets, open_drawer's drawers), named by ``Task.object_word``.
+The dataset -- and, on CPU, the checkpoint -- is reproducible from the seed. The VQA
+answers are free text, which the sample schema (``rosa.data.schema``: a 7-float target) cannot hold, so the
+set is stored in the same on-disk layout as the data stage's datasets (``P/data/data`` = ``datasets``
+Arrow, ``P/data/meta.json`` with counts, config and provenance, written atomically) under its own format
+name ``rosa-vqa``. Training goes through the rosa trainer (:func:`rosa.train.train`), so the checkpoint
+``P/final`` is an ordinary, self-contained VLA checkpoint (its bounds are placeholders; fine-tuning replaces
+them with the run's).
+
+Modules, one per job: :mod:`~rosa.model.pretrain.config` (the run's config and task lists),
+:mod:`~rosa.model.pretrain.vqa` (scene rendering and the questions), :mod:`~rosa.model.pretrain.dataset` (the
+set as the trainer's data), :mod:`~rosa.model.pretrain.tower_phase` (phase 1),
+:mod:`~rosa.model.pretrain.adapter` (phase 2's trainer adapter), :mod:`~rosa.model.pretrain.where_eval` (the
+decoded *where* answers' pixel error), :mod:`~rosa.model.pretrain.bundled` (the shipped VLMs) and
+:mod:`~rosa.model.pretrain.run` (:func:`pretrain`, all of it in order).
+"""
+
+from rosa.model.pretrain.bundled import BUNDLED_DIR, RECIPE_EXCLUDE, bundled_checkpoint, recipe_of
+from rosa.model.pretrain.config import EVERY_TASK, VQA_TASKS, PretrainConfig
+from rosa.model.pretrain.dataset import (
+    PLACEHOLDER_BOUNDS,
+    VQACollator,
+    VQAData,
+    VQATable,
+    load_vqa,
+    where_rows,
+)
+from rosa.model.pretrain.run import DATA_DIR, pretrain
+from rosa.model.pretrain.tower_phase import TOWER_METRICS, TowerRegressor, pretrain_tower
+from rosa.model.pretrain.vqa import (
+    GRIPPER,
+    NEAR_HEIGHT,
+    NEAR_JITTER,
+    VQA_FORMAT,
+    generate_vqa,
+    scene_questions,
+    where_question,
+)
+from rosa.model.pretrain.where_eval import WHERE_METRICS, where_errors, where_pixel_error
+
+__all__ = [
+    "BUNDLED_DIR",
+    "DATA_DIR",
+    "EVERY_TASK",
+    "GRIPPER",
+    "NEAR_HEIGHT",
+    "NEAR_JITTER",
+    "PLACEHOLDER_BOUNDS",
+    "RECIPE_EXCLUDE",
+    "TOWER_METRICS",
+    "VQA_FORMAT",
+    "VQA_TASKS",
+    "WHERE_METRICS",
+    "PretrainConfig",
+    "TowerRegressor",
+    "VQACollator",
+    "VQAData",
+    "VQATable",
+    "bundled_checkpoint",
+    "generate_vqa",
+    "load_vqa",
+    "pretrain",
+    "pretrain_tower",
+    "recipe_of",
+    "scene_questions",
+    "where_errors",
+    "where_pixel_error",
+    "where_question",
+    "where_rows",
+]

@@ -1,0 +1,77 @@
+"""Phase 2 through the rosa trainer: the adapter that builds the tiny VLA with the VQA words (after phase 1)
+and validates by answer-token accuracy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from rosa.io import atomic_write_json, provenance
+from rosa.model.pretrain.config import PretrainConfig
+from rosa.model.pretrain.dataset import PLACEHOLDER_BOUNDS, VQACollator
+from rosa.model.pretrain.tower_phase import TOWER_METRICS, pretrain_tower
+
+
+class _VQAAdapter:
+    """Builds the tiny VLA with a tokenizer that knows the VQA words (after phase 1 has trained its tower);
+    validates by answer-token accuracy."""
+
+    arch = "llava"
+
+    def __init__(self, questions: list[str], answers: list[str], pcfg: PretrainConfig | None = None) -> None:
+        self.corpus = sorted(set(questions) | {a for a in answers if "<act_" not in a})
+        self.pcfg = pcfg
+        self.tower_metrics: dict[str, Any] | None = None
+        self.tower_state: dict[str, torch.Tensor] | None = None  # phase-1 tower weights, for checks
+
+    def build(self, cfg, data):
+        from rosa.model import build_vla, get_preset
+
+        mcfg = get_preset(cfg.preset)
+        if mcfg.arch != "llava" or mcfg.pretrained:
+            raise ValueError(f"pretrain: expected a tiny VLA preset (xs, s, xs-clip), got {cfg.preset!r}")
+        model, processor = build_vla(mcfg, PLACEHOLDER_BOUNDS, self.corpus)
+        p = self.pcfg
+        if p is not None and p.tower_steps > 0:
+            tower = model.model.vision_tower  # trained in place: phase 2 starts from exactly these weights
+            self.tower_metrics = pretrain_tower(
+                tower, processor, data, p.tower_steps, p.tower_lr, p.tower_batch_size, p.seed, p.progress
+            )
+            self.tower_state = {k: v.detach().clone() for k, v in tower.state_dict().items()}
+            atomic_write_json(
+                Path(p.out) / TOWER_METRICS, {"metrics": self.tower_metrics, "provenance": provenance()}
+            )
+        info = {"preset": cfg.preset, "init": None, "pretrained_hub_weights": False}
+        if self.tower_metrics is not None:
+            info["tower_pretrain"] = self.tower_metrics
+        info["parameters"] = int(sum(p.numel() for p in model.parameters()))
+        info["trainable_parameters"] = info["parameters"]
+        return model, VQACollator(processor), info
+
+    def save(self, model, collator, path, extra, state_dict=None) -> None:
+        from rosa.model import save_model
+
+        save_model(model, collator.processor, path, extra=extra)
+
+    def loss_fn(self, collator, bin_sigma: float, token_noise: float = 0.0):
+        # The VQA answers (words, and *where* bins) keep one-hot CE and clean inputs: the bundled VLM's recipe was
+        # measured so.
+        return lambda model, batch: model(**batch).loss
+
+    def accumulate(self, acc, collator, outputs, batch, targets, keep, **_) -> None:
+        import torch.nn.functional as F
+
+        lg, lb = outputs.logits.float()[:, :-1], batch["labels"][:, 1:]
+        sup = lb != -100
+        ce = F.cross_entropy(lg.transpose(1, 2), lb.clamp(min=0), reduction="none") * sup
+        per_sample = (ce.sum(1) / sup.sum(1).clamp(min=1)).cpu().numpy()
+        correct = ((lg.argmax(-1) == lb) & sup).sum(1).cpu().numpy()
+        exact = (((lg.argmax(-1) == lb) | ~sup).all(1)).cpu().numpy()
+        acc.loss_sum += float(per_sample[keep].sum())
+        acc.loss_batches += len(keep)
+        acc.tok_correct += int(correct[keep].sum())
+        acc.tok_total += int(sup.sum(1).cpu().numpy()[keep].sum())
+        acc.exact_correct += int(exact[keep].sum())
+        acc.n += len(keep)

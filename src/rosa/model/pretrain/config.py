@@ -1,0 +1,94 @@
+"""What a pretraining run is: :class:`PretrainConfig` and the task lists its scenes come from."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+# The default: fruit-and-container scenes, the bundled VLM's recipe.
+VQA_TASKS = ("pick_place", "two_in_container")
+# Every task of the benchmark in a fixed order (scene i comes from tasks[i % len(tasks)]; `rosa pretrain --tasks
+# all`), so a task added to the registry later does not change that recipe. Not the default: the same budget spread
+# over every task localised worse (docs/research/2026-12-18-vlm-pretraining-scenes.md).
+EVERY_TASK = (
+    "pick_place",
+    "two_in_container",
+    "close_jar",
+    "open_drawer",
+    "put_item_in_drawer",
+    "slide_block",
+    "push_buttons",
+    "turn_tap",
+)
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    out: str
+    preset: str = "xs"
+    scenes: int = 1000
+    # Phase 2 at 3e-4 for 8 epochs: only then does the LM read positions off the tower's tokens
+    # (docs/research/2026-12-15-tiny-vlm-pretraining.md).
+    epochs: int = 8
+    max_steps: int = 0
+    lr: float = 3e-4
+    batch_size: int = 32
+    seed: int = 0
+    workers: int = 1  # scene rendering processes (the data does not depend on it)
+    val_fraction: float = 0.05
+    progress: bool = True
+    tower_steps: int = 1500  # phase 1: optimizer steps of direct (u, v) regression of the tower (0: skip it)
+    tower_lr: float = 1e-3
+    tower_batch_size: int = 32
+    # Scenes with the arm posed at a random safe pose (the robot-state collector's workspace and safety checks)
+    # and the question "where is the gripper in the image?": a web VLM grounds any visible object, a robot
+    # gripper included, in 2-D; without it the tower had no features for the arm
+    # (docs/research/2026-12-15-paper-tables-default-scale.md). Still no robot state: no pose in the robot's frame, no
+    # gripper opening.
+    arm_fraction: float = 0.5
+    # Of the posed scenes, this share poses the fingertips near a scene object (0-16 cm above it, pointing down,
+    # open or closed) instead of anywhere in the workspace: the poses a task's expert passes through around an
+    # object, where VLAs fine-tuned from a VLM without them confused the pre-grasp with the grasp
+    # (docs/research/2026-12-18-near-object-vlm.md). Still 2-D grounding of the gripper only.
+    arm_near_fraction: float = 0.5
+    tasks: tuple[str, ...] = VQA_TASKS  # the simulator tasks whose scenes are captioned
+
+    def __post_init__(self) -> None:
+        from rosa.sim.tasks import load_all
+
+        object.__setattr__(self, "tasks", tuple(self.tasks))
+        known = load_all()
+        unknown = [t for t in self.tasks if t not in known]
+        if not self.tasks or unknown:
+            raise ValueError(
+                f"PretrainConfig.tasks: expected one or more of {', '.join(known)}, got {list(self.tasks)!r}"
+            )
+        checks = [
+            ("scenes", self.scenes >= 1, "an integer >= 1"),
+            ("epochs", self.epochs >= 1, "an integer >= 1"),
+            ("max_steps", self.max_steps >= 0, "an integer >= 0"),
+            ("lr", self.lr > 0, "a number > 0"),
+            ("batch_size", self.batch_size >= 1, "an integer >= 1"),
+            ("tower_steps", self.tower_steps >= 0, "an integer >= 0 (0 skips phase 1)"),
+            ("tower_lr", self.tower_lr > 0, "a number > 0"),
+            ("tower_batch_size", self.tower_batch_size >= 1, "an integer >= 1"),
+            ("val_fraction", 0.0 <= self.val_fraction < 1.0, "a number in [0, 1)"),
+            ("arm_fraction", 0.0 <= self.arm_fraction <= 1.0, "a number in [0, 1]"),
+            (
+                "arm_near_fraction",
+                0.0 <= self.arm_near_fraction <= 1.0,
+                "a number in [0, 1] (of the posed scenes)",
+            ),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(f"PretrainConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
+
+    def data_plan(self, image_size: int) -> dict[str, Any]:
+        """Everything the VQA set depends on (and nothing else)."""
+        plan = {"scenes": self.scenes, "seed": self.seed, "tasks": list(self.tasks), "image_size": image_size}
+        if self.arm_fraction:  # absent at 0, so sets made before the field existed keep their plan
+            plan["arm_fraction"] = self.arm_fraction
+        if self.arm_fraction and self.arm_near_fraction:  # likewise
+            plan["arm_near_fraction"] = self.arm_near_fraction
+        return plan

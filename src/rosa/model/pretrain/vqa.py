@@ -1,0 +1,257 @@
+"""The VQA set: render task scenes (the arm at home, posed anywhere safe, or near an object) and ask about
+them from privileged simulator state; stored like the data stage's datasets under the format name ``rosa-vqa``."""
+
+from __future__ import annotations
+
+import json
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rosa.core import EVAL_SEED_START
+from rosa.io import atomic_dir, atomic_write_json, provenance, to_jsonable
+from rosa.model.pretrain.config import VQA_TASKS
+
+VQA_FORMAT = "rosa-vqa"
+
+_COLOURS = {
+    "red": (0.85, 0.1, 0.1),
+    "green": (0.1, 0.7, 0.2),
+    "blue": (0.15, 0.3, 0.85),
+    "yellow": (0.95, 0.85, 0.15),
+    "orange": (0.95, 0.55, 0.1),
+    "purple": (0.55, 0.2, 0.7),
+    "white": (0.92, 0.92, 0.92),
+    "grey": (0.5, 0.5, 0.5),
+    "brown": (0.5, 0.3, 0.15),
+    "black": (0.08, 0.08, 0.08),
+    "pink": (0.95, 0.55, 0.7),
+}
+
+
+def _scene_seed(seed: int, index: int) -> int:
+    # Below EVAL_SEED_START, like every training-side seed: no pretraining scene is an evaluation layout.
+    return zlib.crc32(f"rosa-pretrain/{seed}/{index}".encode()) % EVAL_SEED_START
+
+
+def _colour_name(rgb: np.ndarray) -> str:
+    names = list(_COLOURS)
+    d = [float(np.sum((np.asarray(_COLOURS[n]) - rgb) ** 2)) for n in names]
+    return names[int(np.argmin(d))]
+
+
+def _body_colour(env, body: str) -> str:
+    m = env.sim.model
+    root = env.sim.body_id(body)
+    ids = {root}
+    for b in range(m.nbody):  # bodies are numbered parents-first
+        if m.body_parentid[b] in ids:
+            ids.add(b)
+    rgba = [m.geom_rgba[g] for g in range(m.ngeom) if m.geom_bodyid[g] in ids and m.geom_rgba[g, 3] > 0]
+    return _colour_name(np.mean(rgba, axis=0)[:3]) if rgba else "grey"
+
+
+def _bin(p: float, size: int, bins: int = 256) -> int:
+    return int(np.clip(np.floor(p / size * bins), 0, bins - 1))
+
+
+def where_question(name: str) -> str:
+    """The one spelling of the localisation question (parsed back by :func:`rosa.model.pretrain.dataset.where_rows`)."""
+    return f"where is the {name} in the image?"
+
+
+GRIPPER = "gripper"  # the name the "where" question uses for the robot's fingertips
+
+
+NEAR_HEIGHT = (-0.01, 0.16)  # m of the TCP above a body's origin for near-object poses: grasp to lift height
+NEAR_JITTER = 0.015  # m (std) of the TCP's horizontal offset from the body
+
+
+def _pose_arm(env, seed: int, near: bool = False) -> np.ndarray | None:
+    """Move the arm to a random safe pose in view, as the robot-state collector does, or with ``near`` to a
+    pose above a random scene object; return the TCP's image position (u, v), or None where no safe pose was
+    found. The scene is reset to ``seed`` if the arm pushed something."""
+    from collections import Counter
+
+    from rosa.data.episodes import derive_seed
+    from rosa.data.states import SafetyChecker, StateCollectionConfig, next_state_sample, reset_scene
+
+    cfg = StateCollectionConfig()
+    reset_scene(env, seed)
+    if near:
+        return _pose_arm_near(env, seed, cfg)
+    checker = SafetyChecker(env, cfg.clearance, cfg.path_step, cfg.visible_margin)
+    checker.sync()
+    rng = np.random.default_rng(derive_seed(seed, "pretrain-arm"))
+    sample, _ = next_state_sample(env, checker, rng, cfg, Counter(), seed)
+    if sample is None:
+        return None
+    return env.project(np.asarray(sample.target[:3], dtype=np.float64)[None])[0]
+
+
+def _pose_arm_near(env, seed: int, cfg) -> np.ndarray | None:
+    """Fingertips pointing down 0-16 cm above a random free or task body, open or closed. The checks are the
+    state collector's, but with no clearance at the goal: open fingers may straddle an item, as at a grasp;
+    a pose that touches or pushes anything is redrawn."""
+    from rosa.data.episodes import derive_seed
+    from rosa.data.states import SafetyChecker, moved_objects, reset_scene, teleport
+    from rosa.sim.tasks.base import top_down
+
+    checker = SafetyChecker(env, 0.0, cfg.path_step, cfg.visible_margin)
+    checker.sync()
+    rng = np.random.default_rng(derive_seed(seed, "pretrain-arm-near"))
+    bodies = list(dict.fromkeys([*env.object_poses(), *env.task.object_bodies()]))
+    for _ in range(cfg.max_tries):
+        p = np.asarray(env.sim.body_pos(bodies[rng.integers(len(bodies))]), dtype=np.float64)
+        xy = p[:2] + rng.normal(0.0, NEAR_JITTER, 2)
+        target = top_down(
+            [xy[0], xy[1], p[2] + rng.uniform(*NEAR_HEIGHT)],
+            rng.uniform(-np.pi / 2, np.pi / 2),
+            float(rng.random() < 0.5),
+        )
+        if checker.check(target) is not None:
+            continue
+        before = env.object_poses()
+        teleport(env, checker.last_solution, bool(target[6] >= 0.5), cfg.settle)
+        if moved_objects(before, env.object_poses()):
+            reset_scene(env, seed)
+            checker.sync()
+            continue
+        return env.project(np.asarray(env.robot_state().pose[:3], dtype=np.float64)[None])[0]
+    return None
+
+
+def scene_questions(
+    task: str, seed: int, image_size: int, pose_arm: bool = False, near: bool = False
+) -> list[dict[str, Any]]:
+    """Render one scene and ask about it: a list of {image, question, answer, task, scene, kind}. With
+    ``pose_arm`` the arm stands at a random safe pose (with ``near`` above a scene object) and one more
+    question asks where the gripper is."""
+    from rosa.sim import make_env
+
+    env = make_env(task, image_size=image_size)
+    try:
+        gripper_uv = None
+        if pose_arm:
+            gripper_uv = _pose_arm(env, seed, near)  # resets the scene itself
+            image = np.asarray(env.render(), dtype=np.uint8)
+        else:
+            obs, _ = env.reset(seed=seed)
+            image = np.asarray(obs["image"], dtype=np.uint8)
+        rng = np.random.default_rng(seed)
+        objs = []
+        # The free bodies first, in the model's order (the fruit scenes' questions, as the earlier VLMs had
+        # them), then the fixed or mocap ones a policy must see (targets, drawers, buttons).
+        free = list(env.object_poses())
+        bodies = free + [b for b in env.task.object_bodies() if b not in free]
+        for body in bodies:
+            uv = env.project(np.asarray(env.sim.body_pos(body), dtype=np.float64)[None])[0]
+            if not (0 <= uv[0] < image_size and 0 <= uv[1] < image_size):
+                continue
+            objs.append({"name": env.task.object_word(body), "uv": uv, "colour": _body_colour(env, body)})
+    finally:
+        env.close()
+    scene = f"{task}/seed{seed}" + ("/arm-near" if pose_arm and near else "/arm" if pose_arm else "")
+    qa: list[tuple[str, str, str]] = []
+    names = sorted(o["name"] for o in objs)
+    qa.append(("objects", "what objects are on the table?", " and ".join(f"the {n}" for n in names)))
+    for o in objs:
+        qa.append(("colour", f"what colour is the {o['name']}?", o["colour"]))
+        u, v = _bin(o["uv"][0], image_size), _bin(o["uv"][1], image_size)
+        qa.append(("where", where_question(o["name"]), f"<act_{u}><act_{v}>"))
+    if len(objs) >= 2:
+        a, b = (objs[i] for i in rng.choice(len(objs), size=2, replace=False))
+        side = "left" if a["uv"][0] < b["uv"][0] else "right"
+        qa.append(("side", f"is the {a['name']} left or right of the {b['name']}?", side))
+    if gripper_uv is not None:
+        u, v = _bin(gripper_uv[0], image_size), _bin(gripper_uv[1], image_size)
+        qa.append(("where", where_question(GRIPPER), f"<act_{u}><act_{v}>"))
+    return [
+        {"image": image, "question": q, "answer": ans, "kind": k, "task": task, "scene": scene}
+        for k, q, ans in qa
+    ]
+
+
+def _arm_posed(seed: int, index: int, fraction: float) -> bool:
+    return fraction > 0 and zlib.crc32(f"rosa-pretrain-arm/{seed}/{index}".encode()) / 2**32 < fraction
+
+
+def _arm_near(seed: int, index: int, fraction: float) -> bool:
+    return fraction > 0 and zlib.crc32(f"rosa-pretrain-arm-near/{seed}/{index}".encode()) / 2**32 < fraction
+
+
+def _unit(args: tuple[int, int, int, float, tuple[str, ...], float]) -> list[dict[str, Any]]:
+    seed, index, image_size, arm_fraction, tasks, near_fraction = args
+    task = tasks[index % len(tasks)]
+    posed = _arm_posed(seed, index, arm_fraction)
+    return scene_questions(
+        task, _scene_seed(seed, index), image_size, posed, posed and _arm_near(seed, index, near_fraction)
+    )
+
+
+def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, progress: bool = True) -> Path:
+    """Write the VQA set of ``plan`` to ``out_dir`` (reused if it exists with the same plan)."""
+    import datasets
+    from tqdm.auto import tqdm
+
+    out = Path(out_dir)
+    meta_path = out / "meta.json"
+    if meta_path.is_file():
+        meta = json.loads(meta_path.read_text())
+        if meta.get("format") == VQA_FORMAT and meta.get("config") == to_jsonable(plan):
+            return out
+        raise ValueError(f"{out}: holds a VQA set made with another config; choose another --out")
+    tasks = tuple(plan.get("tasks", VQA_TASKS))
+    jobs = [
+        (
+            plan["seed"],
+            i,
+            plan["image_size"],
+            plan.get("arm_fraction", 0.0),
+            tasks,
+            plan.get("arm_near_fraction", 0.0),
+        )
+        for i in range(plan["scenes"])
+    ]
+    rows: list[dict[str, Any]] = []
+    bar = tqdm(total=len(jobs), desc="vqa scenes", unit="scene", disable=not progress)
+    if workers > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for r in pool.imap(
+                _unit, jobs, chunksize=4
+            ):  # imap keeps the order: output independent of workers
+                rows.extend(r)
+                bar.update(1)
+    else:
+        for j in jobs:
+            rows.extend(_unit(j))
+            bar.update(1)
+    bar.close()
+    features = datasets.Features(
+        {
+            "image": datasets.Image(),
+            "question": datasets.Value("string"),
+            "answer": datasets.Value("string"),
+            "kind": datasets.Value("string"),
+            "task": datasets.Value("string"),
+            "scene": datasets.Value("string"),
+        }
+    )
+    ds = datasets.Dataset.from_dict({k: [r[k] for r in rows] for k in features}, features=features)
+    kinds: dict[str, int] = {}
+    for r in rows:
+        kinds[r["kind"]] = kinds.get(r["kind"], 0) + 1
+    meta = {
+        "format": VQA_FORMAT,
+        "config": to_jsonable(plan),
+        "counts": {"num_samples": len(rows), "scenes": plan["scenes"], "by_question": kinds},
+        "provenance": provenance(),
+    }
+    with atomic_dir(out) as tmp:
+        ds.save_to_disk(str(tmp / "data"))
+        atomic_write_json(tmp / "meta.json", meta)
+    return out
