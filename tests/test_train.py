@@ -411,7 +411,7 @@ def test_vision_lr_scale_gives_the_tower_its_own_lr(tmp_path):
 
 def test_vision_dropout_perturbs_the_image_tokens_only_while_training(tmp_path):
     from rosa.model import build_vla, get_preset
-    from rosa.train.models import ModelAdapter
+    from rosa.train.adapters import ModelAdapter
     from tests.model.helpers import bounds
 
     torch.manual_seed(0)

@@ -6,8 +6,8 @@ import torch
 import rosa  # noqa: F401
 from rosa.model import build_vla, get_preset
 from rosa.train import TrainConfig
+from rosa.train.adapters import ModelAdapter
 from rosa.train.loss import answer_loss, jitter_pose_inputs, soft_bin_targets
-from rosa.train.models import ModelAdapter
 from tests.model.helpers import INSTRUCTIONS, bounds, rows
 
 

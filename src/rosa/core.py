@@ -303,7 +303,7 @@ class Bounds:
             raise ValueError(f"Bounds: malformed bounds dict ({e}); expected keys 'low' and 'high'") from e
 
     def save(self, path) -> None:
-        from rosa.io import atomic_write_text
+        from rosa.atomic import atomic_write_text
 
         atomic_write_text(path, json.dumps(self.to_dict(), indent=2))
 

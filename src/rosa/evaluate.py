@@ -30,8 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from rosa.atomic import atomic_write_json, atomic_write_text
 from rosa.core import eval_seed
-from rosa.io import atomic_write_json, atomic_write_text, provenance
+from rosa.provenance import provenance
 
 # Why separate labels: a greedy policy that asks for the pose the arm already holds sees nearly the same image and
 # answers the same, so it repeats one action to the step limit (stalled); one that sends the arm back and forth
@@ -318,7 +319,7 @@ def _write_video(frames: list[np.ndarray], path: Path) -> str:
     buf = io.BytesIO()
     durations = [600] * (len(frames) - 1) + [1500]
     iio.imwrite(buf, np.stack(frames), extension=".gif", duration=durations, loop=0)
-    from rosa.io import atomic_write_bytes
+    from rosa.atomic import atomic_write_bytes
 
     atomic_write_bytes(path, buf.getvalue())
     return str(path)

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from rosa.io import atomic_write_bytes
+from rosa.atomic import atomic_write_bytes
 
 CURVES_FILE = "curves.png"
 

@@ -94,7 +94,7 @@ class ActionTokenizer:
         return cls(Bounds.from_dict(d["bounds"]), bins=int(d.get("bins", DEFAULT_BINS)))
 
     def save(self, path: str | os.PathLike) -> None:
-        from rosa.io import atomic_write_json
+        from rosa.atomic import atomic_write_json
 
         atomic_write_json(path, self.to_dict())
 

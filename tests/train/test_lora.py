@@ -15,8 +15,8 @@ from rosa.data.store import write_dataset
 from rosa.model.build import ADAPTER_BASE_FILE, ADAPTER_DIR
 from rosa.policy import VLAPolicy, load_policy
 from rosa.train import FINAL_DIR, RESUME_DIR, TrainConfig, train
+from rosa.train.adapters import LORA_BASE_DIR
 from rosa.train.loop import CRASH_ENV
-from rosa.train.models import LORA_BASE_DIR
 from tests.model.helpers import save_tiny_llava
 from tests.test_train import _cli, _samples
 

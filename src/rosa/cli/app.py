@@ -30,7 +30,7 @@ def _root() -> None:
     import transformers  # already imported by `import rosa` (the vision tower registers with it)
 
     transformers.utils.logging.disable_progress_bar()
-    from rosa.io import git_commit
+    from rosa.provenance import git_commit
 
     git_commit()  # cached now, so artefacts of a long job name the commit it started from, not a later one
 

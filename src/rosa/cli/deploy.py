@@ -262,7 +262,7 @@ def run_cmd(
     ),
 ) -> None:
     """Closed-loop keyframe control; an out-of-box prediction stops the run (safety stop)."""
-    from rosa.io import atomic_write_json
+    from rosa.atomic import atomic_write_json
     from rosa.robots import run_policy
 
     try:

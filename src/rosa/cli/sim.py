@@ -61,7 +61,7 @@ def render_cmd(
 
     from PIL import Image
 
-    from rosa.io import atomic_write_bytes
+    from rosa.atomic import atomic_write_bytes
 
     env = _make(task, size, variation, split, variant)
     try:

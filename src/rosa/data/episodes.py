@@ -244,7 +244,7 @@ class DemoCollectionConfig:
 
 def collection_plan(cfg: Any, kind: str) -> dict[str, Any]:
     """Everything a collection config fixes about its content: all fields but ``out`` and ``workers``."""
-    from rosa.io import to_jsonable
+    from rosa.atomic import to_jsonable
 
     d = to_jsonable(cfg)
     for k in ("out", "workers"):

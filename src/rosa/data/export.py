@@ -20,8 +20,9 @@ from pathlib import Path
 import datasets
 from tqdm.auto import tqdm
 
+from rosa.atomic import atomic_dir, atomic_write_json
 from rosa.data.store import bounds_of, load_dataset, read_meta, target_array
-from rosa.io import atomic_dir, atomic_write_json, provenance
+from rosa.provenance import provenance
 from rosa.tokenizer import DEFAULT_BINS, ActionTokenizer
 
 LLAVA_FILE = "llava.json"

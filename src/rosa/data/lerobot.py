@@ -39,8 +39,9 @@ from typing import Any
 
 import numpy as np
 
+from rosa.atomic import atomic_dir, atomic_write_json
 from rosa.core import DIM_NAMES, GRIPPER_DIM, STATE_INSTRUCTION, Sample, euler_to_mat, mat_to_euler
-from rosa.io import atomic_dir, atomic_write_json, provenance
+from rosa.provenance import provenance
 
 CODEBASE_VERSION = "v3.0"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"

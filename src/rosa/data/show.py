@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from rosa.atomic import atomic_write_bytes
 from rosa.core import DIM_NAMES, GRIPPER_DIM
 from rosa.data.store import load_dataset, read_meta, sample_from_row
-from rosa.io import atomic_write_bytes
 
 ACTION_COLOUR = (255, 40, 40)
 STATE_COLOUR = (0, 220, 255)

@@ -8,7 +8,7 @@ Layout of a finished dataset directory::
 
 Collection writes through :class:`ShardedWriter`: the work is split into *units* (an episode, a scene), and
 each finished unit becomes its own shard ``DIR/shards/unit-000042/`` (``unit.json`` + ``data/``), renamed
-into place in one step by :func:`rosa.io.atomic_dir`, so a half-written shard is never visible. A collection
+into place in one step by :func:`rosa.atomic.atomic_dir`, so a half-written shard is never visible. A collection
 killed and restarted with the same command finds the finished shards, skips those units and does the rest;
 each unit's randomness comes from its own seed, so the result does not depend on which units ran in which
 process or in which invocation. :meth:`ShardedWriter.finalize` concatenates the shards in unit order into ``DIR/data``
@@ -32,9 +32,10 @@ from typing import Any
 import datasets
 import numpy as np
 
+from rosa.atomic import atomic_dir, atomic_write_json, to_jsonable
 from rosa.core import POSE_DIM, Bounds, Sample
 from rosa.data.schema import COLUMNS, FEATURES, FORMAT_NAME, SCHEMA_VERSION
-from rosa.io import atomic_dir, atomic_write_json, provenance, to_jsonable
+from rosa.provenance import provenance
 
 META_FILE = "meta.json"
 DATA_DIR = "data"

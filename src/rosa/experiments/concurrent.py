@@ -8,7 +8,7 @@ training. Every stage is still ``Workspace``'s own (content-keyed, resumable); o
 run's result depends on its config and its thread count (recorded as ``resolved.torch_threads`` in
 ``train_config.json``), never on what ran beside it: the evaluation's episodes run one thread each either way.
 
-Each stage runs in a spawned child process that dies with its parent (:func:`rosa.io.die_with_parent`), so a
+Each stage runs in a spawned child process that dies with its parent (:func:`rosa.processes.die_with_parent`), so a
 killed ``rosa demo`` leaves no orphan writing into the workspace, and a rerun resumes each stage where it stopped.
 A child's output goes to ``WORK/logs/<stage>.log``; the parent draws the progress bars from the files the stages
 write (``metrics.jsonl``, ``episodes.jsonl``).
@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from rosa.experiments.runner import ArmSpec, EvalSpec, PretrainSpec, Workspace
-from rosa.io import die_with_parent
+from rosa.processes import die_with_parent
 
 POLL_S = 0.5
 

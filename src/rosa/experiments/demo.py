@@ -14,10 +14,11 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+from rosa.atomic import atomic_write_json
 from rosa.experiments.concurrent import train_and_evaluate, use_concurrent_arms
 from rosa.experiments.report import Report, bar_chart, fmt_sr
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
-from rosa.io import atomic_write_json, provenance
+from rosa.provenance import provenance
 
 DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 

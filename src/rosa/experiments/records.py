@@ -17,7 +17,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from rosa.io import atomic_write_json
+from rosa.atomic import atomic_write_json
 
 _ABOUT = (
     "Measured outcomes of finished experiment runs, keyed by run name (a hash of the training config) "

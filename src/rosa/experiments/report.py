@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rosa.io import atomic_write_text
+from rosa.atomic import atomic_write_text
 
 
 @dataclass

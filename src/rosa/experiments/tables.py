@@ -28,11 +28,12 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from rosa.atomic import atomic_write_json
 from rosa.experiments.records import RunRecords
 from rosa.experiments.report import Report, bar_chart, line_chart
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
 from rosa.experiments.stats import fisher_greater, successes
-from rosa.io import atomic_write_json, provenance
+from rosa.provenance import provenance
 
 # Numbers reported in the paper (RLBench, 12 tasks; success rate %).
 PAPER = {

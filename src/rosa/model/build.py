@@ -44,8 +44,8 @@ from transformers import (
 )
 from transformers.models.llava.modeling_llava import LlavaMultiModalProjector
 
+from rosa.atomic import atomic_dir, atomic_write_json
 from rosa.core import Bounds
-from rosa.io import atomic_dir, atomic_write_json
 from rosa.model.config import ModelConfig
 from rosa.model.processor import (
     CLIP_MEAN,

@@ -34,10 +34,11 @@ import torch
 import torch.nn.functional as F
 from transformers import AutoTokenizer, PreTrainedTokenizerBase
 
+from rosa.atomic import atomic_write_json
 from rosa.core import ANGLE_DIMS, GRIPPER_DIM, POSE_DIM, Bounds, Sample, check_pose, wrap_angle
-from rosa.io import atomic_write_json, provenance
 from rosa.model.prompt import PromptTemplate
 from rosa.model.text import IMAGE_TOKEN, SpecialIds, find_reserved, reserved_strings
+from rosa.provenance import provenance
 from rosa.tokenizer import ActionTokenizer
 
 PROCESSOR_FILE = "rosa_processor.json"

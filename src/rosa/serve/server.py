@@ -134,7 +134,7 @@ def _action_tokenizer(policy: Policy):
 
 def describe_policy(policy: Policy, source: str = "", extra: dict | None = None) -> dict[str, Any]:
     """A JSON-safe description for ``/health``: class, source path, bins, device and whatever the policy reports."""
-    from rosa.io import to_jsonable
+    from rosa.atomic import to_jsonable
 
     info: dict[str, Any] = {"class": type(policy).__name__, "source": source}
     tok = _action_tokenizer(policy)

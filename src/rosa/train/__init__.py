@@ -22,7 +22,7 @@ The run directory
 with the realised state:action counts), ``RUN/checkpoint-epoch-{k}/`` and ``RUN/final/`` -- each a
 self-contained policy written through the model stage's ``save_vla`` (weights as safetensors, tokenizer,
 bounds, prompt template) plus ``train_config.json`` and ``data.json`` -- so ``rosa.policy.load_policy(RUN)``
-works. Every save is atomic (:func:`rosa.io.atomic_dir`).
+works. Every save is atomic (:func:`rosa.atomic.atomic_dir`).
 
 Exact resume
 ------------

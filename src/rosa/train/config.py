@@ -85,7 +85,7 @@ class TrainConfig:
     # Gaussian noise (std, bins) on the teacher-forced pose tokens the LM reads while training (labels unchanged;
     # rosa.train.loss.jitter_pose_inputs): without it the gripper token is read off the exact pose tokens. 0: off.
     token_noise: float = 0.0
-    # Dropout (probability) on the projected image tokens the LM reads, in training only (rosa.train.models), against
+    # Dropout (probability) on the projected image tokens the LM reads, in training only (rosa.train.adapters), against
     # memorising the few keyframes; no dependable gain measured (docs/research/2026-12-17-soft-bin-targets.md). 0: off.
     vision_dropout: float = 0.0
     # Weight of an auxiliary loss (not in the paper) on towers with a fovea (rosa.model.tower): the fovea's

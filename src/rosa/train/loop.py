@@ -17,11 +17,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from rosa.io import atomic_dir, atomic_write_json, provenance
+from rosa.atomic import atomic_dir, atomic_write_json
+from rosa.provenance import provenance
+from rosa.train.adapters import ModelAdapter, adapter_for
 from rosa.train.config import TrainConfig
 from rosa.train.data import TrainingData, prepare_data
 from rosa.train.metrics import KindAccumulator
-from rosa.train.models import ModelAdapter, adapter_for
 from rosa.train.tower_cache import attach_tower_cache
 
 

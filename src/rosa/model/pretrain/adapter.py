@@ -8,10 +8,11 @@ from typing import Any
 
 import torch
 
-from rosa.io import atomic_write_json, provenance
+from rosa.atomic import atomic_write_json
 from rosa.model.pretrain.config import PretrainConfig
 from rosa.model.pretrain.dataset import PLACEHOLDER_BOUNDS, VQACollator
 from rosa.model.pretrain.tower_phase import TOWER_METRICS, pretrain_tower
+from rosa.provenance import provenance
 
 
 class _VQAAdapter:

@@ -5,13 +5,14 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from rosa.io import atomic_write_json, provenance
+from rosa.atomic import atomic_write_json
 from rosa.model.pretrain.adapter import _VQAAdapter
 from rosa.model.pretrain.config import PretrainConfig
 from rosa.model.pretrain.dataset import load_vqa
 from rosa.model.pretrain.tower_phase import TOWER_METRICS
 from rosa.model.pretrain.vqa import generate_vqa
 from rosa.model.pretrain.where_eval import WHERE_METRICS, where_errors
+from rosa.provenance import provenance
 
 DATA_DIR = "data"
 

@@ -10,9 +10,10 @@ from typing import Any
 
 import numpy as np
 
+from rosa.atomic import atomic_dir, atomic_write_json, to_jsonable
 from rosa.core import EVAL_SEED_START
-from rosa.io import atomic_dir, atomic_write_json, provenance, to_jsonable
 from rosa.model.pretrain.config import VQA_TASKS
+from rosa.provenance import provenance
 
 VQA_FORMAT = "rosa-vqa"
 

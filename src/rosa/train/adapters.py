@@ -14,7 +14,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from rosa.io import atomic_dir, atomic_write_json
+from rosa.atomic import atomic_dir, atomic_write_json
 from rosa.train.config import TrainConfig
 from rosa.train.data import TrainingData
 from rosa.train.metrics import KindAccumulator
