@@ -300,13 +300,15 @@ def _annotate(env: Any, instruction: str, step: int, size: int, label: str) -> n
     """Front view at video size with the instruction and step number drawn on it (like the paper's Fig. 6)."""
     from PIL import Image, ImageDraw
 
+    from rosa.plot import ALERT, BAND, TEXT
+
     img = Image.fromarray(env.render(size=size))
     draw = ImageDraw.Draw(img)
-    draw.rectangle([0, 0, size, 14], fill=(0, 0, 0))
-    draw.text((3, 2), instruction[: size // 6], fill=(255, 255, 255))
-    draw.text((4, 18), str(step), fill=(255, 255, 255))
+    draw.rectangle([0, 0, size, 14], fill=BAND)
+    draw.text((3, 2), instruction[: size // 6], fill=TEXT)
+    draw.text((4, 18), str(step), fill=TEXT)
     if label:
-        draw.text((4, size - 14), label, fill=(255, 64, 64))
+        draw.text((4, size - 14), label, fill=ALERT)
     return np.asarray(img)
 
 

@@ -1,4 +1,5 @@
-"""Training curves of a run: ``rosa plot RUN`` draws RUN/metrics.jsonl into RUN/curves.png."""
+"""The project's one palette, and the training curves of a run (``rosa plot RUN`` draws RUN/metrics.jsonl into
+RUN/curves.png)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,26 @@ from typing import Any
 from rosa.atomic import atomic_write_bytes
 
 CURVES_FILE = "curves.png"
+
+# The one palette (RGB, 0-255) of every chart and image overlay, so that a sample kind has one colour everywhere.
+ACTION = (255, 40, 40)  # action samples and their curves
+STATE = (0, 220, 255)  # robot-state samples and their curves
+ALERT = (255, 64, 64)  # a failure's label on an episode video
+TEXT = (255, 255, 255)  # text drawn on a dark band over an image
+BAND = (0, 0, 0)
+# Chart series in order (the arms of a comparison): matplotlib's tab10, spelled out so every chart shares it.
+SERIES = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22")
+KIND_COLOURS = {"action": ACTION, "state": STATE}
+
+
+def mpl_colour(rgb: tuple[int, int, int]) -> tuple[float, float, float]:
+    """A palette colour as matplotlib takes it (0-1 floats)."""
+    return (rgb[0] / 255, rgb[1] / 255, rgb[2] / 255)
+
+
+def series_colour(k: int) -> str:
+    """The colour of a chart's ``k``-th series."""
+    return SERIES[k % len(SERIES)]
 
 
 def read_metrics(run: str | Path) -> list[dict[str, Any]]:
@@ -46,22 +67,22 @@ def plot_run(run: str | Path, out: str | Path | None = None) -> Path:
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
     ax = axes[0, 0]
     if train:
-        ax.plot([r["step"] for r in train], [r["loss"] for r in train], label="train")
+        ax.plot([r["step"] for r in train], [r["loss"] for r in train], label="train", color=series_colour(0))
     for kind in ("action", "state"):
         pts = [(r["step"], r[f"{kind}/loss"]) for r in val if f"{kind}/loss" in r]
         if pts:
-            ax.plot(*zip(*pts, strict=True), "o-", label=f"val {kind}")
+            ax.plot(*zip(*pts, strict=True), "o-", label=f"val {kind}", color=mpl_colour(KIND_COLOURS[kind]))
     ax.set(title="loss (next-token cross-entropy)", xlabel="step", yscale="log")
     ax.legend()
     ax = axes[0, 1]
     if train:
-        ax.plot([r["step"] for r in train], [r["lr"] for r in train])
+        ax.plot([r["step"] for r in train], [r["lr"] for r in train], color=series_colour(0))
     ax.set(title="learning rate", xlabel="step")
     ax = axes[1, 0]
     for kind in ("action", "state"):
         pts = [(r["step"], 100 * r[f"{kind}/pos_err_m"]) for r in val if f"{kind}/pos_err_m" in r]
         if pts:
-            ax.plot(*zip(*pts, strict=True), "o-", label=kind)
+            ax.plot(*zip(*pts, strict=True), "o-", label=kind, color=mpl_colour(KIND_COLOURS[kind]))
     ax.set(title="held-out position error (cm)", xlabel="step")
     if ax.lines:
         ax.legend()
@@ -70,7 +91,12 @@ def plot_run(run: str | Path, out: str | Path | None = None) -> Path:
         for name, style in (("gripper_acc", "o-"), ("bin_acc", "s--")):
             pts = [(r["step"], r[f"{kind}/{name}"]) for r in val if f"{kind}/{name}" in r]
             if pts:
-                ax.plot(*zip(*pts, strict=True), style, label=f"{kind} {name}")
+                ax.plot(
+                    *zip(*pts, strict=True),
+                    style,
+                    label=f"{kind} {name}",
+                    color=mpl_colour(KIND_COLOURS[kind]),
+                )
     ax.set(title="held-out accuracy", xlabel="step", ylim=(0, 1.02))
     if ax.lines:
         ax.legend()

@@ -19,9 +19,7 @@ from PIL import Image, ImageDraw, ImageFont
 from rosa.atomic import atomic_write_bytes
 from rosa.core import DIM_NAMES, GRIPPER_DIM
 from rosa.data.store import load_dataset, read_meta, sample_from_row
-
-ACTION_COLOUR = (255, 40, 40)
-STATE_COLOUR = (0, 220, 255)
+from rosa.plot import KIND_COLOURS
 
 
 def camera_projection(meta: dict, image_size: int) -> np.ndarray | None:
@@ -115,7 +113,7 @@ def contact_sheet(
         img = Image.fromarray(s.image).resize((tile, tile), Image.NEAREST)
         draw = ImageDraw.Draw(img)
         p = camera_projection(meta, w)
-        colour = ACTION_COLOUR if s.kind == "action" else STATE_COLOUR
+        colour = KIND_COLOURS[s.kind]
         if p is not None:
             u, v = project_points(p, s.target[:3])[0] * (tile / w)
             _draw_cross(draw, float(u), float(v), colour, r=7)

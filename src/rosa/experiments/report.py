@@ -122,12 +122,16 @@ def bar_chart(
     import matplotlib.pyplot as plt
     import numpy as np
 
+    from rosa.plot import series_colour
+
     n = len(series)
     x = np.arange(len(groups))
     w = 0.8 / max(n, 1)
     fig, ax = plt.subplots(figsize=(max(5, 1.3 * len(groups) + 2), 3.6), dpi=120)
     for k, (name, (means, stds)) in enumerate(series.items()):
-        bars = ax.bar(x + (k - (n - 1) / 2) * w, means, w, yerr=stds, capsize=3, label=name)
+        bars = ax.bar(
+            x + (k - (n - 1) / 2) * w, means, w, yerr=stds, capsize=3, label=name, color=series_colour(k)
+        )
         ax.bar_label(bars, fmt="%.1f", fontsize=7, padding=2)  # a 0 % bar is otherwise invisible
     ax.set_xticks(x, groups, rotation=15)
     ax.set_ylabel(ylabel)
@@ -164,11 +168,13 @@ def line_chart(
     import matplotlib.pyplot as plt
     import numpy as np
 
+    from rosa.plot import series_colour
+
     fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
-    for name, (means, stds) in series.items():
+    for k, (name, (means, stds)) in enumerate(series.items()):
         m, s = np.asarray(means, float), np.asarray(stds, float)
-        ax.plot(xs, m, marker="o", label=name)
-        ax.fill_between(xs, m - s, m + s, alpha=0.2)
+        ax.plot(xs, m, marker="o", label=name, color=series_colour(k))
+        ax.fill_between(xs, m - s, m + s, alpha=0.2, color=series_colour(k))
     if logx:
         ax.set_xscale("log")
         ax.set_xticks(list(xs), [f"{x:g}" for x in xs])  # the measured points, not 6x10^0-style decades
