@@ -382,6 +382,11 @@ def _run_pending(
     ctx = mp.get_context("spawn")  # never fork a process that holds GL contexts or torch threads
     with ctx.Pool(cfg.workers, initializer=_worker_init, initargs=(cfg, image_size, str(out))) as pool:
         yield from pool.imap_unordered(_worker_run, pending)
+        # Workers exit by themselves (close + join): the with-block's terminate() would SIGTERM a worker still running
+        # its exit finalizers, and one killed between unlinking a semaphore and telling the resource tracker leaves
+        # the "leaked semaphore" warning at shutdown.
+        pool.close()
+        pool.join()
 
 
 def _same_policy(old: dict, mine: dict) -> bool:
@@ -433,9 +438,9 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
         atomic_write_text(record_path, "".join(json.dumps(asdict(r)) + "\n" for r in done.values()))
     pending = [s for s in specs if s.key not in done]
 
-    from tqdm import tqdm
+    from rosa.progress import progress_bar
 
-    bar = tqdm(
+    bar = progress_bar(
         total=len(specs), initial=len(specs) - len(pending), desc="eval episodes", disable=not progress
     )
     for result in _run_pending(cfg, pending, image_size, out):

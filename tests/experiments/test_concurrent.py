@@ -56,18 +56,22 @@ def test_concurrent_arms_give_what_one_stage_after_another_gives(tmp_path, monke
         assert resolved["torch_threads"] == 1, name
         assert (tmp_path / "demo" / "work" / "logs" / f"train_{name}.log").stat().st_size > 0
 
+    # The stages' processes write no epoch checkpoints either (the workspace's pruning reaches them).
+    assert not [p for r in runs.values() for p in r.glob("checkpoint-epoch-*")]
+
     # Rerun: every stage is reused, nothing is rewritten.
     stamps = {p: p.stat().st_mtime_ns for r in runs.values() for p in r.rglob("*") if p.is_file()}
     run_demo(cfg)
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
 
-    # The same arms one after another in this process, at one thread: the same weights and the same episodes.
+    # The same arms one after another in this process, at one thread: the same weights and the same episodes,
+    # in the same run directories, also when the epoch checkpoints are kept (they are not what a run learns).
     moved = tmp_path / "concurrent_runs"
     shutil.move(str(tmp_path / "demo" / "work" / "runs"), moved)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        run_demo(replace(cfg, concurrent_arms=False))
+        run_demo(replace(cfg, concurrent_arms=False, keep_checkpoints=True))
     finally:
         torch.set_num_threads(threads)
     again = json.loads((tmp_path / "demo" / "demo.json").read_text())
@@ -78,6 +82,7 @@ def test_concurrent_arms_give_what_one_stage_after_another_gives(tmp_path, monke
     for name, run in runs.items():
         seq, conc = Path(again["runs"][name]), moved / run.name
         assert seq.name == run.name
+        assert (seq / "checkpoint-epoch-1").is_dir()
         a, b = _weights(seq), _weights(conc)
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
         strip = ("video",)

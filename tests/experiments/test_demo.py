@@ -91,7 +91,9 @@ def test_tiny_demo_writes_complete_report_and_reuses_stages(tmp_path):
     stamps = {
         p: p.stat().st_mtime_ns for p in out.rglob("*") if p.name in ("model.safetensors", "episodes.jsonl")
     }
-    assert len(stamps) >= 5  # pretrain + 2 runs (final and epoch checkpoints) + 2 evaluations
+    assert len(stamps) >= 5  # pretrain + 2 runs' final + 2 evaluations
+    # Only final/ is kept (no --keep-checkpoints), and a finished run holds no resume state.
+    assert not list(out.glob("work/runs/*/checkpoint-epoch-*")) and not list(out.glob("work/runs/*/resume"))
     r2 = CliRunner().invoke(app, ["demo", "--out", str(out), *TINY])
     assert r2.exit_code == 0, r2.output
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps

@@ -168,7 +168,14 @@ def demo_cmd(
         "--concurrent-arms/--sequential-arms",
         help="On CPU with --workers >= 2, train both arms at once (half the cores each) and evaluate each once trained (default on).",
     ),
-    progress: bool = typer.Option(True, help="Show progress bars."),
+    progress: bool = typer.Option(
+        True, help="Show progress: bars on a terminal, a line at least every 30 s in a log file."
+    ),
+    keep_checkpoints: bool = typer.Option(
+        False,
+        "--keep-checkpoints",
+        help="Keep every run's epoch checkpoints (default: only final/; resuming a killed run needs none).",
+    ),
 ) -> None:
     """Main job: collect data, train baseline and ROSA (same seed and budget), evaluate both, write a report."""
     from dataclasses import fields
@@ -209,6 +216,7 @@ def demo_cmd(
             seed=seed,
             workers=workers,
             progress=progress,
+            keep_checkpoints=keep_checkpoints,
             **kw,
         )
         report = run_demo(cfg)

@@ -416,7 +416,7 @@ def run_units(
     ``work`` must then be picklable: a module-level function or a ``functools.partial`` of one). Returns the
     number of units run now.
     """
-    from tqdm.auto import tqdm
+    from rosa.progress import progress_bar
 
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -425,7 +425,9 @@ def run_units(
     if not todo:
         return 0
     job = _Job(str(writer.out_dir), work)
-    bar = tqdm(total=len(units), initial=len(units) - len(todo), desc=desc, unit="unit", disable=not progress)
+    bar = progress_bar(
+        total=len(units), initial=len(units) - len(todo), desc=desc, unit="unit", disable=not progress
+    )
     try:
         if workers == 1 or len(todo) == 1:
             for u in todo:
@@ -436,6 +438,8 @@ def run_units(
             with ctx.Pool(min(workers, len(todo)), initializer=_init_worker, initargs=(job,)) as pool:
                 for _ in pool.imap_unordered(_worker_run, todo, chunksize=1):
                     bar.update(1)
+                pool.close()  # workers exit by themselves (rosa.evaluate._run_pending says why)
+                pool.join()
     finally:
         bar.close()
     return len(todo)

@@ -11,7 +11,8 @@ run's result depends on its config and its thread count (recorded as ``resolved.
 Each stage runs in a spawned child process that dies with its parent (:func:`rosa.processes.die_with_parent`), so a
 killed ``rosa demo`` leaves no orphan writing into the workspace, and a rerun resumes each stage where it stopped.
 A child's output goes to ``WORK/logs/<stage>.log``; the parent draws the progress bars from the files the stages
-write (``metrics.jsonl``, ``episodes.jsonl``).
+write (``metrics.jsonl``, ``episodes.jsonl``), or, when stdout is a log file, writes one line with every running
+stage's steps and epoch at least every :data:`rosa.progress.LOG_EVERY_S` seconds.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from typing import Any
 
 from rosa.experiments.runner import ArmSpec, EvalSpec, PretrainSpec, Workspace
 from rosa.processes import die_with_parent
+from rosa.progress import LOG_EVERY_S, duration, log_line, on_terminal
 
 POLL_S = 0.5
 
@@ -61,6 +63,7 @@ def _stage_main(
     threads: int,
     log: str,
     parent: int,
+    prune: bool = False,
 ) -> None:
     """A child's body: run one Workspace stage with ``threads`` torch threads, its output into ``log``."""
     die_with_parent(parent)
@@ -70,7 +73,7 @@ def _stage_main(
     import torch
 
     torch.set_num_threads(threads)
-    ws = Workspace(root, workers=workers, progress=False)
+    ws = Workspace(root, workers=workers, progress=False, prune_checkpoints=prune)
     if kind == "train":
         ws.train(arm, pre)
     else:
@@ -112,6 +115,32 @@ def _progress_of(stage: _Stage, ws: Workspace, ev: EvalSpec) -> tuple[int, int |
     done = sum(1 for x in record.read_text().splitlines() if x.strip()) if record.is_file() else 0
     total = ev.episodes * ev.repeats * len(ev.tasks) if ev.split == "train" else None
     return done, total
+
+
+def _epoch_of(run: Path) -> tuple[float | None, int | None]:
+    """(epochs done, epochs planned) of a training run, read from its files; None while unknown."""
+    done = planned = None
+    with contextlib.suppress(OSError, json.JSONDecodeError, KeyError, TypeError):
+        planned = int(json.loads((run / "train_config.json").read_text())["config"]["epochs"])
+    with contextlib.suppress(OSError):
+        for line in reversed((run / "metrics.jsonl").read_text().splitlines()):
+            with contextlib.suppress(json.JSONDecodeError, AttributeError):
+                rec = json.loads(line)
+                if "loss" in rec and "epoch" in rec:
+                    done = float(rec["epoch"])
+                    break
+    return done, planned
+
+
+def describe(stage: _Stage, ws: Workspace, ev: EvalSpec) -> str:
+    """One stage's progress in words, e.g. ``train rosa: step 300/1536, epoch 2.3/12``."""
+    done, total = _progress_of(stage, ws, ev)
+    of = f"/{total}" if total is not None else ""
+    if stage.kind == "evaluate":
+        return f"{stage.name}: {done}{of} episodes"
+    epoch, epochs = _epoch_of(stage.run)
+    at = f", epoch {epoch:.1f}/{epochs}" if epoch is not None and epochs is not None else ""
+    return f"{stage.name}: step {done}{of}{at}"
 
 
 def train_and_evaluate(
@@ -165,6 +194,7 @@ def train_and_evaluate(
                 n if s.kind == "train" else 1,
                 str(s.log),
                 os.getpid(),
+                ws.prune_checkpoints,
             ),
         )
         s.proc.start()
@@ -172,8 +202,10 @@ def train_and_evaluate(
         bar.start_task(ids[s.name])
 
     t0 = time.perf_counter()
+    log_every = LOG_EVERY_S if ws.progress and not on_terminal() else None  # a log file: lines, not bars
+    last_log = -float("inf")
     columns = (TextColumn("{task.description:<18}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=console, disable=not ws.progress) as bar:
+    with Progress(*columns, console=console, disable=not ws.progress or log_every is not None) as bar:
         ids = {s.name: bar.add_task(s.name, total=None, start=False) for s in stages.values()}
         try:
             while pending or running:
@@ -197,15 +229,21 @@ def train_and_evaluate(
                     if code is None:
                         continue
                     running.remove(s)
+                    s.proc.join()
                     if code != 0:
                         raise StageFailed(
                             f"rosa demo: stage '{s.name}' failed (exit code {code}); its log is {s.log}:\n"
                             + _tail(s.log)
                         )
                     timings[s.name] = time.perf_counter() - s.started
+                    if log_every is not None:
+                        log_line(f"done {s.name} in {duration(timings[s.name])}")
                     done, total = _progress_of(s, ws, ev)
                     bar.update(ids[s.name], completed=total or done, total=total or done)
                     bar.stop_task(ids[s.name])
+                if running and log_every is not None and time.perf_counter() - last_log >= log_every:
+                    log_line("; ".join(describe(s, ws, ev) for s in running))
+                    last_log = time.perf_counter()
                 if running:
                     time.sleep(POLL_S)
         finally:

@@ -7,10 +7,12 @@ run that writes it; a second run reuses the finished stages from ``OUT/work``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -18,6 +20,7 @@ from rosa.atomic import atomic_write_json
 from rosa.experiments.concurrent import train_and_evaluate, use_concurrent_arms
 from rosa.experiments.report import Report, bar_chart, fmt_sr
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
+from rosa.progress import Heartbeat
 from rosa.provenance import provenance
 
 DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
@@ -72,6 +75,9 @@ class DemoConfig:
     # does not keep 2 cores busy. False: one stage after another, each with every core.
     concurrent_arms: bool = True
     progress: bool = True
+    # Each run keeps only final/ (the policy the later stages use); its epoch checkpoints (one full policy each) are
+    # not written. Resuming a killed run needs neither: it reads RUN/resume, which the trainer deletes when done.
+    keep_checkpoints: bool = False
 
     def __post_init__(self) -> None:
         if not self.tasks:
@@ -166,17 +172,20 @@ def run_demo(cfg: DemoConfig) -> Path:
 
     console = Console()
     out = Path(cfg.out)
-    ws = Workspace(out / "work", workers=cfg.workers, progress=cfg.progress)
+    ws = Workspace(
+        out / "work", workers=cfg.workers, progress=cfg.progress, prune_checkpoints=not cfg.keep_checkpoints
+    )
     pre = PretrainSpec(
         cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, cfg.seed, cfg.pretrain_tower_steps
     )
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, cfg.eval_repeats, workers=cfg.workers)
     timings: dict[str, float] = {}
 
-    def stage(name: str, fn):
+    def stage(name: str, fn, status: Callable[[], str] | None = None):
         console.rule(f"[bold]{name}")
         t0 = time.perf_counter()
-        r = fn()
+        with Heartbeat(name, status) if cfg.progress else contextlib.nullcontext():
+            r = fn()
         timings[name] = time.perf_counter() - t0
         console.print(f"[green]done[/] {name} in {timings[name]:.0f} s")
         return r
@@ -197,7 +206,11 @@ def run_demo(cfg: DemoConfig) -> Path:
         timings.update(overlapped)
     else:
         for arm in (baseline, rosa):
-            runs[arm.name] = stage(f"train {arm.name}", lambda a=arm: ws.train(a, pre))
+            runs[arm.name] = stage(
+                f"train {arm.name}",
+                lambda a=arm: ws.train(a, pre),
+                lambda a=arm: _train_status(ws.run_dir(a, pre)),
+            )
         for arm in (baseline, rosa):
             results[arm.name] = stage(f"evaluate {arm.name}", lambda a=arm: ws.evaluate(a, ev, pre))
 
@@ -213,6 +226,14 @@ def run_demo(cfg: DemoConfig) -> Path:
     write_report(cfg, out, runs, results, timings, demos_dir, states_dir, command)
     console.print(f"report: {out / 'report.md'} and {out / 'report.html'}")
     return out / "report.md"
+
+
+def _train_status(run: Path) -> str:
+    """A training run's position read off its files, for the log-file heartbeat."""
+    from rosa.experiments.concurrent import _epoch_of
+
+    epoch, epochs = _epoch_of(run)
+    return f"epoch {epoch:.1f}/{epochs}" if epoch is not None and epochs is not None else "starting"
 
 
 def _check_state_pool(ws: Workspace, arm: ArmSpec, pre: PretrainSpec, cfg: DemoConfig) -> None:
@@ -415,7 +436,7 @@ def reproduce_command(cfg: DemoConfig) -> str:
     parts = ["rosa demo"]
     for f in fields(DemoConfig):
         v = getattr(cfg, f.name)
-        if f.name in ("progress", "workers") or (v == f.default and f.name != "out"):
+        if f.name in ("progress", "workers", "keep_checkpoints") or (v == f.default and f.name != "out"):
             continue
         if f.name in _FLAG_PAIRS:  # booleans are flag pairs on the CLI, not values
             parts.append(_FLAG_PAIRS[f.name][0 if v else 1])

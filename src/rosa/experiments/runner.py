@@ -291,7 +291,10 @@ class Workspace:
 
         run = self.run_dir(arm, pretrain)
         if not (run / "final").exists():
-            train(replace(self.train_config(arm, pretrain), out=str(run)))
+            # Not written at all when pruned (the run's key keeps the default: whether they are kept is not what
+            # it learns); the prune below clears those of runs trained before.
+            cfg = replace(self.train_config(arm, pretrain), out=str(run))
+            train(replace(cfg, save_epoch_checkpoints=False) if self.prune_checkpoints else cfg)
         if self.prune_checkpoints:
             prune_epoch_checkpoints(run)
         return run

@@ -48,7 +48,7 @@ CRASH_ENV = "ROSA_TRAIN_CRASH_AFTER_STEP"
 """Debug hook for the resume test: SIGKILL this process right after that optimizer step (and its saves)."""
 
 # Config fields that may differ between a killed run and its restart without changing the result.
-_VOLATILE = ("progress", "tensorboard", "report_to")
+_VOLATILE = ("progress", "tensorboard", "report_to", "save_epoch_checkpoints")
 TRACKER_PROJECT = "rosa"
 """The project name runs report under (wandb / trackio project; RUN/tensorboard/rosa for tensorboard)."""
 _TRACKER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb", "trackio": "trackio"}
@@ -254,7 +254,11 @@ def train(
                 rec = window.flush(acc, step, epoch + micro_done / len(batches), scheduler.get_last_lr()[0])
                 log.write(rec)
                 if bar is not None:
-                    bar.set_postfix(loss=f"{rec['loss']:.4f}", sps=f"{rec['samples_per_s']:.1f}")
+                    bar.set_postfix(
+                        epoch=f"{rec['epoch']:.1f}/{n_epochs}",
+                        loss=f"{rec['loss']:.4f}",
+                        sps=f"{rec['samples_per_s']:.1f}",
+                    )
             if bar is not None:
                 bar.update(1)
             if step % cfg.save_every_steps == 0 and step < total_steps:
@@ -703,9 +707,9 @@ def validate(
 def _progress(acc, cfg: TrainConfig, total: int, initial: int):
     if not (cfg.progress and acc.is_main_process):
         return None
-    from tqdm.auto import tqdm
+    from rosa.progress import progress_bar
 
-    return tqdm(total=total, initial=initial, desc="train", unit="step", dynamic_ncols=True)
+    return progress_bar(total=total, initial=initial, desc="train", unit="step", dynamic_ncols=True)
 
 
 def _say(acc, msg: str) -> None:

@@ -55,7 +55,7 @@ def pretrain_tower(
 ) -> dict[str, Any]:
     """Phase 1: train ``tower`` in place to regress the named object's image position; returns metrics
     (held-out mean/median pixel error, on the validation scenes, before and after)."""
-    from tqdm.auto import tqdm
+    from rosa.progress import progress_bar
 
     tr, tr_names, tr_uv = where_rows(data, data.train_actions)
     va, va_names, va_uv = where_rows(data, data.val_actions)
@@ -90,7 +90,7 @@ def pretrain_tower(
     target = torch.from_numpy(tr_uv)
     losses = []
     net.train()
-    for _ in tqdm(range(steps), desc="tower pretrain", unit="step", disable=not progress):
+    for _ in progress_bar(range(steps), desc="tower pretrain", unit="step", disable=not progress):
         if len(order) < batch_size:
             order += rng.permutation(len(tr)).tolist()
         b, order = order[:batch_size], order[batch_size:]

@@ -195,7 +195,8 @@ def _unit(args: tuple[int, int, int, float, tuple[str, ...], float]) -> list[dic
 def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, progress: bool = True) -> Path:
     """Write the VQA set of ``plan`` to ``out_dir`` (reused if it exists with the same plan)."""
     import datasets
-    from tqdm.auto import tqdm
+
+    from rosa.progress import progress_bar
 
     out = Path(out_dir)
     meta_path = out / "meta.json"
@@ -217,16 +218,17 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
         for i in range(plan["scenes"])
     ]
     rows: list[dict[str, Any]] = []
-    bar = tqdm(total=len(jobs), desc="vqa scenes", unit="scene", disable=not progress)
+    bar = progress_bar(total=len(jobs), desc="vqa scenes", unit="scene", disable=not progress)
     if workers > 1:
         import multiprocessing as mp
 
         with mp.get_context("spawn").Pool(workers) as pool:
-            for r in pool.imap(
-                _unit, jobs, chunksize=4
-            ):  # imap keeps the order: output independent of workers
+            # imap keeps the order: output independent of workers
+            for r in pool.imap(_unit, jobs, chunksize=4):
                 rows.extend(r)
                 bar.update(1)
+            pool.close()  # workers exit by themselves (rosa.evaluate._run_pending says why)
+            pool.join()
     else:
         for j in jobs:
             rows.extend(_unit(j))
