@@ -157,7 +157,7 @@ def test_posed_arm_scenes_ask_where_the_gripper_is_in_the_image():
 def test_pretrain_then_fine_tune_from_it(tmp_path):
     from rosa.data.store import bounds_of, write_dataset
     from rosa.train import TrainConfig, train
-    from tests.test_train import _samples  # the shared synthetic-data helper
+    from tests.train.test_loop import _samples  # the shared synthetic-data helper
 
     out = tmp_path / "pre"
     # A few phase-1 tower steps keep both phases in the path (phase 1 itself is tested below).

@@ -16,7 +16,7 @@ from rosa.cli import app
 from rosa.data.store import write_dataset
 from rosa.train import FINAL_DIR
 from tests.model.helpers import save_tiny_llava
-from tests.test_train import _samples
+from tests.train.test_loop import _samples
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from rosa.train import FINAL_DIR, RESUME_DIR, TrainConfig, train
 from rosa.train.adapters import LORA_BASE_DIR
 from rosa.train.loop import CRASH_ENV
 from tests.model.helpers import save_tiny_llava
-from tests.test_train import _cli, _samples
+from tests.train.test_loop import _cli, _samples
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from rosa.cli import app
 from rosa.data.store import write_dataset
 from rosa.train import METRICS_FILE, TrainConfig, train
-from tests.test_train import _samples
+from tests.train.test_loop import _samples
 
 
 @pytest.fixture(scope="module")

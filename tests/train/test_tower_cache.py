@@ -12,7 +12,7 @@ from rosa.model import build_vla, get_preset
 from rosa.train import FINAL_DIR, train
 from rosa.train.tower_cache import TowerCache, attach_tower_cache
 from tests.model.helpers import INSTRUCTIONS, bounds, rows
-from tests.test_train import _cfg, _metrics, _weights, datasets_dir  # noqa: F401  (the fixture)
+from tests.train.test_loop import _cfg, _metrics, _weights, datasets_dir  # noqa: F401  (the fixture)
 
 
 def _frozen_vla():

@@ -22,7 +22,7 @@ from rosa.train import FINAL_DIR, METRICS_FILE, RESUME_DIR, TrainConfig, epoch_d
 from rosa.train.data import prepare_data
 from rosa.train.loop import CRASH_ENV
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SIZE = 32  # the processor resizes to the preset's 96 px; small frames keep the datasets tiny
 
 
@@ -231,6 +231,47 @@ def test_resume_after_kill_mid_epoch_is_bit_exact(datasets_dir, tmp_path):
     strip = [{k: v for k, v in rec.items() if k not in clock} for rec in _metrics(ref)]
     again = [{k: v for k, v in rec.items() if k not in clock} for rec in _metrics(tmp_path / "killed")]
     assert strip == again
+
+
+_KILLED_SCRIPT = """
+import sys
+from rosa.train import TrainConfig, train
+
+train(TrainConfig(data=(sys.argv[1],), out=sys.argv[2], epochs=2, batch_size=8, val_fraction=0.125,
+                  save_every_steps=2, progress=False))
+"""
+
+
+def test_a_run_resumes_without_epoch_checkpoints_and_leaves_only_final(datasets_dir, tmp_path):
+    # Killed with epoch checkpoints on, resumed with them off (what `rosa demo` does unless --keep-checkpoints):
+    # the resume state alone carries the run, and once it ends only final/ is left.
+    script = tmp_path / "killed.py"
+    script.write_text(textwrap.dedent(_KILLED_SCRIPT))
+    run = tmp_path / "run"
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(REPO / "src"), **{CRASH_ENV: "3"})
+    r = subprocess.run(
+        [sys.executable, str(script), str(datasets_dir / "actions"), str(run)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == -9, r.stderr[-2000:]
+    assert (run / RESUME_DIR / "trainer_state.json").is_file()
+    cfg = TrainConfig(
+        data=(str(datasets_dir / "actions"),),
+        out=str(run),
+        epochs=2,
+        batch_size=8,
+        val_fraction=0.125,
+        save_every_steps=2,
+        save_epoch_checkpoints=False,
+        progress=False,
+    )
+    train(cfg)
+    assert (run / FINAL_DIR / "model.safetensors").is_file()
+    assert not (run / RESUME_DIR).exists()
+    assert not list(run.glob("checkpoint-epoch-*"))
 
 
 # --------------------------------------------------------------------------- 2-process DDP (gloo, CPU)
