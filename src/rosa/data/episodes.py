@@ -21,7 +21,7 @@ after the command, when the fingers have not moved yet, so its image is the same
 and that one image is paired with two targets ("close" and "lift"). It is moved to the end of the gripper's
 dwell, the last frame before the arm moves on, where the image shows the fingers as they are after the change:
 what a policy sees in closed loop once its gripper action has executed. (Offline it did not help the frozen
-bundled tower, which does not see the fingers: pick_place, 100 demos, ``benchmarks/learn.py`` seed 0, the
+bundled tower, which does not see the fingers: pick_place, 100 demos, ``benchmarks/diagnostics/learn.py`` seed 0, the
 lift keyframe's held-out median error was 16.2 cm before and 16.1 cm after; all keyframes 7.98 and 7.67 cm.)
 
 ``fold_gripper`` (default on): a keyframe that only changes the gripper (same position and orientation as

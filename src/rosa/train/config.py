@@ -17,22 +17,15 @@ TINY_RANDOM_INIT_LR = 1e-3
 """Default for the tiny presets trained from random init (or from our own small ``rosa pretrain`` stage).
 
 2e-5 is tuned for a 7B model that already knows vision and language; a few-million-parameter model starting
-from scratch barely moves at that rate. Measured with ``benchmarks/learn.py --lr-sweep`` (xs, pick_place, 100
-demos, batch 16, seed 0): at 2e-5 the loss was still 5.49 after 50 steps (ln 256 = 5.55: chance), at 1e-3 it
-was 3.6 after 40. After 6 epochs (252 steps) 3e-4, 1e-3 and 3e-3 ended within 0.15 nats of each other
-(2.59 / 2.63 / 2.74), so that sweep does not separate them; 1e-3 (the middle of the flat range, fastest early
-descent) is the default. Pass ``lr`` to override.
+from scratch barely moves at that rate (the lr sweep: docs/research/2026-12-15-what-limits-the-tiny-default.md).
+Pass ``lr`` to override.
 """
 
 TINY_FINETUNE_LR = 3e-4
 """Default for a tiny preset fine-tuned from a checkpoint (``init``: e.g. the ``rosa pretrain`` VLM).
 
-Measured with ``benchmarks/learn.py`` (pick_place, 100 demos, frozen pretrained tower, 1500 steps, seed 0):
-from a VLM whose own ``where`` answers are 0.9 px off, 3e-4 gave 7.9 cm mean / 3.4 cm median held-out position
-error (prior 12.3). From an earlier VLM (tower only), 1e-3 for 1000 steps gave 13.8 cm and 3e-4 for 1500 gave
-11.4 (the step counts differ too): the LM's readout of positions forms slowly and a high rate memorises
-first. On VQA alone (cached tower tokens) the ``where`` answers were 8.8 px off at 1e-3 and 7.0 px at 3e-4
-after the same 750 steps.
+Lower than from random init: the LM's readout of positions forms slowly and a high rate memorises first
+(docs/research/2026-12-15-tiny-vlm-pretraining.md).
 """
 
 REPORT_TO_CHOICES = ("none", "tensorboard", "wandb", "trackio")

@@ -51,7 +51,7 @@ def jitter_pose_inputs(
     Why: fed the true pose tokens, the tiny VLA reads the gripper token off their exact values instead of off
     the image. On the demo's 3 tasks (100 demos each, one-hot CE; 247 held-out keyframes) its gripper accuracy
     was 0.98 given the true 6 pose bins, 0.93 given its own greedy ones and 0.83 given the true bins moved by
-    up to 8 (``benchmarks/decoding.py``). Any drift in its own pose tokens (soft targets make them drift more)
+    up to 8 (``benchmarks/diagnostics/decoding.py``). Any drift in its own pose tokens (soft targets make them drift more)
     then breaks the gripper. Trained with soft targets and noise of 8 bins, it scored 0.96 in all three cases.
     """
     ids = action_ids.to(input_ids.device)

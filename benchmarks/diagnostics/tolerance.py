@@ -1,7 +1,7 @@
 """How precise must a policy be? The scripted expert with Gaussian noise on every keyframe's position, per task.
 
-    .venv/bin/python benchmarks/tolerance.py [--tasks pick_place,slide_block,open_drawer] [--sigmas 0,1,2,3,4]
-                                             [--episodes 25] [--workers 2] [--xy-only]
+    .venv/bin/python benchmarks/diagnostics/tolerance.py [--tasks pick_place,slide_block,open_drawer] \\
+        [--sigmas 0,1,2,3,4] [--episodes 25] [--workers 2] [--xy-only]
 
 Each episode runs the task's expert, which re-plans from the simulator's state after each move, as when it
 collects demos, and adds N(0, sigma^2) (cm) per axis to the x, y and z of each keyframe it sends (x and y only

@@ -7,7 +7,9 @@ prints the success count, how many episodes ever held the item, the first grasp 
 xy distance from the item and its yaw error against the expert's grasp keyframe, taken from the reset scene by the
 *installed* expert (modulo a half turn, as a parallel gripper grasps). A minute or two on 2 cores::
 
-    .venv/bin/python benchmarks/grasp_log.py B/demo_sym/work/runs/baseline-0e3361beb5 --json B/grasp_log.json
+    .venv/bin/rosa demo --out outputs/demo      # the policy: outputs/demo/work/runs/baseline-<hash>
+    .venv/bin/python benchmarks/diagnostics/grasp_log.py outputs/demo/work/runs/baseline-<hash> \\
+        --json outputs/diag/grasp_log.json
 """
 
 from __future__ import annotations

@@ -1,6 +1,8 @@
 """How much of the arm's 3D pose a checkpoint's features hold: the linear probe of Tab. 7 for any checkpoints.
 
-    .venv/bin/python benchmarks/probe_vlm.py --work B/probe src/rosa/model/bundled/xs/final OTHER/final ...
+    .venv/bin/rosa pretrain --out outputs/diag/vlm      # a VLM of your own beside the bundled one (optional)
+    .venv/bin/python benchmarks/diagnostics/probe_vlm.py --work outputs/diag/probe src/rosa/model/bundled/xs/final \\
+        outputs/diag/vlm/final ...
 
 It builds (or reuses, under ``--work``) the held-out state set of the default-scale probe experiment (60 relevant
 scenes x 10 samples of the demo's tasks, seed 777, 96 px) and fits the same cross-validated ridge probe on each

@@ -7,7 +7,11 @@ error of its decoded answer, per keyframe index, with the mean vertical bias (+ 
 The truth is the previous keyframe's target (where the expert sent the arm) projected by the task's camera; the
 controller reaches it to a few millimetres. Keyframe 0 (the arm at home) is left out. A minute on 2 cores::
 
-    .venv/bin/python benchmarks/where_demo.py --test B/pp_test_fold src/rosa/model/bundled/xs/final B/vlm_near/final
+    .venv/bin/rosa collect demos --tasks pick_place --episodes-per-task 30 --seed 1000 --out outputs/diag/pp_test \\
+        --image-size 96
+    .venv/bin/rosa pretrain --out outputs/diag/vlm      # a VLM of your own beside the bundled one (optional)
+    .venv/bin/python benchmarks/diagnostics/where_demo.py --test outputs/diag/pp_test src/rosa/model/bundled/xs/final \\
+        outputs/diag/vlm/final
 """
 
 from __future__ import annotations

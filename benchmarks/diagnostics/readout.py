@@ -14,9 +14,13 @@ instead asks whether the tokens carry an item's orientation: on the keyframes be
 of the episodes that name ITEM, the MLP regresses the target yaw as ``(cos 2y, sin 2y)`` (a half turn is the same
 grasp) and the held-out error in degrees is printed beside a constant prediction's. A few minutes on 2 cores::
 
-    .venv/bin/python benchmarks/readout.py --train B/pp_train_fold --test B/pp_test_fold \\
+    .venv/bin/rosa collect demos --tasks pick_place --episodes-per-task 100 --seed 0 --out outputs/diag/pp_train \\
+        --image-size 96
+    .venv/bin/rosa collect demos --tasks pick_place --episodes-per-task 30 --seed 1000 --out outputs/diag/pp_test \\
+        --image-size 96
+    .venv/bin/python benchmarks/diagnostics/readout.py --train outputs/diag/pp_train --test outputs/diag/pp_test \\
         --pretrained src/rosa/model/bundled/xs/final --sigmas 0,2,4,8,16,32
-    .venv/bin/python benchmarks/readout.py --train B/pp_train_fold --test B/pp_test_fold \\
+    .venv/bin/python benchmarks/diagnostics/readout.py --train outputs/diag/pp_train --test outputs/diag/pp_test \\
         --pretrained src/rosa/model/bundled/xs/final --yaw banana --steps 1500 --seed 0
 """
 

@@ -1,7 +1,10 @@
 """Per task, held-out position error of the first keyframe and of all keyframes, beside the predict-the-mean prior.
 
-    .venv/bin/python benchmarks/first_keyframe.py --train OUT/work/data/demos-<hash> --test B/heldout3 \\
-        --policy OUT/work/runs/baseline-<hash> [--policy ...]
+    .venv/bin/rosa demo --out outputs/demo      # the demos and runs: outputs/demo/work/{data,runs}
+    .venv/bin/rosa collect demos --tasks pick_place,slide_block,open_drawer --episodes-per-task 20 --seed 5000 \\
+        --out outputs/diag/heldout3 --image-size 96
+    .venv/bin/python benchmarks/diagnostics/first_keyframe.py --train outputs/demo/work/data/demos-<hash> \\
+        --test outputs/diag/heldout3 --policy outputs/demo/work/runs/baseline-<hash> [--policy ...]
 
 The first keyframe of an episode is predicted from the untouched scene, so it tests whether the VLA localises
 what the task is about (slide_block: the block and the named target; pick_place: the fruit). A policy whose

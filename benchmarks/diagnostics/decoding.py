@@ -1,9 +1,11 @@
 """How a trained VLA's answer depends on its own pose tokens: held-out gripper accuracy given its greedy pose
 tokens, the true ones, or the true ones moved, and position error by argmax or by expectation read-out.
 
-    rosa collect demos --tasks pick_place,slide_block,open_drawer --episodes-per-task 20 --seed 5000 \\
-        --out B/heldout3 --image-size 96
-    .venv/bin/python benchmarks/decoding.py --policy OUT/work/runs/baseline-<hash> --test B/heldout3
+    .venv/bin/rosa demo --out outputs/demo      # the policy: outputs/demo/work/runs/baseline-<hash>
+    .venv/bin/rosa collect demos --tasks pick_place,slide_block,open_drawer --episodes-per-task 20 --seed 5000 \\
+        --out outputs/diag/heldout3 --image-size 96
+    .venv/bin/python benchmarks/diagnostics/decoding.py --policy outputs/demo/work/runs/baseline-<hash> \\
+        --test outputs/diag/heldout3
 
 The 7 answer tokens are decoded in order (x, y, z, roll, pitch, yaw, gripper). If the gripper is right when
 fed the true pose bins but wrong when they are moved a little, the model reads the gripper off the exact pose

@@ -1,13 +1,16 @@
 """Learnability on pick-and-place: held-out keyframe position error of trained policies beside the mean prior.
 
     # data (once): 100 training demos, 30 held-out demos (other seeds), a robot-state pool
-    rosa collect demos --tasks pick_place --episodes-per-task 100 --seed 0 --out B/pp_train --image-size 96
-    rosa collect demos --tasks pick_place --episodes-per-task 30 --seed 1000 --out B/pp_test --image-size 96
-    rosa collect states --scenes relevant --tasks pick_place --num-scenes 30 --samples-per-scene 20 \\
-        --out B/pp_states --image-size 96
-    # the "pretrained" rows start from a `rosa pretrain` VLM: the bundled one, or B/pretrain/final of your own
-    .venv/bin/python benchmarks/learn.py --train B/pp_train --test B/pp_test --states B/pp_states \\
-        --pretrained src/rosa/model/bundled/xs/final --out B/learn --seeds 0,1,2 --steps 1500 \\
+    .venv/bin/rosa collect demos --tasks pick_place --episodes-per-task 100 --seed 0 --out outputs/diag/pp_train \\
+        --image-size 96
+    .venv/bin/rosa collect demos --tasks pick_place --episodes-per-task 30 --seed 1000 --out outputs/diag/pp_test \\
+        --image-size 96
+    .venv/bin/rosa collect states --scenes relevant --tasks pick_place --num-scenes 30 --samples-per-scene 20 \\
+        --out outputs/diag/pp_states --image-size 96
+    # the "pretrained" rows start from a `rosa pretrain` VLM: the bundled one, or P/final of `rosa pretrain --out P`
+    .venv/bin/python benchmarks/diagnostics/learn.py --train outputs/diag/pp_train --test outputs/diag/pp_test \\
+        --states outputs/diag/pp_states --pretrained src/rosa/model/bundled/xs/final --out outputs/diag/learn --seeds 0,1,2 \\
+        --steps 1500 \\
         --configs pretrained-frozen,rosa-pretrained-frozen,imagebc
 
 Rows (``--configs``, comma-separated):
