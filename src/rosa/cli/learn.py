@@ -8,7 +8,8 @@ import typer
 
 from rosa.cli.app import app, check_out_dir, fail, finite_option
 from rosa.cli.app import parse_pair as _pair
-from rosa.core import FEASIBLE_MARGIN
+from rosa.model.pretrain import PretrainConfig
+from rosa.train.config import TrainConfig
 
 
 @app.command("train")
@@ -24,84 +25,101 @@ def train_cmd(
     ),
     states: list[Path] = typer.Option(None, "--states", help="Robot-state dataset(s) mixed in on the fly."),
     ratio: float = finite_option(
-        0.25,
+        TrainConfig.ratio,
         help="States per action when mixing on the fly (0.25 = the paper's 1:4).",
         min=0.0,
         max=100.0,
     ),
-    fixed_states: bool = typer.Option(False, help="Draw the on-the-fly states once instead of every epoch."),
+    fixed_states: bool = typer.Option(
+        not TrainConfig.redraw_states, help="Draw the on-the-fly states once instead of every epoch."
+    ),
     bounds: str = typer.Option(
-        "actions",
+        TrainConfig.bounds,
         "--bounds",
         help="Tokenizer range: actions (the action samples' range plus --bounds-margin, the same for every arm "
         "on these demos) or all (fitted on every sample, states included).",
     ),
     bounds_margin: str = typer.Option(
-        ",".join(f"{m:g}" for m in FEASIBLE_MARGIN),
+        ",".join(f"{m:g}" for m in TrainConfig.bounds_margin),
         "--bounds-margin",
         help="Metres,radians added to the action range (with --bounds actions).",
     ),
     shuffle_state_labels: bool = typer.Option(
-        False, help="Control: permute the training states' targets among themselves."
+        TrainConfig.shuffle_state_labels,
+        help="Control: permute the training states' targets among themselves.",
     ),
     preset: str = typer.Option(
-        "xs", help="Model preset (rosa.model.presets); 'imagebc' = the Image-BC baseline."
+        TrainConfig.preset, help="Model preset (rosa.model.presets); 'imagebc' = the Image-BC baseline."
     ),
     model: str = typer.Option("", help="'rosa' or 'imagebc' (default: from the preset)."),
     init: str = typer.Option(
-        None,
+        TrainConfig.init,
         help="Start from this checkpoint: a rosa run or checkpoint (e.g. a `rosa pretrain` output), or a "
         "LLaVA-family model (a llava-hf save_pretrained directory or a hub id).",
     ),
-    lora: bool = typer.Option(False, help="Train LoRA adapters on the LM instead of all its weights."),
+    lora: bool = typer.Option(
+        TrainConfig.lora, help="Train LoRA adapters on the LM instead of all its weights."
+    ),
     freeze_vision: bool = typer.Option(False, help="Keep the vision tower's weights fixed."),
     vision_lr_scale: float = finite_option(
-        1.0, help="The vision tower's lr as a fraction of --lr.", min=0.0, max=100.0
+        TrainConfig.vision_lr_scale, help="The vision tower's lr as a fraction of --lr.", min=0.0, max=100.0
     ),
-    epochs: int = typer.Option(6, help="Epochs (paper: 6 in simulation).", min=1, max=10000),
+    epochs: int = typer.Option(TrainConfig.epochs, help="Epochs (paper: 6 in simulation).", min=1, max=10000),
     steps: int = typer.Option(
-        0, "--steps", help="Stop after this many optimizer steps (0: epochs decide).", min=0, max=1000000000
+        TrainConfig.max_steps,
+        "--steps",
+        help="Stop after this many optimizer steps (0: epochs decide).",
+        min=0,
+        max=1000000000,
     ),
     lr: float = finite_option(
-        None,
+        TrainConfig.lr,
         help="Peak learning rate (default: 2e-5 for pretrained hub models, 3e-4 for a tiny preset from --init, "
         "else 1e-3).",
         min=1e-12,
         max=10.0,
     ),
     bin_sigma: float = finite_option(
-        0.0,
+        TrainConfig.bin_sigma,
         help="Soft bin targets: std in bins of a Gaussian around each pose-token label (0 = the paper's one-hot "
         "CE). See docs/research/2026-12-17-soft-bin-targets.",
         min=0.0,
         max=256.0,
     ),
     token_noise: float = finite_option(
-        0.0,
+        TrainConfig.token_noise,
         help="Gaussian noise (std, bins) on the teacher-forced pose tokens while training, so that later tokens "
         "(the gripper) read the image, not the exact pose tokens (0 = off).",
         min=0.0,
         max=256.0,
     ),
     vision_dropout: float = finite_option(
-        0.0,
+        TrainConfig.vision_dropout,
         help="Dropout on the projected image tokens while training (0 = off, the paper's recipe).",
         min=0.0,
         max=0.99,
     ),
     warmup_ratio: float = finite_option(
-        0.03, help="Fraction of steps with linear warmup, then cosine decay.", min=0.0, max=1.0
+        TrainConfig.warmup_ratio,
+        help="Fraction of steps with linear warmup, then cosine decay.",
+        min=0.0,
+        max=1.0,
     ),
     weight_decay: float = finite_option(
-        0.0, help="AdamW weight decay (not on biases and norms).", min=0.0, max=10.0
+        TrainConfig.weight_decay, help="AdamW weight decay (not on biases and norms).", min=0.0, max=10.0
     ),
-    batch_size: int = typer.Option(16, help="Per-process batch size.", min=1, max=65536),
-    grad_accum: int = typer.Option(1, help="Gradient accumulation steps.", min=1, max=4096),
+    batch_size: int = typer.Option(TrainConfig.batch_size, help="Per-process batch size.", min=1, max=65536),
+    grad_accum: int = typer.Option(
+        TrainConfig.grad_accum, help="Gradient accumulation steps.", min=1, max=4096
+    ),
     seed: int = typer.Option(
-        0, help="The one seed of the run (split, order, init, state draws).", min=0, max=2147483647
+        TrainConfig.seed,
+        help="The one seed of the run (split, order, init, state draws).",
+        min=0,
+        max=2147483647,
     ),
     val_fraction: float = finite_option(
-        0.1, help="Fraction of episodes held out for validation.", min=0.0, max=0.99
+        TrainConfig.val_fraction, help="Fraction of episodes held out for validation.", min=0.0, max=0.99
     ),
     fovea_tokens: int = typer.Option(
         0,
@@ -117,27 +135,36 @@ def train_cmd(
         max=4096,
     ),
     tcp_heatmap_weight: float = finite_option(
-        0.0,
+        TrainConfig.tcp_heatmap_weight,
         help="Weight of the auxiliary loss pulling the fovea's location towards the pixel the TCP projects to, "
         "on state samples whose dataset records the camera (0 = off, the paper's recipe).",
         min=0.0,
         max=1000.0,
     ),
-    mixed_precision: str = typer.Option("auto", help="auto (bf16 on a GPU that has it), no, bf16, fp16."),
+    mixed_precision: str = typer.Option(
+        TrainConfig.mixed_precision, help="auto (bf16 on a GPU that has it), no, bf16, fp16."
+    ),
     save_every: int = typer.Option(
-        50, help="Save resumable state every N optimizer steps.", min=1, max=1000000000
+        TrainConfig.save_every_steps,
+        help="Save resumable state every N optimizer steps.",
+        min=1,
+        max=1000000000,
     ),
     overwrite: bool = typer.Option(False, help="Delete an existing run at --out first."),
     report_to: str = typer.Option(
-        None,
+        TrainConfig.report_to,
         "--report-to",
-        help="Experiment trackers: none, or comma-separated tensorboard (RUN/tensorboard), wandb, trackio "
-        "(default: TrainConfig's, none). Offline: WANDB_MODE=offline; trackio is local by default.",
+        help="Experiment trackers: none, or comma-separated tensorboard (RUN/tensorboard), wandb, trackio. "
+        "Offline: WANDB_MODE=offline; trackio is local by default.",
     ),
-    progress: bool = typer.Option(True, help="Show a progress bar."),
+    progress: bool = typer.Option(
+        TrainConfig.progress,
+        help="Show progress: a bar on a terminal, a line at least every 30 s in a log file.",
+    ),
 ) -> None:
     """Fine-tune a VLA (or Image-BC) on expert actions, with robot states mixed at an exact ratio."""
-    from rosa.train import TrainConfig, train
+    # Every option's default above is TrainConfig's, the one place it is set.
+    from rosa.train import train
 
     extra: dict = {"freeze_vision": True} if freeze_vision else {}
     if fovea_tokens:
@@ -174,8 +201,7 @@ def train_cmd(
             mixed_precision=mixed_precision,
             save_every_steps=save_every,
             progress=progress,
-            # None: TrainConfig's default, so the CLI and the library cannot drift apart.
-            **({} if report_to is None else {"report_to": report_to}),
+            report_to=report_to,
         )
         run = train(cfg, overwrite=overwrite)
     except (ValueError, KeyError, OSError, ImportError) as e:
@@ -195,75 +221,75 @@ def pretrain_cmd(
     out: Path = typer.Option(
         ..., "--out", help="Output directory: data/ (the VQA set) and the checkpoint.", callback=check_out_dir
     ),
-    preset: str = typer.Option("xs", help="Tiny model preset to pretrain."),
-    # None: PretrainConfig's default (the bundled VLM's recipe), so the CLI and the library cannot drift apart.
-    scenes: int | None = typer.Option(
-        None,
-        help="Simulated scenes to caption (default: PretrainConfig's, 1000).",
-        min=1,
-        max=1000000,
+    preset: str = typer.Option(PretrainConfig.preset, help="Tiny model preset to pretrain."),
+    scenes: int = typer.Option(
+        PretrainConfig.scenes, help="Simulated scenes to caption.", min=1, max=1000000
     ),
-    epochs: int | None = typer.Option(
-        None, help="Phase-2 (VQA) pretraining epochs (default: 8).", min=1, max=10000
+    epochs: int = typer.Option(
+        PretrainConfig.epochs, help="Phase-2 (VQA) pretraining epochs.", min=1, max=10000
     ),
     steps: int = typer.Option(
-        0, "--steps", help="Stop after this many optimizer steps (0: epochs decide).", min=0, max=1000000000
-    ),
-    lr: float | None = finite_option(
-        None, help="Phase-2 peak learning rate (default: 3e-4).", min=1e-12, max=10.0
-    ),
-    batch_size: int | None = typer.Option(
-        None, help="Per-process batch size (default: 32).", min=1, max=65536
-    ),
-    tower_steps: int | None = typer.Option(
-        None,
-        help="Phase-1 tower localisation steps, 0 skips it (default: 1500).",
+        PretrainConfig.max_steps,
+        "--steps",
+        help="Stop after this many optimizer steps (0: epochs decide).",
         min=0,
         max=1000000000,
     ),
-    arm_fraction: float | None = finite_option(
-        None,
-        help="Share of scenes with the arm at a random pose and a 'where is the gripper' question (default: 0.5).",
+    lr: float = finite_option(PretrainConfig.lr, help="Phase-2 peak learning rate.", min=1e-12, max=10.0),
+    batch_size: int = typer.Option(
+        PretrainConfig.batch_size, help="Per-process batch size.", min=1, max=65536
+    ),
+    tower_steps: int = typer.Option(
+        PretrainConfig.tower_steps,
+        help="Phase-1 tower localisation steps, 0 skips it.",
+        min=0,
+        max=1000000000,
+    ),
+    arm_fraction: float = finite_option(
+        PretrainConfig.arm_fraction,
+        help="Share of scenes with the arm at a random pose and a 'where is the gripper' question.",
         min=0.0,
         max=1.0,
     ),
-    arm_near_fraction: float | None = finite_option(
-        None,
-        help="Share of those posed scenes with the fingertips 0-16 cm above a scene object (default: 0.5).",
+    arm_near_fraction: float = finite_option(
+        PretrainConfig.arm_near_fraction,
+        help="Share of those posed scenes with the fingertips 0-16 cm above a scene object.",
         min=0.0,
         max=1.0,
     ),
-    tasks: str | None = typer.Option(
-        None,
-        help="Comma-separated simulator tasks whose scenes are captioned, or 'all' for every benchmark task "
-        "(default: pick_place,two_in_container, the bundled VLM's recipe).",
+    tasks: str = typer.Option(
+        ",".join(PretrainConfig.tasks),
+        help="Comma-separated simulator tasks whose scenes are captioned, or 'all' for every benchmark task.",
     ),
-    seed: int = typer.Option(0, help="Seed of the scene generation and of training.", min=0, max=2147483647),
-    workers: int = typer.Option(1, help="Processes rendering scenes.", min=1, max=256),
-    progress: bool = typer.Option(True, help="Show a progress bar."),
+    seed: int = typer.Option(
+        PretrainConfig.seed, help="Seed of the scene generation and of training.", min=0, max=2147483647
+    ),
+    workers: int = typer.Option(PretrainConfig.workers, help="Processes rendering scenes.", min=1, max=256),
+    progress: bool = typer.Option(
+        PretrainConfig.progress,
+        help="Show progress: bars on a terminal, a line at least every 30 s in a log file.",
+    ),
 ) -> None:
     """Vision-language pretraining on simulator VQA (no robot state, no actions): a start for `rosa train --init`."""
-    from rosa.model.pretrain import PretrainConfig, pretrain
+    # Every option's default above is PretrainConfig's (the bundled VLM's recipe), the one place it is set.
+    from rosa.model.pretrain import pretrain
 
     try:
-        given = dict(
+        cfg = PretrainConfig(
+            out=str(out),
+            preset=preset,
             scenes=scenes,
             epochs=epochs,
+            max_steps=steps,
             lr=lr,
             batch_size=batch_size,
             tower_steps=tower_steps,
             arm_fraction=arm_fraction,
             arm_near_fraction=arm_near_fraction,
-            tasks=None if tasks is None else _pretrain_tasks(tasks),
-        )
-        cfg = PretrainConfig(
-            out=str(out),
-            preset=preset,
-            max_steps=steps,
+            tasks=_pretrain_tasks(tasks),
             seed=seed,
             workers=workers,
             progress=progress,
-            **{k: v for k, v in given.items() if v is not None},
         )
         ckpt = pretrain(cfg)
     except (ValueError, KeyError, OSError) as e:

@@ -67,6 +67,8 @@ The loop is accelerate's; pick the hardware with the launcher, not with code cha
 
 from __future__ import annotations
 
+from typing import Any
+
 from rosa.train.config import (
     DEFAULT_STATE_RATIO,
     PAPER_LR,
@@ -74,7 +76,21 @@ from rosa.train.config import (
     TINY_RANDOM_INIT_LR,
     TrainConfig,
 )
-from rosa.train.loop import FINAL_DIR, METRICS_FILE, RESUME_DIR, epoch_dir, train, validate
+
+# The loop (torch, accelerate, transformers) loads on first use, so that reading TrainConfig's defaults, as the
+# CLI's options do, costs no more than the dataclass.
+_LOOP_NAMES = ("FINAL_DIR", "METRICS_FILE", "RESUME_DIR", "epoch_dir", "train", "validate")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LOOP_NAMES:
+        from rosa.train import loop
+
+        value = getattr(loop, name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'rosa.train' has no attribute {name!r}")
+
 
 __all__ = [
     "DEFAULT_STATE_RATIO",

@@ -50,28 +50,43 @@ decoded *where* answers' pixel error), :mod:`~rosa.model.pretrain.bundled` (the 
 :mod:`~rosa.model.pretrain.run` (:func:`pretrain`, all of it in order).
 """
 
+import importlib
+from typing import Any
+
 from rosa.model.pretrain.bundled import BUNDLED_DIR, RECIPE_EXCLUDE, bundled_checkpoint, recipe_of
 from rosa.model.pretrain.config import EVERY_TASK, VQA_TASKS, PretrainConfig
-from rosa.model.pretrain.dataset import (
-    PLACEHOLDER_BOUNDS,
-    VQACollator,
-    VQAData,
-    VQATable,
-    load_vqa,
-    where_rows,
-)
-from rosa.model.pretrain.run import DATA_DIR, pretrain
-from rosa.model.pretrain.tower_phase import TOWER_METRICS, TowerRegressor, pretrain_tower
-from rosa.model.pretrain.vqa import (
-    GRIPPER,
-    NEAR_HEIGHT,
-    NEAR_JITTER,
-    VQA_FORMAT,
-    generate_vqa,
-    scene_questions,
-    where_question,
-)
-from rosa.model.pretrain.where_eval import WHERE_METRICS, where_errors, where_pixel_error
+
+# The other modules (torch, datasets, the simulator) load on first use, so that reading PretrainConfig's defaults,
+# as the CLI's options do, stays cheap.
+_LAZY = {
+    **dict.fromkeys(
+        ("PLACEHOLDER_BOUNDS", "VQACollator", "VQAData", "VQATable", "load_vqa", "where_rows"), "dataset"
+    ),
+    **dict.fromkeys(("DATA_DIR", "pretrain"), "run"),
+    **dict.fromkeys(("TOWER_METRICS", "TowerRegressor", "pretrain_tower"), "tower_phase"),
+    **dict.fromkeys(
+        (
+            "GRIPPER",
+            "NEAR_HEIGHT",
+            "NEAR_JITTER",
+            "VQA_FORMAT",
+            "generate_vqa",
+            "scene_questions",
+            "where_question",
+        ),
+        "vqa",
+    ),
+    **dict.fromkeys(("WHERE_METRICS", "where_errors", "where_pixel_error"), "where_eval"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f"rosa.model.pretrain.{_LAZY[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'rosa.model.pretrain' has no attribute {name!r}")
+
 
 __all__ = [
     "BUNDLED_DIR",
