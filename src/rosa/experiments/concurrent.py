@@ -117,7 +117,7 @@ def _progress_of(stage: _Stage, ws: Workspace, ev: EvalSpec) -> tuple[int, int |
     return done, total
 
 
-def _epoch_of(run: Path) -> tuple[float | None, int | None]:
+def epochs_done(run: Path) -> tuple[float | None, int | None]:
     """(epochs done, epochs planned) of a training run, read from its files; None while unknown."""
     done = planned = None
     with contextlib.suppress(OSError, json.JSONDecodeError, KeyError, TypeError):
@@ -138,7 +138,7 @@ def describe(stage: _Stage, ws: Workspace, ev: EvalSpec) -> str:
     of = f"/{total}" if total is not None else ""
     if stage.kind == "evaluate":
         return f"{stage.name}: {done}{of} episodes"
-    epoch, epochs = _epoch_of(stage.run)
+    epoch, epochs = epochs_done(stage.run)
     at = f", epoch {epoch:.1f}/{epochs}" if epoch is not None and epochs is not None else ""
     return f"{stage.name}: step {done}{of}{at}"
 

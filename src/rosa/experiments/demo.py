@@ -230,9 +230,9 @@ def run_demo(cfg: DemoConfig) -> Path:
 
 def _train_status(run: Path) -> str:
     """A training run's position read off its files, for the log-file heartbeat."""
-    from rosa.experiments.concurrent import _epoch_of
+    from rosa.experiments.concurrent import epochs_done
 
-    epoch, epochs = _epoch_of(run)
+    epoch, epochs = epochs_done(run)
     return f"epoch {epoch:.1f}/{epochs}" if epoch is not None and epochs is not None else "starting"
 
 
