@@ -60,6 +60,17 @@ def train_cmd(
     lora: bool = typer.Option(
         TrainConfig.lora, help="Train LoRA adapters on the LM instead of all its weights."
     ),
+    gradient_checkpointing: bool = typer.Option(
+        TrainConfig.gradient_checkpointing,
+        "--gradient-checkpointing",
+        help="Recompute the LM's (and a hub tower's) activations in the backward pass: less memory, more compute, "
+        "the same loss.",
+    ),
+    load_in: str = typer.Option(
+        TrainConfig.load_in,
+        "--load-in",
+        help="full, 8bit or 4bit: load the pretrained LM quantised by bitsandbytes (with --lora, on a CUDA GPU).",
+    ),
     freeze_vision: bool = typer.Option(False, help="Keep the vision tower's weights fixed."),
     vision_lr_scale: float = finite_option(
         TrainConfig.vision_lr_scale, help="The vision tower's lr as a fraction of --lr.", min=0.0, max=100.0
@@ -183,6 +194,8 @@ def train_cmd(
             model=model or ("imagebc" if preset == "imagebc" else "rosa"),
             init=init,
             lora=lora,
+            gradient_checkpointing=gradient_checkpointing,
+            load_in=load_in,
             extra=extra,
             vision_lr_scale=vision_lr_scale,
             epochs=epochs,

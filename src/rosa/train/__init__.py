@@ -67,7 +67,7 @@ The loop is accelerate's; pick the hardware with the launcher, not with code cha
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rosa.train.config import (
     DEFAULT_STATE_RATIO,
@@ -76,6 +76,9 @@ from rosa.train.config import (
     TINY_RANDOM_INIT_LR,
     TrainConfig,
 )
+
+if TYPE_CHECKING:  # what type checkers and the API docs read; at run time __getattr__ below imports them
+    from rosa.train.loop import FINAL_DIR, METRICS_FILE, RESUME_DIR, epoch_dir, train, validate
 
 # The loop (torch, accelerate, transformers) loads on first use, so that reading TrainConfig's defaults, as the
 # CLI's options do, costs no more than the dataclass.

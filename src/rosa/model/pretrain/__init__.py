@@ -51,10 +51,32 @@ decoded *where* answers' pixel error), :mod:`~rosa.model.pretrain.bundled` (the 
 """
 
 import importlib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rosa.model.pretrain.bundled import BUNDLED_DIR, RECIPE_EXCLUDE, bundled_checkpoint, recipe_of
 from rosa.model.pretrain.config import EVERY_TASK, VQA_TASKS, PretrainConfig
+
+if TYPE_CHECKING:  # what type checkers and the API docs read; at run time __getattr__ below imports them
+    from rosa.model.pretrain.dataset import (
+        PLACEHOLDER_BOUNDS,
+        VQACollator,
+        VQAData,
+        VQATable,
+        load_vqa,
+        where_rows,
+    )
+    from rosa.model.pretrain.run import DATA_DIR, pretrain
+    from rosa.model.pretrain.tower_phase import TOWER_METRICS, TowerRegressor, pretrain_tower
+    from rosa.model.pretrain.vqa import (
+        GRIPPER,
+        NEAR_HEIGHT,
+        NEAR_JITTER,
+        VQA_FORMAT,
+        generate_vqa,
+        scene_questions,
+        where_question,
+    )
+    from rosa.model.pretrain.where_eval import WHERE_METRICS, where_errors, where_pixel_error
 
 # The other modules (torch, datasets, the simulator) load on first use, so that reading PretrainConfig's defaults,
 # as the CLI's options do, stays cheap.
