@@ -101,8 +101,12 @@ class LogBar:
 
 def progress_bar(iterable: Iterable[Any] | None = None, *, disable: bool = False, **kw: Any) -> Any:
     """``tqdm(iterable, **kw)`` on a terminal, a :class:`LogBar` in a log file, a silent tqdm when ``disable``."""
+    from tqdm import std
     from tqdm.auto import tqdm
 
+    # No monitor thread: it takes tqdm's lock every few seconds, and a collection worker forked while it holds the
+    # lock would hang at its first bar (the library ones included).
+    std.tqdm.monitor_interval = 0
     if disable or on_terminal():
         return tqdm(iterable, disable=disable, **kw)
     keep = ("total", "initial", "desc", "unit")
