@@ -30,13 +30,14 @@ from typing import Any
 
 import numpy as np
 
+from rosa.atomic import atomic_write_json, atomic_write_text
 from rosa.core import eval_seed
-from rosa.io import atomic_write_json, atomic_write_text, provenance
+from rosa.provenance import provenance
 
 # Why separate labels: a greedy policy that asks for the pose the arm already holds sees nearly the same image and
 # answers the same, so it repeats one action to the step limit (stalled); one that sends the arm back and forth
-# between two or three poses does the same in a cycle (looping). In the demo's pick_place failures (README) these
-# are wrong guesses of the task's phase (holding the item at the grasp height, hovering open above it).
+# between two or three poses does the same in a cycle (looping). In the demo's pick_place failures these are wrong
+# guesses of the task's phase (docs/research/2026-12-19-demo-100-demos-frozen-tower.md).
 LOOP_STEPS = 6
 MAX_LOOP_PERIOD = 3
 
@@ -299,13 +300,15 @@ def _annotate(env: Any, instruction: str, step: int, size: int, label: str) -> n
     """Front view at video size with the instruction and step number drawn on it (like the paper's Fig. 6)."""
     from PIL import Image, ImageDraw
 
+    from rosa.plot import ALERT, BAND, TEXT
+
     img = Image.fromarray(env.render(size=size))
     draw = ImageDraw.Draw(img)
-    draw.rectangle([0, 0, size, 14], fill=(0, 0, 0))
-    draw.text((3, 2), instruction[: size // 6], fill=(255, 255, 255))
-    draw.text((4, 18), str(step), fill=(255, 255, 255))
+    draw.rectangle([0, 0, size, 14], fill=BAND)
+    draw.text((3, 2), instruction[: size // 6], fill=TEXT)
+    draw.text((4, 18), str(step), fill=TEXT)
     if label:
-        draw.text((4, size - 14), label, fill=(255, 64, 64))
+        draw.text((4, size - 14), label, fill=ALERT)
     return np.asarray(img)
 
 
@@ -318,7 +321,7 @@ def _write_video(frames: list[np.ndarray], path: Path) -> str:
     buf = io.BytesIO()
     durations = [600] * (len(frames) - 1) + [1500]
     iio.imwrite(buf, np.stack(frames), extension=".gif", duration=durations, loop=0)
-    from rosa.io import atomic_write_bytes
+    from rosa.atomic import atomic_write_bytes
 
     atomic_write_bytes(path, buf.getvalue())
     return str(path)
@@ -379,6 +382,11 @@ def _run_pending(
     ctx = mp.get_context("spawn")  # never fork a process that holds GL contexts or torch threads
     with ctx.Pool(cfg.workers, initializer=_worker_init, initargs=(cfg, image_size, str(out))) as pool:
         yield from pool.imap_unordered(_worker_run, pending)
+        # Workers exit by themselves (close + join): the with-block's terminate() would SIGTERM a worker still running
+        # its exit finalizers, and one killed between unlinking a semaphore and telling the resource tracker leaves
+        # the "leaked semaphore" warning at shutdown.
+        pool.close()
+        pool.join()
 
 
 def _same_policy(old: dict, mine: dict) -> bool:
@@ -430,9 +438,9 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
         atomic_write_text(record_path, "".join(json.dumps(asdict(r)) + "\n" for r in done.values()))
     pending = [s for s in specs if s.key not in done]
 
-    from tqdm import tqdm
+    from rosa.progress import progress_bar
 
-    bar = tqdm(
+    bar = progress_bar(
         total=len(specs), initial=len(specs) - len(pending), desc="eval episodes", disable=not progress
     )
     for result in _run_pending(cfg, pending, image_size, out):

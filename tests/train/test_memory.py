@@ -17,7 +17,7 @@ from rosa.data.store import write_dataset
 from rosa.model import build_vla, get_preset
 from rosa.model.memory import checkpointed_modules, enable_gradient_checkpointing, quantization_config
 from rosa.train import METRICS_FILE, TrainConfig, train
-from tests.test_train import _samples
+from tests.train.test_loop import _samples
 
 
 @pytest.fixture(scope="module")

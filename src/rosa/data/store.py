@@ -8,7 +8,7 @@ Layout of a finished dataset directory::
 
 Collection writes through :class:`ShardedWriter`: the work is split into *units* (an episode, a scene), and
 each finished unit becomes its own shard ``DIR/shards/unit-000042/`` (``unit.json`` + ``data/``), renamed
-into place in one step by :func:`rosa.io.atomic_dir`, so a half-written shard is never visible. A collection
+into place in one step by :func:`rosa.atomic.atomic_dir`, so a half-written shard is never visible. A collection
 killed and restarted with the same command finds the finished shards, skips those units and does the rest;
 each unit's randomness comes from its own seed, so the result does not depend on which units ran in which
 process or in which invocation. :meth:`ShardedWriter.finalize` concatenates the shards in unit order into ``DIR/data``
@@ -32,9 +32,10 @@ from typing import Any
 import datasets
 import numpy as np
 
+from rosa.atomic import atomic_dir, atomic_write_json, to_jsonable
 from rosa.core import POSE_DIM, Bounds, Sample
 from rosa.data.schema import COLUMNS, FEATURES, FORMAT_NAME, SCHEMA_VERSION
-from rosa.io import atomic_dir, atomic_write_json, provenance, to_jsonable
+from rosa.provenance import provenance
 
 META_FILE = "meta.json"
 DATA_DIR = "data"
@@ -415,7 +416,7 @@ def run_units(
     ``work`` must then be picklable: a module-level function or a ``functools.partial`` of one). Returns the
     number of units run now.
     """
-    from tqdm.auto import tqdm
+    from rosa.progress import progress_bar
 
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -424,7 +425,9 @@ def run_units(
     if not todo:
         return 0
     job = _Job(str(writer.out_dir), work)
-    bar = tqdm(total=len(units), initial=len(units) - len(todo), desc=desc, unit="unit", disable=not progress)
+    bar = progress_bar(
+        total=len(units), initial=len(units) - len(todo), desc=desc, unit="unit", disable=not progress
+    )
     try:
         if workers == 1 or len(todo) == 1:
             for u in todo:
@@ -435,6 +438,8 @@ def run_units(
             with ctx.Pool(min(workers, len(todo)), initializer=_init_worker, initargs=(job,)) as pool:
                 for _ in pool.imap_unordered(_worker_run, todo, chunksize=1):
                     bar.update(1)
+                pool.close()  # workers exit by themselves (rosa.evaluate._run_pending says why)
+                pool.join()
     finally:
         bar.close()
     return len(todo)

@@ -10,7 +10,7 @@ from typing import Any
 
 from rosa.experiments.report import Report, line_chart
 from rosa.experiments.study import PAPER, Experiment, p_cell, p_note, sr_cell
-from rosa.io import provenance
+from rosa.provenance import provenance
 
 _RANDOM_INIT = ("baseline_random_init", "rosa_random_init")
 

@@ -7,17 +7,21 @@ run that writes it; a second run reuses the finished stages from ``OUT/work``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+from rosa.atomic import atomic_write_json
 from rosa.experiments.concurrent import train_and_evaluate, use_concurrent_arms
 from rosa.experiments.report import Report, bar_chart, fmt_sr
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
-from rosa.io import atomic_write_json, provenance
+from rosa.progress import Heartbeat
+from rosa.provenance import provenance
 
 DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 
@@ -26,25 +30,18 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 class DemoConfig:
     out: str = "outputs/demo"
     tasks: tuple[str, ...] = DEFAULT_TASKS
-    # ~20 minutes on 2 cores is the budget. 150 demos per task, the tower trained and 12 epochs, with the arms
-    # trained at once (concurrent_arms): ROSA 52.4 %, baseline 52.0 over 3 repeats, 19 min 21 s fresh (2026-12-20,
-    # README). Before: 100 demos, tower frozen, 15 epochs, one stage after another: ROSA 48.4, baseline 44.4, 18 min 31 s
-    # to 21 min 44 s; 150 demos alone (ROSA 48.0) or the tower trained alone (48.4) did not lift ROSA, both together
-    # at 15 epochs did (56.4, baseline 59.1) but took about 34 min one stage after another.
+    # Sized to about 20 minutes on 2 cores; how it was chosen: docs/research/2026-12-20-demo-default.md.
     demos_per_task: int = 150
-    # 1236 steps for the baseline at 150 demos/task (folded keyframes), 1536 for ROSA. At 150 demos with the tower
-    # trained, 15 epochs' validation action error was 4.2-4.4 cm at epoch 10 and 3.6-3.9 at 15 (3.9 at 12 epochs'
-    # end); at 60 demos, 30 epochs had memorised by epoch 5, and at 100 demos 10 epochs lost to 15 (README).
+    # Enough to converge at 150 demos/task without memorising (validation error by epoch: the same note).
     epochs: int = 12
     preset: str = "xs"
     image_size: int = 96
     ratio: float = 0.25  # the paper's state:action = 1:4
-    # Relevant scenes. The paper's Tab. 6 is best at 100 (63.7 % against 58.1 at 50); here 100 gave ROSA 44.4 % against
-    # 48.4 over 3 repeats, with the tower frozen (2026-12-19, README), so 50 stays.
+    # Relevant scenes: 100, the paper's best (Tab. 6), did not help here
+    # (docs/research/2026-12-20-demo-default.md).
     state_scenes: int = 50
-    # None: 8 (MIN_SAMPLES_PER_SCENE), or more when the demos' training action samples need more at the ratio: each
-    # epoch draws ratio x actions states afresh, without repeats, from the pool's training split (two_in_container's
-    # long demos need 489 of them at 1:4, against the 360 of 50 x 8). Given, it is used as is.
+    # None: MIN_SAMPLES_PER_SCENE, or more when the demos' training actions need more at the ratio (each epoch draws
+    # ratio x actions states afresh, without repeats, from the pool's training split). Given, it is used as is.
     samples_per_scene: int | None = None
     # Where states are drawn: "feasible" (each task's expert keyframes' box and angle arcs plus FEASIBLE_MARGIN, the
     # paper's feasible action space) or "wide" (WorkspaceConfig's defaults: tilts the experts never use).
@@ -55,25 +52,22 @@ class DemoConfig:
     pretrain_tower_steps: int | None = None
     init: str = "pretrained"
     # Trained, as the paper fine-tunes all layers (Sec. 3.3): only then can ROSA's states shape what the tower sees.
-    # Frozen was measured best offline for actions (README) and is what the 100-demo default used (ROSA 48.4);
-    # trained at 100 demos ROSA stayed at 48.4 (baseline 50.2); see demos_per_task for 150.
     freeze_vision: bool = False
-    # Gripper-only keyframes folded into the move before them (rosa.data.episodes): measured better (README).
+    # Gripper-only keyframes folded into the move before them (rosa.data.episodes;
+    # docs/research/2026-12-17-fold-gripper-and-augmentation.md).
     fold_gripper: bool = True
     # Demo augmentation (rosa.data.episodes): every m-th frame of the first `augment_span` of each move. Off.
     augment_every: int = 0
     augment_span: float = 1.0
-    # The training objective of both arms (TrainConfig.bin_sigma / token_noise; README, "Soft bin targets"): soft
-    # bin targets of 16 bins and noise of 8 bins on the teacher-forced pose tokens. From the bundled VLM at 100 demos
-    # the two arms' mean success was 44.7 % with them and 29.3 % with the paper's one-hot CE (0, 0; README); 51.3 %
-    # with them once the experts' grasp yaw of symmetric objects was corrected.
+    # Soft bin targets with noise on the teacher-forced pose tokens (TrainConfig.bin_sigma / token_noise): both arms
+    # succeed more often with them than with the paper's one-hot CE (docs/research/2026-12-20-demo-default.md).
     bin_sigma: float = 16.0
     token_noise: float = 8.0
     vision_dropout: float = 0.0  # TrainConfig.vision_dropout
     seed: int = 0
     eval_episodes: int = 25
     # Three repeats on fresh seeds, as the paper scores (Sec. 4.1): one repeat of 25 episodes per task has a standard
-    # error of about 6 points on the average, and the one-repeat 52.0 % of the baseline was 44.4 +- 5.4 over three.
+    # error of about 6 points on the average.
     eval_repeats: int = 3
     workers: int = 2
     # On CPU (no GPU, workers >= 2) the two arms train side by side, half the cores each, and the first one trained
@@ -81,6 +75,9 @@ class DemoConfig:
     # does not keep 2 cores busy. False: one stage after another, each with every core.
     concurrent_arms: bool = True
     progress: bool = True
+    # Each run keeps only final/ (the policy the later stages use); its epoch checkpoints (one full policy each) are
+    # not written. Resuming a killed run needs neither: it reads RUN/resume, which the trainer deletes when done.
+    keep_checkpoints: bool = False
 
     def __post_init__(self) -> None:
         if not self.tasks:
@@ -175,17 +172,20 @@ def run_demo(cfg: DemoConfig) -> Path:
 
     console = Console()
     out = Path(cfg.out)
-    ws = Workspace(out / "work", workers=cfg.workers, progress=cfg.progress)
+    ws = Workspace(
+        out / "work", workers=cfg.workers, progress=cfg.progress, prune_checkpoints=not cfg.keep_checkpoints
+    )
     pre = PretrainSpec(
         cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, cfg.seed, cfg.pretrain_tower_steps
     )
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, cfg.eval_repeats, workers=cfg.workers)
     timings: dict[str, float] = {}
 
-    def stage(name: str, fn):
+    def stage(name: str, fn, status: Callable[[], str] | None = None):
         console.rule(f"[bold]{name}")
         t0 = time.perf_counter()
-        r = fn()
+        with Heartbeat(name, status) if cfg.progress else contextlib.nullcontext():
+            r = fn()
         timings[name] = time.perf_counter() - t0
         console.print(f"[green]done[/] {name} in {timings[name]:.0f} s")
         return r
@@ -206,7 +206,11 @@ def run_demo(cfg: DemoConfig) -> Path:
         timings.update(overlapped)
     else:
         for arm in (baseline, rosa):
-            runs[arm.name] = stage(f"train {arm.name}", lambda a=arm: ws.train(a, pre))
+            runs[arm.name] = stage(
+                f"train {arm.name}",
+                lambda a=arm: ws.train(a, pre),
+                lambda a=arm: _train_status(ws.run_dir(a, pre)),
+            )
         for arm in (baseline, rosa):
             results[arm.name] = stage(f"evaluate {arm.name}", lambda a=arm: ws.evaluate(a, ev, pre))
 
@@ -222,6 +226,14 @@ def run_demo(cfg: DemoConfig) -> Path:
     write_report(cfg, out, runs, results, timings, demos_dir, states_dir, command)
     console.print(f"report: {out / 'report.md'} and {out / 'report.html'}")
     return out / "report.md"
+
+
+def _train_status(run: Path) -> str:
+    """A training run's position read off its files, for the log-file heartbeat."""
+    from rosa.experiments.concurrent import epochs_done
+
+    epoch, epochs = epochs_done(run)
+    return f"epoch {epoch:.1f}/{epochs}" if epoch is not None and epochs is not None else "starting"
 
 
 def _check_state_pool(ws: Workspace, arm: ArmSpec, pre: PretrainSpec, cfg: DemoConfig) -> None:
@@ -424,7 +436,7 @@ def reproduce_command(cfg: DemoConfig) -> str:
     parts = ["rosa demo"]
     for f in fields(DemoConfig):
         v = getattr(cfg, f.name)
-        if f.name in ("progress", "workers") or (v == f.default and f.name != "out"):
+        if f.name in ("progress", "workers", "keep_checkpoints") or (v == f.default and f.name != "out"):
             continue
         if f.name in _FLAG_PAIRS:  # booleans are flag pairs on the CLI, not values
             parts.append(_FLAG_PAIRS[f.name][0 if v else 1])

@@ -32,11 +32,12 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from rosa.atomic import atomic_write_json
 from rosa.experiments.records import RunRecords
 from rosa.experiments.report import Report
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
 from rosa.experiments.stats import fisher_greater, successes
-from rosa.io import atomic_write_json, provenance
+from rosa.provenance import provenance
 
 # Numbers reported in the paper (RLBench, 12 tasks; success rate %), kept as data beside the code.
 PAPER: dict[str, Any] = json.loads((Path(__file__).with_name("paper.json")).read_text())

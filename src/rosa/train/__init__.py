@@ -22,7 +22,7 @@ The run directory
 with the realised state:action counts), ``RUN/checkpoint-epoch-{k}/`` and ``RUN/final/`` -- each a
 self-contained policy written through the model stage's ``save_vla`` (weights as safetensors, tokenizer,
 bounds, prompt template) plus ``train_config.json`` and ``data.json`` -- so ``rosa.policy.load_policy(RUN)``
-works. Every save is atomic (:func:`rosa.io.atomic_dir`).
+works. Every save is atomic (:func:`rosa.atomic.atomic_dir`).
 
 Exact resume
 ------------
@@ -67,6 +67,8 @@ The loop is accelerate's; pick the hardware with the launcher, not with code cha
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from rosa.train.config import (
     DEFAULT_STATE_RATIO,
     PAPER_LR,
@@ -74,7 +76,24 @@ from rosa.train.config import (
     TINY_RANDOM_INIT_LR,
     TrainConfig,
 )
-from rosa.train.loop import FINAL_DIR, METRICS_FILE, RESUME_DIR, epoch_dir, train, validate
+
+if TYPE_CHECKING:  # what type checkers and the API docs read; at run time __getattr__ below imports them
+    from rosa.train.loop import FINAL_DIR, METRICS_FILE, RESUME_DIR, epoch_dir, train, validate
+
+# The loop (torch, accelerate, transformers) loads on first use, so that reading TrainConfig's defaults, as the
+# CLI's options do, costs no more than the dataclass.
+_LOOP_NAMES = ("FINAL_DIR", "METRICS_FILE", "RESUME_DIR", "epoch_dir", "train", "validate")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LOOP_NAMES:
+        from rosa.train import loop
+
+        value = getattr(loop, name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'rosa.train' has no attribute {name!r}")
+
 
 __all__ = [
     "DEFAULT_STATE_RATIO",

@@ -18,22 +18,15 @@ TINY_RANDOM_INIT_LR = 1e-3
 """Default for the tiny presets trained from random init (or from our own small ``rosa pretrain`` stage).
 
 2e-5 is tuned for a 7B model that already knows vision and language; a few-million-parameter model starting
-from scratch barely moves at that rate. Measured with ``benchmarks/learn.py --lr-sweep`` (xs, pick_place, 100
-demos, batch 16, seed 0): at 2e-5 the loss was still 5.49 after 50 steps (ln 256 = 5.55: chance), at 1e-3 it
-was 3.6 after 40. After 6 epochs (252 steps) 3e-4, 1e-3 and 3e-3 ended within 0.15 nats of each other
-(2.59 / 2.63 / 2.74), so that sweep does not separate them; 1e-3 (the middle of the flat range, fastest early
-descent) is the default. Pass ``lr`` to override.
+from scratch barely moves at that rate (the lr sweep: docs/research/2026-12-15-what-limits-the-tiny-default.md).
+Pass ``lr`` to override.
 """
 
 TINY_FINETUNE_LR = 3e-4
 """Default for a tiny preset fine-tuned from a checkpoint (``init``: e.g. the ``rosa pretrain`` VLM).
 
-Measured with ``benchmarks/learn.py`` (pick_place, 100 demos, frozen pretrained tower, 1500 steps, seed 0):
-from a VLM whose own ``where`` answers are 0.9 px off, 3e-4 gave 7.9 cm mean / 3.4 cm median held-out position
-error (prior 12.3). From an earlier VLM (tower only), 1e-3 for 1000 steps gave 13.8 cm and 3e-4 for 1500 gave
-11.4 (the step counts differ too): the LM's readout of positions forms slowly and a high rate memorises
-first. On VQA alone (cached tower tokens) the ``where`` answers were 8.8 px off at 1e-3 and 7.0 px at 3e-4
-after the same 750 steps.
+Lower than from random init: the LM's readout of positions forms slowly and a high rate memorises first
+(docs/research/2026-12-15-tiny-vlm-pretraining.md).
 """
 
 REPORT_TO_CHOICES = ("none", "tensorboard", "wandb", "trackio")
@@ -87,19 +80,14 @@ class TrainConfig:
     # The vision tower's lr as a fraction of lr (LLaVA-OneVision style): a pretrained tower can adapt a little
     # (e.g. to see the gripper's fingers) without being overwritten by the first steps. 1.0: one lr for all.
     vision_lr_scale: float = 1.0
-    # Soft bin targets (rosa.train.loss): std in bins of a Gaussian around each pose-token label; 0 is the paper's
-    # one-hot CE. 16 halves the tiny default's offline position error but alone lowered its gripper accuracy and
-    # closed-loop success; with token_noise 8 the gripper recovers and the demo gained 3.3 points, under the 4 the
-    # rule asked for (README, "Soft bin targets"), so both are options, not the default.
+    # Soft bin targets (rosa.train.loss): std in bins of a Gaussian around each pose-token label; 0, the default, is
+    # the paper's one-hot CE (rosa demo turns 16 on; docs/research/2026-12-17-soft-bin-targets.md).
     bin_sigma: float = 0.0
     # Gaussian noise (std, bins) on the teacher-forced pose tokens the LM reads while training (labels unchanged;
     # rosa.train.loss.jitter_pose_inputs): without it the gripper token is read off the exact pose tokens. 0: off.
     token_noise: float = 0.0
-    # Dropout (probability) on the projected image tokens the LM reads, in training only (rosa.train.models). Why
-    # try it: the VLA memorises its 565 pick_place keyframes (0.8 cm on them, 4.1 held out) while a dropout-
-    # regularised MLP on the same frozen tokens reaches 2.8 cm (benchmarks/readout.py). Measured with 0.1 on top
-    # of bin_sigma 16 + token_noise 8: 4.10 -> 3.26 cm at seed 0 but 3.69 -> 4.03 at seed 1, and no closed-loop
-    # gain on the one-hot default (README), so 0 (off, the paper's recipe) stays.
+    # Dropout (probability) on the projected image tokens the LM reads, in training only (rosa.train.adapters), against
+    # memorising the few keyframes; no dependable gain measured (docs/research/2026-12-17-soft-bin-targets.md). 0: off.
     vision_dropout: float = 0.0
     # Weight of an auxiliary loss (not in the paper) on towers with a fovea (rosa.model.tower): the fovea's
     # location heatmap is pulled towards the pixel the true TCP projects to, for state samples only (their target

@@ -17,11 +17,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from rosa.io import atomic_dir, atomic_write_json, provenance
+from rosa.atomic import atomic_dir, atomic_write_json
+from rosa.provenance import provenance
+from rosa.train.adapters import ModelAdapter, adapter_for
 from rosa.train.config import TrainConfig
 from rosa.train.data import TrainingData, prepare_data
 from rosa.train.metrics import KindAccumulator
-from rosa.train.models import ModelAdapter, adapter_for
 from rosa.train.tower_cache import attach_tower_cache
 
 
@@ -48,7 +49,7 @@ CRASH_ENV = "ROSA_TRAIN_CRASH_AFTER_STEP"
 
 # Config fields that may differ between a killed run and its restart without changing the result
 # (gradient checkpointing recomputes the same activations: a run that ran out of memory can resume with it).
-_VOLATILE = ("progress", "tensorboard", "report_to", "gradient_checkpointing")
+_VOLATILE = ("progress", "tensorboard", "report_to", "gradient_checkpointing", "save_epoch_checkpoints")
 TRACKER_PROJECT = "rosa"
 """The project name runs report under (wandb / trackio project; RUN/tensorboard/rosa for tensorboard)."""
 _TRACKER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb", "trackio": "trackio"}
@@ -259,7 +260,11 @@ def train(
                 rec = window.flush(acc, step, epoch + micro_done / len(batches), scheduler.get_last_lr()[0])
                 log.write(rec)
                 if bar is not None:
-                    bar.set_postfix(loss=f"{rec['loss']:.4f}", sps=f"{rec['samples_per_s']:.1f}")
+                    bar.set_postfix(
+                        epoch=f"{rec['epoch']:.1f}/{n_epochs}",
+                        loss=f"{rec['loss']:.4f}",
+                        sps=f"{rec['samples_per_s']:.1f}",
+                    )
             if bar is not None:
                 bar.update(1)
             if step % cfg.save_every_steps == 0 and step < total_steps:
@@ -308,7 +313,7 @@ def _check_load_in(cfg: TrainConfig) -> None:
     if cfg.load_in == "full":
         return
     from rosa.model.memory import check_load_in
-    from rosa.train.models import _is_rosa_start
+    from rosa.train.adapters import _is_rosa_start
 
     check_load_in(cfg.load_in, cfg.lora)
     if cfg.init is not None and _is_rosa_start(cfg.init):
@@ -745,9 +750,9 @@ def validate(
 def _progress(acc, cfg: TrainConfig, total: int, initial: int):
     if not (cfg.progress and acc.is_main_process):
         return None
-    from tqdm.auto import tqdm
+    from rosa.progress import progress_bar
 
-    return tqdm(total=total, initial=initial, desc="train", unit="step", dynamic_ncols=True)
+    return progress_bar(total=total, initial=initial, desc="train", unit="step", dynamic_ncols=True)
 
 
 def _say(acc, msg: str) -> None:

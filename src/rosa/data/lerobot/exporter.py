@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rosa.atomic import atomic_dir, atomic_write_json
 from rosa.core import DIM_NAMES
 from rosa.data.lerobot.spec import (
     CODEBASE_VERSION,
@@ -35,7 +36,7 @@ from rosa.data.lerobot.spec import (
     TASKS_PATH,
     VIDEO_PATH,
 )
-from rosa.io import atomic_dir, atomic_write_json, provenance
+from rosa.provenance import provenance
 
 SIM_START_STATE: tuple[float, ...] = (0.45, 0.0, 0.38, 0.0, 0.0, 0.0, 1.0)
 """The pose every simulated rosa episode starts from (``rosa.sim.robot.HOME_POSE``; kept here so that the export
