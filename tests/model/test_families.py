@@ -218,7 +218,7 @@ def test_the_policy_decodes_like_the_uncached_reference(checkpoints, model_type,
 @pytest.fixture(scope="module")
 def actions(tmp_path_factory) -> Path:
     from rosa.data.store import write_dataset
-    from tests.test_train import _samples
+    from tests.train.test_loop import _samples
 
     root = tmp_path_factory.mktemp("families_data")
     write_dataset(_samples(16, "action", 0), root / "actions")
@@ -267,7 +267,7 @@ def test_rosa_train_init_then_auto_classes_policy_and_server(checkpoints, action
     from rosa.serve.schema import encode_image
     from rosa.serve.server import ServerConfig, create_app
     from rosa.train import FINAL_DIR
-    from tests.test_train import _samples
+    from tests.train.test_loop import _samples
 
     run = tmp_path / "run"
     args = ["train", "--data", str(actions), "--out", str(run), "--init", str(checkpoints[model_type])]
@@ -339,7 +339,7 @@ def test_a_lora_run_trains_the_decoder_and_projector_and_loads_in_either_form(
     from rosa.model.build import ADAPTER_DIR
     from rosa.policy import load_policy
     from rosa.train import FINAL_DIR, TrainConfig, train
-    from tests.test_train import _samples
+    from tests.train.test_loop import _samples
 
     cfg = TrainConfig(
         data=(str(actions),),
