@@ -401,8 +401,21 @@ def test_p_values_of_older_records_come_from_whole_per_seed_counts():
     assert _pooled({"successes": 5, "episodes": 9, "per_seed": [1.0]}, 75) == (5, 9)  # recorded counts win
     assert _pooled({"per_seed": [1.0]}, 75) is None  # 0.75 of an episode: another protocol, nothing inferred
     assert _pooled(old, None) is None
-    assert _p(old, {"per_seed": [0.0, 0.0, 0.0]}, 75).endswith("(6/225 vs 0/225)")
+    assert _p(old, {"per_seed": [0.0, 0.0, 0.0]}, 75).startswith("0.0")
+    assert "(6/225 vs 0/225); paired " in _p(old, {"per_seed": [0.0, 0.0, 0.0]}, 75)
     assert _p(old, {"per_seed": [0.0]}) == "-"
+
+
+def test_the_p_column_pairs_seeds_when_both_arms_have_the_same_seeds():
+    from rosa.experiments.stats import paired_t_greater
+    from rosa.experiments.study import p_cell
+
+    a = {"successes": 9, "episodes": 30, "per_seed": [30.0, 40.0, 20.0]}
+    b = {"successes": 6, "episodes": 30, "per_seed": [20.0, 30.0, 10.0]}
+    assert p_cell(a, b).endswith(f"; paired {paired_t_greater(a['per_seed'], b['per_seed']):.3f}")
+    # One seed each, or seeds that do not pair up: the pooled test only.
+    assert "paired" not in p_cell({**a, "per_seed": [30.0]}, {**b, "per_seed": [20.0]})
+    assert "paired" not in p_cell(a, {**b, "per_seed": [20.0, 30.0]})
 
 
 def test_mechanism_runs_every_arm_with_one_set_of_bounds(results):

@@ -36,7 +36,7 @@ from rosa.atomic import atomic_write_json
 from rosa.experiments.records import RunRecords
 from rosa.experiments.report import Report
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
-from rosa.experiments.stats import fisher_greater, successes
+from rosa.experiments.stats import fisher_greater, paired_t_greater, successes
 from rosa.provenance import provenance
 
 # Numbers reported in the paper (RLBench, 12 tasks; success rate %), kept as data beside the code.
@@ -366,11 +366,16 @@ def p_cell(a: dict, b: dict, per_seed: int | None = None) -> str:
     if ka is None or kb is None:
         return "-"
     p = fisher_greater(*ka, *kb)
-    return f"{p:.3f} ({ka[0]}/{ka[1]} vs {kb[0]}/{kb[1]})"
+    out = f"{p:.3f} ({ka[0]}/{ka[1]} vs {kb[0]}/{kb[1]})"
+    sa, sb = a.get("per_seed", []), b.get("per_seed", [])
+    if len(sa) == len(sb) >= 2:  # the seeds pair up: the same training seeds, in order
+        out += f"; paired {paired_t_greater(sa, sb):.3f}"
+    return out
 
 
 def p_note(reference: str = "the baseline") -> str:
     return (
         f"p: one-sided Fisher exact test that the row beats {reference}, on episodes pooled over seeds. It "
-        "holds the trained policies fixed, so it measures episode luck only, not the spread between seeds."
+        "holds the trained policies fixed, so it measures episode luck only, not the spread between seeds; "
+        "'paired': a one-sided paired t-test over the training seeds' success rates, which counts that spread."
     )
