@@ -99,3 +99,4 @@ nav:
       - research/2026-12-20-training-and-startup-speed.md
       - research/2026-12-21-mechanism.md
       - research/2026-12-21-state-task.md
+      - research/2026-12-21-tables-new-recipe.md
