@@ -116,12 +116,9 @@ def cv_errors(x: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int = CV_
     return errs
 
 
-def choose_ridge(x: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int = CV_FOLDS) -> float:
-    """The ``RIDGE_GRID`` value with the lowest cross-validated error, folds split by ``groups``."""
-    errs = cv_errors(x, y, groups, folds)
-    if len(set(errs)) == 1:
-        return RIDGE_GRID[len(RIDGE_GRID) // 2]
-    return RIDGE_GRID[int(np.argmin(errs))]
+def _best_ridge(errs: list[float]) -> float:
+    """The ``RIDGE_GRID`` value with the lowest cross-validated error (the middle one when CV cannot tell)."""
+    return RIDGE_GRID[int(np.argmin(errs))] if len(set(errs)) > 1 else RIDGE_GRID[len(RIDGE_GRID) // 2]
 
 
 def pose_metrics(pred: np.ndarray, y_train: np.ndarray, y_test: np.ndarray) -> dict[str, float]:
@@ -158,7 +155,7 @@ def fit_probe(
     scenes; default: every sample its own group); the module doc's metrics plus ``ridge`` and ``cv_error``."""
     g = np.arange(len(x_train)) if groups is None else np.asarray(groups)
     errs = cv_errors(x_train, y_train, g)
-    alpha = RIDGE_GRID[int(np.argmin(errs))] if len(set(errs)) > 1 else RIDGE_GRID[len(RIDGE_GRID) // 2]
+    alpha = _best_ridge(errs)
     out = pose_metrics(_decode(_ridge(x_train, y_train, x_test, alpha)), y_train, y_test)
     out["ridge"] = float(alpha)
     out["cv_error"] = float(min(errs))
@@ -251,14 +248,14 @@ def probe(exp: Experiment) -> Path:
             model, proc = build_model(get_preset("xs"), bounds_of(exp.ws.demos(d)), [])
             save_model(model, proc, path)
         untrained.append(str(path))
+    vlm = Path(exp.ws.pretrained(exp.pre)).resolve()
     split = probe_split(probe_set)  # decoded once for every model
     key = f"probe-{Path(probe_set).name}"
     res: dict[str, Any] = {PRIOR: {k: (float(v), 0.0) for k, v in run_prior(split).items()}}
     per_seed: dict[str, list[dict[str, Any]]] = {
         "untrained": [run_probe(c, split) for c in untrained],
-        "VLM (pretrained)": [run_probe(exp.ws.pretrained(exp.pre), split)],
+        "VLM (pretrained)": [run_probe(vlm, split)],
     }
-    vlm = Path(exp.ws.pretrained(exp.pre)).resolve()
     # Relative to the working directory when inside it (the bundled VLM is in the package): no local paths.
     vlm_name = str(vlm.relative_to(Path.cwd())) if vlm.is_relative_to(Path.cwd()) else str(vlm)
     models: dict[str, list[str]] = {"untrained": untrained, "VLM (pretrained)": [vlm_name]}
