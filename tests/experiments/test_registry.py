@@ -462,3 +462,22 @@ def test_mechanism_runs_every_arm_with_one_set_of_bounds(results):
     ):
         assert needle in md
     assert (out / "errors.png").stat().st_size > 0
+
+
+def test_data_scale_table_shows_dash_where_a_rung_has_no_compute_matched_row(tmp_path):
+    from rosa.experiments.data_scale import _data_scale_report
+    from rosa.experiments.study import Experiment
+
+    assert get_scale("default").matched_rungs == (get_scale("default").base_demos,)
+    exp = Experiment("data-scale", get_scale("tiny"), results_root=tmp_path, progress=False)
+    exp.out.mkdir(parents=True)
+    arm = {"sr_mean": 10.0, "sr_std": 1.0, "per_seed": [10.0], "successes": 1, "episodes": 10}
+    err = {"mean_m": 0.1}
+    rungs = [
+        {"demos_per_task": n, "baseline": arm, "rosa": arm, "prior_error": err, "offline_error": {}}
+        | ({"rosa_compute_matched": arm | {"sr_mean": 42.0}} if n == 4 else {})
+        for n in get_scale("tiny").ladder
+    ]
+    md = _data_scale_report(exp, {"rungs": rungs}).to_markdown(exp.out)
+    row2, row4 = (line for line in md.splitlines() if line.startswith(("| 2 |", "| 4 |")))
+    assert row2.split("|")[5].strip() == "-" and row4.split("|")[5].strip() == "42.0 ± 1.0"

@@ -43,17 +43,14 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
         offline = {"baseline": exp.offline_error(exp.arm("baseline", d, first), held)}
         rosa = exp.over_seeds(lambda s, d=d: exp.arm("rosa", d, s, ratio=0.25))
         offline["rosa"] = exp.offline_error(exp.arm("rosa", d, first, ratio=0.25), held)
-        matched = exp.over_seeds(
-            lambda s, d=d: replace(
-                exp.arm("rosa-matched", d, s, ratio=0.25), max_steps=exp.steps_of(exp.arm("baseline", d, s))
+        row: dict[str, Any] = {"demos_per_task": n, "baseline": base, "rosa": rosa}
+        if sc.matched_rungs is None or n in sc.matched_rungs:
+            row["rosa_compute_matched"] = exp.over_seeds(
+                lambda s, d=d: replace(
+                    exp.arm("rosa-matched", d, s, ratio=0.25),
+                    max_steps=exp.steps_of(exp.arm("baseline", d, s)),
+                )
             )
-        )
-        row: dict[str, Any] = {
-            "demos_per_task": n,
-            "baseline": base,
-            "rosa": rosa,
-            "rosa_compute_matched": matched,
-        }
         if n in sc.random_init_rungs:
             row["baseline_random_init"] = exp.over_seeds(
                 lambda s, d=d: exp.arm("baseline-rand", d, s, init="random")
@@ -165,7 +162,7 @@ def _data_scale_report(
                 sr_cell(r["baseline"]),
                 sr_cell(r["rosa"]),
                 p_cell(r["rosa"], r["baseline"]),
-                sr_cell(r["rosa_compute_matched"]),
+                sr_cell(r["rosa_compute_matched"]) if "rosa_compute_matched" in r else "-",
             ]
             + [sr_cell(r[k]) if k in r else "-" for k in extra]
             + [f"{100 * r['prior_error']['mean_m']:.1f}"]

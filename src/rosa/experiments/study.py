@@ -72,6 +72,9 @@ class Scale:
     # Data-scale rungs that also get random-init rows. Random-init arms train the whole tower (~1.5x the
     # steps' cost), so the default scale adds them at the analyses' rung only, not at every rung.
     random_init_rungs: tuple[int, ...] = ()
+    # Data-scale rungs with a compute-matched ROSA row (None: every rung). The row tells extra steps from extra
+    # state data only where ROSA beats the baseline, so the default scale runs it at the analyses' rung.
+    matched_rungs: tuple[int, ...] | None = None
     # Keyframe steps per evaluation episode (the paper's protocol: 25). A failing policy runs every episode to
     # this limit, so it sets the evaluation cost; the tiny scale checks structure, not numbers, and caps it.
     eval_max_steps: int = 25
@@ -133,6 +136,7 @@ SCALES: dict[str, Scale] = {
         bin_sigma=16.0,
         token_noise=8.0,
         one_shot_epochs=400,
+        matched_rungs=(50,),
     ),
 }
 
