@@ -107,3 +107,18 @@ def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkey
     ws = Workspace(tmp_path / "work", workers=1, progress=False)
     assert ws.run_dir(ArmSpec("baseline", **common)).name == "baseline-5bb70294ad"
     assert ws.run_dir(ArmSpec("rosa", states=st, ratio=0.25, **common)).name == "rosa-fff387fa9c"
+
+
+def test_the_wide_vlm_scale_pretrains_its_own_vlm_and_the_default_keeps_the_bundled_one(tmp_path):
+    from rosa.experiments.study import Experiment, get_scale
+    from rosa.model.pretrain import BUNDLED_DIR
+
+    default = Experiment("unseen", get_scale("default"), results_root=tmp_path, progress=False)
+    assert default.ws.pretrained(default.pre, make=False) == BUNDLED_DIR / "xs" / "final"
+    wide = Experiment("unseen", get_scale("wide-vlm"), results_root=tmp_path, progress=False)
+    cfg = wide.ws.pretrain_config(wide.pre)
+    assert cfg.unseen_fraction == 0.5 and "slide_block" in cfg.tasks
+    assert cfg.epochs == default.ws.pretrain_config(default.pre).epochs  # the same budget otherwise
+    path = wide.ws.pretrained(wide.pre, make=False)
+    assert path.is_relative_to(tmp_path / "work-wide-vlm") and not path.exists()
+    assert wide.out == tmp_path / "unseen-wide-vlm"

@@ -293,6 +293,7 @@ def test_bundled_vlm_is_the_one_the_default_demo_asks_for(tmp_path):
         ("tower_steps", -1),
         ("arm_fraction", 1.5),
         ("arm_near_fraction", -0.1),
+        ("unseen_fraction", 1.01),
         ("tasks", ()),
         ("tasks", ("pick_place", "fly")),
     ],
@@ -318,3 +319,56 @@ def test_rosa_pretrain_takes_a_task_list_and_names_a_bad_one(tmp_path, monkeypat
     r = CliRunner().invoke(app, ["pretrain", "--out", str(tmp_path), "--tasks", "pick_place,fly"])
     assert r.exit_code != 0 and "PretrainConfig.tasks" in r.output and "fly" in r.output
     assert len(seen) == 2
+    r = CliRunner().invoke(app, ["pretrain", "--out", str(tmp_path), "--unseen-fraction", "0.25"])
+    assert r.exit_code == 0 and seen[2].unseen_fraction == 0.25
+
+
+def test_held_out_variant_scenes_caption_the_objects_the_demos_never_show_and_old_recipes_keep_their_key():
+    from rosa.model.pretrain import recipe_of
+    from rosa.model.pretrain.vqa import scene_variant
+
+    seen = scene_questions("pick_place", 7, 96)
+    cube = scene_questions("pick_place", 7, 96, variant="unseen_both")
+    names = lambda qs: next(q["answer"] for q in qs if q["kind"] == "objects")  # noqa: E731
+    assert "cube" not in names(seen) and "box" not in names(seen)
+    assert names(cube) == "the box and the cube"
+    assert {"where is the cube in the image?", "what colour is the box?"} <= {q["question"] for q in cube}
+    assert all(q["scene"] == "pick_place/seed7/unseen_both" for q in cube)
+    puck = scene_questions("slide_block", 7, 96, variant="novel_block")
+    assert any("puck" in q["question"] for q in puck)
+    # Each variant equally often among a fraction of the scenes; none without the option or without variants.
+    drawn = [scene_variant("pick_place", 0, i, 0.5) for i in range(2000)]
+    held = [v for v in drawn if v is not None]
+    assert 0.45 < len(held) / len(drawn) < 0.55
+    assert set(held) == {"unseen_object", "unseen_container", "unseen_both", "distractors"}
+    assert min(held.count(v) for v in set(held)) > 200
+    assert all(scene_variant("pick_place", 0, i, 0.0) is None for i in range(100))
+    assert all(scene_variant("open_drawer", 0, i, 1.0) is None for i in range(100))
+    # Absent at 0: the bundled VLM's recipe and every earlier VQA set keep their key.
+    assert "unseen_fraction" not in recipe_of(PretrainConfig(out="x"))
+    assert "unseen_fraction" not in PretrainConfig(out="x").data_plan(96)
+    wide = PretrainConfig(out="x", unseen_fraction=0.3)
+    assert recipe_of(wide)["unseen_fraction"] == 0.3 and wide.data_plan(96)["unseen_fraction"] == 0.3
+
+
+def test_grounding_scores_the_vlms_own_where_answers_per_object_name():
+    from rosa.core import EVAL_SEED_START
+    from rosa.model.pretrain import BUNDLED_DIR, grounding
+
+    vlm = BUNDLED_DIR / "xs" / "final"
+    qs = [q for i in range(3) for q in scene_questions("pick_place", EVAL_SEED_START + i, 96)]
+    held = [
+        q
+        for i in range(3)
+        for q in scene_questions("pick_place", EVAL_SEED_START + i, 96, variant="unseen_both")
+    ]
+    seen, unseen = grounding(vlm, qs), grounding(vlm, held)
+    assert sum(r["n"] for r in seen.values()) == sum(q["kind"] == "where" for q in qs) == 6
+    assert set(unseen) == {"box", "cube"} and unseen["cube"]["n"] == 3
+    # The bundled VLM was pretrained on these objects (1-2 px on its validation scenes): it points at each.
+    assert all(r["grounded"] == 1.0 and r["mean_px"] < 4 for r in seen.values())
+    # Scored against the scene's other objects: with the two objects' true places swapped, the same answers
+    # point at the other object, and none is grounded.
+    a, b = (q for q in qs[:6] if q["kind"] == "where" and q["scene"] == qs[0]["scene"])
+    swapped = grounding(vlm, [a | {"answer": b["answer"]}, b | {"answer": a["answer"]}])
+    assert all(r["grounded"] == 0.0 for r in swapped.values())

@@ -41,7 +41,11 @@ def _run(
     typer.echo((out / "table.md").read_text())
 
 
-_SCALE = typer.Option("default", help="'tiny' (minutes, used by tests) or 'default' (hours on 2 cores).")
+_SCALE = typer.Option(
+    "default",
+    help="'tiny' (minutes, used by tests), 'default' (hours on 2 cores) or 'wide-vlm' (the default from a VLM "
+    "that also knows the held-out variants' objects).",
+)
 _RESULTS = typer.Option(
     Path("results"),
     help="Results root: writes RESULTS/<experiment>[-scale]/, caches every "

@@ -271,6 +271,12 @@ def pretrain_cmd(
         min=0.0,
         max=1.0,
     ),
+    unseen_fraction: float = finite_option(
+        PretrainConfig.unseen_fraction,
+        help="Share of scenes from their task's held-out variants (objects the demos never show).",
+        min=0.0,
+        max=1.0,
+    ),
     tasks: str = typer.Option(
         ",".join(PretrainConfig.tasks),
         help="Comma-separated simulator tasks whose scenes are captioned, or 'all' for every benchmark task.",
@@ -300,6 +306,7 @@ def pretrain_cmd(
             tower_steps=tower_steps,
             arm_fraction=arm_fraction,
             arm_near_fraction=arm_near_fraction,
+            unseen_fraction=unseen_fraction,
             tasks=_pretrain_tasks(tasks),
             seed=seed,
             workers=workers,

@@ -98,6 +98,8 @@ class PretrainSpec:
     epochs: int | None = None
     seed: int = 0
     tower_steps: int | None = None  # phase 1 (rosa.model.pretrain); the tiny test scales use a few
+    tasks: tuple[str, ...] | None = None  # PretrainConfig.tasks (None: its default)
+    unseen_fraction: float | None = None  # PretrainConfig.unseen_fraction (None: its default)
 
 
 def prune_epoch_checkpoints(run: Path) -> None:
@@ -172,7 +174,13 @@ class Workspace:
         """The PretrainConfig a spec asks for (``out`` left empty); unset spec fields keep its defaults."""
         from rosa.model.pretrain import PretrainConfig
 
-        given = {"scenes": spec.scenes, "epochs": spec.epochs, "tower_steps": spec.tower_steps}
+        given = {
+            "scenes": spec.scenes,
+            "epochs": spec.epochs,
+            "tower_steps": spec.tower_steps,
+            "tasks": spec.tasks,
+            "unseen_fraction": spec.unseen_fraction,
+        }
         return PretrainConfig(
             out="",
             preset=spec.preset,

@@ -25,7 +25,7 @@ PNG plots. Stage outputs are cached under ``results/work[-<scale>]``, shared by 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -85,6 +85,10 @@ class Scale:
     # one-shot arms get their own epoch count (None: ``epochs``).
     one_shot_epochs: int | None = None
     unseen_episodes_per_variant: int = 25  # per held-out variant and seed (rosa.experiments.unseen)
+    # The VLM's captioned tasks and share of held-out-variant scenes (PretrainConfig.tasks / unseen_fraction;
+    # None: the bundled VLM's). Demos and robot states keep the training variants whatever these are.
+    pretrain_tasks: tuple[str, ...] | None = None
+    pretrain_unseen_fraction: float | None = None
 
 
 SCALES: dict[str, Scale] = {
@@ -141,6 +145,17 @@ SCALES: dict[str, Scale] = {
 }
 
 
+# The default recipe from a VLM that knows the held-out variants' objects, as the paper's web-pretrained VLM knows
+# objects its robot data never shows: slide_block is captioned too (the bundled VLM never saw its scenes, so it
+# could not know the puck or the distractors), and half of the scenes of tasks with held-out variants show one.
+SCALES["wide-vlm"] = replace(
+    SCALES["default"],
+    name="wide-vlm",
+    pretrain_tasks=("pick_place", "two_in_container", "slide_block"),
+    pretrain_unseen_fraction=0.5,
+)
+
+
 def get_scale(name: str) -> Scale:
     if name not in SCALES:
         raise ValueError(f"unknown scale {name!r}; valid: {sorted(SCALES)}")
@@ -170,7 +185,13 @@ class Experiment:
         # The workspace is a cache that a fresh machine lacks; the records are committed with the results.
         self.records = RunRecords(Path(results_root) / f"run-records{suffix}.json")
         self.pre = PretrainSpec(
-            "xs", scale.pretrain_scenes, scale.pretrain_epochs, 0, scale.pretrain_tower_steps
+            "xs",
+            scale.pretrain_scenes,
+            scale.pretrain_epochs,
+            0,
+            scale.pretrain_tower_steps,
+            scale.pretrain_tasks,
+            scale.pretrain_unseen_fraction,
         )
         self.ev = EvalSpec(
             scale.tasks, scale.eval_episodes, scale.eval_repeats, scale.eval_max_steps, workers=workers

@@ -34,6 +34,8 @@ Scenes come from ``PretrainConfig.tasks`` in turn (by default the fruit-and-cont
 two_in_container; ``EVERY_TASK`` for all of the benchmark's), each scene's seed derived from ``(seed, index)``.
 The objects asked about are the free bodies and the fixed or mocap bodies the task says a policy must see
 (``Task.object_bodies``: slide_block's coloured targets, open_drawer's drawers), named by ``Task.object_word``.
+With ``PretrainConfig.unseen_fraction`` a share of the scenes shows their task's held-out variants (the cube, the
+box, the puck, distractors): objects a web VLM knows but the demos and robot states never show.
 The dataset -- and, on CPU, the checkpoint -- is reproducible from the seed. The VQA
 answers are free text, which the sample schema (``rosa.data.schema``: a 7-float target) cannot hold, so the
 set is stored in the same on-disk layout as the data stage's datasets (``P/data/data`` = ``datasets``
@@ -46,7 +48,7 @@ Modules, one per job: :mod:`~rosa.model.pretrain.config` (the run's config and t
 :mod:`~rosa.model.pretrain.vqa` (scene rendering and the questions), :mod:`~rosa.model.pretrain.dataset` (the
 set as the trainer's data), :mod:`~rosa.model.pretrain.tower_phase` (phase 1),
 :mod:`~rosa.model.pretrain.adapter` (phase 2's trainer adapter), :mod:`~rosa.model.pretrain.where_eval` (the
-decoded *where* answers' pixel error), :mod:`~rosa.model.pretrain.bundled` (the shipped VLMs) and
+decoded *where* answers' pixel error, and per object name whether they point at it), :mod:`~rosa.model.pretrain.bundled` (the shipped VLMs) and
 :mod:`~rosa.model.pretrain.run` (:func:`pretrain`, all of it in order).
 """
 
@@ -74,9 +76,10 @@ if TYPE_CHECKING:  # what type checkers and the API docs read; at run time __get
         VQA_FORMAT,
         generate_vqa,
         scene_questions,
+        scene_variant,
         where_question,
     )
-    from rosa.model.pretrain.where_eval import WHERE_METRICS, where_errors, where_pixel_error
+    from rosa.model.pretrain.where_eval import WHERE_METRICS, grounding, where_errors, where_pixel_error
 
 # The other modules (torch, datasets, the simulator) load on first use, so that reading PretrainConfig's defaults,
 # as the CLI's options do, stays cheap.
@@ -94,11 +97,12 @@ _LAZY = {
             "VQA_FORMAT",
             "generate_vqa",
             "scene_questions",
+            "scene_variant",
             "where_question",
         ),
         "vqa",
     ),
-    **dict.fromkeys(("WHERE_METRICS", "where_errors", "where_pixel_error"), "where_eval"),
+    **dict.fromkeys(("WHERE_METRICS", "grounding", "where_errors", "where_pixel_error"), "where_eval"),
 }
 
 
@@ -130,11 +134,13 @@ __all__ = [
     "VQATable",
     "bundled_checkpoint",
     "generate_vqa",
+    "grounding",
     "load_vqa",
     "pretrain",
     "pretrain_tower",
     "recipe_of",
     "scene_questions",
+    "scene_variant",
     "where_errors",
     "where_pixel_error",
     "where_question",

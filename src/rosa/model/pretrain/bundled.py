@@ -24,6 +24,8 @@ def recipe_of(cfg: PretrainConfig) -> dict[str, Any]:
         del recipe["arm_near_fraction"]
     if not recipe["arm_fraction"]:  # recipes from before the field keep their key
         del recipe["arm_fraction"]
+    if not recipe["unseen_fraction"]:  # likewise
+        del recipe["unseen_fraction"]
     if tuple(recipe["tasks"]) == VQA_TASKS:  # recipes from before the field keep their key
         del recipe["tasks"]
     else:

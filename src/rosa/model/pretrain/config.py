@@ -52,6 +52,10 @@ class PretrainConfig:
     # (docs/research/2026-12-18-near-object-vlm.md). Still 2-D grounding of the gripper only.
     arm_near_fraction: float = 0.5
     tasks: tuple[str, ...] = VQA_TASKS  # the simulator tasks whose scenes are captioned
+    # Share of scenes drawn from one of their task's held-out variants (a cube, a box, distractors, a novel
+    # block): a web VLM knows objects that the robot data never shows, which the paper's generalisation claim
+    # rests on. Demos and robot states keep the training variants whatever this is.
+    unseen_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         from rosa.sim.tasks import load_all
@@ -74,6 +78,7 @@ class PretrainConfig:
             ("tower_batch_size", self.tower_batch_size >= 1, "an integer >= 1"),
             ("val_fraction", 0.0 <= self.val_fraction < 1.0, "a number in [0, 1)"),
             ("arm_fraction", 0.0 <= self.arm_fraction <= 1.0, "a number in [0, 1]"),
+            ("unseen_fraction", 0.0 <= self.unseen_fraction <= 1.0, "a number in [0, 1]"),
             (
                 "arm_near_fraction",
                 0.0 <= self.arm_near_fraction <= 1.0,
@@ -91,4 +96,6 @@ class PretrainConfig:
             plan["arm_fraction"] = self.arm_fraction
         if self.arm_fraction and self.arm_near_fraction:  # likewise
             plan["arm_near_fraction"] = self.arm_near_fraction
+        if self.unseen_fraction:  # likewise
+            plan["unseen_fraction"] = self.unseen_fraction
         return plan

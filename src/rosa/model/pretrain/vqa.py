@@ -3,6 +3,7 @@ them from privileged simulator state; stored like the data stage's datasets unde
 
 from __future__ import annotations
 
+import hashlib
 import json
 import zlib
 from pathlib import Path
@@ -125,14 +126,23 @@ def _pose_arm_near(env, seed: int, cfg) -> np.ndarray | None:
 
 
 def scene_questions(
-    task: str, seed: int, image_size: int, pose_arm: bool = False, near: bool = False
+    task: str,
+    seed: int,
+    image_size: int,
+    pose_arm: bool = False,
+    near: bool = False,
+    variant: str | None = None,
 ) -> list[dict[str, Any]]:
     """Render one scene and ask about it: a list of {image, question, answer, task, scene, kind}. With
     ``pose_arm`` the arm stands at a random safe pose (with ``near`` above a scene object) and one more
-    question asks where the gripper is."""
+    question asks where the gripper is. ``variant``: one of the task's held-out variants instead of its
+    training variations."""
     from rosa.sim import make_env
 
-    env = make_env(task, image_size=image_size)
+    if variant is None:
+        env = make_env(task, image_size=image_size)
+    else:
+        env = make_env(task, image_size=image_size, split="unseen", variant=variant)
     try:
         gripper_uv = None
         if pose_arm:
@@ -154,7 +164,8 @@ def scene_questions(
             objs.append({"name": env.task.object_word(body), "uv": uv, "colour": _body_colour(env, body)})
     finally:
         env.close()
-    scene = f"{task}/seed{seed}" + ("/arm-near" if pose_arm and near else "/arm" if pose_arm else "")
+    scene = f"{task}/seed{seed}" + (f"/{variant}" if variant else "")
+    scene += "/arm-near" if pose_arm and near else "/arm" if pose_arm else ""
     qa: list[tuple[str, str, str]] = []
     names = sorted(o["name"] for o in objs)
     qa.append(("objects", "what objects are on the table?", " and ".join(f"the {n}" for n in names)))
@@ -183,12 +194,31 @@ def _arm_near(seed: int, index: int, fraction: float) -> bool:
     return fraction > 0 and zlib.crc32(f"rosa-pretrain-arm-near/{seed}/{index}".encode()) / 2**32 < fraction
 
 
-def _unit(args: tuple[int, int, int, float, tuple[str, ...], float]) -> list[dict[str, Any]]:
-    seed, index, image_size, arm_fraction, tasks, near_fraction = args
+def scene_variant(task: str, seed: int, index: int, fraction: float) -> str | None:
+    """The held-out variant scene ``index`` shows (None: a training variation): a ``fraction`` of the scenes of
+    every task that has held-out variants, each variant equally often."""
+    from rosa.sim.tasks import load_all
+
+    variants = load_all()[task].unseen_variants
+    # blake2b, not crc32: crc32 is linear, and over consecutive indices its values are far from uniform.
+    digest = hashlib.blake2b(f"rosa-pretrain-unseen/{seed}/{index}".encode(), digest_size=8).digest()
+    h = int.from_bytes(digest, "big") / 2**64
+    if not variants or fraction <= 0 or h >= fraction:
+        return None
+    return variants[min(int(h / fraction * len(variants)), len(variants) - 1)]
+
+
+def _unit(args: tuple[int, int, int, float, tuple[str, ...], float, float]) -> list[dict[str, Any]]:
+    seed, index, image_size, arm_fraction, tasks, near_fraction, unseen_fraction = args
     task = tasks[index % len(tasks)]
     posed = _arm_posed(seed, index, arm_fraction)
     return scene_questions(
-        task, _scene_seed(seed, index), image_size, posed, posed and _arm_near(seed, index, near_fraction)
+        task,
+        _scene_seed(seed, index),
+        image_size,
+        posed,
+        posed and _arm_near(seed, index, near_fraction),
+        scene_variant(task, seed, index, unseen_fraction),
     )
 
 
@@ -214,6 +244,7 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
             plan.get("arm_fraction", 0.0),
             tasks,
             plan.get("arm_near_fraction", 0.0),
+            plan.get("unseen_fraction", 0.0),
         )
         for i in range(plan["scenes"])
     ]

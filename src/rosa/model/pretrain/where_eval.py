@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rosa.model.pretrain.dataset import VQAData, where_rows
+from rosa.model.pretrain.dataset import _BINS, _WHERE, VQAData, where_rows
 from rosa.model.pretrain.vqa import GRIPPER, where_question
 
 WHERE_METRICS = "where_error.json"
@@ -45,3 +45,45 @@ def where_errors(checkpoint: str | Path, data: VQAData) -> dict[str, dict]:
         out["val_objects"] = where_pixel_error(checkpoint, data, idx[~gripper])
         out["val_gripper"] = where_pixel_error(checkpoint, data, idx[gripper])
     return out
+
+
+def grounding(
+    checkpoint: str | Path, questions: list[dict], batch_size: int = 64, policy: object | None = None
+) -> dict[str, dict]:
+    """Per object name, the VLM's own answers to ``where is the X in the image?`` over ``questions`` (rows of
+    :func:`rosa.model.pretrain.vqa.scene_questions`): ``n``, ``mean_px`` from the truth, and ``grounded``, the
+    share of answers nearer to the named object than to any other object of its scene. ``grounded`` tells a
+    word the VLM knows (it points at that object) from one it does not (it points at another, or nowhere)."""
+    from rosa.policy import load_policy
+
+    pol = policy or load_policy(checkpoint)
+    size = pol.processor.image.size
+    where = [q for q in questions if q["kind"] == "where" and _WHERE.match(q["question"])]
+    truth = [np.array([int(b) for b in _BINS.findall(q["answer"])], dtype=float) for q in where]
+    names = [_WHERE.match(q["question"]).group(1) for q in where]
+    bins = [
+        pol.predict_bins(
+            [where[j]["image"] for j in range(i, min(i + batch_size, len(where)))],
+            [where[j]["question"] for j in range(i, min(i + batch_size, len(where)))],
+        )[:, :2]
+        for i in range(0, len(where), batch_size)
+    ]
+    pred = np.concatenate(bins).astype(float) if bins else np.zeros((0, 2))
+    out: dict[str, dict] = {}
+    for i, (q, name) in enumerate(zip(where, names, strict=True)):
+        # The other objects of the same scene: the answers a VLM that does not know the word may give instead.
+        others = [truth[j] for j in range(len(where)) if where[j]["scene"] == q["scene"] and j != i]
+        err = float(np.linalg.norm(pred[i] - truth[i]))
+        nearest_other = min((float(np.linalg.norm(pred[i] - o)) for o in others), default=np.inf)
+        o = out.setdefault(name, {"n": 0, "err_bins": [], "grounded": 0})
+        o["n"] += 1
+        o["err_bins"].append(err)
+        o["grounded"] += int(err < nearest_other)
+    return {
+        name: {
+            "n": o["n"],
+            "mean_px": float(np.mean(o["err_bins"]) * size / 256),
+            "grounded": o["grounded"] / o["n"],
+        }
+        for name, o in sorted(out.items())
+    }

@@ -106,6 +106,8 @@ class SlideBlock(Task):
     def object_word(self, body: str) -> str:
         if body.startswith("target_"):  # "target_red" -> "red target", as the instructions say it
             return f"{body.removeprefix('target_')} target"
+        if body == BLOCK:
+            return self.words()["block"]  # the novel variant's puck is named as its instructions name it
         return super().object_word(body)
 
     def words(self) -> dict[str, str]:
