@@ -284,6 +284,21 @@ def test_bundled_vlm_is_the_one_the_default_demo_asks_for(tmp_path):
     assert bundled_checkpoint({**recipe_of(cfg), "preset": "s"}) is None
 
 
+def test_a_second_bundled_vlm_of_a_preset_is_found_by_its_recipe(tmp_path, monkeypatch):
+    import json
+
+    from rosa.model.pretrain import bundled
+
+    for name, recipe in (("xs", {"preset": "xs", "epochs": 8}), ("xs-wide", {"preset": "xs", "epochs": 9})):
+        (tmp_path / name / "final").mkdir(parents=True)
+        (tmp_path / name / "final" / "model.safetensors").write_bytes(b"x")
+        (tmp_path / name / "recipe.json").write_text(json.dumps({"recipe": recipe}))
+    monkeypatch.setattr(bundled, "BUNDLED_DIR", tmp_path)
+    assert bundled.bundled_checkpoint({"preset": "xs", "epochs": 8}) == tmp_path / "xs" / "final"
+    assert bundled.bundled_checkpoint({"preset": "xs", "epochs": 9}) == tmp_path / "xs-wide" / "final"
+    assert bundled.bundled_checkpoint({"preset": "xs", "epochs": 7}) is None
+
+
 @pytest.mark.parametrize(
     "field,value",
     [

@@ -34,9 +34,15 @@ def recipe_of(cfg: PretrainConfig) -> dict[str, Any]:
 
 
 def bundled_checkpoint(recipe: dict[str, Any]) -> Path | None:
-    """The bundled checkpoint made by exactly ``recipe``, or None (a changed recipe never reuses a stale one)."""
-    d = BUNDLED_DIR / str(recipe.get("preset", ""))
-    f = d / "recipe.json"
-    if not f.is_file() or not (d / "final" / "model.safetensors").is_file():
-        return None
-    return d / "final" if json.loads(f.read_text()).get("recipe") == recipe else None
+    """The bundled checkpoint made by exactly ``recipe``, or None (a changed recipe never reuses a stale one).
+
+    ``bundled/<preset>/`` holds the preset's default VLM, ``bundled/<preset>-<name>/`` others of the same preset
+    (e.g. one that also knows the held-out variants' objects); each is found by its recipe alone."""
+    preset = str(recipe.get("preset", ""))
+    for d in [BUNDLED_DIR / preset, *sorted(BUNDLED_DIR.glob(f"{preset}-*"))]:
+        f = d / "recipe.json"
+        if not f.is_file() or not (d / "final" / "model.safetensors").is_file():
+            continue
+        if json.loads(f.read_text()).get("recipe") == recipe:
+            return d / "final"
+    return None
