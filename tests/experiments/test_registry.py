@@ -481,3 +481,14 @@ def test_data_scale_table_shows_dash_where_a_rung_has_no_compute_matched_row(tmp
     md = _data_scale_report(exp, {"rungs": rungs}).to_markdown(exp.out)
     row2, row4 = (line for line in md.splitlines() if line.startswith(("| 2 |", "| 4 |")))
     assert row2.split("|")[5].strip() == "-" and row4.split("|")[5].strip() == "42.0 ± 1.0"
+
+
+def test_unseen_counts_come_from_the_failures_not_from_the_rate():
+    from rosa.experiments.unseen import _count
+
+    task = {"episodes": 6, "success_rate_mean": 50.0, "per_repeat": [33.3, 66.7]}
+    assert _count(task | {"failure_reasons": {"max_steps": 2, "stalled": 1}}) == {
+        "episodes": 6,
+        "successes": 3,
+    }
+    assert _count(task | {"failure_reasons": {}}) == {"episodes": 6, "successes": 6}

@@ -87,8 +87,9 @@ def _write(exp: Experiment, variants: dict[str, list[str]], seeds: dict[str, dic
 
 
 def _count(task_result: dict) -> dict[str, int]:
+    """Episodes and successes of one task's summary (every repeat): exact counts, not a rate times episodes."""
     n = int(task_result["episodes"])
-    return {"episodes": n, "successes": round(task_result["success_rate_mean"] * n / 100)}
+    return {"episodes": n, "successes": n - sum(int(v) for v in task_result["failure_reasons"].values())}
 
 
 def _rate(c: dict[str, int]) -> float:
