@@ -53,3 +53,23 @@ def test_the_prior_on_augmented_data_is_the_prior_on_its_keyframes(tmp_path):
     order_p, order_a = np.lexsort((y_plain[:, 0], k_plain)), np.lexsort((y_aug[:, 0], k_aug))
     np.testing.assert_allclose(p_aug[order_a], p_plain[order_p])
     np.testing.assert_allclose(y_aug[order_a], y_plain[order_p])
+
+
+def test_predictions_ask_each_row_its_instruction_or_the_one_given(tmp_path, monkeypatch):
+    import rosa.policy
+    from rosa.experiments.offline import dataset_predictions
+
+    asked: list[str] = []
+
+    class Echo:  # answers zeros: only what it was asked matters here
+        def predict(self, images, instructions):
+            asked.extend(instructions)
+            return np.zeros((len(images), 7), np.float32)
+
+    monkeypatch.setattr(rosa.policy, "load_policy", lambda run: Echo())
+    ds = load_dataset(_dataset(tmp_path, "d", 0))
+    pred, y = dataset_predictions("run", ds, batch_size=4)
+    assert pred.shape == y.shape == (len(ds), 7) and asked == list(ds["instruction"])
+    asked.clear()
+    dataset_predictions("run", ds, STATE_INSTRUCTION, batch_size=5)
+    assert asked == [STATE_INSTRUCTION] * len(ds)

@@ -282,17 +282,9 @@ def state_error(run: str | Path, states: str | Path, batch_size: int = 32) -> di
     whatever its action head says), which is the comparison."""
     from rosa.core import STATE_INSTRUCTION
     from rosa.data.store import load_dataset
-    from rosa.policy import load_policy
+    from rosa.experiments.offline import dataset_predictions
 
-    policy = load_policy(run)
-    ds = load_dataset(states)
-    preds, ys = [], []
-    for start in range(0, len(ds), batch_size):
-        rows = ds[start : start + batch_size]
-        images = [np.asarray(im.convert("RGB")) for im in rows["image"]]
-        preds.append(np.asarray(policy.predict(images, [STATE_INSTRUCTION] * len(images)), dtype=np.float64))
-        ys.append(np.asarray(rows["target"], dtype=np.float64))
-    p, y = np.concatenate(preds), np.concatenate(ys)
+    p, y = dataset_predictions(run, load_dataset(states), STATE_INSTRUCTION, batch_size)
     dyaw = np.abs((p[:, 5] - y[:, 5] + np.pi / 2) % np.pi - np.pi / 2)
     return {
         "pos_err_m": float(np.linalg.norm(p[:, :3] - y[:, :3], axis=1).mean()),

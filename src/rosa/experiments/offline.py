@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -86,16 +87,25 @@ def policy_predictions(
     """A policy's decoded actions on the held-out keyframe samples (as :func:`keyframe_rows` picks them), in dataset
     order, and their targets."""
     from rosa.data.store import load_dataset
+
+    ds = load_dataset(heldout_dir)
+    return dataset_predictions(run, ds.select(keyframe_rows(ds)[0]), batch_size=batch_size)
+
+
+def dataset_predictions(
+    run: str | Path, ds: Any, instruction: str | None = None, batch_size: int = 32
+) -> tuple[np.ndarray, np.ndarray]:
+    """A policy's decoded answers on every row of a loaded dataset, in order, and the rows' targets; each row is
+    asked its own instruction, or ``instruction`` (e.g. the state question)."""
     from rosa.policy import load_policy
 
     policy = load_policy(run)
-    ds = load_dataset(heldout_dir)
-    ds = ds.select(keyframe_rows(ds)[0])
     preds, ys = [], []
     for start in range(0, len(ds), batch_size):
         rows = ds[start : start + batch_size]
         images = [np.asarray(im.convert("RGB")) for im in rows["image"]]
-        preds.append(np.asarray(policy.predict(images, list(rows["instruction"])), dtype=np.float64))
+        asked = [instruction] * len(images) if instruction else list(rows["instruction"])
+        preds.append(np.asarray(policy.predict(images, asked), dtype=np.float64))
         ys.append(np.asarray(rows["target"], dtype=np.float64))
     return np.concatenate(preds), np.concatenate(ys)
 
