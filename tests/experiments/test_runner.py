@@ -122,3 +122,17 @@ def test_the_wide_vlm_scale_pretrains_its_own_vlm_and_the_default_keeps_the_bund
     path = wide.ws.pretrained(wide.pre, make=False)
     assert path.is_relative_to(tmp_path / "work-wide-vlm") and not path.exists()
     assert wide.out == tmp_path / "unseen-wide-vlm"
+
+
+def test_every_arm_of_the_default_scale_makes_a_valid_training_config(tmp_path):
+    from rosa.experiments.study import Experiment, get_scale
+
+    exp = Experiment("data-scale", get_scale("default"), results_root=tmp_path, progress=False)
+    d = exp.demos(10)
+    for arm in (
+        exp.arm("baseline", d, 0),
+        exp.arm("rosa", d, 0, ratio=0.25),
+        exp.arm("imagebc", d, 0, model="imagebc"),
+    ):
+        cfg = exp.ws.train_config(arm, exp.pre, make=False)  # TrainConfig checks its fields on construction
+        assert cfg.bin_sigma == (0.0 if arm.model == "imagebc" else 16.0)

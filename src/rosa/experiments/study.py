@@ -259,10 +259,12 @@ class Experiment:
     ) -> ArmSpec:
         if ratio > 0 and states is None:
             states = self.states(tasks=demos.tasks, workspace_from=demos)
+        # Image-BC regresses the action and emits no tokens: the token objective does not apply to it.
+        tokens = kw.get("model", "rosa") != "imagebc"
         kw = {
             "epochs": self.scale.epochs,
-            "bin_sigma": self.scale.bin_sigma,
-            "token_noise": self.scale.token_noise,
+            "bin_sigma": self.scale.bin_sigma if tokens else 0.0,
+            "token_noise": self.scale.token_noise if tokens else 0.0,
         } | kw
         return ArmSpec(name, demos, states if ratio > 0 else None, ratio, seed=seed, **kw)
 
