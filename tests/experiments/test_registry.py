@@ -34,7 +34,7 @@ def test_each_arm_is_announced_with_its_run_and_cache_status(results):
     assert "data-scale arm 1: baseline, 2 demos/task, ratio 0, seed 0 -> baseline-" in out
     # The scene study's default-count arm is the ratio study's own 1:4 run: announced as reused, not retrained.
     assert "ratio arm 3: rosa, 3 demos/task, ratio 0.25, seed 0 -> rosa-" in out
-    lines = [x for x in out.splitlines() if "scenes arm 2: rosa, 3 demos/task" in x]
+    lines = [x for x in out.splitlines() if "scenes arm 3: rosa, 3 demos/task" in x]
     assert lines and lines[0].endswith("(cached)")
     assert "(training)" in out
 
@@ -333,18 +333,26 @@ def test_scenes_writes_a_partial_table_after_each_configuration(tmp_path, monkey
         # Read the table written after the previous configuration before "training" this one.
         md = exp.out / "table.md"
         seen.append(md.read_text() if md.exists() else "")
-        if len(seen) == 3:
-            raise KeyboardInterrupt  # killed during the third configuration
-        return {"sr_mean": 10.0 * len(seen), "sr_std": 0.0, "per_seed": [], "per_task": {}, "runs": []}
+        if len(seen) == 4:
+            raise KeyboardInterrupt  # killed during the third configuration (the first call is the baseline)
+        n = len(seen)
+        return {"sr_mean": 10.0 * n, "sr_std": 0.0, "per_seed": [10.0 * n], "per_task": {}, "runs": []} | {
+            "successes": n,
+            "episodes": 10,
+        }
 
     monkeypatch.setattr(exp, "over_seeds", fake_over_seeds)
     monkeypatch.setattr(exp, "states", lambda *a, **k: None)
     monkeypatch.setattr(exp.ws, "states", lambda spec: None)
+    monkeypatch.setattr(exp, "samples_per_scene", lambda: 7)
     with pytest.raises(KeyboardInterrupt):
         scenes.scenes(exp)
-    assert seen[0] == "" and "**Partial**: 1 of 3 configurations" in seen[1]
+    assert seen[:2] == ["", ""] and "**Partial**: 1 of 3 configurations" in seen[2]
+    assert "| none (baseline) | 0 | 10.0 ± 0.0 |" in seen[2] and "7 state samples per scene" in seen[2]
+    assert "(2/10 vs 1/10)" in seen[2]  # the configuration's p against the baseline, from pooled counts
     data = json.loads((exp.out / "results.json").read_text())
     assert data["complete"] is False and list(data["configs"]) == ["relevant-2", "relevant-4"]
+    assert data["baseline"]["sr_mean"] == 10.0 and data["samples_per_scene"] == 7
 
 
 def test_redraw_rewrites_tables_and_plots_from_results_alone(results, tmp_path, monkeypatch):
