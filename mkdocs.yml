@@ -100,3 +100,4 @@ nav:
       - research/2026-12-21-mechanism.md
       - research/2026-12-21-state-task.md
       - research/2026-12-21-tables-new-recipe.md
+      - research/2026-12-22-vlm-knowledge-and-remaining-tables.md
