@@ -109,7 +109,7 @@ def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkey
     assert ws.run_dir(ArmSpec("rosa", states=st, ratio=0.25, **common)).name == "rosa-fff387fa9c"
 
 
-def test_the_wide_vlm_scale_pretrains_its_own_vlm_and_the_default_keeps_the_bundled_one(tmp_path):
+def test_the_wide_vlm_scale_asks_for_its_own_bundled_vlm_and_the_default_keeps_the_first(tmp_path):
     from rosa.experiments.study import Experiment, get_scale
     from rosa.model.pretrain import BUNDLED_DIR
 
@@ -119,8 +119,8 @@ def test_the_wide_vlm_scale_pretrains_its_own_vlm_and_the_default_keeps_the_bund
     cfg = wide.ws.pretrain_config(wide.pre)
     assert cfg.unseen_fraction == 0.5 and "slide_block" in cfg.tasks
     assert cfg.epochs == default.ws.pretrain_config(default.pre).epochs  # the same budget otherwise
-    path = wide.ws.pretrained(wide.pre, make=False)
-    assert path.is_relative_to(tmp_path / "work-wide-vlm") and not path.exists()
+    # Shipped too (made by exactly this recipe), so the scale pretrains nothing on a fresh machine.
+    assert wide.ws.pretrained(wide.pre, make=False) == BUNDLED_DIR / "xs-wide" / "final"
     assert wide.out == tmp_path / "unseen-wide-vlm"
 
 
