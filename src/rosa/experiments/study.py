@@ -10,7 +10,7 @@ Method:
   seeds; robot states come from the demos' feasible workspace;
 * budgets follow the paper: the same number of *epochs* over each run's training set, so ROSA sees
   the expert data as often as the baseline, plus the state samples. A compute-matched ROSA row (the
-  baseline's optimisation steps) is reported beside it;
+  baseline's optimisation steps) is reported beside it, at the rungs in ``Scale.matched_rungs``;
 * the predict-the-mean prior's held-out keyframe error is printed beside every data-scale rung: a
   rung where both arms are no better than the prior says nothing about ROSA;
 * fine-tuning starts from the pretrained tiny VLM; Image-BC is the non-VLA reference.
