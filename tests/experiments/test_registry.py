@@ -113,13 +113,26 @@ def test_data_scale_rungs_extend_an_earlier_study_and_drop_stale_rungs(results):
         "--no-progress",
     ]
     try:
+        # As a results.json from before rungs carried their sources: they are recovered from the run records.
+        older = json.loads(saved[out / "results.json"])
+        for rung in older["rungs"]:
+            del rung["sources"]
+        (out / "results.json").write_text(json.dumps(older))
         r = CliRunner().invoke(app, [*args, "--rungs", "4"])
         assert r.exit_code == 0, r.output
         data = json.loads((out / "results.json").read_text())
         assert [x["demos_per_task"] for x in data["rungs"]] == [2, 4] and data["complete"] is True
         assert data["rungs"][0]["rosa"] == first["rungs"][0]["rosa"]  # kept as measured, not retrained
         assert "(training)" not in r.output and "(cached)" in r.output  # rung 4's arms were cached
-        assert "Rungs [2] come from an earlier invocation" in (out / "table.md").read_text()
+        md = (out / "table.md").read_text()
+        assert "Rungs [2] come from an earlier invocation" in md
+        # Each rung says where it was evaluated, and the footer counts the kept rung's evaluations too.
+        assert data["rungs"][0]["sources"] == first["rungs"][0]["sources"]
+        per_rung = [sum(x["evaluations"] for x in rung["sources"]) for rung in data["rungs"]]
+        assert min(per_rung) >= 2 * len(get_scale("tiny").seeds)  # at least the baseline's and ROSA's
+        assert sum(x["evaluations"] for x in data["sources"]) == sum(per_rung)
+        src = data["rungs"][0]["sources"][0]
+        assert f"2 demos/task: {src['evaluations']} at commit {src['git_commit']} on {src['cpu']}" in md
 
         # A rung whose runs are not this config's (here: renamed) is dropped, and the table says it is partial.
         stale = data["rungs"][0]["baseline"]

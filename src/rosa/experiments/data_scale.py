@@ -31,6 +31,13 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
             f"data-scale rungs must be distinct positive demos-per-task counts; got {list(todo)}"
         )
     kept = _earlier_rungs(exp, exclude=todo)
+    for r in kept:
+        # Rungs written before they carried their sources get them from the run records; the table's footer
+        # then counts every evaluation it shows, not only this invocation's.
+        r.setdefault("sources", _rung_sources(exp, r))
+        for x in r["sources"]:
+            src = (x["git_commit"], x["cpu"])
+            exp.sources[src] = exp.sources.get(src, 0) + x["evaluations"]
     held = exp.ws.demos(exp.heldout_demos())
     new: list[dict[str, Any]] = []
     out = exp.out
@@ -63,10 +70,25 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
         row["prior_error"] = prior_error(exp.ws.demos(d), held)
         row["offline_error"] = offline
         row["provenance"] = provenance()  # per rung: a merged table may hold rungs from several commits
+        row["sources"] = _rung_sources(exp, row)
         new.append(row)
         # Written after every rung: the top rungs take hours, and a partial table is worth reading meanwhile.
         out = _write_data_scale(exp, sorted([*kept, *new], key=lambda r: r["demos_per_task"]), kept=kept)
     return out
+
+
+def _rung_sources(exp: Experiment, rung: dict[str, Any]) -> list[dict[str, Any]]:
+    """Commit and CPU of every closed-loop evaluation behind ``rung``, as the run records hold them."""
+    key = exp.ws.eval_name(exp.ev)
+    counts: dict[tuple[str, str], int] = {}
+    for arm in rung.values():
+        if not (isinstance(arm, dict) and isinstance(arm.get("runs"), list)):
+            continue
+        for run in arm["runs"]:
+            prov = (exp.records.get(Path(run).name, key) or {}).get("provenance", {})
+            src = (str(prov.get("git_commit", "unknown"))[:10], str(prov.get("cpu", "unknown")))
+            counts[src] = counts.get(src, 0) + 1
+    return [{"git_commit": c, "cpu": cpu, "evaluations": n} for (c, cpu), n in sorted(counts.items())]
 
 
 def _earlier_rungs(exp: Experiment, exclude: tuple[int, ...]) -> list[dict[str, Any]]:
@@ -127,22 +149,30 @@ def _data_scale_report(
             f"**Partial**: rungs {done} of {list(sc.ladder)} are done; rerun the command to finish (it resumes), "
             f"or add the rest with `--rungs {','.join(map(str, missing))}`."
         )
-    by_commit: dict[str, list[int]] = {}
-    for r in rungs:
-        by_commit.setdefault(str(r.get("provenance", {}).get("git_commit", "unknown"))[:10], []).append(
-            r["demos_per_task"]
-        )
     if kept:
         rep.text(
             f"Rungs {[r['demos_per_task'] for r in kept]} come from an earlier invocation of this command with "
-            "the same run keys (see each rung's provenance in results.json)."
+            "the same run keys."
         )
-    elif len(by_commit) > 1:  # e.g. a redrawn table of a study finished over several invocations
-        rep.text(
-            "The rungs were written by several invocations of this command with the same run keys: "
-            + "; ".join(f"rungs {v} at commit {k}" for k, v in by_commit.items())
-            + " (each rung's provenance in results.json names its machine)."
-        )
+    where = [
+        f"{r['demos_per_task']} demos/task: "
+        + ", ".join(f"{x['evaluations']} at commit {x['git_commit']} on {x['cpu']}" for x in r["sources"])
+        for r in rungs
+        if r.get("sources")
+    ]
+    if where:  # a ladder may be finished over several invocations or machines: say where each rung ran
+        rep.text("Where each rung's evaluations ran: " + "; ".join(where) + ".")
+    else:  # rungs written before they carried their sources: the commit of the invocation that wrote each
+        by_commit: dict[str, list[int]] = {}
+        for r in rungs:
+            commit = str(r.get("provenance", {}).get("git_commit", "unknown"))[:10]
+            by_commit.setdefault(commit, []).append(r["demos_per_task"])
+        if len(by_commit) > 1:
+            rep.text(
+                "The rungs were written by several invocations of this command with the same run keys: "
+                + "; ".join(f"rungs {v} at commit {k}" for k, v in by_commit.items())
+                + " (each rung's provenance in results.json names its machine)."
+            )
     rep.text(
         f"Tasks: {', '.join(sc.tasks)}; {len(sc.seeds)} training seed(s); {sc.eval_episodes} episodes per task of at most "
         f"{sc.eval_max_steps} keyframe steps; "
