@@ -120,6 +120,20 @@ def test_metrics_jsonl_has_train_val_and_ratio_records(trained_run):
     assert steps == sorted(steps) and len(set(steps)) == len(steps)
 
 
+def test_runs_of_many_epochs_validate_less_often_and_train_the_same_weights(
+    datasets_dir, tmp_path, trained_run, monkeypatch
+):
+    import rosa.train.loop as loop
+
+    # As a 400-epoch one-shot run against the cap of 50: here 3 epochs against a cap of 2 validate every
+    # second epoch and after the last, and validation draws nothing from the training's random streams.
+    monkeypatch.setattr(loop, "MAX_VALIDATIONS", 2)
+    run = train(_cfg(datasets_dir, tmp_path / "run", epochs=3))
+    assert [r["epoch"] for r in _metrics(run) if r.get("event") == "val"] == [2, 3]
+    got, want = _weights(run / FINAL_DIR), _weights(trained_run / FINAL_DIR)
+    assert got.keys() == want.keys() and all(torch.equal(got[k], want[k]) for k in want)
+
+
 def test_checkpoints_are_complete_and_load_as_policies(trained_run):
     from rosa.policy import load_policy
 

@@ -53,6 +53,9 @@ _VOLATILE = ("progress", "tensorboard", "report_to", "gradient_checkpointing", "
 TRACKER_PROJECT = "rosa"
 """The project name runs report under (wandb / trackio project; RUN/tensorboard/rosa for tensorboard)."""
 _TRACKER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb", "trackio": "trackio"}
+MAX_VALIDATIONS = 50
+"""Epoch-end validations per run at most (the last epoch's always runs): a one-shot run's 400 one-step epochs
+spent most of their time validating. Runs of up to this many epochs validate after every epoch."""
 
 
 def epoch_dir(k: int) -> str:
@@ -280,7 +283,7 @@ def train(
                 os.kill(os.getpid(), signal.SIGKILL)
         else:
             # A complete epoch: validate, keep a policy checkpoint, and mark the next epoch's start as resumable.
-            _end_of_epoch(acc, cfg, run, adapter, model, processor, data, log, step, epoch)
+            _end_of_epoch(acc, cfg, run, adapter, model, processor, data, log, step, epoch, n_epochs)
             if epoch + 1 < n_epochs:
                 _save_resume(
                     acc, run, dict(state, global_step=step, epoch=epoch + 1, micro_done=0), log, scheduler
@@ -686,8 +689,10 @@ def _save_checkpoint(acc, path: Path, adapter: ModelAdapter, model, processor, r
     acc.wait_for_everyone()
 
 
-def _end_of_epoch(acc, cfg, run, adapter, model, processor, data, log, step, epoch) -> None:
-    _validate_and_log(acc, cfg, adapter, model, processor, data, log, step, epoch + 1)
+def _end_of_epoch(acc, cfg, run, adapter, model, processor, data, log, step, epoch, n_epochs) -> None:
+    every = math.ceil(n_epochs / MAX_VALIDATIONS)
+    if (epoch + 1) % every == 0 or epoch + 1 == n_epochs:
+        _validate_and_log(acc, cfg, adapter, model, processor, data, log, step, epoch + 1)
     if cfg.save_epoch_checkpoints:
         _save_checkpoint(acc, run / epoch_dir(epoch + 1), adapter, model, processor, run)
 
