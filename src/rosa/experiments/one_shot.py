@@ -14,12 +14,13 @@ def one_shot(exp: Experiment) -> Path:
     sc = exp.scale
     d = exp.demos(1, sc.one_shot_tasks)
     ev = replace(exp.ev, tasks=sc.one_shot_tasks)
-    ep = sc.one_shot_epochs or sc.epochs
-    base = exp.over_seeds(lambda s: exp.arm("baseline", d, s, epochs=ep), ev)
-    rosa = exp.over_seeds(lambda s: exp.arm("rosa", d, s, ratio=0.25, epochs=ep), ev)
+    # Every demo trains: with one per task, the held-out validation episodes are whole tasks' only demos.
+    kw = {"epochs": sc.one_shot_epochs or sc.epochs, "val_fraction": 0.0}
+    base = exp.over_seeds(lambda s: exp.arm("baseline", d, s, **kw), ev)
+    rosa = exp.over_seeds(lambda s: exp.arm("rosa", d, s, ratio=0.25, **kw), ev)
     # With one demo, 1:4 is only one or two state samples per task; the paper does not say which amount
     # its one-shot run used, so we also report the largest ratio the mixing admits (1:1).
-    rosa_1 = exp.over_seeds(lambda s: exp.arm("rosa-r1", d, s, ratio=1.0, epochs=ep), ev)
+    rosa_1 = exp.over_seeds(lambda s: exp.arm("rosa-r1", d, s, ratio=1.0, **kw), ev)
     res = {"baseline": base, "rosa": rosa, "rosa_ratio_1": rosa_1}
     return exp.write({**res, "paper": PAPER["one-shot"]}, _one_shot_report(exp, res))
 

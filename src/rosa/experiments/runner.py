@@ -78,6 +78,9 @@ class ArmSpec:
     bin_sigma: float = 0.0  # TrainConfig.bin_sigma (soft pose-token targets; 0 = the paper's one-hot CE)
     token_noise: float = 0.0  # TrainConfig.token_noise (noise on the teacher-forced pose tokens; 0 = off)
     vision_dropout: float = 0.0  # TrainConfig.vision_dropout (dropout on the projected image tokens; 0 = off)
+    # TrainConfig.val_fraction. One-shot arms hold out nothing: of one demo per task, validation would take a whole
+    # task's only demo.
+    val_fraction: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -243,6 +246,7 @@ class Workspace:
             vision_dropout=arm.vision_dropout,
             shuffle_state_labels=arm.shuffle_state_labels,
             bounds=arm.bounds,
+            val_fraction=arm.val_fraction,
             extra={"freeze_vision": True}
             if arm.freeze_vision and init is not None and arm.model == "rosa"
             else {},
