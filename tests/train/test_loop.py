@@ -597,3 +597,20 @@ def test_init_with_a_fovea_option_adds_the_branch_to_the_checkpoints_tower(datas
     new = _weights(run / FINAL_DIR)
     assert set(new) - set(old) and all(".fovea_" in k for k in set(new) - set(old))
     assert load_policy(run).predict(_samples(1, "action", 5)[0].image, "pick up the red cube").shape == (7,)
+
+
+def test_a_split_that_holds_out_a_whole_task_warns(tmp_path):
+    import warnings
+    from dataclasses import replace
+
+    # One demo per task, as in a one-shot study: the episode split can only hold out whole tasks.
+    one_each = [replace(s, task=f"task{s.episode}") for s in _samples(12, "action", 0)]
+    write_dataset(one_each, tmp_path / "one_each")
+    with pytest.warns(UserWarning, match=r"every demo of task\(s\) task\d is held out"):
+        td = prepare_data((str(tmp_path / "one_each"),), (), 0.0, True, 0.34, seed=0)
+    assert len(td.train_actions) == 8
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert (
+            len(prepare_data((str(tmp_path / "one_each"),), (), 0.0, True, 0.0, seed=0).train_actions) == 12
+        )

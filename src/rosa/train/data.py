@@ -252,6 +252,17 @@ def prepare_data(
     if len(actions) == 0 and (states or len(data_states) == 0):
         raise ValueError(f"--data {list(data)}: holds no action samples; expected expert keyframes")
     train_a, val_a, _, _ = split_episodes(table.episode_keys, actions, val_fraction, rng)
+    untrained = sorted(
+        {table.episode_keys[i][2] for i in val_a} - {table.episode_keys[i][2] for i in train_a}
+    )
+    if untrained:  # e.g. one demo per task: the policy would never see these tasks
+        import warnings
+
+        warnings.warn(
+            f"val_fraction {val_fraction}: every demo of task(s) {', '.join(map(str, untrained))} is held out for "
+            "validation, so none of them trains; pass val_fraction 0 (--val-fraction 0) or collect more demos",
+            stacklevel=2,
+        )
     on_the_fly = bool(states)
     if len(actions) == 0:
         # Robot-state samples alone (state estimation as its own task): every state trains, split by episode.
