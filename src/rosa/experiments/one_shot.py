@@ -31,8 +31,8 @@ def _one_shot_report(exp: Experiment, res: dict[str, Any]) -> Report:
     arms = (("baseline", res["baseline"]), ("ROSA 1:4", res["rosa"]), ("ROSA 1:1", res["rosa_ratio_1"]))
     rep = Report(f"One-shot (paper Tab. 2), scale '{sc.name}'")
     rep.text(
-        f"One expert demo per task, {sc.one_shot_epochs or sc.epochs} epochs. ROSA rows: robot-state samples at the "
-        "paper's 1:4, and at 1:1."
+        f"One expert demo per task, {sc.one_shot_epochs or sc.epochs} epochs; every demo trains (no validation "
+        "split). ROSA rows: robot-state samples at the paper's 1:4, and at 1:1."
     )
     tasks = list(sc.one_shot_tasks)
     rep.table(
