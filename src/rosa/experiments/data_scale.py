@@ -34,7 +34,8 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
     for r in kept:
         # Rungs written before they carried their sources get them from the run records; the table's footer
         # then counts every evaluation it shows, not only this invocation's.
-        r.setdefault("sources", _rung_sources(exp, r))
+        if "sources" not in r:
+            r["sources"] = _rung_sources(exp, r)
         for x in r["sources"]:
             src = (x["git_commit"], x["cpu"])
             exp.sources[src] = exp.sources.get(src, 0) + x["evaluations"]

@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -256,8 +257,6 @@ def prepare_data(
         {table.episode_keys[i][2] for i in val_a} - {table.episode_keys[i][2] for i in train_a}
     )
     if untrained:  # e.g. one demo per task: the policy would never see these tasks
-        import warnings
-
         warnings.warn(
             f"val_fraction {val_fraction}: every demo of task(s) {', '.join(map(str, untrained))} is held out for "
             "validation, so none of them trains; pass val_fraction 0 (--val-fraction 0) or collect more demos",
