@@ -43,3 +43,78 @@ def test_successes_counts_every_task_and_repeat() -> None:
         "failure_reasons": {"max_steps": 90, "ik_failure": 7},
     }
     assert successes(evaluation) == (3, 100)
+
+
+# --------------------------------------------------------------------------- paired, clustered designs
+def test_sign_flip_is_exact_for_few_clusters_and_one_sided() -> None:
+    import numpy as np
+
+    from rosa.experiments.stats import sign_flip_greater
+
+    # 5 positive clusters: only the all-plus pattern reaches the observed sum, 1 of 32.
+    assert sign_flip_greater([1.0, 2.0, 1.0, 3.0, 1.0]) == pytest.approx(1 / 32)
+    assert sign_flip_greater([-1.0, -2.0, -1.0]) == pytest.approx(1.0)
+    assert sign_flip_greater([0.0, 0.0]) == pytest.approx(1.0)  # no difference: no evidence
+    big = np.r_[np.ones(40), np.zeros(60)]
+    p = sign_flip_greater(big, flips=20_000)
+    assert 0 < p < 1e-3
+    with pytest.raises(ValueError, match="sign_flip_greater"):
+        sign_flip_greater([])
+
+
+def test_seed_level_test_pairs_by_layout_then_by_seed() -> None:
+    import numpy as np
+
+    from rosa.experiments.stats import seed_level_test, student_t_quantile
+
+    rng = np.random.default_rng(0)
+    base = (rng.random((6, 90)) < 0.3).astype(float)
+    better = np.maximum(base, (rng.random((6, 90)) < 0.2).astype(float))  # only ever gains on a layout
+    r = seed_level_test(better, base)
+    d = (better - base).mean(axis=1)
+    assert r["mean"] == pytest.approx(d.mean()) and r["sd"] == pytest.approx(d.std(ddof=1))
+    # Six seeds, all gaining: the exact sign-flip p is the all-plus pattern's 1/64.
+    assert r["p"] == pytest.approx(1 / 64) and r["t_p"] < 0.01 and r["seeds"] == 6
+    assert r["low"] <= d.mean() <= r["high"] and r["low"] > 0
+    assert seed_level_test(base, base)["p"] == 1.0 and seed_level_test(base, base)["t_p"] == 0.5
+    assert student_t_quantile(0.975, 4) == pytest.approx(2.7764, abs=1e-3)
+    with pytest.raises(ValueError, match=">= 2 seeds"):
+        seed_level_test(base[:1], base[:1])
+
+
+def test_the_sign_flip_interval_inverts_the_test() -> None:
+    import numpy as np
+
+    from rosa.experiments.stats import sign_flip_greater, sign_flip_interval
+
+    d = np.array([0.05, 0.1, 0.02, 0.08, 0.07, 0.0, 0.12, 0.06])
+    lo, hi = sign_flip_interval(d)
+    assert lo < d.mean() < hi
+    assert sign_flip_greater(d - (lo - 1e-3)) <= 0.025 < sign_flip_greater(d - (lo + 1e-3))
+    assert sign_flip_greater((hi + 1e-3) - d) <= 0.025 < sign_flip_greater((hi - 1e-3) - d)
+    # Five seeds cannot give a 95 % interval narrower than their range: 1/32 > 2.5 %.
+    lo5, hi5 = sign_flip_interval(d[:5])
+    assert lo5 <= d[:5].min() + 1e-6 and hi5 >= d[:5].max() - 1e-6
+
+
+def test_two_way_bootstrap_covers_the_mean_and_widens_with_seed_spread() -> None:
+    import numpy as np
+
+    from rosa.experiments.stats import two_way_bootstrap_ci
+
+    rng = np.random.default_rng(1)
+    tight = rng.normal(0.1, 0.5, (5, 100))
+    spread = tight + rng.normal(0, 0.3, (5, 1))  # a run effect shared by a seed's layouts
+    lo, hi = two_way_bootstrap_ci(tight, resamples=2000)
+    assert lo < tight.mean() < hi
+    lo2, hi2 = two_way_bootstrap_ci(spread, resamples=2000)
+    assert hi2 - lo2 > hi - lo
+
+
+def test_the_layout_flip_test_is_anticonservative_when_runs_vary_and_the_primary_is_not() -> None:
+    from rosa.experiments.stats import PowerModel, simulate_power
+
+    null = PowerModel(delta=0.0, seeds=5, layouts=90, sigma_layout=1.5, sigma_run=0.4)
+    r = simulate_power(null, sims=150, flips=300)
+    assert r["reject"] <= 0.1  # the primary keeps its level (nominal 0.05; 150 simulations)
+    assert r["layout_flip_reject"] > 0.1  # single layouts flipped: runs taken as fixed

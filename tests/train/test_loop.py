@@ -521,6 +521,27 @@ def test_arms_on_the_same_demos_share_bounds_whatever_states_they_add(datasets_d
         prepare_data((str(d / "actions"),), (), 0.0, True, 0.125, seed=0, bounds="wide")
 
 
+def test_bounds_from_other_datasets_give_one_set_of_bins_across_demo_draws(datasets_dir, tmp_path):
+    d = datasets_dir
+    other = tmp_path / "wider"
+    wide = _samples(16, "action", 7)
+    for sm in wide:  # another seed's demos reach further along x
+        sm.target[0] += 0.3
+    write_dataset(wide, other)
+    ref = (str(d / "actions"), str(other))
+    own = prepare_data((str(d / "actions"),), (), 0.0, True, 0.125, seed=0, bounds_from=ref)
+    theirs = prepare_data((str(other),), (str(d / "states"),), 0.25, True, 0.125, seed=1, bounds_from=ref)
+    assert own.bounds.low == theirs.bounds.low and own.bounds.high == theirs.bounds.high
+    plain = prepare_data((str(d / "actions"),), (), 0.0, True, 0.125, seed=0)
+    assert own.bounds.high[0] > plain.bounds.high[0] + 0.25  # the wider draw widened x for both
+    assert "widened by" in own.bounds.source and str(other) in own.bounds.source
+    # Reference datasets that leave out this run's own demos cannot tokenize them: refused, not clipped.
+    with pytest.raises(ValueError, match="outside the range"):
+        prepare_data((str(other),), (), 0.0, True, 0.125, seed=0, bounds_from=(str(d / "actions"),))
+    with pytest.raises(ValueError, match="bounds_from"):
+        TrainConfig(data=(str(d / "actions"),), out="x", bounds="all", bounds_from=ref)
+
+
 def test_shuffled_state_labels_permute_only_the_training_states(datasets_dir):
     d = datasets_dir
     plain = prepare_data((str(d / "actions"),), (str(d / "states"),), 0.25, True, 0.125, seed=0)

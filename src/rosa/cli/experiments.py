@@ -165,6 +165,80 @@ def mechanism_cmd(
     typer.echo((out / "table.md").read_text())
 
 
+@experiment_app.command("confirmatory")
+def confirmatory_cmd(
+    scale: str = typer.Option(
+        "default", help="'default' (the protocol's design) or 'tiny' (minutes, tests)."
+    ),
+    results: Path = _RESULTS,
+    workers: int = _WORKERS,
+    progress: bool = _PROGRESS,
+    start: str = typer.Option(
+        None, help="Starting VLM: 'objects' (primary: never asked about the arm) or 'bundled' (secondary)."
+    ),
+    seeds: str = typer.Option(None, help="Comma-separated training seeds (default: the protocol's 0-7)."),
+    steps: int = typer.Option(None, min=1, help="Optimizer steps of every arm (default: the protocol's)."),
+    arms: str = typer.Option(None, help="Comma-separated arms (default: baseline,rosa,rosa-shuffled)."),
+    finished_only: bool = typer.Option(
+        False, help="Train and evaluate nothing: report the finished runs and name what is missing."
+    ),
+    power: bool = typer.Option(
+        False, help="Only print the design's power calculation (simulated; no training)."
+    ),
+    pilot: str = typer.Option(
+        None,
+        help="Only the pilot: ROSA seed 0 at these comma-separated step counts, held-out state error only.",
+    ),
+    eval_episodes: int = typer.Option(None, min=1, help="Layouts per task (default: the protocol's 68)."),
+) -> None:
+    """Baseline vs ROSA 1:4 vs shuffled-label ROSA: the pre-registered, powered test of the central claim.
+
+    Example: `rosa experiment confirmatory --power`, then `rosa experiment confirmatory --pilot 3000`."""
+    from dataclasses import replace
+
+    from rosa.experiments.concurrent import StageFailed
+    from rosa.experiments.confirmatory import SCALES, power_table, run_confirmatory, run_pilot
+
+    given = {
+        "start": start,
+        "seeds": _ints(seeds, "--seeds") if seeds else None,
+        "steps": steps,
+        "arms": tuple(a for a in arms.split(",") if a) if arms else None,
+        "eval_episodes": eval_episodes,
+    }
+    given = {k: v for k, v in given.items() if v is not None}
+    try:
+        if scale not in SCALES:
+            raise ValueError(f"unknown scale {scale!r}; valid: {sorted(SCALES)}")
+        if power:
+            _print_power(power_table(replace(SCALES[scale], **given)))
+            return
+        if pilot:
+            out = run_pilot(
+                _ints(pilot, "--pilot"), scale, results, workers, progress, finished_only, **given
+            )
+            typer.echo((out / "pilot.md").read_text())
+            return
+        out = run_confirmatory(scale, results, workers, progress, finished_only, **given)
+    except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
+        fail(str(e))
+        return
+    typer.echo((out / "table.md").read_text())
+
+
+def _print_power(rows: list[dict]) -> None:
+    typer.echo(
+        "| layout spread (logit sd) | per-seed spread (points) | sigma_run | power at +7 | null excluded | "
+        "false positive | layout sign-flip false positive |"
+    )
+    typer.echo("|---|---|---|---|---|---|---|")
+    for r in rows:
+        typer.echo(
+            f"| {r['sigma_layout']:g} | {r['seed_sd']:g} | {r['sigma_run']:.3f} | {r['reject']:.2f} | "
+            f"{r['exclude_under_null']:.2f} | {r['false_positive']:.3f} | {r['layout_flip_false_positive']:.3f} |"
+        )
+
+
 def _ints(text: str, flag: str) -> tuple[int, ...]:
     try:
         return tuple(int(x) for x in text.split(",") if x.strip())

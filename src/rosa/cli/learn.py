@@ -281,6 +281,12 @@ def pretrain_cmd(
         ",".join(PretrainConfig.tasks),
         help="Comma-separated simulator tasks whose scenes are captioned, or 'all' for every benchmark task.",
     ),
+    where_answer: str = typer.Option(
+        PretrainConfig.where_answer,
+        "--where-answer",
+        help="How 'where is the X in the image?' is answered: tokens (<act_u><act_v>, the action tokens) or "
+        "text ('37 52', per cent of the image width and height: the action tokens then mean nothing yet).",
+    ),
     seed: int = typer.Option(
         PretrainConfig.seed, help="Seed of the scene generation and of training.", min=0, max=2147483647
     ),
@@ -308,6 +314,7 @@ def pretrain_cmd(
             arm_near_fraction=arm_near_fraction,
             unseen_fraction=unseen_fraction,
             tasks=_pretrain_tasks(tasks),
+            where_answer=where_answer.strip(),
             seed=seed,
             workers=workers,
             progress=progress,

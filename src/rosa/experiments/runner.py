@@ -75,6 +75,8 @@ class ArmSpec:
     freeze_vision: bool = False
     shuffle_state_labels: bool = False  # TrainConfig.shuffle_state_labels (the shuffled-label control)
     bounds: str = "actions"  # TrainConfig.bounds: "all" is the earlier per-arm fit (kept for recorded runs)
+    # TrainConfig.bounds_from: demo sets whose actions fix the bins (every seed's draw, so all seeds share them).
+    bounds_from: tuple[DemoSpec, ...] = ()
     bin_sigma: float = 0.0  # TrainConfig.bin_sigma (soft pose-token targets; 0 = the paper's one-hot CE)
     token_noise: float = 0.0  # TrainConfig.token_noise (noise on the teacher-forced pose tokens; 0 = off)
     vision_dropout: float = 0.0  # TrainConfig.vision_dropout (dropout on the projected image tokens; 0 = off)
@@ -103,6 +105,12 @@ class PretrainSpec:
     tower_steps: int | None = None  # phase 1 (rosa.model.pretrain); the tiny test scales use a few
     tasks: tuple[str, ...] | None = None  # PretrainConfig.tasks (None: its default)
     unseen_fraction: float | None = None  # PretrainConfig.unseen_fraction (None: its default)
+    arm_fraction: float | None = (
+        None  # PretrainConfig.arm_fraction (None: its default; 0: the arm always at home)
+    )
+    where_answer: str | None = (
+        None  # PretrainConfig.where_answer (None: its default; "text": digits, no action tokens)
+    )
 
 
 def prune_epoch_checkpoints(run: Path) -> None:
@@ -183,6 +191,8 @@ class Workspace:
             "tower_steps": spec.tower_steps,
             "tasks": spec.tasks,
             "unseen_fraction": spec.unseen_fraction,
+            "arm_fraction": spec.arm_fraction,
+            "where_answer": spec.where_answer,
         }
         return PretrainConfig(
             out="",
@@ -246,6 +256,7 @@ class Workspace:
             vision_dropout=arm.vision_dropout,
             shuffle_state_labels=arm.shuffle_state_labels,
             bounds=arm.bounds,
+            bounds_from=tuple(str(self.demos(d, make)) for d in arm.bounds_from),
             val_fraction=arm.val_fraction,
             extra={"freeze_vision": True}
             if arm.freeze_vision and init is not None and arm.model == "rosa"
@@ -265,6 +276,10 @@ class Workspace:
             cfg.pop(k)
         cfg["data"] = [self._portable(x) for x in cfg["data"]]
         cfg["states"] = [self._portable(x) for x in cfg["states"]]
+        if cfg["bounds_from"]:
+            cfg["bounds_from"] = [self._portable(x) for x in cfg["bounds_from"]]
+        else:  # absent, as before the field existed: recorded runs keep their names
+            del cfg["bounds_from"]
         cfg["init"] = self._init_key(cfg["init"]) if cfg["init"] else cfg["init"]
         for added in (
             "bin_sigma",

@@ -57,6 +57,9 @@ class TrainConfig:
     # fitted on every sample, states included (each arm then gets its own bins).
     bounds: str = "actions"
     bounds_margin: tuple[float, float] = FEASIBLE_MARGIN
+    # Datasets whose action samples fix the tokenizer's range instead of this run's own (widened by bounds_margin,
+    # with bounds "actions"): arms and seeds that draw different demos then still share one set of bins.
+    bounds_from: tuple[str, ...] = ()
     # A control: the training states' targets permuted among themselves (same images, wrong labels).
     shuffle_state_labels: bool = False
     # model
@@ -122,6 +125,9 @@ class TrainConfig:
             object.__setattr__(self, "states", (str(self.states),))
         object.__setattr__(self, "data", tuple(str(d) for d in self.data))
         object.__setattr__(self, "states", tuple(str(d) for d in self.states))
+        if isinstance(self.bounds_from, (str, Path)):
+            object.__setattr__(self, "bounds_from", (str(self.bounds_from),))
+        object.__setattr__(self, "bounds_from", tuple(str(d) for d in self.bounds_from))
         object.__setattr__(self, "out", str(self.out))
         # 0 and 0.0 are one ratio: keep one spelling so saved configs (and the experiment runs keyed by them) match.
         object.__setattr__(self, "ratio", float(self.ratio))
@@ -147,6 +153,11 @@ class TrainConfig:
             ("log_every_steps", self.log_every_steps >= 1, "an integer >= 1"),
             ("model", self.model in ("rosa", "imagebc"), "'rosa' or 'imagebc'"),
             ("bounds", self.bounds in ("actions", "all"), "'actions' or 'all'"),
+            (
+                "bounds_from",
+                not self.bounds_from or self.bounds == "actions",
+                "empty unless bounds is 'actions' (it names the datasets whose actions fix the range)",
+            ),
             (
                 "bounds_margin",
                 len(self.bounds_margin) == 2 and all(m >= 0 for m in self.bounds_margin),
@@ -229,7 +240,7 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"TrainConfig: unknown keys {unknown}; expected a subset of {sorted(names)}")
         d = dict(d)
-        for k in ("data", "states", "adam_betas", "bounds_margin"):
+        for k in ("data", "states", "adam_betas", "bounds_margin", "bounds_from"):
             if k in d:
                 d[k] = tuple(d[k])
         return cls(**d)

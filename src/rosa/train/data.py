@@ -232,11 +232,13 @@ def prepare_data(
     bounds: str = "actions",
     bounds_margin: tuple[float, float] = FEASIBLE_MARGIN,
     shuffle_state_labels: bool = False,
+    bounds_from: tuple[str, ...] = (),
 ) -> TrainingData:
     """Load ``data`` (+ the ``states`` pool), split by episode and fix the mixing plan (see module doc).
 
     ``bounds`` and ``bounds_margin``: :attr:`rosa.train.TrainConfig.bounds`. ``shuffle_state_labels``: the
-    training states' targets are permuted among themselves (a control; validation states keep theirs)."""
+    training states' targets are permuted among themselves (a control; validation states keep theirs).
+    ``bounds_from``: :attr:`rosa.train.TrainConfig.bounds_from` (their actions fix the range, not ``data``'s)."""
     if bounds not in BOUNDS_MODES:
         raise ValueError(f"bounds: expected one of {BOUNDS_MODES}, got {bounds!r}")
     from rosa.data.mix import n_state_samples
@@ -298,7 +300,16 @@ def prepare_data(
         used_ratio = None
         train_s = val_s = np.zeros(0, dtype=np.int64)
 
-    if bounds == "actions":
+    if bounds == "actions" and bounds_from:
+        b = _bounds_from(tuple(bounds_from), bounds_margin)
+        t = b.unwrap(table.targets[actions])
+        outside = ((t < b.low_array - 1e-6) | (t > b.high_array + 1e-6)).any(axis=1)
+        if outside.any():
+            raise ValueError(
+                f"bounds_from {list(bounds_from)}: {int(outside.sum())} action sample(s) of --data {list(data)} lie "
+                "outside the range those datasets fix; name datasets that include this run's demos"
+            )
+    elif bounds == "actions":
         # States alone (no actions to take the range from): their own range, widened the same way.
         rows, kind = (actions, "action") if len(actions) else (data_states, "state")
         fitted = Bounds.fit(table.targets[rows]).widen(*bounds_margin)
@@ -333,6 +344,24 @@ def prepare_data(
         seed=seed,
         bounds=b,
         provenance={**prov, "shuffled_state_labels": shuffled},
+    )
+
+
+def _bounds_from(dirs: tuple[str, ...], margin: tuple[float, float]) -> Bounds:
+    """The action samples of ``dirs`` (all of them together) fitted and widened by ``margin``."""
+    from rosa.data.store import load_dataset
+
+    parts = []
+    for d in dirs:  # targets only: decoding every image just for the range would cost minutes
+        cols = load_dataset(d).select_columns(["kind", "target"])[:]
+        t = np.asarray(cols["target"], dtype=np.float64).reshape(-1, 7)
+        parts.append(t[np.asarray(cols["kind"]) == "action"])
+    targets = np.concatenate(parts)
+    if not len(targets):
+        raise ValueError(f"bounds_from {list(dirs)}: holds no action samples to fix the range from")
+    fitted = Bounds.fit(targets).widen(*margin)
+    return replace(
+        fitted, source=f"the action samples of {json.dumps(list(dirs))} widened by {list(margin)} (m, rad)"
     )
 
 

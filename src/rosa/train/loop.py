@@ -122,6 +122,7 @@ def train(
             bounds=cfg.bounds,
             bounds_margin=cfg.bounds_margin,
             shuffle_state_labels=cfg.shuffle_state_labels,
+            bounds_from=cfg.bounds_from,
         )
     adapter = adapter or adapter_for(cfg)
     set_seed(cfg.seed)  # every rank builds identical weights

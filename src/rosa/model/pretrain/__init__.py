@@ -25,10 +25,17 @@ object, and those scenes also ask where the gripper is in the image:
 * ``what colour is the {object}?`` -> a colour word (nearest named colour of the object's mean RGBA);
 * ``where is the {object} in the image?`` -> two bin tokens ``<act_u><act_v>``: the object's projected
   centre (``env.project``) quantised to 256 bins over the image width and height -- the same tokens the
-  actions use, so the model starts fine-tuning with spatial meanings attached to them;
+  actions use, so the model starts fine-tuning with spatial meanings attached to them. With
+  ``PretrainConfig.where_answer="text"`` (``rosa pretrain --where-answer text``) the answer is digits instead,
+  ``37 52``: two integers 0-99, the centre in per cent of the image width (from the left) and height (from the
+  top), floored -- a point as a web VLM writes one; no answer then holds an action token, so those mean nothing
+  before fine-tuning (the tiny tokenizer's corpus gets every number 0-99, so each is one token);
 * ``is the {a} left or right of the {b}?`` -> ``left`` / ``right`` (in the image);
 * ``where is the gripper in the image?`` -> the fingertips' projected centre, as for the objects (posed-arm
   scenes only): 2-D grounding of a visible thing, as a web VLM has, never the pose in the robot's frame.
+
+A VLM never asked about the robot and whose action tokens mean nothing before fine-tuning is
+``--arm-fraction 0 --where-answer text`` (bundled as ``bundled/xs-objects``).
 
 Scenes come from ``PretrainConfig.tasks`` in turn (by default the fruit-and-container tasks pick_place and
 two_in_container; ``EVERY_TASK`` for all of the benchmark's), each scene's seed derived from ``(seed, index)``.
@@ -56,7 +63,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from rosa.model.pretrain.bundled import BUNDLED_DIR, RECIPE_EXCLUDE, bundled_checkpoint, recipe_of
-from rosa.model.pretrain.config import EVERY_TASK, VQA_TASKS, PretrainConfig
+from rosa.model.pretrain.config import EVERY_TASK, VQA_TASKS, WHERE_ANSWERS, PretrainConfig
 
 if TYPE_CHECKING:  # what type checkers and the API docs read; at run time __getattr__ below imports them
     from rosa.model.pretrain.dataset import (
@@ -73,13 +80,23 @@ if TYPE_CHECKING:  # what type checkers and the API docs read; at run time __get
         GRIPPER,
         NEAR_HEIGHT,
         NEAR_JITTER,
+        TEXT_BINS,
         VQA_FORMAT,
+        format_where,
         generate_vqa,
+        parse_where,
         scene_questions,
         scene_variant,
         where_question,
     )
-    from rosa.model.pretrain.where_eval import WHERE_METRICS, grounding, where_errors, where_pixel_error
+    from rosa.model.pretrain.where_eval import (
+        WHERE_METRICS,
+        decode_text,
+        grounding,
+        where_answer_of,
+        where_errors,
+        where_pixel_error,
+    )
 
 # The other modules (torch, datasets, the simulator) load on first use, so that reading PretrainConfig's defaults,
 # as the CLI's options do, stays cheap.
@@ -94,15 +111,21 @@ _LAZY = {
             "GRIPPER",
             "NEAR_HEIGHT",
             "NEAR_JITTER",
+            "TEXT_BINS",
             "VQA_FORMAT",
+            "format_where",
             "generate_vqa",
+            "parse_where",
             "scene_questions",
             "scene_variant",
             "where_question",
         ),
         "vqa",
     ),
-    **dict.fromkeys(("WHERE_METRICS", "grounding", "where_errors", "where_pixel_error"), "where_eval"),
+    **dict.fromkeys(
+        ("WHERE_METRICS", "decode_text", "grounding", "where_answer_of", "where_errors", "where_pixel_error"),
+        "where_eval",
+    ),
 }
 
 
@@ -123,9 +146,11 @@ __all__ = [
     "NEAR_JITTER",
     "PLACEHOLDER_BOUNDS",
     "RECIPE_EXCLUDE",
+    "TEXT_BINS",
     "TOWER_METRICS",
     "VQA_FORMAT",
     "VQA_TASKS",
+    "WHERE_ANSWERS",
     "WHERE_METRICS",
     "PretrainConfig",
     "TowerRegressor",
@@ -133,14 +158,18 @@ __all__ = [
     "VQAData",
     "VQATable",
     "bundled_checkpoint",
+    "decode_text",
+    "format_where",
     "generate_vqa",
     "grounding",
     "load_vqa",
+    "parse_where",
     "pretrain",
     "pretrain_tower",
     "recipe_of",
     "scene_questions",
     "scene_variant",
+    "where_answer_of",
     "where_errors",
     "where_pixel_error",
     "where_question",

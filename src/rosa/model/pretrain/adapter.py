@@ -12,6 +12,7 @@ from rosa.atomic import atomic_write_json
 from rosa.model.pretrain.config import PretrainConfig
 from rosa.model.pretrain.dataset import PLACEHOLDER_BOUNDS, VQACollator
 from rosa.model.pretrain.tower_phase import TOWER_METRICS, pretrain_tower
+from rosa.model.pretrain.vqa import WHERE_TEXT_CORPUS, where_form
 from rosa.provenance import provenance
 
 
@@ -22,7 +23,12 @@ class _VQAAdapter:
     arch = "llava"
 
     def __init__(self, questions: list[str], answers: list[str], pcfg: PretrainConfig | None = None) -> None:
-        self.corpus = sorted(set(questions) | {a for a in answers if "<act_" not in a})
+        corpus = set(questions) | {a for a in answers if "<act_" not in a}
+        # Text where answers: every per-cent number becomes a whole token, not only those the scenes happen to
+        # hold. Only then, so a "tokens" set keeps its tokenizer (and the bundled VLMs their recipe's model).
+        if any(where_form(a) == "text" for a in answers):
+            corpus |= set(WHERE_TEXT_CORPUS)
+        self.corpus = sorted(corpus)
         self.pcfg = pcfg
         self.tower_metrics: dict[str, Any] | None = None
         self.tower_state: dict[str, torch.Tensor] | None = None  # phase-1 tower weights, for checks

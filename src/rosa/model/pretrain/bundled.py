@@ -26,6 +26,8 @@ def recipe_of(cfg: PretrainConfig) -> dict[str, Any]:
         del recipe["arm_fraction"]
     if not recipe["unseen_fraction"]:  # likewise
         del recipe["unseen_fraction"]
+    if recipe["where_answer"] == "tokens":  # likewise
+        del recipe["where_answer"]
     if tuple(recipe["tasks"]) == VQA_TASKS:  # recipes from before the field keep their key
         del recipe["tasks"]
     else:

@@ -20,6 +20,9 @@ EVERY_TASK = (
     "push_buttons",
     "turn_tap",
 )
+# How a "where is the X in the image?" question is answered (PretrainConfig.where_answer): "tokens", two action
+# tokens <act_u><act_v> (256 bins), or "text", two integers "u v" in per cent of the image width and height.
+WHERE_ANSWERS = ("tokens", "text")
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,10 @@ class PretrainConfig:
     # block): a web VLM knows objects that the robot data never shows, which the paper's generalisation claim
     # rests on. Demos and robot states keep the training variants whatever this is.
     unseen_fraction: float = 0.0
+    # "tokens": where answers are the action tokens <act_u><act_v>, so the action tokens reach fine-tuning
+    # already meaning image positions. "text": digits, "37 52" (per cent of the width and height), as a web VLM
+    # answers; the action tokens then mean nothing before fine-tuning.
+    where_answer: str = "tokens"
 
     def __post_init__(self) -> None:
         from rosa.sim.tasks import load_all
@@ -79,6 +86,7 @@ class PretrainConfig:
             ("val_fraction", 0.0 <= self.val_fraction < 1.0, "a number in [0, 1)"),
             ("arm_fraction", 0.0 <= self.arm_fraction <= 1.0, "a number in [0, 1]"),
             ("unseen_fraction", 0.0 <= self.unseen_fraction <= 1.0, "a number in [0, 1]"),
+            ("where_answer", self.where_answer in WHERE_ANSWERS, f"one of {', '.join(WHERE_ANSWERS)}"),
             (
                 "arm_near_fraction",
                 0.0 <= self.arm_near_fraction <= 1.0,
@@ -98,4 +106,6 @@ class PretrainConfig:
             plan["arm_near_fraction"] = self.arm_near_fraction
         if self.unseen_fraction:  # likewise
             plan["unseen_fraction"] = self.unseen_fraction
+        if self.where_answer != "tokens":  # likewise
+            plan["where_answer"] = self.where_answer
         return plan

@@ -13,12 +13,11 @@ import numpy as np
 import torch
 
 from rosa.core import Bounds
-from rosa.model.pretrain.vqa import VQA_FORMAT
+from rosa.model.pretrain.vqa import VQA_FORMAT, parse_where
 from rosa.train.data import SampleTable, TrainingData, _mix_seed, split_episodes
 
 PLACEHOLDER_BOUNDS = Bounds(low=(0.0,) * 6 + (0.0,), high=(1.0,) * 6 + (1.0,), source="pretrain placeholder")
 _WHERE = re.compile(r"^where is the (.+) in the image\?$")  # where_question's spelling, parsed back
-_BINS = re.compile(r"<act_(\d+)>")
 
 
 class VQACollator:
@@ -121,18 +120,20 @@ def load_vqa(data_dir: str | Path, seed: int, val_fraction: float) -> VQAData:
 
 
 def where_rows(data: VQAData, idx: np.ndarray) -> tuple[np.ndarray, list[str], np.ndarray]:
-    """The ``where`` questions among rows ``idx``: (row indices, object names, (n, 2) uv in [-1, 1])."""
+    """The ``where`` questions among rows ``idx``: (row indices, object names, (n, 2) uv in [-1, 1]), the
+    answers' bin centres whichever form they take (``"tokens"`` or ``"text"``, :mod:`rosa.model.pretrain.vqa`)."""
     keep, names, uv = [], [], []
     for i in idx.tolist():
         m = _WHERE.match(data.table.instructions[i])
         if m is None:
             continue
-        bins = [int(b) for b in _BINS.findall(data.table.answers[i])]
-        if len(bins) != 2:
+        frac = parse_where(data.table.answers[i])
+        if frac is None:  # the set's own answers, so a bad one is a bug in the set, never a miss
             raise ValueError(
-                f"VQA row {i}: a 'where' answer must hold two bin tokens, got {data.table.answers[i]!r}"
+                f"VQA row {i}: a 'where' answer must hold two bin tokens <act_u><act_v> or two per cent "
+                f"integers 'u v', got {data.table.answers[i]!r}"
             )
         keep.append(i)
         names.append(m.group(1))
-        uv.append([(b + 0.5) / 256 * 2 - 1 for b in bins])  # bin centre, same 256 bins as the answers
+        uv.append([f * 2 - 1 for f in frac])
     return np.asarray(keep, dtype=np.int64), names, np.asarray(uv, dtype=np.float32).reshape(-1, 2)

@@ -1,10 +1,22 @@
 """The VQA set: render task scenes (the arm at home, posed anywhere safe, or near an object) and ask about
-them from privileged simulator state; stored like the data stage's datasets under the format name ``rosa-vqa``."""
+them from privileged simulator state; stored like the data stage's datasets under the format name ``rosa-vqa``.
+
+A *where* answer (``where is the X in the image?``) takes one of two forms (``PretrainConfig.where_answer``):
+
+* ``"tokens"`` (the default): ``<act_u><act_v>``, the projected centre quantised to 256 bins over the image
+  width and height -- the action tokens, which thus reach fine-tuning with image positions attached;
+* ``"text"``: ``"37 52"``, two integers 0-99 in per cent of the image width (from the left) and height (from the
+  top), floored, so ``37`` covers [37 %, 38 %) -- digits as a web VLM writes a point; the action tokens appear in
+  no answer and mean nothing before fine-tuning.
+
+:func:`format_where` writes either form, :func:`parse_where` reads either back (None where neither parses).
+"""
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
 import zlib
 from pathlib import Path
 from typing import Any
@@ -13,7 +25,7 @@ import numpy as np
 
 from rosa.atomic import atomic_dir, atomic_write_json, to_jsonable
 from rosa.core import EVAL_SEED_START
-from rosa.model.pretrain.config import VQA_TASKS
+from rosa.model.pretrain.config import VQA_TASKS, WHERE_ANSWERS
 from rosa.provenance import provenance
 
 VQA_FORMAT = "rosa-vqa"
@@ -57,6 +69,46 @@ def _body_colour(env, body: str) -> str:
 
 def _bin(p: float, size: int, bins: int = 256) -> int:
     return int(np.clip(np.floor(p / size * bins), 0, bins - 1))
+
+
+TOKEN_BINS = 256  # bins of a "tokens" where answer over the image width and height (the action tokens')
+TEXT_BINS = 100  # of a "text" one: per cent
+_TOKEN_WHERE = re.compile(r"<act_(\d+)>")
+_TEXT_WHERE = re.compile(r"^\s*(\d{1,2})\s+(\d{1,2})\s*$")
+# Every number a text answer may hold, in the first place and after a space, for the tiny tokenizer's corpus: each
+# becomes a whole token even where no scene put an object at that per cent (the answers alone leave gaps).
+WHERE_TEXT_CORPUS = tuple(f"{i} {i}" for i in range(TEXT_BINS))
+
+
+def format_where(uv: np.ndarray, image_size: int, form: str = "tokens") -> str:
+    """The answer to a where question whose thing projects to pixel ``uv``, in ``form`` (see the module doc)."""
+    if form not in WHERE_ANSWERS:
+        raise ValueError(f"where answer form: expected one of {', '.join(WHERE_ANSWERS)}, got {form!r}")
+    bins = TEXT_BINS if form == "text" else TOKEN_BINS
+    u, v = _bin(uv[0], image_size, bins), _bin(uv[1], image_size, bins)
+    return f"{u} {v}" if form == "text" else f"<act_{u}><act_{v}>"
+
+
+def where_form(answer: str) -> str | None:
+    """``"tokens"`` or ``"text"``: the form of a where answer, or None where it is neither."""
+    bins = _TOKEN_WHERE.findall(answer)
+    if len(bins) == 2 and all(int(b) < TOKEN_BINS for b in bins):
+        return "tokens"
+    return "text" if _TEXT_WHERE.match(answer) else None
+
+
+def parse_where(answer: str) -> tuple[float, float] | None:
+    """A where answer in either form as ``(u, v)``, fractions of the image width and height at its bin's centre,
+    or None where it parses as neither (a VLM's free answer may be anything)."""
+    form = where_form(answer)
+    if form == "tokens":
+        u, v = (int(b) for b in _TOKEN_WHERE.findall(answer))
+        return (u + 0.5) / TOKEN_BINS, (v + 0.5) / TOKEN_BINS
+    if form == "text":
+        m = _TEXT_WHERE.match(answer)
+        assert m is not None  # where_form matched it
+        return (int(m.group(1)) + 0.5) / TEXT_BINS, (int(m.group(2)) + 0.5) / TEXT_BINS
+    return None
 
 
 def where_question(name: str) -> str:
@@ -132,12 +184,16 @@ def scene_questions(
     pose_arm: bool = False,
     near: bool = False,
     variant: str | None = None,
+    where_answer: str = "tokens",
 ) -> list[dict[str, Any]]:
     """Render one scene and ask about it: a list of {image, question, answer, task, scene, kind}. With
     ``pose_arm`` the arm stands at a random safe pose (with ``near`` above a scene object) and one more
     question asks where the gripper is. ``variant``: one of the task's held-out variants instead of its
-    training variations."""
+    training variations. ``where_answer``: the where answers' form, ``"tokens"`` or ``"text"``."""
     from rosa.sim import make_env
+
+    if where_answer not in WHERE_ANSWERS:  # before the scene renders
+        raise ValueError(f"where_answer: expected one of {', '.join(WHERE_ANSWERS)}, got {where_answer!r}")
 
     if variant is None:
         env = make_env(task, image_size=image_size)
@@ -171,15 +227,13 @@ def scene_questions(
     qa.append(("objects", "what objects are on the table?", " and ".join(f"the {n}" for n in names)))
     for o in objs:
         qa.append(("colour", f"what colour is the {o['name']}?", o["colour"]))
-        u, v = _bin(o["uv"][0], image_size), _bin(o["uv"][1], image_size)
-        qa.append(("where", where_question(o["name"]), f"<act_{u}><act_{v}>"))
+        qa.append(("where", where_question(o["name"]), format_where(o["uv"], image_size, where_answer)))
     if len(objs) >= 2:
         a, b = (objs[i] for i in rng.choice(len(objs), size=2, replace=False))
         side = "left" if a["uv"][0] < b["uv"][0] else "right"
         qa.append(("side", f"is the {a['name']} left or right of the {b['name']}?", side))
     if gripper_uv is not None:
-        u, v = _bin(gripper_uv[0], image_size), _bin(gripper_uv[1], image_size)
-        qa.append(("where", where_question(GRIPPER), f"<act_{u}><act_{v}>"))
+        qa.append(("where", where_question(GRIPPER), format_where(gripper_uv, image_size, where_answer)))
     return [
         {"image": image, "question": q, "answer": ans, "kind": k, "task": task, "scene": scene}
         for k, q, ans in qa
@@ -208,8 +262,8 @@ def scene_variant(task: str, seed: int, index: int, fraction: float) -> str | No
     return variants[min(int(h / fraction * len(variants)), len(variants) - 1)]
 
 
-def _unit(args: tuple[int, int, int, float, tuple[str, ...], float, float]) -> list[dict[str, Any]]:
-    seed, index, image_size, arm_fraction, tasks, near_fraction, unseen_fraction = args
+def _unit(args: tuple[int, int, int, float, tuple[str, ...], float, float, str]) -> list[dict[str, Any]]:
+    seed, index, image_size, arm_fraction, tasks, near_fraction, unseen_fraction, where_answer = args
     task = tasks[index % len(tasks)]
     posed = _arm_posed(seed, index, arm_fraction)
     return scene_questions(
@@ -219,6 +273,7 @@ def _unit(args: tuple[int, int, int, float, tuple[str, ...], float, float]) -> l
         posed,
         posed and _arm_near(seed, index, near_fraction),
         scene_variant(task, seed, index, unseen_fraction),
+        where_answer,
     )
 
 
@@ -245,6 +300,7 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
             tasks,
             plan.get("arm_near_fraction", 0.0),
             plan.get("unseen_fraction", 0.0),
+            plan.get("where_answer", "tokens"),
         )
         for i in range(plan["scenes"])
     ]

@@ -1,0 +1,560 @@
+"""``rosa experiment confirmatory``: one powered, pre-registered test of ROSA's central claim.
+
+Does adding robot-state data (1:4, paper Sec. 3.3) raise closed-loop success over expert data alone, and is it the
+state *labels* that do it? Three arms per training seed, differing only in what their names say:
+
+* ``baseline``: expert keyframes only;
+* ``rosa``: + robot states at 1:4 from the seed's own state pool (the feasible space of its demos);
+* ``rosa-shuffled``: the same state images at 1:4 with their targets permuted among themselves.
+
+Everything else is matched (tested): the paper's objective (one-hot next-token CE: no soft targets, no token
+noise), the tower trained, one set of Bounds for every arm and seed (fitted on every seed's demos), the *same number
+of optimizer steps* (the baseline sees its demos more often), and the starting VLM. Each seed draws its own demos and
+state pool, so the answer is about ROSA rather than one data draw; every arm and seed plays the same evaluation
+layouts, so the test is paired by layout within a seed and by seed across seeds
+(:func:`rosa.experiments.stats.seed_level_test`). The protocol, its power calculation and the decision rule are in
+``docs/research/2026-12-24-confirmatory-protocol.md`` (committed before any result).
+
+The primary start is the ``xs-objects`` VLM: pretrained on the same scenes as the bundled one, but never asked about
+the arm, the arm at home, and object positions answered in text, so that its action tokens mean nothing before
+fine-tuning. ``start="bundled"`` (the bundled VLM, whose action tokens already mean image positions) is secondary.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rosa.experiments.report import Report, bar_chart
+from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec
+from rosa.experiments.stats import (
+    fisher_greater,
+    layout_differences,
+    seed_level_test,
+    sign_flip_greater,
+    two_way_bootstrap_ci,
+)
+
+ARMS = ("baseline", "rosa", "rosa-shuffled")
+STARTS = ("objects", "bundled")
+PAPER_50 = {"baseline": 18.6, "rosa": 25.7}  # Tab. 1, 50 demos: the +7.1 points the study is powered for
+STATE_GOAL_CM = 5.0  # the manipulation check: ROSA's held-out state position error, mean over seeds
+EFFECT = (
+    0.07  # the paper's effect size at 50 demos (fraction): the interval must exclude it for a powered null
+)
+
+
+@dataclass(frozen=True)
+class ConfirmatoryConfig:
+    """One confirmatory study. The defaults are the protocol's (docs/research/2026-12-24-confirmatory-protocol.md)."""
+
+    tasks: tuple[str, ...] = ("pick_place", "slide_block", "open_drawer")
+    demos_per_task: int = 50
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6, 7)
+    steps: int = 6000  # optimizer steps of every arm (fixed by the pilot: ROSA's state error <= 5 cm)
+    ratio: float = 0.25
+    state_scenes: int = 100
+    samples_per_scene: int = 20
+    eval_episodes: int = 68  # layouts per task; every arm and seed plays the same ones
+    eval_max_steps: int = 25
+    heldout_state_scenes: int = 30  # the manipulation check's states: other scenes than any training one
+    heldout_demos: int = 10  # per task: the offline keyframe error (secondary)
+    start: str = "objects"
+    arms: tuple[str, ...] = ARMS
+    image_size: int = 96
+    preset: str = "xs"
+    lr: float | None = None  # None: TrainConfig's (TINY_FINETUNE_LR from a VLM)
+    pretrain_scenes: int | None = None  # None: the start's bundled recipe (the tiny scale pretrains its own)
+    pretrain_epochs: int | None = None
+    pretrain_tower_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("seeds", len(self.seeds) >= 2 and len(set(self.seeds)) == len(self.seeds), "two or more distinct seeds"),
+            ("demos_per_task", self.demos_per_task >= 1, "an integer >= 1"),
+            ("steps", self.steps >= 1, "an integer >= 1"),
+            ("ratio", 0 < self.ratio <= 1, "a number in (0, 1]"),
+            ("state_scenes", self.state_scenes >= 2, "an integer >= 2"),
+            ("samples_per_scene", self.samples_per_scene >= 1, "an integer >= 1"),
+            ("eval_episodes", self.eval_episodes >= 1, "an integer >= 1"),
+            ("start", self.start in STARTS, f"one of {list(STARTS)}"),
+            ("arms", "baseline" in self.arms and "rosa" in self.arms and set(self.arms) <= set(ARMS),
+             f"'baseline', 'rosa' and optionally 'rosa-shuffled' (valid: {list(ARMS)})"),
+        ]  # fmt: skip
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(
+                    f"ConfirmatoryConfig.{name}: expected {expected}, got {getattr(self, name)!r}"
+                )
+
+
+SCALES = {
+    "default": ConfirmatoryConfig(),
+    # Structure only (tests): one task, two seeds, a few steps; its own tiny VLM.
+    "tiny": ConfirmatoryConfig(
+        tasks=("pick_place",), demos_per_task=3, seeds=(0, 1), steps=4, state_scenes=3, samples_per_scene=4,
+        eval_episodes=2, eval_max_steps=3, heldout_state_scenes=2, heldout_demos=2, pretrain_scenes=8,
+        pretrain_epochs=1, pretrain_tower_steps=20,
+    ),
+}  # fmt: skip
+
+
+def pretrain_spec(cfg: ConfirmatoryConfig) -> PretrainSpec:
+    """The starting VLM: ``objects`` asks for the recipe of the bundled ``xs-objects`` VLM."""
+    base = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, 0, cfg.pretrain_tower_steps)
+    if cfg.start == "objects":
+        return replace(base, arm_fraction=0.0, where_answer="text")
+    return base
+
+
+def demos_spec(cfg: ConfirmatoryConfig, seed: int) -> DemoSpec:
+    # Each training seed draws its own demos (disjoint episode seeds: derived from the base seed).
+    return DemoSpec(cfg.tasks, cfg.demos_per_task, seed=seed, image_size=cfg.image_size)
+
+
+def state_spec(cfg: ConfirmatoryConfig, seed: int) -> StateSpec:
+    return StateSpec(
+        "relevant", cfg.state_scenes, cfg.samples_per_scene, tasks=cfg.tasks, seed=seed, image_size=cfg.image_size,
+        workspace_from=demos_spec(cfg, seed),
+    )  # fmt: skip
+
+
+def arms(cfg: ConfirmatoryConfig, seed: int) -> dict[str, ArmSpec]:
+    """Every arm of one seed. They differ only in the fields their names say (tested)."""
+    common = dict(
+        demos=demos_spec(cfg, seed), preset=cfg.preset, seed=seed, max_steps=cfg.steps, lr=cfg.lr,
+        bin_sigma=0.0, token_noise=0.0, freeze_vision=False,
+        # One set of bins for every arm and seed: every seed's demos together fix them.
+        bounds_from=tuple(demos_spec(cfg, s) for s in cfg.seeds),
+    )  # fmt: skip
+    st = state_spec(cfg, seed)
+    out = {
+        "baseline": ArmSpec("baseline", **common),
+        "rosa": ArmSpec("rosa", states=st, ratio=cfg.ratio, **common),
+        "rosa-shuffled": ArmSpec(
+            "rosa-shuffled", states=st, ratio=cfg.ratio, shuffle_state_labels=True, **common
+        ),
+    }
+    return {k: v for k, v in out.items() if k in cfg.arms}
+
+
+def heldout_states_spec(cfg: ConfirmatoryConfig) -> StateSpec:
+    # Seed 999: scenes no training pool uses; the manipulation check never touches an evaluation layout.
+    return StateSpec(
+        "relevant", cfg.heldout_state_scenes, 10, tasks=cfg.tasks, seed=999, image_size=cfg.image_size,
+        workspace_from=demos_spec(cfg, cfg.seeds[0]),
+    )  # fmt: skip
+
+
+def _config(scale: str) -> ConfirmatoryConfig:
+    if scale not in SCALES:
+        raise ValueError(f"unknown scale {scale!r}; valid: {sorted(SCALES)}")
+    return SCALES[scale]
+
+
+def _experiment(cfg: ConfirmatoryConfig, scale: str, results_root: str | Path, workers: int, progress: bool):
+    """The shared plumbing (workspace, run records, output dir) for ``cfg``, its start VLM set."""
+    from rosa.experiments.study import Experiment, Scale
+
+    sc = Scale(
+        scale, tasks=cfg.tasks, ladder=(cfg.demos_per_task,), base_demos=cfg.demos_per_task, one_shot_tasks=cfg.tasks,
+        epochs=1, seeds=cfg.seeds, eval_episodes=cfg.eval_episodes, eval_repeats=1, state_scenes=cfg.state_scenes,
+        scene_ladder=(), samples_per_scene=cfg.samples_per_scene, probe_scenes=0, probe_samples_per_scene=0,
+        pretrain_scenes=cfg.pretrain_scenes, pretrain_epochs=cfg.pretrain_epochs,
+        pretrain_tower_steps=cfg.pretrain_tower_steps, image_size=cfg.image_size, eval_max_steps=cfg.eval_max_steps,
+        imagebc=False,
+    )  # fmt: skip
+    name = "confirmatory" if cfg.start == "objects" else f"confirmatory-{cfg.start}"
+    exp = Experiment(name, sc, results_root, workers, progress)
+    exp.pre = pretrain_spec(cfg)
+    return exp
+
+
+def run_confirmatory(
+    scale: str = "default",
+    results_root: str | Path = "results",
+    workers: int = 2,
+    progress: bool = True,
+    finished_only: bool = False,
+    **overrides: Any,
+) -> Path:
+    """Train, measure and report every arm and seed (cached and resumable like every experiment); returns the
+    output dir. ``finished_only``: train and evaluate nothing, report what exists and name what is missing."""
+    from rosa.experiments.mechanism import keyframe_error, state_error
+
+    cfg = replace(_config(scale), **overrides)
+    exp = _experiment(cfg, scale, results_root, workers, progress)
+    ev = EvalSpec(cfg.tasks, cfg.eval_episodes, 1, cfg.eval_max_steps, workers=workers)
+    held_states = exp.ws.states(heldout_states_spec(cfg))
+    held = exp.ws.demos(DemoSpec(cfg.tasks, cfg.heldout_demos, seed=999, image_size=cfg.image_size))
+
+    per_arm: dict[str, dict[str, Any]] = {name: {"seeds": {}} for name in cfg.arms}
+    missing: list[str] = []
+    for seed in cfg.seeds:
+        for name, arm in arms(cfg, seed).items():
+            run_dir = exp.ws.run_dir(arm, exp.pre)
+            key = exp.ws.eval_name(ev)
+            recorded = exp.records.get(run_dir.name, f"episodes-{key}") is not None
+            if finished_only and not ((run_dir / "final").exists() or recorded):
+                missing.append(f"{name} seed {seed}")
+                continue
+            rec: dict[str, Any] = {"run": run_dir.name}
+            res = exp.evaluate(arm, ev)
+            rec["closed_loop"] = {
+                "sr": res["average"]["success_rate_mean"],
+                "per_task": {t: v["success_rate_mean"] for t, v in res["tasks"].items()},
+            }
+            rec["episodes"] = _cached(
+                exp, run_dir.name, f"episodes-{key}", lambda a=arm: _episodes(exp, a, ev)
+            )
+            rec["state"] = _cached(
+                exp, run_dir.name, f"states-{held_states.name}", lambda a=arm: state_error(exp.ws.train(a, exp.pre), held_states)
+            )  # fmt: skip
+            rec["keyframes"] = _cached(
+                exp, run_dir.name, f"keyframes-{held.name}", lambda a=arm: keyframe_error(exp.ws.train(a, exp.pre), held)
+            )  # fmt: skip
+            rec["steps"] = exp.steps_of(arm)
+            rec["bounds"] = _cached(
+                exp, run_dir.name, "bounds", lambda a=arm: _run_bounds(exp.ws.train(a, exp.pre))
+            )
+            per_arm[name]["seeds"][str(seed)] = rec
+    results = {
+        "config": asdict(cfg),
+        "start": {"spec": asdict(exp.pre), "init": _init_of(exp, cfg)},
+        "arms": per_arm,
+        "analysis": analyse(cfg, per_arm),
+        "data": {"heldout_states": held_states.name, "heldout_demos": held.name},
+        "command": reproduce_command(scale, cfg),
+        "missing": missing,
+    }
+    return exp.write(results, report(cfg, results, exp.out))
+
+
+def _cached(exp, run: str, key: str, fn) -> Any:
+    got = exp.records.get(run, key)
+    if got is None:
+        got = fn()
+        exp.records.put(run, key, got)
+    return got
+
+
+def _init_of(exp, cfg: ConfirmatoryConfig) -> str:
+    """The starting VLM's path as a run key names it (portable), without pretraining anything."""
+    return exp.ws._init_key(str(exp.ws.pretrained(exp.pre, make=False)))
+
+
+def _episodes(exp, arm: ArmSpec, ev: EvalSpec) -> list[list[Any]]:
+    """``[task, episode index, layout seed, success]`` of every closed-loop episode, in a fixed order: the pairing."""
+    run = exp.ws.run_dir(arm, exp.pre)
+    path = run / exp.ws.eval_name(ev) / "episodes.jsonl"
+    rows = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            r = json.loads(line)
+            rows[(r["task"], int(r["repeat"]), int(r["index"]))] = [r["task"], int(r["index"]), int(r["seed"]),
+                                                                     bool(r["success"])]  # fmt: skip
+    return [rows[k] for k in sorted(rows)]
+
+
+def _run_bounds(run: Path) -> list[list[float]]:
+    from rosa.train.loop import DATA_FILE
+
+    b = json.loads((run / DATA_FILE).read_text())["bounds"]
+    return [list(b["low"]), list(b["high"])]
+
+
+# --------------------------------------------------------------------------- analysis
+def success_matrix(per_arm: dict, name: str, seeds: list[str]) -> tuple[np.ndarray, list[tuple[str, int]]]:
+    """(seeds x layouts) 0/1 successes of one arm and the layouts' (task, layout seed), the same order for every arm."""
+    rows, layouts = [], None
+    for s in seeds:
+        eps = per_arm[name]["seeds"][s]["episodes"]
+        keys = [(str(e[0]), int(e[2])) for e in eps]
+        if layouts is None:
+            layouts = keys
+        elif keys != layouts:
+            raise ValueError(
+                f"{name} seed {s}: played other layouts than the first seed; the pairing is broken"
+            )
+        rows.append([float(e[3]) for e in eps])
+    return np.asarray(rows), layouts or []
+
+
+def analyse(cfg: ConfirmatoryConfig, per_arm: dict) -> dict[str, Any]:
+    """The protocol's analysis over the seeds every arm has finished: the primary test, the interval, the
+    manipulation check, the matched-design checks, the secondary figures and the verdict."""
+    done = [str(s) for s in cfg.seeds if all(str(s) in per_arm[a]["seeds"] for a in cfg.arms)]
+    out: dict[str, Any] = {"seeds_complete": done, "seeds_planned": len(cfg.seeds)}
+    if not done:
+        out["verdict"] = "not run"
+        return out
+    mats, layouts = {}, None
+    for a in cfg.arms:
+        mats[a], lay = success_matrix(per_arm, a, done)
+        if layouts is not None and lay != layouts:
+            raise ValueError(f"{a}: played other layouts than {cfg.arms[0]}; the pairing is broken")
+        layouts = lay
+    per: dict[str, Any] = {}
+    for a in cfg.arms:
+        sr = 100 * mats[a].mean(axis=1)
+        state = [100 * per_arm[a]["seeds"][s]["state"]["pos_err_m"] for s in done]
+        per[a] = {
+            "sr_per_seed": sr.tolist(),
+            "sr_mean": float(sr.mean()),
+            "sr_std": float(sr.std(ddof=1)) if len(sr) > 1 else None,
+            "successes": int(mats[a].sum()),
+            "episodes": int(mats[a].size),
+            "state_cm_per_seed": state,
+            "state_cm_mean": float(np.mean(state)),
+            "state_yaw_deg_mean": float(np.mean([per_arm[a]["seeds"][s]["state"]["yaw_err_deg"] for s in done])),
+            "state_gripper_mean": float(np.mean([per_arm[a]["seeds"][s]["state"]["gripper_acc"] for s in done])),
+            "keyframe_cm_mean": float(np.mean([100 * per_arm[a]["seeds"][s]["keyframes"]["pos_err_m"] for s in done])),
+            "steps": sorted({int(per_arm[a]["seeds"][s]["steps"]) for s in done}),
+        }  # fmt: skip
+    out["arms"] = per
+    tests: dict[str, Any] = {}
+    for other in [a for a in ("baseline", "rosa-shuffled") if a in cfg.arms]:
+        a, b = mats["rosa"], mats[other]
+        t: dict[str, Any] = {"primary": seed_level_test(a, b) if len(done) >= 2 else None}
+        t["layout_sign_flip_p"] = sign_flip_greater(layout_differences(a, b))
+        t["two_way_bootstrap_95"] = list(two_way_bootstrap_ci(a - b))
+        t["fisher_pooled_p"] = fisher_greater(int(a.sum()), a.size, int(b.sum()), b.size)
+        tests[f"rosa_vs_{other}"] = t
+    out["tests"] = tests
+    bounds = {json.dumps(per_arm[a]["seeds"][s]["bounds"]) for a in cfg.arms for s in done}
+    steps = {st for a in cfg.arms for st in per[a]["steps"]}
+    out["checks"] = {
+        "identical_bounds": len(bounds) == 1,
+        "identical_steps": len(steps) == 1,
+        "steps": sorted(steps),
+        "same_layouts": True,  # success_matrix raised otherwise
+        "layouts_per_seed": len(layouts or []),
+        "manipulation": per["rosa"]["state_cm_mean"] <= STATE_GOAL_CM,
+    }
+    out["verdict"] = verdict(cfg, out)
+    return out
+
+
+def verdict(cfg: ConfirmatoryConfig, a: dict[str, Any]) -> str:
+    """The protocol's decision rule, word for word (docs/research/2026-12-24-confirmatory-protocol.md)."""
+    if len(a["seeds_complete"]) < len(cfg.seeds):
+        return f"incomplete: {len(a['seeds_complete'])} of {len(cfg.seeds)} seeds; no verdict before all have run"
+    c = a["checks"]
+    if not (c["identical_bounds"] and c["identical_steps"]):
+        return "invalid: the arms differ in bounds or optimizer steps"
+    if not c["manipulation"]:
+        return "inconclusive: the manipulation check failed (ROSA did not learn the state), so the mechanism was not tested"
+    t = a["tests"]
+    vs_base = t["rosa_vs_baseline"]["primary"]
+    vs_shuf = t.get("rosa_vs_rosa-shuffled", {}).get("primary")
+    if vs_base["p"] < 0.05 and vs_shuf is not None and vs_shuf["p"] < 0.05:
+        return (
+            "ROSA helps: it beats the baseline and the shuffled-label control (primary test, p < 0.05 each)"
+        )
+    if vs_base["high"] < EFFECT:
+        return (
+            f"no effect of the paper's size: the 95 % interval of ROSA - baseline, [{100 * vs_base['low']:+.1f}, "
+            f"{100 * vs_base['high']:+.1f}] points, excludes +{100 * EFFECT:.0f}"
+        )
+    return "inconclusive: neither rule is met"
+
+
+# --------------------------------------------------------------------------- report
+def _fmt_p(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def report(cfg: ConfirmatoryConfig, res: dict[str, Any], out: Path) -> Report:
+    a = res["analysis"]
+    rep = Report("ROSA decided: the confirmatory test")
+    rep.text(
+        f"{cfg.demos_per_task} demos per task on {', '.join(cfg.tasks)}, each seed its own demos and state pool "
+        f"({cfg.state_scenes} scenes x {cfg.samples_per_scene}); {cfg.steps} optimizer steps for every arm; one-hot "
+        f"CE; tower trained; start: the `{cfg.start}` VLM. Closed loop: {cfg.eval_episodes} layouts per task, the "
+        f"same for every arm and seed. Seeds complete: {len(a['seeds_complete'])} of {a['seeds_planned']}."
+    )
+    rep.text(f"**Verdict: {a['verdict']}.**")
+    if "arms" not in a:
+        rep.heading("Reproduce").code(res["command"])
+        return rep
+    rows = []
+    for name, r in a["arms"].items():
+        sd = "-" if r["sr_std"] is None else f"{r['sr_std']:.1f}"
+        rows.append([name, f"{r['sr_mean']:.1f} ± {sd}", f"{r['successes']}/{r['episodes']}",
+                     " / ".join(f"{x:.1f}" for x in r["sr_per_seed"]), f"{r['state_cm_mean']:.2f}",
+                     f"{r['state_yaw_deg_mean']:.1f}", f"{r['state_gripper_mean']:.2f}", f"{r['keyframe_cm_mean']:.2f}",
+                     ",".join(map(str, r["steps"]))])  # fmt: skip
+    rep.table(
+        ["arm", "success % (mean ± sample std over seeds)", "episodes", "per seed", "state pos err (cm)",
+         "state yaw err (°)", "state gripper acc", "held-out keyframe err (cm)", "steps"],
+        rows,
+    )  # fmt: skip
+    rep.heading("Tests (one-sided, that ROSA succeeds more often)")
+    trows = []
+    for k, t in a["tests"].items():
+        p = t["primary"]
+        ci = "-" if p is None else f"[{100 * p['low']:+.1f}, {100 * p['high']:+.1f}]"
+        diff = "-" if p is None else f"{100 * p['mean']:+.1f}"
+        bs = t["two_way_bootstrap_95"]
+        trows.append([k.replace("_", " "), diff, _fmt_p(p and p["p"]), ci, _fmt_p(t["layout_sign_flip_p"]),
+                      f"[{100 * bs[0]:+.1f}, {100 * bs[1]:+.1f}]", _fmt_p(t["fisher_pooled_p"])])  # fmt: skip
+    rep.table(
+        ["comparison", "difference (points)", "primary p", "primary 95 % interval", "layout sign-flip p (secondary)",
+         "two-way bootstrap 95 % (secondary)", "Fisher pooled p (secondary)"],
+        trows,
+    )  # fmt: skip
+    rep.text(
+        "Primary: each seed's success difference paired by layout, then a one-sided t-test over seeds "
+        "(rosa.experiments.stats.seed_level_test). The layout sign-flip and Fisher p treat the trained runs as fixed "
+        "and run anticonservative when runs vary; they are reported, not decided on."
+    )
+    c = a["checks"]
+    rep.text(
+        f"Checks: identical bounds {c['identical_bounds']}; identical steps {c['identical_steps']} ({c['steps']}); "
+        f"{c['layouts_per_seed']} paired layouts per seed; manipulation check (ROSA's held-out state error <= "
+        f"{STATE_GOAL_CM:g} cm) {'passed' if c['manipulation'] else 'failed'}. The paper at 50 demos: "
+        f"{PAPER_50['baseline']} -> {PAPER_50['rosa']} %."
+    )
+    chart = bar_chart(
+        ["success (%)"],
+        {n: ([r["sr_mean"]], [r["sr_std"] or 0.0]) for n, r in a["arms"].items()},
+        out / "success.png",
+        title="closed-loop success, mean ± sample std over seeds",
+    )
+    rep.image(chart, "closed-loop success per arm")
+    if res.get("missing"):
+        rep.text("Missing (not finished when this was written): " + "; ".join(res["missing"]) + ".")
+    rep.heading("Reproduce")
+    rep.code(res["command"])
+    return rep
+
+
+def reproduce_command(scale: str, cfg: ConfirmatoryConfig) -> str:
+    base = SCALES[scale]
+    parts = [f"rosa experiment confirmatory --scale {scale}"]
+    if cfg.start != base.start:
+        parts.append(f"--start {cfg.start}")
+    if cfg.seeds != base.seeds:
+        parts.append("--seeds " + ",".join(map(str, cfg.seeds)))
+    if cfg.steps != base.steps:
+        parts.append(f"--steps {cfg.steps}")
+    if cfg.arms != base.arms:
+        parts.append("--arms " + ",".join(cfg.arms))
+    return " ".join(parts)
+
+
+# --------------------------------------------------------------------------- power
+# The recorded studies' per-seed spread of one arm's success (points, sample std; 51 fixed layouts, one data draw,
+# 3 seeds): 3.7, pooled over every 50-150-demo arm of results/{data-scale,scenes,ratio} at 2026-12-22. Each seed of
+# this study draws its own data, so the pessimistic row assumes 1.5 x that.
+SEED_SPREADS = (3.7, 5.5)
+LAYOUT_SPREADS = (1.0, 2.0, 3.0)  # logit-scale std of a layout's difficulty; unknown, so a range
+
+
+def power_table(cfg: ConfirmatoryConfig, sims: int = 1000, p0: float = 0.28) -> list[dict[str, float]]:
+    """The protocol's power calculation: for each assumed layout spread and per-seed spread, the chance that the
+    primary test detects +7 points (``reject``) and that a true null yields an interval excluding +7
+    (``exclude_under_null``), at ``cfg``'s seeds and layouts; plus the layout sign-flip test's false-positive rate."""
+    from rosa.experiments.stats import PowerModel, calibrate_sigma_run, simulate_power
+
+    layouts = cfg.eval_episodes * len(cfg.tasks)
+    rows = []
+    for sl in LAYOUT_SPREADS:
+        for sd in SEED_SPREADS:
+            base = PowerModel(p0=p0, delta=EFFECT, seeds=len(cfg.seeds), layouts=layouts, sigma_layout=sl)
+            sr = calibrate_sigma_run(base, sd)
+            m = replace(base, sigma_run=sr)
+            power = simulate_power(m, sims=sims, flips=500)
+            null = simulate_power(replace(m, delta=0.0), sims=sims, flips=500)
+            rows.append({"sigma_layout": sl, "seed_sd": sd, "sigma_run": round(sr, 3), "reject": power["reject"],
+                         "exclude_under_null": power["exclude_under_null"], "false_positive": null["reject"],
+                         "layout_flip_false_positive": null["layout_flip_reject"]})  # fmt: skip
+    return rows
+
+
+# --------------------------------------------------------------------------- pilot
+def run_pilot(
+    lengths: tuple[int, ...],
+    scale: str = "default",
+    results_root: str | Path = "results",
+    workers: int = 2,
+    progress: bool = True,
+    finished_only: bool = False,
+    **overrides: Any,
+) -> Path:
+    """The protocol's pilot: ROSA seed 0 trained for each of ``lengths`` optimizer steps, scored on the held-out
+    states only (never a closed-loop layout). Each run is the study's own ROSA seed-0 run at that length (same
+    config, same run key). Writes ``pilot.json`` and ``pilot.md`` beside the study's results; the rule that picks
+    L from them is the protocol's and is applied by :func:`pilot_choice`."""
+    from rosa.atomic import atomic_write_json
+    from rosa.experiments.mechanism import prior_state_error, state_error
+    from rosa.provenance import provenance
+
+    if not lengths or any(n < 1 for n in lengths):
+        raise ValueError(f"--pilot: expected one or more step counts >= 1, got {list(lengths)}")
+    cfg = replace(_config(scale), **overrides)
+    exp = _experiment(cfg, scale, results_root, workers, progress)
+    held_states = exp.ws.states(heldout_states_spec(cfg))
+    seed = cfg.seeds[0]
+    pool = exp.ws.states(state_spec(cfg, seed))
+    rows: list[dict[str, Any]] = []
+    for n in sorted(set(lengths)):
+        arm = arms(replace(cfg, steps=n), seed)["rosa"]
+        run = exp.ws.run_dir(arm, exp.pre)
+        key = f"states-{held_states.name}"
+        if finished_only and exp.records.get(run.name, key) is None and not (run / "final").exists():
+            rows.append({"steps": n, "run": run.name, "state": None})
+            continue
+        err = _cached(exp, run.name, key, lambda a=arm: state_error(exp.ws.train(a, exp.pre), held_states))
+        rows.append({"steps": n, "run": run.name, "state": err, "train_s": _train_seconds(run)})
+    prior = _cached(
+        exp, "prior", f"states-{held_states.name}-{pool.name}", lambda: prior_state_error(pool, held_states)
+    )
+    res = {"lengths": rows, "prior": prior, "choice": pilot_choice(rows), "seed": seed,
+           "config": asdict(cfg), "provenance": provenance()}  # fmt: skip
+    exp.out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(exp.out / "pilot.json", res)
+    rep = Report("Pilot: how long must ROSA train to read the state?")
+    rep.text(
+        f"ROSA 1:{round(1 / cfg.ratio)} on seed {seed}'s demos and state pool, from the `{cfg.start}` VLM; held-out "
+        f"states: {prior['n']} from {cfg.heldout_state_scenes} scenes no training pool uses. Goal: <= {STATE_GOAL_CM:g} "
+        "cm (the protocol's rule), <= 3 cm (its aim)."
+    )
+    table = [["prior (the pool's mean pose)", "-", f"{100 * prior['pos_err_m']:.2f}", f"{prior['yaw_err_deg']:.1f}",
+              f"{prior['gripper_acc']:.2f}", "-"]]  # fmt: skip
+    for r in rows:
+        s = r["state"]
+        if s is None:
+            table.append([r["run"], str(r["steps"]), "not finished", "-", "-", "-"])
+            continue
+        t = r.get("train_s")
+        table.append([r["run"], str(r["steps"]), f"{100 * s['pos_err_m']:.2f}", f"{s['yaw_err_deg']:.1f}",
+                      f"{s['gripper_acc']:.2f}", f"{t / 60:.1f}" if t else "-"])  # fmt: skip
+    rep.table(["run", "steps", "state pos err (cm)", "yaw err (°)", "gripper acc", "train min (wall)"], table)
+    rep.text(f"**The rule's choice: {res['choice']}.**")
+    out = exp.out
+    (out / "pilot.md").write_text(rep.to_markdown(out))
+    return out
+
+
+def pilot_choice(rows: list[dict[str, Any]]) -> str:
+    """The protocol's rule: the shortest length whose held-out state position error is <= 5 cm."""
+    passed = [r["steps"] for r in rows if r["state"] and 100 * r["state"]["pos_err_m"] <= STATE_GOAL_CM]
+    if passed:
+        return f"L = {min(passed)}"
+    if any(r["state"] is None for r in rows):
+        return "none yet (a length has not finished)"
+    return "no length passed: the next pilot runs L = 12000"
+
+
+def _train_seconds(run: Path) -> float | None:
+    """Wall seconds from a run's start (its config written) to its final checkpoint, or None (a resumed run's
+    figure includes the time it lay killed)."""
+    start, final = run / "train_config.json", run / "final"
+    if not (start.is_file() and final.is_dir()):
+        return None
+    return float(final.stat().st_mtime - start.stat().st_mtime)

@@ -1,0 +1,134 @@
+"""``rosa experiment confirmatory``: its arms differ in one thing each, every seed draws its own data, and the analysis
+decides by the rule the protocol fixed."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from rosa.experiments.confirmatory import (
+    SCALES,
+    ConfirmatoryConfig,
+    analyse,
+    arms,
+    pretrain_spec,
+    run_confirmatory,
+)
+from rosa.experiments.mechanism import identical_except
+
+
+def test_arms_differ_only_where_their_names_say_and_match_the_papers_recipe():
+    cfg = SCALES["default"]
+    a = arms(cfg, seed=3)
+    assert set(a) == {"baseline", "rosa", "rosa-shuffled"}
+    assert identical_except(a["baseline"], a["rosa"], {"states", "ratio"}) == []
+    assert identical_except(a["rosa"], a["rosa-shuffled"], {"shuffle_state_labels"}) == []
+    for arm in a.values():  # one-hot CE, the tower trained, equal steps, one set of bins for every seed
+        assert arm.bin_sigma == 0 and arm.token_noise == 0 and not arm.freeze_vision
+        assert arm.max_steps == cfg.steps
+        assert [d.seed for d in arm.bounds_from] == list(cfg.seeds)
+    assert a["rosa"].ratio == 0.25 and a["rosa"].states.workspace_from == a["rosa"].demos
+
+
+def test_each_seed_draws_its_own_demos_and_states_and_the_start_never_saw_the_arm():
+    cfg = SCALES["default"]
+    a0, a1 = arms(cfg, 0), arms(cfg, 1)
+    assert a0["rosa"].demos != a1["rosa"].demos and a0["rosa"].states != a1["rosa"].states
+    assert a0["rosa"].bounds_from == a1["rosa"].bounds_from
+    pre = pretrain_spec(cfg)
+    assert pre.arm_fraction == 0.0 and pre.where_answer == "text"
+    assert pretrain_spec(ConfirmatoryConfig(start="bundled")).where_answer is None
+    with pytest.raises(ValueError, match="ConfirmatoryConfig.start"):
+        ConfirmatoryConfig(start="web")
+    with pytest.raises(ValueError, match="ConfirmatoryConfig.seeds"):
+        ConfirmatoryConfig(seeds=(0,))
+
+
+def _per_arm(success: dict[str, np.ndarray], state_cm: float = 3.0, steps: int = 100) -> dict:
+    """Per-arm records as run_confirmatory writes them, from (seeds x layouts) 0/1 matrices."""
+    out = {}
+    for name, m in success.items():
+        seeds = {}
+        for s, row in enumerate(m):
+            eps = [["pick_place", i, 1000 + i, bool(v)] for i, v in enumerate(row)]
+            err = state_cm / 100 if name == "rosa" else 0.15
+            seeds[str(s)] = {"episodes": eps, "steps": steps, "bounds": [[0.0] * 7, [1.0] * 7],
+                             "state": {"pos_err_m": err, "yaw_err_deg": 10.0, "gripper_acc": 0.9},
+                             "keyframes": {"pos_err_m": 0.08}}  # fmt: skip
+        out[name] = {"seeds": seeds}
+    return out
+
+
+def test_the_verdict_follows_the_protocols_rule():
+    cfg = ConfirmatoryConfig(seeds=(0, 1, 2, 3, 4))
+    rng = np.random.default_rng(0)
+    base = (rng.random((5, 120)) < 0.3).astype(float)
+    gain = np.maximum(base, (rng.random((5, 120)) < 0.2).astype(float))
+    helps = analyse(cfg, _per_arm({"baseline": base, "rosa": gain, "rosa-shuffled": base}))
+    assert helps["verdict"].startswith("ROSA helps")
+    assert helps["checks"]["identical_bounds"] and helps["checks"]["identical_steps"]
+    assert helps["arms"]["rosa"]["sr_std"] == pytest.approx(np.std(100 * gain.mean(1), ddof=1))
+    # The same gain without the manipulation check passing decides nothing.
+    unlearnt = analyse(cfg, _per_arm({"baseline": base, "rosa": gain, "rosa-shuffled": base}, state_cm=9.0))
+    assert unlearnt["verdict"].startswith("inconclusive: the manipulation check failed")
+    # Identical arms: the interval is tight around 0 and excludes the paper's +7 points.
+    same = analyse(cfg, _per_arm({"baseline": base, "rosa": base, "rosa-shuffled": base}))
+    assert same["verdict"].startswith("no effect of the paper's size")
+    # Unequal steps make the comparison invalid, and missing seeds give no verdict.
+    recs = _per_arm({"baseline": base, "rosa": gain, "rosa-shuffled": base})
+    recs["rosa"]["seeds"]["0"]["steps"] = 130
+    assert analyse(cfg, recs)["verdict"].startswith("invalid")
+    del recs["rosa"]["seeds"]["4"]
+    assert analyse(cfg, recs)["verdict"].startswith("incomplete: 4 of 5 seeds")
+
+
+def test_layouts_that_differ_between_arms_break_the_pairing_loudly():
+    cfg = ConfirmatoryConfig(seeds=(0, 1))
+    m = np.zeros((2, 4))
+    recs = _per_arm({"baseline": m, "rosa": m, "rosa-shuffled": m})
+    recs["rosa"]["seeds"]["1"]["episodes"][0][2] = 5
+    with pytest.raises(ValueError, match="pairing is broken"):
+        analyse(cfg, recs)
+
+
+def test_tiny_study_runs_end_to_end_and_reuses_its_records(tmp_path):
+    out = run_confirmatory("tiny", tmp_path, workers=1, progress=False)
+    res = json.loads((out / "results.json").read_text())
+    a = res["analysis"]
+    assert a["seeds_complete"] == ["0", "1"] and a["checks"]["identical_bounds"]
+    assert a["checks"]["identical_steps"] and a["checks"]["steps"] == [SCALES["tiny"].steps]
+    assert a["checks"]["layouts_per_seed"] == 2
+    for name, arm in res["arms"].items():
+        for rec in arm["seeds"].values():
+            assert len(rec["episodes"]) == 2 and "pos_err_m" in rec["state"], name
+    assert res["start"]["spec"]["where_answer"] == "text"
+    assert (out / "table.md").read_text().count("rosa-shuffled") >= 1
+    # A rerun trains nothing: every figure comes from the run records.
+    again = run_confirmatory("tiny", tmp_path, workers=1, progress=False, finished_only=True)
+    assert json.loads((again / "results.json").read_text())["analysis"] == a
+
+
+def test_the_pilot_scores_held_out_states_only_and_applies_the_rule(tmp_path):
+    from rosa.experiments.confirmatory import pilot_choice, run_pilot
+
+    out = run_pilot((2, 3), "tiny", tmp_path, workers=1, progress=False)
+    res = json.loads((out / "pilot.json").read_text())
+    assert [r["steps"] for r in res["lengths"]] == [2, 3]
+    assert all(0 < r["state"]["pos_err_m"] for r in res["lengths"]) and res["prior"]["n"] == 20
+    assert not (tmp_path / "confirmatory-tiny" / "results.json").exists()  # no closed loop, no study table
+    # Its runs are the study's ROSA seed-0 runs at those lengths: the same run key.
+    from dataclasses import replace
+
+    from rosa.experiments.runner import Workspace
+
+    ws = Workspace(tmp_path / "work-tiny")
+    study_arm = arms(replace(SCALES["tiny"], steps=3), 0)["rosa"]
+    assert ws.run_dir(study_arm, pretrain_spec(SCALES["tiny"])).name == res["lengths"][1]["run"]
+    rows = [{"steps": 3000, "state": {"pos_err_m": 0.061}}, {"steps": 6000, "state": {"pos_err_m": 0.048}}]
+    assert pilot_choice(rows) == "L = 6000"
+    rows[0]["state"]["pos_err_m"] = 0.049
+    assert pilot_choice(rows) == "L = 3000"
+    assert pilot_choice([{"steps": 3000, "state": {"pos_err_m": 0.07}}]).startswith("no length passed")
+    assert pilot_choice([{"steps": 3000, "state": None}]).startswith("none yet")
