@@ -102,4 +102,5 @@ nav:
       - research/2026-12-21-tables-new-recipe.md
       - research/2026-12-22-vlm-knowledge-and-remaining-tables.md
       - research/2026-12-22-one-shot-and-100-demos.md
+      - research/2026-12-23-offline-error-and-bookkeeping.md
       - research/2026-12-24-confirmatory-protocol.md

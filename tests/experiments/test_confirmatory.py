@@ -116,7 +116,7 @@ def test_the_pilot_scores_held_out_states_only_and_applies_the_rule(tmp_path):
     out = run_pilot((2, 3), "tiny", tmp_path, workers=1, progress=False)
     res = json.loads((out / "pilot.json").read_text())
     assert [r["steps"] for r in res["lengths"]] == [2, 3]
-    assert all(0 < r["state"]["pos_err_m"] for r in res["lengths"]) and res["prior"]["n"] == 20
+    assert all(r["state"]["pos_err_m"] > 0 for r in res["lengths"]) and res["prior"]["n"] == 20
     assert not (tmp_path / "confirmatory-tiny" / "results.json").exists()  # no closed loop, no study table
     # Its runs are the study's ROSA seed-0 runs at those lengths: the same run key.
     from dataclasses import replace

@@ -61,8 +61,8 @@ def test_data_scale_reports_every_rung_with_prior_and_plot(results):
     ladder = get_scale("tiny").ladder
     assert [r["demos_per_task"] for r in data["rungs"]] == list(ladder)
     for rung in data["rungs"]:
-        assert {"baseline", "rosa", "rosa_compute_matched", "imagebc", "prior_error"} <= set(rung)
-        assert rung["prior_error"]["mean_m"] > 0
+        assert {"baseline", "rosa", "rosa_compute_matched", "imagebc", "per_task_keyframe_prior"} <= set(rung)
+        assert rung["per_task_keyframe_prior"]["mean_m"] > 0
         assert len(rung["rosa"]["per_seed"]) == len(get_scale("tiny").seeds)
         # Episode counts pooled over seeds, consistent with the per-seed rates (they feed the p column).
         sc = get_scale("tiny")
@@ -176,7 +176,7 @@ def test_a_study_continues_from_its_run_records_without_the_workspace(results, t
     for mod, fn in (
         (rosa.train, "train"),
         (rosa.evaluate, "evaluate"),
-        (rosa.experiments.offline, "policy_error"),
+        (rosa.experiments.offline, "keyframe_error"),
         (rosa.model.pretrain, "pretrain"),
     ):
         monkeypatch.setattr(mod, fn, refuse)
@@ -204,7 +204,7 @@ def test_a_study_continues_from_its_run_records_without_the_workspace(results, t
             for k, a in rung.items()
             if isinstance(a, dict) and "runs" in a
         }
-        return arms, rung["offline_error"], rung["prior_error"]
+        return arms, rung["offline_error"], rung["per_task_keyframe_prior"]
 
     then = json.loads((results / "data-scale-tiny" / "results.json").read_text())["rungs"]
     now = json.loads((fresh / "data-scale-tiny" / "results.json").read_text())["rungs"]
@@ -261,7 +261,7 @@ def test_compute_matched_rosa_takes_the_baselines_steps(results):
 def test_probe_compares_every_model_with_both_feature_sets_and_per_component_errors(results):
     data = json.loads((results / "probe-tiny" / "results.json").read_text())
     assert set(data["probe"]) == {
-        "predict-the-mean prior",
+        "global-mean prior",
         "untrained",
         "VLM (pretrained)",
         "baseline",
@@ -271,7 +271,7 @@ def test_probe_compares_every_model_with_both_feature_sets_and_per_component_err
     for name, r in data["probe"].items():
         assert 0.0 <= r["acc"][0] <= 1.0 and r["mse"][0] >= 0.0
         assert 0.0 <= r["yaw_err_deg"][0] <= 90.0 and 0.0 <= r["gripper_acc"][0] <= 1.0
-        if name != "predict-the-mean prior":
+        if name != "global-mean prior":
             assert set(r["by_features"]) == {"answer", "image"}
             assert set(r["kept"]) <= {"answer", "image"}
     # The feature set kept is the one with the lower cross-validated error on the training scenes.
@@ -349,7 +349,7 @@ def test_scenes_writes_a_partial_table_after_each_configuration(tmp_path, monkey
         if len(seen) == 4:
             raise KeyboardInterrupt  # killed during the third configuration (the first call is the baseline)
         n = len(seen)
-        return {"sr_mean": 10.0 * n, "sr_std": 0.0, "per_seed": [10.0 * n], "per_task": {}, "runs": []} | {
+        return {"sr_mean": 10.0 * n, "sr_std": None, "per_seed": [10.0 * n], "per_task": {}, "runs": []} | {
             "successes": n,
             "episodes": 10,
         }
@@ -361,7 +361,8 @@ def test_scenes_writes_a_partial_table_after_each_configuration(tmp_path, monkey
     with pytest.raises(KeyboardInterrupt):
         scenes.scenes(exp)
     assert seen[:2] == ["", ""] and "**Partial**: 1 of 3 configurations" in seen[2]
-    assert "| none (baseline) | 0 | 10.0 ± 0.0 |" in seen[2] and "7 state samples per scene" in seen[2]
+    # One seed: the spread is undefined and the table says so, never a silent 0.0.
+    assert "| none (baseline) | 0 | 10.0 (n=1) |" in seen[2] and "7 state samples per scene" in seen[2]
     assert "(2/10 vs 1/10)" in seen[2]  # the configuration's p against the baseline, from pooled counts
     data = json.loads((exp.out / "results.json").read_text())
     assert data["complete"] is False and list(data["configs"]) == ["relevant-2", "relevant-4"]
@@ -380,7 +381,7 @@ def test_redraw_rewrites_tables_and_plots_from_results_alone(results, tmp_path, 
     for mod, fn in (
         (rosa.train, "train"),
         (rosa.evaluate, "evaluate"),
-        (rosa.experiments.offline, "policy_error"),
+        (rosa.experiments.offline, "keyframe_error"),
         (rosa.model.pretrain, "pretrain"),
     ):
         monkeypatch.setattr(mod, fn, refuse)
@@ -495,7 +496,13 @@ def test_data_scale_table_shows_dash_where_a_rung_has_no_compute_matched_row(tmp
     arm = {"sr_mean": 10.0, "sr_std": 1.0, "per_seed": [10.0], "successes": 1, "episodes": 10}
     err = {"mean_m": 0.1}
     rungs = [
-        {"demos_per_task": n, "baseline": arm, "rosa": arm, "prior_error": err, "offline_error": {}}
+        {
+            "demos_per_task": n,
+            "baseline": arm,
+            "rosa": arm,
+            "per_task_keyframe_prior": err,
+            "offline_error": {},
+        }
         | ({"rosa_compute_matched": arm | {"sr_mean": 42.0}} if n == 4 else {})
         for n in get_scale("tiny").ladder
     ]

@@ -8,6 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from rosa.experiments.offline import keyframe_error_m
 from rosa.experiments.report import Report, line_chart
 from rosa.experiments.study import PAPER, Experiment, p_cell, p_note, sr_cell
 from rosa.provenance import provenance
@@ -21,7 +22,7 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
     The top rungs take hours, so a study can be finished over several invocations (or machines):
     ``--rungs 40`` adds one rung to the table without retraining the others.
     """
-    from rosa.experiments.offline import prior_error
+    from rosa.experiments.offline import per_task_keyframe_prior_error
 
     sc = exp.scale
     todo = tuple(rungs) if rungs else sc.ladder
@@ -68,7 +69,7 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
             )
         if sc.imagebc:
             row["imagebc"] = exp.over_seeds(lambda s, d=d: exp.arm("imagebc", d, s, model="imagebc"))
-        row["prior_error"] = prior_error(exp.ws.demos(d), held)
+        row["per_task_keyframe_prior"] = per_task_keyframe_prior_error(exp.ws.demos(d), held)
         row["offline_error"] = offline
         row["provenance"] = provenance()  # per rung: a merged table may hold rungs from several commits
         row["sources"] = _rung_sources(exp, row)
@@ -76,6 +77,12 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
         # Written after every rung: the top rungs take hours, and a partial table is worth reading meanwhile.
         out = _write_data_scale(exp, sorted([*kept, *new], key=lambda r: r["demos_per_task"]), kept=kept)
     return out
+
+
+def _prior(rung: dict[str, Any]) -> dict[str, Any]:
+    """A rung's per-task-keyframe-mean prior; rungs written before the name was made distinct call it
+    ``prior_error``."""
+    return rung["per_task_keyframe_prior"] if "per_task_keyframe_prior" in rung else rung["prior_error"]
 
 
 def _rung_sources(exp: Experiment, rung: dict[str, Any]) -> list[dict[str, Any]]:
@@ -178,12 +185,14 @@ def _data_scale_report(
         f"Tasks: {', '.join(sc.tasks)}; {len(sc.seeds)} training seed(s); {sc.eval_episodes} episodes per task of at most "
         f"{sc.eval_max_steps} keyframe steps; "
         f"{sc.epochs} epochs for every arm. Paper: 12 RLBench tasks, 7B model. Errors are held-out keyframe "
-        "position errors (seed-0 run); the prior predicts the training mean per task and keyframe."
+        "position errors (seed-0 run; one record per run, which the mechanism table reads too where its runs are "
+        "these); the per-task-keyframe-mean prior predicts the training mean target at the same keyframe index of the "
+        "same task."
     )
     extra = [k for k in (*_RANDOM_INIT, "imagebc") if any(k in r for r in rungs)]
     headers = ["demos/task", "baseline SR", "ROSA SR", "p ROSA > baseline", "ROSA (compute-matched)"]
     headers += [k.replace("_", " ") + " SR" for k in extra]
-    headers += ["prior err (cm)", "baseline err (cm)", "ROSA err (cm)"]
+    headers += ["per-task-keyframe-mean prior err (cm)", "baseline err (cm)", "ROSA err (cm)"]
     rows = []
     for r in rungs:
         oe = r["offline_error"]
@@ -196,8 +205,8 @@ def _data_scale_report(
                 sr_cell(r["rosa_compute_matched"]) if "rosa_compute_matched" in r else "-",
             ]
             + [sr_cell(r[k]) if k in r else "-" for k in extra]
-            + [f"{100 * r['prior_error']['mean_m']:.1f}"]
-            + [f"{100 * oe[k]['mean_m']:.1f}" if k in oe else "-" for k in ("baseline", "rosa")]
+            + [f"{100 * _prior(r)['mean_m']:.1f}"]
+            + [f"{100 * keyframe_error_m(oe[k]):.1f}" if k in oe else "-" for k in ("baseline", "rosa")]
         )
     rep.table(headers, rows)
     rep.text(p_note())

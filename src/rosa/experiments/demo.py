@@ -18,7 +18,7 @@ from pathlib import Path
 
 from rosa.atomic import atomic_write_json
 from rosa.experiments.concurrent import train_and_evaluate, use_concurrent_arms
-from rosa.experiments.report import Report, bar_chart, fmt_sr
+from rosa.experiments.report import Report, bar_chart, fmt_sr, sample_std
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
 from rosa.progress import Heartbeat
 from rosa.provenance import provenance
@@ -280,7 +280,8 @@ def write_report(
             else "in the wide default workspace"
         )
         + f"; both arms tokenize with the same bounds (the demos' range plus a margin). Closed-loop: {cfg.eval_episodes} episodes per task x "
-        f"{cfg.eval_repeats} repeat(s) on fixed evaluation seeds, at most 25 keyframe steps. The vision tower is "
+        f"{cfg.eval_repeats} repeat(s) on fixed evaluation seeds (± is the sample std over repeats), at most 25 "
+        "keyframe steps. The vision tower is "
         f"{'frozen' if cfg.freeze_vision else 'trained'}; the keyframes are Algorithm 1's"
         + (", with each gripper-only keyframe folded into the move before it." if cfg.fold_gripper else ".")
         + _objective(runs["baseline"])
@@ -295,11 +296,8 @@ def write_report(
     for name, res in (("baseline", b), ("ROSA", r)):
         rows.append(
             [name]
-            + [
-                fmt_sr(res["tasks"][t]["success_rate_mean"], res["tasks"][t]["success_rate_std"])
-                for t in tasks
-            ]
-            + [fmt_sr(res["average"]["success_rate_mean"], res["average"]["success_rate_std"])]
+            + [fmt_sr(res["tasks"][t]["success_rate_mean"], repeat_std(res, t)) for t in tasks]
+            + [fmt_sr(res["average"]["success_rate_mean"], repeat_std(res))]
         )
     rep.table(headers, rows)
     delta = r["average"]["success_rate_mean"] - b["average"]["success_rate_mean"]
@@ -318,11 +316,11 @@ def write_report(
         {
             "baseline": (
                 [b["tasks"][t]["success_rate_mean"] for t in tasks] + [b["average"]["success_rate_mean"]],
-                [b["tasks"][t]["success_rate_std"] for t in tasks] + [b["average"]["success_rate_std"]],
+                [repeat_std(b, t) for t in tasks] + [repeat_std(b)],
             ),
             "ROSA": (
                 [r["tasks"][t]["success_rate_mean"] for t in tasks] + [r["average"]["success_rate_mean"]],
-                [r["tasks"][t]["success_rate_std"] for t in tasks] + [r["average"]["success_rate_std"]],
+                [repeat_std(r, t) for t in tasks] + [repeat_std(r)],
             ),
         },
         out / "success.png",
@@ -362,6 +360,19 @@ def write_report(
     rep.heading("Reproduce")
     rep.code(command or reproduce_command(cfg))
     rep.write(out)
+
+
+def repeat_std(res: dict, task: str | None = None) -> float | None:
+    """Sample std (ddof=1) over an evaluation's repeats of one task's success rate, or of the average over tasks;
+    None for one repeat. eval.json's ``success_rate_std`` is the population std, so it is recomputed here."""
+    per_task = res["tasks"]
+    tasks = [task] if task else list(per_task)
+    if not all(
+        "per_repeat" in per_task[t] for t in tasks
+    ):  # an eval.json without per-repeat rates: as recorded
+        return (per_task[task] if task else res["average"])["success_rate_std"]
+    rates = [sum(col) / len(col) for col in zip(*(per_task[t]["per_repeat"] for t in tasks), strict=True)]
+    return sample_std(rates)
 
 
 def _objective(run: Path) -> str:

@@ -12,9 +12,12 @@ demos' range, so every arm has the same bins), trainable tower, objective and ep
 * ``rosa-matched``: ``rosa`` stopped at the baseline's optimisation steps (fewer passes over the demos).
 
 Measured per arm and seed: the offline position error of the decoded action on every keyframe of fixed held-out
-demos (per keyframe index too), the state error on held-out robot-state samples (the manipulation check: did the
+demos (per keyframe index too; ``rosa.experiments.offline.keyframe_error``, the same record the data-scale table
+reads), the state error on held-out robot-state samples (the manipulation check: did the
 arm learn to read the state at all), and for ``closed_loop`` arms the closed-loop success rate. p values: one-sided
 Fisher on episodes pooled over seeds, and a one-sided paired t-test over seeds (offline error and success rate).
+Spreads are sample standard deviations over seeds. The prior beside the arms is the global-mean prior (one
+training-mean action for every keyframe), not the data-scale table's per-task-keyframe-mean prior.
 """
 
 from __future__ import annotations
@@ -23,13 +26,19 @@ import json
 import math
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rosa.experiments.report import Report, bar_chart
+# keyframe_error is offline's one measurement, re-exported for the studies that import it from here.
+from rosa.experiments.offline import keyframe_error as keyframe_error
+from rosa.experiments.offline import keyframe_error_of
+from rosa.experiments.report import Report, bar_chart, fmt_ms, sample_std
 from rosa.experiments.runner import ArmSpec, DemoSpec, StateSpec
 from rosa.experiments.stats import fisher_greater, paired_t_greater, successes
+
+if TYPE_CHECKING:
+    from rosa.experiments.study import Scale
 
 ARMS = ("baseline", "rosa", "rosa-1to1", "rosa-shuffled", "rosa-matched")
 # The paper's 50-demo rung of Tab. 1 (RLBench, 12 tasks): the margin the goal asks for.
@@ -139,20 +148,13 @@ def run_mechanism(
     what is missing), e.g. to read a study that several processes are filling."""
     from rosa.experiments.demo import samples_per_scene_for
     from rosa.experiments.runner import EvalSpec, PretrainSpec
-    from rosa.experiments.study import Experiment, Scale
+    from rosa.experiments.study import Experiment
     from rosa.train.data import prepare_data
 
     if scale not in MECHANISM_SCALES:
         raise ValueError(f"unknown scale {scale!r}; valid: {sorted(MECHANISM_SCALES)}")
     cfg = replace(MECHANISM_SCALES[scale], **overrides)
-    sc = Scale(
-        scale, tasks=cfg.tasks, ladder=(cfg.demos_per_task,), base_demos=cfg.demos_per_task,
-        one_shot_tasks=cfg.tasks, epochs=cfg.epochs, seeds=cfg.seeds, eval_episodes=cfg.eval_episodes,
-        eval_repeats=1, state_scenes=cfg.state_scenes, scene_ladder=(), samples_per_scene=0, probe_scenes=0,
-        probe_samples_per_scene=0, pretrain_scenes=cfg.pretrain_scenes, pretrain_epochs=cfg.pretrain_epochs,
-        pretrain_tower_steps=cfg.pretrain_tower_steps, image_size=cfg.image_size, eval_max_steps=cfg.eval_max_steps,
-    )  # fmt: skip
-    exp = Experiment("mechanism", sc, results_root, workers, progress)
+    exp = Experiment("mechanism", study_scale(scale, cfg), results_root, workers, progress)
     exp.pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, 0, cfg.pretrain_tower_steps)
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, 1, cfg.eval_max_steps, workers=workers)
 
@@ -160,6 +162,7 @@ def run_mechanism(
     demos_dir = exp.ws.demos(demos_spec(cfg))
     plan = prepare_data((str(demos_dir),), (), 0.0, True, 0.1, 0)
     per_scene = samples_per_scene_for(len(plan.train_actions), 1.0, cfg.state_scenes, 0.1)
+    exp.scale = replace(exp.scale, samples_per_scene=per_scene)
     held = exp.ws.demos(DemoSpec(cfg.tasks, cfg.heldout_demos, seed=999, image_size=cfg.image_size))
     held_states = exp.ws.states(
         StateSpec(
@@ -187,9 +190,7 @@ def run_mechanism(
             rec: dict[str, Any] = {"run": run.name}
             rec["bounds"] = _run_bounds(run)
             bounds.setdefault(name, []).append(rec["bounds"])
-            rec["offline"] = _cached(
-                exp, run.name, f"keyframes-{held.name}", lambda r=run: keyframe_error(r, held)
-            )
+            rec["offline"] = exp.offline_error(arm, held)  # one record per run, shared with data-scale
             rec["state"] = _cached(
                 exp, run.name, f"states-{held_states.name}", lambda r=run: state_error(r, held_states)
             )
@@ -205,8 +206,12 @@ def run_mechanism(
             per_arm[name]["seeds"][str(seed)] = rec
     # Every arm and seed trains on the same demos, so one set of bounds must serve them all.
     same = len({json.dumps(b) for per_seed in bounds.values() for b in per_seed}) == 1
+    # Recorded under the "prior" pseudo-run, which holds only global-mean priors (this one and the states').
     prior = _cached(
-        exp, "prior", f"keyframes-{held.name}-{demos_dir.name}", lambda: prior_keyframe_error(demos_dir, held)
+        exp,
+        "prior",
+        f"keyframes-{held.name}-{demos_dir.name}",
+        lambda: global_mean_prior_error(demos_dir, held),
     )
     pool = exp.ws.states(state_spec(cfg, per_scene))
     prior_state = _cached(
@@ -216,12 +221,28 @@ def run_mechanism(
     command = reproduce_command(scale, cfg)
     results = {
         "config": asdict(cfg), "samples_per_scene": per_scene, "identical_bounds": same, "arms": per_arm,
-        "summary": summary, "prior": prior, "prior_state": prior_state, "paper_50_demos": PAPER_50,
+        "summary": summary, "global_mean_prior": prior, "prior_state": prior_state, "paper_50_demos": PAPER_50,
         "data": {"demos": demos_dir.name, "heldout_demos": held.name, "heldout_states": held_states.name},
         "command": command,
         "missing": missing,
     }  # fmt: skip
     return exp.write(results, report(cfg, results, exp.out))
+
+
+def study_scale(scale: str, cfg: MechanismConfig, samples_per_scene: int = 0) -> Scale:
+    """The study's ``Scale``, which results.json records as its ``scale`` block: what the arms ran with (their
+    objective, no Image-BC arm, the samples per scene drawn; ``run_mechanism`` fills those in once sized). The arms
+    themselves are built from ``cfg`` (:func:`arms`), so this block only describes them: it must say the same."""
+    from rosa.experiments.study import Scale
+
+    return Scale(
+        scale, tasks=cfg.tasks, ladder=(cfg.demos_per_task,), base_demos=cfg.demos_per_task,
+        one_shot_tasks=cfg.tasks, epochs=cfg.epochs, seeds=cfg.seeds, eval_episodes=cfg.eval_episodes,
+        eval_repeats=1, state_scenes=cfg.state_scenes, scene_ladder=(), samples_per_scene=samples_per_scene,
+        probe_scenes=0, probe_samples_per_scene=0, pretrain_scenes=cfg.pretrain_scenes,
+        pretrain_epochs=cfg.pretrain_epochs, pretrain_tower_steps=cfg.pretrain_tower_steps, image_size=cfg.image_size,
+        eval_max_steps=cfg.eval_max_steps, bin_sigma=cfg.bin_sigma, token_noise=cfg.token_noise, imagebc=False,
+    )  # fmt: skip
 
 
 def _cached(exp, run: str, key: str, fn) -> Any:
@@ -233,17 +254,9 @@ def _cached(exp, run: str, key: str, fn) -> Any:
 
 
 # --------------------------------------------------------------------------- measurements
-def keyframe_error(run: str | Path, heldout: str | Path) -> dict[str, Any]:
-    """Decoded-action position error on every held-out keyframe: mean, and mean per keyframe index per task."""
-    from rosa.data.store import load_dataset
-    from rosa.experiments.offline import policy_predictions
-
-    pred, y = policy_predictions(run, heldout)
-    return _per_keyframe(pred, y, load_dataset(heldout))
-
-
-def prior_keyframe_error(train: str | Path, heldout: str | Path) -> dict[str, Any]:
-    """The same figures for the predict-the-training-mean-action prior."""
+def global_mean_prior_error(train: str | Path, heldout: str | Path) -> dict[str, Any]:
+    """:func:`rosa.experiments.offline.keyframe_error`'s figures for the global-mean prior: the mean action of every
+    training keyframe sample, whatever its task or keyframe index (weaker than the per-task-keyframe-mean prior)."""
     from rosa.data.store import load_dataset
     from rosa.experiments.offline import keyframe_rows
 
@@ -251,29 +264,7 @@ def prior_keyframe_error(train: str | Path, heldout: str | Path) -> dict[str, An
     mean = np.asarray(tr.select(keyframe_rows(tr)[0]).select_columns(["target"])[:]["target"]).mean(0)
     ds = load_dataset(heldout)
     y = np.asarray(ds.select(keyframe_rows(ds)[0]).select_columns(["target"])[:]["target"], dtype=np.float64)
-    pred = np.broadcast_to(mean, y.shape)
-    return _per_keyframe(pred, y, ds)
-
-
-def _per_keyframe(pred: np.ndarray, y: np.ndarray, ds) -> dict[str, Any]:
-    """Position error of ``pred`` against ``y`` (both in :func:`keyframe_rows` order of ``ds``): mean, per task and
-    keyframe index, and gripper accuracy."""
-    from rosa.experiments.offline import keyframe_rows
-
-    err = np.linalg.norm(pred[:, :3] - y[:, :3], axis=1)
-    rows, index = keyframe_rows(ds)
-    tasks = np.asarray(ds.select_columns(["task"])[:]["task"])[rows]
-    by: dict[str, dict[str, float]] = {}
-    for t in sorted(set(tasks.tolist())):
-        for k in sorted(set(index[tasks == t].tolist())):
-            m = (tasks == t) & (index == k)
-            by.setdefault(t, {})[str(k)] = float(err[m].mean())
-    return {
-        "pos_err_m": float(err.mean()),
-        "gripper_acc": float(((pred[:, 6] > 0.5) == (y[:, 6] > 0.5)).mean()),
-        "per_keyframe_m": by,
-        "n": int(len(err)),
-    }
+    return keyframe_error_of(np.broadcast_to(mean, y.shape), y, ds)
 
 
 def state_error(run: str | Path, states: str | Path, batch_size: int = 32) -> dict[str, float]:
@@ -334,7 +325,8 @@ def _paired(a: dict[str, float], b: dict[str, float]) -> float | None:
 
 
 def summarise(cfg: MechanismConfig, per_arm: dict) -> dict[str, Any]:
-    """Mean and std over seeds per arm, and ROSA's p values against the baseline and the shuffled control."""
+    """Mean and sample std over seeds per arm (std None for one seed), and ROSA's p values against the baseline and
+    the shuffled control."""
     s: dict[str, Any] = {}
     for name in per_arm:
         row: dict[str, Any] = {}
@@ -349,9 +341,7 @@ def summarise(cfg: MechanismConfig, per_arm: dict) -> dict[str, Any]:
             if key in ("offline_cm", "state_cm"):
                 v = {k: 100 * x for k, x in v.items()}
             vals = list(v.values())
-            row[key] = (
-                {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "per_seed": v} if v else None
-            )
+            row[key] = {"mean": float(np.mean(vals)), "std": sample_std(vals), "per_seed": v} if v else None
         k = sum(
             int(r["closed_loop"]["successes"]) for r in per_arm[name]["seeds"].values() if "closed_loop" in r
         )
@@ -380,9 +370,7 @@ def summarise(cfg: MechanismConfig, per_arm: dict) -> dict[str, Any]:
 def _ms(row: dict | None, digits: int = 1) -> str:
     if not row:
         return "-"
-    if len(row["per_seed"]) == 1:  # no spread to show: say so rather than print ± 0
-        return f"{row['mean']:.{digits}f} (1 seed)"
-    return f"{row['mean']:.{digits}f} ± {row['std']:.{digits}f}"
+    return fmt_ms(row["mean"], row["std"], digits)
 
 
 def _p(x: float | None) -> str:
@@ -400,7 +388,8 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
         f"bounds: identical across arms: **{res['identical_bounds']}**. Closed loop: {cfg.eval_episodes} episodes "
         f"per task and seed (at most {cfg.eval_max_steps} keyframe steps)."
     )
-    prior = res["prior"]["pos_err_m"] * 100
+    gm = global_mean_prior_of(res)
+    prior = gm["pos_err_m"] * 100
     trained = [a for a in ARMS if a in res["arms"]]
     rows = []
     for name in trained:
@@ -415,7 +404,8 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
     )  # fmt: skip
     ps = res.get("prior_state")
     rep.text(
-        f"Predict-the-mean priors: {prior:.2f} cm on the held-out keyframes"
+        f"Global-mean priors (one training-mean answer for every sample): {prior:.2f} cm on the held-out keyframes "
+        "(the training keyframes' mean action, not the data-scale table's per-task-keyframe-mean prior)"
         + (
             f"; on the held-out states {100 * ps['pos_err_m']:.2f} cm, yaw {ps['yaw_err_deg']:.1f}°, gripper "
             f"{ps['gripper_acc']:.2f} (the state pool's mean pose, circular mean yaw, majority gripper)."
@@ -438,30 +428,31 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
     rep.table(["arm", "success (%)"], [["baseline", PAPER_50["baseline"]], ["ROSA", PAPER_50["rosa"]]])
     rep.heading("Held-out keyframe error per keyframe index (cm, mean over seeds)")
     kf_rows = []
-    for task, ks in res["prior"]["per_keyframe_m"].items():
+    for task, ks in gm["per_keyframe_m"].items():
         for k in ks:
-            vals = [f"{100 * res['prior']['per_keyframe_m'][task][k]:.1f}"]
+            vals = [f"{100 * gm['per_keyframe_m'][task][k]:.1f}"]
             for name in trained:
                 v = [
-                    r["offline"]["per_keyframe_m"].get(task, {}).get(k)
+                    # A record from before the studies shared one key may lack the per-keyframe split.
+                    r["offline"].get("per_keyframe_m", {}).get(task, {}).get(k)
                     for r in res["arms"][name]["seeds"].values()
                 ]
                 v = [x for x in v if x is not None]
                 vals.append(f"{100 * np.mean(v):.1f}" if v else "-")
             kf_rows.append([task, k, *vals])
-    rep.table(["task", "keyframe", "prior", *trained], kf_rows)
+    rep.table(["task", "keyframe", "global-mean prior", *trained], kf_rows)
     sr_arms = [a for a in trained if s[a]["sr"]]
     if sr_arms:
         chart = bar_chart(
             ["success (%)"], {a: ([s[a]["sr"]["mean"]], [s[a]["sr"]["std"]]) for a in sr_arms},
-            out / "success.png", title="closed-loop success, mean ± std over seeds",
+            out / "success.png", title="closed-loop success, mean ± sample std over seeds",
         )  # fmt: skip
         rep.image(chart, "closed-loop success per arm")
     chart = bar_chart(
         ["held-out keyframe pos err", "state pos err"],
         {a: ([s[a]["offline_cm"]["mean"], s[a]["state_cm"]["mean"]], [s[a]["offline_cm"]["std"], s[a]["state_cm"]["std"]])
          for a in trained if s[a]["offline_cm"] and s[a]["state_cm"]},
-        out / "errors.png", ylabel="cm", title="offline errors, mean ± std over seeds",
+        out / "errors.png", ylabel="cm", title="offline errors, mean ± sample std over seeds",
     )  # fmt: skip
     rep.image(chart, "offline errors per arm")
     untrained = [a for a in ARMS if a not in res["arms"]]
@@ -474,6 +465,11 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
     rep.heading("Reproduce")
     rep.code(res["command"])
     return rep
+
+
+def global_mean_prior_of(res: dict[str, Any]) -> dict[str, Any]:
+    """The study's global-mean keyframe prior; results written before it had a distinct name call it ``prior``."""
+    return res["global_mean_prior"] if "global_mean_prior" in res else res["prior"]
 
 
 def reproduce_command(scale: str, cfg: MechanismConfig) -> str:

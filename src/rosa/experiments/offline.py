@@ -1,18 +1,31 @@
-"""Offline keyframe error on held-out demos, and the predict-the-mean prior it must beat.
+"""Offline keyframe error on held-out demos, and the two mean priors it is read against.
 
 Closed-loop success is what the paper reports, but at small data scales both arms can sit at 0 %
 and say nothing. The held-out keyframe position error tells whether a model localises anything at
-all: a rung where both arms are no better than the prior (the mean target of the training data at
-the same keyframe index of the same task) carries no information about ROSA.
+all. It is one measurement, :func:`keyframe_error`, recorded once per run and held-out set under
+:func:`keyframe_error_key` and read by every table (the data-scale rungs and the mechanism study alike).
+
+Two priors predict a mean target and are not the same baseline:
+
+* the **per-task-keyframe-mean prior** (:func:`per_task_keyframe_prior_error`): the training mean target at the
+  same keyframe index of the same task. A rung where both arms are no better than it carries no information
+  about ROSA (the data-scale table's prior column);
+* the **global-mean prior** (``rosa.experiments.mechanism.global_mean_prior_error``): one training-mean action for
+  every keyframe of every task, a weaker baseline (the mechanism table's prior).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from rosa.experiments.records import RunRecords
 
 
 def keyframe_rows(ds) -> tuple[np.ndarray, np.ndarray]:
@@ -74,8 +87,9 @@ def keyframe_prior(
     return te_tasks, te_k, te_y, pred
 
 
-def prior_error(train_dir: str | Path, heldout_dir: str | Path) -> dict[str, float]:
-    """Position error (m) of predicting the training mean target per (task, keyframe index)."""
+def per_task_keyframe_prior_error(train_dir: str | Path, heldout_dir: str | Path) -> dict[str, float]:
+    """Position error (m) of the per-task-keyframe-mean prior: the training mean target per (task, keyframe
+    index), on every held-out keyframe sample."""
     _, _, y, pred = keyframe_prior(train_dir, heldout_dir)
     err = np.linalg.norm(pred - y[:, :3], axis=1)
     return {"mean_m": float(err.mean()), "median_m": float(np.median(err)), "n": int(len(err))}
@@ -110,14 +124,92 @@ def dataset_predictions(
     return np.concatenate(preds), np.concatenate(ys)
 
 
-def policy_error(run: str | Path, heldout_dir: str | Path, batch_size: int = 32) -> dict[str, float]:
-    """Position error (m) and gripper accuracy of a policy's decoded actions on held-out keyframe samples."""
+# ``offline-<held-out set>`` is where the data-scale study recorded this same measurement before the studies shared
+# one key; a run that has only that record keeps it (read through :func:`recorded_keyframe_error`).
+LEGACY_KEYFRAME_ERROR_PREFIX = "offline-"
+
+
+def keyframe_error_key(heldout_dir: str | Path) -> str:
+    """The run-record key of a run's :func:`keyframe_error` on one held-out set."""
+    return f"keyframes-{Path(heldout_dir).name}"
+
+
+def keyframe_error(run: str | Path, heldout_dir: str | Path, batch_size: int = 32) -> dict[str, Any]:
+    """A policy's held-out keyframe error: its decoded actions on every held-out keyframe sample (as
+    :func:`keyframe_rows` picks them: no augmentation frames, no state samples) against their targets.
+
+    ``pos_err_m``: the mean position error over samples (each keyframe sample counts once, not each keyframe index);
+    ``median_m``, ``within_2cm`` (share of samples), ``gripper_acc``; ``per_keyframe_m``: the mean per task and
+    keyframe index; ``n``: samples. ``checkpoint``: which weights were measured (:func:`checkpoint_id`), since a run
+    retrained under the same name may hold others. Decoding is greedy and batch-independent, so the same checkpoint
+    and data give the same figures (tested)."""
+    from rosa.data.store import load_dataset
+
     pred, y = policy_predictions(run, heldout_dir, batch_size)
-    e = np.linalg.norm(pred[:, :3] - y[:, :3], axis=1)
+    return {**keyframe_error_of(pred, y, load_dataset(heldout_dir)), "checkpoint": checkpoint_id(run)}
+
+
+def keyframe_error_of(pred: np.ndarray, y: np.ndarray, ds: Any) -> dict[str, Any]:
+    """The figures of :func:`keyframe_error` for predictions ``pred`` against ``y`` (both in :func:`keyframe_rows`
+    order of ``ds``); the global-mean prior is scored by the same code."""
+    err = np.linalg.norm(pred[:, :3] - y[:, :3], axis=1)
+    rows, index = keyframe_rows(ds)
+    if len(rows) != len(err):
+        raise ValueError(f"keyframe error: {len(err)} predictions for {len(rows)} keyframe samples")
+    tasks = np.asarray(ds.select_columns(["task"])[:]["task"])[rows]
+    by: dict[str, dict[str, float]] = {}
+    for t in sorted(set(tasks.tolist())):
+        for k in sorted(set(index[tasks == t].tolist())):
+            m = (tasks == t) & (index == k)
+            by.setdefault(t, {})[str(k)] = float(err[m].mean())
     return {
-        "mean_m": float(e.mean()),
-        "median_m": float(np.median(e)),
-        "within_2cm": float((e < 0.02).mean()),
+        "pos_err_m": float(err.mean()),
+        "median_m": float(np.median(err)),
+        "within_2cm": float((err < 0.02).mean()),
         "gripper_acc": float(((pred[:, 6] > 0.5) == (y[:, 6] > 0.5)).mean()),
-        "n": int(len(e)),
+        "per_keyframe_m": by,
+        "n": int(len(err)),
     }
+
+
+def checkpoint_id(run: str | Path) -> dict[str, Any]:
+    """Which weights a measurement saw: a hash of the checkpoint's weight files, and the torch threads the run
+    trained with. A run's name leaves the thread count out, yet training with another count gives other weights,
+    so two records of one run name can come from two checkpoints; this tells them apart."""
+    from rosa.policy import resolve_checkpoint
+
+    try:
+        ckpt = resolve_checkpoint(run)
+    except FileNotFoundError:  # not a checkpoint or run directory (e.g. a LoRA adapter's): its own files
+        ckpt = Path(run)
+    h = hashlib.sha256()
+    for f in sorted(ckpt.rglob("*.safetensors")):
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    threads = None
+    for cfg in (Path(run) / "train_config.json", ckpt / "train_config.json"):
+        if cfg.is_file():
+            threads = json.loads(cfg.read_text()).get("resolved", {}).get("torch_threads")
+            break
+    return {"weights_sha256": h.hexdigest()[:16], "torch_threads": threads}
+
+
+def recorded_keyframe_error(records: RunRecords, run: str, heldout_dir: str | Path) -> dict[str, Any] | None:
+    """A run's recorded :func:`keyframe_error` on a held-out set, or None. Under its own key first; else the legacy
+    ``offline-`` record of the same measurement, its ``mean_m`` read as ``pos_err_m``. Where both exist the
+    ``keyframes-`` record wins: it is the one the mechanism study measured beside the closed-loop evaluations the
+    tables reuse (docs/research/2026-12-23-offline-error-and-bookkeeping.md)."""
+    got = records.get(run, keyframe_error_key(heldout_dir))
+    if got is not None:
+        return got
+    old = records.get(run, LEGACY_KEYFRAME_ERROR_PREFIX + Path(heldout_dir).name)
+    if old is None:
+        return None
+    return {"pos_err_m": old["mean_m"], **{k: v for k, v in old.items() if k != "mean_m"}}
+
+
+def keyframe_error_m(rec: dict[str, Any]) -> float:
+    """The mean position error (m) of a keyframe-error record, whichever schema wrote it (``pos_err_m``, or the
+    data-scale tables' earlier ``mean_m``)."""
+    return float(rec["pos_err_m"] if "pos_err_m" in rec else rec["mean_m"])

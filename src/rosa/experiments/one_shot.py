@@ -6,7 +6,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from rosa.experiments.report import Report, bar_chart
+from rosa.experiments.report import Report, bar_chart, fmt_ms
 from rosa.experiments.study import PAPER, Experiment, p_cell, p_note, sr_cell
 
 
@@ -40,7 +40,7 @@ def _one_shot_report(exp: Experiment, res: dict[str, Any]) -> Report:
         [
             [
                 name,
-                *[f"{r['per_task'][t]['mean']:.1f} ± {r['per_task'][t]['std']:.1f}" for t in tasks],
+                *[fmt_ms(r["per_task"][t]["mean"], r["per_task"][t]["std"]) for t in tasks],
                 sr_cell(r),
                 "-" if name == "baseline" else p_cell(r, res["baseline"], n),
             ]
@@ -61,7 +61,7 @@ def _one_shot_report(exp: Experiment, res: dict[str, Any]) -> Report:
             for name, r in arms
         },
         exp.out / "sr_per_task.png",
-        title="one-shot: success per task (mean ± std over seeds)",
+        title="one-shot: success per task (mean ± sample std over seeds)",
     )
     rep.image(png, "One-shot success rate per task")
     return rep

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from rosa.core import STATE_INSTRUCTION, grasp_yaw_error_deg, wrap_angle
-from rosa.experiments.report import Report, bar_chart
+from rosa.experiments.report import Report, bar_chart, fmt_ms, sample_std
 from rosa.experiments.runner import StateSpec
 from rosa.experiments.stats import paired_t_greater
 from rosa.experiments.study import PAPER, Experiment
@@ -40,7 +40,11 @@ ANGLE_THRESHOLD_DEG = 10.0
 RIDGE_GRID = (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)  # times the number of training samples
 CV_FOLDS = 5
 FEATURES = ("answer", "image")
-PRIOR = "predict-the-mean prior"
+# The probe's training states' mean pose for every test state: a global mean, like the mechanism study's keyframe
+# prior (not a per-task-keyframe mean).
+PRIOR = "global-mean prior"
+# What results.json files written before the prior had a distinct name call its row.
+LEGACY_PRIOR = "predict-the-mean prior"
 
 
 def probe_features(
@@ -203,7 +207,7 @@ def run_probe(checkpoint: str | Path, split: tuple) -> dict[str, Any]:
 
 
 def run_prior(split: tuple) -> dict[str, float]:
-    """The predict-the-mean row on the same split as :func:`run_probe`."""
+    """The global-mean prior's row on the same split as :func:`run_probe`."""
     _, y, _, test = split
     return prior_metrics(y[~test], y[test])
 
@@ -251,7 +255,8 @@ def probe(exp: Experiment) -> Path:
     vlm = Path(exp.ws.pretrained(exp.pre)).resolve()
     split = probe_split(probe_set)  # decoded once for every model
     key = f"probe-{Path(probe_set).name}"
-    res: dict[str, Any] = {PRIOR: {k: (float(v), 0.0) for k, v in run_prior(split).items()}}
+    # One constant answer: no spread over seeds (None, shown without a ± ).
+    res: dict[str, Any] = {PRIOR: {k: (float(v), None) for k, v in run_prior(split).items()}}
     per_seed: dict[str, list[dict[str, Any]]] = {
         "untrained": [run_probe(c, split) for c in untrained],
         "VLM (pretrained)": [run_probe(vlm, split)],
@@ -273,7 +278,7 @@ def probe(exp: Experiment) -> Path:
         exp.console.print(f"probe: {name} done ({len(sc.seeds)} seed(s))", highlight=False)
     for name, outs in per_seed.items():
         res[name] = {
-            k: (float(np.mean([o[k] for o in outs])), float(np.std([o[k] for o in outs]))) for k in METRICS
+            k: (float(np.mean([o[k] for o in outs])), sample_std([o[k] for o in outs])) for k in METRICS
         }
         res[name]["kept"] = [o["kept"] for o in outs]
         res[name]["by_features"] = {
@@ -304,7 +309,7 @@ def probe(exp: Experiment) -> Path:
 
 
 def _probe_report(exp: Experiment, results: dict[str, Any]) -> Report:
-    res = results["probe"]
+    res = {PRIOR if n == LEGACY_PRIOR else n: r for n, r in results["probe"].items()}
     rep = Report(f"Linear probe of 3D understanding (paper Tab. 7), scale '{exp.scale.name}'")
     data = results.get("data", {})
     rep.text(
@@ -313,20 +318,21 @@ def _probe_report(exp: Experiment, results: dict[str, Any]) -> Report:
         f"trained on. Accuracy = position error < {100 * POS_THRESHOLD_M:.0f} cm and every angle error < "
         f"{ANGLE_THRESHOLD_DEG:.0f}° (yaw modulo a half turn). MSE over the six standardised pose dimensions. "
         "Features: the answer position or the pooled image tokens, whichever cross-validates better on the "
-        "training scenes (per model and seed). Mean ± std over training seeds."
+        "training scenes (per model and seed). Mean ± sample std over training seeds; n=1 where a row has one "
+        "value (the VLM, the prior)."
     )
 
-    def cell(r: dict, k: str, scale: float = 1.0, fmt: str = ".1f") -> str:
+    def cell(r: dict, k: str, scale: float = 1.0, digits: int = 1) -> str:
         m, s = r[k]
-        return f"{scale * m:{fmt}} ± {scale * s:{fmt}}"
+        return fmt_ms(scale * m, None if s is None else scale * s, digits)
 
     rows = []
     for n, r in res.items():
         kept = r.get("kept")
         kept_s = "-" if not kept else ", ".join(f"{f} ×{kept.count(f)}" for f in FEATURES if f in kept)
         rows.append(
-            [n, kept_s, cell(r, "acc", 100, ".0f"), f"{r['mse'][0]:.2f}", cell(r, "pos_err_m", 100),
-             cell(r, "yaw_err_deg"), cell(r, "roll_err_deg"), cell(r, "pitch_err_deg"), cell(r, "gripper_acc", 1, ".2f")]
+            [n, kept_s, cell(r, "acc", 100, 0), f"{r['mse'][0]:.2f}", cell(r, "pos_err_m", 100),
+             cell(r, "yaw_err_deg"), cell(r, "roll_err_deg"), cell(r, "pitch_err_deg"), cell(r, "gripper_acc", 1, 2)]
         )  # fmt: skip
     rep.table(
         ["model", "features", "acc %", "MSE", "pos err (cm)", "yaw err (°)", "roll err (°)", "pitch err (°)",
@@ -353,7 +359,7 @@ def _probe_report(exp: Experiment, results: dict[str, Any]) -> Report:
         {
             "position error": (
                 [100 * r["pos_err_m"][0] for r in res.values()],
-                [100 * r["pos_err_m"][1] for r in res.values()],
+                [None if r["pos_err_m"][1] is None else 100 * r["pos_err_m"][1] for r in res.values()],
             )
         },
         exp.out / "probe_error.png",

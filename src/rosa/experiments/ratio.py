@@ -37,7 +37,7 @@ def _ratio_report(exp: Experiment, results: dict[str, Any]) -> Report:
         [f"{k}" for k in res],
         {"ours": ([r["sr_mean"] for r in res.values()], [r["sr_std"] for r in res.values()])},
         exp.out / "sr_vs_ratio.png",
-        title="success against the state:action ratio (mean ± std over seeds)",
+        title="success against the state:action ratio (mean ± sample std over seeds)",
     )
     rep.image(png, "SR against the state:action ratio (paper Tab. 5)")
     return rep

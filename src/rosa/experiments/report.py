@@ -8,6 +8,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from rosa.atomic import atomic_write_text
 
 
@@ -104,13 +106,30 @@ def _rel(path: str, base: Path) -> str:
         return path
 
 
-def fmt_sr(mean: float, std: float) -> str:
-    return f"{mean:.1f} ± {std:.1f}"
+def sample_std(values: Sequence[float]) -> float | None:
+    """The sample standard deviation (ddof=1) of per-seed values: what every table's "± std" is. None for fewer
+    than two values, where the spread is undefined (a population std would print a silent 0.0)."""
+    v = np.asarray(list(values), dtype=np.float64)
+    return float(v.std(ddof=1)) if len(v) >= 2 else None
+
+
+def fmt_ms(mean: float, std: float | None, digits: int = 1) -> str:
+    """``mean ± std``, or ``mean (n=1)`` where one value leaves the spread undefined."""
+    return f"{mean:.{digits}f} (n=1)" if std is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def fmt_sr(mean: float, std: float | None) -> str:
+    return fmt_ms(mean, std)
+
+
+def _bars(stds: Sequence[float | None]) -> list[float]:
+    # An undefined spread (one seed) draws no error bar; the table beside the chart says n=1.
+    return [0.0 if s is None else float(s) for s in stds]
 
 
 def bar_chart(
     groups: Sequence[str],
-    series: dict[str, tuple[Sequence[float], Sequence[float]]],
+    series: dict[str, tuple[Sequence[float], Sequence[float | None]]],
     path: str | Path,
     ylabel: str = "success rate (%)",
     title: str = "",
@@ -120,10 +139,10 @@ def bar_chart(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     from rosa.plot import series_colour
 
+    series = {k: (m, _bars(s)) for k, (m, s) in series.items()}
     n = len(series)
     x = np.arange(len(groups))
     w = 0.8 / max(n, 1)
@@ -154,7 +173,7 @@ def bar_chart(
 
 def line_chart(
     xs: Sequence[float],
-    series: dict[str, tuple[Sequence[float], Sequence[float]]],
+    series: dict[str, tuple[Sequence[float], Sequence[float | None]]],
     path: str | Path,
     xlabel: str,
     ylabel: str = "success rate (%)",
@@ -166,13 +185,12 @@ def line_chart(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     from rosa.plot import series_colour
 
     fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
     for k, (name, (means, stds)) in enumerate(series.items()):
-        m, s = np.asarray(means, float), np.asarray(stds, float)
+        m, s = np.asarray(means, float), np.asarray(_bars(stds), float)
         ax.plot(xs, m, marker="o", label=name, color=series_colour(k))
         ax.fill_between(xs, m - s, m + s, alpha=0.2, color=series_colour(k))
     if logx:

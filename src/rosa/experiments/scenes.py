@@ -82,7 +82,7 @@ def _scenes_report(exp: Experiment, results: dict[str, Any]) -> Report:
         [name for name, _ in bars],
         {"ours": ([r["sr_mean"] for _, r in bars], [r["sr_std"] for _, r in bars])},
         exp.out / "sr_vs_scenes.png",
-        title="success against the state data's scenes (mean ± std over seeds)",
+        title="success against the state data's scenes (mean ± sample std over seeds)",
     )
     rep.image(png, "SR against the scene type and count of the state data (paper Tab. 6)")
     return rep

@@ -4,14 +4,15 @@ unseen): the scales, the arms, seed aggregation, p values and output writing.
 Method:
 
 * every configuration is trained with ``len(scale.seeds)`` seeds (>= 3 at the default scale) and
-  evaluated closed-loop (``scale.eval_episodes`` per task); we report mean +- std over seeds;
+  evaluated closed-loop (``scale.eval_episodes`` per task); we report mean +- sample std (ddof=1) over seeds,
+  and "n=1" instead of a spread for one seed;
 * every arm of one comparison differs only in what its name says: the same demos, bounds (the demos' own,
   ``ArmSpec.bounds="actions"``), trainable tower, objective (``Scale.bin_sigma`` / ``token_noise``), epochs and
   seeds; robot states come from the demos' feasible workspace;
 * budgets follow the paper: the same number of *epochs* over each run's training set, so ROSA sees
   the expert data as often as the baseline, plus the state samples. A compute-matched ROSA row (the
   baseline's optimisation steps) is reported beside it, at the rungs in ``Scale.matched_rungs``;
-* the predict-the-mean prior's held-out keyframe error is printed beside every data-scale rung: a
+* the per-task-keyframe-mean prior's held-out keyframe error is printed beside every data-scale rung: a
   rung where both arms are no better than the prior says nothing about ROSA;
 * fine-tuning starts from the pretrained tiny VLM; Image-BC is the non-VLA reference.
 
@@ -34,7 +35,7 @@ from rich.console import Console
 
 from rosa.atomic import atomic_write_json
 from rosa.experiments.records import RunRecords
-from rosa.experiments.report import Report
+from rosa.experiments.report import Report, fmt_ms, sample_std
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
 from rosa.experiments.stats import fisher_greater, paired_t_greater, successes
 from rosa.provenance import provenance
@@ -292,7 +293,7 @@ class Experiment:
         return res
 
     def over_seeds(self, make_arm, ev: EvalSpec | None = None) -> dict:
-        """Train+evaluate ``make_arm(seed)`` for every seed; SR mean +- std over seeds."""
+        """Train+evaluate ``make_arm(seed)`` for every seed; SR mean +- sample std over seeds (None for one)."""
         avgs, per_task, runs, counts = [], {}, [], []
         for s in self.scale.seeds:
             arm = make_arm(s)
@@ -304,11 +305,9 @@ class Experiment:
                 per_task.setdefault(t, []).append(v["success_rate_mean"])
         return {
             "sr_mean": float(np.mean(avgs)),
-            "sr_std": float(np.std(avgs)),
+            "sr_std": sample_std(avgs),
             "per_seed": avgs,
-            "per_task": {
-                t: {"mean": float(np.mean(v)), "std": float(np.std(v))} for t, v in per_task.items()
-            },
+            "per_task": {t: {"mean": float(np.mean(v)), "std": sample_std(v)} for t, v in per_task.items()},
             "runs": runs,
             # Pooled over seeds, for the significance column (rosa.experiments.stats).
             "successes": sum(k for k, _ in counts),
@@ -326,15 +325,16 @@ class Experiment:
             self.records.put(name, "steps", steps)
         return int(steps)
 
-    def offline_error(self, arm: ArmSpec, heldout: Path) -> dict[str, float]:
-        """Held-out keyframe error of the run of ``arm`` (rosa.experiments.offline), trained if need be."""
-        from rosa.experiments.offline import policy_error
+    def offline_error(self, arm: ArmSpec, heldout: Path) -> dict[str, Any]:
+        """Held-out keyframe error of the run of ``arm`` (rosa.experiments.offline.keyframe_error), trained if need
+        be. One record per run and held-out set, whichever study asks first, so every table reads the same figure."""
+        from rosa.experiments import offline
 
-        name, key = self.ws.run_dir(arm, self.pre).name, f"offline-{heldout.name}"
-        err = self.records.get(name, key)
+        name = self.ws.run_dir(arm, self.pre).name
+        err = offline.recorded_keyframe_error(self.records, name, heldout)
         if err is None:
-            err = policy_error(self.ws.train(arm, self.pre), heldout)
-            self.records.put(name, key, err)
+            err = offline.keyframe_error(self.ws.train(arm, self.pre), heldout)
+            self.records.put(name, offline.keyframe_error_key(heldout), err)
         return err
 
     def episodes_per_seed(self, tasks: tuple[str, ...] | None = None) -> int:
@@ -368,7 +368,7 @@ def sources_text(results: dict) -> str:
 
 
 def sr_cell(r: dict) -> str:
-    return f"{r['sr_mean']:.1f} ± {r['sr_std']:.1f}"
+    return fmt_ms(r["sr_mean"], r["sr_std"])
 
 
 def pooled_counts(r: dict, per_seed: int | None) -> tuple[int, int] | None:

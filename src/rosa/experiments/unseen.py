@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from rosa.experiments.report import Report, bar_chart
+from rosa.experiments.report import Report, bar_chart, fmt_ms, sample_std
 from rosa.experiments.runner import EvalSpec
 from rosa.experiments.stats import fisher_greater, paired_t_greater
 from rosa.experiments.study import PAPER, Experiment
@@ -118,7 +118,7 @@ def _summary(seeds: dict[str, Any], variants: dict[str, list[str]]) -> dict[str,
         rates = [_rate(c[col]) for c in cells]
         out[col] = {
             "mean": float(np.mean(rates)),
-            "std": float(np.std(rates)),
+            "std": sample_std(rates),
             "per_seed": rates,
             "successes": sum(c[col]["successes"] for c in cells),
             "episodes": sum(c[col]["episodes"] for c in cells),
@@ -171,11 +171,12 @@ def _unseen_report(exp: Experiment, results: dict[str, Any]) -> Report:
         f"{sc.base_demos} demos per task on the training variants of {', '.join(sc.tasks)}; evaluated on every "
         f"held-out variant of {', '.join(variants)}: {sc.unseen_episodes_per_variant} episodes per variant and "
         f"seed, {seeds} training seeds planned. 'seen': the same tasks' training variants ({sc.eval_episodes} episodes "
-        "per task and seed). Success in %, mean ± std over seeds; episodes pooled in brackets."
+        "per task and seed). Success in %, mean ± sample std over seeds (n=1: one seed, no spread); episodes "
+        "pooled in brackets."
     )
 
     def cell(c: dict) -> str:
-        return f"{c['mean']:.1f} ± {c['std']:.1f} ({c['successes']}/{c['episodes']})"
+        return f"{fmt_ms(c['mean'], c['std'])} ({c['successes']}/{c['episodes']})"
 
     rep.table(
         ["arm", "seen", *cols, "unseen (all)"],
@@ -218,7 +219,7 @@ def _unseen_report(exp: Experiment, results: dict[str, Any]) -> Report:
             for n in arms
         },
         exp.out / "sr_per_variant.png",
-        title="success on seen and held-out variants (mean ± std over seeds)",
+        title="success on seen and held-out variants (mean ± sample std over seeds)",
     )
     rep.image(png, "Success per held-out variant, beside the training variants")
     return rep
