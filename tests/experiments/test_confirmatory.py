@@ -132,3 +132,12 @@ def test_the_pilot_scores_held_out_states_only_and_applies_the_rule(tmp_path):
     assert pilot_choice(rows) == "L = 3000"
     assert pilot_choice([{"steps": 3000, "state": {"pos_err_m": 0.07}}]).startswith("no length passed")
     assert pilot_choice([{"steps": 3000, "state": None}]).startswith("none yet")
+
+
+def test_one_pair_at_a_time_for_parallel_processes(tmp_path):
+    out = run_confirmatory("tiny", tmp_path, workers=1, progress=False, only=(("baseline", 1),))
+    res = json.loads((out / "results.json").read_text())
+    assert list(res["arms"]["baseline"]["seeds"]) == ["1"] and not res["arms"]["rosa"]["seeds"]
+    assert "rosa seed 0" in res["missing"] and res["analysis"]["verdict"] == "not run"
+    with pytest.raises(ValueError, match="not arm:seed pairs"):
+        run_confirmatory("tiny", tmp_path, workers=1, progress=False, only=(("rosa", 9),))

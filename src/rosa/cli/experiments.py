@@ -190,6 +190,11 @@ def confirmatory_cmd(
         help="Only the pilot: ROSA seed 0 at these comma-separated step counts, held-out state error only.",
     ),
     eval_episodes: int = typer.Option(None, min=1, help="Layouts per task (default: the protocol's 68)."),
+    runs: str = typer.Option(
+        None,
+        help="Only train and evaluate these comma-separated arm:seed pairs, e.g. 'baseline:0,rosa-shuffled:0' (one "
+        "process or machine each); the report covers every finished pair.",
+    ),
 ) -> None:
     """Baseline vs ROSA 1:4 vs shuffled-label ROSA: the pre-registered, powered test of the central claim.
 
@@ -219,11 +224,24 @@ def confirmatory_cmd(
             )
             typer.echo((out / "pilot.md").read_text())
             return
-        out = run_confirmatory(scale, results, workers, progress, finished_only, **given)
+        out = run_confirmatory(scale, results, workers, progress, finished_only, _pairs(runs), **given)
     except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
         fail(str(e))
         return
     typer.echo((out / "table.md").read_text())
+
+
+def _pairs(text: str | None) -> tuple[tuple[str, int], ...] | None:
+    """``arm:seed,arm:seed`` as pairs (None: every pair)."""
+    if not text:
+        return None
+    out = []
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        arm, _, seed = item.rpartition(":")
+        if not arm or not seed.isdigit():
+            raise ValueError(f"--runs: expected arm:seed pairs such as 'baseline:0', got {item!r}")
+        out.append((arm, int(seed)))
+    return tuple(out)
 
 
 def _print_power(rows: list[dict]) -> None:

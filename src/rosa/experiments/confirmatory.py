@@ -180,13 +180,21 @@ def run_confirmatory(
     workers: int = 2,
     progress: bool = True,
     finished_only: bool = False,
+    only: tuple[tuple[str, int], ...] | None = None,
     **overrides: Any,
 ) -> Path:
     """Train, measure and report every arm and seed (cached and resumable like every experiment); returns the
-    output dir. ``finished_only``: train and evaluate nothing, report what exists and name what is missing."""
+    output dir. ``finished_only``: train and evaluate nothing, report what exists and name what is missing.
+    ``only``: train and evaluate just these ``(arm, seed)`` pairs (e.g. one per process or machine; the run records
+    gather them), reporting the others as far as they exist."""
     from rosa.experiments.mechanism import keyframe_error, state_error
 
     cfg = replace(_config(scale), **overrides)
+    unknown = [f"{a}:{s}" for a, s in only or () if a not in cfg.arms or s not in cfg.seeds]
+    if unknown:
+        raise ValueError(
+            f"--runs: {unknown} are not arm:seed pairs of this study (arms {list(cfg.arms)}, seeds {list(cfg.seeds)})"
+        )
     exp = _experiment(cfg, scale, results_root, workers, progress)
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, 1, cfg.eval_max_steps, workers=workers)
     held_states = exp.ws.states(heldout_states_spec(cfg))
@@ -198,8 +206,11 @@ def run_confirmatory(
         for name, arm in arms(cfg, seed).items():
             run_dir = exp.ws.run_dir(arm, exp.pre)
             key = exp.ws.eval_name(ev)
-            recorded = exp.records.get(run_dir.name, f"episodes-{key}") is not None
-            if finished_only and not ((run_dir / "final").exists() or recorded):
+            done = exp.records.get(run_dir.name, f"episodes-{key}") is not None or (
+                (run_dir / key / "eval.json").exists()
+            )
+            skip = finished_only or (only is not None and (name, seed) not in only)
+            if skip and not done:
                 missing.append(f"{name} seed {seed}")
                 continue
             rec: dict[str, Any] = {"run": run_dir.name}
