@@ -521,7 +521,10 @@ def run_pilot(
             rows.append({"steps": n, "run": run.name, "state": None})
             continue
         err = _cached(exp, run.name, key, lambda a=arm: state_error(exp.ws.train(a, exp.pre), held_states))
-        rows.append({"steps": n, "run": run.name, "state": err, "train_s": _train_seconds(run)})
+        curve = _cached(exp, run.name, "val-curve", lambda r=run: _val_curve(r))
+        rows.append(
+            {"steps": n, "run": run.name, "state": err, "train_s": _train_seconds(run), "val_curve": curve}
+        )
     prior = _cached(
         exp, "prior", f"states-{held_states.name}-{pool.name}", lambda: prior_state_error(pool, held_states)
     )
@@ -547,6 +550,13 @@ def run_pilot(
                       f"{s['gripper_acc']:.2f}", f"{t / 60:.1f}" if t else "-"])  # fmt: skip
     rep.table(["run", "steps", "state pos err (cm)", "yaw err (°)", "gripper acc", "train min (wall)"], table)
     rep.text(f"**The rule's choice: {res['choice']}.**")
+    curves = {f"{r['steps']} steps": r["val_curve"] for r in rows if r.get("val_curve")}
+    if curves:
+        rep.image(_curve_chart(curves, exp.out / "pilot_curves.png"), "validation error during training")
+        rep.text(
+            "Validation: the held-out share of the run's own pool (other scenes of the same draw) and of its demos, "
+            "as the trainer scores them; the table's figures are on the 30 held-out scenes."
+        )
     out = exp.out
     (out / "pilot.md").write_text(rep.to_markdown(out))
     return out
@@ -559,7 +569,43 @@ def pilot_choice(rows: list[dict[str, Any]]) -> str:
         return f"L = {min(passed)}"
     if any(r["state"] is None for r in rows):
         return "none yet (a length has not finished)"
+    if max(r["steps"] for r in rows) >= 12000:
+        return "no length passed, 12000 included: the rule's last step, the study at 1:2 with L = 12000"
     return "no length passed: the next pilot runs L = 12000"
+
+
+def _val_curve(run: Path) -> list[list[float]]:
+    """``[step, state pos err (m), action pos err (m)]`` at each of a run's validations (its metrics log)."""
+    path = run / "metrics.jsonl"
+    rows = [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.is_file() else []
+    return [[int(r["step"]), float(r["state/pos_err_m"]), float(r["action/pos_err_m"])]
+            for r in rows if r.get("event") == "val" and "state/pos_err_m" in r and "action/pos_err_m" in r]  # fmt: skip
+
+
+def _curve_chart(curves: dict[str, list[list[float]]], path: Path) -> Path:
+    """Validation state (solid) and action (dashed) position error against the step, one colour per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rosa.plot import series_colour
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
+    for k, (name, pts) in enumerate(curves.items()):
+        a = np.asarray(pts, dtype=np.float64)
+        ax.plot(a[:, 0], 100 * a[:, 1], color=series_colour(k), label=f"{name}: state")
+        ax.plot(a[:, 0], 100 * a[:, 2], color=series_colour(k), ls="--", label=f"{name}: action")
+    ax.axhline(STATE_GOAL_CM, color="grey", lw=0.8, ls=":")
+    ax.set_xlabel("optimizer step")
+    ax.set_ylabel("validation position error (cm)")
+    ax.grid(alpha=0.3)
+    ax.legend(frameon=False, fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
 
 
 def _train_seconds(run: Path) -> float | None:
