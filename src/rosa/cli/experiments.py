@@ -190,6 +190,9 @@ def confirmatory_cmd(
         help="Only the pilot: ROSA seed 0 at these comma-separated step counts, held-out state error only.",
     ),
     eval_episodes: int = typer.Option(None, min=1, help="Layouts per task (default: the protocol's 68)."),
+    state_scenes: int = typer.Option(
+        None, min=2, help="Scenes of each seed's state pool, 20 states each (default: the protocol's)."
+    ),
     runs: str = typer.Option(
         None,
         help="Only train and evaluate these comma-separated arm:seed pairs, e.g. 'baseline:0,rosa-shuffled:0' (one "
@@ -210,6 +213,7 @@ def confirmatory_cmd(
         "steps": steps,
         "arms": tuple(a for a in arms.split(",") if a) if arms else None,
         "eval_episodes": eval_episodes,
+        "state_scenes": state_scenes,
     }
     given = {k: v for k, v in given.items() if v is not None}
     try:

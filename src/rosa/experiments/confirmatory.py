@@ -453,6 +453,8 @@ def reproduce_command(scale: str, cfg: ConfirmatoryConfig) -> str:
         parts.append("--seeds " + ",".join(map(str, cfg.seeds)))
     if cfg.steps != base.steps:
         parts.append(f"--steps {cfg.steps}")
+    if cfg.state_scenes != base.state_scenes:
+        parts.append(f"--state-scenes {cfg.state_scenes}")
     if cfg.arms != base.arms:
         parts.append("--arms " + ",".join(cfg.arms))
     return " ".join(parts)
