@@ -111,10 +111,12 @@ def test_tiny_study_runs_end_to_end_and_reuses_its_records(tmp_path):
 
 
 def test_the_pilot_scores_held_out_states_only_and_applies_the_rule(tmp_path):
-    from rosa.experiments.confirmatory import pilot_choice, run_pilot
+    from rosa.experiments.confirmatory import pilot_choice, pilot_stem, run_pilot
 
     out = run_pilot((2, 3), "tiny", tmp_path, workers=1, progress=False)
-    res = json.loads((out / "pilot.json").read_text())
+    assert out.name == "pilot" == pilot_stem(SCALES["default"])
+    assert pilot_stem(ConfirmatoryConfig(state_scenes=500)) == "pilot-500-scenes"  # each pool keeps its table
+    res = json.loads(out.with_suffix(".json").read_text())
     assert [r["steps"] for r in res["lengths"]] == [2, 3]
     assert all(r["state"]["pos_err_m"] > 0 for r in res["lengths"]) and res["prior"]["n"] == 20
     assert not (tmp_path / "confirmatory-tiny" / "results.json").exists()  # no closed loop, no study table

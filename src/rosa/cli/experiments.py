@@ -226,7 +226,7 @@ def confirmatory_cmd(
             out = run_pilot(
                 _ints(pilot, "--pilot"), scale, results, workers, progress, finished_only, **given
             )
-            typer.echo((out / "pilot.md").read_text())
+            typer.echo(out.with_suffix(".md").read_text())
             return
         out = run_confirmatory(scale, results, workers, progress, finished_only, _pairs(runs), **given)
     except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:

@@ -501,7 +501,8 @@ def run_pilot(
 ) -> Path:
     """The protocol's pilot: ROSA seed 0 trained for each of ``lengths`` optimizer steps, scored on the held-out
     states only (never a closed-loop layout). Each run is the study's own ROSA seed-0 run at that length (same
-    config, same run key). Writes ``pilot.json`` and ``pilot.md`` beside the study's results; the rule that picks
+    config, same run key). Writes ``pilot.json`` and ``pilot.md`` beside the study's results (``pilot-<N>-scenes.*``
+    for another pool size, so each pool keeps its own table); returns their path without the suffix; the rule that picks
     L from them is the protocol's and is applied by :func:`pilot_choice`."""
     from rosa.atomic import atomic_write_json
     from rosa.experiments.mechanism import prior_state_error, state_error
@@ -533,7 +534,8 @@ def run_pilot(
     res = {"lengths": rows, "prior": prior, "choice": pilot_choice(rows), "seed": seed,
            "config": asdict(cfg), "provenance": provenance()}  # fmt: skip
     exp.out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(exp.out / "pilot.json", res)
+    stem = pilot_stem(cfg, scale)
+    atomic_write_json(exp.out / f"{stem}.json", res)
     rep = Report("Pilot: how long must ROSA train to read the state?")
     rep.text(
         f"ROSA 1:{round(1 / cfg.ratio)} on seed {seed}'s demos and state pool, from the `{cfg.start}` VLM; held-out "
@@ -554,14 +556,19 @@ def run_pilot(
     rep.text(f"**The rule's choice: {res['choice']}.**")
     curves = {f"{r['steps']} steps": r["val_curve"] for r in rows if r.get("val_curve")}
     if curves:
-        rep.image(_curve_chart(curves, exp.out / "pilot_curves.png"), "validation error during training")
+        rep.image(_curve_chart(curves, exp.out / f"{stem}_curves.png"), "validation error during training")
         rep.text(
             "Validation: the held-out share of the run's own pool (other scenes of the same draw) and of its demos, "
             "as the trainer scores them; the table's figures are on the 30 held-out scenes."
         )
     out = exp.out
-    (out / "pilot.md").write_text(rep.to_markdown(out))
-    return out
+    (out / f"{stem}.md").write_text(rep.to_markdown(out))
+    return out / stem
+
+
+def pilot_stem(cfg: ConfirmatoryConfig, scale: str = "default") -> str:
+    """``pilot``, or ``pilot-<N>-scenes`` for a state pool other than the scale's."""
+    return "pilot" if cfg.state_scenes == SCALES[scale].state_scenes else f"pilot-{cfg.state_scenes}-scenes"
 
 
 def pilot_choice(rows: list[dict[str, Any]]) -> str:
