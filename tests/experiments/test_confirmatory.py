@@ -135,7 +135,8 @@ def test_the_pilot_scores_held_out_states_only_and_applies_the_rule(tmp_path):
     assert pilot_choice([{"steps": 3000, "state": {"pos_err_m": 0.07}}]).startswith("no length passed")
     assert pilot_choice([{"steps": 3000, "state": None}]).startswith("none yet")
     failed = [{"steps": n, "state": {"pos_err_m": 0.1}} for n in (3000, 6000, 12000)]
-    assert "1:2 with L = 12000" in pilot_choice(failed)
+    assert "does not start without a passing check" in pilot_choice(failed)
+    assert "does not start" in pilot_choice(failed[:2], larger_pool=True)
 
 
 def test_one_pair_at_a_time_for_parallel_processes(tmp_path):

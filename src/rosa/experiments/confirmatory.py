@@ -531,7 +531,7 @@ def run_pilot(
     prior = _cached(
         exp, "prior", f"states-{held_states.name}-{pool.name}", lambda: prior_state_error(pool, held_states)
     )
-    res = {"lengths": rows, "prior": prior, "choice": pilot_choice(rows), "seed": seed,
+    res = {"lengths": rows, "prior": prior, "choice": pilot_choice(rows, cfg.state_scenes > SCALES[scale].state_scenes), "seed": seed,
            "config": asdict(cfg), "provenance": provenance()}  # fmt: skip
     exp.out.mkdir(parents=True, exist_ok=True)
     stem = pilot_stem(cfg, scale)
@@ -571,16 +571,18 @@ def pilot_stem(cfg: ConfirmatoryConfig, scale: str = "default") -> str:
     return "pilot" if cfg.state_scenes == SCALES[scale].state_scenes else f"pilot-{cfg.state_scenes}-scenes"
 
 
-def pilot_choice(rows: list[dict[str, Any]]) -> str:
-    """The protocol's rule: the shortest length whose held-out state position error is <= 5 cm."""
+def pilot_choice(rows: list[dict[str, Any]], larger_pool: bool = False) -> str:
+    """The protocol's rule (as amended): the shortest length whose held-out state position error is <= 5 cm.
+    ``larger_pool``: the amendment's pilot (a larger state pool), after which no further length is tried."""
     passed = [r["steps"] for r in rows if r["state"] and 100 * r["state"]["pos_err_m"] <= STATE_GOAL_CM]
     if passed:
         return f"L = {min(passed)}"
     if any(r["state"] is None for r in rows):
         return "none yet (a length has not finished)"
-    if max(r["steps"] for r in rows) >= 12000:
-        return "no length passed, 12000 included: the rule's last step, the study at 1:2 with L = 12000"
-    return "no length passed: the next pilot runs L = 12000"
+    if max(r["steps"] for r in rows) < 12000 and not larger_pool:
+        return "no length passed: the next pilot runs L = 12000"
+    # The protocol's amendment withdrew its 1:2 fallback: a study whose check fails could only say "not tested".
+    return "no length passed: the study does not start without a passing check (the amended protocol)"
 
 
 def _val_curve(run: Path) -> list[list[float]]:
