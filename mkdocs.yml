@@ -104,3 +104,4 @@ nav:
       - research/2026-12-22-one-shot-and-100-demos.md
       - research/2026-12-23-offline-error-and-bookkeeping.md
       - research/2026-12-24-confirmatory-protocol.md
+      - research/2026-12-24-confirmatory-pilot.md
