@@ -99,6 +99,7 @@ def test_tiny_study_runs_end_to_end_and_reuses_its_records(tmp_path):
     a = res["analysis"]
     assert a["seeds_complete"] == ["0", "1"] and a["checks"]["identical_bounds"]
     assert a["checks"]["identical_steps"] and a["checks"]["steps"] == [SCALES["tiny"].steps]
+    assert a["checks"]["one_hot_ce"]
     assert a["checks"]["layouts_per_seed"] == 2
     for name, arm in res["arms"].items():
         for rec in arm["seeds"].values():

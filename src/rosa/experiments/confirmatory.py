@@ -229,6 +229,7 @@ def run_confirmatory(
                 exp, run_dir.name, f"keyframes-{held.name}", lambda a=arm: keyframe_error(exp.ws.train(a, exp.pre), held)
             )  # fmt: skip
             rec["steps"] = exp.steps_of(arm)
+            rec["objective"] = {"bin_sigma": arm.bin_sigma, "token_noise": arm.token_noise}
             rec["bounds"] = _cached(
                 exp, run_dir.name, "bounds", lambda a=arm: _run_bounds(exp.ws.train(a, exp.pre))
             )
@@ -341,6 +342,13 @@ def analyse(cfg: ConfirmatoryConfig, per_arm: dict) -> dict[str, Any]:
     out["checks"] = {
         "identical_bounds": len(bounds) == 1,
         "identical_steps": len(steps) == 1,
+        # The paper's one-hot next-token CE on every arm (no soft bin targets, no token noise).
+        "one_hot_ce": all(
+            per_arm[a]["seeds"][s].get("objective", {}).get("bin_sigma", 0) == 0
+            and per_arm[a]["seeds"][s].get("objective", {}).get("token_noise", 0) == 0
+            for a in cfg.arms
+            for s in done
+        ),
         "steps": sorted(steps),
         "same_layouts": True,  # success_matrix raised otherwise
         "layouts_per_seed": len(layouts or []),
@@ -355,8 +363,8 @@ def verdict(cfg: ConfirmatoryConfig, a: dict[str, Any]) -> str:
     if len(a["seeds_complete"]) < len(cfg.seeds):
         return f"incomplete: {len(a['seeds_complete'])} of {len(cfg.seeds)} seeds; no verdict before all have run"
     c = a["checks"]
-    if not (c["identical_bounds"] and c["identical_steps"]):
-        return "invalid: the arms differ in bounds or optimizer steps"
+    if not (c["identical_bounds"] and c["identical_steps"] and c.get("one_hot_ce", True)):
+        return "invalid: the arms differ in bounds or optimizer steps, or an arm is not on one-hot CE"
     if not c["manipulation"]:
         return "inconclusive: the manipulation check failed (ROSA did not learn the state), so the mechanism was not tested"
     t = a["tests"]
@@ -426,6 +434,7 @@ def report(cfg: ConfirmatoryConfig, res: dict[str, Any], out: Path) -> Report:
     c = a["checks"]
     rep.text(
         f"Checks: identical bounds {c['identical_bounds']}; identical steps {c['identical_steps']} ({c['steps']}); "
+        f"one-hot CE on every arm {c.get('one_hot_ce')}; "
         f"{c['layouts_per_seed']} paired layouts per seed; manipulation check (ROSA's held-out state error <= "
         f"{STATE_GOAL_CM:g} cm) {'passed' if c['manipulation'] else 'failed'}. The paper at 50 demos: "
         f"{PAPER_50['baseline']} -> {PAPER_50['rosa']} %."
