@@ -147,3 +147,14 @@ def test_one_pair_at_a_time_for_parallel_processes(tmp_path):
     assert "rosa seed 0" in res["missing"] and res["analysis"]["verdict"] == "not run"
     with pytest.raises(ValueError, match="not arm:seed pairs"):
         run_confirmatory("tiny", tmp_path, workers=1, progress=False, only=(("rosa", 9),))
+
+
+def test_no_study_run_before_a_pilot_passed_the_check(tmp_path):
+    with pytest.raises(ValueError, match="no study run before a pilot passes"):
+        run_confirmatory("tiny", tmp_path, workers=1, progress=False, require_pilot=True)
+    out = tmp_path / "confirmatory-tiny"
+    out.mkdir(parents=True)
+    (out / "pilot.json").write_text(json.dumps({"choice": f"L = {SCALES['tiny'].steps + 1}"}))
+    with pytest.raises(ValueError, match="'L = 5'"):  # a pilot at another length does not open it
+        run_confirmatory("tiny", tmp_path, workers=1, progress=False, require_pilot=True)
+    assert not (tmp_path / "work-tiny" / "runs").exists()  # refused before anything trained

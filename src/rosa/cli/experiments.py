@@ -193,6 +193,10 @@ def confirmatory_cmd(
     state_scenes: int = typer.Option(
         None, min=2, help="Scenes of each seed's state pool, 20 states each (default: the protocol's)."
     ),
+    require_pilot: bool = typer.Option(
+        True,
+        help="Refuse to train the study until a recorded pilot passed the manipulation check at --steps.",
+    ),
     runs: str = typer.Option(
         None,
         help="Only train and evaluate these comma-separated arm:seed pairs, e.g. 'baseline:0,rosa-shuffled:0' (one "
@@ -228,7 +232,8 @@ def confirmatory_cmd(
             )
             typer.echo(out.with_suffix(".md").read_text())
             return
-        out = run_confirmatory(scale, results, workers, progress, finished_only, _pairs(runs), **given)
+        gate = require_pilot and scale == "default"
+        out = run_confirmatory(scale, results, workers, progress, finished_only, _pairs(runs), gate, **given)
     except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
         fail(str(e))
         return

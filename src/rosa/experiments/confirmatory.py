@@ -55,7 +55,10 @@ class ConfirmatoryConfig:
     tasks: tuple[str, ...] = ("pick_place", "slide_block", "open_drawer")
     demos_per_task: int = 50
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6, 7)
-    steps: int = 6000  # optimizer steps of every arm (fixed by the pilot: ROSA's state error <= 5 cm)
+    # Optimizer steps of every arm: the length a pilot passes the manipulation check at. None has yet
+    # (docs/research/2026-12-24-confirmatory-pilot.md), so 6000 is the amended pilot's length, and the study refuses
+    # to start until a pilot at it passes (require_pilot).
+    steps: int = 6000
     ratio: float = 0.25
     state_scenes: int = 100
     samples_per_scene: int = 20
@@ -181,12 +184,14 @@ def run_confirmatory(
     progress: bool = True,
     finished_only: bool = False,
     only: tuple[tuple[str, int], ...] | None = None,
+    require_pilot: bool | None = None,
     **overrides: Any,
 ) -> Path:
     """Train, measure and report every arm and seed (cached and resumable like every experiment); returns the
     output dir. ``finished_only``: train and evaluate nothing, report what exists and name what is missing.
     ``only``: train and evaluate just these ``(arm, seed)`` pairs (e.g. one per process or machine; the run records
-    gather them), reporting the others as far as they exist."""
+    gather them), reporting the others as far as they exist. ``require_pilot`` (default: at the default scale):
+    train nothing unless a recorded pilot passed the manipulation check at ``cfg.steps`` with this state pool."""
     from rosa.experiments.mechanism import keyframe_error, state_error
 
     cfg = replace(_config(scale), **overrides)
@@ -196,6 +201,8 @@ def run_confirmatory(
             f"--runs: {unknown} are not arm:seed pairs of this study (arms {list(cfg.arms)}, seeds {list(cfg.seeds)})"
         )
     exp = _experiment(cfg, scale, results_root, workers, progress)
+    if (scale == "default" if require_pilot is None else require_pilot) and not finished_only:
+        _check_pilot(cfg, scale, exp.out)
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, 1, cfg.eval_max_steps, workers=workers)
     held_states = exp.ws.states(heldout_states_spec(cfg))
     held = exp.ws.demos(DemoSpec(cfg.tasks, cfg.heldout_demos, seed=999, image_size=cfg.image_size))
@@ -244,6 +251,18 @@ def run_confirmatory(
         "missing": missing,
     }
     return exp.write(results, report(cfg, results, exp.out))
+
+
+def _check_pilot(cfg: ConfirmatoryConfig, scale: str, out: Path) -> None:
+    """The protocol's gate: no study run before a pilot fixed L (its choice recorded in ``pilot*.json``)."""
+    path = out / f"{pilot_stem(cfg, scale)}.json"
+    choice = json.loads(path.read_text()).get("choice", "") if path.is_file() else "no pilot recorded"
+    if choice != f"L = {cfg.steps}":
+        raise ValueError(
+            f"the protocol starts no study run before a pilot passes the manipulation check at --steps {cfg.steps} "
+            f"with --state-scenes {cfg.state_scenes}; {path}: {choice!r}. Run `rosa experiment confirmatory --pilot "
+            f"{cfg.steps}` first (docs/research/2026-12-24-confirmatory-protocol.md), or pass --no-require-pilot"
+        )
 
 
 def _cached(exp, run: str, key: str, fn) -> Any:
