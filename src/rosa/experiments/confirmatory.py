@@ -269,7 +269,8 @@ def _cached(exp, run: str, key: str, fn) -> Any:
     got = exp.records.get(run, key)
     if got is None:
         got = fn()
-        exp.records.put(run, key, got)
+        if got is not None:  # nothing measured (e.g. no run on this machine): nothing to record
+            exp.records.put(run, key, got)
     return got
 
 
@@ -540,9 +541,10 @@ def run_pilot(
         raise ValueError(f"--pilot: expected one or more step counts >= 1, got {list(lengths)}")
     cfg = replace(_config(scale), **overrides)
     exp = _experiment(cfg, scale, results_root, workers, progress)
-    held_states = exp.ws.states(heldout_states_spec(cfg))
+    # A report of finished runs names its data without collecting it: a fresh clone rebuilds it from the records.
+    held_states = exp.ws.states(heldout_states_spec(cfg), make=not finished_only)
     seed = cfg.seeds[0]
-    pool = exp.ws.states(state_spec(cfg, seed))
+    pool = exp.ws.states(state_spec(cfg, seed), make=not finished_only)
     rows: list[dict[str, Any]] = []
     for n in sorted(set(lengths)):
         arm = arms(replace(cfg, steps=n), seed)["rosa"]
@@ -554,7 +556,13 @@ def run_pilot(
         err = _cached(exp, run.name, key, lambda a=arm: state_error(exp.ws.train(a, exp.pre), held_states))
         curve = _cached(exp, run.name, "val-curve", lambda r=run: _val_curve(r))
         rows.append(
-            {"steps": n, "run": run.name, "state": err, "train_s": _train_seconds(run), "val_curve": curve}
+            {
+                "steps": n,
+                "run": run.name,
+                "state": err,
+                "val_curve": curve,
+                "train_s": _cached(exp, run.name, "train-seconds", lambda r=run: _train_seconds(r)),
+            }
         )
     prior = _cached(
         exp, "prior", f"states-{held_states.name}-{pool.name}", lambda: prior_state_error(pool, held_states)
