@@ -209,7 +209,8 @@ def confirmatory_cmd(
     from dataclasses import replace
 
     from rosa.experiments.concurrent import StageFailed
-    from rosa.experiments.confirmatory import SCALES, power_table, run_confirmatory, run_pilot
+    from rosa.experiments.confirmatory import SCALES, run_confirmatory
+    from rosa.experiments.confirmatory_pilot import power_table, run_pilot
 
     given = {
         "start": start,
