@@ -65,7 +65,7 @@ def test_sign_flip_is_exact_for_few_clusters_and_one_sided() -> None:
 def test_seed_level_test_pairs_by_layout_then_by_seed() -> None:
     import numpy as np
 
-    from rosa.experiments.stats import seed_level_test, student_t_quantile
+    from rosa.experiments.stats import seed_level_test
 
     rng = np.random.default_rng(0)
     base = (rng.random((6, 90)) < 0.3).astype(float)
@@ -77,7 +77,6 @@ def test_seed_level_test_pairs_by_layout_then_by_seed() -> None:
     assert r["p"] == pytest.approx(1 / 64) and r["t_p"] < 0.01 and r["seeds"] == 6
     assert r["low"] <= d.mean() <= r["high"] and r["low"] > 0
     assert seed_level_test(base, base)["p"] == 1.0 and seed_level_test(base, base)["t_p"] == 0.5
-    assert student_t_quantile(0.975, 4) == pytest.approx(2.7764, abs=1e-3)
     with pytest.raises(ValueError, match=">= 2 seeds"):
         seed_level_test(base[:1], base[:1])
 

@@ -245,17 +245,6 @@ def sign_flip_interval(d: Sequence[float], level: float = 0.95) -> tuple[float, 
     return edge(True), edge(False)
 
 
-def student_t_quantile(prob: float, df: int) -> float:
-    """The ``prob`` quantile of Student's t (bisection on :func:`student_t_sf`)."""
-    if not 0 < prob < 1 or df < 1:
-        raise ValueError(f"student_t_quantile: expected 0 < prob < 1 and df >= 1, got {prob}, {df}")
-    lo, hi = -1e3, 1e3
-    for _ in range(200):
-        mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if 1 - student_t_sf(mid, df) < prob else (lo, mid)
-    return (lo + hi) / 2
-
-
 def simulate_power(
     m: PowerModel, sims: int = 1000, alpha: float = 0.05, seed: int = 0, flips: int = 2000
 ) -> dict[str, float]:
