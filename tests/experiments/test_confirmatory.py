@@ -40,6 +40,8 @@ def test_each_seed_draws_its_own_demos_and_states_and_the_start_never_saw_the_ar
     pre = pretrain_spec(cfg)
     assert pre.arm_fraction == 0.0 and pre.where_answer == "text"
     assert pretrain_spec(ConfirmatoryConfig(start="bundled")).where_answer is None
+    arm_text = pretrain_spec(ConfirmatoryConfig(start="arm-text"))  # the arm asked about, answered in text
+    assert arm_text.where_answer == "text" and arm_text.arm_fraction is None
     with pytest.raises(ValueError, match="ConfirmatoryConfig.start"):
         ConfirmatoryConfig(start="web")
     with pytest.raises(ValueError, match="ConfirmatoryConfig.seeds"):

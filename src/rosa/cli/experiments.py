@@ -174,7 +174,9 @@ def confirmatory_cmd(
     workers: int = _WORKERS,
     progress: bool = _PROGRESS,
     start: str = typer.Option(
-        None, help="Starting VLM: 'objects' (primary: never asked about the arm) or 'bundled' (secondary)."
+        None,
+        help="Starting VLM: 'objects' (primary: never asked about the arm), 'arm-text' (asked where the gripper is, "
+        "answered in text) or 'bundled' (secondary: answered in action tokens).",
     ),
     seeds: str = typer.Option(None, help="Comma-separated training seeds (default: the protocol's 0-7)."),
     steps: int = typer.Option(None, min=1, help="Optimizer steps of every arm (default: the protocol's)."),

@@ -17,7 +17,10 @@ layouts, so the test is paired by layout within a seed and by seed across seeds
 
 The primary start is the ``xs-objects`` VLM: pretrained on the same scenes as the bundled one, but never asked about
 the arm, the arm at home, and object positions answered in text, so that its action tokens mean nothing before
-fine-tuning. ``start="bundled"`` (the bundled VLM, whose action tokens already mean image positions) is secondary.
+fine-tuning. ``start="arm-text"`` is the same recipe with the arm posed and "where is the gripper?" answered in
+text too: it sees the arm as a web VLM sees any object, and its action tokens still mean nothing (a pilot's start,
+added by the protocol's second amendment). ``start="bundled"`` (the bundled VLM, whose action tokens already mean
+image positions) is secondary.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ from rosa.experiments.stats import (
 )
 
 ARMS = ("baseline", "rosa", "rosa-shuffled")
-STARTS = ("objects", "bundled")
+STARTS = ("objects", "arm-text", "bundled")
 PAPER_50 = {"baseline": 18.6, "rosa": 25.7}  # Tab. 1, 50 demos: the +7.1 points the study is powered for
 STATE_GOAL_CM = 5.0  # the manipulation check: ROSA's held-out state position error, mean over seeds
 EFFECT = (
@@ -107,10 +110,13 @@ SCALES = {
 
 
 def pretrain_spec(cfg: ConfirmatoryConfig) -> PretrainSpec:
-    """The starting VLM: ``objects`` asks for the recipe of the bundled ``xs-objects`` VLM."""
+    """The starting VLM: ``objects`` asks for the recipe of the bundled ``xs-objects`` VLM; ``arm-text`` for the
+    bundled recipe with every where answer in text (the arm posed and asked about, never in action tokens)."""
     base = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, 0, cfg.pretrain_tower_steps)
     if cfg.start == "objects":
         return replace(base, arm_fraction=0.0, where_answer="text")
+    if cfg.start == "arm-text":
+        return replace(base, where_answer="text")
     return base
 
 
