@@ -11,8 +11,9 @@ from typer.testing import CliRunner
 
 from rosa.cli import app
 from rosa.data.mix import mix, mix_dirs, n_state_samples, select_state_indices
-from rosa.data.store import bounds_of, load_dataset, read_meta, write_dataset
+from rosa.data.store import load_dataset, read_meta, write_dataset
 from rosa.tokenizer import ActionTokenizer
+from rosa.train.data import training_bounds
 from tests.data.helpers import make_samples
 
 
@@ -67,7 +68,7 @@ def test_export_llava(two_datasets, tmp_path) -> None:
     assert len(records) == 20
     r = records[3]
     assert r["conversations"][0] == {"from": "human", "value": "<image>\ndo pick_cube"}
-    tok = ActionTokenizer(bounds_of(a))
+    tok = ActionTokenizer(training_bounds((str(a),)))  # the Bounds `rosa train` on this data uses
     ds = load_dataset(a)
     assert r["conversations"][1]["value"] == tok.to_text(tok.encode(np.asarray(ds[3]["target"])))
     assert len(r["conversations"][1]["value"].split()) == 7

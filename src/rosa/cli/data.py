@@ -9,6 +9,7 @@ import typer
 from rosa.cli.app import check_out_dir, collect_app, data_app, fail, finite_option
 from rosa.cli.app import parse_pair as _pair
 from rosa.core import FEASIBLE_MARGIN
+from rosa.train.config import TrainConfig
 
 
 @data_app.command("mix")
@@ -42,18 +43,46 @@ def export_llava_cmd(
         ..., "--out", help="Export directory (llava.json + images/).", callback=check_out_dir
     ),
     bins: int = typer.Option(256, help="Number of bins per dimension.", min=2, max=4096),
-    quantile: bool = typer.Option(
-        False, "--quantile/--minmax", help="Use the q01/q99 bounds instead of min/max."
+    # The Bounds options are `rosa train`'s, with TrainConfig's defaults, so that a run given the same decodes
+    # these tokens (both call rosa.train.data.training_bounds).
+    states: list[Path] = typer.Option(
+        None,
+        "--states",
+        help="The robot-state dataset(s) the run mixes in on the fly (they fix the Bounds only).",
+    ),
+    bounds: str = typer.Option(
+        TrainConfig.bounds,
+        "--bounds",
+        help="Tokenizer range, as in rosa train: actions (the action samples' range plus --bounds-margin) or all "
+        "(fitted on every sample, states included).",
+    ),
+    bounds_margin: str = typer.Option(
+        ",".join(f"{m:g}" for m in TrainConfig.bounds_margin),
+        "--bounds-margin",
+        help="Metres,radians added to the action range (with --bounds actions).",
+    ),
+    bounds_from: list[Path] = typer.Option(
+        None,
+        "--bounds-from",
+        help="Dataset(s) whose action samples fix the range instead (TrainConfig.bounds_from; with --bounds actions).",
     ),
 ) -> None:
-    """Export as LLaVA conversation JSON with action tokens from the dataset's Bounds."""
-    from rosa.data.export import export_llava
+    """Export as LLaVA conversation JSON, with action tokens from the Bounds rosa train would use."""
+    from rosa.data.export import BOUNDS_FILE, export_llava
 
     try:
-        path = export_llava(dataset, out, bins=bins, quantile=quantile)
+        path = export_llava(
+            dataset,
+            out,
+            bins=bins,
+            states=tuple(str(s) for s in states or ()),
+            bounds=bounds,
+            bounds_margin=_pair(bounds_margin, "--bounds-margin"),
+            bounds_from=tuple(str(d) for d in bounds_from or ()),
+        )
     except (ValueError, KeyError) as e:
         fail(str(e))
-    typer.echo(f"wrote {path / 'llava.json'}")
+    typer.echo(f"wrote {path / 'llava.json'} (Bounds: {path / BOUNDS_FILE})")
 
 
 @data_app.command("show")
