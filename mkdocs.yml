@@ -2,6 +2,9 @@ site_name: rosa
 site_description: >-
   ROSA, harnessing robot states for vision-language and action alignment: collect, train, evaluate and deploy
   LLaVA-style VLAs on a MuJoCo Franka benchmark
+# No public address is published yet: a placeholder on GitHub Pages, to be replaced by the real one. Without a
+# site_url, 404.html links to / (broken wherever the site is not at a domain's root) and sitemap.xml is empty.
+site_url: https://rosa-vla.github.io/rosa/
 docs_dir: docs
 site_dir: site
 strict: true
@@ -14,12 +17,19 @@ theme:
     - navigation.top
     - search.highlight
 
+# A wider content column and wrapping code blocks (the commands run to 150 characters).
+extra_css:
+  - stylesheets/extra.css
+
 # Links from docs/ to other files of the repository (committed results, CONTRIBUTING.md) are copied into
 # the site under repo/; see the hook's docstring.
 hooks:
   - docs/_hooks/repo_links.py
+# research/README.md is the notes' index as GitHub shows the folder; the site's is research/index.md (mkdocs
+# would drop the README for it with a warning, which --strict makes an error).
 exclude_docs: |
   _hooks/
+  research/README.md
 
 validation:
   links:
@@ -35,7 +45,9 @@ markdown_extensions:
       permalink: true
   - pymdownx.superfences
   - pymdownx.highlight
-  - pymdownx.inlinehilite
+  # No pymdownx.inlinehilite: it stashes every inline code span, and mkdocstrings copies the headings of a
+  # docstring, stash placeholders and all, into the page's table of contents, where they resolve against the page's
+  # stash instead: "Mixing (see `rosa.train.data`)" showed as "Mixing (see )", or as another block's text.
 
 plugins:
   - search
@@ -60,16 +72,21 @@ plugins:
             merge_init_into_class: true
             filters: ["!^_"]
 
+# Short on purpose: the research notes are listed, dated, on research/index.md and not one by one here.
 nav:
   - Home: index.md
-  - Install: install.md
-  - Quickstart: quickstart.md
-  - The benchmark: benchmark.md
-  - Data: data.md
-  - Training: training.md
-  - Evaluation: evaluation.md
-  - Deployment: deployment.md
-  - Experiments: experiments.md
+  - Getting started:
+      - Install: install.md
+      - Quickstart: quickstart.md
+      - Troubleshooting: troubleshooting.md
+  - Guide:
+      - The benchmark: benchmark.md
+      - Data: data.md
+      - Training: training.md
+      - VLM families: families.md
+      - Evaluation: evaluation.md
+      - Deployment: deployment.md
+      - Experiments: experiments.md
   - API reference:
       - rosa.core: api/core.md
       - rosa.tokenizer: api/tokenizer.md
@@ -79,29 +96,5 @@ nav:
       - rosa.train: api/train.md
       - rosa.serve.client: api/serve-client.md
       - rosa.sim.envs: api/sim-envs.md
-  - Troubleshooting: troubleshooting.md
+  - Research notes: research/index.md
   - Contributing: repo/CONTRIBUTING.md
-  - Research notes:
-      - research/README.md
-      - research/2026-12-15-paper-tables-default-scale.md
-      - research/2026-12-15-tiny-vlm-pretraining.md
-      - research/2026-12-15-what-limits-the-tiny-default.md
-      - research/2026-12-17-demo-at-60-demos.md
-      - research/2026-12-17-fold-gripper-and-augmentation.md
-      - research/2026-12-17-soft-bin-targets.md
-      - research/2026-12-18-near-object-vlm.md
-      - research/2026-12-18-vlm-pretraining-scenes.md
-      - research/2026-12-19-demo-100-demos-frozen-tower.md
-      - research/2026-12-19-grasp-yaw.md
-      - research/2026-12-19-model-comparison.md
-      - research/2026-12-20-demo-default.md
-      - research/2026-12-20-policy-precision.md
-      - research/2026-12-20-training-and-startup-speed.md
-      - research/2026-12-21-mechanism.md
-      - research/2026-12-21-state-task.md
-      - research/2026-12-21-tables-new-recipe.md
-      - research/2026-12-22-vlm-knowledge-and-remaining-tables.md
-      - research/2026-12-22-one-shot-and-100-demos.md
-      - research/2026-12-23-offline-error-and-bookkeeping.md
-      - research/2026-12-24-confirmatory-protocol.md
-      - research/2026-12-24-confirmatory-pilot.md

@@ -8,7 +8,9 @@ exists nowhere is left as it is, so ``mkdocs build --strict`` still reports it. 
 the nav (``repo/CONTRIBUTING.md``) adds that file the same way.
 
 A link to a folder inside ``docs/`` (``2026-12-15-tables/``) points to its ``index.md`` or ``README.md``; a folder
-without one gets a generated ``index.md`` listing its files, so the link does not end in a 404.
+without one gets a generated ``index.md`` listing its files, so the link does not end in a 404. A link to a
+``README.md`` beside an ``index.md`` (``research/README.md``, as the repository's own files link the notes) points
+to the ``index.md``, the page the site has.
 """
 
 from __future__ import annotations
@@ -44,6 +46,9 @@ def _resolve(source: Path, target: str, docs_dir: Path, root: Path) -> str | Non
     if not resolved.is_file():
         return None
     if resolved.is_relative_to(docs_dir):
+        if resolved.name == INDEX_NAMES[1] and (resolved.parent / INDEX_NAMES[0]).is_file():
+            # mkdocs keeps a folder's index.md and drops its README.md (GitHub's view of the folder).
+            resolved = resolved.parent / INDEX_NAMES[0]
         return resolved.relative_to(docs_dir).as_posix()
     if resolved.is_relative_to(root):
         return f"{PREFIX}/{resolved.relative_to(root).as_posix()}"
