@@ -5,25 +5,43 @@
     .venv/bin/python benchmarks/serve.py --concurrency 1,4,8 --requests 64 --max-batch 1,8 --device cuda
     .venv/bin/python benchmarks/serve.py --overhead --image-size 1280x720   # zero-cost policy: HTTP + PNG cost only
     .venv/bin/python benchmarks/serve.py --max-batch 1 --concurrency 1 --flood 200   # memory ceiling under a flood
+    .venv/bin/python benchmarks/serve.py --soak 30 --out DIR   # a long steady load: leaks, drift, descriptors
 
 The server runs as a separate process through the real CLI (``rosa serve``), so its numbers include process
 isolation, HTTP, multipart parsing, PNG encode/decode and the worker-thread hand-off. Figures are printed,
 never asserted.
+
+``--soak MINUTES`` runs one server (the first ``--max-batch``) under steady load from 8 clients, each on its own
+kept-alive connection: three requests in four valid (multipart PNG and base64 JSON in turn), one in four from the
+malformed-request corpus (``tests/serve/corpus.py``, cases over 1 MiB left out). Each minute it reports p50/p99
+latency of the valid requests, their errors (anything but 200), the malformed requests answered 5xx or not at all,
+and the server's RSS and open file descriptors; at the end RSS at start and end and its slope after the first
+(warm-up) minute. Writes ``DIR/soak.json`` and ``DIR/soak.md``.
 """
 
 from __future__ import annotations
 
 import argparse
+import base64
+import json
 import os
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SOAK_CONCURRENCY = 8
+SOAK_INVALID_EVERY = 4  # one request in this many is malformed
+SOAK_SAMPLE_S = 5.0  # how often the server's RSS and descriptors are read
+SOAK_WARMUP_S = 60.0  # the RSS slope leaves out the first minute (allocator and caches settling)
 
 
 def _random_xs_checkpoint(directory: Path) -> Path:
@@ -118,6 +136,210 @@ def bench_flood(url: str, pid: int, n: int, side: int) -> None:
     )
 
 
+def _proc_status(pid: int) -> tuple[float, int]:
+    """The process's resident memory now (MB) and its open file descriptors."""
+    rss = float("nan")
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            rss = int(line.split()[1]) / 1024
+    return rss, len(os.listdir(f"/proc/{pid}/fd"))
+
+
+def _faulty(outcome: str) -> bool:
+    """A 5xx or no answer at all. A malformed request's 4xx (or, under a policy without the corpus's context
+    and token checks, a 200) is the server doing its job."""
+    return not outcome.isdigit() or int(outcome) >= 500
+
+
+def _slope_per_hour(samples: list[tuple[float, float]]) -> float | None:
+    """Least-squares slope of ``(seconds, value)`` samples, per hour; None with fewer than two."""
+    if len(samples) < 2:
+        return None
+    t, v = np.asarray(samples, dtype=np.float64).T
+    if np.ptp(t) == 0:
+        return None
+    return float(np.polyfit(t, v, 1)[0] * 3600)
+
+
+def _soak_requests(image: np.ndarray) -> tuple[list[dict[str, Any]], list[tuple[str, dict[str, Any]]]]:
+    """The valid requests (httpx arguments) and the malformed ones ``(name, arguments)`` the soak cycles through."""
+    import httpx
+
+    from rosa.serve.schema import encode_image
+
+    sys.path.insert(0, str(ROOT))  # the malformed-request corpus lives with the tests
+    from tests.serve.corpus import cases
+
+    png = encode_image(image)
+    instruction = "put the banana in the plate"
+    valid = [
+        {"files": {"image": ("x.png", png, "image/png")}, "data": {"instruction": instruction}},
+        {"json": {"image": base64.b64encode(png).decode(), "instruction": instruction}},
+    ]
+    invalid = []
+    for c in cases():
+        size = len(httpx.Request(c.method, f"http://x{c.path}", **c.kwargs).read())
+        if size <= 1 << 20:  # the large ones test a limit, not a day's wear; they would dominate the load
+            invalid.append((c.name, {"method": c.method, "url": c.path, **c.kwargs}))
+    return valid, invalid
+
+
+def bench_soak(url: str, pid: int, image: np.ndarray, minutes: float, out: Path, about: dict) -> dict:
+    """Steady mixed load for ``minutes``; per-minute latency, errors, RSS and descriptors (see the module doc)."""
+    import httpx
+
+    valid, invalid = _soak_requests(image)
+    records: list[tuple[float, bool, float, str]] = []  # (seconds since start, valid?, latency s, outcome)
+    bad_kinds: dict[
+        str, int
+    ] = {}  # "case: outcome" -> count, for malformed requests answered 5xx or not at all
+    lock = threading.Lock()
+    stop = threading.Event()
+    t0 = time.monotonic()
+
+    def client(i: int) -> None:
+        with httpx.Client(base_url=url, timeout=120) as c:
+            k = i  # workers start at different places in the cycle
+            while not stop.is_set():
+                k += 1
+                is_valid = k % SOAK_INVALID_EVERY != 0
+                if is_valid:
+                    name, req = "valid", {"method": "POST", "url": "/act", **valid[k % len(valid)]}
+                else:
+                    name, req = invalid[(k // SOAK_INVALID_EVERY) % len(invalid)]
+                t = time.perf_counter()
+                try:
+                    outcome = str(c.request(**req).status_code)
+                except httpx.HTTPError as e:  # no answer at all: a crash, a reset, a timeout
+                    outcome = type(e).__name__
+                records.append((time.monotonic() - t0, is_valid, time.perf_counter() - t, outcome))
+                if not is_valid and _faulty(outcome):
+                    with lock:
+                        bad_kinds[f"{name}: {outcome}"] = bad_kinds.get(f"{name}: {outcome}", 0) + 1
+
+    rss0, fds0 = _proc_status(pid)
+    samples = [(0.0, rss0, fds0)]
+    threads = [threading.Thread(target=client, args=(i,), daemon=True) for i in range(SOAK_CONCURRENCY)]
+    for th in threads:
+        th.start()
+    end = minutes * 60
+    per_minute: list[dict[str, Any]] = []
+    print(
+        f"soak: {minutes:g} min, {SOAK_CONCURRENCY} clients, 1 in {SOAK_INVALID_EVERY} malformed "
+        f"({len(invalid)} corpus cases); server RSS {rss0:.0f} MB, {fds0} fds at start"
+    )
+    print("  min   valid  p50 ms  p99 ms  errors  malformed  bad  RSS MB   fds")
+    minute, next_sample = 1, SOAK_SAMPLE_S
+    while True:
+        now = time.monotonic() - t0
+        if now >= next_sample:
+            samples.append((now, *_proc_status(pid)))
+            next_sample += SOAK_SAMPLE_S
+        if now >= (hi := min(minute * 60, end)):
+            lo = (minute - 1) * 60
+            rows = [r for r in records if lo <= r[0] < hi]
+            lat = np.asarray([r[2] for r in rows if r[1]]) * 1000
+            row = {
+                "minute": minute,
+                "valid": int(lat.size),
+                "p50_ms": float(np.percentile(lat, 50)) if lat.size else None,
+                "p99_ms": float(np.percentile(lat, 99)) if lat.size else None,
+                "valid_errors": sum(1 for r in rows if r[1] and r[3] != "200"),
+                "malformed": sum(1 for r in rows if not r[1]),
+                "malformed_bad": sum(1 for r in rows if not r[1] and _faulty(r[3])),
+                "rss_mb": samples[-1][1],
+                "fds": samples[-1][2],
+            }
+            per_minute.append(row)
+            fmt = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
+            print(
+                f"  {minute:3d} {row['valid']:7d} {fmt(row['p50_ms']):>7} {fmt(row['p99_ms']):>7} "
+                f"{row['valid_errors']:7d} {row['malformed']:10d} {row['malformed_bad']:4d} "
+                f"{row['rss_mb']:7.0f} {row['fds']:5d}",
+                flush=True,
+            )
+            minute += 1
+        if now >= end:
+            break
+        time.sleep(0.1)
+    stop.set()
+    for th in threads:
+        th.join(timeout=180)
+    rss1, fds1 = _proc_status(pid)
+    samples.append((time.monotonic() - t0, rss1, fds1))
+    valid_outcomes = [r[3] for r in records if r[1] and r[0] < end]
+    errors = sorted({o for o in valid_outcomes if o != "200"})
+    report = {
+        **about,
+        "minutes": minutes,
+        "concurrency": SOAK_CONCURRENCY,
+        "malformed_share": 1 / SOAK_INVALID_EVERY,
+        "corpus_cases": len(invalid),
+        "per_minute": per_minute,
+        "valid_requests": len(valid_outcomes),
+        "valid_errors": sum(o != "200" for o in valid_outcomes),
+        "valid_error_kinds": errors,
+        "malformed_bad": sum(row["malformed_bad"] for row in per_minute),
+        "malformed_bad_kinds": dict(sorted(bad_kinds.items())),
+        "rss_mb": {
+            "start": rss0,
+            "end": rss1,
+            "slope_mb_per_hour_after_warmup": _slope_per_hour(
+                [(t, r) for t, r, _ in samples if t >= SOAK_WARMUP_S]
+            ),
+        },
+        "fds": {"start": fds0, "end": fds1, "max": max(f for _, _, f in samples)},
+        "samples": [{"s": round(t, 1), "rss_mb": r, "fds": f} for t, r, f in samples],
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "soak.json").write_text(json.dumps(report, indent=2) + "\n")
+    (out / "soak.md").write_text(soak_markdown(report))
+    slope = report["rss_mb"]["slope_mb_per_hour_after_warmup"]
+    for kind, n in report["malformed_bad_kinds"].items():
+        print(f"  malformed answered 5xx or not at all: {kind} x{n}")
+    print(
+        f"soak: {report['valid_requests']} valid requests, {report['valid_errors']} errors"
+        f"{f' {errors}' if errors else ''}; {report['malformed_bad']} malformed answered 5xx or not at all; RSS {rss0:.0f} -> "
+        f"{rss1:.0f} MB (slope after warm-up: {'-' if slope is None else f'{slope:+.1f} MB/h'}); fds {fds0} -> "
+        f"{fds1} (max {report['fds']['max']}); wrote {out / 'soak.json'} and {out / 'soak.md'}"
+    )
+    return report
+
+
+def soak_markdown(report: dict[str, Any]) -> str:
+    fmt = lambda v: "-" if v is None else (f"{v:.1f}" if isinstance(v, float) else str(v))  # noqa: E731
+    rss, fds = report["rss_mb"], report["fds"]
+    slope = rss["slope_mb_per_hour_after_warmup"]
+    lines = [
+        "# Serving soak (benchmarks/serve.py --soak)",
+        "",
+        f"Policy: {report['policy']}; image {report['image']}; server --max-batch {report['max_batch']}; "
+        f"{report['cpus']} CPUs. {report['minutes']:g} min, {report['concurrency']} clients on kept-alive "
+        f"connections, 1 request in {round(1 / report['malformed_share'])} malformed "
+        f"({report['corpus_cases']} corpus cases).",
+        "",
+        "| minute | valid | p50 ms | p99 ms | errors (valid) | malformed | malformed 5xx/none | RSS MB | fds |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in report["per_minute"]:
+        lines.append(
+            f"| {r['minute']} | {r['valid']} | {fmt(r['p50_ms'])} | {fmt(r['p99_ms'])} | {r['valid_errors']} | "
+            f"{r['malformed']} | {r['malformed_bad']} | {fmt(r['rss_mb'])} | {r['fds']} |"
+        )
+    lines += [
+        "",
+        f"- valid requests: {report['valid_requests']}, errors: {report['valid_errors']}"
+        + (f" {report['valid_error_kinds']}" if report["valid_error_kinds"] else ""),
+        f"- RSS: {fmt(rss['start'])} MB at start, {fmt(rss['end'])} MB at the end; slope after the warm-up "
+        f"minute: {'-' if slope is None else f'{slope:+.1f} MB/h'}",
+        f"- open file descriptors: {fds['start']} at start, {fds['end']} at the end, {fds['max']} at most",
+    ]
+    if report["malformed_bad_kinds"]:
+        lines += ["", "Malformed requests answered 5xx or not at all:", ""]
+        lines += [f"- {k}: {n}" for k, n in report["malformed_bad_kinds"].items()]
+    return "\n".join(lines) + "\n"
+
+
 class ConstantPolicy:
     """Costs nothing: isolates the serving overhead (PNG, HTTP, multipart, worker hand-off)."""
 
@@ -127,17 +349,22 @@ class ConstantPolicy:
         return np.zeros((len(instruction), 7), np.float32)
 
 
-def _serve_constant(port: int, max_batch: int) -> None:
+def _serve_constant(port: int, max_batch: int, max_connections: int | None) -> None:
+    from rosa.serve.schema import Limits
     from rosa.serve.server import ServerConfig, serve
 
-    serve(ConstantPolicy(), ServerConfig(port=port, max_batch=max_batch), source="constant")
+    limits = Limits() if max_connections is None else Limits(max_connections_per_address=max_connections)
+    serve(ConstantPolicy(), ServerConfig(port=port, max_batch=max_batch, limits=limits), source="constant")
 
 
-def start_server(policy_dir: str | None, port: int, max_batch: int, device: str) -> subprocess.Popen:
+def start_server(
+    policy_dir: str | None, port: int, max_batch: int, device: str, max_connections: int | None = None
+) -> subprocess.Popen:
     from rosa.client import PolicyClient
 
+    cap = [] if max_connections is None else ["--max-connections-per-address", str(max_connections)]
     if policy_dir is None:
-        cmd = [sys.executable, __file__, "--_serve-constant", str(port), "--max-batch", str(max_batch)]
+        cmd = [sys.executable, __file__, "--_serve-constant", str(port), "--max-batch", str(max_batch), *cap]
     else:
         rosa = Path(sys.executable).with_name("rosa")
         cmd = [
@@ -151,6 +378,7 @@ def start_server(policy_dir: str | None, port: int, max_batch: int, device: str)
             str(max_batch),
             "--device",
             device,
+            *cap,
         ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=os.environ.copy())
     deadline = time.monotonic() + 180
@@ -183,11 +411,24 @@ def main() -> None:
     )
     ap.add_argument("--flood", type=int, default=0, help="also send this many concurrent large images")
     ap.add_argument("--flood-side", type=int, default=2048, help="side of the flood's square PNGs (px)")
+    ap.add_argument(
+        "--max-connections-per-address",
+        type=int,
+        default=None,
+        help="the server's per-address connection cap (default: its own; a flood raises it to its size, since "
+        "all of it comes from this one address)",
+    )
+    ap.add_argument("--soak", type=float, default=0.0, metavar="MINUTES", help="steady mixed load instead")
+    ap.add_argument("--out", type=Path, default=None, help="directory for soak.json and soak.md (--soak)")
     ap.add_argument("--_serve-constant", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args._serve_constant is not None:
-        _serve_constant(args._serve_constant, int(args.max_batch.split(",")[0]))
+        _serve_constant(
+            args._serve_constant, int(args.max_batch.split(",")[0]), args.max_connections_per_address
+        )
         return
+    if args.soak and args.out is None:
+        ap.error("--soak needs --out DIR (where soak.json and soak.md go)")
 
     import torch
 
@@ -212,13 +453,39 @@ def main() -> None:
         f"torch threads {torch.get_num_threads()}; {os.cpu_count()} CPUs"
     )
 
+    if args.soak:
+        mb = int(args.max_batch.split(",")[0])
+        port = _free_port()
+        proc = start_server(policy_dir, port, mb, args.device, args.max_connections_per_address)
+        try:
+            from rosa.client import PolicyClient
+
+            with PolicyClient(f"http://127.0.0.1:{port}", timeout=120) as warm:
+                warm.predict(image, "put the banana in the plate")  # the first call allocates
+            about = {
+                "policy": what,
+                "image": f"{w}x{h}",
+                "max_batch": mb,
+                "device": args.device,
+                "cpus": os.cpu_count(),
+            }
+            bench_soak(f"http://127.0.0.1:{port}", proc.pid, image, args.soak, args.out, about)
+        finally:
+            proc.terminate()
+            proc.wait(timeout=30)
+        tmp.cleanup()
+        return
+
     policy = ConstantPolicy() if policy_dir is None else load_policy(policy_dir, device=args.device)
     bench_local(policy, image, args.requests)
     del policy
 
     for mb in (int(v) for v in args.max_batch.split(",")):
         port = _free_port()
-        proc = start_server(policy_dir, port, mb, args.device)
+        cap = args.max_connections_per_address
+        if args.flood:
+            cap = max(cap or 0, min(args.flood, 64) + 16)  # the flood's connections, plus the clients'
+        proc = start_server(policy_dir, port, mb, args.device, cap)
         try:
             for c in (int(v) for v in args.concurrency.split(",")):
                 label = f"HTTP {args.format} max_batch={mb}"

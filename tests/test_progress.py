@@ -51,3 +51,13 @@ def test_on_a_terminal_the_bar_is_tqdm(monkeypatch: pytest.MonkeyPatch) -> None:
     bar = progress_bar(total=1, desc="x")
     assert not isinstance(bar, LogBar)
     bar.close()
+
+
+def test_a_bar_without_a_unit_counts_items(capsys: pytest.CaptureFixture[str]) -> None:
+    bar = progress_bar(total=2, desc="eval episodes")  # tqdm's default unit "it" would read "0/2 its"
+    bar.update(2)
+    bar.close()
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("eval episodes: 0/2 items") and lines[-1].startswith(
+        "eval episodes: 2/2 items"
+    )

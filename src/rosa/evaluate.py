@@ -30,8 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from rosa.atomic import atomic_write_json, atomic_write_text
+from rosa.atomic import atomic_write_json, atomic_write_text, names_disk_full
 from rosa.core import eval_seed
+from rosa.faults import fault_point
 from rosa.provenance import provenance
 
 # Why separate labels: a greedy policy that asks for the pose the arm already holds sees nearly the same image and
@@ -346,7 +347,7 @@ def _read_record(path: Path) -> dict[str, EpisodeResult]:
 
 
 def _append_record(path: Path, result: EpisodeResult) -> None:
-    with open(path, "a") as f:
+    with names_disk_full(path), open(path, "a") as f:  # a line torn by a full disk is dropped on resume
         f.write(json.dumps(asdict(result)) + "\n")
         f.flush()
         os.fsync(f.fileno())
@@ -446,6 +447,7 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     for result in _run_pending(cfg, pending, image_size, out):
         _append_record(record_path, result)
         done[result.key] = result
+        fault_point(f"eval-episode:{Path(cfg.policy).name}:{len(done)}")  # a testing hook (rosa.faults)
         n_ok = sum(r.success for r in done.values())
         bar.set_postfix(success=f"{n_ok}/{len(done)}")
         bar.update(1)
@@ -501,12 +503,24 @@ def summarize(results: Sequence[EpisodeResult], cfg: EvalConfig) -> dict:
     }
 
 
+def _rate(t: dict, repeats: int, pm: str) -> str:
+    """A success rate with its spread over repeats; one repeat has none (its std of 0 was never measured)."""
+    if repeats < 2:
+        return f"{t['success_rate_mean']:.1f}"
+    return f"{t['success_rate_mean']:.1f} {pm} {t['success_rate_std']:.1f}"
+
+
+def _spread_note(repeats: int) -> str:
+    return "mean +- std over repeats" if repeats > 1 else "one repeat, so no spread (n=1)"
+
+
 def to_markdown(summary: dict) -> str:
+    n = summary["repeats"]
     lines = [
         f"# Evaluation of `{summary['policy']}` (split: {summary['split']})",
         "",
-        f"{summary['episodes_per_task']} episodes per task x {summary['repeats']} repeats, "
-        f"at most {summary['max_steps']} keyframe steps each. Success rate in %, mean +- std over repeats.",
+        f"{summary['episodes_per_task']} episode(s) per task x {n} repeat{'s' if n != 1 else ''}, "
+        f"at most {summary['max_steps']} keyframe steps each. Success rate in %, {_spread_note(n)}.",
         f"Failures that ran out their steps: `stalled` (the same action for the last {LOOP_STEPS}), `looping` (2 "
         f"to {MAX_LOOP_PERIOD} actions in turn), `max_steps` (still moving); any other reason is the env's.",
         "",
@@ -515,9 +529,8 @@ def to_markdown(summary: dict) -> str:
     ]
     for task, t in summary["tasks"].items():
         reasons = ", ".join(f"{k}: {v}" for k, v in sorted(t["failure_reasons"].items())) or "-"
-        lines.append(f"| {task} | {t['success_rate_mean']:.1f} +- {t['success_rate_std']:.1f} | {reasons} |")
-    a = summary["average"]
-    lines.append(f"| **average** | **{a['success_rate_mean']:.1f} +- {a['success_rate_std']:.1f}** | |")
+        lines.append(f"| {task} | {_rate(t, n, '+-')} | {reasons} |")
+    lines.append(f"| **average** | **{_rate(summary['average'], n, '+-')}** | |")
     return "\n".join(lines) + "\n"
 
 
@@ -525,15 +538,15 @@ def print_summary(summary: dict) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    n = summary["repeats"]
     table = Table(title=f"closed-loop success (%) — {summary['policy']} [{summary['split']}]")
     table.add_column("task")
-    table.add_column("SR mean ± std", justify="right")
+    table.add_column("SR mean ± std" if n > 1 else "SR (n=1, no spread)", justify="right")
     table.add_column("failures")
     for task, t in summary["tasks"].items():
         reasons = ", ".join(f"{k}:{v}" for k, v in sorted(t["failure_reasons"].items())) or "-"
-        table.add_row(task, f"{t['success_rate_mean']:.1f} ± {t['success_rate_std']:.1f}", reasons)
-    a = summary["average"]
-    table.add_row("average", f"{a['success_rate_mean']:.1f} ± {a['success_rate_std']:.1f}", "", style="bold")
+        table.add_row(task, _rate(t, n, "±"), reasons)
+    table.add_row("average", _rate(summary["average"], n, "±"), "", style="bold")
     Console().print(table)
 
 

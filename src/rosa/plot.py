@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -52,8 +53,34 @@ def read_metrics(run: str | Path) -> list[dict[str, Any]]:
     return out
 
 
-def plot_run(run: str | Path, out: str | Path | None = None) -> Path:
-    """Train loss, learning rate and validation curves (loss, position error, gripper accuracy) -> PNG."""
+class FewPointsWarning(UserWarning):
+    """Curves of a run with too few points to draw (a very short run): its panels stay empty or show dots."""
+
+
+def _val_metrics(val: list[dict[str, Any]]) -> list[str]:
+    names = ("loss", "pos_err_m", "gripper_acc", "bin_acc")
+    return [f"{k}/{n}" for k in ("action", "state") for n in names if any(f"{k}/{n}" in r for r in val)]
+
+
+def sparse_curves(records: list[dict[str, Any]]) -> list[str]:
+    """What :func:`plot_run` would draw from fewer than two points (a line needs two), as ``"name: n point(s)"``;
+    validation, which runs at the end of an epoch, may have none yet."""
+    train = [r for r in records if "loss" in r and "event" not in r]
+    val = [r for r in records if r.get("event") == "val"]
+    out = [f"{name}: {len(train)} point(s)" for name in ("train loss", "learning rate") if len(train) < 2]
+    if not val:
+        out.append("validation (loss, position error, accuracy): no points yet")
+    for name in _val_metrics(val):
+        n = sum(name in r for r in val)
+        if n < 2:
+            out.append(f"val {name}: {n} point(s)")
+    return out
+
+
+def plot_run(run: str | Path, out: str | Path | None = None, title: str | None = None) -> Path:
+    """Train loss, learning rate and validation curves (loss, position error, gripper accuracy) -> PNG.
+
+    A run too short for some curves is still drawn; a :class:`FewPointsWarning` names those curves."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -64,6 +91,13 @@ def plot_run(run: str | Path, out: str | Path | None = None) -> Path:
     val = [r for r in recs if r.get("event") == "val"]
     if not train and not val:
         raise ValueError(f"{run}: metrics.jsonl holds no training or validation records yet")
+    sparse = sparse_curves(recs)
+    if sparse:
+        warnings.warn(
+            f"{run}: too few points to draw some curves (a very short run): {'; '.join(sparse)}",
+            FewPointsWarning,
+            stacklevel=2,
+        )
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
     ax = axes[0, 0]
     if train:
@@ -100,7 +134,12 @@ def plot_run(run: str | Path, out: str | Path | None = None) -> Path:
     ax.set(title="held-out accuracy", xlabel="step", ylim=(0, 1.02))
     if ax.lines:
         ax.legend()
-    fig.suptitle(str(Path(run)))
+    for ax in axes.flat:
+        if not any(len(line.get_xdata()) > 1 for line in ax.lines):  # say so on the panel, not only in a log
+            ax.text(
+                0.5, 0.5, "too few points yet", transform=ax.transAxes, ha="center", va="center", color="grey"
+            )
+    fig.suptitle(title if title is not None else str(Path(run)))  # a report names the arm, not its path
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)

@@ -34,6 +34,7 @@ import torch
 from rosa.core import POSE_DIM
 from rosa.model.build import checkpoint_arch, is_adapter_dir, load_lora_adapter, load_model
 from rosa.model.families import family_of
+from rosa.model.locate import locate
 from rosa.model.processor import PROCESSOR_FILE, ImageBCProcessor, RosaProcessor
 
 # The trainer writes checkpoint-epoch-<k>; step-numbered checkpoint-<n> (other trainers) are accepted too.
@@ -41,8 +42,10 @@ _CHECKPOINT_RE = re.compile(r"^checkpoint-(?:epoch-)?(\d+)$")
 
 
 def resolve_checkpoint(path: str | os.PathLike) -> Path:
-    """A checkpoint directory itself, or the checkpoint to use inside a run directory (see module doc)."""
-    p = Path(path)
+    """A checkpoint directory itself, or the checkpoint to use inside a run directory (see module doc); a bundled
+    VLM's name (``bundled:xs``) names its checkpoint."""
+    ref = locate(path)
+    p = ref.path if ref.path is not None else Path(path)
     if not p.exists():
         raise FileNotFoundError(f"policy: {p} does not exist")
 

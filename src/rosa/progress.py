@@ -67,7 +67,8 @@ class LogBar:
     def _line(self) -> None:
         of = f"/{self.total}" if self.total is not None else ""
         extra = "".join(f", {k} {v}" for k, v in self.postfix.items())
-        unit = self.unit if self.unit.endswith("s") else self.unit + "s"  # tqdm names units in the singular
+        # tqdm names units in the singular, and its default "it" would read "its".
+        unit = "items" if self.unit == "it" else self.unit if self.unit.endswith("s") else self.unit + "s"
         log_line(f"{self.desc}: {self.n}{of} {unit}{extra}, {duration(time.monotonic() - self.t0)}")
         self.last, self._written = time.monotonic(), self.n
 

@@ -163,3 +163,25 @@ def test_resume_refuses_other_config_and_foreign_dirs(tmp_path) -> None:
     (other / "notes.txt").write_text("hi")
     with pytest.raises(DatasetError, match="not empty and is not a rosa collection"):
         ShardedWriter(other, {"seed": 1}, 6)
+
+
+def test_workers_are_spawned_once_this_process_has_rendered_even_after_closing() -> None:
+    # A worker forked after EGL initialised hung at its first render, with every renderer already closed.
+    import subprocess
+    import sys
+
+    code = (
+        "import multiprocessing as mp\n"
+        "from rosa.data.store import _start_method\n"
+        "from rosa.sim import make_env\n"
+        "before = _start_method()\n"
+        "env = make_env('open_drawer', image_size=96)\n"
+        "env.reset(seed=0)\n"
+        "env.close()\n"
+        "print(before, _start_method(), 'fork' in mp.get_all_start_methods())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    before, after, has_fork = out.stdout.split()[-3:]
+    assert after == "spawn"
+    assert before == ("fork" if has_fork == "True" else "spawn")

@@ -298,8 +298,30 @@ def cases() -> list[Case]:
         Case(
             "multipart-three-files",
             _multipart_raw([("image", "a.png", png), ("b", "b.png", png), ("c", "c.png", png)]),
+            422,
+            "'b'",
+        ),
+        Case(
+            "multipart-image-twice",
+            _multipart_raw(
+                [("image", "a.png", png), ("instruction", None, b"pick"), ("image", "b.png", png)]
+            ),
             400,
-            "multipart",
+            "'image'",
+        ),
+        Case(
+            "multipart-instruction-twice",
+            _multipart_raw(
+                [("image", "a.png", png), ("instruction", None, b"a"), ("instruction", None, b"b")]
+            ),
+            400,
+            "'instruction'",
+        ),
+        Case(
+            "multipart-unknown-file-first",
+            _multipart_raw([("scan", "s.png", png), ("image", "a.png", png), ("instruction", None, b"pick")]),
+            422,
+            "'scan'",
         ),
         Case(
             "multipart-unknown-text-field",

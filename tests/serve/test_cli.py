@@ -55,3 +55,21 @@ def test_real_vla_checkpoint_served(xs_checkpoint):
 def test_serve_cli_errors(tmp_path):
     r = CliRunner().invoke(app, ["serve", "--policy", str(tmp_path / "missing")])
     assert r.exit_code == 2 and "does not exist" in r.output
+
+
+def test_serve_cli_passes_the_connection_limits(monkeypatch, tmp_path):
+    import rosa.cli.deploy as deploy
+    import rosa.serve.server as server
+    from tests.serve.conftest import FakePolicy
+
+    got = {}
+    monkeypatch.setattr(deploy, "load_policy_spec", lambda spec, device: FakePolicy())
+    monkeypatch.setattr(deploy, "_checkpoint_info", lambda path: {})
+    monkeypatch.setattr(server, "serve", lambda policy, cfg, **kw: got.setdefault("cfg", cfg))
+    flags = ["--header-timeout-s", "4", "--body-timeout-s", "7", "--max-connections-per-address", "3"]
+    r = CliRunner().invoke(app, ["serve", "--policy", str(tmp_path), *flags])
+    assert r.exit_code == 0, r.output
+    limits = got["cfg"].limits
+    assert (limits.header_timeout_s, limits.body_timeout_s, limits.max_connections_per_address) == (4, 7, 3)
+    r = CliRunner().invoke(app, ["serve", "--policy", str(tmp_path), "--header-timeout-s", "0"])
+    assert r.exit_code == 2 and "--header-timeout-s" in r.output

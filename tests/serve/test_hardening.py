@@ -248,24 +248,32 @@ def test_placeholder_bounds_are_warned_about(xs_policy):
     assert len(warnings) == 1 and "placeholder" in warnings[0]
 
 
+def _act_scope(content_length: int) -> dict:
+    """The ASGI scope of a JSON ``POST /act`` that declares ``content_length`` bytes."""
+    return {
+        "type": "http",
+        "asgi": {"version": "3.0"},
+        "http_version": "1.1",
+        "method": "POST",
+        "path": "/act",
+        "raw_path": b"/act",
+        "query_string": b"",
+        "headers": [
+            (b"content-type", b"application/json"),
+            (b"content-length", str(content_length).encode()),
+        ],
+        "client": ("127.0.0.1", 5000),
+        "server": ("127.0.0.1", 8000),
+        "scheme": "http",
+    }
+
+
 def test_client_disconnect_is_one_warning_line(policy, caplog):
     app = create_app(policy)
     sent: list[dict] = []
 
     async def go():
-        scope = {
-            "type": "http",
-            "asgi": {"version": "3.0"},
-            "http_version": "1.1",
-            "method": "POST",
-            "path": "/act",
-            "raw_path": b"/act",
-            "query_string": b"",
-            "headers": [(b"content-type", b"application/json"), (b"content-length", b"100")],
-            "client": ("127.0.0.1", 5000),
-            "server": ("127.0.0.1", 8000),
-            "scheme": "http",
-        }
+        scope = _act_scope(100)
 
         async def receive():
             return {"type": "http.disconnect"}
@@ -377,3 +385,88 @@ def test_a_stalled_body_is_answered_408(policy, ctype):
     assert sent[0]["status"] == 408
     assert b"body" in sent[1]["body"]
     assert app.state.admission.requests == 0
+
+
+def test_a_stalled_body_holds_no_queue_slot(image):
+    """A request whose body never arrives is not counted against max_queue: with a queue of one, a valid
+    request is answered while the stalled one waits for its body."""
+    app = create_app(FakePolicy(), ServerConfig(limits=Limits(max_queue=1, body_timeout_s=60)))
+    stalled_sent: list[dict] = []
+
+    async def go():
+        scope = _act_scope(1000)
+        gone = asyncio.Event()
+        first = True
+
+        async def receive():  # a few bytes, then nothing until the client goes away
+            nonlocal first
+            if first:
+                first = False
+                return {"type": "http.request", "body": b'{"image": ', "more_body": True}
+            await gone.wait()
+            return {"type": "http.disconnect"}
+
+        async def send(message):
+            stalled_sent.append(message)
+
+        stalled = asyncio.create_task(app(scope, receive, send))
+        await _wait_for(lambda: app.state.admission.bytes > 0, "the stalled body's first bytes")
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t", timeout=60) as c:
+            ok = await c.post("/act", json=_json_req(image))
+        held = app.state.admission.requests, app.state.admission.bytes
+        gone.set()
+        await stalled
+        return ok, held
+
+    try:
+        ok, held = asyncio.run(go())
+    finally:
+        app.state.predictor.close()
+    assert ok.status_code == 200, ok.text
+    assert held == (0, len(b'{"image": '))  # the stalled request holds the bytes it sent, no slot
+    assert app.state.admission.requests == 0 and app.state.admission.bytes == 0
+
+
+# --------------------------------------------------------------------------- multipart: each part once
+def _parts(*parts: tuple[str, str | None, bytes]) -> dict:
+    from tests.serve.corpus import _multipart_raw
+
+    return _multipart_raw(list(parts))
+
+
+@pytest.mark.parametrize(
+    ("order", "status", "needle"),
+    [
+        (["image", "instruction", "image:b"], 400, "'image': given twice"),
+        (["image:b", "image", "instruction"], 400, "'image': given twice"),
+        (["instruction", "image", "instruction:other"], 400, "'instruction': given twice"),
+        (["image", "instruction", "instruction-file"], 400, "'instruction': given twice"),
+        (["image", "depth-file", "instruction"], 422, "'depth': unexpected file"),
+        (["depth-file", "image", "instruction"], 422, "'depth': unexpected file"),
+        (["image", "instruction", "mode-text"], 422, "'mode': unexpected text field"),
+        (["image", "instruction-file"], 422, "'instruction': expected a text field"),
+        (["image-text", "instruction"], 422, "'image': expected a PNG or JPEG file"),
+        (["instruction"], 422, "'image': missing"),
+    ],
+)
+def test_multipart_takes_each_part_once(image, order, status, needle):
+    other = np.zeros_like(image)
+    parts = {
+        "image": ("image", "a.png", encode_image(image)),
+        "image:b": ("image", "b.png", encode_image(other)),
+        "image-text": ("image", None, b"abc"),
+        "instruction": ("instruction", None, b"pick"),
+        "instruction:other": ("instruction", None, b"place"),
+        "instruction-file": ("instruction", "i.txt", b"pick"),
+        "depth-file": ("depth", "d.png", encode_image(other)),
+        "mode-text": ("mode", None, b"fast"),
+    }
+    policy = FakePolicy()
+    with TestClient(create_app(policy)) as c:
+        r = c.post("/act", **_parts(*(parts[k] for k in order)))
+        assert r.status_code == status, r.text
+        assert needle in r.json()["detail"]
+        assert policy.calls == []  # refused whole: no part was used
+        ok = c.post("/act", **_parts(parts["image"], parts["instruction"]))
+    assert ok.status_code == 200

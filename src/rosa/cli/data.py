@@ -6,13 +6,18 @@ from pathlib import Path
 
 import typer
 
-from rosa.cli.app import check_out_dir, collect_app, data_app, fail, finite_option
+from rosa.cli.app import check_out_dir, collect_app, data_app, example, fail, finite_option
 from rosa.cli.app import parse_pair as _pair
+from rosa.cli.cleanup import cleans_up, removed_if_refused
 from rosa.core import FEASIBLE_MARGIN
 from rosa.train.config import TrainConfig
 
 
-@data_app.command("mix")
+@data_app.command(
+    "mix",
+    epilog=example("rosa data mix --actions data/demos --states data/states --ratio 0.25 --out data/mixed"),
+)
+@cleans_up("out")
 def mix_cmd(
     actions: Path = typer.Option(..., "--actions", help="Dataset of expert action samples."),
     states: Path = typer.Option(..., "--states", help="Dataset of robot-state samples."),
@@ -36,7 +41,14 @@ def mix_cmd(
     )
 
 
-@data_app.command("export-llava")
+@data_app.command(
+    "export-llava",
+    epilog=example(
+        "rosa data export-llava data/mixed --out exports/llava",
+        "rosa data export-llava data/demos --states data/states --out exports/llava  # the Bounds of that run",
+    ),
+)
+@cleans_up("out")
 def export_llava_cmd(
     dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
     out: Path = typer.Option(
@@ -71,7 +83,7 @@ def export_llava_cmd(
     from rosa.data.export import BOUNDS_FILE, export_llava
 
     try:
-        path = export_llava(
+        path = export_llava(  # its bar is a plain line now and then in a log file (rosa.progress)
             dataset,
             out,
             bins=bins,
@@ -85,23 +97,35 @@ def export_llava_cmd(
     typer.echo(f"wrote {path / 'llava.json'} (Bounds: {path / BOUNDS_FILE})")
 
 
-@data_app.command("show")
+@data_app.command(
+    "show", epilog=example("rosa data show data/demos", "rosa data show data/states -n 32 --out sheet.png")
+)
 def show_cmd(
     dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
-    out: Path = typer.Option(None, "--out", help="Contact sheet PNG (default: DATASET/contact_sheet.png)."),
+    out: Path = typer.Option(
+        None,
+        "--out",
+        help="Contact sheet PNG (default: DATASET-NAME_contact_sheet.png in the current directory; the dataset "
+        "itself is never written to).",
+    ),
     n: int = typer.Option(16, "-n", help="Number of random samples on the contact sheet.", min=1, max=10000),
     seed: int = typer.Option(0, help="Seed of the sample choice.", min=0, max=2147483647),
 ) -> None:
     """Print counts and Bounds; write a contact sheet of random samples with their targets drawn."""
     from rosa.data.show import contact_sheet, print_summary
 
-    try:
-        meta = print_summary(dataset)
-        if meta.get("counts", {}).get("num_samples", 0) > 0:
-            png = contact_sheet(dataset, out or Path(dataset) / "contact_sheet.png", n=n, seed=seed)
-            typer.echo(f"contact sheet: {png}")
-    except (ValueError, KeyError) as e:
-        fail(str(e))
+    # Not into the dataset: a dataset directory holds data only (it may be shared, or read-only).
+    sheet = out or Path(f"{Path(dataset).resolve().name}_contact_sheet.png")
+    with removed_if_refused(sheet):
+        try:
+            meta = print_summary(dataset)
+            if meta.get("counts", {}).get("num_samples", 0) > 0:
+                png = contact_sheet(dataset, sheet, n=n, seed=seed)
+                typer.echo(
+                    f"wrote the contact sheet {png.resolve()} ({min(n, meta['counts']['num_samples'])} samples)"
+                )
+        except (ValueError, KeyError) as e:
+            fail(str(e))
 
 
 def _tasks(tasks: str | None) -> tuple[str, ...] | None:
@@ -113,7 +137,14 @@ def _tasks(tasks: str | None) -> tuple[str, ...] | None:
     return names
 
 
-@collect_app.command("demos")
+@collect_app.command(
+    "demos",
+    epilog=example(
+        "rosa collect demos --tasks pick_place,close_jar --episodes-per-task 20 --out data/demos",
+        "rosa collect demos --tasks pick_place --augment-every 4 --workers 2 --out data/demos-aug",
+    ),
+)
+@cleans_up("out")
 def collect_demos_cmd(
     tasks: str = typer.Option(..., "--tasks", help="Comma-separated task names."),
     episodes_per_task: int = typer.Option(
@@ -188,7 +219,14 @@ def collect_demos_cmd(
     )
 
 
-@collect_app.command("states")
+@collect_app.command(
+    "states",
+    epilog=example(
+        "rosa collect states --num-scenes 50 --samples-per-scene 20 --workspace-from data/demos --out data/states",
+        "rosa collect states --scenes irrelevant --num-scenes 20 --out data/states-irrelevant",
+    ),
+)
+@cleans_up("out")
 def collect_states_cmd(
     scenes: str = typer.Option(
         "relevant", "--scenes", help="relevant (task scenes) or irrelevant (no task objects)."

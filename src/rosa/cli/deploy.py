@@ -9,7 +9,8 @@ from typing import Any
 import numpy as np
 import typer
 
-from rosa.cli.app import app, fail, finite_option, parse_floats
+from rosa.cli.app import app, example, fail, finite_option, parse_floats
+from rosa.cli.cleanup import cleans_up
 from rosa.cli.robots import (
     BOX_HIGH_OPTION,
     BOX_LOW_OPTION,
@@ -57,7 +58,13 @@ def load_policy_spec(spec: str, device: str = "cpu"):
 
 
 # --------------------------------------------------------------------------- rosa serve
-@app.command("serve")
+@app.command(
+    "serve",
+    epilog=example(
+        "rosa serve --policy runs/rosa --port 8000",
+        "curl http://127.0.0.1:8000/health    # then POST /act; the API is at http://127.0.0.1:8000/docs",
+    ),
+)
 def serve_cmd(
     policy: str = typer.Option(..., "--policy", help="Run or checkpoint directory to serve."),
     host: str = typer.Option("127.0.0.1", help="Interface to bind (127.0.0.1 = this machine only)."),
@@ -85,6 +92,23 @@ def serve_cmd(
         max=16384.0,
         help="Decoded pixels (millions) held over all requests at once; more are answered 503.",
     ),
+    header_timeout_s: int = typer.Option(
+        10,
+        "--header-timeout-s",
+        min=1,
+        max=3600,
+        help="Seconds a connection has to send its request headers; then it is answered 408 and closed.",
+    ),
+    body_timeout_s: int = typer.Option(
+        30, "--body-timeout-s", min=1, max=3600, help="Seconds a request has to send its body; then 408."
+    ),
+    max_connections_per_address: int = typer.Option(
+        32,
+        "--max-connections-per-address",
+        min=1,
+        max=100_000,
+        help="Connections one client address may hold open; more are answered 503 and closed.",
+    ),
     api_key: str = typer.Option(
         None,
         "--api-key",
@@ -109,6 +133,9 @@ def serve_cmd(
             max_pending_pixels=pending,
             max_queue=max_queue,
             max_pending_bytes=max(Limits.max_pending_bytes, request_bytes),
+            header_timeout_s=header_timeout_s,
+            body_timeout_s=body_timeout_s,
+            max_connections_per_address=max_connections_per_address,
         )
         cfg = ServerConfig(
             host=host,
@@ -135,7 +162,14 @@ def serve_cmd(
 
 
 # --------------------------------------------------------------------------- rosa run
-@app.command("run")
+@app.command(
+    "run",
+    epilog=example(
+        "rosa run --robot sim --policy runs/rosa --task pick_place --log run.json",
+        "rosa run --robot widowx --policy http://gpu-box:8000 --instruction 'put the banana in the bowl' --dry-run",
+    ),
+)
+@cleans_up("log")
 def run_cmd(
     robot: str = typer.Option(..., "--robot", help=ROBOT_HELP),
     policy: str = typer.Option(..., "--policy", help="Run/checkpoint directory, or the URL of `rosa serve`."),

@@ -6,12 +6,19 @@ from pathlib import Path
 
 import typer
 
-from rosa.cli.app import app, check_out_dir, fail, finite_option
+from rosa.cli.app import app, check_out_dir, example, fail, finite_option
+from rosa.cli.cleanup import cleans_up, removed_if_refused
 from rosa.evaluate import EvalConfig
 from rosa.experiments.demo import DemoConfig
 
 
-@app.command("eval")
+@app.command(
+    "eval",
+    epilog=example(
+        "rosa eval --policy runs/rosa --tasks pick_place,close_jar --episodes 25 --repeats 3",
+        "rosa eval --policy oracle --tasks pick_place --split unseen --out results/oracle-unseen",
+    ),
+)
 def eval_cmd(
     policy: str = typer.Option(
         ..., "--policy", help="Run or checkpoint dir; or 'oracle' / 'random' references."
@@ -56,33 +63,48 @@ def eval_cmd(
     from rosa.evaluate import evaluate, print_summary
 
     names = tuple(t for arg in tasks for t in arg.split(",") if t)
+    if policy not in ("oracle", "random"):
+        from rosa.policy import resolve_checkpoint
+
+        try:
+            resolve_checkpoint(policy)  # a mistyped policy is refused before anything is written
+        except FileNotFoundError as e:
+            fail(str(e))
     if out is None:
         if policy in ("oracle", "random"):
             fail("--out is required for the 'oracle' and 'random' references")
         out = Path(policy) / ("eval" if split == "train" else "eval-unseen")
-    try:
-        cfg = EvalConfig(
-            policy=policy,
-            tasks=names,
-            out=str(out),
-            episodes=episodes,
-            repeats=repeats,
-            max_steps=max_steps,
-            split=split,
-            variant=variant,
-            workers=workers,
-            videos=videos,
-            image_size=image_size,
-        )
-        summary = evaluate(cfg, progress=progress)
-    except (ValueError, KeyError, FileNotFoundError) as e:
-        fail(str(e))
-        return
+    with removed_if_refused(out):  # the default out, POLICY/eval, is only known here
+        try:
+            cfg = EvalConfig(
+                policy=policy,
+                tasks=names,
+                out=str(out),
+                episodes=episodes,
+                repeats=repeats,
+                max_steps=max_steps,
+                split=split,
+                variant=variant,
+                workers=workers,
+                videos=videos,
+                image_size=image_size,
+            )
+            summary = evaluate(cfg, progress=progress)
+        except (ValueError, KeyError, FileNotFoundError) as e:
+            fail(str(e))
+            return
     print_summary(summary)
     typer.echo(f"results: {out / 'eval.json'}, {out / 'eval.md'}")
 
 
-@app.command("demo")
+@app.command(
+    "demo",
+    epilog=example(
+        "rosa demo --out outputs/demo",
+        "rosa demo --tasks pick_place --demos-per-task 10 --epochs 2 --eval-episodes 5 --out outputs/small",
+    ),
+)
+@cleans_up("out")
 def demo_cmd(
     out: Path = typer.Option(
         Path(DemoConfig.out),
@@ -99,7 +121,11 @@ def demo_cmd(
     ),
     preset: str = typer.Option(DemoConfig.preset, "--preset", help="Model preset."),
     init: str = typer.Option(
-        DemoConfig.init, help="'pretrained' (the tiny VLM), 'random', or a checkpoint to start from."
+        DemoConfig.init,
+        help="'pretrained' (the tiny VLM of --preset and the --pretrain-* recipe: by default for xs the bundled one, "
+        "bundled:xs), 'random', a "
+        "VLM shipped in the package (bundled:xs, bundled:xs-objects, ...), or a checkpoint to start from (a "
+        "directory or an owner/name hub id, as for rosa train --init).",
     ),
     freeze_vision: bool = typer.Option(
         DemoConfig.freeze_vision,
@@ -217,6 +243,11 @@ def demo_cmd(
     from rosa.experiments.demo import run_demo
 
     try:
+        # A mistyped bundled name or path fails now, not after collecting the data.
+        if init not in ("pretrained", "random"):
+            from rosa.model.locate import locate
+
+            locate(init).require()
         cfg = DemoConfig(
             out=str(out),
             tasks=tuple(t.strip() for t in tasks.split(",") if t.strip()),

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import typer
 
-from rosa.cli.app import experiment_app, fail
+from rosa.cli.app import example, experiment_app, fail
+from rosa.cli.cleanup import cleans_up
 
 _HELP = {
     "data-scale": "Baseline vs ROSA at several demos-per-task counts (paper Tab. 1 / Fig. 5).",
@@ -70,7 +71,8 @@ def _register(name: str) -> None:
         _run(name, scale, results, workers, progress, redraw)
 
     cmd.__doc__ = _HELP[name]
-    experiment_app.command(name)(cmd)
+    epilog = example(f"rosa experiment {name} --scale tiny", f"rosa experiment {name} --redraw")
+    experiment_app.command(name, epilog=epilog)(cleans_up("results")(cmd))
 
 
 for _name in _HELP:
@@ -78,7 +80,11 @@ for _name in _HELP:
         _register(_name)
 
 
-@experiment_app.command("data-scale")
+@experiment_app.command(
+    "data-scale",
+    epilog=example("rosa experiment data-scale --scale tiny", "rosa experiment data-scale --rungs 20,40"),
+)
+@cleans_up("results")
 def data_scale_cmd(
     scale: str = _SCALE,
     results: Path = _RESULTS,
@@ -103,7 +109,8 @@ def data_scale_cmd(
 data_scale_cmd.__doc__ = _HELP["data-scale"]
 
 
-@experiment_app.command("all")
+@experiment_app.command("all", epilog=example("rosa experiment all --scale tiny --workers 2"))
+@cleans_up("results")
 def all_cmd(
     scale: str = typer.Option("default", help="'tiny' or 'default'."),
     results: Path = typer.Option(Path("results"), help="Results root."),
@@ -122,7 +129,13 @@ def all_cmd(
         typer.echo((out / "table.md").read_text())
 
 
-@experiment_app.command("mechanism")
+@experiment_app.command(
+    "mechanism",
+    epilog=example(
+        "rosa experiment mechanism --scale tiny", "rosa experiment mechanism --arms baseline,rosa --seeds 0"
+    ),
+)
+@cleans_up("results")
 def mechanism_cmd(
     scale: str = _SCALE,
     results: Path = _RESULTS,
@@ -165,7 +178,15 @@ def mechanism_cmd(
     typer.echo((out / "table.md").read_text())
 
 
-@experiment_app.command("confirmatory")
+@experiment_app.command(
+    "confirmatory",
+    epilog=example(
+        "rosa experiment confirmatory --power",
+        "rosa experiment confirmatory --pilot 3000",
+        "rosa experiment confirmatory --runs baseline:0,rosa:0",
+    ),
+)
+@cleans_up("results")
 def confirmatory_cmd(
     scale: str = typer.Option(
         "default", help="'default' (the protocol's design) or 'tiny' (minutes, tests)."
@@ -207,7 +228,7 @@ def confirmatory_cmd(
 ) -> None:
     """Baseline vs ROSA 1:4 vs shuffled-label ROSA: the pre-registered, powered test of the central claim.
 
-    Example: `rosa experiment confirmatory --power`, then `rosa experiment confirmatory --pilot 3000`."""
+    Start with the power calculation, then the pilot (the examples below, in that order)."""
     from dataclasses import replace
 
     from rosa.experiments.concurrent import StageFailed

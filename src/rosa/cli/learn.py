@@ -2,18 +2,53 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import typer
 
-from rosa.cli.app import app, check_out_dir, fail, finite_option
+from rosa.cli.app import app, check_out_dir, example, fail, finite_option
 from rosa.cli.app import parse_pair as _pair
+from rosa.cli.cleanup import cleans_up
+from rosa.model.locate import BUNDLED_PREFIX, PRETRAINED_ALIAS, bundled_names, expand_pretrained, locate
 from rosa.model.pretrain import PretrainConfig
-from rosa.train.config import TrainConfig
+from rosa.train.config import DEMO_RECIPE, RECIPES, TrainConfig, train_recipe
+
+_BUNDLED = ", ".join(BUNDLED_PREFIX + n for n in bundled_names())
+
+# TrainConfig fields whose `rosa train` flag has another name (for telling a given flag from a recipe's default).
+_FLAG_OF_FIELD = {"max_steps": "steps", "save_every_steps": "save_every", "redraw_states": "fixed_states"}
 
 
-@app.command("train")
+def _with_recipe(ctx: typer.Context, cfg: TrainConfig, name: str) -> TrainConfig:
+    """``cfg`` with recipe ``name``'s value for every field whose flag was left at its default."""
+
+    def given(field: str) -> bool:
+        # By name: typer vendors its own click, whose ParameterSource is not click's.
+        source = ctx.get_parameter_source(_FLAG_OF_FIELD.get(field, field))
+        return source is not None and source.name != "DEFAULT"
+
+    unset = {f: v for f, v in train_recipe(name).overrides.items() if not given(f)}
+    return dataclasses.replace(cfg, **unset)
+
+
+def _check_recipe(name: str) -> str:
+    try:
+        return train_recipe(name).name
+    except ValueError as e:
+        raise typer.BadParameter(str(e)) from None
+
+
+@app.command(
+    "train",
+    epilog=example(
+        "rosa train --data data/demos --out runs/baseline",
+        "rosa train --data data/demos --states data/states --ratio 0.25 --init pretrained --out runs/rosa",
+    ),
+)
+@cleans_up("out")
 def train_cmd(
+    ctx: typer.Context,
     data: list[Path] = typer.Option(
         ..., "--data", help="Dataset dir(s): expert actions, or a mixed dataset."
     ),
@@ -22,6 +57,14 @@ def train_cmd(
         "--out",
         help="Run directory (rerun the same command to resume a killed run).",
         callback=check_out_dir,
+    ),
+    recipe: str = typer.Option(
+        "paper",
+        "--recipe",
+        callback=_check_recipe,
+        help="Training defaults: "
+        + "; ".join(r.describe() for r in RECIPES.values())
+        + ". Flags given explicitly override them.",
     ),
     states: list[Path] = typer.Option(None, "--states", help="Robot-state dataset(s) mixed in on the fly."),
     ratio: float = finite_option(
@@ -54,9 +97,10 @@ def train_cmd(
     model: str = typer.Option("", help="'rosa' or 'imagebc' (default: from the preset)."),
     init: str = typer.Option(
         TrainConfig.init,
-        help="Start from this checkpoint: a rosa run or checkpoint (e.g. a `rosa pretrain` output), or a "
+        help=f"Start from this checkpoint: a VLM shipped in the package ({_BUNDLED}; '{PRETRAINED_ALIAS}' is "
+        f"{BUNDLED_PREFIX}PRESET, as in rosa demo), a rosa run or checkpoint (e.g. a `rosa pretrain` output), or a "
         "VLM of a supported family, LLaVA, Idefics3 or Qwen2-VL / Qwen2.5-VL (a save_pretrained directory or "
-        "a hub id).",
+        "an owner/name hub id). A path that does not exist fails at once; only owner/name is looked up on the hub.",
     ),
     lora: bool = typer.Option(
         TrainConfig.lora, help="Train LoRA adapters on the LM instead of all its weights."
@@ -76,7 +120,12 @@ def train_cmd(
     vision_lr_scale: float = finite_option(
         TrainConfig.vision_lr_scale, help="The vision tower's lr as a fraction of --lr.", min=0.0, max=100.0
     ),
-    epochs: int = typer.Option(TrainConfig.epochs, help="Epochs (paper: 6 in simulation).", min=1, max=10000),
+    epochs: int = typer.Option(
+        TrainConfig.epochs,
+        help=f"Epochs (paper: 6 in simulation; --recipe demo: {DEMO_RECIPE.default('epochs')}).",
+        min=1,
+        max=10000,
+    ),
     steps: int = typer.Option(
         TrainConfig.max_steps,
         "--steps",
@@ -94,14 +143,15 @@ def train_cmd(
     bin_sigma: float = finite_option(
         TrainConfig.bin_sigma,
         help="Soft bin targets: std in bins of a Gaussian around each pose-token label (0 = the paper's one-hot "
-        "CE). See docs/research/2026-12-17-soft-bin-targets.",
+        f"CE; --recipe demo: {DEMO_RECIPE.default('bin_sigma'):g}). See docs/research/2026-12-17-soft-bin-targets.",
         min=0.0,
         max=256.0,
     ),
     token_noise: float = finite_option(
         TrainConfig.token_noise,
         help="Gaussian noise (std, bins) on the teacher-forced pose tokens while training, so that later tokens "
-        "(the gripper) read the image, not the exact pose tokens (0 = off).",
+        f"(the gripper) read the image, not the exact pose tokens (0 = off; --recipe demo: "
+        f"{DEMO_RECIPE.default('token_noise'):g}).",
         min=0.0,
         max=256.0,
     ),
@@ -175,7 +225,8 @@ def train_cmd(
     ),
 ) -> None:
     """Fine-tune a VLA (or Image-BC) on expert actions, with robot states mixed at an exact ratio."""
-    # Every option's default above is TrainConfig's, the one place it is set.
+    # Every option's default above is TrainConfig's, the one place it is set; --recipe replaces the defaults of the
+    # fields its recipe (rosa.train.config.RECIPES) sets.
     from rosa.train import train
 
     extra: dict = {"freeze_vision": True} if freeze_vision else {}
@@ -193,7 +244,7 @@ def train_cmd(
             shuffle_state_labels=shuffle_state_labels,
             preset=preset,
             model=model or ("imagebc" if preset == "imagebc" else "rosa"),
-            init=init,
+            init=expand_pretrained(init, preset),
             lora=lora,
             gradient_checkpointing=gradient_checkpointing,
             load_in=load_in,
@@ -217,6 +268,9 @@ def train_cmd(
             progress=progress,
             report_to=report_to,
         )
+        cfg = _with_recipe(ctx, cfg, recipe)
+        if cfg.init is not None:  # a path that does not exist fails now, before any data is read
+            locate(cfg.init).require()
         run = train(cfg, overwrite=overwrite)
     except (ValueError, KeyError, OSError, ImportError) as e:
         fail(str(e))
@@ -230,7 +284,8 @@ def _pretrain_tasks(text: str) -> tuple[str, ...]:
     return EVERY_TASK if text.strip() == "all" else tuple(t.strip() for t in text.split(",") if t.strip())
 
 
-@app.command("pretrain")
+@app.command("pretrain", epilog=example("rosa pretrain --out runs/vlm --scenes 2000 --workers 2"))
+@cleans_up("out")
 def pretrain_cmd(
     out: Path = typer.Option(
         ..., "--out", help="Output directory: data/ (the VQA set) and the checkpoint.", callback=check_out_dir
@@ -326,16 +381,26 @@ def pretrain_cmd(
     typer.echo(str(ckpt))
 
 
-@app.command("plot")
+@app.command("plot", epilog=example("rosa plot runs/rosa", "rosa plot runs/rosa --out rosa-curves.png"))
+@cleans_up("out")
 def plot_cmd(
     run: Path = typer.Argument(..., help="A training run directory (holds metrics.jsonl)."),
     out: Path = typer.Option(None, help="PNG to write (default: RUN/curves.png)."),
 ) -> None:
     """Draw loss, learning-rate and validation curves of a run to RUN/curves.png."""
-    from rosa.plot import plot_run
+    import warnings
+
+    from rosa.plot import FewPointsWarning, plot_run
 
     try:
-        path = plot_run(run, out)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", FewPointsWarning)
+            path = plot_run(run, out)
+        for w in caught:  # a short run's empty panels are named, not drawn without a word
+            if issubclass(w.category, FewPointsWarning):
+                typer.secho(f"warning: {w.message}", fg=typer.colors.YELLOW, err=True)
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     except (ValueError, FileNotFoundError) as e:
         fail(str(e))
         return

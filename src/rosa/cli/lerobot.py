@@ -8,7 +8,8 @@ from typing import Any
 
 import typer
 
-from rosa.cli.app import check_out_dir, data_app, fail, finite_option, parse_floats
+from rosa.cli.app import check_out_dir, data_app, example, fail, finite_option, parse_floats
+from rosa.cli.cleanup import cleans_up
 
 
 def _ints(text: str, flag: str) -> tuple[int, ...]:
@@ -19,7 +20,15 @@ def _ints(text: str, flag: str) -> tuple[int, ...]:
 
 
 # --------------------------------------------------------------------------- rosa data import/export-lerobot
-@data_app.command("import-lerobot")
+@data_app.command(
+    "import-lerobot",
+    epilog=example(
+        "rosa data import-lerobot recordings/pick --camera observation.images.front --out data/real",
+        "rosa data import-lerobot recordings/so101 --robot-model so101.xml --ee-site gripper --gripper-index 5 "
+        "--out data/so101",
+    ),
+)
+@cleans_up("out")
 def import_lerobot_cmd(
     path: Path = typer.Argument(..., help="A LeRobotDataset v3 directory."),
     out: Path = typer.Option(..., "--out", help="rosa dataset directory to write.", callback=check_out_dir),
@@ -148,7 +157,10 @@ def import_lerobot_cmd(
     typer.echo(f"wrote {result}: {c['num_samples']} samples {c['by_kind']}")
 
 
-@data_app.command("export-lerobot")
+@data_app.command(
+    "export-lerobot", epilog=example("rosa data export-lerobot data/demos --out exports/lerobot --fps 10")
+)
+@cleans_up("out")
 def export_lerobot_cmd(
     dataset: Path = typer.Argument(..., help="A rosa dataset directory."),
     out: Path = typer.Option(
@@ -181,13 +193,10 @@ def export_lerobot_cmd(
                 raise ValueError(
                     f"--start-state: expected home, unknown or 7 comma-separated numbers, got {start_state!r}"
                 ) from None
-        result = export_lerobot(
-            dataset,
-            out,
-            ExportConfig(
-                fps=fps, camera_key=camera_key, codec=codec, crf=crf, robot_type=robot_type, start_state=start
-            ),
+        cfg = ExportConfig(
+            fps=fps, camera_key=camera_key, codec=codec, crf=crf, robot_type=robot_type, start_state=start
         )
+        result = export_lerobot(dataset, out, cfg)
     except (ValueError, KeyError) as e:
         fail(str(e))
     info = json.loads((result / "meta" / "info.json").read_text())

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from rosa.cli.app import check_out_dir, collect_app, fail, finite_option, parse_floats
+from rosa.cli.app import check_out_dir, collect_app, example, fail, finite_option, parse_floats
+from rosa.cli.cleanup import cleans_up
 from rosa.robots.widowx import MAX_TOOL_SPEED
 
 ROBOT_HELP = "Robot: 'sim' (the MuJoCo env) or 'widowx' (WidowX 250s + RealSense D435i)."
@@ -101,7 +102,14 @@ def robot_from_options(
 
 
 # --------------------------------------------------------------------------- rosa collect robot-states
-@collect_app.command("robot-states")
+@collect_app.command(
+    "robot-states",
+    epilog=example(
+        "rosa collect robot-states --robot sim --task pick_place --num-samples 20 --out data/sim-robot-states",
+        "rosa collect robot-states --robot widowx --num-samples 100 --dry-run",
+    ),
+)
+@cleans_up("out")
 def collect_robot_states_cmd(
     robot: str = typer.Option(..., "--robot", help=ROBOT_HELP),
     num_samples: int = typer.Option(
@@ -132,9 +140,8 @@ def collect_robot_states_cmd(
 ) -> None:
     """Automated robot-state collection on a robot (paper Sec. 3.1): random safe targets, capped speed,
     a camera frame after settling, the measured state as label. Same dataset format as the sim states."""
-    from tqdm import tqdm
-
     from rosa.data.store import write_dataset
+    from rosa.progress import progress_bar
     from rosa.robots import RobotStatesConfig, collect_robot_states, plan_robot_states
 
     try:
@@ -158,7 +165,7 @@ def collect_robot_states_cmd(
     try:
         scene_name = scene or (f"{robot}/{getattr(bot, 'task', '')}/seed{seed}" if robot == "sim" else robot)
         bot.home()
-        samples = tqdm(
+        samples = progress_bar(
             collect_robot_states(
                 bot, targets, scene=scene_name, task=getattr(bot, "task", "") or "", config=cfg
             ),

@@ -6,34 +6,79 @@ from pathlib import Path
 
 import typer
 
-from rosa.cli.app import app, fail, sim_app
+from rosa.cli.app import app, example, fail, sim_app
+from rosa.cli.cleanup import cleans_up
+
+# Longer variation lists are summarised in the overview (push_buttons has 40); `rosa tasks NAME` lists them all.
+MAX_LISTED = 8
 
 
-@app.command("tasks")
-def tasks_cmd() -> None:
-    """List benchmark tasks (variations, held-out variants) and the state-collection scenes."""
-    from rich.console import Console
-    from rich.table import Table
+def _wrap(text: str, indent: int = 0) -> str:
+    """``text`` wrapped at the terminal's width, never inside a name (task and variation names are copied into
+    flags)."""
+    import shutil
+    import textwrap
 
-    from rosa.sim import list_tasks, list_variants
+    pad = " " * indent
+    width = max(shutil.get_terminal_size().columns - 1, 40)
+    return textwrap.fill(
+        text,
+        width,
+        initial_indent=pad,
+        subsequent_indent=pad + "  ",
+        break_long_words=False,
+        break_on_hyphens=False,
+    )
 
-    table = Table(title="rosa benchmark tasks")
-    table.add_column("task")
-    table.add_column("gym id")
-    table.add_column("variations")
-    table.add_column("held-out variants (split=unseen)")
-    from rosa.sim import gym_id
 
-    variants = list_variants()
-    for name, vars_ in list_tasks().items():
-        table.add_row(name, gym_id(name), ", ".join(vars_), ", ".join(variants.get(name, [])) or "-")
-    Console().print(table)
-    scenes = Table(title="irrelevant scenes for robot-state collection (not evaluable)")
-    scenes.add_column("scene")
-    scenes.add_column("variations")
-    for name, vars_ in list_tasks("scene").items():
-        scenes.add_row(name, ", ".join(vars_))
-    Console().print(scenes)
+def _listed(label: str, items: list[str], indent: int) -> str:
+    return _wrap(f"{label}: {', '.join(items) if items else '-'}", indent)
+
+
+@app.command("tasks", epilog=example("rosa tasks", "rosa tasks push_buttons"))
+def tasks_cmd(
+    name: str = typer.Argument(None, help="A task or scene: list all of its variations and variants."),
+) -> None:
+    """List benchmark tasks (variations, held-out variants) and the state-collection scenes.
+
+    A variation (--variation) is one of a task's training set-ups (which objects, colours or target); a held-out
+    variant (--split unseen --variant) is one its training demos never show."""
+    from rosa.sim import gym_id, list_tasks, list_variants
+
+    tasks, scenes, variants = list_tasks(), list_tasks("scene"), list_variants()
+    if name is not None:
+        if name not in tasks and name not in scenes:
+            fail(
+                f"unknown task {name!r}; valid tasks: {sorted(tasks)}; state-collection scenes: {sorted(scenes)}"
+            )
+        if name in tasks:
+            typer.echo(f"{name}  {gym_id(name)}")
+            typer.echo(_listed(f"{len(tasks[name])} variations (--variation)", tasks[name], 2))
+            typer.echo(_listed("held-out variants (--split unseen --variant)", variants.get(name, []), 2))
+        else:
+            typer.echo(f"{name}  (state-collection scene: no expert, not evaluable)")
+            typer.echo(_listed("variations (--variation)", scenes[name], 2))
+        return
+    # Plain lines rather than a table: a table squeezed into 80 columns cut exactly the names a user copies.
+    typer.echo(_wrap("Benchmark tasks (--task NAME; in Python, gymnasium.make(ID)):"))
+    width = max(len(n) for n in tasks)
+    for task, vars_ in tasks.items():
+        typer.echo(f"  {task:<{width}}  {gym_id(task)}")
+        if len(vars_) > MAX_LISTED:
+            shown = [*vars_[:4], f"... (rosa tasks {task} lists all)"]
+            typer.echo(_listed(f"{len(vars_)} variations (--variation)", shown, 4))
+        else:
+            typer.echo(_listed("variations (--variation)", vars_, 4))
+        typer.echo(_listed("held-out variants (--split unseen --variant)", variants.get(task, []), 4))
+    typer.echo("")
+    typer.echo(
+        _wrap(
+            "Irrelevant scenes for robot-state collection (rosa collect states --scenes irrelevant; not evaluable):"
+        )
+    )
+    width = max(len(n) for n in scenes)
+    for scene, vars_ in scenes.items():
+        typer.echo(_listed(f"  {scene:<{width}}  variations", vars_, 0))
 
 
 def _make(task: str, size: int, variation: str | None, split: str, variant: str | None):
@@ -45,15 +90,33 @@ def _make(task: str, size: int, variation: str | None, split: str, variant: str 
         fail(str(e.args[0]) if e.args else str(e))
 
 
-@sim_app.command("render")
+_VARIATION_HELP = (
+    "The task's set-up (which objects, colours or target; `rosa tasks` lists them), e.g. banana_bowl for "
+    "pick_place (default: a random one per episode)."
+)
+_SPLIT_HELP = "train (the training variations) or unseen (held-out variants the training demos never show)."
+_VARIANT_HELP = (
+    "With --split unseen: the held-out variant, e.g. unseen_object for pick_place (default: a random one per "
+    "episode; `rosa tasks` lists them)."
+)
+
+
+@sim_app.command(
+    "render",
+    epilog=example(
+        "rosa sim render --task pick_place --variation banana_bowl --out scene.png",
+        "rosa sim render --task pick_place --split unseen --variant unseen_object --camera overhead",
+    ),
+)
+@cleans_up("out")
 def render_cmd(
     task: str = typer.Option(..., "--task", help="Task or scene name (see `rosa tasks`)."),
-    seed: int = typer.Option(0, "--seed", min=0, max=2147483647),
+    seed: int = typer.Option(0, "--seed", help="Scene seed.", min=0, max=2147483647),
     size: int = typer.Option(224, "--size", help="Square image size, 96..336.", min=96, max=336),
     out: Path = typer.Option(Path("render.png"), "--out", help="PNG to write."),
-    variation: str = typer.Option(None, "--variation"),
-    split: str = typer.Option("train", "--split", help="train | unseen"),
-    variant: str = typer.Option(None, "--variant"),
+    variation: str = typer.Option(None, "--variation", help=_VARIATION_HELP),
+    split: str = typer.Option("train", "--split", help=_SPLIT_HELP),
+    variant: str = typer.Option(None, "--variant", help=_VARIANT_HELP),
     camera: str = typer.Option("front", "--camera", help="front | overhead | wrist"),
 ) -> None:
     """Render the first observation of an episode to a PNG."""
@@ -76,21 +139,28 @@ def render_cmd(
     typer.echo(f"wrote {out} ({size}x{size}, {info['variation']}, {info['instruction']!r})")
 
 
-@sim_app.command("expert")
+@sim_app.command(
+    "expert",
+    epilog=example(
+        "rosa sim expert --task close_jar --episodes 5",
+        "rosa sim expert --task pick_place --split unseen --variant distractors --video expert.mp4",
+    ),
+)
+@cleans_up("video")
 def expert_cmd(
-    task: str = typer.Option(..., "--task"),
-    episodes: int = typer.Option(10, "--episodes", min=1),
+    task: str = typer.Option(..., "--task", help="Benchmark task (see `rosa tasks`)."),
+    episodes: int = typer.Option(10, "--episodes", help="Episodes to run.", min=1, max=1000000),
     seed: int = typer.Option(
         0, "--seed", help="First seed; episodes use seed, seed+1, ...", min=0, max=2147483647
     ),
-    size: int = typer.Option(128, "--size", min=96, max=336),
-    variation: str = typer.Option(None, "--variation"),
-    split: str = typer.Option("train", "--split"),
-    variant: str = typer.Option(None, "--variant"),
+    size: int = typer.Option(128, "--size", help="Square image size, 96..336.", min=96, max=336),
+    variation: str = typer.Option(None, "--variation", help=_VARIATION_HELP),
+    split: str = typer.Option("train", "--split", help=_SPLIT_HELP),
+    variant: str = typer.Option(None, "--variant", help=_VARIANT_HELP),
     video: Path = typer.Option(None, "--video", help="MP4 of every control step (front view)."),
 ) -> None:
     """Run the scripted expert and print its success rate."""
-    from tqdm import tqdm
+    from rosa.progress import progress_bar
 
     env = _make(task, size, variation, split, variant)
     if not env.task_cls.evaluable:
@@ -100,7 +170,7 @@ def expert_cmd(
     frames = []
     ok = 0
     invalid: dict[str, int] = {}
-    for ep in tqdm(range(episodes), desc=f"expert {task}"):
+    for ep in progress_bar(range(episodes), desc=f"expert {task}", unit="episode"):
         obs, info = env.reset(seed=seed + ep)
         if video is not None:
             frames.append(obs["image"])

@@ -24,10 +24,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import datasets
-from tqdm.auto import tqdm
 
 from rosa.atomic import atomic_dir, atomic_write_json
 from rosa.data.store import load_dataset, read_meta, target_array
+from rosa.progress import progress_bar
 from rosa.provenance import provenance
 from rosa.tokenizer import DEFAULT_BINS, ActionTokenizer
 from rosa.train.config import TrainConfig
@@ -91,7 +91,7 @@ def export_llava(
     records = []
     with atomic_dir(out) as tmp:
         (tmp / IMAGES_DIR).mkdir()
-        for i, row in enumerate(tqdm(raw, total=len(raw), desc="export", disable=not progress)):
+        for i, row in enumerate(progress_bar(raw, total=len(raw), desc="export", disable=not progress)):
             rel = f"{IMAGES_DIR}/{i:07d}.png"
             (tmp / rel).write_bytes(row["image"]["bytes"])
             records.append(llava_record(i, rel, row["instruction"], texts[i]))

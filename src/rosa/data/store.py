@@ -32,7 +32,7 @@ from typing import Any
 import datasets
 import numpy as np
 
-from rosa.atomic import atomic_dir, atomic_write_json, to_jsonable
+from rosa.atomic import atomic_dir, atomic_write_json, restore_interrupted, to_jsonable
 from rosa.core import POSE_DIM, Bounds, Sample
 from rosa.data.schema import COLUMNS, FEATURES, FORMAT_NAME, SCHEMA_VERSION
 from rosa.provenance import provenance
@@ -260,6 +260,8 @@ class ShardedWriter:
         self.n_units = int(n_units)
         self.complete = False
         od = self.out_dir
+        # A kill between finalize's two renames left the collection (its shards) aside: put it back first.
+        restore_interrupted(od)
         if (od / META_FILE).exists():
             meta = read_meta(od)
             if meta.get("config") != self.plan:
@@ -384,12 +386,12 @@ def _worker_run(unit: Any) -> tuple[int, int]:
 
 
 def _gl_in_use() -> bool:
-    """Whether this process already holds MuJoCo GL contexts (an env that has rendered)."""
+    """Whether this process has opened a MuJoCo GL context, even one closed since: a worker forked after EGL
+    initialised hung at its first render (seen after `rosa sim expert` ran in the same process)."""
     import sys
 
     render = sys.modules.get("rosa.sim.render")
-    live = getattr(render, "_LIVE", ()) if render is not None else ()  # the sim's registry of open renderers
-    return any(getattr(r, "_by_size", None) for r in list(live))
+    return bool(getattr(render, "_HOOKED", False))  # set at the process's first GL context, never reset
 
 
 def _start_method() -> str:

@@ -12,6 +12,7 @@ import json
 import math
 import shutil
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -22,6 +23,7 @@ from rosa.experiments.report import Report, bar_chart, fmt_sr, sample_std
 from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
 from rosa.progress import Heartbeat
 from rosa.provenance import provenance
+from rosa.train.config import DEMO_RECIPE
 
 DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 
@@ -32,8 +34,8 @@ class DemoConfig:
     tasks: tuple[str, ...] = DEFAULT_TASKS
     # Sized to about 20 minutes on 2 cores; how it was chosen: docs/research/2026-12-20-demo-default.md.
     demos_per_task: int = 150
-    # Enough to converge at 150 demos/task without memorising (validation error by epoch: the same note).
-    epochs: int = 12
+    # The training recipe is rosa.train.config.DEMO_RECIPE (also `rosa train --recipe demo`), the one place it is set.
+    epochs: int = DEMO_RECIPE.default("epochs")
     preset: str = "xs"
     image_size: int = 96
     ratio: float = 0.25  # the paper's state:action = 1:4
@@ -59,11 +61,10 @@ class DemoConfig:
     # Demo augmentation (rosa.data.episodes): every m-th frame of the first `augment_span` of each move. Off.
     augment_every: int = 0
     augment_span: float = 1.0
-    # Soft bin targets with noise on the teacher-forced pose tokens (TrainConfig.bin_sigma / token_noise): both arms
-    # succeed more often with them than with the paper's one-hot CE (docs/research/2026-12-20-demo-default.md).
-    bin_sigma: float = 16.0
-    token_noise: float = 8.0
-    vision_dropout: float = 0.0  # TrainConfig.vision_dropout
+    # TrainConfig.bin_sigma / token_noise / vision_dropout, as the demo recipe has them.
+    bin_sigma: float = DEMO_RECIPE.default("bin_sigma")
+    token_noise: float = DEMO_RECIPE.default("token_noise")
+    vision_dropout: float = DEMO_RECIPE.default("vision_dropout")
     seed: int = 0
     eval_episodes: int = 25
     # Three repeats on fresh seeds, as the paper scores (Sec. 4.1): one repeat of 25 episodes per task has a standard
@@ -262,11 +263,13 @@ def write_report(
     command: str | None = None,
 ) -> None:
     from rosa.data.store import read_meta
-    from rosa.plot import plot_run
+    from rosa.evaluate import LOOP_STEPS, MAX_LOOP_PERIOD
+    from rosa.plot import FewPointsWarning, plot_run
+    from rosa.sim.robot import INVALID_REASONS
 
     tasks = list(cfg.tasks)
     b, r = results["baseline"], results["rosa"]
-    rep = Report("ROSA demo: baseline vs ROSA on the embedded default")
+    rep = Report(f"ROSA demo: baseline vs ROSA, preset {cfg.preset}")
     nd = read_meta(demos_dir).get("counts", {})
     ns = read_meta(states_dir).get("counts", {})
     rep.text(
@@ -335,13 +338,33 @@ def write_report(
         ["method", "action pos err (cm)", "action gripper acc", "state pos err (cm)"],
         [[name, *_val_row(runs[key])] for name, key in (("baseline", "baseline"), ("ROSA", "rosa"))],
     )
-    reasons = [[name, json.dumps(res["failure_reasons"])] for name, res in (("baseline", b), ("ROSA", r))]
-    rep.table(["method", "failure reasons (episodes)"], reasons)
+    # One column per label in a fixed order: the three of an episode that ran out its steps (rosa.evaluate's
+    # cycle_label) always, then the env's refusals of a move and any other label where an episode ended so; all
+    # seven known labels at once would not fit the page.
+    found = {k for res in (b, r) for k in res["failure_reasons"]}
+    labels = ["stalled", "looping", "max_steps", *(k for k in INVALID_REASONS if k in found)]
+    labels += sorted(found - set(labels))
+    rep.text(
+        f"Failed episodes by reason: one that ran out its steps is `stalled` (the same action for the last "
+        f"{LOOP_STEPS}), `looping` (2 to {MAX_LOOP_PERIOD} actions in turn) or `max_steps` (still moving); the "
+        "others are moves the env refused, which end the episode."
+    )
+    rep.table(
+        ["method", *labels, "failed"],
+        [
+            [name, *(res["failure_reasons"].get(k, 0) for k in labels), sum(res["failure_reasons"].values())]
+            for name, res in (("baseline", b), ("ROSA", r))
+        ],
+    )
     rep.heading("Learning curves")
     for name, run in runs.items():
-        png = plot_run(run, out / f"curves_{name}.png")
-        rep.image(png, f"training and validation curves: {name}")
+        with warnings.catch_warnings(record=True) as few:  # a tiny run: said in the caption, not as a warning
+            warnings.simplefilter("always", FewPointsWarning)
+            png = plot_run(run, out / f"curves_{name}.png", title=name)
+        short = " (a very short run: some curves have too few points to draw)" if few else ""
+        rep.image(png, f"training and validation curves: {name}{short}")
     rep.heading("Rollouts")
+    gifs = []
     for name, res in (("baseline", b), ("rosa", r)):
         for t in tasks:
             vids = res["tasks"][t]["videos"]
@@ -349,7 +372,9 @@ def write_report(
                 dst = out / "rollouts" / f"{name}_{t}.gif"
                 dst.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(vids[0], dst)
-                rep.image(dst, f"{name}: first evaluation episode of {t}")
+                gifs.append((dst, f"{name}: first evaluation episode of {t}"))
+    # One row per arm and one column per task while every cell is there and they stay wide enough to watch.
+    rep.gallery(gifs, columns=len(tasks) if len(gifs) == 2 * len(tasks) and len(tasks) <= 4 else None)
     rep.heading("Timing (seconds, this run; 0 = reused from an earlier run)")
     if any("overlap" in k for k in timings):
         rep.text(

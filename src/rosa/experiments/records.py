@@ -9,16 +9,22 @@ on a machine without the workspace takes a run's outcome from there instead of r
 A record is found only under the run's own name, a hash of its full training config, and the outcome's
 own key (for an evaluation, a hash of the protocol). A changed recipe gives new names and is retrained.
 A record keeps the provenance (commit, machine, library versions) of the evaluation that measured it.
+
+The file is only ever replaced whole (:func:`rosa.atomic.atomic_write_json`, under a lock), so a reader sees the
+old or the new version, never a torn one, whenever a writer is killed or its disk fills up. A file that is not
+valid records all the same (cut short by another tool, a merge conflict) is refused, naming it, and never reset:
+its runs would otherwise be retrained.
 """
 
 from __future__ import annotations
 
 import fcntl
+import glob
 import json
 from pathlib import Path
 from typing import Any
 
-from rosa.atomic import atomic_write_json
+from rosa.atomic import atomic_write_json, names_disk_full
 
 _ABOUT = (
     "Measured outcomes of finished experiment runs, keyed by run name (a hash of the training config) "
@@ -39,10 +45,11 @@ class RunRecords:
         if not self.path.exists():
             return {}
         try:
-            data = json.loads(self.path.read_text())
-        except json.JSONDecodeError as e:
+            data = json.loads(self.path.read_text(encoding="utf-8"))
+        except (ValueError, OSError) as e:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+            why = "are not valid JSON" if isinstance(e, ValueError) else "cannot be read"
             raise ValueError(
-                f"run records {self.path} are not valid JSON ({e}); restore the file from git "
+                f"run records {self.path} {why} ({e}); restore the file from git "
                 "or move it away (its runs are then retrained)"
             ) from e
         runs = data.get("runs") if isinstance(data, dict) else None
@@ -59,18 +66,26 @@ class RunRecords:
     def put(self, run: str, key: str, value: Any) -> None:
         if self._runs.get(run, {}).get(key) == value:
             return
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with names_disk_full(self.path):
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._put(run, key, value)
+
+    def _put(self, run: str, key: str, value: Any) -> None:
         # Several studies may fill one file at once: merge with what is on disk, under a lock, so none is lost.
         with open(self.path.with_name(self.path.name + ".lock"), "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
+            # Every write of the file holds this lock, so a temp copy found now is one a killed writer left.
+            for tmp in self.path.parent.glob(f".{glob.escape(self.path.name)}.*.tmp"):
+                tmp.unlink(missing_ok=True)
+            merged = {r: dict(v) for r, v in self._runs.items()}
             for r, v in self._read().items():
-                self._runs.setdefault(r, {}).update(
-                    {k: x for k, x in v.items() if k not in self._runs.get(r, {})}
-                )
-            self._runs.setdefault(run, {})[key] = value
+                merged.setdefault(r, {}).update({k: x for k, x in v.items() if k not in merged.get(r, {})})
+            merged.setdefault(run, {})[key] = value
             # Sorted, so the committed file's diffs show only the runs that changed.
-            runs = {r: dict(sorted(v.items())) for r, v in sorted(self._runs.items())}
+            runs = {r: dict(sorted(v.items())) for r, v in sorted(merged.items())}
             atomic_write_json(self.path, {"about": _ABOUT, "runs": runs})
+            # Only once written: after a failed write (a full disk) the same put must write again.
+            self._runs = merged
 
     def __contains__(self, run: str) -> bool:
         return run in self._runs

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import html
 import os
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +37,12 @@ class Report:
         self.blocks.append(("img", (str(path), caption)))
         return self
 
+    def gallery(self, images: Sequence[tuple[str | Path, str]], columns: int | None = None) -> Report:
+        """Images side by side: ``columns`` per row in HTML (as many as fit where None), one after another in
+        Markdown. ``images`` are ``(path, caption)`` pairs."""
+        self.blocks.append(("grid", ([(str(p), c) for p, c in images], columns)))
+        return self
+
     def code(self, text: str) -> Report:
         self.blocks.append(("code", text))
         return self
@@ -65,38 +72,70 @@ class Report:
             elif kind == "img":
                 path, caption = v  # type: ignore[misc]
                 lines += [f"![{caption}]({_rel(path, base)})", f"*{caption}*" if caption else "", ""]
+            elif kind == "grid":
+                images, _ = v  # type: ignore[misc]
+                for path, caption in images:
+                    lines += [f"![{caption}]({_rel(path, base)})", f"*{caption}*" if caption else "", ""]
         return "\n".join(lines)
 
     def to_html(self, base: Path) -> str:
-        e = html.escape
-        body = [f"<h1>{e(self.title)}</h1>"]
+        e, c = html.escape, _inline_html
+
+        def figure(path: str, caption: str) -> str:
+            return (
+                f'<figure><img src="{e(_rel(path, base))}" alt="{e(_plain(caption))}">'
+                f"<figcaption>{c(caption)}</figcaption></figure>"
+            )
+
+        body = [f"<h1>{c(self.title)}</h1>"]
         for kind, v in self.blocks:
             if kind == "h2":
-                body.append(f"<h2>{e(str(v))}</h2>")
+                body.append(f"<h2>{c(str(v))}</h2>")
             elif kind == "p":
-                body.append(f"<p>{e(str(v))}</p>")
+                body.append(f"<p>{c(str(v))}</p>")
             elif kind == "code":
                 body.append(f"<pre>{e(str(v))}</pre>")
             elif kind == "table":
                 headers, rows = v  # type: ignore[misc]
-                head = "".join(f"<th>{e(h)}</th>" for h in headers)
-                trs = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows)
+                head = "".join(f"<th>{c(h)}</th>" for h in headers)
+                trs = "".join("<tr>" + "".join(f"<td>{c(x)}</td>" for x in r) + "</tr>" for r in rows)
                 body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{trs}</tbody></table>")
             elif kind == "img":
-                path, caption = v  # type: ignore[misc]
-                body.append(
-                    f'<figure><img src="{e(_rel(path, base))}" alt="{e(caption)}"><figcaption>{e(caption)}</figcaption></figure>'
+                body.append(figure(*v))  # type: ignore[misc]
+            elif kind == "grid":
+                images, columns = v  # type: ignore[misc]
+                track = (
+                    f"repeat({columns},minmax(0,1fr))" if columns else "repeat(auto-fill,minmax(220px,1fr))"
                 )
+                cells = "".join(figure(path, caption) for path, caption in images)
+                body.append(f'<div class="grid" style="grid-template-columns:{track}">{cells}</div>')
         style = (
             "body{font-family:system-ui,sans-serif;max-width:960px;margin:2em auto;padding:0 1em;color:#222}"
-            "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 10px;text-align:right}"
+            "table{border-collapse:collapse;margin:1em 0;display:block;max-width:100%;overflow-x:auto}td,th{border:1px solid #ccc;padding:4px 10px;text-align:right}"
             "td:first-child,th:first-child{text-align:left}img{max-width:100%}figure{margin:1em 0}"
             "figcaption{color:#555;font-size:90%}pre{background:#f5f5f5;padding:.6em;overflow-x:auto}"
+            "code{background:#f2f2f2;padding:0 .2em;border-radius:3px;font-size:92%}"
+            ".grid{display:grid;gap:.8em 1em}.grid figure{margin:0}.grid img{width:100%}"
         )
         return (
-            f"<!doctype html><html><head><meta charset='utf-8'><title>{e(self.title)}</title>"
+            f"<!doctype html><html><head><meta charset='utf-8'><title>{e(_plain(self.title))}</title>"
             f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n"
         )
+
+
+# A Markdown code span: the report's text is written once, for both renderings, with `code` in backticks.
+CODE_SPAN = re.compile(r"`([^`]+)`")
+
+
+def _inline_html(text: str) -> str:
+    """``text`` escaped for HTML, its `code` spans as ``<code>`` elements."""
+    parts = CODE_SPAN.split(text)  # even indices: plain text, odd: the inside of a code span
+    return "".join(f"<code>{html.escape(p)}</code>" if i % 2 else html.escape(p) for i, p in enumerate(parts))
+
+
+def _plain(text: str) -> str:
+    """``text`` with its code spans' backticks dropped (a page title or an alt text holds no markup)."""
+    return CODE_SPAN.sub(r"\1", text)
 
 
 def _rel(path: str, base: Path) -> str:

@@ -3,9 +3,9 @@
 A VLA is a ``transformers.LlavaForConditionalGeneration``: vision tower -> 2-layer GELU MLP projector ->
 Qwen2 causal LM (paper Sec. 3.2-3.3). Its three parts are made separately and assembled in one way:
 
-* vision tower: ``ModelConfig.vision_id`` (hub id or local dir, loaded with ``from_pretrained``; a full
-  CLIP/SigLIP checkpoint contributes its vision half) or, without one, from config -- the keypoint CNN
-  (:mod:`rosa.model.tower`) or a tiny CLIP/SigLIP ViT;
+* vision tower: ``ModelConfig.vision_id`` (hub id, local dir or ``bundled:<name>``, loaded with
+  ``from_pretrained``; a full CLIP/SigLIP checkpoint contributes its vision half) or, without one, from config --
+  the keypoint CNN (:mod:`rosa.model.tower`) or a tiny CLIP/SigLIP ViT;
 * language model: ``ModelConfig.lm_id`` (its tokenizer comes along, ROSA tokens are appended and the
   embeddings resized) or a from-config Qwen2 with a BPE tokenizer trained on the instruction corpus;
 * projector: always new.
@@ -16,6 +16,10 @@ settings and chat template are kept. A checkpoint written by :func:`save_vla` is
 tokenizer, bounds.json, rosa_processor.json with the prompt template and image preprocessing) and reloads with
 :func:`load_vla` -- or, for the model alone, with ``AutoModelForImageTextToText.from_pretrained`` after
 ``import rosa``.
+
+Which model a name refers to (a ``bundled:<name>`` VLM of the package, a local directory, or a hub id) is decided by
+:func:`rosa.model.locate.locate` for every loader here, so a path that does not exist fails at once, naming it, and
+never goes to the network.
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ from rosa.atomic import atomic_dir, atomic_write_json
 from rosa.core import Bounds
 from rosa.model.config import ModelConfig
 from rosa.model.families import LLAVA, Family, family_for_model_type, family_of
+from rosa.model.locate import locate, resolve
 from rosa.model.processor import (
     CLIP_MEAN,
     CLIP_STD,
@@ -97,11 +102,13 @@ def _vision_from_config(cfg: ModelConfig) -> PreTrainedModel:
 
 
 def load_vision_tower(name_or_path: str, dtype: torch.dtype = torch.float32) -> PreTrainedModel:
-    """A vision tower from a hub id or local dir; for a dual-encoder (CLIP/SigLIP) checkpoint, its vision half."""
-    full = AutoConfig.from_pretrained(name_or_path)
+    """A vision tower from a hub id, local dir or bundled name; for a dual-encoder (CLIP/SigLIP) checkpoint, its
+    vision half."""
+    source = resolve(name_or_path)
+    full = AutoConfig.from_pretrained(source)
     vc = getattr(full, "vision_config", None) or full
     klass = AutoModel._model_mapping[type(vc)]
-    return klass.from_pretrained(name_or_path, dtype=dtype)
+    return klass.from_pretrained(source, dtype=dtype)
 
 
 def _image_config(vision: PreTrainedModel, cfg: ModelConfig) -> ImageConfig:
@@ -123,9 +130,11 @@ _PROCESSOR_FILES = ("preprocessor_config.json", "processor_config.json")
 
 
 def _checkpoint_file(name_or_path: str, filename: str) -> Path | None:
-    """``filename`` of a local checkpoint directory, or of a hub id from the local cache only (never the network)."""
-    if Path(name_or_path).exists():
-        path = Path(name_or_path) / filename
+    """``filename`` of a local (or bundled) checkpoint directory, or of a hub id from the local cache only (never the
+    network); None where it has none."""
+    ref = locate(name_or_path)
+    if ref.path is not None:
+        path = ref.path / filename
         return path if path.is_file() else None
     try:
         from huggingface_hub import hf_hub_download
@@ -171,37 +180,36 @@ def load_vlm_checkpoint(
     name_or_path: str, dtype: torch.dtype = torch.float32, quantization_config: Any = None
 ) -> tuple[PreTrainedModel, PreTrainedTokenizerBase, Family]:
     """A VLM checkpoint of a supported family (:mod:`rosa.model.families`: LLaVA-1.5 style such as
-    llava-hf/llava-1.5-7b-hf, Idefics3, Qwen2-VL), its tokenizer and its family, from a local directory or a hub id;
-    clear errors for a directory that is not a checkpoint, a model type that is not a supported family (a
-    text-only LM, an unknown ``model_type``), and a hub id that cannot be reached (or is not in the local cache).
-    ``quantization_config``: a ``BitsAndBytesConfig`` (rosa.model.memory) to load it quantised."""
-    local = Path(name_or_path)
-    if local.exists() and not (local / "config.json").is_file():
-        raise FileNotFoundError(f"{name_or_path}: not a model checkpoint (no config.json)")
-    if local.exists():
+    llava-hf/llava-1.5-7b-hf, Idefics3, Qwen2-VL), its tokenizer and its family, from a local directory, a bundled
+    VLM (``bundled:xs``) or a hub id (told apart by :func:`rosa.model.locate.locate`); clear errors for a path that
+    does not exist (at once, without the network), a directory that is not a checkpoint, a model type that is not a
+    supported family (a text-only LM, an unknown ``model_type``), and a hub id that cannot be reached (or is not in
+    the local cache). ``quantization_config``: a ``BitsAndBytesConfig`` (rosa.model.memory) to load it quantised."""
+    ref = locate(name_or_path).require()
+    source = ref.source
+    if ref.path is not None:
+        if not (ref.path / "config.json").is_file():
+            raise FileNotFoundError(f"{name_or_path}: not a model checkpoint (no config.json)")
         # Before AutoConfig, which refuses a model_type it does not know without naming what would do.
-        family_for_model_type(json.loads((local / "config.json").read_text()).get("model_type"), name_or_path)
-    if not local.exists():
-        from huggingface_hub.utils import HFValidationError, validate_repo_id
-
-        try:
-            validate_repo_id(name_or_path)
-        except HFValidationError:
-            raise FileNotFoundError(
-                f"{name_or_path}: no such directory, and not a hub id (expected 'owner/name')"
-            ) from None
+        family_for_model_type(
+            json.loads((ref.path / "config.json").read_text()).get("model_type"), name_or_path
+        )
     try:
-        config = AutoConfig.from_pretrained(name_or_path)
+        config = AutoConfig.from_pretrained(source)
     except OSError as e:
+        if ref.kind != "hub":
+            raise FileNotFoundError(
+                f"{name_or_path}: not a loadable checkpoint ({str(e).splitlines()[0]})"
+            ) from None
         raise FileNotFoundError(
-            f"{name_or_path}: neither a local directory nor a Hugging Face hub model that could be loaded "
+            f"{name_or_path}: no such local directory, and a Hugging Face hub model that could not be loaded "
             f"(no network, or not in the local cache: {str(e).splitlines()[0]}); download it first "
-            "(`hf download <id>`) or pass a local save_pretrained directory"
+            f"(`hf download <id>`) or pass a local save_pretrained directory (one not made yet: ./{name_or_path})"
         ) from None
     family = family_for_model_type(config.model_type, name_or_path)
     quant = {} if quantization_config is None else {"quantization_config": quantization_config}
-    model = family.model_class().from_pretrained(name_or_path, dtype=dtype, **quant)
-    tokenizer = AutoTokenizer.from_pretrained(name_or_path)
+    model = family.model_class().from_pretrained(source, dtype=dtype, **quant)
+    tokenizer = AutoTokenizer.from_pretrained(source)
     return model, tokenizer, family
 
 
@@ -410,17 +418,18 @@ def build_vla(
             )
         else:
             # The family's own placeholder keeps its id; its processor says how many tokens an image takes.
-            image, n_tokens = family.checkpoint_image(cfg.llava_id, model, cfg.image_size)
+            image, n_tokens = family.checkpoint_image(resolve(cfg.llava_id), model, cfg.image_size)
             model.config.image_seq_length = n_tokens
     else:
         vision = (
             load_vision_tower(cfg.vision_id, dtype) if cfg.vision_id else _vision_from_config(cfg).to(dtype)
         )
         if cfg.lm_id:
+            lm_source = resolve(cfg.lm_id)
             lm = AutoModelForCausalLM.from_pretrained(
-                cfg.lm_id, dtype=dtype, **({} if quant is None else {"quantization_config": quant})
+                lm_source, dtype=dtype, **({} if quant is None else {"quantization_config": quant})
             )
-            tokenizer = AutoTokenizer.from_pretrained(cfg.lm_id)
+            tokenizer = AutoTokenizer.from_pretrained(lm_source)
         else:
             tokenizer = build_tiny_tokenizer(instruction_corpus(instructions), bins=cfg.bins)
             lm = _tiny_lm(cfg, tokenizer).to(dtype)
@@ -621,10 +630,16 @@ def _vision_config_of(model: nn.Module) -> Any:
     return vc
 
 
+def _checkpoint_dir(directory: str | os.PathLike) -> Path:
+    """A rosa checkpoint's directory: ``directory`` itself, or a bundled VLM's (``bundled:xs``)."""
+    ref = locate(directory)
+    return ref.path if ref.path is not None else Path(directory)
+
+
 def checkpoint_arch(directory: str | os.PathLike) -> str:
     """``"llava"`` (a token-emitting VLA, of any supported VLM family) or ``"imagebc"`` for a checkpoint
-    directory (a clear error otherwise)."""
-    path = Path(directory) / "config.json"
+    directory or bundled VLM name (a clear error otherwise)."""
+    path = _checkpoint_dir(directory) / "config.json"
     if not path.is_file():
         raise FileNotFoundError(f"{directory}: not a model checkpoint (missing config.json)")
     model_type = json.loads(path.read_text()).get("model_type")
@@ -639,9 +654,11 @@ def checkpoint_arch(directory: str | os.PathLike) -> str:
 def load_model(
     directory: str | os.PathLike, device: str | torch.device = "cpu", dtype: torch.dtype | None = None
 ) -> tuple[PreTrainedModel, RosaProcessor]:
-    """Reload a checkpoint written by :func:`save_model` (VLA or Image-BC), in eval mode."""
+    """Reload a checkpoint written by :func:`save_model` (VLA or Image-BC), or a bundled VLM (``bundled:xs``), in
+    eval mode."""
     from rosa.model.imagebc import ImageBCModel
 
+    directory = _checkpoint_dir(directory)
     arch = checkpoint_arch(directory)
     if arch == "imagebc":
         klass: type = ImageBCModel

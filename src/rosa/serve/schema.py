@@ -48,11 +48,20 @@ class Limits:
     max_number_digits: int = (
         64  # longer JSON numbers are never parsed (Python's int() is quadratic in digits)
     )
-    max_queue: int = 64  # requests admitted (parsing, queued or in the policy); more get 503 + Retry-After
-    # Request bodies held at once (each counted at its Content-Length, or max_request_bytes when streamed):
-    # with the pixel budget, this is what bounds the server's memory under a flood.
+    # Requests whose body has arrived (parsing, queued or in the policy); more get 503 + Retry-After. A request
+    # still sending its body does not count: a stalled client must not be able to fill the policy's queue.
+    max_queue: int = 64
+    # Request bytes held at once, counted as they arrive: with the pixel budget, this is what bounds the
+    # server's memory under a flood.
     max_pending_bytes: int = 256 * 1024 * 1024
     body_timeout_s: int = 30  # a body not received by then is answered 408 (a stalled client frees its slot)
+    # A request line and headers not received this long after the connection opened (or after the request's
+    # first byte, on a kept-alive connection) is answered 408 and the connection closed: uvicorn itself waits
+    # forever, so idle half-open connections would pile up.
+    header_timeout_s: int = 10
+    # Open connections one client address may hold; more are answered 503 and closed at once. Behind a
+    # reverse proxy every client shares the proxy's address: raise it, or cap connections in the proxy.
+    max_connections_per_address: int = 32
 
     def __post_init__(self) -> None:
         for f in fields(self):

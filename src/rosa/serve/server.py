@@ -6,6 +6,10 @@ kills the server: it is answered with a 4xx and a message naming the field and w
 Inference runs on one dedicated worker thread (:class:`BatchingPredictor`) so the event loop stays free to
 parse and reject requests while the model works, and so that a non-thread-safe model is only ever called
 from one thread. With ``max_batch > 1`` requests that arrive together are run as one batch.
+
+What the app cannot see -- connections that never finish their headers, bodies no route reads, too many
+connections from one address -- is bounded at the connection, by :mod:`rosa.serve.connections`;
+:func:`uvicorn_options` wires it in.
 """
 
 from __future__ import annotations
@@ -258,10 +262,14 @@ class BatchingPredictor:
 
 
 class Admission:
-    """Bounds the work the server holds: requests admitted and not yet answered, and their decoded pixels.
+    """Bounds the work the server holds: requests whose body is in and that are not yet answered, the request
+    bytes received, and the decoded pixels.
 
-    A request over either bound is answered 503 with ``Retry-After`` instead of queueing without limit. The
-    pixel budget is reserved from the image header, before decoding, and given back once the request ends.
+    A request over a bound is answered 503 with ``Retry-After`` instead of queueing without limit. Bytes are
+    counted as they arrive and pixels reserved from the image header, before decoding; both are given back once
+    the request ends. A request still sending its body holds only the bytes it has sent, never a slot of the
+    queue: a stalled client must not starve the policy (the body timeout and the per-address connection cap
+    bound how many such clients there are and how long they stay).
     """
 
     def __init__(self, max_requests: int, max_pixels: int, max_bytes: int) -> None:
@@ -275,20 +283,37 @@ class Admission:
         self.bytes = 0
         self._lock = threading.Lock()  # the event loop reserves; a TestClient may call from several threads
 
-    def enter(self, nbytes: int) -> str | None:
-        """Admit a request whose body may take ``nbytes``; None, or why not."""
+    def busy(self, declared: int) -> str | None:
+        """Why a new request whose body declares ``declared`` bytes would be refused now, or None. Reserves
+        nothing: it lets a saturated server refuse a request before reading its body."""
         with self._lock:
             if self.requests >= self.max_requests:
                 return f"{self.max_requests} requests in progress"
-            if self.bytes + nbytes > self.max_bytes:
+            if self.bytes + declared > self.max_bytes:
                 return f"request bodies in progress would pass {self.max_bytes} bytes"
-            self.requests += 1
-            self.bytes += nbytes
             return None
 
-    def leave(self, nbytes: int) -> None:
+    def enter(self) -> str | None:
+        """Count a request whose body is in against the queue bound; None, or why not."""
+        with self._lock:
+            if self.requests >= self.max_requests:
+                return f"{self.max_requests} requests in progress"
+            self.requests += 1
+            return None
+
+    def leave(self) -> None:
         with self._lock:
             self.requests -= 1
+
+    def take_bytes(self, nbytes: int) -> bool:
+        with self._lock:
+            if self.bytes + nbytes > self.max_bytes:
+                return False
+            self.bytes += nbytes
+            return True
+
+    def give_bytes(self, nbytes: int) -> None:
+        with self._lock:
             self.bytes -= nbytes
 
     def reserve(self, pixels: int) -> bool:
@@ -320,11 +345,14 @@ class RequestTooLarge(InputError):
 
 class BodySizeLimit:
     """ASGI middleware: refuse bodies over ``max_bytes`` -- from Content-Length up front, and while streaming
-    (a chunked upload or a lying Content-Length cannot get past it)."""
+    (a chunked upload or a lying Content-Length cannot get past it). With an ``admission``, every chunk is
+    counted against its byte budget as it arrives (503 once that is spent) and given back when the request
+    ends."""
 
-    def __init__(self, app, max_bytes: int) -> None:
+    def __init__(self, app, max_bytes: int, admission: Admission | None = None) -> None:
         self.app = app
         self.max_bytes = int(max_bytes)
+        self.admission = admission
 
     async def __call__(self, scope, receive, send) -> None:
         if scope["type"] != "http":
@@ -344,15 +372,24 @@ class BodySizeLimit:
                 )
                 return
         received = 0
+        held = 0  # bytes taken from the admission's budget
         started = False
 
         async def limited_receive():
-            nonlocal received
+            nonlocal received, held
             message = await receive()
             if message["type"] == "http.request":
-                received += len(message.get("body", b""))
+                n = len(message.get("body", b""))
+                received += n
                 if received > self.max_bytes:
                     raise RequestTooLarge(self.max_bytes)
+                if self.admission is not None and n:
+                    if not self.admission.take_bytes(n):
+                        raise Busy(
+                            f"server busy: request bodies in progress would pass {self.admission.max_bytes} "
+                            "bytes; retry later"
+                        )
+                    held += n
             return message
 
         async def tracking_send(message):
@@ -363,9 +400,13 @@ class BodySizeLimit:
 
         try:
             await self.app(scope, limited_receive, tracking_send)
-        except RequestTooLarge:
+        except (RequestTooLarge, Busy) as e:  # raised where no route handler turned it into an answer
             if not started:
-                await _send_error(send, 413, f"request body exceeds the limit of {self.max_bytes} bytes")
+                retry = [(b"retry-after", str(RETRY_AFTER_S).encode())] if e.status == 503 else []
+                await _send_error(send, e.status, str(e), retry)
+        finally:
+            if held and self.admission is not None:
+                self.admission.give_bytes(held)
 
 
 async def _send_error(send, status: int, detail: str, headers: list[tuple[bytes, bytes]] = ()) -> None:
@@ -501,7 +542,7 @@ def create_app(
         description="Image + instruction -> 7-DoF action [x, y, z, roll, pitch, yaw, gripper] (see rosa.core).",
         lifespan=lifespan,
     )
-    app.add_middleware(BodySizeLimit, max_bytes=limits.max_request_bytes)
+    app.add_middleware(BodySizeLimit, max_bytes=limits.max_request_bytes, admission=admission)
     if config.api_key is not None:
         app.add_middleware(
             BearerAuth, api_key=config.api_key
@@ -526,20 +567,22 @@ def create_app(
         openapi_extra=_ACT_OPENAPI,
     )
     async def act(request: Request) -> ActResponse:
-        # Admission before the body is read: a flood is refused while it costs next to nothing. The body is
-        # counted at its declared size (the middleware holds it to that), or at the limit when streamed.
+        # A saturated server refuses before reading the body, while that costs next to nothing. The request is
+        # counted against the queue only once its body is in (the middleware counts the bytes as they come),
+        # so a client that stalls on its body holds no slot the policy needs.
         declared = request.headers.get("content-length", "")
-        nbytes = (
-            min(int(declared), limits.max_request_bytes) if declared.isdigit() else limits.max_request_bytes
-        )
-        if (why := admission.enter(nbytes)) is not None:
+        if (why := admission.busy(int(declared) if declared.isdigit() else 0)) is not None:
             raise Busy(f"server busy: {why}; retry later")
+        entered = False
         reserved = 0
         try:
             # The body is parsed here rather than by FastAPI's signature so that one endpoint can take both
             # multipart uploads and JSON, each with our own messages.
             img, instruction = await _parse_act(request, limits)
             check_text(instruction)
+            if (why := admission.enter()) is not None:
+                raise Busy(f"server busy: {why}; retry later")
+            entered = True
             w, h = img.size
             if not admission.reserve(w * h):
                 raise Busy(
@@ -562,7 +605,8 @@ def create_app(
             log.warning("client %s disconnected before its request was read", client and client.host)
             return Response(status_code=499)
         finally:
-            admission.leave(nbytes)
+            if entered:
+                admission.leave()
             if reserved:
                 admission.release(reserved)
         return ActResponse(
@@ -681,8 +725,27 @@ async def _within(awaitable: Awaitable[T], limits: Limits) -> T:
 
 
 class _StrictMultiPartParser(MultiPartParser):
-    """Starlette's parser, except that a text field that is not UTF-8 is refused (Starlette would decode it
-    as Latin-1 without a word, and the policy would see mojibake)."""
+    """Starlette's parser, except that each part is checked as soon as its headers are in: only ``image`` (a
+    file) and ``instruction`` (text), each at most once (Starlette keeps repeats and the form would silently use
+    one of them); and a text field that is not UTF-8 is refused (Starlette would decode it as Latin-1 without a
+    word, and the policy would see mojibake)."""
+
+    def on_headers_finished(self) -> None:
+        super().on_headers_finished()
+        part = self._current_part
+        name = part.field_name
+        if name not in (IMAGE_FIELD, INSTRUCTION_FIELD):
+            kind = "file" if part.file is not None else "text field"
+            raise InputError(
+                f"multipart field {name[:40]!r}: unexpected {kind}; expected only '{IMAGE_FIELD}' (file) and "
+                f"'{INSTRUCTION_FIELD}' (text)"
+            )
+        if any(seen == name for seen, _ in self.items):  # earlier parts are in items once they end
+            raise InputError(f"multipart field {name!r}: given twice; expected each field once", status=400)
+        if name == IMAGE_FIELD and part.file is None:
+            raise InputError(f"multipart field '{IMAGE_FIELD}': expected a PNG or JPEG file upload, got text")
+        if name == INSTRUCTION_FIELD and part.file is not None:
+            raise InputError(f"multipart field '{INSTRUCTION_FIELD}': expected a text field, got a file")
 
     def on_part_end(self) -> None:
         part = self._current_part
@@ -717,24 +780,22 @@ async def _parse_act(request: Request, limits: Limits) -> tuple[Any, str]:
         return probe_image(base64_image_bytes(req.image, limits), limits), instruction
     if ctype == "multipart/form-data":
         try:
-            # Two files, so that an instruction sent as a file gets a message naming it (a third fails here).
+            # The parser refuses a second part of either kind, naming it, before Starlette's counts (a
+            # backstop) could refuse it without a name.
             async with contextlib.aclosing(request.stream()) as stream:
-                parser = _StrictMultiPartParser(request.headers, stream, max_files=2, max_fields=4)
+                parser = _StrictMultiPartParser(request.headers, stream, max_files=2, max_fields=2)
                 form = await _within(parser.parse(), limits)
         except (RequestTooLarge, ClientDisconnect, InputError):
             raise
         except Exception as e:  # python-multipart / starlette parse errors
             raise InputError(f"body: malformed multipart form ({e})", status=400) from None
         try:
-            unknown = sorted(set(form.keys()) - {IMAGE_FIELD, INSTRUCTION_FIELD})
-            if unknown:
-                raise InputError(
-                    f"multipart field {unknown[0][:40]!r}: unexpected; expected only "
-                    f"'{IMAGE_FIELD}' (file) and '{INSTRUCTION_FIELD}' (text)"
-                )
+            # Names, kinds and repeats were checked part by part; what is left is a missing part.
             upload = form.get(IMAGE_FIELD)
             if upload is None or isinstance(upload, str):
-                raise InputError(f"multipart field '{IMAGE_FIELD}': expected a PNG or JPEG file upload")
+                raise InputError(
+                    f"multipart field '{IMAGE_FIELD}': missing; expected a PNG or JPEG file upload"
+                )
             text = form.get(INSTRUCTION_FIELD, "")
             if not isinstance(text, str):
                 raise InputError(f"multipart field '{INSTRUCTION_FIELD}': expected a text field, got a file")
@@ -768,6 +829,19 @@ def serve(
 
     if warn and (warning := exposure_warning(config)) is not None:
         log.warning(warning)
-    uvicorn.run(
-        create_app(policy, config, source, info), host=config.host, port=config.port, log_level="info"
-    )
+    app = create_app(policy, config, source, info)
+    uvicorn.run(app, **uvicorn_options(app, config), log_level="info")
+
+
+def uvicorn_options(app: FastAPI, config: ServerConfig) -> dict[str, Any]:
+    """Keyword arguments for ``uvicorn.run`` / ``uvicorn.Config`` that serve ``app`` with the connection limits
+    of ``config.limits`` (header timeout, body backstop, per-address cap; see :mod:`rosa.serve.connections`).
+    The guard is kept as ``app.state.connections``."""
+    from rosa.serve.connections import ConnectionGuard
+
+    guard = ConnectionGuard(config.limits)
+    app.state.connections = guard
+    # Always uvicorn's h11 protocol (even where httptools is installed): the guard is built on it. No
+    # WebSockets: the app has none, and an upgraded connection would leave the guard's protocol uncounted.
+    # uvicorn's limit_concurrency stays unset: it counts idle connections and would answer 503 to every request.
+    return {"host": config.host, "port": config.port, "http": guard.protocol_class(), "ws": "none"}

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 from rosa.core import FEASIBLE_MARGIN
+from rosa.model.locate import expand_bundled
 from rosa.model.memory import LOAD_IN_CHOICES
 
 PAPER_LR = 2e-5
@@ -65,7 +68,9 @@ class TrainConfig:
     # model
     preset: str = "xs"
     model: str = "rosa"  # "rosa" (the VLA) or "imagebc" (the Image-BC baseline)
-    init: str | None = None  # a pretrain stage output or any checkpoint to start from
+    # A pretrain stage output or any checkpoint to start from (rosa.model.locate): a directory, an owner/name hub id,
+    # or bundled:<name> (a VLM shipped in the package), which is stored as its directory.
+    init: str | None = None
     lora: bool = False
     # Memory for big models (rosa.model.memory). Gradient checkpointing: the LM's (and a hub tower's) layers
     # recompute their activations in the backward pass instead of keeping them: the same loss and gradients,
@@ -132,7 +137,8 @@ class TrainConfig:
         # 0 and 0.0 are one ratio: keep one spelling so saved configs (and the experiment runs keyed by them) match.
         object.__setattr__(self, "ratio", float(self.ratio))
         if self.init is not None:
-            object.__setattr__(self, "init", str(self.init))
+            # As its directory: the run key (rosa:model/bundled/...) and resume check of a run started from the path.
+            object.__setattr__(self, "init", expand_bundled(str(self.init)))
         if not self.data:
             raise ValueError("TrainConfig.data: expected at least one dataset directory")
         checks = [
@@ -250,3 +256,65 @@ class TrainConfig:
         with open(path) as f:
             d = json.load(f)
         return cls.from_dict(d.get("config", d))
+
+
+@dataclass(frozen=True)
+class TrainRecipe:
+    """A named set of training defaults: ``overrides`` maps :class:`TrainConfig` fields to the values that replace
+    its defaults. Whatever is given explicitly (a keyword here, a flag of ``rosa train --recipe``) wins."""
+
+    name: str
+    about: str  # a few words, for help texts (the values are listed from overrides)
+    overrides: Mapping[str, Any]
+
+    def __post_init__(self) -> None:
+        names = {f.name for f in dataclasses.fields(TrainConfig)}
+        unknown = sorted(set(self.overrides) - names)
+        if unknown:
+            raise ValueError(f"TrainRecipe {self.name!r}: unknown TrainConfig fields {unknown}")
+        object.__setattr__(self, "overrides", MappingProxyType(dict(self.overrides)))
+
+    def describe(self) -> str:
+        """``name: about, field value, ...`` for help texts."""
+        values = ", ".join(
+            f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in self.overrides.items()
+        )
+        return f"{self.name}: {self.about}" + (f", {values}" if values else "")
+
+    def default(self, name: str) -> Any:
+        """The recipe's value of TrainConfig field ``name`` (TrainConfig's own default where it sets none)."""
+        if name in self.overrides:
+            return self.overrides[name]
+        f = next(f for f in dataclasses.fields(TrainConfig) if f.name == name)
+        return f.default_factory() if f.default is dataclasses.MISSING else f.default  # type: ignore[misc]
+
+    def config(self, **fields: Any) -> TrainConfig:
+        """A TrainConfig with this recipe's values for every field not in ``fields``."""
+        return TrainConfig(**{**self.overrides, **fields})
+
+
+PAPER_RECIPE = TrainRecipe("paper", "the paper's recipe (Sec. 3.3), TrainConfig's defaults", {})
+
+DEMO_RECIPE = TrainRecipe(
+    "demo",
+    "the arms of `rosa demo` (which start from --init pretrained)",
+    {
+        # Enough to converge at the demo's 150 demos/task without memorising (docs/research/2026-12-20-demo-default.md).
+        "epochs": 12,
+        # Soft bin targets with noise on the teacher-forced pose tokens: both arms succeed more often with them than
+        # with the paper's one-hot CE (the same note).
+        "bin_sigma": 16.0,
+        "token_noise": 8.0,
+    },
+)
+
+RECIPES: Mapping[str, TrainRecipe] = MappingProxyType({r.name: r for r in (PAPER_RECIPE, DEMO_RECIPE)})
+"""The training recipes by name: ``rosa train --recipe`` and ``rosa demo`` (which trains with ``demo``) read them
+here, so the two cannot drift apart."""
+
+
+def train_recipe(name: str) -> TrainRecipe:
+    """The recipe called ``name``; a clear error listing the others."""
+    if name not in RECIPES:
+        raise ValueError(f"recipe {name!r}: expected one of {', '.join(RECIPES)}")
+    return RECIPES[name]

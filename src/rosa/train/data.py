@@ -123,10 +123,12 @@ def load_table(dirs: tuple[str, ...], progress: bool = False) -> SampleTable:
 
 
 def _decode_images(ds, what: str, progress: bool) -> list[np.ndarray]:
-    from tqdm.auto import tqdm
+    from rosa.progress import progress_bar
 
     out = []
-    for row in tqdm(ds.select_columns(["image"]), desc=f"decode {what}", disable=not progress, leave=False):
+    for row in progress_bar(
+        ds.select_columns(["image"]), desc=f"decode {what}", disable=not progress, leave=False
+    ):
         a = np.asarray(row["image"].convert("RGB") if hasattr(row["image"], "convert") else row["image"])
         if a.ndim == 2:
             a = np.repeat(a[..., None], 3, axis=-1)

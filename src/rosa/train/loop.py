@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from rosa.atomic import atomic_dir, atomic_write_json
+from rosa.atomic import atomic_dir, atomic_write_json, names_disk_full, restore_interrupted
+from rosa.faults import fault_point
 from rosa.provenance import provenance
-from rosa.train.adapters import ModelAdapter, adapter_for
+from rosa.train.adapters import LORA_BASE_DIR, ModelAdapter, adapter_for
 from rosa.train.config import TrainConfig
 from rosa.train.data import TrainingData, prepare_data
 from rosa.train.metrics import KindAccumulator
@@ -282,6 +283,7 @@ def train(
                 window.restart()
             if crash_at and step == crash_at:
                 os.kill(os.getpid(), signal.SIGKILL)
+            fault_point(f"train-step:{run.name}:{step}")  # a testing hook (rosa.faults)
         else:
             # A complete epoch: validate, keep a policy checkpoint, and mark the next epoch's start as resumable.
             _end_of_epoch(acc, cfg, run, adapter, model, processor, data, log, step, epoch, n_epochs)
@@ -373,9 +375,25 @@ def _comparable(d: dict[str, Any], paths: dict[str, Any] | None = None) -> dict[
     return {k: v for k, v in merged.items() if k not in _VOLATILE and k != "out"}
 
 
+def _is_own_temp(p: Path, foreign_ok: tuple[str, ...]) -> bool:
+    """A temp copy (rosa.atomic's ``.NAME.*.tmp``) of something this run writes (or its caller's ``foreign_ok``
+    entries), left by a killed save. Others' (a ``rosa plot`` of the run) are left alone: they may be mid-write."""
+    own = (RESUME_DIR, FINAL_DIR, CONFIG_FILE, DATA_FILE, LORA_BASE_DIR, "checkpoint-epoch-", *foreign_ok)
+    return p.name.endswith(".tmp") and any(p.name.startswith(f".{n}") for n in own)
+
+
 def _prepare_run_dir(run: Path, cfg: TrainConfig, overwrite: bool, foreign_ok: tuple[str, ...] = ()) -> None:
     if overwrite and run.exists():
         shutil.rmtree(run)
+    if run.is_dir():
+        # A killed save leaves its temp copy (a whole checkpoint, on a disk that may be full): no other trainer
+        # writes this run, so it is garbage. A kill between the two renames of a resume save left the old state aside.
+        for p in run.iterdir():
+            if _is_own_temp(p, foreign_ok) and p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            elif _is_own_temp(p, foreign_ok):
+                p.unlink(missing_ok=True)
+        restore_interrupted(run / RESUME_DIR)
     if (run / CONFIG_FILE).is_file():
         summary = json.loads((run / CONFIG_FILE).read_text())
         old = summary.get("config", {})
@@ -576,16 +594,20 @@ class _MetricsLog:
         self.trackers = trackers
         if not main:
             return
-        if path.exists():
-            with open(path, "r+b") as f:
-                f.truncate(offset)
-        self.f = open(path, "a", buffering=1)  # noqa: SIM115 (kept open for the whole run)
+        with names_disk_full(path):
+            if path.exists():
+                with open(path, "r+b") as f:
+                    f.truncate(offset)
+            # Unbuffered: a write that fails on a full disk leaves no buffered tail to fail again at exit.
+            self.f = open(path, "ab", buffering=0)  # noqa: SIM115 (kept open for the whole run)
 
     def write(self, rec: dict[str, Any]) -> None:
         if self.f is None:
             return
-        self.f.write(json.dumps(rec) + "\n")
-        self.f.flush()
+        line = memoryview((json.dumps(rec) + "\n").encode())
+        with names_disk_full(self.path):  # a line torn by a full disk is cut off on resume (``offset``)
+            while line:
+                line = line[self.f.write(line) :]
         if self.trackers is not None and "step" in rec:
             group = "val" if rec.get("event") == "val" else "train"
             values = {

@@ -103,9 +103,9 @@ def export_lerobot(
     import pandas as pd
     import pyarrow as pa
     import pyarrow.parquet as pq
-    from tqdm import tqdm
 
     from rosa.data.store import load_dataset, read_meta
+    from rosa.progress import progress_bar
 
     meta = read_meta(dataset_dir)
     ds = load_dataset(dataset_dir)
@@ -148,7 +148,7 @@ def export_lerobot(
         }
         episodes: list[dict] = []
         rosa_eps: list[dict] = []
-        bar = tqdm(total=len(ds), desc="export-lerobot", unit="sample", disable=not progress)
+        bar = progress_bar(total=len(ds), desc="export-lerobot", unit="sample", disable=not progress)
         g = 0
         for e, rows in enumerate(order):
             t_from = video.n / config.fps

@@ -251,9 +251,8 @@ def import_lerobot(
     progress: bool = True,
 ) -> Path:
     """Convert a LeRobot v3 dataset into a rosa dataset directory at ``out``."""
-    from tqdm import tqdm
-
     from rosa.data.store import write_dataset
+    from rosa.progress import progress_bar
 
     reader = LeRobotReader(path)  # validate up front, before any output exists
     source: dict = {}
@@ -262,7 +261,7 @@ def import_lerobot(
         source["robot_model"] = {"sha256": fk.sha256, "joints": fk.joint_names}
     samples = iter_lerobot_samples(path, mapping)
     if progress:
-        samples = tqdm(samples, desc="import-lerobot", unit="sample")
+        samples = progress_bar(samples, desc="import-lerobot", unit="sample")
     return write_dataset(
         samples,
         out,
