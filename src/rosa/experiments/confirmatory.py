@@ -58,9 +58,9 @@ class ConfirmatoryConfig:
     tasks: tuple[str, ...] = ("pick_place", "slide_block", "open_drawer")
     demos_per_task: int = 50
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6, 7)
-    # Optimizer steps of every arm: the length a pilot passes the manipulation check at. None has yet
-    # (docs/research/2026-12-24-confirmatory-pilot.md), so 6000 is the amended pilot's length, and the study refuses
-    # to start until a pilot at it passes (require_pilot).
+    # Optimizer steps of every arm: the length a pilot passed the manipulation check at (6000, with start
+    # "arm-text" and state_scenes 2000: docs/research/2026-12-24-confirmatory-pilot.md; the study passes both as
+    # flags). The study refuses to start until a pilot with its settings has passed (require_pilot).
     steps: int = 6000
     ratio: float = 0.25
     state_scenes: int = 100
