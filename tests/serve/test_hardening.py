@@ -248,8 +248,8 @@ def test_placeholder_bounds_are_warned_about(xs_policy):
     assert len(warnings) == 1 and "placeholder" in warnings[0]
 
 
-def _act_scope(content_length: int) -> dict:
-    """The ASGI scope of a JSON ``POST /act`` that declares ``content_length`` bytes."""
+def _act_scope(content_length: int, content_type: bytes = b"application/json") -> dict:
+    """The ASGI scope of a ``POST /act`` that declares ``content_length`` bytes of ``content_type``."""
     return {
         "type": "http",
         "asgi": {"version": "3.0"},
@@ -259,7 +259,7 @@ def _act_scope(content_length: int) -> dict:
         "raw_path": b"/act",
         "query_string": b"",
         "headers": [
-            (b"content-type", b"application/json"),
+            (b"content-type", content_type),
             (b"content-length", str(content_length).encode()),
         ],
         "client": ("127.0.0.1", 5000),
@@ -353,19 +353,7 @@ def test_a_stalled_body_is_answered_408(policy, ctype):
     sent: list[dict] = []
 
     async def go():
-        scope = {
-            "type": "http",
-            "asgi": {"version": "3.0"},
-            "http_version": "1.1",
-            "method": "POST",
-            "path": "/act",
-            "raw_path": b"/act",
-            "query_string": b"",
-            "headers": [(b"content-type", ctype), (b"content-length", b"1000")],
-            "client": ("127.0.0.1", 5000),
-            "server": ("127.0.0.1", 8000),
-            "scheme": "http",
-        }
+        scope = _act_scope(1000, ctype)
         first = True
 
         async def receive():  # ten bytes, then nothing: the client stalls
