@@ -7,8 +7,8 @@ import pytest
 
 import rosa  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from rosa.core import euler_to_mat, rotation_angle_between
-from rosa.sim.robot import HOME_POSE, HOME_ROT, INVALID_REASONS, pose_to_rot
-from rosa.sim.world import TCP_OFFSET, SceneXML, Sim, build_model
+from rosa.sim.robot import HOME_POSE, HOME_ROT, INVALID_REASONS, TCP_OFFSET, pose_to_rot
+from rosa.sim.world import SceneXML, Sim, build_model
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,6 @@ import mujoco
 import numpy as np
 
 from rosa.core import euler_to_mat, mat_to_euler, rotation_angle_between
-from rosa.sim.world import ARM_JOINTS, FINGER_JOINTS, TCP_SITE, TIMESTEP
 
 # Tool frame at the home orientation, in the base frame: pointing down (z = -z_base), fingers
 # opening along +y_base, hence x = -x_base. A 7-DoF orientation is R_tool @ HOME_ROT.T as Euler.
@@ -31,6 +30,15 @@ READY_Q = np.array([0.0, -0.34, 0.0, -2.26, 0.0, 0.35, 0.0])
 FINGER_OPEN, FINGER_CLOSED = 0.04, 0.0  # per finger joint (m)
 
 INVALID_REASONS = ("unreachable", "ik_failure", "collision", "out_of_workspace")
+
+# The Panda's names in the gymnasium-robotics MJCF, and the tool site rosa.sim.world adds to it.
+TCP_SITE = "tcp"
+# Tool frame on link7: the pads' centre is 0.1654 (finger base) + 0.06 along the flange axis. The
+# fingers slide along the finger bodies' y axis (link7's y rotated by -45 deg about z); the tool y
+# axis is that line, signed (+135 deg) so that joint 7 sits mid-range at the home orientation.
+TCP_OFFSET = 0.2254
+FINGER_JOINTS = ("robot:panda0_finger_joint1", "robot:panda0_finger_joint2")
+ARM_JOINTS = tuple(f"robot:panda0_joint{i}" for i in range(1, 8))
 
 
 def pose_to_rot(rpy: np.ndarray) -> np.ndarray:
@@ -109,7 +117,9 @@ class Panda:
         # Actuators 0..6 drive the arm joints, 7..8 the fingers (order of actuator.xml).
         self.arm_act = np.arange(7)
         self.finger_act = np.array([7, 8])
-        self.substeps = max(1, round(self.config.control_dt / TIMESTEP))
+        # The physics step the world was compiled with (rosa.sim.world's TIMESTEP).
+        self.timestep = float(model.opt.timestep)
+        self.substeps = max(1, round(self.config.control_dt / self.timestep))
         self.ctrl_low = model.actuator_ctrlrange[self.arm_act, 0]
         self.ctrl_high = model.actuator_ctrlrange[self.arm_act, 1]
         # Joint speed the servos can sustain against the damping with half their force to spare.
@@ -313,7 +323,7 @@ class Panda:
                 return "ik_failure"
             # Stretch this waypoint's duration when a joint would have to outrun its servo.
             dq = q - q_prev
-            n_sub = max(self.substeps, int(np.ceil(np.max(np.abs(dq) / self.v_max) / TIMESTEP)))
+            n_sub = max(self.substeps, int(np.ceil(np.max(np.abs(dq) / self.v_max) / self.timestep)))
             # Ramp the command across the substeps: step changes every 20 ms make the arm jerk off the path.
             for k in range(1, n_sub + 1):
                 self.data.ctrl[self.arm_act] = np.clip(

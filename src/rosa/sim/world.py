@@ -28,6 +28,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rosa.core import euler_to_mat, mat_to_quat  # noqa: E402
+from rosa.sim.robot import ARM_JOINTS, TCP_OFFSET, TCP_SITE, Panda  # noqa: E402
 
 # Region of the table where task objects are placed: x forward from the base, y to the left.
 WORKSPACE: dict[str, tuple[float, float]] = {"x": (0.35, 0.65), "y": (-0.20, 0.20)}
@@ -128,13 +129,6 @@ def world_xml(scene: SceneXML, name: str = "rosa") -> str:
 
 
 ROBOT_BODY_PREFIX = "panda0_"
-TCP_SITE = "tcp"
-# Tool frame on link7: the pads' centre is 0.1654 (finger base) + 0.06 along the flange axis. The
-# fingers slide along the finger bodies' y axis (link7's y rotated by -45 deg about z); the tool y
-# axis is that line, signed (+135 deg) so that joint 7 sits mid-range at the home orientation.
-TCP_OFFSET = 0.2254
-FINGER_JOINTS = ("robot:panda0_finger_joint1", "robot:panda0_finger_joint2")
-ARM_JOINTS = tuple(f"robot:panda0_joint{i}" for i in range(1, 8))
 ARM_DAMPING = (40.0, 40.0, 40.0, 40.0, 4.0, 4.0, 4.0)
 
 
@@ -195,8 +189,6 @@ class Sim:
     """
 
     def __init__(self, model: mujoco.MjModel) -> None:
-        from rosa.sim.robot import Panda  # robot imports this module
-
         self.model = model
         self.data = mujoco.MjData(model)
         self.robot = Panda(model, self.data)
