@@ -4,7 +4,7 @@ import torch
 
 from rosa.core import Policy
 from rosa.model import build_imagebc, build_vla, get_preset, save_model
-from rosa.policy import ImageBCPolicy, VLAPolicy, load_policy, resolve_checkpoint
+from rosa.policy import ImageBCPolicy, VLAPolicy, load_policy
 from tests.model.helpers import INSTRUCTIONS, bounds, perturb, rows
 
 
@@ -121,21 +121,11 @@ def test_policy_sees_weights_updated_in_place(vla):
     )
 
 
-def test_run_directory_resolution_and_load_policy(vla, tmp_path):
+def test_load_policy_takes_a_run_directory(vla, tmp_path):
     model, processor = vla
     run = tmp_path / "run"
-    for step in (5, 20, 100):
+    for step in (5, 100):
         save_model(model, processor, run / f"checkpoint-{step}")
-    (run / "checkpoint-7-broken").mkdir()
-    assert resolve_checkpoint(run) == run / "checkpoint-100"
-    # The trainer's epoch checkpoints of a run killed before final/ are found too (largest epoch).
-    epochs = tmp_path / "epochs"
-    for k in (2, 10):
-        save_model(model, processor, epochs / f"checkpoint-epoch-{k}")
-    assert resolve_checkpoint(epochs) == epochs / "checkpoint-epoch-10"
-    save_model(model, processor, run / "final")
-    assert resolve_checkpoint(run) == run / "final"
-    assert resolve_checkpoint(run / "checkpoint-5") == run / "checkpoint-5"
     policy = load_policy(run)
     assert isinstance(policy, VLAPolicy)
     r = rows(1)[0]
@@ -144,7 +134,7 @@ def test_run_directory_resolution_and_load_policy(vla, tmp_path):
         VLAPolicy(model, processor).predict(r["image"], r["instruction"]),
     )
     with pytest.raises(FileNotFoundError, match="checkpoint"):
-        resolve_checkpoint(tmp_path)
+        load_policy(tmp_path)
     with pytest.raises(ValueError, match="is a VLA checkpoint"):
         ImageBCPolicy.from_pretrained(run)
 

@@ -170,8 +170,8 @@ def policy_image_size(policy_spec: str, default: int = 128) -> int:
     if policy_spec in (ORACLE, RANDOM):
         return default
     # Read the checkpoint's image config instead of loading its weights (a 7B policy would take minutes).
+    from rosa.model.checkpoint import resolve_checkpoint
     from rosa.model.processor import PROCESSOR_FILE
-    from rosa.policy import resolve_checkpoint
 
     cfg = json.loads((resolve_checkpoint(policy_spec) / PROCESSOR_FILE).read_text())
     return int(cfg["image"]["size"])

@@ -14,59 +14,27 @@ decoder is and what the prompt's positions are (1-D, or Qwen2-VL's 3-D M-RoPE on
 continue by one each; the prefill is the family's own multimodal forward.
 
 :class:`ImageBCPolicy` runs the Image-BC regressor behind the same interface; :func:`load_policy` picks the
-right one from the checkpoint. ``path`` may be a checkpoint directory or a run directory (then ``RUN/final``
-if present, else the ``RUN/checkpoint-epoch-<k>`` (or ``checkpoint-<step>``) with the largest number).
+right one from the checkpoint. ``path`` may be a checkpoint directory, a run directory (then ``RUN/final``
+if present, else the ``RUN/checkpoint-epoch-<k>`` (or ``checkpoint-<step>``) with the largest number), a bundled
+VLM or a LoRA checkpoint's ``adapter/``: :class:`rosa.model.checkpoint.Checkpoint` finds it.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import re
 import sys
 from collections.abc import Callable, Iterator, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
 from rosa.core import POSE_DIM
-from rosa.model.build import checkpoint_arch, is_adapter_dir, load_lora_adapter, load_model
+from rosa.model.checkpoint import Checkpoint
 from rosa.model.families import family_of
-from rosa.model.locate import locate
-from rosa.model.processor import PROCESSOR_FILE, ImageBCProcessor, RosaProcessor
-
-# The trainer writes checkpoint-epoch-<k>; step-numbered checkpoint-<n> (other trainers) are accepted too.
-_CHECKPOINT_RE = re.compile(r"^checkpoint-(?:epoch-)?(\d+)$")
-
-
-def resolve_checkpoint(path: str | os.PathLike) -> Path:
-    """A checkpoint directory itself, or the checkpoint to use inside a run directory (see module doc); a bundled
-    VLM's name (``bundled:xs``) names its checkpoint."""
-    ref = locate(path)
-    p = ref.path if ref.path is not None else Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"policy: {p} does not exist")
-
-    def is_checkpoint(d: Path) -> bool:
-        return (d / "config.json").is_file() and (d / PROCESSOR_FILE).is_file()
-
-    if is_checkpoint(p):
-        return p
-    if is_checkpoint(p / "final"):
-        return p / "final"
-    steps = [
-        (int(m.group(1)), d)
-        for d in p.iterdir()
-        if d.is_dir() and (m := _CHECKPOINT_RE.match(d.name)) and is_checkpoint(d)
-    ]
-    if not steps:
-        raise FileNotFoundError(
-            f"policy: {p} is neither a checkpoint (config.json + {PROCESSOR_FILE}) nor a run directory with "
-            "final/ or checkpoint-<step>/"
-        )
-    return max(steps)[1]
+from rosa.model.processor import ImageBCProcessor, RosaProcessor
+from rosa.model.prompt import ANSWER_LENGTH
 
 
 def _as_batch(image: Any, instruction: Any) -> tuple[list[Any], list[str], bool]:
@@ -265,18 +233,14 @@ class VLAPolicy:
 
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> VLAPolicy:
-        """A policy from a checkpoint or run directory (see :func:`resolve_checkpoint`), or from a LoRA
-        checkpoint's ``adapter/`` directory (its base model with the adapter on top, unmerged)."""
-        if is_adapter_dir(path):
-            model, processor = load_lora_adapter(path, device=device)
-            return cls(model, processor, device)
-        ckpt = resolve_checkpoint(path)
-        if checkpoint_arch(ckpt) != "llava":
+        """A policy from a checkpoint or run directory (see :func:`~rosa.model.checkpoint.resolve_checkpoint`), or
+        from a LoRA checkpoint's ``adapter/`` directory (its base model with the adapter on top, unmerged)."""
+        ckpt = Checkpoint.find(path)
+        if ckpt.arch != "llava":
             raise ValueError(
-                f"VLAPolicy: {ckpt} is an Image-BC checkpoint (use ImageBCPolicy or load_policy)"
+                f"VLAPolicy: {ckpt.path} is an Image-BC checkpoint (use ImageBCPolicy or load_policy)"
             )
-        model, processor = load_model(ckpt, device=device)
-        return cls(model, processor, device)
+        return cls(*ckpt.load(device), device)
 
     def _action_head(self) -> tuple[torch.Tensor, torch.Tensor | None]:
         head = self._llava.get_output_embeddings()
@@ -374,8 +338,6 @@ class VLAPolicy:
     def check_instruction(self, instruction: str) -> int:
         """The sequence length (prompt + answer) ``instruction`` gives, or ValueError: a reserved token in it, or
         a sequence past :attr:`context_length`. Uncached, so a rejected text never fills the prompt cache."""
-        from rosa.model.prompt import ANSWER_LENGTH
-
         p = self.processor
         n = len(p.template.prompt_ids(p.tokenizer, p.ids, instruction, p.image_block)) + ANSWER_LENGTH
         limit = self.context_length
@@ -403,11 +365,10 @@ class ImageBCPolicy:
 
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> ImageBCPolicy:
-        ckpt = resolve_checkpoint(path)
-        if checkpoint_arch(ckpt) != "imagebc":
-            raise ValueError(f"ImageBCPolicy: {ckpt} is a VLA checkpoint (use VLAPolicy or load_policy)")
-        model, processor = load_model(ckpt, device=device)
-        return cls(model, processor, device)
+        ckpt = Checkpoint.find(path)
+        if ckpt.arch != "imagebc":
+            raise ValueError(f"ImageBCPolicy: {ckpt.path} is a VLA checkpoint (use VLAPolicy or load_policy)")
+        return cls(*ckpt.load(device), device)
 
     def predict(self, image: Any, instruction: str | Sequence[str]) -> np.ndarray:
         images, instructions, single = _as_batch(image, instruction)
@@ -419,9 +380,7 @@ class ImageBCPolicy:
 
 
 def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> VLAPolicy | ImageBCPolicy:
-    """The right policy class for the checkpoint at ``path`` (checkpoint or run directory)."""
-    if is_adapter_dir(path):
-        return VLAPolicy.from_pretrained(path, device=device)
-    ckpt = resolve_checkpoint(path)
-    klass = VLAPolicy if checkpoint_arch(ckpt) == "llava" else ImageBCPolicy
-    return klass.from_pretrained(ckpt, device=device)
+    """The right policy class for the checkpoint at ``path`` (see the module doc), found and loaded once."""
+    ckpt = Checkpoint.find(path)
+    klass = VLAPolicy if ckpt.arch == "llava" else ImageBCPolicy
+    return klass(*ckpt.load(device), device)

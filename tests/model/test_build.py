@@ -7,30 +7,6 @@ from rosa.model import LoraSettings, build_vla, get_preset, load_vla, save_vla
 from tests.model.helpers import INSTRUCTIONS, bounds, rows
 
 
-@pytest.mark.parametrize("name", ["xs", "xs-clip"])
-def test_checkpoint_reloads_with_plain_transformers_and_gives_the_same_logits(name, tmp_path):
-    torch.manual_seed(0)
-    model, processor = build_vla(get_preset(name), bounds(), INSTRUCTIONS)
-    model.eval()
-    save_vla(model, processor, tmp_path / "ckpt", extra={"train_config.json": {"lr": 1e-3}})
-    for f in (
-        "model.safetensors",
-        "config.json",
-        "tokenizer.json",
-        "bounds.json",
-        "rosa_processor.json",
-        "train_config.json",
-    ):
-        assert (tmp_path / "ckpt" / f).is_file(), f
-    batch = processor(rows(3))
-    plain = LlavaForConditionalGeneration.from_pretrained(tmp_path / "ckpt").eval()
-    again, processor2 = load_vla(tmp_path / "ckpt")
-    with torch.no_grad():
-        ref = model(**batch).logits
-        torch.testing.assert_close(plain(**batch).logits, ref, rtol=0, atol=0)
-        torch.testing.assert_close(again(**processor2(rows(3))).logits, ref, rtol=0, atol=0)
-
-
 def test_a_few_steps_lower_the_loss():
     torch.manual_seed(0)
     model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
@@ -121,7 +97,8 @@ def test_the_answer_depends_on_the_image():
 def test_add_fovea_keeps_every_weight_and_adds_tokens(tmp_path):
     from rosa.model import FoveaSettings
     from rosa.model.build import add_fovea
-    from rosa.model.processor import ImageConfig, RosaProcessor
+    from rosa.model.images import ImageConfig
+    from rosa.model.processor import RosaProcessor
 
     torch.manual_seed(0)
     model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)

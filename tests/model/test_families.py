@@ -15,7 +15,7 @@ from transformers import AutoImageProcessor, AutoModelForImageTextToText, AutoPr
 
 from rosa.model import build_vla, checkpoint_arch, get_preset
 from rosa.model.families import FAMILIES, family_for_model_type
-from rosa.model.processor import ImageConfig
+from rosa.model.images import ImageConfig
 from rosa.model.prompt import PromptTemplate
 from rosa.policy import VLAPolicy
 from tests.model.helpers import (
@@ -336,7 +336,7 @@ def test_the_loss_falls_on_a_tiny_overfit_set(checkpoints, actions, tmp_path, fa
 def test_a_lora_run_trains_the_decoder_and_projector_and_loads_in_either_form(
     checkpoints, actions, tmp_path, family
 ):
-    from rosa.model.build import ADAPTER_DIR
+    from rosa.model.checkpoint import ADAPTER_DIR
     from rosa.policy import load_policy
     from rosa.train import FINAL_DIR, TrainConfig, train
     from tests.train.test_loop import _samples

@@ -9,7 +9,7 @@ import huggingface_hub.constants
 import pytest
 from typer.testing import CliRunner
 
-import rosa.model.build as build
+import rosa.model.checkpoint as checkpoint
 from rosa.model.locate import (
     bundled_dir,
     bundled_names,
@@ -30,7 +30,7 @@ def no_hub(monkeypatch):
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
     asked: list[str] = []
-    real = build.AutoConfig.from_pretrained
+    real = checkpoint.AutoConfig.from_pretrained
 
     def refuse(source, *args, **kwargs):
         if Path(source).is_dir():
@@ -38,7 +38,7 @@ def no_hub(monkeypatch):
         asked.append(str(source))
         raise OSError(f"{source}: offline (test)")
 
-    monkeypatch.setattr(build.AutoConfig, "from_pretrained", refuse)
+    monkeypatch.setattr(checkpoint.AutoConfig, "from_pretrained", refuse)
     return asked
 
 
@@ -65,7 +65,7 @@ def test_an_unknown_bundled_name_lists_the_valid_ones():
     with pytest.raises(
         FileNotFoundError, match="bundled:nope"
     ):  # for callers that report missing checkpoints
-        build.load_vlm_checkpoint("bundled:nope")
+        checkpoint.load_vlm_checkpoint("bundled:nope")
 
 
 @pytest.mark.parametrize(
@@ -104,7 +104,7 @@ def test_an_existing_directory_wins_over_the_hub(elsewhere):
 @pytest.mark.parametrize("ref", ["runs/vlm", "./x", "/abs/x", "a/b/c", "src/rosa/model/bundled/xs/final"])
 def test_a_missing_path_fails_at_once_naming_it_without_the_network(elsewhere, no_hub, ref):
     with pytest.raises(FileNotFoundError, match=re.escape(ref) + ": no such directory .*not a hub id"):
-        build.load_vlm_checkpoint(ref)
+        checkpoint.load_vlm_checkpoint(ref)
     assert no_hub == []  # AutoConfig (the first hub call) was never reached
 
 
@@ -115,20 +115,20 @@ def test_the_repository_path_outside_the_repository_points_at_the_bundled_name(e
 
 def test_a_hub_id_goes_to_the_hub_and_fails_clearly_when_offline(elsewhere, no_hub):
     with pytest.raises(FileNotFoundError, match=re.escape(HUB_ID) + ": no such local directory.*hub"):
-        build.load_vlm_checkpoint(HUB_ID)
+        checkpoint.load_vlm_checkpoint(HUB_ID)
     assert no_hub == [HUB_ID]
 
 
 def test_the_loaders_take_a_bundled_name(elsewhere):
-    model, tokenizer, family = build.load_vlm_checkpoint("bundled:xs")
+    model, tokenizer, family = checkpoint.load_vlm_checkpoint("bundled:xs")
     assert family.name == "llava" and len(tokenizer) == model.get_input_embeddings().weight.shape[0]
-    assert build.checkpoint_arch("bundled:xs") == "llava"
-    again, processor = build.load_model("bundled:xs")
+    assert checkpoint.checkpoint_arch("bundled:xs") == "llava"
+    again, processor = checkpoint.load_model("bundled:xs")
     assert processor.tokenizer.get_vocab() == tokenizer.get_vocab()
 
 
 def test_policies_and_train_configs_take_a_bundled_name(elsewhere):
-    from rosa.policy import resolve_checkpoint
+    from rosa.model.checkpoint import resolve_checkpoint
     from rosa.train.config import TrainConfig
 
     assert resolve_checkpoint("bundled:xs") == BUNDLED_DIR / "xs" / "final"

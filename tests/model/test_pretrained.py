@@ -6,7 +6,7 @@ from safetensors.torch import load_file
 from transformers import AutoTokenizer, LlavaForConditionalGeneration
 
 from rosa.model import build_vla, get_preset, save_vla
-from rosa.model.processor import ImageConfig
+from rosa.model.images import ImageConfig
 from rosa.model.prompt import PromptTemplate
 from tests.model.helpers import INSTRUCTIONS, bounds, rows, save_tiny_clip, save_tiny_llava, save_tiny_qwen2
 

@@ -12,7 +12,7 @@ import torch
 from safetensors.torch import load_file
 
 from rosa.data.store import write_dataset
-from rosa.model.build import ADAPTER_BASE_FILE, ADAPTER_DIR
+from rosa.model.checkpoint import ADAPTER_BASE_FILE, ADAPTER_DIR
 from rosa.policy import VLAPolicy, load_policy
 from rosa.train import FINAL_DIR, RESUME_DIR, TrainConfig, train
 from rosa.train.adapters import LORA_BASE_DIR

@@ -27,7 +27,7 @@ from rosa.cli.robots import (
 # --------------------------------------------------------------------------- shared helpers
 def _checkpoint_info(path: str) -> dict[str, Any]:
     """What ``/health`` reports about a checkpoint: its resolved directory and model config."""
-    from rosa.policy import resolve_checkpoint
+    from rosa.model.checkpoint import resolve_checkpoint
 
     ckpt = resolve_checkpoint(path)
     info: dict[str, Any] = {"checkpoint": str(ckpt)}

@@ -64,7 +64,7 @@ def eval_cmd(
 
     names = tuple(t for arg in tasks for t in arg.split(",") if t)
     if policy not in ("oracle", "random"):
-        from rosa.policy import resolve_checkpoint
+        from rosa.model.checkpoint import resolve_checkpoint
 
         try:
             resolve_checkpoint(policy)  # a mistyped policy is refused before anything is written

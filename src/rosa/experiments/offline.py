@@ -176,7 +176,7 @@ def checkpoint_id(run: str | Path) -> dict[str, Any]:
     """Which weights a measurement saw: a hash of the checkpoint's weight files, and the torch threads the run
     trained with. A run's name leaves the thread count out, yet training with another count gives other weights,
     so two records of one run name can come from two checkpoints; this tells them apart."""
-    from rosa.policy import resolve_checkpoint
+    from rosa.model.checkpoint import resolve_checkpoint
 
     try:
         ckpt = resolve_checkpoint(run)

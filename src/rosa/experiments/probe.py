@@ -53,8 +53,7 @@ def probe_features(
     """``{"answer": (N, d), "image": (N, d)}`` float64 frozen last-layer LLM features (see the module doc)."""
     import torch
 
-    from rosa.model.build import load_model
-    from rosa.policy import resolve_checkpoint
+    from rosa.model.checkpoint import load_model, resolve_checkpoint
 
     model, processor = load_model(resolve_checkpoint(checkpoint))
     model.eval()

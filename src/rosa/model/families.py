@@ -13,7 +13,7 @@ cross-entropy on the 7 action tokens. What differs is kept here, one :class:`Fam
 Registered families (see :data:`FAMILIES` and ``docs/families.md``):
 
 * ``llava`` -- LLaVA-1.5 style (vision tower -> MLP projector -> causal LM), rosa's own models included. Its
-  pixels are resized and normalised by rosa (:func:`rosa.model.processor.preprocess_images`).
+  pixels are resized and normalised by rosa (:func:`rosa.model.images.preprocess_images`).
 * ``idefics3`` -- Idefics3 (SigLIP -> pixel-shuffle connector -> Llama). Image splitting is disabled: one
   fixed-size image gives ``image_seq_len`` tokens between ``<fake_token_around_image><global-img>`` and
   ``<fake_token_around_image>``; pixels go through the checkpoint's own image processor.
@@ -35,12 +35,27 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import nn
+from transformers import (
+    AutoModelForImageTextToText,
+    AutoProcessor,
+    Idefics3ImageProcessorPil,
+    Idefics3Processor,
+    LlavaProcessor,
+    PreTrainedTokenizerBase,
+    Qwen2VLImageProcessorPil,
+)
 
-if TYPE_CHECKING:
-    from transformers import PreTrainedTokenizerBase
+from rosa.model.checkpoint_files import image_processor_config
+from rosa.model.images import ImageConfig, preprocess_images, triple, uint8_images
+from rosa.model.text import IMAGE_TOKEN, SpecialIds
 
-    from rosa.model.processor import ImageConfig, RosaProcessor
-    from rosa.model.text import SpecialIds
+try:  # transformers 5 without torchvision: the PIL backend, named as such
+    from transformers import CLIPImageProcessorPil as CLIPImageProcessor
+except ImportError:
+    from transformers import CLIPImageProcessor
+
+if TYPE_CHECKING:  # the processor is built on the families, so it is only a type here
+    from rosa.model.processor import RosaProcessor
 
 
 @dataclass(frozen=True)
@@ -77,8 +92,6 @@ class Family:
 
     def model_class(self) -> type:
         """The class checkpoints of this family are loaded with."""
-        from transformers import AutoModelForImageTextToText
-
         return AutoModelForImageTextToText
 
     # ------------------------------------------------------------------ inputs
@@ -95,8 +108,6 @@ class Family:
 
     def pixel_inputs(self, image: ImageConfig, images: Any) -> dict[str, torch.Tensor]:
         """uint8 ``(H, W, 3)`` images -> the model's pixel inputs (``pixel_values`` and family extras)."""
-        from rosa.model.processor import preprocess_images
-
         return {"pixel_values": preprocess_images(images, image)}
 
     def num_images(self, pixels: dict[str, torch.Tensor]) -> int:
@@ -115,8 +126,6 @@ class Family:
 
     def hf_processor(self, processor: RosaProcessor, vision_config: Any = None) -> Any:
         """The transformers processor a run of this family is saved with (see ``RosaProcessor.hf_processor``)."""
-        from rosa.model.processor import llava_hf_processor
-
         return llava_hf_processor(processor, vision_config)
 
     def save_hf_processor(self, processor: RosaProcessor, directory: Path, vision_config: Any = None) -> None:
@@ -135,10 +144,6 @@ class Idefics3Family(Family):
     projector_attr: str = "connector"
 
     def checkpoint_image(self, source: str, model: nn.Module, image_size: int) -> tuple[ImageConfig, int]:
-        from transformers import AutoProcessor
-
-        from rosa.model.processor import ImageConfig, triple
-
         try:
             hf = AutoProcessor.from_pretrained(source)
         except (OSError, ValueError) as e:
@@ -170,21 +175,15 @@ class Idefics3Family(Family):
         return [fake, glob, *([ids.image] * num_image_tokens), fake]
 
     def _image_processor(self, image: ImageConfig) -> Any:
-        from transformers import Idefics3ImageProcessorPil
-
         return _cached(image, Idefics3ImageProcessorPil)
 
     def pixel_inputs(self, image: ImageConfig, images: Any) -> dict[str, torch.Tensor]:
-        from rosa.model.processor import uint8_images
-
         # One image per sample, each its own (unsplit) list, as Idefics3ImageProcessor batches them.
         batch = [[im.numpy()] for im in uint8_images(images)]
         out = self._image_processor(image)(images=batch, return_tensors="pt")
         return {"pixel_values": out["pixel_values"], "pixel_attention_mask": out["pixel_attention_mask"]}
 
     def hf_processor(self, processor: RosaProcessor, vision_config: Any = None) -> Any:
-        from transformers import Idefics3Processor
-
         # Idefics3Processor registers its special tokens on the tokenizer it is given: a copy keeps ours as is.
         tokenizer = copy.deepcopy(processor.tokenizer)
         return Idefics3Processor(
@@ -213,9 +212,6 @@ class Qwen2VLFamily(Family):
     projector_attr: str = "merger"
 
     def checkpoint_image(self, source: str, model: nn.Module, image_size: int) -> tuple[ImageConfig, int]:
-        from rosa.model.build import image_processor_config
-        from rosa.model.processor import ImageConfig, triple
-
         pre = image_processor_config(source)
         if pre is None:
             raise FileNotFoundError(
@@ -241,13 +237,9 @@ class Qwen2VLFamily(Family):
         return ImageConfig(side, mean, std, family=self.name, processor=settings), (side // unit) ** 2
 
     def _image_processor(self, image: ImageConfig) -> Any:
-        from transformers import Qwen2VLImageProcessorPil
-
         return _cached(image, Qwen2VLImageProcessorPil)
 
     def pixel_inputs(self, image: ImageConfig, images: Any) -> dict[str, torch.Tensor]:
-        from rosa.model.processor import uint8_images
-
         out = self._image_processor(image)(
             images=[im.numpy() for im in uint8_images(images)], return_tensors="pt"
         )
@@ -336,3 +328,38 @@ def bos_to_write(processor: RosaProcessor) -> str | None:
     probe = tok("a", add_special_tokens=True)["input_ids"]
     adds_bos = ids.bos is not None and bool(probe) and probe[0] == ids.bos
     return tok.bos_token if ids.bos is not None and not adds_bos else None
+
+
+def llava_hf_processor(processor: RosaProcessor, vision_config: Any = None) -> Any:
+    """A transformers ``LlavaProcessor`` equivalent to ``processor`` for prompts: the same tokenizer (action tokens
+    included), a chat template that renders its template, as many ``<image>`` tokens per image, and CLIP-style
+    resizing to the same size with the same mean and std (PIL resampling, so pixels differ slightly from
+    :func:`~rosa.model.images.preprocess_images`)."""
+    size = processor.image.size
+    image_processor = CLIPImageProcessor(
+        size={"shortest_edge": size},
+        crop_size={"height": size, "width": size},
+        image_mean=list(processor.image.mean),
+        image_std=list(processor.image.std),
+    )
+    patch = getattr(vision_config, "patch_size", None)
+    strategy = (processor.model_config or {}).get("vision_feature_select_strategy", "full")
+    if vision_config is not None and hasattr(vision_config, "vision_feature_select_strategy"):
+        strategy = vision_config.vision_feature_select_strategy
+    n_vit = None if not patch else (size // patch) ** 2 + 1 - (strategy == "default")
+    if n_vit != processor.num_image_tokens:
+        # A tower that is not a CLS + patches ViT (the keypoint CNN): one "patch" of the whole image plus
+        # N - 1 extra tokens is LlavaProcessor's way of writing N tokens per image.
+        patch, extra, strategy = size, processor.num_image_tokens - 1, "full"
+    else:
+        extra = 1
+    bos = bos_to_write(processor)
+    return LlavaProcessor(
+        image_processor=image_processor,
+        tokenizer=processor.tokenizer,
+        patch_size=patch,
+        vision_feature_select_strategy=strategy,
+        chat_template=processor.template.to_chat_template(bos),
+        image_token=IMAGE_TOKEN,
+        num_additional_image_tokens=extra,
+    )

@@ -16,10 +16,8 @@ positions.
 :class:`ImageBCProcessor` gives the Image-BC model the same kind of batch, with the instruction alone as
 ``input_ids`` and a ``targets`` float tensor (the 7-DoF target normalised by the Bounds) instead of labels.
 
-Image preprocessing (LLaVA): uint8 ``(H, W, 3)`` (numpy, PIL or torch) -> float in [0, 1] -> resize to the
-tower's ``S x S`` (bilinear, antialiased; simulator frames are square so no crop) -> ``(x - mean) / std``. Other
-VLM families (:mod:`rosa.model.families`) put images through their checkpoint's own image processor and may add
-inputs (e.g. Idefics3's ``pixel_attention_mask``); ``ImageConfig.family`` names the family.
+Images become pixel inputs as :mod:`rosa.model.images` (LLaVA) or the VLM family (:mod:`rosa.model.families`)
+says.
 """
 
 from __future__ import annotations
@@ -27,111 +25,25 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from transformers import AutoTokenizer, PreTrainedTokenizerBase
 
 from rosa.atomic import atomic_write_json
 from rosa.core import ANGLE_DIMS, GRIPPER_DIM, POSE_DIM, Bounds, Sample, check_pose, wrap_angle
-from rosa.model.families import bos_to_write, get_family
+from rosa.model.families import get_family
+from rosa.model.images import ImageConfig, preprocess_images
 from rosa.model.prompt import PromptTemplate
-from rosa.model.text import IMAGE_TOKEN, SpecialIds, find_reserved, reserved_strings
+from rosa.model.text import SpecialIds, find_reserved, reserved_strings
 from rosa.provenance import provenance
 from rosa.tokenizer import ActionTokenizer
 
 PROCESSOR_FILE = "rosa_processor.json"
 BOUNDS_FILE = "bounds.json"
-
-CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
-CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
-HALF = (0.5, 0.5, 0.5)
-
-
-@dataclass(frozen=True)
-class ImageConfig:
-    """How an image becomes model inputs: its size and normalisation, and the VLM family whose mechanics apply
-    (``processor``: that family's transformers image processor settings, None for LLaVA's own preprocessing)."""
-
-    size: int = 96
-    mean: tuple[float, float, float] = HALF
-    std: tuple[float, float, float] = HALF
-    family: str = "llava"
-    processor: dict[str, Any] | None = None
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> ImageConfig:
-        settings = d.get("processor")
-        return cls(
-            int(d["size"]),
-            triple(d["mean"]),
-            triple(d["std"]),
-            family=str(d.get("family", "llava")),
-            processor=None if settings is None else dict(settings),
-        )
-
-
-def triple(v: Any) -> tuple[float, float, float]:
-    """An image processor's mean/std: three numbers, or one for every channel."""
-    vals = [float(v)] * 3 if isinstance(v, (int, float)) else [float(x) for x in v]
-    if len(vals) != 3:
-        raise ValueError(f"image processor: expected 3 per-channel values for image_mean/std, got {v!r}")
-    return vals[0], vals[1], vals[2]
-
-
-def _as_uint8_hwc(img: Any, index: int) -> torch.Tensor:
-    if isinstance(img, torch.Tensor):
-        arr = img.detach().cpu()
-    else:
-        if hasattr(img, "convert") and hasattr(img, "size"):  # PIL image
-            img = img.convert("RGB")
-        a = np.ascontiguousarray(np.asarray(img))
-        arr = torch.from_numpy(a if a.flags.writeable else a.copy())
-    if arr.dtype != torch.uint8 or arr.ndim != 3 or arr.shape[2] != 3:
-        raise ValueError(f"image {index}: expected uint8 (H, W, 3), got {arr.dtype} {tuple(arr.shape)}")
-    return arr
-
-
-def uint8_images(images: Any) -> list[torch.Tensor]:
-    """A list of uint8 ``(H, W, 3)`` images (numpy, PIL or torch; or a ``(B, H, W, 3)`` array), checked, as
-    tensors."""
-    if isinstance(images, (np.ndarray, torch.Tensor)) and images.ndim == 4:
-        images = list(images)
-    tensors = [_as_uint8_hwc(im, i) for i, im in enumerate(images)]
-    if not tensors:
-        raise ValueError("images: expected at least one image")
-    return tensors
-
-
-def preprocess_images(images: Any, cfg: ImageConfig) -> torch.Tensor:
-    """A list of uint8 ``(H, W, 3)`` images (or a ``(B, H, W, 3)`` array) -> ``(B, 3, S, S)`` float32."""
-    if isinstance(images, (np.ndarray, torch.Tensor)) and images.ndim == 4:
-        batch = torch.as_tensor(images)
-        if batch.dtype != torch.uint8 or batch.shape[-1] != 3:
-            raise ValueError(f"images: expected uint8 (B, H, W, 3), got {batch.dtype} {tuple(batch.shape)}")
-        groups = [batch]
-    else:
-        tensors = [_as_uint8_hwc(im, i) for i, im in enumerate(images)]
-        if not tensors:
-            raise ValueError("images: expected at least one image")
-        shapes = {tuple(t.shape) for t in tensors}
-        groups = [torch.stack(tensors)] if len(shapes) == 1 else [t[None] for t in tensors]
-    out = []
-    for g in groups:
-        x = g.permute(0, 3, 1, 2).float().div_(255.0)
-        if x.shape[-2:] != (cfg.size, cfg.size):
-            x = F.interpolate(
-                x, size=(cfg.size, cfg.size), mode="bilinear", align_corners=False, antialias=True
-            )
-        out.append(x)
-    x = torch.cat(out) if len(out) > 1 else out[0]
-    mean = torch.tensor(cfg.mean).view(1, 3, 1, 1)
-    std = torch.tensor(cfg.std).view(1, 3, 1, 1)
-    return ((x - mean) / std).contiguous()
 
 
 def _rows(rows: Any) -> list[tuple[Any, str, np.ndarray | None]]:
@@ -283,7 +195,7 @@ class RosaProcessor:
 
     def hf_processor(self, vision_config: Any = None) -> Any:
         """The transformers processor of this model's family, equivalent to this one for prompts and images (see
-        :func:`llava_hf_processor` and :mod:`rosa.model.families`). It neither makes answers nor decodes actions:
+        :mod:`rosa.model.families`, e.g. :func:`~rosa.model.families.llava_hf_processor`). It neither makes answers nor decodes actions:
         that is this class."""
         return self.family.hf_processor(self, vision_config)
 
@@ -308,47 +220,6 @@ class RosaProcessor:
             bins=int(cfg.get("bins", 256)),
             model_config=cfg.get("model_config"),
         )
-
-
-def llava_hf_processor(processor: RosaProcessor, vision_config: Any = None) -> Any:
-    """A transformers ``LlavaProcessor`` equivalent to ``processor`` for prompts: the same tokenizer (action tokens
-    included), a chat template that renders its template, as many ``<image>`` tokens per image, and CLIP-style
-    resizing to the same size with the same mean and std (PIL resampling, so pixels differ slightly from
-    :func:`preprocess_images`)."""
-    from transformers import LlavaProcessor
-
-    try:  # transformers 5 without torchvision: the PIL backend, named as such
-        from transformers import CLIPImageProcessorPil as ImageProcessor
-    except ImportError:
-        from transformers import CLIPImageProcessor as ImageProcessor
-    size = processor.image.size
-    image_processor = ImageProcessor(
-        size={"shortest_edge": size},
-        crop_size={"height": size, "width": size},
-        image_mean=list(processor.image.mean),
-        image_std=list(processor.image.std),
-    )
-    patch = getattr(vision_config, "patch_size", None)
-    strategy = (processor.model_config or {}).get("vision_feature_select_strategy", "full")
-    if vision_config is not None and hasattr(vision_config, "vision_feature_select_strategy"):
-        strategy = vision_config.vision_feature_select_strategy
-    n_vit = None if not patch else (size // patch) ** 2 + 1 - (strategy == "default")
-    if n_vit != processor.num_image_tokens:
-        # A tower that is not a CLS + patches ViT (the keypoint CNN): one "patch" of the whole image plus
-        # N - 1 extra tokens is LlavaProcessor's way of writing N tokens per image.
-        patch, extra, strategy = size, processor.num_image_tokens - 1, "full"
-    else:
-        extra = 1
-    bos = bos_to_write(processor)
-    return LlavaProcessor(
-        image_processor=image_processor,
-        tokenizer=processor.tokenizer,
-        patch_size=patch,
-        vision_feature_select_strategy=strategy,
-        chat_template=processor.template.to_chat_template(bos),
-        image_token=IMAGE_TOKEN,
-        num_additional_image_tokens=extra,
-    )
 
 
 class ImageBCProcessor(RosaProcessor):

@@ -5,7 +5,7 @@ special tokens ROSA needs and ``bins`` action tokens ``<act_0> .. <act_{bins-1}>
   held-out variants included, plus the instructions passed in and the state instruction). Byte-level
   pre-tokenisation means any unseen word still tokenises (into sub-words or bytes) -- never to ``<unk>``.
 * Pretrained LMs keep their vocabulary untouched: the action tokens (and ``<image>``, a pad token if the LM
-  has none) are *appended* as new ids, and the embeddings are resized (``rosa.model.build``). Existing ids are
+  has none) are *appended* as new ids, and the embeddings are resized (``rosa.model.vocab``). Existing ids are
   never repurposed.
 """
 

@@ -26,7 +26,7 @@ class ModelAdapter:
     """The VLA (LLaVA emitting 7 bin tokens). Image-BC overrides the prediction read-out."""
 
     arch = "llava"
-    # A LoRA run's base model, as its checkpoints' adapter/ names it (see rosa.model.build.save_model): the
+    # A LoRA run's base model, as its checkpoints' adapter/ names it (see rosa.model.checkpoint.save_model): the
     # --init checkpoint, or LORA_BASE_DIR in the run for a model built here. Set by build().
     lora_base: str | None = None
 
@@ -81,7 +81,7 @@ class ModelAdapter:
             )
         from rosa.model.build import add_fovea
         from rosa.model.config import ModelConfig
-        from rosa.model.processor import ImageConfig
+        from rosa.model.images import ImageConfig
 
         model, old = load_model(path)
         model.train()
@@ -107,13 +107,13 @@ class ModelAdapter:
         assert isinstance(processor, RosaProcessor)
         if cfg.lora or cfg.extra:
             # Training options (LoRA, freeze_vision, ...) apply to an --init start exactly as to a fresh one.
-            from rosa.model.build import _apply_training_options
+            from rosa.model.build import apply_training_options
             from rosa.model.config import LoraSettings, ModelConfig
 
             mc = ModelConfig.from_dict(old.model_config) if old.model_config else ModelConfig()
             if cfg.extra:
                 mc = mc.replace(**cfg.extra)
-            model = _apply_training_options(model, mc.replace(lora=LoraSettings()) if cfg.lora else mc)
+            model = apply_training_options(model, mc.replace(lora=LoraSettings()) if cfg.lora else mc)
         mc = old.model_config or {}
         pretrained = any(mc.get(k) for k in ("vision_id", "lm_id", "llava_id"))
         return (
@@ -185,7 +185,7 @@ class ModelAdapter:
     ) -> None:
         """A self-contained checkpoint (the model stage's save) plus ``extra`` JSON files, atomically."""
         from rosa.model import save_model
-        from rosa.model.build import _vision_config_of
+        from rosa.model.checkpoint import vision_config_of
 
         if state_dict is None:
             save_model(model, processor, path, extra=extra, lora_base=self.lora_base)
@@ -193,7 +193,7 @@ class ModelAdapter:
         # FSDP / ZeRO-3: the parameters live in shards; save the gathered full state dict instead.
         with atomic_dir(path) as tmp:
             model.save_pretrained(tmp, state_dict=state_dict, safe_serialization=True)
-            processor.save_pretrained(tmp, vision_config=_vision_config_of(model))
+            processor.save_pretrained(tmp, vision_config=vision_config_of(model))
             for name, obj in extra.items():
                 atomic_write_json(tmp / name, obj)
 
@@ -289,7 +289,7 @@ def adapter_for(cfg: TrainConfig) -> ModelAdapter:
 
 def resolve_checkpoint(path: str | Path) -> Path:
     """A checkpoint directory, or a run / pretrain directory (its ``final/``), as the policy resolves it."""
-    from rosa.policy import resolve_checkpoint as resolve
+    from rosa.model.checkpoint import resolve_checkpoint as resolve
 
     return resolve(path)
 

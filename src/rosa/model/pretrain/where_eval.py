@@ -27,7 +27,7 @@ TEXT_ANSWER_TOKENS = 8  # decoding budget of a text answer: "37 52" is two or th
 def where_answer_of(checkpoint: str | Path) -> str:
     """The where-answer form a ``rosa pretrain`` checkpoint was trained on: its run's ``pretrain_config.json``
     (beside ``final/``) says; ``"tokens"`` where there is none (a VLM from before the field, or not pretrained)."""
-    from rosa.policy import resolve_checkpoint
+    from rosa.model.checkpoint import resolve_checkpoint
 
     ckpt = resolve_checkpoint(checkpoint)
     cfg = ckpt.parent / "pretrain_config.json"
