@@ -350,8 +350,9 @@ class ConstantPolicy:
 
 
 def _serve_constant(port: int, max_batch: int, max_connections: int | None) -> None:
+    from rosa.serve.config import ServerConfig
     from rosa.serve.schema import Limits
-    from rosa.serve.server import ServerConfig, serve
+    from rosa.serve.server import serve
 
     limits = Limits() if max_connections is None else Limits(max_connections_per_address=max_connections)
     serve(ConstantPolicy(), ServerConfig(port=port, max_batch=max_batch, limits=limits), source="constant")

@@ -264,8 +264,9 @@ def test_rosa_train_init_then_auto_classes_policy_and_server(checkpoints, action
     from typer.testing import CliRunner
 
     from rosa.cli import app
+    from rosa.serve.app import create_app
+    from rosa.serve.config import ServerConfig
     from rosa.serve.schema import encode_image
-    from rosa.serve.server import ServerConfig, create_app
     from rosa.train import FINAL_DIR
     from tests.train.test_loop import _samples
 

@@ -89,7 +89,7 @@ def _served(policy):
     """``policy`` behind a real uvicorn port; yields its URL."""
     import uvicorn
 
-    from rosa.serve.server import create_app
+    from rosa.serve.app import create_app
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -9,8 +9,9 @@ from typer.testing import CliRunner
 
 from rosa.cli import app
 from rosa.core import Bounds
+from rosa.serve.app import create_app
+from rosa.serve.config import ServerConfig
 from rosa.serve.schema import encode_image
-from rosa.serve.server import ServerConfig, create_app
 
 
 @pytest.fixture(scope="module")

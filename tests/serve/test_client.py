@@ -10,7 +10,8 @@ from fastapi.testclient import TestClient
 
 from rosa.client import PolicyClient, PolicyServerError
 from rosa.core import Policy
-from rosa.serve.server import ServerConfig, create_app
+from rosa.serve.app import create_app
+from rosa.serve.config import ServerConfig
 
 
 def test_client_is_a_policy_and_matches_local_predict(policy, image):

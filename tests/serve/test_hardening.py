@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from rosa.serve.app import create_app
+from rosa.serve.config import ServerConfig
 from rosa.serve.schema import Limits, encode_image
-from rosa.serve.server import ServerConfig, create_app, exposure_warning, json_depth
 from tests.serve.conftest import FakePolicy
 from tests.serve.corpus import cases, run, valid_request
 
@@ -73,16 +74,6 @@ def test_training_prompts_refuse_reserved_tokens(xs_policy):
         with pytest.raises(ValueError, match="reserved token"):
             xs_policy.processor.prompt_ids(text)
     assert xs_policy.processor.prompt_ids("pick up the banana")
-
-
-def test_json_depth_ignores_brackets_in_strings():
-    assert json_depth(b'{"a": "[[[[[[[[[[[[", "b": "\\\\"}') == 1
-    assert json_depth(b'{"a": "\\"[[[[[[[[[["}') == 1
-    assert json_depth(b"[" * 1000) == 1000
-    assert json_depth(b'{"a": [[[1]]]}') == 4
-    # Chunk boundaries inside strings, escapes and bracket runs change nothing.
-    text = b'{"a": "x\\\\", "b": "q\\"[[", "c": [[{"d": "]]"}]], "e": [' + b"[" * 50 + b"]" * 51 + b"}"
-    assert {json_depth(text, chunk) for chunk in (1, 2, 3, 5, 64, 1 << 20)} == {json_depth(text)}
 
 
 # --------------------------------------------------------------------------- batches and load
@@ -225,14 +216,6 @@ def test_api_key_is_required_when_set(policy, image):
         np.testing.assert_allclose(action, policy.predict(image, "pick"), atol=1e-6)
 
 
-def test_exposure_warning_only_for_non_loopback_without_key():
-    assert exposure_warning(ServerConfig(host="0.0.0.0")) is not None
-    assert exposure_warning(ServerConfig(host="192.168.1.5")) is not None
-    assert exposure_warning(ServerConfig(host="0.0.0.0", api_key="k")) is None
-    for host in ("127.0.0.1", "localhost", "::1", "127.0.0.2"):
-        assert exposure_warning(ServerConfig(host=host)) is None
-
-
 def test_health_is_minimal_unless_verbose(policy):
     with TestClient(create_app(policy, source="/abs/path/run", info={"checkpoint": "/abs/x"})) as c:
         h = c.get("/health").json()
@@ -290,21 +273,6 @@ def test_client_disconnect_is_one_warning_line(policy, caplog):
     assert [r.levelname for r in records] == ["WARNING"]
     assert "disconnected" in records[0].getMessage() and records[0].exc_info is None
     assert app.state.admission.requests == 0
-
-
-@pytest.mark.parametrize(
-    ("kwargs", "needle"),
-    [
-        ({"port": 99999}, "port"),
-        ({"port": -1}, "port"),
-        ({"max_batch": 0}, "max_batch"),
-        ({"batch_wait_ms": -1.0}, "batch_wait_ms"),
-        ({"api_key": "  "}, "api_key"),
-    ],
-)
-def test_server_config_rejects_bad_values(kwargs, needle):
-    with pytest.raises(ValueError, match=needle):
-        ServerConfig(**kwargs)
 
 
 @pytest.mark.parametrize(

@@ -18,9 +18,11 @@ import httpx
 import numpy as np
 import pytest
 
+from rosa.serve.app import create_app
+from rosa.serve.config import ServerConfig
 from rosa.serve.connections import BODY_GRACE_S
 from rosa.serve.schema import Limits, encode_image
-from rosa.serve.server import ServerConfig, create_app, uvicorn_options
+from rosa.serve.server import uvicorn_options
 from tests.serve.conftest import FakePolicy
 
 HEADER_TIMEOUT_S = 5

@@ -120,8 +120,10 @@ def serve_cmd(
     ),
 ) -> None:
     """Serve a policy over HTTP: POST /act (image + instruction -> 7-DoF action), GET /health, /docs."""
+    from rosa.serve.config import ServerConfig, exposure_warning
+    from rosa.serve.introspection import policy_warnings
     from rosa.serve.schema import Limits
-    from rosa.serve.server import ServerConfig, exposure_warning, policy_warnings, serve
+    from rosa.serve.server import serve
 
     try:
         request_bytes = int(max_request_mb * 1024 * 1024)

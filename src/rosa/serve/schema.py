@@ -1,4 +1,4 @@
-"""The policy server's wire format: the ONE definition used by both :mod:`rosa.serve.server` and
+"""The policy server's wire format: the ONE definition used by both :mod:`rosa.serve.app` and
 :class:`rosa.serve.client.PolicyClient`.
 
 ``POST /act`` accepts either
@@ -20,6 +20,7 @@ import warnings
 from dataclasses import dataclass, fields
 
 import numpy as np
+from PIL import Image, UnidentifiedImageError
 from pydantic import BaseModel, ConfigDict, Field
 
 from rosa.core import DIM_NAMES
@@ -150,8 +151,6 @@ class ErrorResponse(BaseModel):
 # --------------------------------------------------------------------------- image codec (both sides)
 def encode_image(image: np.ndarray, fmt: str = "PNG", quality: int = 95) -> bytes:
     """uint8 ``(H, W, 3)`` RGB -> PNG (lossless, default) or JPEG bytes."""
-    from PIL import Image
-
     a = np.asarray(image)
     if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] != 3:
         raise ValueError(f"image: expected uint8 RGB array of shape (H, W, 3), got {a.dtype} {a.shape}")
@@ -168,8 +167,6 @@ def encode_image(image: np.ndarray, fmt: str = "PNG", quality: int = 95) -> byte
 def probe_image(data: bytes, limits: Limits = DEFAULT_LIMITS):
     """Check an encoded PNG/JPEG from its header alone (format, sides, pixel count) and return the lazily
     opened Pillow image; :class:`InputError` says what is wrong. Nothing is decoded yet."""
-    from PIL import Image, UnidentifiedImageError
-
     if not data:
         raise InputError("image: empty upload; expected PNG or JPEG bytes")
     if len(data) > limits.max_image_bytes:
@@ -210,8 +207,6 @@ def probe_image(data: bytes, limits: Limits = DEFAULT_LIMITS):
 
 def decode_probed(img) -> np.ndarray:
     """A :func:`probe_image` result -> uint8 ``(H, W, 3)`` RGB, or :class:`InputError` for corrupt data."""
-    from PIL import Image
-
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)

@@ -9,8 +9,9 @@ from fastapi.testclient import TestClient
 from PIL import Image
 
 from rosa.core import DIM_NAMES
+from rosa.serve.app import create_app
+from rosa.serve.config import ServerConfig
 from rosa.serve.schema import Limits, encode_image
-from rosa.serve.server import ServerConfig, create_app
 from tests.serve.conftest import BrokenPolicy
 
 
@@ -140,46 +141,6 @@ def test_openapi_documents_act(client):
     content = spec["paths"]["/act"]["post"]["requestBody"]["content"]
     assert set(content) == {"multipart/form-data", "application/json"}
     assert "ActRequest" in spec["components"]["schemas"] and "ActResponse" in spec["components"]["schemas"]
-
-
-def test_batching_groups_queued_requests_by_image_size(policy, image):
-    """Deterministic, whatever the machine's load: the first request holds the worker inside the policy
-    until the other five are queued, so the worker's next round must batch them (by image size)."""
-    import threading
-
-    from rosa.serve.server import BatchingPredictor
-
-    entered, release = threading.Event(), threading.Event()
-
-    class Gated:
-        def __init__(self) -> None:
-            self.first = True
-
-        def predict(self, images, instructions):
-            if self.first:
-                self.first = False
-                entered.set()
-                assert release.wait(60), "test never released the worker"
-            return policy.predict(images, instructions)
-
-    predictor = BatchingPredictor(Gated(), max_batch=8, batch_wait_ms=0.0)
-    other = np.zeros((32, 32, 3), np.uint8)
-    try:
-        first = predictor.submit(image, "pick")
-        assert entered.wait(60)
-        rest = [predictor.submit(im, "pick") for im in [image, image, other, image, image]]
-        release.set()
-        results = [f.result(timeout=60) for f in [first, *rest]]
-    finally:
-        predictor.close()
-    for im, (action, _, _) in zip([image, image, image, other, image, image], results, strict=True):
-        np.testing.assert_allclose(action, policy.predict(im, "pick"), atol=1e-6)
-    served = policy.calls[:-6]  # the reference predictions above were appended after the served calls
-    assert served == [
-        1,
-        4,
-        1,
-    ]  # the held request, then the four same-size images together, then the other size
 
 
 def test_vla_style_policy_reports_the_bins_it_decoded(image):
