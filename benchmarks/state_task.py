@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.collect_only:
         return
     if args.pretrained is None:
-        from rosa.model.pretrain import BUNDLED_DIR
+        from rosa.pretrain import BUNDLED_DIR
 
         bundled = BUNDLED_DIR / "xs" / "final"
         args.pretrained = str(bundled) if (bundled / "model.safetensors").is_file() else ""

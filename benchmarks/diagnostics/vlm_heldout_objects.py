@@ -17,9 +17,10 @@ import json
 
 def main(argv: list[str] | None = None) -> None:
     from rosa.core import EVAL_SEED_START
-    from rosa.model.pretrain import BUNDLED_DIR, grounding, scene_questions
     from rosa.policy import load_policy
+    from rosa.pretrain import BUNDLED_DIR, scene_questions
     from rosa.sim.tasks import load_all
+    from rosa.train.where_eval import grounding
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vlm", default=None, help="a pretrained VLM checkpoint (default: the bundled one)")

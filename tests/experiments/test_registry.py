@@ -157,8 +157,8 @@ def test_a_study_continues_from_its_run_records_without_the_workspace(results, t
 
     import rosa.evaluate
     import rosa.experiments.offline
-    import rosa.model.pretrain
     import rosa.train
+    import rosa.train.pretrain
 
     records = json.loads((results / "run-records-tiny.json").read_text())["runs"]
     runs = sorted(p.name for p in (results / "work-tiny" / "runs").iterdir())
@@ -177,7 +177,7 @@ def test_a_study_continues_from_its_run_records_without_the_workspace(results, t
         (rosa.train, "train"),
         (rosa.evaluate, "evaluate"),
         (rosa.experiments.offline, "keyframe_error"),
-        (rosa.model.pretrain, "pretrain"),
+        (rosa.train.pretrain, "pretrain"),
     ):
         monkeypatch.setattr(mod, fn, refuse)
     r = CliRunner().invoke(
@@ -372,8 +372,8 @@ def test_scenes_writes_a_partial_table_after_each_configuration(tmp_path, monkey
 def test_redraw_rewrites_tables_and_plots_from_results_alone(results, tmp_path, monkeypatch):
     import rosa.evaluate
     import rosa.experiments.offline
-    import rosa.model.pretrain
     import rosa.train
+    import rosa.train.pretrain
 
     def refuse(*args, **kwargs):
         raise AssertionError("redraw trained or evaluated something")
@@ -382,7 +382,7 @@ def test_redraw_rewrites_tables_and_plots_from_results_alone(results, tmp_path, 
         (rosa.train, "train"),
         (rosa.evaluate, "evaluate"),
         (rosa.experiments.offline, "keyframe_error"),
-        (rosa.model.pretrain, "pretrain"),
+        (rosa.train.pretrain, "pretrain"),
     ):
         monkeypatch.setattr(mod, fn, refuse)
     for name in EXPERIMENTS:  # only results.json travels: no workspace, no tables, no plots

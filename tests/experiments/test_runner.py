@@ -111,7 +111,7 @@ def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkey
 
 def test_the_wide_vlm_scale_asks_for_its_own_bundled_vlm_and_the_default_keeps_the_first(tmp_path):
     from rosa.experiments.study import Experiment, get_scale
-    from rosa.model.pretrain import BUNDLED_DIR
+    from rosa.pretrain import BUNDLED_DIR
 
     default = Experiment("unseen", get_scale("default"), results_root=tmp_path, progress=False)
     assert default.ws.pretrained(default.pre, make=False) == BUNDLED_DIR / "xs" / "final"

@@ -134,7 +134,7 @@ def test_train_on_a_full_disk_resumes_to_the_same_weights(disk, ref_demos, ref_r
 # --------------------------------------------------------------------------- rosa experiment
 def _check_intact(root: Path) -> None:
     """Whatever a failed experiment finished still loads: datasets, checkpoints, run records and results."""
-    from rosa.model.pretrain.dataset import load_vqa
+    from rosa.pretrain.dataset import load_vqa
 
     for meta in root.rglob("meta.json"):
         # The captions and VQA the tiny VLM learns from have their own format.

@@ -18,7 +18,7 @@ from rosa.model.locate import (
     locate,
     resolve,
 )
-from rosa.model.pretrain.bundled import BUNDLED_DIR
+from rosa.pretrain.bundled import BUNDLED_DIR
 
 HUB_ID = "llava-hf/llava-1.5-7b-hf"
 

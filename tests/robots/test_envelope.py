@@ -83,7 +83,7 @@ def test_cli_refuses_unsafe_widowx_settings(args, needle):
 
 
 def test_run_dry_run_on_sim_plans_one_step_and_moves_nothing():
-    from rosa.model.pretrain import BUNDLED_DIR
+    from rosa.pretrain import BUNDLED_DIR
 
     ckpt = BUNDLED_DIR / "xs" / "final"
     r = runner.invoke(
@@ -95,7 +95,7 @@ def test_run_dry_run_on_sim_plans_one_step_and_moves_nothing():
 
 
 def test_run_dry_run_on_widowx_needs_no_arm():
-    from rosa.model.pretrain import BUNDLED_DIR
+    from rosa.pretrain import BUNDLED_DIR
 
     ckpt = BUNDLED_DIR / "xs" / "final"
     r = runner.invoke(

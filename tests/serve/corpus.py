@@ -381,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
-        from rosa.model.pretrain import BUNDLED_DIR
+        from rosa.pretrain import BUNDLED_DIR
 
         env = dict(os.environ, OMP_NUM_THREADS="1")
         code = "import sys; from rosa.cli import main; sys.argv[0] = 'rosa'; main()"

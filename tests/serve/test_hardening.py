@@ -21,8 +21,8 @@ from tests.serve.corpus import cases, run, valid_request
 @pytest.fixture(scope="module")
 def xs_policy():
     """The bundled pretrained xs VLA: real tokenizer, real 512-position context."""
-    from rosa.model.pretrain import BUNDLED_DIR
     from rosa.policy import load_policy
+    from rosa.pretrain import BUNDLED_DIR
 
     return load_policy(BUNDLED_DIR / "xs" / "final")
 

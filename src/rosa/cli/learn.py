@@ -11,7 +11,7 @@ from rosa.cli.app import app, check_out_dir, example, fail, finite_option
 from rosa.cli.app import parse_pair as _pair
 from rosa.cli.cleanup import cleans_up
 from rosa.model.locate import BUNDLED_PREFIX, PRETRAINED_ALIAS, bundled_names, expand_pretrained, locate
-from rosa.model.pretrain import PretrainConfig
+from rosa.pretrain import PretrainConfig
 from rosa.train.config import DEMO_RECIPE, RECIPES, TrainConfig, train_recipe
 
 _BUNDLED = ", ".join(BUNDLED_PREFIX + n for n in bundled_names())
@@ -279,7 +279,7 @@ def train_cmd(
 
 
 def _pretrain_tasks(text: str) -> tuple[str, ...]:
-    from rosa.model.pretrain import EVERY_TASK
+    from rosa.pretrain import EVERY_TASK
 
     return EVERY_TASK if text.strip() == "all" else tuple(t.strip() for t in text.split(",") if t.strip())
 
@@ -353,7 +353,7 @@ def pretrain_cmd(
 ) -> None:
     """Vision-language pretraining on simulator VQA (no robot state, no actions): a start for `rosa train --init`."""
     # Every option's default above is PretrainConfig's (the bundled VLM's recipe), the one place it is set.
-    from rosa.model.pretrain import pretrain
+    from rosa.train.pretrain import pretrain
 
     try:
         cfg = PretrainConfig(

@@ -102,7 +102,7 @@ class PretrainSpec:
     scenes: int | None = None
     epochs: int | None = None
     seed: int = 0
-    tower_steps: int | None = None  # phase 1 (rosa.model.pretrain); the tiny test scales use a few
+    tower_steps: int | None = None  # phase 1 (rosa.pretrain); the tiny test scales use a few
     tasks: tuple[str, ...] | None = None  # PretrainConfig.tasks (None: its default)
     unseen_fraction: float | None = None  # PretrainConfig.unseen_fraction (None: its default)
     arm_fraction: float | None = (
@@ -183,7 +183,7 @@ class Workspace:
     # ------------------------------------------------------------------ pretrain
     def pretrain_config(self, spec: PretrainSpec) -> Any:
         """The PretrainConfig a spec asks for (``out`` left empty); unset spec fields keep its defaults."""
-        from rosa.model.pretrain import PretrainConfig
+        from rosa.pretrain import PretrainConfig
 
         given = {
             "scenes": spec.scenes,
@@ -204,7 +204,8 @@ class Workspace:
         )
 
     def pretrained(self, spec: PretrainSpec, make: bool = True) -> Path:
-        from rosa.model.pretrain import bundled_checkpoint, pretrain, recipe_of
+        from rosa.pretrain import bundled_checkpoint, recipe_of
+        from rosa.train.pretrain import pretrain
 
         cfg = self.pretrain_config(spec)
         # Keyed by the whole recipe (every PretrainConfig field but where/how it runs), so a changed

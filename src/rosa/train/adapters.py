@@ -6,6 +6,7 @@ how a checkpoint is started and how validation reads a prediction out of the mod
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -13,10 +14,18 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from peft import PeftModel
+from transformers.models.llava.modeling_llava import LlavaMultiModalProjector
 
 from rosa.atomic import atomic_dir, atomic_write_json
+from rosa.data.table import TrainingData
+from rosa.model import LoraSettings, build_model, checkpoint_arch, get_preset, load_model, save_model
+from rosa.model.config import ModelConfig
+from rosa.model.memory import check_load_in
+from rosa.model.processor import ImageConfig, RosaProcessor
+from rosa.policy import resolve_checkpoint
 from rosa.train.config import TrainConfig
-from rosa.train.data import TrainingData
+from rosa.train.loss import answer_loss, jitter_pose_inputs
 from rosa.train.metrics import KindAccumulator
 
 LORA_BASE_DIR = "lora_base"
@@ -31,7 +40,6 @@ class ModelAdapter:
     lora_base: str | None = None
 
     def model_config(self, cfg: TrainConfig):
-        from rosa.model import LoraSettings, get_preset
 
         mcfg = get_preset(cfg.preset)
         if mcfg.arch != self.arch:
@@ -46,7 +54,6 @@ class ModelAdapter:
 
     def build(self, cfg: TrainConfig, data: TrainingData) -> tuple[torch.nn.Module, Any, dict[str, Any]]:
         """``(model, processor, info)``: fresh from the preset, or ``cfg.init``'s weights with the run's bounds."""
-        from rosa.model import build_model
 
         instructions = sorted(set(data.table.instructions))
         if cfg.init is None:
@@ -71,17 +78,12 @@ class ModelAdapter:
         return model, processor, info
 
     def _from_init(self, cfg: TrainConfig, data: TrainingData):
-        from rosa.model import checkpoint_arch, load_model
-        from rosa.model.processor import RosaProcessor
-
         path = resolve_checkpoint(cfg.init)
         if checkpoint_arch(path) != self.arch:
             raise ValueError(
                 f"--init {cfg.init}: a {checkpoint_arch(path)!r} checkpoint, expected {self.arch!r}"
             )
         from rosa.model.build import add_fovea
-        from rosa.model.config import ModelConfig
-        from rosa.model.processor import ImageConfig
 
         model, old = load_model(path)
         model.train()
@@ -108,7 +110,6 @@ class ModelAdapter:
         if cfg.lora or cfg.extra:
             # Training options (LoRA, freeze_vision, ...) apply to an --init start exactly as to a fresh one.
             from rosa.model.build import _apply_training_options
-            from rosa.model.config import LoraSettings, ModelConfig
 
             mc = ModelConfig.from_dict(old.model_config) if old.model_config else ModelConfig()
             if cfg.extra:
@@ -125,11 +126,6 @@ class ModelAdapter:
     def write_lora_base(self, model: torch.nn.Module, processor: Any, run: Path) -> None:
         """For a LoRA model built here (no --init), its frozen base once into ``RUN/lora_base`` (a rosa
         checkpoint), which the checkpoints' adapter files apply to. A no-op otherwise or when it exists."""
-        import copy
-
-        from peft import PeftModel
-
-        from rosa.model import save_model
 
         path = run / LORA_BASE_DIR
         if not isinstance(model, PeftModel) or self.lora_base != f"../../{LORA_BASE_DIR}" or path.is_dir():
@@ -144,7 +140,6 @@ class ModelAdapter:
         ``token_noise > 0`` moves the teacher-forced pose tokens of each answer by that many bins (std) before the
         forward pass (:func:`rosa.train.loss.jitter_pose_inputs`); the labels stay. The noise draws on torch's
         global RNG, whose state the trainer's resumable checkpoints carry."""
-        from rosa.train.loss import answer_loss, jitter_pose_inputs
 
         action_ids = torch.as_tensor(_action_ids(processor))
 
@@ -167,7 +162,6 @@ class ModelAdapter:
 
         A forward hook, so the architecture and checkpoints are LLaVA's own; it is a no-op in eval mode and draws
         on torch's global RNG (carried by the resumable checkpoints, like the token noise)."""
-        from transformers.models.llava.modeling_llava import LlavaMultiModalProjector
 
         projectors = [m for m in model.modules() if isinstance(m, LlavaMultiModalProjector)]
         if (
@@ -184,7 +178,6 @@ class ModelAdapter:
         self, model: torch.nn.Module, processor: Any, path: Path, extra: dict[str, Any], state_dict=None
     ) -> None:
         """A self-contained checkpoint (the model stage's save) plus ``extra`` JSON files, atomically."""
-        from rosa.model import save_model
         from rosa.model.build import _vision_config_of
 
         if state_dict is None:
@@ -287,13 +280,6 @@ def adapter_for(cfg: TrainConfig) -> ModelAdapter:
     return ImageBCAdapter() if cfg.model == "imagebc" else ModelAdapter()
 
 
-def resolve_checkpoint(path: str | Path) -> Path:
-    """A checkpoint directory, or a run / pretrain directory (its ``final/``), as the policy resolves it."""
-    from rosa.policy import resolve_checkpoint as resolve
-
-    return resolve(path)
-
-
 def _is_rosa_start(init: str | Path) -> bool:
     """Whether ``--init`` names a rosa checkpoint or run (else: a LLaVA-family checkpoint, local or on the hub)."""
     if not Path(init).exists():
@@ -310,3 +296,23 @@ def _action_ids(processor) -> np.ndarray:
     if np.any(np.diff(ids) <= 0):  # searchsorted needs them increasing (they are appended in bin order)
         raise ValueError("validation: action token ids must be increasing in bin order")
     return ids
+
+
+def check_quantised_load(cfg: TrainConfig) -> None:
+    """Refuse ``load_in`` 8bit/4bit where it cannot work: no CUDA GPU or bitsandbytes, or no pretrained LM to
+    quantise (a tiny preset builds its LM from config; a rosa checkpoint loads unquantised)."""
+    if cfg.load_in == "full":
+        return
+    check_load_in(cfg.load_in, cfg.lora)
+    if cfg.init is not None and _is_rosa_start(cfg.init):
+        raise ValueError(
+            f"load_in {cfg.load_in}: --init {cfg.init} is a rosa checkpoint, which loads unquantised; expected "
+            "a LLaVA-family model (hub id or save_pretrained directory) or a preset with a pretrained LM"
+        )
+    if cfg.init is None:
+        mc = adapter_for(cfg).model_config(cfg)  # the preset with TrainConfig.extra applied
+        if not (mc.lm_id or mc.llava_id):
+            raise ValueError(
+                f"load_in {cfg.load_in}: preset {cfg.preset!r} builds its LM from config, so there are no "
+                "pretrained weights to quantise; expected a preset with lm_id or llava_id"
+            )

@@ -22,50 +22,25 @@ import json
 import os
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 
 from rosa.core import FEASIBLE_MARGIN, STATE_INSTRUCTION, Bounds
+from rosa.data.mix import n_state_samples
+from rosa.data.store import load_dataset, read_meta
+from rosa.data.table import SampleTable, TrainingData, mix_seed, split_episodes
+from rosa.model.text import find_reserved
+from rosa.progress import progress_bar
+from rosa.train.loss import tcp_pixels
 
 BOUNDS_MODES = ("actions", "all")
 
 
-@dataclass
-class SampleTable:
-    """All samples of the given datasets, decoded: images as one uint8 tensor, the rest as arrays."""
-
-    images: torch.Tensor  # uint8 (N, H, W, 3)
-    instructions: list[str]
-    targets: np.ndarray  # float32 (N, 7)
-    is_state: np.ndarray  # bool (N,)
-    episode_keys: list[tuple]  # (source index, kind, task, variation, episode)
-    sources: list[str]  # dataset directory per source index
-
-    def __len__(self) -> int:
-        return len(self.instructions)
-
-    def rows(self, idx: np.ndarray | list[int]) -> list[dict[str, Any]]:
-        """The processor's input: one dict per sample (image as uint8 numpy ``(H, W, 3)``)."""
-        imgs = self.images[torch.as_tensor(np.asarray(idx, dtype=np.int64))].numpy()
-        return [
-            {
-                "image": imgs[j],
-                "instruction": self.instructions[i],
-                "target": self.targets[i],
-                "kind": "state" if self.is_state[i] else "action",
-            }
-            for j, i in enumerate(int(k) for k in idx)
-        ]
-
-
 def load_table(dirs: tuple[str, ...], progress: bool = False) -> SampleTable:
     """Load and decode every sample of ``dirs`` (rosa.data.store datasets) into one :class:`SampleTable`."""
-    from rosa.data.store import load_dataset
-
     images: list[np.ndarray] = []
     instructions: list[str] = []
     targets: list[np.ndarray] = []
@@ -103,8 +78,6 @@ def load_table(dirs: tuple[str, ...], progress: bool = False) -> SampleTable:
         )
     # Refused when the data is read, not at the first batch that holds it: text must never become control tokens
     # (the prompt builder checks the model's own special tokens too).
-    from rosa.model.text import find_reserved
-
     for text in sorted(set(instructions)):
         if (found := find_reserved(text)) is not None:
             i = instructions.index(text)
@@ -123,8 +96,6 @@ def load_table(dirs: tuple[str, ...], progress: bool = False) -> SampleTable:
 
 
 def _decode_images(ds, what: str, progress: bool) -> list[np.ndarray]:
-    from rosa.progress import progress_bar
-
     out = []
     for row in progress_bar(
         ds.select_columns(["image"]), desc=f"decode {what}", disable=not progress, leave=False
@@ -136,93 +107,6 @@ def _decode_images(ds, what: str, progress: bool) -> list[np.ndarray]:
             raise ValueError(f"{what}: expected RGB uint8 images, got {a.dtype} {a.shape}")
         out.append(np.ascontiguousarray(a[..., :3]))
     return out
-
-
-# --------------------------------------------------------------------------- split
-
-
-def split_episodes(keys: list[tuple], idx: np.ndarray, val_fraction: float, rng: np.random.Generator):
-    """Split sample indices ``idx`` into (train, val) by episode; returns them and the episode order used."""
-    groups: dict[tuple, list[int]] = {}
-    for i in idx:
-        groups.setdefault(keys[int(i)], []).append(int(i))
-    order = sorted(groups)  # sorted first: the shuffle must not depend on file order quirks
-    perm = rng.permutation(len(order))
-    order = [order[p] for p in perm]
-    n_val = 0
-    if val_fraction > 0 and len(order) >= 2:  # at least one episode on each side
-        n_val = min(max(int(round(val_fraction * len(order))), 1), len(order) - 1)
-    val = [i for k in order[:n_val] for i in groups[k]]
-    train = [i for k in order[n_val:] for i in groups[k]]
-    return np.asarray(sorted(train), dtype=np.int64), np.asarray(sorted(val), dtype=np.int64), order, groups
-
-
-@dataclass
-class TrainingData:
-    """The split and mixing plan of one run: which samples train in which epoch, and which validate."""
-
-    table: SampleTable
-    train_actions: np.ndarray
-    train_states_pool: np.ndarray  # on the fly: the pool; pre-mixed: exactly the training states
-    val_actions: np.ndarray
-    val_states: np.ndarray
-    on_the_fly: bool
-    ratio: float | None  # states per action (None: no states at all)
-    redraw_states: bool
-    seed: int
-    bounds: Bounds
-    provenance: dict[str, Any]
-
-    def epoch_indices(self, epoch: int) -> np.ndarray:
-        """The samples of ``epoch`` in training order (a permutation fixed by ``(seed, epoch)``)."""
-        states = self.epoch_states(epoch)
-        idx = np.concatenate([self.train_actions, states])
-        g = torch.Generator().manual_seed(_mix_seed(self.seed, 0xE90C, epoch))
-        return idx[torch.randperm(len(idx), generator=g).numpy()]
-
-    def epoch_states(self, epoch: int) -> np.ndarray:
-        if not self.on_the_fly:
-            return self.train_states_pool
-        from rosa.data.mix import select_state_indices
-
-        draw = epoch if self.redraw_states else 0
-        sel = select_state_indices(
-            len(self.train_actions),
-            len(self.train_states_pool),
-            self.ratio,
-            _mix_seed(self.seed, 0x57A7, draw),
-        )
-        return self.train_states_pool[np.asarray(sel, dtype=np.int64)]
-
-    def val_sets(self) -> list[tuple[str, np.ndarray]]:
-        """Held-out samples per kind: metrics are reported separately for each."""
-        return [("action", self.val_actions), ("state", self.val_states)]
-
-    def describe(self) -> str:
-        c = self.counts(0)
-        ratio = c["realised_ratio"] if c["realised_ratio"] is not None else 0.0
-        return (
-            f"{c['train_actions']} actions + {c['train_states']} states (state:action = {ratio:.4f}), "
-            f"validating on {c['val_actions']} actions + {c['val_states']} states"
-        )
-
-    def counts(self, epoch: int = 0) -> dict[str, Any]:
-        n_a, n_s = len(self.train_actions), len(self.epoch_states(epoch))
-        return {
-            "train_actions": n_a,
-            "train_states": n_s,
-            "realised_ratio": (n_s / n_a) if n_a else None,
-            "requested_ratio": self.ratio,
-            "on_the_fly": self.on_the_fly,
-            "redraw_states": self.redraw_states if self.on_the_fly else None,
-            "state_pool": len(self.train_states_pool) if self.on_the_fly else None,
-            "val_actions": len(self.val_actions),
-            "val_states": len(self.val_states),
-        }
-
-
-def _mix_seed(*parts: int) -> int:
-    return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
 
 
 def prepare_data(
@@ -245,14 +129,11 @@ def prepare_data(
     (a control; validation states keep theirs)."""
     if bounds not in BOUNDS_MODES:
         raise ValueError(f"bounds: expected one of {BOUNDS_MODES}, got {bounds!r}")
-    from rosa.data.mix import n_state_samples
-    from rosa.data.store import read_meta
-
     metas = {d: read_meta(d) for d in (*data, *states)}
     table = load_table((*data, *states), progress=progress)
     n_data = sum(1 for k in table.episode_keys if k[0] < len(data))
     in_data = np.arange(len(table)) < n_data
-    rng = np.random.default_rng(_mix_seed(seed, 0x5B17))
+    rng = np.random.default_rng(mix_seed(seed, 0x5B17))
 
     actions = np.flatnonzero(in_data & ~table.is_state)
     data_states = np.flatnonzero(in_data & table.is_state)
@@ -269,52 +150,13 @@ def prepare_data(
             stacklevel=2,
         )
     on_the_fly = bool(states)
-    if len(actions) == 0:
-        # Robot-state samples alone (state estimation as its own task): every state trains, split by episode.
-        used_ratio = None
-        train_s, val_s, _, _ = split_episodes(table.episode_keys, data_states, val_fraction, rng)
-    elif on_the_fly:
-        if len(data_states):
-            raise ValueError(
-                f"--data {list(data)} already holds {len(data_states)} state samples (a mixed dataset) and "
-                f"--states was given too; pass an actions-only dataset or drop --states"
-            )
-        pool = np.flatnonzero(~in_data)
-        if not table.is_state[pool].all():
-            raise ValueError(
-                f"--states {list(states)}: holds action samples; expected robot-state samples only"
-            )
-        train_pool, val_s, _, _ = split_episodes(table.episode_keys, pool, val_fraction, rng)
-        used_ratio: float | None = float(ratio)
-        train_s = train_pool
-        need = n_state_samples(len(train_a), used_ratio)
-        if need > len(train_s):  # found now, not at the first epoch's draw after the model is built
-            raise ValueError(
-                f"--states {list(states)}: ratio {ratio} of {len(train_a)} training action samples needs {need} "
-                f"state samples each epoch, but the pool's training split holds only {len(train_s)} (of "
-                f"{len(pool)}; the rest validate); collect more states or lower the ratio"
-            )
-    elif len(data_states):
-        used_ratio = _premixed_ratio(metas, data, len(actions), len(data_states))
-        k = n_state_samples(len(train_a), used_ratio)
-        _, _, order, groups = split_episodes(table.episode_keys, data_states, 0.0, rng)
-        ordered = np.asarray([i for key in order for i in groups[key]], dtype=np.int64)
-        train_s, val_s = np.sort(ordered[:k]), np.sort(ordered[k:])
-    else:
-        used_ratio = None
-        train_s = val_s = np.zeros(0, dtype=np.int64)
+    train_s, val_s, used_ratio = _split_states(
+        table, data, states, metas, in_data, ratio, len(actions), len(train_a), val_fraction, rng
+    )
 
     # The one rule `rosa data export-llava` applies too, so that its tokens decode with this run's Bounds.
     b = training_bounds(data, states, bounds=bounds, bounds_margin=bounds_margin, bounds_from=bounds_from)
-    shuffled = None
-    if shuffle_state_labels:
-        if not len(train_s):
-            raise ValueError("shuffle_state_labels: there are no training state samples to shuffle")
-        # One fixed permutation, drawn from its own stream: the same images, each with another state's target.
-        perm = np.random.default_rng(_mix_seed(seed, 0x5AFF)).permutation(len(train_s))
-        table.targets = table.targets.copy()
-        table.targets[train_s] = table.targets[train_s[perm]]
-        shuffled = int(np.sum(perm != np.arange(len(perm))))
+    shuffled = _shuffle_state_labels(table, train_s, seed) if shuffle_state_labels else None
     prov = {
         "data": [{"dir": str(Path(d).resolve()), "meta": metas[d]} for d in data],
         "states": [{"dir": str(Path(d).resolve()), "meta": metas[d]} for d in states],
@@ -332,6 +174,71 @@ def prepare_data(
         bounds=b,
         provenance={**prov, "shuffled_state_labels": shuffled},
     )
+
+
+def _split_states(
+    table: SampleTable,
+    data: tuple[str, ...],
+    states: tuple[str, ...],
+    metas: dict[str, dict],
+    in_data: np.ndarray,
+    ratio: float,
+    n_actions: int,
+    n_train_actions: int,
+    val_fraction: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """The state samples' (train, validation) split and the ratio the run uses: states alone, a pool mixed on the
+    fly (``states`` given), the states of a dataset mixed beforehand, or none. Draws from ``rng`` after the
+    actions' split, in the order every run has drawn."""
+    data_states = np.flatnonzero(in_data & table.is_state)
+    used_ratio: float | None
+    if n_actions == 0:
+        # Robot-state samples alone (state estimation as its own task): every state trains, split by episode.
+        used_ratio = None
+        train_s, val_s, _, _ = split_episodes(table.episode_keys, data_states, val_fraction, rng)
+    elif states:
+        if len(data_states):
+            raise ValueError(
+                f"--data {list(data)} already holds {len(data_states)} state samples (a mixed dataset) and "
+                f"--states was given too; pass an actions-only dataset or drop --states"
+            )
+        pool = np.flatnonzero(~in_data)
+        if not table.is_state[pool].all():
+            raise ValueError(
+                f"--states {list(states)}: holds action samples; expected robot-state samples only"
+            )
+        train_pool, val_s, _, _ = split_episodes(table.episode_keys, pool, val_fraction, rng)
+        used_ratio = float(ratio)
+        train_s = train_pool
+        need = n_state_samples(n_train_actions, used_ratio)
+        if need > len(train_s):  # found now, not at the first epoch's draw after the model is built
+            raise ValueError(
+                f"--states {list(states)}: ratio {ratio} of {n_train_actions} training action samples needs {need} "
+                f"state samples each epoch, but the pool's training split holds only {len(train_s)} (of "
+                f"{len(pool)}; the rest validate); collect more states or lower the ratio"
+            )
+    elif len(data_states):
+        used_ratio = _premixed_ratio(metas, data, n_actions, len(data_states))
+        k = n_state_samples(n_train_actions, used_ratio)
+        _, _, order, groups = split_episodes(table.episode_keys, data_states, 0.0, rng)
+        ordered = np.asarray([i for key in order for i in groups[key]], dtype=np.int64)
+        train_s, val_s = np.sort(ordered[:k]), np.sort(ordered[k:])
+    else:
+        used_ratio = None
+        train_s = val_s = np.zeros(0, dtype=np.int64)
+    return train_s, val_s, used_ratio
+
+
+def _shuffle_state_labels(table: SampleTable, train_s: np.ndarray, seed: int) -> int:
+    """Permute the training states' targets among themselves (a control); returns how many moved."""
+    if not len(train_s):
+        raise ValueError("shuffle_state_labels: there are no training state samples to shuffle")
+    # One fixed permutation, drawn from its own stream: the same images, each with another state's target.
+    perm = np.random.default_rng(mix_seed(seed, 0x5AFF)).permutation(len(train_s))
+    table.targets = table.targets.copy()
+    table.targets[train_s] = table.targets[train_s[perm]]
+    return int(np.sum(perm != np.arange(len(perm))))
 
 
 def training_bounds(
@@ -395,11 +302,8 @@ def training_bounds(
             fitted,
             source=f"the {kind} samples of {json.dumps(list(data))} widened by {list(bounds_margin)} (m, rad)",
         )
-    if len(data) == 1 and not states:
-        from rosa.data.store import read_meta
-
-        if meta_bounds := read_meta(data[0]).get("bounds"):
-            return Bounds.from_dict(meta_bounds)
+    if len(data) == 1 and not states and (meta_bounds := read_meta(data[0]).get("bounds")):
+        return Bounds.from_dict(meta_bounds)
     # The tokenizer must cover actions *and* states; the data stage fits bounds the same way when it mixes.
     every = np.concatenate([targets, *(parts[d][0] for d in states)])
     return Bounds.fit(every, source="fitted by rosa.train on " + json.dumps(list((*data, *states))))
@@ -407,8 +311,6 @@ def training_bounds(
 
 def _targets_and_kinds(d: str) -> tuple[np.ndarray, np.ndarray]:
     """Targets (float32 ``(N, 7)``, as :func:`load_table` reads them) and kinds of dataset ``d``, images untouched."""
-    from rosa.data.store import load_dataset
-
     cols = load_dataset(d).select_columns(["kind", "target"])[:]
     return np.asarray(cols["target"], dtype=np.float32).reshape(-1, 7), np.asarray(cols["kind"])
 
@@ -440,8 +342,6 @@ def tcp_pixel_labels(data: TrainingData) -> tuple[np.ndarray, np.ndarray]:
     """Per sample of ``data.table``: the pixel the TCP projects to (``(N, 2)`` in ``[-1, 1]``,
     :func:`rosa.train.loss.tcp_pixels`) and whether it is known: a state sample (its target is the current pose)
     from a dataset whose meta.json records the camera (``rosa.data.states.collect_states`` writes it)."""
-    from rosa.train.loss import tcp_pixels
-
     t = data.table
     uv = np.zeros((len(t), 2), dtype=np.float32)
     valid = np.zeros(len(t), dtype=bool)

@@ -109,7 +109,7 @@ class Task:
         return ()
 
     def object_word(self, body: str) -> str:
-        """What the VLM's captions call ``body`` (``rosa.model.pretrain``): the words a user's instruction uses."""
+        """What the VLM's captions call ``body`` (``rosa.pretrain``): the words a user's instruction uses."""
         return body.replace("_", " ")
 
 

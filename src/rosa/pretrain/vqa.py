@@ -25,7 +25,7 @@ import numpy as np
 
 from rosa.atomic import atomic_dir, atomic_write_json, to_jsonable
 from rosa.core import EVAL_SEED_START
-from rosa.model.pretrain.config import VQA_TASKS, WHERE_ANSWERS
+from rosa.pretrain.config import VQA_TASKS, WHERE_ANSWERS
 from rosa.provenance import provenance
 
 VQA_FORMAT = "rosa-vqa"
@@ -112,7 +112,7 @@ def parse_where(answer: str) -> tuple[float, float] | None:
 
 
 def where_question(name: str) -> str:
-    """The one spelling of the localisation question (parsed back by :func:`rosa.model.pretrain.dataset.where_rows`)."""
+    """The one spelling of the localisation question (parsed back by :func:`rosa.pretrain.dataset.where_rows`)."""
     return f"where is the {name} in the image?"
 
 

@@ -2,7 +2,7 @@
 
 A VLM answers in the form its VQA set used (``PretrainConfig.where_answer``): ``"tokens"`` are decoded as the
 policy decodes actions (constrained to the action tokens), ``"text"`` by free greedy decoding over the whole
-vocabulary, parsed back by :func:`rosa.model.pretrain.vqa.parse_where` (digits only). A text answer that does
+vocabulary, parsed back by :func:`rosa.pretrain.vqa.parse_where` (digits only). A text answer that does
 not parse is a miss: counted in ``unparsed``, left out of the pixel errors, and never *grounded*.
 """
 
@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from rosa.model.pretrain.config import WHERE_ANSWERS
-from rosa.model.pretrain.dataset import _WHERE, VQAData, where_rows
-from rosa.model.pretrain.vqa import GRIPPER, parse_where, where_form, where_question
+from rosa.policy import _evaluating, load_policy, resolve_checkpoint
+from rosa.pretrain.config import WHERE_ANSWERS
+from rosa.pretrain.dataset import WHERE_QUESTION, VQAData, where_rows
+from rosa.pretrain.vqa import GRIPPER, parse_where, where_form, where_question
 
 WHERE_METRICS = "where_error.json"
 TEXT_ANSWER_TOKENS = 8  # decoding budget of a text answer: "37 52" is two or three tokens and <eos>
@@ -27,8 +28,6 @@ TEXT_ANSWER_TOKENS = 8  # decoding budget of a text answer: "37 52" is two or th
 def where_answer_of(checkpoint: str | Path) -> str:
     """The where-answer form a ``rosa pretrain`` checkpoint was trained on: its run's ``pretrain_config.json``
     (beside ``final/``) says; ``"tokens"`` where there is none (a VLM from before the field, or not pretrained)."""
-    from rosa.policy import resolve_checkpoint
-
     ckpt = resolve_checkpoint(checkpoint)
     cfg = ckpt.parent / "pretrain_config.json"
     if not cfg.is_file():
@@ -41,8 +40,6 @@ def decode_text(
 ) -> list[str]:
     """Free greedy answers (up to ``max_tokens`` tokens, cut at <eos>) of the VLA policy ``pol`` to
     ``questions``: the policy's own decoding is constrained to the action tokens, which a text answer never uses."""
-    from rosa.policy import _evaluating
-
     p = pol.processor
     llava = pol._llava
     with _evaluating(pol.model), torch.inference_mode():
@@ -108,8 +105,6 @@ def where_pixel_error(
     of its input image (mean, median, n): the end-to-end check that the LM reads positions off the tokens.
     ``where_answer``: the form the VLM answers in (default: the form of the set's own answers, which it was
     trained on); a ``"text"`` VLM's result also counts ``unparsed`` answers, which the pixel errors leave out."""
-    from rosa.policy import load_policy
-
     idx, names, uv = where_rows(data, rows)
     if len(idx) == 0:
         return {"n": 0, "mean_px": None, "median_px": None}
@@ -150,17 +145,15 @@ def grounding(
     where_answer: str | None = None,
 ) -> dict[str, dict]:
     """Per object name, the VLM's own answers to ``where is the X in the image?`` over ``questions`` (rows of
-    :func:`rosa.model.pretrain.vqa.scene_questions`, their answers in either form): ``n``, ``mean_px`` from the
+    :func:`rosa.pretrain.vqa.scene_questions`, their answers in either form): ``n``, ``mean_px`` from the
     truth, and ``grounded``, the share of answers nearer to the named object than to any other object of its
     scene. ``grounded`` tells a word the VLM knows (it points at that object) from one it does not (it points at
     another, or nowhere). ``where_answer``: the form the VLM answers in (default: :func:`where_answer_of` the
     checkpoint); a ``"text"`` VLM's unparsable answers are misses (``unparsed``; never grounded, no ``mean_px``)."""
-    from rosa.policy import load_policy
-
     pol = policy or load_policy(checkpoint)
     form = where_answer or where_answer_of(checkpoint)
     size = pol.processor.image.size
-    where = [q for q in questions if q["kind"] == "where" and _WHERE.match(q["question"])]
+    where = [q for q in questions if q["kind"] == "where" and WHERE_QUESTION.match(q["question"])]
     truth = []
     for q in where:
         frac = parse_where(q["answer"])
@@ -169,7 +162,7 @@ def grounding(
                 f"grounding: the true answer to {q['question']!r} does not parse: {q['answer']!r}"
             )
         truth.append(np.array(frac, dtype=float))
-    names = [_WHERE.match(q["question"]).group(1) for q in where]
+    names = [WHERE_QUESTION.match(q["question"]).group(1) for q in where]
     pred = _predict_where(pol, [q["image"] for q in where], [q["question"] for q in where], form, batch_size)
     out: dict[str, dict] = {}
     for i, (q, name) in enumerate(zip(where, names, strict=True)):

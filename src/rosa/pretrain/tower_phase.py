@@ -9,8 +9,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from rosa.model.pretrain.dataset import VQAData, where_rows
-from rosa.train.data import _mix_seed
+from rosa.data.table import mix_seed
+from rosa.pretrain.dataset import VQAData, where_rows
+from rosa.progress import progress_bar
 
 TOWER_METRICS = "tower_pretrain.json"
 
@@ -55,8 +56,6 @@ def pretrain_tower(
 ) -> dict[str, Any]:
     """Phase 1: train ``tower`` in place to regress the named object's image position; returns metrics
     (held-out mean/median pixel error, on the validation scenes, before and after)."""
-    from rosa.progress import progress_bar
-
     tr, tr_names, tr_uv = where_rows(data, data.train_actions)
     va, va_names, va_uv = where_rows(data, data.val_actions)
     if len(tr) == 0:
@@ -85,7 +84,7 @@ def pretrain_tower(
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: min(1.0, (s + 1) / warm) * 0.5 * (1 + math.cos(math.pi * min(s, steps) / steps))
     )
-    rng = np.random.default_rng(_mix_seed(seed, 0x70E1))
+    rng = np.random.default_rng(mix_seed(seed, 0x70E1))
     order: list[int] = []
     target = torch.from_numpy(tr_uv)
     losses = []

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rosa.model.pretrain import (
+from rosa.pretrain import (
     GRIPPER,
     PretrainConfig,
     format_where,
@@ -76,7 +76,7 @@ def test_where_answer_is_validated_and_enters_the_recipe_only_as_text():
 
 def test_the_bundled_vlms_keep_their_recipes():
     """The tokens default stays out of the key, so the VLMs bundled before the field are still found."""
-    from rosa.model.pretrain import BUNDLED_DIR, bundled_checkpoint
+    from rosa.pretrain import BUNDLED_DIR, bundled_checkpoint
 
     xs = json.loads((BUNDLED_DIR / "xs" / "recipe.json").read_text())["recipe"]
     assert recipe_of(PretrainConfig(out="", seed=300000000)) == xs
@@ -87,8 +87,9 @@ def test_the_bundled_vlms_keep_their_recipes():
 def test_the_bundled_objects_vlm_is_found_by_its_recipe_and_points_in_text():
     """``bundled/xs-objects``: the xs recipe with the arm at home and text where answers."""
     from rosa.core import EVAL_SEED_START
-    from rosa.model.pretrain import BUNDLED_DIR, bundled_checkpoint, decode_text, grounding, where_answer_of
     from rosa.policy import load_policy
+    from rosa.pretrain import BUNDLED_DIR, bundled_checkpoint
+    from rosa.train.where_eval import decode_text, grounding, where_answer_of
 
     cfg = PretrainConfig(out="", seed=300000000, arm_fraction=0.0, where_answer="text")
     ckpt = bundled_checkpoint(recipe_of(cfg))
@@ -111,8 +112,8 @@ def test_the_bundled_objects_vlm_is_found_by_its_recipe_and_points_in_text():
 
 
 def test_text_numbers_are_whole_tokens_and_leave_the_words_tokenised_as_before():
-    from rosa.model.pretrain.vqa import WHERE_TEXT_CORPUS
     from rosa.model.text import build_tiny_tokenizer, instruction_corpus
+    from rosa.pretrain.vqa import WHERE_TEXT_CORPUS
 
     questions = [q["question"] for q in scene_questions("two_in_container", 3, 96)]
     words = instruction_corpus(questions)
@@ -126,7 +127,7 @@ def test_text_numbers_are_whole_tokens_and_leave_the_words_tokenised_as_before()
 @pytest.fixture(scope="module")
 def text_vlm(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny pretraining with text where answers and no posed arm."""
-    from rosa.model.pretrain import pretrain
+    from rosa.train.pretrain import pretrain
 
     out = tmp_path_factory.mktemp("text-vlm")
     cfg = PretrainConfig(
@@ -146,8 +147,8 @@ def text_vlm(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_a_text_pretraining_never_asks_about_the_robot_nor_answers_with_action_tokens(text_vlm: Path):
-    from rosa.model.pretrain import load_vqa, where_rows
     from rosa.policy import load_policy
+    from rosa.pretrain import load_vqa, where_rows
 
     meta = json.loads((text_vlm / "data" / "meta.json").read_text())
     assert meta["config"]["where_answer"] == "text" and "arm_fraction" not in meta["config"]
@@ -174,9 +175,9 @@ def test_a_text_pretraining_never_asks_about_the_robot_nor_answers_with_action_t
 
 def test_text_answers_are_decoded_freely_and_an_unparsable_one_is_a_miss(text_vlm, monkeypatch):
     from rosa.core import EVAL_SEED_START
-    from rosa.model.pretrain import decode_text, grounding, where_answer_of
-    from rosa.model.pretrain import where_eval as we
     from rosa.policy import load_policy
+    from rosa.train import where_eval as we
+    from rosa.train.where_eval import decode_text, grounding, where_answer_of
 
     ckpt = text_vlm / "final"
     assert where_answer_of(ckpt) == "text" and where_answer_of(text_vlm) == "text"
@@ -205,8 +206,9 @@ def test_text_answers_are_decoded_freely_and_an_unparsable_one_is_a_miss(text_vl
 
 
 def test_where_pixel_error_counts_unparsed_answers_and_scores_the_rest(text_vlm, monkeypatch):
-    from rosa.model.pretrain import load_vqa, where_pixel_error, where_rows
-    from rosa.model.pretrain import where_eval as we
+    from rosa.pretrain import load_vqa, where_rows
+    from rosa.train import where_eval as we
+    from rosa.train.where_eval import where_pixel_error
 
     data = load_vqa(text_vlm / "data", 0, 0.25)
     rows, _, _ = where_rows(data, np.arange(len(data.table.answers)))
@@ -225,7 +227,7 @@ def test_where_pixel_error_counts_unparsed_answers_and_scores_the_rest(text_vlm,
 def test_rosa_pretrain_takes_the_where_answer_form(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
-    import rosa.model.pretrain as pre
+    import rosa.train.pretrain as pre
     from rosa.cli.app import app
 
     seen = []

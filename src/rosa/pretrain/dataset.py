@@ -9,15 +9,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import datasets
 import numpy as np
 import torch
 
 from rosa.core import Bounds
-from rosa.model.pretrain.vqa import VQA_FORMAT, parse_where
-from rosa.train.data import SampleTable, TrainingData, _mix_seed, split_episodes
+from rosa.data.table import SampleTable, TrainingData, mix_seed, split_episodes
+from rosa.pretrain.vqa import VQA_FORMAT, parse_where
 
 PLACEHOLDER_BOUNDS = Bounds(low=(0.0,) * 6 + (0.0,), high=(1.0,) * 6 + (1.0,), source="pretrain placeholder")
-_WHERE = re.compile(r"^where is the (.+) in the image\?$")  # where_question's spelling, parsed back
+WHERE_QUESTION = re.compile(r"^where is the (.+) in the image\?$")  # where_question's spelling, parsed back
 
 
 class VQACollator:
@@ -53,7 +54,7 @@ class VQACollator:
 
 @dataclass
 class VQATable(SampleTable):
-    """A :class:`rosa.train.data.SampleTable` whose rows also carry the answer."""
+    """A :class:`rosa.data.table.SampleTable` whose rows also carry the answer."""
 
     answers: list[str] = field(default_factory=list)
 
@@ -79,9 +80,7 @@ class VQAData(TrainingData):
 
 
 def load_vqa(data_dir: str | Path, seed: int, val_fraction: float) -> VQAData:
-    """Decode a VQA set and split it by scene (seeded), for :func:`rosa.train.train`."""
-    import datasets
-
+    """Decode a VQA set and split it by scene (seeded), for the trainer (:func:`rosa.train.train`)."""
     data_dir = Path(data_dir)
     meta = json.loads((data_dir / "meta.json").read_text())
     if meta.get("format") != VQA_FORMAT:
@@ -101,7 +100,7 @@ def load_vqa(data_dir: str | Path, seed: int, val_fraction: float) -> VQAData:
         sources=[str(data_dir)],
         answers=list(cols["answer"]),
     )
-    rng = np.random.default_rng(_mix_seed(seed, 0x5B17))
+    rng = np.random.default_rng(mix_seed(seed, 0x5B17))
     train_idx, val_idx, _, _ = split_episodes(table.episode_keys, np.arange(n), val_fraction, rng)
     empty = np.zeros(0, dtype=np.int64)
     return VQAData(
@@ -121,10 +120,10 @@ def load_vqa(data_dir: str | Path, seed: int, val_fraction: float) -> VQAData:
 
 def where_rows(data: VQAData, idx: np.ndarray) -> tuple[np.ndarray, list[str], np.ndarray]:
     """The ``where`` questions among rows ``idx``: (row indices, object names, (n, 2) uv in [-1, 1]), the
-    answers' bin centres whichever form they take (``"tokens"`` or ``"text"``, :mod:`rosa.model.pretrain.vqa`)."""
+    answers' bin centres whichever form they take (``"tokens"`` or ``"text"``, :mod:`rosa.pretrain.vqa`)."""
     keep, names, uv = [], [], []
     for i in idx.tolist():
-        m = _WHERE.match(data.table.instructions[i])
+        m = WHERE_QUESTION.match(data.table.instructions[i])
         if m is None:
             continue
         frac = parse_where(data.table.answers[i])

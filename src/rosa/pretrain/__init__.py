@@ -51,22 +51,23 @@ name ``rosa-vqa``. Training goes through the rosa trainer (:func:`rosa.train.tra
 ``P/final`` is an ordinary, self-contained VLA checkpoint (its bounds are placeholders; fine-tuning replaces
 them with the run's).
 
-Modules, one per job: :mod:`~rosa.model.pretrain.config` (the run's config and task lists),
-:mod:`~rosa.model.pretrain.vqa` (scene rendering and the questions), :mod:`~rosa.model.pretrain.dataset` (the
-set as the trainer's data), :mod:`~rosa.model.pretrain.tower_phase` (phase 1),
-:mod:`~rosa.model.pretrain.adapter` (phase 2's trainer adapter), :mod:`~rosa.model.pretrain.where_eval` (the
-decoded *where* answers' pixel error, and per object name whether they point at it), :mod:`~rosa.model.pretrain.bundled` (the shipped VLMs) and
-:mod:`~rosa.model.pretrain.run` (:func:`pretrain`, all of it in order).
+Modules, one per job: :mod:`~rosa.pretrain.config` (the run's config and task lists),
+:mod:`~rosa.pretrain.vqa` (scene rendering and the questions), :mod:`~rosa.pretrain.dataset` (the set as the
+trainer's data), :mod:`~rosa.pretrain.tower_phase` (phase 1), :mod:`~rosa.pretrain.adapter` (phase 2's trainer
+adapter) and :mod:`~rosa.pretrain.bundled` (the shipped VLMs). The stage sits between the model and the trainer
+and imports neither the trainer nor the policy: the run that hands phase 2 to the trainer,
+:func:`rosa.train.pretrain.pretrain`, and the check that decodes the VLM's own *where* answers,
+:mod:`rosa.train.where_eval`, sit above it, in :mod:`rosa.train`.
 """
 
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from rosa.model.pretrain.bundled import BUNDLED_DIR, RECIPE_EXCLUDE, bundled_checkpoint, recipe_of
-from rosa.model.pretrain.config import EVERY_TASK, VQA_TASKS, WHERE_ANSWERS, PretrainConfig
+from rosa.pretrain.bundled import BUNDLED_DIR, RECIPE_EXCLUDE, bundled_checkpoint, recipe_of
+from rosa.pretrain.config import EVERY_TASK, VQA_TASKS, WHERE_ANSWERS, PretrainConfig
 
 if TYPE_CHECKING:  # what type checkers and the API docs read; at run time __getattr__ below imports them
-    from rosa.model.pretrain.dataset import (
+    from rosa.pretrain.dataset import (
         PLACEHOLDER_BOUNDS,
         VQACollator,
         VQAData,
@@ -74,9 +75,8 @@ if TYPE_CHECKING:  # what type checkers and the API docs read; at run time __get
         load_vqa,
         where_rows,
     )
-    from rosa.model.pretrain.run import DATA_DIR, pretrain
-    from rosa.model.pretrain.tower_phase import TOWER_METRICS, TowerRegressor, pretrain_tower
-    from rosa.model.pretrain.vqa import (
+    from rosa.pretrain.tower_phase import TOWER_METRICS, TowerRegressor, pretrain_tower
+    from rosa.pretrain.vqa import (
         GRIPPER,
         NEAR_HEIGHT,
         NEAR_JITTER,
@@ -89,14 +89,6 @@ if TYPE_CHECKING:  # what type checkers and the API docs read; at run time __get
         scene_variant,
         where_question,
     )
-    from rosa.model.pretrain.where_eval import (
-        WHERE_METRICS,
-        decode_text,
-        grounding,
-        where_answer_of,
-        where_errors,
-        where_pixel_error,
-    )
 
 # The other modules (torch, datasets, the simulator) load on first use, so that reading PretrainConfig's defaults,
 # as the CLI's options do, stays cheap.
@@ -104,7 +96,6 @@ _LAZY = {
     **dict.fromkeys(
         ("PLACEHOLDER_BOUNDS", "VQACollator", "VQAData", "VQATable", "load_vqa", "where_rows"), "dataset"
     ),
-    **dict.fromkeys(("DATA_DIR", "pretrain"), "run"),
     **dict.fromkeys(("TOWER_METRICS", "TowerRegressor", "pretrain_tower"), "tower_phase"),
     **dict.fromkeys(
         (
@@ -122,24 +113,19 @@ _LAZY = {
         ),
         "vqa",
     ),
-    **dict.fromkeys(
-        ("WHERE_METRICS", "decode_text", "grounding", "where_answer_of", "where_errors", "where_pixel_error"),
-        "where_eval",
-    ),
 }
 
 
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
-        value = getattr(importlib.import_module(f"rosa.model.pretrain.{_LAZY[name]}"), name)
+        value = getattr(importlib.import_module(f"rosa.pretrain.{_LAZY[name]}"), name)
         globals()[name] = value
         return value
-    raise AttributeError(f"module 'rosa.model.pretrain' has no attribute {name!r}")
+    raise AttributeError(f"module 'rosa.pretrain' has no attribute {name!r}")
 
 
 __all__ = [
     "BUNDLED_DIR",
-    "DATA_DIR",
     "EVERY_TASK",
     "GRIPPER",
     "NEAR_HEIGHT",
@@ -151,27 +137,20 @@ __all__ = [
     "VQA_FORMAT",
     "VQA_TASKS",
     "WHERE_ANSWERS",
-    "WHERE_METRICS",
     "PretrainConfig",
     "TowerRegressor",
     "VQACollator",
     "VQAData",
     "VQATable",
     "bundled_checkpoint",
-    "decode_text",
     "format_where",
     "generate_vqa",
-    "grounding",
     "load_vqa",
     "parse_where",
-    "pretrain",
     "pretrain_tower",
     "recipe_of",
     "scene_questions",
     "scene_variant",
-    "where_answer_of",
-    "where_errors",
-    "where_pixel_error",
     "where_question",
     "where_rows",
 ]

@@ -7,16 +7,18 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 
 from rosa.atomic import atomic_write_json
-from rosa.model.pretrain.config import PretrainConfig
-from rosa.model.pretrain.dataset import PLACEHOLDER_BOUNDS, VQACollator
-from rosa.model.pretrain.tower_phase import TOWER_METRICS, pretrain_tower
-from rosa.model.pretrain.vqa import WHERE_TEXT_CORPUS, where_form
+from rosa.model import build_vla, get_preset, save_model
+from rosa.pretrain.config import PretrainConfig
+from rosa.pretrain.dataset import PLACEHOLDER_BOUNDS, VQACollator
+from rosa.pretrain.tower_phase import TOWER_METRICS, pretrain_tower
+from rosa.pretrain.vqa import WHERE_TEXT_CORPUS, where_form
 from rosa.provenance import provenance
 
 
-class _VQAAdapter:
+class VQAAdapter:
     """Builds the tiny VLA with a tokenizer that knows the VQA words (after phase 1 has trained its tower);
     validates by answer-token accuracy."""
 
@@ -34,8 +36,6 @@ class _VQAAdapter:
         self.tower_state: dict[str, torch.Tensor] | None = None  # phase-1 tower weights, for checks
 
     def build(self, cfg, data):
-        from rosa.model import build_vla, get_preset
-
         mcfg = get_preset(cfg.preset)
         if mcfg.arch != "llava" or mcfg.pretrained:
             raise ValueError(f"pretrain: expected a tiny VLA preset (xs, s, xs-clip), got {cfg.preset!r}")
@@ -58,8 +58,6 @@ class _VQAAdapter:
         return model, VQACollator(processor), info
 
     def save(self, model, collator, path, extra, state_dict=None) -> None:
-        from rosa.model import save_model
-
         save_model(model, collator.processor, path, extra=extra)
 
     def loss_fn(self, collator, bin_sigma: float, token_noise: float = 0.0):
@@ -68,8 +66,6 @@ class _VQAAdapter:
         return lambda model, batch: model(**batch).loss
 
     def accumulate(self, acc, collator, outputs, batch, targets, keep, **_) -> None:
-        import torch.nn.functional as F
-
         lg, lb = outputs.logits.float()[:, :-1], batch["labels"][:, 1:]
         sup = lb != -100
         ce = F.cross_entropy(lg.transpose(1, 2), lb.clamp(min=0), reduction="none") * sup

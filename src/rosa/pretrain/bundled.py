@@ -7,9 +7,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-from rosa.model.pretrain.config import VQA_TASKS, PretrainConfig
+from rosa.model.locate import bundled_dir
+from rosa.pretrain.config import VQA_TASKS, PretrainConfig
 
-BUNDLED_DIR = Path(__file__).parent.parent / "bundled"
+BUNDLED_DIR = bundled_dir()
 """Pretrained tiny VLMs shipped in the package: ``bundled/<preset>/`` holds a ``rosa pretrain`` checkpoint
 (``final/``) beside ``recipe.json`` (the PretrainConfig fields that fix its content) and the run's
 ``tower_pretrain.json`` and ``metrics.jsonl``. Regenerate one with the command in its ``recipe.json``."""

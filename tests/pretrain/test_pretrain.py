@@ -9,7 +9,8 @@ import datasets
 import numpy as np
 import pytest
 
-from rosa.model.pretrain import PretrainConfig, generate_vqa, pretrain, scene_questions
+from rosa.pretrain import PretrainConfig, generate_vqa, scene_questions
+from rosa.train.pretrain import pretrain
 
 
 def test_scene_questions_are_deterministic_and_hold_no_robot_state():
@@ -32,7 +33,7 @@ def test_scene_questions_are_deterministic_and_hold_no_robot_state():
 def test_scenes_without_free_objects_ask_about_what_a_policy_must_see_in_the_instructions_words():
     """slide_block's coloured targets are mocap tiles and open_drawer's drawers hang on slide joints: neither is a
     free body, and a VLM captioning free bodies only never localised them."""
-    from rosa.model.pretrain import where_question
+    from rosa.pretrain import where_question
     from rosa.sim import make_env
 
     qs = scene_questions("slide_block", 7, 96)
@@ -55,7 +56,7 @@ def test_scenes_without_free_objects_ask_about_what_a_policy_must_see_in_the_ins
 
 
 def test_the_task_list_is_part_of_the_recipe_and_old_recipes_keep_their_key():
-    from rosa.model.pretrain import EVERY_TASK, VQA_TASKS, recipe_of
+    from rosa.pretrain import EVERY_TASK, VQA_TASKS, recipe_of
 
     assert set(EVERY_TASK) >= {"pick_place", "slide_block", "open_drawer"} and set(VQA_TASKS) < set(
         EVERY_TASK
@@ -69,8 +70,8 @@ def test_the_task_list_is_part_of_the_recipe_and_old_recipes_keep_their_key():
 
 
 def test_near_object_poses_put_the_gripper_just_above_a_scene_object_and_keep_old_recipes():
-    from rosa.model.pretrain import GRIPPER, NEAR_HEIGHT, recipe_of, where_question
-    from rosa.model.pretrain.vqa import _arm_near
+    from rosa.pretrain import GRIPPER, NEAR_HEIGHT, recipe_of, where_question
+    from rosa.pretrain.vqa import _arm_near
     from rosa.sim import make_env
 
     def where(qa, name):
@@ -120,8 +121,8 @@ def test_near_object_poses_put_the_gripper_just_above_a_scene_object_and_keep_ol
 
 
 def test_posed_arm_scenes_ask_where_the_gripper_is_in_the_image():
-    from rosa.model.pretrain import GRIPPER, where_question
-    from rosa.model.pretrain.vqa import _arm_posed
+    from rosa.pretrain import GRIPPER, where_question
+    from rosa.pretrain.vqa import _arm_posed
 
     at_home = scene_questions("pick_place", 7, 96)
     a = scene_questions("pick_place", 7, 96, pose_arm=True)
@@ -211,8 +212,8 @@ def test_pretrain_then_fine_tune_from_it(tmp_path):
 def test_phase_one_trains_the_tower_that_the_vla_starts_from(tmp_path):
     import torch
 
-    from rosa.model.pretrain import load_vqa, where_rows
-    from rosa.model.pretrain.adapter import _VQAAdapter
+    from rosa.pretrain import load_vqa, where_rows
+    from rosa.pretrain.adapter import VQAAdapter
     from rosa.train import TrainConfig
 
     cfg = PretrainConfig(out=str(tmp_path), scenes=4, tower_steps=25, tower_batch_size=8, progress=False)
@@ -224,9 +225,9 @@ def test_phase_one_trains_the_tower_that_the_vla_starts_from(tmp_path):
     tcfg = TrainConfig(data=(str(data_dir),), out=str(tmp_path), preset="xs", progress=False)
 
     torch.manual_seed(0)
-    fresh, _, _ = _VQAAdapter(data.table.instructions, data.table.answers).build(tcfg, data)
+    fresh, _, _ = VQAAdapter(data.table.instructions, data.table.answers).build(tcfg, data)
     torch.manual_seed(0)
-    adapter = _VQAAdapter(data.table.instructions, data.table.answers, cfg)
+    adapter = VQAAdapter(data.table.instructions, data.table.answers, cfg)
     model, _, info = adapter.build(tcfg, data)
     m = info["tower_pretrain"]
     assert m["steps"] == 25 and m["last_loss"] < m["first_loss"]  # the regression learns on its data
@@ -246,8 +247,8 @@ def test_attend_readout_answers_with_a_keypoint_of_the_tower():
     them, so a keypoint must sit on the named object (what makes the tokens readable by the LM)."""
     import torch
 
-    from rosa.model.pretrain import TowerRegressor
     from rosa.model.tower import KeypointVisionConfig, KeypointVisionModel
+    from rosa.pretrain import TowerRegressor
 
     torch.manual_seed(0)
     tower = KeypointVisionModel(
@@ -267,8 +268,8 @@ def test_bundled_vlm_is_the_one_the_default_demo_asks_for(tmp_path):
     so `rosa demo` reuses it instead of pretraining for ~30 minutes; it loads as a policy."""
     from rosa.experiments.demo import DemoConfig
     from rosa.experiments.runner import PretrainSpec, Workspace
-    from rosa.model.pretrain import bundled_checkpoint, recipe_of
     from rosa.policy import load_policy
+    from rosa.pretrain import bundled_checkpoint, recipe_of
 
     d = DemoConfig()  # what `rosa demo` asks for, spelled as run_demo spells it
     spec = PretrainSpec(d.preset, d.pretrain_scenes, d.pretrain_epochs, d.seed, d.pretrain_tower_steps)
@@ -287,7 +288,7 @@ def test_bundled_vlm_is_the_one_the_default_demo_asks_for(tmp_path):
 def test_a_second_bundled_vlm_of_a_preset_is_found_by_its_recipe(tmp_path, monkeypatch):
     import json
 
-    from rosa.model.pretrain import bundled
+    from rosa.pretrain import bundled
 
     for name, recipe in (("xs", {"preset": "xs", "epochs": 8}), ("xs-wide", {"preset": "xs", "epochs": 9})):
         (tmp_path / name / "final").mkdir(parents=True)
@@ -321,11 +322,12 @@ def test_bad_pretrain_config_is_refused_by_name(field, value):
 def test_rosa_pretrain_takes_a_task_list_and_names_a_bad_one(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
-    import rosa.model.pretrain as pre
+    import rosa.pretrain as pre
+    import rosa.train.pretrain as run
     from rosa.cli.app import app
 
     seen = []
-    monkeypatch.setattr(pre, "pretrain", lambda cfg: seen.append(cfg) or tmp_path / "final")
+    monkeypatch.setattr(run, "pretrain", lambda cfg: seen.append(cfg) or tmp_path / "final")
     r = CliRunner().invoke(app, ["pretrain", "--out", str(tmp_path), "--tasks", "slide_block, open_drawer"])
     assert r.exit_code == 0, r.output
     assert seen[0].tasks == ("slide_block", "open_drawer")
@@ -339,8 +341,8 @@ def test_rosa_pretrain_takes_a_task_list_and_names_a_bad_one(tmp_path, monkeypat
 
 
 def test_held_out_variant_scenes_caption_the_objects_the_demos_never_show_and_old_recipes_keep_their_key():
-    from rosa.model.pretrain import recipe_of
-    from rosa.model.pretrain.vqa import scene_variant
+    from rosa.pretrain import recipe_of
+    from rosa.pretrain.vqa import scene_variant
 
     seen = scene_questions("pick_place", 7, 96)
     cube = scene_questions("pick_place", 7, 96, variant="unseen_both")
@@ -368,7 +370,8 @@ def test_held_out_variant_scenes_caption_the_objects_the_demos_never_show_and_ol
 
 def test_grounding_scores_the_vlms_own_where_answers_per_object_name():
     from rosa.core import EVAL_SEED_START
-    from rosa.model.pretrain import BUNDLED_DIR, grounding
+    from rosa.pretrain import BUNDLED_DIR
+    from rosa.train.where_eval import grounding
 
     vlm = BUNDLED_DIR / "xs" / "final"
     qs = [q for i in range(3) for q in scene_questions("pick_place", EVAL_SEED_START + i, 96)]
