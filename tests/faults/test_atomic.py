@@ -168,7 +168,7 @@ def test_a_failed_write_leaves_nothing_behind(full):
 
 def test_a_rerun_of_a_training_run_removes_only_its_own_temp_copies(tmp_path):
     from rosa.train import TrainConfig
-    from rosa.train.loop import _prepare_run_dir
+    from rosa.train.run_dir import prepare_run_dir
 
     run = tmp_path / "run"
     cfg = TrainConfig(data=("d",), out=str(run))
@@ -179,6 +179,6 @@ def test_a_rerun_of_a_training_run_removes_only_its_own_temp_copies(tmp_path):
     (run / ".resume.old" / "trainer_state.json").write_text("{}")
     (run / ".data.a1b2.tmp").mkdir()  # the pretrain stage keeps its data in the run (foreign_ok)
     (run / ".curves.png.z9.tmp").write_text("")  # a `rosa plot` of the run, perhaps writing right now
-    _prepare_run_dir(run, cfg, overwrite=False, foreign_ok=("data",))
+    prepare_run_dir(run, cfg, overwrite=False, foreign_ok=("data",))
     assert sorted(p.name for p in run.iterdir()) == [".curves.png.z9.tmp", "resume", "train_config.json"]
     assert (run / "resume" / "trainer_state.json").is_file()

@@ -106,11 +106,11 @@ def test_freeze_vision_keeps_the_projector_and_decoder_training(checkpoints, mod
 @pytest.mark.parametrize("model_type", list(SAVERS))
 def test_vision_lr_scale_applies_to_the_encoder_not_the_projector(checkpoints, model_type, tmp_path):
     from rosa.train import TrainConfig
-    from rosa.train.loop import _optimizer
+    from rosa.train.optim import build_optimizer
 
     model, processor = _build(checkpoints[model_type])
     cfg = TrainConfig(data=(str(tmp_path),), out=str(tmp_path / "r"), vision_lr_scale=0.1)
-    lr_of = {id(p): g["lr"] for g in _optimizer(model, 1e-3, cfg).param_groups for p in g["params"]}
+    lr_of = {id(p): g["lr"] for g in build_optimizer(model, 1e-3, cfg).param_groups for p in g["params"]}
     f = processor.family
     for name, p in model.named_parameters():
         encoder = f".{f.vision_attr}." in name and f".{f.projector_attr}." not in name

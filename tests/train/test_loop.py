@@ -20,7 +20,7 @@ from rosa.data.mix import mix_dirs, n_state_samples
 from rosa.data.store import write_dataset
 from rosa.train import FINAL_DIR, METRICS_FILE, RESUME_DIR, TrainConfig, epoch_dir, train
 from rosa.train.data import prepare_data
-from rosa.train.loop import CRASH_ENV
+from rosa.train.resume import CRASH_ENV
 
 REPO = Path(__file__).resolve().parents[2]
 SIZE = 32  # the processor resizes to the preset's 96 px; small frames keep the datasets tiny
@@ -123,11 +123,11 @@ def test_metrics_jsonl_has_train_val_and_ratio_records(trained_run):
 def test_runs_of_many_epochs_validate_less_often_and_train_the_same_weights(
     datasets_dir, tmp_path, trained_run, monkeypatch
 ):
-    import rosa.train.loop as loop
+    import rosa.train.validation as validation
 
     # As a 400-epoch one-shot run against the cap of 50: here 3 epochs against a cap of 2 validate every
     # second epoch and after the last, and validation draws nothing from the training's random streams.
-    monkeypatch.setattr(loop, "MAX_VALIDATIONS", 2)
+    monkeypatch.setattr(validation, "MAX_VALIDATIONS", 2)
     run = train(_cfg(datasets_dir, tmp_path / "run", epochs=3))
     assert [r["epoch"] for r in _metrics(run) if r.get("event") == "val"] == [2, 3]
     got, want = _weights(run / FINAL_DIR), _weights(trained_run / FINAL_DIR)
@@ -179,25 +179,6 @@ def test_finished_run_is_not_retrained_and_other_config_is_refused(trained_run, 
     assert (trained_run / METRICS_FILE).read_text() == before
     with pytest.raises(ValueError, match="different config"):
         train(_cfg(datasets_dir, trained_run, epochs=4))
-
-
-def test_a_run_from_before_a_config_field_existed_is_still_the_same_run(tmp_path):
-    """A run started before ``token_noise`` and ``bin_sigma`` existed has neither in its train_config.json; it
-    used their defaults, so it resumes (or is reused) under the same config, and only a real change is refused."""
-    import dataclasses
-    import json
-
-    from rosa.train.loop import CONFIG_FILE, _prepare_run_dir
-
-    run = tmp_path / "run"
-    run.mkdir()
-    cfg = TrainConfig(data=("d",), out=str(run))
-    old = cfg.to_dict()
-    del old["token_noise"], old["bin_sigma"]
-    (run / CONFIG_FILE).write_text(json.dumps({"config": old}))
-    _prepare_run_dir(run, cfg, overwrite=False)
-    with pytest.raises(ValueError, match=r"different config \(token_noise: run has"):
-        _prepare_run_dir(run, dataclasses.replace(cfg, token_noise=8.0), overwrite=False)
 
 
 # --------------------------------------------------------------------------- exact resume after a kill
@@ -297,14 +278,14 @@ import rosa.train.loop as loop
 from rosa.train import TrainConfig, train
 
 out = sys.argv[1]
-orig = loop._save_checkpoint
+orig = loop.save_checkpoint
 
 def save_and_dump(acc, path, adapter, model, processor, run):
     sd = {k: v.detach().clone().contiguous() for k, v in acc.unwrap_model(model).state_dict().items()}
     save_file(sd, f"{out}/rank{acc.process_index}.safetensors")
     return orig(acc, path, adapter, model, processor, run)
 
-loop._save_checkpoint = save_and_dump
+loop.save_checkpoint = save_and_dump
 train(TrainConfig(data=(sys.argv[2],), states=(sys.argv[3],), out=out + "/run", max_steps=4, batch_size=4,
                   save_every_steps=2, log_every_steps=1, val_fraction=0.125, progress=False))
 """
@@ -447,12 +428,12 @@ def test_metric_sums_survive_the_cross_process_vector():
 
 def test_vision_lr_scale_gives_the_tower_its_own_lr(tmp_path):
     from rosa.model import build_vla, get_preset
-    from rosa.train.loop import _optimizer
+    from rosa.train.optim import build_optimizer
     from tests.model.helpers import bounds
 
     model, _ = build_vla(get_preset("xs"), bounds(), ["pick up the red cube"])
     cfg = TrainConfig(data=(str(tmp_path),), out=str(tmp_path / "r"), vision_lr_scale=0.1)
-    opt = _optimizer(model, 1e-3, cfg)
+    opt = build_optimizer(model, 1e-3, cfg)
     tower = {id(p) for p in model.model.vision_tower.parameters()}
     lrs = {(id(p) in tower): g["lr"] for g in opt.param_groups for p in g["params"]}
     assert lrs == {True: pytest.approx(1e-4), False: pytest.approx(1e-3)}

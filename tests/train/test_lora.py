@@ -16,7 +16,7 @@ from rosa.model.build import ADAPTER_BASE_FILE, ADAPTER_DIR
 from rosa.policy import VLAPolicy, load_policy
 from rosa.train import FINAL_DIR, RESUME_DIR, TrainConfig, train
 from rosa.train.adapters import LORA_BASE_DIR
-from rosa.train.loop import CRASH_ENV
+from rosa.train.resume import CRASH_ENV
 from tests.model.helpers import save_tiny_llava
 from tests.train.test_loop import _cli, _samples
 

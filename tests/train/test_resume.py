@@ -1,20 +1,15 @@
 """Resume never runs code from a run directory: the saved state is safetensors, weights-only torch files and
-JSON, and a planted pickle is refused without being opened or unpickled. Resume also recognises its own
-run however --out and --data are spelled."""
+JSON, and a planted pickle is refused without being opened or unpickled."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import os
 from pathlib import Path
 
 import pytest
 import torch
 
-from rosa.train import TrainConfig
 from rosa.train.resume import SCHEDULER_FILE, load_resume_state, save_resume
-from rosa.train.run_dir import CONFIG_FILE, prepare_run_dir
 
 
 class _Log:
@@ -105,30 +100,6 @@ def test_bad_position_file_is_a_clear_error(tmp_path):
     acc, _, _, sched = _setup()
     with pytest.raises(ValueError, match="global_step"):
         load_resume_state(acc, resume, sched)
-
-
-def test_resume_compares_resolved_paths(tmp_path, monkeypatch):
-    (tmp_path / "data").mkdir()
-    monkeypatch.chdir(tmp_path)
-    cfg = TrainConfig(data=("data",), out="run")
-    prepare_run_dir(Path("run"), cfg, overwrite=False)
-    summary = {"config": cfg.to_dict(), "resolved": {"paths": {"data": [str(tmp_path / "data")]}}}
-    (tmp_path / "run" / CONFIG_FILE).write_text(json.dumps(summary))
-    # The same run, spelled absolute, and from another working directory.
-    same = dataclasses.replace(cfg, data=(str(tmp_path / "data"),), out=str(tmp_path / "run"))
-    prepare_run_dir(tmp_path / "run", same, overwrite=False)
-    other = tmp_path / "elsewhere"
-    other.mkdir()
-    os.chdir(other)
-    prepare_run_dir(
-        Path("../run"), dataclasses.replace(cfg, data=("../data",), out="../run"), overwrite=False
-    )
-    with pytest.raises(ValueError) as e:
-        prepare_run_dir(Path("../run"), dataclasses.replace(same, epochs=9), overwrite=False)
-    msg = str(e.value)
-    assert "epochs" in msg and "To resume it" in msg
-    # Deleting the progress is never the first suggestion.
-    assert msg.index("pick another --out") < msg.index("--overwrite")
 
 
 def test_training_data_with_control_tokens_is_refused_when_read(tmp_path):

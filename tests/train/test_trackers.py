@@ -72,11 +72,11 @@ def test_the_older_tensorboard_flag_reports_to_tensorboard(actions, tmp_path):
 
 
 def test_report_to_is_not_part_of_what_makes_a_run_the_same(actions, tmp_path):
-    from rosa.train.loop import _comparable
+    from rosa.train.run_dir import comparable
 
     a = TrainConfig(data=(str(actions),), out=str(tmp_path), report_to="tensorboard").to_dict()
     b = TrainConfig(data=(str(actions),), out=str(tmp_path)).to_dict()
-    assert _comparable(a) == _comparable(b)
+    assert comparable(a) == comparable(b)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("wandb") is None, reason="wandb is not installed")

@@ -302,7 +302,7 @@ def _episodes(exp, arm: ArmSpec, ev: EvalSpec) -> list[list[Any]]:
 
 
 def _run_bounds(run: Path) -> list[list[float]]:
-    from rosa.train.loop import DATA_FILE
+    from rosa.train.run_dir import DATA_FILE
 
     b = json.loads((run / DATA_FILE).read_text())["bounds"]
     return [list(b["low"]), list(b["high"])]

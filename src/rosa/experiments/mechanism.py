@@ -495,7 +495,7 @@ def identical_except(a: ArmSpec, b: ArmSpec, allowed: set[str]) -> list[str]:
 
 def _run_bounds(run: Path) -> list[list[float]]:
     """The bounds a finished run tokenized with (its data record), as [low, high]."""
-    from rosa.train.loop import DATA_FILE
+    from rosa.train.run_dir import DATA_FILE
 
     b = json.loads((run / DATA_FILE).read_text())["bounds"]
     return [list(b["low"]), list(b["high"])]

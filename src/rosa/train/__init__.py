@@ -67,6 +67,7 @@ The loop is accelerate's; pick the hardware with the launcher, not with code cha
 
 from __future__ import annotations
 
+import importlib
 from typing import TYPE_CHECKING, Any
 
 from rosa.train.config import (
@@ -78,18 +79,22 @@ from rosa.train.config import (
 )
 
 if TYPE_CHECKING:  # what type checkers and the API docs read; at run time __getattr__ below imports them
-    from rosa.train.loop import FINAL_DIR, METRICS_FILE, RESUME_DIR, epoch_dir, train, validate
+    from rosa.train.loop import train
+    from rosa.train.run_dir import FINAL_DIR, METRICS_FILE, RESUME_DIR, epoch_dir
+    from rosa.train.validation import validate
 
 # The loop (torch, accelerate, transformers) loads on first use, so that reading TrainConfig's defaults, as the
 # CLI's options do, costs no more than the dataclass.
-_LOOP_NAMES = ("FINAL_DIR", "METRICS_FILE", "RESUME_DIR", "epoch_dir", "train", "validate")
+_LAZY = {
+    **dict.fromkeys(("FINAL_DIR", "METRICS_FILE", "RESUME_DIR", "epoch_dir"), "run_dir"),
+    "train": "loop",
+    "validate": "validation",
+}
 
 
 def __getattr__(name: str) -> Any:
-    if name in _LOOP_NAMES:
-        from rosa.train import loop
-
-        value = getattr(loop, name)
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f"rosa.train.{_LAZY[name]}"), name)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'rosa.train' has no attribute {name!r}")
