@@ -35,9 +35,8 @@ def test_oracle_scores_high_and_random_scores_zero(tmp_path):
 
 
 def test_a_policy_caught_in_a_cycle_is_recorded_as_stalled_or_looping(tmp_path):
-    import numpy as np
 
-    from rosa.evaluate import EpisodeSpec, loop_period, run_episode
+    from rosa.evaluate import EpisodeSpec, run_episode
     from rosa.sim.tasks.base import top_down
 
     class Cycle:  # visits the first `period` of five poses in turn; period 5 is past MAX_LOOP_PERIOD
@@ -59,10 +58,6 @@ def test_a_policy_caught_in_a_cycle_is_recorded_as_stalled_or_looping(tmp_path):
         2: ("looping", 12, False),
         5: ("max_steps", 12, False),
     }
-    a, b, c = (np.full(7, v, dtype=np.float32) for v in (0, 1, 2))
-    assert loop_period([c] + [a] * 6) == 1 and loop_period([c] + [a] * 5) is None  # the last 6 count
-    assert loop_period([c] + [a, b] * 3) == 2 and loop_period([a, b, c] * 2) == 3
-    assert loop_period([a] * 6 + [b]) is None  # moving again at the end
 
 
 def test_eval_seeds_are_disjoint_from_training_seeds():

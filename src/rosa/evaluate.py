@@ -32,15 +32,10 @@ import numpy as np
 
 from rosa.atomic import atomic_write_json, atomic_write_text, names_disk_full
 from rosa.core import eval_seed
+from rosa.cycles import LOOP_STEPS, MAX_LOOP_PERIOD, cycle_label, loop_period
 from rosa.faults import fault_point
 from rosa.provenance import provenance
-
-# Why separate labels: a greedy policy that asks for the pose the arm already holds sees nearly the same image and
-# answers the same, so it repeats one action to the step limit (stalled); one that sends the arm back and forth
-# between two or three poses does the same in a cycle (looping). In the demo's pick_place failures these are wrong
-# guesses of the task's phase (docs/research/2026-12-19-demo-100-demos-frozen-tower.md).
-LOOP_STEPS = 6
-MAX_LOOP_PERIOD = 3
+from rosa.video import annotate_frame, write_episode_gif
 
 ORACLE = "oracle"
 """Policy spec for the scripted expert (privileged state): the protocol's upper reference."""
@@ -227,7 +222,7 @@ def run_episode(
         agent.reset(env, spec.seed)
         frames: list[np.ndarray] = []
         if spec.record_video:
-            frames.append(_annotate(env, obs["instruction"], 0, cfg.video_size, ""))
+            frames.append(annotate_frame(env, obs["instruction"], 0, cfg.video_size, ""))
         success, reason, steps = False, "max_steps", 0
         actions: list[np.ndarray] = []
         for step in range(1, cfg.max_steps + 1):
@@ -240,7 +235,7 @@ def run_episode(
             steps = step
             if spec.record_video:
                 label = info.get("invalid") or ""
-                frames.append(_annotate(env, obs["instruction"], step, cfg.video_size, label))
+                frames.append(annotate_frame(env, obs["instruction"], step, cfg.video_size, label))
             if info.get("invalid"):
                 reason = str(info["invalid"])
                 break
@@ -258,7 +253,7 @@ def run_episode(
             reason = "success" if success else reason
         video = None
         if spec.record_video and frames:
-            video = _write_video(
+            video = write_episode_gif(
                 frames, out_dir / "videos" / f"{spec.task}_{spec.variant or 'train'}_{spec.index}.gif"
             )
         return EpisodeResult(
@@ -275,57 +270,6 @@ def run_episode(
         )
     finally:
         env.close()
-
-
-def cycle_label(period: int | None) -> str:
-    """The failure label of an episode that ran out its steps, from :func:`loop_period` of its actions."""
-    return "max_steps" if period is None else "stalled" if period == 1 else "looping"
-
-
-def loop_period(
-    actions: Sequence[np.ndarray], n: int = LOOP_STEPS, max_period: int = MAX_LOOP_PERIOD
-) -> int | None:
-    """The smallest period ``p <= max_period`` of the last ``n`` actions (each of them equals the one ``p`` steps
-    before it, within those ``n``; a policy's actions are decoded bins, so exactly equal), or None. 1: the same
-    action ``n`` times; 2: two actions in turn."""
-    if len(actions) < n:
-        return None
-    last = actions[-n:]
-    for p in range(1, max_period + 1):
-        if all(np.array_equal(last[i], last[i - p]) for i in range(p, n)):
-            return p
-    return None
-
-
-def _annotate(env: Any, instruction: str, step: int, size: int, label: str) -> np.ndarray:
-    """Front view at video size with the instruction and step number drawn on it (like the paper's Fig. 6)."""
-    from PIL import Image, ImageDraw
-
-    from rosa.plot import ALERT, BAND, TEXT
-
-    img = Image.fromarray(env.render(size=size))
-    draw = ImageDraw.Draw(img)
-    draw.rectangle([0, 0, size, 14], fill=BAND)
-    draw.text((3, 2), instruction[: size // 6], fill=TEXT)
-    draw.text((4, 18), str(step), fill=TEXT)
-    if label:
-        draw.text((4, size - 14), label, fill=ALERT)
-    return np.asarray(img)
-
-
-def _write_video(frames: list[np.ndarray], path: Path) -> str:
-    import io
-
-    import imageio.v3 as iio
-
-    # Hold each keyframe for ~0.6 s so a person can read it; the last frame a bit longer.
-    buf = io.BytesIO()
-    durations = [600] * (len(frames) - 1) + [1500]
-    iio.imwrite(buf, np.stack(frames), extension=".gif", duration=durations, loop=0)
-    from rosa.atomic import atomic_write_bytes
-
-    atomic_write_bytes(path, buf.getvalue())
-    return str(path)
 
 
 # --------------------------------------------------------------------------- record (resumable)

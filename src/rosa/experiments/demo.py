@@ -108,7 +108,7 @@ MIN_SAMPLES_PER_SCENE = 8  # 50 scenes x 8 covers 1:4 of the default tasks' demo
 def samples_per_scene_for(n_train_actions: int, ratio: float, scenes: int, val_fraction: float) -> int:
     """Robot-state samples per scene so that the pool's training split covers ``ratio`` x ``n_train_actions`` states
     (:func:`rosa.train.data.prepare_data` holds whole scenes out for validation, as
-    :func:`rosa.train.data.split_episodes` does), and at least :data:`MIN_SAMPLES_PER_SCENE`."""
+    :func:`rosa.data.table.split_episodes` does), and at least :data:`MIN_SAMPLES_PER_SCENE`."""
     from rosa.data.mix import n_state_samples
 
     need = n_state_samples(n_train_actions, ratio)
@@ -262,8 +262,8 @@ def write_report(
     states_dir: Path,
     command: str | None = None,
 ) -> None:
+    from rosa.cycles import LOOP_STEPS, MAX_LOOP_PERIOD
     from rosa.data.store import read_meta
-    from rosa.evaluate import LOOP_STEPS, MAX_LOOP_PERIOD
     from rosa.plot import FewPointsWarning, plot_run
     from rosa.sim.robot import INVALID_REASONS
 

@@ -16,7 +16,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from rosa.core import ANGLE_DIMS, DIM_NAMES, STATE_INSTRUCTION, Policy, Sample, check_pose, wrap_angle
-from rosa.evaluate import LOOP_STEPS, cycle_label, loop_period
+from rosa.cycles import LOOP_STEPS, cycle_label, loop_period
 
 _TOL = 1e-6  # m / rad: float32 targets (e.g. clipped to a limit) may sit one rounding error past it
 
@@ -254,7 +254,7 @@ class StepRecord:
 @dataclass
 class RunResult:
     """A closed-loop run. ``stop`` is why it ended: "success", "safety_stop", "move_failed", or, when it ran out its
-    steps, "stalled" / "looping" / "max_steps" (the labels of :mod:`rosa.evaluate`: the last actions one and the
+    steps, "stalled" / "looping" / "max_steps" (the labels of :mod:`rosa.cycles`: the last actions one and the
     same, cycling through two or three, or still moving)."""
 
     steps: list[StepRecord]
