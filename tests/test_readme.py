@@ -48,7 +48,7 @@ _EVAL_SIZES = [
         "a worker pool's start-up outweighs two tiny episodes",
     ),
 ]
-_TRAIN = (r"\brosa train\b", "rosa train --epochs 1 --steps 2", "two optimizer steps")
+_TRAIN = (r"\brosa train\b", "rosa train --epochs 1 --max-steps 2", "two optimizer steps")
 _COLLECT = [
     (r"--episodes-per-task 50\b", "--episodes-per-task 2", "two expert demos per task"),
     (r"--num-scenes 100\b", "--num-scenes 2", "two state scenes"),
@@ -74,7 +74,7 @@ SUBSTITUTIONS: dict[str, list[tuple[str, str, str]]] = {
         ),
         (
             r"\brosa pretrain\b",
-            "rosa pretrain --scenes 2 --tower-steps 2 --epochs 1 --steps 2 --batch-size 2",
+            "rosa pretrain --scenes 2 --tower-steps 2 --epochs 1 --max-steps 2 --batch-size 2",
             "two scenes, two steps per phase",
         ),
         _TRAIN,

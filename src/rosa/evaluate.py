@@ -24,7 +24,7 @@ import multiprocessing as mp
 import os
 from collections import Counter
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -51,20 +51,41 @@ RANDOM = "random"
 @dataclass(frozen=True)
 class EvalConfig:
     policy: str  # a checkpoint / run directory, or "oracle" / "random"
+    """Run or checkpoint dir; or 'oracle' / 'random' references."""
     tasks: tuple[str, ...]
+    """Benchmark tasks (repeat the option or comma-separate)."""
     out: str
-    episodes: int = 25  # per task and repeat (paper: 25)
-    repeats: int = 3  # paper: 3
-    max_steps: int = 25  # keyframe moves per episode (PerAct protocol)
+    """Results dir."""
+    episodes: int = field(default=25, metadata={"range": (1, 100_000)})  # per task and repeat (paper: 25)
+    """Episodes per task and repeat (paper: 25)."""
+    repeats: int = field(default=3, metadata={"range": (1, 1000)})  # paper: 3
+    """Repeats on fresh seeds (paper: 3); SR is mean ± std over them."""
+    max_steps: int = field(
+        default=25, metadata={"range": (1, 10_000)}
+    )  # keyframe moves per episode (PerAct protocol)
+    """Keyframe steps per episode before it counts as failed."""
     split: str = (
         "train"  # "train" = the training distribution of variants; "unseen" = held-out variants (Tab. 4)
     )
+    """'train' variants, or 'unseen' held-out variants (Tab. 4)."""
     variant: str | None = None  # one held-out variant for split="unseen"; None = cycle through all
-    image_size: int | None = None  # None: taken from the checkpoint
-    workers: int = 1
-    videos: int = 1  # record the first N episodes of each task (repeat 0)
-    video_size: int = 224
-    seed: int = 0  # seeds the random policy only; episode seeds come from eval_seed()
+    """With --split unseen: only this held-out variant."""
+    image_size: int | None = field(
+        default=None, metadata={"range": (96, 336)}
+    )  # None: taken from the checkpoint
+    """Env image size (default: the checkpoint's)."""
+    workers: int = field(default=1, metadata={"range": (1, 256)})
+    """Parallel episode worker processes."""
+    videos: int = field(
+        default=1, metadata={"range": (0, 10_000)}
+    )  # the first N episodes of each task (repeat 0)
+    """Record a GIF of the first N episodes of each task."""
+    video_size: int = field(default=224, metadata={"range": (96, 336)})
+    """Square size of the recorded GIFs, in px."""
+    seed: int = field(
+        default=0, metadata={"range": (0, 2_147_483_647)}
+    )  # episode seeds come from eval_seed()
+    """Seed of the 'random' reference policy (episode seeds are fixed by the protocol)."""
 
     def __post_init__(self) -> None:
         if not self.tasks:

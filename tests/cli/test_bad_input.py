@@ -60,7 +60,15 @@ CASES: list[tuple[str, list[str], str]] = [
     ("train-warmup", [*TRAIN, "--out", "{tmp}/r", "--warmup-ratio", "2"], "--warmup-ratio"),
     ("train-vision-dropout", [*TRAIN, "--out", "{tmp}/r", "--vision-dropout", "1"], "--vision-dropout"),
     ("train-ratio-inf", [*TRAIN, "--out", "{tmp}/r", "--ratio", "inf"], "--ratio"),
-    ("train-save-every-zero", [*TRAIN, "--out", "{tmp}/r", "--save-every", "0"], "--save-every"),
+    (
+        "train-save-every-steps-zero",
+        [*TRAIN, "--out", "{tmp}/r", "--save-every-steps", "0"],
+        "--save-every-steps",
+    ),
+    ("train-max-steps-negative", [*TRAIN, "--out", "{tmp}/r", "--max-steps", "-1"], "--max-steps"),
+    # The older spellings, still accepted, are checked as their options are.
+    ("train-save-every-alias-zero", [*TRAIN, "--out", "{tmp}/r", "--save-every", "0"], "--save-every"),
+    ("train-steps-alias-negative", [*TRAIN, "--out", "{tmp}/r", "--steps", "-1"], "--steps"),
     ("train-grad-accum", [*TRAIN, "--out", "{tmp}/r", "--grad-accum", "0"], "--grad-accum"),
     ("eval-episodes-zero", [*EVAL, "--episodes", "0"], "--episodes"),
     ("eval-workers-zero", [*EVAL, "--workers", "0"], "--workers"),
@@ -74,7 +82,12 @@ CASES: list[tuple[str, list[str], str]] = [
     ("export-llava-bins", ["data", "export-llava", "x", "--out", "{tmp}/l", "--bins", "1"], "--bins"),
     ("export-lerobot-fps", ["data", "export-lerobot", "x", "--out", "{tmp}/e", "--fps", "0"], "--fps"),
     ("export-lerobot-crf", ["data", "export-lerobot", "x", "--out", "{tmp}/e", "--crf", "99"], "--crf"),
-    ("sim-render-size", ["sim", "render", "--size", "10"], "--size"),
+    ("sim-render-image-size", ["sim", "render", "--image-size", "10"], "--image-size"),
+    ("sim-render-size-alias", ["sim", "render", "--size", "10"], "--size"),
+    ("pretrain-scenes-zero", ["pretrain", "--out", "{tmp}/p", "--scenes", "0"], "--scenes"),
+    ("pretrain-lr-nan", ["pretrain", "--out", "{tmp}/p", "--lr", "nan"], "--lr"),
+    ("demo-image-size", ["demo", "--out", "{tmp}/o", "--image-size", "64"], "--image-size"),
+    ("demo-ratio-inf", ["demo", "--out", "{tmp}/o", "--ratio", "inf"], "--ratio"),
 ]
 
 

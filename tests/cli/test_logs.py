@@ -19,7 +19,9 @@ def _no_bar(text: str) -> None:
 
 
 def test_sim_expert_prints_plain_progress_lines() -> None:
-    r = runner.invoke(app, ["sim", "expert", "--task", "open_drawer", "--episodes", "2", "--size", "96"])
+    r = runner.invoke(
+        app, ["sim", "expert", "--task", "open_drawer", "--episodes", "2", "--image-size", "96"]
+    )
     assert r.exit_code == 0, r.output
     _no_bar(r.output)
     lines = r.output.splitlines()

@@ -47,8 +47,8 @@ def test_export_defaults_decode_with_a_default_training_runs_tokenizer(dirs, tmp
 
     out, run = tmp_path / "llava", tmp_path / "run"
     _export([dirs["actions"], "--out", str(out)])
-    args = ["train", "--data", dirs["actions"], "--out", str(run), "--steps", "1", "--batch-size", "8"]
-    result = CliRunner().invoke(app, [*args, "--save-every", "1000", "--no-progress"])
+    args = ["train", "--data", dirs["actions"], "--out", str(run), "--max-steps", "1", "--batch-size", "8"]
+    result = CliRunner().invoke(app, [*args, "--save-every-steps", "1000", "--no-progress"])
     assert result.exit_code == 0, result.output
     processor = RosaProcessor.from_pretrained(run / FINAL_DIR)
     # The very same file as the checkpoint's, source included.

@@ -22,7 +22,7 @@ DEMOS = ["collect", "demos", "--tasks", "pick_place", "--episodes-per-task", "3"
 STATES = ["collect", "states", "--tasks", "pick_place", "--num-scenes", "3", "--samples-per-scene", "3"]
 STATES += ["--image-size", "96"]
 # Random init, 6 optimizer steps per epoch; a resumable save at step 2, the final checkpoint at step 4.
-TRAIN = ["train", "--preset", "xs", "--steps", "4", "--save-every", "2", "--batch-size", "2"]
+TRAIN = ["train", "--preset", "xs", "--max-steps", "4", "--save-every-steps", "2", "--batch-size", "2"]
 TRAIN += ["--val-fraction", "0", "--no-progress"]
 # The quickest paper experiment at the tiny scale: three one-step arms, two evaluation episodes each.
 EXPERIMENT = ["experiment", "one-shot", "--scale", "tiny", "--workers", "1", "--no-progress"]

@@ -271,7 +271,7 @@ def test_rosa_train_init_then_auto_classes_policy_and_server(checkpoints, action
 
     run = tmp_path / "run"
     args = ["train", "--data", str(actions), "--out", str(run), "--init", str(checkpoints[model_type])]
-    more = ["--steps", "2", "--batch-size", "4", "--val-fraction", "0.25", "--no-progress"]
+    more = ["--max-steps", "2", "--batch-size", "4", "--val-fraction", "0.25", "--no-progress"]
     r = CliRunner().invoke(app, [*args, *more])
     assert r.exit_code == 0, r.output
     final = run / FINAL_DIR

@@ -188,7 +188,7 @@ def test_rosa_train_from_bundled_xs_outside_the_repository(elsewhere, no_hub):
     from tests.train.test_loop import _samples
 
     write_dataset(_samples(16, "action", 0), elsewhere / "actions")
-    args = ["train", "--data", "actions", "--out", "runs/rosa", "--init", "bundled:xs", "--steps", "1"]
+    args = ["train", "--data", "actions", "--out", "runs/rosa", "--init", "bundled:xs", "--max-steps", "1"]
     r = CliRunner().invoke(app, [*args, "--batch-size", "4", "--val-fraction", "0.25", "--no-progress"])
     assert r.exit_code == 0, r.output
     assert (elsewhere / "runs" / "rosa" / "final" / "config.json").is_file() and no_hub == []

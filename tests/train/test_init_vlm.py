@@ -27,7 +27,7 @@ def actions(tmp_path_factory) -> Path:
 
 
 def _train(actions: Path, out: Path, init: str, *more: str):
-    args = ["train", "--data", str(actions), "--out", str(out), "--init", init, "--steps", "2"]
+    args = ["train", "--data", str(actions), "--out", str(out), "--init", init, "--max-steps", "2"]
     args += ["--batch-size", "4", "--val-fraction", "0.125", "--no-progress", *more]
     return CliRunner().invoke(app, args)
 

@@ -217,7 +217,7 @@ def test_resume_after_kill_mid_epoch_is_bit_exact(datasets_dir, tmp_path):
     d = datasets_dir
     args = [
         "--data", str(d / "actions"), "--states", str(d / "states"),
-        "--epochs", "2", "--batch-size", "8", "--val-fraction", "0.125", "--save-every", "3", "--no-progress",
+        "--epochs", "2", "--batch-size", "8", "--val-fraction", "0.125", "--save-every-steps", "3", "--no-progress",
         "--seed", "0",
     ]  # fmt: skip
     # The same command, uninterrupted (in a subprocess too: the thread count must match for bit-equality).

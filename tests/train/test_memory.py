@@ -152,7 +152,7 @@ def test_cli_memory_flags(actions, tmp_path, monkeypatch):
     from rosa.cli import app
 
     _no_gpu(monkeypatch)
-    base = ["train", "--data", str(actions), "--steps", "1", "--batch-size", "4", "--no-progress"]
+    base = ["train", "--data", str(actions), "--max-steps", "1", "--batch-size", "4", "--no-progress"]
     r = CliRunner().invoke(app, [*base, "--out", str(tmp_path / "q"), "--lora", "--load-in", "4bit"])
     assert (
         r.exit_code == 2

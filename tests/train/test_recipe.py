@@ -11,7 +11,6 @@ import typer
 from typer.testing import CliRunner
 
 from rosa.cli import app
-from rosa.cli.learn import _FLAG_OF_FIELD
 from rosa.experiments.demo import MIN_SAMPLES_PER_SCENE, DemoConfig, arms
 from rosa.experiments.runner import PretrainSpec, Workspace
 from rosa.train.config import DEMO_RECIPE, PAPER_RECIPE, RECIPES, TrainConfig, TrainRecipe
@@ -96,7 +95,7 @@ def test_every_recipe_field_is_a_train_flag_and_a_trainconfig_field():
     params = {p.name for p in typer.main.get_command(app).commands["train"].params}  # type: ignore[attr-defined]
     for recipe in RECIPES.values():
         for field in recipe.overrides:
-            assert _FLAG_OF_FIELD.get(field, field) in params, (recipe.name, field)
+            assert field in params, (recipe.name, field)
     with pytest.raises(ValueError, match="unknown TrainConfig fields"):
         TrainRecipe("bad", "", {"epoch": 3})
     with pytest.raises(TypeError):

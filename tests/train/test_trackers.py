@@ -24,8 +24,8 @@ def actions(tmp_path_factory) -> Path:
 
 
 def _args(actions: Path, out: Path, *more: str) -> list[str]:
-    args = ["train", "--data", str(actions), "--out", str(out), "--steps", "3", "--batch-size", "4"]
-    return [*args, "--val-fraction", "0.25", "--no-progress", "--save-every", "100", *more]
+    args = ["train", "--data", str(actions), "--out", str(out), "--max-steps", "3", "--batch-size", "4"]
+    return [*args, "--val-fraction", "0.25", "--no-progress", "--save-every-steps", "100", *more]
 
 
 def _train_losses(run: Path) -> dict[int, float]:

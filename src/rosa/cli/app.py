@@ -146,43 +146,6 @@ def fail(message: str) -> None:
     raise typer.Exit(code=2)
 
 
-def parse_pair(text: str, flag: str) -> tuple[float, float]:
-    """``"a,b"`` -> two floats >= 0, or a ValueError naming ``flag``."""
-    try:
-        parts = tuple(float(x) for x in text.split(","))
-    except ValueError:
-        parts = ()
-    if len(parts) != 2 or not all(p >= 0 for p in parts):
-        raise ValueError(f"{flag}: expected two numbers >= 0 as 'metres,radians', got {text!r}")
-    return parts  # type: ignore[return-value]
-
-
-def finite_option(
-    default: float | None, *flags: str, min: float | None = None, max: float | None = None, **kwargs
-):
-    """A float ``typer.Option`` range-checked at parse time that also refuses nan and inf (click's range
-    check lets nan through, since every comparison with nan is false). A bad value exits 2 naming the flag."""
-    import math
-
-    lo, hi = min, max
-
-    def check(value: float | None) -> float | None:
-        if value is None:
-            return value
-        if not math.isfinite(value):
-            raise typer.BadParameter(f"expected a finite number, got {value}")
-        if (lo is not None and value < lo) or (hi is not None and value > hi):
-            want = (
-                f"in [{lo:g}, {hi:g}]"
-                if lo is not None and hi is not None
-                else (f">= {lo:g}" if lo is not None else f"<= {hi:g}")
-            )
-            raise typer.BadParameter(f"expected a number {want}, got {value:g}")
-        return value
-
-    return typer.Option(default, *flags, callback=check, **kwargs)
-
-
 def check_out_dir(value: Path | None) -> Path | None:
     """Callback for an ``--out`` that names a directory: refused at parse time (exit 2, naming the flag) when it
     is a file, sits under a file, or its nearest existing parent is not writable, so nothing is written."""

@@ -9,19 +9,10 @@ from typing import Any
 import numpy as np
 import typer
 
-from rosa.cli.app import app, example, fail, finite_option, parse_floats
+from rosa.cli.app import app, example, fail, parse_floats
 from rosa.cli.cleanup import cleans_up
-from rosa.cli.robots import (
-    BOX_HIGH_OPTION,
-    BOX_LOW_OPTION,
-    CAMERA_SERIAL_OPTION,
-    MAX_SPEED_OPTION,
-    MAX_TILT_OPTION,
-    RESIZE_OPTION,
-    ROBOT_HELP,
-    robot_from_options,
-    safety_box_from_options,
-)
+from rosa.cli.options import Fields, config_options, finite_option
+from rosa.cli.robots import ROBOT_HELP, RobotOptions, robot_from_options, safety_box_from_options
 
 
 # --------------------------------------------------------------------------- shared helpers
@@ -170,6 +161,7 @@ def serve_cmd(
     ),
 )
 @cleans_up("log")
+@config_options(RobotOptions, param="hardware")
 def run_cmd(
     robot: str = typer.Option(..., "--robot", help=ROBOT_HELP),
     policy: str = typer.Option(..., "--policy", help="Run/checkpoint directory, or the URL of `rosa serve`."),
@@ -185,12 +177,7 @@ def run_cmd(
         128, "--image-size", help="Sim only: rendered image size.", min=96, max=336
     ),
     device: str = typer.Option("cpu", help="Torch device for a local policy."),
-    box_low: str = BOX_LOW_OPTION,
-    box_high: str = BOX_HIGH_OPTION,
-    max_tilt: float = MAX_TILT_OPTION,
-    max_speed: float = MAX_SPEED_OPTION,
-    camera_serial: str = CAMERA_SERIAL_OPTION,
-    resize: str = RESIZE_OPTION,
+    hardware: Fields = None,  # type: ignore[assignment]  # the RobotOptions
     log: Path = typer.Option(
         None, "--log", help="Write the run (states, actions, stop reason) as JSON here."
     ),
@@ -210,17 +197,31 @@ def run_cmd(
     from rosa.atomic import atomic_write_json
     from rosa.robots import run_policy
 
+    hw = RobotOptions(**hardware.values)
     try:
-        box = safety_box_from_options(robot, box_low, box_high, max_tilt)
+        box = safety_box_from_options(robot, hw.box_low, hw.box_high, hw.max_tilt)
         if robot == "widowx":
             from rosa.robots.widowx import WidowXConfig
 
-            WidowXConfig(max_speed=max_speed, safety_box=box)  # the arm's own checks, before connecting
+            WidowXConfig(max_speed=hw.max_speed, safety_box=box)  # the arm's own checks, before connecting
         pol = load_policy_spec(policy, device)
         if dry_run:
-            _dry_run(robot, pol, box, instruction, task, seed, image_size, camera_serial, resize, max_speed)
+            _dry_run(
+                robot,
+                pol,
+                box,
+                instruction,
+                task,
+                seed,
+                image_size,
+                hw.camera_serial,
+                hw.resize,
+                hw.max_speed,
+            )
             return
-        bot = robot_from_options(robot, box, task, seed, image_size, camera_serial, max_speed, resize)
+        bot = robot_from_options(
+            robot, box, task, seed, image_size, hw.camera_serial, hw.max_speed, hw.resize
+        )
     except (ValueError, KeyError, FileNotFoundError, ImportError, ConnectionError) as e:
         fail(str(e))
     try:

@@ -8,8 +8,9 @@ from typing import Any
 
 import typer
 
-from rosa.cli.app import check_out_dir, data_app, example, fail, finite_option, parse_floats
+from rosa.cli.app import check_out_dir, data_app, example, fail, parse_floats
 from rosa.cli.cleanup import cleans_up
+from rosa.cli.options import finite_option
 
 
 def _ints(text: str, flag: str) -> tuple[int, ...]:

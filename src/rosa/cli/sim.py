@@ -1,4 +1,4 @@
-"""CLI commands: ``rosa tasks``, ``rosa sim render`` and ``rosa sim expert``."""
+"""CLI commands of the simulator group: ``rosa sim render`` and ``rosa sim expert``."""
 
 from __future__ import annotations
 
@@ -6,79 +6,8 @@ from pathlib import Path
 
 import typer
 
-from rosa.cli.app import app, example, fail, sim_app
+from rosa.cli.app import example, fail, sim_app
 from rosa.cli.cleanup import cleans_up
-
-# Longer variation lists are summarised in the overview (push_buttons has 40); `rosa tasks NAME` lists them all.
-MAX_LISTED = 8
-
-
-def _wrap(text: str, indent: int = 0) -> str:
-    """``text`` wrapped at the terminal's width, never inside a name (task and variation names are copied into
-    flags)."""
-    import shutil
-    import textwrap
-
-    pad = " " * indent
-    width = max(shutil.get_terminal_size().columns - 1, 40)
-    return textwrap.fill(
-        text,
-        width,
-        initial_indent=pad,
-        subsequent_indent=pad + "  ",
-        break_long_words=False,
-        break_on_hyphens=False,
-    )
-
-
-def _listed(label: str, items: list[str], indent: int) -> str:
-    return _wrap(f"{label}: {', '.join(items) if items else '-'}", indent)
-
-
-@app.command("tasks", epilog=example("rosa tasks", "rosa tasks push_buttons"))
-def tasks_cmd(
-    name: str = typer.Argument(None, help="A task or scene: list all of its variations and variants."),
-) -> None:
-    """List benchmark tasks (variations, held-out variants) and the state-collection scenes.
-
-    A variation (--variation) is one of a task's training set-ups (which objects, colours or target); a held-out
-    variant (--split unseen --variant) is one its training demos never show."""
-    from rosa.sim import gym_id, list_tasks, list_variants
-
-    tasks, scenes, variants = list_tasks(), list_tasks("scene"), list_variants()
-    if name is not None:
-        if name not in tasks and name not in scenes:
-            fail(
-                f"unknown task {name!r}; valid tasks: {sorted(tasks)}; state-collection scenes: {sorted(scenes)}"
-            )
-        if name in tasks:
-            typer.echo(f"{name}  {gym_id(name)}")
-            typer.echo(_listed(f"{len(tasks[name])} variations (--variation)", tasks[name], 2))
-            typer.echo(_listed("held-out variants (--split unseen --variant)", variants.get(name, []), 2))
-        else:
-            typer.echo(f"{name}  (state-collection scene: no expert, not evaluable)")
-            typer.echo(_listed("variations (--variation)", scenes[name], 2))
-        return
-    # Plain lines rather than a table: a table squeezed into 80 columns cut exactly the names a user copies.
-    typer.echo(_wrap("Benchmark tasks (--task NAME; in Python, gymnasium.make(ID)):"))
-    width = max(len(n) for n in tasks)
-    for task, vars_ in tasks.items():
-        typer.echo(f"  {task:<{width}}  {gym_id(task)}")
-        if len(vars_) > MAX_LISTED:
-            shown = [*vars_[:4], f"... (rosa tasks {task} lists all)"]
-            typer.echo(_listed(f"{len(vars_)} variations (--variation)", shown, 4))
-        else:
-            typer.echo(_listed("variations (--variation)", vars_, 4))
-        typer.echo(_listed("held-out variants (--split unseen --variant)", variants.get(task, []), 4))
-    typer.echo("")
-    typer.echo(
-        _wrap(
-            "Irrelevant scenes for robot-state collection (rosa collect states --scenes irrelevant; not evaluable):"
-        )
-    )
-    width = max(len(n) for n in scenes)
-    for scene, vars_ in scenes.items():
-        typer.echo(_listed(f"  {scene:<{width}}  variations", vars_, 0))
 
 
 def _make(task: str, size: int, variation: str | None, split: str, variant: str | None):
@@ -112,7 +41,8 @@ _VARIANT_HELP = (
 def render_cmd(
     task: str = typer.Option(..., "--task", help="Task or scene name (see `rosa tasks`)."),
     seed: int = typer.Option(0, "--seed", help="Scene seed.", min=0, max=2147483647),
-    size: int = typer.Option(224, "--size", help="Square image size, 96..336.", min=96, max=336),
+    image_size: int = typer.Option(224, "--image-size", help="Square image size, 96..336.", min=96, max=336),
+    size: int = typer.Option(None, "--size", hidden=True, min=96, max=336),  # the older spelling
     out: Path = typer.Option(Path("render.png"), "--out", help="PNG to write."),
     variation: str = typer.Option(None, "--variation", help=_VARIATION_HELP),
     split: str = typer.Option("train", "--split", help=_SPLIT_HELP),
@@ -126,6 +56,7 @@ def render_cmd(
 
     from rosa.atomic import atomic_write_bytes
 
+    size = size or image_size
     env = _make(task, size, variation, split, variant)
     try:
         _, info = env.reset(seed=seed)
@@ -153,7 +84,8 @@ def expert_cmd(
     seed: int = typer.Option(
         0, "--seed", help="First seed; episodes use seed, seed+1, ...", min=0, max=2147483647
     ),
-    size: int = typer.Option(128, "--size", help="Square image size, 96..336.", min=96, max=336),
+    image_size: int = typer.Option(128, "--image-size", help="Square image size, 96..336.", min=96, max=336),
+    size: int = typer.Option(None, "--size", hidden=True, min=96, max=336),  # the older spelling
     variation: str = typer.Option(None, "--variation", help=_VARIATION_HELP),
     split: str = typer.Option("train", "--split", help=_SPLIT_HELP),
     variant: str = typer.Option(None, "--variant", help=_VARIANT_HELP),
@@ -162,7 +94,7 @@ def expert_cmd(
     """Run the scripted expert and print its success rate."""
     from rosa.progress import progress_bar
 
-    env = _make(task, size, variation, split, variant)
+    env = _make(task, size or image_size, variation, split, variant)
     if not env.task_cls.evaluable:
         fail(f"{task!r} is a state-collection scene: it has no expert")
     if video is not None:

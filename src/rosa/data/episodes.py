@@ -216,22 +216,33 @@ class DemoCollectionConfig:
     """Everything that determines a demo dataset (``workers`` and ``out`` do not change its content)."""
 
     tasks: tuple[str, ...]
-    episodes_per_task: int = 10
-    seed: int = 0
+    """Comma-separated task names."""
+    episodes_per_task: int = field(default=10, metadata={"range": (1, 1_000_000)})
+    """Successful episodes kept per task."""
+    seed: int = field(default=0, metadata={"range": (0, 2_147_483_647)})
+    """Base seed; every episode's seed derives from it."""
     out: str = ""
-    image_size: int = 128
+    """Dataset directory (resumable: rerun the same command)."""
+    image_size: int = field(default=128, metadata={"range": (96, 336)})
+    """Square image size in px."""
     dense_images: bool = False  # render every control step (slow) instead of only the sample frames
-    augment_every: int = 0
-    augment_span: float = 1.0  # augmentation frames only from this first fraction of each move (see above)
+    """Render every control step, or keyframes only."""
+    augment_every: int = field(default=0, metadata={"range": (0, 10_000)})
+    """Also use every k-th frame between keyframes (0 = off)."""
+    # augmentation frames only from this first fraction of each move (see above)
+    augment_span: float = field(default=1.0, metadata={"range": (1e-06, 1.0)})
+    """Augmentation frames only from this first fraction of each move (1 = anywhere)."""
     keyframe_method: str = "alg1"
     eps: float = DEFAULT_EPS
     merge_duplicates: bool = True
     settle_gripper: bool = True
     fold_gripper: bool = True
+    """Fold gripper-only keyframes into the move before them (one action: move, then open/close)."""
     max_attempts: int = 5  # seeds tried per episode slot before giving up on it
     variation: str | None = None  # None: the task's variations at random per episode
     split: str = "train"
-    workers: int = 1
+    workers: int = field(default=1, metadata={"range": (1, 256)})
+    """Parallel worker processes (output does not depend on it)."""
 
     def plan(self) -> dict[str, Any]:
         from rosa.sim.tasks.base import EXPERT_VERSION

@@ -106,28 +106,39 @@ class StateCollectionConfig:
     """Everything that determines a state dataset (``workers`` and ``out`` do not change its content)."""
 
     scenes: str = "relevant"
-    num_scenes: int = 10
-    samples_per_scene: int = 20
-    seed: int = 0
+    """relevant (task scenes) or irrelevant (no task objects)."""
+    num_scenes: int = field(default=10, metadata={"range": (1, 1_000_000)})
+    """Scenes to draw states in."""
+    samples_per_scene: int = field(default=20, metadata={"range": (1, 1_000_000)})
+    """State samples kept per scene."""
+    seed: int = field(default=0, metadata={"range": (0, 2_147_483_647)})
+    """Base seed; every scene's seed derives from it."""
     out: str = ""
-    tasks: tuple[str, ...] | None = (
-        None  # scenes to cycle through; None: every benchmark task / irrelevant scene
-    )
-    image_size: int = 128
+    """Dataset directory (resumable: rerun the same command)."""
+    tasks: tuple[str, ...] | None = None  # None: every benchmark task / irrelevant scene
+    """Comma-separated tasks whose scenes to use (relevant only)."""
+    image_size: int = field(default=128, metadata={"range": (96, 336)})
+    """Square image size in px."""
     workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)  # used when workspace_from is empty
     # A demos dataset: each task's scenes draw states in the box and angle arcs of that task's expert keyframes
     # widened by workspace_margin (m, rad), the feasible action space; irrelevant scenes use all tasks' keyframes.
     workspace_from: str = ""
+    """A demos dataset: draw each task's states around its expert keyframes (the feasible action space). Without
+    it: the wide default workspace."""
     workspace_margin: tuple[float, float] = FEASIBLE_MARGIN
+    """Metres,radians added around the keyframes (with --workspace-from)."""
     on_push: str = "reset"
+    """When a motion moves an object: reset or keep."""
     motion: str = "teleport"  # or "move": drive there with the env's controller (path, settling, gripper)
+    """teleport (set the checked IK solution) or move (controller)."""
     settle: float = 0.06  # s of physics after a teleport (servos and contacts settle)
     clearance: float = 0.01  # m kept between the arm and the table / scene objects
     path_step: float = 0.02  # m between checked points of the straight path
     visible_margin: float = 0.06  # the TCP must project this fraction of the image inside its border
     max_tries: int = 60  # target draws per kept sample before the scene gives up (shortfall is reported)
     split: str = "train"
-    workers: int = 1
+    workers: int = field(default=1, metadata={"range": (1, 256)})
+    """Parallel worker processes (output does not depend on it)."""
 
     def plan(self) -> dict[str, Any]:
         d = collection_plan(self, "states")

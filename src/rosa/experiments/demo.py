@@ -14,7 +14,7 @@ import shutil
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from rosa.atomic import atomic_write_json
@@ -31,54 +31,86 @@ DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
 @dataclass(frozen=True)
 class DemoConfig:
     out: str = "outputs/demo"
+    """Output dir (report.md/.html; work/ caches stages)."""
     tasks: tuple[str, ...] = DEFAULT_TASKS
+    """Comma-separated benchmark tasks."""
     # Sized to about 20 minutes on 2 cores; how it was chosen: docs/research/2026-12-20-demo-default.md.
-    demos_per_task: int = 150
+    demos_per_task: int = field(default=150, metadata={"range": (1, 1_000_000)})
+    """Expert demos per task."""
     # The training recipe is rosa.train.config.DEMO_RECIPE (also `rosa train --recipe demo`), the one place it is set.
-    epochs: int = DEMO_RECIPE.default("epochs")
+    epochs: int = field(default=DEMO_RECIPE.default("epochs"), metadata={"range": (1, 10_000)})
+    """Training epochs for both arms."""
     preset: str = "xs"
-    image_size: int = 96
-    ratio: float = 0.25  # the paper's state:action = 1:4
+    """Model preset."""
+    image_size: int = field(default=96, metadata={"range": (96, 336)})
+    """Front camera size in px."""
+    ratio: float = field(default=0.25, metadata={"range": (0.0, 100.0)})  # the paper's state:action = 1:4
+    """ROSA's state:action ratio (0.25 = 1:4)."""
     # Relevant scenes: 100, the paper's best (Tab. 6), did not help here
     # (docs/research/2026-12-20-demo-default.md).
-    state_scenes: int = 50
+    state_scenes: int = field(default=50, metadata={"range": (1, 1_000_000)})
+    """Relevant scenes for robot-state data."""
     # None: MIN_SAMPLES_PER_SCENE, or more when the demos' training actions need more at the ratio (each epoch draws
     # ratio x actions states afresh, without repeats, from the pool's training split). Given, it is used as is.
-    samples_per_scene: int | None = None
+    samples_per_scene: int | None = field(default=None, metadata={"range": (1, 1_000_000)})
+    """Robot-state samples per scene (default: enough to cover the ratio, at least 8)."""
     # Where states are drawn: "feasible" (each task's expert keyframes' box and angle arcs plus FEASIBLE_MARGIN, the
     # paper's feasible action space) or "wide" (WorkspaceConfig's defaults: tilts the experts never use).
     workspace: str = "feasible"
+    """Where robot states are drawn: feasible (around the experts' keyframes) or wide."""
     # None: PretrainConfig's defaults, i.e. the bundled VLM's recipe, so a fresh machine reuses that checkpoint.
-    pretrain_scenes: int | None = None
-    pretrain_epochs: int | None = None
-    pretrain_tower_steps: int | None = None
+    pretrain_scenes: int | None = field(default=None, metadata={"range": (1, 1_000_000)})
+    """Scenes for the VLM pretraining data (default: the bundled VLM's recipe)."""
+    pretrain_epochs: int | None = field(default=None, metadata={"range": (1, 10_000)})
+    """VLM pretraining epochs (default: the recipe's)."""
+    pretrain_tower_steps: int | None = field(default=None, metadata={"range": (0, 1_000_000_000)})
+    """VLM pretraining phase-1 (tower) steps (default: the recipe's)."""
     init: str = "pretrained"
+    """'pretrained' (the tiny VLM of --preset and the --pretrain-* recipe: by default for xs the bundled one,
+    bundled:xs), 'random', a VLM shipped in the package (bundled:xs, bundled:xs-objects, ...), or a checkpoint to
+    start from (a directory or an owner/name hub id, as for rosa train --init)."""
     # Trained, as the paper fine-tunes all layers (Sec. 3.3): only then can ROSA's states shape what the tower sees.
     freeze_vision: bool = False
+    """Keep the pretrained vision tower fixed while fine-tuning."""
     # Gripper-only keyframes folded into the move before them (rosa.data.episodes;
     # docs/research/2026-12-17-fold-gripper-and-augmentation.md).
     fold_gripper: bool = True
+    """Fold gripper-only keyframes into the move before them (rosa collect demos --fold-gripper)."""
     # Demo augmentation (rosa.data.episodes): every m-th frame of the first `augment_span` of each move. Off.
-    augment_every: int = 0
-    augment_span: float = 1.0
+    augment_every: int = field(default=0, metadata={"range": (0, 10_000)})
+    """Demo augmentation: every k-th frame between keyframes (rosa collect demos; 0: off)."""
+    augment_span: float = field(default=1.0, metadata={"range": (1e-06, 1.0)})
+    """Augmentation frames only from this first fraction of each move."""
     # TrainConfig.bin_sigma / token_noise / vision_dropout, as the demo recipe has them.
-    bin_sigma: float = DEMO_RECIPE.default("bin_sigma")
-    token_noise: float = DEMO_RECIPE.default("token_noise")
-    vision_dropout: float = DEMO_RECIPE.default("vision_dropout")
-    seed: int = 0
-    eval_episodes: int = 25
+    bin_sigma: float = field(default=DEMO_RECIPE.default("bin_sigma"), metadata={"range": (0.0, 256.0)})
+    """Soft pose-token targets, std in bins (0 with --token-noise 0: the paper's one-hot CE)."""
+    token_noise: float = field(default=DEMO_RECIPE.default("token_noise"), metadata={"range": (0.0, 256.0)})
+    """Noise on the teacher-forced pose tokens, std in bins."""
+    vision_dropout: float = field(
+        default=DEMO_RECIPE.default("vision_dropout"), metadata={"range": (0.0, 0.99)}
+    )
+    """Dropout on the projected image tokens while training (rosa train)."""
+    seed: int = field(default=0, metadata={"range": (0, 2_147_483_647)})
+    """One seed for data, init and training of both arms."""
+    eval_episodes: int = field(default=25, metadata={"range": (1, 100_000)})
+    """Evaluation episodes per task."""
     # Three repeats on fresh seeds, as the paper scores (Sec. 4.1): one repeat of 25 episodes per task has a standard
     # error of about 6 points on the average.
-    eval_repeats: int = 3
-    workers: int = 2
+    eval_repeats: int = field(default=3, metadata={"range": (1, 1000)})
+    """Evaluation repeats on fresh seeds (3 is the paper's)."""
+    workers: int = field(default=2, metadata={"range": (1, 256)})
+    """Worker processes for collection and evaluation."""
     # On CPU (no GPU, workers >= 2) the two arms train side by side, half the cores each, and the first one trained
     # is evaluated beside the other's training (rosa.experiments.concurrent): one training process of this model
     # does not keep 2 cores busy. False: one stage after another, each with every core.
     concurrent_arms: bool = True
+    """On CPU with --workers >= 2, train both arms at once (half the cores each) and evaluate each once trained."""
     progress: bool = True
+    """Show progress: bars on a terminal, a line at least every 30 s in a log file."""
     # Each run keeps only final/ (the policy the later stages use); its epoch checkpoints (one full policy each) are
     # not written. Resuming a killed run needs neither: it reads RUN/resume, which the trainer deletes when done.
     keep_checkpoints: bool = False
+    """Keep every run's epoch checkpoints (default: only final/; resuming a killed run needs none)."""
 
     def __post_init__(self) -> None:
         if not self.tasks:

@@ -332,11 +332,16 @@ class RobotStatesConfig:
     the simulated collection uses); ``p_open`` is the probability of an open-gripper target.
     """
 
-    num_samples: int = 100
-    seed: int = 0
-    p_open: float = 0.5
-    home_every: int = 0  # go home after this many moves (0 = never); re-centres a drifting real arm
-    max_failures: int = 50  # give up after this many refused/failed moves in a row
+    num_samples: int = field(default=100, metadata={"range": (1, 1_000_000)})
+    """Random safe targets to visit."""
+    seed: int = field(default=0, metadata={"range": (0, 2_147_483_647)})
+    """Seed of the target sampling."""
+    p_open: float = field(default=0.5, metadata={"range": (0.0, 1.0)})
+    """Probability that a target has the gripper open."""
+    home_every: int = field(default=0, metadata={"range": (0, 1_000_000)})  # re-centres a drifting real arm
+    """Return home after this many moves (0 = never)."""
+    max_failures: int = field(default=50, metadata={"range": (1, 1_000_000)})
+    """Give up after this many refused or failed moves in a row."""
 
 
 def plan_robot_states(box: SafetyBox, config: RobotStatesConfig) -> np.ndarray:

@@ -39,7 +39,7 @@ Mixing (see :mod:`rosa.train.data`)
 A dataset mixed beforehand (``rosa data mix``) is used as it is. With ``--states`` the trainer mixes on the
 fly with the data stage's one rule (:func:`rosa.data.mix.select_state_indices`): exactly
 ``round(ratio * n_train_actions)`` distinct states per epoch, **re-drawn every epoch** from the training state
-pool (``--fixed-states`` draws once), so over the epochs the model sees more of the pool at the same ratio.
+pool (``--no-redraw-states`` draws once), so over the epochs the model sees more of the pool at the same ratio.
 The realised counts are logged per epoch.
 
 Validation (see :mod:`rosa.train.metrics`)

@@ -51,76 +51,122 @@ class TrainConfig:
     """
 
     data: tuple[str, ...]
+    """Dataset dir(s): expert actions, or a mixed dataset."""
     out: str
+    """Run directory (rerun the same command to resume a killed run)."""
     states: tuple[str, ...] = ()
-    ratio: float = DEFAULT_STATE_RATIO
+    """Robot-state dataset(s) mixed in on the fly."""
+    ratio: float = field(default=DEFAULT_STATE_RATIO, metadata={"range": (0.0, 100.0)})
+    """States per action when mixing on the fly (0.25 = the paper's 1:4)."""
     redraw_states: bool = True
+    """Draw the on-the-fly states afresh every epoch (off: once, for the whole run)."""
     # The tokenizer's range. "actions": the action samples' min/max widened by bounds_margin (m, rad), so arms that
     # share demos share bins whatever states they add (states drawn in the feasible space lie inside); "all":
     # fitted on every sample, states included (each arm then gets its own bins).
     bounds: str = "actions"
+    """Tokenizer range: actions (the action samples' range plus --bounds-margin, the same for every arm on these
+    demos) or all (fitted on every sample, states included)."""
     bounds_margin: tuple[float, float] = FEASIBLE_MARGIN
+    """Metres,radians added to the action range (with --bounds actions)."""
     # Datasets whose action samples fix the tokenizer's range instead of this run's own (widened by bounds_margin,
     # with bounds "actions"): arms and seeds that draw different demos then still share one set of bins.
     bounds_from: tuple[str, ...] = ()
+    """Dataset(s) whose action samples fix the range instead (with --bounds actions)."""
     # A control: the training states' targets permuted among themselves (same images, wrong labels).
     shuffle_state_labels: bool = False
+    """Control: permute the training states' targets among themselves."""
     # model
     preset: str = "xs"
+    """Model preset (rosa.model.presets); 'imagebc' = the Image-BC baseline."""
     model: str = "rosa"  # "rosa" (the VLA) or "imagebc" (the Image-BC baseline)
+    """'rosa' or 'imagebc'."""
     # A pretrain stage output or any checkpoint to start from (rosa.model.locate): a directory, an owner/name hub id,
     # or bundled:<name> (a VLM shipped in the package), which is stored as its directory.
     init: str | None = None
+    """Start from this checkpoint: a bundled:<name> VLM, a rosa run or checkpoint, or a VLM of a supported family
+    (a save_pretrained directory or an owner/name hub id)."""
     lora: bool = False
+    """Train LoRA adapters on the LM instead of all its weights."""
     # Memory for big models (rosa.model.memory). Gradient checkpointing: the LM's (and a hub tower's) layers
     # recompute their activations in the backward pass instead of keeping them: the same loss and gradients,
     # less memory, more compute.
     gradient_checkpointing: bool = False
+    """Recompute the LM's (and a hub tower's) activations in the backward pass: less memory, more compute, the
+    same loss."""
     # "8bit" / "4bit": the pretrained LM loaded quantised by bitsandbytes (QLoRA), so only with lora, a
     # pretrained LM (lm_id / llava_id, or a LLaVA-family --init) and a CUDA GPU; "full": as the preset says.
     load_in: str = "full"
+    """full, 8bit or 4bit: load the pretrained LM quantised by bitsandbytes (with --lora, on a CUDA GPU)."""
     # optimisation (paper Sec. 3.3: 6 epochs in sim, lr 2e-5, warmup + cosine decay)
-    epochs: int = 6
-    max_steps: int = 0  # > 0: stop after this many optimizer steps (the schedule spans them)
-    lr: float | None = (
-        None  # None: PAPER_LR (hub model), TINY_FINETUNE_LR (tiny, from init), TINY_RANDOM_INIT_LR
-    )
+    epochs: int = field(default=6, metadata={"range": (1, 10_000)})
+    """Epochs (paper: 6 in simulation)."""
+    max_steps: int = field(default=0, metadata={"range": (0, 1_000_000_000)})
+    """Stop after this many optimizer steps (0: epochs decide; the schedule spans them)."""
+    lr: float | None = field(default=None, metadata={"range": (1e-12, 10.0)})
+    """Peak learning rate (default: 2e-5 for pretrained hub models, 3e-4 for a tiny preset from --init, else
+    1e-3)."""
     # The vision tower's lr as a fraction of lr (LLaVA-OneVision style): a pretrained tower can adapt a little
     # (e.g. to see the gripper's fingers) without being overwritten by the first steps. 1.0: one lr for all.
-    vision_lr_scale: float = 1.0
+    vision_lr_scale: float = field(default=1.0, metadata={"range": (0.0, 100.0)})
+    """The vision tower's lr as a fraction of --lr."""
     # Soft bin targets (rosa.train.loss): std in bins of a Gaussian around each pose-token label; 0, the default, is
     # the paper's one-hot CE (rosa demo turns 16 on; docs/research/2026-12-17-soft-bin-targets.md).
-    bin_sigma: float = 0.0
+    bin_sigma: float = field(default=0.0, metadata={"range": (0.0, 256.0)})
+    """Soft bin targets: std in bins of a Gaussian around each pose-token label (0 = the paper's one-hot CE). See
+    docs/research/2026-12-17-soft-bin-targets."""
     # Gaussian noise (std, bins) on the teacher-forced pose tokens the LM reads while training (labels unchanged;
     # rosa.train.loss.jitter_pose_inputs): without it the gripper token is read off the exact pose tokens. 0: off.
-    token_noise: float = 0.0
+    token_noise: float = field(default=0.0, metadata={"range": (0.0, 256.0)})
+    """Gaussian noise (std, bins) on the teacher-forced pose tokens while training, so that later tokens (the
+    gripper) read the image, not the exact pose tokens (0 = off)."""
     # Dropout (probability) on the projected image tokens the LM reads, in training only (rosa.train.adapters), against
     # memorising the few keyframes; no dependable gain measured (docs/research/2026-12-17-soft-bin-targets.md). 0: off.
-    vision_dropout: float = 0.0
+    vision_dropout: float = field(default=0.0, metadata={"range": (0.0, 0.99)})
+    """Dropout on the projected image tokens while training (0 = off, the paper's recipe)."""
     # Weight of an auxiliary loss (not in the paper) on towers with a fovea (rosa.model.tower): the fovea's
     # location heatmap is pulled towards the pixel the true TCP projects to, for state samples only (their target
     # is the current pose) and only where the state dataset's meta.json records the camera. 0: off.
-    tcp_heatmap_weight: float = 0.0
-    warmup_ratio: float = 0.03  # LLaVA's fine-tuning recipe
-    weight_decay: float = 0.0  # LLaVA's fine-tuning recipe
+    tcp_heatmap_weight: float = field(default=0.0, metadata={"range": (0.0, 1000.0)})
+    """Weight of the auxiliary loss pulling the fovea's location towards the pixel the TCP projects to, on state
+    samples whose dataset records the camera (0 = off, the paper's recipe)."""
+    warmup_ratio: float = field(default=0.03, metadata={"range": (0.0, 1.0)})  # LLaVA's fine-tuning recipe
+    """Fraction of steps with linear warmup, then cosine decay."""
+    weight_decay: float = field(default=0.0, metadata={"range": (0.0, 10.0)})  # LLaVA's fine-tuning recipe
+    """AdamW weight decay (not on biases and norms)."""
     adam_betas: tuple[float, float] = (0.9, 0.999)
-    max_grad_norm: float = 1.0
-    batch_size: int = 16  # per process
-    grad_accum: int = 1
+    """AdamW's beta1,beta2."""
+    max_grad_norm: float = field(default=1.0, metadata={"range": (0.0, 1e6)})
+    """Clip the gradient norm to this (0: no clipping)."""
+    batch_size: int = field(default=16, metadata={"range": (1, 65_536)})  # per process
+    """Per-process batch size."""
+    grad_accum: int = field(default=1, metadata={"range": (1, 4096)})
+    """Gradient accumulation steps."""
     mixed_precision: str = "auto"  # "auto": bf16 on a GPU that has it, never on CPU; or "no", "bf16", "fp16"
-    seed: int = 0
+    """auto (bf16 on a GPU that has it), no, bf16, fp16."""
+    seed: int = field(default=0, metadata={"range": (0, 2_147_483_647)})
+    """The one seed of the run (split, order, init, state draws)."""
     # data split and bookkeeping
-    val_fraction: float = 0.1  # of episodes, held out by episode
-    val_max_samples: int = 512  # per kind, to keep validation cheap
-    save_every_steps: int = 50  # resumable state (optimizer, scheduler, RNG, position)
+    val_fraction: float = field(
+        default=0.1, metadata={"range": (0.0, 0.99)}
+    )  # of episodes, held out by episode
+    """Fraction of episodes held out for validation."""
+    val_max_samples: int = field(default=512, metadata={"range": (1, 1_000_000_000)})
+    """Validation samples per kind at the most, to keep validation cheap."""
+    save_every_steps: int = field(default=50, metadata={"range": (1, 1_000_000_000)})
+    """Save resumable state (optimizer, scheduler, RNG, position) every N optimizer steps."""
     save_epoch_checkpoints: bool = True
-    log_every_steps: int = 10
+    """Keep a checkpoint of every epoch beside final/."""
+    log_every_steps: int = field(default=10, metadata={"range": (1, 1_000_000_000)})
+    """Log the training metrics every N optimizer steps."""
     # Experiment trackers, comma-separated (REPORT_TO_CHOICES): "none", or any of tensorboard (RUN/tensorboard),
     # wandb, trackio. metrics.jsonl is written in any case. Offline: wandb with WANDB_MODE=offline (files in
     # RUN/wandb); trackio is local unless told of a Space.
     report_to: str = "none"
+    """Experiment trackers: none, or comma-separated tensorboard (RUN/tensorboard), wandb, trackio. Offline:
+    WANDB_MODE=offline; trackio is local by default."""
     tensorboard: bool = False  # older spelling of report_to="tensorboard" (either turns it on)
     progress: bool = True
+    """Show progress: a bar on a terminal, a line at least every 30 s in a log file."""
     extra: dict[str, Any] = field(default_factory=dict)  # model-builder options passed through
 
     def __post_init__(self) -> None:

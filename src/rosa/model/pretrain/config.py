@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 # The default: fruit-and-container scenes, the bundled VLM's recipe.
@@ -28,41 +28,61 @@ WHERE_ANSWERS = ("tokens", "text")
 @dataclass(frozen=True)
 class PretrainConfig:
     out: str
+    """Output directory: data/ (the VQA set) and the checkpoint."""
     preset: str = "xs"
-    scenes: int = 1000
+    """Tiny model preset to pretrain."""
+    scenes: int = field(default=1000, metadata={"range": (1, 1_000_000)})
+    """Simulated scenes to caption."""
     # Phase 2 at 3e-4 for 8 epochs: only then does the LM read positions off the tower's tokens
     # (docs/research/2026-12-15-tiny-vlm-pretraining.md).
-    epochs: int = 8
-    max_steps: int = 0
-    lr: float = 3e-4
-    batch_size: int = 32
-    seed: int = 0
-    workers: int = 1  # scene rendering processes (the data does not depend on it)
-    val_fraction: float = 0.05
+    epochs: int = field(default=8, metadata={"range": (1, 10_000)})
+    """Phase-2 (VQA) pretraining epochs."""
+    max_steps: int = field(default=0, metadata={"range": (0, 1_000_000_000)})
+    """Stop after this many optimizer steps (0: epochs decide)."""
+    lr: float = field(default=3e-4, metadata={"range": (1e-12, 10.0)})
+    """Phase-2 peak learning rate."""
+    batch_size: int = field(default=32, metadata={"range": (1, 65_536)})
+    """Per-process batch size."""
+    seed: int = field(default=0, metadata={"range": (0, 2_147_483_647)})
+    """Seed of the scene generation and of training."""
+    workers: int = field(default=1, metadata={"range": (1, 256)})  # the data does not depend on it
+    """Processes rendering scenes."""
+    val_fraction: float = field(default=0.05, metadata={"range": (0.0, 0.99)})
+    """Fraction of the VQA set held out for validation."""
     progress: bool = True
-    tower_steps: int = 1500  # phase 1: optimizer steps of direct (u, v) regression of the tower (0: skip it)
-    tower_lr: float = 1e-3
-    tower_batch_size: int = 32
+    """Show progress: bars on a terminal, a line at least every 30 s in a log file."""
+    tower_steps: int = field(default=1500, metadata={"range": (0, 1_000_000_000)})
+    """Phase-1 tower localisation steps (direct (u, v) regression), 0 skips it."""
+    tower_lr: float = field(default=1e-3, metadata={"range": (1e-12, 10.0)})
+    """Phase-1 learning rate."""
+    tower_batch_size: int = field(default=32, metadata={"range": (1, 65_536)})
+    """Phase-1 batch size."""
     # Scenes with the arm posed at a random safe pose (the robot-state collector's workspace and safety checks)
     # and the question "where is the gripper in the image?": a web VLM grounds any visible object, a robot
     # gripper included, in 2-D; without it the tower had no features for the arm
     # (docs/research/2026-12-15-paper-tables-default-scale.md). Still no robot state: no pose in the robot's frame, no
     # gripper opening.
-    arm_fraction: float = 0.5
+    arm_fraction: float = field(default=0.5, metadata={"range": (0.0, 1.0)})
+    """Share of scenes with the arm at a random pose and a 'where is the gripper' question."""
     # Of the posed scenes, this share poses the fingertips near a scene object (0-16 cm above it, pointing down,
     # open or closed) instead of anywhere in the workspace: the poses a task's expert passes through around an
     # object, where VLAs fine-tuned from a VLM without them confused the pre-grasp with the grasp
     # (docs/research/2026-12-18-near-object-vlm.md). Still 2-D grounding of the gripper only.
-    arm_near_fraction: float = 0.5
-    tasks: tuple[str, ...] = VQA_TASKS  # the simulator tasks whose scenes are captioned
+    arm_near_fraction: float = field(default=0.5, metadata={"range": (0.0, 1.0)})
+    """Share of those posed scenes with the fingertips 0-16 cm above a scene object."""
+    tasks: tuple[str, ...] = VQA_TASKS
+    """The simulator tasks whose scenes are captioned (EVERY_TASK: every benchmark task)."""
     # Share of scenes drawn from one of their task's held-out variants (a cube, a box, distractors, a novel
     # block): a web VLM knows objects that the robot data never shows, which the paper's generalisation claim
     # rests on. Demos and robot states keep the training variants whatever this is.
-    unseen_fraction: float = 0.0
+    unseen_fraction: float = field(default=0.0, metadata={"range": (0.0, 1.0)})
+    """Share of scenes from their task's held-out variants (objects the demos never show)."""
     # "tokens": where answers are the action tokens <act_u><act_v>, so the action tokens reach fine-tuning
     # already meaning image positions. "text": digits, "37 52" (per cent of the width and height), as a web VLM
     # answers; the action tokens then mean nothing before fine-tuning.
     where_answer: str = "tokens"
+    """How 'where is the X in the image?' is answered: tokens (<act_u><act_v>, the action tokens) or text ('37 52',
+    per cent of the image width and height: the action tokens then mean nothing yet)."""
 
     def __post_init__(self) -> None:
         from rosa.sim.tasks import load_all

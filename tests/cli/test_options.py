@@ -1,0 +1,198 @@
+"""Options generated from a config dataclass (rosa.cli.options): one option per field, named, documented and
+bounded as the field is; older spellings accepted but not listed; every command's options follow its config."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass, field
+
+import pytest
+import typer
+from typer.main import get_command
+from typer.testing import CliRunner
+
+from rosa.cli import app
+from rosa.cli.collect import DEMO_FIELDS_NOT_IN_CLI, STATE_FIELDS_NOT_IN_CLI
+from rosa.cli.options import Fields, Flag, config_options, field_docs, flag_name
+from rosa.data.episodes import DemoCollectionConfig
+from rosa.data.states import StateCollectionConfig
+from rosa.evaluate import EvalConfig
+from rosa.experiments.demo import DemoConfig
+from rosa.model.pretrain import PretrainConfig
+from rosa.robots import RobotStatesConfig
+from rosa.train.config import TrainConfig
+
+runner = CliRunner()
+
+
+@dataclass(frozen=True)
+class _Toy:
+    name: str
+    """The toy's name."""
+    count: int = field(default=3, metadata={"range": (1, 10)})
+    """How many."""
+    scale: float | None = field(default=None, metadata={"range": (0.0, 2.0)})
+    """A scale."""
+    loud: bool = True
+    """Say it loudly."""
+    tags: tuple[str, ...] = ()
+    """Tags."""
+    margin: tuple[float, float] = (0.5, 1.0)
+    """Two margins."""
+
+    def __post_init__(self) -> None:
+        if self.name == "bad":
+            raise ValueError("_Toy.name: expected anything but 'bad'")
+
+
+def _toy_app(**flags: Flag) -> tuple[typer.Typer, list[tuple[_Toy, frozenset[str]]]]:
+    seen: list[tuple[_Toy, frozenset[str]]] = []
+    toy = typer.Typer(rich_markup_mode=None)  # the plain layout, as rosa's
+
+    @toy.command()
+    @config_options(_Toy, flags=flags)
+    def make(fields: Fields, extra: int = typer.Option(0, help="Not a field.")) -> None:
+        """Make a toy."""
+        try:
+            seen.append((_Toy(**fields.values), fields.given))
+        except ValueError as e:
+            raise typer.BadParameter(str(e)) from None
+
+    @toy.command()
+    def other() -> None:  # a second command, so that `make` is a subcommand
+        """Nothing."""
+
+    return toy, seen
+
+
+def test_each_field_is_an_option_named_and_documented_as_the_field() -> None:
+    toy, _ = _toy_app()
+    text = runner.invoke(toy, ["make", "--help"]).output
+    for f in dataclasses.fields(_Toy):
+        assert flag_name(f.name) in text, f.name
+        assert field_docs(_Toy)[f.name] in " ".join(text.split()), f.name
+    assert "--loud / --no-loud" in text and "--extra" in text and "1<=x<=10" in text
+
+
+def test_the_values_build_the_config_with_its_defaults_and_the_given_names() -> None:
+    toy, seen = _toy_app(tags=Flag(split=True))
+    r = runner.invoke(toy, ["make", "--name", "a", "--tags", "x,y", "--tags", "z", "--margin", "0,2"])
+    assert r.exit_code == 0, r.output
+    cfg, given = seen.pop()
+    assert cfg == _Toy(name="a", tags=("x", "y", "z"), margin=(0.0, 2.0))
+    assert given == {"name", "tags", "margin"}
+
+
+@pytest.mark.parametrize(
+    ("args", "flag"),
+    [
+        (["--count", "0"], "--count"),
+        (["--scale", "nan"], "--scale"),
+        (["--scale", "3"], "--scale"),
+        (["--margin", "1"], "--margin"),
+        (["--margin", "-1,2"], "--margin"),
+    ],
+)
+def test_bad_values_exit_2_naming_the_flag(args: list[str], flag: str) -> None:
+    toy, seen = _toy_app()
+    r = runner.invoke(toy, ["make", "--name", "a", *args])
+    assert r.exit_code == 2 and flag in r.output and not seen, r.output
+
+
+def test_the_configs_own_checks_still_run() -> None:
+    toy, seen = _toy_app()
+    r = runner.invoke(toy, ["make", "--name", "bad"])
+    assert r.exit_code == 2 and "_Toy.name" in r.output and not seen
+
+
+def test_an_older_spelling_is_accepted_and_not_listed() -> None:
+    toy, seen = _toy_app(count=Flag(aliases={"--n": None}), loud=Flag(aliases={"--quiet": False}))
+    text = runner.invoke(toy, ["make", "--help"]).output
+    assert "--n " not in text and "--quiet" not in text
+    r = runner.invoke(toy, ["make", "--name", "a", "--n", "7", "--quiet"])
+    assert r.exit_code == 0, r.output
+    cfg, given = seen.pop()
+    assert (cfg.count, cfg.loud) == (7, False) and {"count", "loud"} <= given
+    r = runner.invoke(toy, ["make", "--name", "a", "--n", "70"])
+    assert r.exit_code == 2 and "--n" in r.output  # checked as its option is
+
+
+def test_a_flag_for_no_field_is_refused() -> None:
+    with pytest.raises(ValueError, match="names no fields"):
+        config_options(_Toy, flags={"nope": Flag()})
+
+
+def _command(*path: str):
+    cmd = get_command(app)
+    for name in path:
+        cmd = cmd.commands[name]  # type: ignore[attr-defined]
+    return cmd
+
+
+def _params(*path: str) -> set[str]:
+    return {p.name for p in _command(*path).params if p.name}
+
+
+def _listed_flags(*path: str) -> set[str]:
+    return {o for p in _command(*path).params if not getattr(p, "hidden", False) for o in p.opts}
+
+
+# The config behind each generated command, and the fields it leaves out on purpose (each with its reason there).
+GENERATED = [
+    (("train",), TrainConfig, {"extra", "tensorboard"}),
+    (("demo",), DemoConfig, set()),
+    (("eval",), EvalConfig, set()),
+    (("pretrain",), PretrainConfig, set()),
+    (("collect", "robot-states"), RobotStatesConfig, set()),
+    (("collect", "demos"), DemoCollectionConfig, set(DEMO_FIELDS_NOT_IN_CLI)),
+    (("collect", "states"), StateCollectionConfig, set(STATE_FIELDS_NOT_IN_CLI)),
+]
+
+
+@pytest.mark.parametrize(("path", "cls", "left_out"), GENERATED, ids=[" ".join(g[0]) for g in GENERATED])
+def test_every_config_field_is_an_option_of_its_command(path, cls, left_out) -> None:
+    names = {f.name for f in dataclasses.fields(cls)}
+    assert names - left_out <= _params(*path)
+    assert left_out <= names
+
+
+@pytest.mark.parametrize(
+    ("path", "old", "new"),
+    [
+        (("train",), "--steps", "--max-steps"),
+        (("train",), "--save-every", "--save-every-steps"),
+        (("train",), "--fixed-states", "--redraw-states"),
+        (("pretrain",), "--steps", "--max-steps"),
+        (("sim", "render"), "--size", "--image-size"),
+        (("sim", "expert"), "--size", "--image-size"),
+    ],
+)
+def test_older_flag_names_are_hidden_from_help(path, old, new, monkeypatch) -> None:
+    monkeypatch.setenv("COLUMNS", "120")
+    text = runner.invoke(app, [*path, "--help"]).output
+    assert new in text and not re.search(rf"{re.escape(old)}\b(?!-)", text), text
+
+
+def test_the_older_train_flags_set_their_fields(monkeypatch, tmp_path) -> None:
+    import rosa.train
+
+    seen: list[TrainConfig] = []
+    monkeypatch.setattr(rosa.train, "train", lambda cfg, overwrite=False: seen.append(cfg) or cfg.out)
+    args = ["train", "--data", "d", "--out", str(tmp_path / "r"), "--steps", "5", "--save-every", "7"]
+    r = runner.invoke(app, [*args, "--fixed-states"])
+    assert r.exit_code == 0, r.output
+    assert (seen[-1].max_steps, seen[-1].save_every_steps, seen[-1].redraw_states) == (5, 7, False)
+    r = runner.invoke(app, ["train", "--data", "d", "--out", str(tmp_path / "r"), "--no-redraw-states"])
+    assert r.exit_code == 0 and seen[-1].redraw_states is False
+
+
+def test_one_image_size_flag_across_commands() -> None:
+    for path in [
+        ("sim", "render"),
+        ("sim", "expert"),
+        ("collect", "demos"),
+        ("collect", "states"),
+        ("eval",),
+    ]:
+        assert "--image-size" in _listed_flags(*path) and "--size" not in _listed_flags(*path), path
