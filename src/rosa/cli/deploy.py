@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +12,7 @@ import typer
 
 from rosa.cli.app import app, example, fail, parse_floats
 from rosa.cli.cleanup import cleans_up
-from rosa.cli.options import Fields, config_options, finite_option
+from rosa.cli.options import Fields, Flag, config_options
 from rosa.cli.robots import ROBOT_HELP, RobotOptions, robot_from_options, safety_box_from_options
 
 
@@ -49,6 +50,40 @@ def load_policy_spec(spec: str, device: str = "cpu"):
 
 
 # --------------------------------------------------------------------------- rosa serve
+@dataclass(frozen=True)
+class ServeOptions:
+    """The options of ``rosa serve``, in the units an operator types (MiB, millions of pixels): the command turns
+    them into :class:`rosa.serve.server.ServerConfig` and its :class:`rosa.serve.schema.Limits`, whose own checks
+    run then. Defined here, not read off those, so that ``rosa --help`` does not need the serve extra."""
+
+    host: str = "127.0.0.1"
+    """Interface to bind (127.0.0.1 = this machine only)."""
+    port: int = field(default=8000, metadata={"range": (1, 65535)})
+    """TCP port."""
+    device: str = "cpu"
+    """Torch device for the policy, e.g. cpu or cuda."""
+    max_batch: int = field(default=1, metadata={"range": (1, 256)})
+    """Group up to this many concurrent requests per call."""
+    batch_wait_ms: float = field(default=2.0, metadata={"range": (0.0, 1000.0)})
+    """How long to wait to fill a batch."""
+    max_request_mb: float = field(default=16.0, metadata={"range": (0.01, 1024.0)})
+    """Largest accepted request body (MiB)."""
+    max_queue: int = field(default=64, metadata={"range": (1, 100_000)})
+    """Requests held at once; more are answered 503."""
+    max_image_pixels: int = field(default=2048 * 2048, metadata={"range": (64, 64 * 2**20)})
+    """Largest decoded image (pixels)."""
+    max_pending_mpixels: float = field(default=64.0, metadata={"range": (0.01, 16384.0)})
+    """Decoded pixels (millions) held over all requests at once; more are answered 503."""
+    header_timeout_s: int = field(default=10, metadata={"range": (1, 3600)})
+    """Seconds a connection has to send its request headers; then it is answered 408 and closed."""
+    body_timeout_s: int = field(default=30, metadata={"range": (1, 3600)})
+    """Seconds a request has to send its body; then 408."""
+    max_connections_per_address: int = field(default=32, metadata={"range": (1, 100_000)})
+    """Connections one client address may hold open; more are answered 503 and closed."""
+    verbose_health: bool = False
+    """/health also reports paths, git commit, machine and model details."""
+
+
 @app.command(
     "serve",
     epilog=example(
@@ -56,89 +91,48 @@ def load_policy_spec(spec: str, device: str = "cpu"):
         "curl http://127.0.0.1:8000/health    # then POST /act; the API is at http://127.0.0.1:8000/docs",
     ),
 )
+@config_options(ServeOptions, param="options", flags={"verbose_health": Flag(decls=("--verbose-health",))})
 def serve_cmd(
     policy: str = typer.Option(..., "--policy", help="Run or checkpoint directory to serve."),
-    host: str = typer.Option("127.0.0.1", help="Interface to bind (127.0.0.1 = this machine only)."),
-    port: int = typer.Option(8000, min=1, max=65535, help="TCP port."),
-    device: str = typer.Option("cpu", help="Torch device for the policy, e.g. cpu or cuda."),
-    max_batch: int = typer.Option(
-        1, "--max-batch", min=1, max=256, help="Group up to this many concurrent requests per call."
-    ),
-    batch_wait_ms: float = finite_option(
-        2.0, "--batch-wait-ms", min=0.0, max=1000.0, help="How long to wait to fill a batch."
-    ),
-    max_request_mb: float = finite_option(
-        16.0, "--max-request-mb", min=0.01, max=1024.0, help="Largest accepted request body (MiB)."
-    ),
-    max_queue: int = typer.Option(
-        64, "--max-queue", min=1, max=100_000, help="Requests held at once; more are answered 503."
-    ),
-    max_image_pixels: int = typer.Option(
-        2048 * 2048, "--max-image-pixels", min=64, max=64 * 2**20, help="Largest decoded image (pixels)."
-    ),
-    max_pending_mpixels: float = finite_option(
-        64.0,
-        "--max-pending-mpixels",
-        min=0.01,
-        max=16384.0,
-        help="Decoded pixels (millions) held over all requests at once; more are answered 503.",
-    ),
-    header_timeout_s: int = typer.Option(
-        10,
-        "--header-timeout-s",
-        min=1,
-        max=3600,
-        help="Seconds a connection has to send its request headers; then it is answered 408 and closed.",
-    ),
-    body_timeout_s: int = typer.Option(
-        30, "--body-timeout-s", min=1, max=3600, help="Seconds a request has to send its body; then 408."
-    ),
-    max_connections_per_address: int = typer.Option(
-        32,
-        "--max-connections-per-address",
-        min=1,
-        max=100_000,
-        help="Connections one client address may hold open; more are answered 503 and closed.",
-    ),
+    options: Fields = None,  # type: ignore[assignment]  # the ServeOptions
     api_key: str = typer.Option(
         None,
         "--api-key",
         envvar="ROSA_API_KEY",
         help="Require 'Authorization: Bearer <key>' on every request (or set ROSA_API_KEY).",
     ),
-    verbose_health: bool = typer.Option(
-        False, "--verbose-health", help="/health also reports paths, git commit, machine and model details."
-    ),
 ) -> None:
     """Serve a policy over HTTP: POST /act (image + instruction -> 7-DoF action), GET /health, /docs."""
     from rosa.serve.schema import Limits
     from rosa.serve.server import ServerConfig, exposure_warning, policy_warnings, serve
 
+    o = ServeOptions(**options.values)
+    host, port = o.host, o.port
     try:
-        request_bytes = int(max_request_mb * 1024 * 1024)
-        pending = max(int(max_pending_mpixels * 1e6), max_image_pixels)
+        request_bytes = int(o.max_request_mb * 1024 * 1024)
+        pending = max(int(o.max_pending_mpixels * 1e6), o.max_image_pixels)
         limits = Limits(
             max_request_bytes=request_bytes,
             max_image_bytes=min(Limits.max_image_bytes, request_bytes),
-            max_image_pixels=max_image_pixels,
+            max_image_pixels=o.max_image_pixels,
             max_pending_pixels=pending,
-            max_queue=max_queue,
+            max_queue=o.max_queue,
             max_pending_bytes=max(Limits.max_pending_bytes, request_bytes),
-            header_timeout_s=header_timeout_s,
-            body_timeout_s=body_timeout_s,
-            max_connections_per_address=max_connections_per_address,
+            header_timeout_s=o.header_timeout_s,
+            body_timeout_s=o.body_timeout_s,
+            max_connections_per_address=o.max_connections_per_address,
         )
         cfg = ServerConfig(
             host=host,
             port=port,
-            max_batch=max_batch,
-            batch_wait_ms=batch_wait_ms,
+            max_batch=o.max_batch,
+            batch_wait_ms=o.batch_wait_ms,
             limits=limits,
             api_key=api_key,
-            verbose_health=verbose_health,
+            verbose_health=o.verbose_health,
         )
         # Config first: a bad flag is refused before a (slow) checkpoint load.
-        pol = load_policy_spec(policy, device)
+        pol = load_policy_spec(policy, o.device)
         info = _checkpoint_info(policy) if not policy.startswith("http") else {}
     except (ValueError, KeyError, FileNotFoundError) as e:
         fail(str(e))

@@ -111,7 +111,7 @@ def parse_pair(text: str, flag: str) -> tuple[float, float]:
     except ValueError:
         parts = ()
     if len(parts) != 2 or not all(p >= 0 for p in parts):
-        raise ValueError(f"{flag}: expected two numbers >= 0 as 'metres,radians', got {text!r}")
+        raise ValueError(f"{flag}: expected two comma-separated numbers >= 0, got {text!r}")
     return parts  # type: ignore[return-value]
 
 
@@ -168,7 +168,7 @@ def _chain(*checks: Callable[[Any], Any] | None) -> Callable[[Any], Any] | None:
 
 @dataclasses.dataclass(frozen=True)
 class _Option:
-    """One generated parameter: the field it sets, the option's type, and how its value becomes the field's."""
+    """One generated parameter: the field it sets, the typer parameter, and how its value becomes the field's."""
 
     field: str
     param: inspect.Parameter
@@ -201,9 +201,12 @@ def _field_option(cls: type, f: dataclasses.Field, tp: Any, flag: Flag) -> _Opti
     elif base is float:
         decls = decls or (main,)
         annotation = float
+        # click's range is listed in --help and checked first; the callback adds what it lets through (nan).
+        if lo is not None or hi is not None:
+            kwargs.update(min=lo, max=hi)
         check = finite_check(lo, hi)
     elif typing.get_origin(base) is tuple and typing.get_args(base) == (float, float):
-        # "a,b": a pair of numbers >= 0 (metres, radians), as every pair field of the configs holds.
+        # "a,b": the configs' pairs are all numbers >= 0 (margins in metres and radians, AdamW's betas).
         decls = decls or (main,)
         annotation = str
         if isinstance(default, tuple):

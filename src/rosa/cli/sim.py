@@ -2,32 +2,52 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import typer
 
 from rosa.cli.app import example, fail, sim_app
 from rosa.cli.cleanup import cleans_up
+from rosa.cli.options import Fields, Flag, config_options
 
 
-def _make(task: str, size: int, variation: str | None, split: str, variant: str | None):
+@dataclass(frozen=True)
+class SceneOptions:
+    """The scene options `rosa sim render` and `rosa sim expert` share: which episode of which task to set up."""
+
+    task: str
+    """Task or scene name (see `rosa tasks`)."""
+    seed: int = field(default=0, metadata={"range": (0, 2_147_483_647)})
+    """Scene seed."""
+    image_size: int = field(default=128, metadata={"range": (96, 336)})
+    """Square image size, 96..336."""
+    variation: str | None = None
+    """The task's set-up (which objects, colours or target; `rosa tasks` lists them), e.g. banana_bowl for
+    pick_place (default: a random one per episode)."""
+    split: str = "train"
+    """train (the training variations) or unseen (held-out variants the training demos never show)."""
+    variant: str | None = None
+    """With --split unseen: the held-out variant, e.g. unseen_object for pick_place (default: a random one per
+    episode; `rosa tasks` lists them)."""
+
+
+_SIZE_ALIAS = {"--size": None}  # the older spelling of --image-size
+
+
+def _make(scene: SceneOptions):
     from rosa.sim import make_env
 
     try:
-        return make_env(task, variation=variation, image_size=size, split=split, variant=variant)
+        return make_env(
+            scene.task,
+            variation=scene.variation,
+            image_size=scene.image_size,
+            split=scene.split,
+            variant=scene.variant,
+        )
     except (KeyError, ValueError) as e:
         fail(str(e.args[0]) if e.args else str(e))
-
-
-_VARIATION_HELP = (
-    "The task's set-up (which objects, colours or target; `rosa tasks` lists them), e.g. banana_bowl for "
-    "pick_place (default: a random one per episode)."
-)
-_SPLIT_HELP = "train (the training variations) or unseen (held-out variants the training demos never show)."
-_VARIANT_HELP = (
-    "With --split unseen: the held-out variant, e.g. unseen_object for pick_place (default: a random one per "
-    "episode; `rosa tasks` lists them)."
-)
 
 
 @sim_app.command(
@@ -38,15 +58,10 @@ _VARIANT_HELP = (
     ),
 )
 @cleans_up("out")
+@config_options(SceneOptions, param="scene", flags={"image_size": Flag(default=224, aliases=_SIZE_ALIAS)})
 def render_cmd(
-    task: str = typer.Option(..., "--task", help="Task or scene name (see `rosa tasks`)."),
-    seed: int = typer.Option(0, "--seed", help="Scene seed.", min=0, max=2147483647),
-    image_size: int = typer.Option(224, "--image-size", help="Square image size, 96..336.", min=96, max=336),
-    size: int = typer.Option(None, "--size", hidden=True, min=96, max=336),  # the older spelling
+    scene: Fields,
     out: Path = typer.Option(Path("render.png"), "--out", help="PNG to write."),
-    variation: str = typer.Option(None, "--variation", help=_VARIATION_HELP),
-    split: str = typer.Option("train", "--split", help=_SPLIT_HELP),
-    variant: str = typer.Option(None, "--variant", help=_VARIANT_HELP),
     camera: str = typer.Option("front", "--camera", help="front | overhead | wrist"),
 ) -> None:
     """Render the first observation of an episode to a PNG."""
@@ -56,10 +71,11 @@ def render_cmd(
 
     from rosa.atomic import atomic_write_bytes
 
-    size = size or image_size
-    env = _make(task, size, variation, split, variant)
+    where = SceneOptions(**scene.values)
+    size = where.image_size
+    env = _make(where)
     try:
-        _, info = env.reset(seed=seed)
+        _, info = env.reset(seed=where.seed)
         img = env.render(camera=camera)
     except (KeyError, ValueError) as e:
         fail(str(e.args[0]) if e.args else str(e))
@@ -78,23 +94,26 @@ def render_cmd(
     ),
 )
 @cleans_up("video")
+@config_options(
+    SceneOptions,
+    param="scene",
+    flags={
+        "task": Flag(help="Benchmark task (see `rosa tasks`)."),
+        "seed": Flag(help="First seed; episodes use seed, seed+1, ..."),
+        "image_size": Flag(aliases=_SIZE_ALIAS),
+    },
+)
 def expert_cmd(
-    task: str = typer.Option(..., "--task", help="Benchmark task (see `rosa tasks`)."),
+    scene: Fields,
     episodes: int = typer.Option(10, "--episodes", help="Episodes to run.", min=1, max=1000000),
-    seed: int = typer.Option(
-        0, "--seed", help="First seed; episodes use seed, seed+1, ...", min=0, max=2147483647
-    ),
-    image_size: int = typer.Option(128, "--image-size", help="Square image size, 96..336.", min=96, max=336),
-    size: int = typer.Option(None, "--size", hidden=True, min=96, max=336),  # the older spelling
-    variation: str = typer.Option(None, "--variation", help=_VARIATION_HELP),
-    split: str = typer.Option("train", "--split", help=_SPLIT_HELP),
-    variant: str = typer.Option(None, "--variant", help=_VARIANT_HELP),
     video: Path = typer.Option(None, "--video", help="MP4 of every control step (front view)."),
 ) -> None:
     """Run the scripted expert and print its success rate."""
     from rosa.progress import progress_bar
 
-    env = _make(task, size or image_size, variation, split, variant)
+    where = SceneOptions(**scene.values)
+    task, seed = where.task, where.seed
+    env = _make(where)
     if not env.task_cls.evaluable:
         fail(f"{task!r} is a state-collection scene: it has no expert")
     if video is not None:
