@@ -84,6 +84,13 @@ def test_the_values_build_the_config_with_its_defaults_and_the_given_names() -> 
     assert given == {"name", "tags", "margin"}
 
 
+def test_a_one_value_list_option_keeps_the_last_value_given() -> None:
+    toy, seen = _toy_app(tags=Flag(split=True, repeat=False))
+    r = runner.invoke(toy, ["make", "--name", "a", "--tags", "x,y", "--tags", "z, w"])
+    assert r.exit_code == 0, r.output
+    assert seen.pop()[0].tags == ("z", "w")
+
+
 @pytest.mark.parametrize(
     ("args", "flag"),
     [

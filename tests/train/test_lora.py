@@ -85,18 +85,8 @@ def test_an_adapter_without_its_base_is_refused_clearly(actions, tmp_path):
 
 
 def test_a_killed_lora_run_resumes_to_the_uninterrupted_weights(actions, tmp_path):
-    args = [
-        "--data",
-        str(actions),
-        "--lora",
-        "--max-steps",
-        "6",
-        "--batch-size",
-        "4",
-        "--val-fraction",
-        "0.125",
-    ]
-    args += ["--save-every-steps", "2", "--no-progress", "--seed", "0"]
+    args = ["--data", str(actions), "--lora", "--max-steps", "6", "--batch-size", "4"]
+    args += ["--val-fraction", "0.125", "--save-every-steps", "2", "--no-progress", "--seed", "0"]
     ref = tmp_path / "ref"
     r = _cli([*args, "--out", str(ref)])
     assert r.returncode == 0, r.stderr[-2000:]

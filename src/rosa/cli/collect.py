@@ -74,7 +74,7 @@ def _tasks(tasks: tuple[str, ...]) -> tuple[str, ...]:
     DemoCollectionConfig,
     exclude=DEMO_FIELDS_NOT_IN_CLI,
     flags={
-        "tasks": Flag(split=True, convert=_tasks),
+        "tasks": Flag(split=True, repeat=False, convert=_tasks),
         "out": Flag(default=..., callback=check_out_dir),
         "dense_images": Flag(decls=("--dense-images/--keyframe-images",)),
     },
@@ -102,7 +102,7 @@ def collect_demos_cmd(fields: Fields) -> None:
     StateCollectionConfig,
     exclude=STATE_FIELDS_NOT_IN_CLI,
     flags={
-        "tasks": Flag(split=True),
+        "tasks": Flag(split=True, repeat=False, convert=lambda t: t or None),
         "out": Flag(default=..., callback=check_out_dir),
         "workspace_from": Flag(default=None, convert=lambda v: v or ""),
     },

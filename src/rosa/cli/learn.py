@@ -135,6 +135,7 @@ def _pretrain_tasks(tasks: tuple[str, ...]) -> tuple[str, ...]:
         "max_steps": Flag(aliases={"--steps": None}),
         "tasks": Flag(
             split=True,
+            repeat=False,
             convert=_pretrain_tasks,
             help="Comma-separated simulator tasks whose scenes are captioned, or 'all' for every benchmark task.",
         ),

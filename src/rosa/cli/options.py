@@ -45,6 +45,9 @@ class Flag:
     callback: Callable[[Any], Any] | None = None
     # A tuple[str, ...] field: each value given is also split at commas ("a,b" == "a" "b").
     split: bool = False
+    # A tuple[str, ...] field: the option may be repeated, its values adding up; False: one value (comma-separated,
+    # with split), the last one given wins, as options that were always one string have it.
+    repeat: bool = True
     # Turns the option's value into the field's value (after the parse-time checks), e.g. "all" -> every task.
     convert: Callable[[Any], Any] | None = None
 
@@ -214,15 +217,15 @@ def _field_option(cls: type, f: dataclasses.Field, tp: Any, flag: Flag) -> _Opti
         check = _pair(main)
     elif typing.get_origin(base) is tuple and typing.get_args(base)[1:] == (Ellipsis,):
         decls = decls or (main,)
-        annotation = list[str]
+        split, repeat = flag.split, flag.repeat
+        annotation = list[str] if repeat else str
         if isinstance(default, tuple):
-            default = list(default) or None
-        split = flag.split
+            default = (list(default) or None) if repeat else ",".join(default)
 
         def to_field(v: Any) -> Any:
             if v is None:
                 return None if f.default is None else ()
-            items = [p.strip() for x in v for p in (x.split(",") if split else [x])]
+            items = [p.strip() for x in (v if repeat else [v]) for p in (x.split(",") if split else [x])]
             return tuple(p for p in items if p)
     else:
         raise TypeError(f"{where}: no CLI option for the type {tp!r}; give it a Flag or exclude it")

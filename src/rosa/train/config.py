@@ -83,7 +83,7 @@ class TrainConfig:
     # A pretrain stage output or any checkpoint to start from (rosa.model.locate): a directory, an owner/name hub id,
     # or bundled:<name> (a VLM shipped in the package), which is stored as its directory.
     init: str | None = None
-    """Start from this checkpoint: a bundled:<name> VLM, a rosa run or checkpoint, or a VLM of a supported family
+    """Start from this checkpoint: a `bundled:<name>` VLM, a rosa run or checkpoint, or a VLM of a supported family
     (a save_pretrained directory or an owner/name hub id)."""
     lora: bool = False
     """Train LoRA adapters on the LM instead of all its weights."""

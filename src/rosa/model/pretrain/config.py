@@ -81,7 +81,7 @@ class PretrainConfig:
     # already meaning image positions. "text": digits, "37 52" (per cent of the width and height), as a web VLM
     # answers; the action tokens then mean nothing before fine-tuning.
     where_answer: str = "tokens"
-    """How 'where is the X in the image?' is answered: tokens (<act_u><act_v>, the action tokens) or text ('37 52',
+    """How 'where is the X in the image?' is answered: tokens (`<act_u><act_v>`, the action tokens) or text ('37 52',
     per cent of the image width and height: the action tokens then mean nothing yet)."""
 
     def __post_init__(self) -> None:
