@@ -1,104 +1,53 @@
-"""CLI commands: ``rosa tasks``, ``rosa sim render`` and ``rosa sim expert``."""
+"""CLI commands of the simulator group: ``rosa sim render`` and ``rosa sim expert``."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import typer
 
-from rosa.cli.app import app, example, fail, sim_app
+from rosa.cli.app import example, fail, sim_app
 from rosa.cli.cleanup import cleans_up
-
-# Longer variation lists are summarised in the overview (push_buttons has 40); `rosa tasks NAME` lists them all.
-MAX_LISTED = 8
+from rosa.cli.options import Fields, Flag, config_options
 
 
-def _wrap(text: str, indent: int = 0) -> str:
-    """``text`` wrapped at the terminal's width, never inside a name (task and variation names are copied into
-    flags)."""
-    import shutil
-    import textwrap
+@dataclass(frozen=True)
+class SceneOptions:
+    """The scene options `rosa sim render` and `rosa sim expert` share: which episode of which task to set up."""
 
-    pad = " " * indent
-    width = max(shutil.get_terminal_size().columns - 1, 40)
-    return textwrap.fill(
-        text,
-        width,
-        initial_indent=pad,
-        subsequent_indent=pad + "  ",
-        break_long_words=False,
-        break_on_hyphens=False,
-    )
-
-
-def _listed(label: str, items: list[str], indent: int) -> str:
-    return _wrap(f"{label}: {', '.join(items) if items else '-'}", indent)
+    task: str
+    """Task or scene name (see `rosa tasks`)."""
+    seed: int = field(default=0, metadata={"range": (0, 2_147_483_647)})
+    """Scene seed."""
+    image_size: int = field(default=128, metadata={"range": (96, 336)})
+    """Square image size, 96..336."""
+    variation: str | None = None
+    """The task's set-up (which objects, colours or target; `rosa tasks` lists them), e.g. banana_bowl for
+    pick_place (default: a random one per episode)."""
+    split: str = "train"
+    """train (the training variations) or unseen (held-out variants the training demos never show)."""
+    variant: str | None = None
+    """With --split unseen: the held-out variant, e.g. unseen_object for pick_place (default: a random one per
+    episode; `rosa tasks` lists them)."""
 
 
-@app.command("tasks", epilog=example("rosa tasks", "rosa tasks push_buttons"))
-def tasks_cmd(
-    name: str = typer.Argument(None, help="A task or scene: list all of its variations and variants."),
-) -> None:
-    """List benchmark tasks (variations, held-out variants) and the state-collection scenes.
-
-    A variation (--variation) is one of a task's training set-ups (which objects, colours or target); a held-out
-    variant (--split unseen --variant) is one its training demos never show."""
-    from rosa.sim import gym_id, list_tasks, list_variants
-
-    tasks, scenes, variants = list_tasks(), list_tasks("scene"), list_variants()
-    if name is not None:
-        if name not in tasks and name not in scenes:
-            fail(
-                f"unknown task {name!r}; valid tasks: {sorted(tasks)}; state-collection scenes: {sorted(scenes)}"
-            )
-        if name in tasks:
-            typer.echo(f"{name}  {gym_id(name)}")
-            typer.echo(_listed(f"{len(tasks[name])} variations (--variation)", tasks[name], 2))
-            typer.echo(_listed("held-out variants (--split unseen --variant)", variants.get(name, []), 2))
-        else:
-            typer.echo(f"{name}  (state-collection scene: no expert, not evaluable)")
-            typer.echo(_listed("variations (--variation)", scenes[name], 2))
-        return
-    # Plain lines rather than a table: a table squeezed into 80 columns cut exactly the names a user copies.
-    typer.echo(_wrap("Benchmark tasks (--task NAME; in Python, gymnasium.make(ID)):"))
-    width = max(len(n) for n in tasks)
-    for task, vars_ in tasks.items():
-        typer.echo(f"  {task:<{width}}  {gym_id(task)}")
-        if len(vars_) > MAX_LISTED:
-            shown = [*vars_[:4], f"... (rosa tasks {task} lists all)"]
-            typer.echo(_listed(f"{len(vars_)} variations (--variation)", shown, 4))
-        else:
-            typer.echo(_listed("variations (--variation)", vars_, 4))
-        typer.echo(_listed("held-out variants (--split unseen --variant)", variants.get(task, []), 4))
-    typer.echo("")
-    typer.echo(
-        _wrap(
-            "Irrelevant scenes for robot-state collection (rosa collect states --scenes irrelevant; not evaluable):"
-        )
-    )
-    width = max(len(n) for n in scenes)
-    for scene, vars_ in scenes.items():
-        typer.echo(_listed(f"  {scene:<{width}}  variations", vars_, 0))
+_SIZE_ALIAS = {"--size": None}  # the older spelling of --image-size
 
 
-def _make(task: str, size: int, variation: str | None, split: str, variant: str | None):
+def _make(scene: SceneOptions):
     from rosa.sim import make_env
 
     try:
-        return make_env(task, variation=variation, image_size=size, split=split, variant=variant)
+        return make_env(
+            scene.task,
+            variation=scene.variation,
+            image_size=scene.image_size,
+            split=scene.split,
+            variant=scene.variant,
+        )
     except (KeyError, ValueError) as e:
         fail(str(e.args[0]) if e.args else str(e))
-
-
-_VARIATION_HELP = (
-    "The task's set-up (which objects, colours or target; `rosa tasks` lists them), e.g. banana_bowl for "
-    "pick_place (default: a random one per episode)."
-)
-_SPLIT_HELP = "train (the training variations) or unseen (held-out variants the training demos never show)."
-_VARIANT_HELP = (
-    "With --split unseen: the held-out variant, e.g. unseen_object for pick_place (default: a random one per "
-    "episode; `rosa tasks` lists them)."
-)
 
 
 @sim_app.command(
@@ -109,14 +58,10 @@ _VARIANT_HELP = (
     ),
 )
 @cleans_up("out")
+@config_options(SceneOptions, param="scene", flags={"image_size": Flag(default=224, aliases=_SIZE_ALIAS)})
 def render_cmd(
-    task: str = typer.Option(..., "--task", help="Task or scene name (see `rosa tasks`)."),
-    seed: int = typer.Option(0, "--seed", help="Scene seed.", min=0, max=2147483647),
-    size: int = typer.Option(224, "--size", help="Square image size, 96..336.", min=96, max=336),
+    scene: Fields,
     out: Path = typer.Option(Path("render.png"), "--out", help="PNG to write."),
-    variation: str = typer.Option(None, "--variation", help=_VARIATION_HELP),
-    split: str = typer.Option("train", "--split", help=_SPLIT_HELP),
-    variant: str = typer.Option(None, "--variant", help=_VARIANT_HELP),
     camera: str = typer.Option("front", "--camera", help="front | overhead | wrist"),
 ) -> None:
     """Render the first observation of an episode to a PNG."""
@@ -126,9 +71,11 @@ def render_cmd(
 
     from rosa.atomic import atomic_write_bytes
 
-    env = _make(task, size, variation, split, variant)
+    where = SceneOptions(**scene.values)
+    size = where.image_size
+    env = _make(where)
     try:
-        _, info = env.reset(seed=seed)
+        _, info = env.reset(seed=where.seed)
         img = env.render(camera=camera)
     except (KeyError, ValueError) as e:
         fail(str(e.args[0]) if e.args else str(e))
@@ -147,22 +94,26 @@ def render_cmd(
     ),
 )
 @cleans_up("video")
+@config_options(
+    SceneOptions,
+    param="scene",
+    flags={
+        "task": Flag(help="Benchmark task (see `rosa tasks`)."),
+        "seed": Flag(help="First seed; episodes use seed, seed+1, ..."),
+        "image_size": Flag(aliases=_SIZE_ALIAS),
+    },
+)
 def expert_cmd(
-    task: str = typer.Option(..., "--task", help="Benchmark task (see `rosa tasks`)."),
+    scene: Fields,
     episodes: int = typer.Option(10, "--episodes", help="Episodes to run.", min=1, max=1000000),
-    seed: int = typer.Option(
-        0, "--seed", help="First seed; episodes use seed, seed+1, ...", min=0, max=2147483647
-    ),
-    size: int = typer.Option(128, "--size", help="Square image size, 96..336.", min=96, max=336),
-    variation: str = typer.Option(None, "--variation", help=_VARIATION_HELP),
-    split: str = typer.Option("train", "--split", help=_SPLIT_HELP),
-    variant: str = typer.Option(None, "--variant", help=_VARIANT_HELP),
     video: Path = typer.Option(None, "--video", help="MP4 of every control step (front view)."),
 ) -> None:
     """Run the scripted expert and print its success rate."""
     from rosa.progress import progress_bar
 
-    env = _make(task, size, variation, split, variant)
+    where = SceneOptions(**scene.values)
+    task, seed = where.task, where.seed
+    env = _make(where)
     if not env.task_cls.evaluable:
         fail(f"{task!r} is a state-collection scene: it has no expert")
     if video is not None:
