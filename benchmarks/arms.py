@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/arms.py [--data DIR] [--steps 60] [--init CKPT] [--train-vision]
 
-What `rosa demo` does on CPU (rosa.experiments.concurrent) against what it did before. Both sides train the same
+What `rosa demo` does on CPU (rosa.experiments.harness.concurrent) against what it did before. Both sides train the same
 two runs (the demo's objective: soft targets of 16 bins, noise of 8; seeds 0 and 1 so they are two different
 runs), ``--steps`` optimizer steps each, no validation or checkpoints; the sequential pair runs before and after
 the concurrent one (mean of both) to average out drift on a shared machine. Without ``--data`` a synthetic
@@ -77,7 +77,7 @@ def _steady_rate(out: str) -> float:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from rosa.experiments.concurrent import available_cores
+    from rosa.experiments.harness.concurrent import available_cores
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", help="a rosa dataset dir (default: a synthetic one)")

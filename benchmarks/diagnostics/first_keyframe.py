@@ -9,7 +9,7 @@
 The first keyframe of an episode is predicted from the untouched scene, so it tests whether the VLA localises
 what the task is about (slide_block: the block and the named target; pick_place: the fruit). A policy whose
 first-keyframe error is no lower than the prior's does not see those objects at all. The prior is the project's
-(``rosa.experiments.offline.keyframe_prior``): the training mean target at the same task and keyframe index.
+(``rosa.experiments.harness.offline.keyframe_prior``): the training mean target at the same task and keyframe index.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 
 
 def main(argv: list[str] | None = None) -> None:
-    from rosa.experiments.offline import keyframe_prior, policy_predictions
+    from rosa.experiments.harness.offline import keyframe_prior, policy_predictions
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--train", required=True, help="the demos the policies were trained on (for the prior)")

@@ -52,9 +52,9 @@ from rosa.core import grasp_yaw_error_deg
 
 def load_eval(test_dir: str):
     """Held-out keyframe samples: images, instructions, targets, and each one's keyframe index in its episode
-    (``rosa.experiments.offline.keyframe_rows``: demo-augmentation frames are left out)."""
+    (``rosa.experiments.harness.offline.keyframe_rows``: demo-augmentation frames are left out)."""
     from rosa.data.store import load_dataset
-    from rosa.experiments.offline import keyframe_rows
+    from rosa.experiments.harness.offline import keyframe_rows
     from rosa.train.data import load_table
 
     t = load_table((test_dir,))

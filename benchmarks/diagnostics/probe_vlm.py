@@ -16,8 +16,8 @@ from __future__ import annotations
 import argparse
 
 from rosa.experiments.demo import DEFAULT_TASKS
+from rosa.experiments.harness.runner import StateSpec, Workspace
 from rosa.experiments.probe import probe_split, run_prior, run_probe
-from rosa.experiments.runner import StateSpec, Workspace
 
 PROBE_SEED = 777  # the probe experiment's own state set (rosa.experiments.probe)
 

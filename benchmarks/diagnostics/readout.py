@@ -146,9 +146,9 @@ def fit_yaw(data: dict, steps: int, seed: int) -> np.ndarray:
 
 
 def before_grasp(path: str, item: str) -> np.ndarray:
-    """Rows of the keyframes 0 and 1 (rosa.experiments.offline.keyframe_rows) of the episodes naming ``item``."""
+    """Rows of the keyframes 0 and 1 (rosa.experiments.harness.offline.keyframe_rows) of the episodes naming ``item``."""
     from rosa.data.store import load_dataset
-    from rosa.experiments.offline import keyframe_rows
+    from rosa.experiments.harness.offline import keyframe_rows
 
     ds = load_dataset(path)
     rows, index = keyframe_rows(ds)

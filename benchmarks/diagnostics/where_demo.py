@@ -23,7 +23,7 @@ import numpy as np
 
 def main(argv: list[str] | None = None) -> None:
     from rosa.data.store import load_dataset
-    from rosa.experiments.offline import keyframe_rows
+    from rosa.experiments.harness.offline import keyframe_rows
     from rosa.model.pretrain import GRIPPER, where_question
     from rosa.policy import load_policy
     from rosa.sim import make_env

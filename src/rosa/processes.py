@@ -9,7 +9,7 @@ import os
 def die_with_parent(parent: int | None = None) -> None:
     """Make this (child) process die when its parent does: Linux's ``PR_SET_PDEATHSIG`` with SIGKILL.
 
-    Why: a killed ``rosa demo`` must not leave its stage processes (rosa.experiments.concurrent) behind, training or
+    Why: a killed ``rosa demo`` must not leave its stage processes (rosa.experiments.harness.concurrent) behind, training or
     evaluating into the workspace beside the rerun that resumes those stages. A ``multiprocessing`` Process does not
     die with its parent by itself (a Pool's workers do). ``parent``: the pid expected as parent (default: the
     current one); if it is already gone, this process exits at once. Elsewhere than Linux only that check is done.

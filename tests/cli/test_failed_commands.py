@@ -14,13 +14,13 @@ from typer.testing import CliRunner
 
 from rosa.cli import app, cleanup
 from rosa.cli.cleanup import removed_if_refused
+from rosa.experiments.registry import EXPERIMENTS
 
 runner = CliRunner()
 
 # Each runs in a folder holding HALF (a half-finished run with resume state), EMPTY (an empty directory) and
 # MISSING paths only; every invocation must be refused (exit 2) and leave every file and directory as it was.
 HALF, EMPTY = "runs/half", "existing/empty"
-EXPERIMENTS = ("one-shot", "ratio", "scenes", "probe", "unseen")
 CASES: list[tuple[str, list[str]]] = [
     ("eval-missing-policy", ["eval", "--policy", "runs/missing", "--tasks", "pick_place"]),
     (
@@ -56,10 +56,8 @@ CASES: list[tuple[str, list[str]]] = [
     ("data-show-missing-out", ["data", "show", "missing", "--out", "sheets/s.png"]),
     ("plot-missing", ["plot", "missing", "--out", "figs/curves.png"]),
     ("plot-no-records-yet", ["plot", HALF]),
-    *[(f"experiment-{e}-unknown-scale", ["experiment", e, "--scale", "nope"]) for e in EXPERIMENTS],
+    *[(f"experiment-{e.name}-unknown-scale", ["experiment", e.name, "--scale", "nope"]) for e in EXPERIMENTS],
     ("experiment-bad-rungs", ["experiment", "data-scale", "--rungs", "x"]),
-    ("experiment-mechanism-unknown-scale", ["experiment", "mechanism", "--scale", "nope"]),
-    ("experiment-confirmatory-unknown-scale", ["experiment", "confirmatory", "--scale", "nope"]),
     ("experiment-all-unknown-scale", ["experiment", "all", "--scale", "nope", "--results", "res/all"]),
     ("run-missing-policy", ["run", "--robot", "sim", "--policy", "missing", "--log", "logs/run.json"]),
     ("tasks-unknown", ["tasks", "nope"]),

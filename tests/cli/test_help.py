@@ -140,3 +140,15 @@ def test_a_long_variation_list_is_summarised_and_listed_in_full_on_request(monke
 def test_tasks_with_an_unknown_name_is_refused() -> None:
     r = runner.invoke(app, ["tasks", "nope"])
     assert r.exit_code == 2 and "unknown task 'nope'" in r.output
+
+
+def test_the_experiment_commands_and_their_help_come_from_the_table() -> None:
+    from rosa.experiments.registry import EXPERIMENTS
+
+    group = get_command(app).commands["experiment"]
+    assert set(group.commands) == {e.name for e in EXPERIMENTS} | {"all"}
+    for e in EXPERIMENTS:
+        assert group.commands[e.name].help == e.help
+    # `all` is listed after the tables it runs, the studies run on their own after it.
+    names = list(group.commands)
+    assert names.index("all") == sum(e.in_all for e in EXPERIMENTS)

@@ -291,11 +291,11 @@ def test_bad_inputs(tmp_path) -> None:
 
 
 def test_a_changed_expert_changes_the_demo_plan(monkeypatch) -> None:
-    """Cached demo sets are keyed by the plan (rosa.experiments.runner) and collections resume only into the same
+    """Cached demo sets are keyed by the plan (rosa.experiments.harness.runner) and collections resume only into the same
     plan, so demos recorded by an earlier expert are never reused or extended by a changed one."""
     import rosa.sim.tasks.base as base
     from rosa.data.episodes import DemoCollectionConfig
-    from rosa.experiments.runner import config_hash
+    from rosa.experiments.harness.runner import config_hash
 
     cfg = DemoCollectionConfig(tasks=("pick_place",), episodes_per_task=2, out="x")
     now = cfg.plan()

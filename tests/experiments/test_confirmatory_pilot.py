@@ -21,7 +21,7 @@ def test_the_pilot_scores_held_out_states_only_and_applies_the_rule(tmp_path):
     # Its runs are the study's ROSA seed-0 runs at those lengths: the same run key.
     from dataclasses import replace
 
-    from rosa.experiments.runner import Workspace
+    from rosa.experiments.harness.runner import Workspace
 
     ws = Workspace(tmp_path / "work-tiny")
     study_arm = arms(replace(SCALES["tiny"], steps=3), 0)["rosa"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from rosa.experiments.harness.stats import paired_t_greater, student_t_sf
 from rosa.experiments.mechanism import (
     ARMS,
     MECHANISM_SCALES,
@@ -12,7 +13,6 @@ from rosa.experiments.mechanism import (
     identical_except,
     summarise,
 )
-from rosa.experiments.stats import paired_t_greater, student_t_sf
 
 
 def test_each_arm_differs_from_the_baseline_only_where_its_name_says():

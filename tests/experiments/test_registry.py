@@ -11,7 +11,11 @@ import pytest
 from typer.testing import CliRunner
 
 from rosa.cli import app
-from rosa.experiments.study import EXPERIMENTS, PAPER, get_scale
+from rosa.experiments.harness.study import PAPER, get_scale
+from rosa.experiments.registry import EXPERIMENTS
+
+# What `rosa experiment all` runs: the paper's tables.
+TABLES = tuple(e.name for e in EXPERIMENTS if e.in_all)
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +43,7 @@ def test_each_arm_is_announced_with_its_run_and_cache_status(results):
     assert "(training)" in out
 
 
-@pytest.mark.parametrize("name", EXPERIMENTS)
+@pytest.mark.parametrize("name", TABLES)
 def test_experiment_writes_results_table_and_paper_columns(results, name):
     out = results / f"{name}-tiny"
     data = json.loads((out / "results.json").read_text())
@@ -87,7 +91,7 @@ def test_data_scale_reports_every_rung_with_prior_and_plot(results):
 
 def test_a_partial_data_scale_table_says_so(results, tmp_path):
     from rosa.experiments.data_scale import _write_data_scale
-    from rosa.experiments.study import Experiment
+    from rosa.experiments.harness.study import Experiment
 
     rungs = json.loads((results / "data-scale-tiny" / "results.json").read_text())["rungs"]
     out = _write_data_scale(Experiment("data-scale", get_scale("tiny"), tmp_path, progress=False), rungs[:1])
@@ -156,7 +160,7 @@ def test_a_study_continues_from_its_run_records_without_the_workspace(results, t
     import shutil
 
     import rosa.evaluate
-    import rosa.experiments.offline
+    import rosa.experiments.harness.offline
     import rosa.model.pretrain
     import rosa.train
 
@@ -176,7 +180,7 @@ def test_a_study_continues_from_its_run_records_without_the_workspace(results, t
     for mod, fn in (
         (rosa.train, "train"),
         (rosa.evaluate, "evaluate"),
-        (rosa.experiments.offline, "keyframe_error"),
+        (rosa.experiments.harness.offline, "keyframe_error"),
         (rosa.model.pretrain, "pretrain"),
     ):
         monkeypatch.setattr(mod, fn, refuse)
@@ -337,7 +341,7 @@ def test_probe_ridge_is_cross_validated_and_the_prior_is_the_mean():
 
 def test_scenes_writes_a_partial_table_after_each_configuration(tmp_path, monkeypatch):
     from rosa.experiments import scenes
-    from rosa.experiments.study import Experiment
+    from rosa.experiments.harness.study import Experiment
 
     exp = Experiment("scenes", get_scale("tiny"), tmp_path, progress=False)
     seen: list[str] = []
@@ -371,7 +375,7 @@ def test_scenes_writes_a_partial_table_after_each_configuration(tmp_path, monkey
 
 def test_redraw_rewrites_tables_and_plots_from_results_alone(results, tmp_path, monkeypatch):
     import rosa.evaluate
-    import rosa.experiments.offline
+    import rosa.experiments.harness.offline
     import rosa.model.pretrain
     import rosa.train
 
@@ -381,14 +385,14 @@ def test_redraw_rewrites_tables_and_plots_from_results_alone(results, tmp_path, 
     for mod, fn in (
         (rosa.train, "train"),
         (rosa.evaluate, "evaluate"),
-        (rosa.experiments.offline, "keyframe_error"),
+        (rosa.experiments.harness.offline, "keyframe_error"),
         (rosa.model.pretrain, "pretrain"),
     ):
         monkeypatch.setattr(mod, fn, refuse)
-    for name in EXPERIMENTS:  # only results.json travels: no workspace, no tables, no plots
+    for name in TABLES:  # only results.json travels: no workspace, no tables, no plots
         (tmp_path / f"{name}-tiny").mkdir()
         shutil.copy(results / f"{name}-tiny" / "results.json", tmp_path / f"{name}-tiny")
-    for name in EXPERIMENTS:
+    for name in TABLES:
         r = CliRunner().invoke(
             app, ["experiment", name, "--scale", "tiny", "--results", str(tmp_path), "--redraw"]
         )
@@ -415,8 +419,8 @@ def test_redraw_rewrites_tables_and_plots_from_results_alone(results, tmp_path, 
 
 
 def test_p_values_of_older_records_come_from_whole_per_seed_counts():
-    from rosa.experiments.study import p_cell as _p
-    from rosa.experiments.study import pooled_counts as _pooled
+    from rosa.experiments.harness.study import p_cell as _p
+    from rosa.experiments.harness.study import pooled_counts as _pooled
 
     old = {"per_seed": [4.0, 4 / 3, 8 / 3]}  # of 75 episodes each: 3, 1 and 2 successes
     assert _pooled(old, 75) == (6, 225)
@@ -429,8 +433,8 @@ def test_p_values_of_older_records_come_from_whole_per_seed_counts():
 
 
 def test_the_p_column_pairs_seeds_when_both_arms_have_the_same_seeds():
-    from rosa.experiments.stats import paired_t_greater
-    from rosa.experiments.study import p_cell
+    from rosa.experiments.harness.stats import paired_t_greater
+    from rosa.experiments.harness.study import p_cell
 
     a = {"successes": 9, "episodes": 30, "per_seed": [30.0, 40.0, 20.0]}
     b = {"successes": 6, "episodes": 30, "per_seed": [20.0, 30.0, 10.0]}
@@ -487,8 +491,8 @@ def test_mechanism_runs_every_arm_with_one_set_of_bounds(results):
 
 
 def test_data_scale_table_shows_dash_where_a_rung_has_no_compute_matched_row(tmp_path):
-    from rosa.experiments.data_scale import _data_scale_report
-    from rosa.experiments.study import Experiment
+    from rosa.experiments.data_scale import data_scale_report
+    from rosa.experiments.harness.study import Experiment
 
     assert get_scale("default").matched_rungs == (get_scale("default").base_demos,)
     exp = Experiment("data-scale", get_scale("tiny"), results_root=tmp_path, progress=False)
@@ -506,7 +510,7 @@ def test_data_scale_table_shows_dash_where_a_rung_has_no_compute_matched_row(tmp
         | ({"rosa_compute_matched": arm | {"sr_mean": 42.0}} if n == 4 else {})
         for n in get_scale("tiny").ladder
     ]
-    md = _data_scale_report(exp, {"rungs": rungs}).to_markdown(exp.out)
+    md = data_scale_report(exp, {"rungs": rungs}).to_markdown(exp.out)
     row2, row4 = (line for line in md.splitlines() if line.startswith(("| 2 |", "| 4 |")))
     assert row2.split("|")[5].strip() == "-" and row4.split("|")[5].strip() == "42.0 ± 1.0"
 
@@ -520,3 +524,39 @@ def test_unseen_counts_come_from_the_failures_not_from_the_rate():
         "successes": 3,
     }
     assert _count(task | {"failure_reasons": {}}) == {"episodes": 6, "successes": 6}
+
+
+def test_the_table_names_each_experiment_once_with_a_frozen_config_and_help():
+    import dataclasses
+
+    from rosa.experiments.registry import get_experiment
+
+    names = [e.name for e in EXPERIMENTS]
+    assert len(names) == len(set(names)) and {"mechanism", "confirmatory"} <= set(names)
+    for e in EXPERIMENTS:
+        assert dataclasses.is_dataclass(e.config) and e.config.__dataclass_params__.frozen, e.name
+        assert e.help.strip() and get_experiment(e.name) is e
+    with pytest.raises(ValueError, match="unknown experiment 'nope'; valid: "):
+        get_experiment("nope")
+
+
+def test_the_docs_list_the_tables_experiments():
+    from rosa.experiments.registry import commands_table
+
+    page = (Path(__file__).resolve().parents[2] / "docs" / "experiments.md").read_text()
+    assert commands_table() in page, (
+        "paste rosa.experiments.registry.commands_table() into docs/experiments.md"
+    )
+
+
+def test_the_committed_mechanism_table_is_redrawn_from_its_results_alone(tmp_path):
+    from rosa.experiments.registry import redraw
+
+    committed = Path(__file__).resolve().parents[2] / "results" / "mechanism"
+    (tmp_path / "mechanism").mkdir()
+    shutil.copy(committed / "results.json", tmp_path / "mechanism")
+    out = redraw("mechanism", tmp_path)
+    assert (out / "table.md").read_text() == (committed / "table.md").read_text()
+    assert (out / "results.json").read_bytes() == (committed / "results.json").read_bytes()
+    with pytest.raises(ValueError, match="'confirmatory' cannot be redrawn"):
+        redraw("confirmatory", tmp_path)

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from rosa.experiments.report import fmt_ms, sample_std
+from rosa.experiments.harness.report import fmt_ms, sample_std
 
 BASELINE_50 = [31.4, 23.5, 29.4]  # the baseline's per-seed success at 50 demos (results/mechanism)
 
@@ -38,7 +38,7 @@ def _eval(sr: float, per_task: dict[str, float]) -> dict:
 
 @pytest.mark.parametrize("seeds", [(0, 1, 2), (0,)])
 def test_over_seeds_reports_the_sample_std(tmp_path, monkeypatch, seeds):
-    from rosa.experiments.study import Experiment, get_scale, sr_cell
+    from rosa.experiments.harness.study import Experiment, get_scale, sr_cell
 
     exp = Experiment("ratio", replace(get_scale("tiny"), seeds=seeds), tmp_path, progress=False)
     results = {s: _eval(BASELINE_50[s], {"pick_place": 10.0 * (s + 1)}) for s in range(3)}
@@ -115,9 +115,9 @@ def test_the_mechanism_study_records_the_objective_its_arms_ran_with():
 
 
 def test_the_priors_and_their_table_rows_have_distinct_names(tmp_path):
+    from rosa.experiments.harness.study import Experiment, get_scale
     from rosa.experiments.mechanism import global_mean_prior_of
-    from rosa.experiments.probe import LEGACY_PRIOR, PRIOR, _probe_report
-    from rosa.experiments.study import Experiment, get_scale
+    from rosa.experiments.probe import LEGACY_PRIOR, PRIOR, probe_report
 
     assert PRIOR == "global-mean prior"
     assert global_mean_prior_of({"prior": {"pos_err_m": 0.149}}) == {"pos_err_m": 0.149}  # older results.json
@@ -128,5 +128,5 @@ def test_the_priors_and_their_table_rows_have_distinct_names(tmp_path):
     exp = Experiment("probe", get_scale("tiny"), tmp_path, progress=False)
     exp.out.mkdir(parents=True)
     results = {"probe": {LEGACY_PRIOR: row | {"gripper_acc": (0.5, None)}}}
-    md = _probe_report(exp, results).to_markdown(exp.out)
+    md = probe_report(exp, results).to_markdown(exp.out)
     assert "| global-mean prior | - | 10 (n=1) |" in md and LEGACY_PRIOR not in md

@@ -19,7 +19,7 @@ import pytest
 from safetensors.torch import load_file
 
 from rosa.data.store import load_dataset, read_meta
-from rosa.experiments.records import RunRecords
+from rosa.experiments.harness.records import RunRecords
 from tests.faults.conftest import DEMOS, EXPERIMENT, STATES, TRAIN, rosa, rosa_subprocess
 from tests.faults.disk import leftovers
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from rosa.experiments.records import RunRecords
+from rosa.experiments.harness.records import RunRecords
 from rosa.faults import FAULT_ENV
 from tests.faults.conftest import EXPERIMENT, rosa_subprocess
 from tests.faults.disk import leftovers

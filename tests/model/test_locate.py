@@ -168,7 +168,7 @@ def test_rosa_train_with_a_missing_init_path_fails_fast(elsewhere, no_hub, monke
 
 
 def test_a_run_from_bundled_xs_has_the_run_key_of_one_from_the_pretrained_default(tmp_path):
-    from rosa.experiments.runner import ArmSpec, DemoSpec, PretrainSpec, Workspace
+    from rosa.experiments.harness.runner import ArmSpec, DemoSpec, PretrainSpec, Workspace
 
     ws, demos = Workspace(tmp_path / "work"), DemoSpec(("pick_place",), 5)
     key = {

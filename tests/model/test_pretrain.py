@@ -266,7 +266,7 @@ def test_bundled_vlm_is_the_one_the_default_demo_asks_for(tmp_path):
     """The shipped xs VLM was made by exactly the recipe the workspace computes for the default PretrainSpec,
     so `rosa demo` reuses it instead of pretraining for ~30 minutes; it loads as a policy."""
     from rosa.experiments.demo import DemoConfig
-    from rosa.experiments.runner import PretrainSpec, Workspace
+    from rosa.experiments.harness.runner import PretrainSpec, Workspace
     from rosa.model.pretrain import bundled_checkpoint, recipe_of
     from rosa.policy import load_policy
 

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from rosa.cli import app
 from rosa.cli.learn import _FLAG_OF_FIELD
 from rosa.experiments.demo import MIN_SAMPLES_PER_SCENE, DemoConfig, arms
-from rosa.experiments.runner import PretrainSpec, Workspace
+from rosa.experiments.harness.runner import PretrainSpec, Workspace
 from rosa.train.config import DEMO_RECIPE, PAPER_RECIPE, RECIPES, TrainConfig, TrainRecipe
 
 # The only fields allowed to differ: where the run is written (the workspace names it when it trains).

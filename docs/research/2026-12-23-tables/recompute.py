@@ -23,11 +23,12 @@ from pathlib import Path
 from typing import Any
 
 from rosa.atomic import atomic_write_json
-from rosa.experiments import mechanism, offline, unseen
-from rosa.experiments.records import RunRecords
-from rosa.experiments.report import sample_std
-from rosa.experiments.runner import EvalSpec, Workspace
-from rosa.experiments.study import get_scale, sources_text
+from rosa.experiments import mechanism, unseen
+from rosa.experiments.harness import offline
+from rosa.experiments.harness.records import RunRecords
+from rosa.experiments.harness.report import sample_std
+from rosa.experiments.harness.runner import EvalSpec, Workspace
+from rosa.experiments.harness.study import get_scale, sources_text
 
 ROOT = Path("results")
 NOTE = "docs/research/2026-12-23-offline-error-and-bookkeeping.md"

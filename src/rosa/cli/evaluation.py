@@ -239,8 +239,8 @@ def demo_cmd(
 ) -> None:
     """Main job: collect data, train baseline and ROSA (same seed and budget), evaluate both, write a report."""
     # Every option's default above is DemoConfig's, the one place it is set.
-    from rosa.experiments.concurrent import StageFailed
     from rosa.experiments.demo import run_demo
+    from rosa.experiments.harness.concurrent import StageFailed
 
     try:
         # A mistyped bundled name or path fails now, not after collecting the data.

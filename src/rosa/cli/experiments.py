@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import typer
 
 from rosa.cli.app import example, experiment_app, fail
 from rosa.cli.cleanup import cleans_up
-
-_HELP = {
-    "data-scale": "Baseline vs ROSA at several demos-per-task counts (paper Tab. 1 / Fig. 5).",
-    "one-shot": "One expert demo per task, with and without state data (paper Tab. 2).",
-    "ratio": "State:action ratios 0, 1/8, 1/4, 1/2 (paper Tab. 5).",
-    "scenes": "Relevant scenes at several counts vs irrelevant scenes (paper Tab. 6).",
-    "probe": "Linear probe of 3D understanding: prior, untrained, VLM, baseline, ROSA, shuffled control (paper Tab. 7).",
-    "unseen": "Trained on the training variants, evaluated on every held-out variant (paper Tab. 4).",
-}
+from rosa.experiments.confirmatory import SCALES as CONFIRMATORY_SCALES
+from rosa.experiments.confirmatory_pilot import power_table, run_pilot
+from rosa.experiments.harness.concurrent import StageFailed
+from rosa.experiments.registry import EXPERIMENTS, ExperimentEntry, redraw, run_experiment
 
 
 def _run(
@@ -25,15 +22,12 @@ def _run(
     results: Path,
     workers: int,
     progress: bool,
-    redraw: bool = False,
+    redraw_only: bool = False,
     **options: object,
 ) -> None:
-    from rosa.experiments.registry import redraw as redraw_report
-    from rosa.experiments.registry import run_experiment
-
     try:
-        if redraw:
-            out = redraw_report(name, results, scale)
+        if redraw_only:
+            out = redraw(name, results, scale)
         else:
             out = run_experiment(name, scale, results, workers, progress, **options)
     except (ValueError, KeyError, FileNotFoundError) as e:
@@ -60,7 +54,9 @@ _REDRAW = typer.Option(
 )
 
 
-def _register(name: str) -> None:
+def _table_command(name: str) -> Callable[..., None]:
+    """The command of a paper table with only the common options."""
+
     def cmd(
         scale: str = _SCALE,
         results: Path = _RESULTS,
@@ -70,21 +66,9 @@ def _register(name: str) -> None:
     ) -> None:
         _run(name, scale, results, workers, progress, redraw)
 
-    cmd.__doc__ = _HELP[name]
-    epilog = example(f"rosa experiment {name} --scale tiny", f"rosa experiment {name} --redraw")
-    experiment_app.command(name, epilog=epilog)(cleans_up("results")(cmd))
+    return cmd
 
 
-for _name in _HELP:
-    if _name != "data-scale":
-        _register(_name)
-
-
-@experiment_app.command(
-    "data-scale",
-    epilog=example("rosa experiment data-scale --scale tiny", "rosa experiment data-scale --rungs 20,40"),
-)
-@cleans_up("results")
 def data_scale_cmd(
     scale: str = _SCALE,
     results: Path = _RESULTS,
@@ -106,11 +90,6 @@ def data_scale_cmd(
     _run("data-scale", scale, results, workers, progress, redraw, rungs=chosen)
 
 
-data_scale_cmd.__doc__ = _HELP["data-scale"]
-
-
-@experiment_app.command("all", epilog=example("rosa experiment all --scale tiny --workers 2"))
-@cleans_up("results")
 def all_cmd(
     scale: str = typer.Option("default", help="'tiny' or 'default'."),
     results: Path = typer.Option(Path("results"), help="Results root."),
@@ -118,24 +97,15 @@ def all_cmd(
     progress: bool = typer.Option(True, help="Show progress bars."),
 ) -> None:
     """Run every experiment at one scale (each resumes and reuses cached stages)."""
-    from rosa.experiments.registry import EXPERIMENTS, run_experiment
-
-    for name in EXPERIMENTS:
+    for entry in (e for e in EXPERIMENTS if e.in_all):
         try:
-            out = run_experiment(name, scale, results, workers, progress)
+            out = run_experiment(entry.name, scale, results, workers, progress)
         except (ValueError, KeyError, FileNotFoundError) as e:
-            fail(f"{name}: {e}")
+            fail(f"{entry.name}: {e}")
             return
         typer.echo((out / "table.md").read_text())
 
 
-@experiment_app.command(
-    "mechanism",
-    epilog=example(
-        "rosa experiment mechanism --scale tiny", "rosa experiment mechanism --arms baseline,rosa --seeds 0"
-    ),
-)
-@cleans_up("results")
 def mechanism_cmd(
     scale: str = _SCALE,
     results: Path = _RESULTS,
@@ -151,10 +121,6 @@ def mechanism_cmd(
         False, help="Train and evaluate nothing: report the finished runs and name what is missing."
     ),
 ) -> None:
-    """Baseline, ROSA 1:4 and 1:1, shuffled-label and compute-matched controls on the same demos and bounds."""
-    from rosa.experiments.concurrent import StageFailed
-    from rosa.experiments.mechanism import run_mechanism
-
     given = {
         "arms": tuple(a for a in arms.split(",") if a) if arms else None,
         "closed_loop": tuple(a for a in closed_loop.split(",") if a) if closed_loop else None,
@@ -164,13 +130,9 @@ def mechanism_cmd(
     try:
         if given["closed_loop"] == ("none",):
             given["closed_loop"] = ()
-        out = run_mechanism(
-            scale,
-            results,
-            workers,
-            progress,
-            finished_only,
-            **{k: v for k, v in given.items() if v is not None},
+        options = {k: v for k, v in given.items() if v is not None}
+        out = run_experiment(
+            "mechanism", scale, results, workers, progress, finished_only=finished_only, **options
         )
     except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
         fail(str(e))
@@ -178,15 +140,6 @@ def mechanism_cmd(
     typer.echo((out / "table.md").read_text())
 
 
-@experiment_app.command(
-    "confirmatory",
-    epilog=example(
-        "rosa experiment confirmatory --power",
-        "rosa experiment confirmatory --pilot 3000",
-        "rosa experiment confirmatory --runs baseline:0,rosa:0",
-    ),
-)
-@cleans_up("results")
 def confirmatory_cmd(
     scale: str = typer.Option(
         "default", help="'default' (the protocol's design) or 'tiny' (minutes, tests)."
@@ -226,14 +179,6 @@ def confirmatory_cmd(
         "process or machine each); the report covers every finished pair.",
     ),
 ) -> None:
-    """Baseline vs ROSA 1:4 vs shuffled-label ROSA: the pre-registered, powered test of the central claim.
-
-    Start with the power calculation, then the pilot (the examples below, in that order)."""
-    from dataclasses import replace
-
-    from rosa.experiments.concurrent import StageFailed
-    from rosa.experiments.confirmatory import SCALES, run_confirmatory
-    from rosa.experiments.confirmatory_pilot import power_table, run_pilot
 
     given = {
         "start": start,
@@ -245,10 +190,10 @@ def confirmatory_cmd(
     }
     given = {k: v for k, v in given.items() if v is not None}
     try:
-        if scale not in SCALES:
-            raise ValueError(f"unknown scale {scale!r}; valid: {sorted(SCALES)}")
+        if scale not in CONFIRMATORY_SCALES:
+            raise ValueError(f"unknown scale {scale!r}; valid: {sorted(CONFIRMATORY_SCALES)}")
         if power:
-            _print_power(power_table(replace(SCALES[scale], **given)))
+            _print_power(power_table(replace(CONFIRMATORY_SCALES[scale], **given)))
             return
         if pilot:
             out = run_pilot(
@@ -257,7 +202,10 @@ def confirmatory_cmd(
             typer.echo(out.with_suffix(".md").read_text())
             return
         gate = require_pilot and scale == "default"
-        out = run_confirmatory(scale, results, workers, progress, finished_only, _pairs(runs), gate, **given)
+        out = run_experiment(
+            "confirmatory", scale, results, workers, progress, finished_only=finished_only, only=_pairs(runs),
+            require_pilot=gate, **given,
+        )  # fmt: skip
     except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
         fail(str(e))
         return
@@ -296,3 +244,47 @@ def _ints(text: str, flag: str) -> tuple[int, ...]:
     except ValueError:
         fail(f"{flag}: expected comma-separated integers, got {text!r}")
         raise
+
+
+# The experiments with options of their own; every other entry of the table gets the paper tables' command.
+_OWN_COMMANDS = {
+    "data-scale": (
+        data_scale_cmd,
+        example("rosa experiment data-scale --scale tiny", "rosa experiment data-scale --rungs 20,40"),
+    ),
+    "mechanism": (
+        mechanism_cmd,
+        example(
+            "rosa experiment mechanism --scale tiny",
+            "rosa experiment mechanism --arms baseline,rosa --seeds 0",
+        ),
+    ),
+    "confirmatory": (
+        confirmatory_cmd,
+        example(
+            "rosa experiment confirmatory --power",
+            "rosa experiment confirmatory --pilot 3000",
+            "rosa experiment confirmatory --runs baseline:0,rosa:0",
+        ),
+    ),
+}
+
+
+def _register(entry: ExperimentEntry) -> None:
+    cmd, epilog = _OWN_COMMANDS.get(entry.name) or (
+        _table_command(entry.name),
+        example(f"rosa experiment {entry.name} --scale tiny", f"rosa experiment {entry.name} --redraw"),
+    )
+    experiment_app.command(entry.name, help=entry.help, epilog=epilog)(cleans_up("results")(cmd))
+
+
+# The table's order, `all` after the tables it runs.
+for _entry in EXPERIMENTS:
+    if _entry.in_all:
+        _register(_entry)
+experiment_app.command("all", epilog=example("rosa experiment all --scale tiny --workers 2"))(
+    cleans_up("results")(all_cmd)
+)
+for _entry in EXPERIMENTS:
+    if not _entry.in_all:
+        _register(_entry)

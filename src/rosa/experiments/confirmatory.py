@@ -12,7 +12,7 @@ noise), the tower trained, one set of Bounds for every arm and seed (fitted on e
 of optimizer steps* (the baseline sees its demos more often), and the starting VLM. Each seed draws its own demos and
 state pool, so the answer is about ROSA rather than one data draw; every arm and seed plays the same evaluation
 layouts, so the test is paired by layout within a seed and by seed across seeds
-(:func:`rosa.experiments.stats.seed_level_test`). The protocol, its power calculation and the decision rule are in
+(:func:`rosa.experiments.harness.stats.seed_level_test`). The protocol, its power calculation and the decision rule are in
 ``docs/research/2026-12-24-confirmatory-protocol.md`` (committed before any result).
 
 The primary start is the ``xs-objects`` VLM: pretrained on the same scenes as the bundled one, but never asked about
@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from rosa.experiments.report import Report, bar_chart
-from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec
-from rosa.experiments.stats import (
+from rosa.experiments.harness.report import Report, bar_chart
+from rosa.experiments.harness.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec
+from rosa.experiments.harness.stats import (
     fisher_greater,
     layout_differences,
     seed_level_test,
@@ -169,7 +169,7 @@ def experiment_for(
     cfg: ConfirmatoryConfig, scale: str, results_root: str | Path, workers: int, progress: bool
 ):
     """The shared plumbing (workspace, run records, output dir) for ``cfg``, its start VLM set."""
-    from rosa.experiments.study import Experiment, Scale
+    from rosa.experiments.harness.study import Experiment, Scale
 
     sc = Scale(
         scale, tasks=cfg.tasks, ladder=(cfg.demos_per_task,), base_demos=cfg.demos_per_task, one_shot_tasks=cfg.tasks,
@@ -200,7 +200,7 @@ def run_confirmatory(
     ``only``: train and evaluate just these ``(arm, seed)`` pairs (e.g. one per process or machine; the run records
     gather them), reporting the others as far as they exist. ``require_pilot`` (default: at the default scale):
     train nothing unless a recorded pilot passed the manipulation check at ``cfg.steps`` with this state pool."""
-    from rosa.experiments.mechanism import keyframe_error, state_error
+    from rosa.experiments.harness.offline import keyframe_error, state_error
 
     cfg = replace(config_of(scale), **overrides)
     unknown = [f"{a}:{s}" for a, s in only or () if a not in cfg.arms or s not in cfg.seeds]
@@ -457,7 +457,7 @@ def report(cfg: ConfirmatoryConfig, res: dict[str, Any], out: Path) -> Report:
     )  # fmt: skip
     rep.text(
         "Primary: each seed's success difference paired by layout, then a one-sided t-test over seeds "
-        "(rosa.experiments.stats.seed_level_test). The layout sign-flip and Fisher p treat the trained runs as fixed "
+        "(rosa.experiments.harness.stats.seed_level_test). The layout sign-flip and Fisher p treat the trained runs as fixed "
         "and run anticonservative when runs vary; they are reported, not decided on."
     )
     c = a["checks"]

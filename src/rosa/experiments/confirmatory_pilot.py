@@ -23,7 +23,7 @@ from rosa.experiments.confirmatory import (
     pilot_stem,
     state_spec,
 )
-from rosa.experiments.report import Report
+from rosa.experiments.harness.report import Report
 
 # --------------------------------------------------------------------------- power
 # The recorded studies' per-seed spread of one arm's success (points, sample std; 51 fixed layouts, one data draw,
@@ -37,7 +37,7 @@ def power_table(cfg: ConfirmatoryConfig, sims: int = 1000, p0: float = 0.28) -> 
     """The protocol's power calculation: for each assumed layout spread and per-seed spread, the chance that the
     primary test detects +7 points (``reject``) and that a true null yields an interval excluding +7
     (``exclude_under_null``), at ``cfg``'s seeds and layouts; plus the layout sign-flip test's false-positive rate."""
-    from rosa.experiments.stats import PowerModel, calibrate_sigma_run, simulate_power
+    from rosa.experiments.harness.stats import PowerModel, calibrate_sigma_run, simulate_power
 
     layouts = cfg.eval_episodes * len(cfg.tasks)
     rows = []
@@ -70,7 +70,7 @@ def run_pilot(
     for another pool size, so each pool keeps its own table); returns their path without the suffix; the rule that picks
     L from them is the protocol's and is applied by :func:`pilot_choice`."""
     from rosa.atomic import atomic_write_json
-    from rosa.experiments.mechanism import prior_state_error, state_error
+    from rosa.experiments.harness.offline import prior_state_error, state_error
     from rosa.provenance import provenance
 
     if not lengths or any(n < 1 for n in lengths):
@@ -110,6 +110,13 @@ def run_pilot(
     exp.out.mkdir(parents=True, exist_ok=True)
     stem = pilot_stem(cfg, scale)
     atomic_write_json(exp.out / f"{stem}.json", res)
+    (exp.out / f"{stem}.md").write_text(_pilot_report(cfg, res, exp.out, stem).to_markdown(exp.out))
+    return exp.out / stem
+
+
+def _pilot_report(cfg: ConfirmatoryConfig, res: dict[str, Any], out: Path, stem: str) -> Report:
+    """The pilot's table: the prior and every length's held-out state error, the rule's choice, the curves."""
+    seed, prior = res["seed"], res["prior"]
     rep = Report("Pilot: how long must ROSA train to read the state?")
     rep.text(
         f"ROSA 1:{round(1 / cfg.ratio)} on seed {seed}'s demos and state pool, from the `{cfg.start}` VLM; held-out "
@@ -118,7 +125,7 @@ def run_pilot(
     )
     table = [["prior (the pool's mean pose)", "-", f"{100 * prior['pos_err_m']:.2f}", f"{prior['yaw_err_deg']:.1f}",
               f"{prior['gripper_acc']:.2f}", "-"]]  # fmt: skip
-    for r in rows:
+    for r in res["lengths"]:
         s = r["state"]
         if s is None:
             table.append([r["run"], str(r["steps"]), "not finished", "-", "-", "-"])
@@ -128,16 +135,14 @@ def run_pilot(
                       f"{s['gripper_acc']:.2f}", f"{t / 60:.1f}" if t else "-"])  # fmt: skip
     rep.table(["run", "steps", "state pos err (cm)", "yaw err (°)", "gripper acc", "train min (wall)"], table)
     rep.text(f"**The rule's choice: {res['choice']}.**")
-    curves = {f"{r['steps']} steps": r["val_curve"] for r in rows if r.get("val_curve")}
+    curves = {f"{r['steps']} steps": r["val_curve"] for r in res["lengths"] if r.get("val_curve")}
     if curves:
-        rep.image(_curve_chart(curves, exp.out / f"{stem}_curves.png"), "validation error during training")
+        rep.image(_curve_chart(curves, out / f"{stem}_curves.png"), "validation error during training")
         rep.text(
             "Validation: the held-out share of the run's own pool (other scenes of the same draw) and of its demos, "
             "as the trainer scores them; the table's figures are on the 30 held-out scenes."
         )
-    out = exp.out
-    (out / f"{stem}.md").write_text(rep.to_markdown(out))
-    return out / stem
+    return rep
 
 
 def pilot_choice(rows: list[dict[str, Any]], larger_pool: bool = False) -> str:

@@ -8,9 +8,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from rosa.experiments.offline import keyframe_error_m
-from rosa.experiments.report import Report, line_chart
-from rosa.experiments.study import PAPER, Experiment, p_cell, p_note, sr_cell
+from rosa.experiments.harness.offline import keyframe_error_m
+from rosa.experiments.harness.report import Report, line_chart
+from rosa.experiments.harness.study import PAPER, Experiment, p_cell, p_note, sr_cell
 from rosa.provenance import provenance
 
 _RANDOM_INIT = ("baseline_random_init", "rosa_random_init")
@@ -22,7 +22,7 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
     The top rungs take hours, so a study can be finished over several invocations (or machines):
     ``--rungs 40`` adds one rung to the table without retraining the others.
     """
-    from rosa.experiments.offline import per_task_keyframe_prior_error
+    from rosa.experiments.harness.offline import per_task_keyframe_prior_error
 
     sc = exp.scale
     todo = tuple(rungs) if rungs else sc.ladder
@@ -139,11 +139,35 @@ def _write_data_scale(
     exp: Experiment, rungs: list[dict[str, Any]], kept: list[dict[str, Any]] | None = None
 ) -> Path:
     complete = set(exp.scale.ladder) <= {r["demos_per_task"] for r in rungs}
-    rep = _data_scale_report(exp, {"rungs": rungs}, kept)
+    rep = data_scale_report(exp, {"rungs": rungs}, kept)
     return exp.write({"complete": complete, "rungs": rungs, "paper": PAPER["data-scale"]}, rep)
 
 
-def _data_scale_report(
+def _where_rungs_ran(rungs: list[dict[str, Any]]) -> str:
+    """Where each rung's evaluations ran ("" if one invocation wrote them all and none says)."""
+    where = [
+        f"{r['demos_per_task']} demos/task: "
+        + ", ".join(f"{x['evaluations']} at commit {x['git_commit']} on {x['cpu']}" for x in r["sources"])
+        for r in rungs
+        if r.get("sources")
+    ]
+    if where:  # a ladder may be finished over several invocations or machines: say where each rung ran
+        return "Where each rung's evaluations ran: " + "; ".join(where) + "."
+    # Rungs written before they carried their sources: the commit of the invocation that wrote each.
+    by_commit: dict[str, list[int]] = {}
+    for r in rungs:
+        commit = str(r.get("provenance", {}).get("git_commit", "unknown"))[:10]
+        by_commit.setdefault(commit, []).append(r["demos_per_task"])
+    if len(by_commit) <= 1:
+        return ""
+    return (
+        "The rungs were written by several invocations of this command with the same run keys: "
+        + "; ".join(f"rungs {v} at commit {k}" for k, v in by_commit.items())
+        + " (each rung's provenance in results.json names its machine)."
+    )
+
+
+def data_scale_report(
     exp: Experiment, res: dict[str, Any], kept: list[dict[str, Any]] | None = None
 ) -> Report:
     sc = exp.scale
@@ -162,25 +186,9 @@ def _data_scale_report(
             f"Rungs {[r['demos_per_task'] for r in kept]} come from an earlier invocation of this command with "
             "the same run keys."
         )
-    where = [
-        f"{r['demos_per_task']} demos/task: "
-        + ", ".join(f"{x['evaluations']} at commit {x['git_commit']} on {x['cpu']}" for x in r["sources"])
-        for r in rungs
-        if r.get("sources")
-    ]
-    if where:  # a ladder may be finished over several invocations or machines: say where each rung ran
-        rep.text("Where each rung's evaluations ran: " + "; ".join(where) + ".")
-    else:  # rungs written before they carried their sources: the commit of the invocation that wrote each
-        by_commit: dict[str, list[int]] = {}
-        for r in rungs:
-            commit = str(r.get("provenance", {}).get("git_commit", "unknown"))[:10]
-            by_commit.setdefault(commit, []).append(r["demos_per_task"])
-        if len(by_commit) > 1:
-            rep.text(
-                "The rungs were written by several invocations of this command with the same run keys: "
-                + "; ".join(f"rungs {v} at commit {k}" for k, v in by_commit.items())
-                + " (each rung's provenance in results.json names its machine)."
-            )
+    where = _where_rungs_ran(rungs)
+    if where:
+        rep.text(where)
     rep.text(
         f"Tasks: {', '.join(sc.tasks)}; {len(sc.seeds)} training seed(s); {sc.eval_episodes} episodes per task of at most "
         f"{sc.eval_max_steps} keyframe steps; "

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import shutil
 import time
 import warnings
@@ -18,9 +17,10 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from rosa.atomic import atomic_write_json
-from rosa.experiments.concurrent import train_and_evaluate, use_concurrent_arms
-from rosa.experiments.report import Report, bar_chart, fmt_sr, sample_std
-from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
+from rosa.experiments.harness.concurrent import train_and_evaluate, use_concurrent_arms
+from rosa.experiments.harness.report import Report, bar_chart, fmt_sr, sample_std
+from rosa.experiments.harness.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
+from rosa.experiments.harness.study import MIN_SAMPLES_PER_SCENE, samples_per_scene_for
 from rosa.progress import Heartbeat
 from rosa.provenance import provenance
 from rosa.train.config import DEMO_RECIPE
@@ -72,7 +72,7 @@ class DemoConfig:
     eval_repeats: int = 3
     workers: int = 2
     # On CPU (no GPU, workers >= 2) the two arms train side by side, half the cores each, and the first one trained
-    # is evaluated beside the other's training (rosa.experiments.concurrent): one training process of this model
+    # is evaluated beside the other's training (rosa.experiments.harness.concurrent): one training process of this model
     # does not keep 2 cores busy. False: one stage after another, each with every core.
     concurrent_arms: bool = True
     progress: bool = True
@@ -100,20 +100,6 @@ class DemoConfig:
                 f"DemoConfig: augment_every must be >= 0 and augment_span in (0, 1], got {self.augment_every} and "
                 f"{self.augment_span}"
             )
-
-
-MIN_SAMPLES_PER_SCENE = 8  # 50 scenes x 8 covers 1:4 of the default tasks' demos
-
-
-def samples_per_scene_for(n_train_actions: int, ratio: float, scenes: int, val_fraction: float) -> int:
-    """Robot-state samples per scene so that the pool's training split covers ``ratio`` x ``n_train_actions`` states
-    (:func:`rosa.train.data.prepare_data` holds whole scenes out for validation, as
-    :func:`rosa.train.data.split_episodes` does), and at least :data:`MIN_SAMPLES_PER_SCENE`."""
-    from rosa.data.mix import n_state_samples
-
-    need = n_state_samples(n_train_actions, ratio)
-    n_val = min(max(round(val_fraction * scenes), 1), scenes - 1) if val_fraction > 0 and scenes >= 2 else 0
-    return max(MIN_SAMPLES_PER_SCENE, math.ceil(need / (scenes - n_val)))
 
 
 def _resolve_samples_per_scene(ws: Workspace, cfg: DemoConfig, pre: PretrainSpec) -> DemoConfig:
@@ -231,7 +217,7 @@ def run_demo(cfg: DemoConfig) -> Path:
 
 def _train_status(run: Path) -> str:
     """A training run's position read off its files, for the log-file heartbeat."""
-    from rosa.experiments.concurrent import epochs_done
+    from rosa.experiments.harness.concurrent import epochs_done
 
     epoch, epochs = epochs_done(run)
     return f"epoch {epoch:.1f}/{epochs}" if epoch is not None and epochs is not None else "starting"
@@ -262,14 +248,29 @@ def write_report(
     states_dir: Path,
     command: str | None = None,
 ) -> None:
-    from rosa.data.store import read_meta
-    from rosa.evaluate import LOOP_STEPS, MAX_LOOP_PERIOD
-    from rosa.plot import FewPointsWarning, plot_run
-    from rosa.sim.robot import INVALID_REASONS
-
-    tasks = list(cfg.tasks)
+    """The demo's report in ``out``: the set-up, success, offline errors and failures, curves, rollouts, timing."""
     b, r = results["baseline"], results["rosa"]
     rep = Report(f"ROSA demo: baseline vs ROSA, preset {cfg.preset}")
+    _setup_section(rep, cfg, runs, demos_dir, states_dir)
+    _success_section(rep, cfg, b, r, out)
+    _offline_and_failures_section(rep, runs, b, r)
+    _curves_and_rollouts_section(rep, cfg, runs, b, r, out)
+    rep.heading("Timing (seconds, this run; 0 = reused from an earlier run)")
+    if any("overlap" in k for k in timings):
+        rep.text(
+            "The two arms trained at once (half the cores each) and each was evaluated once trained, so the train "
+            "and evaluate stages overlap: their wall-clock total is its own row."
+        )
+    rep.table(["stage", "seconds"], [[k, f"{v:.0f}"] for k, v in timings.items()])
+    rep.heading("Reproduce")
+    rep.code(command or reproduce_command(cfg))
+    rep.write(out)
+
+
+def _setup_section(rep: Report, cfg: DemoConfig, runs: dict, demos_dir: Path, states_dir: Path) -> None:
+    from rosa.data.store import read_meta
+
+    tasks = list(cfg.tasks)
     nd = read_meta(demos_dir).get("counts", {})
     ns = read_meta(states_dir).get("counts", {})
     rep.text(
@@ -293,6 +294,10 @@ def write_report(
         f"Data: {nd.get('num_samples', '?')} action samples ({_by_task(nd)}) and a pool of "
         f"{ns.get('num_samples', '?')} robot-state samples."
     )
+
+
+def _success_section(rep: Report, cfg: DemoConfig, b: dict, r: dict, out: Path) -> None:
+    tasks = list(cfg.tasks)
     rep.heading("Success rate (%)")
     headers = ["method", *tasks, "average"]
     rows = []
@@ -330,6 +335,12 @@ def write_report(
         title="closed-loop success",
     )
     rep.image(chart, "Success rate per task, baseline vs ROSA")
+
+
+def _offline_and_failures_section(rep: Report, runs: dict, b: dict, r: dict) -> None:
+    from rosa.evaluate import LOOP_STEPS, MAX_LOOP_PERIOD
+    from rosa.sim.robot import INVALID_REASONS
+
     rep.text(
         "Offline, on the held-out validation keyframes of each run (free-running constrained decoding): a policy "
         "that cannot localise objects sits near the predict-the-mean error, and then 0 % says nothing about ROSA."
@@ -356,6 +367,14 @@ def write_report(
             for name, res in (("baseline", b), ("ROSA", r))
         ],
     )
+
+
+def _curves_and_rollouts_section(
+    rep: Report, cfg: DemoConfig, runs: dict, b: dict, r: dict, out: Path
+) -> None:
+    from rosa.plot import FewPointsWarning, plot_run
+
+    tasks = list(cfg.tasks)
     rep.heading("Learning curves")
     for name, run in runs.items():
         with warnings.catch_warnings(record=True) as few:  # a tiny run: said in the caption, not as a warning
@@ -375,16 +394,6 @@ def write_report(
                 gifs.append((dst, f"{name}: first evaluation episode of {t}"))
     # One row per arm and one column per task while every cell is there and they stay wide enough to watch.
     rep.gallery(gifs, columns=len(tasks) if len(gifs) == 2 * len(tasks) and len(tasks) <= 4 else None)
-    rep.heading("Timing (seconds, this run; 0 = reused from an earlier run)")
-    if any("overlap" in k for k in timings):
-        rep.text(
-            "The two arms trained at once (half the cores each) and each was evaluated once trained, so the train "
-            "and evaluate stages overlap: their wall-clock total is its own row."
-        )
-    rep.table(["stage", "seconds"], [[k, f"{v:.0f}"] for k, v in timings.items()])
-    rep.heading("Reproduce")
-    rep.code(command or reproduce_command(cfg))
-    rep.write(out)
 
 
 def repeat_std(res: dict, task: str | None = None) -> float | None:

@@ -12,7 +12,7 @@ demos' range, so every arm has the same bins), trainable tower, objective and ep
 * ``rosa-matched``: ``rosa`` stopped at the baseline's optimisation steps (fewer passes over the demos).
 
 Measured per arm and seed: the offline position error of the decoded action on every keyframe of fixed held-out
-demos (per keyframe index too; ``rosa.experiments.offline.keyframe_error``, the same record the data-scale table
+demos (per keyframe index too; ``rosa.experiments.harness.offline.keyframe_error``, the same record the data-scale table
 reads), the state error on held-out robot-state samples (the manipulation check: did the
 arm learn to read the state at all), and for ``closed_loop`` arms the closed-loop success rate. p values: one-sided
 Fisher on episodes pooled over seeds, and a one-sided paired t-test over seeds (offline error and success rate).
@@ -26,19 +26,15 @@ import json
 import math
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-# keyframe_error is offline's one measurement, re-exported for the studies that import it from here.
-from rosa.experiments.offline import keyframe_error as keyframe_error
-from rosa.experiments.offline import keyframe_error_of
-from rosa.experiments.report import Report, bar_chart, fmt_ms, sample_std
-from rosa.experiments.runner import ArmSpec, DemoSpec, StateSpec
-from rosa.experiments.stats import fisher_greater, paired_t_greater, successes
-
-if TYPE_CHECKING:
-    from rosa.experiments.study import Scale
+from rosa.experiments.harness.offline import global_mean_prior_error, prior_state_error, state_error
+from rosa.experiments.harness.report import Report, bar_chart, fmt_ms, sample_std
+from rosa.experiments.harness.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec
+from rosa.experiments.harness.stats import fisher_greater, paired_t_greater, successes
+from rosa.experiments.harness.study import Experiment, Scale, recorded_fields, samples_per_scene_for
 
 ARMS = ("baseline", "rosa", "rosa-1to1", "rosa-shuffled", "rosa-matched")
 # The paper's 50-demo rung of Tab. 1 (RLBench, 12 tasks): the margin the goal asks for.
@@ -134,6 +130,15 @@ def arms(
     return out
 
 
+def experiment_for(
+    cfg: MechanismConfig, scale: str, results_root: str | Path, workers: int = 2, progress: bool = True
+) -> Experiment:
+    """The shared plumbing (workspace, run records, output dir) of the study ``cfg``, its starting VLM set."""
+    exp = Experiment("mechanism", study_scale(scale, cfg), results_root, workers, progress)
+    exp.pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, 0, cfg.pretrain_tower_steps)
+    return exp
+
+
 def run_mechanism(
     scale: str = "default",
     results_root: str | Path = "results",
@@ -146,18 +151,12 @@ def run_mechanism(
     ``overrides``: MechanismConfig fields replacing the scale's (e.g. ``arms``, ``eval_episodes``).
     ``finished_only``: train and evaluate nothing; report the runs and evaluations that exist (the report lists
     what is missing), e.g. to read a study that several processes are filling."""
-    from rosa.experiments.demo import samples_per_scene_for
-    from rosa.experiments.runner import EvalSpec, PretrainSpec
-    from rosa.experiments.study import Experiment
     from rosa.train.data import prepare_data
 
     if scale not in MECHANISM_SCALES:
         raise ValueError(f"unknown scale {scale!r}; valid: {sorted(MECHANISM_SCALES)}")
     cfg = replace(MECHANISM_SCALES[scale], **overrides)
-    exp = Experiment("mechanism", study_scale(scale, cfg), results_root, workers, progress)
-    exp.pre = PretrainSpec(cfg.preset, cfg.pretrain_scenes, cfg.pretrain_epochs, 0, cfg.pretrain_tower_steps)
-    ev = EvalSpec(cfg.tasks, cfg.eval_episodes, 1, cfg.eval_max_steps, workers=workers)
-
+    exp = experiment_for(cfg, scale, results_root, workers, progress)
     # The 1:1 arm draws as many states per epoch as there are training actions: size the pool for it.
     demos_dir = exp.ws.demos(demos_spec(cfg))
     plan = prepare_data((str(demos_dir),), (), 0.0, True, 0.1, 0)
@@ -170,42 +169,13 @@ def run_mechanism(
             workspace_from=demos_spec(cfg),
         )
     )  # fmt: skip
-
     per_arm: dict[str, dict[str, Any]] = {name: {"seeds": {}} for name in cfg.arms}
-    bounds: dict[str, Any] = {}
     missing: list[str] = []
     for seed in cfg.seeds:
-        base = arms(cfg, seed, per_scene)["baseline"]
-        if finished_only and not (exp.ws.run_dir(base, exp.pre) / "final").exists():
-            missing.append(f"seed {seed}: every arm (no finished baseline)")
-            continue
-        base_steps = exp.steps_of(base)
-        for name, arm in arms(cfg, seed, per_scene, matched_steps=base_steps).items():
-            if name not in cfg.arms:
-                continue
-            if finished_only and not (exp.ws.run_dir(arm, exp.pre) / "final").exists():
-                missing.append(f"{name} seed {seed}")
-                continue
-            run = exp.ws.train(arm, exp.pre)
-            rec: dict[str, Any] = {"run": run.name}
-            rec["bounds"] = _run_bounds(run)
-            bounds.setdefault(name, []).append(rec["bounds"])
-            rec["offline"] = exp.offline_error(arm, held)  # one record per run, shared with data-scale
-            rec["state"] = _cached(
-                exp, run.name, f"states-{held_states.name}", lambda r=run: state_error(r, held_states)
-            )
-            evaluated = (run / exp.ws.eval_name(ev) / "eval.json").exists()
-            if name in cfg.closed_loop and finished_only and not evaluated:
-                missing.append(f"{name} seed {seed} closed loop")
-            elif name in cfg.closed_loop:
-                res = exp.evaluate(arm, ev)
-                k, n = successes(res)
-                rec["closed_loop"] = {"sr": res["average"]["success_rate_mean"], "successes": k, "episodes": n,
-                                      "per_task": {t: v["success_rate_mean"] for t, v in res["tasks"].items()}}  # fmt: skip
-            rec["steps"] = exp.steps_of(arm)
-            per_arm[name]["seeds"][str(seed)] = rec
+        _measure_seed(exp, cfg, seed, per_scene, (held, held_states), per_arm, missing, finished_only)
+    bounds = [rec["bounds"] for a in per_arm.values() for rec in a["seeds"].values()]
     # Every arm and seed trains on the same demos, so one set of bounds must serve them all.
-    same = len({json.dumps(b) for per_seed in bounds.values() for b in per_seed}) == 1
+    same = len({json.dumps(b) for b in bounds}) == 1
     # Recorded under the "prior" pseudo-run, which holds only global-mean priors (this one and the states').
     prior = _cached(
         exp,
@@ -229,12 +199,52 @@ def run_mechanism(
     return exp.write(results, report(cfg, results, exp.out))
 
 
+def _measure_seed(
+    exp: Experiment,
+    cfg: MechanismConfig,
+    seed: int,
+    per_scene: int,
+    heldout: tuple[Path, Path],
+    per_arm: dict[str, dict[str, Any]],
+    missing: list[str],
+    finished_only: bool,
+) -> None:
+    """Train and measure every arm of one seed into ``per_arm``; with ``finished_only`` name what is not done in
+    ``missing`` instead."""
+    held, held_states = heldout
+    ev = EvalSpec(cfg.tasks, cfg.eval_episodes, 1, cfg.eval_max_steps, workers=exp.ev.workers)
+    base = arms(cfg, seed, per_scene)["baseline"]
+    if finished_only and not (exp.ws.run_dir(base, exp.pre) / "final").exists():
+        missing.append(f"seed {seed}: every arm (no finished baseline)")
+        return
+    for name, arm in arms(cfg, seed, per_scene, matched_steps=exp.steps_of(base)).items():
+        if name not in cfg.arms:
+            continue
+        if finished_only and not (exp.ws.run_dir(arm, exp.pre) / "final").exists():
+            missing.append(f"{name} seed {seed}")
+            continue
+        run = exp.ws.train(arm, exp.pre)
+        rec: dict[str, Any] = {"run": run.name, "bounds": _run_bounds(run)}
+        rec["offline"] = exp.offline_error(arm, held)  # one record per run, shared with data-scale
+        rec["state"] = _cached(
+            exp, run.name, f"states-{held_states.name}", lambda r=run: state_error(r, held_states)
+        )
+        evaluated = (run / exp.ws.eval_name(ev) / "eval.json").exists()
+        if name in cfg.closed_loop and finished_only and not evaluated:
+            missing.append(f"{name} seed {seed} closed loop")
+        elif name in cfg.closed_loop:
+            res = exp.evaluate(arm, ev)
+            k, n = successes(res)
+            rec["closed_loop"] = {"sr": res["average"]["success_rate_mean"], "successes": k, "episodes": n,
+                                  "per_task": {t: v["success_rate_mean"] for t, v in res["tasks"].items()}}  # fmt: skip
+        rec["steps"] = exp.steps_of(arm)
+        per_arm[name]["seeds"][str(seed)] = rec
+
+
 def study_scale(scale: str, cfg: MechanismConfig, samples_per_scene: int = 0) -> Scale:
     """The study's ``Scale``, which results.json records as its ``scale`` block: what the arms ran with (their
     objective, no Image-BC arm, the samples per scene drawn; ``run_mechanism`` fills those in once sized). The arms
     themselves are built from ``cfg`` (:func:`arms`), so this block only describes them: it must say the same."""
-    from rosa.experiments.study import Scale
-
     return Scale(
         scale, tasks=cfg.tasks, ladder=(cfg.demos_per_task,), base_demos=cfg.demos_per_task,
         one_shot_tasks=cfg.tasks, epochs=cfg.epochs, seeds=cfg.seeds, eval_episodes=cfg.eval_episodes,
@@ -251,58 +261,6 @@ def _cached(exp, run: str, key: str, fn) -> Any:
         got = fn()
         exp.records.put(run, key, got)
     return got
-
-
-# --------------------------------------------------------------------------- measurements
-def global_mean_prior_error(train: str | Path, heldout: str | Path) -> dict[str, Any]:
-    """:func:`rosa.experiments.offline.keyframe_error`'s figures for the global-mean prior: the mean action of every
-    training keyframe sample, whatever its task or keyframe index (weaker than the per-task-keyframe-mean prior)."""
-    from rosa.data.store import load_dataset
-    from rosa.experiments.offline import keyframe_rows
-
-    tr = load_dataset(train)
-    mean = np.asarray(tr.select(keyframe_rows(tr)[0]).select_columns(["target"])[:]["target"]).mean(0)
-    ds = load_dataset(heldout)
-    y = np.asarray(ds.select(keyframe_rows(ds)[0]).select_columns(["target"])[:]["target"], dtype=np.float64)
-    return keyframe_error_of(np.broadcast_to(mean, y.shape), y, ds)
-
-
-def state_error(run: str | Path, states: str | Path, batch_size: int = 32) -> dict[str, float]:
-    """The policy asked the state question on held-out robot-state samples: position error, yaw error modulo a
-    half turn (the gripper is symmetric), gripper accuracy. An arm trained without states answers it too (with
-    whatever its action head says), which is the comparison."""
-    from rosa.core import STATE_INSTRUCTION
-    from rosa.data.store import load_dataset
-    from rosa.experiments.offline import dataset_predictions
-
-    p, y = dataset_predictions(run, load_dataset(states), STATE_INSTRUCTION, batch_size)
-    dyaw = np.abs((p[:, 5] - y[:, 5] + np.pi / 2) % np.pi - np.pi / 2)
-    return {
-        "pos_err_m": float(np.linalg.norm(p[:, :3] - y[:, :3], axis=1).mean()),
-        "yaw_err_deg": float(np.degrees(dyaw).mean()),
-        "gripper_acc": float(((p[:, 6] > 0.5) == (y[:, 6] > 0.5)).mean()),
-        "n": int(len(y)),
-    }
-
-
-def prior_state_error(pool: str | Path, heldout: str | Path) -> dict[str, float]:
-    """The state-question figures of a constant answer: the pool's mean position, its circular mean yaw (on the
-    doubled angle: a half turn is the same grasp) and its majority gripper."""
-    from rosa.data.store import load_dataset
-
-    def targets(d: str | Path) -> np.ndarray:
-        return np.asarray(load_dataset(d).select_columns(["target"])[:]["target"], dtype=np.float64)
-
-    tr, y = targets(pool), targets(heldout)
-    yaw = 0.5 * np.arctan2(np.sin(2 * tr[:, 5]).mean(), np.cos(2 * tr[:, 5]).mean())
-    grip = float(tr[:, 6].mean() > 0.5)
-    dyaw = np.abs((yaw - y[:, 5] + np.pi / 2) % np.pi - np.pi / 2)
-    return {
-        "pos_err_m": float(np.linalg.norm(tr[:, :3].mean(0) - y[:, :3], axis=1).mean()),
-        "yaw_err_deg": float(np.degrees(dyaw).mean()),
-        "gripper_acc": float(((y[:, 6] > 0.5) == (grip > 0.5)).mean()),
-        "n": int(len(y)),
-    }
 
 
 # --------------------------------------------------------------------------- summary and report
@@ -377,6 +335,24 @@ def _p(x: float | None) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
 
 
+def _keyframe_rows(res: dict[str, Any], prior: dict[str, Any], trained: list[str]) -> list[list[Any]]:
+    """Per task and keyframe index: the prior's and every trained arm's held-out error (cm, mean over seeds)."""
+    rows = []
+    for task, ks in prior["per_keyframe_m"].items():
+        for k in ks:
+            vals = [f"{100 * prior['per_keyframe_m'][task][k]:.1f}"]
+            for name in trained:
+                v = [
+                    # A record from before the studies shared one key may lack the per-keyframe split.
+                    r["offline"].get("per_keyframe_m", {}).get(task, {}).get(k)
+                    for r in res["arms"][name]["seeds"].values()
+                ]
+                v = [x for x in v if x is not None]
+                vals.append(f"{100 * np.mean(v):.1f}" if v else "-")
+            rows.append([task, k, *vals])
+    return rows
+
+
 def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
     s = res["summary"]
     rep = Report("ROSA's mechanism: baseline, ROSA and its controls on the same demos")
@@ -427,20 +403,7 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
     rep.heading("The paper at its 50-demo rung (RLBench, 12 tasks)")
     rep.table(["arm", "success (%)"], [["baseline", PAPER_50["baseline"]], ["ROSA", PAPER_50["rosa"]]])
     rep.heading("Held-out keyframe error per keyframe index (cm, mean over seeds)")
-    kf_rows = []
-    for task, ks in gm["per_keyframe_m"].items():
-        for k in ks:
-            vals = [f"{100 * gm['per_keyframe_m'][task][k]:.1f}"]
-            for name in trained:
-                v = [
-                    # A record from before the studies shared one key may lack the per-keyframe split.
-                    r["offline"].get("per_keyframe_m", {}).get(task, {}).get(k)
-                    for r in res["arms"][name]["seeds"].values()
-                ]
-                v = [x for x in v if x is not None]
-                vals.append(f"{100 * np.mean(v):.1f}" if v else "-")
-            kf_rows.append([task, k, *vals])
-    rep.table(["task", "keyframe", "global-mean prior", *trained], kf_rows)
+    rep.table(["task", "keyframe", "global-mean prior", *trained], _keyframe_rows(res, gm, trained))
     sr_arms = [a for a in trained if s[a]["sr"]]
     if sr_arms:
         chart = bar_chart(
@@ -465,6 +428,17 @@ def report(cfg: MechanismConfig, res: dict[str, Any], out: Path) -> Report:
     rep.heading("Reproduce")
     rep.code(res["command"])
     return rep
+
+
+def recorded_config(results: dict[str, Any]) -> MechanismConfig:
+    """The study's config as its results.json records it (lists back to tuples; fields it lacks keep their
+    defaults, fields this version no longer has are dropped)."""
+    return MechanismConfig(**recorded_fields(MechanismConfig, results["config"]))
+
+
+def redraw_report(exp: Experiment, results: dict[str, Any]) -> Report:
+    """:func:`report` of a results.json, for ``rosa.experiments.registry.redraw``."""
+    return report(recorded_config(results), results, exp.out)
 
 
 def global_mean_prior_of(res: dict[str, Any]) -> dict[str, Any]:

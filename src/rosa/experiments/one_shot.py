@@ -6,8 +6,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from rosa.experiments.report import Report, bar_chart, fmt_ms
-from rosa.experiments.study import PAPER, Experiment, p_cell, p_note, sr_cell
+from rosa.experiments.harness.report import Report, bar_chart, fmt_ms
+from rosa.experiments.harness.study import PAPER, Experiment, p_cell, p_note, sr_cell
 
 
 def one_shot(exp: Experiment) -> Path:
@@ -22,10 +22,10 @@ def one_shot(exp: Experiment) -> Path:
     # its one-shot run used, so we also report the largest ratio the mixing admits (1:1).
     rosa_1 = exp.over_seeds(lambda s: exp.arm("rosa-r1", d, s, ratio=1.0, **kw), ev)
     res = {"baseline": base, "rosa": rosa, "rosa_ratio_1": rosa_1}
-    return exp.write({**res, "paper": PAPER["one-shot"]}, _one_shot_report(exp, res))
+    return exp.write({**res, "paper": PAPER["one-shot"]}, one_shot_report(exp, res))
 
 
-def _one_shot_report(exp: Experiment, res: dict[str, Any]) -> Report:
+def one_shot_report(exp: Experiment, res: dict[str, Any]) -> Report:
     sc = exp.scale
     n = exp.episodes_per_seed(sc.one_shot_tasks)
     arms = (("baseline", res["baseline"]), ("ROSA 1:4", res["rosa"]), ("ROSA 1:1", res["rosa_ratio_1"]))

@@ -24,16 +24,17 @@ hundred samples overfits and scores worse than predicting the mean. :func:`prior
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from rosa.core import STATE_INSTRUCTION, grasp_yaw_error_deg, wrap_angle
-from rosa.experiments.report import Report, bar_chart, fmt_ms, sample_std
-from rosa.experiments.runner import StateSpec
-from rosa.experiments.stats import paired_t_greater
-from rosa.experiments.study import PAPER, Experiment
+from rosa.experiments.harness.report import Report, bar_chart, fmt_ms, sample_std
+from rosa.experiments.harness.runner import ArmSpec, StateSpec
+from rosa.experiments.harness.stats import paired_t_greater
+from rosa.experiments.harness.study import PAPER, Experiment
 
 POS_THRESHOLD_M = 0.03
 ANGLE_THRESHOLD_DEG = 10.0
@@ -216,32 +217,36 @@ def run_prior(split: tuple) -> dict[str, float]:
 METRICS = ("acc", "mse", "pos_err_m", "roll_err_deg", "pitch_err_deg", "yaw_err_deg", "gripper_acc")
 
 
-def probe(exp: Experiment) -> Path:
-    """Rows: the prior, an untrained model, the bundled VLM, and per training seed the baseline, ROSA and the
-    shuffled-label ROSA control (the same state images with permuted targets) on the base rung's demos."""
-    from rosa.model import build_model, get_preset, save_model
-
+def probe_set_spec(exp: Experiment) -> StateSpec:
+    """A NEW held-out state set: its own seed and scenes, never used for training, in the base demos' workspace."""
     sc = exp.scale
-    d = exp.demos(sc.base_demos)
-    # A NEW held-out state set: its own seed and scenes, never used for training, in the demos' workspace.
-    probe_set = exp.ws.states(
-        StateSpec(
-            "relevant",
-            sc.probe_scenes,
-            sc.probe_samples_per_scene,
-            tasks=sc.tasks,
-            seed=777,
-            image_size=sc.image_size,
-            workspace_from=d,
-        )
+    return StateSpec(
+        "relevant",
+        sc.probe_scenes,
+        sc.probe_samples_per_scene,
+        tasks=sc.tasks,
+        seed=777,
+        image_size=sc.image_size,
+        workspace_from=exp.demos(sc.base_demos),
     )
-    arms = {
+
+
+def probe_arms(exp: Experiment) -> dict[str, Callable[[int], ArmSpec]]:
+    """The trained rows' arms by seed, on the base rung's demos: the other tables' own runs, reused."""
+    d = exp.demos(exp.scale.base_demos)
+    return {
         "baseline": lambda s: exp.arm("baseline", d, s),
         "ROSA": lambda s: exp.arm("rosa", d, s, ratio=0.25),
         "ROSA, shuffled labels": lambda s: exp.arm("rosa-shuffled", d, s, ratio=0.25, shuffle_state_labels=True),
     }  # fmt: skip
-    untrained = []
-    for s in sc.seeds:
+
+
+def _untrained_models(exp: Experiment) -> list[str]:
+    """One randomly initialised model per seed (the untrained row), saved once in the workspace."""
+    from rosa.model import build_model, get_preset, save_model
+
+    out = []
+    for s in exp.scale.seeds:
         path = exp.ws.root / "untrained" / f"seed{s}"
         if not (path / "config.json").exists():
             import torch
@@ -249,14 +254,37 @@ def probe(exp: Experiment) -> Path:
             from rosa.data.store import bounds_of
 
             torch.manual_seed(s)
-            model, proc = build_model(get_preset("xs"), bounds_of(exp.ws.demos(d)), [])
+            model, proc = build_model(
+                get_preset("xs"), bounds_of(exp.ws.demos(exp.demos(exp.scale.base_demos))), []
+            )
             save_model(model, proc, path)
-        untrained.append(str(path))
+        out.append(str(path))
+    return out
+
+
+def _mean_rows(per_seed: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """Each model's metrics as (mean, sample std) over seeds, with the kept feature sets."""
+    res: dict[str, Any] = {}
+    for name, outs in per_seed.items():
+        res[name] = {
+            k: (float(np.mean([o[k] for o in outs])), sample_std([o[k] for o in outs])) for k in METRICS
+        }
+        res[name]["kept"] = [o["kept"] for o in outs]
+        res[name]["by_features"] = {
+            f: {k: float(np.mean([o["features"][f][k] for o in outs])) for k in METRICS} for f in FEATURES
+        }
+    return res
+
+
+def probe(exp: Experiment) -> Path:
+    """Rows: the prior, an untrained model, the bundled VLM, and per training seed the baseline, ROSA and the
+    shuffled-label ROSA control (the same state images with permuted targets) on the base rung's demos."""
+    sc = exp.scale
+    probe_set = exp.ws.states(probe_set_spec(exp))
+    untrained = _untrained_models(exp)
     vlm = Path(exp.ws.pretrained(exp.pre)).resolve()
     split = probe_split(probe_set)  # decoded once for every model
     key = f"probe-{Path(probe_set).name}"
-    # One constant answer: no spread over seeds (None, shown without a ± ).
-    res: dict[str, Any] = {PRIOR: {k: (float(v), None) for k, v in run_prior(split).items()}}
     per_seed: dict[str, list[dict[str, Any]]] = {
         "untrained": [run_probe(c, split) for c in untrained],
         "VLM (pretrained)": [run_probe(vlm, split)],
@@ -264,7 +292,7 @@ def probe(exp: Experiment) -> Path:
     # Relative to the working directory when inside it (the bundled VLM is in the package): no local paths.
     vlm_name = str(vlm.relative_to(Path.cwd())) if vlm.is_relative_to(Path.cwd()) else str(vlm)
     models: dict[str, list[str]] = {"untrained": untrained, "VLM (pretrained)": [vlm_name]}
-    for name, make in arms.items():
+    for name, make in probe_arms(exp).items():
         models[name], per_seed[name] = [], []
         for s in sc.seeds:
             # Recorded per run, so the table is redrawn on a machine without the trained runs.
@@ -276,14 +304,9 @@ def probe(exp: Experiment) -> Path:
             models[name].append(run)
             per_seed[name].append(got)
         exp.console.print(f"probe: {name} done ({len(sc.seeds)} seed(s))", highlight=False)
-    for name, outs in per_seed.items():
-        res[name] = {
-            k: (float(np.mean([o[k] for o in outs])), sample_std([o[k] for o in outs])) for k in METRICS
-        }
-        res[name]["kept"] = [o["kept"] for o in outs]
-        res[name]["by_features"] = {
-            f: {k: float(np.mean([o["features"][f][k] for o in outs])) for k in METRICS} for f in FEATURES
-        }
+    # One constant answer: no spread over seeds (None, shown without a ± ).
+    res: dict[str, Any] = {PRIOR: {k: (float(v), None) for k, v in run_prior(split).items()}}
+    res.update(_mean_rows(per_seed))
     tests = {}
     if len(sc.seeds) >= 2:
         pos = {
@@ -305,10 +328,10 @@ def probe(exp: Experiment) -> Path:
         "n_train": int((~split[3]).sum()),
         "n_test": int(split[3].sum()),
     }
-    return exp.write(results, _probe_report(exp, results))
+    return exp.write(results, probe_report(exp, results))
 
 
-def _probe_report(exp: Experiment, results: dict[str, Any]) -> Report:
+def probe_report(exp: Experiment, results: dict[str, Any]) -> Report:
     res = {PRIOR if n == LEGACY_PRIOR else n: r for n, r in results["probe"].items()}
     rep = Report(f"Linear probe of 3D understanding (paper Tab. 7), scale '{exp.scale.name}'")
     data = results.get("data", {})

@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from rosa.experiments.report import Report, bar_chart
-from rosa.experiments.study import PAPER, Experiment, p_cell, p_note, sr_cell
+from rosa.experiments.harness.report import Report, bar_chart
+from rosa.experiments.harness.study import PAPER, Experiment, p_cell, p_note, sr_cell
 
 
 def ratio(exp: Experiment) -> Path:
@@ -18,10 +18,10 @@ def ratio(exp: Experiment) -> Path:
         name = "baseline" if r == 0 else "rosa" if r == 0.25 else f"rosa-r{r:g}"
         out = exp.over_seeds(lambda s, r=r, name=name: exp.arm(name, d, s, ratio=r))
         res[f"{r:g}"] = out
-    return exp.write({"ratios": res, "paper": PAPER["ratio"]}, _ratio_report(exp, {"ratios": res}))
+    return exp.write({"ratios": res, "paper": PAPER["ratio"]}, ratio_report(exp, {"ratios": res}))
 
 
-def _ratio_report(exp: Experiment, results: dict[str, Any]) -> Report:
+def ratio_report(exp: Experiment, results: dict[str, Any]) -> Report:
     sc, res = exp.scale, results["ratios"]
     n = exp.episodes_per_seed()
     paper = {f"{r:g}": v for r, v in zip(PAPER["ratio"]["ratio"], PAPER["ratio"]["sr"], strict=True)}

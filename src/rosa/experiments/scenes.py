@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from rosa.experiments.report import Report, bar_chart
-from rosa.experiments.study import PAPER, Experiment, Scale, p_cell, p_note, sr_cell
+from rosa.experiments.harness.report import Report, bar_chart
+from rosa.experiments.harness.study import PAPER, Experiment, Scale, p_cell, p_note, sr_cell
 
 
 def _scene_configs(sc: Scale) -> list[tuple[str, int, int | None]]:
@@ -34,11 +34,11 @@ def scenes(exp: Experiment) -> Path:
         # Written after every configuration, like data-scale: a long study is readable while it runs.
         complete = len(res) == len(configs)
         out = {"complete": complete, "baseline": base, "configs": res, "samples_per_scene": per_scene}
-        result = exp.write({**out, "paper": PAPER["scenes"]}, _scenes_report(exp, out))
+        result = exp.write({**out, "paper": PAPER["scenes"]}, scenes_report(exp, out))
     return result
 
 
-def _scenes_report(exp: Experiment, results: dict[str, Any]) -> Report:
+def scenes_report(exp: Experiment, results: dict[str, Any]) -> Report:
     sc, res, base = exp.scale, results["configs"], results.get("baseline")
     paper = {(t, n): v for t, n, v in PAPER["scenes"]["rows"]}
     configs = _scene_configs(sc)

@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from rosa.experiments.report import Report, bar_chart, fmt_ms, sample_std
-from rosa.experiments.runner import EvalSpec
-from rosa.experiments.stats import fisher_greater, paired_t_greater
-from rosa.experiments.study import PAPER, Experiment
+from rosa.experiments.harness.report import Report, bar_chart, fmt_ms, sample_std
+from rosa.experiments.harness.runner import EvalSpec
+from rosa.experiments.harness.stats import fisher_greater, paired_t_greater
+from rosa.experiments.harness.study import PAPER, Experiment
 
 ARMS = ("baseline", "rosa", "rosa-irrelevant")
 LABELS = {
@@ -83,7 +83,7 @@ def _write(exp: Experiment, variants: dict[str, list[str]], seeds: dict[str, dic
         "tests": _tests(per_arm),
         "paper": PAPER["unseen"],
     }
-    return exp.write(results, _unseen_report(exp, results))
+    return exp.write(results, unseen_report(exp, results))
 
 
 def _count(task_result: dict) -> dict[str, int]:
@@ -157,7 +157,7 @@ def _tests(per_arm: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _unseen_report(exp: Experiment, results: dict[str, Any]) -> Report:
+def unseen_report(exp: Experiment, results: dict[str, Any]) -> Report:
     sc, variants, arms = exp.scale, results["variants"], results["arms"]
     cols = [f"{t}/{v}" for t, vs in variants.items() for v in vs]
     rep = Report(f"Generalisation to held-out variants (paper Tab. 4), scale '{sc.name}'")

@@ -25,7 +25,7 @@ TASKS: dict[str, type[Task]] = {}
 
 EXPERT_VERSION = 2
 """Bumped whenever a scripted expert changes the actions it records, so that cached demo sets are not reused
-across it (``rosa.experiments.runner.DemoSpec`` is keyed by it). 2: symmetric objects are grasped at the
+across it (``rosa.experiments.harness.runner.DemoSpec`` is keyed by it). 2: symmetric objects are grasped at the
 equivalent yaw nearest 0 (:func:`symmetric_yaw`)."""
 
 

@@ -1,5 +1,6 @@
-"""Shared plumbing of the paper's experiments (one module each: data_scale, one_shot, ratio, scenes, probe,
-unseen): the scales, the arms, seed aggregation, p values and output writing.
+"""What the paper's tables share (their definitions are ``rosa.experiments.data_scale``, ``one_shot``, ``ratio``,
+``scenes``, ``probe`` and ``unseen``; the table of experiments is :mod:`rosa.experiments.registry`): the scales,
+the arms, seed aggregation, p values and output writing.
 
 Method:
 
@@ -26,7 +27,8 @@ PNG plots. Stage outputs are cached under ``results/work[-<scale>]``, shared by 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, replace
+import math
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,15 +36,29 @@ import numpy as np
 from rich.console import Console
 
 from rosa.atomic import atomic_write_json
-from rosa.experiments.records import RunRecords
-from rosa.experiments.report import Report, fmt_ms, sample_std
-from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
-from rosa.experiments.stats import fisher_greater, paired_t_greater, successes
+from rosa.experiments.harness import offline
+from rosa.experiments.harness.records import RunRecords
+from rosa.experiments.harness.report import Report, fmt_ms, sample_std
+from rosa.experiments.harness.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec, Workspace
+from rosa.experiments.harness.stats import fisher_greater, paired_t_greater, successes
 from rosa.provenance import provenance
 
 # Numbers reported in the paper (RLBench, 12 tasks; success rate %), kept as data beside the code.
 PAPER: dict[str, Any] = json.loads((Path(__file__).with_name("paper.json")).read_text())
-EXPERIMENTS = ("data-scale", "one-shot", "ratio", "scenes", "probe", "unseen")
+
+
+MIN_SAMPLES_PER_SCENE = 8  # 50 scenes x 8 covers 1:4 of the default tasks' demos
+
+
+def samples_per_scene_for(n_train_actions: int, ratio: float, scenes: int, val_fraction: float) -> int:
+    """Robot-state samples per scene so that the pool's training split covers ``ratio`` x ``n_train_actions`` states
+    (:func:`rosa.train.data.prepare_data` holds whole scenes out for validation, as
+    :func:`rosa.train.data.split_episodes` does), and at least :data:`MIN_SAMPLES_PER_SCENE`."""
+    from rosa.data.mix import n_state_samples
+
+    need = n_state_samples(n_train_actions, ratio)
+    n_val = min(max(round(val_fraction * scenes), 1), scenes - 1) if val_fraction > 0 and scenes >= 2 else 0
+    return max(MIN_SAMPLES_PER_SCENE, math.ceil(need / (scenes - n_val)))
 
 
 @dataclass(frozen=True)
@@ -157,6 +173,13 @@ SCALES["wide-vlm"] = replace(
 )
 
 
+def recorded_fields(cls: type, recorded: dict[str, Any]) -> dict[str, Any]:
+    """The fields of the dataclass ``cls`` in a results.json's copy of one: JSON lists back to tuples, and keys
+    that are no longer fields dropped (a config recorded by an older rosa)."""
+    known = {f.name for f in fields(cls)}
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in recorded.items() if k in known}
+
+
 def get_scale(name: str) -> Scale:
     if name not in SCALES:
         raise ValueError(f"unknown scale {name!r}; valid: {sorted(SCALES)}")
@@ -239,7 +262,6 @@ class Experiment:
         if self.scale.samples_per_scene is not None:
             return self.scale.samples_per_scene
         if self._per_scene is None:
-            from rosa.experiments.demo import samples_per_scene_for
             from rosa.train.data import prepare_data
 
             demos_dir = self.ws.demos(self.demos(self.scale.base_demos))
@@ -309,7 +331,7 @@ class Experiment:
             "per_seed": avgs,
             "per_task": {t: {"mean": float(np.mean(v)), "std": sample_std(v)} for t, v in per_task.items()},
             "runs": runs,
-            # Pooled over seeds, for the significance column (rosa.experiments.stats).
+            # Pooled over seeds, for the significance column (rosa.experiments.harness.stats).
             "successes": sum(k for k, _ in counts),
             "episodes": sum(n for _, n in counts),
         }
@@ -326,10 +348,8 @@ class Experiment:
         return int(steps)
 
     def offline_error(self, arm: ArmSpec, heldout: Path) -> dict[str, Any]:
-        """Held-out keyframe error of the run of ``arm`` (rosa.experiments.offline.keyframe_error), trained if need
+        """Held-out keyframe error of the run of ``arm`` (rosa.experiments.harness.offline.keyframe_error), trained if need
         be. One record per run and held-out set, whichever study asks first, so every table reads the same figure."""
-        from rosa.experiments import offline
-
         name = self.ws.run_dir(arm, self.pre).name
         err = offline.recorded_keyframe_error(self.records, name, heldout)
         if err is None:

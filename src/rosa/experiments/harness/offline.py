@@ -1,4 +1,5 @@
-"""Offline keyframe error on held-out demos, and the two mean priors it is read against.
+"""Offline measurements of a trained run: the keyframe error on held-out demos and the two mean priors it is read
+against, and the state error on held-out robot-state samples (:func:`state_error`, :func:`prior_state_error`).
 
 Closed-loop success is what the paper reports, but at small data scales both arms can sit at 0 %
 and say nothing. The held-out keyframe position error tells whether a model localises anything at
@@ -10,7 +11,7 @@ Two priors predict a mean target and are not the same baseline:
 * the **per-task-keyframe-mean prior** (:func:`per_task_keyframe_prior_error`): the training mean target at the
   same keyframe index of the same task. A rung where both arms are no better than it carries no information
   about ROSA (the data-scale table's prior column);
-* the **global-mean prior** (``rosa.experiments.mechanism.global_mean_prior_error``): one training-mean action for
+* the **global-mean prior** (:func:`global_mean_prior_error`): one training-mean action for
   every keyframe of every task, a weaker baseline (the mechanism table's prior).
 """
 
@@ -25,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from rosa.experiments.records import RunRecords
+    from rosa.experiments.harness.records import RunRecords
 
 
 def keyframe_rows(ds) -> tuple[np.ndarray, np.ndarray]:
@@ -213,3 +214,52 @@ def keyframe_error_m(rec: dict[str, Any]) -> float:
     """The mean position error (m) of a keyframe-error record, whichever schema wrote it (``pos_err_m``, or the
     data-scale tables' earlier ``mean_m``)."""
     return float(rec["pos_err_m"] if "pos_err_m" in rec else rec["mean_m"])
+
+
+def global_mean_prior_error(train: str | Path, heldout: str | Path) -> dict[str, Any]:
+    """:func:`keyframe_error`'s figures for the global-mean prior: the mean action of every
+    training keyframe sample, whatever its task or keyframe index (weaker than the per-task-keyframe-mean prior)."""
+    from rosa.data.store import load_dataset
+
+    tr = load_dataset(train)
+    mean = np.asarray(tr.select(keyframe_rows(tr)[0]).select_columns(["target"])[:]["target"]).mean(0)
+    ds = load_dataset(heldout)
+    y = np.asarray(ds.select(keyframe_rows(ds)[0]).select_columns(["target"])[:]["target"], dtype=np.float64)
+    return keyframe_error_of(np.broadcast_to(mean, y.shape), y, ds)
+
+
+def state_error(run: str | Path, states: str | Path, batch_size: int = 32) -> dict[str, float]:
+    """The policy asked the state question on held-out robot-state samples: position error, yaw error modulo a
+    half turn (the gripper is symmetric), gripper accuracy. An arm trained without states answers it too (with
+    whatever its action head says), which is the comparison."""
+    from rosa.core import STATE_INSTRUCTION
+    from rosa.data.store import load_dataset
+
+    p, y = dataset_predictions(run, load_dataset(states), STATE_INSTRUCTION, batch_size)
+    dyaw = np.abs((p[:, 5] - y[:, 5] + np.pi / 2) % np.pi - np.pi / 2)
+    return {
+        "pos_err_m": float(np.linalg.norm(p[:, :3] - y[:, :3], axis=1).mean()),
+        "yaw_err_deg": float(np.degrees(dyaw).mean()),
+        "gripper_acc": float(((p[:, 6] > 0.5) == (y[:, 6] > 0.5)).mean()),
+        "n": int(len(y)),
+    }
+
+
+def prior_state_error(pool: str | Path, heldout: str | Path) -> dict[str, float]:
+    """The state-question figures of a constant answer: the pool's mean position, its circular mean yaw (on the
+    doubled angle: a half turn is the same grasp) and its majority gripper."""
+    from rosa.data.store import load_dataset
+
+    def targets(d: str | Path) -> np.ndarray:
+        return np.asarray(load_dataset(d).select_columns(["target"])[:]["target"], dtype=np.float64)
+
+    tr, y = targets(pool), targets(heldout)
+    yaw = 0.5 * np.arctan2(np.sin(2 * tr[:, 5]).mean(), np.cos(2 * tr[:, 5]).mean())
+    grip = float(tr[:, 6].mean() > 0.5)
+    dyaw = np.abs((yaw - y[:, 5] + np.pi / 2) % np.pi - np.pi / 2)
+    return {
+        "pos_err_m": float(np.linalg.norm(tr[:, :3].mean(0) - y[:, :3], axis=1).mean()),
+        "yaw_err_deg": float(np.degrees(dyaw).mean()),
+        "gripper_acc": float(((y[:, 6] > 0.5) == (grip > 0.5)).mean()),
+        "n": int(len(y)),
+    }

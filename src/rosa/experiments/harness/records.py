@@ -26,6 +26,8 @@ from typing import Any
 
 from rosa.atomic import atomic_write_json, names_disk_full
 
+# Word for word as every records file carries it (writers at older commits write it too): a new wording would
+# flip the committed file's first line back and forth. The module is now rosa.experiments.harness.records.
 _ABOUT = (
     "Measured outcomes of finished experiment runs, keyed by run name (a hash of the training config) "
     "and outcome (eval-<protocol hash>, steps, offline-<held-out set>). Written by `rosa experiment`; "

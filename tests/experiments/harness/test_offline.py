@@ -8,7 +8,7 @@ import pytest
 from rosa.core import STATE_INSTRUCTION, Sample
 from rosa.data.episodes import sample_frames
 from rosa.data.store import load_dataset, write_dataset
-from rosa.experiments.offline import keyframe_prior, keyframe_rows
+from rosa.experiments.harness.offline import keyframe_prior, keyframe_rows
 
 KEYFRAMES = [0, 10, 25, 40]  # control steps of one episode's keyframes
 
@@ -58,7 +58,7 @@ def test_the_prior_on_augmented_data_is_the_prior_on_its_keyframes(tmp_path):
 
 def test_predictions_ask_each_row_its_instruction_or_the_one_given(tmp_path, monkeypatch):
     import rosa.policy
-    from rosa.experiments.offline import dataset_predictions
+    from rosa.experiments.harness.offline import dataset_predictions
 
     asked: list[str] = []
 
@@ -92,7 +92,7 @@ def _ragged(tmp_path, name: str):
 
 
 def test_the_keyframe_error_is_a_mean_over_keyframe_samples_only(tmp_path, monkeypatch):
-    from rosa.experiments import offline
+    from rosa.experiments.harness import offline
 
     ds_dir = _ragged(tmp_path, "held")
     ds = load_dataset(ds_dir)
@@ -121,7 +121,7 @@ def test_a_real_policy_gives_the_same_keyframe_error_every_time(tmp_path):
     import torch
 
     from rosa.data.store import bounds_of
-    from rosa.experiments.offline import checkpoint_id, keyframe_error, policy_predictions
+    from rosa.experiments.harness.offline import checkpoint_id, keyframe_error, policy_predictions
     from rosa.model import build_model, get_preset, save_model
 
     held = _dataset(tmp_path, "held", 4)
@@ -143,9 +143,9 @@ def test_a_real_policy_gives_the_same_keyframe_error_every_time(tmp_path):
 
 
 def test_both_studies_read_one_record_of_a_run(tmp_path, monkeypatch):
-    from rosa.experiments import offline
-    from rosa.experiments.records import RunRecords
-    from rosa.experiments.study import Experiment, get_scale
+    from rosa.experiments.harness import offline
+    from rosa.experiments.harness.records import RunRecords
+    from rosa.experiments.harness.study import Experiment, get_scale
 
     exp = Experiment("data-scale", get_scale("tiny"), tmp_path, progress=False)
     monkeypatch.setattr(exp.ws, "run_dir", lambda arm, pre=None: tmp_path / "runs" / "baseline-abc")
@@ -177,8 +177,7 @@ def test_both_studies_read_one_record_of_a_run(tmp_path, monkeypatch):
 
 
 def test_the_two_mean_priors_are_different_baselines(tmp_path):
-    from rosa.experiments.mechanism import global_mean_prior_error
-    from rosa.experiments.offline import per_task_keyframe_prior_error
+    from rosa.experiments.harness.offline import global_mean_prior_error, per_task_keyframe_prior_error
 
     train = _dataset(tmp_path, "train", 0)  # x target = keyframe step / 100 + 0.01 * episode
     held = _dataset(tmp_path, "held", 4)

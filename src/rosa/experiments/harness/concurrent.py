@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from rosa.experiments.runner import ArmSpec, EvalSpec, PretrainSpec, Workspace
+from rosa.experiments.harness.runner import ArmSpec, EvalSpec, PretrainSpec, Workspace
 from rosa.processes import die_with_parent
 from rosa.progress import LOG_EVERY_S, duration, log_line, on_terminal
 
@@ -143,6 +143,86 @@ def describe(stage: _Stage, ws: Workspace, ev: EvalSpec) -> str:
     return f"{stage.name}: step {done}{of}{at}"
 
 
+class _Scheduler:
+    """The stages of one :func:`train_and_evaluate` call: which may start, which run, and what each took."""
+
+    def __init__(
+        self, ws: Workspace, arms: tuple[ArmSpec, ...], pre: PretrainSpec, ev: EvalSpec, bar: Any
+    ) -> None:
+        self.ws, self.pre, self.ev, self.bar = ws, pre, ev, bar
+        self.threads = max(1, available_cores() // len(arms))
+        logs = ws.root / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        self.ctx = mp.get_context("spawn")  # never fork a process that holds torch threads
+        self.stages = {
+            (a.name, k): _Stage(f"{k} {a.name}", k, a, run=ws.run_dir(a, pre), log=logs / f"{k}_{a.name}.log")
+            for a in arms
+            for k in ("train", "evaluate")
+        }
+        self.pending = list(self.stages.values())
+        self.running: list[_Stage] = []
+        self.timings: dict[str, float] = {}
+        self.ids = {s.name: bar.add_task(s.name, total=None, start=False) for s in self.stages.values()}
+
+    def _finished(self, s: _Stage) -> bool:
+        if s.kind == "train":
+            return (s.run / "final").exists()
+        return (s.run / self.ws.eval_name(self.ev) / "eval.json").exists()
+
+    def _start(self, s: _Stage, n: int) -> None:
+        stage_ev = replace(self.ev, workers=n) if s.kind == "evaluate" else None
+        s.cores, s.started = n, time.perf_counter()
+        ws = self.ws
+        args = (s.kind, str(ws.root), ws.workers, s.arm, self.pre, stage_ev, n if s.kind == "train" else 1,
+                str(s.log), os.getpid(), ws.prune_checkpoints)  # fmt: skip
+        s.proc = self.ctx.Process(target=_stage_main, name=f"rosa-{s.kind}-{s.arm.name}", args=args)
+        s.proc.start()
+        self.running.append(s)
+        self.bar.start_task(self.ids[s.name])
+
+    def start_ready(self) -> None:
+        """Start every pending stage that may run: a training at once, an evaluation once its arm is trained."""
+        for s in list(self.pending):
+            if s.kind == "evaluate" and self.stages[(s.arm.name, "train")] in self.pending + self.running:
+                continue  # not trained yet
+            self.pending.remove(s)
+            if self._finished(s):
+                self.timings[s.name] = 0.0  # reused from an earlier run
+                self.bar.update(self.ids[s.name], completed=1, total=1, description=f"{s.name} (reused)")
+            elif s.kind == "train":
+                self._start(s, self.threads)
+            else:  # the cores no training stage holds, at least one; all of ev.workers once none trains
+                training = sum(r.cores for r in self.running if r.kind == "train")
+                self._start(s, max(1, self.ev.workers - training) if training else self.ev.workers)
+
+    def poll(self, log_done: bool) -> None:
+        """Draw every running stage's progress and retire those that ended; a failed one raises StageFailed."""
+        for s in list(self.running):
+            done, total = _progress_of(s, self.ws, self.ev)
+            self.bar.update(self.ids[s.name], completed=done, total=total)
+            code = s.proc.exitcode
+            if code is None:
+                continue
+            self.running.remove(s)
+            s.proc.join()
+            if code != 0:
+                raise StageFailed(
+                    f"rosa demo: stage '{s.name}' failed (exit code {code}); its log is {s.log}:\n"
+                    + _tail(s.log)
+                )
+            self.timings[s.name] = time.perf_counter() - s.started
+            if log_done:
+                log_line(f"done {s.name} in {duration(self.timings[s.name])}")
+            done, total = _progress_of(s, self.ws, self.ev)
+            self.bar.update(self.ids[s.name], completed=total or done, total=total or done)
+            self.bar.stop_task(self.ids[s.name])
+
+    def kill_running(self) -> None:
+        for s in self.running:
+            s.proc.kill()
+            s.proc.join()
+
+
 def train_and_evaluate(
     ws: Workspace,
     arms: tuple[ArmSpec, ...],
@@ -157,100 +237,24 @@ def train_and_evaluate(
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    cores = available_cores()
-    threads = max(1, cores // len(arms))
-    logs = ws.root / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
-    ctx = mp.get_context("spawn")  # never fork a process that holds torch threads
-    stages = {
-        (a.name, k): _Stage(f"{k} {a.name}", k, a, run=ws.run_dir(a, pre), log=logs / f"{k}_{a.name}.log")
-        for a in arms
-        for k in ("train", "evaluate")
-    }
-    pending = list(stages.values())
-    running: list[_Stage] = []
-    timings: dict[str, float] = {}
-
-    def finished(s: _Stage) -> bool:
-        return (
-            (s.run / "final").exists()
-            if s.kind == "train"
-            else (s.run / ws.eval_name(ev) / "eval.json").exists()
-        )
-
-    def start(s: _Stage, n: int) -> None:
-        stage_ev = replace(ev, workers=n) if s.kind == "evaluate" else None
-        s.cores, s.started = n, time.perf_counter()
-        s.proc = ctx.Process(
-            target=_stage_main,
-            name=f"rosa-{s.kind}-{s.arm.name}",
-            args=(
-                s.kind,
-                str(ws.root),
-                ws.workers,
-                s.arm,
-                pre,
-                stage_ev,
-                n if s.kind == "train" else 1,
-                str(s.log),
-                os.getpid(),
-                ws.prune_checkpoints,
-            ),
-        )
-        s.proc.start()
-        running.append(s)
-        bar.start_task(ids[s.name])
-
     t0 = time.perf_counter()
     log_every = LOG_EVERY_S if ws.progress and not on_terminal() else None  # a log file: lines, not bars
     last_log = -float("inf")
     columns = (TextColumn("{task.description:<18}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=console, disable=not ws.progress or log_every is not None) as bar:
-        ids = {s.name: bar.add_task(s.name, total=None, start=False) for s in stages.values()}
+        stages = _Scheduler(ws, arms, pre, ev, bar)
         try:
-            while pending or running:
-                for s in list(pending):
-                    if s.kind == "evaluate" and stages[(s.arm.name, "train")] in pending + running:
-                        continue  # not trained yet
-                    pending.remove(s)
-                    if finished(s):
-                        timings[s.name] = 0.0  # reused from an earlier run
-                        bar.update(ids[s.name], completed=1, total=1, description=f"{s.name} (reused)")
-                        continue
-                    if s.kind == "train":
-                        start(s, threads)
-                    else:  # the cores no training stage holds, at least one; all of ev.workers once none trains
-                        training = sum(r.cores for r in running if r.kind == "train")
-                        start(s, max(1, ev.workers - training) if training else ev.workers)
-                for s in list(running):
-                    done, total = _progress_of(s, ws, ev)
-                    bar.update(ids[s.name], completed=done, total=total)
-                    code = s.proc.exitcode
-                    if code is None:
-                        continue
-                    running.remove(s)
-                    s.proc.join()
-                    if code != 0:
-                        raise StageFailed(
-                            f"rosa demo: stage '{s.name}' failed (exit code {code}); its log is {s.log}:\n"
-                            + _tail(s.log)
-                        )
-                    timings[s.name] = time.perf_counter() - s.started
-                    if log_every is not None:
-                        log_line(f"done {s.name} in {duration(timings[s.name])}")
-                    done, total = _progress_of(s, ws, ev)
-                    bar.update(ids[s.name], completed=total or done, total=total or done)
-                    bar.stop_task(ids[s.name])
-                if running and log_every is not None and time.perf_counter() - last_log >= log_every:
-                    log_line("; ".join(describe(s, ws, ev) for s in running))
+            while stages.pending or stages.running:
+                stages.start_ready()
+                stages.poll(log_done=log_every is not None)
+                if stages.running and log_every is not None and time.perf_counter() - last_log >= log_every:
+                    log_line("; ".join(describe(s, ws, ev) for s in stages.running))
                     last_log = time.perf_counter()
-                if running:
+                if stages.running:
                     time.sleep(POLL_S)
         finally:
-            for s in running:  # an error or Ctrl-C: nothing keeps writing; a rerun resumes each stage
-                s.proc.kill()
-                s.proc.join()
-    timings["train + evaluate (wall, stages overlap)"] = time.perf_counter() - t0
+            stages.kill_running()  # an error or Ctrl-C: nothing keeps writing; a rerun resumes each stage
+    timings = {**stages.timings, "train + evaluate (wall, stages overlap)": time.perf_counter() - t0}
     runs = {a.name: ws.run_dir(a, pre) for a in arms}
     results = {a.name: json.loads((runs[a.name] / ws.eval_name(ev) / "eval.json").read_text()) for a in arms}
     return runs, results, timings

@@ -3,7 +3,7 @@ from math import comb
 
 import pytest
 
-from rosa.experiments.stats import fisher_greater, successes
+from rosa.experiments.harness.stats import fisher_greater, successes
 
 
 def test_fisher_matches_the_tea_tasting_table() -> None:
@@ -49,7 +49,7 @@ def test_successes_counts_every_task_and_repeat() -> None:
 def test_sign_flip_is_exact_for_few_clusters_and_one_sided() -> None:
     import numpy as np
 
-    from rosa.experiments.stats import sign_flip_greater
+    from rosa.experiments.harness.stats import sign_flip_greater
 
     # 5 positive clusters: only the all-plus pattern reaches the observed sum, 1 of 32.
     assert sign_flip_greater([1.0, 2.0, 1.0, 3.0, 1.0]) == pytest.approx(1 / 32)
@@ -65,7 +65,7 @@ def test_sign_flip_is_exact_for_few_clusters_and_one_sided() -> None:
 def test_seed_level_test_pairs_by_layout_then_by_seed() -> None:
     import numpy as np
 
-    from rosa.experiments.stats import seed_level_test
+    from rosa.experiments.harness.stats import seed_level_test
 
     rng = np.random.default_rng(0)
     base = (rng.random((6, 90)) < 0.3).astype(float)
@@ -84,7 +84,7 @@ def test_seed_level_test_pairs_by_layout_then_by_seed() -> None:
 def test_the_sign_flip_interval_inverts_the_test() -> None:
     import numpy as np
 
-    from rosa.experiments.stats import sign_flip_greater, sign_flip_interval
+    from rosa.experiments.harness.stats import sign_flip_greater, sign_flip_interval
 
     d = np.array([0.05, 0.1, 0.02, 0.08, 0.07, 0.0, 0.12, 0.06])
     lo, hi = sign_flip_interval(d)
@@ -99,7 +99,7 @@ def test_the_sign_flip_interval_inverts_the_test() -> None:
 def test_two_way_bootstrap_covers_the_mean_and_widens_with_seed_spread() -> None:
     import numpy as np
 
-    from rosa.experiments.stats import two_way_bootstrap_ci
+    from rosa.experiments.harness.stats import two_way_bootstrap_ci
 
     rng = np.random.default_rng(1)
     tight = rng.normal(0.1, 0.5, (5, 100))
@@ -111,7 +111,7 @@ def test_two_way_bootstrap_covers_the_mean_and_widens_with_seed_spread() -> None
 
 
 def test_the_layout_flip_test_is_anticonservative_when_runs_vary_and_the_primary_is_not() -> None:
-    from rosa.experiments.stats import PowerModel, simulate_power
+    from rosa.experiments.harness.stats import PowerModel, simulate_power
 
     null = PowerModel(delta=0.0, seeds=5, layouts=90, sigma_layout=1.5, sigma_run=0.4)
     r = simulate_power(null, sims=150, flips=300)

@@ -12,7 +12,7 @@ from PIL import Image
 
 from rosa.data.schema import FORMAT_NAME, SCHEMA_VERSION
 from rosa.experiments.demo import DemoConfig, write_report
-from rosa.experiments.report import Report
+from rosa.experiments.harness.report import Report
 
 TASKS = ("pick_place", "slide_block", "open_drawer")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from rosa.experiments.runner import ArmSpec, DemoSpec, StateSpec, Workspace
+from rosa.experiments.harness.runner import ArmSpec, DemoSpec, StateSpec, Workspace
 
 
 def test_run_names_do_not_depend_on_the_results_location(tmp_path, monkeypatch):
@@ -110,7 +110,7 @@ def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkey
 
 
 def test_the_wide_vlm_scale_asks_for_its_own_bundled_vlm_and_the_default_keeps_the_first(tmp_path):
-    from rosa.experiments.study import Experiment, get_scale
+    from rosa.experiments.harness.study import Experiment, get_scale
     from rosa.model.pretrain import BUNDLED_DIR
 
     default = Experiment("unseen", get_scale("default"), results_root=tmp_path, progress=False)
@@ -125,7 +125,7 @@ def test_the_wide_vlm_scale_asks_for_its_own_bundled_vlm_and_the_default_keeps_t
 
 
 def test_every_arm_of_the_default_scale_makes_a_valid_training_config(tmp_path):
-    from rosa.experiments.study import Experiment, get_scale
+    from rosa.experiments.harness.study import Experiment, get_scale
 
     exp = Experiment("data-scale", get_scale("default"), results_root=tmp_path, progress=False)
     d = exp.demos(10)
@@ -141,13 +141,13 @@ def test_every_arm_of_the_default_scale_makes_a_valid_training_config(tmp_path):
 def test_one_shot_arms_train_on_every_demo(tmp_path, monkeypatch):
     # One demo per task and validation by episode would hold out whole tasks' only demos.
     from rosa.experiments import one_shot as module
-    from rosa.experiments.study import Experiment, get_scale
+    from rosa.experiments.harness.study import Experiment, get_scale
 
     exp = Experiment("one-shot", get_scale("default"), results_root=tmp_path, progress=False)
     arms = []
     monkeypatch.setattr(exp, "over_seeds", lambda make_arm, ev=None: arms.append(make_arm(0)) or {})
     monkeypatch.setattr(exp, "write", lambda results, report: tmp_path)
-    monkeypatch.setattr(module, "_one_shot_report", lambda exp, res: None)
+    monkeypatch.setattr(module, "one_shot_report", lambda exp, res: None)
     module.one_shot(exp)
     assert [a.name for a in arms] == ["baseline", "rosa", "rosa-r1"]
     for arm in arms:

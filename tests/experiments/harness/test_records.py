@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from rosa.experiments.records import RunRecords
+from rosa.experiments.harness.records import RunRecords
 
 
 def test_outcomes_persist_and_are_found_only_under_their_run_and_key(tmp_path):
@@ -52,7 +52,7 @@ def test_a_broken_records_file_is_refused_with_its_path(tmp_path, text, message)
 
 
 def test_two_writers_of_one_file_lose_nothing(tmp_path):
-    from rosa.experiments.records import RunRecords
+    from rosa.experiments.harness.records import RunRecords
 
     path = tmp_path / "run-records.json"
     a, b = RunRecords(path), RunRecords(path)  # two studies filling one file at once

@@ -1,4 +1,4 @@
-"""The demo's arms trained side by side (rosa.experiments.concurrent): same results, clear failures, no orphans."""
+"""The demo's arms trained side by side (rosa.experiments.harness.concurrent): same results, clear failures, no orphans."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from rosa.experiments import concurrent
-from rosa.experiments.concurrent import StageFailed, train_and_evaluate
 from rosa.experiments.demo import DemoConfig, run_demo
-from rosa.experiments.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, Workspace
+from rosa.experiments.harness import concurrent
+from rosa.experiments.harness.concurrent import StageFailed, train_and_evaluate
+from rosa.experiments.harness.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, Workspace
 
 TINY = dict(
     tasks=("pick_place",),
