@@ -84,8 +84,8 @@ def eval_cmd(
 def demo_cmd(fields: Fields) -> None:
     """Main job: collect data, train baseline and ROSA (same seed and budget), evaluate both, write a report."""
     # Every option's default is DemoConfig's, the one place it is set.
-    from rosa.experiments.concurrent import StageFailed
     from rosa.experiments.demo import run_demo
+    from rosa.experiments.harness.concurrent import StageFailed
 
     init = fields.values["init"]
     try:

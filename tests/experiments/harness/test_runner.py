@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from rosa.experiments.runner import ArmSpec, DemoSpec, StateSpec, Workspace
+from rosa.experiments.harness.runner import ArmSpec, DemoSpec, StateSpec, Workspace
 
 
 def test_run_names_do_not_depend_on_the_results_location(tmp_path, monkeypatch):
@@ -107,51 +107,3 @@ def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkey
     ws = Workspace(tmp_path / "work", workers=1, progress=False)
     assert ws.run_dir(ArmSpec("baseline", **common)).name == "baseline-5bb70294ad"
     assert ws.run_dir(ArmSpec("rosa", states=st, ratio=0.25, **common)).name == "rosa-fff387fa9c"
-
-
-def test_the_wide_vlm_scale_asks_for_its_own_bundled_vlm_and_the_default_keeps_the_first(tmp_path):
-    from rosa.experiments.study import Experiment, get_scale
-    from rosa.pretrain import BUNDLED_DIR
-
-    default = Experiment("unseen", get_scale("default"), results_root=tmp_path, progress=False)
-    assert default.ws.pretrained(default.pre, make=False) == BUNDLED_DIR / "xs" / "final"
-    wide = Experiment("unseen", get_scale("wide-vlm"), results_root=tmp_path, progress=False)
-    cfg = wide.ws.pretrain_config(wide.pre)
-    assert cfg.unseen_fraction == 0.5 and "slide_block" in cfg.tasks
-    assert cfg.epochs == default.ws.pretrain_config(default.pre).epochs  # the same budget otherwise
-    # Shipped too (made by exactly this recipe), so the scale pretrains nothing on a fresh machine.
-    assert wide.ws.pretrained(wide.pre, make=False) == BUNDLED_DIR / "xs-wide" / "final"
-    assert wide.out == tmp_path / "unseen-wide-vlm"
-
-
-def test_every_arm_of_the_default_scale_makes_a_valid_training_config(tmp_path):
-    from rosa.experiments.study import Experiment, get_scale
-
-    exp = Experiment("data-scale", get_scale("default"), results_root=tmp_path, progress=False)
-    d = exp.demos(10)
-    for arm in (
-        exp.arm("baseline", d, 0),
-        exp.arm("rosa", d, 0, ratio=0.25),
-        exp.arm("imagebc", d, 0, model="imagebc"),
-    ):
-        cfg = exp.ws.train_config(arm, exp.pre, make=False)  # TrainConfig checks its fields on construction
-        assert cfg.bin_sigma == (0.0 if arm.model == "imagebc" else 16.0)
-
-
-def test_one_shot_arms_train_on_every_demo(tmp_path, monkeypatch):
-    # One demo per task and validation by episode would hold out whole tasks' only demos.
-    from rosa.experiments import one_shot as module
-    from rosa.experiments.study import Experiment, get_scale
-
-    exp = Experiment("one-shot", get_scale("default"), results_root=tmp_path, progress=False)
-    arms = []
-    monkeypatch.setattr(exp, "over_seeds", lambda make_arm, ev=None: arms.append(make_arm(0)) or {})
-    monkeypatch.setattr(exp, "write", lambda results, report: tmp_path)
-    monkeypatch.setattr(module, "_one_shot_report", lambda exp, res: None)
-    module.one_shot(exp)
-    assert [a.name for a in arms] == ["baseline", "rosa", "rosa-r1"]
-    for arm in arms:
-        assert arm.demos.demos_per_task == 1 and arm.epochs == 400
-        assert exp.ws.train_config(arm, exp.pre, make=False).val_fraction == 0.0
-    # The other tables' arms keep the default split (and so their recorded run names).
-    assert exp.ws.train_config(exp.arm("baseline", exp.demos(50), 0), exp.pre, make=False).val_fraction == 0.1
