@@ -5,6 +5,9 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# Meta-World (rosa.sim.metaworld) pins mujoco==3.3.0, but mink needs mujoco>=3.10: it is installed without its
+# dependencies, beside our mujoco (its others, gymnasium, numpy, scipy and imageio, are ours already).
+METAWORLD := metaworld==3.1.1
 export MUJOCO_GL ?= egl
 # mkdocs-material prints a banner about MkDocs 2.0 on every build otherwise.
 export NO_MKDOCS_2_WARNING ?= 1
@@ -16,6 +19,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q torch==2.13.0
 	$(BIN)/pip install -q -e ".[serve,lerobot,tensorboard,dev,docs]"
+	$(BIN)/pip install -q --no-deps $(METAWORLD)
 	touch $(STAMP)
 
 setup: $(STAMP)

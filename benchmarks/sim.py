@@ -95,7 +95,7 @@ def main() -> None:
         print(f"  {size:3d}px  env {fe:7.1f}  bare {fb:7.1f}  ratio {fe / fb:.2f}")
     if args.skip_experts:
         return
-    tasks = args.tasks or list(list_tasks())
+    tasks = args.tasks or list(list_tasks("tabletop"))
     rates, per_move = expert_rates(args.seeds, tasks)
     print(f"expert success over {args.seeds} seeds:")
     for name, r in rates.items():

@@ -148,3 +148,20 @@ def test_quantile_fit_and_serialisation(tmp_path) -> None:
     assert again.bins == 128 and again.bounds.low == tok.bounds.low
     np.testing.assert_array_equal(again.encode(v[:5]), tok.encode(v[:5]))
     assert len(tok.vocabulary) == 128 and tok.to_text(tok.encode(v[:2]))[1].count(" ") == 6
+
+
+def test_zero_width_dimensions_are_one_value_whatever_the_float_noise() -> None:
+    # Meta-World's hand cannot turn: roll, pitch and yaw are the constant 0, and z here too (low == high).
+    tok = ActionTokenizer(_bounds([0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 0.2, 0.0, 0.0, 0.0, 1.0]))
+    noisy = np.array(
+        [[0.5, 0.5, 0.2 + 1e-9, 1e-9, -1e-9, 2e-9, 1.0], [0.5, 0.5, 0.2 - 1e-9, -1e-9, 1e-9, -2e-9, 0.0]]
+    )
+    bins, stats = tok.encode(noisy, return_stats=True)
+    np.testing.assert_array_equal(bins[:, 2:6], 0)
+    assert stats.total_clipped == 0
+    back = tok.decode(bins)
+    np.testing.assert_allclose(back[:, 2:6], [[0.2, 0, 0, 0]] * 2, atol=1e-7)
+    assert np.all(np.isfinite(back)) and np.all(tok.bin_width[2:6] == 0)
+    # A real excursion from the constant is clipped to it and counted.
+    far, stats = tok.encode(np.array([0.5, 0.5, 0.3, 0.2, 0.0, 0.0, 1.0]), return_stats=True)
+    assert far[2] == 0 and far[3] == 0 and stats.as_dict()["z"] == 1 and stats.as_dict()["roll"] == 1

@@ -16,6 +16,12 @@ Angles (roll, pitch, yaw) are circular. :meth:`Bounds.unwrap` first maps every a
 Angles in the gap the arc does not cover go to the circularly nearer end and are counted as clipped.
 Decoded angles are wrapped back to ``[-pi, pi)``, the range of the 7-DoF convention.
 
+A zero-width dimension (``low == high``: a constant the robot cannot change, such as the fixed orientation of
+Meta-World's hand, :mod:`rosa.sim.metaworld`) holds one value: every value encodes to bin 0, which decodes to
+``low``, and a value more than 1e-6 off ``low`` counts as clipped. No bin width or division is involved, so float
+noise around the constant cannot flip its token between 0 and ``bins - 1``. (:meth:`rosa.core.Bounds.fit` never
+makes such a dimension: it widens a constant one by 1e-3 on each side; hand-written bounds can.)
+
 The gripper is binary: ``g >= 0.5`` (open) -> ``bins - 1``, otherwise ``0``; decoding gives 1.0 for bins in
 the upper half and 0.0 for the lower half.
 
@@ -66,8 +72,9 @@ class ActionTokenizer:
         self.bounds = bounds
         self.bins = int(bins)
         self._low = bounds.low_array
-        # A zero-width range would divide by zero; every value then maps to bin 0 and decodes to `low`.
-        self._span = np.maximum(bounds.high_array - bounds.low_array, 1e-12)
+        # A zero-width dimension is one value (module docstring): it gets no division, only a distance check.
+        self._constant = bounds.high_array - bounds.low_array <= 0
+        self._span = np.where(self._constant, 1.0, bounds.high_array - bounds.low_array)
         self._clip_counts = np.zeros(POSE_DIM, dtype=np.int64)
         self._n_encoded = 0
 
@@ -148,6 +155,8 @@ class ActionTokenizer:
         # Bounds are stored as float32 (like the targets), so a float64 value at the data's own min/max can sit a
         # rounding error outside them; only a real excursion counts as clipped.
         out_of_range = (u < -_RANGE_TOLERANCE) | (u > 1.0 + _RANGE_TOLERANCE)
+        out_of_range[:, self._constant] = np.abs(u[:, self._constant]) > _RANGE_TOLERANCE
+        u[:, self._constant] = 0.0
         g = v[:, GRIPPER_DIM]
         out_of_range[:, GRIPPER_DIM] = (g < -_RANGE_TOLERANCE) | (g > 1.0 + _RANGE_TOLERANCE)
         u = np.clip(u, 0.0, 1.0)

@@ -347,10 +347,14 @@ def _recording_env_class():
 
 def cached_env(task: str, image_size: int, split: str, dense_images: bool, variation: str | None = None):
     """One recording env per (task, size, split, ...) per process: building a world costs far more than a reset."""
+    from rosa.sim import metaworld
+
     key = (task, image_size, split, dense_images, variation)
     env = _ENVS.get(key)
     if env is None:
-        env = _recording_env_class()(
+        # A Meta-World env's frames carry sim_qpos already.
+        env_class = metaworld.MetaWorldEnv if task in metaworld.tasks() else _recording_env_class()
+        env = env_class(
             task,
             variation=variation,
             image_size=image_size,
@@ -389,17 +393,27 @@ def run_expert_episode(cfg: DemoCollectionConfig, task: str, index: int, seed: i
     images: dict[int, np.ndarray] = {0: obs["image"]}
     expert = env.expert()
     success = False
-    while (action := expert.next_action(env)) is not None:
-        obs, _, terminated, truncated, info = env.step(action)
-        for fr in info["trajectory"][1:]:  # [0] repeats the state before the move
+
+    def keep(trajectory: list[dict]) -> None:
+        for fr in trajectory:
             poses.append(np.asarray(fr["pose"], dtype=np.float32))
             qd.append(np.asarray(fr["qvel"], dtype=np.float32))
             qpos.append(fr["sim_qpos"])
             if "image" in fr:
                 images[len(poses) - 1] = fr["image"]
-        success = bool(info["success"])
-        if terminated or truncated:
-            break
+
+    if getattr(
+        expert, "dense", False
+    ):  # Meta-World's scripted policies act every control step, not per keyframe
+        trajectory, success = expert.rollout(env)
+        keep(trajectory)
+    else:
+        while (action := expert.next_action(env)) is not None:
+            obs, _, terminated, truncated, info = env.step(action)
+            keep(info["trajectory"][1:])  # [0] repeats the state before the move
+            success = bool(info["success"])
+            if terminated or truncated:
+                break
     ep = Episode(
         task=task,
         variation=str(reset_info.get("variation") or ""),

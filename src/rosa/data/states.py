@@ -148,8 +148,8 @@ def scene_names(cfg: StateCollectionConfig) -> list[str]:
     available = list_tasks("benchmark" if cfg.scenes == "relevant" else "scene")
     if not available:
         raise ValueError(f"collect states: the simulator registers no {cfg.scenes} scenes")
-    if cfg.tasks is None:
-        return list(available)
+    if cfg.tasks is None:  # Meta-World's tasks only when named: the default stays the tabletop's
+        return list(list_tasks("tabletop" if cfg.scenes == "relevant" else "scene"))
     unknown = [t for t in cfg.tasks if t not in available]
     if unknown:
         what = "task" if cfg.scenes == "relevant" else "irrelevant scene"

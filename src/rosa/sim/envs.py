@@ -30,23 +30,29 @@ def gym_id(task: str) -> str:
     return f"rosa/{_camel(task)}-v0"
 
 
-def _registry(kind: str = "all") -> dict[str, type]:
-    from rosa.sim import scenes
+def _registry(kind: str = "all") -> dict[str, Any]:
+    from rosa.sim import metaworld, scenes
     from rosa.sim.tasks import load_all
 
-    tasks = dict(load_all())
+    tasks: dict[str, Any] = dict(load_all())
+    tasks.update(metaworld.tasks())  # empty unless the optional metaworld package is installed
     tasks.update(scenes.SCENES)
     if kind == "all":
         return tasks
     want = kind == "benchmark"
     if kind not in ("benchmark", "scene"):
-        raise ValueError(f"list_tasks: kind must be 'benchmark', 'scene' or 'all', got {kind!r}")
+        raise ValueError(f"list_tasks: kind must be 'benchmark', 'tabletop', 'scene' or 'all', got {kind!r}")
     return {k: v for k, v in tasks.items() if v.evaluable == want}
 
 
 def list_tasks(kind: str = "benchmark") -> dict[str, list[str]]:
-    """``{task: [variations]}``; ``kind`` is "benchmark" (evaluable tasks), "scene" (irrelevant
-    scenes for robot-state collection, no expert or success) or "all"."""
+    """``{task: [variations]}``; ``kind`` is "benchmark" (evaluable tasks: the tabletop's, then Meta-World's
+    when it is installed), "tabletop" (the tabletop's only), "scene" (irrelevant scenes for robot-state
+    collection, no expert or success) or "all"."""
+    if kind == "tabletop":
+        from rosa.sim import metaworld
+
+        return {k: v for k, v in list_tasks("benchmark").items() if k not in metaworld.tasks()}
     return {k: list(v.variations) for k, v in _registry(kind).items()}
 
 
@@ -62,6 +68,34 @@ def task_class(task: str) -> type:
         scenes = sorted(k for k, v in reg.items() if not v.evaluable)
         raise KeyError(f"unknown task {task!r}; valid tasks: {bench}; state-collection scenes: {scenes}")
     return reg[task]
+
+
+def observation_space(size: int) -> gym.spaces.Dict:
+    """What every benchmark env observes: the camera image, the instruction and the 7-DoF state."""
+    return gym.spaces.Dict(
+        {
+            "image": gym.spaces.Box(0, 255, (size, size, 3), np.uint8),
+            "instruction": gym.spaces.Text(max_length=512, charset=string.printable),
+            "state": gym.spaces.Box(-np.inf, np.inf, (POSE_DIM,), np.float32),
+        }
+    )
+
+
+def action_space() -> gym.spaces.Box:
+    """Absolute targets: metres in the base frame, radians, gripper 0 (closed) .. 1 (open)."""
+    hi = np.array([1.0, 1.0, 1.0, np.pi, np.pi, np.pi, 1.0], np.float32)
+    lo = np.array([-1.0, -1.0, -1.0, -np.pi, -np.pi, -np.pi, 0.0], np.float32)
+    return gym.spaces.Box(lo, hi, dtype=np.float32)
+
+
+def check_action(action) -> np.ndarray:
+    """A keyframe action as float64 ``(7,)``, or a ValueError naming the expected layout."""
+    a = np.asarray(action, dtype=np.float64).reshape(-1)
+    if a.shape != (POSE_DIM,):
+        raise ValueError(
+            f"action: expected 7 values [x, y, z, roll, pitch, yaw, gripper], got shape {np.shape(action)}"
+        )
+    return a
 
 
 class RosaEnv(gym.Env):
@@ -84,8 +118,13 @@ class RosaEnv(gym.Env):
         render_mode: str = "rgb_array",
         move_config=None,
     ) -> None:
+        from rosa.sim import metaworld
         from rosa.sim import render as _render
 
+        if task in metaworld.tasks():
+            raise ValueError(
+                f"{task!r} is a Meta-World task: build it with rosa.sim.make_env or gymnasium.make"
+            )
         self.task_cls = task_class(task)
         self.task_name = task
         cls = self.task_cls
@@ -117,18 +156,8 @@ class RosaEnv(gym.Env):
         self.instruction = ""
         self._expert = None
         self._steps = 0
-        s = self.image_size
-        self.observation_space = gym.spaces.Dict(
-            {
-                "image": gym.spaces.Box(0, 255, (s, s, 3), np.uint8),
-                "instruction": gym.spaces.Text(max_length=512, charset=string.printable),
-                "state": gym.spaces.Box(-np.inf, np.inf, (POSE_DIM,), np.float32),
-            }
-        )
-        # Absolute targets: metres in the base frame, radians, gripper 0 (closed) .. 1 (open).
-        hi = np.array([1.0, 1.0, 1.0, np.pi, np.pi, np.pi, 1.0], np.float32)
-        lo = np.array([-1.0, -1.0, -1.0, -np.pi, -np.pi, -np.pi, 0.0], np.float32)
-        self.action_space = gym.spaces.Box(lo, hi, dtype=np.float32)
+        self.observation_space = observation_space(self.image_size)
+        self.action_space = action_space()
 
     # ------------------------------------------------------------------ episode
     def _scene(self, task) -> tuple[Any, Any]:
@@ -192,11 +221,7 @@ class RosaEnv(gym.Env):
 
     def step(self, action):
         self._require_reset()
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (POSE_DIM,):
-            raise ValueError(
-                f"action: expected 7 values [x, y, z, roll, pitch, yaw, gripper], got shape {np.shape(action)}"
-            )
+        a = check_action(action)
         frames: list[dict] | None = [self.current_frame()] if self.record_dense else None
         res = self.sim.robot.move(a, record=self.current_frame if self.record_dense else None)
         self._steps += 1
@@ -304,9 +329,13 @@ def make_env(
     variant: str | None = None,
     record_dense: bool = False,
     **kw,
-) -> RosaEnv:
-    """Build a :class:`RosaEnv` directly (no Gymnasium wrappers)."""
-    return RosaEnv(
+) -> RosaEnv | Any:
+    """Build a :class:`RosaEnv` directly (no Gymnasium wrappers); a Meta-World task gives a
+    :class:`rosa.sim.metaworld.MetaWorldEnv`, which keeps the same contract."""
+    from rosa.sim import metaworld
+
+    env_class = metaworld.MetaWorldEnv if task in metaworld.tasks() else RosaEnv
+    return env_class(
         task,
         variation=variation,
         image_size=image_size,
