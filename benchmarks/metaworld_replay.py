@@ -34,10 +34,17 @@ from rosa.data.episodes import (
 from rosa.sim import metaworld
 
 GOAL = 0.95
+# What inspecting failed replays showed (printed under the table for the tasks left out).
+NOTES = {
+    "mw_pick_place": (
+        "the policy moves on towards the goal while its fingers close, so the keyframe where they come to rest "
+        "lies 1-2 cm past the puck and the replay's grasp (move, then close) catches its edge"
+    ),
+}
 
 
 def replay_task(task: str, episodes: int, image_size: int) -> dict:
-    spec = metaworld.tasks()[task]
+    spec = metaworld.ml10_tasks()[task]
     split = "unseen" if spec.held_out else "train"
     cfg = DemoCollectionConfig(tasks=(task,), image_size=image_size, split=split, out="-")
     expert_ok = replay_ok = 0
@@ -95,10 +102,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--episodes", type=int, default=40)
     ap.add_argument("--image-size", type=int, default=96)
-    ap.add_argument("--tasks", nargs="*", help="default: every ML10 task")
+    ap.add_argument("--tasks", nargs="*", help="default: every ML10 task, the excluded ones too")
     ap.add_argument("--out", type=Path, help="also write the report here (Markdown)")
     args = ap.parse_args()
-    tasks = args.tasks or list(metaworld.tasks())
+    tasks = args.tasks or list(metaworld.ml10_tasks())
     rows = []
     for task in tasks:
         rows.append(replay_task(task, args.episodes, args.image_size))
@@ -113,13 +120,19 @@ def main() -> None:
     report = (
         "# Meta-World: keyframe replay of the scripted experts\n\n"
         f"`{cmd}` on {datetime.date.today().isoformat()}, commit {commit}.\n\n"
-        "Expert: Meta-World's scripted policy, run until Meta-World's `info[\"success\"]` (at most 500 control "
-        "steps). Replay: the same seed, the expert's Algorithm 1 keyframes (merged, gripper settled and folded, as "
+        "Expert: Meta-World's scripted policy as `rosa collect demos` records it (at rest where it turns, the task's "
+        'closing effort, until 10 steps past Meta-World\'s first `info["success"]`, at most 500 control steps). '
+        "Replay: the same seed, the expert's Algorithm 1 keyframes (merged, gripper settled and folded, as "
         '`rosa collect demos` cuts them) executed as keyframe moves; success is Meta-World\'s `info["success"]`. '
         f"A task is used when its replay succeeds in at least {100 * GOAL:.0f} % of the expert's successes.\n\n"
         + table(rows)
         + "\n"
     )
+    left_out = [r["task"] for r in rows if not r["expert"] or r["replay"] / r["expert"] < GOAL]
+    if left_out:
+        report += "\nLeft out of `rosa tasks` (`rosa.sim.metaworld.EXCLUDED`):\n\n" + "".join(
+            f"* {t}: {NOTES.get(t, 'not analysed further')}.\n" for t in left_out
+        )
     print(report)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -353,3 +353,32 @@ def test_a_workspace_without_the_scenes_task_is_refused(tmp_path) -> None:
         ["collect", "states", "--out", str(tmp_path / "s2"), "--workspace-from", str(tmp_path / "nothing")],
     )
     assert r.exit_code != 0 and "workspace_from" in r.output and "Traceback" not in r.output
+
+
+def test_meta_world_demos_and_states_through_the_collect_pipeline(tmp_path) -> None:
+    pytest.importorskip(
+        "metaworld", reason="metaworld is not installed (make setup installs it with --no-deps)"
+    )
+    demos = collect_demos(
+        DemoCollectionConfig(
+            tasks=("mw_reach",), episodes_per_task=1, out=str(tmp_path / "d"), image_size=SIZE
+        ),
+        progress=False,
+    )
+    targets = target_array(load_dataset(demos))
+    assert len(targets) >= 1 and np.all(targets[:, 3:6] == 0)
+    states = collect_states(
+        StateCollectionConfig(
+            tasks=("mw_reach",),
+            num_scenes=1,
+            samples_per_scene=2,
+            out=str(tmp_path / "s"),
+            image_size=SIZE,
+            workspace_from=str(demos),
+        ),
+        progress=False,
+    )
+    ds = load_dataset(states)
+    labels = target_array(ds)
+    assert len(ds) == 2 and set(ds["instruction"]) == {STATE_INSTRUCTION}
+    assert np.all(labels[:, 3:6] == 0) and set(labels[:, 6].tolist()) <= {0.0, 1.0}

@@ -23,12 +23,15 @@ def reach():
 def test_tasks_are_ml10s_train_and_test_classes() -> None:
     from metaworld.env_dict import ML10_V3
 
+    ml10 = metaworld.ml10_tasks()
+    assert [t.env_name for t in ml10.values() if not t.held_out] == list(ML10_V3["train"])
+    assert [t.env_name for t in ml10.values() if t.held_out] == list(ML10_V3["test"])
+    assert all(len(set(t.instructions)) >= 3 for t in ml10.values())
+    # Offered: all but the tasks whose keyframe replay falls short (results/metaworld/replay.md).
     tasks = metaworld.tasks()
-    assert [t.env_name for t in tasks.values() if not t.held_out] == list(ML10_V3["train"])
-    assert [t.env_name for t in tasks.values() if t.held_out] == list(ML10_V3["test"])
-    assert all(len(set(t.instructions)) >= 3 for t in tasks.values())
+    assert set(tasks) == set(ml10) - metaworld.EXCLUDED and set(ml10) > metaworld.EXCLUDED
     bench = list_tasks()
-    assert set(tasks) <= set(bench) and "pick_place" in bench
+    assert set(tasks) <= set(bench) and "pick_place" in bench and not metaworld.EXCLUDED & set(bench)
     assert not set(tasks) & set(list_tasks("tabletop"))
     assert (
         list_variants()["mw_drawer_open"] == [metaworld.HELD_OUT_VARIANT]
@@ -54,7 +57,8 @@ def test_mocap_weld_fix_lets_the_env_build_and_reset(reset_seed: int = 0) -> Non
 
 
 def test_gym_ids_are_registered() -> None:
-    assert gym.registry["rosa/MwPickPlace-v0"].kwargs == {"task": "mw_pick_place"}
+    assert gym.registry["rosa/MwPush-v0"].kwargs == {"task": "mw_push"}
+    assert "rosa/MwPickPlace-v0" not in gym.registry  # left out: its keyframe replay falls short
     env = gym.make("rosa/MwReach-v0", image_size=SIZE)
     obs, info = env.reset(seed=1)
     assert obs["image"].shape == (SIZE, SIZE, 3) and info["instruction"] in metaworld.INSTRUCTIONS["reach-v3"]
@@ -148,3 +152,26 @@ def test_success_comes_from_meta_worlds_info(reset) -> None:
     goal = np.asarray(env.sim._target_pos, dtype=np.float64)
     _, reward, terminated, _, info = env.step([*goal, 0, 0, 0, 1])
     assert info["success"] is True and terminated and reward == 1.0
+
+
+def test_the_dense_expert_rests_at_waypoints_and_records_the_grasp() -> None:
+    env = make_env("mw_push", image_size=SIZE)
+    env.reset(seed=5)
+    frames, success = env.expert().rollout(env)
+    assert success
+    tcp = np.array([f["pose"][:3] for f in frames])
+    grip = np.array([f["pose"][6] for f in frames])
+    steps = np.linalg.norm(np.diff(tcp, axis=0), axis=1)
+    assert (steps < 5e-4).sum() >= 2  # it comes to rest, so Algorithm 1 has stops to find
+    # The recorded close is where the fingers stopped: at the puck, well below where the policy commanded it.
+    close = int(np.flatnonzero(np.diff(grip) < 0)[0]) + 1
+    assert tcp[close, 2] < 0.03
+    env.close()
+
+
+def test_read_back_and_object_poses(reset) -> None:
+    env = reset
+    st = env.robot_state()
+    assert st.pose[6] == 1.0 and st.finger_distance > st.open_distance
+    poses = env.object_poses()
+    assert poses and all(p.shape == (7,) for p in poses.values())

@@ -353,7 +353,7 @@ def cached_env(task: str, image_size: int, split: str, dense_images: bool, varia
     env = _ENVS.get(key)
     if env is None:
         # A Meta-World env's frames carry sim_qpos already.
-        env_class = metaworld.MetaWorldEnv if task in metaworld.tasks() else _recording_env_class()
+        env_class = metaworld.MetaWorldEnv if task in metaworld.ml10_tasks() else _recording_env_class()
         env = env_class(
             task,
             variation=variation,

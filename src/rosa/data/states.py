@@ -12,7 +12,8 @@ Per scene (one collection unit): reset the env with the scene's seed (a benchmar
    controller will follow -- would come within ``clearance`` of the table or any scene object (checked on a
    copy of the model whose robot geoms carry that collision margin);
 3. go there: ``motion="teleport"`` (default) sets the arm to the checked IK solution and the fingers open/closed,
-   with the servos commanded to hold them, and lets physics run ``settle`` s; ``motion="move"`` drives there
+   with the servos commanded to hold them, and lets physics run ``settle`` s; ``motion="move"`` (always, for
+   Meta-World's mocap hand, which has no joint solution to teleport to) drives there
    with the env's controller instead (``env.step``: path tracking, servo settling, gripper), ~100 ms of
    physics per sample, which takes the collection well below the render rate. Both end at rest at the
    target; teleport only skips the path in between (step 2 has already checked the goal is collision-free,
@@ -271,6 +272,38 @@ class SafetyChecker:
         return None
 
 
+class WorkspaceChecker:
+    """The pre-move checks of an env without a joint-space arm (Meta-World's mocap hand): in view and accepted
+    by the env (:meth:`rosa.sim.metaworld.MetaWorldEnv.validate`). Its targets are reached by moving there."""
+
+    last_solution = None
+
+    def __init__(self, env, visible_margin: float = 0.0) -> None:
+        self.env = env
+        self.camera = np.asarray(env.camera_matrix(), dtype=np.float64)
+        self.visible_lo = visible_margin * env.image_size
+        self.visible_hi = (1.0 - visible_margin) * env.image_size
+
+    def sync(self) -> None:
+        pass
+
+    def check(self, target: np.ndarray) -> str | None:
+        from rosa.sim.render import project
+
+        uv = project(self.camera, target[None, :3])[0]
+        if np.any(uv < self.visible_lo) or np.any(uv > self.visible_hi):
+            return "not_visible"
+        return "workspace" if self.env.validate(np.asarray(target, dtype=np.float64)) else None
+
+
+def make_checker(env, cfg: StateCollectionConfig) -> SafetyChecker | WorkspaceChecker:
+    from rosa.sim.metaworld import MetaWorldEnv
+
+    if isinstance(env, MetaWorldEnv):
+        return WorkspaceChecker(env, cfg.visible_margin)
+    return SafetyChecker(env, cfg.clearance, cfg.path_step, cfg.visible_margin)
+
+
 def _copy_model(model):
     import copy
 
@@ -333,7 +366,7 @@ def read_back_state(env) -> np.ndarray:
     """The robot's current 7-DoF state: TCP pose from kinematics, gripper from the measured finger opening."""
     st = env.robot_state()
     pose = np.asarray(st.pose, dtype=np.float32).copy()
-    pose[6] = 1.0 if st.finger_distance > FINGER_OPEN_DISTANCE else 0.0
+    pose[6] = 1.0 if st.finger_distance > getattr(st, "open_distance", FINGER_OPEN_DISTANCE) else 0.0
     return pose
 
 
@@ -372,7 +405,7 @@ def next_state_sample(
             stats[f"rejected_{reason}"] += 1
             continue
         before = env.object_poses()
-        if cfg.motion == "move":
+        if cfg.motion == "move" or isinstance(checker, WorkspaceChecker):
             _, _, _, _, info = env.step(target.astype(np.float32))
             if info["invalid"] is not None:
                 stats[f"aborted_{info['invalid']}"] += 1
@@ -403,7 +436,7 @@ def state_unit_work(
     workspace = (workspaces or {}).get(unit.scene, cfg.workspace)
     env = scene_env(unit.scene, cfg.image_size, cfg.split)
     info = reset_scene(env, unit.seed)
-    checker = SafetyChecker(env, cfg.clearance, cfg.path_step, cfg.visible_margin)
+    checker = make_checker(env, cfg)
     checker.sync()
     rng = np.random.default_rng(derive_seed(unit.seed, "motions"))
     stats: Counter = Counter()

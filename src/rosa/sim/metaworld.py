@@ -65,6 +65,9 @@ CLOSING_EFFORT: dict[str, float] = {
 TURN_ANGLE, MIN_MOVE, PAUSE_STEPS, REST_STEP = np.deg2rad(30.0), 0.1, 40, 3e-4
 # The fingers are at rest when a finger joint moves less than FINGER_REST metres in a step (at most FINGER_STEPS).
 FINGER_REST, FINGER_STEPS = 5e-4, 30
+CONTROL_DT = 0.0125  # s: Meta-World's control step (5 substeps of 2.5 ms)
+# m between the finger pads: wider reads "open" (they span ~0.02 closed on nothing, ~0.1 fully open).
+OPEN_PAD_DISTANCE = 0.05
 AFTER_SUCCESS = 10  # control steps the dense expert runs on after its first success (see DenseExpert.rollout)
 
 # Several phrasings per task; keyed by the Meta-World name so that a renamed or missing task fails loudly.
@@ -119,7 +122,7 @@ INSTRUCTIONS: dict[str, tuple[str, ...]] = {
 }
 
 # Tasks whose keyframe replay falls short of 95 % (results/metaworld/replay.md says why): not offered.
-EXCLUDED: frozenset[str] = frozenset()
+EXCLUDED: frozenset[str] = frozenset({"mw_pick_place", "mw_door_open", "mw_sweep_into", "mw_lever_pull"})
 
 
 def available() -> bool:
@@ -157,8 +160,8 @@ class MetaWorldTask:
 
 
 @lru_cache(maxsize=1)
-def tasks() -> dict[str, MetaWorldTask]:
-    """``{name: task}``: ML10's training tasks, then its held-out test tasks; empty without ``metaworld``."""
+def ml10_tasks() -> dict[str, MetaWorldTask]:
+    """``{name: task}``: all of ML10's training tasks, then its held-out test tasks; empty without ``metaworld``."""
     if not available():
         return {}
     from metaworld.env_dict import ML10_V3
@@ -171,9 +174,13 @@ def tasks() -> dict[str, MetaWorldTask]:
                     f"Meta-World task {env_name!r} of ML10 has no instructions in rosa.sim.metaworld"
                 )
             name = task_name(env_name)
-            if name not in EXCLUDED:
-                out[name] = MetaWorldTask(name, env_name, held_out, INSTRUCTIONS[env_name])
+            out[name] = MetaWorldTask(name, env_name, held_out, INSTRUCTIONS[env_name])
     return out
+
+
+def tasks() -> dict[str, MetaWorldTask]:
+    """The ML10 tasks rosa offers (:func:`ml10_tasks` without :data:`EXCLUDED`): listed, registered, collectable."""
+    return {k: v for k, v in ml10_tasks().items() if k not in EXCLUDED}
 
 
 def fix_mocap_welds() -> None:
@@ -200,6 +207,15 @@ def fix_mocap_welds() -> None:
 def flip(image: np.ndarray) -> np.ndarray:
     """Meta-World's ``corner2`` camera is mounted upside down: turn its image half a turn (rows and columns)."""
     return np.ascontiguousarray(image[::-1, ::-1])
+
+
+@dataclass(frozen=True)
+class RobotReadback:
+    """What :func:`rosa.data.states.read_back_state` reads: the pose and the measured finger opening (m)."""
+
+    pose: np.ndarray
+    finger_distance: float
+    open_distance: float
 
 
 @dataclass(frozen=True)
@@ -321,9 +337,10 @@ class MetaWorldEnv(gym.Env):
         from rosa.sim import render as _render
         from rosa.sim.envs import SPLITS, action_space, observation_space
 
-        known = tasks()
+        # Any ML10 task builds (the replay benchmark measures the excluded ones too); only tasks() are offered.
+        known = ml10_tasks()
         if task not in known:
-            raise KeyError(f"unknown Meta-World task {task!r}; valid: {sorted(known)}")
+            raise KeyError(f"unknown Meta-World task {task!r}; valid: {sorted(tasks())}")
         spec = known[task]
         if variation is not None and variation not in spec.variations:
             raise KeyError(f"task {task!r} has no variation {variation!r}; valid: {list(spec.variations)}")
@@ -484,6 +501,28 @@ class MetaWorldEnv(gym.Env):
         return self._obs(), float(success), terminated, truncated, info
 
     # ------------------------------------------------------------------ readouts
+    def robot_state(self) -> RobotReadback:
+        """The read-back state (what robot-state samples are labelled with): TCP and measured finger opening."""
+        self._require_reset()
+        d = self._mw.data
+        gap = float(np.linalg.norm(d.body("rightpad").xpos - d.body("leftpad").xpos))
+        pose = self.state()
+        pose[GRIPPER_DIM] = float(gap > OPEN_PAD_DISTANCE)
+        return RobotReadback(pose=pose, finger_distance=gap, open_distance=OPEN_PAD_DISTANCE)
+
+    def object_poses(self) -> dict[str, np.ndarray]:
+        """``{object: [x, y, z, qw, qx, qy, qz]}`` of the task's objects, to detect objects moved by accident."""
+        self._require_reset()
+        pos = np.asarray(self._mw._get_pos_objects(), dtype=np.float64).reshape(-1, 3)
+        quat = np.asarray(self._mw._get_quat_objects(), dtype=np.float64).reshape(-1, 4)
+        return {f"object{i}": np.concatenate([p, q]) for i, (p, q) in enumerate(zip(pos, quat, strict=True))}
+
+    def settle(self, seconds: float = 0.3) -> None:
+        """Hold the hand still for ``seconds`` of simulated time."""
+        self._require_reset()
+        for _ in range(int(np.ceil(seconds / CONTROL_DT))):
+            self.control_step(np.zeros(3), self._gripper_open)
+
     def current_frame(self, image: bool | None = None) -> dict:
         """The dense-recording frame now: pose (7,), gripper, qpos, qvel, sim_qpos[, image]."""
         self._require_reset()
