@@ -162,3 +162,23 @@ def test_held_out_variants_are_counted_per_variant(tmp_path):
     # The training split has no variants to count.
     train = [EpisodeResult(TASK, 0, i, i, None, True, 3, "success", "x") for i in range(4)]
     assert "variants" not in summarize(train, _cfg(tmp_path, "oracle", "t", episodes=4))["tasks"][TASK]
+
+
+def test_a_held_out_meta_world_task_is_evaluated_on_the_unseen_split(tmp_path):
+    pytest.importorskip(
+        "metaworld", reason="metaworld is not installed (make setup installs it with --no-deps)"
+    )
+    cfg = EvalConfig(
+        policy="oracle",
+        tasks=("mw_drawer_open",),
+        out=str(tmp_path / "mw"),
+        episodes=1,
+        repeats=1,
+        split="unseen",
+        image_size=96,
+        video_size=96,
+    )
+    res = evaluate(cfg, progress=False)
+    # The oracle replays the expert's keyframes; success is Meta-World's own info["success"].
+    assert res["tasks"]["mw_drawer_open"]["success_rate_mean"] == 100.0
+    assert list((tmp_path / "mw" / "videos").glob("mw_drawer_open_*.gif"))

@@ -314,6 +314,39 @@ class DenseExpert:
                 left -= 1
         return _gripper_as_grasped(env, frames), left is not None
 
+    def next_action(self, env: MetaWorldEnv) -> np.ndarray | None:
+        """The keyframe interface (the evaluation's oracle): on the first call, record a rollout, cut it as
+        ``rosa collect demos`` does, and reset the env to the episode's seed (same layout); then each call gives the
+        next keyframe pose, and None after the last. What results/metaworld/replay.md measures."""
+        if getattr(self, "_plan", None) is None:
+            from rosa.data.episodes import (
+                fold_gripper_keyframes,
+                merge_duplicate_keyframes,
+                settle_gripper_keyframes,
+            )
+            from rosa.data.keyframes import extract_keyframes
+
+            start = env.current_frame(image=False)
+            frames, _ = self.rollout(env)
+            poses = np.stack([start["pose"], *(f["pose"] for f in frames)])
+            keys = extract_keyframes(poses[:, :3], poses[:, GRIPPER_DIM])
+            keys = fold_gripper_keyframes(
+                poses, settle_gripper_keyframes(poses, merge_duplicate_keyframes(poses, keys))
+            )
+            env.reset(seed=env.episode_seed)
+            self._plan = [poses[k] for k in keys[1:]]
+        return self._plan.pop(0) if self._plan else None
+
+
+class _EpisodeSuccess:
+    """``env.task.success(env.sim)`` as the evaluation asks it: whether Meta-World reported success this episode."""
+
+    def __init__(self, env: MetaWorldEnv) -> None:
+        self.env = env
+
+    def success(self, sim: Any = None) -> bool:
+        return bool(self.env._mw_success)
+
 
 class MetaWorldEnv(gym.Env):
     """A Meta-World task behind our env contract: observations image / instruction / 7-DoF state, keyframe moves."""
@@ -370,6 +403,8 @@ class MetaWorldEnv(gym.Env):
         self._gripper_open = True
         self._steps = 0
         self._mw_success = False
+        self.episode_seed: int | None = None
+        self.task = _EpisodeSuccess(self)
         self.observation_space = observation_space(self.image_size)
         self.action_space = action_space()
 
@@ -392,6 +427,7 @@ class MetaWorldEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        self.episode_seed = seed
         if options:
             raise ValueError(f"reset options: unknown keys {sorted(options)}; valid: none")
         if self._mw is None:
