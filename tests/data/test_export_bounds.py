@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 from dataclasses import replace
 
@@ -11,15 +12,17 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+import rosa.data.export as data_export
 import rosa.train.data as train_data
 from rosa.cli import app
 from rosa.core import ANGLE_DIMS, FEASIBLE_MARGIN, Bounds
+from rosa.data.bounds import training_bounds
 from rosa.data.export import BOUNDS_FILE, export_llava
 from rosa.data.mix import mix_dirs
 from rosa.data.store import bounds_of, load_dataset, target_array, write_dataset
 from rosa.tokenizer import ActionTokenizer
 from rosa.train import FINAL_DIR, TrainConfig
-from rosa.train.data import prepare_data, training_bounds
+from rosa.train.data import prepare_data
 from tests.data.helpers import make_samples
 
 
@@ -179,7 +182,9 @@ def test_train_and_export_both_call_the_one_function(dirs, tmp_path, monkeypatch
         calls.append((tuple(data), tuple(states), bounds, tuple(bounds_margin), tuple(bounds_from)))
         return marker
 
+    assert train_data.training_bounds is data_export.training_bounds is training_bounds  # one function
     monkeypatch.setattr(train_data, "training_bounds", spy)
+    monkeypatch.setattr(data_export, "training_bounds", spy)
     a, s = dirs["actions"], dirs["states"]
     run = prepare_data((a,), (s,), 0.25, True, 0.1, 0, bounds_margin=(0.1, 0.2))
     out = export_llava(a, tmp_path / "llava", states=(s,), bounds_margin=(0.1, 0.2))
@@ -212,3 +217,10 @@ def test_export_refuses_what_train_refuses(dirs, tmp_path):
         result = runner.invoke(app, ["data", "export-llava", *args, "--out", str(tmp_path / "x")])
         assert result.exit_code == 2 and message in result.output, (args, result.output)
         assert not (tmp_path / "x").exists()
+
+
+def test_export_llava_defaults_are_train_config_s():
+    # The data layer cannot import TrainConfig, so export_llava spells the defaults out; they must stay equal.
+    params = inspect.signature(export_llava).parameters
+    for name in ("states", "bounds", "bounds_margin", "bounds_from"):
+        assert params[name].default == getattr(TrainConfig, name), name

@@ -10,10 +10,10 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from rosa.cli import app
+from rosa.data.bounds import training_bounds
 from rosa.data.mix import mix, mix_dirs, n_state_samples, select_state_indices
 from rosa.data.store import load_dataset, read_meta, write_dataset
 from rosa.tokenizer import ActionTokenizer
-from rosa.train.data import training_bounds
 from tests.data.helpers import make_samples
 
 

@@ -50,7 +50,7 @@ def mix_cmd(
 )
 @cleans_up("out")
 # The Bounds options are `rosa train`'s, TrainConfig's fields, so that a run given the same decodes these tokens
-# (both call rosa.train.data.training_bounds).
+# (both call rosa.data.bounds.training_bounds).
 @config_options(
     TrainConfig,
     param="bounds_options",

@@ -9,7 +9,7 @@ Layout of the export directory::
     OUT/meta.json     the tokenizer (bins + Bounds) that made the tokens, the options that fixed those Bounds, and
                       the source dataset's provenance
 
-The Bounds are :func:`rosa.train.data.training_bounds` of the dataset with the given Bounds options, the very
+The Bounds are :func:`rosa.data.bounds.training_bounds` of the dataset with the given Bounds options, the very
 function ``rosa train`` calls. With the same options (``states``, ``bounds``, ``bounds_margin``, ``bounds_from``,
 :class:`rosa.train.TrainConfig`'s defaults by default) a ``rosa train`` run on this dataset alone tokenises with
 the same low/high, so its bounds.json decodes these tokens (with the same ``bins``, 256 in every model preset).
@@ -26,11 +26,12 @@ from pathlib import Path
 import datasets
 
 from rosa.atomic import atomic_dir, atomic_write_json
+from rosa.core import FEASIBLE_MARGIN
+from rosa.data.bounds import training_bounds
 from rosa.data.store import load_dataset, read_meta, target_array
 from rosa.progress import progress_bar
 from rosa.provenance import provenance
 from rosa.tokenizer import DEFAULT_BINS, ActionTokenizer
-from rosa.train.config import TrainConfig
 
 LLAVA_FILE = "llava.json"
 IMAGES_DIR = "images"
@@ -53,10 +54,11 @@ def export_llava(
     dataset_dir: str | os.PathLike,
     out_dir: str | os.PathLike,
     bins: int = DEFAULT_BINS,
-    states: Sequence[str | os.PathLike] = TrainConfig.states,
-    bounds: str = TrainConfig.bounds,
-    bounds_margin: tuple[float, float] = TrainConfig.bounds_margin,
-    bounds_from: Sequence[str | os.PathLike] = TrainConfig.bounds_from,
+    # TrainConfig's defaults (a test holds them equal): the data layer cannot import the trainer's config.
+    states: Sequence[str | os.PathLike] = (),
+    bounds: str = "actions",
+    bounds_margin: tuple[float, float] = FEASIBLE_MARGIN,
+    bounds_from: Sequence[str | os.PathLike] = (),
     progress: bool = True,
 ) -> Path:
     """Write ``dataset_dir`` as LLaVA JSON + images into ``out_dir`` (atomically); returns ``out_dir``.
@@ -64,9 +66,6 @@ def export_llava(
     ``states``, ``bounds``, ``bounds_margin`` and ``bounds_from`` are the :class:`rosa.train.TrainConfig` fields of
     the same names: they fix the Bounds only (the ``states`` pool's samples are not exported; mix them in first with
     ``rosa data mix`` to export them)."""
-    # Imported here: rosa.train.data brings torch, which reading this module's names should not.
-    from rosa.train.data import training_bounds
-
     src_meta = read_meta(dataset_dir)
     rule = {
         "data": [str(dataset_dir)],
