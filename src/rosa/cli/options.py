@@ -258,6 +258,45 @@ def _aliases(
     return out
 
 
+def _chosen_options(
+    cls: type, exclude: tuple[str, ...], only: tuple[str, ...] | None, flags: dict[str, Flag]
+) -> list[_Option]:
+    """The generated options of the fields of ``cls`` that ``only`` and ``exclude`` choose (each name checked)."""
+    names = [f.name for f in dataclasses.fields(cls)]
+    for what, chosen in (("exclude", exclude), ("only", only or ()), ("flags", tuple(flags))):
+        bad = sorted(set(chosen) - set(names))
+        if bad:
+            raise ValueError(f"config_options({cls.__name__}): {what} names no fields {bad}; fields: {names}")
+    hints = typing.get_type_hints(cls)
+    chosen_fields = [
+        f for f in dataclasses.fields(cls) if (only is None or f.name in only) and f.name not in exclude
+    ]
+    return [_field_option(cls, f, hints[f.name], flags.get(f.name, Flag())) for f in chosen_fields]
+
+
+def _take_fields(options: list[_Option], kwargs: dict[str, Any], ctx: typer.Context) -> Fields:
+    """Pop the generated parameters (and their hidden aliases) out of a call's ``kwargs``, as one :class:`Fields`:
+    an alias counts where its field was not itself given."""
+
+    def set_on_command_line(name: str) -> bool:
+        # By name: typer vendors its own click, whose ParameterSource is not click's.
+        source = ctx.get_parameter_source(name)
+        return source is not None and source.name != "DEFAULT"
+
+    values, given = {}, set()
+    for o in options:
+        value = kwargs.pop(o.field)
+        if set_on_command_line(o.field):
+            given.add(o.field)
+        for alias, const in o.aliases:
+            alias_value = kwargs.pop(alias.name)
+            if o.field not in given and set_on_command_line(alias.name):
+                value = alias_value if const is None else const
+                given.add(o.field)
+        values[o.field] = o.to_field(value)
+    return Fields(values, frozenset(given))
+
+
 def config_options(
     cls: type,
     *,
@@ -272,17 +311,7 @@ def config_options(
     ``only`` or ``exclude`` choose the fields (each name checked against ``cls``); ``flags`` change single options.
     Applied below ``@app.command`` (and :func:`rosa.cli.cleanup.cleans_up`), so Typer reads the signature made
     here."""
-    flags = dict(flags or {})
-    names = [f.name for f in dataclasses.fields(cls)]
-    for what, chosen in (("exclude", exclude), ("only", only or ()), ("flags", tuple(flags))):
-        bad = sorted(set(chosen) - set(names))
-        if bad:
-            raise ValueError(f"config_options({cls.__name__}): {what} names no fields {bad}; fields: {names}")
-    hints = typing.get_type_hints(cls)
-    chosen_fields = [
-        f for f in dataclasses.fields(cls) if (only is None or f.name in only) and f.name not in exclude
-    ]
-    options = [_field_option(cls, f, hints[f.name], flags.get(f.name, Flag())) for f in chosen_fields]
+    options = _chosen_options(cls, exclude, only, dict(flags or {}))
 
     def decorate(fn: F) -> F:
         sig = inspect.signature(fn)
@@ -315,24 +344,7 @@ def config_options(
         @functools.wraps(fn)
         def command(**kwargs: Any) -> Any:
             ctx = kwargs[ctx_param] if extra_ctx == [] else kwargs.pop(ctx_param)
-
-            def set_on_command_line(name: str) -> bool:
-                # By name: typer vendors its own click, whose ParameterSource is not click's.
-                source = ctx.get_parameter_source(name)
-                return source is not None and source.name != "DEFAULT"
-
-            values, given = {}, set()
-            for o in options:
-                value = kwargs.pop(o.field)
-                if set_on_command_line(o.field):
-                    given.add(o.field)
-                for alias, const in o.aliases:
-                    alias_value = kwargs.pop(alias.name)
-                    if o.field not in given and set_on_command_line(alias.name):
-                        value = alias_value if const is None else const
-                        given.add(o.field)
-                values[o.field] = o.to_field(value)
-            kwargs[param] = Fields(values, frozenset(given))
+            kwargs[param] = _take_fields(options, kwargs, ctx)
             return fn(**kwargs)
 
         command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
