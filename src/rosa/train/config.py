@@ -170,6 +170,19 @@ class TrainConfig:
     extra: dict[str, Any] = field(default_factory=dict)  # model-builder options passed through
 
     def __post_init__(self) -> None:
+        self._normalise()
+        if not self.data:
+            raise ValueError("TrainConfig.data: expected at least one dataset directory")
+        checks = self._checks()
+        if self.model == "imagebc":  # its CNN has no separate vision tower to freeze or slow down
+            checks += self._imagebc_checks()
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(f"TrainConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
+
+    def _normalise(self) -> None:
+        """One spelling per value (tuples of str paths, a float ratio, a bundled init as its directory), so that
+        saved configs and the run keys made from them match however the config was given."""
         if isinstance(self.data, (str, Path)):
             object.__setattr__(self, "data", (str(self.data),))
         if isinstance(self.states, (str, Path)):
@@ -185,8 +198,9 @@ class TrainConfig:
         if self.init is not None:
             # As its directory: the run key (rosa:model/bundled/...) and resume check of a run started from the path.
             object.__setattr__(self, "init", expand_bundled(str(self.init)))
-        if not self.data:
-            raise ValueError("TrainConfig.data: expected at least one dataset directory")
+
+    def _checks(self) -> list[tuple[str, bool, str]]:
+        """``(field, holds, what was expected)`` for every model, in the order they are reported."""
         checks = [
             ("epochs", self.epochs >= 1, "an integer >= 1"),
             ("max_steps", self.max_steps >= 0, "an integer >= 0"),
@@ -251,25 +265,23 @@ class TrainConfig:
                 "'full' unless lora is set (a quantised base is frozen: only LoRA adapters train on it)",
             )
         )
-        if self.model == "imagebc":  # its CNN has no separate vision tower to freeze or slow down
-            checks.append(("load_in", self.load_in == "full", "'full' for model 'imagebc'"))
-            checks.append(
-                (
-                    "gradient_checkpointing",
-                    not self.gradient_checkpointing,
-                    "False for model 'imagebc' (its CNN has no transformers layers)",
-                )
-            )
-            checks.append(("vision_lr_scale", self.vision_lr_scale == 1.0, "1.0 for model 'imagebc'"))
-            checks.append(
-                ("extra", "freeze_vision" not in self.extra, "no freeze_vision for model 'imagebc'")
-            )
-            checks.append(("bin_sigma", not self.bin_sigma, "0 for model 'imagebc' (it emits no tokens)"))
-            checks.append(("token_noise", not self.token_noise, "0 for model 'imagebc' (it reads no tokens)"))
-            checks.append(("vision_dropout", not self.vision_dropout, "0 for model 'imagebc' (no projector)"))
-        for name, ok, expected in checks:
-            if not ok:
-                raise ValueError(f"TrainConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
+        return checks
+
+    def _imagebc_checks(self) -> list[tuple[str, bool, str]]:
+        """The fields model 'imagebc' leaves no room for."""
+        return [
+            ("load_in", self.load_in == "full", "'full' for model 'imagebc'"),
+            (
+                "gradient_checkpointing",
+                not self.gradient_checkpointing,
+                "False for model 'imagebc' (its CNN has no transformers layers)",
+            ),
+            ("vision_lr_scale", self.vision_lr_scale == 1.0, "1.0 for model 'imagebc'"),
+            ("extra", "freeze_vision" not in self.extra, "no freeze_vision for model 'imagebc'"),
+            ("bin_sigma", not self.bin_sigma, "0 for model 'imagebc' (it emits no tokens)"),
+            ("token_noise", not self.token_noise, "0 for model 'imagebc' (it reads no tokens)"),
+            ("vision_dropout", not self.vision_dropout, "0 for model 'imagebc' (no projector)"),
+        ]
 
     @property
     def trackers(self) -> tuple[str, ...]:
