@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
@@ -12,12 +12,114 @@ from rosa.cli.app import check_out_dir, data_app, example, fail, parse_floats
 from rosa.cli.cleanup import cleans_up
 from rosa.cli.options import finite_option
 
+if TYPE_CHECKING:
+    from rosa.data.lerobot import KinematicsMapping
+
 
 def _ints(text: str, flag: str) -> tuple[int, ...]:
     try:
         return tuple(int(v) for v in text.split(","))
     except ValueError:
         fail(f"{flag}: expected comma-separated integers, got {text!r}")
+
+
+# import-lerobot's options for the gripper and for joint-space recordings, named as its parameters: typer reads
+# each as its parameter's default, so the command's signature lists them in one line each.
+_GRIPPER_OPTIONS = {
+    "gripper_key": typer.Option(
+        None, "--gripper-key", help="Column with the gripper (default: in the pose)."
+    ),
+    "gripper_index": typer.Option(
+        None,
+        "--gripper-index",
+        help="Index of the gripper in --gripper-key (default 0), or with --robot-model in --pose-key.",
+        min=0,
+        max=4096,
+    ),
+    "gripper_threshold": finite_option(
+        0.5,
+        "--gripper-threshold",
+        help="Raw value at/above which = open.",
+        min=-1000000000.0,
+        max=1000000000.0,
+    ),
+    "gripper_open_low": typer.Option(False, "--gripper-open-low", help="Smaller raw values mean open."),
+    "gripper_range": typer.Option(
+        None,
+        "--gripper-range",
+        help="Raw gripper readings 'open,closed' (replaces --gripper-threshold: open above halfway).",
+    ),
+}
+_KINEMATICS_OPTIONS = {
+    "robot_model": typer.Option(
+        None,
+        "--robot-model",
+        help="Joint-space data: an MJCF or URDF robot model; the end-effector pose is its forward kinematics "
+        "of the joint values in --pose-key.",
+    ),
+    "ee_site": typer.Option(None, "--ee-site", help="With --robot-model: the end-effector site."),
+    "ee_body": typer.Option(None, "--ee-body", help="With --robot-model: the end-effector body."),
+    "joints": typer.Option(
+        None,
+        "--joints",
+        help="With --robot-model: model joints 'a,b,c' of the joint values, in column order "
+        "(default: the model's hinge/slide joints).",
+    ),
+    "joint_indices": typer.Option(
+        None,
+        "--joint-indices",
+        help="With --robot-model: indices of the joint values in --pose-key (default: all but the gripper's).",
+    ),
+    "joint_units": typer.Option("rad", "--joint-units", help="With --robot-model: rad or deg (hinges)."),
+}
+
+
+def _check_kinematics_flags(
+    robot_model: Path | None,
+    ee_site: str | None,
+    ee_body: str | None,
+    joints: str | None,
+    joint_indices: str | None,
+    gripper_index: int | None,
+    gripper_key: str | None,
+) -> None:
+    """The joint-space options come together: each only with --robot-model, which needs exactly one end-effector
+    frame and the gripper's index."""
+    fk_flags = {
+        "--ee-site": ee_site,
+        "--ee-body": ee_body,
+        "--joints": joints,
+        "--joint-indices": joint_indices,
+    }
+    if robot_model is None and any(v is not None for v in fk_flags.values()):
+        given = [k for k, v in fk_flags.items() if v is not None]
+        fail(f"{', '.join(given)}: only with --robot-model (the robot model to compute the pose with)")
+    if robot_model is not None and (ee_site is None) == (ee_body is None):
+        fail("--ee-site/--ee-body: expected exactly one with --robot-model (the end-effector frame)")
+    if robot_model is not None and gripper_index is None and gripper_key is None:
+        fail("--gripper-index: required with --robot-model (the gripper's index in --pose-key)")
+
+
+def _kinematics(
+    robot_model: Path,
+    ee_site: str | None,
+    ee_body: str | None,
+    joints: str | None,
+    joint_indices: str | None,
+    joint_units: str,
+) -> KinematicsMapping:
+    """The :class:`rosa.data.lerobot.KinematicsMapping` of the joint-space options."""
+    # Here, not at the top: rosa.data.lerobot brings datasets, which `rosa --help` must not load.
+    from rosa.data.lerobot import KinematicsMapping
+
+    return KinematicsMapping(
+        robot_model=str(robot_model),
+        ee_site=ee_site,
+        ee_body=ee_body,
+        joints=tuple(j.strip() for j in joints.split(",")) if joints else (),
+        joint_indices=_ints(joint_indices, "--joint-indices") if joint_indices else (),
+        joint_units=joint_units,
+    )
 
 
 # --------------------------------------------------------------------------- rosa data import/export-lerobot
@@ -40,49 +142,17 @@ def import_lerobot_cmd(
     pose_indices: str = typer.Option(
         "0,1,2,3,4,5,6", "--pose-indices", help="Indices of x,y,z,roll,pitch,yaw[,gripper] in --pose-key."
     ),
-    gripper_key: str = typer.Option(
-        None, "--gripper-key", help="Column with the gripper (default: in the pose)."
-    ),
-    gripper_index: int = typer.Option(
-        None,
-        "--gripper-index",
-        help="Index of the gripper in --gripper-key (default 0), or with --robot-model in --pose-key.",
-        min=0,
-        max=4096,
-    ),
-    gripper_threshold: float = finite_option(
-        0.5,
-        "--gripper-threshold",
-        help="Raw value at/above which = open.",
-        min=-1000000000.0,
-        max=1000000000.0,
-    ),
-    gripper_open_low: bool = typer.Option(False, "--gripper-open-low", help="Smaller raw values mean open."),
-    gripper_range: str = typer.Option(
-        None,
-        "--gripper-range",
-        help="Raw gripper readings 'open,closed' (replaces --gripper-threshold: open above halfway).",
-    ),
-    robot_model: Path = typer.Option(
-        None,
-        "--robot-model",
-        help="Joint-space data: an MJCF or URDF robot model; the end-effector pose is its forward kinematics "
-        "of the joint values in --pose-key.",
-    ),
-    ee_site: str = typer.Option(None, "--ee-site", help="With --robot-model: the end-effector site."),
-    ee_body: str = typer.Option(None, "--ee-body", help="With --robot-model: the end-effector body."),
-    joints: str = typer.Option(
-        None,
-        "--joints",
-        help="With --robot-model: model joints 'a,b,c' of the joint values, in column order "
-        "(default: the model's hinge/slide joints).",
-    ),
-    joint_indices: str = typer.Option(
-        None,
-        "--joint-indices",
-        help="With --robot-model: indices of the joint values in --pose-key (default: all but the gripper's).",
-    ),
-    joint_units: str = typer.Option("rad", "--joint-units", help="With --robot-model: rad or deg (hinges)."),
+    gripper_key: str = _GRIPPER_OPTIONS["gripper_key"],
+    gripper_index: int = _GRIPPER_OPTIONS["gripper_index"],
+    gripper_threshold: float = _GRIPPER_OPTIONS["gripper_threshold"],
+    gripper_open_low: bool = _GRIPPER_OPTIONS["gripper_open_low"],
+    gripper_range: str = _GRIPPER_OPTIONS["gripper_range"],
+    robot_model: Path = _KINEMATICS_OPTIONS["robot_model"],
+    ee_site: str = _KINEMATICS_OPTIONS["ee_site"],
+    ee_body: str = _KINEMATICS_OPTIONS["ee_body"],
+    joints: str = _KINEMATICS_OPTIONS["joints"],
+    joint_indices: str = _KINEMATICS_OPTIONS["joint_indices"],
+    joint_units: str = _KINEMATICS_OPTIONS["joint_units"],
     orientation: str = typer.Option(
         "rosa", help="rosa (relative to pointing-down home) or ee (raw ee Euler)."
     ),
@@ -102,23 +172,11 @@ def import_lerobot_cmd(
 ) -> None:
     """Import a LeRobot v3 recording: keyframes cut like the sim demos -> action samples. A joint-space
     recording (SO-100/101, ALOHA, Koch) needs --robot-model, --ee-site or --ee-body, and --gripper-index."""
-    from rosa.data.lerobot import LeRobotMapping, import_lerobot
+    from rosa.data.lerobot import LeRobotMapping, import_lerobot  # datasets: not at `rosa --help`
     from rosa.data.store import read_meta
 
     idx = _ints(pose_indices, "--pose-indices")
-    fk_flags = {
-        "--ee-site": ee_site,
-        "--ee-body": ee_body,
-        "--joints": joints,
-        "--joint-indices": joint_indices,
-    }
-    if robot_model is None and any(v is not None for v in fk_flags.values()):
-        given = [k for k, v in fk_flags.items() if v is not None]
-        fail(f"{', '.join(given)}: only with --robot-model (the robot model to compute the pose with)")
-    if robot_model is not None and (ee_site is None) == (ee_body is None):
-        fail("--ee-site/--ee-body: expected exactly one with --robot-model (the end-effector frame)")
-    if robot_model is not None and gripper_index is None and gripper_key is None:
-        fail("--gripper-index: required with --robot-model (the gripper's index in --pose-key)")
+    _check_kinematics_flags(robot_model, ee_site, ee_body, joints, joint_indices, gripper_index, gripper_key)
     try:
         kwargs: dict[str, Any] = {}
         if home_rpy is not None:
@@ -126,15 +184,8 @@ def import_lerobot_cmd(
         if gripper_range is not None:
             kwargs["gripper_range"] = parse_floats(gripper_range, 2, "--gripper-range")
         if robot_model is not None:
-            from rosa.data.lerobot import KinematicsMapping
-
-            kwargs["kinematics"] = KinematicsMapping(
-                robot_model=str(robot_model),
-                ee_site=ee_site,
-                ee_body=ee_body,
-                joints=tuple(j.strip() for j in joints.split(",")) if joints else (),
-                joint_indices=_ints(joint_indices, "--joint-indices") if joint_indices else (),
-                joint_units=joint_units,
+            kwargs["kinematics"] = _kinematics(
+                robot_model, ee_site, ee_body, joints, joint_indices, joint_units
             )
         mapping = LeRobotMapping(
             camera_key=camera,
