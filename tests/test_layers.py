@@ -2,6 +2,9 @@
 
 Read statically with :mod:`ast`, so a module that is only imported inside a function (an optional extra, a heavy
 dependency the CLI must not load at startup) still counts: hiding an import in a function hides no dependency.
+An import under ``if TYPE_CHECKING:`` never runs (annotations are strings here), so it is no edge. An import of
+``rosa.a.b`` also runs the ``__init__`` of ``rosa`` and ``rosa.a``; those are not counted as edges, else every module
+would depend on every package front above it.
 """
 
 from __future__ import annotations

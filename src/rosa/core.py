@@ -25,6 +25,8 @@ from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+from rosa.atomic import atomic_write_text
+
 DIM_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
 POSE_DIM = 7
 POSITION_DIMS = (0, 1, 2)
@@ -303,8 +305,6 @@ class Bounds:
             raise ValueError(f"Bounds: malformed bounds dict ({e}); expected keys 'low' and 'high'") from e
 
     def save(self, path) -> None:
-        from rosa.atomic import atomic_write_text
-
         atomic_write_text(path, json.dumps(self.to_dict(), indent=2))
 
     @classmethod

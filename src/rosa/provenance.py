@@ -6,7 +6,10 @@ import contextlib
 import functools
 import platform
 import subprocess
+from importlib import metadata
 from pathlib import Path
+
+from rosa import __version__
 
 
 @functools.cache
@@ -65,10 +68,6 @@ def provenance() -> dict[str, str]:
     software rasteriser draws every camera image, so the same config and seed may train a different policy
     elsewhere: one 20-demo baseline scored 4.0 % on one machine and 5.3 % on a fresh one.
     """
-    from importlib import metadata
-
-    from rosa import __version__
-
     out = {
         "rosa_version": __version__,
         "git_commit": git_commit(),

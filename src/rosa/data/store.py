@@ -35,6 +35,7 @@ import numpy as np
 from rosa.atomic import atomic_dir, atomic_write_json, restore_interrupted, to_jsonable
 from rosa.core import POSE_DIM, Bounds, Sample
 from rosa.data.schema import COLUMNS, FEATURES, FORMAT_NAME, SCHEMA_VERSION
+from rosa.progress import progress_bar
 from rosa.provenance import provenance
 
 META_FILE = "meta.json"
@@ -418,8 +419,6 @@ def run_units(
     ``work`` must then be picklable: a module-level function or a ``functools.partial`` of one). Returns the
     number of units run now.
     """
-    from rosa.progress import progress_bar
-
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     by_index = {u.index: u for u in units}

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from rosa.sim.tasks import load_all
+
 # The default: fruit-and-container scenes, the bundled VLM's recipe.
 VQA_TASKS = ("pick_place", "two_in_container")
 # Every task of the benchmark in a fixed order (scene i comes from tasks[i % len(tasks)]; `rosa pretrain --tasks
@@ -85,8 +87,6 @@ class PretrainConfig:
     per cent of the image width and height: the action tokens then mean nothing yet)."""
 
     def __post_init__(self) -> None:
-        from rosa.sim.tasks import load_all
-
         object.__setattr__(self, "tasks", tuple(self.tasks))
         known = load_all()
         unknown = [t for t in self.tasks if t not in known]

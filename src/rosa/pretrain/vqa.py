@@ -18,15 +18,30 @@ import hashlib
 import json
 import re
 import zlib
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
+import datasets
 import numpy as np
 
 from rosa.atomic import atomic_dir, atomic_write_json, to_jsonable
 from rosa.core import EVAL_SEED_START
+from rosa.data.episodes import derive_seed
+from rosa.data.states import (
+    SafetyChecker,
+    StateCollectionConfig,
+    moved_objects,
+    next_state_sample,
+    reset_scene,
+    teleport,
+)
 from rosa.pretrain.config import VQA_TASKS, WHERE_ANSWERS
+from rosa.progress import progress_bar
 from rosa.provenance import provenance
+from rosa.sim import make_env
+from rosa.sim.tasks import load_all
+from rosa.sim.tasks.base import top_down
 
 VQA_FORMAT = "rosa-vqa"
 
@@ -127,11 +142,6 @@ def _pose_arm(env, seed: int, near: bool = False) -> np.ndarray | None:
     """Move the arm to a random safe pose in view, as the robot-state collector does, or with ``near`` to a
     pose above a random scene object; return the TCP's image position (u, v), or None where no safe pose was
     found. The scene is reset to ``seed`` if the arm pushed something."""
-    from collections import Counter
-
-    from rosa.data.episodes import derive_seed
-    from rosa.data.states import SafetyChecker, StateCollectionConfig, next_state_sample, reset_scene
-
     cfg = StateCollectionConfig()
     reset_scene(env, seed)
     if near:
@@ -149,10 +159,6 @@ def _pose_arm_near(env, seed: int, cfg) -> np.ndarray | None:
     """Fingertips pointing down 0-16 cm above a random free or task body, open or closed. The checks are the
     state collector's, but with no clearance at the goal: open fingers may straddle an item, as at a grasp;
     a pose that touches or pushes anything is redrawn."""
-    from rosa.data.episodes import derive_seed
-    from rosa.data.states import SafetyChecker, moved_objects, reset_scene, teleport
-    from rosa.sim.tasks.base import top_down
-
     checker = SafetyChecker(env, 0.0, cfg.path_step, cfg.visible_margin)
     checker.sync()
     rng = np.random.default_rng(derive_seed(seed, "pretrain-arm-near"))
@@ -190,8 +196,6 @@ def scene_questions(
     ``pose_arm`` the arm stands at a random safe pose (with ``near`` above a scene object) and one more
     question asks where the gripper is. ``variant``: one of the task's held-out variants instead of its
     training variations. ``where_answer``: the where answers' form, ``"tokens"`` or ``"text"``."""
-    from rosa.sim import make_env
-
     if where_answer not in WHERE_ANSWERS:  # before the scene renders
         raise ValueError(f"where_answer: expected one of {', '.join(WHERE_ANSWERS)}, got {where_answer!r}")
 
@@ -251,8 +255,6 @@ def _arm_near(seed: int, index: int, fraction: float) -> bool:
 def scene_variant(task: str, seed: int, index: int, fraction: float) -> str | None:
     """The held-out variant scene ``index`` shows (None: a training variation): a ``fraction`` of the scenes of
     every task that has held-out variants, each variant equally often."""
-    from rosa.sim.tasks import load_all
-
     variants = load_all()[task].unseen_variants
     # blake2b, not crc32: crc32 is linear, and over consecutive indices its values are far from uniform.
     digest = hashlib.blake2b(f"rosa-pretrain-unseen/{seed}/{index}".encode(), digest_size=8).digest()
@@ -279,10 +281,6 @@ def _unit(args: tuple[int, int, int, float, tuple[str, ...], float, float, str])
 
 def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, progress: bool = True) -> Path:
     """Write the VQA set of ``plan`` to ``out_dir`` (reused if it exists with the same plan)."""
-    import datasets
-
-    from rosa.progress import progress_bar
-
     out = Path(out_dir)
     meta_path = out / "meta.json"
     if meta_path.is_file():

@@ -17,6 +17,7 @@ import numpy as np
 
 from rosa.core import ANGLE_DIMS, DIM_NAMES, STATE_INSTRUCTION, Policy, Sample, check_pose, wrap_angle
 from rosa.cycles import LOOP_STEPS, cycle_label, loop_period
+from rosa.data.states import WorkspaceConfig
 
 _TOL = 1e-6  # m / rad: float32 targets (e.g. clipped to a limit) may sit one rounding error past it
 
@@ -127,8 +128,6 @@ class SafetyBox:
 
     def to_workspace(self, p_open: float = 0.5):
         """A :class:`rosa.data.states.WorkspaceConfig` drawing targets uniformly inside this box."""
-        from rosa.data.states import WorkspaceConfig
-
         lo = self.angle_low or (0.0, 0.0, -np.pi / 2)
         hi = self.angle_high or (0.0, 0.0, np.pi / 2)
         return WorkspaceConfig(

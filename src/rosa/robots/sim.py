@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from rosa.data.states import read_back_state
 from rosa.robots.base import MoveResult, SafetyBox
+from rosa.sim import make_env
+from rosa.sim.robot import HOME_POSE, MoveConfig
 
 
 def default_sim_safety_box() -> SafetyBox:
     """The Panda's TCP workspace of the sim (``rosa.sim.robot.MoveConfig``), no orientation limits."""
-    from rosa.sim.robot import MoveConfig
-
     cfg = MoveConfig()
     return SafetyBox(low=tuple(cfg.workspace_low), high=tuple(cfg.workspace_high))
 
@@ -29,8 +30,6 @@ class SimRobot:
         safety_box: SafetyBox | None = None,
         **env_kwargs,
     ) -> None:
-        from rosa.sim import make_env
-
         self.env = make_env(task, variation=variation, image_size=image_size, split=split, **env_kwargs)
         self.task = task
         self.safety_box = safety_box if safety_box is not None else default_sim_safety_box()
@@ -49,8 +48,6 @@ class SimRobot:
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """The rendered front image and the read-back state (gripper from the measured finger opening, exactly
         as the simulated state collection labels it, :func:`rosa.data.states.read_back_state`)."""
-        from rosa.data.states import read_back_state
-
         return self.env.render(), read_back_state(self.env)
 
     def move_to(self, action: np.ndarray) -> MoveResult:
@@ -68,8 +65,6 @@ class SimRobot:
         )
 
     def home(self) -> MoveResult:
-        from rosa.sim.robot import HOME_POSE
-
         return self.move_to(np.asarray(HOME_POSE, dtype=np.float32))
 
     def close(self) -> None:

@@ -20,11 +20,13 @@ from transformers.models.llava.modeling_llava import LlavaMultiModalProjector
 from rosa.atomic import atomic_dir, atomic_write_json
 from rosa.data.table import TrainingData
 from rosa.model import LoraSettings, build_model, checkpoint_arch, get_preset, load_model, save_model
+from rosa.model.build import add_fovea, apply_training_options
 from rosa.model.checkpoint import resolve_checkpoint, vision_config_of
 from rosa.model.config import ModelConfig
 from rosa.model.images import ImageConfig
 from rosa.model.memory import check_load_in
 from rosa.model.processor import RosaProcessor
+from rosa.policy import VLAPolicy
 from rosa.train.config import TrainConfig
 from rosa.train.loss import answer_loss, jitter_pose_inputs
 from rosa.train.metrics import KindAccumulator
@@ -84,8 +86,6 @@ class ModelAdapter:
             raise ValueError(
                 f"--init {cfg.init}: a {checkpoint_arch(path)!r} checkpoint, expected {self.arch!r}"
             )
-        from rosa.model.build import add_fovea
-
         model, old = load_model(path)
         model.train()
         image, n_tokens, model_config = old.image, old.num_image_tokens, old.model_config
@@ -110,8 +110,6 @@ class ModelAdapter:
         assert isinstance(processor, RosaProcessor)
         if cfg.lora or cfg.extra:
             # Training options (LoRA, freeze_vision, ...) apply to an --init start exactly as to a fresh one.
-            from rosa.model.build import apply_training_options
-
             mc = ModelConfig.from_dict(old.model_config) if old.model_config else ModelConfig()
             if cfg.extra:
                 mc = mc.replace(**cfg.extra)
@@ -234,8 +232,6 @@ class ModelAdapter:
         acc.tf_pos_err += float(np.linalg.norm(tf_pred[:, :3] - targets[keep][:, :3], axis=1).sum())
         acc.n_tf += len(keep)
         if net is not None and rows is not None:
-            from rosa.policy import VLAPolicy
-
             base = net.get_base_model() if hasattr(net, "get_base_model") else net  # LoRA: the injected model
             device = next(base.parameters()).device
             kept = [rows[int(i)] for i in keep]

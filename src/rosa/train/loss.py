@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 
 from rosa.core import GRIPPER_DIM
+from rosa.model.tower import KeypointVisionModel, coordinate_grid
 
 IGNORE = -100
 
@@ -112,8 +113,6 @@ def tcp_pixels(targets: np.ndarray, camera: np.ndarray, image_size: int) -> np.n
 def heatmap_loss(logits: torch.Tensor, uv: torch.Tensor, valid: torch.Tensor, sigma_cells: float = 1.0):
     """Cross-entropy of the ``(B, h, w)`` location logits against a Gaussian (``sigma_cells`` map cells) around
     ``uv (B, 2)`` in ``[-1, 1]``, over the rows where ``valid``; 0 (still part of the graph) when none is."""
-    from rosa.model.tower import coordinate_grid
-
     b, h, w = logits.shape
     grid = coordinate_grid(h, w, logits.device, torch.float32).flatten(1)  # (2, h*w)
     d2 = ((grid[None] - uv.float()[:, :, None]) ** 2).sum(1)  # (B, h*w)
@@ -126,7 +125,6 @@ def heatmap_loss(logits: torch.Tensor, uv: torch.Tensor, valid: torch.Tensor, si
 def with_tcp_heatmap(loss_fn, weight: float):
     """``loss_fn`` plus ``weight`` x :func:`heatmap_loss` on the model's fovea (its ``last_fovea_logits`` of this
     forward pass), the labels taken out of the batch (``tcp_uv``, ``tcp_valid``) before the model sees it."""
-    from rosa.model.tower import KeypointVisionModel
 
     def loss(model: torch.nn.Module, batch: dict) -> torch.Tensor:
         batch = dict(batch)

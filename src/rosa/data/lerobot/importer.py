@@ -19,9 +19,18 @@ from pathlib import Path
 import numpy as np
 
 from rosa.core import GRIPPER_DIM, STATE_INSTRUCTION, Sample, euler_to_mat, mat_to_euler
+from rosa.data.episodes import (
+    fold_gripper_keyframes,
+    merge_duplicate_keyframes,
+    sample_frames,
+    settle_gripper_keyframes,
+)
+from rosa.data.keyframes import DEFAULT_EPS, extract_keyframes
 from rosa.data.lerobot.kinematics import ForwardKinematics, KinematicsMapping
 from rosa.data.lerobot.reader import LeRobotEpisode, LeRobotReader
 from rosa.data.lerobot.spec import DEFAULT_CAMERA, LAYOUT_SAMPLES, STEP_FEATURE, LeRobotFormatError
+from rosa.data.store import write_dataset
+from rosa.progress import progress_bar
 
 
 @dataclass(frozen=True)
@@ -172,14 +181,6 @@ def iter_lerobot_samples(
     path: str | os.PathLike, mapping: LeRobotMapping = LeRobotMapping()
 ) -> Iterator[Sample]:
     """Samples from a LeRobot v3 dataset (see the module docstring for the two layouts)."""
-    from rosa.data.episodes import (
-        fold_gripper_keyframes,
-        merge_duplicate_keyframes,
-        sample_frames,
-        settle_gripper_keyframes,
-    )
-    from rosa.data.keyframes import DEFAULT_EPS, extract_keyframes
-
     reader = LeRobotReader(path)
     camera = _pick_camera(reader, mapping.camera_key)
     rosa_meta = reader.info.get("rosa") or {}
@@ -251,9 +252,6 @@ def import_lerobot(
     progress: bool = True,
 ) -> Path:
     """Convert a LeRobot v3 dataset into a rosa dataset directory at ``out``."""
-    from rosa.data.store import write_dataset
-    from rosa.progress import progress_bar
-
     reader = LeRobotReader(path)  # validate up front, before any output exists
     source: dict = {}
     if mapping.kinematics is not None:
