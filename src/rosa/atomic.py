@@ -18,6 +18,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from rosa.faults import fault_point
 
 _FULL_ERRNOS = frozenset(e for e in (errno.ENOSPC, getattr(errno, "EDQUOT", None)) if e is not None)
@@ -196,8 +198,6 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
 
 def to_jsonable(obj: Any) -> Any:
     """Dataclasses, numpy values, paths and tuples -> plain JSON types."""
-    import numpy as np
-
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, dict):

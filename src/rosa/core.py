@@ -20,6 +20,7 @@ An *Action* is a target keyframe and a *State* is the current pose: same type, d
 from __future__ import annotations
 
 import json
+import zlib
 from dataclasses import asdict, dataclass, field
 from typing import Literal, Protocol, runtime_checkable
 
@@ -347,8 +348,6 @@ def eval_seed(task: str, repeat: int, episode: int) -> int:
 
     Stable across runs and machines (CRC32 of the task name, not Python's salted ``hash``).
     """
-    import zlib
-
     if repeat < 0 or episode < 0 or episode >= 10_000 or repeat >= 100:
         raise ValueError(
             f"eval_seed: need 0 <= repeat < 100 and 0 <= episode < 10000, got {repeat}, {episode}"

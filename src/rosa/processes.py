@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
+import signal
+import sys
 
 
 def die_with_parent(parent: int | None = None) -> None:
@@ -14,13 +17,8 @@ def die_with_parent(parent: int | None = None) -> None:
     die with its parent by itself (a Pool's workers do). ``parent``: the pid expected as parent (default: the
     current one); if it is already gone, this process exits at once. Elsewhere than Linux only that check is done.
     """
-    import signal
-    import sys
-
     parent = os.getppid() if parent is None else parent
     if sys.platform.startswith("linux"):
-        import ctypes
-
         with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
     if os.getppid() != parent:  # the parent died before the signal was armed

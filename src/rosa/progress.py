@@ -13,6 +13,9 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+from tqdm import std
+from tqdm.auto import tqdm
+
 LOG_EVERY_S = 30.0
 _last_line = [0.0]  # time.monotonic() of the last line written here (a Heartbeat stays quiet after one)
 
@@ -102,9 +105,6 @@ class LogBar:
 
 def progress_bar(iterable: Iterable[Any] | None = None, *, disable: bool = False, **kw: Any) -> Any:
     """``tqdm(iterable, **kw)`` on a terminal, a :class:`LogBar` in a log file, a silent tqdm when ``disable``."""
-    from tqdm import std
-    from tqdm.auto import tqdm
-
     # No monitor thread: it takes tqdm's lock every few seconds, and a collection worker forked while it holds the
     # lock would hang at its first bar (the library ones included).
     std.tqdm.monitor_interval = 0

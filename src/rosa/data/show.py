@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
+from rich.console import Console
+from rich.table import Table
 
 from rosa.atomic import atomic_write_bytes
 from rosa.core import DIM_NAMES, GRIPPER_DIM
@@ -45,9 +47,6 @@ def project_points(p: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def print_summary(dataset_dir: str | os.PathLike) -> dict:
     """Print counts and Bounds of a dataset as rich tables; returns its meta."""
-    from rich.console import Console
-    from rich.table import Table
-
     meta = read_meta(dataset_dir)
     console = Console()
     counts = meta.get("counts", {})

@@ -22,6 +22,7 @@ import json
 import multiprocessing as mp
 import os
 import shutil
+import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -389,8 +390,6 @@ def _worker_run(unit: Any) -> tuple[int, int]:
 def _gl_in_use() -> bool:
     """Whether this process has opened a MuJoCo GL context, even one closed since: a worker forked after EGL
     initialised hung at its first render (seen after `rosa sim expert` ran in the same process)."""
-    import sys
-
     render = sys.modules.get("rosa.sim.render")
     return bool(getattr(render, "_HOOKED", False))  # set at the process's first GL context, never reset
 

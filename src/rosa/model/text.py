@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
 from transformers import PreTrainedTokenizerBase, PreTrainedTokenizerFast
 
 from rosa.core import STATE_INSTRUCTION
@@ -116,8 +117,6 @@ def build_tiny_tokenizer(
     corpus: Sequence[str], bins: int = 256, vocab_size: int = 1024
 ) -> PreTrainedTokenizerFast:
     """Train a byte-level BPE on ``corpus`` and add ROSA's special and action tokens."""
-    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
-
     if not corpus:
         raise ValueError("build_tiny_tokenizer: empty instruction corpus")
     tok = Tokenizer(models.BPE())

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing as mp
 import re
 import zlib
 from collections import Counter
@@ -305,8 +306,6 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
     rows: list[dict[str, Any]] = []
     bar = progress_bar(total=len(jobs), desc="vqa scenes", unit="scene", disable=not progress)
     if workers > 1:
-        import multiprocessing as mp
-
         with mp.get_context("spawn").Pool(workers) as pool:
             # imap keeps the order: output independent of workers
             for r in pool.imap(_unit, jobs, chunksize=4):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import httpx
 import numpy as np
 
@@ -44,8 +46,6 @@ class PolicyClient:
     ) -> None:
         """``api_key`` (default: the ``ROSA_API_KEY`` environment variable) is sent as a bearer token, for a
         server started with ``--api-key``."""
-        import os
-
         key = api_key if api_key is not None else os.environ.get("ROSA_API_KEY") or None
         self._headers = {} if key is None else {"Authorization": f"Bearer {key}"}
         self.image_format = image_format.upper()

@@ -17,6 +17,7 @@ from typing import Any
 import torch
 from torch import nn
 from transformers.modeling_outputs import BaseModelOutputWithPooling
+from transformers.models.llava.modeling_llava import LlavaModel
 
 DEFAULT_MAX_BYTES = 2 * 1024**3
 
@@ -98,8 +99,6 @@ class TowerCache:
 def attach_tower_cache(model: nn.Module, max_bytes: int = DEFAULT_MAX_BYTES) -> TowerCache | None:
     """A :class:`TowerCache` on ``model``'s LLaVA vision tower, or None where it would not be exact: no LLaVA
     (Image-BC), a tower parameter that trains (unfrozen, or LoRA on it), or dropout inside the tower."""
-    from transformers.models.llava.modeling_llava import LlavaModel
-
     llavas = [m for m in model.modules() if isinstance(m, LlavaModel)]
     if len(llavas) != 1:
         return None
