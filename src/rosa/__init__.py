@@ -7,6 +7,9 @@ coordinate-keeping vision tower joins transformers' Auto classes as soon as tran
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
+import sys
 from collections.abc import Callable
 from importlib.machinery import ModuleSpec
 from types import ModuleType
@@ -25,8 +28,6 @@ __all__ = ["DIM_NAMES", "STATE_INSTRUCTION", "Bounds", "Policy", "Sample", "__ve
 
 
 def _import_optional(mod: str) -> None:
-    import importlib
-
     try:
         importlib.import_module(mod)
     except ModuleNotFoundError as e:
@@ -47,9 +48,6 @@ class _AfterImport:
         self.name, self.callback = name, callback
 
     def find_spec(self, fullname: str, path: object = None, target: object = None) -> ModuleSpec | None:
-        import importlib.util
-        import sys
-
         if fullname != self.name:
             return None
         sys.meta_path.remove(self)
@@ -72,8 +70,6 @@ class _AfterImport:
 
 
 def _register() -> None:
-    import sys
-
     # Gymnasium ids are cheap to register (no MuJoCo until an env is built).
     _import_optional("rosa.sim.envs")
     if "transformers" in sys.modules:

@@ -81,6 +81,7 @@ def plot_run(run: str | Path, out: str | Path | None = None, title: str | None =
     """Train loss, learning rate and validation curves (loss, position error, gripper accuracy) -> PNG.
 
     A run too short for some curves is still drawn; a :class:`FewPointsWarning` names those curves."""
+    # Here, not at the top: `rosa --help` loads this module (its colours), and matplotlib takes a while to import.
     import matplotlib
 
     matplotlib.use("Agg")

@@ -28,7 +28,8 @@ def training_bounds(
 ) -> Bounds:
     """The tokenizer's Bounds of a training run on ``data`` (+ the on-the-fly ``states`` pool).
 
-    The one rule, applied by :func:`prepare_data` (``rosa train``) and by :func:`rosa.data.export.export_llava`:
+    The one rule, applied by :func:`rosa.train.data.prepare_data` (``rosa train``) and by
+    :func:`rosa.data.export.export_llava`:
 
     * ``bounds="actions"`` (:attr:`rosa.train.TrainConfig.bounds`' default): min/max over every action sample of
       ``data`` (training and validation episodes alike), widened by ``bounds_margin`` (m, rad); states never enter,

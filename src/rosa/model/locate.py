@@ -119,6 +119,7 @@ def looks_like_path(text: str) -> bool:
         return True
     if Path(parts[0]).expanduser().is_dir():
         return True
+    # Here, not at the top: `rosa --help` loads this module, and huggingface_hub takes a while to import.
     from huggingface_hub.utils import HFValidationError, validate_repo_id
 
     try:

@@ -26,6 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from PIL import Image
 
 from rosa.core import euler_to_mat, mat_to_euler, rotation_angle_between
 from rosa.robots.base import Camera, MoveResult, SafetyBox
@@ -282,8 +283,6 @@ class RealSenseCamera:
             raise RuntimeError("RealSense: no colour frame arrived")
         img = np.asanyarray(color.get_data()).copy()
         if self.output_size is not None:
-            from PIL import Image
-
             img = np.asarray(Image.fromarray(img).resize(self.output_size, Image.BILINEAR))
         return img
 

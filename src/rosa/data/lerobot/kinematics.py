@@ -65,6 +65,7 @@ class ForwardKinematics:
     """A loaded robot model that maps joint values ``(T, J)`` to end-effector positions and rotation matrices."""
 
     def __init__(self, mapping: KinematicsMapping) -> None:
+        # Here, not at the top: only a joint-space recording needs MuJoCo, and importing it takes a while.
         import mujoco
 
         self.mapping = mapping

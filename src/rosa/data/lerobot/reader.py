@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 from collections import defaultdict
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from PIL import Image
 
 from rosa.data.lerobot.spec import CODEBASE_VERSION, INFO_PATH, TASKS_PATH, VIDEO_PATH, LeRobotFormatError
 
@@ -51,6 +53,7 @@ class LeRobotReader:
         return [k for k, f in self.features.items() if f.get("dtype") in ("video", "image")]
 
     def _read_tasks(self) -> dict[int, str]:
+        # pandas and pyarrow, here and below, are the lerobot extra's: a plain install never reads a LeRobot dataset.
         import pandas as pd
 
         path = self.root / TASKS_PATH
@@ -169,10 +172,6 @@ def _column_numpy(col) -> np.ndarray:
 
 
 def _decode_image_cell(cell: Any, root: Path) -> np.ndarray:
-    import io
-
-    from PIL import Image
-
     if isinstance(cell, dict) and cell.get("bytes"):
         return np.asarray(Image.open(io.BytesIO(cell["bytes"])).convert("RGB"), dtype=np.uint8)
     if isinstance(cell, dict) and cell.get("path"):
