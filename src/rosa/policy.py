@@ -64,7 +64,7 @@ def _place(model: torch.nn.Module, device: str | torch.device | None) -> tuple[t
 
 
 @contextlib.contextmanager
-def _evaluating(model: torch.nn.Module) -> Iterator[None]:
+def evaluating(model: torch.nn.Module) -> Iterator[None]:
     """Eval mode for one prediction, then back to whatever mode the model was in."""
     was_training = model.training
     model.eval()
@@ -250,7 +250,7 @@ class VLAPolicy:
 
     def predict_bins(self, images: Sequence[Any], instructions: Sequence[str]) -> np.ndarray:
         """``(B, 7)`` int64 action bins by constrained greedy decoding with a KV cache."""
-        with _evaluating(self.model), torch.inference_mode():
+        with evaluating(self.model), torch.inference_mode():
             return self._decode(images, instructions)[0]
 
     def answer_distribution(
@@ -260,7 +260,7 @@ class VLAPolicy:
         7 answer positions, given its own greedy tokens so far (``fed_bins=None``, exactly what :meth:`predict`
         decodes) or given the tokens ``fed_bins (B, 7)`` instead (the first 6 are fed; e.g. the true bins, to see
         how much a later token leans on the earlier ones). ``bins`` are the argmaxes."""
-        with _evaluating(self.model), torch.inference_mode():
+        with evaluating(self.model), torch.inference_mode():
             return self._decode(images, instructions, fed_bins=fed_bins, keep_probs=True)
 
     def _decode(
@@ -373,7 +373,7 @@ class ImageBCPolicy:
     def predict(self, image: Any, instruction: str | Sequence[str]) -> np.ndarray:
         images, instructions, single = _as_batch(image, instruction)
         batch = {k: v.to(self.device) for k, v in self.processor.encode_prompts(images, instructions).items()}
-        with _evaluating(self.model), torch.inference_mode():
+        with evaluating(self.model), torch.inference_mode():
             pred = self.model(**batch).prediction.float().cpu().numpy()
         actions = self.processor.denormalise(pred)
         return actions[0] if single else actions

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from rosa.model.checkpoint import resolve_checkpoint
-from rosa.policy import _evaluating, load_policy
+from rosa.policy import evaluating, load_policy
 from rosa.pretrain.config import WHERE_ANSWERS
 from rosa.pretrain.dataset import WHERE_QUESTION, VQAData, where_rows
 from rosa.pretrain.vqa import GRIPPER, parse_where, where_form, where_question
@@ -43,7 +43,7 @@ def decode_text(
     ``questions``: the policy's own decoding is constrained to the action tokens, which a text answer never uses."""
     p = pol.processor
     llava = pol._llava
-    with _evaluating(pol.model), torch.inference_mode():
+    with evaluating(pol.model), torch.inference_mode():
         batch = {k: v.to(pol.device) for k, v in p.encode_prompts(list(images), list(questions)).items()}
         batch["pixel_values"] = batch["pixel_values"].to(next(pol.model.parameters()).dtype)
         positions = pol.family.prompt_positions(llava, batch)
