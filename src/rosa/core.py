@@ -20,10 +20,13 @@ An *Action* is a target keyframe and a *State* is the current pose: same type, d
 from __future__ import annotations
 
 import json
+import zlib
 from dataclasses import asdict, dataclass, field
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
+
+from rosa.atomic import atomic_write_text
 
 DIM_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
 POSE_DIM = 7
@@ -303,8 +306,6 @@ class Bounds:
             raise ValueError(f"Bounds: malformed bounds dict ({e}); expected keys 'low' and 'high'") from e
 
     def save(self, path) -> None:
-        from rosa.atomic import atomic_write_text
-
         atomic_write_text(path, json.dumps(self.to_dict(), indent=2))
 
     @classmethod
@@ -347,8 +348,6 @@ def eval_seed(task: str, repeat: int, episode: int) -> int:
 
     Stable across runs and machines (CRC32 of the task name, not Python's salted ``hash``).
     """
-    import zlib
-
     if repeat < 0 or episode < 0 or episode >= 10_000 or repeat >= 100:
         raise ValueError(
             f"eval_seed: need 0 <= repeat < 100 and 0 <= episode < 10000, got {repeat}, {episode}"

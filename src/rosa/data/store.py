@@ -22,6 +22,7 @@ import json
 import multiprocessing as mp
 import os
 import shutil
+import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -35,6 +36,7 @@ import numpy as np
 from rosa.atomic import atomic_dir, atomic_write_json, restore_interrupted, to_jsonable
 from rosa.core import POSE_DIM, Bounds, Sample
 from rosa.data.schema import COLUMNS, FEATURES, FORMAT_NAME, SCHEMA_VERSION
+from rosa.progress import progress_bar
 from rosa.provenance import provenance
 
 META_FILE = "meta.json"
@@ -388,8 +390,6 @@ def _worker_run(unit: Any) -> tuple[int, int]:
 def _gl_in_use() -> bool:
     """Whether this process has opened a MuJoCo GL context, even one closed since: a worker forked after EGL
     initialised hung at its first render (seen after `rosa sim expert` ran in the same process)."""
-    import sys
-
     render = sys.modules.get("rosa.sim.render")
     return bool(getattr(render, "_HOOKED", False))  # set at the process's first GL context, never reset
 
@@ -418,8 +418,6 @@ def run_units(
     ``work`` must then be picklable: a module-level function or a ``functools.partial`` of one). Returns the
     number of units run now.
     """
-    from rosa.progress import progress_bar
-
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     by_index = {u.index: u for u in units}
