@@ -33,6 +33,7 @@ import numpy as np
 from rosa.atomic import atomic_write_json, atomic_write_text, names_disk_full
 from rosa.core import eval_seed
 from rosa.cycles import LOOP_STEPS, MAX_LOOP_PERIOD, cycle_label, loop_period
+from rosa.data.episodes import keyframe_plan
 from rosa.faults import fault_point
 from rosa.provenance import provenance
 from rosa.video import annotate_frame, write_episode_gif
@@ -149,9 +150,15 @@ class _OracleAgent:
 
     def reset(self, env: Any, seed: int) -> None:
         self.expert = env.expert()
+        self.plan: list[np.ndarray] | None = None
 
     def act(self, env: Any, obs: dict) -> np.ndarray | None:
-        return self.expert.next_action(env)
+        if not getattr(self.expert, "dense", False):
+            return self.expert.next_action(env)
+        # A dense expert (Meta-World's) acts every control step: replay its rollout's keyframes instead.
+        if self.plan is None:
+            self.plan = keyframe_plan(env, self.expert)
+        return self.plan.pop(0) if self.plan else None
 
 
 class _RandomAgent:

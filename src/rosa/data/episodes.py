@@ -389,6 +389,21 @@ def render_qpos(env, qpos: np.ndarray) -> np.ndarray:
     return env.render()
 
 
+def keyframe_plan(env: Any, expert: Any) -> list[np.ndarray]:
+    """A dense expert's rollout (``expert.rollout(env)``, e.g. Meta-World's scripted policies) cut into keyframes as
+    ``rosa collect demos`` cuts it, then ``env`` reset to the episode's seed (the same layout): the poses a
+    keyframe oracle replays, and what results/metaworld/replay.md measures."""
+    start = env.current_frame(image=False)
+    frames, _ = expert.rollout(env)
+    poses = np.stack([start["pose"], *(f["pose"] for f in frames)])
+    keys = extract_keyframes(poses[:, :3], poses[:, GRIPPER_DIM])
+    keys = fold_gripper_keyframes(
+        poses, settle_gripper_keyframes(poses, merge_duplicate_keyframes(poses, keys))
+    )
+    env.reset(seed=env.episode_seed)
+    return [poses[k] for k in keys[1:]]
+
+
 def run_expert_episode(cfg: DemoCollectionConfig, task: str, index: int, seed: int) -> tuple[Episode, list]:
     """Run the task's scripted expert once with ``seed``, recorded per control step.
 

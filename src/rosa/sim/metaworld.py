@@ -41,6 +41,7 @@ import gymnasium as gym
 import numpy as np
 
 from rosa.core import FEASIBLE_MARGIN, GRIPPER_DIM, POSE_DIM
+from rosa.sim.spaces import SPLITS, action_space, check_action, gym_id, observation_space
 
 PREFIX = "mw_"
 VARIATION = "default"
@@ -314,29 +315,6 @@ class DenseExpert:
                 left -= 1
         return _gripper_as_grasped(env, frames), left is not None
 
-    def next_action(self, env: MetaWorldEnv) -> np.ndarray | None:
-        """The keyframe interface (the evaluation's oracle): on the first call, record a rollout, cut it as
-        ``rosa collect demos`` does, and reset the env to the episode's seed (same layout); then each call gives the
-        next keyframe pose, and None after the last. What results/metaworld/replay.md measures."""
-        if getattr(self, "_plan", None) is None:
-            from rosa.data.episodes import (
-                fold_gripper_keyframes,
-                merge_duplicate_keyframes,
-                settle_gripper_keyframes,
-            )
-            from rosa.data.keyframes import extract_keyframes
-
-            start = env.current_frame(image=False)
-            frames, _ = self.rollout(env)
-            poses = np.stack([start["pose"], *(f["pose"] for f in frames)])
-            keys = extract_keyframes(poses[:, :3], poses[:, GRIPPER_DIM])
-            keys = fold_gripper_keyframes(
-                poses, settle_gripper_keyframes(poses, merge_duplicate_keyframes(poses, keys))
-            )
-            env.reset(seed=env.episode_seed)
-            self._plan = [poses[k] for k in keys[1:]]
-        return self._plan.pop(0) if self._plan else None
-
 
 class _EpisodeSuccess:
     """``env.task.success(env.sim)`` as the evaluation asks it: whether Meta-World reported success this episode."""
@@ -368,7 +346,6 @@ class MetaWorldEnv(gym.Env):
         move_config: MoveConfig | None = None,
     ) -> None:
         from rosa.sim import render as _render
-        from rosa.sim.envs import SPLITS, action_space, observation_space
 
         # Any ML10 task builds (the replay benchmark measures the excluded ones too); only tasks() are offered.
         known = ml10_tasks()
@@ -497,7 +474,6 @@ class MetaWorldEnv(gym.Env):
         return None
 
     def step(self, action):
-        from rosa.sim.envs import check_action
 
         self._require_reset()
         a = check_action(action)
@@ -609,7 +585,6 @@ class MetaWorldEnv(gym.Env):
 
 def gym_ids() -> dict[str, str]:
     """``{task: Gymnasium id}`` of every Meta-World task."""
-    from rosa.sim.envs import gym_id
 
     return {name: gym_id(name) for name in tasks()}
 
