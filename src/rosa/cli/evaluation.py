@@ -68,6 +68,7 @@ def eval_cmd(
     epilog=example(
         "rosa demo --out outputs/demo",
         "rosa demo --tasks pick_place --demos-per-task 10 --epochs 2 --eval-episodes 5 --out outputs/small",
+        "rosa demo --benchmark metaworld --out outputs/metaworld",
     ),
 )
 @cleans_up("out")
@@ -83,8 +84,8 @@ def eval_cmd(
 )
 def demo_cmd(fields: Fields) -> None:
     """Main job: collect data, train baseline and ROSA (same seed and budget), evaluate both, write a report."""
-    # Every option's default is DemoConfig's, the one place it is set.
-    from rosa.experiments.demo import run_demo
+    # Every option's default is DemoConfig's, the one place it is set (or, on Meta-World, metaworld_defaults').
+    from rosa.experiments.demo import demo_config, run_demo
     from rosa.experiments.harness.concurrent import StageFailed
 
     init = fields.values["init"]
@@ -94,7 +95,9 @@ def demo_cmd(fields: Fields) -> None:
             from rosa.model.locate import locate
 
             locate(init).require()
-        report = run_demo(DemoConfig(**fields.values))
+        # The benchmark's defaults (rosa.experiments.demo.demo_config) where an option was left out.
+        given = {k: fields.values[k] for k in fields.given if k != "benchmark"}
+        report = run_demo(demo_config(fields.values["benchmark"], **given))
     except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
         fail(str(e))
         return

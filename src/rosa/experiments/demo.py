@@ -3,6 +3,10 @@
 ``rosa demo`` (and ``make demo``) runs this on the embedded default (the ``xs`` preset, fine-tuned
 from the tiny pretrained VLM of ``rosa pretrain``). Every number in the report is measured in the
 run that writes it; a second run reuses the finished stages from ``OUT/work``.
+
+``rosa demo --benchmark metaworld`` runs the same job on Meta-World's kept ML10 training tasks
+(:mod:`rosa.sim.metaworld`), with the defaults of :func:`metaworld_defaults`, and also evaluates both arms on
+ML10's held-out tasks (``split="unseen"``).
 """
 
 from __future__ import annotations
@@ -26,12 +30,62 @@ from rosa.provenance import provenance
 from rosa.train.config import DEMO_RECIPE
 
 DEFAULT_TASKS = ("pick_place", "slide_block", "open_drawer")
+BENCHMARKS = ("tabletop", "metaworld")
+
+
+def metaworld_defaults() -> dict[str, object]:
+    """The DemoConfig fields ``--benchmark metaworld`` sets where the command line leaves them (the tabletop's
+    defaults are the fields' own); needs the optional ``metaworld`` package for its task list."""
+    from rosa.sim import metaworld
+
+    _require_metaworld()
+    return {
+        # The ML10 training tasks whose keyframe replay reaches 95 % (results/metaworld/replay.md).
+        "tasks": tuple(t for t, spec in metaworld.tasks().items() if not spec.held_out),
+        # 8 tasks x 50 demos: about the tabletop default's 3 x 150 keyframe samples, so an epoch costs the same.
+        "demos_per_task": 50,
+        # 10 scenes per task: the tabletop default has ~17 per task, but Meta-World's layouts vary less (one object).
+        "state_scenes": 80,
+        # 8 tasks x 10 episodes x 3 repeats: 240 episodes per arm, about the tabletop's 225 (the same standard error).
+        "eval_episodes": 10,
+    }
+
+
+def _require_metaworld() -> None:
+    from rosa.sim import metaworld
+
+    if not metaworld.available():
+        raise ValueError(
+            "DemoConfig.benchmark: 'metaworld' needs the metaworld package (make setup installs it with --no-deps)"
+        )
+
+
+def demo_config(benchmark: str = "tabletop", **given: object) -> DemoConfig:
+    """A DemoConfig for ``benchmark``: the fields in ``given`` as given, the others the benchmark's defaults."""
+    if benchmark not in BENCHMARKS:
+        raise ValueError(f"DemoConfig.benchmark: expected one of {BENCHMARKS}, got {benchmark!r}")
+    defaults = metaworld_defaults() if benchmark == "metaworld" else {}
+    return DemoConfig(benchmark=benchmark, **{**defaults, **given})  # type: ignore[arg-type]
+
+
+def benchmark_defaults(benchmark: str) -> dict[str, object]:
+    """Every DemoConfig field's default under ``benchmark`` (what ``rosa demo --benchmark B`` runs)."""
+    from dataclasses import fields
+
+    out = {f.name: f.default for f in fields(DemoConfig)}
+    out.update(metaworld_defaults() if benchmark == "metaworld" else {})
+    out["benchmark"] = benchmark
+    return out
 
 
 @dataclass(frozen=True)
 class DemoConfig:
     out: str = "outputs/demo"
     """Output dir (report.md/.html; work/ caches stages)."""
+    # Meta-World's defaults (tasks, demos, scenes, episodes) are metaworld_defaults(); the tabletop's are below.
+    benchmark: str = "tabletop"
+    """tabletop (our MuJoCo tasks) or metaworld (ML10's kept training tasks, plus its held-out tasks evaluated;
+    its own defaults for --tasks, --demos-per-task, --state-scenes and --eval-episodes)."""
     tasks: tuple[str, ...] = DEFAULT_TASKS
     """Comma-separated benchmark tasks."""
     # Sized to about 20 minutes on 2 cores; how it was chosen: docs/research/2026-12-20-demo-default.md.
@@ -115,6 +169,9 @@ class DemoConfig:
     def __post_init__(self) -> None:
         if not self.tasks:
             raise ValueError("DemoConfig.tasks: give at least one task")
+        if self.benchmark not in BENCHMARKS:
+            raise ValueError(f"DemoConfig.benchmark: expected one of {BENCHMARKS}, got {self.benchmark!r}")
+        self._check_tasks_of_benchmark()
         if self.demos_per_task < 1 or self.epochs < 1:
             raise ValueError("DemoConfig: demos_per_task and epochs must be >= 1")
         if not 0.0 < self.ratio <= 1.0:
@@ -132,6 +189,33 @@ class DemoConfig:
                 f"DemoConfig: augment_every must be >= 0 and augment_span in (0, 1], got {self.augment_every} and "
                 f"{self.augment_span}"
             )
+
+    def _check_tasks_of_benchmark(self) -> None:
+        """Meta-World's demo trains on its training tasks only (a held-out one would be seen in training), and the
+        tabletop's on no Meta-World task; other unknown names fail at collection, as before."""
+        from rosa.sim import metaworld
+
+        if self.benchmark == "metaworld":
+            _require_metaworld()
+            valid = [t for t, spec in metaworld.tasks().items() if not spec.held_out]
+            wrong = [t for t in self.tasks if t not in valid]
+        else:
+            valid, wrong = [], [t for t in self.tasks if t in metaworld.ml10_tasks()]
+        if wrong:
+            raise ValueError(
+                f"DemoConfig.tasks: {wrong} are not training tasks of benchmark {self.benchmark!r}"
+                + (f"; valid: {valid}" if valid else "; pass --benchmark metaworld for Meta-World's tasks")
+            )
+
+    @property
+    def unseen_tasks(self) -> tuple[str, ...]:
+        """The held-out tasks the demo also evaluates: ML10's kept test tasks on Meta-World, none on the tabletop
+        (its held-out variants are the unseen study's, rosa.experiments.unseen)."""
+        from rosa.sim import metaworld
+
+        if self.benchmark != "metaworld":
+            return ()
+        return tuple(t for t, spec in metaworld.tasks().items() if spec.held_out)
 
 
 def _resolve_samples_per_scene(ws: Workspace, cfg: DemoConfig, pre: PretrainSpec) -> DemoConfig:
@@ -232,17 +316,26 @@ def run_demo(cfg: DemoConfig) -> Path:
             )
         for arm in (baseline, rosa):
             results[arm.name] = stage(f"evaluate {arm.name}", lambda a=arm: ws.evaluate(a, ev, pre))
+    unseen: dict = {}
+    if cfg.unseen_tasks:
+        # The same protocol on tasks neither arm saw in training (Meta-World: ML10's held-out test tasks).
+        ev_unseen = replace(ev, tasks=cfg.unseen_tasks, split="unseen")
+        for arm in (baseline, rosa):
+            unseen[arm.name] = stage(
+                f"evaluate {arm.name} on held-out tasks", lambda a=arm: ws.evaluate(a, ev_unseen, pre)
+            )
 
     record = {
         "config": asdict(cfg),
         "data": {"demos": str(demos_dir), "states": str(states_dir)},
         "runs": {k: str(v) for k, v in runs.items()},
         "results": results,
+        **({"results_unseen": unseen} if unseen else {}),
         "timings_s": timings,
         "provenance": provenance(),
     }
     atomic_write_json(out / "demo.json", record)
-    write_report(cfg, out, runs, results, timings, demos_dir, states_dir, command)
+    write_report(cfg, out, runs, results, timings, demos_dir, states_dir, command, unseen)
     console.print(f"report: {out / 'report.md'} and {out / 'report.html'}")
     return out / "report.md"
 
@@ -279,12 +372,17 @@ def write_report(
     demos_dir: Path,
     states_dir: Path,
     command: str | None = None,
+    unseen: dict | None = None,
 ) -> None:
-    """The demo's report in ``out``: the set-up, success, offline errors and failures, curves, rollouts, timing."""
+    """The demo's report in ``out``: the set-up, success (on held-out tasks too when ``unseen`` has their
+    evaluations), offline errors and failures, curves, rollouts, timing."""
     b, r = results["baseline"], results["rosa"]
-    rep = Report(f"ROSA demo: baseline vs ROSA, preset {cfg.preset}")
+    on = " on Meta-World" if cfg.benchmark == "metaworld" else ""
+    rep = Report(f"ROSA demo{on}: baseline vs ROSA, preset {cfg.preset}")
     _setup_section(rep, cfg, runs, demos_dir, states_dir)
     _success_section(rep, cfg, b, r, out)
+    if unseen:
+        _success_section(rep, cfg, unseen["baseline"], unseen["rosa"], out, held_out=True)
     _offline_and_failures_section(rep, runs, b, r)
     _curves_and_rollouts_section(rep, cfg, runs, b, r, out)
     rep.heading("Timing (seconds, this run; 0 = reused from an earlier run)")
@@ -305,9 +403,11 @@ def _setup_section(rep: Report, cfg: DemoConfig, runs: dict, demos_dir: Path, st
     tasks = list(cfg.tasks)
     nd = read_meta(demos_dir).get("counts", {})
     ns = read_meta(states_dir).get("counts", {})
+    kind = "of Meta-World's kept ML10 training tasks" if cfg.benchmark == "metaworld" else "tasks"
+    where = f"{len(tasks)} {kind}"
     rep.text(
         f"Preset `{cfg.preset}` ({cfg.image_size} px), {cfg.demos_per_task} expert demos per task on "
-        f"{len(tasks)} tasks, fine-tuned from {_start(cfg.init)} "
+        f"{where}, fine-tuned from {_start(cfg.init)} "
         f"for {cfg.epochs} epochs with seed {cfg.seed}. ROSA adds robot-state samples from {cfg.state_scenes} relevant "
         f"scenes at state:action = {cfg.ratio:g}, drawn "
         + (
@@ -328,9 +428,19 @@ def _setup_section(rep: Report, cfg: DemoConfig, runs: dict, demos_dir: Path, st
     )
 
 
-def _success_section(rep: Report, cfg: DemoConfig, b: dict, r: dict, out: Path) -> None:
-    tasks = list(cfg.tasks)
-    rep.heading("Success rate (%)")
+def _success_section(
+    rep: Report, cfg: DemoConfig, b: dict, r: dict, out: Path, held_out: bool = False
+) -> None:
+    """The success table, verdict and chart of one evaluation: the training tasks, or ``held_out`` ones."""
+    tasks = list(cfg.unseen_tasks if held_out else cfg.tasks)
+    if held_out:
+        rep.heading("Success rate on held-out tasks (%)")
+        rep.text(
+            "The same protocol on tasks no arm trained on (Meta-World's ML10 test tasks, split `unseen`): the "
+            "paper's claim is that robot-state data helps most here."
+        )
+    else:
+        rep.heading("Success rate (%)")
     headers = ["method", *tasks, "average"]
     rows = []
     for name, res in (("baseline", b), ("ROSA", r)):
@@ -363,10 +473,10 @@ def _success_section(rep: Report, cfg: DemoConfig, b: dict, r: dict, out: Path) 
                 [repeat_std(r, t) for t in tasks] + [repeat_std(r)],
             ),
         },
-        out / "success.png",
-        title="closed-loop success",
+        out / ("success_unseen.png" if held_out else "success.png"),
+        title="closed-loop success" + (", held-out tasks" if held_out else ""),
     )
-    rep.image(chart, "Success rate per task, baseline vs ROSA")
+    rep.image(chart, "Success rate per task, baseline vs ROSA" + (", held-out tasks" if held_out else ""))
 
 
 def _offline_and_failures_section(rep: Report, runs: dict, b: dict, r: dict) -> None:
@@ -510,10 +620,14 @@ def reproduce_command(cfg: DemoConfig) -> str:
     """The ``rosa demo`` command line that gives ``cfg`` (only the options that differ from the defaults)."""
     from dataclasses import fields
 
-    parts = ["rosa demo"]
+    # The benchmark before the options it sets defaults for, so the line reads as it runs.
+    parts = ["rosa demo"] + ([f"--benchmark {cfg.benchmark}"] if cfg.benchmark != "tabletop" else [])
+    defaults = benchmark_defaults(cfg.benchmark)
     for f in fields(DemoConfig):
         v = getattr(cfg, f.name)
-        if f.name in ("progress", "workers", "keep_checkpoints") or (v == f.default and f.name != "out"):
+        if f.name in ("progress", "workers", "keep_checkpoints", "benchmark") or (
+            v == defaults[f.name] and f.name != "out"
+        ):
             continue
         if f.name in _FLAG_PAIRS:  # booleans are flag pairs on the CLI, not values
             parts.append(_FLAG_PAIRS[f.name][0 if v else 1])
