@@ -174,6 +174,9 @@ bounds and ROSA's bins are the baseline's."""
 
 BoundsMethod = Literal["minmax", "quantile"]
 
+CONSTANT_HALF_WIDTH = 1e-3
+"""Half the range :meth:`Bounds.fit` gives a dimension whose targets are all one value (radians or metres)."""
+
 
 @dataclass(frozen=True)
 class Bounds:
@@ -252,8 +255,8 @@ class Bounds:
                 col = start + np.mod(col - start, 2 * np.pi)
             low[d], high[d] = np.quantile(col, qlo), np.quantile(col, qhi)
             if high[d] - low[d] < 1e-6:  # constant dimension: give it a tiny range
-                low[d] -= 1e-3
-                high[d] += 1e-3
+                low[d] -= CONSTANT_HALF_WIDTH
+                high[d] += CONSTANT_HALF_WIDTH
             pad = margin * (high[d] - low[d])
             low[d] -= pad
             high[d] += pad

@@ -20,7 +20,8 @@ A zero-width dimension (``low == high``: a constant the robot cannot change, suc
 Meta-World's hand, :mod:`rosa.sim.metaworld`) holds one value: every value encodes to bin 0, which decodes to
 ``low``, and a value more than 1e-6 off ``low`` counts as clipped. No bin width or division is involved, so float
 noise around the constant cannot flip its token between 0 and ``bins - 1``. (:meth:`rosa.core.Bounds.fit` never
-makes such a dimension: it widens a constant one by 1e-3 on each side; hand-written bounds can.)
+makes such a dimension: it widens a constant one by :data:`rosa.core.CONSTANT_HALF_WIDTH` on each side; hand-written
+bounds can.)
 
 The gripper is binary: ``g >= 0.5`` (open) -> ``bins - 1``, otherwise ``0``; decoding gives 1.0 for bins in
 the upper half and 0.0 for the lower half.

@@ -175,3 +175,21 @@ def test_read_back_and_object_poses(reset) -> None:
     assert st.pose[6] == 1.0 and st.finger_distance > st.open_distance
     poses = env.object_poses()
     assert poses and all(p.shape == (7,) for p in poses.values())
+
+
+def test_every_angle_bin_of_bounds_fitted_to_its_keyframes_is_accepted(reset) -> None:
+    from rosa.core import FEASIBLE_MARGIN, Bounds
+    from rosa.tokenizer import ActionTokenizer
+
+    env = reset
+    # Keyframes' angles are all 0: the training bounds (fitted, then widened by the feasible margin) span
+    # +-(CONSTANT_HALF_WIDTH + margin), and a decoded edge bin must not read as a rotation.
+    keys = np.tile(env.state().astype(np.float64), (4, 1))
+    keys[:, :3] += np.linspace(-0.02, 0.02, 4)[:, None]
+    tok = ActionTokenizer(Bounds.fit(keys).widen(*FEASIBLE_MARGIN))
+    pose = tok.encode(keys[:1])[0]
+    for edge in (0, tok.bins - 1):
+        bins = pose.copy()
+        bins[3:6] = edge
+        target = tok.decode(bins[None])[0].astype(np.float32)
+        assert env.validate(target) is None, target

@@ -40,15 +40,18 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rosa.core import FEASIBLE_MARGIN, GRIPPER_DIM, POSE_DIM
+from rosa.core import CONSTANT_HALF_WIDTH, FEASIBLE_MARGIN, GRIPPER_DIM, POSE_DIM
 
 PREFIX = "mw_"
 VARIATION = "default"
 HELD_OUT_VARIANT = "held_out_task"
 CAMERA = "corner2"
 # The margins of the feasible action space (rosa.core.FEASIBLE_MARGIN): radians off the fixed orientation, metres
-# beyond the hand's box.
-ANGLE_TOLERANCE, WORKSPACE_MARGIN = FEASIBLE_MARGIN[1], FEASIBLE_MARGIN[0]
+# beyond the hand's box. The angle tolerance also covers the widest angle a policy trained here can decode (the
+# demos' constant 0 fitted to +-CONSTANT_HALF_WIDTH, then widened by the margin), plus float32 slack: else an edge
+# bin of roll, pitch or yaw would be refused as a rotation.
+WORKSPACE_MARGIN = FEASIBLE_MARGIN[0]
+ANGLE_TOLERANCE = FEASIBLE_MARGIN[1] + CONSTANT_HALF_WIDTH + 1e-6
 OPEN_EFFORT = -1.0
 # "Closed" is the grab effort the task's own scripted policy closes with (1.0 unless listed): a firmer grip drops
 # the basketball and jams the peg, a lighter one lets the lever slip.
