@@ -6,7 +6,10 @@
   plus the held-out variants of tasks that have them;
 * front-camera FPS at 96/128/224/336 px: ``env.render()`` vs a bare ``mujoco.Renderer`` on the same
   model and data, and their ratio;
-* seconds of CPU per keyframe move (mean over the expert episodes).
+* seconds of CPU per keyframe move (mean over the expert episodes);
+* Meta-World (when installed) control steps per second with a render after each: our wrapper
+  (``MetaWorldEnv.control_step`` + ``render``) vs bare ``gym.make("Meta-World/MT1", ...)`` (``step`` +
+  ``render``) at the same camera and size, and their ratio.
 """
 
 from __future__ import annotations
@@ -77,12 +80,66 @@ def render_fps(frames: int) -> list[tuple[int, float, float]]:
     return out
 
 
+def metaworld_fps(frames: int, task: str = "mw_reach", size: int = 96) -> tuple[float, float]:
+    """Control steps per second, each followed by a render, of our wrapper and of bare Meta-World."""
+    import gymnasium as gym
+    import metaworld as _mw  # noqa: F401  (registers the Meta-World/ ids)
+    import numpy as np
+
+    from rosa.sim import metaworld
+
+    metaworld.fix_mocap_welds()  # bare Meta-World needs it too beside our MuJoCo
+    env = make_env(task, image_size=size)
+    env.reset(seed=0)
+    bare = gym.make(
+        "Meta-World/MT1",
+        env_name=metaworld.ml10_tasks()[task].env_name,
+        render_mode="rgb_array",
+        camera_name=metaworld.CAMERA,
+        width=size,
+        height=size,
+    )
+    bare.reset(seed=0)
+    # The same small random moves for both, the gripper open (effort -1), as a keyframe move drives them.
+    deltas = np.random.default_rng(0).uniform(-0.5, 0.5, (frames, 3))
+    actions = np.concatenate([deltas, -np.ones((frames, 1))], axis=1).astype(np.float32)
+
+    def ours() -> None:
+        for d in deltas:
+            env.control_step(d, open_=True)
+            env.render()
+
+    def theirs() -> None:
+        for a in actions:
+            bare.step(a)
+            bare.render()
+
+    best_ours, best_bare = 0.0, 0.0
+    for _ in range(
+        3
+    ):  # interleaved repeats from the same start: the machine is shared, keep the best of each
+        for run, reset in ((ours, lambda: env.reset(seed=0)), (theirs, lambda: bare.reset(seed=0))):
+            reset()
+            t0 = time.perf_counter()
+            run()
+            fps = frames / (time.perf_counter() - t0)
+            if run is ours:
+                best_ours = max(best_ours, fps)
+            else:
+                best_bare = max(best_bare, fps)
+    env.close()
+    bare.close()
+    return best_ours, best_bare
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=50)
     ap.add_argument("--tasks", nargs="*", default=None, help="default: every benchmark task")
     ap.add_argument("--frames", type=int, default=100, help="frames per FPS measurement")
     ap.add_argument("--skip-experts", action="store_true")
+    ap.add_argument("--skip-tabletop-render", action="store_true", help="skip the tabletop FPS rows")
+    ap.add_argument("--mw-size", type=int, default=96, help="Meta-World image size (px) of its FPS row")
     args = ap.parse_args()
     try:
         import torch
@@ -90,9 +147,18 @@ def main() -> None:
         torch.set_num_threads(1)
     except ImportError:
         pass
-    print("front camera FPS (env.render vs bare mujoco.Renderer, same model):")
-    for size, fe, fb in render_fps(args.frames):
-        print(f"  {size:3d}px  env {fe:7.1f}  bare {fb:7.1f}  ratio {fe / fb:.2f}")
+    if not args.skip_tabletop_render:
+        print("front camera FPS (env.render vs bare mujoco.Renderer, same model):")
+        for size, fe, fb in render_fps(args.frames):
+            print(f"  {size:3d}px  env {fe:7.1f}  bare {fb:7.1f}  ratio {fe / fb:.2f}")
+    from rosa.sim import metaworld
+
+    if metaworld.available():
+        fo, fb = metaworld_fps(args.frames, size=args.mw_size)
+        print(
+            f"Meta-World step+render per second ({metaworld.CAMERA}, {args.mw_size}px; wrapper vs bare MT1):"
+        )
+        print(f"  mw_reach  wrapper {fo:7.1f}  bare {fb:7.1f}  ratio {fo / fb:.2f}")
     if args.skip_experts:
         return
     tasks = args.tasks or list(list_tasks("tabletop"))
