@@ -193,3 +193,15 @@ def test_every_angle_bin_of_bounds_fitted_to_its_keyframes_is_accepted(reset) ->
         bins[3:6] = edge
         target = tok.decode(bins[None])[0].astype(np.float32)
         assert env.validate(target) is None, target
+
+
+def test_a_target_just_below_the_table_is_a_move_and_one_far_below_is_refused(reset) -> None:
+    env = reset
+    # The hand's lowest keyframes press a few mm past the box's floor; the training bounds add the feasible margin.
+    offset = env.sim.data.body("hand").xpos - env.tcp_position()
+    floor = env.sim.mocap_low[2] - offset[2]  # the TCP's z with the hand on the box's floor
+    target = env.state().astype(np.float64)
+    target[2] = floor - metaworld.FEASIBLE_MARGIN[0] - 0.005
+    assert env.validate(target) is None
+    target[2] = floor - metaworld.WORKSPACE_MARGIN - 0.01
+    assert env.validate(target) == "out_of_workspace"

@@ -50,7 +50,10 @@ CAMERA = "corner2"
 # beyond the hand's box. The angle tolerance also covers the widest angle a policy trained here can decode (the
 # demos' constant 0 fitted to +-CONSTANT_HALF_WIDTH, then widened by the margin), plus float32 slack: else an edge
 # bin of roll, pitch or yaw would be refused as a rotation.
-WORKSPACE_MARGIN = FEASIBLE_MARGIN[0]
+# Positions get 1 cm more: experts press up to ~3 mm past the box's faces (the table), so their keyframes widened by
+# the feasible margin (the training bounds) reach past the box plus that margin, and a policy's lowest z bin would be
+# refused.
+WORKSPACE_MARGIN = FEASIBLE_MARGIN[0] + 0.01
 ANGLE_TOLERANCE = FEASIBLE_MARGIN[1] + CONSTANT_HALF_WIDTH + 1e-6
 OPEN_EFFORT = -1.0
 # "Closed" is the grab effort the task's own scripted policy closes with (1.0 unless listed): a firmer grip drops
