@@ -11,21 +11,14 @@ from typer.testing import CliRunner
 from rosa.cli import app
 from rosa.experiments.demo import MIN_SAMPLES_PER_SCENE, DemoConfig, reproduce_command, samples_per_scene_for
 
-TINY = [
-    "--tasks",
-    "pick_place",
+# The smallest budget of every stage; each benchmark's tiny demo adds its tasks and start.
+TINY_BUDGET = [
     "--demos-per-task",
     "2",
     "--epochs",
     "1",
     "--state-scenes",
     "2",
-    "--pretrain-scenes",
-    "4",
-    "--pretrain-epochs",
-    "1",
-    "--pretrain-tower-steps",
-    "20",
     "--eval-episodes",
     "1",
     "--eval-repeats",
@@ -33,6 +26,17 @@ TINY = [
     "--workers",
     "1",
     "--no-progress",
+]
+TINY = [
+    "--tasks",
+    "pick_place",
+    *TINY_BUDGET,
+    "--pretrain-scenes",
+    "4",
+    "--pretrain-epochs",
+    "1",
+    "--pretrain-tower-steps",
+    "20",
 ]
 
 
@@ -183,3 +187,71 @@ def test_state_pool_is_sized_to_cover_the_ratio_of_the_demos():
         DemoConfig(out="o", samples_per_scene=0)
     with pytest.raises(ValueError, match="state_scenes"):
         DemoConfig(out="o", state_scenes=0)
+
+
+needs_metaworld = pytest.mark.skipif(
+    not __import__("rosa.sim.metaworld", fromlist=["available"]).available(),
+    reason="metaworld is not installed (make setup installs it with --no-deps)",
+)
+
+TINY_MW = ["--benchmark", "metaworld", "--tasks", "mw_reach", "--init", "random", *TINY_BUDGET]
+
+
+@needs_metaworld
+def test_tiny_metaworld_demo_trains_decodes_and_reports_held_out_tasks(tmp_path, monkeypatch):
+    import numpy as np
+
+    from rosa.core import ANGLE_DIMS
+    from rosa.sim import metaworld
+
+    # One held-out task of the three keeps the test short; the demo evaluates whatever unseen_tasks names.
+    monkeypatch.setattr(DemoConfig, "unseen_tasks", property(lambda self: ("mw_drawer_open",)))
+    out = tmp_path / "mw"
+    r = CliRunner().invoke(app, ["demo", "--out", str(out), *TINY_MW])
+    assert r.exit_code == 0, r.output
+    md = (out / "report.md").read_text()
+    for needle in ("on Meta-World", "| mw_reach |", "Success rate on held-out tasks", "| mw_drawer_open |"):
+        assert needle in md
+    assert (out / "success_unseen.png").stat().st_size > 0
+    assert md.split("## Reproduce")[-1].count("rosa demo --benchmark metaworld --out") == 1
+    record = json.loads((out / "demo.json").read_text())
+    assert record["config"]["benchmark"] == "metaworld"
+    assert set(record["results_unseen"]) == {"baseline", "rosa"}
+    # Meta-World's angles are constant 0: the bins span only the feasible margin around it, and every decoded
+    # action the policies took was accepted as a move (none refused as a rotation).
+    for run in record["runs"].values():
+        b = json.loads((Path(run) / "data.json").read_text())["bounds"]
+        low, high = np.asarray(b["low"])[list(ANGLE_DIMS)], np.asarray(b["high"])[list(ANGLE_DIMS)]
+        assert np.all(high > low) and np.all(np.maximum(-low, high) <= metaworld.ANGLE_TOLERANCE)
+    for res in (*record["results"].values(), *record["results_unseen"].values()):
+        assert sum(res["failure_reasons"].values()) <= 1 and "unreachable" not in res["failure_reasons"]
+
+
+@needs_metaworld
+def test_metaworld_defaults_are_its_kept_training_tasks_and_the_command_line_wins():
+    from rosa.experiments.demo import demo_config
+    from rosa.sim import metaworld
+
+    cfg = demo_config("metaworld", out="o")
+    kept = metaworld.tasks()
+    assert cfg.tasks and all(t in kept and not kept[t].held_out for t in cfg.tasks)
+    assert "mw_reach" in cfg.tasks and not set(cfg.tasks) & metaworld.EXCLUDED
+    assert cfg.unseen_tasks == tuple(t for t, s in kept.items() if s.held_out)
+    assert demo_config("metaworld", out="o", demos_per_task=3).demos_per_task == 3
+    assert reproduce_command(cfg) == "rosa demo --benchmark metaworld --out o"
+    assert reproduce_command(demo_config("metaworld", out="o", epochs=2)).endswith("--out o --epochs 2")
+    # The tabletop keeps DemoConfig's own defaults, and its command line no --benchmark.
+    assert demo_config(out="o") == DemoConfig(out="o") and DemoConfig(out="o").unseen_tasks == ()
+    assert "--benchmark" not in reproduce_command(DemoConfig(out="o"))
+
+
+@needs_metaworld
+def test_a_task_of_the_other_benchmark_is_a_clear_error():
+    with pytest.raises(ValueError, match="not training tasks of benchmark 'metaworld'"):
+        DemoConfig(out="o", benchmark="metaworld", tasks=("pick_place",))
+    with pytest.raises(ValueError, match="mw_drawer_open"):  # held out: never trained on
+        DemoConfig(out="o", benchmark="metaworld", tasks=("mw_drawer_open",))
+    with pytest.raises(ValueError, match="--benchmark metaworld"):
+        DemoConfig(out="o", tasks=("mw_reach",))
+    with pytest.raises(ValueError, match="DemoConfig.benchmark: expected one of"):
+        DemoConfig(out="o", benchmark="libero")
