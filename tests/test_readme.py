@@ -102,6 +102,11 @@ SUBSTITUTIONS: dict[str, list[tuple[str, str, str]]] = {
             "--eval-repeats 1 --workers 1",
             "the whole main job at its smallest; the page's own flags on the line come later and still apply",
         ),
+        (
+            r"--benchmark metaworld\b",
+            "--benchmark metaworld --tasks mw_reach",
+            "one Meta-World task (the tabletop's pick_place before it is not one of them)",
+        ),
         (r"--demos-per-task 20\b", "--demos-per-task 2", "two demos per task"),
         (r"--epochs 4\b", "--epochs 1", "one epoch"),
         (r"--eval-episodes 5\b", "--eval-episodes 1", "one evaluation episode"),
