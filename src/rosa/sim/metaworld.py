@@ -40,7 +40,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rosa.core import FEASIBLE_MARGIN, GRIPPER_DIM, POSE_DIM
+from rosa.core import CONSTANT_HALF_WIDTH, FEASIBLE_MARGIN, GRIPPER_DIM, POSE_DIM
 from rosa.sim.spaces import SPLITS, action_space, check_action, gym_id, observation_space
 
 PREFIX = "mw_"
@@ -48,8 +48,14 @@ VARIATION = "default"
 HELD_OUT_VARIANT = "held_out_task"
 CAMERA = "corner2"
 # The margins of the feasible action space (rosa.core.FEASIBLE_MARGIN): radians off the fixed orientation, metres
-# beyond the hand's box.
-ANGLE_TOLERANCE, WORKSPACE_MARGIN = FEASIBLE_MARGIN[1], FEASIBLE_MARGIN[0]
+# beyond the hand's box. The angle tolerance also covers the widest angle a policy trained here can decode (the
+# demos' constant 0 fitted to +-CONSTANT_HALF_WIDTH, then widened by the margin), plus float32 slack: else an edge
+# bin of roll, pitch or yaw would be refused as a rotation.
+# Positions get 1 cm more: experts press up to ~3 mm past the box's faces (the table), so their keyframes widened by
+# the feasible margin (the training bounds) reach past the box plus that margin, and a policy's lowest z bin would be
+# refused.
+WORKSPACE_MARGIN = FEASIBLE_MARGIN[0] + 0.01
+ANGLE_TOLERANCE = FEASIBLE_MARGIN[1] + CONSTANT_HALF_WIDTH + 1e-6
 OPEN_EFFORT = -1.0
 # "Closed" is the grab effort the task's own scripted policy closes with (1.0 unless listed): a firmer grip drops
 # the basketball and jams the peg, a lighter one lets the lever slip.
