@@ -10,9 +10,13 @@ import typer
 
 from rosa.cli.app import example, experiment_app, fail
 from rosa.cli.cleanup import cleans_up
+from rosa.cli.options import Fields, Flag, config_options
 from rosa.experiments.confirmatory import SCALES as CONFIRMATORY_SCALES
 from rosa.experiments.confirmatory_pilot import power_table, run_pilot
 from rosa.experiments.harness.concurrent import StageFailed
+from rosa.experiments.metaworld import SCALES as METAWORLD_SCALES
+from rosa.experiments.metaworld import MetaWorldStudyConfig
+from rosa.experiments.metaworld.analysis import power_table as metaworld_power_table
 from rosa.experiments.registry import EXPERIMENTS, ExperimentEntry, redraw, run_experiment
 
 
@@ -212,6 +216,89 @@ def confirmatory_cmd(
     typer.echo((out / "table.md").read_text())
 
 
+def _seed_tuple(values: tuple[str, ...]) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in values)
+    except ValueError:
+        raise typer.BadParameter(
+            f"--seeds: expected comma-separated integers, got {','.join(values)!r}"
+        ) from None
+
+
+@config_options(
+    MetaWorldStudyConfig,
+    exclude=("bounds_seeds",),  # a design constant: a pilot's runs stay the study's
+    flags={
+        "tasks": Flag(split=True, repeat=False),
+        "held_out_tasks": Flag(split=True, repeat=False),
+        "seeds": Flag(
+            split=True,
+            repeat=False,
+            default=",".join(map(str, MetaWorldStudyConfig().seeds)),
+            convert=_seed_tuple,
+        ),
+        "arms": Flag(split=True, repeat=False),
+    },
+)
+def metaworld_cmd(
+    scale: str = typer.Option(
+        "default", help="'default' (the protocol's design) or 'tiny' (minutes, tests)."
+    ),
+    results: Path = _RESULTS,
+    workers: int = _WORKERS,
+    progress: bool = _PROGRESS,
+    fields: Fields = None,  # type: ignore[assignment]
+    finished_only: bool = typer.Option(
+        False, help="Train and evaluate nothing: report the finished runs and name what is missing."
+    ),
+    power: bool = typer.Option(
+        False, help="Only print the design's power calculation (simulated; no training)."
+    ),
+    runs: str = typer.Option(
+        None, help="Only train and evaluate these comma-separated arm:seed pairs, e.g. 'baseline:0,rosa:0'."
+    ),
+) -> None:
+    # Only what the command line set overrides the scale's design (the tiny scale's defaults are its own).
+    given = {k: v for k, v in fields.values.items() if k in fields.given}
+    try:
+        if scale not in METAWORLD_SCALES:
+            raise ValueError(f"--scale: expected one of {sorted(METAWORLD_SCALES)}, got {scale!r}")
+        if power:
+            _print_metaworld_power(metaworld_power_table(replace(METAWORLD_SCALES[scale], **given)))
+            return
+        out = run_experiment(
+            "metaworld",
+            scale,
+            results,
+            workers,
+            progress,
+            finished_only=finished_only,
+            only=_pairs(runs),
+            **given,
+        )
+    except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
+        fail(str(e))
+        return
+    typer.echo((out / "table.md").read_text())
+
+
+def _print_metaworld_power(rows: list[dict]) -> None:
+    typer.echo("| baseline train / held out (%) | ROSA gain train / held out (points) | seeds | power |")
+    typer.echo("|---|---|---|---|")
+    for r in rows:
+        p_tr, p_held, g_tr, g_held = r["scenario"]
+        typer.echo(
+            f"| {100 * p_tr:g} / {100 * p_held:g} | {100 * g_tr:+g} / {100 * g_held:+g} | {r['seeds']} | "
+            f"{r['power']:.2f} |"
+        )
+    r = rows[0]
+    typer.echo(
+        f"\nPer seed {r['layouts_train']} training-task and {r['layouts_held']} held-out layouts; a layout's difficulty "
+        f"{r['sigma_layout']:g} logit sd, a run's {r['sigma_run']:g}; {r['sims']} simulated studies per row; "
+        "one-sided exact sign-flip test, p < 0.05."
+    )
+
+
 def _pairs(text: str | None) -> tuple[tuple[str, int], ...] | None:
     """``arm:seed,arm:seed`` as pairs (None: every pair)."""
     if not text:
@@ -265,6 +352,14 @@ _OWN_COMMANDS = {
             "rosa experiment confirmatory --power",
             "rosa experiment confirmatory --pilot 3000",
             "rosa experiment confirmatory --runs baseline:0,rosa:0",
+        ),
+    ),
+    "metaworld": (
+        metaworld_cmd,
+        example(
+            "rosa experiment metaworld --power",
+            "rosa experiment metaworld --seeds 0,1,2 --runs baseline:0,rosa:0,rosa-shuffled:0",
+            "rosa experiment metaworld --scale tiny",
         ),
     ),
 }

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from rosa.experiments.harness.paired import cached_record, episodes_of, run_bounds, success_matrix
 from rosa.experiments.harness.report import Report, bar_chart
 from rosa.experiments.harness.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec
 from rosa.experiments.harness.stats import (
@@ -169,16 +170,9 @@ def experiment_for(
     cfg: ConfirmatoryConfig, scale: str, results_root: str | Path, workers: int, progress: bool
 ):
     """The shared plumbing (workspace, run records, output dir) for ``cfg``, its start VLM set."""
-    from rosa.experiments.harness.study import Experiment, Scale
+    from rosa.experiments.harness.study import Experiment, paired_study_scale
 
-    sc = Scale(
-        scale, tasks=cfg.tasks, ladder=(cfg.demos_per_task,), base_demos=cfg.demos_per_task, one_shot_tasks=cfg.tasks,
-        epochs=1, seeds=cfg.seeds, eval_episodes=cfg.eval_episodes, eval_repeats=1, state_scenes=cfg.state_scenes,
-        scene_ladder=(), samples_per_scene=cfg.samples_per_scene, probe_scenes=0, probe_samples_per_scene=0,
-        pretrain_scenes=cfg.pretrain_scenes, pretrain_epochs=cfg.pretrain_epochs,
-        pretrain_tower_steps=cfg.pretrain_tower_steps, image_size=cfg.image_size, eval_max_steps=cfg.eval_max_steps,
-        imagebc=False,
-    )  # fmt: skip
+    sc = paired_study_scale(scale, cfg)
     name = "confirmatory" if cfg.start == "objects" else f"confirmatory-{cfg.start}"
     exp = Experiment(name, sc, results_root, workers, progress)
     exp.pre = pretrain_spec(cfg)
@@ -235,7 +229,7 @@ def run_confirmatory(
                 "per_task": {t: v["success_rate_mean"] for t, v in res["tasks"].items()},
             }
             rec["episodes"] = cached_record(
-                exp, run_dir.name, f"episodes-{key}", lambda a=arm: _episodes(exp, a, ev)
+                exp, run_dir.name, f"episodes-{key}", lambda a=arm: episodes_of(exp, a, ev)
             )
             rec["state"] = cached_record(
                 exp, run_dir.name, f"states-{held_states.name}", lambda a=arm: state_error(exp.ws.train(a, exp.pre), held_states)
@@ -246,7 +240,7 @@ def run_confirmatory(
             rec["steps"] = exp.steps_of(arm)
             rec["objective"] = {"bin_sigma": arm.bin_sigma, "token_noise": arm.token_noise}
             rec["bounds"] = cached_record(
-                exp, run_dir.name, "bounds", lambda a=arm: _run_bounds(exp.ws.train(a, exp.pre))
+                exp, run_dir.name, "bounds", lambda a=arm: run_bounds(exp.ws.train(a, exp.pre))
             )
             per_arm[name]["seeds"][str(seed)] = rec
     results = {
@@ -273,56 +267,9 @@ def _check_pilot(cfg: ConfirmatoryConfig, scale: str, out: Path) -> None:
         )
 
 
-def cached_record(exp, run: str, key: str, fn) -> Any:
-    """A run's recorded outcome ``key``, measured by ``fn`` and recorded first if it is missing."""
-    got = exp.records.get(run, key)
-    if got is None:
-        got = fn()
-        if got is not None:  # nothing measured (e.g. no run on this machine): nothing to record
-            exp.records.put(run, key, got)
-    return got
-
-
 def _init_of(exp, cfg: ConfirmatoryConfig) -> str:
     """The starting VLM's path as a run key names it (portable), without pretraining anything."""
     return exp.ws._init_key(str(exp.ws.pretrained(exp.pre, make=False)))
-
-
-def _episodes(exp, arm: ArmSpec, ev: EvalSpec) -> list[list[Any]]:
-    """``[task, episode index, layout seed, success]`` of every closed-loop episode, in a fixed order: the pairing."""
-    run = exp.ws.run_dir(arm, exp.pre)
-    path = run / exp.ws.eval_name(ev) / "episodes.jsonl"
-    rows = {}
-    for line in path.read_text().splitlines():
-        if line.strip():
-            r = json.loads(line)
-            rows[(r["task"], int(r["repeat"]), int(r["index"]))] = [r["task"], int(r["index"]), int(r["seed"]),
-                                                                     bool(r["success"])]  # fmt: skip
-    return [rows[k] for k in sorted(rows)]
-
-
-def _run_bounds(run: Path) -> list[list[float]]:
-    from rosa.train.run_dir import DATA_FILE
-
-    b = json.loads((run / DATA_FILE).read_text())["bounds"]
-    return [list(b["low"]), list(b["high"])]
-
-
-# --------------------------------------------------------------------------- analysis
-def success_matrix(per_arm: dict, name: str, seeds: list[str]) -> tuple[np.ndarray, list[tuple[str, int]]]:
-    """(seeds x layouts) 0/1 successes of one arm and the layouts' (task, layout seed), the same order for every arm."""
-    rows, layouts = [], None
-    for s in seeds:
-        eps = per_arm[name]["seeds"][s]["episodes"]
-        keys = [(str(e[0]), int(e[2])) for e in eps]
-        if layouts is None:
-            layouts = keys
-        elif keys != layouts:
-            raise ValueError(
-                f"{name} seed {s}: played other layouts than the first seed; the pairing is broken"
-            )
-        rows.append([float(e[3]) for e in eps])
-    return np.asarray(rows), layouts or []
 
 
 def analyse(cfg: ConfirmatoryConfig, per_arm: dict) -> dict[str, Any]:

@@ -16,13 +16,13 @@ from rosa.experiments.confirmatory import (
     STATE_GOAL_CM,
     ConfirmatoryConfig,
     arms,
-    cached_record,
     config_of,
     experiment_for,
     heldout_states_spec,
     pilot_stem,
     state_spec,
 )
+from rosa.experiments.harness.paired import cached_record
 from rosa.experiments.harness.report import Report
 
 # --------------------------------------------------------------------------- power

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from rosa.experiments.harness.offline import global_mean_prior_error, prior_state_error, state_error
+from rosa.experiments.harness.paired import run_bounds
 from rosa.experiments.harness.report import Report, bar_chart, fmt_ms, sample_std
 from rosa.experiments.harness.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec
 from rosa.experiments.harness.stats import fisher_greater, paired_t_greater, successes
@@ -224,7 +225,7 @@ def _measure_seed(
             missing.append(f"{name} seed {seed}")
             continue
         run = exp.ws.train(arm, exp.pre)
-        rec: dict[str, Any] = {"run": run.name, "bounds": _run_bounds(run)}
+        rec: dict[str, Any] = {"run": run.name, "bounds": run_bounds(run)}
         rec["offline"] = exp.offline_error(arm, held)  # one record per run, shared with data-scale
         rec["state"] = _cached(
             exp, run.name, f"states-{held_states.name}", lambda r=run: state_error(r, held_states)
@@ -465,11 +466,3 @@ def identical_except(a: ArmSpec, b: ArmSpec, allowed: set[str]) -> list[str]:
     """The ArmSpec fields in which ``a`` and ``b`` differ beyond ``allowed`` (and the name)."""
     da, db = asdict(replace(a, name="")), asdict(replace(b, name=""))
     return sorted(k for k in da if da[k] != db[k] and k not in allowed)
-
-
-def _run_bounds(run: Path) -> list[list[float]]:
-    """The bounds a finished run tokenized with (its data record), as [low, high]."""
-    from rosa.train.run_dir import DATA_FILE
-
-    b = json.loads((run / DATA_FILE).read_text())["bounds"]
-    return [list(b["low"]), list(b["high"])]

@@ -17,6 +17,7 @@ from typing import Any
 from rosa.experiments import confirmatory, data_scale, mechanism, one_shot, probe, ratio, scenes, unseen
 from rosa.experiments.harness.report import Report
 from rosa.experiments.harness.study import Experiment, Scale, get_scale, recorded_fields, sources_text
+from rosa.experiments.metaworld import MetaWorldStudyConfig, run_metaworld_study
 
 __all__ = ["EXPERIMENTS", "ExperimentEntry", "commands_table", "get_experiment", "redraw", "run_experiment"]
 
@@ -106,6 +107,15 @@ EXPERIMENTS: tuple[ExperimentEntry, ...] = (
         None,
         "Baseline vs ROSA 1:4 vs shuffled-label ROSA: the pre-registered, powered test of the central claim.\n\n"
         "Start with the power calculation, then the pilot (the examples below, in that order).",
+        in_all=False,
+    ),
+    ExperimentEntry(
+        "metaworld",
+        MetaWorldStudyConfig,
+        run_metaworld_study,
+        None,
+        "Baseline vs ROSA 1:4 vs shuffled-label ROSA on Meta-World: is ROSA's gain larger on the held-out tasks?\n\n"
+        "Needs the metaworld package. Start with the power calculation, then a 3-seed pilot.",
         in_all=False,
     ),
 )

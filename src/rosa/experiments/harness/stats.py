@@ -203,7 +203,13 @@ def seed_level_test(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> dict[s
         raise ValueError(
             f"seed_level_test: expected two equal (seeds x layouts) matrices with >= 2 seeds, got {a.shape}, {b.shape}"
         )
-    d = (a - b).mean(axis=1)
+    return seed_differences_test((a - b).mean(axis=1), level)
+
+
+def seed_differences_test(d: Sequence[float] | np.ndarray, level: float = 0.95) -> dict[str, float]:
+    """Stage 2 of :func:`seed_level_test` on per-seed differences ``d`` (independent across seeds): the exact
+    one-sided sign-flip p that their centre exceeds 0, the ``level`` interval that inverts it, and the t-test p."""
+    d = np.asarray(d, dtype=np.float64)
     n, mean = len(d), float(d.mean())
     sd = float(d.std(ddof=1))
     if sd == 0:

@@ -173,6 +173,19 @@ SCALES["wide-vlm"] = replace(
 )
 
 
+def paired_study_scale(name: str, cfg: Any) -> Scale:
+    """The :class:`Scale` of a paired study whose config names its tasks, rung, seeds and budgets the way
+    :class:`rosa.experiments.confirmatory.ConfirmatoryConfig` does: one rung, one evaluation repeat, no ladders."""
+    return Scale(
+        name, tasks=cfg.tasks, ladder=(cfg.demos_per_task,), base_demos=cfg.demos_per_task, one_shot_tasks=cfg.tasks,
+        epochs=1, seeds=cfg.seeds, eval_episodes=cfg.eval_episodes, eval_repeats=1, state_scenes=cfg.state_scenes,
+        scene_ladder=(), samples_per_scene=cfg.samples_per_scene, probe_scenes=0, probe_samples_per_scene=0,
+        pretrain_scenes=cfg.pretrain_scenes, pretrain_epochs=cfg.pretrain_epochs,
+        pretrain_tower_steps=cfg.pretrain_tower_steps, image_size=cfg.image_size, eval_max_steps=cfg.eval_max_steps,
+        imagebc=False,
+    )  # fmt: skip
+
+
 def recorded_fields(cls: type, recorded: dict[str, Any]) -> dict[str, Any]:
     """The fields of the dataclass ``cls`` in a results.json's copy of one: JSON lists back to tuples, and keys
     that are no longer fields dropped (a config recorded by an older rosa)."""

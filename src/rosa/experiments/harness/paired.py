@@ -1,0 +1,61 @@
+"""The records of a paired closed-loop design: every arm and seed plays the same layouts, each run's outcomes are
+recorded once (in the committed run records), and the analysis reads them as (seeds x layouts) success matrices."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rosa.experiments.harness.runner import ArmSpec, EvalSpec
+from rosa.train.run_dir import DATA_FILE
+
+
+def cached_record(exp: Any, run: str, key: str, fn: Callable[[], Any]) -> Any:
+    """A run's recorded outcome ``key``, measured by ``fn`` and recorded first if it is missing."""
+    got = exp.records.get(run, key)
+    if got is None:
+        got = fn()
+        if got is not None:  # nothing measured (e.g. no run on this machine): nothing to record
+            exp.records.put(run, key, got)
+    return got
+
+
+def episodes_of(exp: Any, arm: ArmSpec, ev: EvalSpec) -> list[list[Any]]:
+    """``[task, episode index, layout seed, success]`` of every closed-loop episode, in a fixed order: the pairing."""
+    run = exp.ws.run_dir(arm, exp.pre)
+    path = run / exp.ws.eval_name(ev) / "episodes.jsonl"
+    rows = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            r = json.loads(line)
+            rows[(r["task"], int(r["repeat"]), int(r["index"]))] = [r["task"], int(r["index"]), int(r["seed"]),
+                                                                     bool(r["success"])]  # fmt: skip
+    return [rows[k] for k in sorted(rows)]
+
+
+def run_bounds(run: Path) -> list[list[float]]:
+    b = json.loads((run / DATA_FILE).read_text())["bounds"]
+    return [list(b["low"]), list(b["high"])]
+
+
+def success_matrix(
+    per_arm: dict, name: str, seeds: list[str], key: str = "episodes"
+) -> tuple[np.ndarray, list[tuple[str, int]]]:
+    """(seeds x layouts) 0/1 successes of one arm and the layouts' (task, layout seed), the same order for every arm;
+    ``key``: which of a seed's episode records (a study that evaluates on two task sets records each)."""
+    rows, layouts = [], None
+    for s in seeds:
+        eps = per_arm[name]["seeds"][s][key]
+        keys = [(str(e[0]), int(e[2])) for e in eps]
+        if layouts is None:
+            layouts = keys
+        elif keys != layouts:
+            raise ValueError(
+                f"{name} seed {s}: played other layouts than the first seed; the pairing is broken"
+            )
+        rows.append([float(e[3]) for e in eps])
+    return np.asarray(rows), layouts or []
