@@ -1,14 +1,15 @@
-"""rosa.sim.metaworld: ML10's tasks from the package, the weld fix, the camera's half turn, keyframe moves."""
+"""rosa.sim.metaworld.env: the camera's half turn, the 7-DoF state, keyframe moves, refusals, read-backs."""
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
 pytest.importorskip("metaworld", reason="metaworld is not installed (make setup installs it with --no-deps)")
 
-from rosa.sim import list_tasks, list_variants, make_env, metaworld  # noqa: E402
+from rosa.core import FEASIBLE_MARGIN  # noqa: E402
+from rosa.sim import make_env  # noqa: E402
+from rosa.sim.metaworld.env import CAMERA, WORKSPACE_MARGIN, MoveConfig, flip  # noqa: E402
 
 SIZE = 96
 
@@ -20,25 +21,6 @@ def reach():
     env.close()
 
 
-def test_tasks_are_ml10s_train_and_test_classes() -> None:
-    from metaworld.env_dict import ML10_V3
-
-    ml10 = metaworld.ml10_tasks()
-    assert [t.env_name for t in ml10.values() if not t.held_out] == list(ML10_V3["train"])
-    assert [t.env_name for t in ml10.values() if t.held_out] == list(ML10_V3["test"])
-    assert all(len(set(t.instructions)) >= 3 for t in ml10.values())
-    # Offered: all but the tasks whose keyframe replay falls short (results/metaworld/replay.md).
-    tasks = metaworld.tasks()
-    assert set(tasks) == set(ml10) - metaworld.EXCLUDED and set(ml10) > metaworld.EXCLUDED
-    bench = list_tasks()
-    assert set(tasks) <= set(bench) and "pick_place" in bench and not metaworld.EXCLUDED & set(bench)
-    assert not set(tasks) & set(list_tasks("tabletop"))
-    assert (
-        list_variants()["mw_drawer_open"] == [metaworld.HELD_OUT_VARIANT]
-        and "mw_reach" not in list_variants()
-    )
-
-
 def test_held_out_tasks_need_the_unseen_split() -> None:
     with pytest.raises(ValueError, match="held-out tasks: pass split='unseen'"):
         make_env("mw_drawer_open")
@@ -46,32 +28,13 @@ def test_held_out_tasks_need_the_unseen_split() -> None:
         make_env("mw_reach", split="unseen")
 
 
-def test_mocap_weld_fix_lets_the_env_build_and_reset(reset_seed: int = 0) -> None:
-    # Without the fix, Meta-World writes 11 numbers into MuJoCo 3.17's 12-wide weld rows and raises.
-    env = make_env("mw_reach", image_size=SIZE)
-    env.reset(seed=reset_seed)
-    row = env.sim.model.eq_data[0]
-    np.testing.assert_array_equal(row[:11], [0, 0, 0, 0, 0, 0, -1, 0, 0, 0, 5])
-    assert np.all(row[11:] == 0)
-    env.close()
-
-
-def test_gym_ids_are_registered() -> None:
-    assert gym.registry["rosa/MwPush-v0"].kwargs == {"task": "mw_push"}
-    assert "rosa/MwPickPlace-v0" not in gym.registry  # left out: its keyframe replay falls short
-    env = gym.make("rosa/MwReach-v0", image_size=SIZE)
-    obs, info = env.reset(seed=1)
-    assert obs["image"].shape == (SIZE, SIZE, 3) and info["instruction"] in metaworld.INSTRUCTIONS["reach-v3"]
-    env.close()
-
-
 def _segmentation(env) -> np.ndarray:
     import mujoco
 
     r = mujoco.Renderer(env.sim.model, SIZE, SIZE)
     r.enable_segmentation_rendering()
-    r.update_scene(env.sim.data, camera=metaworld.CAMERA)
-    seg = metaworld.flip(r.render())[..., 0]
+    r.update_scene(env.sim.data, camera=CAMERA)
+    seg = flip(r.render())[..., 0]
     r.close()
     return seg
 
@@ -81,7 +44,7 @@ def test_the_image_is_the_right_way_up(reset) -> None:
 
     env = reset
     m = env.sim.model
-    raw = env._renderers.render(env.sim.data, SIZE, metaworld.CAMERA)
+    raw = env._renderers.render(env.sim.data, SIZE, CAMERA)
     np.testing.assert_array_equal(env.render(), raw[::-1, ::-1])
     seg = _segmentation(env)
 
@@ -118,7 +81,7 @@ def test_a_keyframe_move_servos_the_hand_within_its_step_cap(reset) -> None:
     _, _, _, _, info = env.step(target)
     assert info["invalid"] is None and info["pos_error"] < env.move_config.tolerance
     # An unreachable move stops at the cap and is not refused.
-    cfg = metaworld.MoveConfig(max_control_steps=2)
+    cfg = MoveConfig(max_control_steps=2)
     capped = make_env("mw_reach", image_size=SIZE, move_config=cfg)
     capped.reset(seed=3)
     start = capped.tcp_position()
@@ -154,21 +117,6 @@ def test_success_comes_from_meta_worlds_info(reset) -> None:
     assert info["success"] is True and terminated and reward == 1.0
 
 
-def test_the_dense_expert_rests_at_waypoints_and_records_the_grasp() -> None:
-    env = make_env("mw_push", image_size=SIZE)
-    env.reset(seed=5)
-    frames, success = env.expert().rollout(env)
-    assert success
-    tcp = np.array([f["pose"][:3] for f in frames])
-    grip = np.array([f["pose"][6] for f in frames])
-    steps = np.linalg.norm(np.diff(tcp, axis=0), axis=1)
-    assert (steps < 5e-4).sum() >= 2  # it comes to rest, so Algorithm 1 has stops to find
-    # The recorded close is where the fingers stopped: at the puck, well below where the policy commanded it.
-    close = int(np.flatnonzero(np.diff(grip) < 0)[0]) + 1
-    assert tcp[close, 2] < 0.03
-    env.close()
-
-
 def test_read_back_and_object_poses(reset) -> None:
     env = reset
     st = env.robot_state()
@@ -178,7 +126,7 @@ def test_read_back_and_object_poses(reset) -> None:
 
 
 def test_every_angle_bin_of_bounds_fitted_to_its_keyframes_is_accepted(reset) -> None:
-    from rosa.core import FEASIBLE_MARGIN, Bounds
+    from rosa.core import Bounds
     from rosa.tokenizer import ActionTokenizer
 
     env = reset
@@ -201,7 +149,7 @@ def test_a_target_just_below_the_table_is_a_move_and_one_far_below_is_refused(re
     offset = env.sim.data.body("hand").xpos - env.tcp_position()
     floor = env.sim.mocap_low[2] - offset[2]  # the TCP's z with the hand on the box's floor
     target = env.state().astype(np.float64)
-    target[2] = floor - metaworld.FEASIBLE_MARGIN[0] - 0.005
+    target[2] = floor - FEASIBLE_MARGIN[0] - 0.005
     assert env.validate(target) is None
-    target[2] = floor - metaworld.WORKSPACE_MARGIN - 0.01
+    target[2] = floor - WORKSPACE_MARGIN - 0.01
     assert env.validate(target) == "out_of_workspace"

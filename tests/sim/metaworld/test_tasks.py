@@ -1,0 +1,69 @@
+"""rosa.sim.metaworld.tasks: ML10's tasks from the package, the excluded ones, the registered Gymnasium ids."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import pytest
+
+from rosa.sim import list_tasks, list_variants
+from rosa.sim.metaworld.tasks import (
+    EXCLUDED,
+    HELD_OUT_VARIANT,
+    INSTRUCTIONS,
+    available,
+    ml10_tasks,
+    task_name,
+    tasks,
+)
+
+SIZE = 96
+needs_metaworld = pytest.mark.skipif(
+    not available(), reason="metaworld is not installed (make setup installs it with --no-deps)"
+)
+
+
+def test_task_names_drop_the_version_and_take_the_prefix() -> None:
+    assert task_name("pick-place-v3") == "mw_pick_place"
+    assert task_name("button-press-topdown-v3") == "mw_button_press_topdown"
+
+
+def test_without_the_package_nothing_is_listed_or_registered() -> None:
+    # None in sys.modules makes `import metaworld` fail, as on a machine without the optional package.
+    code = (
+        "import sys; sys.modules['metaworld'] = None\n"
+        "import gymnasium as g, rosa.sim, rosa.sim.metaworld as m\n"
+        "print(m.available(), m.tasks(), any(k.startswith('mw_') for k in rosa.sim.list_tasks()),"
+        " any(i.startswith('rosa/Mw') for i in g.registry))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "{}", "False", "False"]
+
+
+@needs_metaworld
+def test_tasks_are_ml10s_train_and_test_classes() -> None:
+    from metaworld.env_dict import ML10_V3
+
+    ml10 = ml10_tasks()
+    assert [t.env_name for t in ml10.values() if not t.held_out] == list(ML10_V3["train"])
+    assert [t.env_name for t in ml10.values() if t.held_out] == list(ML10_V3["test"])
+    assert all(len(set(t.instructions)) >= 3 for t in ml10.values())
+    # Offered: all but the tasks whose keyframe replay falls short (results/metaworld/replay.md).
+    offered = tasks()
+    assert set(offered) == set(ml10) - EXCLUDED and set(ml10) > EXCLUDED
+    bench = list_tasks()
+    assert set(offered) <= set(bench) and "pick_place" in bench and not EXCLUDED & set(bench)
+    assert not set(offered) & set(list_tasks("tabletop"))
+    assert list_variants()["mw_drawer_open"] == [HELD_OUT_VARIANT] and "mw_reach" not in list_variants()
+
+
+@needs_metaworld
+def test_gym_ids_are_registered() -> None:
+    assert gym.registry["rosa/MwPush-v0"].kwargs == {"task": "mw_push"}
+    assert "rosa/MwPickPlace-v0" not in gym.registry  # left out: its keyframe replay falls short
+    env = gym.make("rosa/MwReach-v0", image_size=SIZE)
+    obs, info = env.reset(seed=1)
+    assert obs["image"].shape == (SIZE, SIZE, 3) and info["instruction"] in INSTRUCTIONS["reach-v3"]
+    env.close()
