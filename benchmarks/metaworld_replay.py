@@ -21,16 +21,9 @@ import numpy as np
 
 import rosa  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from rosa.atomic import atomic_write_text
-from rosa.data.episodes import (
-    DemoCollectionConfig,
-    cached_env,
-    derive_seed,
-    episode_keyframes,
-    fold_gripper_keyframes,
-    merge_duplicate_keyframes,
-    run_expert_episode,
-    settle_gripper_keyframes,
-)
+from rosa.data.collection import derive_seed
+from rosa.data.episodes import DemoCollectionConfig, cached_env, episode_keyframes, run_expert_episode
+from rosa.data.keyframes import fold_gripper_keyframes, merge_duplicate_keyframes, settle_gripper_keyframes
 from rosa.sim import metaworld
 
 GOAL = 0.95

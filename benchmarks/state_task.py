@@ -54,7 +54,8 @@ ROWS: dict[str, dict] = {
 
 def collect(out: Path, split: str, args) -> Path:
     """The state dataset ``out`` (collected, or resumed, with :func:`rosa.data.states.collect_states`)."""
-    from rosa.data.states import StateCollectionConfig, WorkspaceConfig, collect_states
+    from rosa.data.states import StateCollectionConfig, collect_states
+    from rosa.data.workspace import WorkspaceConfig
 
     train = split == "train"
     n_scenes = args.train_scenes if train else args.test_scenes

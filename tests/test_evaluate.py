@@ -67,7 +67,7 @@ def test_eval_seeds_are_disjoint_from_training_seeds():
         check_train_seed(min(seeds))
     assert check_train_seed(EVAL_SEED_START - 1) == EVAL_SEED_START - 1
     # Every layout seed the collectors derive stays on the training side.
-    from rosa.data.episodes import derive_seed
+    from rosa.data.collection import derive_seed
 
     derived = [
         derive_seed(base, task, slot, attempt)

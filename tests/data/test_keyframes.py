@@ -1,11 +1,17 @@
-"""Algorithm 1 (and the PerAct variant) on hand-made trajectories with known keyframes."""
+"""Algorithm 1 (and the PerAct variant) and the keyframe post-processing, on hand-made trajectories."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from rosa.data.keyframes import extract_keyframes, extract_keyframes_peract
+from rosa.data.episodes import sample_frames
+from rosa.data.keyframes import (
+    extract_keyframes,
+    extract_keyframes_peract,
+    fold_gripper_keyframes,
+    settle_gripper_keyframes,
+)
 
 
 def _segments(*parts: tuple[str, int]) -> np.ndarray:
@@ -91,3 +97,42 @@ def test_peract_variant_on_joint_velocities() -> None:
     # stop at 10 (then 4 frames of cooldown: 11..14 suppressed, 15 stopped again), gripper change at 20,
     # stop at 30, end at 39.
     assert keys == [0, 10, 15, 20, 30, 39]
+
+
+def test_settle_gripper_keyframes_moves_to_the_end_of_the_dwell() -> None:
+    # A stop at frame 3, the gripper closes at frame 4 (command flips), the arm holds still to frame 7, then lifts.
+    z = [0.3, 0.2, 0.1, 0.1, 0.1, 0.1, 0.1001, 0.1002, 0.12, 0.15, 0.2, 0.2]
+    g = [1, 1, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0]
+    poses = np.zeros((len(z), 7))
+    poses[:, 2], poses[:, 6] = z, g
+    assert settle_gripper_keyframes(poses, [0, 3, 4, 10, 11]) == [0, 3, 7, 10, 11]
+    # The dwell never reaches the next keyframe, and keyframes not after a change stay.
+    assert settle_gripper_keyframes(poses, [0, 3, 4, 6, 11]) == [0, 3, 5, 6, 11]
+    assert settle_gripper_keyframes(poses, [0, 2, 10, 11]) == [0, 2, 10, 11]
+
+
+def test_fold_gripper_keyframes_makes_the_move_and_the_grip_one_action() -> None:
+    # Home (0), above the item (3), down at it (6), closed there (8), lifted (11), carried (14), released (16).
+    xyz = (
+        [(0, 0, 0.5)] * 2
+        + [(0.3, 0, 0.3)] * 3
+        + [(0.3, 0, 0.1)] * 4
+        + [(0.3, 0, 0.25)] * 3
+        + [(0.5, 0.2, 0.25)] * 5
+    )
+    g = [1] * 7 + [0] * 9 + [1]
+    poses = np.zeros((len(xyz), 7))
+    poses[:, :3], poses[:, 6] = xyz, g
+    poses[8, 2] += 0.002  # the fingers' grip shifts the arm a little, within the duplicate tolerance
+    keys = [0, 3, 6, 8, 11, 14, 16]
+    assert fold_gripper_keyframes(poses, keys) == [0, 3, 8, 11, 16]
+    # The targets: from above the item, "down and closed"; from there, the lift; from the carry pose, the release.
+    targets = [poses[b, [2, 6]] for _, b in sample_frames(fold_gripper_keyframes(poses, keys))]
+    np.testing.assert_allclose(targets, [(0.3, 1), (0.102, 0), (0.25, 0), (0.25, 1)])
+    # The first keyframe (the reset image) is never replaced, and a gripper change with a move is not folded.
+    poses0 = poses.copy()
+    poses0[1, 6] = 0
+    assert fold_gripper_keyframes(poses0, [0, 1, 6]) == [0, 1, 6]
+    moved = poses.copy()
+    moved[8, 2] = 0.12
+    assert fold_gripper_keyframes(moved, keys) == [0, 3, 6, 8, 11, 16]

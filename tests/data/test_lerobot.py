@@ -15,8 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from rosa.core import STATE_INSTRUCTION, Sample, euler_to_mat, mat_to_euler
-from rosa.data.episodes import GRIPPER_DWELL_TOL
-from rosa.data.keyframes import extract_keyframes
+from rosa.data.keyframes import GRIPPER_DWELL_TOL, extract_keyframes
 from rosa.data.lerobot import (
     SIM_START_STATE,
     STATE_FEATURE,

@@ -77,7 +77,7 @@ def test_safety_box_check_and_clip():
 
 
 def test_safety_box_and_workspace_agree():
-    from rosa.data.states import WorkspaceConfig
+    from rosa.data.workspace import WorkspaceConfig
 
     ws = WorkspaceConfig()
     box = SafetyBox.from_workspace(ws)

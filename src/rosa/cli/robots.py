@@ -54,7 +54,7 @@ def safety_box_from_options(
                 fail(f"--box-low/--box-high: {e}")
             check_reach(box, "--box-low/--box-high")
     elif for_states:
-        from rosa.data.states import WorkspaceConfig
+        from rosa.data.workspace import WorkspaceConfig
 
         base = SafetyBox.from_workspace(WorkspaceConfig())
     else:

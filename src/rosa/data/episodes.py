@@ -10,37 +10,19 @@ that keyframe, shows the arm already (nearly) there and so teaches "stay where y
 ``m = 40``: docs/research/2026-12-17-fold-gripper-and-augmentation.md), which is how closed-loop episodes stall.
 Frames early in a move are the arm slightly past the last keyframe: what a policy sees when it arrives off target.
 
-``merge_duplicates`` (default on): at a gripper change Algorithm 1 marks the arrival frame and both frames
-around the change, all at (nearly) the same pose; a transition between two keyframes with the same pose
-(5 mm, 3 degrees) and gripper would teach "stay where you are". Each such run is merged into its last, most
-settled member, so every sample's target differs from the pose in its image (in position, orientation or
-gripper). Algorithm 1 itself (:func:`rosa.data.keyframes.extract_keyframes`) is untouched.
-
-``settle_gripper`` (default on): the keyframe Algorithm 1 puts right after a gripper change is one control step
-after the command, when the fingers have not moved yet, so its image is the same as the one before the change
-and that one image is paired with two targets ("close" and "lift"). It is moved to the end of the gripper's
-dwell, the last frame before the arm moves on, where the image shows the fingers as they are after the change:
-what a policy sees in closed loop once its gripper action has executed. (Offline it did not help the frozen
-bundled tower, which does not see the fingers: pick_place, 100 demos, ``benchmarks/diagnostics/learn.py`` seed 0, the
-lift keyframe's held-out median error was 16.2 cm before and 16.1 cm after; all keyframes 7.98 and 7.67 cm.)
-
-``fold_gripper`` (default on): a keyframe that only changes the gripper (same position and orientation as
-the keyframe before it) replaces that keyframe, so the move and the gripper command become one action ("go down
-to the item, then close"), which the env executes in that order (move, then gripper). It removes the one pair of
-observations that differ only in the fingers (arm at the grasp pose, open vs closed), which a 96 px front camera
-barely shows: with it each arm pose in a demo belongs to one phase (measured by ``rosa demo``:
-docs/research/2026-12-17-fold-gripper-and-augmentation.md).
+Algorithm 1's keyframes are cleaned up first (each step on by default, see :mod:`rosa.data.keyframes`):
+``merge_duplicates`` merges keyframes at the same pose, ``settle_gripper`` moves the one after a gripper change to
+where the fingers have moved, ``fold_gripper`` folds a gripper-only keyframe into the move before it.
 
 Collection (:func:`collect_demos`) is one unit per (task, episode slot). A slot tries seeds derived from
 (base seed, task, slot, attempt) until the expert succeeds (at most ``max_attempts``); failed attempts are
 dropped and counted. The result does not depend on the number of worker processes, and a killed collection
-resumes where it stopped (:mod:`rosa.data.store`).
+resumes where it stopped (:mod:`rosa.data.store`). (mujoco, the simulator and the store load inside the
+functions that need them: ``rosa --help`` imports :class:`DemoCollectionConfig` and must stay light.)
 """
 
 from __future__ import annotations
 
-import os
-import zlib
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -48,16 +30,19 @@ from typing import Any
 
 import numpy as np
 
-from rosa.core import EVAL_SEED_START, GRIPPER_DIM, Sample, euler_to_mat, rotation_angle_between
-from rosa.data.keyframes import DEFAULT_EPS, PERACT_DELTA, extract_keyframes, extract_keyframes_peract
+from rosa.core import GRIPPER_DIM, Sample
+from rosa.data.collection import check_out_and_size, collection_plan, derive_seed, process_env
+from rosa.data.keyframes import (
+    DEFAULT_EPS,
+    PERACT_DELTA,
+    extract_keyframes,
+    extract_keyframes_peract,
+    fold_gripper_keyframes,
+    merge_duplicate_keyframes,
+    settle_gripper_keyframes,
+)
 
 KEYFRAME_METHODS = ("alg1", "peract")
-# Algorithm 1 fires in the servo's settling tail, ~1.5-2 mm before rest, so the "same" pose seen at the arrival
-# and at the following gripper change differs by up to ~2 mm; expert keyframe moves are centimetres.
-DUPLICATE_POS_TOL = 5e-3  # m
-DUPLICATE_ROT_TOL = np.deg2rad(3.0)
-# While the fingers move the arm holds still to ~0.3 mm; the next path's first waypoints move >= ~0.7 mm.
-GRIPPER_DWELL_TOL = 5e-4  # m
 
 
 @dataclass
@@ -95,76 +80,6 @@ def episode_keyframes(
     if method == "peract":
         return extract_keyframes_peract(ep.joint_velocities, ep.poses[:, GRIPPER_DIM], delta=delta)
     raise ValueError(f"keyframe method: expected one of {KEYFRAME_METHODS}, got {method!r}")
-
-
-def _same_place(a: np.ndarray, b: np.ndarray) -> bool:
-    """Same position and orientation, within the duplicate tolerances (the gripper aside)."""
-    return (
-        float(np.linalg.norm(a[:3] - b[:3])) < DUPLICATE_POS_TOL
-        and rotation_angle_between(euler_to_mat(a[3:6]), euler_to_mat(b[3:6])) < DUPLICATE_ROT_TOL
-    )
-
-
-def _same_pose(a: np.ndarray, b: np.ndarray) -> bool:
-    return _same_place(a, b) and (a[GRIPPER_DIM] >= 0.5) == (b[GRIPPER_DIM] >= 0.5)
-
-
-def merge_duplicate_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[int]:
-    """Collapse each run of keyframes with equal pose and gripper into its last (most settled) member.
-
-    A run that starts at frame 0 keeps frame 0 instead: the reset image is what a policy sees first.
-    """
-    out = [keyframes[0]]
-    for k in keyframes[1:]:
-        if _same_pose(poses[out[-1]], poses[k]):
-            if out[-1] != keyframes[0]:
-                out[-1] = k
-        else:
-            out.append(k)
-    return out
-
-
-def settle_gripper_keyframes(
-    poses: np.ndarray, keyframes: list[int], tol: float = GRIPPER_DWELL_TOL
-) -> list[int]:
-    """Move each keyframe that directly follows a gripper change to the end of the dwell that follows it.
-
-    The dwell is the run of frames after the change that stay within ``tol`` metres of the change frame's
-    position with the same gripper command; it never reaches the next keyframe. First and last keyframes stay.
-    """
-    p = np.asarray(poses, dtype=np.float64)
-    g = p[:, GRIPPER_DIM] >= 0.5
-    out = list(keyframes)
-    for j in range(1, len(out) - 1):
-        k = out[j]
-        if g[k] == g[k - 1]:
-            continue
-        f = k
-        while f + 1 < out[j + 1] and g[f + 1] == g[k] and np.linalg.norm(p[f + 1, :3] - p[k, :3]) < tol:
-            f += 1
-        out[j] = f
-    return out
-
-
-def fold_gripper_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[int]:
-    """Fold each gripper-only keyframe into the keyframe before it (see the module docstring).
-
-    Keyframe ``k`` replaces ``k_prev`` when both have the same position and orientation (the duplicate
-    tolerances) and different gripper commands. The first keyframe (the reset image) is never replaced.
-    """
-    p = np.asarray(poses, dtype=np.float64)
-    out = [keyframes[0]]
-    for k in keyframes[1:]:
-        prev = p[out[-1]]
-        if (
-            len(out) > 1
-            and _same_place(prev, p[k])
-            and (prev[GRIPPER_DIM] >= 0.5) != (p[k, GRIPPER_DIM] >= 0.5)
-        ):
-            out[-1] = k
-        else:
-            out.append(k)
-    return out
 
 
 def sample_frames(
@@ -253,21 +168,6 @@ class DemoCollectionConfig:
         return plan if EXPERT_VERSION == 1 else {**plan, "expert_version": EXPERT_VERSION}
 
 
-def collection_plan(cfg: Any, kind: str) -> dict[str, Any]:
-    """Everything a collection config fixes about its content: all fields but ``out`` and ``workers``."""
-    from rosa.atomic import to_jsonable
-
-    d = to_jsonable(cfg)
-    for k in ("out", "workers"):
-        d.pop(k)
-    if d.get("fold_gripper") is False:  # added later: off, a plan is the one earlier datasets (unfolded) have
-        d.pop("fold_gripper")
-    if d.get("augment_span") == 1.0:  # added later: at 1.0 a plan is the one earlier datasets have
-        d.pop("augment_span")
-    d["kind"] = kind
-    return d
-
-
 @dataclass(frozen=True)
 class DemoUnit:
     index: int
@@ -306,40 +206,7 @@ def _check_demo_config(cfg: DemoCollectionConfig) -> None:
         raise ValueError(f"collect demos: workers must be >= 1, got {cfg.workers}")
     if not cfg.out:
         raise ValueError("collect demos: no output directory (out) given")
-    _check_out_and_size(cfg.out, cfg.image_size, "collect demos")
-
-
-def _check_out_and_size(out: str, image_size: int, what: str) -> None:
-    """Checks that need no simulator, done before anything is written: a refused command leaves nothing
-    behind that blocks its corrected rerun."""
-    from rosa.sim.render import MAX_SIZE, MIN_SIZE, check_size
-
-    try:
-        check_size(image_size)
-    except ValueError:
-        raise ValueError(
-            f"{what}: --image-size: expected an integer in [{MIN_SIZE}, {MAX_SIZE}] (square images), "
-            f"got {image_size!r}"
-        ) from None
-    path = Path(out)
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"{what}: --out {out} is a file; expected a directory (new or resumable)")
-    parent = next((p for p in [path, *path.parents] if p.exists()), Path("."))
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"{what}: --out {out}: {parent} is not writable")
-
-
-def derive_seed(*parts: int | str) -> int:
-    """A training-side seed from a base seed and names/indices (names hashed stably with crc32).
-
-    It is always below :data:`rosa.core.EVAL_SEED_START` (a 30-bit value), so no collected layout
-    can ever be an evaluation episode's.
-    """
-    ints = [zlib.crc32(p.encode()) if isinstance(p, str) else int(p) for p in parts]
-    return int(np.random.SeedSequence(ints).generate_state(1)[0] % EVAL_SEED_START)
-
-
-_ENVS: dict[tuple, Any] = {}
+    check_out_and_size(cfg.out, cfg.image_size, "collect demos")
 
 
 def _recording_env_class():
@@ -360,12 +227,10 @@ def cached_env(task: str, image_size: int, split: str, dense_images: bool, varia
     """One recording env per (task, size, split, ...) per process: building a world costs far more than a reset."""
     from rosa.sim import metaworld
 
-    key = (task, image_size, split, dense_images, variation)
-    env = _ENVS.get(key)
-    if env is None:
+    def build() -> Any:
         # A Meta-World env's frames carry sim_qpos already.
         env_class = metaworld.MetaWorldEnv if task in metaworld.ml10_tasks() else _recording_env_class()
-        env = env_class(
+        return env_class(
             task,
             variation=variation,
             image_size=image_size,
@@ -373,8 +238,8 @@ def cached_env(task: str, image_size: int, split: str, dense_images: bool, varia
             record_dense=True,
             dense_images=dense_images,
         )
-        _ENVS[key] = env
-    return env
+
+    return process_env(("recording", task, image_size, split, dense_images, variation), build)
 
 
 def render_qpos(env, qpos: np.ndarray) -> np.ndarray:

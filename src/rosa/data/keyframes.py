@@ -1,4 +1,5 @@
-"""Keyframe extraction: which frames of a dense expert trajectory become action targets (paper App. A.3).
+"""Keyframe extraction: which frames of a dense expert trajectory become action targets (paper App. A.3),
+and the post-processing that cleans them up before samples are cut.
 
 :func:`extract_keyframes` is the paper's Algorithm 1::
 
@@ -34,6 +35,30 @@ Note that Algorithm 1 looks at position only: a pure rotation in place reads as 
 
 :func:`extract_keyframes_peract` is the PerAct heuristic on joint velocities that Algorithm 1 paraphrases
 (``keypoint_discovery`` in PerAct's ``demo_loading_utils.py``), for comparison.
+
+Post-processing (each step on by default in ``rosa collect demos`` and the LeRobot import, each with its own
+switch) turns Algorithm 1's keyframes into the ones samples are cut at:
+
+``merge_duplicates`` (default on): at a gripper change Algorithm 1 marks the arrival frame and both frames
+around the change, all at (nearly) the same pose; a transition between two keyframes with the same pose
+(5 mm, 3 degrees) and gripper would teach "stay where you are". Each such run is merged into its last, most
+settled member, so every sample's target differs from the pose in its image (in position, orientation or
+gripper). Algorithm 1 itself (:func:`extract_keyframes`) is untouched.
+
+``settle_gripper`` (default on): the keyframe Algorithm 1 puts right after a gripper change is one control step
+after the command, when the fingers have not moved yet, so its image is the same as the one before the change
+and that one image is paired with two targets ("close" and "lift"). It is moved to the end of the gripper's
+dwell, the last frame before the arm moves on, where the image shows the fingers as they are after the change:
+what a policy sees in closed loop once its gripper action has executed. (Offline it did not help the frozen
+bundled tower, which does not see the fingers: pick_place, 100 demos, ``benchmarks/diagnostics/learn.py`` seed 0, the
+lift keyframe's held-out median error was 16.2 cm before and 16.1 cm after; all keyframes 7.98 and 7.67 cm.)
+
+``fold_gripper`` (default on): a keyframe that only changes the gripper (same position and orientation as
+the keyframe before it) replaces that keyframe, so the move and the gripper command become one action ("go down
+to the item, then close"), which the env executes in that order (move, then gripper). It removes the one pair of
+observations that differ only in the fingers (arm at the grasp pose, open vs closed), which a 96 px front camera
+barely shows: with it each arm pose in a demo belongs to one phase (measured by ``rosa demo``:
+docs/research/2026-12-17-fold-gripper-and-augmentation.md).
 """
 
 from __future__ import annotations
@@ -42,11 +67,19 @@ from collections import deque
 
 import numpy as np
 
+from rosa.core import GRIPPER_DIM, euler_to_mat, rotation_angle_between
+
 DEFAULT_EPS = 1e-3
 """Metres: ``||p_i - p_{i-1}|| + ||p_{i+1} - p_i||`` below this marks frame i static (50 Hz control)."""
 DEFAULT_BUFFER_SIZE = 4
 PERACT_DELTA = 0.1
 """rad/s: PerAct's ``stopping_delta`` (all joint velocities within it means stopped)."""
+# Algorithm 1 fires in the servo's settling tail, ~1.5-2 mm before rest, so the "same" pose seen at the arrival
+# and at the following gripper change differs by up to ~2 mm; expert keyframe moves are centimetres.
+DUPLICATE_POS_TOL = 5e-3  # m
+DUPLICATE_ROT_TOL = np.deg2rad(3.0)
+# While the fingers move the arm holds still to ~0.3 mm; the next path's first waypoints move >= ~0.7 mm.
+GRIPPER_DWELL_TOL = 5e-4  # m
 
 
 def _check_trajectory(positions: np.ndarray, grippers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -127,3 +160,74 @@ def extract_keyframes_peract(
     if len(keys) > 1 and keys[-1] - 1 == keys[-2]:
         keys.pop(-2)
     return sorted({0, *keys})
+
+
+# --------------------------------------------------------------------------- post-processing
+def _same_place(a: np.ndarray, b: np.ndarray) -> bool:
+    """Same position and orientation, within the duplicate tolerances (the gripper aside)."""
+    return (
+        float(np.linalg.norm(a[:3] - b[:3])) < DUPLICATE_POS_TOL
+        and rotation_angle_between(euler_to_mat(a[3:6]), euler_to_mat(b[3:6])) < DUPLICATE_ROT_TOL
+    )
+
+
+def _same_pose(a: np.ndarray, b: np.ndarray) -> bool:
+    return _same_place(a, b) and (a[GRIPPER_DIM] >= 0.5) == (b[GRIPPER_DIM] >= 0.5)
+
+
+def merge_duplicate_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[int]:
+    """Collapse each run of keyframes with equal pose and gripper into its last (most settled) member.
+
+    A run that starts at frame 0 keeps frame 0 instead: the reset image is what a policy sees first.
+    """
+    out = [keyframes[0]]
+    for k in keyframes[1:]:
+        if _same_pose(poses[out[-1]], poses[k]):
+            if out[-1] != keyframes[0]:
+                out[-1] = k
+        else:
+            out.append(k)
+    return out
+
+
+def settle_gripper_keyframes(
+    poses: np.ndarray, keyframes: list[int], tol: float = GRIPPER_DWELL_TOL
+) -> list[int]:
+    """Move each keyframe that directly follows a gripper change to the end of the dwell that follows it.
+
+    The dwell is the run of frames after the change that stay within ``tol`` metres of the change frame's
+    position with the same gripper command; it never reaches the next keyframe. First and last keyframes stay.
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    g = p[:, GRIPPER_DIM] >= 0.5
+    out = list(keyframes)
+    for j in range(1, len(out) - 1):
+        k = out[j]
+        if g[k] == g[k - 1]:
+            continue
+        f = k
+        while f + 1 < out[j + 1] and g[f + 1] == g[k] and np.linalg.norm(p[f + 1, :3] - p[k, :3]) < tol:
+            f += 1
+        out[j] = f
+    return out
+
+
+def fold_gripper_keyframes(poses: np.ndarray, keyframes: list[int]) -> list[int]:
+    """Fold each gripper-only keyframe into the keyframe before it (see the module docstring).
+
+    Keyframe ``k`` replaces ``k_prev`` when both have the same position and orientation (the duplicate
+    tolerances) and different gripper commands. The first keyframe (the reset image) is never replaced.
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    out = [keyframes[0]]
+    for k in keyframes[1:]:
+        prev = p[out[-1]]
+        if (
+            len(out) > 1
+            and _same_place(prev, p[k])
+            and (prev[GRIPPER_DIM] >= 0.5) != (p[k, GRIPPER_DIM] >= 0.5)
+        ):
+            out[-1] = k
+        else:
+            out.append(k)
+    return out

@@ -28,15 +28,15 @@ import numpy as np
 
 from rosa.atomic import atomic_dir, atomic_write_json, to_jsonable
 from rosa.core import EVAL_SEED_START
-from rosa.data.episodes import derive_seed
+from rosa.data.collection import derive_seed
 from rosa.data.states import (
-    SafetyChecker,
     StateCollectionConfig,
     moved_objects,
     next_state_sample,
     reset_scene,
     teleport,
 )
+from rosa.data.workspace import SafetyChecker
 from rosa.pretrain.config import VQA_TASKS, WHERE_ANSWERS
 from rosa.progress import progress_bar
 from rosa.provenance import provenance

@@ -17,7 +17,7 @@ import numpy as np
 
 from rosa.core import ANGLE_DIMS, DIM_NAMES, STATE_INSTRUCTION, Policy, Sample, check_pose, wrap_angle
 from rosa.cycles import LOOP_STEPS, cycle_label, loop_period
-from rosa.data.states import WorkspaceConfig
+from rosa.data.workspace import WorkspaceConfig
 
 _TOL = 1e-6  # m / rad: float32 targets (e.g. clipped to a limit) may sit one rounding error past it
 

@@ -19,13 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from rosa.core import GRIPPER_DIM, STATE_INSTRUCTION, Sample, euler_to_mat, mat_to_euler
-from rosa.data.episodes import (
+from rosa.data.episodes import sample_frames
+from rosa.data.keyframes import (
+    DEFAULT_EPS,
+    extract_keyframes,
     fold_gripper_keyframes,
     merge_duplicate_keyframes,
-    sample_frames,
     settle_gripper_keyframes,
 )
-from rosa.data.keyframes import DEFAULT_EPS, extract_keyframes
 from rosa.data.lerobot.kinematics import ForwardKinematics, KinematicsMapping
 from rosa.data.lerobot.reader import LeRobotEpisode, LeRobotReader
 from rosa.data.lerobot.spec import DEFAULT_CAMERA, LAYOUT_SAMPLES, STEP_FEATURE, LeRobotFormatError
