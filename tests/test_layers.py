@@ -237,7 +237,7 @@ def test_the_graph_sees_the_imports_it_must(graph):
     # A top-level, a function-level and a lazily re-exported import: if the parser missed one, the checks
     # below would pass on an empty graph.
     assert "rosa.core" in graph["rosa.tokenizer"]
-    assert "rosa.policy" in graph["rosa.evaluate"]  # imported inside a function
+    assert "rosa.policy" in graph["rosa.evaluate.agents"]  # imported inside a function
     assert "rosa.train.loop" in graph["rosa.train"] or "rosa.train.config" in graph["rosa.train"]
     assert len(graph) > 100 and sum(map(len, graph.values())) > 300
 

@@ -26,7 +26,7 @@ LOW = 0.07  # a move whose TCP target lies below this height (m) is a grasp atte
 
 
 def log_episode(policy, index: int, max_steps: int, image_size: int) -> dict:
-    from rosa.evaluate import eval_seed
+    from rosa.core import eval_seed
     from rosa.sim import make_env
 
     env = make_env("pick_place", image_size=image_size, max_steps=max_steps)

@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 import rosa  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from rosa.evaluate import EpisodeSpec, EvalConfig, eval_seed, run_episode
+from rosa.core import eval_seed
+from rosa.evaluate import EpisodeSpec, EvalConfig, run_episode
 
 
 class NoisyExpert:

@@ -438,7 +438,7 @@ def run_units(
             with ctx.Pool(min(workers, len(todo)), initializer=_init_worker, initargs=(job,)) as pool:
                 for _ in pool.imap_unordered(_worker_run, todo, chunksize=1):
                     bar.update(1)
-                pool.close()  # workers exit by themselves (rosa.evaluate._run_pending says why)
+                pool.close()  # workers exit by themselves (rosa.evaluate.workers.run_pending says why)
                 pool.join()
     finally:
         bar.close()

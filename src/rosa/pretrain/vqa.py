@@ -311,7 +311,7 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
             for r in pool.imap(_unit, jobs, chunksize=4):
                 rows.extend(r)
                 bar.update(1)
-            pool.close()  # workers exit by themselves (rosa.evaluate._run_pending says why)
+            pool.close()  # workers exit by themselves (rosa.evaluate.workers.run_pending says why)
             pool.join()
     else:
         for j in jobs:

@@ -1,4 +1,4 @@
-"""Closed-loop evaluation protocol: references, seed split, resume, determinism."""
+"""A whole evaluation (rosa.evaluate.run): the references' scores, resume, determinism, refused configs."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import json
 
 import pytest
 
-from rosa.core import EVAL_SEED_START, check_train_seed, eval_seed
 from rosa.evaluate import EvalConfig, evaluate
 
 TASK = "pick_place"
@@ -32,51 +31,6 @@ def test_oracle_scores_high_and_random_scores_zero(tmp_path):
         "out_of_workspace",
     }
     assert oracle["tasks"][TASK]["videos"] and (tmp_path / "oracle" / "eval.md").read_text().count(TASK) == 1
-
-
-def test_a_policy_caught_in_a_cycle_is_recorded_as_stalled_or_looping(tmp_path):
-
-    from rosa.evaluate import EpisodeSpec, run_episode
-    from rosa.sim.tasks.base import top_down
-
-    class Cycle:  # visits the first `period` of five poses in turn; period 5 is past MAX_LOOP_PERIOD
-        def __init__(self, period: int) -> None:
-            self.period = period
-
-        def reset(self, env, seed):
-            self.k = 0
-
-        def act(self, env, obs):
-            self.k += 1
-            return top_down([0.5, 0.03 * (self.k % self.period), 0.3], 0.0, 1.0)
-
-    cfg = _cfg(tmp_path, "random", "loop", max_steps=12)
-    spec = EpisodeSpec(TASK, 0, 0, eval_seed(TASK, 0, 0), None, False)
-    reasons = {p: run_episode(spec, cfg, Cycle(p), 96, tmp_path) for p in (1, 2, 5)}
-    assert {p: (r.reason, r.steps, r.success) for p, r in reasons.items()} == {
-        1: ("stalled", 12, False),
-        2: ("looping", 12, False),
-        5: ("max_steps", 12, False),
-    }
-
-
-def test_eval_seeds_are_disjoint_from_training_seeds():
-    seeds = {eval_seed(t, r, i) for t in ("pick_place", "open_drawer") for r in range(3) for i in range(25)}
-    assert len(seeds) == 150 and min(seeds) >= EVAL_SEED_START
-    with pytest.raises(ValueError, match="reserved for evaluation"):
-        check_train_seed(min(seeds))
-    assert check_train_seed(EVAL_SEED_START - 1) == EVAL_SEED_START - 1
-    # Every layout seed the collectors derive stays on the training side.
-    from rosa.data.episodes import derive_seed
-
-    derived = [
-        derive_seed(base, task, slot, attempt)
-        for base in (0, 7, 2**40)
-        for task in ("pick_place", "a")
-        for slot in range(50)
-        for attempt in range(3)
-    ]
-    assert max(derived) < EVAL_SEED_START and not seeds & set(derived)
 
 
 def test_resume_after_kill_runs_no_episode_twice(tmp_path):
@@ -119,14 +73,17 @@ def test_bad_config_is_a_clear_error(tmp_path):
 
 
 def test_an_evaluation_moved_with_its_run_dir_resumes(tmp_path, monkeypatch):
-    import rosa.evaluate as ev
+    import rosa.evaluate.run
+    import rosa.evaluate.workers
+    from rosa.evaluate.agents import make_agent
 
     # Stand an oracle in for the checkpoint: only where the record lives matters here.
-    make_agent = ev._make_agent
     monkeypatch.setattr(
-        ev, "_make_agent", lambda cfg: make_agent(EvalConfig(policy="oracle", tasks=cfg.tasks, out=cfg.out))
+        rosa.evaluate.workers,
+        "make_agent",
+        lambda cfg: make_agent(EvalConfig(policy="oracle", tasks=cfg.tasks, out=cfg.out)),
     )
-    monkeypatch.setattr(ev, "policy_image_size", lambda spec, default=128: default)
+    monkeypatch.setattr(rosa.evaluate.run, "policy_image_size", lambda spec, default=128: default)
     run_a, run_b = tmp_path / "run-a", tmp_path / "run-b"
     run_a.mkdir()
     full = evaluate(_cfg(tmp_path, str(run_a), "run-a/eval", episodes=2), progress=False)
@@ -142,21 +99,6 @@ def test_an_evaluation_moved_with_its_run_dir_resumes(tmp_path, monkeypatch):
     # Another policy pointed at the same record is still refused.
     with pytest.raises(ValueError, match="different \\['policy'\\]"):
         evaluate(_cfg(tmp_path, str(tmp_path / "other"), "run-b/eval", episodes=2), progress=False)
-
-
-def test_held_out_variants_are_counted_per_variant(tmp_path):
-    from rosa.evaluate import EpisodeResult, summarize
-
-    cfg = _cfg(tmp_path, "oracle", "v", episodes=4, split="unseen")
-    rs = [
-        EpisodeResult(TASK, 0, i, i, v, ok, 3, "success" if ok else "max_steps", "x")
-        for i, (v, ok) in enumerate([("a", True), ("b", False), ("a", False), ("b", False)])
-    ]
-    out = summarize(rs, cfg)["tasks"][TASK]
-    assert out["variants"] == {"a": {"episodes": 2, "successes": 1}, "b": {"episodes": 2, "successes": 0}}
-    # The training split has no variants to count.
-    train = [EpisodeResult(TASK, 0, i, i, None, True, 3, "success", "x") for i in range(4)]
-    assert "variants" not in summarize(train, _cfg(tmp_path, "oracle", "t", episodes=4))["tasks"][TASK]
 
 
 def test_a_held_out_meta_world_task_is_evaluated_on_the_unseen_split(tmp_path):
