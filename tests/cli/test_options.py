@@ -14,8 +14,10 @@ from typer.testing import CliRunner
 
 from rosa.cli import app
 from rosa.cli.collect import DEMO_FIELDS_NOT_IN_CLI, STATE_FIELDS_NOT_IN_CLI
+from rosa.cli.lerobot import EXPORT_FIELDS_NOT_IN_CLI, MAPPING_FIELDS_NOT_IN_CLI
 from rosa.cli.options import Fields, Flag, config_options, field_docs, flag_name
 from rosa.data.episodes import DemoCollectionConfig
+from rosa.data.lerobot import ExportConfig, KinematicsMapping, LeRobotMapping
 from rosa.data.states import StateCollectionConfig
 from rosa.evaluate import EvalConfig
 from rosa.experiments.demo import DemoConfig
@@ -40,6 +42,8 @@ class _Toy:
     """Tags."""
     margin: tuple[float, float] = (0.5, 1.0)
     """Two margins."""
+    slots: tuple[int, ...] = (0, 1)
+    """Indices."""
 
     def __post_init__(self) -> None:
         if self.name == "bad":
@@ -99,12 +103,44 @@ def test_a_one_value_list_option_keeps_the_last_value_given() -> None:
         (["--scale", "3"], "--scale"),
         (["--margin", "1"], "--margin"),
         (["--margin", "-1,2"], "--margin"),
+        (["--slots", "1,x"], "--slots"),
     ],
 )
 def test_bad_values_exit_2_naming_the_flag(args: list[str], flag: str) -> None:
     toy, seen = _toy_app()
     r = runner.invoke(toy, ["make", "--name", "a", *args])
     assert r.exit_code == 2 and flag in r.output and not seen, r.output
+
+
+def test_an_index_list_is_one_comma_separated_option() -> None:
+    toy, seen = _toy_app()
+    assert "[default: 0,1]" in runner.invoke(toy, ["make", "--help"]).output
+    r = runner.invoke(toy, ["make", "--name", "a"])
+    assert r.exit_code == 0 and seen.pop()[0].slots == (0, 1)
+    r = runner.invoke(toy, ["make", "--name", "a", "--slots", "3,4,5"])
+    assert r.exit_code == 0 and seen.pop()[0].slots == (3, 4, 5)
+
+
+def test_an_option_in_a_form_of_its_own_is_parsed_by_its_flag() -> None:
+    def parse(text: str) -> tuple[float, ...]:
+        if text == "wide":
+            return (2.0, 2.0)
+        try:
+            return tuple(float(v) for v in text.split("/"))
+        except ValueError:
+            raise typer.BadParameter(f"--margin: expected wide or a/b, got {text!r}") from None
+
+    toy, seen = _toy_app(margin=Flag(parse=parse))
+    for args, margin in [
+        ([], (0.5, 1.0)),
+        (["--margin", "wide"], (2.0, 2.0)),
+        (["--margin", "-1/3"], (-1.0, 3.0)),
+    ]:
+        r = runner.invoke(toy, ["make", "--name", "a", *args])
+        assert r.exit_code == 0, r.output
+        assert seen.pop()[0].margin == margin
+    r = runner.invoke(toy, ["make", "--name", "a", "--margin", "1,2"])
+    assert r.exit_code == 2 and "expected wide or a/b" in r.output and not seen
 
 
 def test_the_configs_own_checks_still_run() -> None:
@@ -154,10 +190,15 @@ GENERATED = [
     (("collect", "robot-states"), RobotStatesConfig, set()),
     (("collect", "demos"), DemoCollectionConfig, set(DEMO_FIELDS_NOT_IN_CLI)),
     (("collect", "states"), StateCollectionConfig, set(STATE_FIELDS_NOT_IN_CLI)),
+    (("data", "import-lerobot"), LeRobotMapping, set(MAPPING_FIELDS_NOT_IN_CLI)),
+    (("data", "import-lerobot"), KinematicsMapping, set()),
+    (("data", "export-lerobot"), ExportConfig, set(EXPORT_FIELDS_NOT_IN_CLI)),
 ]
 
 
-@pytest.mark.parametrize(("path", "cls", "left_out"), GENERATED, ids=[" ".join(g[0]) for g in GENERATED])
+@pytest.mark.parametrize(
+    ("path", "cls", "left_out"), GENERATED, ids=[f"{' '.join(g[0])} {g[1].__name__}" for g in GENERATED]
+)
 def test_every_config_field_is_an_option_of_its_command(path, cls, left_out) -> None:
     names = {f.name for f in dataclasses.fields(cls)}
     assert names - left_out <= _params(*path)

@@ -4,9 +4,9 @@ as the field is, so that a field added to a config appears in the CLI with no ot
 A field's option is ``--`` and the field's name in kebab case; its help is the field's attribute docstring (the
 string literal under the field in the class body); its default is the field's; a field whose metadata has a
 ``range`` ``(min, max)`` is range-checked at parse time (exit 2 naming the flag); a float also refuses nan and inf.
-:class:`Flag` changes one option where a command needs it (another help, names, a callback, older spellings kept as
-hidden aliases). The command receives the values as :class:`Fields`, and builds its config from them, so the
-config's own ``__post_init__`` checks every value once more.
+:class:`Flag` changes one option where a command needs it (another help, names, a callback, its own parsing, older
+spellings kept as hidden aliases). The command receives the values as :class:`Fields`, and builds its config from
+them, so the config's own ``__post_init__`` checks every value once more.
 """
 
 from __future__ import annotations
@@ -50,6 +50,10 @@ class Flag:
     repeat: bool = True
     # Turns the option's value into the field's value (after the parse-time checks), e.g. "all" -> every task.
     convert: Callable[[Any], Any] | None = None
+    # The option takes text that parse(text) turns into the field's value, in place of the field type's own
+    # parsing: for a value typed in a form of its own ("home", or 7 numbers of any sign). No text: the field's
+    # default. It runs where convert does, so a bad value is refused as the command refuses one (exit 2).
+    parse: Callable[[str], Any] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,6 +160,16 @@ def _pair(flag: str) -> Callable[[Any], Any]:
     return parse
 
 
+def _int_list(value: Any) -> Any:
+    """``"0,1,2"`` -> ``(0, 1, 2)`` at parse time (None stays None)."""
+    if value is None:
+        return value
+    try:
+        return tuple(int(v) for v in value.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"expected comma-separated integers, got {value!r}") from None
+
+
 def _chain(*checks: Callable[[Any], Any] | None) -> Callable[[Any], Any] | None:
     present = [c for c in checks if c is not None]
     if not present:
@@ -193,7 +207,15 @@ def _field_option(cls: type, f: dataclasses.Field, tp: Any, flag: Flag) -> _Opti
     check: Callable[[Any], Any] | None = None
     base = _unoptional(tp)
     to_field: Callable[[Any], Any] = lambda v: v  # noqa: E731
-    if base is bool:
+    if flag.parse is not None:
+        decls = decls or (main,)
+        annotation = str
+        default = None if flag.default is _UNSET else flag.default
+        parse = flag.parse
+
+        def to_field(v: Any) -> Any:
+            return _field_default(f) if v is None else parse(v)
+    elif base is bool:
         decls = decls or (f"{main}/--no-{name.replace('_', '-')}",)
         annotation: Any = bool
     elif base in (int, str):
@@ -215,6 +237,16 @@ def _field_option(cls: type, f: dataclasses.Field, tp: Any, flag: Flag) -> _Opti
         if isinstance(default, tuple):
             default = ",".join(f"{v:g}" for v in default)
         check = _pair(main)
+    elif typing.get_origin(base) is tuple and typing.get_args(base) == (int, Ellipsis):
+        # Indices into a column, typed as one value: "0,1,2".
+        decls = decls or (main,)
+        annotation = str
+        if isinstance(default, tuple):
+            default = ",".join(map(str, default)) or None
+        check = _int_list
+
+        def to_field(v: Any) -> Any:
+            return _field_default(f) if v is None else v
     elif typing.get_origin(base) is tuple and typing.get_args(base)[1:] == (Ellipsis,):
         decls = decls or (main,)
         split, repeat = flag.split, flag.repeat

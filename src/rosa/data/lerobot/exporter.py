@@ -23,10 +23,10 @@ import numpy as np
 
 from rosa.atomic import atomic_dir, atomic_write_json
 from rosa.core import DIM_NAMES
+from rosa.data.lerobot.config import ExportConfig
 from rosa.data.lerobot.spec import (
     CODEBASE_VERSION,
     DATA_PATH,
-    DEFAULT_CAMERA,
     EPISODES_PATH,
     INFO_PATH,
     LAYOUT_SAMPLES,
@@ -37,34 +37,10 @@ from rosa.data.lerobot.spec import (
     TASKS_PATH,
     VIDEO_PATH,
 )
-from rosa.data.store import load_dataset, read_meta
 from rosa.progress import progress_bar
 from rosa.provenance import provenance
 
-SIM_START_STATE: tuple[float, ...] = (0.45, 0.0, 0.38, 0.0, 0.0, 0.0, 1.0)
-"""The pose every simulated rosa episode starts from (``rosa.sim.robot.HOME_POSE``; kept here so that the export
-does not import the simulator)."""
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
-
-
-@dataclass(frozen=True)
-class ExportConfig:
-    fps: int = 10  # keyframe samples have no real frame rate; any fixed rate gives valid timestamps
-    camera_key: str = DEFAULT_CAMERA
-    codec: str = "libx264"  # h264: decodable everywhere; lerobot also accepts hevc and libsvtav1
-    crf: int = 18  # visually lossless for training images
-    gop: int = 2  # lerobot's default keyframe interval: cheap random access
-    robot_type: str = ""
-    # The robot's pose when an episode starts (its step-0 frame's state). Simulated rosa demos start at home;
-    # None for data recorded elsewhere whose start is not known (see current_states).
-    start_state: tuple[float, ...] | None = SIM_START_STATE
-
-    def __post_init__(self) -> None:
-        if self.start_state is not None and len(self.start_state) != 7:
-            raise ValueError(
-                f"ExportConfig.start_state: expected 7 numbers [x, y, z, roll, pitch, yaw, gripper] or None, "
-                f"got {self.start_state!r}"
-            )
 
 
 def current_states(
@@ -103,6 +79,9 @@ def export_lerobot(
     progress: bool = True,
 ) -> Path:
     """Write a rosa dataset as a LeRobotDataset v3 at ``out`` (replacing it atomically)."""
+    # The store brings datasets, which `rosa --help` must not load: the CLI imports this package for its configs.
+    from rosa.data.store import load_dataset, read_meta
+
     meta = read_meta(dataset_dir)
     ds = load_dataset(dataset_dir)
     if len(ds) == 0:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -26,86 +26,11 @@ from rosa.data.episodes import (
     settle_gripper_keyframes,
 )
 from rosa.data.keyframes import DEFAULT_EPS, extract_keyframes
-from rosa.data.lerobot.kinematics import ForwardKinematics, KinematicsMapping
+from rosa.data.lerobot.config import LeRobotMapping
+from rosa.data.lerobot.kinematics import ForwardKinematics
 from rosa.data.lerobot.reader import LeRobotEpisode, LeRobotReader
 from rosa.data.lerobot.spec import DEFAULT_CAMERA, LAYOUT_SAMPLES, STEP_FEATURE, LeRobotFormatError
-from rosa.data.store import write_dataset
 from rosa.progress import progress_bar
-
-
-@dataclass(frozen=True)
-class LeRobotMapping:
-    """Which LeRobot columns make up our 7-DoF pose and image.
-
-    ``pose_key``/``pose_indices``: the column holding the end-effector pose and the 7 indices in it of
-    x, y, z, roll, pitch, yaw, gripper (gripper may come from ``gripper_key``/``gripper_index`` instead).
-    ``orientation``: "rosa" when roll/pitch/yaw already follow rosa.core (relative to pointing-down home),
-    "ee" when they are the raw end-effector frame as extrinsic XYZ Euler; ``home_rpy`` is then that
-    frame's orientation at our home (default: WidowX ``ee_gripper_link`` pointing down = pitch +pi/2).
-    ``gripper_threshold``: the raw gripper value at and above which it counts as open (finger distance,
-    or a 0..1 command); ``gripper_open_high=False`` when larger means closed. ``gripper_range``: the raw
-    ``(open, closed)`` readings instead; the value is normalised to 1 = open, 0 = closed and, since a rosa
-    gripper is open or closed, rounded at the halfway point.
-    ``kinematics``: for a joint-space recording, the robot model that turns the joint values in ``pose_key``
-    into the end-effector pose (see :mod:`rosa.data.lerobot.kinematics`); ``pose_indices`` is then unused and
-    the gripper is ``gripper_index`` of ``gripper_key``, or of ``pose_key`` when there is no ``gripper_key``.
-    ``layout``: "auto" (rosa exports are read as samples, anything else as dense recordings), "dense" or
-    "samples".
-    """
-
-    camera_key: str | None = None  # None: the dataset's only camera, or DEFAULT_CAMERA among several
-    pose_key: str = "observation.state"
-    pose_indices: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
-    gripper_key: str | None = None
-    gripper_index: int | None = None  # None: 0 of gripper_key; with kinematics and no gripper_key, required
-    gripper_threshold: float = 0.5
-    gripper_open_high: bool = True
-    gripper_range: tuple[float, float] | None = None  # raw (open, closed); overrides the threshold
-    kinematics: KinematicsMapping | None = None
-    orientation: str = "rosa"  # "rosa" | "ee"
-    home_rpy: tuple[float, float, float] = (0.0, float(np.pi / 2), 0.0)
-    layout: str = "auto"  # "auto" | "dense" | "samples"
-    task: str = ""  # our `task` name for the samples; default: the dataset directory name
-    eps: float | None = None  # keyframe threshold (m); None = rosa.data.keyframes.DEFAULT_EPS
-    merge_duplicates: bool = True
-    settle_gripper: bool = True  # see rosa.data.episodes: the image after a gripper change shows the new grip
-    fold_gripper: bool = True  # see rosa.data.episodes: a gripper-only keyframe joins the move before it
-
-    def __post_init__(self) -> None:
-        if self.orientation not in ("rosa", "ee"):
-            raise ValueError(f"LeRobotMapping.orientation: expected 'rosa' or 'ee', got {self.orientation!r}")
-        if self.layout not in ("auto", "dense", "samples"):
-            raise ValueError(
-                f"LeRobotMapping.layout: expected 'auto', 'dense' or 'samples', got {self.layout!r}"
-            )
-        if self.gripper_range is not None:
-            if len(self.gripper_range) != 2 or not np.all(np.isfinite(self.gripper_range)):
-                raise ValueError(
-                    f"LeRobotMapping.gripper_range: expected two finite numbers (open, closed), "
-                    f"got {self.gripper_range!r}"
-                )
-            if self.gripper_range[0] == self.gripper_range[1]:
-                raise ValueError(
-                    f"LeRobotMapping.gripper_range: open and closed are both {self.gripper_range[0]}; expected "
-                    "two different raw readings"
-                )
-        if self.gripper_index is not None and self.gripper_index < 0:
-            raise ValueError(
-                f"LeRobotMapping.gripper_index: expected an index >= 0, got {self.gripper_index}"
-            )
-        if self.kinematics is not None:
-            if self.gripper_index is None and not self.gripper_key:
-                raise ValueError(
-                    "LeRobotMapping.gripper_index: required with kinematics (the gripper's index in "
-                    f"{self.pose_key!r}, beside the joint values)"
-                )
-            return  # pose_indices do not apply: the pose comes from forward kinematics
-        n = 6 if self.gripper_key else 7
-        if len(self.pose_indices) not in (n, 7):
-            raise ValueError(
-                f"LeRobotMapping.pose_indices: expected {n} indices ([x, y, z, roll, pitch, yaw"
-                f"{'' if self.gripper_key else ', gripper'}]), got {list(self.pose_indices)}"
-            )
 
 
 def mapped_poses(
@@ -252,6 +177,9 @@ def import_lerobot(
     progress: bool = True,
 ) -> Path:
     """Convert a LeRobot v3 dataset into a rosa dataset directory at ``out``."""
+    # The store brings datasets, which `rosa --help` must not load: the CLI imports this package for its configs.
+    from rosa.data.store import write_dataset
+
     reader = LeRobotReader(path)  # validate up front, before any output exists
     source: dict = {}
     if mapping.kinematics is not None:

@@ -38,11 +38,19 @@ class KinematicsMapping:
     """
 
     robot_model: str
+    """Joint-space data: an MJCF or URDF robot model; the end-effector pose is its forward kinematics of the joint
+    values in --pose-key."""
     ee_site: str | None = None
+    """With --robot-model: the end-effector site."""
     ee_body: str | None = None
+    """With --robot-model: the end-effector body."""
     joints: tuple[str, ...] = ()
+    """With --robot-model: model joints 'a,b,c' of the joint values, in column order (default: the model's
+    hinge/slide joints)."""
     joint_indices: tuple[int, ...] = ()
+    """With --robot-model: indices of the joint values in --pose-key (default: all but the gripper's)."""
     joint_units: str = "rad"
+    """With --robot-model: rad or deg (hinges)."""
 
     def __post_init__(self) -> None:
         if (self.ee_site is None) == (self.ee_body is None):
