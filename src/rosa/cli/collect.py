@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +14,8 @@ from rosa.cli.app import check_out_dir, collect_app, example, fail
 from rosa.cli.cleanup import cleans_up
 from rosa.cli.options import Fields, Flag, config_options
 from rosa.cli.robots import ROBOT_HELP, RobotOptions, robot_from_options, safety_box_from_options
-from rosa.data.episodes import DemoCollectionConfig
-from rosa.data.states import StateCollectionConfig
+from rosa.data.episodes import DemoCollectionConfig, collect_demos
+from rosa.data.states import StateCollectionConfig, collect_states
 from rosa.robots import RobotStatesConfig
 
 # The keyframe extraction's and the expert's settings: fixed, so that datasets stay comparable.
@@ -40,82 +41,85 @@ STATE_FIELDS_NOT_IN_CLI = (
 )
 
 
-def _collected(
-    collect: Callable[[Any], Path], config: type, fields: Fields
-) -> tuple[Any, Path, dict[str, Any], dict[str, Any]]:
-    """Run ``collect`` on the ``config`` of ``fields`` (refused on bad input): the config, the dataset, its meta and
-    the meta's collection record."""
-    from rosa.data.store import read_meta
-
-    try:
-        cfg = config(**fields.values)
-        path = collect(cfg)
-    except (ValueError, KeyError, OSError) as e:
-        fail(str(e))
-    meta = read_meta(path)
-    return cfg, path, meta, meta["collection"]
-
-
 def _tasks(tasks: tuple[str, ...]) -> tuple[str, ...]:
     if not tasks:
         fail("--tasks: expected a comma-separated list of task names")
     return tasks
 
 
-@collect_app.command(
-    "demos",
-    epilog=example(
+@dataclass(frozen=True)
+class _SimCollection:
+    """A ``rosa collect`` command that runs a collector on the config of its options and says what it wrote: one
+    entry per simulated dataset kind, so that the demos and the states are collected and reported alike."""
+
+    name: str
+    help: str
+    examples: tuple[str, ...]
+    config: type
+    collect: Callable[[Any], Path]
+    exclude: tuple[str, ...]
+    flags: dict[str, Flag]
+    # The line after "wrote PATH: ", from the config and the dataset's meta.
+    report: Callable[[Any, dict[str, Any]], str]
+
+
+def _add_collect_command(c: _SimCollection) -> None:
+    @collect_app.command(c.name, help=c.help, epilog=example(*c.examples))
+    @cleans_up("out")
+    @config_options(c.config, exclude=c.exclude, flags=c.flags)
+    def command(fields: Fields) -> None:
+        from rosa.data.store import read_meta  # datasets: not at `rosa --help`
+
+        try:
+            cfg = c.config(**fields.values)
+            path = c.collect(cfg)
+        except (ValueError, KeyError, OSError) as e:
+            fail(str(e))
+        typer.echo(f"wrote {path}: {c.report(cfg, read_meta(path))}")
+
+
+_DEMOS = _SimCollection(
+    name="demos",
+    help="Run the scripted experts, extract keyframes (paper Alg. 1) and store action samples.",
+    examples=(
         "rosa collect demos --tasks pick_place,close_jar --episodes-per-task 20 --out data/demos",
         "rosa collect demos --tasks pick_place --augment-every 4 --workers 2 --out data/demos-aug",
     ),
-)
-@cleans_up("out")
-@config_options(
-    DemoCollectionConfig,
+    config=DemoCollectionConfig,
+    collect=collect_demos,
     exclude=DEMO_FIELDS_NOT_IN_CLI,
     flags={
         "tasks": Flag(split=True, repeat=False, convert=_tasks),
         "out": Flag(default=..., callback=check_out_dir),
         "dense_images": Flag(decls=("--dense-images/--keyframe-images",)),
     },
+    report=lambda cfg, meta: (
+        f"{meta['counts']['num_samples']} action samples from {meta['collection']['episodes_kept']} episodes "
+        f"({meta['collection']['episodes_dropped']} failed expert episodes dropped)"
+    ),
 )
-def collect_demos_cmd(fields: Fields) -> None:
-    """Run the scripted experts, extract keyframes (paper Alg. 1) and store action samples."""
-    from rosa.data.episodes import collect_demos
-
-    cfg, path, meta, c = _collected(collect_demos, DemoCollectionConfig, fields)
-    typer.echo(
-        f"wrote {path}: {meta['counts']['num_samples']} action samples from {c['episodes_kept']} episodes "
-        f"({c['episodes_dropped']} failed expert episodes dropped)"
-    )
-
-
-@collect_app.command(
-    "states",
-    epilog=example(
+_STATES = _SimCollection(
+    name="states",
+    help="Random safe motions in task (or irrelevant) scenes; store image + current state samples.",
+    examples=(
         "rosa collect states --num-scenes 50 --samples-per-scene 20 --workspace-from data/demos --out data/states",
         "rosa collect states --scenes irrelevant --num-scenes 20 --out data/states-irrelevant",
     ),
-)
-@cleans_up("out")
-@config_options(
-    StateCollectionConfig,
+    config=StateCollectionConfig,
+    collect=collect_states,
     exclude=STATE_FIELDS_NOT_IN_CLI,
     flags={
         "tasks": Flag(split=True, repeat=False, convert=lambda t: t or None),
         "out": Flag(default=..., callback=check_out_dir),
         "workspace_from": Flag(default=None, convert=lambda v: v or ""),
     },
+    report=lambda cfg, meta: (
+        f"{meta['counts']['num_samples']} state samples from {cfg.num_scenes} {cfg.scenes} scenes "
+        f"(shortfall {meta['collection']['shortfall']}); {meta['collection']['totals']}"
+    ),
 )
-def collect_states_cmd(fields: Fields) -> None:
-    """Random safe motions in task (or irrelevant) scenes; store image + current state samples."""
-    from rosa.data.states import collect_states
-
-    cfg, path, meta, c = _collected(collect_states, StateCollectionConfig, fields)
-    typer.echo(
-        f"wrote {path}: {meta['counts']['num_samples']} state samples from {cfg.num_scenes} {cfg.scenes} scenes "
-        f"(shortfall {c['shortfall']}); {c['totals']}"
-    )
+for _collection in (_DEMOS, _STATES):
+    _add_collect_command(_collection)
 
 
 @collect_app.command(
