@@ -11,8 +11,9 @@ import typer
 from typer.testing import CliRunner
 
 from rosa.cli import app
-from rosa.experiments.demo import MIN_SAMPLES_PER_SCENE, DemoConfig, arms
+from rosa.experiments.demo import DemoConfig, arms
 from rosa.experiments.harness.runner import PretrainSpec, Workspace
+from rosa.experiments.harness.study import MIN_SAMPLES_PER_SCENE
 from rosa.train.config import DEMO_RECIPE, PAPER_RECIPE, RECIPES, TrainConfig, TrainRecipe
 
 # The only fields allowed to differ: where the run is written (the workspace names it when it trains).

@@ -1,4 +1,4 @@
-"""`rosa demo` with a tiny budget runs end to end and writes a complete report."""
+"""`rosa demo` with a tiny budget runs end to end and writes a complete report; its state pool covers the ratio."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ import pytest
 from typer.testing import CliRunner
 
 from rosa.cli import app
-from rosa.experiments.demo import MIN_SAMPLES_PER_SCENE, DemoConfig, reproduce_command, samples_per_scene_for
+from rosa.experiments.demo import DemoConfig
+from rosa.experiments.harness.study import MIN_SAMPLES_PER_SCENE, samples_per_scene_for
+from tests.experiments.demo.helpers import needs_metaworld
 
 # The smallest budget of every stage; each benchmark's tiny demo adds its tasks and start.
 TINY_BUDGET = [
@@ -115,64 +117,6 @@ def _assert_inside(dataset: Path, bounds: dict) -> None:
     assert np.all(t >= b.low_array - 1e-6) and np.all(t <= b.high_array + 1e-6)
 
 
-def test_reproduce_command_names_every_changed_option():
-    cfg = DemoConfig(out="o", tasks=("pick_place",), epochs=3, ratio=0.5)
-    cmd = reproduce_command(cfg)
-    assert "--tasks pick_place" in cmd and "--epochs 3" in cmd and "--ratio 0.5" in cmd and "--out o" in cmd
-    assert "--preset" not in cmd and "vision" not in cmd
-    tower = reproduce_command(DemoConfig(out="o", freeze_vision=not DemoConfig.freeze_vision))
-    assert ("--freeze-vision" if not DemoConfig.freeze_vision else "--train-vision") in tower.split()
-    sequential = reproduce_command(DemoConfig(out="o", concurrent_arms=not DemoConfig.concurrent_arms))
-    assert (
-        "--concurrent-arms" if not DemoConfig.concurrent_arms else "--sequential-arms"
-    ) in sequential.split()
-    folded = reproduce_command(DemoConfig(out="o", fold_gripper=not DemoConfig.fold_gripper))
-    assert ("--fold-gripper" if not DemoConfig.fold_gripper else "--no-fold-gripper") in folded.split()
-    assert "True" not in folded and "False" not in folded  # boolean options are flags, not values
-    aug = reproduce_command(DemoConfig(out="o", augment_every=20, augment_span=0.5))
-    assert "--augment-every 20" in aug and "--augment-span 0.5" in aug
-    assert "--vision-dropout 0.1" in reproduce_command(DemoConfig(out="o", vision_dropout=0.1))
-
-
-def test_report_names_what_the_arms_started_from():
-    from rosa.experiments.demo import _start
-
-    assert _start("pretrained") == "the tiny pretrained VLM" and _start("random") == "random init"
-    assert _start("runs/vlm/final") == "the checkpoint `runs/vlm/final`"  # not "random init"
-
-
-def test_bad_demo_config_is_a_clear_error(tmp_path):
-    r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "x"), "--ratio", "0"])
-    assert r.exit_code == 2 and "ratio" in r.output
-    r = CliRunner().invoke(
-        app, ["demo", "--out", str(tmp_path / "x"), "--augment-every", "20", "--augment-span", "1.5"]
-    )
-    assert r.exit_code == 2 and "--augment-span" in r.output
-
-
-def test_noise_note_only_when_the_gap_is_inside_two_standard_errors():
-    from rosa.experiments.demo import noise_note
-
-    assert "within sampling noise" in noise_note(4.0, 5.3, 75)  # SE of the difference ~3.4 points
-    assert "3.4 points" in noise_note(4.0, 5.3, 75)
-    assert noise_note(10.0, 60.0, 75) == ""  # a real gap
-    assert noise_note(0.0, 0.0, 75) == ""  # nothing to compare
-    assert noise_note(5.0, 6.0, 0) == ""
-
-
-def test_the_report_names_the_objective_each_run_resolved(tmp_path):
-    from rosa.experiments.demo import _objective
-
-    def said(**resolved) -> str:
-        (tmp_path / "train_config.json").write_text(json.dumps({"resolved": resolved}))
-        return _objective(tmp_path)
-
-    assert "one-hot cross-entropy (the paper's objective)" in said(bin_sigma=0.0, token_noise=0.0)
-    soft = said(bin_sigma=16.0, token_noise=8.0)
-    assert "a Gaussian of 16 bins" in soft and "noise of 8 bins" in soft and "paper's objective" not in soft
-    assert _objective(tmp_path / "missing") == ""
-
-
 def test_state_pool_is_sized_to_cover_the_ratio_of_the_demos():
     # The default tasks' ~1100 training actions need 275 states at 1:4: 45 training scenes x 8 hold 360.
     assert samples_per_scene_for(1100, 0.25, 50, 0.1) == MIN_SAMPLES_PER_SCENE
@@ -188,11 +132,6 @@ def test_state_pool_is_sized_to_cover_the_ratio_of_the_demos():
     with pytest.raises(ValueError, match="state_scenes"):
         DemoConfig(out="o", state_scenes=0)
 
-
-needs_metaworld = pytest.mark.skipif(
-    not __import__("rosa.sim.metaworld", fromlist=["available"]).available(),
-    reason="metaworld is not installed (make setup installs it with --no-deps)",
-)
 
 TINY_MW = ["--benchmark", "metaworld", "--tasks", "mw_reach", "--init", "random", *TINY_BUDGET]
 
@@ -225,33 +164,3 @@ def test_tiny_metaworld_demo_trains_decodes_and_reports_held_out_tasks(tmp_path,
         assert np.all(high > low) and np.all(np.maximum(-low, high) <= metaworld.ANGLE_TOLERANCE)
     for res in (*record["results"].values(), *record["results_unseen"].values()):
         assert sum(res["failure_reasons"].values()) <= 1 and "unreachable" not in res["failure_reasons"]
-
-
-@needs_metaworld
-def test_metaworld_defaults_are_its_kept_training_tasks_and_the_command_line_wins():
-    from rosa.experiments.demo import demo_config
-    from rosa.sim import metaworld
-
-    cfg = demo_config("metaworld", out="o")
-    kept = metaworld.tasks()
-    assert cfg.tasks and all(t in kept and not kept[t].held_out for t in cfg.tasks)
-    assert "mw_reach" in cfg.tasks and not set(cfg.tasks) & metaworld.EXCLUDED
-    assert cfg.unseen_tasks == tuple(t for t, s in kept.items() if s.held_out)
-    assert demo_config("metaworld", out="o", demos_per_task=3).demos_per_task == 3
-    assert reproduce_command(cfg) == "rosa demo --benchmark metaworld --out o"
-    assert reproduce_command(demo_config("metaworld", out="o", epochs=2)).endswith("--out o --epochs 2")
-    # The tabletop keeps DemoConfig's own defaults, and its command line no --benchmark.
-    assert demo_config(out="o") == DemoConfig(out="o") and DemoConfig(out="o").unseen_tasks == ()
-    assert "--benchmark" not in reproduce_command(DemoConfig(out="o"))
-
-
-@needs_metaworld
-def test_a_task_of_the_other_benchmark_is_a_clear_error():
-    with pytest.raises(ValueError, match="not training tasks of benchmark 'metaworld'"):
-        DemoConfig(out="o", benchmark="metaworld", tasks=("pick_place",))
-    with pytest.raises(ValueError, match="mw_drawer_open"):  # held out: never trained on
-        DemoConfig(out="o", benchmark="metaworld", tasks=("mw_drawer_open",))
-    with pytest.raises(ValueError, match="--benchmark metaworld"):
-        DemoConfig(out="o", tasks=("mw_reach",))
-    with pytest.raises(ValueError, match="DemoConfig.benchmark: expected one of"):
-        DemoConfig(out="o", benchmark="libero")
