@@ -40,6 +40,10 @@ class _Toy:
     """Tags."""
     margin: tuple[float, float] = (0.5, 1.0)
     """Two margins."""
+    out: str = field(default="toys", metadata={"path": True})
+    """Where to write."""
+    inputs: tuple[str, ...] = field(default=(), metadata={"path": True})
+    """Input dirs."""
 
     def __post_init__(self) -> None:
         if self.name == "bad":
@@ -125,6 +129,32 @@ def test_an_older_spelling_is_accepted_and_not_listed() -> None:
     assert r.exit_code == 2 and "--n" in r.output  # checked as its option is
 
 
+def _metavar(text: str, flag: str) -> str:
+    """The metavar ``--help`` shows after ``flag``."""
+    m = re.search(rf"^\s+{re.escape(flag)} (<[^>]+>)", text, re.M)
+    assert m, text
+    return m.group(1)
+
+
+def test_a_path_field_shows_a_path_metavar_and_takes_a_string() -> None:
+    toy, seen = _toy_app()
+    text = runner.invoke(toy, ["make", "--help"]).output
+    assert _metavar(text, "--out") == "<path>" and _metavar(text, "--inputs") == "<list[Path]>"
+    assert _metavar(text, "--name") == "<str>" and _metavar(text, "--tags") == "<list[str]>"
+    r = runner.invoke(toy, ["make", "--name", "a", "--out", "d/", "--inputs", "x", "--inputs", "y"])
+    assert r.exit_code == 0, r.output
+    cfg, _ = seen.pop()
+    assert (cfg.out, cfg.inputs) == ("d/", ("x", "y"))  # as given: a metavar, not a Path conversion
+    # A command's Flag says otherwise where it needs to.
+    text = runner.invoke(_toy_app(name=Flag(path=True), out=Flag(path=False))[0], ["make", "--help"]).output
+    assert _metavar(text, "--name") == "<path>" and _metavar(text, "--out") == "<str>"
+
+
+def test_a_path_flag_on_a_number_is_refused() -> None:
+    with pytest.raises(TypeError, match="_Toy.count: a path field must be a str"):
+        config_options(_Toy, flags={"count": Flag(path=True)})
+
+
 def test_a_flag_for_no_field_is_refused() -> None:
     with pytest.raises(ValueError, match="names no fields"):
         config_options(_Toy, flags={"nope": Flag()})
@@ -203,3 +233,28 @@ def test_one_image_size_flag_across_commands() -> None:
         ("eval",),
     ]:
         assert "--image-size" in _listed_flags(*path) and "--size" not in _listed_flags(*path), path
+
+
+# Options that take a directory or file show <path> (<list[Path]> when repeated), as they did when hand-written.
+PATH_OPTIONS = [
+    (("train",), "--data", "<list[Path]>"),
+    (("train",), "--out", "<path>"),
+    (("train",), "--states", "<list[Path]>"),
+    (("train",), "--bounds-from", "<list[Path]>"),
+    (("pretrain",), "--out", "<path>"),
+    (("demo",), "--out", "<path>"),
+    (("eval",), "--out", "<path>"),
+    (("collect", "demos"), "--out", "<path>"),
+    (("collect", "states"), "--out", "<path>"),
+    (("collect", "states"), "--workspace-from", "<path>"),
+    (("data", "export-llava"), "--states", "<list[Path]>"),
+]
+
+
+@pytest.mark.parametrize(
+    ("path", "flag", "metavar"), PATH_OPTIONS, ids=[f"{' '.join(p)} {f}" for p, f, _ in PATH_OPTIONS]
+)
+def test_path_options_show_a_path_metavar(path, flag, metavar, monkeypatch) -> None:
+    monkeypatch.setenv("COLUMNS", "120")
+    text = runner.invoke(app, [*path, "--help"]).output
+    assert _metavar(text, flag) == metavar

@@ -75,7 +75,7 @@ def _tasks(tasks: tuple[str, ...]) -> tuple[str, ...]:
     exclude=DEMO_FIELDS_NOT_IN_CLI,
     flags={
         "tasks": Flag(split=True, repeat=False, convert=_tasks),
-        "out": Flag(default=..., callback=check_out_dir),
+        "out": Flag(default=..., callback=check_out_dir, path=True),
         "dense_images": Flag(decls=("--dense-images/--keyframe-images",)),
     },
 )
@@ -103,8 +103,8 @@ def collect_demos_cmd(fields: Fields) -> None:
     exclude=STATE_FIELDS_NOT_IN_CLI,
     flags={
         "tasks": Flag(split=True, repeat=False, convert=lambda t: t or None),
-        "out": Flag(default=..., callback=check_out_dir),
-        "workspace_from": Flag(default=None, convert=lambda v: v or ""),
+        "out": Flag(default=..., callback=check_out_dir, path=True),
+        "workspace_from": Flag(default=None, convert=lambda v: v or "", path=True),
     },
 )
 def collect_states_cmd(fields: Fields) -> None:

@@ -25,7 +25,10 @@ from rosa.experiments.demo import DemoConfig
     flags={
         "tasks": Flag(split=True),
         "out": Flag(
-            default=None, help="Results dir (default: POLICY/eval[-unseen]).", callback=check_out_dir
+            default=None,
+            help="Results dir (default: POLICY/eval[-unseen]).",
+            callback=check_out_dir,
+            path=True,
         ),
     },
 )

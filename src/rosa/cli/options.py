@@ -3,7 +3,9 @@ as the field is, so that a field added to a config appears in the CLI with no ot
 
 A field's option is ``--`` and the field's name in kebab case; its help is the field's attribute docstring (the
 string literal under the field in the class body); its default is the field's; a field whose metadata has a
-``range`` ``(min, max)`` is range-checked at parse time (exit 2 naming the flag); a float also refuses nan and inf.
+``range`` ``(min, max)`` is range-checked at parse time (exit 2 naming the flag); a float also refuses nan and inf;
+a field whose metadata has ``"path": True`` (a directory or file, or a tuple of them) shows ``<path>`` in ``--help``
+(``<list[Path]>`` for a tuple), not ``<str>``.
 :class:`Flag` changes one option where a command needs it (another help, names, a callback, older spellings kept as
 hidden aliases). The command receives the values as :class:`Fields`, and builds its config from them, so the
 config's own ``__post_init__`` checks every value once more.
@@ -50,6 +52,8 @@ class Flag:
     repeat: bool = True
     # Turns the option's value into the field's value (after the parse-time checks), e.g. "all" -> every task.
     convert: Callable[[Any], Any] | None = None
+    # The field holds a path (its --help metavar is <path>); None: as its metadata's "path" says.
+    path: bool | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,6 +150,12 @@ def finite_option(
     return typer.Option(default, *flags, callback=finite_check(min, max), **kwargs)
 
 
+def _metavar(annotation: Any) -> str:
+    """The ``--help`` metavar of a path option taking ``annotation``: as typer shows a ``Path`` (or ``list[Path]``)
+    option, so a path reads as one whether its option is generated or written by hand."""
+    return "<list[Path]>" if typing.get_origin(annotation) is list else "<path>"
+
+
 def _pair(flag: str) -> Callable[[Any], Any]:
     def parse(value: Any) -> Any:
         try:
@@ -232,6 +242,10 @@ def _field_option(cls: type, f: dataclasses.Field, tp: Any, flag: Flag) -> _Opti
     callback = _chain(check, flag.callback)
     if callback is not None:
         kwargs["callback"] = callback
+    if flag.path if flag.path is not None else f.metadata.get("path", False):
+        if annotation not in (str, list[str]):
+            raise TypeError(f"{where}: a path field must be a str or a tuple[str, ...], not {tp!r}")
+        kwargs["metavar"] = _metavar(annotation)
     if flag.convert is not None:
         to_field = _chain(to_field, flag.convert)  # type: ignore[assignment]
     option = typer.Option(default, *decls, **kwargs)

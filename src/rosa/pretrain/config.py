@@ -29,7 +29,7 @@ WHERE_ANSWERS = ("tokens", "text")
 
 @dataclass(frozen=True)
 class PretrainConfig:
-    out: str
+    out: str = field(metadata={"path": True})
     """Output directory: data/ (the VQA set) and the checkpoint."""
     preset: str = "xs"
     """Tiny model preset to pretrain."""

@@ -50,11 +50,11 @@ class TrainConfig:
     whole pool is seen over the epochs) or drawn once.
     """
 
-    data: tuple[str, ...]
+    data: tuple[str, ...] = field(metadata={"path": True})
     """Dataset dir(s): expert actions, or a mixed dataset."""
-    out: str
+    out: str = field(metadata={"path": True})
     """Run directory (rerun the same command to resume a killed run)."""
-    states: tuple[str, ...] = ()
+    states: tuple[str, ...] = field(default=(), metadata={"path": True})
     """Robot-state dataset(s) mixed in on the fly."""
     ratio: float = field(default=DEFAULT_STATE_RATIO, metadata={"range": (0.0, 100.0)})
     """States per action when mixing on the fly (0.25 = the paper's 1:4)."""
@@ -70,7 +70,7 @@ class TrainConfig:
     """Metres,radians added to the action range (with --bounds actions)."""
     # Datasets whose action samples fix the tokenizer's range instead of this run's own (widened by bounds_margin,
     # with bounds "actions"): arms and seeds that draw different demos then still share one set of bins.
-    bounds_from: tuple[str, ...] = ()
+    bounds_from: tuple[str, ...] = field(default=(), metadata={"path": True})
     """Dataset(s) whose action samples fix the range instead (with --bounds actions)."""
     # A control: the training states' targets permuted among themselves (same images, wrong labels).
     shuffle_state_labels: bool = False

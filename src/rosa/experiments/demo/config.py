@@ -17,7 +17,7 @@ BENCHMARKS = ("tabletop", "metaworld")
 
 @dataclass(frozen=True)
 class DemoConfig:
-    out: str = "outputs/demo"
+    out: str = field(default="outputs/demo", metadata={"path": True})
     """Output dir (report.md/.html; work/ caches stages)."""
     # Meta-World's defaults (tasks, demos, scenes, episodes) are metaworld_defaults(); the tabletop's are below.
     benchmark: str = "tabletop"
