@@ -56,6 +56,7 @@ def demo_spec(cfg: DemoConfig) -> DemoSpec:
 
 
 def arms(cfg: DemoConfig) -> tuple[ArmSpec, ArmSpec]:
+    """The baseline and ROSA arms: the same demos, model, start and recipe; ROSA adds the state pool at ratio."""
     if cfg.samples_per_scene is None:
         raise ValueError("arms: resolve DemoConfig.samples_per_scene first (_resolve_samples_per_scene)")
     demos = demo_spec(cfg)
@@ -159,7 +160,7 @@ def _train_status(run: Path) -> str:
 def _check_state_pool(ws: Workspace, arm: ArmSpec, pre: PretrainSpec, cfg: DemoConfig) -> None:
     """Before anything trains: the ROSA arm's state pool must cover its exact ratio (more action samples, e.g. with
     demo augmentation, need more states), else the run would stop after the baseline's training."""
-    from rosa.train.data import prepare_data
+    from rosa.train.data import prepare_data  # here, not at the top: it loads torch
 
     tc = ws.train_config(arm, pre, make=False)
     try:
