@@ -3,10 +3,12 @@ as the field is, so that a field added to a config appears in the CLI with no ot
 
 A field's option is ``--`` and the field's name in kebab case; its help is the field's attribute docstring (the
 string literal under the field in the class body); its default is the field's; a field whose metadata has a
-``range`` ``(min, max)`` is range-checked at parse time (exit 2 naming the flag); a float also refuses nan and inf.
-:class:`Flag` changes one option where a command needs it (another help, names, a callback, older spellings kept as
-hidden aliases). The command receives the values as :class:`Fields`, and builds its config from them, so the
-config's own ``__post_init__`` checks every value once more.
+``range`` ``(min, max)`` is range-checked at parse time (exit 2 naming the flag); a float also refuses nan and inf;
+a field whose metadata has ``"path": True`` (a directory or file, or a tuple of them) shows ``<path>`` in ``--help``
+(``<list[Path]>`` for a tuple), not ``<str>``.
+:class:`Flag` changes one option where a command needs it (another help, names, a callback, its own parsing, older
+spellings kept as hidden aliases). The command receives the values as :class:`Fields`, and builds its config from
+them, so the config's own ``__post_init__`` checks every value once more.
 """
 
 from __future__ import annotations
@@ -50,6 +52,12 @@ class Flag:
     repeat: bool = True
     # Turns the option's value into the field's value (after the parse-time checks), e.g. "all" -> every task.
     convert: Callable[[Any], Any] | None = None
+    # The option takes text that parse(text) turns into the field's value, in place of the field type's own
+    # parsing: for a value typed in a form of its own ("home", or 7 numbers of any sign). No text: the field's
+    # default. It runs where convert does, so a bad value is refused as the command refuses one (exit 2).
+    parse: Callable[[str], Any] | None = None
+    # The field holds a path (its --help metavar is <path>); None: as its metadata's "path" says.
+    path: bool | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,6 +154,12 @@ def finite_option(
     return typer.Option(default, *flags, callback=finite_check(min, max), **kwargs)
 
 
+def _metavar(annotation: Any) -> str:
+    """The ``--help`` metavar of a path option taking ``annotation``: as typer shows a ``Path`` (or ``list[Path]``)
+    option, so a path reads as one whether its option is generated or written by hand."""
+    return "<list[Path]>" if typing.get_origin(annotation) is list else "<path>"
+
+
 def _pair(flag: str) -> Callable[[Any], Any]:
     def parse(value: Any) -> Any:
         try:
@@ -154,6 +168,16 @@ def _pair(flag: str) -> Callable[[Any], Any]:
             raise typer.BadParameter(str(e)) from None
 
     return parse
+
+
+def _int_list(value: Any) -> Any:
+    """``"0,1,2"`` -> ``(0, 1, 2)`` at parse time (None stays None)."""
+    if value is None:
+        return value
+    try:
+        return tuple(int(v) for v in value.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"expected comma-separated integers, got {value!r}") from None
 
 
 def _chain(*checks: Callable[[Any], Any] | None) -> Callable[[Any], Any] | None:
@@ -193,7 +217,15 @@ def _field_option(cls: type, f: dataclasses.Field, tp: Any, flag: Flag) -> _Opti
     check: Callable[[Any], Any] | None = None
     base = _unoptional(tp)
     to_field: Callable[[Any], Any] = lambda v: v  # noqa: E731
-    if base is bool:
+    if flag.parse is not None:
+        decls = decls or (main,)
+        annotation = str
+        default = None if flag.default is _UNSET else flag.default
+        parse = flag.parse
+
+        def to_field(v: Any) -> Any:
+            return _field_default(f) if v is None else parse(v)
+    elif base is bool:
         decls = decls or (f"{main}/--no-{name.replace('_', '-')}",)
         annotation: Any = bool
     elif base in (int, str):
@@ -215,6 +247,16 @@ def _field_option(cls: type, f: dataclasses.Field, tp: Any, flag: Flag) -> _Opti
         if isinstance(default, tuple):
             default = ",".join(f"{v:g}" for v in default)
         check = _pair(main)
+    elif typing.get_origin(base) is tuple and typing.get_args(base) == (int, Ellipsis):
+        # Indices into a column, typed as one value: "0,1,2".
+        decls = decls or (main,)
+        annotation = str
+        if isinstance(default, tuple):
+            default = ",".join(map(str, default)) or None
+        check = _int_list
+
+        def to_field(v: Any) -> Any:
+            return _field_default(f) if v is None else v
     elif typing.get_origin(base) is tuple and typing.get_args(base)[1:] == (Ellipsis,):
         decls = decls or (main,)
         split, repeat = flag.split, flag.repeat
@@ -232,6 +274,10 @@ def _field_option(cls: type, f: dataclasses.Field, tp: Any, flag: Flag) -> _Opti
     callback = _chain(check, flag.callback)
     if callback is not None:
         kwargs["callback"] = callback
+    if flag.path if flag.path is not None else f.metadata.get("path", False):
+        if annotation not in (str, list[str]):
+            raise TypeError(f"{where}: a path field must be a str or a tuple[str, ...], not {tp!r}")
+        kwargs["metavar"] = _metavar(annotation)
     if flag.convert is not None:
         to_field = _chain(to_field, flag.convert)  # type: ignore[assignment]
     option = typer.Option(default, *decls, **kwargs)

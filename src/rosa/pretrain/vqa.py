@@ -28,15 +28,15 @@ import numpy as np
 
 from rosa.atomic import atomic_dir, atomic_write_json, to_jsonable
 from rosa.core import EVAL_SEED_START
-from rosa.data.episodes import derive_seed
+from rosa.data.collection import derive_seed
 from rosa.data.states import (
-    SafetyChecker,
     StateCollectionConfig,
     moved_objects,
     next_state_sample,
     reset_scene,
     teleport,
 )
+from rosa.data.workspace import SafetyChecker
 from rosa.pretrain.config import VQA_TASKS, WHERE_ANSWERS
 from rosa.progress import progress_bar
 from rosa.provenance import provenance
@@ -311,7 +311,7 @@ def generate_vqa(out_dir: str | Path, plan: dict[str, Any], workers: int = 1, pr
             for r in pool.imap(_unit, jobs, chunksize=4):
                 rows.extend(r)
                 bar.update(1)
-            pool.close()  # workers exit by themselves (rosa.evaluate._run_pending says why)
+            pool.close()  # workers exit by themselves (rosa.evaluate.workers.run_pending says why)
             pool.join()
     else:
         for j in jobs:
