@@ -34,7 +34,7 @@ def _run(
             out = redraw(name, results, scale)
         else:
             out = run_experiment(name, scale, results, workers, progress, **options)
-    except (ValueError, KeyError, FileNotFoundError) as e:
+    except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
         fail(str(e))
         return
     typer.echo((out / "table.md").read_text())
@@ -52,6 +52,8 @@ _RESULTS = typer.Option(
     "RESULTS/run-records[-scale].json (commit it to continue a study elsewhere).",
 )
 _WORKERS = typer.Option(2, help="Worker processes for collection and evaluation.")
+# The pre-registered studies have two scales: their protocol's design and a structure check.
+_STUDY_SCALE = typer.Option("default", help="'default' (the protocol's design) or 'tiny' (minutes, tests).")
 _PROGRESS = typer.Option(True, help="Show progress bars.")
 _REDRAW = typer.Option(
     False, help="Only rewrite the table and plots from the existing results.json; train and evaluate nothing."
@@ -131,23 +133,14 @@ def mechanism_cmd(
         "eval_episodes": eval_episodes,
         "seeds": _ints(seeds, "--seeds") if seeds else None,
     }
-    try:
-        if given["closed_loop"] == ("none",):
-            given["closed_loop"] = ()
-        options = {k: v for k, v in given.items() if v is not None}
-        out = run_experiment(
-            "mechanism", scale, results, workers, progress, finished_only=finished_only, **options
-        )
-    except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
-        fail(str(e))
-        return
-    typer.echo((out / "table.md").read_text())
+    if given["closed_loop"] == ("none",):
+        given["closed_loop"] = ()
+    options = {k: v for k, v in given.items() if v is not None}
+    _run("mechanism", scale, results, workers, progress, finished_only=finished_only, **options)
 
 
 def confirmatory_cmd(
-    scale: str = typer.Option(
-        "default", help="'default' (the protocol's design) or 'tiny' (minutes, tests)."
-    ),
+    scale: str = _STUDY_SCALE,
     results: Path = _RESULTS,
     workers: int = _WORKERS,
     progress: bool = _PROGRESS,
@@ -241,9 +234,7 @@ def _seed_tuple(values: tuple[str, ...]) -> tuple[int, ...]:
     },
 )
 def metaworld_cmd(
-    scale: str = typer.Option(
-        "default", help="'default' (the protocol's design) or 'tiny' (minutes, tests)."
-    ),
+    scale: str = _STUDY_SCALE,
     results: Path = _RESULTS,
     workers: int = _WORKERS,
     progress: bool = _PROGRESS,
@@ -263,23 +254,15 @@ def metaworld_cmd(
     try:
         if scale not in METAWORLD_SCALES:
             raise ValueError(f"--scale: expected one of {sorted(METAWORLD_SCALES)}, got {scale!r}")
-        if power:
-            _print_metaworld_power(metaworld_power_table(replace(METAWORLD_SCALES[scale], **given)))
-            return
-        out = run_experiment(
-            "metaworld",
-            scale,
-            results,
-            workers,
-            progress,
-            finished_only=finished_only,
-            only=_pairs(runs),
-            **given,
-        )
-    except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
+        cfg = replace(METAWORLD_SCALES[scale], **given)  # every value checked before anything runs
+        only = _pairs(runs)
+    except ValueError as e:
         fail(str(e))
         return
-    typer.echo((out / "table.md").read_text())
+    if power:
+        _print_metaworld_power(metaworld_power_table(cfg))
+        return
+    _run("metaworld", scale, results, workers, progress, finished_only=finished_only, only=only, **given)
 
 
 def _print_metaworld_power(rows: list[dict]) -> None:
