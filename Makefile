@@ -27,11 +27,13 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/rosa demo --out outputs/demo
 
+# Two test processes, one per CI core (each test runs torch on one thread; tests/conftest.py), a file to a process so
+# that a module's fixtures are built once (in one process, `make test` took 892 s of CI's 15 minutes).
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks docs/_hooks
 	$(BIN)/ruff format --check src tests benchmarks docs/_hooks
 	$(BIN)/mkdocs build --strict --quiet
-	$(BIN)/python -m pytest tests
+	$(BIN)/python -m pytest tests -n 2 --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks docs/_hooks
