@@ -90,7 +90,7 @@ _DEMOS = _SimCollection(
     exclude=DEMO_FIELDS_NOT_IN_CLI,
     flags={
         "tasks": Flag(split=True, repeat=False, convert=_tasks),
-        "out": Flag(default=..., callback=check_out_dir, path=True),
+        "out": Flag(default=..., callback=check_out_dir),
         "dense_images": Flag(decls=("--dense-images/--keyframe-images",)),
     },
     report=lambda cfg, meta: (
@@ -110,8 +110,8 @@ _STATES = _SimCollection(
     exclude=STATE_FIELDS_NOT_IN_CLI,
     flags={
         "tasks": Flag(split=True, repeat=False, convert=lambda t: t or None),
-        "out": Flag(default=..., callback=check_out_dir, path=True),
-        "workspace_from": Flag(default=None, convert=lambda v: v or "", path=True),
+        "out": Flag(default=..., callback=check_out_dir),
+        "workspace_from": Flag(default=None, convert=lambda v: v or ""),
     },
     report=lambda cfg, meta: (
         f"{meta['counts']['num_samples']} state samples from {cfg.num_scenes} {cfg.scenes} scenes "

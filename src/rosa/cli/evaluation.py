@@ -28,7 +28,6 @@ from rosa.experiments.demo import DemoConfig
             default=None,
             help="Results dir (default: POLICY/eval[-unseen]).",
             callback=check_out_dir,
-            path=True,
         ),
     },
 )

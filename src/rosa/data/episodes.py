@@ -136,7 +136,7 @@ class DemoCollectionConfig:
     """Successful episodes kept per task."""
     seed: int = field(default=0, metadata={"range": (0, 2_147_483_647)})
     """Base seed; every episode's seed derives from it."""
-    out: str = ""
+    out: str = field(default="", metadata={"path": True})
     """Dataset directory (resumable: rerun the same command)."""
     image_size: int = field(default=128, metadata={"range": (96, 336)})
     """Square image size in px."""

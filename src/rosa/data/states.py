@@ -72,7 +72,7 @@ class StateCollectionConfig:
     """State samples kept per scene."""
     seed: int = field(default=0, metadata={"range": (0, 2_147_483_647)})
     """Base seed; every scene's seed derives from it."""
-    out: str = ""
+    out: str = field(default="", metadata={"path": True})
     """Dataset directory (resumable: rerun the same command)."""
     tasks: tuple[str, ...] | None = None  # None: every benchmark task / irrelevant scene
     """Comma-separated tasks whose scenes to use (relevant only)."""
@@ -81,7 +81,7 @@ class StateCollectionConfig:
     workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)  # used when workspace_from is empty
     # A demos dataset: each task's scenes draw states in the box and angle arcs of that task's expert keyframes
     # widened by workspace_margin (m, rad), the feasible action space; irrelevant scenes use all tasks' keyframes.
-    workspace_from: str = ""
+    workspace_from: str = field(default="", metadata={"path": True})
     """A demos dataset: draw each task's states around its expert keyframes (the feasible action space). Without
     it: the wide default workspace."""
     workspace_margin: tuple[float, float] = FEASIBLE_MARGIN

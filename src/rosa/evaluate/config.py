@@ -17,7 +17,7 @@ class EvalConfig:
     """Run or checkpoint dir; or 'oracle' / 'random' references."""
     tasks: tuple[str, ...]
     """Benchmark tasks (repeat the option or comma-separate)."""
-    out: str
+    out: str = field(metadata={"path": True})
     """Results dir."""
     episodes: int = field(default=25, metadata={"range": (1, 100_000)})  # per task and repeat (paper: 25)
     """Episodes per task and repeat (paper: 25)."""
