@@ -31,7 +31,9 @@ BIN = Path(sys.executable).parent  # the venv's bin: rosa, python
 DOCS = ("README.md", "docs/quickstart.md")
 SHELL = frozenset({"bash", "sh", "console"})
 PYTHON = frozenset({"python"})
-BLOCK_TIMEOUT_S = 300
+# Hang guards, not time limits: a block takes about a minute on an idle CI core, and several on a loaded machine,
+# which must not fail the suite.
+BLOCK_TIMEOUT_S = 1200
 FENCE = re.compile(r"^(?P<indent>\s*)```(?P<lang>[\w+-]*)\s*$")
 MARKER = re.compile(r"^\s*<!--\s*readme-test:\s*skip\s*\((?P<reason>.*\S.*)\)\s*-->\s*$")
 
@@ -298,6 +300,7 @@ def test_tables_match_the_docs() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3 * BLOCK_TIMEOUT_S)
 @pytest.mark.parametrize("doc", DOCS)
 def test_doc_commands_run(doc: str, tmp_path: Path) -> None:
     assert not tmp_path.resolve().is_relative_to(ROOT), "the blocks must run outside the repository"
