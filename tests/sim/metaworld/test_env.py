@@ -153,3 +153,17 @@ def test_a_target_just_below_the_table_is_a_move_and_one_far_below_is_refused(re
     assert env.validate(target) is None
     target[2] = floor - WORKSPACE_MARGIN - 0.01
     assert env.validate(target) == "out_of_workspace"
+
+
+def test_an_object_without_an_orientation_reads_as_not_turned() -> None:
+    # Meta-World gives drawer-close's object the quaternion 0: push detection must see no turn, not nan.
+    from rosa.core import quat_to_mat, rotation_angle_between
+
+    env = make_env("mw_drawer_close", image_size=SIZE)
+    try:
+        env.reset(seed=0)
+        for pose in env.object_poses().values():
+            assert np.linalg.norm(pose[3:]) == pytest.approx(1.0)
+            assert rotation_angle_between(quat_to_mat(pose[3:]), quat_to_mat(pose[3:])) == pytest.approx(0.0)
+    finally:
+        env.close()

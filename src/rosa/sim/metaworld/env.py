@@ -296,6 +296,8 @@ class MetaWorldEnv(gym.Env):
         self._require_reset()
         pos = np.asarray(self._mw._get_pos_objects(), dtype=np.float64).reshape(-1, 3)
         quat = np.asarray(self._mw._get_quat_objects(), dtype=np.float64).reshape(-1, 4)
+        # Meta-World reports zeros for an object it gives no orientation (drawer-close, window-open): read as no turn.
+        quat[~quat.any(axis=1)] = (1.0, 0.0, 0.0, 0.0)
         return {f"object{i}": np.concatenate([p, q]) for i, (p, q) in enumerate(zip(pos, quat, strict=True))}
 
     def settle(self, seconds: float = 0.3) -> None:
