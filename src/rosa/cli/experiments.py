@@ -10,14 +10,14 @@ import typer
 
 from rosa.cli.app import example, experiment_app, fail
 from rosa.cli.cleanup import cleans_up
-from rosa.cli.options import Fields, Flag, config_options
+from rosa.cli.options import Fields, Flag, config_options, field_docs
 from rosa.experiments.confirmatory import SCALES as CONFIRMATORY_SCALES
 from rosa.experiments.confirmatory_pilot import power_table, run_pilot
 from rosa.experiments.harness.concurrent import StageFailed
 from rosa.experiments.metaworld import SCALES as METAWORLD_SCALES
 from rosa.experiments.metaworld import MetaWorldStudyConfig
 from rosa.experiments.metaworld.analysis import power_table as metaworld_power_table
-from rosa.experiments.registry import EXPERIMENTS, ExperimentEntry, redraw, run_experiment
+from rosa.experiments.registry import EXPERIMENTS, ExperimentEntry, TableRun, redraw, run_experiment
 
 
 def _run(
@@ -40,47 +40,35 @@ def _run(
     typer.echo((out / "table.md").read_text())
 
 
-_SCALE = typer.Option(
-    "default",
-    help="'tiny' (minutes, used by tests), 'default' (hours on 2 cores) or 'wide-vlm' (the default from a VLM "
-    "that also knows the held-out variants' objects).",
-)
-_RESULTS = typer.Option(
-    Path("results"),
-    help="Results root: writes RESULTS/<experiment>[-scale]/, caches every "
-    "stage in RESULTS/work[-scale]/ and records finished runs' outcomes in "
-    "RESULTS/run-records[-scale].json (commit it to continue a study elsewhere).",
-)
-_WORKERS = typer.Option(2, help="Worker processes for collection and evaluation.")
+# The options the hand-written commands share with the paper tables' generated ones, with the same help.
+_HELP = field_docs(TableRun)
+_SCALE = typer.Option("default", help=_HELP["scale"])
+_RESULTS = typer.Option(Path("results"), help=_HELP["results"])
+_WORKERS = typer.Option(2, help=_HELP["workers"])
 # The pre-registered studies have two scales: their protocol's design and a structure check.
 _STUDY_SCALE = typer.Option("default", help="'default' (the protocol's design) or 'tiny' (minutes, tests).")
-_PROGRESS = typer.Option(True, help="Show progress bars.")
-_REDRAW = typer.Option(
-    False, help="Only rewrite the table and plots from the existing results.json; train and evaluate nothing."
-)
+_PROGRESS = typer.Option(True, help=_HELP["progress"])
 
 
 def _table_command(name: str) -> Callable[..., None]:
     """The command of a paper table with only the common options."""
 
-    def cmd(
-        scale: str = _SCALE,
-        results: Path = _RESULTS,
-        workers: int = _WORKERS,
-        progress: bool = _PROGRESS,
-        redraw: bool = _REDRAW,
-    ) -> None:
-        _run(name, scale, results, workers, progress, redraw)
+    @config_options(TableRun, param="run")
+    def cmd(run: Fields) -> None:
+        _run(name, **_table_args(run))
 
     return cmd
 
 
+def _table_args(run: Fields) -> dict[str, object]:
+    v = run.values
+    return {"scale": v["scale"], "results": Path(v["results"]), "workers": v["workers"], "progress": v["progress"],
+            "redraw_only": v["redraw"]}  # fmt: skip
+
+
+@config_options(TableRun, param="run")
 def data_scale_cmd(
-    scale: str = _SCALE,
-    results: Path = _RESULTS,
-    workers: int = _WORKERS,
-    progress: bool = _PROGRESS,
-    redraw: bool = _REDRAW,
+    run: Fields,
     rungs: str = typer.Option(
         "",
         help="Comma-separated demos-per-task rungs to run (default: the scale's whole "
@@ -93,7 +81,7 @@ def data_scale_cmd(
     except ValueError:
         fail(f"--rungs must be comma-separated integers (demos per task), e.g. '20,40'; got {rungs!r}")
         return
-    _run("data-scale", scale, results, workers, progress, redraw, rungs=chosen)
+    _run("data-scale", **_table_args(run), rungs=chosen)
 
 
 def all_cmd(

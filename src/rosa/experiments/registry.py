@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +19,15 @@ from rosa.experiments.harness.report import Report
 from rosa.experiments.harness.study import Experiment, Scale, get_scale, recorded_fields, sources_text
 from rosa.experiments.metaworld import MetaWorldStudyConfig, run_metaworld_study
 
-__all__ = ["EXPERIMENTS", "ExperimentEntry", "commands_table", "get_experiment", "redraw", "run_experiment"]
+__all__ = [
+    "EXPERIMENTS",
+    "ExperimentEntry",
+    "TableRun",
+    "commands_table",
+    "get_experiment",
+    "redraw",
+    "run_experiment",
+]
 
 
 @dataclass(frozen=True)
@@ -35,6 +43,24 @@ class ExperimentEntry:
     # Whether `rosa experiment all` runs it: the paper's tables. The mechanism and confirmatory studies are run
     # on their own, with their own options (and the confirmatory study only after its pilot passed).
     in_all: bool = True
+
+
+@dataclass(frozen=True)
+class TableRun:
+    """How ``rosa experiment <table>`` runs one of the paper's tables (its command's options)."""
+
+    scale: str = "default"
+    """'tiny' (minutes, used by tests), 'default' (hours on 2 cores) or 'wide-vlm' (the default from a VLM that also
+    knows the held-out variants' objects)."""
+    results: str = field(default="results", metadata={"path": True})
+    """Results root: writes RESULTS/<experiment>[-scale]/, caches every stage in RESULTS/work[-scale]/ and records
+    finished runs' outcomes in RESULTS/run-records[-scale].json (commit it to continue a study elsewhere)."""
+    workers: int = 2
+    """Worker processes for collection and evaluation."""
+    progress: bool = True
+    """Show progress bars."""
+    redraw: bool = False
+    """Only rewrite the table and plots from the existing results.json; train and evaluate nothing."""
 
 
 def _paper_table(
