@@ -20,7 +20,10 @@ from rosa.data.episodes import DemoCollectionConfig
 from rosa.data.lerobot import ExportConfig, KinematicsMapping, LeRobotMapping
 from rosa.data.states import StateCollectionConfig
 from rosa.evaluate import EvalConfig
+from rosa.experiments.confirmatory import ConfirmatoryConfig
 from rosa.experiments.demo import DemoConfig
+from rosa.experiments.mechanism import MechanismConfig
+from rosa.experiments.metaworld import MetaWorldStudyConfig
 from rosa.pretrain import PretrainConfig
 from rosa.robots import RobotStatesConfig
 from rosa.train.config import TrainConfig
@@ -223,6 +226,9 @@ GENERATED = [
     (("data", "import-lerobot"), LeRobotMapping, set(MAPPING_FIELDS_NOT_IN_CLI)),
     (("data", "import-lerobot"), KinematicsMapping, set()),
     (("data", "export-lerobot"), ExportConfig, set(EXPORT_FIELDS_NOT_IN_CLI)),
+    (("experiment", "confirmatory"), ConfirmatoryConfig, set()),
+    (("experiment", "mechanism"), MechanismConfig, set()),
+    (("experiment", "metaworld"), MetaWorldStudyConfig, {"bounds_seeds"}),
 ]
 
 
@@ -299,3 +305,65 @@ def test_path_options_show_a_path_metavar(path, flag, metavar, monkeypatch) -> N
     monkeypatch.setenv("COLUMNS", "120")
     text = runner.invoke(app, [*path, "--help"]).output
     assert _metavar(text, flag) == metavar
+
+
+@pytest.mark.parametrize("name", ["confirmatory", "mechanism"])
+def test_a_study_gets_only_the_fields_given_on_its_command_line(name, monkeypatch, tmp_path) -> None:
+    # Only what was typed overrides the scale's design: the tiny scale keeps its own defaults.
+    import rosa.cli.experiments as cli
+
+    seen: dict = {}
+
+    def fake(experiment, scale, results, workers, progress, **options):
+        seen.update(experiment=experiment, scale=scale, **options)
+        (tmp_path / "table.md").write_text("| table |")
+        return tmp_path
+
+    monkeypatch.setattr(cli, "run_experiment", fake)
+    args = [
+        "experiment",
+        name,
+        "--scale",
+        "tiny",
+        "--seeds",
+        "0,3",
+        "--arms",
+        "baseline,rosa",
+        "--eval-episodes",
+        "4",
+    ]
+    r = runner.invoke(app, args + (["--no-require-pilot"] if name == "confirmatory" else []))
+    assert r.exit_code == 0, r.output
+    given = {k: v for k, v in seen.items() if k in ("seeds", "arms", "eval_episodes", "closed_loop", "steps")}
+    assert given == {"seeds": (0, 3), "arms": ("baseline", "rosa"), "eval_episodes": 4}
+    assert seen["scale"] == "tiny" and "| table |" in r.output
+
+
+def test_no_arm_closed_loop_is_spelt_none(monkeypatch, tmp_path) -> None:
+    import rosa.cli.experiments as cli
+
+    seen: dict = {}
+    monkeypatch.setattr(cli, "run_experiment", lambda *a, **o: (seen.update(o), tmp_path)[1])
+    (tmp_path / "table.md").write_text("")
+    r = runner.invoke(app, ["experiment", "mechanism", "--scale", "tiny", "--closed-loop", "none"])
+    assert r.exit_code == 0, r.output
+    assert seen["closed_loop"] == ()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["experiment", "confirmatory", "--steps", "0", "--power"], "--steps"),
+        (
+            ["experiment", "confirmatory", "--arms", "rosa,rosa-shuffled", "--power"],
+            "ConfirmatoryConfig.arms",
+        ),
+        (["experiment", "confirmatory", "--start", "web", "--power"], "ConfirmatoryConfig.start"),
+        (["experiment", "mechanism", "--closed-loop", "rosa-1to1", "--arms", "baseline,rosa"], "closed_loop"),
+        (["experiment", "mechanism", "--bin-sigma", "nan"], "--bin-sigma"),
+    ],
+)
+def test_a_study_refuses_a_bad_design_before_running(args, message) -> None:
+    r = runner.invoke(app, args)
+    assert r.exit_code in (1, 2) and message in r.output, r.output
+    assert "Traceback" not in r.output

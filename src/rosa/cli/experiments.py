@@ -12,8 +12,10 @@ from rosa.cli.app import example, experiment_app, fail
 from rosa.cli.cleanup import cleans_up
 from rosa.cli.options import Fields, Flag, config_options, field_docs
 from rosa.experiments.confirmatory import SCALES as CONFIRMATORY_SCALES
+from rosa.experiments.confirmatory import ConfirmatoryConfig
 from rosa.experiments.confirmatory_pilot import power_table, run_pilot
 from rosa.experiments.harness.concurrent import StageFailed
+from rosa.experiments.mechanism import MECHANISM_SCALES, MechanismConfig
 from rosa.experiments.metaworld import SCALES as METAWORLD_SCALES
 from rosa.experiments.metaworld import MetaWorldStudyConfig
 from rosa.experiments.metaworld.analysis import power_table as metaworld_power_table
@@ -100,46 +102,49 @@ def all_cmd(
         typer.echo((out / "table.md").read_text())
 
 
+def _closed_loop(arms: tuple[str, ...]) -> tuple[str, ...]:
+    return () if arms == ("none",) else arms
+
+
+def _given(fields: Fields) -> dict[str, object]:
+    """Only what the command line set: it overrides the scale's design (the tiny scale's defaults are its own)."""
+    return {k: v for k, v in fields.values.items() if k in fields.given}
+
+
+_LISTS = {"tasks": Flag(split=True, repeat=False), "arms": Flag(split=True, repeat=False)}
+
+
+@config_options(
+    MechanismConfig, flags={**_LISTS, "closed_loop": Flag(split=True, repeat=False, convert=_closed_loop)}
+)
 def mechanism_cmd(
     scale: str = _SCALE,
     results: Path = _RESULTS,
     workers: int = _WORKERS,
     progress: bool = _PROGRESS,
-    arms: str = typer.Option(None, help="Comma-separated arms to train (default: all five)."),
-    closed_loop: str = typer.Option(
-        None, help="Comma-separated arms evaluated closed-loop ('none': no arm)."
-    ),
-    eval_episodes: int = typer.Option(None, min=1, help="Closed-loop episodes per task and seed."),
-    seeds: str = typer.Option(None, help="Comma-separated training seeds (default: the scale's, 0,1,2)."),
+    fields: Fields = None,  # type: ignore[assignment]
     finished_only: bool = typer.Option(
         False, help="Train and evaluate nothing: report the finished runs and name what is missing."
     ),
 ) -> None:
-    given = {
-        "arms": tuple(a for a in arms.split(",") if a) if arms else None,
-        "closed_loop": tuple(a for a in closed_loop.split(",") if a) if closed_loop else None,
-        "eval_episodes": eval_episodes,
-        "seeds": _ints(seeds, "--seeds") if seeds else None,
-    }
-    if given["closed_loop"] == ("none",):
-        given["closed_loop"] = ()
-    options = {k: v for k, v in given.items() if v is not None}
-    _run("mechanism", scale, results, workers, progress, finished_only=finished_only, **options)
+    given = _given(fields)
+    try:
+        if scale not in MECHANISM_SCALES:
+            raise ValueError(f"--scale: expected one of {sorted(MECHANISM_SCALES)}, got {scale!r}")
+        replace(MECHANISM_SCALES[scale], **given)  # every value checked before anything runs
+    except ValueError as e:
+        fail(str(e))
+        return
+    _run("mechanism", scale, results, workers, progress, finished_only=finished_only, **given)
 
 
+@config_options(ConfirmatoryConfig, flags=_LISTS)
 def confirmatory_cmd(
     scale: str = _STUDY_SCALE,
     results: Path = _RESULTS,
     workers: int = _WORKERS,
     progress: bool = _PROGRESS,
-    start: str = typer.Option(
-        None,
-        help="Starting VLM: 'objects' (primary: never asked about the arm), 'arm-text' (asked where the gripper is, "
-        "answered in text) or 'bundled' (secondary: answered in action tokens).",
-    ),
-    seeds: str = typer.Option(None, help="Comma-separated training seeds (default: the protocol's 0-7)."),
-    steps: int = typer.Option(None, min=1, help="Optimizer steps of every arm (default: the protocol's)."),
-    arms: str = typer.Option(None, help="Comma-separated arms (default: baseline,rosa,rosa-shuffled)."),
+    fields: Fields = None,  # type: ignore[assignment]
     finished_only: bool = typer.Option(
         False, help="Train and evaluate nothing: report the finished runs and name what is missing."
     ),
@@ -149,10 +154,6 @@ def confirmatory_cmd(
     pilot: str = typer.Option(
         None,
         help="Only the pilot: ROSA seed 0 at these comma-separated step counts, held-out state error only.",
-    ),
-    eval_episodes: int = typer.Option(None, min=1, help="Layouts per task (default: the protocol's 68)."),
-    state_scenes: int = typer.Option(
-        None, min=2, help="Scenes of each seed's state pool, 20 states each (default: the protocol's)."
     ),
     require_pilot: bool = typer.Option(
         True,
@@ -164,21 +165,13 @@ def confirmatory_cmd(
         "process or machine each); the report covers every finished pair.",
     ),
 ) -> None:
-
-    given = {
-        "start": start,
-        "seeds": _ints(seeds, "--seeds") if seeds else None,
-        "steps": steps,
-        "arms": tuple(a for a in arms.split(",") if a) if arms else None,
-        "eval_episodes": eval_episodes,
-        "state_scenes": state_scenes,
-    }
-    given = {k: v for k, v in given.items() if v is not None}
+    given = _given(fields)
     try:
         if scale not in CONFIRMATORY_SCALES:
-            raise ValueError(f"unknown scale {scale!r}; valid: {sorted(CONFIRMATORY_SCALES)}")
+            raise ValueError(f"--scale: expected one of {sorted(CONFIRMATORY_SCALES)}, got {scale!r}")
+        cfg = replace(CONFIRMATORY_SCALES[scale], **given)  # every value checked before anything runs
         if power:
-            _print_power(power_table(replace(CONFIRMATORY_SCALES[scale], **given)))
+            _print_power(power_table(cfg))
             return
         if pilot:
             out = run_pilot(
@@ -237,8 +230,7 @@ def metaworld_cmd(
         None, help="Only train and evaluate these comma-separated arm:seed pairs, e.g. 'baseline:0,rosa:0'."
     ),
 ) -> None:
-    # Only what the command line set overrides the scale's design (the tiny scale's defaults are its own).
-    given = {k: v for k, v in fields.values.items() if k in fields.given}
+    given = _given(fields)
     try:
         if scale not in METAWORLD_SCALES:
             raise ValueError(f"--scale: expected one of {sorted(METAWORLD_SCALES)}, got {scale!r}")
@@ -322,7 +314,7 @@ _OWN_COMMANDS = {
         example(
             "rosa experiment confirmatory --power",
             "rosa experiment confirmatory --pilot 3000",
-            "rosa experiment confirmatory --runs baseline:0,rosa:0",
+            "rosa experiment confirmatory --steps 6000 --state-scenes 2000 --start arm-text --runs baseline:0,rosa:0",
         ),
     ),
     "metaworld": (

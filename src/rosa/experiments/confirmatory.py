@@ -26,7 +26,7 @@ image positions) is secondary.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -57,27 +57,48 @@ class ConfirmatoryConfig:
     """One confirmatory study. The defaults are the protocol's (docs/research/2026-12-24-confirmatory-protocol.md)."""
 
     tasks: tuple[str, ...] = ("pick_place", "slide_block", "open_drawer")
-    demos_per_task: int = 50
+    """Tasks of every arm's demos, of the state pools' scenes and of the evaluation."""
+    demos_per_task: int = field(default=50, metadata={"range": (1, None)})
+    """Expert demos per task: the paper's 50-demo rung."""
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6, 7)
-    # Optimizer steps of every arm: the length a pilot passed the manipulation check at (6000, with start
-    # "arm-text" and state_scenes 2000: docs/research/2026-12-24-confirmatory-pilot.md; the study passes both as
-    # flags). The study refuses to start until a pilot with its settings has passed (require_pilot).
-    steps: int = 6000
-    ratio: float = 0.25
-    state_scenes: int = 100
-    samples_per_scene: int = 20
-    eval_episodes: int = 68  # layouts per task; every arm and seed plays the same ones
-    eval_max_steps: int = 25
-    heldout_state_scenes: int = 30  # the manipulation check's states: other scenes than any training one
-    heldout_demos: int = 10  # per task: the offline keyframe error (secondary)
+    """Training seeds; each draws its own demos and state pool."""
+    # The length a pilot passed the manipulation check at (6000, with start "arm-text" and state_scenes 2000:
+    # docs/research/2026-12-24-confirmatory-pilot.md; the study passes both as flags, since the recorded pilots'
+    # file names are relative to this default pool).
+    steps: int = field(default=6000, metadata={"range": (1, None)})
+    """Optimizer steps of every arm (the baseline sees its demos more often). The study refuses to start until a
+    recorded pilot passed the manipulation check at this length (--require-pilot)."""
+    ratio: float = field(default=0.25, metadata={"range": (0.0, 1.0)})
+    """State:action ratio of the ROSA arms (the paper's 1:4)."""
+    state_scenes: int = field(default=100, metadata={"range": (2, None)})
+    """Scenes of each seed's state pool."""
+    samples_per_scene: int = field(default=20, metadata={"range": (1, None)})
+    """Robot states per scene."""
+    eval_episodes: int = field(default=68, metadata={"range": (1, None)})
+    """Layouts per task; every arm and seed plays the same ones."""
+    eval_max_steps: int = field(default=25, metadata={"range": (1, None)})
+    """Keyframe moves per episode."""
+    heldout_state_scenes: int = field(default=30, metadata={"range": (2, None)})
+    """Scenes of the manipulation check's states, other scenes than any training pool's."""
+    heldout_demos: int = field(default=10, metadata={"range": (1, None)})
+    """Held-out demos per task, for the offline keyframe error (secondary)."""
     start: str = "objects"
+    """Starting VLM: 'objects' (never asked about the arm), 'arm-text' (asked where the gripper is, answered in
+    text) or 'bundled' (answered in action tokens)."""
     arms: tuple[str, ...] = ARMS
-    image_size: int = 96
+    """Arms to train: 'baseline', 'rosa' and optionally 'rosa-shuffled'."""
+    image_size: int = field(default=96, metadata={"range": (16, None)})
+    """Image side in pixels (the xs preset's)."""
     preset: str = "xs"
-    lr: float | None = None  # None: TrainConfig's (TINY_FINETUNE_LR from a VLM)
-    pretrain_scenes: int | None = None  # None: the start's bundled recipe (the tiny scale pretrains its own)
+    """Model preset."""
+    lr: float | None = field(default=None, metadata={"range": (0.0, None)})
+    """Learning rate (None: TrainConfig's, the fine-tuning rate from a VLM)."""
+    pretrain_scenes: int | None = None
+    """Scenes of the starting VLM's pretraining (None: the start's bundled recipe)."""
     pretrain_epochs: int | None = None
+    """Epochs of the starting VLM's pretraining (None: the recipe's)."""
     pretrain_tower_steps: int | None = None
+    """Tower steps of the starting VLM's pretraining (None: the recipe's)."""
 
     def __post_init__(self) -> None:
         checks = [

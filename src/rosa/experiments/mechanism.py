@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,35 +47,52 @@ class MechanismConfig:
     """One mechanism study. The defaults are the demo's recipe at a rung where its baseline is off the floor."""
 
     tasks: tuple[str, ...] = ("pick_place", "slide_block", "open_drawer")
-    demos_per_task: int = 50
+    """Tasks of every arm's demos, of the state pool's scenes and of the evaluation."""
+    demos_per_task: int = field(default=50, metadata={"range": (1, None)})
+    """Expert demos per task."""
     seeds: tuple[int, ...] = (0, 1, 2)
-    epochs: int = 12
-    state_scenes: int = 50
-    heldout_demos: int = 10  # per task, other seeds than any training demo
-    heldout_state_scenes: int = 12
-    eval_episodes: int = 25  # per task and seed
-    eval_max_steps: int = 25
-    arms: tuple[str, ...] = (
-        ARMS  # which arms to train (a subset when compute is short; the report says which)
-    )
+    """Training seeds."""
+    epochs: int = field(default=12, metadata={"range": (1, None)})
+    """Epochs of every arm (the compute-matched arm runs ROSA's data for the baseline's steps)."""
+    state_scenes: int = field(default=50, metadata={"range": (2, None)})
+    """Scenes of the state pool."""
+    heldout_demos: int = field(default=10, metadata={"range": (1, None)})
+    """Held-out demos per task, other seeds than any training demo."""
+    heldout_state_scenes: int = field(default=12, metadata={"range": (2, None)})
+    """Scenes of the held-out states (the state task's check)."""
+    eval_episodes: int = field(default=25, metadata={"range": (1, None)})
+    """Closed-loop episodes per task and seed."""
+    eval_max_steps: int = field(default=25, metadata={"range": (1, None)})
+    """Keyframe moves per episode."""
+    arms: tuple[str, ...] = ARMS
+    """Arms to train (a subset when compute is short; the report says which)."""
     closed_loop: tuple[str, ...] = ("baseline", "rosa", "rosa-shuffled")
-    bin_sigma: float = 16.0  # the demo's objective for every arm (rosa.experiments.demo.DemoConfig)
-    token_noise: float = 8.0
-    image_size: int = 96
+    """Trained arms evaluated closed-loop ('none': no arm)."""
+    # The demo's objective for every arm (rosa.experiments.demo.DemoConfig), not the paper's one-hot CE.
+    bin_sigma: float = field(default=16.0, metadata={"range": (0.0, None)})
+    """Soft bin targets' width in bins, every arm (0: one-hot)."""
+    token_noise: float = field(default=8.0, metadata={"range": (0.0, None)})
+    """Token noise in bins, every arm (0: none)."""
+    image_size: int = field(default=96, metadata={"range": (16, None)})
+    """Image side in pixels (the xs preset's)."""
     preset: str = "xs"
-    pretrain_scenes: int | None = None  # None: the bundled VLM's recipe
+    """Model preset."""
+    pretrain_scenes: int | None = None
+    """Scenes of the starting VLM's pretraining (None: the bundled VLM's recipe)."""
     pretrain_epochs: int | None = None
+    """Epochs of the starting VLM's pretraining (None: the recipe's)."""
     pretrain_tower_steps: int | None = None
+    """Tower steps of the starting VLM's pretraining (None: the recipe's)."""
 
     def __post_init__(self) -> None:
         if len(self.seeds) < 1 or self.demos_per_task < 1 or self.epochs < 1 or self.state_scenes < 2:
             raise ValueError(
                 "MechanismConfig: seeds must be non-empty, demos_per_task and epochs >= 1, state_scenes >= 2"
             )
-        for field in ("arms", "closed_loop"):
-            unknown = sorted(set(getattr(self, field)) - set(ARMS))
+        for name in ("arms", "closed_loop"):
+            unknown = sorted(set(getattr(self, name)) - set(ARMS))
             if unknown:
-                raise ValueError(f"MechanismConfig.{field}: unknown arm(s) {unknown}; valid: {list(ARMS)}")
+                raise ValueError(f"MechanismConfig.{name}: unknown arm(s) {unknown}; valid: {list(ARMS)}")
         if "baseline" not in self.arms or "rosa" not in self.arms:
             raise ValueError(
                 f"MechanismConfig.arms: must include 'baseline' and 'rosa', got {list(self.arms)}"
