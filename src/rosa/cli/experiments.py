@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import typer
 
 from rosa.cli.app import example, experiment_app, fail
 from rosa.cli.cleanup import cleans_up
-from rosa.cli.options import Fields, Flag, config_options, field_docs
+from rosa.cli.options import Fields, Flag, config_options
 from rosa.experiments.confirmatory import SCALES as CONFIRMATORY_SCALES
 from rosa.experiments.confirmatory import ConfirmatoryConfig
 from rosa.experiments.confirmatory_pilot import power_table, run_pilot
@@ -19,7 +20,7 @@ from rosa.experiments.mechanism import MECHANISM_SCALES, MechanismConfig
 from rosa.experiments.metaworld import SCALES as METAWORLD_SCALES
 from rosa.experiments.metaworld import MetaWorldStudyConfig
 from rosa.experiments.metaworld.analysis import power_table as metaworld_power_table
-from rosa.experiments.registry import EXPERIMENTS, ExperimentEntry, TableRun, redraw, run_experiment
+from rosa.experiments.registry import EXPERIMENTS, ExperimentEntry, StudyRun, TableRun, redraw, run_experiment
 
 
 def _run(
@@ -40,16 +41,6 @@ def _run(
         fail(str(e))
         return
     typer.echo((out / "table.md").read_text())
-
-
-# The options the hand-written commands share with the paper tables' generated ones, with the same help.
-_HELP = field_docs(TableRun)
-_SCALE = typer.Option("default", help=_HELP["scale"])
-_RESULTS = typer.Option(Path("results"), help=_HELP["results"])
-_WORKERS = typer.Option(2, help=_HELP["workers"])
-# The pre-registered studies have two scales: their protocol's design and a structure check.
-_STUDY_SCALE = typer.Option("default", help="'default' (the protocol's design) or 'tiny' (minutes, tests).")
-_PROGRESS = typer.Option(True, help=_HELP["progress"])
 
 
 def _table_command(name: str) -> Callable[..., None]:
@@ -86,16 +77,13 @@ def data_scale_cmd(
     _run("data-scale", **_table_args(run), rungs=chosen)
 
 
-def all_cmd(
-    scale: str = typer.Option("default", help="'tiny' or 'default'."),
-    results: Path = typer.Option(Path("results"), help="Results root."),
-    workers: int = typer.Option(2, help="Worker processes.", min=1, max=256),
-    progress: bool = typer.Option(True, help="Show progress bars."),
-) -> None:
+@config_options(TableRun, param="run", exclude=("redraw",))
+def all_cmd(run: Fields) -> None:
     """Run every experiment at one scale (each resumes and reuses cached stages)."""
     for entry in (e for e in EXPERIMENTS if e.in_all):
         try:
-            out = run_experiment(entry.name, scale, results, workers, progress)
+            v = run.values
+            out = run_experiment(entry.name, v["scale"], Path(v["results"]), v["workers"], v["progress"])
         except (ValueError, KeyError, FileNotFoundError) as e:
             fail(f"{entry.name}: {e}")
             return
@@ -114,43 +102,52 @@ def _given(fields: Fields) -> dict[str, object]:
 _LISTS = {"tasks": Flag(split=True, repeat=False), "arms": Flag(split=True, repeat=False)}
 
 
+@dataclass(frozen=True)
+class _Study:
+    """A study command's own options (:class:`StudyRun`), as the run takes them."""
+
+    scale: str
+    results: Path
+    workers: int
+    progress: bool
+    finished_only: bool
+    power: bool
+    runs: tuple[tuple[str, int], ...] | None  # None: every arm and seed
+
+    @classmethod
+    def of(cls, run: Fields) -> _Study:
+        v = run.values
+        return cls(v["scale"], Path(v["results"]), v["workers"], v["progress"], v["finished_only"],
+                   v.get("power", False), _pairs(v.get("runs")))  # fmt: skip
+
+    def design(self, scales: dict[str, Any], given: dict[str, Any]) -> Any:
+        """The scale's config with what the command line set: every value checked before anything runs."""
+        if self.scale not in scales:
+            raise ValueError(f"--scale: expected one of {sorted(scales)}, got {self.scale!r}")
+        return replace(scales[self.scale], **given)
+
+
+@config_options(StudyRun, param="run", exclude=("power", "runs"))
 @config_options(
     MechanismConfig, flags={**_LISTS, "closed_loop": Flag(split=True, repeat=False, convert=_closed_loop)}
 )
-def mechanism_cmd(
-    scale: str = _SCALE,
-    results: Path = _RESULTS,
-    workers: int = _WORKERS,
-    progress: bool = _PROGRESS,
-    fields: Fields = None,  # type: ignore[assignment]
-    finished_only: bool = typer.Option(
-        False, help="Train and evaluate nothing: report the finished runs and name what is missing."
-    ),
-) -> None:
+def mechanism_cmd(run: Fields, fields: Fields) -> None:
     given = _given(fields)
     try:
-        if scale not in MECHANISM_SCALES:
-            raise ValueError(f"--scale: expected one of {sorted(MECHANISM_SCALES)}, got {scale!r}")
-        replace(MECHANISM_SCALES[scale], **given)  # every value checked before anything runs
+        study = _Study.of(run)
+        study.design(MECHANISM_SCALES, given)
     except ValueError as e:
         fail(str(e))
         return
-    _run("mechanism", scale, results, workers, progress, finished_only=finished_only, **given)
+    _run("mechanism", study.scale, study.results, study.workers, study.progress, finished_only=study.finished_only,
+         **given)  # fmt: skip
 
 
+@config_options(StudyRun, param="run")
 @config_options(ConfirmatoryConfig, flags=_LISTS)
 def confirmatory_cmd(
-    scale: str = _STUDY_SCALE,
-    results: Path = _RESULTS,
-    workers: int = _WORKERS,
-    progress: bool = _PROGRESS,
-    fields: Fields = None,  # type: ignore[assignment]
-    finished_only: bool = typer.Option(
-        False, help="Train and evaluate nothing: report the finished runs and name what is missing."
-    ),
-    power: bool = typer.Option(
-        False, help="Only print the design's power calculation (simulated; no training)."
-    ),
+    run: Fields,
+    fields: Fields,
     pilot: str = typer.Option(
         None,
         help="Only the pilot: ROSA seed 0 at these comma-separated step counts, held-out state error only.",
@@ -159,31 +156,28 @@ def confirmatory_cmd(
         True,
         help="Refuse to train the study until a recorded pilot passed the manipulation check at --steps.",
     ),
-    runs: str = typer.Option(
-        None,
-        help="Only train and evaluate these comma-separated arm:seed pairs, e.g. 'baseline:0,rosa-shuffled:0' (one "
-        "process or machine each); the report covers every finished pair.",
-    ),
 ) -> None:
     given = _given(fields)
     try:
-        if scale not in CONFIRMATORY_SCALES:
-            raise ValueError(f"--scale: expected one of {sorted(CONFIRMATORY_SCALES)}, got {scale!r}")
-        cfg = replace(CONFIRMATORY_SCALES[scale], **given)  # every value checked before anything runs
-        if power:
+        study = _Study.of(run)
+        cfg = study.design(CONFIRMATORY_SCALES, given)
+        if study.power:
             _print_power(power_table(cfg))
             return
+        common = (study.scale, study.results, study.workers, study.progress)
         if pilot:
-            out = run_pilot(
-                _ints(pilot, "--pilot"), scale, results, workers, progress, finished_only, **given
-            )
+            out = run_pilot(_ints(pilot, "--pilot"), *common, study.finished_only, **given)
             typer.echo(out.with_suffix(".md").read_text())
             return
-        gate = require_pilot and scale == "default"
+        gate = require_pilot and study.scale == "default"
         out = run_experiment(
-            "confirmatory", scale, results, workers, progress, finished_only=finished_only, only=_pairs(runs),
-            require_pilot=gate, **given,
-        )  # fmt: skip
+            "confirmatory",
+            *common,
+            finished_only=study.finished_only,
+            only=study.runs,
+            require_pilot=gate,
+            **given,
+        )
     except (ValueError, KeyError, FileNotFoundError, StageFailed) as e:
         fail(str(e))
         return
@@ -199,11 +193,12 @@ def _seed_tuple(values: tuple[str, ...]) -> tuple[int, ...]:
         ) from None
 
 
+@config_options(StudyRun, param="run")
 @config_options(
     MetaWorldStudyConfig,
     exclude=("bounds_seeds",),  # a design constant: a pilot's runs stay the study's
     flags={
-        "tasks": Flag(split=True, repeat=False),
+        **_LISTS,
         "held_out_tasks": Flag(split=True, repeat=False),
         "seeds": Flag(
             split=True,
@@ -211,38 +206,21 @@ def _seed_tuple(values: tuple[str, ...]) -> tuple[int, ...]:
             default=",".join(map(str, MetaWorldStudyConfig().seeds)),
             convert=_seed_tuple,
         ),
-        "arms": Flag(split=True, repeat=False),
     },
 )
-def metaworld_cmd(
-    scale: str = _STUDY_SCALE,
-    results: Path = _RESULTS,
-    workers: int = _WORKERS,
-    progress: bool = _PROGRESS,
-    fields: Fields = None,  # type: ignore[assignment]
-    finished_only: bool = typer.Option(
-        False, help="Train and evaluate nothing: report the finished runs and name what is missing."
-    ),
-    power: bool = typer.Option(
-        False, help="Only print the design's power calculation (simulated; no training)."
-    ),
-    runs: str = typer.Option(
-        None, help="Only train and evaluate these comma-separated arm:seed pairs, e.g. 'baseline:0,rosa:0'."
-    ),
-) -> None:
+def metaworld_cmd(run: Fields, fields: Fields) -> None:
     given = _given(fields)
     try:
-        if scale not in METAWORLD_SCALES:
-            raise ValueError(f"--scale: expected one of {sorted(METAWORLD_SCALES)}, got {scale!r}")
-        cfg = replace(METAWORLD_SCALES[scale], **given)  # every value checked before anything runs
-        only = _pairs(runs)
+        study = _Study.of(run)
+        cfg = study.design(METAWORLD_SCALES, given)
     except ValueError as e:
         fail(str(e))
         return
-    if power:
+    if study.power:
         _print_metaworld_power(metaworld_power_table(cfg))
         return
-    _run("metaworld", scale, results, workers, progress, finished_only=finished_only, only=only, **given)
+    _run("metaworld", study.scale, study.results, study.workers, study.progress, finished_only=study.finished_only,
+         only=study.runs, **given)  # fmt: skip
 
 
 def _print_metaworld_power(rows: list[dict]) -> None:

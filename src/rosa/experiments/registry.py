@@ -22,6 +22,7 @@ from rosa.experiments.metaworld import MetaWorldStudyConfig, run_metaworld_study
 __all__ = [
     "EXPERIMENTS",
     "ExperimentEntry",
+    "StudyRun",
     "TableRun",
     "commands_table",
     "get_experiment",
@@ -46,21 +47,45 @@ class ExperimentEntry:
 
 
 @dataclass(frozen=True)
-class TableRun:
+class _Run:
+    """The options every ``rosa experiment`` command has."""
+
+    scale: str = "default"
+    """The scale to run."""
+    results: str = field(default="results", metadata={"path": True})
+    """Results root: writes RESULTS/<experiment>[-scale]/, caches every stage in RESULTS/work[-scale]/ and records
+    finished runs' outcomes in RESULTS/run-records[-scale].json (commit it to continue a study elsewhere)."""
+    workers: int = field(default=2, metadata={"range": (1, 256)})
+    """Worker processes for collection and evaluation."""
+    progress: bool = True
+    """Show progress bars."""
+
+
+@dataclass(frozen=True)
+class TableRun(_Run):
     """How ``rosa experiment <table>`` runs one of the paper's tables (its command's options)."""
 
     scale: str = "default"
     """'tiny' (minutes, used by tests), 'default' (hours on 2 cores) or 'wide-vlm' (the default from a VLM that also
     knows the held-out variants' objects)."""
-    results: str = field(default="results", metadata={"path": True})
-    """Results root: writes RESULTS/<experiment>[-scale]/, caches every stage in RESULTS/work[-scale]/ and records
-    finished runs' outcomes in RESULTS/run-records[-scale].json (commit it to continue a study elsewhere)."""
-    workers: int = 2
-    """Worker processes for collection and evaluation."""
-    progress: bool = True
-    """Show progress bars."""
     redraw: bool = False
     """Only rewrite the table and plots from the existing results.json; train and evaluate nothing."""
+
+
+@dataclass(frozen=True)
+class StudyRun(_Run):
+    """How ``rosa experiment <study>`` runs a study with a design of its own (mechanism, confirmatory, metaworld):
+    the command's options beside the study config's fields."""
+
+    scale: str = "default"
+    """'default' (the study's design; a pre-registered study's is its protocol's) or 'tiny' (minutes, tests)."""
+    finished_only: bool = False
+    """Train and evaluate nothing: report the finished runs and name what is missing."""
+    power: bool = False
+    """Only print the design's power calculation (simulated; no training)."""
+    runs: str | None = None
+    """Only train and evaluate these comma-separated arm:seed pairs, e.g. 'baseline:0,rosa:0' (one process or machine
+    each); the report covers every finished pair."""
 
 
 def _paper_table(
