@@ -209,7 +209,8 @@ def test_pretrain_then_fine_tune_from_it(tmp_path):
     assert pol.predict(_samples(1, "action", 3)[0].image, "pick up the red cube").shape == (7,)
 
 
-def test_phase_one_trains_the_tower_that_the_vla_starts_from(tmp_path):
+@pytest.mark.parametrize("preset", ["xs", "xs-clip"])  # a keypoint tower and a patch-token ViT
+def test_phase_one_trains_the_tower_that_the_vla_starts_from(preset, tmp_path):
     import torch
 
     from rosa.pretrain import load_vqa, where_rows
@@ -222,7 +223,7 @@ def test_phase_one_trains_the_tower_that_the_vla_starts_from(tmp_path):
     rows, names, uv = where_rows(data, data.train_actions)
     assert len(rows) > 0 and len(names) == len(rows) and uv.shape == (len(rows), 2)
     assert np.all(np.abs(uv) <= 1)
-    tcfg = TrainConfig(data=(str(data_dir),), out=str(tmp_path), preset="xs", progress=False)
+    tcfg = TrainConfig(data=(str(data_dir),), out=str(tmp_path), preset=preset, progress=False)
 
     torch.manual_seed(0)
     fresh, _, _ = VQAAdapter(data.table.instructions, data.table.answers).build(tcfg, data)
@@ -261,6 +262,68 @@ def test_attend_readout_answers_with_a_keypoint_of_the_tower():
     assert uv.shape == (3, 2)
     lo, hi = xy.min(1).values, xy.max(1).values
     assert torch.all(uv >= lo - 1e-6) and torch.all(uv <= hi + 1e-6)
+
+
+def _tiny_vit(image_size: int = 32, patch: int = 8):
+    from transformers import CLIPVisionConfig, CLIPVisionModel
+
+    cfg = CLIPVisionConfig(
+        image_size=image_size, patch_size=patch, hidden_size=32, num_hidden_layers=2, num_attention_heads=2,
+        intermediate_size=64,
+    )  # fmt: skip
+    return CLIPVisionModel(cfg)
+
+
+def test_the_patch_head_reads_llavas_own_patch_tokens_and_answers_inside_the_image():
+    """The ViT's phase-1 head attends over the tokens LLaVA hands its projector (the chosen hidden layer, CLS
+    dropped), and answers with a point of the patch grid moved at most half a patch."""
+    import torch
+
+    from rosa.pretrain.tower_phase import PatchRegressor, regressor_for
+
+    torch.manual_seed(0)
+    tower = _tiny_vit()
+    net = regressor_for(tower, ["bowl", "plate"], feature_layer=-2, strategy="default")
+    assert isinstance(net, PatchRegressor)
+    pix = torch.randn(3, 3, 32, 32)
+    tokens = net.patch_tokens(pix)
+    hidden = tower(pixel_values=pix, output_hidden_states=True).hidden_states
+    assert tokens.shape == (3, 16, 32) and torch.equal(tokens, hidden[-2][:, 1:])
+    uv = net(pix, ["bowl", "plate", "bowl"])
+    assert uv.shape == (3, 2) and torch.all(uv.abs() <= 1)
+    with pytest.raises(ValueError, match="strategy"):
+        PatchRegressor(tower, ["bowl"], -1, "cls")
+
+
+def test_the_patch_head_learns_where_a_square_is_in_the_image():
+    """Learnable, and the patch order is the ViT's: a bright square is localised to under a patch. A transposed
+    grid (x for y) could not get below half the image, since the offsets move a point by at most half a patch."""
+    import torch
+
+    from rosa.pretrain.tower_phase import PatchRegressor
+
+    torch.manual_seed(0)
+    gen = torch.Generator().manual_seed(1)
+    net = PatchRegressor(_tiny_vit(), ["square"], -1, "default")
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+
+    def batch(n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        corner = torch.randint(0, 28, (n, 2), generator=gen)  # (x, y) of a 4 px square
+        pix = torch.full((n, 3, 32, 32), -1.0)
+        for i, (x, y) in enumerate(corner.tolist()):
+            pix[i, :, y : y + 4, x : x + 4] = 1.0
+        return pix, (corner.float() + 2) / 32 * 2 - 1
+
+    for _ in range(300):
+        pix, uv = batch(32)
+        loss = torch.nn.functional.mse_loss(net(pix, ["square"] * 32), uv)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    pix, uv = batch(64)
+    with torch.no_grad():
+        err_px = ((net(pix, ["square"] * 64) - uv).norm(dim=1) * 16).mean()
+    assert err_px < 4.0  # pixels; a patch is 8
 
 
 def test_bundled_vlm_is_the_one_the_default_demo_asks_for(tmp_path):

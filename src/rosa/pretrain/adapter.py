@@ -44,8 +44,9 @@ class VQAAdapter:
         if p is not None and p.tower_steps > 0:
             tower = model.model.vision_tower  # trained in place: phase 2 starts from exactly these weights
             self.tower_metrics = pretrain_tower(
-                tower, processor, data, p.tower_steps, p.tower_lr, p.tower_batch_size, p.seed, p.progress
-            )
+                tower, processor, data, p.tower_steps, p.tower_lr, p.tower_batch_size, p.seed, p.progress,
+                model.config.vision_feature_layer, model.config.vision_feature_select_strategy,
+            )  # fmt: skip
             self.tower_state = {k: v.detach().clone() for k, v in tower.state_dict().items()}
             atomic_write_json(
                 Path(p.out) / TOWER_METRICS, {"metrics": self.tower_metrics, "provenance": provenance()}

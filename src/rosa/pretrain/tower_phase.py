@@ -1,4 +1,7 @@
-"""Phase 1: the vision tower alone, trained by direct regression of the named object's image position."""
+"""Phase 1: the vision tower alone, trained by direct regression of the named object's image position.
+
+A keypoint tower answers through :class:`TowerRegressor`, a ViT (patch-token) tower through :class:`PatchRegressor`;
+:func:`regressor_for` picks by the tower's kind."""
 
 from __future__ import annotations
 
@@ -44,6 +47,58 @@ class TowerRegressor(nn.Module):
         return (att.unsqueeze(-1) * xy).sum(1)  # (B, 2) in [-1, 1], like the targets
 
 
+class PatchRegressor(nn.Module):
+    """Phase-1 model for a ViT tower: the object's name attends over the patch tokens that LLaVA hands its projector
+    (hidden layer ``feature_layer``, CLS dropped under the ``"default"`` strategy), and the answer is the attended
+    patches' centres, each moved within its patch by an offset read off its own token.
+
+    The analogue of :class:`TowerRegressor` for patch tokens: to answer, the object's patches must say which object
+    they show, and where in the patch it sits -- what a causal LM can then read with one attention head. Patch
+    positions come only from the ViT's one positional code, which every object's position shares.
+    """
+
+    def __init__(self, tower: nn.Module, names: list[str], feature_layer: int, strategy: str) -> None:
+        super().__init__()
+        if strategy not in ("default", "full"):
+            raise ValueError(f"PatchRegressor: strategy must be 'default' or 'full', got {strategy!r}")
+        self.tower, self.feature_layer, self.strategy = tower, feature_layer, strategy
+        self.names = {n: i for i, n in enumerate(sorted(set(names)))}
+        c = tower.config
+        grid = int(c.image_size) // int(c.patch_size)
+        centres = (torch.arange(grid, dtype=torch.float32) + 0.5) / grid * 2 - 1
+        gy, gx = torch.meshgrid(centres, centres, indexing="ij")  # patches row by row, as the ViT orders them
+        self.register_buffer("centres", torch.stack([gx.flatten(), gy.flatten()], -1), persistent=False)
+        self.half_patch = 1.0 / grid
+        d = c.hidden_size
+        self.name_embed = nn.Embedding(len(self.names), d)
+        self.key = nn.Linear(d, d)
+        self.offset = nn.Linear(d, 2)
+
+    def patch_tokens(self, pixel_values: torch.Tensor) -> torch.Tensor:
+        """The patch tokens LLaVA passes to its projector, CLS dropped: ``(B, grid*grid, D)``."""
+        out = self.tower(pixel_values=pixel_values, output_hidden_states=True)
+        tokens = out.hidden_states[self.feature_layer]
+        return tokens[:, 1:] if tokens.shape[1] == self.centres.shape[0] + 1 else tokens
+
+    def forward(self, pixel_values: torch.Tensor, names: list[str]) -> torch.Tensor:
+        ids = torch.tensor([self.names[n] for n in names], device=pixel_values.device)
+        tokens = self.patch_tokens(pixel_values)
+        q = self.name_embed(ids)
+        att = torch.softmax((self.key(tokens) @ q.unsqueeze(-1)).squeeze(-1) / q.shape[-1] ** 0.5, dim=-1)
+        xy = self.centres + torch.tanh(self.offset(tokens)) * self.half_patch
+        return (att.unsqueeze(-1) * xy).sum(1)  # (B, 2) in [-1, 1], like the targets
+
+
+def regressor_for(tower: nn.Module, names: list[str], feature_layer: int = -1, strategy: str = "default") -> nn.Module:
+    """The phase-1 model of ``tower``: :class:`TowerRegressor` for a keypoint tower, :class:`PatchRegressor` for a
+    ViT (``feature_layer`` and ``strategy`` are the LLaVA config's ``vision_feature_*``)."""
+    if hasattr(tower, "keypoints"):
+        return TowerRegressor(tower, names)
+    if hasattr(tower.config, "patch_size"):
+        return PatchRegressor(tower, names, feature_layer, strategy)
+    raise ValueError(f"pretrain: phase 1 has no head for a {type(tower).__name__} tower (keypoint or ViT expected)")
+
+
 def pretrain_tower(
     tower: nn.Module,
     processor,
@@ -53,6 +108,8 @@ def pretrain_tower(
     batch_size: int,
     seed: int,
     progress: bool = True,
+    feature_layer: int = -1,
+    strategy: str = "default",
 ) -> dict[str, Any]:
     """Phase 1: train ``tower`` in place to regress the named object's image position; returns metrics
     (held-out mean/median pixel error, on the validation scenes, before and after)."""
@@ -60,7 +117,7 @@ def pretrain_tower(
     va, va_names, va_uv = where_rows(data, data.val_actions)
     if len(tr) == 0:
         raise ValueError("pretrain: phase 1 needs 'where' questions in the VQA training split; found none")
-    net = TowerRegressor(tower, tr_names + va_names)
+    net = regressor_for(tower, tr_names + va_names, feature_layer, strategy)
     size = float(processor.image.size)
     images = data.table.images
     dev = next(tower.parameters()).device
