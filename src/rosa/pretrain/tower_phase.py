@@ -89,14 +89,18 @@ class PatchRegressor(nn.Module):
         return (att.unsqueeze(-1) * xy).sum(1)  # (B, 2) in [-1, 1], like the targets
 
 
-def regressor_for(tower: nn.Module, names: list[str], feature_layer: int = -1, strategy: str = "default") -> nn.Module:
+def regressor_for(
+    tower: nn.Module, names: list[str], feature_layer: int = -1, strategy: str = "default"
+) -> nn.Module:
     """The phase-1 model of ``tower``: :class:`TowerRegressor` for a keypoint tower, :class:`PatchRegressor` for a
     ViT (``feature_layer`` and ``strategy`` are the LLaVA config's ``vision_feature_*``)."""
     if hasattr(tower, "keypoints"):
         return TowerRegressor(tower, names)
     if hasattr(tower.config, "patch_size"):
         return PatchRegressor(tower, names, feature_layer, strategy)
-    raise ValueError(f"pretrain: phase 1 has no head for a {type(tower).__name__} tower (keypoint or ViT expected)")
+    raise ValueError(
+        f"pretrain: phase 1 has no head for a {type(tower).__name__} tower (keypoint or ViT expected)"
+    )
 
 
 def pretrain_tower(
