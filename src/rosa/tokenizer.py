@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rosa.atomic import atomic_write_json
 from rosa.core import ANGLE_DIMS, DIM_NAMES, GRIPPER_DIM, POSE_DIM, Bounds, wrap_angle
 
 DEFAULT_BINS = 256
@@ -102,7 +103,6 @@ class ActionTokenizer:
         return cls(Bounds.from_dict(d["bounds"]), bins=int(d.get("bins", DEFAULT_BINS)))
 
     def save(self, path: str | os.PathLike) -> None:
-        from rosa.atomic import atomic_write_json
 
         atomic_write_json(path, self.to_dict())
 

@@ -152,3 +152,19 @@ def test_the_experiment_commands_and_their_help_come_from_the_table() -> None:
     # `all` is listed after the tables it runs, the studies run on their own after it.
     names = list(group.commands)
     assert names.index("all") == sum(e.in_all for e in EXPERIMENTS)
+
+
+def test_the_command_tree_loads_no_heavy_package():
+    """`rosa --help` builds every command; the heavy packages (and the optional Meta-World) wait until a command
+    runs, so help and bad-flag errors come in about a second. Checked in a fresh interpreter."""
+    heavy = ("torch", "transformers", "mujoco", "datasets", "metaworld", "matplotlib")
+    code = (
+        "import sys\n"
+        "from typer.main import get_command\n"
+        "from rosa.cli import app\n"
+        "get_command(app)\n"
+        f"print(sorted(m for m in {heavy!r} if m in sys.modules))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"

@@ -8,7 +8,7 @@ from rosa.model.checkpoint import Checkpoint, resolve_checkpoint
 from tests.model.helpers import INSTRUCTIONS, bounds, rows
 
 
-@pytest.mark.parametrize("name", ["xs", "xs-clip"])
+@pytest.mark.parametrize("name", ["xs", "xs-clip", "xs-vit"])
 def test_checkpoint_reloads_with_plain_transformers_and_gives_the_same_logits(name, tmp_path):
     torch.manual_seed(0)
     model, processor = build_vla(get_preset(name), bounds(), INSTRUCTIONS)
@@ -63,3 +63,35 @@ def test_a_checkpoint_is_found_once_with_its_architecture(tmp_path):
     assert ckpt == Checkpoint(tmp_path / "bc" / "final", "imagebc")
     again, proc = ckpt.load()
     assert type(again) is type(model) and not again.training and type(proc) is type(processor)
+
+
+def test_a_patch_token_checkpoint_is_a_llava_that_loads_without_rosa(tmp_path):
+    """The xs-vit model is the paper's architecture with no custom code: a fresh interpreter that never imports
+    rosa loads it with LlavaForConditionalGeneration and gets the same logits."""
+    import subprocess
+    import sys
+
+    torch.manual_seed(0)
+    model, processor = build_vla(get_preset("xs-vit"), bounds(), INSTRUCTIONS)
+    model.eval()
+    save_vla(model, processor, tmp_path / "ckpt")
+    batch = processor(rows(2))
+    torch.save({k: v for k, v in batch.items()}, tmp_path / "batch.pt")
+    with torch.no_grad():
+        torch.save(model(**batch).logits, tmp_path / "ref.pt")
+    code = (
+        "import sys, torch\n"
+        "from transformers import LlavaForConditionalGeneration\n"
+        f"m = LlavaForConditionalGeneration.from_pretrained({str(tmp_path / 'ckpt')!r}).eval()\n"
+        f"b = torch.load({str(tmp_path / 'batch.pt')!r})\n"
+        f"ref = torch.load({str(tmp_path / 'ref.pt')!r})\n"
+        "with torch.no_grad():\n"
+        "    torch.testing.assert_close(m(**b).logits, ref, rtol=0, atol=0)\n"
+        "assert not any(k.startswith('rosa') for k in sys.modules)\n"
+        "print(m.config.vision_config.model_type, m.config.vision_feature_layer)\n"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["clip_vision_model", "-2"]

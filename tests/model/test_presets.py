@@ -7,13 +7,23 @@ from rosa.model import ModelConfig, build_model, get_preset, preset_names
 from tests.model.helpers import INSTRUCTIONS, bounds, rows
 
 
-@pytest.mark.parametrize("name", ["xs", "s", "xs-clip", "imagebc"])
+@pytest.mark.parametrize("name", ["xs", "s", "xs-clip", "xs-vit", "imagebc"])
 def test_preset_builds_and_gives_a_finite_loss(name):
     torch.manual_seed(0)
     model, processor = build_model(get_preset(name), bounds(), INSTRUCTIONS)
     batch = processor(rows(2, size=64))
     loss = model(**batch).loss
     assert loss.ndim == 0 and torch.isfinite(loss)
+
+
+def test_xs_vit_is_a_patch_token_llava_read_as_llava_15_reads_clip():
+    model, processor = build_model(get_preset("xs-vit"), bounds(), INSTRUCTIONS)
+    assert model.config.vision_config.model_type == "clip_vision_model"
+    assert (
+        model.config.vision_feature_layer == -2 and model.config.vision_feature_select_strategy == "default"
+    )
+    assert processor.num_image_tokens == (96 // 16) ** 2  # patches only: the CLS token is dropped
+    assert type(model.model.multi_modal_projector.act).__name__ == "GELUActivation"
 
 
 def test_xs_parameter_count():

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from rosa.experiments.harness.offline import keyframe_error, state_error
 from rosa.experiments.harness.paired import cached_record, episodes_of, run_bounds, success_matrix
 from rosa.experiments.harness.report import Report, bar_chart
 from rosa.experiments.harness.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec
@@ -42,6 +43,7 @@ from rosa.experiments.harness.stats import (
     sign_flip_greater,
     two_way_bootstrap_ci,
 )
+from rosa.experiments.harness.study import Experiment, paired_study_scale
 
 ARMS = ("baseline", "rosa", "rosa-shuffled")
 STARTS = ("objects", "arm-text", "bundled")
@@ -90,7 +92,8 @@ class ConfirmatoryConfig:
     image_size: int = field(default=96, metadata={"range": (16, None)})
     """Image side in pixels (the xs preset's)."""
     preset: str = "xs"
-    """Model preset."""
+    """Model preset, i.e. the architecture: 'xs' (keypoint tower) or 'xs-vit' (patch-token ViT, as the paper's
+    LLaVA), with the start's recipe pretrained for it."""
     lr: float | None = field(default=None, metadata={"range": (0.0, None)})
     """Learning rate (None: TrainConfig's, the fine-tuning rate from a VLM)."""
     pretrain_scenes: int | None = None
@@ -191,10 +194,11 @@ def experiment_for(
     cfg: ConfirmatoryConfig, scale: str, results_root: str | Path, workers: int, progress: bool
 ):
     """The shared plumbing (workspace, run records, output dir) for ``cfg``, its start VLM set."""
-    from rosa.experiments.harness.study import Experiment, paired_study_scale
 
     sc = paired_study_scale(scale, cfg)
-    name = "confirmatory" if cfg.start == "objects" else f"confirmatory-{cfg.start}"
+    # One results folder per start and architecture; the keypoint model's names predate the option.
+    name = "confirmatory" + ("" if cfg.start == "objects" else f"-{cfg.start}")
+    name += "" if cfg.preset == "xs" else f"-{cfg.preset}"
     exp = Experiment(name, sc, results_root, workers, progress)
     exp.pre = pretrain_spec(cfg)
     return exp
@@ -215,7 +219,6 @@ def run_confirmatory(
     ``only``: train and evaluate just these ``(arm, seed)`` pairs (e.g. one per process or machine; the run records
     gather them), reporting the others as far as they exist. ``require_pilot`` (default: at the default scale):
     train nothing unless a recorded pilot passed the manipulation check at ``cfg.steps`` with this state pool."""
-    from rosa.experiments.harness.offline import keyframe_error, state_error
 
     cfg = replace(config_of(scale), **overrides)
     unknown = [f"{a}:{s}" for a, s in only or () if a not in cfg.arms or s not in cfg.seeds]

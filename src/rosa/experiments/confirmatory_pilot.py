@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from rosa.atomic import atomic_write_json
 from rosa.experiments.confirmatory import (
     EFFECT,
     SCALES,
@@ -22,8 +23,12 @@ from rosa.experiments.confirmatory import (
     pilot_stem,
     state_spec,
 )
+from rosa.experiments.harness.offline import prior_state_error, state_error
 from rosa.experiments.harness.paired import cached_record
 from rosa.experiments.harness.report import Report
+from rosa.experiments.harness.stats import PowerModel, calibrate_sigma_run, simulate_power
+from rosa.plot import series_colour
+from rosa.provenance import provenance
 
 # --------------------------------------------------------------------------- power
 # The recorded studies' per-seed spread of one arm's success (points, sample std; 51 fixed layouts, one data draw,
@@ -37,7 +42,6 @@ def power_table(cfg: ConfirmatoryConfig, sims: int = 1000, p0: float = 0.28) -> 
     """The protocol's power calculation: for each assumed layout spread and per-seed spread, the chance that the
     primary test detects +7 points (``reject``) and that a true null yields an interval excluding +7
     (``exclude_under_null``), at ``cfg``'s seeds and layouts; plus the layout sign-flip test's false-positive rate."""
-    from rosa.experiments.harness.stats import PowerModel, calibrate_sigma_run, simulate_power
 
     layouts = cfg.eval_episodes * len(cfg.tasks)
     rows = []
@@ -69,9 +73,6 @@ def run_pilot(
     config, same run key). Writes ``pilot.json`` and ``pilot.md`` beside the study's results (``pilot-<N>-scenes.*``
     for another pool size, so each pool keeps its own table); returns their path without the suffix; the rule that picks
     L from them is the protocol's and is applied by :func:`pilot_choice`."""
-    from rosa.atomic import atomic_write_json
-    from rosa.experiments.harness.offline import prior_state_error, state_error
-    from rosa.provenance import provenance
 
     if not lengths or any(n < 1 for n in lengths):
         raise ValueError(f"--pilot: expected one or more step counts >= 1, got {list(lengths)}")
@@ -173,8 +174,6 @@ def _curve_chart(curves: dict[str, list[list[float]]], path: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from rosa.plot import series_colour
 
     fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
     for k, (name, pts) in enumerate(curves.items()):

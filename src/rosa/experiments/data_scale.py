@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from rosa.experiments.harness.offline import keyframe_error_m
+from rosa.experiments.harness.offline import keyframe_error_m, per_task_keyframe_prior_error
 from rosa.experiments.harness.report import Report, line_chart
 from rosa.experiments.harness.study import PAPER, Experiment, p_cell, p_note, sr_cell
 from rosa.provenance import provenance
@@ -22,7 +22,6 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
     The top rungs take hours, so a study can be finished over several invocations (or machines):
     ``--rungs 40`` adds one rung to the table without retraining the others.
     """
-    from rosa.experiments.harness.offline import per_task_keyframe_prior_error
 
     sc = exp.scale
     todo = tuple(rungs) if rungs else sc.ladder

@@ -4,6 +4,10 @@
   that trains on a laptop CPU.
 * ``s``: a larger CPU model (128 px, more keypoints, 6-layer LM).
 * ``xs-clip``: ``xs`` with a tiny from-scratch CLIP ViT tower, to compare towers on the learnability benchmark.
+* ``xs-vit``: the paper's architecture at tiny scale, a patch-token LLaVA: a CLIP ViT (96 px, 16 px patches: 36
+  tokens, as many as ``xs`` has keypoints) read as LLaVA-1.5 reads it (penultimate layer, CLS dropped), the 2-layer
+  GELU projector and ``xs``'s LM. Its pretrained VLM is ``bundled/xs-vit`` (patch size and layer chosen by
+  ``benchmarks/patch_tower.py``). A checkpoint is a plain ``LlavaForConditionalGeneration``: no custom code loads.
 * ``imagebc``: the non-VLA Image-BC reference (keypoint CNN + instruction embedding + MLP head).
 * ``paper``: the paper's model (Sec. 3.3): CLIP ViT-L/14-336 + Qwen2.5-7B-Instruct, 2-layer GELU projector,
   LLaVA-1.5's feature choice (penultimate layer, CLS dropped). Weights load only when the preset is built.
@@ -33,6 +37,15 @@ _PRESETS: dict[str, ModelConfig] = {
             patch_size=16, hidden_size=128, num_layers=4, num_heads=4, intermediate_size=512
         ),
         vision_feature_layer=-1,
+        vision_feature_select_strategy="default",
+    ),
+    "xs-vit": ModelConfig(
+        name="xs-vit",
+        tower="clip",
+        vit=ViTTowerSettings(
+            patch_size=16, hidden_size=128, num_layers=4, num_heads=4, intermediate_size=512
+        ),
+        vision_feature_layer=-2,
         vision_feature_select_strategy="default",
     ),
     "imagebc": ModelConfig(name="imagebc", arch="imagebc", head_hidden=256),

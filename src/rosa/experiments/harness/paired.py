@@ -11,7 +11,6 @@ from typing import Any
 import numpy as np
 
 from rosa.experiments.harness.runner import ArmSpec, EvalSpec
-from rosa.train.run_dir import DATA_FILE
 
 
 def cached_record(exp: Any, run: str, key: str, fn: Callable[[], Any]) -> Any:
@@ -38,6 +37,9 @@ def episodes_of(exp: Any, arm: ArmSpec, ev: EvalSpec) -> list[list[Any]]:
 
 
 def run_bounds(run: Path) -> list[list[float]]:
+    # Here, not at the top: the trainer's package loads torch, which `rosa --help` must not.
+    from rosa.train.run_dir import DATA_FILE
+
     b = json.loads((run / DATA_FILE).read_text())["bounds"]
     return [list(b["low"]), list(b["high"])]
 

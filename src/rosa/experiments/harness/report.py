@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from rosa.atomic import atomic_write_text
+from rosa.plot import series_colour
 
 
 @dataclass
@@ -179,8 +180,6 @@ def bar_chart(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rosa.plot import series_colour
-
     series = {k: (m, _bars(s)) for k, (m, s) in series.items()}
     n = len(series)
     x = np.arange(len(groups))
@@ -224,8 +223,6 @@ def line_chart(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from rosa.plot import series_colour
 
     fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
     for k, (name, (means, stds)) in enumerate(series.items()):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -115,7 +116,6 @@ class PretrainSpec:
 
 def prune_epoch_checkpoints(run: Path) -> None:
     """Delete a finished run's ``checkpoint-epoch-*`` dirs; ``final/`` (the policy) is what later stages use."""
-    import shutil
 
     if not (run / "final").exists():
         return

@@ -36,7 +36,6 @@ from rosa.experiments.metaworld.config import (
     reproduce_command,
     state_spec,
 )
-from rosa.sim import metaworld
 
 
 def experiment_for(
@@ -62,6 +61,9 @@ def run_metaworld_study(
     if scale not in SCALES:
         raise ValueError(f"unknown scale {scale!r}; valid: {sorted(SCALES)}")
     cfg = replace(SCALES[scale], **overrides)
+    # Here, not at the top: the optional extra registers its tasks (and loads MuJoCo) on import.
+    from rosa.sim import metaworld
+
     if not metaworld.available():
         raise ValueError("rosa experiment metaworld: needs the metaworld package (make setup installs it)")
     unknown = [f"{a}:{s}" for a, s in only or () if a not in cfg.arms or s not in cfg.seeds]
