@@ -16,6 +16,9 @@ states come from ``--train-scenes`` scenes of ``--tasks`` (seed ``--seed``), hel
 Rows (``--configs``), each trained on the state samples only (``rosa.train.train``; ``val_fraction`` 0):
 
 * ``vla``           the xs VLA fine-tuned from the bundled pretrained VLM (``--pretrained``), the paper's recipe;
+* ``vla-objects``   the xs VLA (keypoint tower) from the bundled ``xs-objects`` VLM (never asked about the arm);
+* ``vla-vit``       the ``xs-vit`` patch-token LLaVA (the paper's architecture) from the bundled ``xs-vit`` VLM, the
+  same pretraining recipe as ``vla-objects``: the two architectures side by side;
 * ``imagebc``       the Image-BC reference (keypoint CNN + MLP regression), from scratch;
 * ``vla-fovea``     ``vla`` with the foveated tower (:mod:`rosa.model.tower`: a crop of the full-resolution image
   at a soft-argmax gripper location, encoded into extra image tokens; new parameters start fresh) and the
@@ -44,6 +47,10 @@ from rosa.core import grasp_yaw_error_deg
 FOVEA = {"tokens": 4}
 ROWS: dict[str, dict] = {
     "vla": dict(preset="xs", model="rosa", init=True),
+    # The two architectures from one pretraining recipe (no arm question, where answers in text): keypoint and patch
+    # tokens, each from its bundled VLM.
+    "vla-objects": dict(preset="xs", model="rosa", init=True, vlm="xs-objects"),
+    "vla-vit": dict(preset="xs-vit", model="rosa", init=True, vlm="xs-vit"),
     "imagebc": dict(preset="imagebc", model="imagebc", init=False),
     "vla-fovea": dict(preset="xs", model="rosa", init=True, fovea=True, heatmap=True),
     "imagebc-fovea": dict(preset="imagebc", model="imagebc", init=False, fovea=True, heatmap=True),
@@ -107,6 +114,22 @@ def evaluate(run: Path, images: np.ndarray, targets: np.ndarray, bs: int = 64) -
     return errors(preds, targets)
 
 
+def _init(row: dict, args) -> str | None:
+    """The VLM a row starts from: its own bundled one (``vlm``), else ``--pretrained``; None from scratch."""
+    if not row["init"]:
+        return None
+    if "vlm" not in row:
+        return args.pretrained
+    from rosa.pretrain import BUNDLED_DIR
+
+    final = BUNDLED_DIR / row["vlm"] / "final"
+    if not (final / "model.safetensors").is_file():
+        raise SystemExit(
+            f"no bundled VLM {row['vlm']!r} ({final}): pretrain it with the command in its recipe.json"
+        )
+    return str(final)
+
+
 def run_row(name: str, seed: int, args) -> Path:
     from rosa.train import TrainConfig, train
 
@@ -125,7 +148,7 @@ def run_row(name: str, seed: int, args) -> Path:
         out=str(Path(args.out) / tag),
         preset=row["preset"],
         model=row["model"],
-        init=args.pretrained if row["init"] else None,
+        init=_init(row, args),
         max_steps=args.steps,
         lr=args.lr,
         batch_size=args.batch_size,
@@ -196,7 +219,7 @@ def main(argv: list[str] | None = None) -> None:
     unknown = [n for n in names if n not in ROWS]
     if unknown:
         raise SystemExit(f"unknown config(s) {unknown}; expected some of {list(ROWS)}")
-    if any(ROWS[n]["init"] for n in names) and not args.pretrained:
+    if any(ROWS[n]["init"] and "vlm" not in ROWS[n] for n in names) and not args.pretrained:
         raise SystemExit("no bundled VLM found for the VLA rows: pass --pretrained")
     images, targets = load_states(args.test)
     _, train_targets = load_states(args.train)

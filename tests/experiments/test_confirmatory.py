@@ -113,6 +113,24 @@ def test_tiny_study_runs_end_to_end_and_reuses_its_records(tmp_path):
     assert json.loads((again / "results.json").read_text())["analysis"] == a
 
 
+def test_the_patch_token_architecture_runs_the_same_study_beside_the_keypoint_one(tmp_path):
+    # The architecture is one option: its own start (pretrained for it, phase 1 through the patch head), its own
+    # results folder, the same arms and analysis.
+    out = run_confirmatory(
+        "tiny", tmp_path, workers=1, progress=False, preset="xs-vit", only=(("baseline", 0), ("rosa", 0))
+    )
+    assert out.name == "confirmatory-xs-vit-tiny"
+    res = json.loads((out / "results.json").read_text())
+    assert res["start"]["spec"]["preset"] == "xs-vit" and res["start"]["spec"]["where_answer"] == "text"
+    for arm in ("baseline", "rosa"):
+        rec = res["arms"][arm]["seeds"]["0"]
+        assert len(rec["episodes"]) == 2
+        model = json.loads(
+            (tmp_path / "work-tiny" / "runs" / rec["run"] / "final" / "config.json").read_text()
+        )
+        assert model["vision_config"]["model_type"] == "clip_vision_model"
+
+
 def test_one_pair_at_a_time_for_parallel_processes(tmp_path):
     out = run_confirmatory("tiny", tmp_path, workers=1, progress=False, only=(("baseline", 1),))
     res = json.loads((out / "results.json").read_text())
