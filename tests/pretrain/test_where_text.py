@@ -84,16 +84,18 @@ def test_the_bundled_vlms_keep_their_recipes():
     assert bundled_checkpoint({**xs, "where_answer": "text"}) is None  # a text VLM is never the tokens one
 
 
-def test_the_bundled_objects_vlm_is_found_by_its_recipe_and_points_in_text():
-    """``bundled/xs-objects``: the xs recipe with the arm at home and text where answers."""
+@pytest.mark.parametrize(("preset", "bundled"), [("xs", "xs-objects"), ("xs-vit", "xs-vit")])
+def test_the_bundled_objects_vlm_is_found_by_its_recipe_and_points_in_text(preset, bundled):
+    """``bundled/xs-objects`` (keypoint tower) and ``bundled/xs-vit`` (patch tokens): the xs recipe with the arm at
+    home and text where answers."""
     from rosa.core import EVAL_SEED_START
     from rosa.policy import load_policy
     from rosa.pretrain import BUNDLED_DIR, bundled_checkpoint
     from rosa.train.where_eval import decode_text, grounding, where_answer_of
 
-    cfg = PretrainConfig(out="", seed=300000000, arm_fraction=0.0, where_answer="text")
+    cfg = PretrainConfig(out="", preset=preset, seed=300000000, arm_fraction=0.0, where_answer="text")
     ckpt = bundled_checkpoint(recipe_of(cfg))
-    assert ckpt == BUNDLED_DIR / "xs-objects" / "final" and where_answer_of(ckpt) == "text"
+    assert ckpt == BUNDLED_DIR / bundled / "final" and where_answer_of(ckpt) == "text"
     saved = json.loads((ckpt.parent / "pretrain_config.json").read_text())["config"]
     assert {k: saved[k] for k in ("arm_fraction", "where_answer", "seed")} == {
         "arm_fraction": 0.0,

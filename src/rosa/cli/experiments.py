@@ -80,9 +80,9 @@ def data_scale_cmd(
 @config_options(TableRun, param="run", exclude=("redraw",))
 def all_cmd(run: Fields) -> None:
     """Run every experiment at one scale (each resumes and reuses cached stages)."""
+    v = run.values
     for entry in (e for e in EXPERIMENTS if e.in_all):
         try:
-            v = run.values
             out = run_experiment(entry.name, v["scale"], Path(v["results"]), v["workers"], v["progress"])
         except (ValueError, KeyError, FileNotFoundError) as e:
             fail(f"{entry.name}: {e}")

@@ -35,7 +35,9 @@ object, and those scenes also ask where the gripper is in the image:
   scenes only): 2-D grounding of a visible thing, as a web VLM has, never the pose in the robot's frame.
 
 A VLM never asked about the robot and whose action tokens mean nothing before fine-tuning is
-``--arm-fraction 0 --where-answer text`` (bundled as ``bundled/xs-objects``).
+``--arm-fraction 0 --where-answer text`` (bundled as ``bundled/xs-objects``, and for the patch-token ``xs-vit``
+preset as ``bundled/xs-vit``, whose phase 1 reads the ViT's patch tokens through
+:class:`~rosa.pretrain.tower_phase.PatchRegressor`).
 
 Scenes come from ``PretrainConfig.tasks`` in turn (by default the fruit-and-container tasks pick_place and
 two_in_container; ``EVERY_TASK`` for all of the benchmark's), each scene's seed derived from ``(seed, index)``.

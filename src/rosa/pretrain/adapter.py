@@ -38,7 +38,9 @@ class VQAAdapter:
     def build(self, cfg, data):
         mcfg = get_preset(cfg.preset)
         if mcfg.arch != "llava" or mcfg.pretrained:
-            raise ValueError(f"pretrain: expected a tiny VLA preset (xs, s, xs-clip), got {cfg.preset!r}")
+            raise ValueError(
+                f"pretrain: expected a tiny VLA preset (xs, s, xs-clip, xs-vit), got {cfg.preset!r}"
+            )
         model, processor = build_vla(mcfg, PLACEHOLDER_BOUNDS, self.corpus)
         p = self.pcfg
         if p is not None and p.tower_steps > 0:
