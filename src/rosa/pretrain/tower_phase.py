@@ -49,8 +49,8 @@ class TowerRegressor(nn.Module):
 
 class PatchRegressor(nn.Module):
     """Phase-1 model for a ViT tower: the object's name attends over the patch tokens that LLaVA hands its projector
-    (hidden layer ``feature_layer``, CLS dropped under the ``"default"`` strategy), and the answer is the attended
-    patches' centres, each moved within its patch by an offset read off its own token.
+    (hidden layer ``feature_layer``; the CLS token, which has no position, left out whatever the strategy), and the
+    answer is the attended patches' centres, each moved within its patch by an offset read off its own token.
 
     The analogue of :class:`TowerRegressor` for patch tokens: to answer, the object's patches must say which object
     they show, and where in the patch it sits -- what a causal LM can then read with one attention head. Patch
@@ -75,7 +75,7 @@ class PatchRegressor(nn.Module):
         self.offset = nn.Linear(d, 2)
 
     def patch_tokens(self, pixel_values: torch.Tensor) -> torch.Tensor:
-        """The patch tokens LLaVA passes to its projector, CLS dropped: ``(B, grid*grid, D)``."""
+        """The patch tokens of the layer LLaVA passes to its projector, without CLS: ``(B, grid*grid, D)``."""
         out = self.tower(pixel_values=pixel_values, output_hidden_states=True)
         tokens = out.hidden_states[self.feature_layer]
         return tokens[:, 1:] if tokens.shape[1] == self.centres.shape[0] + 1 else tokens
