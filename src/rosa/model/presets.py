@@ -6,7 +6,7 @@
 * ``xs-clip``: ``xs`` with a tiny from-scratch CLIP ViT tower, to compare towers on the learnability benchmark.
 * ``xs-vit``: the paper's architecture at tiny scale, a patch-token LLaVA: a CLIP ViT (96 px, 16 px patches: 36
   tokens, as many as ``xs`` has keypoints) read as LLaVA-1.5 reads it (penultimate layer, CLS dropped), the 2-layer
-  GELU projector and ``xs``'s LM. Its pretrained VLM is ``bundled/xs-vit`` (patch size and layer chosen by
+  GELU projector and ``xs``'s LM. Its pretrained VLM is ``bundled/xs-vit`` (the patch size chosen with
   ``benchmarks/patch_tower.py``). A checkpoint is a plain ``LlavaForConditionalGeneration``: no custom code loads.
 * ``imagebc``: the non-VLA Image-BC reference (keypoint CNN + instruction embedding + MLP head).
 * ``paper``: the paper's model (Sec. 3.3): CLIP ViT-L/14-336 + Qwen2.5-7B-Instruct, 2-layer GELU projector,
