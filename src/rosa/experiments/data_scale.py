@@ -8,7 +8,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from rosa.experiments.harness.offline import keyframe_error_m, per_task_keyframe_prior_error
+from rosa.experiments.harness import offline as offline_errors
+from rosa.experiments.harness.offline import keyframe_error_m
 from rosa.experiments.harness.report import Report, line_chart
 from rosa.experiments.harness.study import PAPER, Experiment, p_cell, p_note, sr_cell
 from rosa.provenance import provenance
@@ -68,7 +69,8 @@ def data_scale(exp: Experiment, rungs: tuple[int, ...] | None = None) -> Path:
             )
         if sc.imagebc:
             row["imagebc"] = exp.over_seeds(lambda s, d=d: exp.arm("imagebc", d, s, model="imagebc"))
-        row["per_task_keyframe_prior"] = per_task_keyframe_prior_error(exp.ws.demos(d), held)
+        # Through the module: the run-key replay replaces it, as a fresh checkout has no demos to compute it from.
+        row["per_task_keyframe_prior"] = offline_errors.per_task_keyframe_prior_error(exp.ws.demos(d), held)
         row["offline_error"] = offline
         row["provenance"] = provenance()  # per rung: a merged table may hold rungs from several commits
         row["sources"] = _rung_sources(exp, row)
