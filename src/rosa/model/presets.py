@@ -20,6 +20,9 @@ from rosa.model.config import KeypointTowerSettings, LMSettings, ModelConfig, Vi
 PAPER_VISION_ID = "openai/clip-vit-large-patch14-336"
 PAPER_LM_ID = "Qwen/Qwen2.5-7B-Instruct"
 
+# The from-scratch ViT of xs-clip and xs-vit, which differ only in how LLaVA reads its tokens.
+_TINY_VIT = ViTTowerSettings(patch_size=16, hidden_size=128, num_layers=4, num_heads=4, intermediate_size=512)
+
 _PRESETS: dict[str, ModelConfig] = {
     "xs": ModelConfig(name="xs"),
     "s": ModelConfig(
@@ -33,18 +36,14 @@ _PRESETS: dict[str, ModelConfig] = {
     "xs-clip": ModelConfig(
         name="xs-clip",
         tower="clip",
-        vit=ViTTowerSettings(
-            patch_size=16, hidden_size=128, num_layers=4, num_heads=4, intermediate_size=512
-        ),
+        vit=_TINY_VIT,
         vision_feature_layer=-1,
         vision_feature_select_strategy="default",
     ),
     "xs-vit": ModelConfig(
         name="xs-vit",
         tower="clip",
-        vit=ViTTowerSettings(
-            patch_size=16, hidden_size=128, num_layers=4, num_heads=4, intermediate_size=512
-        ),
+        vit=_TINY_VIT,
         vision_feature_layer=-2,
         vision_feature_select_strategy="default",
     ),
