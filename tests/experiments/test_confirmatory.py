@@ -13,6 +13,7 @@ from rosa.experiments.confirmatory import (
     ConfirmatoryConfig,
     analyse,
     arms,
+    compare_presets,
     pretrain_spec,
     run_confirmatory,
 )
@@ -46,6 +47,8 @@ def test_each_seed_draws_its_own_demos_and_states_and_the_start_never_saw_the_ar
         ConfirmatoryConfig(start="web")
     with pytest.raises(ValueError, match="ConfirmatoryConfig.seeds"):
         ConfirmatoryConfig(seeds=(0,))
+    with pytest.raises(ValueError, match=r"ConfirmatoryConfig.preset: expected one of \['xs', 'xs-vit'\]"):
+        ConfirmatoryConfig(preset="xs-clip")
 
 
 def _per_arm(success: dict[str, np.ndarray], state_cm: float = 3.0, steps: int = 100) -> dict:
@@ -108,6 +111,9 @@ def test_tiny_study_runs_end_to_end_and_reuses_its_records(tmp_path):
             assert len(rec["episodes"]) == 2 and "pos_err_m" in rec["state"], name
     assert res["start"]["spec"]["where_answer"] == "text"
     assert (out / "table.md").read_text().count("rosa-shuffled") >= 1
+    # The architecture hypothesis' split is measured on every finished seed and shown per keyframe.
+    assert sorted(a["keyframes"]["split_cm"]["rosa"]) == ["0", "1"]
+    assert "per keyframe" in (out / "table.md").read_text()
     # A rerun trains nothing: every figure comes from the run records.
     again = run_confirmatory("tiny", tmp_path, workers=1, progress=False, finished_only=True)
     assert json.loads((again / "results.json").read_text())["analysis"] == a
@@ -121,6 +127,7 @@ def test_the_patch_token_architecture_runs_the_same_study_beside_the_keypoint_on
     )
     assert out.name == "confirmatory-xs-vit-tiny"
     res = json.loads((out / "results.json").read_text())
+    assert "--preset xs-vit" in res["command"]
     assert res["start"]["spec"]["preset"] == "xs-vit" and res["start"]["spec"]["where_answer"] == "text"
     for arm in ("baseline", "rosa"):
         rec = res["arms"][arm]["seeds"]["0"]
@@ -129,6 +136,15 @@ def test_the_patch_token_architecture_runs_the_same_study_beside_the_keypoint_on
             (tmp_path / "work-tiny" / "runs" / rec["run"] / "final" / "config.json").read_text()
         )
         assert model["vision_config"]["model_type"] == "clip_vision_model"
+
+
+def test_the_architecture_comparison_names_a_study_not_yet_run(tmp_path):
+    with pytest.raises(ValueError, match="two distinct presets"):
+        compare_presets(("xs",), "tiny", tmp_path)
+    run_confirmatory("tiny", tmp_path, workers=1, progress=False, only=(("baseline", 0),))
+    with pytest.raises(ValueError, match="have no finished seeds"):  # nothing of either is complete
+        compare_presets(("xs", "xs-vit"), "tiny", tmp_path)
+    assert len(list((tmp_path / "work-tiny" / "runs").iterdir())) == 1  # the comparison trained nothing
 
 
 def test_one_pair_at_a_time_for_parallel_processes(tmp_path):

@@ -14,6 +14,7 @@ from rosa.cli.cleanup import cleans_up
 from rosa.cli.options import Fields, Flag, config_options
 from rosa.experiments.confirmatory import SCALES as CONFIRMATORY_SCALES
 from rosa.experiments.confirmatory import ConfirmatoryConfig
+from rosa.experiments.confirmatory import compare_presets as compare_presets_of
 from rosa.experiments.confirmatory_pilot import power_table, run_pilot
 from rosa.experiments.harness.concurrent import StageFailed
 from rosa.experiments.mechanism import MECHANISM_SCALES, MechanismConfig
@@ -156,6 +157,11 @@ def confirmatory_cmd(
         True,
         help="Refuse to train the study until a recorded pilot passed the manipulation check at --steps.",
     ),
+    compare_presets: str = typer.Option(
+        None,
+        help="Train nothing: report this design's study for two comma-separated presets (e.g. 'xs,xs-vit') from "
+        "their finished runs, and test the architecture hypothesis (the first preset the reference).",
+    ),
 ) -> None:
     given = _given(fields)
     try:
@@ -163,6 +169,11 @@ def confirmatory_cmd(
         cfg = study.design(CONFIRMATORY_SCALES, given)
         if study.power:
             _print_power(power_table(cfg))
+            return
+        if compare_presets:
+            presets = tuple(p.strip() for p in compare_presets.split(",") if p.strip())
+            out = compare_presets_of(presets, study.scale, study.results, **given)
+            typer.echo((out / "table.md").read_text())
             return
         common = (study.scale, study.results, study.workers, study.progress)
         if pilot:

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from rosa.experiments.architectures import keyframe_analysis, keyframe_tables, write_comparison
 from rosa.experiments.harness.offline import keyframe_error, state_error
 from rosa.experiments.harness.paired import cached_record, episodes_of, run_bounds, success_matrix
 from rosa.experiments.harness.report import Report, bar_chart
@@ -47,6 +48,8 @@ from rosa.experiments.harness.study import Experiment, paired_study_scale
 
 ARMS = ("baseline", "rosa", "rosa-shuffled")
 STARTS = ("objects", "arm-text", "bundled")
+# The architectures whose starting VLMs the studies pretrain: keypoints and patch tokens.
+PRESETS = ("xs", "xs-vit")
 PAPER_50 = {"baseline": 18.6, "rosa": 25.7}  # Tab. 1, 50 demos: the +7.1 points the study is powered for
 STATE_GOAL_CM = 5.0  # the manipulation check: ROSA's held-out state position error, mean over seeds
 EFFECT = (
@@ -113,6 +116,7 @@ class ConfirmatoryConfig:
             ("samples_per_scene", self.samples_per_scene >= 1, "an integer >= 1"),
             ("eval_episodes", self.eval_episodes >= 1, "an integer >= 1"),
             ("start", self.start in STARTS, f"one of {list(STARTS)}"),
+            ("preset", self.preset in PRESETS, f"one of {list(PRESETS)}"),
             ("arms", "baseline" in self.arms and "rosa" in self.arms and set(self.arms) <= set(ARMS),
              f"'baseline', 'rosa' and optionally 'rosa-shuffled' (valid: {list(ARMS)})"),
         ]  # fmt: skip
@@ -279,6 +283,24 @@ def run_confirmatory(
     return exp.write(results, report(cfg, results, exp.out))
 
 
+def compare_presets(
+    presets: tuple[str, ...], scale: str = "default", results_root: str | Path = "results", **overrides: Any
+) -> Path:
+    """Both architectures' studies reported from their finished runs (nothing trains), then the architecture
+    hypothesis (:mod:`rosa.experiments.architectures`), the first preset the reference; returns its output dir."""
+    if len(presets) != 2 or len(set(presets)) != 2:
+        raise ValueError(
+            f"--compare-presets: expected two distinct presets such as 'xs,xs-vit', got {list(presets)}"
+        )
+    overrides.pop("preset", None)
+    dirs = {
+        p: run_confirmatory(scale, results_root, 1, False, finished_only=True, preset=p, **overrides)
+        for p in presets
+    }
+    first = dirs[presets[0]]
+    return write_comparison(dirs, first.with_name(f"{first.name}-architectures"))
+
+
 def _check_pilot(cfg: ConfirmatoryConfig, scale: str, out: Path) -> None:
     """The protocol's gate: no study run before a pilot fixed L (its choice recorded in ``pilot*.json``)."""
     path = out / f"{pilot_stem(cfg, scale)}.json"
@@ -354,6 +376,9 @@ def analyse(cfg: ConfirmatoryConfig, per_arm: dict) -> dict[str, Any]:
         "layouts_per_seed": len(layouts or []),
         "manipulation": per["rosa"]["state_cm_mean"] <= STATE_GOAL_CM,
     }
+    # The architecture hypothesis' secondary split (records from before the per-keyframe figures lack it).
+    if all("per_keyframe_m" in per_arm[a]["seeds"][s]["keyframes"] for a in cfg.arms for s in done):
+        out["keyframes"] = keyframe_analysis(per_arm, cfg.arms, done)
     out["verdict"] = verdict(cfg, out)
     return out
 
@@ -446,6 +471,8 @@ def report(cfg: ConfirmatoryConfig, res: dict[str, Any], out: Path) -> Report:
         title="closed-loop success, mean ± sample std over seeds",
     )
     rep.image(chart, "closed-loop success per arm")
+    if "keyframes" in a:
+        keyframe_tables(rep, a["keyframes"])
     if res.get("missing"):
         rep.text("Missing (not finished when this was written): " + "; ".join(res["missing"]) + ".")
     rep.heading("Reproduce")
@@ -456,6 +483,8 @@ def report(cfg: ConfirmatoryConfig, res: dict[str, Any], out: Path) -> Report:
 def reproduce_command(scale: str, cfg: ConfirmatoryConfig) -> str:
     base = SCALES[scale]
     parts = [f"rosa experiment confirmatory --scale {scale}"]
+    if cfg.preset != base.preset:
+        parts.append(f"--preset {cfg.preset}")
     if cfg.start != base.start:
         parts.append(f"--start {cfg.start}")
     if cfg.seeds != base.seeds:
