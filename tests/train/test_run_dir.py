@@ -50,3 +50,24 @@ def test_a_run_from_before_a_config_field_existed_is_still_the_same_run(tmp_path
     prepare_run_dir(run, cfg, overwrite=False)
     with pytest.raises(ValueError, match=r"different config \(token_noise: run has"):
         prepare_run_dir(run, dataclasses.replace(cfg, token_noise=8.0), overwrite=False)
+
+
+def test_a_run_from_a_bundled_vlm_resumes_from_another_checkout(tmp_path):
+    # TrainConfig stores bundled:<name> as its directory; a run made in another checkout (or a removed git
+    # worktree) names that checkout's copy, and is still the same run.
+    (tmp_path / "data").mkdir()
+    cfg = TrainConfig(data=(str(tmp_path / "data"),), out=str(tmp_path / "run"), init="bundled:xs")
+    assert cfg.init.endswith(os.path.join("rosa", "model", "bundled", "xs", "final"))
+    elsewhere = "/elsewhere/checkout/src/rosa/model/bundled/xs/final"
+    old = {**cfg.to_dict(), "init": elsewhere}
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / CONFIG_FILE).write_text(
+        json.dumps({"config": old, "resolved": {"paths": {"init": elsewhere}}})
+    )
+    prepare_run_dir(tmp_path / "run", cfg, overwrite=False)
+    # Another bundled VLM, or a local VLM that merely sits in a folder named like one, is another run.
+    for other in ("/elsewhere/checkout/src/rosa/model/bundled/xs-objects/final", "/my/bundled/xs/final"):
+        summary = {"config": {**old, "init": other}, "resolved": {"paths": {"init": other}}}
+        (tmp_path / "run" / CONFIG_FILE).write_text(json.dumps(summary))
+        with pytest.raises(ValueError, match="different config"):
+            prepare_run_dir(tmp_path / "run", cfg, overwrite=False)

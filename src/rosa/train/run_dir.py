@@ -73,7 +73,19 @@ def comparable(d: dict[str, Any], paths: dict[str, Any] | None = None) -> dict[s
         if f.default is not dataclasses.MISSING
     }
     merged = {**defaults, **d, **(paths if paths is not None else resolved_paths(d))}
+    merged["init"] = _bundled_name(merged.get("init"))
     return {k: v for k, v in merged.items() if k not in _VOLATILE and k != "out"}
+
+
+def _bundled_name(init: Any) -> Any:
+    """A bundled VLM's directory in any checkout or install (``.../rosa/model/bundled/<name>/final``) as
+    ``bundled:<name>``, so a run started from it resumes after the checkout moved; anything else as it is."""
+    if not isinstance(init, str):
+        return init
+    parts = Path(init).parts
+    if len(parts) >= 5 and parts[-1] == "final" and parts[-5:-2] == ("rosa", "model", "bundled"):
+        return f"bundled:{parts[-2]}"
+    return init
 
 
 def _is_own_temp(p: Path, foreign_ok: tuple[str, ...]) -> bool:
