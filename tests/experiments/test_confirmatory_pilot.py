@@ -35,3 +35,19 @@ def test_the_pilot_scores_held_out_states_only_and_applies_the_rule(tmp_path):
     failed = [{"steps": n, "state": {"pos_err_m": 0.1}} for n in (3000, 6000, 12000)]
     assert "does not start without a passing check" in pilot_choice(failed)
     assert "does not start" in pilot_choice(failed[:2], larger_pool=True)
+
+
+def test_the_power_is_recomputed_at_a_given_baseline_rate(monkeypatch):
+    # The protocol recomputes power at the observed baseline when it falls outside 10-60 %.
+    from typer.testing import CliRunner
+
+    from rosa.cli import app
+    from rosa.cli import experiments as cli_experiments
+
+    seen: list[float] = []
+    monkeypatch.setattr(cli_experiments, "power_table", lambda cfg, p0: (seen.append(p0), [])[1])
+    r = CliRunner().invoke(app, ["experiment", "confirmatory", "--power", "--power-baseline", "8"])
+    assert r.exit_code == 0, r.output
+    assert seen == [0.08]
+    r = CliRunner().invoke(app, ["experiment", "confirmatory", "--power", "--power-baseline", "0"])
+    assert r.exit_code == 2 and "--power-baseline" in r.output

@@ -157,6 +157,13 @@ def confirmatory_cmd(
         True,
         help="Refuse to train the study until a recorded pilot passed the manipulation check at --steps.",
     ),
+    power_baseline: float = typer.Option(
+        28.0,
+        min=1.0,
+        max=99.0,
+        help="With --power: the baseline's success (%) the power is computed at (the protocol's 28; its results "
+        "note recomputes it at the observed rate when that falls outside 10-60).",
+    ),
     compare_presets: str = typer.Option(
         None,
         help="Train nothing: report this design's study for two comma-separated presets (e.g. 'xs,xs-vit') from "
@@ -168,7 +175,7 @@ def confirmatory_cmd(
         study = _Study.of(run)
         cfg = study.design(CONFIRMATORY_SCALES, given)
         if study.power:
-            _print_power(power_table(cfg))
+            _print_power(power_table(cfg, p0=power_baseline / 100))
             return
         if compare_presets:
             presets = tuple(p.strip() for p in compare_presets.split(",") if p.strip())
