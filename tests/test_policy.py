@@ -58,10 +58,10 @@ def test_random_weights_give_valid_actions_single_and_batched(vla):
     np.testing.assert_array_equal(batch[0], a)
 
 
-def _perturbed(lean: bool):
+def _perturbed(lean: bool, preset: str = "xs"):
     """A VLA with non-trivial weights, its policy, and 4 prompts of different lengths (a left-padded batch)."""
     torch.manual_seed(0)
-    model, processor = build_vla(get_preset("xs"), bounds(), INSTRUCTIONS)
+    model, processor = build_vla(get_preset(preset), bounds(), INSTRUCTIONS)
     perturb(model, std=0.3)
     model.eval()
     policy = VLAPolicy(model, processor, lean=lean)
@@ -70,9 +70,10 @@ def _perturbed(lean: bool):
     return model, processor, policy, [r["image"] for r in rs], [r["instruction"] for r in rs]
 
 
-@pytest.mark.parametrize("lean", [True, False])
-def test_constrained_kv_decoding_equals_masked_greedy_reference(lean):
-    model, processor, policy, images, instructions = _perturbed(lean)
+# The patch-token LLaVA (the paper's architecture) decodes through the same policy as the keypoint model.
+@pytest.mark.parametrize(("lean", "preset"), [(True, "xs"), (False, "xs"), (True, "xs-vit")])
+def test_constrained_kv_decoding_equals_masked_greedy_reference(lean, preset):
+    model, processor, policy, images, instructions = _perturbed(lean, preset)
     got = policy.predict_bins(images, instructions)
     ref = _reference_bins(model, processor, images, instructions)
     assert len({tuple(r) for r in ref}) > 1 and len(set(ref.ravel())) > 3  # the check is not vacuous
@@ -137,6 +138,15 @@ def test_load_policy_takes_a_run_directory(vla, tmp_path):
         load_policy(tmp_path)
     with pytest.raises(ValueError, match="is a VLA checkpoint"):
         ImageBCPolicy.from_pretrained(run)
+
+
+def test_a_patch_token_run_loads_as_a_policy(tmp_path):
+    model, processor, policy, images, instructions = _perturbed(True, "xs-vit")
+    save_model(model, processor, tmp_path / "run" / "final")
+    loaded = load_policy(tmp_path / "run")
+    got = loaded.predict(images, instructions)
+    _valid(got, processor.bounds)
+    np.testing.assert_array_equal(got, policy.predict(images, instructions))
 
 
 def test_imagebc_policy(tmp_path):

@@ -1,4 +1,4 @@
-"""`rosa serve` wiring: a real (random-weight) xs checkpoint behind the app, and CLI errors."""
+"""`rosa serve` wiring: a real (random-weight) checkpoint of each architecture behind the app, and CLI errors."""
 
 from __future__ import annotations
 
@@ -14,34 +14,35 @@ from rosa.serve.config import ServerConfig
 from rosa.serve.schema import encode_image
 
 
-@pytest.fixture(scope="module")
-def xs_checkpoint(tmp_path_factory):
+# The keypoint model and the patch-token LLaVA (the paper's architecture) serve alike.
+@pytest.fixture(scope="module", params=["xs", "xs-vit"])
+def vla_checkpoint(request, tmp_path_factory):
     import torch
 
     from rosa.model import build_model, get_preset, save_model
 
     torch.manual_seed(0)
     bounds = Bounds(low=(0.3, -0.3, 0.0, -0.5, -0.5, -1.6, 0.0), high=(0.7, 0.3, 0.4, 0.5, 0.5, 1.6, 1.0))
-    model, processor = build_model(get_preset("xs"), bounds, ["pick up the banana"])
+    model, processor = build_model(get_preset(request.param), bounds, ["pick up the banana"])
     return save_model(model, processor, tmp_path_factory.mktemp("ckpt") / "final")
 
 
-def test_real_vla_checkpoint_served(xs_checkpoint):
+def test_real_vla_checkpoint_served(vla_checkpoint):
     from rosa.cli.deploy import _checkpoint_info
     from rosa.policy import load_policy
 
-    policy = load_policy(xs_checkpoint)
+    policy = load_policy(vla_checkpoint)
     image = np.random.default_rng(0).integers(0, 256, (128, 128, 3), dtype=np.uint8)
     with TestClient(
         create_app(
             policy,
             ServerConfig(verbose_health=True),
-            source=str(xs_checkpoint),
-            info=_checkpoint_info(str(xs_checkpoint)),
+            source=str(vla_checkpoint),
+            info=_checkpoint_info(str(vla_checkpoint)),
         )
     ) as c:
         h = c.get("/health").json()
-        assert h["model"]["class"] == "VLAPolicy" and h["model"]["checkpoint"] == str(xs_checkpoint)
+        assert h["model"]["class"] == "VLAPolicy" and h["model"]["checkpoint"] == str(vla_checkpoint)
         assert h["bounds"]["low"] == pytest.approx(list(policy.processor.bounds.low))
         body = c.post(
             "/act",
