@@ -453,3 +453,35 @@ def test_grounding_scores_the_vlms_own_where_answers_per_object_name():
     a, b = (q for q in qs[:6] if q["kind"] == "where" and q["scene"] == qs[0]["scene"])
     swapped = grounding(vlm, [a | {"answer": b["answer"]}, b | {"answer": a["answer"]}])
     assert all(r["grounded"] == 0.0 for r in swapped.values())
+
+
+def test_a_resumed_pretraining_does_not_redo_phase_one(tmp_path):
+    # A killed run resumes past phase 1 (the trainer then loads every weight from its resume state), so phase 1's
+    # recorded metrics are reused; without a resume position, or with an unreadable record, phase 1 runs.
+    import torch
+
+    from rosa.pretrain import load_vqa
+    from rosa.pretrain.adapter import RESUME_POSITION, VQAAdapter
+    from rosa.train import TrainConfig
+    from rosa.train.run_dir import RESUME_DIR
+
+    assert RESUME_POSITION[0] == RESUME_DIR
+    cfg = PretrainConfig(out=str(tmp_path), scenes=4, tower_steps=5, tower_batch_size=8, progress=False)
+    data_dir = generate_vqa(tmp_path / "data", cfg.data_plan(96), progress=False)
+    data = load_vqa(data_dir, cfg.seed, val_fraction=0.25)
+    tcfg = TrainConfig(data=(str(data_dir),), out=str(tmp_path), preset="xs", progress=False)
+    recorded = {"steps": 5, "first_loss": 1.0, "last_loss": 0.5}
+    (tmp_path / "tower_pretrain.json").write_text(json.dumps({"metrics": recorded}))
+    (tmp_path / "resume").mkdir()
+    (tmp_path / "resume" / "trainer_state.json").write_text("{}")
+    torch.manual_seed(0)
+    resumed = VQAAdapter(data.table.instructions, data.table.answers, cfg)
+    _, _, info = resumed.build(tcfg, data)
+    assert info["tower_pretrain"] == recorded and resumed.tower_state is None
+    for damage in ("not json", json.dumps({"no": "metrics"})):
+        (tmp_path / "tower_pretrain.json").write_text(damage)
+        again = VQAAdapter(data.table.instructions, data.table.answers, cfg)
+        assert again.build(tcfg, data)[2]["tower_pretrain"]["steps"] == 5 and again.tower_state is not None
+    (tmp_path / "resume" / "trainer_state.json").unlink()
+    fresh = VQAAdapter(data.table.instructions, data.table.answers, cfg)
+    assert fresh.build(tcfg, data)[2]["tower_pretrain"] != recorded and fresh.tower_state is not None

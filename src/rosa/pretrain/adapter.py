@@ -3,6 +3,7 @@ and validates by answer-token accuracy."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,10 @@ from rosa.pretrain.dataset import PLACEHOLDER_BOUNDS, VQACollator
 from rosa.pretrain.tower_phase import TOWER_METRICS, pretrain_tower
 from rosa.pretrain.vqa import WHERE_TEXT_CORPUS, where_form
 from rosa.provenance import provenance
+
+# The trainer's resume position (rosa.train.run_dir.RESUME_DIR, one layer up): when it exists the trainer resumes
+# or refuses, never starts afresh, so the tower phase 1 trained is already in the state it loads.
+RESUME_POSITION = ("resume", "trainer_state.json")
 
 
 class VQAAdapter:
@@ -44,6 +49,8 @@ class VQAAdapter:
         model, processor = build_vla(mcfg, PLACEHOLDER_BOUNDS, self.corpus)
         p = self.pcfg
         if p is not None and p.tower_steps > 0:
+            self.tower_metrics = _phase1_resumed(Path(p.out))
+        if p is not None and p.tower_steps > 0 and self.tower_metrics is None:
             tower = model.model.vision_tower  # trained in place: phase 2 starts from exactly these weights
             self.tower_metrics = pretrain_tower(
                 tower, processor, data, p.tower_steps, p.tower_lr, p.tower_batch_size, p.seed, p.progress,
@@ -81,3 +88,15 @@ class VQAAdapter:
         acc.tok_total += int(sup.sum(1).cpu().numpy()[keep].sum())
         acc.exact_correct += int(exact[keep].sum())
         acc.n += len(keep)
+
+
+def _phase1_resumed(out: Path) -> dict[str, Any] | None:
+    """Phase 1's recorded metrics when a killed run resumes past it (its tower weights then come from the resume
+    state, so phase 1 is not redone); None when phase 1 must run (a fresh run, or no readable record)."""
+    if not Path(out, *RESUME_POSITION).is_file():
+        return None
+    try:
+        metrics = json.loads((out / TOWER_METRICS).read_text())["metrics"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return metrics if isinstance(metrics, dict) else None
