@@ -4,6 +4,7 @@ decides by the rule the protocol fixed."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -98,7 +99,14 @@ def test_layouts_that_differ_between_arms_break_the_pairing_loudly():
         analyse(cfg, recs)
 
 
-def test_tiny_study_runs_end_to_end_and_reuses_its_records(tmp_path):
+def test_tiny_study_runs_end_to_end_and_reuses_its_records(tmp_path, monkeypatch):
+    import rosa.data.episodes
+    import rosa.data.states
+    import rosa.evaluate
+    import rosa.train
+    import rosa.train.pretrain
+    from rosa.experiments.harness import offline
+
     out = run_confirmatory("tiny", tmp_path, workers=1, progress=False)
     res = json.loads((out / "results.json").read_text())
     a = res["analysis"]
@@ -117,6 +125,21 @@ def test_tiny_study_runs_end_to_end_and_reuses_its_records(tmp_path):
     # A rerun trains nothing: every figure comes from the run records.
     again = run_confirmatory("tiny", tmp_path, workers=1, progress=False, finished_only=True)
     assert json.loads((again / "results.json").read_text())["analysis"] == a
+    # ...also on a fresh machine that has only the committed records: nothing is collected, trained or measured.
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    shutil.copy(tmp_path / "run-records-tiny.json", fresh)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("recomputed a recorded outcome")
+
+    for mod, fn in ((rosa.train, "train"), (rosa.evaluate, "evaluate"), (offline, "keyframe_error"),
+                    (offline, "state_error"), (rosa.train.pretrain, "pretrain"),
+                    (rosa.data.states, "collect_states"), (rosa.data.episodes, "collect_demos")):  # fmt: skip
+        monkeypatch.setattr(mod, fn, refuse)
+    replay = run_confirmatory("tiny", fresh, workers=1, progress=False, finished_only=True)
+    assert json.loads((replay / "results.json").read_text())["analysis"] == a
+    assert not (fresh / "work-tiny" / "runs").exists()
 
 
 def test_the_patch_token_architecture_runs_the_same_study_beside_the_keypoint_one(tmp_path):

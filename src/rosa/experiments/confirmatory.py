@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from rosa.experiments.architectures import keyframe_analysis, keyframe_tables, write_comparison
-from rosa.experiments.harness.offline import keyframe_error, state_error
+from rosa.experiments.harness import offline
 from rosa.experiments.harness.paired import cached_record, episodes_of, run_bounds, success_matrix
 from rosa.experiments.harness.report import Report, bar_chart
 from rosa.experiments.harness.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec
@@ -234,8 +234,11 @@ def run_confirmatory(
     if (scale == "default" if require_pilot is None else require_pilot) and not finished_only:
         _check_pilot(cfg, scale, exp.out)
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, 1, cfg.eval_max_steps, workers=workers)
-    held_states = exp.ws.states(heldout_states_spec(cfg))
-    held = exp.ws.demos(DemoSpec(cfg.tasks, cfg.heldout_demos, seed=999, image_size=cfg.image_size))
+    # A report of finished runs names its held-out sets without collecting them: the records hold every figure.
+    held_states = exp.ws.states(heldout_states_spec(cfg), make=not finished_only)
+    held = exp.ws.demos(
+        DemoSpec(cfg.tasks, cfg.heldout_demos, seed=999, image_size=cfg.image_size), make=not finished_only
+    )
 
     per_arm: dict[str, dict[str, Any]] = {name: {"seeds": {}} for name in cfg.arms}
     missing: list[str] = []
@@ -260,10 +263,10 @@ def run_confirmatory(
                 exp, run_dir.name, f"episodes-{key}", lambda a=arm: episodes_of(exp, a, ev)
             )
             rec["state"] = cached_record(
-                exp, run_dir.name, f"states-{held_states.name}", lambda a=arm: state_error(exp.ws.train(a, exp.pre), held_states)
+                exp, run_dir.name, f"states-{held_states.name}", lambda a=arm: offline.state_error(exp.ws.train(a, exp.pre), held_states)
             )  # fmt: skip
             rec["keyframes"] = cached_record(
-                exp, run_dir.name, f"keyframes-{held.name}", lambda a=arm: keyframe_error(exp.ws.train(a, exp.pre), held)
+                exp, run_dir.name, f"keyframes-{held.name}", lambda a=arm: offline.keyframe_error(exp.ws.train(a, exp.pre), held)
             )  # fmt: skip
             rec["steps"] = exp.steps_of(arm)
             rec["objective"] = {"bin_sigma": arm.bin_sigma, "token_noise": arm.token_noise}
