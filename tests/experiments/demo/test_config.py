@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 from rosa.cli import app
 from rosa.experiments.demo import DemoConfig, demo_config, reproduce_command
 from rosa.sim import metaworld
-from tests.experiments.demo.helpers import needs_metaworld
+from tests.optional import needs_metaworld
 
 
 def test_reproduce_command_names_every_changed_option():

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from rosa.cli import app
 from rosa.experiments.demo import DemoConfig
 from rosa.experiments.harness.study import MIN_SAMPLES_PER_SCENE, samples_per_scene_for
-from tests.experiments.demo.helpers import needs_metaworld
+from tests.optional import needs_metaworld
 
 # The smallest budget of every stage; each benchmark's tiny demo adds its tasks and start.
 TINY_BUDGET = [

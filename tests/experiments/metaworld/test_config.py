@@ -17,6 +17,7 @@ from rosa.experiments.metaworld.config import (
     reproduce_command,
 )
 from rosa.sim import metaworld
+from tests.optional import needs_metaworld
 
 
 def test_arms_differ_only_where_their_names_say_and_share_bins_steps_and_objective():
@@ -45,7 +46,7 @@ def test_both_task_sets_are_evaluated_the_held_out_ones_on_their_split():
     assert evs["train"].episodes == evs["held_out"].episodes == cfg.eval_episodes
 
 
-@pytest.mark.skipif(not metaworld.available(), reason="the optional metaworld package is absent")
+@needs_metaworld
 def test_the_task_lists_are_the_replay_tables_kept_tasks():
     kept = metaworld.tasks()
     assert set(TRAIN_TASKS) == {t for t, s in kept.items() if not s.held_out}

@@ -5,15 +5,10 @@ from __future__ import annotations
 
 import json
 
-import pytest
 from typer.testing import CliRunner
 
 from rosa.cli import app
-from rosa.sim import metaworld
-
-needs_metaworld = pytest.mark.skipif(
-    not metaworld.available(), reason="the optional metaworld package is absent"
-)
+from tests.optional import needs_metaworld
 
 
 @needs_metaworld

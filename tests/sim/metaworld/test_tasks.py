@@ -6,23 +6,19 @@ import subprocess
 import sys
 
 import gymnasium as gym
-import pytest
 
 from rosa.sim import list_tasks, list_variants
 from rosa.sim.metaworld.tasks import (
     EXCLUDED,
     HELD_OUT_VARIANT,
     INSTRUCTIONS,
-    available,
     ml10_tasks,
     task_name,
     tasks,
 )
+from tests.optional import needs_metaworld
 
 SIZE = 96
-needs_metaworld = pytest.mark.skipif(
-    not available(), reason="metaworld is not installed (make setup installs it with --no-deps)"
-)
 
 
 def test_task_names_drop_the_version_and_take_the_prefix() -> None:

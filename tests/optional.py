@@ -1,4 +1,4 @@
-"""What the demo's tests share."""
+"""Skip markers for the optional packages, one declaration each, with the reason and the install step."""
 
 from __future__ import annotations
 
