@@ -17,6 +17,7 @@ from rosa.experiments.confirmatory import (
     compare_presets,
     pretrain_spec,
     run_confirmatory,
+    study_status,
 )
 from rosa.experiments.mechanism import identical_except
 
@@ -175,6 +176,20 @@ def test_one_pair_at_a_time_for_parallel_processes(tmp_path):
     res = json.loads((out / "results.json").read_text())
     assert list(res["arms"]["baseline"]["seeds"]) == ["1"] and not res["arms"]["rosa"]["seeds"]
     assert "rosa seed 0" in res["missing"] and res["analysis"]["verdict"] == "not run"
+    # Its status names where each run stands and no outcome.
+    status = {(r["arm"], r["seed"]): r["status"] for r in study_status("tiny", tmp_path)}
+    assert status.pop(("baseline", 1)) == "finished" and set(status.values()) == {"not started"}
+    run = (
+        tmp_path
+        / "work-tiny"
+        / "runs"
+        / next(r["run"] for r in study_status("tiny", tmp_path) if r["arm"] == "rosa")
+    )
+    run.mkdir(parents=True)
+    (run / "metrics.jsonl").write_text('{"step": 2, "loss": 1.0}\n{"step": 3, "lo')  # the trainer mid-write
+    rows = study_status("tiny", tmp_path)
+    assert f"training: step 2 of {SCALES['tiny'].steps}" in {r["status"] for r in rows}
+    assert not any("loss" in r["status"] or "%" in r["status"] for r in rows)
     with pytest.raises(ValueError, match="not arm:seed pairs"):
         run_confirmatory("tiny", tmp_path, workers=1, progress=False, only=(("rosa", 9),))
 

@@ -13,7 +13,7 @@ from rosa.cli.app import example, experiment_app, fail
 from rosa.cli.cleanup import cleans_up
 from rosa.cli.options import Fields, Flag, config_options
 from rosa.experiments.confirmatory import SCALES as CONFIRMATORY_SCALES
-from rosa.experiments.confirmatory import ConfirmatoryConfig
+from rosa.experiments.confirmatory import ConfirmatoryConfig, study_status
 from rosa.experiments.confirmatory import compare_presets as compare_presets_of
 from rosa.experiments.confirmatory_pilot import power_table, run_pilot
 from rosa.experiments.harness.concurrent import StageFailed
@@ -164,6 +164,11 @@ def confirmatory_cmd(
         help="With --power: the baseline's success (%) the power is computed at (the protocol's 28; its results "
         "note recomputes it at the observed rate when that falls outside 10-60).",
     ),
+    status: bool = typer.Option(
+        False,
+        help="Only list every arm:seed run and where it stands (finished, training at step N, not started), "
+        "showing no outcome: a running study followed without being looked at.",
+    ),
     compare_presets: str = typer.Option(
         None,
         help="Train nothing: report this design's study for two comma-separated presets (e.g. 'xs,xs-vit') from "
@@ -176,6 +181,14 @@ def confirmatory_cmd(
         cfg = study.design(CONFIRMATORY_SCALES, given)
         if study.power:
             _print_power(power_table(cfg, p0=power_baseline / 100))
+            return
+        if status:
+            rows = study_status(study.scale, study.results, **given)
+            typer.echo("| arm | seed | run | status |\n|---|---|---|---|")
+            for r in rows:
+                typer.echo(f"| {r['arm']} | {r['seed']} | {r['run']} | {r['status']} |")
+            done = sum(r["status"] == "finished" for r in rows)
+            typer.echo(f"\n{done} of {len(rows)} runs finished.")
             return
         if compare_presets:
             presets = tuple(p.strip() for p in compare_presets.split(",") if p.strip())

@@ -36,6 +36,28 @@ def episodes_of(exp: Any, arm: ArmSpec, ev: EvalSpec) -> list[list[Any]]:
     return [rows[k] for k in sorted(rows)]
 
 
+def run_status(exp: Any, arm: ArmSpec, ev: EvalSpec) -> str:
+    """Where one arm's run stands, without naming any outcome (a pre-registered study is read only when complete):
+    ``finished`` (its episodes recorded), ``trained``, ``training: step N of M`` or ``not started``."""
+    run = exp.ws.run_dir(arm, exp.pre)
+    key = exp.ws.eval_name(ev)
+    if exp.records.get(run.name, f"episodes-{key}") is not None or (run / key / "eval.json").exists():
+        return "finished"
+    if (run / "final").is_dir():
+        return "trained (evaluation not recorded yet)"
+    step = None
+    metrics = run / "metrics.jsonl"
+    if metrics.is_file():
+        for line in metrics.read_text().splitlines():
+            try:  # the trainer may be writing the last line
+                step = int(json.loads(line).get("step", step or 0))
+            except (ValueError, TypeError, AttributeError):
+                continue
+    if step is None:
+        return "not started"
+    return f"training: step {step} of {arm.max_steps}" if arm.max_steps else f"training: step {step}"
+
+
 def run_bounds(run: Path) -> list[list[float]]:
     # Here, not at the top: the trainer's package loads torch, which `rosa --help` must not.
     from rosa.train.run_dir import DATA_FILE
