@@ -21,6 +21,7 @@ from rosa.experiments.mechanism import MECHANISM_SCALES, MechanismConfig
 from rosa.experiments.metaworld import SCALES as METAWORLD_SCALES
 from rosa.experiments.metaworld import MetaWorldStudyConfig
 from rosa.experiments.metaworld.analysis import power_table as metaworld_power_table
+from rosa.experiments.metaworld.run import study_status as metaworld_status
 from rosa.experiments.registry import EXPERIMENTS, ExperimentEntry, StudyRun, TableRun, redraw, run_experiment
 
 
@@ -114,12 +115,13 @@ class _Study:
     finished_only: bool
     power: bool
     runs: tuple[tuple[str, int], ...] | None  # None: every arm and seed
+    status: bool
 
     @classmethod
     def of(cls, run: Fields) -> _Study:
         v = run.values
         return cls(v["scale"], Path(v["results"]), v["workers"], v["progress"], v["finished_only"],
-                   v.get("power", False), _pairs(v.get("runs")))  # fmt: skip
+                   v.get("power", False), _pairs(v.get("runs")), v.get("status", False))  # fmt: skip
 
     def design(self, scales: dict[str, Any], given: dict[str, Any]) -> Any:
         """The scale's config with what the command line set: every value checked before anything runs."""
@@ -128,7 +130,7 @@ class _Study:
         return replace(scales[self.scale], **given)
 
 
-@config_options(StudyRun, param="run", exclude=("power", "runs"))
+@config_options(StudyRun, param="run", exclude=("power", "runs", "status"))
 @config_options(
     MechanismConfig, flags={**_LISTS, "closed_loop": Flag(split=True, repeat=False, convert=_closed_loop)}
 )
@@ -164,11 +166,6 @@ def confirmatory_cmd(
         help="With --power: the baseline's success (%) the power is computed at (the protocol's 28; its results "
         "note recomputes it at the observed rate when that falls outside 10-60).",
     ),
-    status: bool = typer.Option(
-        False,
-        help="Only list every arm:seed run and where it stands (finished, training at step N, not started), "
-        "showing no outcome: a running study followed without being looked at.",
-    ),
     compare_presets: str = typer.Option(
         None,
         help="Train nothing: report this design's study for two comma-separated presets (e.g. 'xs,xs-vit') from "
@@ -182,13 +179,8 @@ def confirmatory_cmd(
         if study.power:
             _print_power(power_table(cfg, p0=power_baseline / 100))
             return
-        if status:
-            rows = study_status(study.scale, study.results, **given)
-            typer.echo("| arm | seed | run | status |\n|---|---|---|---|")
-            for r in rows:
-                typer.echo(f"| {r['arm']} | {r['seed']} | {r['run']} | {r['status']} |")
-            done = sum(r["status"] == "finished" for r in rows)
-            typer.echo(f"\n{done} of {len(rows)} runs finished.")
+        if study.status:
+            _print_status(study_status(study.scale, study.results, **given))
             return
         if compare_presets:
             presets = tuple(p.strip() for p in compare_presets.split(",") if p.strip())
@@ -213,6 +205,14 @@ def confirmatory_cmd(
         fail(str(e))
         return
     typer.echo((out / "table.md").read_text())
+
+
+def _print_status(rows: list[dict]) -> None:
+    typer.echo("| arm | seed | run | status |\n|---|---|---|---|")
+    for r in rows:
+        typer.echo(f"| {r['arm']} | {r['seed']} | {r['run']} | {r['status']} |")
+    done = sum(r["status"] == "finished" for r in rows)
+    typer.echo(f"\n{done} of {len(rows)} runs finished.")
 
 
 def _seed_tuple(values: tuple[str, ...]) -> tuple[int, ...]:
@@ -249,6 +249,12 @@ def metaworld_cmd(run: Fields, fields: Fields) -> None:
         return
     if study.power:
         _print_metaworld_power(metaworld_power_table(cfg))
+        return
+    if study.status:
+        try:
+            _print_status(metaworld_status(study.scale, study.results, **given))
+        except ValueError as e:
+            fail(str(e))
         return
     _run("metaworld", study.scale, study.results, study.workers, study.progress, finished_only=study.finished_only,
          only=study.runs, **given)  # fmt: skip

@@ -86,6 +86,9 @@ class StudyRun(_Run):
     runs: str | None = None
     """Only train and evaluate these comma-separated arm:seed pairs, e.g. 'baseline:0,rosa:0' (one process or machine
     each); the report covers every finished pair."""
+    status: bool = False
+    """Only list every arm:seed run and where it stands (finished, training at step N, not started), showing no
+    outcome: a running pre-registered study followed without being looked at."""
 
 
 def _paper_table(

@@ -42,6 +42,10 @@ def test_tiny_study_trains_every_arm_and_plays_both_task_sets_on_paired_layouts(
     # A rerun reads every outcome from the run records: nothing trains or plays again.
     again = CliRunner().invoke(app, args)
     assert again.exit_code == 0 and "(training)" not in again.output
+    # --status: every run finished on both task sets, and no outcome shown.
+    status = CliRunner().invoke(app, [*args, "--status"])
+    assert status.exit_code == 0 and "4 of 4 runs finished" in status.output, status.output
+    assert "success" not in status.output and "%" not in status.output
 
 
 def test_bad_options_are_named():

@@ -4,7 +4,7 @@ recorded once (in the committed run records), and the analysis reads them as (se
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,12 +36,12 @@ def episodes_of(exp: Any, arm: ArmSpec, ev: EvalSpec) -> list[list[Any]]:
     return [rows[k] for k in sorted(rows)]
 
 
-def run_status(exp: Any, arm: ArmSpec, ev: EvalSpec) -> str:
+def run_status(exp: Any, arm: ArmSpec, evs: Sequence[EvalSpec]) -> str:
     """Where one arm's run stands, without naming any outcome (a pre-registered study is read only when complete):
-    ``finished`` (its episodes recorded), ``trained``, ``training: step N of M`` or ``not started``."""
+    ``finished`` (its episodes recorded on every evaluation of ``evs``), ``trained``, ``training: step N of M`` or
+    ``not started``."""
     run = exp.ws.run_dir(arm, exp.pre)
-    key = exp.ws.eval_name(ev)
-    if exp.records.get(run.name, f"episodes-{key}") is not None or (run / key / "eval.json").exists():
+    if all(exp.records.get(run.name, f"episodes-{exp.ws.eval_name(ev)}") is not None for ev in evs):
         return "finished"
     if (run / "final").is_dir():
         return "trained (evaluation not recorded yet)"

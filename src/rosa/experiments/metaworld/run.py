@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from rosa.experiments.harness.offline import prior_state_error, state_error
-from rosa.experiments.harness.paired import cached_record, episodes_of, run_bounds
+from rosa.experiments.harness.paired import cached_record, episodes_of, run_bounds, run_status
 from rosa.experiments.harness.study import Experiment, paired_study_scale
 from rosa.experiments.metaworld.analysis import analyse, report
 from rosa.experiments.metaworld.config import (
@@ -45,6 +45,32 @@ def experiment_for(
     exp = Experiment("metaworld", sc, results_root, workers, progress)
     exp.pre = pretrain_spec(cfg)
     return exp
+
+
+def study_status(
+    scale: str = "default", results_root: str | Path = "results", **overrides: Any
+) -> list[dict]:
+    """Every arm and seed with where its run stands (:func:`rosa.experiments.harness.paired.run_status`: finished
+    on both task sets, training at step N, not started), reading no outcome."""
+    if scale not in SCALES:
+        raise ValueError(f"unknown scale {scale!r}; valid: {sorted(SCALES)}")
+    cfg = replace(SCALES[scale], **overrides)
+    from rosa.sim import metaworld  # registers its tasks, which name the runs' demos
+
+    if not metaworld.available():
+        raise ValueError("rosa experiment metaworld: needs the metaworld package (make setup installs it)")
+    exp = experiment_for(cfg, scale, results_root, 1, False)
+    evs = list(eval_specs(cfg, 1).values())
+    return [
+        {
+            "arm": name,
+            "seed": seed,
+            "run": exp.ws.run_dir(arm, exp.pre).name,
+            "status": run_status(exp, arm, evs),
+        }
+        for seed in cfg.seeds
+        for name, arm in arms(cfg, seed).items()
+    ]
 
 
 def run_metaworld_study(
