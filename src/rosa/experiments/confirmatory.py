@@ -34,7 +34,13 @@ import numpy as np
 
 from rosa.experiments.architectures import keyframe_analysis, keyframe_tables, write_comparison
 from rosa.experiments.harness import offline
-from rosa.experiments.harness.paired import cached_record, episodes_of, run_bounds, run_status, success_matrix
+from rosa.experiments.harness.paired import (
+    cached_record,
+    episodes_of,
+    run_bounds,
+    study_statuses,
+    success_matrix,
+)
 from rosa.experiments.harness.report import Report, bar_chart
 from rosa.experiments.harness.runner import ArmSpec, DemoSpec, EvalSpec, PretrainSpec, StateSpec
 from rosa.experiments.harness.stats import (
@@ -289,21 +295,12 @@ def run_confirmatory(
 def study_status(
     scale: str = "default", results_root: str | Path = "results", **overrides: Any
 ) -> list[dict]:
-    """Every arm and seed of the study with where its run stands (:func:`run_status`): trains, measures and reads
+    """Every arm and seed of the study with where its run stands (:func:`rosa.experiments.harness.paired.run_status`): trains, measures and reads
     no outcome, so a running pre-registered study can be followed without being looked at."""
     cfg = replace(config_of(scale), **overrides)
     exp = experiment_for(cfg, scale, results_root, 1, False)
     ev = EvalSpec(cfg.tasks, cfg.eval_episodes, 1, cfg.eval_max_steps)
-    return [
-        {
-            "arm": name,
-            "seed": seed,
-            "run": exp.ws.run_dir(arm, exp.pre).name,
-            "status": run_status(exp, arm, ev),
-        }
-        for seed in cfg.seeds
-        for name, arm in arms(cfg, seed).items()
-    ]
+    return study_statuses(exp, cfg.seeds, lambda seed: arms(cfg, seed), [ev])
 
 
 def compare_presets(

@@ -58,6 +58,22 @@ def run_status(exp: Any, arm: ArmSpec, evs: Sequence[EvalSpec]) -> str:
     return f"training: step {step} of {arm.max_steps}" if arm.max_steps else f"training: step {step}"
 
 
+def study_statuses(
+    exp: Any, seeds: Sequence[int], arms_of: Callable[[int], dict[str, ArmSpec]], evs: Sequence[EvalSpec]
+) -> list[dict[str, Any]]:
+    """:func:`run_status` of every arm (``arms_of(seed)``) and seed, in the study's order."""
+    return [
+        {
+            "arm": name,
+            "seed": seed,
+            "run": exp.ws.run_dir(arm, exp.pre).name,
+            "status": run_status(exp, arm, evs),
+        }
+        for seed in seeds
+        for name, arm in arms_of(seed).items()
+    ]
+
+
 def run_bounds(run: Path) -> list[list[float]]:
     # Here, not at the top: the trainer's package loads torch, which `rosa --help` must not.
     from rosa.train.run_dir import DATA_FILE

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from rosa.experiments.harness.offline import prior_state_error, state_error
-from rosa.experiments.harness.paired import cached_record, episodes_of, run_bounds, run_status
+from rosa.experiments.harness.paired import cached_record, episodes_of, run_bounds, study_statuses
 from rosa.experiments.harness.study import Experiment, paired_study_scale
 from rosa.experiments.metaworld.analysis import analyse, report
 from rosa.experiments.metaworld.config import (
@@ -61,16 +61,7 @@ def study_status(
         raise ValueError("rosa experiment metaworld: needs the metaworld package (make setup installs it)")
     exp = experiment_for(cfg, scale, results_root, 1, False)
     evs = list(eval_specs(cfg, 1).values())
-    return [
-        {
-            "arm": name,
-            "seed": seed,
-            "run": exp.ws.run_dir(arm, exp.pre).name,
-            "status": run_status(exp, arm, evs),
-        }
-        for seed in cfg.seeds
-        for name, arm in arms(cfg, seed).items()
-    ]
+    return study_statuses(exp, cfg.seeds, lambda seed: arms(cfg, seed), evs)
 
 
 def run_metaworld_study(
