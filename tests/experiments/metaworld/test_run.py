@@ -4,6 +4,7 @@ the same layouts, answers the state question, and the report and records say so;
 from __future__ import annotations
 
 import json
+import shutil
 
 from typer.testing import CliRunner
 
@@ -12,7 +13,14 @@ from tests.optional import needs_metaworld
 
 
 @needs_metaworld
-def test_tiny_study_trains_every_arm_and_plays_both_task_sets_on_paired_layouts(tmp_path):
+def test_tiny_study_trains_every_arm_and_plays_both_task_sets_on_paired_layouts(tmp_path, monkeypatch):
+    import rosa.data.episodes
+    import rosa.data.states
+    import rosa.evaluate
+    import rosa.train
+    import rosa.train.pretrain
+    from rosa.experiments.harness import offline
+
     # One training task and two arms keep it short; the rest of the design is the tiny scale's.
     args = ["experiment", "metaworld", "--scale", "tiny", "--tasks", "mw_reach", "--arms", "baseline,rosa",
             "--results", str(tmp_path), "--workers", "1", "--no-progress"]  # fmt: skip
@@ -42,6 +50,23 @@ def test_tiny_study_trains_every_arm_and_plays_both_task_sets_on_paired_layouts(
     # A rerun reads every outcome from the run records: nothing trains or plays again.
     again = CliRunner().invoke(app, args)
     assert again.exit_code == 0 and "(training)" not in again.output
+    # A fresh machine holding only the records rebuilds the same analysis, collecting, training and measuring nothing.
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    shutil.copy(tmp_path / "run-records-tiny.json", fresh)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("recomputed a recorded outcome")
+
+    for mod, fn in ((rosa.train, "train"), (rosa.evaluate, "evaluate"), (offline, "state_error"),
+                    (offline, "prior_state_error"), (rosa.data.states, "collect_states"),
+                    (rosa.data.episodes, "collect_demos"), (rosa.train.pretrain, "pretrain")):  # fmt: skip
+        monkeypatch.setattr(mod, fn, refuse)
+    replay = CliRunner().invoke(
+        app, [*args[:-5], "--results", str(fresh), "--finished-only", "--no-progress"]
+    )
+    assert replay.exit_code == 0, replay.output
+    assert json.loads((fresh / "metaworld-tiny" / "results.json").read_text())["analysis"] == a
     # --status: every run finished on both task sets, and no outcome shown.
     status = CliRunner().invoke(app, [*args, "--status"])
     assert status.exit_code == 0 and "4 of 4 runs finished" in status.output, status.output

@@ -22,7 +22,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from rosa.experiments.harness.offline import prior_state_error, state_error
+from rosa.experiments.harness import offline
 from rosa.experiments.harness.paired import cached_record, episodes_of, run_bounds, study_statuses
 from rosa.experiments.harness.study import Experiment, paired_study_scale
 from rosa.experiments.metaworld.analysis import analyse, report
@@ -90,8 +90,13 @@ def run_metaworld_study(
         )
     exp = experiment_for(cfg, scale, results_root, workers, progress)
     evs = eval_specs(cfg, workers)
-    held_states = exp.ws.states(heldout_states_spec(cfg))
-    prior = prior_state_error(exp.ws.states(state_spec(cfg, cfg.seeds[0])), held_states)
+    # A report of finished runs collects nothing: the constant answer's error (a figure of two datasets) is
+    # recorded under the pool's name, so the records alone rebuild the table on a fresh clone.
+    held_states = exp.ws.states(heldout_states_spec(cfg), make=not finished_only)
+    pool = exp.ws.states(state_spec(cfg, cfg.seeds[0]), make=not finished_only)
+    prior = cached_record(
+        exp, pool.name, f"prior-{held_states.name}", lambda: offline.prior_state_error(pool, held_states)
+    )
     per_arm: dict[str, dict[str, Any]] = {name: {"seeds": {}} for name in cfg.arms}
     missing: list[str] = []
     for seed in cfg.seeds:
@@ -110,7 +115,7 @@ def run_metaworld_study(
                     exp, run, f"episodes-{exp.ws.eval_name(ev)}", lambda a=arm, e=ev: episodes_of(exp, a, e)
                 )
             rec["state"] = cached_record(
-                exp, run, f"states-{held_states.name}", lambda a=arm: state_error(exp.ws.train(a, exp.pre), held_states)
+                exp, run, f"states-{held_states.name}", lambda a=arm: offline.state_error(exp.ws.train(a, exp.pre), held_states)
             )  # fmt: skip
             rec["objective"] = {"bin_sigma": arm.bin_sigma, "token_noise": arm.token_noise}
             rec["bounds"] = cached_record(
