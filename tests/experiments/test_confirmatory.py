@@ -20,6 +20,7 @@ from rosa.experiments.confirmatory import (
     study_status,
 )
 from rosa.experiments.mechanism import identical_except
+from tests.experiments.replay import forbid_recompute
 
 
 def test_arms_differ_only_where_their_names_say_and_match_the_papers_recipe():
@@ -101,12 +102,6 @@ def test_layouts_that_differ_between_arms_break_the_pairing_loudly():
 
 
 def test_tiny_study_runs_end_to_end_and_reuses_its_records(tmp_path, monkeypatch):
-    import rosa.data.episodes
-    import rosa.data.states
-    import rosa.evaluate
-    import rosa.train
-    import rosa.train.pretrain
-    from rosa.experiments.harness import offline
 
     out = run_confirmatory("tiny", tmp_path, workers=1, progress=False)
     res = json.loads((out / "results.json").read_text())
@@ -131,13 +126,7 @@ def test_tiny_study_runs_end_to_end_and_reuses_its_records(tmp_path, monkeypatch
     fresh.mkdir()
     shutil.copy(tmp_path / "run-records-tiny.json", fresh)
 
-    def refuse(*args, **kwargs):
-        raise AssertionError("recomputed a recorded outcome")
-
-    for mod, fn in ((rosa.train, "train"), (rosa.evaluate, "evaluate"), (offline, "keyframe_error"),
-                    (offline, "state_error"), (rosa.train.pretrain, "pretrain"),
-                    (rosa.data.states, "collect_states"), (rosa.data.episodes, "collect_demos")):  # fmt: skip
-        monkeypatch.setattr(mod, fn, refuse)
+    forbid_recompute(monkeypatch)
     replay = run_confirmatory("tiny", fresh, workers=1, progress=False, finished_only=True)
     assert json.loads((replay / "results.json").read_text())["analysis"] == a
     assert not (fresh / "work-tiny" / "runs").exists()

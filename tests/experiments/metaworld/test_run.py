@@ -9,18 +9,12 @@ import shutil
 from typer.testing import CliRunner
 
 from rosa.cli import app
+from tests.experiments.replay import forbid_recompute
 from tests.optional import needs_metaworld
 
 
 @needs_metaworld
 def test_tiny_study_trains_every_arm_and_plays_both_task_sets_on_paired_layouts(tmp_path, monkeypatch):
-    import rosa.data.episodes
-    import rosa.data.states
-    import rosa.evaluate
-    import rosa.train
-    import rosa.train.pretrain
-    from rosa.experiments.harness import offline
-
     # One training task and two arms keep it short; the rest of the design is the tiny scale's.
     args = ["experiment", "metaworld", "--scale", "tiny", "--tasks", "mw_reach", "--arms", "baseline,rosa",
             "--results", str(tmp_path), "--workers", "1", "--no-progress"]  # fmt: skip
@@ -55,13 +49,7 @@ def test_tiny_study_trains_every_arm_and_plays_both_task_sets_on_paired_layouts(
     fresh.mkdir()
     shutil.copy(tmp_path / "run-records-tiny.json", fresh)
 
-    def refuse(*args, **kwargs):
-        raise AssertionError("recomputed a recorded outcome")
-
-    for mod, fn in ((rosa.train, "train"), (rosa.evaluate, "evaluate"), (offline, "state_error"),
-                    (offline, "prior_state_error"), (rosa.data.states, "collect_states"),
-                    (rosa.data.episodes, "collect_demos"), (rosa.train.pretrain, "pretrain")):  # fmt: skip
-        monkeypatch.setattr(mod, fn, refuse)
+    forbid_recompute(monkeypatch)
     replay = CliRunner().invoke(
         app, [*args[:-5], "--results", str(fresh), "--finished-only", "--no-progress"]
     )
