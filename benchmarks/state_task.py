@@ -34,7 +34,6 @@ Each row is evaluated on the held-out states through the policy (``rosa.policy.l
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -255,7 +254,9 @@ def main(argv: list[str] | None = None) -> None:
             + f"{len(rs):>12}"
         )
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps({"args": vars(args), "table": table}, indent=2))
+    from rosa.atomic import atomic_write_json
+
+    atomic_write_json(out / "results.json", {"args": vars(args), "table": table})
 
 
 if __name__ == "__main__":
