@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from rosa.cli import app
 from rosa.data.store import write_dataset
 from rosa.train import METRICS_FILE, TrainConfig, train
+from tests.optional import needs_tensorboard, needs_wandb
 from tests.train.test_loop import _samples
 
 
@@ -47,7 +48,7 @@ def _tensorboard_scalars(run: Path, tag: str) -> dict[int, float]:
     return out
 
 
-@pytest.mark.skipif(importlib.util.find_spec("tensorboard") is None, reason="tensorboard is not installed")
+@needs_tensorboard
 def test_report_to_tensorboard_writes_the_runs_loss(actions, tmp_path):
     r = CliRunner().invoke(
         app, _args(actions, tmp_path / "run", "--report-to", "tensorboard", "--lr", "1e-3")
@@ -60,7 +61,7 @@ def test_report_to_tensorboard_writes_the_runs_loss(actions, tmp_path):
     assert _tensorboard_scalars(tmp_path / "run", "val/action/loss")  # validation too
 
 
-@pytest.mark.skipif(importlib.util.find_spec("tensorboard") is None, reason="tensorboard is not installed")
+@needs_tensorboard
 def test_the_older_tensorboard_flag_reports_to_tensorboard(actions, tmp_path):
     cfg = TrainConfig(
         data=(str(actions),), out=str(tmp_path / "run"), max_steps=2, batch_size=4, val_fraction=0.25,
@@ -79,7 +80,7 @@ def test_report_to_is_not_part_of_what_makes_a_run_the_same(actions, tmp_path):
     assert comparable(a) == comparable(b)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("wandb") is None, reason="wandb is not installed")
+@needs_wandb
 def test_report_to_wandb_offline_needs_no_network(actions, tmp_path, monkeypatch):
     monkeypatch.setenv("WANDB_MODE", "offline")
     monkeypatch.setenv("WANDB_SILENT", "true")
