@@ -81,7 +81,8 @@ def test_the_bundled_vlms_keep_their_recipes():
     xs = json.loads((BUNDLED_DIR / "xs" / "recipe.json").read_text())["recipe"]
     assert recipe_of(PretrainConfig(out="", seed=300000000)) == xs
     assert bundled_checkpoint(xs) == BUNDLED_DIR / "xs" / "final"
-    assert bundled_checkpoint({**xs, "where_answer": "text"}) is None  # a text VLM is never the tokens one
+    # A text VLM is never the tokens one: the same recipe in text is the studies' arm-text start.
+    assert bundled_checkpoint({**xs, "where_answer": "text"}) == BUNDLED_DIR / "xs-arm-text" / "final"
 
 
 @pytest.mark.parametrize(("preset", "bundled"), [("xs", "xs-objects"), ("xs-vit", "xs-vit")])
@@ -241,3 +242,35 @@ def test_rosa_pretrain_takes_the_where_answer_form(tmp_path, monkeypatch):
     assert r.exit_code == 0 and seen[1].where_answer == "tokens"
     r = CliRunner().invoke(app, ["pretrain", "--out", str(tmp_path), "--where-answer", "digits"])
     assert r.exit_code != 0 and "PretrainConfig.where_answer" in r.output and len(seen) == 2
+
+
+@pytest.mark.parametrize(("preset", "bundled"), [("xs", "xs-arm-text"), ("xs-vit", "xs-vit-arm-text")])
+def test_the_studies_arm_text_start_is_bundled_and_names_the_gripper_in_digits(tmp_path, preset, bundled):
+    """``bundled/xs-arm-text`` and ``bundled/xs-vit-arm-text``: the start the pre-registered studies run from (the
+    xs recipe with every where answer in text, the arm posed and asked about), found from an empty workspace without
+    pretraining, so a fresh machine's study runs are keyed by the shipped VLM."""
+    from dataclasses import replace
+
+    from rosa.core import EVAL_SEED_START
+    from rosa.experiments.confirmatory import config_of, experiment_for
+    from rosa.policy import load_policy
+    from rosa.pretrain import BUNDLED_DIR
+    from rosa.train.where_eval import decode_text, where_answer_of
+
+    cfg = replace(config_of("default"), start="arm-text", preset=preset)
+    exp = experiment_for(cfg, "default", tmp_path / "results", 1, False)
+    ckpt = exp.ws.pretrained(exp.pre, make=False)
+    assert ckpt == BUNDLED_DIR / bundled / "final" and where_answer_of(ckpt) == "text"
+    assert not (tmp_path / "results" / "work" / "pretrain").exists()  # nothing pretrained
+    saved = json.loads((ckpt.parent / "pretrain_config.json").read_text())["config"]
+    assert {k: saved[k] for k in ("arm_fraction", "where_answer", "seed")} == {
+        "arm_fraction": 0.5,
+        "where_answer": "text",
+        "seed": 300000000,
+    }
+    assert "val_gripper" in json.loads((ckpt.parent / "where_error.json").read_text())["metrics"]
+    # With the arm posed it says where the gripper is, in digits, never in action tokens (how near: where_error.json).
+    qs = [q for i in range(4) for q in scene_questions("pick_place", EVAL_SEED_START + i, 96, pose_arm=True)]
+    grip = [q for q in qs if q["kind"] == "where" and GRIPPER in q["question"]]
+    answers = decode_text(load_policy(ckpt), [q["image"] for q in grip], [q["question"] for q in grip])
+    assert len(grip) == 4 and all(parse_where(a) is not None and "<act_" not in a for a in answers), answers
