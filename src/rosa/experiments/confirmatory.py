@@ -37,6 +37,7 @@ from rosa.experiments.harness import offline
 from rosa.experiments.harness.paired import (
     cached_record,
     episodes_of,
+    episodes_recorded,
     run_bounds,
     study_statuses,
     success_matrix,
@@ -252,9 +253,8 @@ def run_confirmatory(
         for name, arm in arms(cfg, seed).items():
             run_dir = exp.ws.run_dir(arm, exp.pre)
             key = exp.ws.eval_name(ev)
-            done = exp.records.get(run_dir.name, f"episodes-{key}") is not None or (
-                (run_dir / key / "eval.json").exists()
-            )
+            # Evaluated in this workspace but not yet recorded counts too: recording it reads nothing new.
+            done = episodes_recorded(exp, run_dir.name, [ev]) or (run_dir / key / "eval.json").exists()
             skip = finished_only or (only is not None and (name, seed) not in only)
             if skip and not done:
                 missing.append(f"{name} seed {seed}")

@@ -36,12 +36,18 @@ def episodes_of(exp: Any, arm: ArmSpec, ev: EvalSpec) -> list[list[Any]]:
     return [rows[k] for k in sorted(rows)]
 
 
+def episodes_recorded(exp: Any, run: str, evs: Sequence[EvalSpec]) -> bool:
+    """Whether run ``run``'s episodes are recorded for every evaluation of ``evs``: the run is finished, wherever its
+    checkpoint is."""
+    return all(exp.records.get(run, f"episodes-{exp.ws.eval_name(ev)}") is not None for ev in evs)
+
+
 def run_status(exp: Any, arm: ArmSpec, evs: Sequence[EvalSpec]) -> str:
     """Where one arm's run stands, without naming any outcome (a pre-registered study is read only when complete):
     ``finished`` (its episodes recorded on every evaluation of ``evs``), ``trained``, ``training: step N of M`` or
     ``not started``."""
     run = exp.ws.run_dir(arm, exp.pre)
-    if all(exp.records.get(run.name, f"episodes-{exp.ws.eval_name(ev)}") is not None for ev in evs):
+    if episodes_recorded(exp, run.name, evs):
         return "finished"
     if (run / "final").is_dir():
         return "trained (evaluation not recorded yet)"

@@ -23,7 +23,13 @@ from pathlib import Path
 from typing import Any
 
 from rosa.experiments.harness import offline
-from rosa.experiments.harness.paired import cached_record, episodes_of, run_bounds, study_statuses
+from rosa.experiments.harness.paired import (
+    cached_record,
+    episodes_of,
+    episodes_recorded,
+    run_bounds,
+    study_statuses,
+)
 from rosa.experiments.harness.study import Experiment, paired_study_scale
 from rosa.experiments.metaworld.analysis import analyse, report
 from rosa.experiments.metaworld.config import (
@@ -102,9 +108,7 @@ def run_metaworld_study(
     for seed in cfg.seeds:
         for name, arm in arms(cfg, seed).items():
             run = exp.ws.run_dir(arm, exp.pre).name
-            done = all(
-                exp.records.get(run, f"episodes-{exp.ws.eval_name(ev)}") is not None for ev in evs.values()
-            )
+            done = episodes_recorded(exp, run, list(evs.values()))
             if (finished_only or (only is not None and (name, seed) not in only)) and not done:
                 missing.append(f"{name} seed {seed}")
                 continue
