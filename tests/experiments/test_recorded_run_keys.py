@@ -158,10 +158,21 @@ def test_the_committed_mechanism_study_keeps_its_run_keys(tmp_path):
                 assert ev in records[run]
 
 
+# Pilots run from an arm-text VLM pretrained in their workspace, before the same recipe was shipped
+# (bundled:xs-arm-text): their runs are keyed by that workspace path, which takes precedence over the shipped one.
+WORKSPACE_START = {
+    "confirmatory-arm-text/pilot-500-scenes.json",
+    "confirmatory-arm-text/first-start/pilot-2000-scenes.json",
+}
+
+
 @pytest.mark.parametrize("start", ["confirmatory", "confirmatory-arm-text"])
 def test_the_committed_confirmatory_pilots_keep_their_run_keys_and_file_names(start, tmp_path):
+    from rosa.experiments.harness.runner import config_hash
+    from rosa.pretrain import recipe_of
+
     records = _records("default")
-    pilots = sorted((RESULTS / start).glob("pilot*.json"))
+    pilots = sorted((RESULTS / start).glob("**/pilot*.json"))
     assert pilots
     for path in pilots:
         committed = json.loads(path.read_text())
@@ -170,10 +181,19 @@ def test_the_committed_confirmatory_pilots_keep_their_run_keys_and_file_names(st
         )
         assert confirmatory.pilot_stem(cfg) == path.stem
         exp = confirmatory.experiment_for(
-            cfg, "default", _fresh_root(tmp_path / path.stem, "default", parents=True), 1, False
+            cfg,
+            "default",
+            _fresh_root(
+                tmp_path / "-".join(path.relative_to(RESULTS).with_suffix("").parts), "default", parents=True
+            ),
+            1,
+            False,
         )
         assert exp.out.name == start
         _naming_only(exp.ws)
+        if path.relative_to(RESULTS).as_posix() in WORKSPACE_START:
+            recipe = recipe_of(exp.ws.pretrain_config(exp.pre))
+            (exp.ws.root / "pretrain" / f"{cfg.preset}-{config_hash(recipe)}" / "final").mkdir(parents=True)
         held = exp.ws.states(confirmatory.heldout_states_spec(cfg))
         for row in committed["lengths"]:
             arm = confirmatory.arms(replace(cfg, steps=row["steps"]), committed["seed"])["rosa"]
