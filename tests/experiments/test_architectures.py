@@ -4,12 +4,14 @@ the keypoint tower and patch tokens, paired by seed."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from rosa.experiments.architectures import (
     compare_architectures,
+    comparison_report,
     keyframe_analysis,
     keyframe_split,
     write_comparison,
@@ -82,6 +84,19 @@ def test_the_hypothesis_needs_the_gain_on_patch_tokens_its_labels_and_the_intera
     # The extra images, whatever their labels, do it: the shuffled control gains as much.
     images = _study(_per_arm({"baseline": 2.0, "rosa-shuffled": 0.0}, seed=3))
     assert compare_architectures({"xs": none, "xs-vit": images})["hypothesis"].startswith("not supported")
+
+
+def test_a_reference_stopped_at_its_gate_leaves_the_patch_token_half_alone_tested():
+    stopped = {"analysis": {"seeds_complete": [], "verdict": "incomplete"}}
+    labelled = _study(_per_arm({"baseline": 2.0, "rosa-shuffled": 2.0}, seed=2))
+    c = compare_architectures({"xs": stopped, "xs-vit": labelled})
+    assert c["hypothesis"].startswith("xs-vit half supported") and "xs contrast not tested" in c["hypothesis"]
+    assert "interaction" not in c and c["candidate_gains"]["rosa-shuffled"]["object"]["p"] < 0.05
+    images = _study(_per_arm({"baseline": 2.0, "rosa-shuffled": 0.0}, seed=3))
+    assert compare_architectures({"xs": stopped, "xs-vit": images})["hypothesis"].startswith(
+        "not supported on xs-vit"
+    )
+    assert "xs-vit: rosa vs baseline" in comparison_report(c).to_markdown(Path("."))
 
 
 def test_a_study_without_finished_seeds_is_named(tmp_path):

@@ -113,9 +113,11 @@ def compare_architectures(studies: dict[str, dict[str, Any]]) -> dict[str, Any]:
         raise ValueError(f"compare_architectures: expected two studies, got {sorted(studies)}")
     (ref, r_ref), (cand, r_cand) = studies.items()
     kf = {p: r["analysis"].get("keyframes") for p, r in studies.items()}
-    missing = [p for p, k in kf.items() if not k]
-    if missing:
-        raise ValueError(f"compare_architectures: {missing} have no finished seeds with keyframe records")
+    if not kf[cand]:
+        raise ValueError(f"compare_architectures: {[cand]} have no finished seeds with keyframe records")
+    if not kf[ref]:
+        # The reference stopped at its own gate: only the candidate's two tests exist (the protocol's second amendment).
+        return _candidate_only(ref, cand, studies, kf[cand])
     seeds = [s for s in r_ref["analysis"]["seeds_complete"] if s in r_cand["analysis"]["seeds_complete"]]
     out: dict[str, Any] = {"reference": ref, "candidate": cand, "seeds": seeds,
                            "verdicts": {p: r["analysis"]["verdict"] for p, r in studies.items()}}  # fmt: skip
@@ -124,8 +126,7 @@ def compare_architectures(studies: dict[str, dict[str, Any]]) -> dict[str, Any]:
         return out
 
     def gain(p: str, part: str, comp: str = "baseline") -> list[float]:
-        s_ = kf[p]["split_cm"]
-        return [s_[comp][s][part] - s_["rosa"][s][part] for s in seeds]
+        return _gains(kf[p], seeds, part, comp)
 
     inter = {part: seed_differences_test(np.subtract(gain(cand, part), gain(ref, part))) for part in PARTS}
     cand_tests = {
@@ -152,6 +153,34 @@ def compare_architectures(studies: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _candidate_only(ref: str, cand: str, studies: dict[str, Any], k: dict[str, Any]) -> dict[str, Any]:
+    seeds = studies[cand]["analysis"]["seeds_complete"]
+    out: dict[str, Any] = {"reference": ref, "candidate": cand, "seeds": seeds,
+                           "verdicts": {p: r["analysis"]["verdict"] for p, r in studies.items()}}  # fmt: skip
+    untested = f"the {ref} contrast not tested ({ref} has no finished seed)"
+    if len(seeds) < 2:
+        out["hypothesis"] = f"not tested: {len(seeds)} seed(s) finished on {cand}; {untested}"
+        return out
+    cand_tests = {
+        comp: {part: seed_differences_test(_gains(k, seeds, part, comp)) for part in PARTS}
+        for comp in COMPARATORS
+        if comp in k["split_cm"]
+    }
+    out["candidate_gains"] = cand_tests
+    ok = all(comp in cand_tests and cand_tests[comp]["object"]["p"] < ALPHA for comp in COMPARATORS)
+    out["hypothesis"] = (
+        f"{cand} half supported: ROSA lowers the object-driven keyframes' error against the baseline and the "
+        f"shuffled control (each p < {ALPHA:g}); {untested}"
+        if ok
+        else f"not supported on {cand}: a test has p >= {ALPHA:g} (intervals below); {untested}"
+    )
+    return out
+
+
+def _gains(k: dict[str, Any], seeds: list[str], part: str, comp: str) -> list[float]:
+    return [k["split_cm"][comp][s][part] - k["split_cm"]["rosa"][s][part] for s in seeds]
+
+
 def _sr(results: dict[str, Any], arm: str, seed: str) -> float:
     seeds = results["analysis"]["seeds_complete"]
     return results["analysis"]["arms"][arm]["sr_per_seed"][seeds.index(seed)]
@@ -164,26 +193,27 @@ def comparison_report(c: dict[str, Any]) -> Report:
         [[p, v] for p, v in c["verdicts"].items()],
     )
     rep.text(
-        f"**The architecture hypothesis: {c['hypothesis']}.** Seeds on both: {', '.join(c['seeds']) or 'none'}."
+        f"**The architecture hypothesis: {c['hypothesis']}.** Seeds compared: {', '.join(c['seeds']) or 'none'}."
     )
-    if "interaction" not in c:
+    if "candidate_gains" not in c:
         return rep
     rows = []
     for comp, parts in c["candidate_gains"].items():
         for part, t in parts.items():
             rows.append([f"{c['candidate']}: rosa vs {comp}", part, *_cells(t)])
-    for part, t in c["interaction"].items():
+    for part, t in c.get("interaction", {}).items():
         rows.append(
             [f"interaction: {c['candidate']} gain - {c['reference']} gain (vs baseline)", part, *_cells(t)]
         )
     rep.table(["test (one-sided, sign-flip over seeds)", "keyframes", "gain (cm, mean ± sample std)", "p",
                "95 % interval"], rows)  # fmt: skip
-    cl = c["closed_loop_gain_points"]
-    rep.text(
-        "ROSA - baseline closed-loop success per seed (points): "
-        + "; ".join(f"{p}: " + " / ".join(f"{v:+.1f}" for v in g.values()) for p, g in cl.items())
-        + "."
-    )
+    cl = c.get("closed_loop_gain_points", {})
+    if cl:
+        rep.text(
+            "ROSA - baseline closed-loop success per seed (points): "
+            + "; ".join(f"{p}: " + " / ".join(f"{v:+.1f}" for v in g.values()) for p, g in cl.items())
+            + "."
+        )
     return rep
 
 
