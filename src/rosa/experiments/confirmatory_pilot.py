@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from rosa.atomic import atomic_write_json
+from rosa.atomic import atomic_write_json, atomic_write_text
 from rosa.experiments.confirmatory import (
     EFFECT,
     SCALES,
@@ -111,7 +111,7 @@ def run_pilot(
     exp.out.mkdir(parents=True, exist_ok=True)
     stem = pilot_stem(cfg, scale)
     atomic_write_json(exp.out / f"{stem}.json", res)
-    (exp.out / f"{stem}.md").write_text(_pilot_report(cfg, res, exp.out, stem).to_markdown(exp.out))
+    atomic_write_text(exp.out / f"{stem}.md", _pilot_report(cfg, res, exp.out, stem).to_markdown(exp.out))
     return exp.out / stem
 
 
