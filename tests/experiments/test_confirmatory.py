@@ -15,7 +15,9 @@ from rosa.experiments.confirmatory import (
     analyse,
     arms,
     compare_presets,
+    experiment_for,
     pretrain_spec,
+    ratio_label,
     run_confirmatory,
     study_status,
 )
@@ -181,6 +183,16 @@ def test_one_pair_at_a_time_for_parallel_processes(tmp_path):
     assert not any("loss" in r["status"] or "%" in r["status"] for r in rows)
     with pytest.raises(ValueError, match="not arm:seed pairs"):
         run_confirmatory("tiny", tmp_path, workers=1, progress=False, only=(("rosa", 9),))
+
+
+def test_another_ratio_keeps_its_own_folder_and_pilot_gate(tmp_path):
+    # A pilot at 1:2 must not overwrite (or open) the gate the 1:4 pilot recorded.
+    paper = experiment_for(ConfirmatoryConfig(), "default", tmp_path, 1, False)
+    half = experiment_for(ConfirmatoryConfig(ratio=0.5), "default", tmp_path, 1, False)
+    assert paper.out.name == "confirmatory" and half.out.name == "confirmatory-1to2"
+    vit = ConfirmatoryConfig(ratio=1.0, preset="xs-vit", start="arm-text")
+    assert experiment_for(vit, "default", tmp_path, 1, False).out.name == "confirmatory-arm-text-xs-vit-1to1"
+    assert ratio_label(0.3) == "ratio-0.3"
 
 
 def test_no_study_run_before_a_pilot_passed_the_check(tmp_path):

@@ -58,6 +58,7 @@ STARTS = ("objects", "arm-text", "bundled")
 # The architectures whose starting VLMs the studies pretrain: keypoints and patch tokens.
 PRESETS = ("xs", "xs-vit")
 PAPER_50 = {"baseline": 18.6, "rosa": 25.7}  # Tab. 1, 50 demos: the +7.1 points the study is powered for
+PAPER_RATIO = 0.25  # the paper's state:action ratio (1:4); a study at another keeps its own results folder
 STATE_GOAL_CM = 5.0  # the manipulation check: ROSA's held-out state position error, mean over seeds
 EFFECT = (
     0.07  # the paper's effect size at 50 demos (fraction): the interval must exclude it for a powered null
@@ -80,7 +81,7 @@ class ConfirmatoryConfig:
     steps: int = field(default=6000, metadata={"range": (1, None)})
     """Optimizer steps of every arm (the baseline sees its demos more often). The study refuses to start until a
     recorded pilot passed the manipulation check at this length (--require-pilot)."""
-    ratio: float = field(default=0.25, metadata={"range": (0.0, 1.0)})
+    ratio: float = field(default=PAPER_RATIO, metadata={"range": (0.0, 1.0)})
     """State:action ratio of the ROSA arms (the paper's 1:4)."""
     state_scenes: int = field(default=100, metadata={"range": (2, None)})
     """Scenes of each seed's state pool."""
@@ -201,6 +202,12 @@ def config_of(scale: str) -> ConfirmatoryConfig:
     return SCALES[scale]
 
 
+def ratio_label(ratio: float) -> str:
+    """``1to2`` for 0.5, ``1to1`` for 1.0; the number itself where 1/ratio is no integer."""
+    inv = 1 / ratio
+    return f"1to{round(inv)}" if abs(inv - round(inv)) < 1e-9 else f"ratio-{ratio:g}"
+
+
 def experiment_for(
     cfg: ConfirmatoryConfig, scale: str, results_root: str | Path, workers: int, progress: bool
 ):
@@ -210,6 +217,8 @@ def experiment_for(
     # One results folder per start and architecture; the keypoint model's names predate the option.
     name = "confirmatory" + ("" if cfg.start == "objects" else f"-{cfg.start}")
     name += "" if cfg.preset == "xs" else f"-{cfg.preset}"
+    # Another state:action ratio keeps its own pilot gate and table beside the paper's 1:4.
+    name += "" if cfg.ratio == PAPER_RATIO else f"-{ratio_label(cfg.ratio)}"
     exp = Experiment(name, sc, results_root, workers, progress)
     exp.pre = pretrain_spec(cfg)
     return exp
