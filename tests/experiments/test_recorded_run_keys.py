@@ -166,7 +166,16 @@ WORKSPACE_START = {
 }
 
 
-@pytest.mark.parametrize("start", ["confirmatory", "confirmatory-arm-text", "confirmatory-arm-text-xs-vit"])
+@pytest.mark.parametrize(
+    "start",
+    [
+        "confirmatory",
+        "confirmatory-arm-text",
+        "confirmatory-arm-text-xs-vit",
+        "confirmatory-arm-text-xs-vit-1to2",
+        "confirmatory-arm-text-xs-vit-1to1",
+    ],
+)
 def test_the_committed_confirmatory_pilots_keep_their_run_keys_and_file_names(start, tmp_path):
     from rosa.experiments.harness.runner import config_hash
     from rosa.pretrain import recipe_of
