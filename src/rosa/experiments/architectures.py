@@ -115,64 +115,47 @@ def compare_architectures(studies: dict[str, dict[str, Any]]) -> dict[str, Any]:
     kf = {p: r["analysis"].get("keyframes") for p, r in studies.items()}
     if not kf[cand]:
         raise ValueError(f"compare_architectures: {[cand]} have no finished seeds with keyframe records")
-    if not kf[ref]:
-        # The reference stopped at its own gate: only the candidate's two tests exist (the protocol's second amendment).
-        return _candidate_only(ref, cand, studies, kf[cand])
-    seeds = [s for s in r_ref["analysis"]["seeds_complete"] if s in r_cand["analysis"]["seeds_complete"]]
+    # A reference stopped at its own gate leaves only the candidate's two tests (the protocol's second amendment).
+    alone = not kf[ref]
+    seeds = list(r_cand["analysis"]["seeds_complete"])
+    if not alone:
+        seeds = [s for s in r_ref["analysis"]["seeds_complete"] if s in seeds]
     out: dict[str, Any] = {"reference": ref, "candidate": cand, "seeds": seeds,
                            "verdicts": {p: r["analysis"]["verdict"] for p, r in studies.items()}}  # fmt: skip
+    untested = f"; the {ref} contrast not tested ({ref} has no finished seed)" if alone else ""
     if len(seeds) < 2:
-        out["hypothesis"] = f"not tested: {len(seeds)} seed(s) finished on both architectures"
+        where = cand if alone else "both architectures"
+        out["hypothesis"] = f"not tested: {len(seeds)} seed(s) finished on {where}{untested}"
         return out
-
-    def gain(p: str, part: str, comp: str = "baseline") -> list[float]:
-        return _gains(kf[p], seeds, part, comp)
-
-    inter = {part: seed_differences_test(np.subtract(gain(cand, part), gain(ref, part))) for part in PARTS}
     cand_tests = {
-        comp: {part: seed_differences_test(gain(cand, part, comp)) for part in PARTS}
+        comp: {part: seed_differences_test(_gains(kf[cand], seeds, part, comp)) for part in PARTS}
         for comp in COMPARATORS
         if comp in kf[cand]["split_cm"]
     }
-    out.update({"interaction": inter, "candidate_gains": cand_tests})
+    out["candidate_gains"] = cand_tests
+    both = all(comp in cand_tests and cand_tests[comp]["object"]["p"] < ALPHA for comp in COMPARATORS)
+    if alone:
+        out["hypothesis"] = (
+            f"{cand} half supported: ROSA lowers the object-driven keyframes' error against the baseline and the "
+            f"shuffled control (each p < {ALPHA:g}){untested}"
+            if both
+            else f"not supported on {cand}: a test has p >= {ALPHA:g} (intervals below){untested}"
+        )
+        return out
+    out["interaction"] = {
+        part: seed_differences_test(
+            np.subtract(_gains(kf[cand], seeds, part, "baseline"), _gains(kf[ref], seeds, part, "baseline"))
+        )
+        for part in PARTS
+    }
     out["closed_loop_gain_points"] = {
         p: {s: _sr(r, "rosa", s) - _sr(r, "baseline", s) for s in seeds} for p, r in studies.items()
     }
-    ok = (
-        cand_tests["baseline"]["object"]["p"] < ALPHA
-        and "rosa-shuffled" in cand_tests
-        and cand_tests["rosa-shuffled"]["object"]["p"] < ALPHA
-        and inter["object"]["p"] < ALPHA
-    )
     out["hypothesis"] = (
         f"supported: on {cand}, ROSA lowers the object-driven keyframes' error against the baseline and the shuffled "
         f"control, by more than on {ref} (each p < {ALPHA:g})"
-        if ok
+        if both and out["interaction"]["object"]["p"] < ALPHA
         else "not supported: at least one of the three tests has p >= 0.05 (intervals below)"
-    )
-    return out
-
-
-def _candidate_only(ref: str, cand: str, studies: dict[str, Any], k: dict[str, Any]) -> dict[str, Any]:
-    seeds = studies[cand]["analysis"]["seeds_complete"]
-    out: dict[str, Any] = {"reference": ref, "candidate": cand, "seeds": seeds,
-                           "verdicts": {p: r["analysis"]["verdict"] for p, r in studies.items()}}  # fmt: skip
-    untested = f"the {ref} contrast not tested ({ref} has no finished seed)"
-    if len(seeds) < 2:
-        out["hypothesis"] = f"not tested: {len(seeds)} seed(s) finished on {cand}; {untested}"
-        return out
-    cand_tests = {
-        comp: {part: seed_differences_test(_gains(k, seeds, part, comp)) for part in PARTS}
-        for comp in COMPARATORS
-        if comp in k["split_cm"]
-    }
-    out["candidate_gains"] = cand_tests
-    ok = all(comp in cand_tests and cand_tests[comp]["object"]["p"] < ALPHA for comp in COMPARATORS)
-    out["hypothesis"] = (
-        f"{cand} half supported: ROSA lowers the object-driven keyframes' error against the baseline and the "
-        f"shuffled control (each p < {ALPHA:g}); {untested}"
-        if ok
-        else f"not supported on {cand}: a test has p >= {ALPHA:g} (intervals below); {untested}"
     )
     return out
 
