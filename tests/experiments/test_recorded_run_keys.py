@@ -166,16 +166,19 @@ WORKSPACE_START = {
 }
 
 
-@pytest.mark.parametrize(
-    "start",
-    [
-        "confirmatory",
-        "confirmatory-arm-text",
-        "confirmatory-arm-text-xs-vit",
-        "confirmatory-arm-text-xs-vit-1to2",
-        "confirmatory-arm-text-xs-vit-1to1",
-    ],
+# Every committed confirmatory folder that holds a pilot: a new architecture or ratio is covered without listing it.
+PILOT_FOLDERS = sorted(
+    d.name for d in RESULTS.glob("confirmatory*") if d.is_dir() and any(d.glob("**/pilot*.json"))
 )
+
+
+def test_the_pilot_replay_finds_the_committed_pilots():
+    assert {"confirmatory", "confirmatory-arm-text", "confirmatory-arm-text-xs-vit-1to2"} <= set(
+        PILOT_FOLDERS
+    )
+
+
+@pytest.mark.parametrize("start", PILOT_FOLDERS)
 def test_the_committed_confirmatory_pilots_keep_their_run_keys_and_file_names(start, tmp_path):
     from rosa.experiments.harness.runner import config_hash
     from rosa.pretrain import recipe_of
