@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
+import fcntl
 import json
 import os
 import shutil
@@ -194,6 +195,18 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
         if full:
             raise disk_full_error(path) from e
         raise
+
+
+@contextlib.contextmanager
+def held_lock(path: str | os.PathLike) -> Iterator[None]:
+    """Hold an exclusive lock on the file ``path`` (created if missing) until the block ends, waiting for any
+    other holder: processes that fill one output, e.g. studies sharing a workspace, then do it one at a time."""
+    path = Path(path)
+    with names_disk_full(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)  # released when the file closes, also when the process is killed
+        yield
 
 
 def to_jsonable(obj: Any) -> Any:

@@ -107,3 +107,49 @@ def test_recorded_run_names_stay_when_training_fields_are_added(tmp_path, monkey
     ws = Workspace(tmp_path / "work", workers=1, progress=False)
     assert ws.run_dir(ArmSpec("baseline", **common)).name == "baseline-5bb70294ad"
     assert ws.run_dir(ArmSpec("rosa", states=st, ratio=0.25, **common)).name == "rosa-fff387fa9c"
+
+
+def _call_into(ask, got: list[Path]) -> None:
+    got.append(ask())
+
+
+def test_two_collectors_of_one_set_collect_it_once(tmp_path, monkeypatch):
+    import threading
+
+    import rosa.data.episodes as episodes
+    import rosa.data.states as states_mod
+
+    # Two studies sharing a workspace (one process per --runs) ask for the same demos and state pool at once: the
+    # second waits for the first and reuses its set instead of collecting beside it.
+    calls: list[str] = []
+    first_inside, second_inside, go_on = threading.Event(), threading.Event(), threading.Event()
+
+    def slow_collect(cfg, progress=True):
+        calls.append(cfg.out)
+        (second_inside if len(calls) > 1 else first_inside).set()
+        go_on.wait(30)
+        Path(cfg.out).mkdir(parents=True, exist_ok=True)
+        (Path(cfg.out) / "meta.json").write_text("{}")
+
+    monkeypatch.setattr(episodes, "collect_demos", slow_collect)
+    monkeypatch.setattr(states_mod, "collect_states", slow_collect)
+    ws = Workspace(tmp_path / "results", workers=1, progress=False)
+    for ask in (
+        lambda: ws.demos(DemoSpec(("pick_place",), 2)),
+        lambda: ws.states(StateSpec("relevant", 2, 2, tasks=("pick_place",))),
+    ):
+        calls.clear()
+        for e in (first_inside, second_inside, go_on):
+            e.clear()
+        got: list[Path] = []
+        threads = [threading.Thread(target=_call_into, args=(ask, got)) for _ in range(2)]
+        threads[0].start()
+        assert first_inside.wait(30)
+        threads[1].start()
+        # Unlocked, the second caller would find no finished set and start collecting within this wait.
+        assert not second_inside.wait(2)
+        go_on.set()
+        for t in threads:
+            t.join(60)
+        assert len(calls) == 1 and len(got) == 2 and got[0] == got[1]
+        assert (got[0] / "meta.json").exists()

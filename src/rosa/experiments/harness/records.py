@@ -18,13 +18,12 @@ its runs would otherwise be retrained.
 
 from __future__ import annotations
 
-import fcntl
 import glob
 import json
 from pathlib import Path
 from typing import Any
 
-from rosa.atomic import atomic_write_json, names_disk_full
+from rosa.atomic import atomic_write_json, held_lock, names_disk_full
 
 # Word for word as every records file carries it (writers at older commits write it too): a new wording would
 # flip the committed file's first line back and forth. The module is now rosa.experiments.harness.records.
@@ -74,8 +73,7 @@ class RunRecords:
 
     def _put(self, run: str, key: str, value: Any) -> None:
         # Several studies may fill one file at once: merge with what is on disk, under a lock, so none is lost.
-        with open(self.path.with_name(self.path.name + ".lock"), "w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
+        with held_lock(self.path.with_name(self.path.name + ".lock")):
             # Every write of the file holds this lock, so a temp copy found now is one a killed writer left.
             for tmp in self.path.parent.glob(f".{glob.escape(self.path.name)}.*.tmp"):
                 tmp.unlink(missing_ok=True)

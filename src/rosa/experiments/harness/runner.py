@@ -9,6 +9,7 @@ resume state, the evaluation record).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import shutil
@@ -16,6 +17,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from rosa.atomic import held_lock
 from rosa.core import check_train_seed
 
 # Seeds of the training side. Data of different kinds never shares seeds, so a state scene never
@@ -123,6 +125,12 @@ def prune_epoch_checkpoints(run: Path) -> None:
         shutil.rmtree(ckpt)
 
 
+def _collecting(out: Path) -> contextlib.AbstractContextManager[None]:
+    """The lock of one dataset's collection, beside it: two collectors of one set (studies run as one process per
+    ``--runs`` share a workspace) once raced, and one failed reading a unit the other was finalizing."""
+    return held_lock(out.with_name(f".{out.name}.lock"))
+
+
 class Workspace:
     """A directory of cached stage outputs, shared by the demo and every experiment."""
 
@@ -155,7 +163,9 @@ class Workspace:
         # Keyed by the collector's full plan, so a changed collection default never reuses stale data.
         out = self.root / "data" / f"demos-{config_hash(cfg.plan())}"
         if make and not (out / "meta.json").exists():
-            collect_demos(replace(cfg, out=str(out)), progress=self.progress)
+            with _collecting(out):  # another process may be collecting the same set: wait, then reuse it
+                if not (out / "meta.json").exists():
+                    collect_demos(replace(cfg, out=str(out)), progress=self.progress)
         return out
 
     def states(self, spec: StateSpec, make: bool = True) -> Path:
@@ -177,7 +187,9 @@ class Workspace:
             plan["workspace_from"] = self._portable(cfg.workspace_from)
         out = self.root / "data" / f"states-{config_hash(plan)}"
         if make and not (out / "meta.json").exists():
-            collect_states(replace(cfg, out=str(out)), progress=self.progress)
+            with _collecting(out):
+                if not (out / "meta.json").exists():
+                    collect_states(replace(cfg, out=str(out)), progress=self.progress)
         return out
 
     # ------------------------------------------------------------------ pretrain
