@@ -196,7 +196,8 @@ def test_another_ratio_keeps_its_own_folder_and_pilot_gate(tmp_path):
 
 
 def test_no_study_run_before_a_pilot_passed_the_check(tmp_path):
-    with pytest.raises(ValueError, match="no study run before a pilot passes"):
+    # With no pilot in --results at all, the message says where a pilot committed elsewhere must go.
+    with pytest.raises(ValueError, match="no study run before a pilot passes.*copy it to .*pilot.json"):
         run_confirmatory("tiny", tmp_path, workers=1, progress=False, require_pilot=True)
     out = tmp_path / "confirmatory-tiny"
     out.mkdir(parents=True)

@@ -339,6 +339,11 @@ def _check_pilot(cfg: ConfirmatoryConfig, scale: str, out: Path) -> None:
             f"the protocol starts no study run before a pilot passes the manipulation check at --steps {cfg.steps} "
             f"with --state-scenes {cfg.state_scenes}; {path}: {choice!r}. Run `rosa experiment confirmatory --pilot "
             f"{cfg.steps}` first (docs/research/2026-12-24-confirmatory-protocol.md), or pass --no-require-pilot"
+            + (
+                ""
+                if path.is_file()
+                else f"; a pilot committed elsewhere is read from --results: copy it to {path}"
+            )
         )
 
 
