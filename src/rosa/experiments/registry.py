@@ -85,7 +85,7 @@ class StudyRun(_Run):
     """Only print the design's power calculation (simulated; no training)."""
     runs: str | None = None
     """Only train and evaluate these comma-separated arm:seed pairs, e.g. 'baseline:0,rosa:0' (one process or machine
-    each); the report covers every finished pair."""
+    each), in the study's order (seed by seed, arms in order), not the list's; the report covers every finished pair."""
     status: bool = False
     """Only list every arm:seed run and where it stands (finished, training at step N, not started), showing no
     outcome: a running pre-registered study followed without being looked at."""
