@@ -168,3 +168,25 @@ def test_the_command_tree_loads_no_heavy_package():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"
+
+
+def test_a_command_that_needs_no_model_loads_no_model_library_and_the_bars_stay_off():
+    """`rosa tasks` (like the collectors) needs neither torch nor transformers, and importing transformers costs
+    seconds on every call; the root still turns the libraries' own progress bars off for when they come."""
+    code = (
+        "import sys\n"
+        "from rosa.cli import main\n"
+        "sys.argv = ['rosa', 'tasks']\n"
+        "try:\n"
+        "    main()\n"
+        "except SystemExit as e:\n"
+        "    assert not e.code, e.code\n"
+        "print('LOADED', sorted(m for m in ('torch', 'transformers') if m in sys.modules))\n"
+        "import transformers\n"
+        "print('BARS', transformers.utils.logging.is_progress_bar_enabled())\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "HF_HUB_DISABLE_PROGRESS_BARS"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr
+    lines = [line for line in r.stdout.splitlines() if line.startswith(("LOADED", "BARS"))]
+    assert lines == ["LOADED []", "BARS False"], r.stdout[-2000:]

@@ -116,12 +116,18 @@ def _root(
 ) -> None:
     """ROSA: collect robot-state and expert data, train LLaVA-style VLAs, evaluate closed-loop, deploy."""
     # Our stages draw their own progress bars; the libraries' per-save/per-load bars only add noise.
-    os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")  # read when datasets is imported
+    # Read when the libraries are imported; a command that needs neither (rosa tasks) then never pays the
+    # seconds that importing transformers costs.
+    os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
+    os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")  # transformers' bars follow the hub's
     if "datasets" in sys.modules:
         sys.modules["datasets"].disable_progress_bars()
-    import transformers  # already imported by `import rosa` (the vision tower registers with it)
+    if "transformers" in sys.modules:
+        sys.modules["transformers"].utils.logging.disable_progress_bar()
+    elif "huggingface_hub" in sys.modules:
+        from huggingface_hub.utils import disable_progress_bars
 
-    transformers.utils.logging.disable_progress_bar()
+        disable_progress_bars()
     from rosa.provenance import git_commit
 
     git_commit()  # cached now, so artefacts of a long job name the commit it started from, not a later one
