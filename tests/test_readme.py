@@ -106,8 +106,8 @@ SUBSTITUTIONS: dict[str, list[tuple[str, str, str]]] = {
         ),
         (
             r"--benchmark metaworld\b",
-            "--benchmark metaworld --tasks mw_reach",
-            "one Meta-World task (the tabletop's pick_place before it is not one of them)",
+            "--benchmark metaworld --tasks mw_reach --held-out-tasks mw_drawer_open",
+            "one Meta-World task and one held-out task (the tabletop's pick_place before it is not one of them)",
         ),
         (r"--demos-per-task 20\b", "--demos-per-task 2", "two demos per task"),
         (r"--epochs 4\b", "--epochs 1", "one epoch"),

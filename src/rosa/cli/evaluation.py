@@ -79,6 +79,7 @@ def eval_cmd(
     flags={
         "out": Flag(callback=check_out_dir),
         "tasks": Flag(split=True, repeat=False),
+        "held_out_tasks": Flag(split=True, repeat=False),
         "freeze_vision": Flag(decls=("--freeze-vision/--train-vision",)),
         "concurrent_arms": Flag(decls=("--concurrent-arms/--sequential-arms",)),
         "keep_checkpoints": Flag(decls=("--keep-checkpoints",)),

@@ -45,13 +45,29 @@ def test_metaworld_defaults_are_its_kept_training_tasks_and_the_command_line_win
     kept = metaworld.tasks()
     assert cfg.tasks and all(t in kept and not kept[t].held_out for t in cfg.tasks)
     assert "mw_reach" in cfg.tasks and not set(cfg.tasks) & metaworld.EXCLUDED
-    assert cfg.unseen_tasks == tuple(t for t, s in kept.items() if s.held_out)
+    assert cfg.held_out_tasks == tuple(t for t, s in kept.items() if s.held_out)
     assert demo_config("metaworld", out="o", demos_per_task=3).demos_per_task == 3
     assert reproduce_command(cfg) == "rosa demo --benchmark metaworld --out o"
     assert reproduce_command(demo_config("metaworld", out="o", epochs=2)).endswith("--out o --epochs 2")
     # The tabletop keeps DemoConfig's own defaults, and its command line no --benchmark.
-    assert demo_config(out="o") == DemoConfig(out="o") and DemoConfig(out="o").unseen_tasks == ()
+    assert demo_config(out="o") == DemoConfig(out="o") and DemoConfig(out="o").held_out_tasks == ()
     assert "--benchmark" not in reproduce_command(DemoConfig(out="o"))
+
+
+@needs_metaworld
+def test_held_out_tasks_are_meta_worlds_test_tasks_only_and_a_subset_is_reproduced(tmp_path):
+    cfg = demo_config("metaworld", out="o", held_out_tasks=("mw_drawer_open",))
+    assert cfg.held_out_tasks == ("mw_drawer_open",)
+    assert reproduce_command(cfg) == "rosa demo --benchmark metaworld --out o --held-out-tasks mw_drawer_open"
+    with pytest.raises(ValueError, match=r"\['mw_reach'\] are not held-out tasks of benchmark 'metaworld'"):
+        demo_config("metaworld", out="o", held_out_tasks=("mw_reach",))
+    with pytest.raises(ValueError, match="only Meta-World has held-out tasks"):
+        DemoConfig(out="o", held_out_tasks=("mw_drawer_open",))
+    out = str(tmp_path / "o")
+    r = CliRunner().invoke(
+        app, ["demo", "--out", out, "--benchmark", "metaworld", "--held-out-tasks", "nope"]
+    )
+    assert r.exit_code == 2 and "are not held-out tasks" in r.output and "Traceback" not in r.output
 
 
 @needs_metaworld

@@ -137,16 +137,15 @@ TINY_MW = ["--benchmark", "metaworld", "--tasks", "mw_reach", "--init", "random"
 
 
 @needs_metaworld
-def test_tiny_metaworld_demo_trains_decodes_and_reports_held_out_tasks(tmp_path, monkeypatch):
+def test_tiny_metaworld_demo_trains_decodes_and_reports_held_out_tasks(tmp_path):
     import numpy as np
 
     from rosa.core import ANGLE_DIMS
     from rosa.sim import metaworld
 
-    # One held-out task of the three keeps the test short; the demo evaluates whatever unseen_tasks names.
-    monkeypatch.setattr(DemoConfig, "unseen_tasks", property(lambda self: ("mw_drawer_open",)))
     out = tmp_path / "mw"
-    r = CliRunner().invoke(app, ["demo", "--out", str(out), *TINY_MW])
+    # One held-out task of the three keeps the test short.
+    r = CliRunner().invoke(app, ["demo", "--out", str(out), *TINY_MW, "--held-out-tasks", "mw_drawer_open"])
     assert r.exit_code == 0, r.output
     md = (out / "report.md").read_text()
     for needle in ("on Meta-World", "| mw_reach |", "Success rate on held-out tasks", "| mw_drawer_open |"):

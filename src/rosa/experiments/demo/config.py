@@ -25,6 +25,11 @@ class DemoConfig:
     its own defaults for --tasks, --demos-per-task, --state-scenes and --eval-episodes)."""
     tasks: tuple[str, ...] = DEFAULT_TASKS
     """Comma-separated benchmark tasks."""
+    # Meta-World's default is every kept ML10 test task (metaworld_defaults); the tabletop has none (its held-out
+    # variants are the unseen study's, rosa.experiments.unseen).
+    held_out_tasks: tuple[str, ...] = ()
+    """Comma-separated held-out tasks, evaluated too and never trained on (Meta-World; default: ML10's kept test
+    tasks)."""
     # Sized to about 20 minutes on 2 cores; how it was chosen: docs/research/2026-12-20-demo-default.md.
     demos_per_task: int = field(default=150, metadata={"range": (1, 1_000_000)})
     """Expert demos per task."""
@@ -137,23 +142,25 @@ class DemoConfig:
             _require_metaworld()
             valid = [t for t, spec in metaworld.tasks().items() if not spec.held_out]
             wrong = [t for t in self.tasks if t not in valid]
+            held_out = [t for t, spec in metaworld.tasks().items() if spec.held_out]
+            wrong_held_out = [t for t in self.held_out_tasks if t not in held_out]
+            if wrong_held_out:
+                raise ValueError(
+                    f"DemoConfig.held_out_tasks: {wrong_held_out} are not held-out tasks of benchmark 'metaworld'; "
+                    f"valid: {held_out}"
+                )
         else:
             valid, wrong = [], [t for t in self.tasks if t in metaworld.ml10_tasks()]
+            if self.held_out_tasks:
+                raise ValueError(
+                    "DemoConfig.held_out_tasks: only Meta-World has held-out tasks (pass --benchmark metaworld); "
+                    "the tabletop's held-out variants are rosa experiment unseen's"
+                )
         if wrong:
             raise ValueError(
                 f"DemoConfig.tasks: {wrong} are not training tasks of benchmark {self.benchmark!r}"
                 + (f"; valid: {valid}" if valid else "; pass --benchmark metaworld for Meta-World's tasks")
             )
-
-    @property
-    def unseen_tasks(self) -> tuple[str, ...]:
-        """The held-out tasks the demo also evaluates: ML10's kept test tasks on Meta-World, none on the tabletop
-        (its held-out variants are the unseen study's, rosa.experiments.unseen)."""
-        from rosa.sim import metaworld
-
-        if self.benchmark != "metaworld":
-            return ()
-        return tuple(t for t, spec in metaworld.tasks().items() if spec.held_out)
 
 
 def metaworld_defaults() -> dict[str, object]:
@@ -165,6 +172,8 @@ def metaworld_defaults() -> dict[str, object]:
     return {
         # The ML10 training tasks whose keyframe replay reaches 95 % (results/metaworld/replay.md).
         "tasks": tuple(t for t, spec in metaworld.tasks().items() if not spec.held_out),
+        # ML10's kept test tasks, evaluated on the `unseen` split: the paper's claim about unseen tasks.
+        "held_out_tasks": tuple(t for t, spec in metaworld.tasks().items() if spec.held_out),
         # 8 tasks x 50 demos: about the tabletop default's 3 x 150 keyframe samples, so an epoch costs the same.
         "demos_per_task": 50,
         # 10 scenes per task (the tabletop's ~17 per task over 8 tasks would double the state collection); drawn

@@ -84,7 +84,7 @@ def _success_section(
     rep: Report, cfg: DemoConfig, b: dict, r: dict, out: Path, held_out: bool = False
 ) -> None:
     """The success table, verdict and chart of one evaluation: the training tasks, or ``held_out`` ones."""
-    tasks = list(cfg.unseen_tasks if held_out else cfg.tasks)
+    tasks = list(cfg.held_out_tasks if held_out else cfg.tasks)
     if held_out:
         rep.heading("Success rate on held-out tasks (%)")
         rep.text(

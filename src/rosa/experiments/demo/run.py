@@ -128,9 +128,9 @@ def run_demo(cfg: DemoConfig) -> Path:
         for arm in (baseline, rosa):
             results[arm.name] = stage(f"evaluate {arm.name}", lambda a=arm: ws.evaluate(a, ev, pre))
     unseen: dict = {}
-    if cfg.unseen_tasks:
+    if cfg.held_out_tasks:
         # The same protocol on tasks neither arm saw in training (Meta-World: ML10's held-out test tasks).
-        ev_unseen = replace(ev, tasks=cfg.unseen_tasks, split="unseen")
+        ev_unseen = replace(ev, tasks=cfg.held_out_tasks, split="unseen")
         for arm in (baseline, rosa):
             unseen[arm.name] = stage(
                 f"evaluate {arm.name} on held-out tasks", lambda a=arm: ws.evaluate(a, ev_unseen, pre)
