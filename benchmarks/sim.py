@@ -9,7 +9,9 @@
 * seconds of CPU per keyframe move (mean over the expert episodes);
 * Meta-World (when installed) control steps per second with a render after each: our wrapper
   (``MetaWorldEnv.control_step`` + ``render``) vs bare ``gym.make("Meta-World/MT1", ...)`` (``step`` +
-  ``render``) at the same camera and size, and their ratio.
+  ``render``) at the same camera and size, and their ratio;
+* Meta-World renders per second as it ships, with its one shadow-casting light's shadow off, and the tabletop's at
+  the same size: what the shadow map (``shadowsize`` 4096) costs on a software renderer.
 """
 
 from __future__ import annotations
@@ -132,6 +134,39 @@ def metaworld_fps(frames: int, task: str = "mw_reach", size: int = 96) -> tuple[
     return best_ours, best_bare
 
 
+def metaworld_render_costs(frames: int, task: str = "mw_reach", size: int = 96) -> dict[str, float]:
+    """Renders per second of one Meta-World frame: as shipped, without its shadow, and a tabletop frame."""
+    import mujoco
+
+    from rosa.sim import metaworld
+
+    mw = make_env(task, image_size=size)
+    mw.reset(seed=0)
+    model, data = mw.unwrapped.sim.model, mw.unwrapped.sim.data
+    shadowless = mujoco.Renderer(model, size, size)
+    table = make_env("pick_place", image_size=size)
+    table.reset(seed=0)
+
+    def no_shadow() -> None:
+        shadowless.update_scene(data, camera=metaworld.CAMERA)
+        shadowless.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        shadowless.render()
+
+    runs = {"as shipped": mw.render, "shadow off": no_shadow, "tabletop": table.render}
+    best = dict.fromkeys(runs, 0.0)
+    for _ in range(3):  # interleaved, best of each: the machine is shared
+        for name, render in runs.items():
+            render()
+            t0 = time.perf_counter()
+            for _ in range(frames):
+                render()
+            best[name] = max(best[name], frames / (time.perf_counter() - t0))
+    shadowless.close()
+    mw.close()
+    table.close()
+    return best
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=50)
@@ -159,6 +194,10 @@ def main() -> None:
             f"Meta-World step+render per second ({metaworld.CAMERA}, {args.mw_size}px; wrapper vs bare MT1):"
         )
         print(f"  mw_reach  wrapper {fo:7.1f}  bare {fb:7.1f}  ratio {fo / fb:.2f}")
+        costs = metaworld_render_costs(args.frames, size=args.mw_size)
+        print(f"renders per second at {args.mw_size}px (Meta-World's shadow map, shadowsize 4096):")
+        for name, fps in costs.items():
+            print(f"  {name:10s} {fps:7.1f}  ratio to as shipped {fps / costs['as shipped']:.2f}")
     if args.skip_experts:
         return
     tasks = args.tasks or list(list_tasks("tabletop"))
