@@ -22,7 +22,7 @@ class DemoConfig:
     # Meta-World's defaults (tasks, demos, scenes, episodes) are metaworld_defaults(); the tabletop's are below.
     benchmark: str = "tabletop"
     """tabletop (our MuJoCo tasks) or metaworld (ML10's kept training tasks, plus its held-out tasks evaluated;
-    its own defaults for --tasks, --demos-per-task, --state-scenes and --eval-episodes)."""
+    its own defaults for --tasks, --held-out-tasks, --demos-per-task, --state-scenes and --eval-episodes)."""
     tasks: tuple[str, ...] = DEFAULT_TASKS
     """Comma-separated benchmark tasks."""
     # Meta-World's default is every kept ML10 test task (metaworld_defaults); the tabletop has none (its held-out
