@@ -33,7 +33,7 @@ test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks docs/_hooks
 	$(BIN)/ruff format --check src tests benchmarks docs/_hooks
 	$(BIN)/mkdocs build --strict --quiet
-	$(BIN)/python -m pytest tests -n 2 --dist loadfile
+	$(BIN)/python -m pytest tests -n 2 --dist loadfile --no-loadscope-reorder
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks docs/_hooks

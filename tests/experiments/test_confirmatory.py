@@ -103,6 +103,7 @@ def test_layouts_that_differ_between_arms_break_the_pairing_loudly():
         analyse(cfg, recs)
 
 
+@pytest.mark.slow
 def test_tiny_study_runs_end_to_end_and_reuses_its_records(tmp_path, monkeypatch):
 
     out = run_confirmatory("tiny", tmp_path, workers=1, progress=False)

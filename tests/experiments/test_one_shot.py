@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import pytest
 
+
+@pytest.mark.slow
 def test_one_shot_arms_train_on_every_demo(tmp_path, monkeypatch):
     # One demo per task and validation by episode would hold out whole tasks' only demos.
     from rosa.experiments import one_shot as module

@@ -32,6 +32,7 @@ def results(tmp_path_factory):
 
 # The module's fixture runs every experiment at the tiny scale; on a loaded 2-core machine that outlasts the
 # suite's default hang guard.
+@pytest.mark.slow
 @pytest.mark.timeout(1800)
 def test_each_arm_is_announced_with_its_run_and_cache_status(results):
     out = (results / "cli-output.txt").read_text()

@@ -194,6 +194,7 @@ def _cli(args: list[str], env_extra: dict[str, str] | None = None) -> subprocess
     )
 
 
+@pytest.mark.slow
 def test_resume_after_kill_mid_epoch_is_bit_exact(datasets_dir, tmp_path):
     d = datasets_dir
     args = [

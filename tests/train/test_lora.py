@@ -84,6 +84,7 @@ def test_an_adapter_without_its_base_is_refused_clearly(actions, tmp_path):
         VLAPolicy.from_pretrained(run / FINAL_DIR / ADAPTER_DIR)
 
 
+@pytest.mark.slow
 def test_a_killed_lora_run_resumes_to_the_uninterrupted_weights(actions, tmp_path):
     args = ["--data", str(actions), "--lora", "--max-steps", "6", "--batch-size", "4"]
     args += ["--val-fraction", "0.125", "--save-every-steps", "2", "--no-progress", "--seed", "0"]

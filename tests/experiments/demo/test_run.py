@@ -136,6 +136,7 @@ def test_state_pool_is_sized_to_cover_the_ratio_of_the_demos():
 TINY_MW = ["--benchmark", "metaworld", "--tasks", "mw_reach", "--init", "random", *TINY_BUDGET]
 
 
+@pytest.mark.slow
 @needs_metaworld
 def test_tiny_metaworld_demo_trains_decodes_and_reports_held_out_tasks(tmp_path):
     import numpy as np

@@ -41,6 +41,7 @@ def _episodes(run: Path) -> list[dict]:
     return sorted(rows, key=lambda r: (r["task"], r["repeat"], r["index"]))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(torch.cuda.is_available(), reason="the arms train side by side only without a GPU")
 def test_concurrent_arms_give_what_one_stage_after_another_gives(tmp_path, monkeypatch):
     # Two cores -> one torch thread per arm; the sequential run below uses one thread too, so nothing but the

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 
 def test_the_wide_vlm_scale_asks_for_its_own_bundled_vlm_and_the_default_keeps_the_first(tmp_path):
     from rosa.experiments.harness.study import Experiment, get_scale
@@ -18,6 +20,7 @@ def test_the_wide_vlm_scale_asks_for_its_own_bundled_vlm_and_the_default_keeps_t
     assert wide.out == tmp_path / "unseen-wide-vlm"
 
 
+@pytest.mark.slow
 def test_every_arm_of_the_default_scale_makes_a_valid_training_config(tmp_path):
     from rosa.experiments.harness.study import Experiment, get_scale
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 
+import pytest
 from typer.testing import CliRunner
 
 from rosa.cli import app
@@ -13,6 +14,7 @@ from tests.experiments.replay import forbid_recompute
 from tests.optional import needs_metaworld
 
 
+@pytest.mark.slow
 @needs_metaworld
 def test_tiny_study_trains_every_arm_and_plays_both_task_sets_on_paired_layouts(tmp_path, monkeypatch):
     # One training task and two arms keep it short; the rest of the design is the tiny scale's.
