@@ -11,7 +11,7 @@
   (``MetaWorldEnv.control_step`` + ``render``) vs bare ``gym.make("Meta-World/MT1", ...)`` (``step`` +
   ``render``) at the same camera and size, and their ratio;
 * Meta-World renders per second as it ships, with its one shadow-casting light's shadow off, and the tabletop's at
-  the same size: what the shadow map (``shadowsize`` 4096) costs on a software renderer.
+  the same size: what the shadow map costs on a software renderer.
 """
 
 from __future__ import annotations
@@ -134,8 +134,11 @@ def metaworld_fps(frames: int, task: str = "mw_reach", size: int = 96) -> tuple[
     return best_ours, best_bare
 
 
-def metaworld_render_costs(frames: int, task: str = "mw_reach", size: int = 96) -> dict[str, float]:
-    """Renders per second of one Meta-World frame: as shipped, without its shadow, and a tabletop frame."""
+def metaworld_render_costs(
+    frames: int, task: str = "mw_reach", size: int = 96
+) -> tuple[dict[str, float], int]:
+    """Renders per second of one Meta-World frame (as shipped, without its shadow) and of a tabletop frame, with
+    the Meta-World model's shadow map size."""
     import mujoco
 
     from rosa.sim import metaworld
@@ -164,7 +167,7 @@ def metaworld_render_costs(frames: int, task: str = "mw_reach", size: int = 96) 
     shadowless.close()
     mw.close()
     table.close()
-    return best
+    return best, int(model.vis.quality.shadowsize)
 
 
 def main() -> None:
@@ -194,8 +197,8 @@ def main() -> None:
             f"Meta-World step+render per second ({metaworld.CAMERA}, {args.mw_size}px; wrapper vs bare MT1):"
         )
         print(f"  mw_reach  wrapper {fo:7.1f}  bare {fb:7.1f}  ratio {fo / fb:.2f}")
-        costs = metaworld_render_costs(args.frames, size=args.mw_size)
-        print(f"renders per second at {args.mw_size}px (Meta-World's shadow map, shadowsize 4096):")
+        costs, shadowsize = metaworld_render_costs(args.frames, size=args.mw_size)
+        print(f"renders per second at {args.mw_size}px (Meta-World's shadow map: shadowsize {shadowsize}):")
         for name, fps in costs.items():
             print(f"  {name:10s} {fps:7.1f}  ratio to as shipped {fps / costs['as shipped']:.2f}")
     if args.skip_experts:

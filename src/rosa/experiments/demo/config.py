@@ -140,9 +140,10 @@ class DemoConfig:
 
         if self.benchmark == "metaworld":
             _require_metaworld()
-            valid = [t for t, spec in metaworld.tasks().items() if not spec.held_out]
+            specs = metaworld.tasks()
+            valid = [t for t, spec in specs.items() if not spec.held_out]
             wrong = [t for t in self.tasks if t not in valid]
-            held_out = [t for t, spec in metaworld.tasks().items() if spec.held_out]
+            held_out = [t for t, spec in specs.items() if spec.held_out]
             wrong_held_out = [t for t in self.held_out_tasks if t not in held_out]
             if wrong_held_out:
                 raise ValueError(
