@@ -18,6 +18,7 @@ from rosa.experiments.confirmatory import (
     experiment_for,
     pretrain_spec,
     ratio_label,
+    report,
     run_confirmatory,
     study_status,
 )
@@ -92,6 +93,24 @@ def test_the_verdict_follows_the_protocols_rule():
     assert analyse(cfg, recs)["verdict"].startswith("invalid")
     del recs["rosa"]["seeds"]["4"]
     assert analyse(cfg, recs)["verdict"].startswith("incomplete: 4 of 5 seeds")
+
+
+def test_the_report_names_the_primary_test_and_prints_its_p(tmp_path):
+    cfg = ConfirmatoryConfig(seeds=(0, 1, 2, 3, 4))
+    rng = np.random.default_rng(1)
+    base = (rng.random((5, 60)) < 0.3).astype(float)
+    gain = np.maximum(base, (rng.random((5, 60)) < 0.1).astype(float))
+    a = analyse(cfg, _per_arm({"baseline": base, "rosa": gain, "rosa-shuffled": base}))
+    md = report(cfg, {"analysis": a, "command": "rosa experiment confirmatory"}, tmp_path).to_markdown(
+        tmp_path
+    )
+    # The protocol's primary test is the exact sign-flip over seeds; the t-test over seeds is only reported.
+    assert "exact one-sided sign-flip test over seeds" in md and "one-sided t-test over seeds" not in md
+    primary = a["tests"]["rosa_vs_baseline"]["primary"]
+    row = next(line for line in md.splitlines() if line.startswith("| rosa vs baseline"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[2] == f"{primary['p']:.3f}" and cells[4] == f"{primary['t_p']:.3f}"
+    assert primary["p"] != primary["t_p"]  # the two columns could be told apart
 
 
 def test_layouts_that_differ_between_arms_break_the_pairing_loudly():

@@ -478,16 +478,19 @@ def report(cfg: ConfirmatoryConfig, res: dict[str, Any], out: Path) -> Report:
         ci = "-" if p is None else f"[{100 * p['low']:+.1f}, {100 * p['high']:+.1f}]"
         diff = "-" if p is None else f"{100 * p['mean']:+.1f}"
         bs = t["two_way_bootstrap_95"]
-        trows.append([k.replace("_", " "), diff, _fmt_p(p and p["p"]), ci, _fmt_p(t["layout_sign_flip_p"]),
+        trows.append([k.replace("_", " "), diff, _fmt_p(p and p["p"]), ci, _fmt_p(p and p["t_p"]),
+                      _fmt_p(t["layout_sign_flip_p"]),
                       f"[{100 * bs[0]:+.1f}, {100 * bs[1]:+.1f}]", _fmt_p(t["fisher_pooled_p"])])  # fmt: skip
     rep.table(
-        ["comparison", "difference (points)", "primary p", "primary 95 % interval", "layout sign-flip p (secondary)",
+        ["comparison", "difference (points)", "primary p", "primary 95 % interval", "t-test p over seeds (secondary)",
+         "layout sign-flip p (secondary)",
          "two-way bootstrap 95 % (secondary)", "Fisher pooled p (secondary)"],
         trows,
     )  # fmt: skip
     rep.text(
-        "Primary: each seed's success difference paired by layout, then a one-sided t-test over seeds "
-        "(rosa.experiments.harness.stats.seed_level_test). The layout sign-flip and Fisher p treat the trained runs as fixed "
+        "Primary: each seed's success difference paired by layout, then an exact one-sided sign-flip test over seeds, "
+        "and the interval that inverts it (rosa.experiments.harness.stats.seed_level_test). The t-test p over the same "
+        "per-seed differences is reported beside it. The layout sign-flip and Fisher p treat the trained runs as fixed "
         "and run anticonservative when runs vary; they are reported, not decided on."
     )
     c = a["checks"]
