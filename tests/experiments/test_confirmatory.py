@@ -110,7 +110,7 @@ def test_the_report_names_the_primary_test_and_prints_its_p(tmp_path):
     row = next(line for line in md.splitlines() if line.startswith("| rosa vs baseline"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[2] == f"{primary['p']:.3f}" and cells[4] == f"{primary['t_p']:.3f}"
-    assert primary["p"] != primary["t_p"]  # the two columns could be told apart
+    assert f"{primary['p']:.3f}" != f"{primary['t_p']:.3f}"  # so the two columns can be told apart
 
 
 def test_layouts_that_differ_between_arms_break_the_pairing_loudly():
