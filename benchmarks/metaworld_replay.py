@@ -29,9 +29,13 @@ from rosa.sim import metaworld
 GOAL = 0.95
 # What inspecting failed replays showed (printed under the table for the tasks left out).
 NOTES = {
-    "mw_pick_place": (
-        "the policy moves on towards the goal while its fingers close, so the keyframe where they come to rest "
-        "lies 1-2 cm past the puck and the replay's grasp (move, then close) catches its edge"
+    "mw_sweep_into": (
+        "its policy closes the fingers on the way down; a failed replay ends 2 cm beside the hole (the expert's own "
+        "sweep bends where the straight keyframe move does not) or stops on the cube 1.5 cm above its keyframe"
+    ),
+    "mw_lever_pull": (
+        "its policy searches around the lever for hundreds of control steps, so its demos have three times as many "
+        "keyframes as the other tasks' (the table's mean), and the replays lose the lever on the way"
     ),
 }
 
@@ -83,7 +87,8 @@ def table(rows: list[dict]) -> str:
     ]
     for r in rows:
         rate = r["replay"] / r["expert"] if r["expert"] else 0.0
-        used = "yes" if rate >= GOAL else f"no: replay {100 * rate:.0f} % < {100 * GOAL:.0f} %"
+        # One decimal in the reason: 18/19 is 94.7 %, which a rounded "95 % < 95 %" would hide.
+        used = "yes" if rate >= GOAL else f"no: replay {100 * rate:.1f} % < {100 * GOAL:.0f} %"
         lines.append(
             f"| {r['task']} | {r['split']} | {r['expert']}/{r['episodes']} | {r['replay']}/{r['expert']} "
             f"({100 * rate:.0f} %) | {r['keyframes']:.1f} | {used} |"

@@ -58,7 +58,7 @@ def test_tasks_are_ml10s_train_and_test_classes() -> None:
 @needs_metaworld
 def test_gym_ids_are_registered() -> None:
     assert gym.registry["rosa/MwPush-v0"].kwargs == {"task": "mw_push"}
-    assert "rosa/MwPickPlace-v0" not in gym.registry  # left out: its keyframe replay falls short
+    assert "rosa/MwLeverPull-v0" not in gym.registry  # left out: its keyframe replay falls short
     env = gym.make("rosa/MwReach-v0", image_size=SIZE)
     obs, info = env.reset(seed=1)
     assert obs["image"].shape == (SIZE, SIZE, 3) and info["instruction"] in INSTRUCTIONS["reach-v3"]

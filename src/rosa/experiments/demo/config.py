@@ -175,13 +175,13 @@ def metaworld_defaults() -> dict[str, object]:
         "tasks": tuple(t for t, spec in metaworld.tasks().items() if not spec.held_out),
         # ML10's kept test tasks, evaluated on the `unseen` split: the paper's claim about unseen tasks.
         "held_out_tasks": tuple(t for t, spec in metaworld.tasks().items() if spec.held_out),
-        # 8 tasks x 50 demos: about the tabletop default's 3 x 150 keyframe samples, so an epoch costs the same.
-        "demos_per_task": 50,
-        # 10 scenes per task (the tabletop's ~17 per task over 8 tasks would double the state collection); drawn
+        # 10 tasks x 40 demos: about the tabletop default's 3 x 150 keyframe samples, so an epoch costs the same.
+        "demos_per_task": 40,
+        # 8 scenes per task (the tabletop's ~17 per task over 8 tasks would double the state collection); drawn
         # around each task's expert keyframes, as workspace="feasible" (DemoConfig's default) has it.
         "state_scenes": 80,
-        # 8 tasks x 10 episodes x 3 repeats: 240 episodes per arm, about the tabletop's 225 (the same standard error).
-        "eval_episodes": 10,
+        # 10 tasks x 8 episodes x 3 repeats: 240 episodes per arm, about the tabletop's 225 (the same standard error).
+        "eval_episodes": 8,
     }
 
 

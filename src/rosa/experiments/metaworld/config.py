@@ -11,7 +11,7 @@ STARTS = ("arm-text", "bundled")
 # ML10's training and held-out tasks whose keyframe replay reaches 95 % (results/metaworld/replay.md); fixed here,
 # not read from the package, so that the study's run keys do not move with rosa.sim.metaworld's task list.
 TRAIN_TASKS = (
-    "mw_reach", "mw_push", "mw_drawer_close", "mw_button_press_topdown", "mw_peg_insert_side", "mw_window_open",
+    "mw_reach", "mw_push", "mw_pick_place", "mw_door_open", "mw_drawer_close", "mw_button_press_topdown", "mw_peg_insert_side", "mw_window_open",
     "mw_sweep", "mw_basketball",
 )  # fmt: skip
 HELD_OUT_TASKS = ("mw_drawer_open", "mw_door_close", "mw_shelf_place")

@@ -76,7 +76,7 @@ INSTRUCTIONS: dict[str, tuple[str, ...]] = {
 }
 
 # Tasks whose keyframe replay falls short of 95 % (results/metaworld/replay.md says why): not offered.
-EXCLUDED: frozenset[str] = frozenset({"mw_pick_place", "mw_door_open", "mw_sweep_into", "mw_lever_pull"})
+EXCLUDED: frozenset[str] = frozenset({"mw_sweep_into", "mw_lever_pull"})
 
 
 def available() -> bool:
