@@ -82,5 +82,5 @@ def test_power_prints_one_row_per_scenario_and_seed_count_with_its_assumptions(m
     rows = [line for line in r.output.splitlines() if line.startswith("| 28 /")]
     assert len(rows) == 4 and all(row.split("|")[3].strip() == "5" for row in rows)
     assert (
-        "Per seed 32 training-task and 12 held-out layouts" in r.output
-    )  # the given layouts, not the defaults
+        "Per seed 40 training-task and 12 held-out layouts" in r.output
+    )  # the given layouts (10 tasks x 4), not the defaults
