@@ -62,7 +62,12 @@ def _make(scene: SceneOptions):
 def render_cmd(
     scene: Fields,
     out: Path = typer.Option(Path("render.png"), "--out", help="PNG to write."),
-    camera: str = typer.Option("front", "--camera", help="front | overhead | wrist"),
+    camera: str = typer.Option(
+        None,
+        "--camera",
+        help="Camera (default: the one policies see: front on the tabletop, corner2 on Meta-World); the tabletop "
+        "has front | overhead | wrist.",
+    ),
 ) -> None:
     """Render the first observation of an episode to a PNG."""
     import io
@@ -76,7 +81,7 @@ def render_cmd(
     env = _make(where)
     try:
         _, info = env.reset(seed=where.seed)
-        img = env.render(camera=camera)
+        img = env.render() if camera is None else env.render(camera=camera)
     except (KeyError, ValueError) as e:
         fail(str(e.args[0]) if e.args else str(e))
     buf = io.BytesIO()
@@ -114,7 +119,8 @@ def expert_cmd(
     where = SceneOptions(**scene.values)
     task, seed = where.task, where.seed
     env = _make(where)
-    if not env.task_cls.evaluable:
+    # Meta-World envs have no task class: every one of their tasks has an expert.
+    if not getattr(getattr(env, "task_cls", None), "evaluable", True):
         fail(f"{task!r} is a state-collection scene: it has no expert")
     if video is not None:
         env.record_dense = env.dense_images = True
@@ -126,6 +132,11 @@ def expert_cmd(
         if video is not None:
             frames.append(obs["image"])
         ex = env.expert()
+        if getattr(ex, "dense", False):  # Meta-World's scripted policies act every control step
+            trajectory, success = ex.rollout(env)
+            frames += [f["image"] for f in trajectory if "image" in f]
+            ok += success
+            continue
         while (a := ex.next_action(env)) is not None:
             obs, _, term, trunc, info = env.step(a)
             if video is not None:

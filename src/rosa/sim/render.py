@@ -103,7 +103,11 @@ class Renderers:
 
     def render(self, data: mujoco.MjData, size: int, camera: str | int = "front") -> np.ndarray:
         r = self.get(size)
-        r.update_scene(data, camera=camera)
+        try:
+            r.update_scene(data, camera=camera)
+        except ValueError as e:  # mujoco's own message names the camera only, not the ones there are
+            names = [self.model.camera(i).name for i in range(self.model.ncam)]
+            raise ValueError(f"camera {camera!r} is not in this scene; valid cameras: {names}") from e
         return r.render()
 
     def close(self) -> None:
