@@ -73,7 +73,9 @@ def _add_collect_command(c: _SimCollection) -> None:
         try:
             cfg = c.config(**fields.values)
             path = c.collect(cfg)
-        except (ValueError, KeyError, OSError) as e:
+        except KeyError as e:  # str() of a KeyError quotes its message
+            fail(str(e.args[0]) if e.args else str(e))
+        except (ValueError, OSError) as e:
             fail(str(e))
         typer.echo(f"wrote {path}: {c.report(cfg, read_meta(path))}")
 

@@ -40,13 +40,14 @@ def tasks_cmd(
 
     A variation (--variation) is one of a task's training set-ups (which objects, colours or target); a held-out
     variant (--split unseen --variant) is one its training demos never show."""
-    from rosa.sim import gym_id, list_tasks, list_variants
+    from rosa.sim import gym_id, list_tasks, list_variants, metaworld
 
     tasks, scenes, variants = list_tasks(), list_tasks("scene"), list_variants()
     if name is not None:
         if name not in tasks and name not in scenes:
             fail(
                 f"unknown task {name!r}; valid tasks: {sorted(tasks)}; state-collection scenes: {sorted(scenes)}"
+                + metaworld.left_out([name])
             )
         if name in tasks:
             typer.echo(f"{name}  {gym_id(name)}")

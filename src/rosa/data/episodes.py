@@ -176,14 +176,16 @@ class DemoUnit:
 
 
 def _check_demo_config(cfg: DemoCollectionConfig) -> None:
-    from rosa.sim import list_tasks
+    from rosa.sim import list_tasks, metaworld
 
     known = list_tasks("benchmark")
     if not cfg.tasks:
         raise ValueError("collect demos: no tasks given")
     unknown = [t for t in cfg.tasks if t not in known]
     if unknown:
-        raise KeyError(f"collect demos: unknown task(s) {unknown}; known tasks: {sorted(known)}")
+        raise KeyError(
+            f"collect demos: unknown task(s) {unknown}; known tasks: {sorted(known)}{metaworld.left_out(unknown)}"
+        )
     if len(set(cfg.tasks)) != len(cfg.tasks):
         raise ValueError(f"collect demos: tasks repeated in {list(cfg.tasks)}")
     if cfg.variation is not None:

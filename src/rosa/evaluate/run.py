@@ -18,12 +18,12 @@ from rosa.progress import progress_bar
 
 def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     """Run (or resume) the evaluation and write ``eval.json`` and ``eval.md`` under ``cfg.out``."""
-    from rosa.sim import list_tasks  # the simulator (mujoco): not at `rosa --help`
+    from rosa.sim import list_tasks, metaworld  # the simulator (mujoco): not at `rosa --help`
 
     known = list_tasks()
     for t in cfg.tasks:
         if t not in known:
-            raise ValueError(f"unknown task {t!r}; valid tasks: {sorted(known)}")
+            raise ValueError(f"unknown task {t!r}; valid tasks: {sorted(known)}{metaworld.left_out([t])}")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     record_path = out / "episodes.jsonl"

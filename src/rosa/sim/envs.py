@@ -55,7 +55,12 @@ def task_class(task: str) -> type:
     if task not in reg:
         bench = sorted(k for k, v in reg.items() if v.evaluable)
         scenes = sorted(k for k, v in reg.items() if not v.evaluable)
-        raise KeyError(f"unknown task {task!r}; valid tasks: {bench}; state-collection scenes: {scenes}")
+        from rosa.sim import metaworld
+
+        raise KeyError(
+            f"unknown task {task!r}; valid tasks: {bench}; state-collection scenes: {scenes}"
+            + metaworld.left_out([task])
+        )
     return reg[task]
 
 

@@ -12,6 +12,7 @@ from rosa.sim.metaworld.tasks import (
     EXCLUDED,
     HELD_OUT_VARIANT,
     INSTRUCTIONS,
+    left_out,
     ml10_tasks,
     task_name,
     tasks,
@@ -36,6 +37,25 @@ def test_without_the_package_nothing_is_listed_or_registered() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["False", "{}", "False", "False"]
+
+
+def test_an_error_names_a_left_out_task_and_why() -> None:
+    assert left_out(["mw_reach", "nope"]) == ""
+    assert "['mw_lever_pull'] left out" in left_out(["mw_lever_pull", "nope"]) and "95 %" in left_out(
+        ["mw_lever_pull"]
+    )
+
+
+@needs_metaworld
+def test_the_commands_refuse_a_left_out_task_saying_why() -> None:
+    from typer.testing import CliRunner
+
+    from rosa.cli import app
+
+    for args in (["tasks", "mw_sweep_into"], ["collect", "demos", "--tasks", "mw_sweep_into", "--out", "-"]):
+        r = CliRunner().invoke(app, args)
+        assert r.exit_code == 2 and "left out of the Meta-World tasks" in r.output, r.output
+        assert 'error: "' not in r.output  # the message itself, not a KeyError's quoted repr
 
 
 @needs_metaworld

@@ -13,6 +13,7 @@ Without the optional ``metaworld`` package the registry is empty: nothing is lis
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -77,6 +78,17 @@ INSTRUCTIONS: dict[str, tuple[str, ...]] = {
 
 # Tasks whose keyframe replay falls short of 95 % (results/metaworld/replay.md says why): not offered.
 EXCLUDED: frozenset[str] = frozenset({"mw_sweep_into", "mw_lever_pull"})
+
+
+def left_out(names: Iterable[str]) -> str:
+    """For an error about unknown task names: which of them ML10 has but rosa leaves out, and why ("" if none)."""
+    out = sorted(set(names) & EXCLUDED)
+    if not out:
+        return ""
+    return (
+        f"; {out} left out of the Meta-World tasks because their keyframe replay falls short of 95 % "
+        "(docs/benchmark.md, Meta-World)"
+    )
 
 
 def available() -> bool:
