@@ -33,6 +33,11 @@ def _turns(a: np.ndarray, b: np.ndarray) -> bool:
     return float(a @ b) / (na * nb) < np.cos(TURN_ANGLE)
 
 
+def _finger_adr(env: MetaWorldEnv) -> int:
+    """Where a finger joint (``r_close``) sits in ``qpos``: how far the fingers are closed."""
+    return int(env.sim.model.jnt_qposadr[env.sim.model.joint("r_close").id])
+
+
 def _gripper_as_grasped(env: MetaWorldEnv, frames: list[dict], initial: float) -> list[dict]:
     """The recorded gripper changes where the fingers come to rest after a command change, not at the command.
 
@@ -41,7 +46,7 @@ def _gripper_as_grasped(env: MetaWorldEnv, frames: list[dict], initial: float) -
     grasp happens where they stop. Algorithm 1 marks the gripper change; moved there, its keyframe is the grasp
     pose, and a replay (move, then gripper) closes around the object instead of landing on it with closed fingers.
     """
-    adr = env.sim.model.jnt_qposadr[env.sim.model.joint("r_close").id]
+    adr = _finger_adr(env)
     # Frame 0 is the state before the first step (``initial``), so a policy that closes on its very first step (the
     # hand starts at sweep-into's cube) has its grasp moved too, not recorded as closed from the start.
     finger = np.array([np.nan] + [f["qpos"][adr] for f in frames])
@@ -73,17 +78,14 @@ class DenseExpert:
         self.max_control_steps = max_control_steps
         self.after_success = after_success
 
-    @staticmethod
-    def _finger(env: MetaWorldEnv) -> float:
-        return float(env.sim.data.qpos[env.sim.model.jnt_qposadr[env.sim.model.joint("r_close").id]])
-
     def _wait_for_fingers(self, env: MetaWorldEnv, open_: bool, frames: list[dict]) -> None:
         """Hold the hand still until the fingers are at rest (or ``FINGER_STEPS`` have passed)."""
+        adr = _finger_adr(env)
         for _ in range(FINGER_STEPS):
-            before = self._finger(env)
+            before = float(env.sim.data.qpos[adr])
             env.control_step(np.zeros(3), open_)
             frames.append(env.current_frame())
-            if abs(self._finger(env) - before) < FINGER_REST:
+            if abs(float(env.sim.data.qpos[adr]) - before) < FINGER_REST:
                 return
 
     def _pause(self, env: MetaWorldEnv, open_: bool, frames: list[dict]) -> None:
@@ -103,7 +105,7 @@ class DenseExpert:
         left = None
         previous: np.ndarray | None = None
         heading: np.ndarray | None = None  # the first real move since the last pause
-        adr = env.sim.model.jnt_qposadr[env.sim.model.joint("r_close").id]
+        adr = _finger_adr(env)
         initial = float(env.state()[GRIPPER_DIM])
 
         def finger_of(frame: dict) -> float:
